@@ -1,0 +1,142 @@
+"""Seabed terrain: heightmap meshes of fBm Perlin noise (``wp.noise`` octaves), or flat.
+
+All scenes of a batch share one grid layout: a square of side ``patch * sqrt(2) + 2 * margin``
+centred on the target, which covers the patch at every heading. Heights are computed on the
+device in one launch for the whole batch.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from . import _kernels
+from .errors import ConfigError
+
+TERRAIN_KINDS = ("perlin", "flat")
+
+AMPLITUDE_RANGE_M = (0.01, 0.08)
+"""Random terrain amplitude (peak of the fBm) [m]."""
+WAVELENGTH_RANGE_M = (0.8, 4.0)
+"""Random base wavelength of the relief [m]."""
+PERSISTENCE_RANGE = (0.35, 0.6)
+"""Random fBm persistence (gain per octave): higher is rougher."""
+
+
+@dataclass(frozen=True)
+class TerrainSpec:
+    """One seabed."""
+
+    kind: str = "perlin"
+    """'perlin' (fBm relief) or 'flat' (the plane z = 0)."""
+    seed: int = 0
+    """Seed of the relief noise."""
+    amplitude_m: float = 0.04
+    """Amplitude of the relief [m]."""
+    wavelength_m: float = 2.0
+    """Base wavelength of the relief [m]."""
+    persistence: float = 0.5
+    """fBm gain per octave."""
+    octaves: int = 4
+    """fBm octaves."""
+
+    def __post_init__(self) -> None:
+        if self.kind not in TERRAIN_KINDS:
+            raise ConfigError(f"unknown terrain {self.kind!r}; choose one of {', '.join(TERRAIN_KINDS)}")
+        if not (math.isfinite(self.amplitude_m) and self.amplitude_m >= 0):
+            raise ConfigError(f"terrain amplitude_m must be >= 0 (got {self.amplitude_m!r})")
+        if not (math.isfinite(self.wavelength_m) and self.wavelength_m > 0):
+            raise ConfigError(f"terrain wavelength_m must be > 0 (got {self.wavelength_m!r})")
+
+
+def sample_terrain(rng: np.random.Generator, kind: str = "perlin") -> TerrainSpec:
+    """Draw a random seabed of the given kind."""
+    seed = int(rng.integers(0, 2**31 - 1))
+    if kind == "flat":
+        return TerrainSpec(kind="flat", seed=seed, amplitude_m=0.0)
+    return TerrainSpec(
+        kind=kind,
+        seed=seed,
+        amplitude_m=float(rng.uniform(*AMPLITUDE_RANGE_M)),
+        wavelength_m=float(rng.uniform(*WAVELENGTH_RANGE_M)),
+        persistence=float(rng.uniform(*PERSISTENCE_RANGE)),
+    )
+
+
+def terrain_grid_size(patch_size_m: float, resolution_m: float, margin_m: float = 0.3) -> int:
+    """Vertices per side of the terrain grid; odd, so that the target's centre is a vertex."""
+    side = patch_size_m * math.sqrt(2.0) + 2 * margin_m
+    cells = int(math.ceil(side / resolution_m))
+    cells += cells % 2
+    return cells + 1
+
+
+def terrain_points(
+    specs: list[TerrainSpec], grid_size: int, spacing_m: float, device
+) -> wp.array:
+    """Heights of every scene's grid, computed on the device.
+
+    Returns:
+        points: wp.vec3 [len(specs) * grid_size^2] in each scene's frame [m].
+    """
+    count = len(specs)
+    seeds = np.array([s.seed % (2**31) for s in specs], dtype=np.uint32)
+    amplitude = np.array([0.0 if s.kind == "flat" else s.amplitude_m for s in specs], dtype=np.float32)
+    wavelength = np.array([s.wavelength_m for s in specs], dtype=np.float32)
+    persistence = np.array([s.persistence for s in specs], dtype=np.float32)
+    octaves = max(s.octaves for s in specs)
+    points = wp.empty(count * grid_size * grid_size, dtype=wp.vec3, device=device)
+    wp.launch(
+        _kernels.terrain_heights,
+        dim=(count, grid_size, grid_size),
+        inputs=[
+            wp.array(seeds, dtype=wp.uint32, device=device),
+            wp.array(amplitude, dtype=float, device=device),
+            wp.array(wavelength, dtype=float, device=device),
+            wp.array(persistence, dtype=float, device=device),
+            octaves,
+            grid_size,
+            spacing_m,
+        ],
+        outputs=[points],
+        device=device,
+    )
+    return points
+
+
+def terrain_faces(scene_count: int, grid_size: int, device) -> tuple[wp.array, wp.array]:
+    """Triangle indices and per-face scene groups of all scenes' grids, made on the device.
+
+    Returns:
+        indices: int32 [scene_count * 2 (grid_size - 1)^2 * 3]; groups: int32 [faces].
+    """
+    cells = grid_size - 1
+    faces = scene_count * cells * cells * 2
+    indices = wp.empty(3 * faces, dtype=int, device=device)
+    groups = wp.empty(faces, dtype=int, device=device)
+    wp.launch(_kernels.terrain_faces, dim=(scene_count, cells, cells), inputs=[grid_size], outputs=[indices, groups], device=device)
+    return indices, groups
+
+
+def terrain_heights_summary(points: wp.array, scene_count: int, grid_size: int, device):
+    """Lowest, highest and centre (under the target) terrain height of every scene [m].
+
+    Returns:
+        (low, high, centre): float32 [scene_count] each.
+    """
+    low = wp.full(scene_count, 1.0e9, dtype=float, device=device)
+    high = wp.full(scene_count, -1.0e9, dtype=float, device=device)
+    centre = wp.zeros(scene_count, dtype=float, device=device)
+    per_scene = grid_size * grid_size
+    centre_vertex = (grid_size // 2) * grid_size + grid_size // 2
+    wp.launch(
+        _kernels.terrain_extents,
+        dim=(scene_count, per_scene),
+        inputs=[points, per_scene, centre_vertex],
+        outputs=[low, high, centre],
+        device=device,
+    )
+    return low.numpy(), high.numpy(), centre.numpy()
