@@ -1,0 +1,105 @@
+"""Survey planning for side scan sonar: lawnmower, Dubins paths, OID legs, SR and ASR surveys.
+
+The paper's Algorithm 1 (adaptive survey and reacquisition) and its traditional baseline, with
+the simple view policies and the survey metrics of its Table I. Pure numpy; matplotlib only when
+plotting. Import everything from here::
+
+    from planning import SurveyConfig, Exhaustive, evaluate
+    result = evaluate(SurveyConfig.paper(), Exhaustive(), seeds=[0, 1, 2], surveys=100)
+"""
+
+from .asr import (
+    Contact,
+    PathPiece,
+    PieceKind,
+    Strategy,
+    SurveyResult,
+    TargetRecord,
+    TimeBreakdown,
+    detect_contacts,
+    simulate_asr,
+    simulate_sr,
+    simulate_survey,
+    target_generator,
+    validate_layout,
+)
+from .config import PRESETS, LegMetric, LinePlacement, Side, SurveyConfig, describe_presets
+from .dubins import (
+    WORDS,
+    DubinsPath,
+    Pose,
+    feasible_paths,
+    shortest_length_m,
+    shortest_path,
+    straight_path,
+    word_path,
+)
+from .errors import ConfigError, LayoutError, PlanningError, PolicyError
+from .evaluate import (
+    COMPARISON_NOTES,
+    PAPER_TABLE_I,
+    EvaluationResult,
+    evaluate,
+    lawnmower_summary,
+    random_layout,
+    result_record,
+    survey_metrics,
+    write_json,
+)
+from .lawnmower import (
+    LawnmowerPlan,
+    SurveyLeg,
+    Swath,
+    coverage_fraction,
+    line_positions_m,
+    plan_lawnmower,
+)
+from .metrics import (
+    accuracy,
+    average_views,
+    classification_efficiency,
+    coverage_rate_km2_per_h,
+    mean_sd,
+    per_target_time_h,
+    recall,
+    summarize,
+    total_time_h,
+    true_positive_false_negative,
+)
+from .oid_legs import OIDLeg, get_closest_oid_leg, oid_legs, oid_legs_for, slot_ring_index, target_side
+from .plot import plot_surveys
+from .policies import (
+    POLICY_NAMES,
+    Exhaustive,
+    FirstK,
+    RandomK,
+    SinglePass,
+    ViewContext,
+    ViewPolicy,
+    make_policy,
+)
+
+__all__ = [
+    # config and errors
+    "SurveyConfig", "PRESETS", "describe_presets", "LinePlacement", "Side", "LegMetric",
+    "PlanningError", "ConfigError", "LayoutError", "PolicyError",
+    # geometry
+    "Pose", "WORDS", "DubinsPath", "shortest_path", "shortest_length_m", "word_path",
+    "feasible_paths", "straight_path",
+    "LawnmowerPlan", "SurveyLeg", "Swath", "plan_lawnmower", "line_positions_m", "coverage_fraction",
+    "OIDLeg", "oid_legs", "oid_legs_for", "target_side", "get_closest_oid_leg", "slot_ring_index",
+    # policies
+    "ViewPolicy", "ViewContext", "SinglePass", "Exhaustive", "FirstK", "RandomK",
+    "POLICY_NAMES", "make_policy",
+    # surveys
+    "Strategy", "PieceKind", "PathPiece", "Contact", "TargetRecord", "TimeBreakdown",
+    "SurveyResult", "simulate_survey", "simulate_asr", "simulate_sr", "detect_contacts",
+    "validate_layout", "target_generator",
+    # metrics and evaluation
+    "accuracy", "recall", "true_positive_false_negative", "total_time_h", "per_target_time_h",
+    "classification_efficiency", "coverage_rate_km2_per_h", "average_views", "mean_sd", "summarize",
+    "EvaluationResult", "evaluate", "random_layout", "survey_metrics", "result_record",
+    "lawnmower_summary", "write_json", "PAPER_TABLE_I", "COMPARISON_NOTES",
+    # plotting
+    "plot_surveys",
+]

@@ -1,0 +1,161 @@
+"""Command line: ``python -m planning survey ...`` and ``python -m planning presets``.
+
+Example (the paper's exhaustive baseline, 3 seeds x 100 surveys, a few seconds)::
+
+    python -m planning survey --preset paper --policy exhaustive --seeds 3 --surveys 100 \\
+        --out results/paper-exhaustive.json --plot results/paper-exhaustive.png
+
+Bad input prints one line ``error: ...`` to stderr and exits 2, without a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+import warnings
+from collections.abc import Sequence
+
+import numpy as np
+
+from .asr import Strategy
+from .config import PRESETS, SurveyConfig, describe_presets
+from .errors import ConfigError, LayoutError
+from .evaluate import evaluate, result_record, write_json
+from .policies import POLICY_NAMES, make_policy
+
+
+class _Parser(argparse.ArgumentParser):
+    """Reports usage errors as one line, like every other user mistake."""
+
+    def error(self, message: str) -> None:  # noqa: D401 - argparse's hook
+        sys.stderr.write(f"error: {message}\n")
+        raise SystemExit(2)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``planning`` argument parser, with its subcommands."""
+    formatter = argparse.ArgumentDefaultsHelpFormatter
+    parser = _Parser(
+        prog="python -m planning", description=__doc__.splitlines()[0], formatter_class=formatter
+    )
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    survey = commands.add_parser(
+        "survey",
+        help="simulate seeds x surveys of random layouts and write metrics as JSON",
+        description="Simulate SR and ASR surveys of random target layouts; write mean +- SD "
+        "of the metrics that need no classifier (time, views, coverage rate).",
+        formatter_class=formatter,
+    )
+    survey.add_argument("--preset", choices=list(PRESETS), default="paper", help="survey parameters")
+    survey.add_argument("--policy", choices=POLICY_NAMES, default="exhaustive", help="view policy")
+    survey.add_argument(
+        "--k", type=int, default=None,
+        help="views per target for first-k / random-k (random-k without it: random count 1..K)",
+    )
+    survey.add_argument(
+        "--strategy", choices=[str(s) for s in Strategy], default="asr",
+        help="whose metrics go under 'metrics' (SR and ASR are both run and recorded)",
+    )
+    survey.add_argument("--seeds", type=int, default=3, help="number of seeds: --seed, --seed + 1, ...")
+    survey.add_argument("--surveys", type=int, default=100, help="surveys per seed")
+    survey.add_argument("--seed", type=int, default=0, help="first seed")
+    survey.add_argument("--out", default="results/survey.json", help="JSON result (folders made)")
+    survey.add_argument("--plot", default=None, help="also draw the first survey (SR, ASR) to PNG")
+    survey.add_argument(
+        "--targets-csv", default=None, help="fixed layout for every survey: CSV, header x_m,y_m"
+    )
+    survey.add_argument("--device", choices=["cpu"], default="cpu", help="planning runs on numpy")
+    survey.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    overrides = survey.add_argument_group("overrides of the preset (default: the preset's value)")
+    overrides.add_argument("--target-count", type=int, default=None, help="N, targets per survey")
+    overrides.add_argument("--view-count", type=int, default=None, help="K, OID legs per target")
+    overrides.add_argument("--speed-mps", type=float, default=None, help="horizontal speed [m/s]")
+    overrides.add_argument(
+        "--vertical-speed-mps", type=float, default=None,
+        help="dive speed [m/s] (unset: dives not modelled)",
+    )
+    overrides.add_argument("--nadir-gap-m", type=float, default=None, help="nadir gap half-width [m]")
+
+    commands.add_parser(
+        "presets", help="print every field of every preset side by side", formatter_class=formatter
+    )
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``python -m planning``; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    try:
+        if args.command == "presets":
+            print(describe_presets())
+            return 0
+        return _survey(args, list(sys.argv[1:] if argv is None else argv))
+    except (ConfigError, LayoutError, ValueError) as error:
+        sys.stderr.write(f"error: {error}\n")
+        return 2
+    except OSError as error:
+        sys.stderr.write(f"error: {error.strerror or error}: {error.filename or ''}\n")
+        return 2
+
+
+def _survey(args: argparse.Namespace, argv: list[str]) -> int:
+    config = SurveyConfig.from_preset(
+        args.preset,
+        target_count=args.target_count,
+        view_count=args.view_count,
+        speed_mps=args.speed_mps,
+        vertical_speed_mps=args.vertical_speed_mps,
+        nadir_gap_m=args.nadir_gap_m,
+    )
+    policy = make_policy(args.policy, args.k)
+    if args.k is not None and args.k > config.view_count:
+        raise ConfigError(f"--k {args.k} exceeds the view count K = {config.view_count}")
+    if args.seeds < 1:
+        raise ConfigError(f"--seeds must be >= 1 (got {args.seeds})")
+    if args.surveys < 1:
+        raise ConfigError(f"--surveys must be >= 1 (got {args.surveys})")
+    layout = _read_layout(args.targets_csv) if args.targets_csv else None
+
+    started = time.perf_counter()
+    evaluation = evaluate(
+        config,
+        policy,
+        seeds=[args.seed + i for i in range(args.seeds)],
+        surveys=args.surveys,
+        layout=layout,
+        progress=not args.no_progress,
+    )
+    wall_time_s = time.perf_counter() - started
+    record = result_record(
+        evaluation, strategy=args.strategy, preset=args.preset, policy_k=args.k, argv=argv,
+        wall_time_s=round(wall_time_s, 3),
+    )
+    out = write_json(args.out, record)
+    if args.plot:
+        from .plot import plot_surveys
+
+        examples = [evaluation.examples[Strategy.SR], evaluation.examples[Strategy.ASR]]
+        plot_surveys(examples, config, args.plot)
+    time_h = record["metrics"]["time_h"]
+    views = record["metrics"]["views_per_target"]
+    print(
+        f"{args.preset} {evaluation.policy_name} {args.strategy}: "
+        f"T = {time_h['mean']:.3f} +- {time_h['sd']:.3f} h, "
+        f"AV = {views['mean']:.2f} +- {views['sd']:.2f} "
+        f"({record['survey_count']} surveys, {wall_time_s:.1f} s) -> {out}"
+    )
+    return 0
+
+
+def _read_layout(path: str) -> np.ndarray:
+    """Target positions from a CSV with a header line ``x_m,y_m``: float64 [N, 2] [m]."""
+    with open(path) as stream:
+        header = stream.readline().strip().replace(" ", "")
+        if header != "x_m,y_m":
+            raise LayoutError(f"{path}: first line must be the header x_m,y_m (got {header!r})")
+        with warnings.catch_warnings():  # an empty file is reported by validate_layout, once
+            warnings.simplefilter("ignore")
+            rows = np.loadtxt(stream, delimiter=",", ndmin=2)
+    return rows
