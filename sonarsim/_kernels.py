@@ -139,10 +139,49 @@ def bin_index(p: SonarParams, slant_m: float) -> int:
     return b
 
 
+@wp.struct
+class FanRay:
+    origin: wp.vec3
+    direction: wp.vec3
+    sin_depression: float
+    psi_rad: float
+    aim_bin: int
+
+
+@wp.func
+def fan_ray(p: SonarParams, heading_rad: float, fan_first: int, ping: int, along: int, k: int) -> FanRay:
+    """Ray k of the fan of one ping and along-track ray, in the scene frame.
+
+    The fan ray k is aimed at a point of the flat seabed z = 0 whose column coordinate is spaced
+    uniformly, rays_per_bin to a bin; fan_first rays precede the window.
+    """
+    u = p.bin_near_m + (float(k - fan_first) + 0.5) * p.bin_size_m / float(p.rays_per_bin)
+    h = p.altitude_m
+    aim_slant = u
+    if p.ground_range != 0:
+        aim_slant = wp.sqrt(u * u + h * h)
+    sin_dep = wp.min(h / aim_slant, 1.0)
+    cos_dep = wp.sqrt(1.0 - sin_dep * sin_dep)
+
+    # Track along the heading, target on the port side at ground distance R.
+    track = wp.vec3(wp.cos(heading_rad), wp.sin(heading_rad), 0.0)
+    port = wp.vec3(-wp.sin(heading_rad), wp.cos(heading_rad), 0.0)
+    s = p.first_ping_m + float(ping) * p.ping_spacing_m
+    psi = p.beam_width_h_rad * ((float(along) + 0.5) / float(p.along_rays) - 0.5)
+    horizontal = port * wp.cos(psi) + track * wp.sin(psi)
+    ray = FanRay()
+    ray.origin = port * (-p.closest_range_m) + track * s + wp.vec3(0.0, 0.0, h)
+    ray.direction = horizontal * cos_dep + wp.vec3(0.0, 0.0, -sin_dep)
+    ray.sin_depression = sin_dep
+    ray.psi_rad = psi
+    ray.aim_bin = int(wp.floor((u - p.bin_near_m) / p.bin_size_m))
+    return ray
+
+
 @wp.kernel
 def cast_views(
-    terrain_mesh: wp.uint64,
-    target_mesh: wp.uint64,
+    scene_mesh: wp.uint64,
+    terrain_face_count: int,
     p: SonarParams,
     # Per view
     view_scene: wp.array(dtype=int),
@@ -164,50 +203,30 @@ def cast_views(
     if k >= view_fan_count[v]:
         return
     ping = ping_ray / p.along_rays
-    j = ping_ray - ping * p.along_rays
-
-    # The fan ray k is aimed at a point of the flat seabed z = 0 whose column coordinate is
-    # spaced uniformly, rays_per_bin to a bin; view_fan_first rays precede the window.
-    u = p.bin_near_m + (float(k - view_fan_first[v]) + 0.5) * p.bin_size_m / float(p.rays_per_bin)
-    h = p.altitude_m
-    aim_slant = u
-    if p.ground_range != 0:
-        aim_slant = wp.sqrt(u * u + h * h)
-    sin_dep = wp.min(h / aim_slant, 1.0)
-    cos_dep = wp.sqrt(1.0 - sin_dep * sin_dep)
-    aim_bin = int(wp.floor((u - p.bin_near_m) / p.bin_size_m))
-
-    # Track along heading, target on the port side at ground distance R.
-    heading = view_heading_rad[v]
-    track = wp.vec3(wp.cos(heading), wp.sin(heading), 0.0)
-    port = wp.vec3(-wp.sin(heading), wp.cos(heading), 0.0)
-    s = p.first_ping_m + float(ping) * p.ping_spacing_m
-    origin = port * (-p.closest_range_m) + track * s + wp.vec3(0.0, 0.0, h)
-    psi = p.beam_width_h_rad * ((float(j) + 0.5) / float(p.along_rays) - 0.5)
-    horizontal = port * wp.cos(psi) + track * wp.sin(psi)
-    direction = horizontal * cos_dep + wp.vec3(0.0, 0.0, -sin_dep)
+    ray = fan_ray(p, view_heading_rad[v], view_fan_first[v], ping, ping_ray - ping * p.along_rays, k)
+    origin = ray.origin
+    direction = ray.direction
+    aim_bin = ray.aim_bin
 
     scene = view_scene[v]
-    hit_t = wp.mesh_query_ray(target_mesh, origin, direction, p.max_slant_range_m, wp.mesh_get_group_root(target_mesh, scene))
-    hit_g = wp.mesh_query_ray(terrain_mesh, origin, direction, p.max_slant_range_m, wp.mesh_get_group_root(terrain_mesh, scene))
-
-    on_target = hit_t.result and ((not hit_g.result) or hit_t.t < hit_g.t)
-    if not (on_target or hit_g.result):
+    # One query through the scene's own BVH group: terrain and target faces together, so the
+    # first hit decides what the ray sees. Faces past terrain_face_count belong to targets.
+    hit = wp.mesh_query_ray(scene_mesh, origin, direction, p.max_slant_range_m, wp.mesh_get_group_root(scene_mesh, scene))
+    aim_in_window = aim_bin >= 0 and aim_bin < p.bin_count
+    if not hit.result:
         # Nothing within the window's range: the aimed bin records a lost ray (no data).
-        if aim_bin >= 0 and aim_bin < p.bin_count:
+        if aim_in_window:
             wp.atomic_add(out_lost, v, ping, aim_bin, COUNT_SHIFT)
         return
-    if on_target and hit_g.result:
-        # The seabed this ray would have reached is occluded: the target's acoustic shadow.
-        shadow_bin = bin_index(p, hit_g.t)
-        if shadow_bin >= 0:
-            wp.atomic_add(out_lost, v, ping, shadow_bin, 1)
+    on_target = hit.face >= terrain_face_count
+    if on_target and aim_in_window:
+        # The seabed this ray was aimed at is occluded: the target's acoustic shadow. (On a
+        # flat seabed the aimed bin is exactly where the ray would have landed; over relief it
+        # is within the relief's amplitude of it.)
+        wp.atomic_add(out_lost, v, ping, aim_bin, 1)
 
-    t = hit_g.t
-    normal = hit_g.normal
-    if on_target:
-        t = hit_t.t
-        normal = hit_t.normal
+    t = hit.t
+    normal = hit.normal
     b = bin_index(p, t)
     if b < 0:
         return
@@ -219,8 +238,8 @@ def cast_views(
     intensity = mu * cos_inc * cos_inc  # Lambert's law for backscatter
 
     if p.full != 0:
-        dep = wp.asin(sin_dep)
-        beam = gaussian_beam(dep - p.beam_tilt_rad, p.beam_width_v_rad) * gaussian_beam(psi, p.beam_width_h_rad)
+        dep = wp.asin(ray.sin_depression)
+        beam = gaussian_beam(dep - p.beam_tilt_rad, p.beam_width_v_rad) * gaussian_beam(ray.psi_rad, p.beam_width_h_rad)
         r_rel = t / p.closest_range_m
         # two-way spherical spreading (40 log r) and absorption, against the receiver's TVG
         loss_db = 40.0 * wp.log10(r_rel) + 2.0 * p.absorption_db_per_m * (t - p.closest_range_m)

@@ -10,6 +10,9 @@ A single view (the CLI) is a batch of one through the same kernels.
 from __future__ import annotations
 
 import math
+import os
+import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -60,23 +63,53 @@ def sonar_params(config: SonarConfig) -> _kernels.SonarParams:
 
 
 @dataclass
+class PreparedScenes:
+    """Host-side half of a scene batch: target meshes at rest on z = 0, grouped by scene."""
+
+    specs: list[SceneSpec]
+    target_points: np.ndarray
+    """float32 [P, 3] [m]."""
+    target_faces: np.ndarray
+    """int32 [3 F], indices into target_points."""
+    target_groups: np.ndarray
+    """int32 [F]: the scene of each face."""
+    vertex_scene: np.ndarray
+    """int [P]: the scene of each vertex."""
+    target_top_m: np.ndarray
+    """float32 [scene]: highest target point above its resting height [m]."""
+    target_radius_m: np.ndarray
+    """float32 [scene]: horizontal reach of each target from its centre [m]."""
+    host_s: float
+    """Seconds this took."""
+
+
+@dataclass
 class SceneBatch:
     """Scenes resident on a device: grouped meshes and per-scene arrays."""
 
     specs: list[SceneSpec]
-    terrain_mesh: wp.Mesh
-    target_mesh: wp.Mesh
+    mesh: wp.Mesh
+    """Every scene's terrain and target in one mesh, one BVH group per scene."""
+    terrain_face_count: int
+    """Faces [0, terrain_face_count) are terrain, the rest targets."""
     mu_target: wp.array
     mu_seabed: wp.array
     texture_seed: wp.array
-    height_low_m: np.ndarray
-    """Lowest point of each scene (terrain or target) [m], float32 [scene]."""
-    height_high_m: np.ndarray
-    """Highest point of each scene [m], float32 [scene]."""
+    terrain_low_m: np.ndarray
+    """Lowest terrain point of each scene [m], float32 [scene]."""
+    terrain_high_m: np.ndarray
+    """Highest terrain point of each scene [m], float32 [scene]."""
+    target_top_m: np.ndarray
+    """Highest point of each target [m], float32 [scene]."""
+    target_radius_m: np.ndarray
+    """Horizontal distance of each target's farthest point from its centre [m], float32 [scene]."""
     ground_height_m: np.ndarray
     """Terrain height under each target's centre [m], float32 [scene]."""
     triangle_count: int
-    """Triangles in both meshes together."""
+    """Triangles of all scenes."""
+    build_timings: dict
+    """Seconds spent building: host (target meshes), terrain (device, until its summary is read
+    back), mesh (uploads and BVH; includes the device time only when the renderer profiles)."""
 
     def __len__(self) -> int:
         return len(self.specs)
@@ -93,6 +126,14 @@ class RenderedViews:
     ray_count: int
     """Rays cast by this call (threads that traced a ray)."""
 
+    def to_torch(self):
+        """(image, labels) as torch tensors sharing the device memory (zero copy)."""
+        return wp.to_torch(self.image), wp.to_torch(self.labels)
+
+    def numpy(self):
+        """(image, labels) copied to host numpy arrays."""
+        return self.image.numpy(), self.labels.numpy()
+
 
 class SideScanRenderer:
     """Owns the device, the kernel parameters and the output buffers; renders batches of views.
@@ -103,7 +144,16 @@ class SideScanRenderer:
         >>> out = renderer.render(scenes, scene_index=[0], heading_rad=[0.0], seeds=[1])
     """
 
-    def __init__(self, config: SonarConfig | None = None, *, device=None, texture: np.ndarray | None = None):
+    def __init__(
+        self,
+        config: SonarConfig | None = None,
+        *,
+        device=None,
+        texture: np.ndarray | None = None,
+        bvh_constructor: str | None = None,
+        cpu_threads: int | None = None,
+        profile: bool = False,
+    ):
         """
         Args:
             config: sonar settings (defaults: the paper's OID geometry).
@@ -111,6 +161,13 @@ class SideScanRenderer:
             texture: optional user seabed reflectivity image, float [rows, cols], mean about 1,
                 spanning ``patch_size_m * sqrt(2)`` on a side centred on the target; replaces
                 the procedural texture.
+            bvh_constructor: Warp's BVH builder for the meshes ('sah', 'median', 'lbvh'; default
+                Warp's choice for the device).
+            cpu_threads: on the CPU, views are split over this many threads, each launching the
+                kernels on its own views (a Warp CPU launch runs on one core and releases the
+                GIL); default: all cores. Results do not depend on it.
+            profile: synchronise after each build phase so that ``SceneBatch.build_timings``
+                measure device time too (slower; for benchmarks).
         """
         self.config = config or SonarConfig()
         self.device = wp.get_device(device or default_device())
@@ -123,13 +180,50 @@ class SideScanRenderer:
         else:
             texture = np.ones((2, 2), dtype=np.float32)
         self.texture = wp.array(texture, dtype=float, device=self.device)
+        self.bvh_constructor = bvh_constructor
+        self.cpu_threads = max(1, cpu_threads or os.cpu_count() or 1)
+        self.profile = profile
         self._capacity = 0
 
     # -- scenes ---------------------------------------------------------------------------
-    def build_scenes(self, specs: list[SceneSpec]) -> SceneBatch:
-        """Build the grouped terrain and target meshes of these scenes on the device."""
+    def prepare_scenes(self, specs: list[SceneSpec]) -> "PreparedScenes":
+        """Host half of building: target meshes in their resting pose on z = 0 (no device work,
+        so it can overlap a render still running on the device)."""
         if not specs:
             raise ConfigError("build_scenes needs at least one scene")
+        start = time.perf_counter()
+        points, faces, groups = [], [], []
+        count = len(specs)
+        top = np.empty(count, dtype=np.float32)
+        radius = np.empty(count, dtype=np.float32)
+        offset = 0
+        for s, spec in enumerate(specs):
+            p, f = target_mesh(spec.target, ground_height_m=0.0)
+            points.append(p)
+            faces.append(f + offset)
+            groups.append(np.full(len(f), s, dtype=np.int32))
+            offset += len(p)
+            top[s] = p[:, 2].max()
+            radius[s] = np.hypot(p[:, 0], p[:, 1]).max()
+        return PreparedScenes(
+            specs=list(specs),
+            target_points=np.concatenate(points),
+            target_faces=np.concatenate(faces).ravel(),
+            target_groups=np.concatenate(groups),
+            vertex_scene=np.repeat(np.arange(count), [len(p) for p in points]),
+            target_top_m=top,
+            target_radius_m=radius,
+            host_s=time.perf_counter() - start,
+        )
+
+    def build_scenes(self, specs) -> SceneBatch:
+        """Build one mesh holding every scene's terrain and target on the device.
+
+        Args:
+            specs: scene specs, or the result of ``prepare_scenes``.
+        """
+        prepared = specs if isinstance(specs, PreparedScenes) else self.prepare_scenes(specs)
+        specs = prepared.specs
         cfg = self.config
         device = self.device
         count = len(specs)
@@ -139,70 +233,92 @@ class SideScanRenderer:
         resolution_m = side_m / 2 if all_flat else cfg.terrain_resolution_m
         grid_size = terrain_grid_size(cfg.patch_size_m, resolution_m)
         spacing_m = side_m / (grid_size - 1) if all_flat else resolution_m
+        start = time.perf_counter()
+        host_s = prepared.host_s
+        top = prepared.target_top_m.copy()
+        radius = prepared.target_radius_m
 
         points = terrain_points([s.terrain for s in specs], grid_size, spacing_m, device)
         indices, groups = terrain_faces(count, grid_size, device)
-        terrain = wp.Mesh(points=points, indices=indices, groups=groups)
         low, high, centre = terrain_heights_summary(points, count, grid_size, device)
+        top += centre  # each target rests on the seabed height under its centre
+        sync_s = time.perf_counter() - start
 
-        target_points, target_faces, target_groups = [], [], []
-        offset = 0
-        for s, spec in enumerate(specs):
-            p, f = target_mesh(spec.target, ground_height_m=float(centre[s]))
-            target_points.append(p)
-            target_faces.append(f + offset)
-            target_groups.append(np.full(len(f), s, dtype=np.int32))
-            offset += len(p)
-            low[s] = min(low[s], float(p[:, 2].min()))
-            high[s] = max(high[s], float(p[:, 2].max()))
-        target = wp.Mesh(
-            points=wp.array(np.concatenate(target_points), dtype=wp.vec3, device=device),
-            indices=wp.array(np.concatenate(target_faces).ravel(), dtype=int, device=device),
-            groups=wp.array(np.concatenate(target_groups), dtype=int, device=device),
-        )
-        if np.any(high >= 0.9 * cfg.altitude_m):
-            raise ConfigError(f"a scene reaches {high.max():.2f} m, too close to the sonar altitude {cfg.altitude_m} m")
+        # One mesh: terrain vertices and faces first (made on the device), targets appended.
+        terrain_vertices = points.shape[0]
+        terrain_faces_n = groups.shape[0]
+        target_p = prepared.target_points.copy()
+        target_p[:, 2] += centre[prepared.vertex_scene]
+        target_f = prepared.target_faces + terrain_vertices
+        target_g = prepared.target_groups
+        all_points = wp.empty(terrain_vertices + len(target_p), dtype=wp.vec3, device=device)
+        all_indices = wp.empty(indices.shape[0] + len(target_f), dtype=int, device=device)
+        all_groups = wp.empty(terrain_faces_n + len(target_g), dtype=int, device=device)
+        wp.copy(all_points, points)
+        wp.copy(all_points, wp.array(target_p, dtype=wp.vec3, device=device), dest_offset=terrain_vertices)
+        wp.copy(all_indices, indices)
+        wp.copy(all_indices, wp.array(target_f, dtype=int, device=device), dest_offset=indices.shape[0])
+        wp.copy(all_groups, groups)
+        wp.copy(all_groups, wp.array(target_g, dtype=int, device=device), dest_offset=terrain_faces_n)
+        mesh = wp.Mesh(points=all_points, indices=all_indices, groups=all_groups, bvh_constructor=self.bvh_constructor)
+        if self.profile:
+            wp.synchronize_device(device)
+        mesh_s = time.perf_counter() - start - sync_s
+        if np.any(top >= 0.9 * cfg.altitude_m) or np.any(high >= 0.9 * cfg.altitude_m):
+            raise ConfigError(f"a scene reaches {max(top.max(), high.max()):.2f} m, too close to the sonar altitude {cfg.altitude_m} m")
         return SceneBatch(
             specs=list(specs),
-            terrain_mesh=terrain,
-            target_mesh=target,
+            mesh=mesh,
+            terrain_face_count=int(terrain_faces_n),
             mu_target=wp.array([s.mu_target for s in specs], dtype=float, device=device),
             mu_seabed=wp.array([s.mu_seabed for s in specs], dtype=float, device=device),
             texture_seed=wp.array([s.texture_seed % (2**31) for s in specs], dtype=wp.uint32, device=device),
-            height_low_m=low,
-            height_high_m=high,
+            terrain_low_m=low,
+            terrain_high_m=high,
+            target_top_m=top,
+            target_radius_m=radius,
             ground_height_m=centre,
-            triangle_count=int(indices.shape[0] // 3 + sum(len(f) for f in target_faces)),
+            triangle_count=int(all_groups.shape[0]),
+            build_timings={"host_s": host_s, "terrain_s": sync_s, "mesh_s": mesh_s},
         )
 
     # -- views ----------------------------------------------------------------------------
-    def fan_extent(self, height_low_m: np.ndarray, height_high_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Fan rays needed per view: rays before the window and rays in all.
+    def fan_extent(self, scenes: SceneBatch, scene_index: np.ndarray):
+        """Fan rays needed per view: those before the window, and all of them.
 
-        A ray can land in the image only if it meets something between the window's near and
-        far slant ranges at a height inside the scene's [low, high]; that bounds its depression
-        angle, hence the flat-seabed range it is aimed at.
+        A ray can land in the image only if it meets something between the window's near and far
+        slant ranges; the lowest and highest terrain and the target's top and horizontal extent
+        bound its depression angle, hence the flat-seabed range it is aimed at. Rays are indexed
+        by aimed range, uniformly spaced, rays_per_bin to a bin.
 
         Returns:
-            (fan_first, fan_count): int32 arrays shaped like the inputs.
+            (fan_first, fan_count): int32 [view] each.
         """
         cfg = self.config
         h = cfg.altitude_m
         u0, u1 = cfg.bin_window_m
         near_slant = math.hypot(u0, h) if cfg.range_mode == "ground" else u0
         far_slant = cfg.max_slant_range_m
-        low = np.minimum(np.asarray(height_low_m, dtype=np.float64), 0.0)
-        high = np.maximum(np.asarray(height_high_m, dtype=np.float64), 0.0)
-        aim_near = h * near_slant / (h - low)
-        aim_far = h * far_slant / (h - high)
-        if cfg.range_mode == "ground":
-            aim_near = np.sqrt(np.maximum(aim_near**2 - h * h, 0.0))
-            aim_far = np.sqrt(aim_far**2 - h * h)
+        low = np.minimum(scenes.terrain_low_m[scene_index].astype(np.float64), 0.0)
+        high = np.maximum(scenes.terrain_high_m[scene_index].astype(np.float64), 0.0)
+        top = np.maximum(scenes.target_top_m[scene_index].astype(np.float64), high)
+        # Farthest ground range of the target from the track, and the slant range of its top there.
+        far_ground = math.sqrt(max(far_slant**2 - h * h, 0.0))
+        target_ground = np.minimum(cfg.closest_range_m + scenes.target_radius_m[scene_index], far_ground)
+        target_slant = np.minimum(np.hypot(target_ground, h - top), far_slant)
+
+        def to_bin_coordinate(aim_slant):
+            return np.sqrt(np.maximum(aim_slant**2 - h * h, 0.0)) if cfg.range_mode == "ground" else aim_slant
+
+        aim_near = to_bin_coordinate(h * near_slant / (h - low))
+        aim_terrain_far = to_bin_coordinate(h * far_slant / (h - high))
+        aim_far = np.maximum(to_bin_coordinate(h * target_slant / (h - top)), aim_terrain_far)
         step = cfg.bin_size_m / cfg.rays_per_bin
         before = np.ceil((u0 - aim_near) / step).astype(np.int64) + 1
         after = np.ceil((aim_far - u1) / step).astype(np.int64) + 1
         window = cfg.image_size * cfg.rays_per_bin
-        return before.astype(np.int32), (before + window + after).astype(np.int32)
+        as_int = lambda a: a.astype(np.int32)  # noqa: E731
+        return as_int(before), as_int(before + window + after)
 
     def _buffers(self, view_count: int) -> None:
         if view_count <= self._capacity:
@@ -242,11 +358,10 @@ class SideScanRenderer:
         # Reduce the heading once, in float64, so theta and theta + 360 deg cast the same rays.
         heading_rad = np.mod(heading_rad, 2 * math.pi)
 
-        fan_first, fan_count = self.fan_extent(scenes.height_low_m[scene_index], scenes.height_high_m[scene_index])
+        fan_first, fan_count = self.fan_extent(scenes, scene_index)
         cfg = self.config
         d = self.device
         self._buffers(view_count)
-        shape = (view_count, cfg.image_size, cfg.image_size)
         energy = self._energy[:view_count]
         energy_fixed = self._energy_fixed[:view_count]
         hits = self._hits[:view_count]
@@ -256,31 +371,68 @@ class SideScanRenderer:
         image = self._image[:view_count]
         labels = self._labels[:view_count]
 
-        wp.launch(
-            _kernels.cast_views,
-            dim=(view_count, cfg.image_size * cfg.along_track_rays, int(fan_count.max())),
-            inputs=[
-                scenes.terrain_mesh.id,
-                scenes.target_mesh.id,
-                self.params,
-                wp.array(scene_index, dtype=int, device=d),
-                wp.array(heading_rad.astype(np.float32), dtype=float, device=d),
-                wp.array(fan_first, dtype=int, device=d),
-                wp.array(fan_count, dtype=int, device=d),
-                scenes.mu_target,
-                scenes.mu_seabed,
-                scenes.texture_seed,
-                self.texture,
-            ],
-            outputs=[energy, energy_fixed, hits, lost],
-            device=d,
-        )
-        wp.launch(
-            _kernels.finalize_views,
-            dim=shape,
-            inputs=[self.params, wp.array((seeds % (2**31)).astype(np.uint32), dtype=wp.uint32, device=d), energy, energy_fixed, hits, lost],
-            outputs=[image, labels],
-            device=d,
-        )
+        view_scene = wp.array(scene_index, dtype=int, device=d)
+        view_heading = wp.array(heading_rad.astype(np.float32), dtype=float, device=d)
+        view_fan_first = wp.array(fan_first, dtype=int, device=d)
+        view_fan_count = wp.array(fan_count, dtype=int, device=d)
+        view_seed = wp.array((seeds % (2**31)).astype(np.uint32), dtype=wp.uint32, device=d)
+
+        def launch(a: int, b: int) -> None:
+            """Cast and finalise views [a, b): every per-view array is sliced alike."""
+            wp.launch(
+                _kernels.cast_views,
+                dim=(b - a, cfg.image_size * cfg.along_track_rays, int(fan_count[a:b].max())),
+                inputs=[
+                    scenes.mesh.id,
+                    scenes.terrain_face_count,
+                    self.params,
+                    view_scene[a:b],
+                    view_heading[a:b],
+                    view_fan_first[a:b],
+                    view_fan_count[a:b],
+                    scenes.mu_target,
+                    scenes.mu_seabed,
+                    scenes.texture_seed,
+                    self.texture,
+                ],
+                outputs=[energy[a:b], energy_fixed[a:b], hits[a:b], lost[a:b]],
+                device=d,
+            )
+            wp.launch(
+                _kernels.finalize_views,
+                dim=(b - a, cfg.image_size, cfg.image_size),
+                inputs=[self.params, view_seed[a:b], energy[a:b], energy_fixed[a:b], hits[a:b], lost[a:b]],
+                outputs=[image[a:b], labels[a:b]],
+                device=d,
+            )
+
+        threads = min(self.cpu_threads, view_count) if d.is_cpu else 1
+        if threads == 1:
+            launch(0, view_count)
+        else:
+            bounds = np.linspace(0, view_count, threads + 1).round().astype(int)
+            with ThreadPoolExecutor(threads) as pool:
+                list(pool.map(launch, bounds[:-1], bounds[1:]))
         rays = int(fan_count.sum()) * cfg.image_size * cfg.along_track_rays
         return RenderedViews(image=image, labels=labels, ray_count=rays)
+
+    def render_many(self, jobs):
+        """Render a stream of batches, overlapping the host work of the next batch (target meshes)
+        with the device's rendering of the current one.
+
+        Args:
+            jobs: iterable of (specs, scene_index, heading_rad, seeds), as for ``build_scenes``
+                and ``render``.
+
+        Yields:
+            (image, labels) numpy arrays [view, rows, cols] per job, in order.
+        """
+        pending = None
+        for specs, scene_index, heading_rad, seeds in jobs:
+            prepared = self.prepare_scenes(specs)  # runs while the device renders the last job
+            if pending is not None:
+                yield pending.numpy()
+            scenes = self.build_scenes(prepared)
+            pending = self.render(scenes, scene_index=scene_index, heading_rad=heading_rad, seeds=seeds)
+        if pending is not None:
+            yield pending.numpy()
