@@ -1,0 +1,223 @@
+"""Checkpoints with provenance.
+
+A checkpoint is two files:
+
+- ``NAME.pt``: ``torch.save`` of ``{"format", "model_config", "state_dict"}``; floating
+  parameters and batch-norm statistics optionally in float16 (other buffers, such as the IMVP
+  CPTs, stay float32).
+- ``NAME.json`` (the sidecar): format, weights file name and its SHA-256, weights dtype, model
+  config, and whatever provenance the trainer adds (dataset attributes and config, seeds, commit,
+  device, epochs, validation and test accuracy, ...).
+
+:func:`load_checkpoint` checks the hash, the format, that the embedded and sidecar model configs
+agree and that the weights fit the model; any failure raises :class:`CheckpointError` with one
+line naming the file and the problem.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import os
+import subprocess
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import torch
+
+from .config import ModelConfig, config_to_dict
+from .errors import CheckpointError, ConfigError
+from .models import MultiViewClassifier, build_model
+
+__all__ = [
+    "CHECKPOINT_FORMAT",
+    "LoadedCheckpoint",
+    "device_description",
+    "file_sha256",
+    "git_commit",
+    "load_checkpoint",
+    "read_sidecar",
+    "round_to_saved_precision",
+    "save_checkpoint",
+    "sidecar_path",
+]
+
+CHECKPOINT_FORMAT = "learn.checkpoint/1"
+"""Format tag in both files; bumped when the layout changes."""
+
+
+class LoadedCheckpoint(NamedTuple):
+    """A loaded, verified checkpoint."""
+
+    model: MultiViewClassifier
+    """the classifier in eval mode, float32, on the requested device"""
+    sidecar: dict[str, Any]
+    """the provenance JSON"""
+    path: Path
+    """the weights file"""
+
+
+def sidecar_path(weights_path: str | Path) -> Path:
+    """The sidecar JSON beside a weights file (``NAME.pt`` -> ``NAME.json``)."""
+    return Path(weights_path).with_suffix(".json")
+
+
+def file_sha256(path: str | Path) -> str:
+    """Hex SHA-256 of a file's bytes."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def git_commit() -> str:
+    """``git rev-parse HEAD`` of the repository holding this package, or ``"unknown"``."""
+    try:
+        result = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent,
+                                capture_output=True, text=True, timeout=10, check=False)
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    commit = result.stdout.strip()
+    return commit if result.returncode == 0 and commit else "unknown"
+
+
+def device_description(device: torch.device | str) -> str:
+    """The device and, for CUDA, the card's name, e.g. ``cuda:0 (NVIDIA H100 80GB HBM3)``."""
+    device = torch.device(device)
+    if device.type == "cuda" and torch.cuda.is_available():
+        index = device.index if device.index is not None else torch.cuda.current_device()
+        return f"cuda:{index} ({torch.cuda.get_device_name(index)})"
+    return str(device)
+
+
+def _saved_state(model: MultiViewClassifier, dtype: str) -> dict[str, torch.Tensor]:
+    """State dict on the CPU with parameters and BN statistics in ``dtype``."""
+    low_precision = {name for name, _ in model.named_parameters()}
+    low_precision |= {name for name, _ in model.named_buffers() if ".running_" in name}
+    target = torch.float16 if dtype == "float16" else torch.float32
+    state = {}
+    for name, tensor in model.state_dict().items():
+        tensor = tensor.detach().cpu()
+        if tensor.is_floating_point():
+            tensor = tensor.to(target if name in low_precision else torch.float32)
+        state[name] = tensor.clone()
+    return state
+
+
+def round_to_saved_precision(model: MultiViewClassifier, dtype: str) -> None:
+    """Round the model's weights, in place, to what :func:`save_checkpoint` will store, so that
+    accuracies measured afterwards are those of the saved file."""
+    state = _saved_state(model, dtype)
+    current = model.state_dict()
+    model.load_state_dict({k: v.to(current[k].dtype) for k, v in state.items()})
+
+
+def save_checkpoint(model: MultiViewClassifier, path: str | Path, *, provenance: dict[str, Any],
+                    dtype: str = "float16") -> Path:
+    """Write ``path`` (weights) and its sidecar JSON.
+
+    Args:
+        model: the classifier to save.
+        path: weights file (.pt); parent folders are created.
+        provenance: JSON-ready facts for the sidecar (dataset, seeds, commit, accuracies, ...).
+        dtype: ``float16`` or ``float32`` for parameters and BN statistics.
+
+    Returns:
+        The weights path.
+    """
+    if dtype not in ("float16", "float32"):
+        raise ConfigError(f"checkpoint dtype must be float16 or float32 (got {dtype})")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    model_config = config_to_dict(model.config)
+    payload = {"format": CHECKPOINT_FORMAT, "model_config": model_config, "state_dict": _saved_state(model, dtype)}
+    # Serialised through a buffer so the archive's inner name does not depend on the file name:
+    # the same weights then give the same bytes, and the same hash, wherever they are saved.
+    buffer = io.BytesIO()
+    torch.save(payload, buffer)
+    temporary = path.with_name(path.name + ".tmp")
+    temporary.write_bytes(buffer.getvalue())
+    os.replace(temporary, path)
+    sidecar = {
+        "format": CHECKPOINT_FORMAT,
+        "weights_file": path.name,
+        "weights_sha256": file_sha256(path),
+        "weights_bytes": path.stat().st_size,
+        "weights_dtype": dtype,
+        "model_config": model_config,
+        **provenance,
+    }
+    side = sidecar_path(path)
+    temporary = side.with_name(side.name + ".tmp")
+    temporary.write_text(json.dumps(sidecar, indent=2, sort_keys=False) + "\n")
+    os.replace(temporary, side)
+    return path
+
+
+def read_sidecar(path: str | Path) -> dict[str, Any]:
+    """The sidecar of a weights file (or the sidecar itself when ``path`` is a .json)."""
+    path = Path(path)
+    side = path if path.suffix == ".json" else sidecar_path(path)
+    if not side.is_file():
+        raise CheckpointError(f"checkpoint sidecar {side} not found; a checkpoint needs both NAME.pt and NAME.json")
+    try:
+        sidecar = json.loads(side.read_text())
+    except (OSError, ValueError) as exc:
+        raise CheckpointError(f"checkpoint sidecar {side} is not valid JSON ({exc})") from None
+    if not isinstance(sidecar, dict) or sidecar.get("format") != CHECKPOINT_FORMAT:
+        raise CheckpointError(f"checkpoint sidecar {side} is not a {CHECKPOINT_FORMAT} sidecar")
+    return sidecar
+
+
+def load_checkpoint(path: str | Path, *, device: torch.device | str = "cpu") -> LoadedCheckpoint:
+    """Load and verify a checkpoint.
+
+    Args:
+        path: the weights file (``NAME.pt``) or its sidecar (``NAME.json``).
+        device: where to put the model.
+
+    Returns:
+        The model (eval mode, float32), its sidecar and the weights path.
+
+    Raises:
+        CheckpointError: missing files, hash mismatch (corrupted or replaced weights), unreadable
+            weights, or weights and configs that do not match.
+    """
+    path = Path(path)
+    sidecar = read_sidecar(path)
+    weights = path.with_name(sidecar.get("weights_file", "")) if path.suffix == ".json" else path
+    if not weights.is_file():
+        raise CheckpointError(f"checkpoint weights {weights} not found")
+    expected = sidecar.get("weights_sha256")
+    actual = file_sha256(weights)
+    if actual != expected:
+        raise CheckpointError(f"checkpoint {weights} is corrupted or was replaced: its sha256 {actual[:12]}... "
+                              f"does not match the sidecar's {str(expected)[:12]}...")
+    try:
+        payload = torch.load(weights, map_location="cpu", weights_only=True)
+    except Exception as exc:
+        raise CheckpointError(f"checkpoint {weights} cannot be read ({type(exc).__name__})") from None
+    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
+        raise CheckpointError(f"checkpoint {weights} is not a {CHECKPOINT_FORMAT} file")
+    if payload.get("model_config") != sidecar.get("model_config"):
+        raise CheckpointError(f"checkpoint {weights}: model config in the weights does not match its sidecar")
+    try:
+        config = ModelConfig.from_dict(payload["model_config"])
+    except ConfigError as exc:
+        raise CheckpointError(f"checkpoint {weights}: {exc}") from None
+    model = build_model(config)
+    target = model.state_dict()
+    state = payload.get("state_dict", {})
+    missing = sorted(set(target) - set(state))
+    unexpected = sorted(set(state) - set(target))
+    wrong = sorted(k for k in set(target) & set(state) if target[k].shape != state[k].shape)
+    if missing or unexpected or wrong:
+        example = (missing or unexpected or wrong)[0]
+        raise CheckpointError(f"checkpoint {weights} does not match a {config.kind.value} model: "
+                              f"{len(missing)} missing, {len(unexpected)} unexpected, {len(wrong)} "
+                              f"mis-shaped tensors (e.g. {example})")
+    model.load_state_dict({k: v.to(target[k].dtype) for k, v in state.items()}, strict=True)
+    model.to(device).eval()
+    return LoadedCheckpoint(model, sidecar, weights)

@@ -1,0 +1,183 @@
+"""Command line: ``python -m learn train|evaluate|export-features``.
+
+Each subcommand builds a config and calls one library function. User mistakes print one line,
+``error: ...``, to stderr and exit with status 2; other exceptions are bugs and keep their
+traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import warnings
+from collections.abc import Sequence
+from typing import NoReturn
+
+from .config import AugmentConfig, EncoderArch, EncoderConfig, Fusion, ModelConfig, ModelKind, TrainConfig
+from .data import SPLITS
+from .errors import LearnError
+from .runtime import default_device
+
+__all__ = ["build_parser", "main"]
+
+
+class _Parser(argparse.ArgumentParser):
+    """ArgumentParser whose usage errors are one ``error: ...`` line and exit status 2."""
+
+    def error(self, message: str) -> NoReturn:
+        print(f"error: {message}", file=sys.stderr)
+        raise SystemExit(2)
+
+
+def _int_tuple(text: str) -> tuple[int, ...]:
+    try:
+        values = tuple(int(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
+    return values
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``python -m learn``."""
+    formatter = argparse.ArgumentDefaultsHelpFormatter
+    parser = _Parser(prog="python -m learn", description="Multi-view sonar classifiers: train, evaluate, export.",
+                     formatter_class=formatter)
+    commands = parser.add_subparsers(dest="command", required=True, metavar="{train,evaluate,export-features}")
+
+    defaults = TrainConfig(data_path="", out_path="")
+    encoder_defaults = EncoderConfig()
+    model_defaults = ModelConfig()
+    augment_defaults = AugmentConfig()
+    train = commands.add_parser("train", help="train one classifier", formatter_class=formatter,
+                                description="Train one classifier; writes NAME.pt, NAME.json (provenance), "
+                                            "NAME.train-log.csv and NAME.train-curve.png.")
+    train.add_argument("--model", required=True, choices=[k.value for k in ModelKind], help="classifier to train")
+    train.add_argument("--data", required=True, help="dataset store (Zarr directory)")
+    train.add_argument("--out", required=True, help="checkpoint weights file to write, e.g. assets/gmvatr-avg.pt")
+    train.add_argument("--epochs", type=int, default=defaults.epochs, help="passes over the training split")
+    train.add_argument("--batch-size", type=int, default=defaults.batch_size, help="targets per step (all views each)")
+    train.add_argument("--lr", type=float, default=defaults.lr, help="AdamW learning rate")
+    train.add_argument("--weight-decay", type=float, default=defaults.weight_decay, help="AdamW weight decay")
+    train.add_argument("--constant-lr", action="store_true", help="no cosine decay of the learning rate")
+    train.add_argument("--device", default=default_device(), help="torch device")
+    train.add_argument("--seed", type=int, default=defaults.seed, help="seed of random, numpy and torch")
+    train.add_argument("--encoder", choices=[a.value for a in EncoderArch], default=encoder_defaults.arch.value,
+                       help="view encoder backbone")
+    train.add_argument("--encoder-widths", type=_int_tuple, default=encoder_defaults.stage_widths,
+                       help="compact encoder: channels per stage, comma separated")
+    train.add_argument("--encoder-blocks", type=_int_tuple, default=encoder_defaults.stage_blocks,
+                       help="compact encoder: BasicBlocks per stage, comma separated")
+    train.add_argument("--weights", default=None, help="weights file to initialise the encoder")
+    train.add_argument("--knn-k", type=int, default=model_defaults.knn_k, help="view-gcn: neighbours on the angle ring")
+    train.add_argument("--fusion", choices=[f.value for f in Fusion], default=model_defaults.fusion.value,
+                       help="sv: default fusion stored in the checkpoint")
+    train.add_argument("--dropout", type=float, default=model_defaults.dropout, help="dropout before the last layer")
+    train.add_argument("--augment-ops", type=int, default=augment_defaults.num_ops,
+                       help="RandAugment operations per view (0 disables)")
+    train.add_argument("--augment-magnitude", type=float, default=augment_defaults.magnitude,
+                       help="RandAugment magnitude in [0, 1]")
+    train.add_argument("--workers", type=int, default=defaults.workers, help="DataLoader worker processes")
+    train.add_argument("--no-preload", action="store_true", help="read images per target instead of preloading")
+    train.add_argument("--no-mixed-precision", action="store_true", help="train in float32 on CUDA too")
+    train.add_argument("--save-dtype", choices=["float16", "float32"], default=defaults.save_dtype,
+                       help="precision of the saved weights")
+    train.add_argument("--cpt-split", choices=["train", "val"], default=defaults.cpt_split,
+                       help="imvp: split whose predictions fit the Bayes net")
+    train.add_argument("--max-targets", type=int, default=None, help="at most this many targets per split (debug)")
+    train.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    evaluate = commands.add_parser("evaluate", help="accuracy and recall by number of views", formatter_class=formatter,
+                                   description="Evaluate a checkpoint on every view subset of a split; prints a "
+                                               "table and the confusion matrix, writes JSON and a PNG.")
+    evaluate.add_argument("--checkpoint", required=True, help="checkpoint weights (.pt) or sidecar (.json)")
+    evaluate.add_argument("--data", required=True, help="dataset store (Zarr directory)")
+    evaluate.add_argument("--split", choices=list(SPLITS), default="test", help="split to evaluate")
+    evaluate.add_argument("--views", default=None, help="view counts, e.g. 1..6, 2 or 1,3,6 (default: all)")
+    evaluate.add_argument("--batch-size", type=int, default=64, help="targets per encoder batch")
+    evaluate.add_argument("--json", default=None,
+                          help="output JSON (default: <checkpoint stem>.eval-<split>.json beside the checkpoint)")
+    evaluate.add_argument("--fusion", choices=[f.value for f in Fusion], default=None,
+                          help="sv only: fusion rule (default: the checkpoint's)")
+    evaluate.add_argument("--device", default=default_device(), help="torch device")
+    evaluate.add_argument("--seed", type=int, default=0, help="seed of random, numpy and torch (evaluation itself "
+                          "is deterministic)")
+    evaluate.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    export = commands.add_parser("export-features", help="per-view features and per-subset predictions (.npz)",
+                                 formatter_class=formatter,
+                                 description="Write the table a CPU-only survey evaluation needs "
+                                             "(layout: learn.export_features).")
+    export.add_argument("--checkpoint", required=True, help="checkpoint weights (.pt) or sidecar (.json)")
+    export.add_argument("--data", required=True, help="dataset store (Zarr directory)")
+    export.add_argument("--split", choices=list(SPLITS), default="test", help="split to export")
+    export.add_argument("--out", required=True, help="output .npz, e.g. assets/gmvatr-avg.test-features.npz")
+    export.add_argument("--batch-size", type=int, default=64, help="targets per encoder batch")
+    export.add_argument("--no-features", action="store_true", help="omit the per-view encoder features")
+    export.add_argument("--no-subset-probs", action="store_true", help="omit the per-subset probabilities")
+    export.add_argument("--device", default=default_device(), help="torch device")
+    export.add_argument("--seed", type=int, default=0, help="seed of random, numpy and torch (export itself is "
+                        "deterministic)")
+    export.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return parser
+
+
+def _train(args: argparse.Namespace) -> None:
+    from .train import train
+
+    model = ModelConfig(
+        kind=ModelKind(args.model),
+        encoder=EncoderConfig(arch=EncoderArch(args.encoder), stage_widths=args.encoder_widths,
+                              stage_blocks=args.encoder_blocks),
+        knn_k=args.knn_k, fusion=Fusion(args.fusion), dropout=args.dropout)
+    augment = AugmentConfig(enabled=args.augment_ops > 0, num_ops=args.augment_ops, magnitude=args.augment_magnitude)
+    cfg = TrainConfig(
+        data_path=args.data, out_path=args.out, model=model, augment=augment, epochs=args.epochs,
+        batch_size=args.batch_size, lr=args.lr, weight_decay=args.weight_decay, cosine_schedule=not args.constant_lr,
+        mixed_precision=not args.no_mixed_precision, seed=args.seed, device=args.device, workers=args.workers,
+        preload=not args.no_preload, save_dtype=args.save_dtype, encoder_weights=args.weights,
+        cpt_split=args.cpt_split, max_targets=args.max_targets, progress=not args.no_progress)
+    path = train(cfg)
+    print(f"wrote {path} and {path.with_suffix('.json').name}")
+
+
+def _evaluate(args: argparse.Namespace) -> None:
+    from .evaluate import evaluate_checkpoint, format_report
+    from .runtime import seed_everything
+
+    seed_everything(args.seed)
+    if args.batch_size < 1:
+        raise LearnError(f"--batch-size must be >= 1 (got {args.batch_size})")
+    result = evaluate_checkpoint(args.checkpoint, args.data, args.split, views=args.views, batch_size=args.batch_size,
+                                 device=args.device, json_path=args.json, fusion=args.fusion,
+                                 progress=not args.no_progress)
+    print(format_report(result))
+    print(f"wrote {result['json_path']} and {result['png_path']}")
+
+
+def _export(args: argparse.Namespace) -> None:
+    from .export_features import export_features
+    from .runtime import seed_everything
+
+    seed_everything(args.seed)
+    if args.batch_size < 1:
+        raise LearnError(f"--batch-size must be >= 1 (got {args.batch_size})")
+    path = export_features(args.checkpoint, args.data, args.out, split=args.split, device=args.device,
+                           batch_size=args.batch_size, include_features=not args.no_features,
+                           include_subset_probs=not args.no_subset_probs, progress=not args.no_progress)
+    print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB)")
+
+
+_COMMANDS = {"train": _train, "evaluate": _evaluate, "export-features": _export}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the CLI; returns the exit status (2 for user mistakes)."""
+    # torch_geometric scripts a few helpers at import; torch now warns about that on every run.
+    warnings.filterwarnings("ignore", message=r".*torch\.jit\.script.*deprecated", category=FutureWarning)
+    args = build_parser().parse_args(argv)
+    try:
+        _COMMANDS[args.command](args)
+    except LearnError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0

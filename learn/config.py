@@ -1,0 +1,333 @@
+"""Configuration of the multi-view classifiers and their training.
+
+Frozen dataclasses, one per component, whose defaults are the paper's values where the paper gives
+one ("Learning Which Side to Scan", Sec. III-B and IV-D) and a documented choice of ours where it is
+silent. A config converts to a JSON-ready dict with :func:`config_to_dict` and back with the
+``from_dict`` classmethods, which reject unknown keys with a one-line :class:`ConfigError`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+from dataclasses import dataclass, field
+from typing import Any
+
+from .errors import ConfigError
+
+__all__ = [
+    "AugmentConfig",
+    "EncoderArch",
+    "EncoderConfig",
+    "Fusion",
+    "ModelConfig",
+    "ModelKind",
+    "Pooling",
+    "TrainConfig",
+    "config_to_dict",
+]
+
+
+class ModelKind(enum.StrEnum):
+    """The classifiers of the paper (Table I and II)."""
+
+    GMVATR_AVG = "gmvatr-avg"
+    """GMVATR on the angular view graph (ours in the paper)."""
+    GMVATR = "gmvatr"
+    """GMVATR ablation: fully connected view graph, all edge weights 1."""
+    VIEW_GCN = "view-gcn"
+    """The same GNN on a k-nearest-neighbour view graph over angle, on a ring."""
+    SV = "sv"
+    """Single-view classifier; views fused by max (SV+OR) or mean (SV+MEAN) of probabilities."""
+    IMVP = "imvp"
+    """Two-head classifier (class, volume bin) whose per-view outputs feed a Bayes net."""
+
+
+GRAPH_KINDS = frozenset({ModelKind.GMVATR_AVG, ModelKind.GMVATR, ModelKind.VIEW_GCN})
+"""Kinds whose views are aggregated by the GCN stack, trained with subgraph augmentation."""
+
+
+class EncoderArch(enum.StrEnum):
+    """View encoder backbones (torchvision ResNets)."""
+
+    COMPACT = "compact"
+    """Narrow ResNet built from torchvision's ``BasicBlock``: the default, small and CPU-fast."""
+    RESNET50 = "resnet50"
+    """torchvision ResNet-50 with a one-channel stem, as in the paper."""
+
+
+class Fusion(enum.StrEnum):
+    """How the single-view classifier combines per-view class probabilities."""
+
+    MEAN = "mean"
+    """SV+MEAN: p(X) = (1/k) sum_i p(x_i)."""
+    OR = "or"
+    """SV+OR: p(X) = max_i p(x_i), renormalised over classes."""
+
+
+class Pooling(enum.StrEnum):
+    """Graph readout after the last GCNConv layer."""
+
+    MEAN = "mean"
+    """Mean over the graph's nodes: a readout that does not grow with the number of views."""
+    MAX = "max"
+    """Element-wise max over the graph's nodes."""
+
+
+@dataclass(frozen=True)
+class EncoderConfig:
+    """The CNN that embeds one single-channel sonar view."""
+
+    arch: EncoderArch = EncoderArch.COMPACT
+    """backbone; the paper used ResNet-50 (ImageNet weights, which cannot be downloaded here)"""
+    stage_widths: tuple[int, ...] = (16, 32, 64, 96)
+    """compact only: channels of the four residual stages; the feature size is the last one"""
+    stage_blocks: tuple[int, ...] = (2, 2, 2, 2)
+    """compact only: BasicBlocks per stage ((2, 2, 2, 2) is ResNet-18's depth)"""
+    stem_stride: int = 2
+    """compact only: stride of the 5x5 stem convolution (no max-pool follows it), [px]"""
+    log_intensity: bool = True
+    """apply log1p to the linear intensity before per-image standardisation"""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "arch", _enum_value(EncoderArch, self.arch, "encoder.arch"))
+        object.__setattr__(self, "stage_widths", tuple(int(w) for w in self.stage_widths))
+        object.__setattr__(self, "stage_blocks", tuple(int(b) for b in self.stage_blocks))
+        if len(self.stage_widths) != len(self.stage_blocks) or not self.stage_widths:
+            raise ConfigError(
+                f"encoder stage_widths {self.stage_widths} and stage_blocks {self.stage_blocks} "
+                "must be non-empty and of equal length"
+            )
+        if min(self.stage_widths) < 1 or min(self.stage_blocks) < 1:
+            raise ConfigError(f"encoder stage widths and blocks must be >= 1 (got "
+                              f"{self.stage_widths}, {self.stage_blocks})")
+        if self.stem_stride < 1:
+            raise ConfigError(f"encoder stem_stride must be >= 1 (got {self.stem_stride})")
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> EncoderConfig:
+        """Build from :func:`config_to_dict` output; unknown keys raise :class:`ConfigError`."""
+        return _from_dict(cls, data, "encoder config")
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """A multi-view classifier: encoder, view graph, GNN and heads."""
+
+    kind: ModelKind = ModelKind.GMVATR_AVG
+    """which classifier"""
+    encoder: EncoderConfig = field(default_factory=EncoderConfig)
+    """view encoder"""
+    class_count: int = 5
+    """target classes (cylinder, cone, block, pyramid, rock)"""
+    view_count: int = 6
+    """K, the views of a full OID pattern; view k sits at 2*pi*k/K [rad] from the first contact"""
+    gnn_hidden: int = 64
+    """hidden width of every GCNConv layer (paper: 64)"""
+    gnn_layers: int = 3
+    """GCNConv layers (paper: 3)"""
+    pooling: Pooling = Pooling.MEAN
+    """graph readout before the final linear layer (paper: unspecified)"""
+    avg_hidden: int = 16
+    """hidden width of the AVG edge MLP (paper: two FC layers, width unspecified)"""
+    knn_k: int = 2
+    """View-GCN: neighbours per view on the angle ring (ties at the k-th distance all kept)"""
+    fusion: Fusion = Fusion.MEAN
+    """SV: default fusion rule; evaluation may override it"""
+    dropout: float = 0.0
+    """dropout before the final linear layer of the GNN and of the SV/IMVP heads"""
+    volume_bin_edges_m3: tuple[float, ...] = (0.02, 0.035, 0.05)
+    """IMVP: target volume bin edges [m^3]; len + 1 bins (authors: 0.02 / 0.035 / 0.05 -> 4)"""
+    aspect_bins: int = 6
+    """IMVP: aspect states of the Bayes net, 1 (no aspect) or view_count"""
+    bayes_prior_count: float = 1.0
+    """IMVP: Dirichlet pseudo count per CPT cell when fitting the Bayes net (K2 prior at 1)"""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "kind", _enum_value(ModelKind, self.kind, "model kind"))
+        object.__setattr__(self, "pooling", _enum_value(Pooling, self.pooling, "pooling"))
+        object.__setattr__(self, "fusion", _enum_value(Fusion, self.fusion, "fusion"))
+        if isinstance(self.encoder, dict):
+            object.__setattr__(self, "encoder", EncoderConfig.from_dict(self.encoder))
+        object.__setattr__(self, "volume_bin_edges_m3",
+                           tuple(float(e) for e in self.volume_bin_edges_m3))
+        for name in ("class_count", "view_count", "gnn_hidden", "gnn_layers", "avg_hidden", "knn_k"):
+            if int(getattr(self, name)) < 1:
+                raise ConfigError(f"model {name} must be >= 1 (got {getattr(self, name)})")
+        if self.class_count < 2:
+            raise ConfigError(f"model class_count must be >= 2 (got {self.class_count})")
+        if self.aspect_bins not in (1, self.view_count):
+            raise ConfigError(f"model aspect_bins must be 1 or view_count={self.view_count} "
+                              f"(got {self.aspect_bins})")
+        edges = self.volume_bin_edges_m3
+        if not edges or any(b <= a for a, b in zip(edges, edges[1:])):
+            raise ConfigError(f"volume_bin_edges_m3 must be non-empty and increasing (got {edges})")
+        if not 0.0 <= self.dropout < 1.0:
+            raise ConfigError(f"model dropout must be in [0, 1) (got {self.dropout})")
+        if self.bayes_prior_count <= 0:
+            raise ConfigError(f"bayes_prior_count must be > 0 (got {self.bayes_prior_count})")
+
+    @property
+    def volume_bin_count(self) -> int:
+        """Number of IMVP volume bins (edges + 1)."""
+        return len(self.volume_bin_edges_m3) + 1
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> ModelConfig:
+        """Build from :func:`config_to_dict` output; unknown keys raise :class:`ConfigError`."""
+        data = dict(data)
+        if isinstance(data.get("encoder"), dict):
+            data["encoder"] = EncoderConfig.from_dict(data["encoder"])
+        return _from_dict(cls, data, "model config")
+
+
+@dataclass(frozen=True)
+class AugmentConfig:
+    """Sonar-appropriate RandAugment (see :mod:`learn.augment`)."""
+
+    enabled: bool = True
+    """apply RandAugment to every training view"""
+    num_ops: int = 2
+    """N, operations drawn per view (with replacement; identity is one of them)"""
+    magnitude: float = 0.5
+    """M in [0, 1], strength of every operation as a fraction of its maximum"""
+    along_track_axis: int = 0
+    """image axis along the vehicle track (0: rows are pings); stretches act on this axis only"""
+
+    def __post_init__(self) -> None:
+        if self.num_ops < 0:
+            raise ConfigError(f"augment num_ops must be >= 0 (got {self.num_ops})")
+        if not 0.0 <= self.magnitude <= 1.0:
+            raise ConfigError(f"augment magnitude must be in [0, 1] (got {self.magnitude})")
+        if self.along_track_axis not in (0, 1):
+            raise ConfigError(f"augment along_track_axis must be 0 or 1 (got {self.along_track_axis})")
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> AugmentConfig:
+        """Build from :func:`config_to_dict` output; unknown keys raise :class:`ConfigError`."""
+        return _from_dict(cls, data, "augment config")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training run of one classifier (``python -m learn train``)."""
+
+    data_path: str
+    """dataset store (Zarr group written by ``sonarsim dataset``)"""
+    out_path: str
+    """checkpoint weights file to write (.pt); the sidecar, log and curve go beside it"""
+    model: ModelConfig = field(default_factory=ModelConfig)
+    """classifier to train; view_count and class_count are taken from the store"""
+    augment: AugmentConfig = field(default_factory=AugmentConfig)
+    """image augmentation"""
+    epochs: int = 40
+    """passes over the training split (paper: unspecified)"""
+    batch_size: int = 64
+    """targets per step, each with all its views (authors: 64)"""
+    lr: float = 3e-4
+    """AdamW learning rate (authors: Adam at 3e-4)"""
+    weight_decay: float = 1e-2
+    """AdamW decoupled weight decay (torch's default)"""
+    cosine_schedule: bool = True
+    """decay the learning rate to zero over the run with a cosine (False: constant)"""
+    grad_clip_norm: float = 5.0
+    """clip the global gradient norm (0 disables)"""
+    shuffle_capture_order: bool = True
+    """train each subgraph with its views in a random capture order, so the AVG's slot inputs
+    i, j see every order a survey can produce"""
+    mixed_precision: bool = True
+    """fp16 autocast with a gradient scaler, on CUDA only (authors: fp16)"""
+    seed: int = 0
+    """seed of random, numpy and torch"""
+    device: str = "cpu"
+    """torch device, e.g. cpu or cuda:0"""
+    workers: int = 0
+    """DataLoader worker processes (0 reads in the main process)"""
+    preload: bool = True
+    """read the train and val images into memory once instead of per target per epoch"""
+    eval_batch_size: int = 64
+    """targets per batch during validation and test"""
+    save_dtype: str = "float16"
+    """dtype of the saved floating weights: float16 (half the size) or float32"""
+    encoder_weights: str | None = None
+    """optional weights file to initialise the encoder (state dict or a learn checkpoint)"""
+    cpt_split: str = "train"
+    """IMVP: split whose (non-augmented) predictions fit the Bayes net's CPTs"""
+    max_targets: int | None = None
+    """use at most this many targets per split (debugging; None uses all)"""
+    progress: bool = True
+    """show a tqdm progress bar"""
+
+    def __post_init__(self) -> None:
+        if isinstance(self.model, dict):
+            object.__setattr__(self, "model", ModelConfig.from_dict(self.model))
+        if isinstance(self.augment, dict):
+            object.__setattr__(self, "augment", AugmentConfig.from_dict(self.augment))
+        if self.epochs < 1:
+            raise ConfigError(f"--epochs must be >= 1 (got {self.epochs})")
+        if self.batch_size < 1:
+            raise ConfigError(f"--batch-size must be >= 1 (got {self.batch_size})")
+        if self.eval_batch_size < 1:
+            raise ConfigError(f"eval batch size must be >= 1 (got {self.eval_batch_size})")
+        if self.lr <= 0:
+            raise ConfigError(f"--lr must be > 0 (got {self.lr})")
+        if self.weight_decay < 0:
+            raise ConfigError(f"--weight-decay must be >= 0 (got {self.weight_decay})")
+        if self.workers < 0:
+            raise ConfigError(f"--workers must be >= 0 (got {self.workers})")
+        if self.save_dtype not in ("float16", "float32"):
+            raise ConfigError(f"--save-dtype must be float16 or float32 (got {self.save_dtype})")
+        if self.cpt_split not in ("train", "val"):
+            raise ConfigError(f"cpt_split must be train or val (got {self.cpt_split})")
+        if self.max_targets is not None and self.max_targets < 1:
+            raise ConfigError(f"--max-targets must be >= 1 (got {self.max_targets})")
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
+        """Build from :func:`config_to_dict` output; unknown keys raise :class:`ConfigError`."""
+        return _from_dict(cls, data, "train config")
+
+
+def config_to_dict(config: Any) -> dict[str, Any]:
+    """A JSON-ready dict of a config dataclass (enums as strings, tuples as lists).
+
+    Args:
+        config: any dataclass instance of this module.
+
+    Returns:
+        Nested dict of plain Python values.
+    """
+
+    def plain(value: Any) -> Any:
+        if isinstance(value, enum.Enum):
+            return value.value
+        if isinstance(value, dict):
+            return {k: plain(v) for k, v in value.items()}
+        if isinstance(value, (list, tuple)):
+            return [plain(v) for v in value]
+        return value
+
+    return plain(dataclasses.asdict(config))
+
+
+def _enum_value(enum_type: type[enum.Enum], value: Any, what: str) -> Any:
+    try:
+        return enum_type(value)
+    except ValueError:
+        choices = ", ".join(m.value for m in enum_type)
+        raise ConfigError(f"{what} must be one of {choices} (got {value!r})") from None
+
+
+def _from_dict(cls: type, data: dict[str, Any], what: str) -> Any:
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - names)
+    if unknown:
+        raise ConfigError(f"{what} has unknown keys {unknown}; it was written by another version")
+    values = dict(data)
+    for f in dataclasses.fields(cls):
+        if f.name in values and isinstance(values[f.name], list):
+            values[f.name] = tuple(values[f.name])
+    try:
+        return cls(**values)
+    except TypeError as exc:
+        raise ConfigError(f"{what} is incomplete: {exc}") from None

@@ -1,0 +1,105 @@
+"""A trained classifier frozen for policies and survey evaluation.
+
+A DQN environment or survey planner holds, for each target, the encoder features of the views
+captured so far (rows in capture order) and their angles, and asks for class probabilities after
+every view. :class:`FrozenClassifier` wraps a model in eval mode without gradients and accepts
+numpy or torch inputs::
+
+    frozen = FrozenClassifier.from_checkpoint("assets/gmvatr-avg.pt")
+    table = load_feature_table("assets/gmvatr-avg.test-features.npz")
+    n, captured = 12, [3, 4, 2]                      # target row, slots in capture order
+    probs = frozen.predict_proba(table["features"][n, captured], table["angles_rad"][n, captured])
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .checkpoint import load_checkpoint
+from .models import MultiViewClassifier
+
+__all__ = ["FrozenClassifier"]
+
+
+class FrozenClassifier:
+    """Eval-mode, no-grad front end of a classifier: features in, probabilities out.
+
+    Args:
+        model: a trained classifier.
+        device: where to run it (CPU is fast enough for the heads).
+    """
+
+    def __init__(self, model: MultiViewClassifier, device: torch.device | str = "cpu") -> None:
+        self.device = torch.device(device)
+        self.model = model.to(self.device).eval()
+        for parameter in self.model.parameters():
+            parameter.requires_grad_(False)
+
+    @classmethod
+    def from_checkpoint(cls, path: str | Path, device: torch.device | str = "cpu") -> FrozenClassifier:
+        """Load and verify a checkpoint (see :func:`learn.checkpoint.load_checkpoint`)."""
+        return cls(load_checkpoint(path, device=device).model, device)
+
+    @property
+    def class_count(self) -> int:
+        return self.model.config.class_count
+
+    @property
+    def feature_dim(self) -> int:
+        return self.model.feature_dim
+
+    @torch.no_grad()
+    def encode(self, images: np.ndarray | torch.Tensor) -> np.ndarray:
+        """Encoder features of views.
+
+        Args:
+            images: [n, H, W] or [n, 1, H, W], linear intensity.
+
+        Returns:
+            float32 [n, F].
+        """
+        images = self._tensor(images, torch.float32)
+        if images.dim() == 3:
+            images = images.unsqueeze(1)
+        return self.model.encode(images).cpu().numpy()
+
+    def _tensor(self, value: np.ndarray | torch.Tensor, dtype: torch.dtype) -> torch.Tensor:
+        if isinstance(value, torch.Tensor):
+            return value.to(self.device, dtype)
+        return torch.as_tensor(np.asarray(value), dtype=dtype, device=self.device)
+
+    @torch.no_grad()
+    def predict_proba(self, features: np.ndarray | torch.Tensor, angles_rad: np.ndarray | torch.Tensor) -> np.ndarray:
+        """Class probabilities of one view set.
+
+        Args:
+            features: [n, F], rows in capture order.
+            angles_rad: [n] view angles [rad].
+
+        Returns:
+            float32 [C].
+        """
+        return self.predict_proba_batch(features, angles_rad, None)[0]
+
+    @torch.no_grad()
+    def predict_proba_batch(self, features: np.ndarray | torch.Tensor, angles_rad: np.ndarray | torch.Tensor,
+                            batch: np.ndarray | torch.Tensor | None, graph_count: int | None = None) -> np.ndarray:
+        """Class probabilities of many view sets at once.
+
+        Args:
+            features: [V, F]; each set's rows contiguous and in capture order.
+            angles_rad: [V] [rad].
+            batch: int [V], non-decreasing set index (None: one set).
+            graph_count: G (None: ``batch.max() + 1``).
+
+        Returns:
+            float32 [G, C].
+        """
+        x = self._tensor(features, torch.float32)
+        angles = self._tensor(angles_rad, torch.float32)
+        index = None if batch is None else self._tensor(batch, torch.int64)
+        logits = self.model.classify_features(x, angles, index, graph_count)
+        return torch.softmax(logits, dim=-1).cpu().numpy()

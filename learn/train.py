@@ -1,0 +1,293 @@
+"""One training loop for every classifier (``python -m learn train``).
+
+Per step, a batch of targets with all K views each is augmented (:class:`SonarRandAugment`, per
+view) and encoded once; then, by model kind:
+
+- graph models (``gmvatr-avg``, ``gmvatr``, ``view-gcn``): subgraph augmentation, i.e. every one
+  of the 2^K - 1 view subsets of every target is classified, each with a random capture order,
+  and the cross entropies are averaged with weights 1 / C(K, |subset|);
+- ``sv``: cross entropy of every view on its own;
+- ``imvp``: cross entropy of the shape head (class) plus that of the volume head (volume bin).
+
+AdamW at the authors' learning rate and batch size, optional cosine decay, fp16 autocast with a
+gradient scaler on CUDA. After each epoch the validation split's balanced accuracy (mean over view
+counts of the accuracy over all subsets) selects the best weights; the test split is evaluated
+once, at the end, with those weights rounded to the saved precision. For IMVP the Bayes net's CPTs
+are then fitted from the predictions on ``cpt_split``.
+
+Beside the checkpoint ``NAME.pt`` the run writes ``NAME.json`` (sidecar), ``NAME.train-log.csv``
+(one row per epoch) and ``NAME.train-curve.png``.
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import dataclasses
+import datetime
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch.utils.data import DataLoader
+
+from .augment import SonarRandAugment, SubsetPlan
+from .checkpoint import device_description, git_commit, round_to_saved_precision, save_checkpoint
+from .config import GRAPH_KINDS, ModelKind, TrainConfig, config_to_dict
+from .data import ViewStack, ViewStackDataset, read_store_info
+from .encoder import count_parameters, load_encoder_weights
+from .errors import DatasetError
+from .evaluate import balanced_accuracy, classify_subsets, encode_dataset
+from .models import MultiViewClassifier, build_model
+from .runtime import resolve_device, seed_everything
+
+__all__ = ["batch_loss", "train"]
+
+
+def batch_loss(model: MultiViewClassifier, stack: ViewStack, features: torch.Tensor,
+               plan: SubsetPlan | None, *, shuffle_order: bool = True,
+               generator: torch.Generator | None = None) -> torch.Tensor:
+    """Training loss of one batch from its encoded views.
+
+    Args:
+        model: the classifier being trained.
+        stack: the batch (labels, angles, volume bins on the features' device).
+        features: [B, K, F] encoder features of the (augmented) views.
+        plan: subset plan (graph models only).
+        shuffle_order: random capture order per subset (graph models).
+        generator: random source for the capture order.
+
+    Returns:
+        Scalar float32 loss.
+    """
+    target_count, view_count, _ = features.shape
+    kind = model.config.kind
+    labels = stack.label
+    if kind in GRAPH_KINDS:
+        expanded = plan.expand(target_count, features.device, shuffle_order=shuffle_order, generator=generator)
+        flat = features.reshape(target_count * view_count, -1)
+        logits = model.classify_features(flat[expanded.node_view], stack.angles_rad.reshape(-1)[expanded.node_view],
+                                         expanded.batch, expanded.graph_count)
+        losses = F.cross_entropy(logits, labels[expanded.graph_target], reduction="none")
+        return (losses * expanded.graph_weight).sum()
+    view_labels = labels.repeat_interleave(view_count)
+    flat = features.reshape(target_count * view_count, -1).float()
+    if kind == ModelKind.SV:
+        return F.cross_entropy(model.view_logits(flat), view_labels)
+    shape_logits, volume_logits = model.view_heads(flat)
+    volume_labels = stack.volume_bin.repeat_interleave(view_count)
+    return F.cross_entropy(shape_logits, view_labels) + F.cross_entropy(volume_logits, volume_labels)
+
+
+def _to_device(stack: ViewStack, device: torch.device) -> ViewStack:
+    non_blocking = device.type == "cuda"
+    return ViewStack(*(t.to(device, non_blocking=non_blocking) for t in stack))
+
+
+def _validation_accuracy(model: MultiViewClassifier, dataset: ViewStackDataset, plan: SubsetPlan,
+                         device: torch.device, batch_size: int) -> float:
+    encoded = encode_dataset(model, dataset, device=device, batch_size=batch_size)
+    probs = classify_subsets(model, encoded.features, encoded.angles_rad, plan.subsets, device=device)
+    return balanced_accuracy(probs, encoded.labels.numpy(), plan.subsets)
+
+
+def _fit_imvp_bayes_net(model: MultiViewClassifier, dataset: ViewStackDataset, device: torch.device,
+                        batch_size: int) -> None:
+    from .imvp import IMVPBayesNet
+
+    encoded = encode_dataset(model, dataset, device=device, batch_size=batch_size)
+    target_count, view_count, _ = encoded.features.shape
+    with torch.no_grad():
+        shape_obs, volume_obs = model.observations(encoded.features.reshape(target_count * view_count, -1).to(device))
+    config = model.config
+    net = IMVPBayesNet.fit(
+        classes=np.repeat(dataset.labels, view_count),
+        volume_bins=np.repeat(dataset.volume_bins, view_count),
+        aspect_bins=dataset.aspect_bins.reshape(-1),
+        shape_obs=shape_obs.cpu().numpy(),
+        volume_obs=volume_obs.cpu().numpy(),
+        class_count=config.class_count,
+        volume_bin_count=config.volume_bin_count,
+        aspect_bin_count=config.aspect_bins,
+        view_count=config.view_count,
+        prior_count=config.bayes_prior_count,
+    )
+    model.set_bayes_net(net)
+
+
+def _write_log(rows: list[dict[str, Any]], path: Path) -> None:
+    with open(path, "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def _plot_curve(rows: list[dict[str, Any]], best_epoch: int, title: str, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    epochs = [r["epoch"] for r in rows]
+    fig, (ax_loss, ax_acc) = plt.subplots(1, 2, figsize=(8.0, 3.2))
+    ax_loss.plot(epochs, [r["train_loss"] for r in rows], marker=".")
+    ax_loss.set_xlabel("epoch")
+    ax_loss.set_ylabel("training loss")
+    ax_acc.plot(epochs, [r["val_accuracy"] for r in rows], marker=".", color="tab:green")
+    ax_acc.axvline(best_epoch, color="grey", linestyle="--", linewidth=0.8, label=f"best (epoch {best_epoch})")
+    ax_acc.set_xlabel("epoch")
+    ax_acc.set_ylabel("val balanced accuracy")
+    ax_acc.legend(fontsize=7)
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def train(cfg: TrainConfig) -> Path:
+    """Train one classifier and write its checkpoint, sidecar, log and curve.
+
+    Args:
+        cfg: the run; ``cfg.model.view_count`` and ``class_count`` are replaced by the store's.
+
+    Returns:
+        The checkpoint weights path.
+    """
+    from tqdm import tqdm
+
+    device = resolve_device(cfg.device)
+    generator = seed_everything(cfg.seed)
+    use_amp = cfg.mixed_precision and device.type == "cuda"
+    if device.type == "cuda":
+        torch.backends.cudnn.benchmark = True
+
+    info = read_store_info(cfg.data_path)
+    if cfg.model.kind == ModelKind.IMVP and not info.has_volume:
+        raise DatasetError(f"dataset store {cfg.data_path} has no volume_m3 array, which IMVP needs")
+    # Without yaw the aspect of a view is unknown: IMVP's Bayes net then has no aspect variable.
+    aspect_bins = info.view_count if info.has_yaw or cfg.model.kind != ModelKind.IMVP else 1
+    model_cfg = dataclasses.replace(cfg.model, view_count=info.view_count, class_count=len(info.class_names),
+                                    aspect_bins=aspect_bins)
+    cfg = dataclasses.replace(cfg, model=model_cfg)
+
+    def split_set(split: str, preload: bool) -> ViewStackDataset:
+        return ViewStackDataset(cfg.data_path, split, preload=preload, max_targets=cfg.max_targets,
+                                volume_bin_edges_m3=model_cfg.volume_bin_edges_m3,
+                                aspect_bin_count=model_cfg.aspect_bins)
+
+    train_set, val_set = split_set("train", cfg.preload), split_set("val", cfg.preload)
+
+    model = build_model(model_cfg)
+    if cfg.encoder_weights:
+        load_encoder_weights(model.encoder, cfg.encoder_weights)
+    model.to(device)
+    plan = SubsetPlan(model_cfg.view_count)
+    augment = SonarRandAugment(cfg.augment)
+    optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    loader = DataLoader(train_set, batch_size=cfg.batch_size, shuffle=True, num_workers=cfg.workers,
+                        pin_memory=device.type == "cuda", generator=generator,
+                        persistent_workers=cfg.workers > 0)
+    total_steps = cfg.epochs * len(loader)
+    scheduler = torch.optim.lr_scheduler.LambdaLR(
+        optimizer, (lambda step: 0.5 * (1.0 + math.cos(math.pi * min(step, total_steps) / total_steps)))
+        if cfg.cosine_schedule else (lambda step: 1.0))
+    scaler = torch.amp.GradScaler(device.type, enabled=use_amp)
+
+    out_path = Path(cfg.out_path)
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    log_path = out_path.with_name(out_path.stem + ".train-log.csv")
+    curve_path = out_path.with_name(out_path.stem + ".train-curve.png")
+    tqdm.write(f"training {model_cfg.kind.value} on {device_description(device)}: "
+               f"{len(train_set)} train / {len(val_set)} val targets, {info.view_count} views, "
+               f"encoder {model_cfg.encoder.arch.value} ({count_parameters(model.encoder):,} parameters), "
+               f"{cfg.epochs} epochs of {len(loader)} steps")
+
+    rows: list[dict[str, Any]] = []
+    best_accuracy, best_epoch, best_state = -1.0, 0, None
+    started = time.time()
+    for epoch in range(1, cfg.epochs + 1):
+        model.train()
+        epoch_start, loss_sum, loss_count = time.time(), 0.0, 0
+        bar = tqdm(loader, desc=f"epoch {epoch}/{cfg.epochs}", disable=not cfg.progress, leave=False)
+        for stack in bar:
+            stack = _to_device(stack, device)
+            target_count, view_count = stack.images.shape[:2]
+            with torch.no_grad():
+                images = augment(stack.images.flatten(0, 1))
+            with torch.autocast(device_type=device.type, dtype=torch.float16, enabled=use_amp):
+                features = model.encode(images).view(target_count, view_count, -1)
+            loss = batch_loss(model, stack, features.float(), plan, shuffle_order=cfg.shuffle_capture_order,
+                              generator=generator)
+            optimizer.zero_grad(set_to_none=True)
+            scaler.scale(loss).backward()
+            if cfg.grad_clip_norm > 0:
+                scaler.unscale_(optimizer)
+                torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip_norm)
+            scaler.step(optimizer)
+            scaler.update()
+            scheduler.step()
+            loss_sum += float(loss.detach()) * target_count
+            loss_count += target_count
+            bar.set_postfix(loss=f"{loss_sum / loss_count:.4f}")
+        train_loss = loss_sum / max(loss_count, 1)
+        val_accuracy = _validation_accuracy(model, val_set, plan, device, cfg.eval_batch_size)
+        rows.append({"epoch": epoch, "train_loss": round(train_loss, 6), "val_accuracy": round(val_accuracy, 6),
+                     "lr": optimizer.param_groups[0]["lr"], "seconds": round(time.time() - epoch_start, 2)})
+        improved = val_accuracy > best_accuracy
+        if improved:
+            best_accuracy, best_epoch = val_accuracy, epoch
+            best_state = copy.deepcopy({k: v.detach().cpu() for k, v in model.state_dict().items()})
+        tqdm.write(f"epoch {epoch:3d}: train loss {train_loss:.4f}, val balanced accuracy {val_accuracy:.4f}"
+                   + (" (best)" if improved else ""))
+        _write_log(rows, log_path)
+    _plot_curve(rows, best_epoch, f"{model_cfg.kind.value}, seed {cfg.seed}", curve_path)
+
+    model.load_state_dict(best_state)
+    if model_cfg.kind == ModelKind.IMVP:
+        cpt_set = train_set if cfg.cpt_split == "train" else val_set
+        _fit_imvp_bayes_net(model, cpt_set, device, cfg.eval_batch_size)
+    val_accuracy_fp32 = _validation_accuracy(model, val_set, plan, device, cfg.eval_batch_size)
+    round_to_saved_precision(model, cfg.save_dtype)
+    val_accuracy = _validation_accuracy(model, val_set, plan, device, cfg.eval_batch_size)
+    test_set = split_set("test", False)
+    test_accuracy = _validation_accuracy(model, test_set, plan, device, cfg.eval_batch_size)
+    tqdm.write(f"best epoch {best_epoch}: val balanced accuracy {val_accuracy:.4f} "
+               f"({cfg.save_dtype}; {val_accuracy_fp32:.4f} at float32), test {test_accuracy:.4f}")
+
+    provenance = {
+        "training_config": config_to_dict(cfg),
+        "dataset": {
+            "path": str(cfg.data_path),
+            "target_count": info.target_count,
+            "view_count": info.view_count,
+            "image_shape": list(info.image_shape),
+            "class_names": list(info.class_names),
+            "split_sizes": {"train": len(train_set), "val": len(val_set), "test": len(test_set)},
+            "seed": info.attrs.get("seed"),
+            "version": info.attrs.get("version"),
+            "commit": info.attrs.get("commit"),
+            "config": info.attrs.get("config"),
+        },
+        "seed": cfg.seed,
+        "commit": git_commit(),
+        "device": device_description(device),
+        "torch_version": torch.__version__,
+        "mixed_precision": use_amp,
+        "date_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "epochs": cfg.epochs,
+        "best_epoch": best_epoch,
+        "training_seconds": round(time.time() - started, 1),
+        "metric": "balanced accuracy: mean over view counts 1..K of the accuracy over all subsets of that size",
+        "val_accuracy": val_accuracy,
+        "val_accuracy_float32": val_accuracy_fp32,
+        "test_accuracy": test_accuracy,
+        "parameter_count": {"encoder": count_parameters(model.encoder), "total": count_parameters(model)},
+        "feature_dim": model.feature_dim,
+        "train_log": log_path.name,
+        "train_curve": curve_path.name,
+    }
+    return save_checkpoint(model, out_path, provenance=provenance, dtype=cfg.save_dtype)
