@@ -86,8 +86,9 @@ class SonarConfig:
     """Base wavelength of the seabed reflectivity texture [m]."""
 
     # Noise
-    speckle_looks: int = 2
-    """Looks L of the gamma speckle (mean 1, variance 1/L); 1 is exponential intensity; 0 = off."""
+    speckle_looks: int = 1
+    """Looks L of the gamma speckle (mean 1, variance 1/L); 1 is exponential intensity (fully
+    developed single-look speckle, the hardest case for a classifier); 0 = off."""
     noise_level: float = 0.002
     """Mean of the additive (exponentially distributed) noise intensity; 0 = off."""
 

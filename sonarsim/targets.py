@@ -48,7 +48,7 @@ CLASS_SHAPES: dict[str, ClassShape] = {
     "rock": ClassShape(("length", "width", "height"), ((0.35, 0.8), (0.3, 0.7), (0.2, 0.5)), 15.0, "rock"),
 }
 
-BURIAL_FRACTION_RANGE = (0.0, 0.25)
+BURIAL_FRACTION_RANGE = (0.0, 0.4)
 """Random burial, as a fraction of the target's height."""
 
 

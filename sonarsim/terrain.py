@@ -18,7 +18,7 @@ from .errors import ConfigError
 
 TERRAIN_KINDS = ("perlin", "flat")
 
-AMPLITUDE_RANGE_M = (0.01, 0.08)
+AMPLITUDE_RANGE_M = (0.01, 0.12)
 """Random terrain amplitude (peak of the fBm) [m]."""
 WAVELENGTH_RANGE_M = (0.8, 4.0)
 """Random base wavelength of the relief [m]."""
