@@ -320,7 +320,10 @@ def evaluate_checkpoint(
     json_path.parent.mkdir(parents=True, exist_ok=True)
     json_path.write_text(json.dumps(result) + "\n")
     png_path = json_path.with_suffix(".confusion.png")
-    plot_confusions(result, png_path)
+    try:
+        plot_confusions(result, png_path)
+    except ImportError:  # a GPU machine without matplotlib: the JSON has the matrices
+        print(f"matplotlib is not installed: skipped {png_path}")
     result["json_path"] = str(json_path)
     result["png_path"] = str(png_path)
     return result

@@ -241,12 +241,6 @@ class IMVPBayesNet:
         Returns:
             The fitted net.
         """
-        import pandas as pd
-
-        DiscreteBayesianNetwork, _ = _pgmpy_model_classes()
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", FutureWarning)
-            from pgmpy.parameter_estimator import DiscreteBayesianEstimator
         cards = {"CLASS": class_count, "VOLUME": volume_bin_count, "ASPECT": aspect_bin_count,
                  "SHAPE": class_count, "VOLOBS": volume_bin_count}
         columns = {"CLASS": classes, "VOLUME": volume_bins, "ASPECT": aspect_bins,
@@ -255,6 +249,16 @@ class IMVPBayesNet:
             values = np.asarray(values)
             if values.size and (values.min() < 0 or values.max() >= cards[name]):
                 raise ValueError(f"IMVP records: {name} values outside [0, {cards[name]})")
+        try:
+            import pandas as pd
+
+            DiscreteBayesianNetwork, _ = _pgmpy_model_classes()
+        except ImportError:
+            # Without pgmpy (e.g. on a GPU machine without it) the same estimator in numpy.
+            return cls.fit_counts(columns, cards, view_count=view_count, prior_count=prior_count)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FutureWarning)
+            from pgmpy.parameter_estimator import DiscreteBayesianEstimator
         frame = pd.DataFrame({name: np.asarray(v, dtype=np.int64).reshape(-1) for name, v in columns.items()})
         template = DiscreteBayesianNetwork([("CLASS", "VOLUME"), ("CLASS", "SHAPE"), ("ASPECT", "SHAPE"),
                                             ("VOLUME", "VOLOBS"), ("ASPECT", "VOLOBS")])
@@ -282,6 +286,31 @@ class IMVPBayesNet:
             volume_obs_cpt=table("VOLOBS", ["VOLUME", "ASPECT"]),
             view_count=view_count,
         )
+
+
+def _fit_counts(cls, columns: dict, cards: dict, *, view_count: int, prior_count: float) -> "IMVPBayesNet":
+    """The Dirichlet (pseudo-count) estimator that pgmpy applies, as plain counting.
+
+    P(child | parents) = (count(parents, child) + prior_count) / sum over the child's states.
+    """
+
+    def table(variable: str, parents: list[str]) -> np.ndarray:
+        names = parents + [variable]
+        counts = np.full([cards[n] for n in names], float(prior_count))
+        index = tuple(np.asarray(columns[n], dtype=np.int64).reshape(-1) for n in names)
+        np.add.at(counts, index, 1.0)
+        return counts / counts.sum(axis=-1, keepdims=True)
+
+    return cls(
+        class_prior=table("CLASS", []),
+        volume_given_class=table("VOLUME", ["CLASS"]),
+        shape_cpt=table("SHAPE", ["CLASS", "ASPECT"]),
+        volume_obs_cpt=table("VOLOBS", ["VOLUME", "ASPECT"]),
+        view_count=view_count,
+    )
+
+
+IMVPBayesNet.fit_counts = classmethod(_fit_counts)
 
 
 def _pgmpy_model_classes() -> tuple[type, type]:

@@ -244,7 +244,10 @@ def train(cfg: TrainConfig) -> Path:
         tqdm.write(f"epoch {epoch:3d}: train loss {train_loss:.4f}, val balanced accuracy {val_accuracy:.4f}"
                    + (" (best)" if improved else ""))
         _write_log(rows, log_path)
-    _plot_curve(rows, best_epoch, f"{model_cfg.kind.value}, seed {cfg.seed}", curve_path)
+    try:
+        _plot_curve(rows, best_epoch, f"{model_cfg.kind.value}, seed {cfg.seed}", curve_path)
+    except ImportError:  # a GPU machine without matplotlib: the CSV log has the same numbers
+        print(f"matplotlib is not installed: skipped {curve_path}")
 
     model.load_state_dict(best_state)
     if model_cfg.kind == ModelKind.IMVP:

@@ -106,3 +106,24 @@ def test_fit_recovers_cpts_from_records():
                               aspect_bin_count=2, view_count=2)
     for name in ("class_prior", "volume_given_class", "shape_cpt", "volume_obs_cpt"):
         np.testing.assert_allclose(getattr(fitted, name), getattr(truth, name), atol=0.03, err_msg=name)
+
+
+def test_numpy_counting_equals_pgmpy_estimator():
+    """Without pgmpy the CPTs come from plain Dirichlet counting, identical to pgmpy's estimator."""
+    import numpy as np
+
+    from learn.imvp import IMVPBayesNet
+
+    rng = np.random.default_rng(0)
+    records = 400
+    columns = {"CLASS": rng.integers(0, 5, records), "VOLUME": rng.integers(0, 4, records),
+               "ASPECT": rng.integers(0, 6, records), "SHAPE": rng.integers(0, 5, records),
+               "VOLOBS": rng.integers(0, 4, records)}
+    cards = {"CLASS": 5, "VOLUME": 4, "ASPECT": 6, "SHAPE": 5, "VOLOBS": 4}
+    via_pgmpy = IMVPBayesNet.fit(columns["CLASS"], columns["VOLUME"], columns["ASPECT"], columns["SHAPE"],
+                                 columns["VOLOBS"], class_count=5, volume_bin_count=4, aspect_bin_count=6,
+                                 view_count=6, prior_count=1.0)
+    via_counts = IMVPBayesNet.fit_counts(columns, cards, view_count=6, prior_count=1.0)
+    for name in ("class_prior", "volume_given_class", "shape_cpt", "volume_obs_cpt"):
+        np.testing.assert_allclose(getattr(via_pgmpy, name), getattr(via_counts, name), atol=1e-12)
+    np.testing.assert_allclose(via_counts.shape_cpt.sum(axis=-1), 1.0)
