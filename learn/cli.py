@@ -16,6 +16,7 @@ from typing import NoReturn
 from .config import AugmentConfig, EncoderArch, EncoderConfig, Fusion, ModelConfig, ModelKind, TrainConfig
 from .data import SPLITS
 from .errors import LearnError
+from .policy_cli import POLICY_COMMANDS, add_policy_commands, run_policy_command
 from .runtime import default_device
 
 __all__ = ["build_parser", "main"]
@@ -40,9 +41,11 @@ def _int_tuple(text: str) -> tuple[int, ...]:
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``python -m learn``."""
     formatter = argparse.ArgumentDefaultsHelpFormatter
-    parser = _Parser(prog="python -m learn", description="Multi-view sonar classifiers: train, evaluate, export.",
+    parser = _Parser(prog="python -m learn",
+                     description="Multi-view sonar classifiers and view-selection policies: train, evaluate, export.",
                      formatter_class=formatter)
-    commands = parser.add_subparsers(dest="command", required=True, metavar="{train,evaluate,export-features}")
+    commands = parser.add_subparsers(dest="command", required=True,
+                                     metavar="{train,evaluate,export-features,train-policy,evaluate-policy}")
 
     defaults = TrainConfig(data_path="", out_path="")
     encoder_defaults = EncoderConfig()
@@ -118,6 +121,7 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("--seed", type=int, default=0, help="seed of random, numpy and torch (export itself is "
                         "deterministic)")
     export.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_policy_commands(commands)
     return parser
 
 
@@ -175,6 +179,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     # torch_geometric scripts a few helpers at import; torch now warns about that on every run.
     warnings.filterwarnings("ignore", message=r".*torch\.jit\.script.*deprecated", category=FutureWarning)
     args = build_parser().parse_args(argv)
+    if args.command in POLICY_COMMANDS:
+        return run_policy_command(args)
     try:
         _COMMANDS[args.command](args)
     except LearnError as exc:

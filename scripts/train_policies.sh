@@ -15,7 +15,7 @@ guard() { if [ "$LIMIT_S" -gt 0 ]; then timeout "$LIMIT_S" "$@"; else "$@"; fi; 
 log "V-QF: $STEPS steps each on $DEVICE"
 for model in gmvatr-avg gmvatr; do
   ( t0=$(date +%s%N)
-    guard python -m learn.policy_cli train-policy --classifier "$RUN/$model-s0.pt" \
+    guard python -m learn train-policy --classifier "$RUN/$model-s0.pt" \
       --features-train "$RUN/$model.train-features.npz" --features-val "$RUN/$model.val-features.npz" \
       --out "$RUN/vqf-$model.pt" --steps "$STEPS" --device "$DEVICE" --seed "$SEED" --no-progress > "$RUN/vqf-$model.train.log" 2>&1
     echo "train-vqf-$model $(( ($(date +%s%N) - t0) / 1000000 )) ms" >> "$RUN/wall_s.txt" ) &
@@ -23,7 +23,7 @@ done
 wait
 for model in gmvatr-avg gmvatr; do
   [ -f "$RUN/vqf-$model.pt" ] || { log "vqf-$model did not finish"; continue; }
-  python -m learn.policy_cli evaluate-policy --policy "$RUN/vqf-$model.pt" --features "$RUN/$model.test-features.npz" \
+  python -m learn evaluate-policy --policy "$RUN/vqf-$model.pt" --features "$RUN/$model.test-features.npz" \
     --classifier "$RUN/$model-s0.pt" --baselines --device "$DEVICE" --no-progress --json "$RUN/vqf-$model.test.json" \
     > "$RUN/vqf-$model.test.log" 2>&1 &
 done

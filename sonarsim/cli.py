@@ -101,8 +101,58 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--out", default="gallery.png", help="output .png")
     g.add_argument("--seed", type=int, default=0, help="seed of the scenes")
     g.add_argument("--palette", choices=("gray", "gold"), default="gold", help="colours")
+    g.add_argument("--scale", type=int, default=1, choices=(1, 2, 3, 4), help="pixels per image pixel")
     _add_sonar_options(g)
+
+    _add_dataset_parser(sub, fmt)
+    _add_verify_parser(sub, fmt)
     return parser
+
+
+def _add_dataset_parser(sub, fmt) -> None:
+    from .dataset import DEFAULT_CLASS_WEIGHTS, IMAGE_DTYPES, MAX_VIEW_COUNT
+
+    d = sub.add_parser(
+        "dataset",
+        help="render N targets x K views into a Zarr store (reproducible, resumable, Ray scale-out)",
+        description="Render a multi-view dataset into a Zarr v3 store at DIR. Started again with the same "
+        "arguments on an existing store, it finishes it; with other arguments it refuses.",
+        formatter_class=fmt,
+    )
+    d.add_argument("--out", required=True, metavar="DIR", help="store directory: new, empty, or a store begun with the same arguments")
+    d.add_argument("--targets", type=int, default=8000, metavar="N", help="targets (one scene each)")
+    d.add_argument("--views", type=int, default=6, metavar="K", help=f"views per target, 360/K deg apart (1..{MAX_VIEW_COUNT})")
+    d.add_argument("--seed", type=int, default=0, help="dataset seed: scenes, headings, speckle and the 70/10/20 split derive from it")
+    d.add_argument(
+        "--class-weights", type=finite_float, nargs=5, default=list(DEFAULT_CLASS_WEIGHTS),
+        metavar=("CYLINDER", "CONE", "BLOCK", "PYRAMID", "ROCK"),
+        help="relative class frequencies; about half rocks, as in the paper's data",
+    )
+    d.add_argument("--dtype", choices=IMAGE_DTYPES, default="float16", help="storage type of the images")
+    d.add_argument("--terrain", choices=("perlin", "flat"), default="perlin", help="seabed relief")
+    d.add_argument("--rays-per-bin", type=int, default=4, help="advanced: fan rays per range bin (part of the store's identity)")
+    d.add_argument("--along-track-rays", type=int, default=4, help="advanced: rays across the horizontal beam (part of the identity)")
+    _add_sonar_options(d)
+    d.add_argument("--batch", type=int, default=None, metavar="B", help="targets per launch and per Ray task (None: 256 on cuda, 16 on cpu)")
+    d.add_argument("--workers", type=int, default=None, metavar="W",
+                   help="W > 1 starts a local Ray cluster of W workers (one GPU each where GPUs exist); None: in-process")
+    d.add_argument("--ray", default=None, metavar="ADDRESS",
+                   help="join a running Ray cluster (e.g. auto, ray://host:10001), or 'local' to start one even for --workers 1")
+    d.add_argument("--no-progress", action="store_true", help="no progress bar (also off when stderr is not a terminal)")
+
+
+def _add_verify_parser(sub, fmt) -> None:
+    v = sub.add_parser(
+        "verify",
+        help="check a dataset store: layout, metadata, split, completeness, recomputed samples",
+        description="Check a dataset store. Exit status 0: all good; 1: problems found (listed); 2: usage error.",
+        formatter_class=fmt,
+    )
+    v.add_argument("dir", metavar="DIR", help="the store's directory")
+    v.add_argument("--samples", type=int, default=3, help="targets rendered again and compared with the store (0: none)")
+    v.add_argument("--seed", type=int, default=0, help="seed of the choice of targets rendered again")
+    v.add_argument("--device", default=None, help="cpu, cuda or cuda:N for rendering them (None: cuda where available, else cpu)")
+    v.add_argument("--no-progress", action="store_true", help="no progress bar (also off when stderr is not a terminal)")
 
 
 def cmd_render(args) -> int:
@@ -135,14 +185,61 @@ def cmd_gallery(args) -> int:
 
         raise ConfigError(f"gallery output must be a .png (got {out})")
     device = resolve_device(args.device)
-    render_gallery(out, config=_sonar_config(args), seed=args.seed, device=device, palette=args.palette)
+    render_gallery(out, config=_sonar_config(args), seed=args.seed, device=device, palette=args.palette, scale=args.scale)
     print(out)
     return 0
 
 
+def cmd_dataset(args) -> int:
+    from .config import SonarConfig
+    from .dataset import DatasetConfig, generate_dataset
+
+    sonar = SonarConfig(
+        physics=args.physics,
+        range_mode=args.range_mode,
+        rays_per_bin=args.rays_per_bin,
+        along_track_rays=args.along_track_rays,
+    )
+    config = DatasetConfig(
+        target_count=args.targets,
+        view_count=args.views,
+        seed=args.seed,
+        class_weights=tuple(args.class_weights),
+        dtype=args.dtype,
+        terrain=args.terrain,
+        sonar=sonar,
+    )
+    use_ray = args.ray is not None or (args.workers or 1) > 1
+    # With Ray the workers' devices count, not this machine's: the cluster checks --device.
+    _quiet_warp()
+    device = args.device if use_ray else resolve_device(args.device)
+    summary = generate_dataset(
+        config,
+        args.out,
+        device=device,
+        batch_targets=args.batch,
+        workers=args.workers,
+        ray_address=args.ray,
+        progress=not args.no_progress and sys.stderr.isatty(),
+    )
+    print(summary.format())
+    return 0
+
+
+def cmd_verify(args) -> int:
+    from .verify import verify_dataset
+
+    device = resolve_device(args.device) if args.samples > 0 else None
+    report = verify_dataset(
+        args.dir, samples=args.samples, seed=args.seed, device=device, progress=not args.no_progress and sys.stderr.isatty()
+    )
+    print(report.format())
+    return 0 if report.ok else 1
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    handlers = {"render": cmd_render, "gallery": cmd_gallery}
+    handlers = {"render": cmd_render, "gallery": cmd_gallery, "dataset": cmd_dataset, "verify": cmd_verify}
     try:
         return handlers[args.command](args)
     except SonarSimError as exc:

@@ -117,4 +117,4 @@ def test_gallery(tmp_path):
     import cv2
 
     sheet = cv2.imread(str(tmp_path / "sheet.png"))
-    assert sheet.shape[0] > 5 * 240 and sheet.shape[1] > 6 * 240
+    assert sheet.shape[0] > 5 * 120 and sheet.shape[1] > 6 * 120

@@ -1,0 +1,153 @@
+"""Ray scale-out of dataset generation (the optional ``ray`` extra).
+
+Shards of target indices (``batch_targets`` each) run as Ray tasks, one GPU each where the
+cluster has GPUs; each task renders its targets and writes them straight into the store, which
+must sit on a filesystem every worker sees. A task whose worker dies is retried
+(``max_retries``); a retry writes the same bytes again, so the store does not depend on how the
+work was spread. Ray is imported only here, and only when asked for.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections import deque
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from .errors import DatasetError
+
+INSTALL_HINT = 'pip install -e ".[ray]" (or pip install "ray>=2.9")'
+TASK_RETRIES = 3
+"""Times a shard is run again after its worker died."""
+
+
+def import_ray():
+    """The ``ray`` module, or DatasetError telling how to install it."""
+    try:
+        import ray
+    except ImportError:
+        raise DatasetError(f"--workers > 1 and --ray need Ray, which is not installed; install it with {INSTALL_HINT}") from None
+    return ray
+
+
+def _render_shard_task(config_dict: dict, path: str, indices: list[int], device: str, batch_targets: int) -> int:
+    """Body of a Ray task: render and write a shard of targets; returns the count written.
+
+    A CPU task holds one of the cluster's CPUs, so it renders on one thread.
+    """
+    from .dataset import DatasetConfig, render_shard
+
+    config = DatasetConfig.from_dict(config_dict)
+    return render_shard(config, path, indices, device=device, batch_targets=batch_targets, cpu_threads=1)
+
+
+class RayRunner:
+    """A Ray connection for one ``generate_dataset`` run: local cluster or joined cluster."""
+
+    def __init__(self, *, workers: int | None, address: str | None, device: str | None, log: Callable[[str], None]):
+        """
+        Args:
+            workers: tasks in flight at once (a local cluster gets as many CPUs); None: 1 on a
+                local cluster, as many as the joined cluster has GPUs (or CPUs) otherwise.
+            address: None or 'local' to start a local cluster, else a cluster address to join.
+            device: 'cpu', 'cuda' (or 'cuda:N', taken as 'cuda'), or None for GPUs where the
+                cluster has them.
+            log: receives warnings.
+        """
+        ray = import_ray()
+        self._ray = ray
+        local = address in (None, "local")
+        # A local cluster renders like this process does (same machine, same devices).
+        self.local = local
+        self._owned = not ray.is_initialized()
+        if self._owned:
+            options = dict(include_dashboard=False, log_to_driver=False, logging_level=logging.ERROR, configure_logging=True)
+            # Workers compile nothing if they share the driver's Warp kernel cache.
+            cache = os.environ.get("WARP_CACHE_PATH")
+            if cache:
+                options["runtime_env"] = {"env_vars": {"WARP_CACHE_PATH": str(Path(cache).resolve())}}
+            try:
+                if local:
+                    ray.init(address="local", num_cpus=workers or 1, **options)
+                else:
+                    ray.init(address=address, **options)
+            except Exception as exc:  # Ray raises ConnectionError, RuntimeError, ValueError, ...
+                where = "start a local Ray cluster" if local else f"join the Ray cluster at {address}"
+                detail = " ".join(str(exc).split())  # one line, whatever Ray wrote
+                raise DatasetError(f"cannot {where}: {type(exc).__name__}: {detail}") from None
+        try:
+            gpus = int(ray.cluster_resources().get("GPU", 0))
+            if device is None:
+                kind = "cuda" if gpus else "cpu"
+            elif device == "cpu" or device.startswith("cuda"):
+                kind = "cpu" if device == "cpu" else "cuda"
+            else:
+                raise DatasetError(f"--device must be cpu, cuda or cuda:N (got {device!r})")
+            if kind == "cuda" and not gpus:
+                raise DatasetError("--device cuda: the Ray cluster has no GPU; use --device cpu")
+            if workers is None:
+                workers = 1 if local else max(1, gpus if kind == "cuda" else int(ray.cluster_resources().get("CPU", 1)))
+            if kind == "cuda" and workers > gpus:
+                log(f"warning: {workers} workers asked for but the cluster has {gpus} GPU{'s' if gpus != 1 else ''}; "
+                    f"{gpus} task{'s' if gpus != 1 else ''} run at once")
+        except BaseException:
+            self.close()
+            raise
+        self.device = kind
+        self.workers = workers
+        # Inside a task Ray shows the task only its own GPU, as cuda:0.
+        self._task_device = "cuda:0" if kind == "cuda" else "cpu"
+        self._task = ray.remote(
+            num_cpus=1, num_gpus=1 if kind == "cuda" else 0, max_retries=TASK_RETRIES, retry_exceptions=False
+        )(_render_shard_task).options(name="render_shard")
+
+    def render(
+        self,
+        config,
+        path: Path,
+        indices: Sequence[int],
+        *,
+        batch_targets: int,
+        on_done: Callable[[int], None] | None = None,
+    ) -> int:
+        """Render targets as shards of ``batch_targets`` on the cluster, ``workers`` at a time.
+
+        Returns:
+            Targets written. Raises DatasetError if a shard fails after its retries (the store
+            stays resumable).
+        """
+        ray = self._ray
+        indices = [int(n) for n in indices]
+        shards = deque(indices[i : i + batch_targets] for i in range(0, len(indices), batch_targets))
+        config_dict = config.to_dict()
+        where = str(Path(path).resolve())
+        pending: dict = {}
+        written = 0
+        while shards or pending:
+            while shards and len(pending) < self.workers:
+                shard = shards.popleft()
+                pending[self._task.remote(config_dict, where, shard, self._task_device, batch_targets)] = shard
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            for ref in ready:
+                shard = pending.pop(ref)
+                try:
+                    count = ray.get(ref)
+                except ray.exceptions.RayTaskError as exc:
+                    cause = exc.cause if getattr(exc, "cause", None) is not None else exc
+                    detail = " ".join(str(cause).split())
+                    raise DatasetError(f"targets {shard[0]}..{shard[-1]} failed on a Ray worker: {type(cause).__name__}: {detail}") from None
+                except ray.exceptions.RayError as exc:
+                    detail = " ".join(str(exc).split())
+                    raise DatasetError(
+                        f"targets {shard[0]}..{shard[-1]} failed after {TASK_RETRIES} retries: {type(exc).__name__}: {detail}"
+                    ) from None
+                written += count
+                if on_done:
+                    on_done(count)
+        return written
+
+    def close(self) -> None:
+        """Shut down a Ray connection this runner opened (one it found open stays open)."""
+        if self._owned and self._ray.is_initialized():
+            self._ray.shutdown()

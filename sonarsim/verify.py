@@ -1,0 +1,312 @@
+"""Verification of a dataset store: layout, metadata, split, completeness and recomputed samples.
+
+``verify_dataset`` reads a store written by ``generate_dataset`` and reports, check by check,
+what it found. Zarr returns the fill value for a missing chunk, so chunks are looked for on disk;
+a corrupt chunk fails to decode or no longer matches its per-target BLAKE2b record. Metadata is
+drawn again from the seed and compared exactly. A few targets are rendered again and compared
+byte for byte when this device kind is the one that made the store (else with a tolerance, as
+CPU and GPU floating point differ in the last bits).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .dataset import (
+    SPLIT_NAMES,
+    SPLIT_PERCENT,
+    TARGET_ARRAYS,
+    DatasetConfig,
+    check_targets,
+    chunk_key,
+    draw_target,
+    metadata_arrays,
+    open_store,
+    render_draws,
+    split_counts,
+)
+from .errors import ConfigError, DatasetError
+
+MAX_LISTED = 20
+"""Problems listed per check; the rest are counted."""
+IMAGE_TOLERANCE = 0.02
+"""Largest relative L1 difference of a recomputed target's images on another device kind."""
+LABEL_AGREEMENT = 0.99
+"""Smallest fraction of equal labels of a recomputed target on another device kind."""
+
+
+@dataclass
+class Check:
+    """One check's outcome."""
+
+    name: str
+    ok: bool
+    summary: str
+    """One line: what was checked and found."""
+    details: list[str] = field(default_factory=list)
+    """The problems (or notes), one per line."""
+
+
+@dataclass
+class VerifyReport:
+    """Everything ``verify_dataset`` found."""
+
+    path: str
+    header: str = ""
+    checks: list[Check] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    """Remarks that are not problems (other version, other device kind)."""
+    elapsed_s: float = 0.0
+
+    @property
+    def problem_count(self) -> int:
+        return sum(max(1, len(c.details)) for c in self.checks if not c.ok)
+
+    @property
+    def ok(self) -> bool:
+        return all(c.ok for c in self.checks)
+
+    def add(self, name: str, problems: list[str], summary_ok: str, summary_bad: str | None = None) -> bool:
+        ok = not problems
+        count = f"{len(problems)} problem{'s' if len(problems) != 1 else ''}"
+        self.checks.append(Check(name, ok, summary_ok if ok else (summary_bad or count), list(problems)))
+        return ok
+
+    def format(self) -> str:
+        """The report for people: a header, one line per check, problems under their check."""
+        lines = [self.header or f"verify {self.path}"]
+        for c in self.checks:
+            lines.append(f"  {'ok  ' if c.ok else 'FAIL'}  {c.name}: {c.summary}")
+            shown = c.details if c.ok else c.details[:MAX_LISTED]
+            lines.extend(f"          {d}" for d in shown)
+            if not c.ok and len(c.details) > MAX_LISTED:
+                lines.append(f"          ... and {len(c.details) - MAX_LISTED} more")
+        lines.extend(f"  note  {n}" for n in self.notes)
+        if self.ok:
+            lines.append(f"OK: no problems found ({self.elapsed_s:.1f} s)")
+        else:
+            count = self.problem_count
+            lines.append(f"FAILED: {count} problem{'s' if count != 1 else ''} found ({self.elapsed_s:.1f} s)")
+        return "\n".join(lines)
+
+
+def _expected_layout(config: DatasetConfig, metadata: dict[str, np.ndarray]) -> dict[str, tuple]:
+    n, k = config.target_count, config.view_count
+    h, w = config.image_shape
+    layout = {
+        "images": ((n, k, h, w), np.dtype(config.dtype), (1, k, h, w)),
+        "labels": ((n, k, h, w), np.dtype(np.uint8), (1, k, h, w)),
+        "checksum": ((n, 2), np.dtype(np.uint64), (1, 2)),
+    }
+    for name, values in metadata.items():
+        layout[name] = (values.shape, values.dtype, values.shape)
+    return layout
+
+
+def _store_device_kinds(attrs: dict) -> set[str]:
+    """Device kinds of the runs that may have rendered targets ('cpu', 'cuda')."""
+    return {r.get("device_kind", "?") for r in attrs.get("runs", []) if r.get("rendered_targets", 1)}
+
+
+def verify_dataset(
+    path: str | os.PathLike,
+    *,
+    samples: int = 3,
+    seed: int = 0,
+    device: str | None = None,
+    progress: bool = False,
+) -> VerifyReport:
+    """Check a store and report what is wrong with it.
+
+    Args:
+        path: the store's directory.
+        samples: targets rendered again and compared with the store (0: none).
+        seed: seed of the choice of those targets.
+        device: Warp device for rendering them (default: CUDA where available).
+        progress: progress bar over the targets on stderr.
+
+    Returns:
+        The report; ``report.ok`` is False when anything is wrong.
+
+    Raises:
+        DatasetError: ``path`` does not exist or is not a directory (a usage error).
+    """
+    from tqdm import tqdm
+
+    started = time.perf_counter()
+    path = Path(path)
+    if not path.exists():
+        raise DatasetError(f"{path} does not exist")
+    if not path.is_dir():
+        raise DatasetError(f"{path} is not a directory")
+    if not (isinstance(samples, int) and samples >= 0):
+        raise ConfigError(f"--samples must be an integer >= 0 (got {samples!r})")
+    report = VerifyReport(str(path))
+
+    def done() -> VerifyReport:
+        report.elapsed_s = time.perf_counter() - started
+        return report
+
+    try:
+        group = open_store(path)
+        attrs = dict(group.attrs)
+        config = DatasetConfig.from_dict(attrs.get("config") or {})
+    except (DatasetError, ConfigError) as exc:
+        report.add("store", [str(exc)], "")
+        return done()
+    n_targets, n_views = config.target_count, config.view_count
+    kinds = _store_device_kinds(attrs)
+    report.header = (
+        f"verify {path}: {n_targets} targets x {n_views} views, images {config.dtype}, seed {config.seed}, "
+        f"sonarsim {attrs.get('version')} (commit {str(attrs.get('commit', 'unknown'))[:12]}), "
+        f"rendered on {'/'.join(sorted(kinds)) or 'nothing yet'}"
+    )
+    if attrs.get("version") != __version__:
+        report.notes.append(f"the store was made by sonarsim {attrs.get('version')}, this is {__version__}")
+
+    # Layout: every array, its shape, dtype and chunks.
+    draws = [draw_target(config, n) for n in range(n_targets)]
+    metadata = metadata_arrays(config, draws)
+    layout = _expected_layout(config, metadata)
+    present = set(group.array_keys())
+    problems = []
+    usable = set()
+    for name, (shape, dtype, chunks) in layout.items():
+        if name not in present:
+            problems.append(f"array {name} is missing")
+            continue
+        array = group[name]
+        found = []
+        if tuple(array.shape) != tuple(shape):
+            found.append(f"shape {tuple(array.shape)}, expected {tuple(shape)}")
+        if np.dtype(array.dtype) != dtype:
+            found.append(f"dtype {array.dtype}, expected {dtype}")
+        if tuple(array.chunks) != tuple(chunks):
+            found.append(f"chunks {tuple(array.chunks)}, expected {tuple(chunks)}")
+        if found:
+            problems.append(f"array {name}: " + "; ".join(found))
+        else:
+            usable.add(name)
+    report.add("layout", problems, f"{len(layout)} arrays with the expected shapes, dtypes and chunks")
+
+    # Metadata: drawn again from the seed, compared exactly.
+    problems = []
+    stored = {}
+    for name, expected in metadata.items():
+        if name not in usable:
+            continue
+        array = group[name]
+        key = chunk_key(array, (0,) * array.ndim)
+        if not (path / key).is_file():
+            problems.append(f"{name}: chunk {key} is missing")
+            continue
+        try:
+            values = np.asarray(array[...])
+        except Exception as exc:  # zarr raises codec-specific errors for corrupt chunks
+            problems.append(f"{name}: chunk {key} cannot be decoded ({type(exc).__name__}: {exc})")
+            continue
+        stored[name] = values
+        equal = values == expected
+        if values.dtype.kind == "f":
+            equal |= np.isnan(values) & np.isnan(expected)
+        if not np.all(equal):
+            wrong = np.argwhere(~equal)
+            problems.append(
+                f"{name}: {len(wrong)} of {values.size} values differ from those seed {config.seed} gives "
+                f"(first at index {tuple(int(i) for i in wrong[0])}); chunk {key}"
+            )
+    report.add("metadata", problems, f"{len(metadata)} arrays equal those drawn again from seed {config.seed}")
+
+    # Split: codes, exact 70/10/20 sizes.
+    expected_counts = split_counts(n_targets)
+    if "split" in stored:
+        codes = stored["split"]
+        counts = [int(np.sum(codes == s)) for s in range(len(SPLIT_NAMES))]
+        problems = []
+        if np.any(codes >= len(SPLIT_NAMES)):
+            problems.append(f"split holds codes outside 0..{len(SPLIT_NAMES) - 1}")
+        if tuple(counts) != expected_counts:
+            problems.append(f"split sizes {counts}, expected {list(expected_counts)}")
+        text = ", ".join(f"{name} {c}" for name, c in zip(SPLIT_NAMES, counts))
+        report.add("split", problems, f"{text} ({'/'.join(str(p) for p in SPLIT_PERCENT)})")
+
+    # Targets: every chunk present, decodable, finite and equal to its record.
+    bad: set[int] = set()
+    if all(name in usable for name in TARGET_ARRAYS):
+        with tqdm(total=n_targets, unit="target", desc="verify", disable=not progress, dynamic_ncols=True) as bar:
+            target_problems = check_targets(path, group, range(n_targets), on_done=bar.update)
+        bad = {p.index for p in target_problems}
+        report.add(
+            "targets",
+            [str(p) for p in target_problems],
+            f"{n_targets} of {n_targets} complete; chunks present, decodable, finite and equal to their checksums",
+            f"{n_targets - len(bad)} of {n_targets} complete, {len(bad)} with problems",
+        )
+    report.add(
+        "complete",
+        [] if attrs.get("complete") is True else ["attrs.complete is not true: generation has not finished; "
+                                                  "run the same dataset command again to finish it"],
+        "attrs.complete is true",
+        "the store is not marked complete",
+    )
+
+    # Recompute a few good targets and compare.
+    good = [n for n in range(n_targets) if n not in bad] if all(name in usable for name in TARGET_ARRAYS) else []
+    if samples and good:
+        report.checks.append(_recompute(group, config, draws, good, samples=samples, seed=seed, device=device, kinds=kinds))
+    return done()
+
+
+def _recompute(group, config, draws, good, *, samples, seed, device, kinds) -> Check:
+    import warp as wp
+
+    from .render import SideScanRenderer, default_device
+
+    try:
+        device = str(wp.get_device(device or default_device()))
+    except (RuntimeError, ValueError) as exc:
+        raise ConfigError(f"--device {device}: {exc}") from None
+    kind = "cuda" if device.startswith("cuda") else "cpu"
+    rng = np.random.default_rng(seed)
+    pick = sorted(int(n) for n in rng.choice(good, size=min(samples, len(good)), replace=False))
+    images, labels = render_draws(SideScanRenderer(config.sonar, device=device), config, [draws[n] for n in pick])
+    exact = kinds == {kind} and group.attrs.get("version") == __version__
+    which = ", ".join(str(n) for n in pick)
+    problems, worst_l1, worst_labels = [], 0.0, 1.0
+    for i, n in enumerate(pick):
+        stored_images = np.asarray(group["images"][n])
+        stored_labels = np.asarray(group["labels"][n])
+        if exact:
+            if stored_images.tobytes() != images[i].tobytes():
+                problems.append(f"target {n}: images rendered again on {device} differ from the store")
+            if stored_labels.tobytes() != labels[i].tobytes():
+                problems.append(f"target {n}: labels rendered again on {device} differ from the store")
+            continue
+        a = stored_images.astype(np.float64)
+        b = images[i].astype(np.float64)
+        l1 = float(np.abs(a - b).sum() / max(np.abs(b).sum(), 1e-30))
+        agreement = float(np.mean(stored_labels == labels[i]))
+        worst_l1, worst_labels = max(worst_l1, l1), min(worst_labels, agreement)
+        if l1 > IMAGE_TOLERANCE:
+            problems.append(f"target {n}: images differ by {l1:.1%} (relative L1) from those rendered again on {device}")
+        if agreement < LABEL_AGREEMENT:
+            problems.append(f"target {n}: only {agreement:.1%} of labels agree with those rendered again on {device}")
+    if exact:
+        ok_text = f"targets {which} rendered again on {device}: identical bytes"
+    else:
+        made = "/".join(sorted(kinds)) or "?"
+        ok_text = (
+            f"targets {which} rendered again on {device} (store made on {made}, so compared with a tolerance: "
+            f"relative L1 {worst_l1:.2%} <= {IMAGE_TOLERANCE:.0%}, labels agree {worst_labels:.2%} >= {LABEL_AGREEMENT:.0%})"
+        )
+    ok = not problems
+    return Check("recompute", ok, ok_text if ok else f"{len(problems)} problems", problems)
+
+
+__all__ = ["Check", "VerifyReport", "verify_dataset"]

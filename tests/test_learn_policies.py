@@ -1,0 +1,243 @@
+"""Tests of the view policies (``learn.policies``) and their CLI (``learn.policy_cli``)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from learn.checkpoint import save_checkpoint
+from learn.env import FeatureSet, all_episodes
+from learn.export_features import FEATURES_FORMAT
+from learn.frozen import FrozenClassifier
+from learn.policies import (
+    ExhaustivePolicy,
+    MatchedRandomPolicy,
+    OraclePolicy,
+    RandomViewsPolicy,
+    VQFPolicy,
+    evaluate_policies,
+    ordered_sequences,
+)
+from learn.policy_cli import main
+from test_learn_data import one_torch_thread  # noqa: F401  (autouse fixture)
+from test_learn_dqn import random_network
+from test_learn_env import K, SlotStub, random_table, slot_table, tiny_classifier
+
+
+@pytest.fixture(scope="module")
+def problem():
+    """12 random targets, every first view (72 episodes), a random GMVATR+AVG head, all policies."""
+    data, classifier = random_table(12, seed=11, jitter_rad=0.05), tiny_classifier(seed=3)
+    vqf = VQFPolicy(random_network(seed=5), data, classifier)
+    policies = [vqf, RandomViewsPolicy(data), MatchedRandomPolicy(vqf), ExhaustivePolicy(data),
+                OraclePolicy(data, classifier, graphs_per_batch=5000)]
+    targets, rotations = all_episodes(data)
+    evaluation = evaluate_policies(policies, data, classifier, targets=targets, rotations=rotations, seed=1)
+    return data, classifier, policies, evaluation
+
+
+def test_ordered_sequences_count_and_order():
+    """326 sequences for K = 6, slot 0 first, distinct slots, by length then lexicographically."""
+    sequences = ordered_sequences(K)
+    assert len(sequences) == sum(math.perm(K - 1, j) for j in range(K)) == 326
+    assert sequences[:3] == [(0,), (0, 1), (0, 2)] and sequences[-1] == (0, 5, 4, 3, 2, 1)
+    assert all(s[0] == 0 and len(set(s)) == len(s) for s in sequences)
+    assert sequences == sorted(sequences, key=lambda s: (len(s), s))
+
+
+def test_oracle_is_never_beaten(problem):
+    """On the same episodes no policy is right with fewer views than the oracle: per episode, and
+    so for every view budget b the oracle has the most episodes right within b views."""
+    _, _, _, evaluation = problem
+    oracle = evaluation.outcomes["oracle"]
+    for name, outcome in evaluation.outcomes.items():
+        right = outcome.correct
+        assert (oracle.correct[right]).all(), name
+        assert (oracle.views[right] <= outcome.views[right]).all(), name
+        within = np.array(evaluation.metrics[name]["correct_within_views"])
+        assert (np.array(evaluation.metrics["oracle"]["correct_within_views"]) >= within - 1e-12).all(), name
+    assert 0.0 < evaluation.metrics["oracle"]["accuracy"] < 1.0  # the check is not vacuous
+    assert evaluation.metrics["oracle"]["accuracy"] > evaluation.metrics["exh"]["accuracy"]
+
+
+def test_oracle_matches_brute_force(problem):
+    """The oracle's choice equals a brute-force search with the frozen classifier, one view set at
+    a time: shortest right sequence, lexicographically first, else all K in order."""
+    data, classifier, policies, evaluation = problem
+    frozen = FrozenClassifier(classifier)
+    oracle = evaluation.outcomes["oracle"]
+    for episode in range(0, oracle.targets.size, 7):
+        target, rotation = int(oracle.targets[episode]), int(oracle.rotations[episode])
+        features, angles = data.slot_views(target, rotation)
+        best = next((s for s in ordered_sequences(K)
+                     if int(np.argmax(frozen.predict_proba(features[list(s)], angles[list(s)])))
+                     == int(data.classes[target])), tuple(range(K)))
+        assert tuple(oracle.slots[episode, :oracle.views[episode]].tolist()) == best
+    right = oracle.correct
+    assert (oracle.episode_return[right] == 10.0).all()  # every earlier prefix is wrong: no view penalty
+    assert (oracle.views[~right] == K).all()
+
+
+def test_baseline_view_counts(problem):
+    """All policies start at slot 0 and never repeat; EXH takes K, RAND1 1..K, RAND2 V-QF's count."""
+    _, _, _, evaluation = problem
+    outcomes = evaluation.outcomes
+    for outcome in outcomes.values():
+        assert (outcome.slots[:, 0] == 0).all()
+        for row, views in zip(outcome.slots, outcome.views):
+            assert len(set(row[:views].tolist())) == views and (row[views:] == -1).all()
+    assert (outcomes["exh"].views == K).all()
+    assert set(outcomes["rand1"].views.tolist()) <= set(range(1, K + 1)) and len(set(outcomes["rand1"].views)) > 2
+    assert np.array_equal(outcomes["rand2"].views, outcomes["v-qf"].views)
+    assert evaluation.metrics["exh"]["average_views"] == K
+
+
+def test_planner_protocol_matches_batch_choice(problem):
+    """Driven step by step through reset / next_view, as the survey planner does, every policy
+    flies exactly the views its batch method chooses for the bound episode."""
+    from planning.policies import ViewContext, ViewPolicy
+
+    data, _, policies, _ = problem
+    rows, rotations = np.array([4, 7, 2]), np.array([0, 3, 5])
+    for policy in policies:
+        assert isinstance(policy, ViewPolicy)
+        policy.bind_targets(rows, rotations)
+        for index in range(rows.size):
+            context = ViewContext(index, K, tuple(2 * math.pi * s / K for s in range(K)), (0.0, 0.0), 0.0)
+            policy.reset(index, np.random.default_rng([9, index]))
+            captured: list[int] = []
+            while len(captured) < K:
+                slot = policy.next_view(list(captured), context)
+                if slot is None:
+                    break
+                assert slot not in captured and (captured or slot == 0)
+                captured.append(slot)
+            expected = policy.select_views(rows[index:index + 1], rotations[index:index + 1],
+                                           np.random.default_rng([9, index]))
+            assert captured == expected.slots[0, :expected.counts[0]].tolist(), policy.name
+
+
+def test_unbound_rotation_comes_from_the_planner_context(problem):
+    """Bound to rows only, a policy takes each target's first-view rotation from the planner's
+    ``context.first_ring_index``."""
+    from types import SimpleNamespace
+
+    data, _, policies, _ = problem
+    vqf, exhaustive = policies[0], policies[3]
+    vqf.bind_targets([5])
+    for ring in range(K):
+        vqf.reset(0, np.random.default_rng(0))
+        context = SimpleNamespace(view_count=K, first_ring_index=ring)
+        captured = []
+        while (slot := vqf.next_view(captured, context)) is not None and len(captured) < K:
+            captured.append(slot)
+        expected = vqf.select_views(np.array([5]), np.array([ring]))
+        assert captured == expected.slots[0, :expected.counts[0]].tolist()
+    assert exhaustive.bind_targets([1]).episode_of(0, first_ring_index=4) == (1, 4)
+    assert exhaustive.bind_targets([1], [2]).episode_of(0, first_ring_index=4) == (1, 2)
+
+
+def test_policies_fly_a_survey():
+    """A V-QF policy bound to table rows runs inside the planner's adaptive survey."""
+    from planning import SurveyConfig, simulate_asr
+
+    data = slot_table(3)
+    vqf = VQFPolicy(random_network(feature_dim=K, class_count=2, seed=2), data, SlotStub(3)).bind_targets([0, 1, 2])
+    config = SurveyConfig.paper()
+    layout = np.array([[300.0, 400.0], [700.0, 650.0], [900.0, 200.0]])
+    result = simulate_asr(layout, vqf, config)
+    assert all(record.captured_slots and record.captured_slots[0] == 0 for record in result.targets)
+
+
+# ---------------------------------------------------------------------------------------------
+# CLI
+# ---------------------------------------------------------------------------------------------
+
+
+def write_feature_table(path, data: FeatureSet, split: str, sha256: str) -> None:
+    """A minimal learn.features/1 table (what the policy commands read)."""
+    np.savez_compressed(path, format=np.array(FEATURES_FORMAT), model_kind=np.array("gmvatr-avg"),
+                        checkpoint_sha256=np.array(sha256), split=np.array(split),
+                        class_names=np.array(["a", "b", "c", "d", "e"]), classes=data.classes,
+                        angles_rad=data.angles_rad, features=data.features.astype(np.float16))
+
+
+@pytest.fixture(scope="module")
+def cli_files(tmp_path_factory):
+    """A saved (untrained) tiny classifier and train / val / test feature tables exported from it."""
+    root = tmp_path_factory.mktemp("policy-cli")
+    save_checkpoint(tiny_classifier(seed=4), root / "clf.pt", provenance={"commit": "test"}, dtype="float32")
+    sha256 = json.loads((root / "clf.json").read_text())["weights_sha256"]
+    for split, seed in (("train", 0), ("val", 1), ("test", 2)):
+        write_feature_table(root / f"{split}.npz", random_table(8, seed=seed), split, sha256)
+    return root
+
+
+def test_cli_train_and_evaluate_policy(cli_files, capsys):
+    """train-policy on feature tables writes a checkpoint with the classifier's provenance;
+    evaluate-policy --baselines reports the five policies and writes JSON."""
+    root = cli_files
+    assert main(["train-policy", "--classifier", str(root / "clf.pt"), "--features-train", str(root / "train.npz"),
+                 "--features-val", str(root / "val.npz"), "--out", str(root / "out" / "vqf.pt"), "--steps", "1024",
+                 "--envs", "64", "--batch-size", "64", "--learning-starts", "128", "--eval-every", "512",
+                 "--log-every", "256", "--device", "cpu", "--seed", "3", "--no-progress"]) == 0
+    assert "val (greedy, 48 episodes)" in capsys.readouterr().out
+    sidecar = json.loads((root / "out" / "vqf.json").read_text())
+    assert sidecar["classifier"]["path"] == "../clf.pt" and sidecar["seed"] == 3
+    assert sidecar["data"]["train"]["checkpoint_sha256"] == sidecar["classifier"]["weights_sha256"]
+    assert main(["evaluate-policy", "--policy", str(root / "out" / "vqf.pt"), "--split", "test",
+                 "--features", str(root / "test.npz"), "--baselines", "--device", "cpu"]) == 0
+    printed = capsys.readouterr().out
+    assert "oracle" in printed and "paper acc" in printed
+    result = json.loads((root / "out" / "vqf.eval-test.json").read_text())
+    assert list(result["metrics"]) == ["v-qf", "rand1", "rand2", "exh", "oracle"]
+    assert result["episodes"]["count"] == 8 * K and result["paper_table_ii"]["v-qf"]["average_views"] == 1.18
+    oracle_accuracy = result["metrics"]["oracle"]["accuracy"]
+    assert all(m["accuracy"] <= oracle_accuracy for m in result["metrics"].values())
+
+
+@pytest.mark.parametrize("argv, message", [
+    pytest.param(["train-policy", "--classifier", "missing.pt", "--features-train", "t.npz", "--features-val", "v.npz",
+                  "--out", "o.pt", "--device", "cpu"], "not found", id="missing-classifier"),
+    pytest.param(["train-policy", "--classifier", "c.pt", "--data", "d", "--features-train", "t.npz",
+                  "--out", "o.pt", "--device", "cpu"], "not both", id="data-and-tables"),
+    pytest.param(["train-policy", "--classifier", "c.pt", "--features-train", "t.npz", "--out", "o.pt",
+                  "--device", "cpu"], "go together", id="train-table-alone"),
+    pytest.param(["train-policy", "--classifier", "c.pt", "--data", "d", "--out", "o.ckpt", "--device", "cpu"],
+                 ".pt", id="out-suffix"),
+    pytest.param(["train-policy", "--classifier", "c.pt", "--data", "d", "--out", "o.pt", "--steps", "ten"],
+                 "invalid int", id="steps-not-int"),
+    pytest.param(["evaluate-policy", "--policy", "missing.pt", "--features", "f.npz", "--device", "cpu"],
+                 "not found", id="missing-policy"),
+    pytest.param(["evaluate-policy", "--policy", "p.pt", "--device", "cpu"], "--data DIR or --features",
+                 id="no-data"),
+    pytest.param(["evaluate-policy", "--policy", "p.pt", "--features", "f.npz", "--split", "dev"],
+                 "invalid choice", id="bad-split"),
+    pytest.param(["train-policy", "--classifier", "c.pt", "--data", "d", "--out", "o.pt", "--device", "tpu"],
+                 "--device", id="bad-device"),
+])
+def test_cli_user_errors_exit_2_with_one_line(argv, message, capsys, tmp_path, monkeypatch):
+    """User mistakes exit with status 2 and print exactly one ``error: ...`` line to stderr."""
+    monkeypatch.chdir(tmp_path)
+    try:
+        status = main(argv)
+    except SystemExit as exit_:
+        status = exit_.code
+    assert status == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], lines
+
+
+def test_cli_refuses_features_of_another_classifier(cli_files, capsys, tmp_path):
+    """Feature tables exported from other weights than --classifier are refused with one line."""
+    root = cli_files
+    write_feature_table(tmp_path / "other.npz", random_table(8), "train", "f" * 64)
+    status = main(["train-policy", "--classifier", str(root / "clf.pt"),
+                   "--features-train", str(tmp_path / "other.npz"), "--features-val", str(root / "val.npz"),
+                   "--out", str(tmp_path / "v.pt"), "--device", "cpu"])
+    assert status == 2
+    error = capsys.readouterr().err.strip()
+    assert error.count("\n") == 0 and "same --checkpoint" in error
