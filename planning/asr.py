@@ -414,6 +414,7 @@ class _Survey:
             slot_headings_rad=tuple(leg.heading_rad for leg in slot_legs),
             target_xy_m=(float(self.targets[index, 0]), float(self.targets[index, 1])),
             survey_heading_rad=float(contact.pose[2]),
+            first_ring_index=first,
         )
         captured: list[int] = []
         self.slots[index] = captured

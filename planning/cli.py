@@ -1,9 +1,15 @@
-"""Command line: ``python -m planning survey ...`` and ``python -m planning presets``.
+"""Command line: ``python -m planning survey|evaluate|presets``.
 
 Example (the paper's exhaustive baseline, 3 seeds x 100 surveys, a few seconds)::
 
     python -m planning survey --preset paper --policy exhaustive --seeds 3 --surveys 100 \\
         --out results/paper-exhaustive.json --plot results/paper-exhaustive.png
+
+Every row of the paper's Tables I and II from the shipped checkpoints (``planning.experiment``)::
+
+    python -m planning evaluate --preset paper --seeds 3 --surveys 100 --out results/
+    python -m planning evaluate --preset authors-code --out results/   # into results/authors-code/
+    python -m planning evaluate --views live --seeds 1 --surveys 2 --out results/   # rendered live
 
 Bad input prints one line ``error: ...`` to stderr and exits 2, without a traceback.
 """
@@ -20,7 +26,7 @@ import numpy as np
 
 from .asr import Strategy
 from .config import PRESETS, SurveyConfig, describe_presets
-from .errors import ConfigError, LayoutError
+from .errors import ConfigError, LayoutError, PlanningError
 from .evaluate import evaluate, result_record, write_json
 from .policies import POLICY_NAMES, make_policy
 
@@ -78,10 +84,56 @@ def build_parser() -> argparse.ArgumentParser:
     )
     overrides.add_argument("--nadir-gap-m", type=float, default=None, help="nadir gap half-width [m]")
 
+    _add_evaluate(commands, formatter)
+
     commands.add_parser(
         "presets", help="print every field of every preset side by side", formatter_class=formatter
     )
     return parser
+
+
+def _add_evaluate(commands, formatter) -> None:
+    """The ``evaluate`` subcommand: the paper's Tables I and II from the shipped assets."""
+    from .assets import default_assets_dir
+
+    evaluate = commands.add_parser(
+        "evaluate",
+        help="every row of the paper's Tables I and II: tables, CSV, JSON, plots, REPRODUCTION.md",
+        description="Run every method of the paper's Tables I and II over seeds x surveys of N test targets "
+        "(classifiers and V-QF policies from --assets) and write table1.md, table2.md, CSV, evaluation.json, "
+        "plots and REPRODUCTION.md under --out.",
+        formatter_class=formatter,
+    )
+    evaluate.add_argument("--preset", choices=[*PRESETS, "all"], default="paper",
+                          help="survey parameters; 'all' runs every preset (others go to OUT/<preset>/)")
+    evaluate.add_argument("--seeds", type=int, default=3, help="number of seeds: --seed, --seed + 1, ...")
+    evaluate.add_argument("--surveys", type=int, default=100, help="surveys per seed")
+    evaluate.add_argument("--seed", type=int, default=0, help="first seed")
+    evaluate.add_argument("--out", default="results", help="results folder (made if missing)")
+    evaluate.add_argument("--assets", default=str(default_assets_dir()),
+                          help="folder of classifiers/, features/ and policies/")
+    evaluate.add_argument("--strategy", choices=["asr", "sr", "both"], default="asr",
+                          help="asr: Algorithm 1 (table1.md); sr: survey then reacquire (table1_sr.md)")
+    evaluate.add_argument("--views", choices=["replay", "live"], default="replay",
+                          help="replay the test split's feature tables, or render every view on demand")
+    evaluate.add_argument("--device", default="cpu",
+                          help="torch device of the models (live: also the renderer's)")
+    evaluate.add_argument("--methods", default=None,
+                          help="comma-separated row keys to run (see planning.tables); unset: every row")
+    evaluate.add_argument("--view-gcn-policy", choices=["vqf", "rand1"], default="vqf",
+                          help="View-GCN's views: GMVATR + AVG V-QF's choices, or RAND1")
+    evaluate.add_argument("--target-count", type=int, default=None,
+                          help="N, targets per survey; unset: the preset's (16)")
+    evaluate.add_argument("--view-count", type=int, default=None,
+                          help="K, OID legs per target; unset: the preset's (6)")
+    evaluate.add_argument("--live-image-size", type=int, default=None,
+                          help="live: pixels per side of a view; unset: the training data's")
+    evaluate.add_argument("--live-rays-per-bin", type=int, default=None,
+                          help="live: fan rays per range bin; unset: the training data's")
+    evaluate.add_argument("--live-along-track-rays", type=int, default=None,
+                          help="live: along-track rays per ping; unset: the training data's")
+    evaluate.add_argument("--no-plots", action="store_true", help="skip the two figures")
+    evaluate.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -91,8 +143,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "presets":
             print(describe_presets())
             return 0
-        return _survey(args, list(sys.argv[1:] if argv is None else argv))
-    except (ConfigError, LayoutError, ValueError) as error:
+        command_line = list(sys.argv[1:] if argv is None else argv)
+        if args.command == "evaluate":
+            return _evaluate(args, command_line)
+        return _survey(args, command_line)
+    except (PlanningError, ValueError) as error:
         sys.stderr.write(f"error: {error}\n")
         return 2
     except OSError as error:
@@ -147,6 +202,70 @@ def _survey(args: argparse.Namespace, argv: list[str]) -> int:
         f"({record['survey_count']} surveys, {wall_time_s:.1f} s) -> {out}"
     )
     return 0
+
+
+def _evaluate(args: argparse.Namespace, argv: list[str]) -> int:
+    # Heavy modules (torch, torch_geometric, warp) load here, so that `survey` stays light.
+    import warnings
+
+    from .experiment import LiveOptions, TablesConfig, output_dir, run_tables, write_outputs
+
+    warnings.filterwarnings("ignore", message=r".*torch\.jit\.script.*deprecated", category=FutureWarning)
+    if args.views == "live":  # as sonarsim's CLI: no Warp banner in the middle of the progress bar
+        import logging
+
+        import warp as wp
+
+        wp.config.log_level = logging.WARNING
+    if args.seeds < 1:
+        raise ConfigError(f"--seeds must be >= 1 (got {args.seeds})")
+    if args.surveys < 1:
+        raise ConfigError(f"--surveys must be >= 1 (got {args.surveys})")
+    presets = list(PRESETS) if args.preset == "all" else [args.preset]
+    strategies = (Strategy.ASR, Strategy.SR) if args.strategy == "both" else (Strategy(args.strategy),)
+    methods = None
+    if args.methods is not None:
+        methods = tuple(key.strip() for key in args.methods.split(",") if key.strip())
+    device = _torch_device(args.device)
+    live = LiveOptions(args.live_image_size, args.live_rays_per_bin, args.live_along_track_rays)
+    for preset in presets:
+        config = TablesConfig(
+            survey=SurveyConfig.from_preset(preset, target_count=args.target_count,
+                                            view_count=args.view_count),
+            preset=preset,
+            seeds=tuple(args.seed + i for i in range(args.seeds)),
+            surveys=args.surveys,
+            strategies=strategies,
+            views=args.views,
+            method_keys=methods,
+            view_gcn_policy=args.view_gcn_policy,
+            assets_dir=args.assets,
+            device=device,
+            live=live,
+            progress=not args.no_progress,
+        )
+        run = run_tables(config)
+        write_outputs(run, args.out, argv=argv, plots=not args.no_plots)
+        summary = run.summary[str(strategies[0])]
+        ours = summary.get("gmvatr-avg+vqf") or next(iter(summary.values()))
+        name = "GMVATR + AVG + V-QF" if "gmvatr-avg+vqf" in summary else next(iter(summary))
+        surveys = len(config.seeds) * config.surveys
+        print(f"{preset} {args.views} {strategies[0]}: {len(run.methods)} rows x {surveys} surveys in "
+              f"{run.wall_time_s:.1f} s; {name}: accuracy {ours['accuracy']['mean']:.3f}, "
+              f"T = {ours['time_h']['mean']:.3f} h, AV = {ours['views_per_target']['mean']:.2f} "
+              f"-> {output_dir(args.out, preset)}")
+    return 0
+
+
+def _torch_device(name: str) -> str:
+    """``--device`` checked against what torch has (one-line error for a missing CUDA device)."""
+    from learn.errors import LearnError
+    from learn.runtime import resolve_device
+
+    try:
+        return str(resolve_device(name))
+    except LearnError as error:
+        raise ConfigError(str(error)) from None
 
 
 def _read_layout(path: str) -> np.ndarray:

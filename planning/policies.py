@@ -39,6 +39,10 @@ class ViewContext:
     """Target position [m]."""
     survey_heading_rad: float
     """Heading of the survey line on which the target became a contact [rad]."""
+    first_ring_index: int | None = None
+    """Ring index of slot 0 (the closest leg, fixed by the contact pose), so that slot s is ring
+    leg ``(first_ring_index + s) % K``: how a policy that looks up a target's stored views finds
+    the ones of the legs it flies. None when the planner does not say."""
 
 
 @runtime_checkable

@@ -10,6 +10,7 @@ DEVICE=${DEVICE:-cuda}
 STEPS=${STEPS:-3500000}
 SEED=${SEED:-0}
 LIMIT_S=${LIMIT_S:-0}   # > 0: stop a training run after this many seconds (it then writes nothing)
+# POLICY_ARGS: extra train-policy flags, e.g. "--envs 64 --learning-starts 2000" for a short CPU run
 log() { echo "[$(date -u +%H:%M:%S)] $*" | tee -a "$RUN/pipeline.log"; }
 guard() { if [ "$LIMIT_S" -gt 0 ]; then timeout "$LIMIT_S" "$@"; else "$@"; fi; }
 log "V-QF: $STEPS steps each on $DEVICE"
@@ -17,7 +18,8 @@ for model in gmvatr-avg gmvatr; do
   ( t0=$(date +%s%N)
     guard python -m learn train-policy --classifier "$RUN/$model-s0.pt" \
       --features-train "$RUN/$model.train-features.npz" --features-val "$RUN/$model.val-features.npz" \
-      --out "$RUN/vqf-$model.pt" --steps "$STEPS" --device "$DEVICE" --seed "$SEED" --no-progress > "$RUN/vqf-$model.train.log" 2>&1
+      --out "$RUN/vqf-$model.pt" --steps "$STEPS" --device "$DEVICE" --seed "$SEED" --no-progress ${POLICY_ARGS:-} \
+      > "$RUN/vqf-$model.train.log" 2>&1
     echo "train-vqf-$model $(( ($(date +%s%N) - t0) / 1000000 )) ms" >> "$RUN/wall_s.txt" ) &
 done
 wait

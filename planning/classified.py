@@ -1,0 +1,464 @@
+"""Classifier-backed view policies (V-QF, RAND2, IMVP) and the classification at STOP.
+
+**Views by ring index.** The planner flies a target's OID legs by slot: slot 0 is the closest leg
+and slot s is ring leg ``r = (c + s) mod K`` (``c`` the first leg's ring index,
+``ViewContext.first_ring_index``). A stored target's view k was taken 360 k / K deg from its first
+stored view; the ring of legs is taken to be that same ring, so flying ring leg r captures stored
+view r. (As in ``learn.env``: an episode's rotation is c, and its slot s is physical view
+``(c + s) mod K``.) Everything below names views by ring index, in capture order, and gives the
+models angles measured from the first captured view, ``(angle[r] - angle[c]) mod 2 pi``.
+
+**Where views come from.** A :class:`ViewBank` hands out each view as every classifier sees it:
+:class:`ReplayBank` reads the test split's exported feature tables (``learn.export_features``);
+``planning.live.LiveBank`` renders the view with the simulator when it is first asked for and
+encodes it with each classifier's encoder.
+
+**Classification at STOP** (:meth:`ViewBank.predict`), on the captured views in capture order:
+
+- GMVATR + AVG: the model itself on the features in capture order (its output depends on the
+  order);
+- GMVATR, View-GCN (order-free): the table's ``subset_probs`` row of the captured set when
+  replaying, else the model;
+- SV + OR / SV + MEAN: max / mean of the per-view probabilities (``view_probs``), then argmax;
+- IMVP: the posterior of its Bayes net given the heads' per-view outputs (``shape_obs``,
+  ``volume_obs`` and the CPTs), the same net its planner uses.
+
+A target the survey never found gets no prediction (label -1) and counts as wrong: a false
+negative of its class. Results are cached per (classifier, target, views in capture order) for the
+whole run, and the V-QF's and IMVP's decisions per (target, first leg, slots captured), so the SR and
+ASR surveys of a layout and RAND2's look-ups of V-QF's counts cost nothing twice.
+"""
+
+from __future__ import annotations
+
+import abc
+import math
+from collections.abc import Hashable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from .asr import SurveyResult
+from .errors import ConfigError, PolicyError
+from .policies import Exhaustive, RandomK, SinglePass, ViewContext, ViewPolicy
+from .tables import Method
+
+ORDER_FREE_KINDS = frozenset({"gmvatr", "view-gcn"})
+"""Graph classifiers whose output does not depend on the capture order (``subset_probs`` exact)."""
+
+Item = tuple[Hashable, tuple[int, ...]]
+"""(target key, ring indices in capture order): one captured view set."""
+
+
+@dataclass(frozen=True)
+class SurveyTargets:
+    """The targets of one survey, by layout index."""
+
+    keys: tuple[Hashable, ...]
+    """Per layout index, the bank's key of the target (a table row, or a live target id)."""
+    classes: np.ndarray
+    """int64 [N], true classes."""
+
+
+def ring_of(record, view_count: int) -> tuple[int, ...]:
+    """Ring indices of the views a survey gives the classifier for one target, capture order.
+
+    The legs flown; for a single pass (none flown) the closest leg's view, slot 0, stands for
+    the survey view. Empty if the target was never a contact.
+    """
+    if record.first_ring_index is None:
+        return ()
+    slots = record.captured_slots or (0,)
+    return tuple((record.first_ring_index + slot) % view_count for slot in slots)
+
+
+class ViewBank(abc.ABC):
+    """Views of targets as each classifier sees them, and the decisions made from them.
+
+    Subclasses provide the views (:meth:`ring_features`, :meth:`sv_view_probs`,
+    :meth:`imvp_observations`, :meth:`_compute_probs`); this class caches predictions and runs the
+    V-QF and IMVP planners on them.
+
+    Args:
+        view_count: K.
+        class_count: C.
+        policies: classifier kind -> V-QF network (``learn.dqn.ViewQNetwork``).
+        imvp_net: IMVP's Bayes net (``learn.imvp.IMVPBayesNet``), or None without IMVP.
+        device: torch device of the V-QF networks.
+    """
+
+    def __init__(self, *, view_count: int, class_count: int, policies: dict, imvp_net, device: str = "cpu"):
+        self.view_count = view_count
+        self.class_count = class_count
+        self.policies = dict(policies)
+        self.imvp_net = imvp_net
+        self.device = torch.device(device)
+        self.classifiers: dict = {}
+        """kind -> ``learn.frozen.FrozenClassifier``, set by subclasses."""
+        self._probs: dict[tuple, np.ndarray] = {}
+        self._vqf: dict[tuple, int | None] = {}
+        self._imvp: dict[tuple, int | None] = {}
+
+    # -- views (subclasses) ---------------------------------------------------------------------
+    @abc.abstractmethod
+    def ring_features(self, kind: str, key: Hashable, ring: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+        """Encoder features and angles of views in capture order.
+
+        Returns:
+            features: float32 [n, F] of classifier ``kind``; angles_rad: float32 [n], each view's
+            angle from the first one, in [0, 2 pi).
+        """
+
+    @abc.abstractmethod
+    def sv_view_probs(self, key: Hashable, ring: Sequence[int]) -> np.ndarray:
+        """The SV classifier's class probabilities of each view on its own, float32 [n, C]."""
+
+    @abc.abstractmethod
+    def imvp_observations(self, key: Hashable, ring: Sequence[int]) -> list:
+        """IMVP's evidence, one ``learn.imvp.Observation(slot=r, shape, volume)`` per view."""
+
+    @abc.abstractmethod
+    def _compute_probs(self, kind: str, items: Sequence[Item]) -> np.ndarray:
+        """Class probabilities float32 [Q, C] of view sets (graph classifiers), uncached."""
+
+    def end_survey(self) -> None:
+        """Called after each survey: a bank may free what only that survey needed."""
+
+    # -- classification -------------------------------------------------------------------------
+    def class_probs(self, kind: str, items: Sequence[Item]) -> np.ndarray:
+        """Cached class probabilities float32 [Q, C] of graph classifier ``kind`` on view sets."""
+        keys = [(kind, key, tuple(ring)) for key, ring in items]
+        missing = list(dict.fromkeys(k for k in keys if k not in self._probs))
+        if missing:
+            computed = self._compute_probs(kind, [(k[1], k[2]) for k in missing])
+            self._probs.update(zip(missing, computed))
+        if not keys:
+            return np.zeros((0, self.class_count), np.float32)
+        return np.stack([self._probs[k] for k in keys])
+
+    def predict(self, classifier: str, fusion: str | None, items: Sequence[Item]) -> np.ndarray:
+        """Predicted classes int64 [Q] of view sets (rules in the module docstring)."""
+        if not items:
+            return np.zeros(0, np.int64)
+        if classifier == "sv":
+            fused = []
+            for key, ring in items:
+                probs = self.sv_view_probs(key, ring).astype(np.float64)
+                fused.append(probs.max(axis=0) if fusion == "or" else probs.mean(axis=0))
+            return np.argmax(np.stack(fused), axis=1).astype(np.int64)
+        if classifier == "imvp":
+            net = self._require_imvp()
+            return np.array([int(np.argmax(net.posterior(self.imvp_observations(key, ring))))
+                             for key, ring in items], np.int64)
+        return np.argmax(self.class_probs(classifier, items), axis=1).astype(np.int64)
+
+    def warm(self, classifier: str, items: Sequence[Item]) -> None:
+        """Computes the graph classifier's probabilities of many view sets in one batch."""
+        if classifier not in ("sv", "imvp") and items:
+            self.class_probs(classifier, items)
+
+    # -- V-QF -----------------------------------------------------------------------------------
+    def vqf_next(self, kind: str, key: Hashable, first_ring: int, slots: tuple[int, ...]) -> int | None:
+        """V-QF's masked greedy action after ``slots`` (slot 0 first): the next slot, or None (STOP)."""
+        cache_key = (kind, key, first_ring, slots)
+        if cache_key not in self._vqf:
+            self._vqf[cache_key] = self._vqf_action(kind, key, first_ring, slots)
+        return self._vqf[cache_key]
+
+    @torch.no_grad()
+    def _vqf_action(self, kind: str, key: Hashable, first_ring: int, slots: tuple[int, ...]) -> int | None:
+        from learn.dqn import masked_q_values
+
+        network = self.policies.get(kind)
+        if network is None:
+            raise ConfigError(f"no V-QF policy for {kind} was loaded")
+        view_count = self.view_count
+        ring = tuple((first_ring + slot) % view_count for slot in slots)
+        features, angles_rad = self.ring_features(kind, key, ring)
+        visited = torch.zeros(1, view_count, dtype=torch.bool)
+        visited[0, list(slots)] = True
+        probs = None
+        if network.config.class_prob_input:
+            # The model itself, as in training (learn.env), not a float16 subset_probs row.
+            probs = torch.as_tensor(model_probs(self.classifiers[kind], [(features, angles_rad)]),
+                                    dtype=torch.float32)
+        device = self.device
+        q_values = network(
+            torch.as_tensor(features, dtype=torch.float32, device=device),
+            torch.as_tensor(angles_rad, dtype=torch.float32, device=device),
+            torch.zeros(len(ring), dtype=torch.long, device=device),
+            1,
+            visited.to(device),
+            None if probs is None else probs.to(device),
+        )
+        action = int(masked_q_values(q_values, visited.to(device)).argmax(1)[0])
+        return None if action == view_count else action
+
+    def vqf_slots(self, kind: str, key: Hashable, first_ring: int) -> tuple[int, ...]:
+        """The slots V-QF would fly for a target from a first leg, in order (slot 0 first)."""
+        slots = (0,)
+        while len(slots) < self.view_count:
+            action = self.vqf_next(kind, key, first_ring, slots)
+            if action is None:
+                break
+            slots = (*slots, action)
+        return slots
+
+    # -- IMVP -----------------------------------------------------------------------------------
+    def _require_imvp(self):
+        if self.imvp_net is None:
+            raise ConfigError("the IMVP classifier was not loaded")
+        return self.imvp_net
+
+    def imvp_next(self, key: Hashable, first_ring: int, slots: tuple[int, ...]) -> int | None:
+        """IMVP's next slot after ``slots``, or None once max_c p(c | views) >= 0.85 (or all K)."""
+        cache_key = (key, first_ring, slots)
+        if cache_key not in self._imvp:
+            from learn.imvp import STOP_THRESHOLD
+
+            net = self._require_imvp()
+            view_count = self.view_count
+            ring = [(first_ring + slot) % view_count for slot in slots]
+            observations = self.imvp_observations(key, ring)
+            action = None
+            if net.posterior(observations).max() < STOP_THRESHOLD:
+                ring_next = net.next_view(observations)
+                action = None if ring_next is None else (ring_next - first_ring) % view_count
+            self._imvp[cache_key] = action
+        return self._imvp[cache_key]
+
+
+def _first_ring(context: ViewContext, name: str) -> int:
+    if context.first_ring_index is None:
+        raise PolicyError(f"policy {name} needs ViewContext.first_ring_index to find the views it flies")
+    return int(context.first_ring_index)
+
+
+class VQFPolicy:
+    """V-QF (Algorithm 1): slot 0, then the masked greedy action of the Q-network until STOP.
+
+    Args:
+        bank: where the captured views' features come from.
+        targets: the survey's targets.
+        kind: the classifier whose features the V-QF was trained on.
+    """
+
+    def __init__(self, bank: ViewBank, targets: SurveyTargets, kind: str) -> None:
+        self.bank, self.targets, self.kind = bank, targets, kind
+        self.name = f"vqf-{kind}"
+        self._key: Hashable = None
+
+    def reset(self, target_index: int, rng: np.random.Generator) -> None:
+        """Looks up the target; V-QF draws nothing."""
+        self._key = self.targets.keys[target_index]
+
+    def next_view(self, captured_slots: list[int], context: ViewContext) -> int | None:
+        """Slot 0 first; then V-QF's action on the captured views."""
+        if not captured_slots:
+            return 0
+        return self.bank.vqf_next(self.kind, self._key, _first_ring(context, self.name), tuple(captured_slots))
+
+
+class Rand2Policy:
+    """RAND2: as many views as V-QF takes for this target (from this first leg), random slots.
+
+    Args:
+        bank: where V-QF's decisions come from.
+        targets: the survey's targets.
+        kind: the classifier of the V-QF whose counts are used.
+    """
+
+    name = "rand2"
+
+    def __init__(self, bank: ViewBank, targets: SurveyTargets, kind: str = "gmvatr-avg") -> None:
+        self.bank, self.targets, self.kind = bank, targets, kind
+        self._key: Hashable = None
+        self._rng: np.random.Generator | None = None
+        self._order: list[int] | None = None
+
+    def reset(self, target_index: int, rng: np.random.Generator) -> None:
+        """Keeps the target's generator; the count and order are fixed at the first call."""
+        self._key = self.targets.keys[target_index]
+        self._rng = rng
+        self._order = None
+
+    def next_view(self, captured_slots: list[int], context: ViewContext) -> int | None:
+        """Slot 0, then random other slots, until V-QF's count is reached."""
+        if self._order is None or not captured_slots:
+            count = len(self.bank.vqf_slots(self.kind, self._key, _first_ring(context, self.name)))
+            others = self._rng.permutation(np.arange(1, context.view_count))[: count - 1]
+            self._order = [0, *(int(slot) for slot in others)]
+        count = len(captured_slots)
+        return self._order[count] if count < len(self._order) else None
+
+
+class IMVPPolicy:
+    """IMVP's own planner: the Bayes net's next best view until its posterior reaches 0.85.
+
+    Args:
+        bank: where the heads' per-view outputs come from.
+        targets: the survey's targets.
+    """
+
+    name = "imvp"
+
+    def __init__(self, bank: ViewBank, targets: SurveyTargets) -> None:
+        self.bank, self.targets = bank, targets
+        self._key: Hashable = None
+
+    def reset(self, target_index: int, rng: np.random.Generator) -> None:
+        """Looks up the target; IMVP draws nothing."""
+        self._key = self.targets.keys[target_index]
+
+    def next_view(self, captured_slots: list[int], context: ViewContext) -> int | None:
+        """Slot 0 first; then the slot of highest expected classification likelihood, or STOP."""
+        if not captured_slots:
+            return 0
+        return self.bank.imvp_next(self._key, _first_ring(context, self.name), tuple(captured_slots))
+
+
+def make_view_policy(key: str, bank: ViewBank, targets: SurveyTargets) -> ViewPolicy:
+    """The view policy of a table row (``planning.tables.POLICY_KEYS``) for one survey.
+
+    Raises:
+        ConfigError: an unknown key.
+    """
+    if key == "single-pass":
+        return SinglePass()
+    if key == "exh":
+        return Exhaustive()
+    if key == "rand1":
+        return RandomK(None)
+    if key == "rand2":
+        return Rand2Policy(bank, targets, "gmvatr-avg")
+    if key == "imvp":
+        return IMVPPolicy(bank, targets)
+    if key.startswith("vqf-"):
+        return VQFPolicy(bank, targets, key.removeprefix("vqf-"))
+    raise ConfigError(f"unknown view policy {key!r}")
+
+
+def survey_items(result: SurveyResult, targets: SurveyTargets, view_count: int) -> tuple[list[int], list[Item]]:
+    """The contacted targets' layout indices and view sets (ring indices, capture order)."""
+    indices, items = [], []
+    for record in result.targets:
+        ring = ring_of(record, view_count)
+        if ring:
+            indices.append(record.target_index)
+            items.append((targets.keys[record.target_index], ring))
+    return indices, items
+
+
+def classify_survey(
+    bank: ViewBank, targets: SurveyTargets, method: Method, result: SurveyResult
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(y_true, y_pred)`` int64 [N] of one survey; -1 for targets never contacted."""
+    indices, items = survey_items(result, targets, bank.view_count)
+    predicted = np.full(len(result.targets), -1, dtype=np.int64)
+    if items:
+        predicted[indices] = bank.predict(method.classifier, method.fusion, items)
+    return np.asarray(targets.classes, np.int64), predicted
+
+
+class ReplayBank(ViewBank):
+    """Views from the test split's feature tables (the paper's protocol: a fixed dataset replayed).
+
+    Keys are table rows. ``draw_targets`` draws a survey's N rows without replacement.
+
+    Args:
+        assets: loaded assets with the tables of every classifier used.
+        device: torch device of the models.
+    """
+
+    def __init__(self, assets, *, device: str = "cpu") -> None:
+        from learn.imvp import IMVPBayesNet
+
+        tables = assets.tables
+        if not tables:
+            raise ConfigError("replayed views need at least one feature table")
+        reference = next(iter(tables.values()))
+        self.classes = np.asarray(reference["classes"], np.int64)
+        self.class_names = list(reference.get("class_names", ()))
+        counts = {kind: _table_view_count(table) for kind, table in tables.items()}
+        view_count = next(iter(counts.values()))
+        if len(set(counts.values())) > 1:
+            raise ConfigError(f"the feature tables disagree on the views per target: {counts}")
+        class_count = len(self.class_names) or int(self.classes.max()) + 1
+        imvp_net = None
+        if "imvp" in tables:
+            table = tables["imvp"]
+            imvp_net = IMVPBayesNet(*(np.asarray(table[name], np.float64) for name in
+                                      ("class_prior", "volume_given_class", "shape_cpt", "volume_obs_cpt")),
+                                    view_count=view_count)
+        super().__init__(view_count=view_count, class_count=class_count, policies=assets.policies,
+                         imvp_net=imvp_net, device=device)
+        self.classifiers = assets.classifiers
+        self.row_count = int(self.classes.shape[0])
+        # float16 in the files; converted once, as the env and the export did before classifying.
+        self._features = {k: np.asarray(t["features"], np.float32) for k, t in tables.items() if "features" in t}
+        self._angles = {k: np.asarray(t["angles_rad"], np.float64) for k, t in tables.items() if "angles_rad" in t}
+        self._subset = {k: t["subset_probs"] for k, t in tables.items()
+                        if k in ORDER_FREE_KINDS and "subset_probs" in t}
+        self._sv = np.asarray(tables["sv"]["view_probs"], np.float32) if "sv" in tables else None
+        self._shape = np.asarray(tables["imvp"]["shape_obs"], np.int64) if "imvp" in tables else None
+        self._volume = np.asarray(tables["imvp"]["volume_obs"], np.int64) if "imvp" in tables else None
+
+    def draw_targets(self, rng: np.random.Generator, count: int) -> SurveyTargets:
+        """N distinct test targets for one survey (with replacement across surveys)."""
+        if count > self.row_count:
+            raise ConfigError(f"the feature tables hold {self.row_count} test targets, fewer than the "
+                              f"{count} a survey needs: pass --target-count {self.row_count} or fewer")
+        rows = rng.choice(self.row_count, size=count, replace=False)
+        return SurveyTargets(tuple(int(row) for row in rows), self.classes[rows])
+
+    def ring_features(self, kind: str, key: Hashable, ring: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+        if kind not in self._features:
+            raise ConfigError(f"the {kind} feature table has no per-view features")
+        ring = list(ring)
+        angles = self._angles[kind][key, ring]
+        relative = np.mod(angles - angles[0], 2.0 * math.pi)
+        return self._features[kind][key, ring], relative.astype(np.float32)
+
+    def sv_view_probs(self, key: Hashable, ring: Sequence[int]) -> np.ndarray:
+        if self._sv is None:
+            raise ConfigError("the sv feature table was not loaded")
+        return self._sv[key, list(ring)]
+
+    def imvp_observations(self, key: Hashable, ring: Sequence[int]) -> list:
+        from learn.imvp import Observation
+
+        if self._shape is None:
+            raise ConfigError("the imvp feature table was not loaded")
+        return [Observation(int(r), int(self._shape[key, r]), int(self._volume[key, r])) for r in ring]
+
+    def _compute_probs(self, kind: str, items: Sequence[Item]) -> np.ndarray:
+        if kind in self._subset:
+            table = self._subset[kind]
+            masks = [sum(1 << r for r in ring) for _, ring in items]
+            rows = [key for key, _ in items]
+            return np.asarray(table[rows, masks], np.float32)
+        return model_probs(self.classifiers[kind], [self.ring_features(kind, key, ring) for key, ring in items])
+
+
+def _table_view_count(table: dict) -> int:
+    """K of a feature table, from whichever per-view array it has."""
+    for key in ("angles_rad", "view_probs", "shape_obs"):
+        if key in table:
+            return int(np.asarray(table[key]).shape[1])
+    return int(round(math.log2(np.asarray(table["subset_probs"]).shape[1])))
+
+
+def model_probs(classifier, view_sets: Sequence[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+    """A frozen classifier on many view sets in one batch: float32 [Q, C].
+
+    Args:
+        classifier: ``learn.frozen.FrozenClassifier``.
+        view_sets: (features [n, F], angles_rad [n]) per set, rows in capture order.
+    """
+    if not view_sets:
+        return np.zeros((0, classifier.class_count), np.float32)
+    features = np.concatenate([f for f, _ in view_sets])
+    angles = np.concatenate([a for _, a in view_sets])
+    batch = np.repeat(np.arange(len(view_sets)), [len(a) for _, a in view_sets])
+    return classifier.predict_proba_batch(features, angles, batch, len(view_sets))

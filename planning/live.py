@@ -1,0 +1,248 @@
+"""Closed loop through the simulator: every view rendered when the planner asks for it.
+
+The paper replayed a fixed dataset; here (``--views live``) each survey's N targets are new random
+scenes, and a view exists only once a policy asks for the leg that images it:
+
+1. *Targets*: target i of a survey draws its class (by the class weights of the data the
+   classifiers were trained on) and its scene (``sonarsim.sample_scene``: size, pose, burial,
+   Perlin terrain, materials) from ``default_rng(SeedSequence(entropy, spawn_key=(*survey_key,
+   LIVE_STREAM, i)))``, the survey's seed sequence extended by a tag. The dataset draws target n
+   from ``default_rng([dataset_seed, 0, n])``: another stream, so these scenes (and their terrains)
+   were never seen in training.
+2. *Views*: ring leg r of a target is the pass at heading ``oid_heading0_rad + 2 pi r / K`` (the
+   planner's leg), rendered with ``sonarsim.SideScanRenderer`` at the sonar settings of the
+   training data (the classifier sidecar's dataset config; optionally cheapened for CPU runs)
+   with speckle seed ``SeedSequence(entropy, spawn_key=(*survey_key, LIVE_STREAM, i, r))``. A
+   survey's scenes are built on the device once, at its first request. When a row flies every
+   leg (EXH), the first request for a target renders its whole ring in one launch (the same
+   pixels as one by one: a view depends only on its scene, heading and seed); otherwise each
+   requested view is rendered alone. Views are stored as the dataset stores them (float16 by
+   default) and encoded at once by every classifier's encoder (``FrozenClassifier.encode``); the
+   images are then dropped, the features kept per (target, leg) for the rest of the run.
+3. *Decisions and classification* are those of replayed views (``planning.classified``), on these
+   features: V-QF and IMVP on the fly, classifiers on the captured views in capture order;
+   order-free classifiers run their model instead of a ``subset_probs`` look-up.
+
+On a CPU keep runs small (``--seeds 1 --surveys 2``, or a cheap sonar with ``--live-rays-per-bin
+1 --live-along-track-rays 1``); the full protocol wants ``--device cuda``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Hashable, Sequence
+
+import numpy as np
+import torch
+
+from .assets import Assets
+from .classified import Item, SurveyTargets, ViewBank, model_probs
+from .config import SurveyConfig
+from .errors import ConfigError
+
+LIVE_STREAM = 0x4C495645
+"""Tag ("LIVE") that separates live scenes' seed streams from every other use of a survey's seed."""
+
+LIVE_NOTES: tuple[str, ...] = (
+    "Live views: each survey's targets are new random scenes (class by the training data's class weights, "
+    "sonarsim.sample_scene), drawn from the survey's seed sequence extended by the tag LIVE_STREAM, never "
+    "from the dataset's streams, so neither targets nor terrains were seen in training.",
+    "Live views: a view is rendered (sonarsim.SideScanRenderer, the training data's sonar unless overridden) when "
+    "a policy first asks for its leg, at the leg's heading; with an EXH row in the run, a target's whole ring "
+    "is rendered at its first request in one launch (identical pixels).",
+    "Live views: features from each classifier's own encoder; order-free classifiers run their model "
+    "(no subset_probs look-up); everything else as for replayed views.",
+)
+
+
+def _dataset_config(assets: Assets):
+    """The sonarsim dataset config the classifiers were trained on, and where it came from."""
+    from sonarsim.dataset import DatasetConfig
+    from sonarsim.errors import ConfigError as SonarConfigError
+
+    for kind, sidecar in assets.classifier_sidecars.items():
+        config = (sidecar.get("dataset") or {}).get("config")
+        if isinstance(config, dict):
+            try:
+                return DatasetConfig.from_dict(config), f"the dataset config in the {kind} checkpoint's sidecar"
+            except (SonarConfigError, TypeError, ValueError):
+                continue
+    return DatasetConfig(), "sonarsim's defaults (the checkpoints record no sonarsim dataset config)"
+
+
+class LiveBank(ViewBank):
+    """Views rendered on demand for new random targets (see the module docstring).
+
+    Keys are ``(survey serial, layout index)``.
+
+    Args:
+        assets: loaded classifiers and policies (no feature tables needed).
+        survey: the survey configuration (ring headings, K).
+        options: ``planning.experiment.LiveOptions``, sonar overrides.
+        device: torch device of the models and Warp device of the renderer (``cpu``, ``cuda``).
+        prefetch_ring: render a target's whole ring at its first request.
+    """
+
+    def __init__(self, assets: Assets, survey: SurveyConfig, options, *, device: str = "cpu",
+                 prefetch_ring: bool = False) -> None:
+        from sonarsim import CLASS_NAMES, SideScanRenderer
+        from sonarsim.errors import ConfigError as SonarConfigError
+
+        dataset, source = _dataset_config(assets)
+        changes = {name: value for name, value in (("image_size", options.image_size),
+                                                   ("rays_per_bin", options.rays_per_bin),
+                                                   ("along_track_rays", options.along_track_rays))
+                   if value is not None}
+        try:
+            self.sonar = dataset.sonar.replace(**changes)
+        except SonarConfigError as error:
+            raise ConfigError(f"live sonar: {error}") from None
+        self.dataset = dataset
+        self.sonar_source = source + (f", with {changes}" if changes else "")
+        self.class_names = list(CLASS_NAMES)
+        for kind, sidecar in assets.classifier_sidecars.items():
+            names = (sidecar.get("dataset") or {}).get("class_names")
+            if names and list(names) != self.class_names:
+                raise ConfigError(f"the {kind} classifier was trained on classes {names}, the simulator renders "
+                                  f"{self.class_names}")
+        imvp = assets.classifiers.get("imvp")
+        super().__init__(view_count=survey.view_count, class_count=len(self.class_names),
+                         policies=assets.policies, imvp_net=None if imvp is None else imvp.model.bayes_net(),
+                         device=device)
+        self.classifiers = assets.classifiers
+        weights = np.asarray(dataset.class_weights, np.float64)
+        self._class_cumulative = np.cumsum(weights)
+        self._last_class = int(np.flatnonzero(weights > 0)[-1])
+        self.survey_config = survey
+        self.prefetch_ring = prefetch_ring
+        warp_device = "cuda:0" if str(device) == "cuda" else str(device)
+        self.renderer = SideScanRenderer(self.sonar, device=warp_device)
+        self.warp_device = warp_device
+        self._serial = 0
+        self._surveys: dict[int, dict] = {}
+        self._features: dict[tuple[str, Hashable, int], np.ndarray] = {}
+        self._sv: dict[tuple[Hashable, int], np.ndarray] = {}
+        self._obs: dict[tuple[Hashable, int], tuple[int, int]] = {}
+        self.views_rendered = 0
+        self.launches = 0
+        self.render_s = 0.0
+        self.encode_s = 0.0
+
+    # -- targets --------------------------------------------------------------------------------
+    def draw_targets(self, rng: np.random.Generator, count: int) -> SurveyTargets:
+        """N new random scenes for one survey, from the survey generator's seed sequence."""
+        from sonarsim import sample_scene
+
+        root = rng.bit_generator.seed_seq
+        serial = self._serial
+        self._serial += 1
+        specs, classes = [], []
+        for index in range(count):
+            child = np.random.SeedSequence(root.entropy, spawn_key=(*root.spawn_key, LIVE_STREAM, index))
+            target_rng = np.random.default_rng(child)
+            drawn = int(np.searchsorted(self._class_cumulative, target_rng.random() * self._class_cumulative[-1],
+                                        side="right"))
+            class_index = min(drawn, self._last_class)
+            specs.append(sample_scene(target_rng, self.class_names[class_index],
+                                      materials=self.sonar.materials, terrain_kind=self.dataset.terrain))
+            classes.append(class_index)
+        self._surveys[serial] = {"specs": specs, "root": root, "scenes": None}
+        return SurveyTargets(tuple((serial, i) for i in range(count)), np.asarray(classes, np.int64))
+
+    def end_survey(self) -> None:
+        """Frees the finished surveys' scenes on the device (their features stay cached)."""
+        for survey in self._surveys.values():
+            survey["scenes"] = None
+
+    # -- rendering and encoding -----------------------------------------------------------------
+    def _speckle_seed(self, root: np.random.SeedSequence, index: int, ring: int) -> int:
+        child = np.random.SeedSequence(root.entropy, spawn_key=(*root.spawn_key, LIVE_STREAM, index, ring))
+        return int(child.generate_state(1)[0]) & 0x7FFFFFFF
+
+    def _ensure(self, key: Hashable, ring: Sequence[int]) -> None:
+        """Renders and encodes the views of ``ring`` not seen yet (the whole ring if prefetching)."""
+        anchor = next(iter(self.classifiers))
+        wanted = range(self.view_count) if self.prefetch_ring else ring
+        missing = [r for r in dict.fromkeys(wanted) if (anchor, key, r) not in self._features]
+        if not missing:
+            return
+        serial, index = key
+        survey = self._surveys[serial]
+        started = time.perf_counter()
+        if survey["scenes"] is None:
+            survey["scenes"] = self.renderer.build_scenes(survey["specs"])
+        heading0 = self.survey_config.oid_heading0_rad
+        headings = [math.fmod(heading0 + 2.0 * math.pi * r / self.view_count, 2.0 * math.pi) for r in missing]
+        seeds = [self._speckle_seed(survey["root"], index, r) for r in missing]
+        rendered = self.renderer.render(survey["scenes"], scene_index=[index] * len(missing), heading_rad=headings,
+                                        seeds=seeds)
+        # Stored as the dataset stores views (float16 by default), so the encoders see the same values.
+        images = np.array(rendered.image.numpy(), dtype=self.dataset.dtype, copy=True).astype(np.float32)
+        self.views_rendered += len(missing)
+        self.launches += 1
+        self.render_s += time.perf_counter() - started
+        started = time.perf_counter()
+        for kind, classifier in self.classifiers.items():
+            features = classifier.encode(images)
+            for r, row in zip(missing, features):
+                self._features[kind, key, r] = row
+            with torch.no_grad():
+                tensor = torch.as_tensor(features, dtype=torch.float32, device=classifier.device)
+                if kind == "sv":
+                    probs = torch.softmax(classifier.model.view_logits(tensor), dim=-1).cpu().numpy()
+                    for r, row in zip(missing, probs):
+                        self._sv[key, r] = row
+                elif kind == "imvp":
+                    shape, volume = classifier.model.observations(tensor)
+                    for r, s, v in zip(missing, shape.cpu().tolist(), volume.cpu().tolist()):
+                        self._obs[key, r] = (int(s), int(v))
+        self.encode_s += time.perf_counter() - started
+
+    # -- the bank's views -----------------------------------------------------------------------
+    def ring_features(self, kind: str, key: Hashable, ring: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+        if kind not in self.classifiers:
+            raise ConfigError(f"the {kind} classifier was not loaded")
+        self._ensure(key, ring)
+        features = np.stack([self._features[kind, key, r] for r in ring]).astype(np.float32)
+        first = ring[0]
+        angles = np.array([2.0 * math.pi * ((r - first) % self.view_count) / self.view_count for r in ring])
+        return features, angles.astype(np.float32)
+
+    def sv_view_probs(self, key: Hashable, ring: Sequence[int]) -> np.ndarray:
+        if "sv" not in self.classifiers:
+            raise ConfigError("the sv classifier was not loaded")
+        self._ensure(key, ring)
+        return np.stack([self._sv[key, r] for r in ring])
+
+    def imvp_observations(self, key: Hashable, ring: Sequence[int]) -> list:
+        from learn.imvp import Observation
+
+        if "imvp" not in self.classifiers:
+            raise ConfigError("the imvp classifier was not loaded")
+        self._ensure(key, ring)
+        return [Observation(int(r), *self._obs[key, r]) for r in ring]
+
+    def _compute_probs(self, kind: str, items: Sequence[Item]) -> np.ndarray:
+        return model_probs(self.classifiers[kind], [self.ring_features(kind, key, ring) for key, ring in items])
+
+    def describe(self) -> dict:
+        """What the live run rendered, how, and how long it took (for the result JSON)."""
+        sonar = self.sonar
+        return {
+            "sonar": sonar.to_dict(),
+            "sonar_source": self.sonar_source,
+            "sonar_summary": (f"{sonar.image_size} px, {sonar.rays_per_bin} x {sonar.along_track_rays} rays per "
+                              f"pixel, {sonar.physics} physics"),
+            "class_weights": list(self.dataset.class_weights),
+            "terrain": self.dataset.terrain,
+            "image_dtype": self.dataset.dtype,
+            "renderer_device": self.warp_device,
+            "prefetch_ring": self.prefetch_ring,
+            "views_rendered": self.views_rendered,
+            "render_launches": self.launches,
+            "render_s": round(self.render_s, 3),
+            "encode_s": round(self.encode_s, 3),
+            "seed_streams": "target i: SeedSequence(survey entropy, spawn_key=(*survey key, LIVE_STREAM, i)); "
+                            "view r: spawn_key=(..., LIVE_STREAM, i, r); LIVE_STREAM = 0x4C495645",
+        }
