@@ -63,7 +63,7 @@ def git_commit() -> str:
         return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True,
                               cwd=Path(__file__).resolve().parent).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
-        return "unknown"
+        return os.environ.get("GIT_COMMIT", "unknown")  # a copy without .git (e.g. a GPU machine)
 
 
 def device_name(wp, device: str) -> str:
@@ -194,6 +194,8 @@ class Bench:
         specs = make_specs(scenes_per_launch * launches, seed)
         chunks = [specs[i * scenes_per_launch:(i + 1) * scenes_per_launch] for i in range(launches)]
         si, heading, seeds = view_arrays(scenes_per_launch)
+        if batch < VIEWS_PER_SCENE:  # fewer views than one scene has: the first `batch` of them
+            si, heading, seeds = si[:batch], heading[:batch], seeds[:batch]
         jobs = [(chunk, si, heading, seeds) for chunk in chunks]
         end_to_end_s = None
         if end_to_end:
@@ -216,7 +218,7 @@ class Bench:
                 timings[key] += built.build_timings[key] / min(3, launches)
         del profiler
         scenes = renderer.build_scenes(chunks[0])
-        counted_views = launches * scenes_per_launch * VIEWS_PER_SCENE
+        counted_views = launches * len(si)
         build_s = sum(timings.values())
         render_only_s, ray_count = self.time_render(renderer, scenes, si, heading, seeds, repeats)
         raycast_s = self.time_raycast(renderer, scenes, si, heading, repeats)
@@ -224,8 +226,9 @@ class Bench:
         if self.device.startswith("cuda"):
             mem = wp.get_mempool_used_mem_current(self.device)
         result = {
-            "views": launches * scenes_per_launch * VIEWS_PER_SCENE,
-            "batch_views": scenes_per_launch * VIEWS_PER_SCENE,
+            "views": counted_views,
+            "batch_views": len(si),
+            "requested_batch_views": batch,
             "launches": launches,
             "triangles_per_scene": scenes.triangle_count / len(scenes),
             "rays_per_view": ray_count / len(si),

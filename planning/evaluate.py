@@ -30,7 +30,6 @@ import datetime
 import json
 import os
 import subprocess
-import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -38,6 +37,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from ._io import atomic_write_text
 from .asr import Strategy, SurveyResult, simulate_survey, validate_layout
 from .config import SurveyConfig
 from .errors import ConfigError
@@ -347,15 +347,4 @@ def git_commit() -> str:
 
 def write_json(path: str | os.PathLike, data: dict) -> Path:
     """Writes ``data`` as JSON atomically (temporary file, then rename), creating parents."""
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    handle, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(handle, "w") as stream:
-            json.dump(data, stream, indent=2, allow_nan=False)
-            stream.write("\n")
-        os.replace(tmp, out)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return out
+    return atomic_write_text(path, json.dumps(data, indent=2, allow_nan=False) + "\n")

@@ -36,7 +36,6 @@ import datetime
 import json
 import os
 import sys
-import tempfile
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -45,6 +44,7 @@ from typing import Any
 
 import numpy as np
 
+from ._io import atomic_write_text
 from .asr import Strategy, SurveyResult, simulate_survey
 from .assets import (
     AssetLayout,
@@ -396,17 +396,7 @@ def result_record(run: TablesRun, *, argv: Sequence[str] | None = None) -> dict[
 
 def write_text(path: str | os.PathLike, text: str) -> Path:
     """Writes text atomically (temporary file beside it, then rename), creating parents."""
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    handle, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(handle, "w") as stream:
-            stream.write(text)
-        os.replace(tmp, out)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return out
+    return atomic_write_text(path, text)
 
 
 def _caption(run: TablesRun, table: int, strategy: Strategy) -> str:

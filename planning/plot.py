@@ -7,10 +7,10 @@ Agg canvas is used (no pyplot, no global backend switch), so plotting works head
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
+from ._io import atomic_write
 from .asr import PieceKind, SurveyResult
 from .config import SurveyConfig
 from .oid_legs import oid_legs_for
@@ -55,17 +55,7 @@ def plot_surveys(
     axes = figure.subplots(1, len(results), squeeze=False)[0]
     for ax, result in zip(axes, results):
         _draw(ax, result, config, step_m=step_m, show_all_legs=show_all_legs)
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    handle, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".png")
-    os.close(handle)
-    try:
-        figure.savefig(tmp, dpi=dpi)
-        os.replace(tmp, out)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return out
+    return atomic_write(path, lambda tmp: figure.savefig(tmp, dpi=dpi, format="png"), suffix=".png")
 
 
 def _draw(

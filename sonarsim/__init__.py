@@ -8,11 +8,13 @@ Public API (the one import path users need)::
 __version__ = "0.1.0"
 
 from .config import Materials, SonarConfig
+from .dataset import DatasetConfig, generate_dataset
 from .errors import ConfigError, DatasetError, SonarSimError
 from .render import RenderedViews, SceneBatch, SideScanRenderer, default_device
 from .scene import SceneSpec, sample_scene
 from .targets import CLASS_NAMES, CLASS_SHAPES, TargetSpec, sample_target
 from .terrain import TerrainSpec, sample_terrain
+from .verify import verify_dataset
 from .view import LABEL_NAMES, SonarView, render_views
 
 __all__ = [
@@ -20,6 +22,7 @@ __all__ = [
     "CLASS_SHAPES",
     "LABEL_NAMES",
     "ConfigError",
+    "DatasetConfig",
     "DatasetError",
     "Materials",
     "RenderedViews",
@@ -33,8 +36,10 @@ __all__ = [
     "TerrainSpec",
     "__version__",
     "default_device",
+    "generate_dataset",
     "render_views",
     "sample_scene",
     "sample_target",
     "sample_terrain",
+    "verify_dataset",
 ]
