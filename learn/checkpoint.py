@@ -171,6 +171,34 @@ def read_sidecar(path: str | Path) -> dict[str, Any]:
     return sidecar
 
 
+def load_verified_payload(weights: Path, sidecar: dict[str, Any], *, what: str, file_format: str) -> dict[str, Any]:
+    """Read a weights file after checking it against its sidecar's SHA-256 and its format tag.
+
+    Args:
+        weights: the weights file.
+        sidecar: its provenance JSON, holding ``weights_sha256``.
+        what: the noun for messages ("checkpoint", "policy").
+        file_format: the ``format`` the payload must carry.
+
+    Raises:
+        CheckpointError: one line naming the file and the problem.
+    """
+    if not weights.is_file():
+        raise CheckpointError(f"{what} weights {weights} not found")
+    expected = sidecar.get("weights_sha256")
+    actual = file_sha256(weights)
+    if actual != expected:
+        raise CheckpointError(f"{what} {weights} is corrupted or was replaced: its sha256 {actual[:12]}... "
+                              f"does not match the sidecar's {str(expected)[:12]}...")
+    try:
+        payload = torch.load(weights, map_location="cpu", weights_only=True)
+    except Exception as exc:
+        raise CheckpointError(f"{what} {weights} cannot be read ({type(exc).__name__})") from None
+    if not isinstance(payload, dict) or payload.get("format") != file_format:
+        raise CheckpointError(f"{what} {weights} is not a {file_format} file")
+    return payload
+
+
 def load_checkpoint(path: str | Path, *, device: torch.device | str = "cpu") -> LoadedCheckpoint:
     """Load and verify a checkpoint.
 
@@ -188,19 +216,7 @@ def load_checkpoint(path: str | Path, *, device: torch.device | str = "cpu") -> 
     path = Path(path)
     sidecar = read_sidecar(path)
     weights = path.with_name(sidecar.get("weights_file", "")) if path.suffix == ".json" else path
-    if not weights.is_file():
-        raise CheckpointError(f"checkpoint weights {weights} not found")
-    expected = sidecar.get("weights_sha256")
-    actual = file_sha256(weights)
-    if actual != expected:
-        raise CheckpointError(f"checkpoint {weights} is corrupted or was replaced: its sha256 {actual[:12]}... "
-                              f"does not match the sidecar's {str(expected)[:12]}...")
-    try:
-        payload = torch.load(weights, map_location="cpu", weights_only=True)
-    except Exception as exc:
-        raise CheckpointError(f"checkpoint {weights} cannot be read ({type(exc).__name__})") from None
-    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
-        raise CheckpointError(f"checkpoint {weights} is not a {CHECKPOINT_FORMAT} file")
+    payload = load_verified_payload(weights, sidecar, what="checkpoint", file_format=CHECKPOINT_FORMAT)
     if payload.get("model_config") != sidecar.get("model_config"):
         raise CheckpointError(f"checkpoint {weights}: model config in the weights does not match its sidecar")
     try:

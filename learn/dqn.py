@@ -640,7 +640,7 @@ def load_policy_checkpoint(path: str | Path, *, device: torch.device | str = "cp
         CheckpointError: missing files, wrong format, a weights hash that does not match the
             sidecar (corrupted or replaced), or weights that do not fit the network.
     """
-    from .checkpoint import file_sha256, sidecar_path
+    from .checkpoint import load_verified_payload, sidecar_path
 
     path = Path(path)
     side = path if path.suffix == ".json" else sidecar_path(path)
@@ -655,18 +655,7 @@ def load_policy_checkpoint(path: str | Path, *, device: torch.device | str = "cp
         hint = " (that is a classifier checkpoint; pass a V-QF policy)" if found == "learn.checkpoint/1" else ""
         raise CheckpointError(f"{side} is not a {POLICY_FORMAT} policy sidecar{hint}")
     weights = side.with_name(str(sidecar.get("weights_file", ""))) if path.suffix == ".json" else path
-    if not weights.is_file():
-        raise CheckpointError(f"policy weights {weights} not found")
-    actual = file_sha256(weights)
-    if actual != sidecar.get("weights_sha256"):
-        raise CheckpointError(f"policy {weights} is corrupted or was replaced: its sha256 {actual[:12]}... does not "
-                              f"match the sidecar's {str(sidecar.get('weights_sha256'))[:12]}...")
-    try:
-        payload = torch.load(weights, map_location="cpu", weights_only=True)
-    except Exception as exc:
-        raise CheckpointError(f"policy {weights} cannot be read ({type(exc).__name__})") from None
-    if not isinstance(payload, dict) or payload.get("format") != POLICY_FORMAT:
-        raise CheckpointError(f"policy {weights} is not a {POLICY_FORMAT} file")
+    payload = load_verified_payload(weights, sidecar, what="policy", file_format=POLICY_FORMAT)
     if payload.get("network_config") != sidecar.get("network_config"):
         raise CheckpointError(f"policy {weights}: network config in the weights does not match its sidecar")
     try:
