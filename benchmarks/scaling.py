@@ -1,0 +1,97 @@
+"""Scaling of dataset generation over Ray workers, and the check that every store is the same.
+
+    python benchmarks/scaling.py --targets 8000 --workers 1 2 4 --device cuda --out /tmp/scaling
+    python benchmarks/scaling.py --targets 48 --workers 1 2 --device cpu --out /tmp/scaling --md benchmarks/results/scaling_cpu.md
+
+For each worker count G it runs ``python -m sonarsim dataset --workers G`` (G = 1 as a real
+one-worker Ray run) into its own store, reads the job's own wall time from the store's ``attrs["runs"]``, and compares every target's images and labels with the first store's, target by
+target. Scaling efficiency is views/s(G) / (G * views/s(1)). Writes a Markdown table with device,
+commit and date.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import json
+import os
+import platform
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+
+def run_store(out: Path, targets: int, workers: int, device: str, seed: int) -> dict:
+    if out.exists():
+        shutil.rmtree(out)
+    command = [sys.executable, "-m", "sonarsim", "dataset", "--out", str(out), "--targets", str(targets),
+               "--views", "6", "--seed", str(seed), "--device", device, "--workers", str(workers), "--ray", "local",
+               "--no-progress"]
+    done = subprocess.run(command, capture_output=True, text=True)
+    if done.returncode != 0:
+        raise SystemExit(f"error: {' '.join(command)} failed: {done.stderr.strip().splitlines()[-1:]}")
+    import zarr
+
+    run = zarr.open_group(str(out), mode="r").attrs["runs"][-1]
+    return {"workers": workers, "run": run, "summary": done.stdout.strip()}
+
+
+def same_targets(a: Path, b: Path) -> tuple[int, int]:
+    """(targets equal, targets compared), chunk by chunk."""
+    import zarr
+
+    ga, gb = zarr.open_group(str(a), mode="r"), zarr.open_group(str(b), mode="r")
+    equal = 0
+    n = ga["images"].shape[0]
+    for i in range(n):
+        if np.array_equal(ga["images"][i], gb["images"][i], equal_nan=True) and np.array_equal(ga["labels"][i], gb["labels"][i]):
+            equal += 1
+    return equal, n
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--targets", type=int, default=8000, help="targets per store")
+    p.add_argument("--workers", type=int, nargs="+", default=[1, 2, 4], help="worker counts to run")
+    p.add_argument("--device", default="cuda", help="device of every worker")
+    p.add_argument("--seed", type=int, default=0, help="dataset seed")
+    p.add_argument("--out", type=Path, required=True, help="folder for the stores")
+    p.add_argument("--md", type=Path, default=None, help="write the Markdown table here")
+    args = p.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for workers in args.workers:
+        rows.append(run_store(args.out / f"w{workers}", args.targets, workers, args.device, args.seed))
+        rows[-1]["views_per_s"] = args.targets * 6 / rows[-1]["run"]["wall_s"]
+        print(f"{workers} worker(s): {rows[-1]['views_per_s']:.1f} views/s over the whole job", flush=True)
+    base = rows[0]
+    for row in rows:
+        row["equal"], row["compared"] = same_targets(args.out / f"w{base['workers']}", args.out / f"w{row['workers']}")
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                            cwd=Path(__file__).resolve().parent).stdout.strip() or os.environ.get("GIT_COMMIT", "unknown")
+    date = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    machine = f"{platform.node()} ({os.cpu_count()} cores)"
+    lines = [f"## Dataset scaling over Ray workers ({args.device})", "",
+             f"`python benchmarks/scaling.py --targets {args.targets} --workers {' '.join(map(str, args.workers))} --device {args.device}`; "
+             f"{machine}, commit `{commit}`, {date}. Wall time is the job's own record (`attrs['runs']`); views/s = views / wall time.", "",
+             "| workers | wall s | views/s | scaling efficiency | targets identical to the first store |",
+             "| ---: | ---: | ---: | ---: | ---: |"]
+    base_rate = base["views_per_s"]
+    for row in rows:
+        rate = row["views_per_s"]
+        lines.append(f"| {row['workers']} | {row['run']['wall_s']:.1f} | {rate:.1f} | {rate / (row['workers'] * base_rate):.0%} | "
+                     f"{row['equal']} / {row['compared']} |")
+    text = "\n".join(lines) + "\n"
+    print(text)
+    if args.md:
+        args.md.parent.mkdir(parents=True, exist_ok=True)
+        args.md.write_text(text)
+    (args.out / "scaling.json").write_text(json.dumps(rows, indent=1, default=str))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
