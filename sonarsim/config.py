@@ -25,8 +25,8 @@ class Materials:
     """mu of the seabed before its reflectivity texture (sand-like)."""
     target: float = 1.0
     """mu of man-made targets (cylinder, cone, block, pyramid)."""
-    rock: float = 0.8
-    """mu of rocks."""
+    rock: float = 1.0
+    """mu of rocks (as targets': brightness alone must not give a rock away)."""
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ from .errors import ConfigError
 from .targets import CLASS_SHAPES, TargetSpec, sample_target
 from .terrain import TerrainSpec, sample_terrain
 
-MU_JITTER = (0.6, 1.4)
+MU_JITTER = (0.5, 1.5)
 """Random factor on each scene's seabed and target backscatter strengths."""
 
 

@@ -42,10 +42,10 @@ class ClassShape:
 # single view is ambiguous; volumes mostly span the 0.02 / 0.035 / 0.05 m^3 bins of IMVP.
 CLASS_SHAPES: dict[str, ClassShape] = {
     "cylinder": ClassShape(("length", "diameter"), ((0.5, 1.0), (0.22, 0.36)), 10.0, "target"),
-    "cone": ClassShape(("base_diameter", "height"), ((0.35, 0.65), (0.3, 0.6)), 8.0, "target"),
+    "cone": ClassShape(("base_diameter", "height"), ((0.35, 0.65), (0.25, 0.5)), 8.0, "target"),
     "block": ClassShape(("length", "width", "height"), ((0.35, 0.75), (0.25, 0.5), (0.18, 0.4)), 10.0, "target"),
-    "pyramid": ClassShape(("base_length", "base_width", "height"), ((0.4, 0.8), (0.4, 0.8), (0.3, 0.55)), 8.0, "target"),
-    "rock": ClassShape(("length", "width", "height"), ((0.35, 0.8), (0.3, 0.7), (0.2, 0.5)), 15.0, "rock"),
+    "pyramid": ClassShape(("base_length", "base_width", "height"), ((0.4, 0.8), (0.4, 0.8), (0.25, 0.5)), 8.0, "target"),
+    "rock": ClassShape(("length", "width", "height"), ((0.3, 1.0), (0.25, 0.7), (0.18, 0.5)), 15.0, "rock"),
 }
 
 BURIAL_FRACTION_RANGE = (0.0, 0.4)
