@@ -156,16 +156,29 @@ def save_checkpoint(model: MultiViewClassifier, path: str | Path, *, provenance:
     return path
 
 
-def read_sidecar(path: str | Path) -> dict[str, Any]:
-    """The sidecar of a weights file (or the sidecar itself when ``path`` is a .json)."""
+def load_sidecar_json(path: str | Path, *, what: str, kind: str) -> tuple[Path, Any]:
+    """Find and parse the JSON sidecar of a weights file (or the sidecar itself, for a .json).
+
+    Args:
+        what: the noun for messages ("checkpoint", "policy").
+        kind: what a checkpoint of this sort is called in the not-found message.
+
+    Returns:
+        (sidecar path, parsed JSON); the caller checks its format.
+    """
     path = Path(path)
     side = path if path.suffix == ".json" else sidecar_path(path)
     if not side.is_file():
-        raise CheckpointError(f"checkpoint sidecar {side} not found; a checkpoint needs both NAME.pt and NAME.json")
+        raise CheckpointError(f"{what} sidecar {side} not found; {kind} needs both NAME.pt and NAME.json")
     try:
-        sidecar = json.loads(side.read_text())
+        return side, json.loads(side.read_text())
     except (OSError, ValueError) as exc:
-        raise CheckpointError(f"checkpoint sidecar {side} is not valid JSON ({exc})") from None
+        raise CheckpointError(f"{what} sidecar {side} is not valid JSON ({exc})") from None
+
+
+def read_sidecar(path: str | Path) -> dict[str, Any]:
+    """The sidecar of a weights file (or the sidecar itself when ``path`` is a .json)."""
+    side, sidecar = load_sidecar_json(path, what="checkpoint", kind="a checkpoint")
     if not isinstance(sidecar, dict) or sidecar.get("format") != CHECKPOINT_FORMAT:
         raise CheckpointError(f"checkpoint sidecar {side} is not a {CHECKPOINT_FORMAT} sidecar")
     return sidecar

@@ -640,16 +640,10 @@ def load_policy_checkpoint(path: str | Path, *, device: torch.device | str = "cp
         CheckpointError: missing files, wrong format, a weights hash that does not match the
             sidecar (corrupted or replaced), or weights that do not fit the network.
     """
-    from .checkpoint import load_verified_payload, sidecar_path
+    from .checkpoint import load_sidecar_json, load_verified_payload
 
     path = Path(path)
-    side = path if path.suffix == ".json" else sidecar_path(path)
-    if not side.is_file():
-        raise CheckpointError(f"policy sidecar {side} not found; a V-QF checkpoint needs both NAME.pt and NAME.json")
-    try:
-        sidecar = json.loads(side.read_text())
-    except (OSError, ValueError) as exc:
-        raise CheckpointError(f"policy sidecar {side} is not valid JSON ({exc})") from None
+    side, sidecar = load_sidecar_json(path, what="policy", kind="a V-QF checkpoint")
     if not isinstance(sidecar, dict) or sidecar.get("format") != POLICY_FORMAT:
         found = sidecar.get("format") if isinstance(sidecar, dict) else None
         hint = " (that is a classifier checkpoint; pass a V-QF policy)" if found == "learn.checkpoint/1" else ""

@@ -95,6 +95,7 @@ class MultiViewClassifier(nn.Module):
 
     def _classify(self, features: torch.Tensor, angles_rad: torch.Tensor, batch: torch.Tensor,
                   graph_count: int) -> torch.Tensor:
+        """The model's head on validated float32 inputs: every subclass implements it."""
         raise NotImplementedError
 
     def forward(

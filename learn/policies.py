@@ -187,7 +187,7 @@ class FeaturePolicy:
     # -- batch ----------------------------------------------------------------------------------
     def select_views(self, targets: np.ndarray, rotations: np.ndarray,
                      rng: np.random.Generator | None = None) -> ViewSequences:
-        """The views of E episodes (targets [E], rotations [E])."""
+        """The views of E episodes (targets [E], rotations [E]); every policy implements it."""
         raise NotImplementedError
 
 
