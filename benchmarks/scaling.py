@@ -23,6 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
+from sonarsim.provenance import git_commit
+
 
 def run_store(out: Path, targets: int, workers: int, device: str, seed: int) -> dict:
     if out.exists():
@@ -70,8 +72,7 @@ def main(argv=None) -> int:
     base = rows[0]
     for row in rows:
         row["equal"], row["compared"] = same_targets(args.out / f"w{base['workers']}", args.out / f"w{row['workers']}")
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                            cwd=Path(__file__).resolve().parent).stdout.strip() or os.environ.get("GIT_COMMIT", "unknown")
+    commit = git_commit()[:7]
     date = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
     machine = f"{platform.node()} ({os.cpu_count()} cores)"
     lines = [f"## Dataset scaling over Ray workers ({args.device})", "",

@@ -28,7 +28,6 @@ import logging
 import math
 import os
 import platform
-import subprocess
 import sys
 import tempfile
 import time
@@ -36,6 +35,8 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
+
+from sonarsim.provenance import git_commit
 
 VIEWS_PER_SCENE = 6
 
@@ -56,14 +57,6 @@ def parse_args(argv=None):
     if args.views < 1 or args.batch < 1:
         p.error("--views and --batch must be >= 1")
     return args
-
-
-def git_commit() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True,
-                              cwd=Path(__file__).resolve().parent).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return os.environ.get("GIT_COMMIT", "unknown")  # a copy without .git (e.g. a GPU machine)
 
 
 def device_name(wp, device: str) -> str:
@@ -382,7 +375,7 @@ def main(argv=None) -> int:
         "device": device,
         "device_name": device_name(wp, device),
         "warp_version": wp.__version__,
-        "commit": git_commit(),
+        "commit": git_commit()[:7],
         "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "config": {"views": args.views, "batch": args.batch, "seed": args.seed, "views_per_scene": VIEWS_PER_SCENE},
     }

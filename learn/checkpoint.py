@@ -73,14 +73,16 @@ def file_sha256(path: str | Path) -> str:
 
 
 def git_commit() -> str:
-    """``git rev-parse HEAD`` of the repository holding this package, or ``"unknown"``."""
+    """``git rev-parse HEAD`` of the repository holding this package; in a copy without git (the
+    GPU machine) the ``GIT_COMMIT`` environment variable; else ``"unknown"``. (``sonarsim`` has
+    the same function; it is not imported here because importing it loads Warp.)"""
     try:
         result = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent,
                                 capture_output=True, text=True, timeout=10, check=False)
     except (OSError, subprocess.SubprocessError):
-        return "unknown"
-    commit = result.stdout.strip()
-    return commit if result.returncode == 0 and commit else "unknown"
+        result = None
+    commit = result.stdout.strip() if result is not None and result.returncode == 0 else ""
+    return commit or os.environ.get("GIT_COMMIT", "unknown")
 
 
 def device_description(device: torch.device | str) -> str:

@@ -58,6 +58,8 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--data", required=True, help="dataset store (Zarr directory)")
     train.add_argument("--out", required=True, help="checkpoint weights file to write, e.g. assets/gmvatr-avg.pt")
     train.add_argument("--epochs", type=int, default=defaults.epochs, help="passes over the training split")
+    train.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
+                       help="stop after the epoch that ends past this wall time, keeping the best epoch so far")
     train.add_argument("--batch-size", type=int, default=defaults.batch_size, help="targets per step (all views each)")
     train.add_argument("--lr", type=float, default=defaults.lr, help="AdamW learning rate")
     train.add_argument("--weight-decay", type=float, default=defaults.weight_decay, help="AdamW weight decay")
@@ -139,7 +141,8 @@ def _train(args: argparse.Namespace) -> None:
         batch_size=args.batch_size, lr=args.lr, weight_decay=args.weight_decay, cosine_schedule=not args.constant_lr,
         mixed_precision=not args.no_mixed_precision, seed=args.seed, device=args.device, workers=args.workers,
         preload=not args.no_preload, save_dtype=args.save_dtype, encoder_weights=args.weights,
-        cpt_split=args.cpt_split, max_targets=args.max_targets, progress=not args.no_progress)
+        cpt_split=args.cpt_split, max_targets=args.max_targets, time_limit_s=args.time_limit,
+        progress=not args.no_progress)
     path = train(cfg)
     print(f"wrote {path} and {path.with_suffix('.json').name}")
 

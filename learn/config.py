@@ -255,6 +255,9 @@ class TrainConfig:
     """IMVP: split whose (non-augmented) predictions fit the Bayes net's CPTs"""
     max_targets: int | None = None
     """use at most this many targets per split (debugging; None uses all)"""
+    time_limit_s: float | None = None
+    """stop after the first epoch that ends past this wall time [s], keeping the best epoch so far
+    (None: run every epoch); the sidecar records how many epochs ran"""
     progress: bool = True
     """show a tqdm progress bar"""
 
@@ -281,6 +284,8 @@ class TrainConfig:
             raise ConfigError(f"cpt_split must be train or val (got {self.cpt_split})")
         if self.max_targets is not None and self.max_targets < 1:
             raise ConfigError(f"--max-targets must be >= 1 (got {self.max_targets})")
+        if self.time_limit_s is not None and not self.time_limit_s > 0:
+            raise ConfigError(f"--time-limit must be > 0 seconds (got {self.time_limit_s})")
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> TrainConfig:

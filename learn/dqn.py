@@ -154,6 +154,9 @@ class DQNConfig:
     """seed of random, numpy, torch and the environments"""
     device: str = "cpu"
     """torch device, e.g. cpu or cuda"""
+    time_limit_s: float | None = None
+    """stop at the first iteration past this wall time [s], log and evaluate once more and keep
+    the best policy so far (None: run every step); the sidecar records the steps actually taken"""
     progress: bool = True
     """show a progress bar"""
 
@@ -168,6 +171,8 @@ class DQNConfig:
         if self.env_count > self.buffer_size:
             raise ConfigError(f"buffer_size ({self.buffer_size}) must hold at least one iteration "
                               f"(env_count = {self.env_count})")
+        if self.time_limit_s is not None and not self.time_limit_s > 0:
+            raise ConfigError(f"time limit must be > 0 seconds (got {self.time_limit_s})")
         if self.learning_rate <= 0:
             raise ConfigError(f"learning_rate must be > 0 (got {self.learning_rate})")
         if not 0.0 <= self.gamma <= 1.0:
@@ -503,7 +508,8 @@ def train_dqn(cfg: DQNConfig, train_data: FeatureSet, val_data: FeatureSet, clas
                     target.lerp_(online, cfg.tau)
 
         # Logging and validation (the only places that wait for the device)
-        if steps_done >= next_log or iteration == iterations - 1:
+        out_of_time = cfg.time_limit_s is not None and time.perf_counter() - started > cfg.time_limit_s
+        if steps_done >= next_log or iteration == iterations - 1 or out_of_time:
             now = time.perf_counter()
             episodes = max(window["episodes"].item(), 1.0)
             updates = max(window["updates"], 1)
@@ -522,11 +528,15 @@ def train_dqn(cfg: DQNConfig, train_data: FeatureSet, val_data: FeatureSet, clas
             window["updates"], window_started, last_log_step = 0, now, steps_done
             while next_log <= steps_done:
                 next_log += cfg.log_every_steps
-        if steps_done >= next_eval or iteration == iterations - 1:
+        if steps_done >= next_eval or iteration == iterations - 1 or out_of_time:
             evaluate(steps_done)
             while next_eval <= steps_done:
                 next_eval += cfg.eval_every_steps
         bar.update(cfg.env_count)
+        if out_of_time:
+            tqdm.write(f"time limit of {cfg.time_limit_s:g} s reached after {steps_done:,} of "
+                       f"{iterations * cfg.env_count:,} steps")
+            break
     bar.close()
 
     q_network.load_state_dict(best["state"])

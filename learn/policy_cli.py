@@ -74,6 +74,8 @@ def add_policy_commands(subparsers: Any) -> None:
     train.add_argument("--features-val", default=None, help="val-split feature table (.npz), with --features-train")
     train.add_argument("--out", required=True, help="policy weights file to write, e.g. assets/vqf-gmvatr-avg.pt")
     train.add_argument("--steps", type=int, default=defaults.total_steps, help="environment steps (paper: ~3.5M)")
+    train.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
+                       help="stop once past this wall time, keeping the best policy so far")
     train.add_argument("--envs", type=int, default=defaults.env_count, help="environments stepped in parallel")
     train.add_argument("--batch-size", type=int, default=defaults.batch_size, help="transitions per gradient step")
     train.add_argument("--updates-per-iteration", type=int, default=defaults.updates_per_iteration,
@@ -189,7 +191,8 @@ def _train_policy(args: argparse.Namespace) -> None:
         end_epsilon=args.end_epsilon, exploration_fraction=args.exploration_fraction,
         learning_starts=args.learning_starts, double_dqn=args.double, hidden=args.hidden,
         class_prob_input=args.class_probs, all_rotations=not args.first_view_only, log_every_steps=args.log_every,
-        eval_every_steps=args.eval_every, seed=args.seed, device=str(device), progress=not args.no_progress)
+        eval_every_steps=args.eval_every, seed=args.seed, device=str(device), time_limit_s=args.time_limit,
+        progress=not args.no_progress)
     classifier, classifier_sidecar, classifier_path = _load_classifier(args.classifier, device)
     if use_tables:
         train_data, val_data = FeatureSet.load(args.features_train), FeatureSet.load(args.features_val)

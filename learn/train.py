@@ -244,6 +244,10 @@ def train(cfg: TrainConfig) -> Path:
         tqdm.write(f"epoch {epoch:3d}: train loss {train_loss:.4f}, val balanced accuracy {val_accuracy:.4f}"
                    + (" (best)" if improved else ""))
         _write_log(rows, log_path)
+        if cfg.time_limit_s is not None and time.time() - started > cfg.time_limit_s and epoch < cfg.epochs:
+            tqdm.write(f"time limit of {cfg.time_limit_s:g} s reached after epoch {epoch} of {cfg.epochs}")
+            break
+    epochs_run = len(rows)
     try:
         _plot_curve(rows, best_epoch, f"{model_cfg.kind.value}, seed {cfg.seed}", curve_path)
     except ImportError:  # a GPU machine without matplotlib: the CSV log has the same numbers
@@ -282,6 +286,7 @@ def train(cfg: TrainConfig) -> Path:
         "mixed_precision": use_amp,
         "date_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         "epochs": cfg.epochs,
+        "epochs_run": epochs_run,
         "best_epoch": best_epoch,
         "training_seconds": round(time.time() - started, 1),
         "metric": "balanced accuracy: mean over view counts 1..K of the accuracy over all subsets of that size",

@@ -29,7 +29,6 @@ from __future__ import annotations
 import datetime
 import json
 import os
-import subprocess
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -328,23 +327,13 @@ def result_record(
     return record
 
 
-def git_commit() -> str:
-    """``git rev-parse HEAD`` of the repository holding this package, or ``"unknown"``."""
-    try:
-        done = subprocess.run(
-            ["git", "rev-parse", "HEAD"],
-            cwd=Path(__file__).resolve().parent,
-            capture_output=True,
-            text=True,
-            timeout=10,
-            check=False,
-        )
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-    commit = done.stdout.strip()
-    return commit if done.returncode == 0 and commit else "unknown"
-
-
 def write_json(path: str | os.PathLike, data: dict) -> Path:
     """Writes ``data`` as JSON atomically (temporary file, then rename), creating parents."""
     return atomic_write_text(path, json.dumps(data, indent=2, allow_nan=False) + "\n")
+
+
+def git_commit() -> str:
+    """The commit of this checkout (``learn.checkpoint.git_commit``, imported only when a record is written)."""
+    from learn.checkpoint import git_commit as checkout_commit
+
+    return checkout_commit()

@@ -3,6 +3,8 @@
 #   dataset (8,000 targets x 6 views) -> verify -> every model x every seed (in parallel on one
 #   device) -> test evaluation -> per-view feature tables for the policies and the survey evaluation.
 # Every step is one of the project's CLIs; this file only sequences them and records wall times.
+# Seed S's files go to $RUN/seedS/ laid out as an assets folder (classifiers/, features/, and the
+# policies/ of scripts/train_policies.sh), so `--assets $RUN/seed0` works as it is.
 #
 #   DATA=/tmp/sonar8000 RUN=runs/full DEVICE=cuda EPOCHS=20 SEEDS="0 1 2" bash scripts/train_classifiers.sh
 #   DATA=/tmp/sonar60 RUN=/tmp/run TARGETS=60 DEVICE=cpu EPOCHS=1 SEEDS=0 MODELS="gmvatr-avg sv" bash scripts/train_classifiers.sh
@@ -14,7 +16,9 @@ DEVICE=${DEVICE:-cuda}
 EPOCHS=${EPOCHS:-20}
 SEEDS=${SEEDS:-0 1 2}
 MODELS=${MODELS:-gmvatr-avg gmvatr view-gcn sv imvp}
+TIME_LIMIT=${TIME_LIMIT:-}   # seconds: each training run stops after the epoch past it (best epoch kept)
 mkdir -p "$RUN"
+for seed in $SEEDS; do mkdir -p "$RUN/seed$seed/classifiers" "$RUN/seed$seed/features"; done
 log() { echo "[$(date -u +%H:%M:%S)] $*" | tee -a "$RUN/pipeline.log"; }
 timed() { local name=$1; shift; local t0=$(date +%s%N); "$@"; local t1=$(date +%s%N); echo "$name $(( (t1 - t0) / 1000000 )) ms" >> "$RUN/wall_s.txt"; }
 
@@ -29,20 +33,20 @@ log "training: models [$MODELS], seeds [$SEEDS], $EPOCHS epochs, all at once"
 pids=()
 for model in $MODELS; do
   for seed in $SEEDS; do
-    ( timed "train-$model-s$seed" python -m learn train --model "$model" --data "$DATA" --out "$RUN/$model-s$seed.pt" \
-        --epochs "$EPOCHS" --device "$DEVICE" --seed "$seed" --no-progress > "$RUN/$model-s$seed.train.log" 2>&1 ) &
+    ( timed "train-$model-s$seed" python -m learn train --model "$model" --data "$DATA" --out "$RUN/seed$seed/classifiers/$model.pt" \
+        --epochs "$EPOCHS" --device "$DEVICE" --seed "$seed" --no-progress ${TIME_LIMIT:+--time-limit "$TIME_LIMIT"} > "$RUN/seed$seed/$model.train.log" 2>&1 ) &
     pids+=($!)
   done
 done
 status=0
 for pid in "${pids[@]}"; do wait "$pid" || status=1; done
-[ $status -eq 0 ] || { log "a training run failed"; tail -n 5 "$RUN"/*.train.log; exit 1; }
+[ $status -eq 0 ] || { log "a training run failed"; tail -n 5 "$RUN"/seed*/*.train.log; exit 1; }
 
 log "evaluation on the test split"
 for model in $MODELS; do
   for seed in $SEEDS; do
-    python -m learn evaluate --checkpoint "$RUN/$model-s$seed.pt" --data "$DATA" --split test --device "$DEVICE" \
-      --json "$RUN/$model-s$seed.test.json" > "$RUN/$model-s$seed.test.log" 2>&1 &
+    python -m learn evaluate --checkpoint "$RUN/seed$seed/classifiers/$model.pt" --data "$DATA" --split test \
+      --device "$DEVICE" --json "$RUN/seed$seed/$model.test.json" > "$RUN/seed$seed/$model.test.log" 2>&1 &
   done
 done
 wait
@@ -50,14 +54,18 @@ wait
 if [ "${EXPORT:-1}" = 1 ]; then
   first=${SEEDS%% *}
   log "feature tables of seed $first (test: features and subset predictions; train, val: features for the policies)"
+  # What the survey evaluation reads (planning.assets): GMVATR's with and without AVG keep their
+  # encoder features (V-QF's input); the others only their predictions, to keep assets/ small.
+  declare -A slim=([view-gcn]="--no-features" [sv]="--no-features --no-subset-probs" [imvp]="--no-features --no-subset-probs")
   for model in $MODELS; do
-    python -m learn export-features --checkpoint "$RUN/$model-s$first.pt" --data "$DATA" --split test --device "$DEVICE" \
-      --out "$RUN/$model.test-features.npz" > "$RUN/$model.test.export.log" 2>&1 &
+    python -m learn export-features --checkpoint "$RUN/seed$first/classifiers/$model.pt" --data "$DATA" --split test \
+      ${slim[$model]:-} --device "$DEVICE" --out "$RUN/seed$first/features/$model.test-features.npz" > "$RUN/seed$first/$model.test.export.log" 2>&1 &
   done
   for model in ${POLICY_MODELS:-gmvatr-avg gmvatr}; do
     for split in val train; do
-      python -m learn export-features --checkpoint "$RUN/$model-s$first.pt" --data "$DATA" --split "$split" --device "$DEVICE" \
-        --no-subset-probs --out "$RUN/$model.$split-features.npz" > "$RUN/$model.$split.export.log" 2>&1 &
+      python -m learn export-features --checkpoint "$RUN/seed$first/classifiers/$model.pt" --data "$DATA" --split "$split" \
+        --device "$DEVICE" --no-subset-probs --out "$RUN/seed$first/features/$model.$split-features.npz" \
+        > "$RUN/seed$first/$model.$split.export.log" 2>&1 &
     done
   done
   wait

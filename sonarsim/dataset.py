@@ -44,7 +44,6 @@ import math
 import os
 import platform
 import re
-import subprocess
 import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
@@ -58,6 +57,7 @@ import numpy as np
 from . import __version__
 from .config import Materials, SonarConfig
 from .errors import ConfigError, DatasetError
+from .provenance import git_state
 from .scene import SceneSpec, sample_scene
 from .targets import CLASS_NAMES
 from .terrain import TERRAIN_KINDS
@@ -585,21 +585,6 @@ def _json(value):
     return json.loads(json.dumps(value))
 
 
-def git_commit() -> tuple[str, bool]:
-    """(commit of the checkout holding this package or 'unknown', whether it has local changes)."""
-    here = Path(__file__).resolve().parent
-    try:
-        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=10)
-        if head.returncode != 0:
-            return "unknown", False
-        status = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"], cwd=here, capture_output=True, text=True, timeout=10
-        )
-        return head.stdout.strip(), bool(status.stdout.strip())
-    except (OSError, subprocess.SubprocessError):
-        return "unknown", False
-
-
 def _inspect_out_dir(path: Path) -> str:
     """'create' (DIR missing, its folder writable), 'empty' (an empty folder) or 'store'.
 
@@ -910,7 +895,7 @@ def generate_dataset(
         batch_targets = batch_targets or DEFAULT_BATCH_TARGETS[device_kind]
         draws = [draw_target(config, n) for n in range(config.target_count)]
         metadata = metadata_arrays(config, draws)
-        commit, dirty = git_commit()
+        commit, dirty = git_state()
         # In-process rendering keeps one renderer for the whole run (it also renders the canary).
         local = None
 

@@ -178,10 +178,20 @@ def test_replay_buffer_ring_and_sample():
     assert torch.allclose(sample.next_probs, torch.full((200, 2), 0.5))
 
 
+def test_time_limit_stops_early_and_keeps_a_policy(tmp_path):
+    """A run whose time limit is already past stops after its first iteration, evaluates once and
+    still writes a checkpoint whose sidecar records the steps actually taken."""
+    cfg = dataclasses.replace(SHORT_RUN, time_limit_s=1e-6)
+    train_dqn(cfg, informative_table(16, seed=0), informative_table(8, seed=1), SumStub(), out_path=tmp_path / "q.pt")
+    sidecar = json.loads((tmp_path / "q.json").read_text())
+    assert sidecar["environment_steps"] == cfg.env_count and sidecar["selected_step"] == cfg.env_count
+    assert load_policy_checkpoint(tmp_path / "q.pt", device="cpu").network is not None
+
+
 def test_config_validation_and_schedule():
     """Invalid settings raise one-line ConfigErrors; the epsilon schedule is linear then flat."""
     for bad in ({"total_steps": 0}, {"gamma": 1.5}, {"tau": 0.0}, {"env_count": 10, "buffer_size": 5},
-                {"end_epsilon": -0.1}):
+                {"end_epsilon": -0.1}, {"time_limit_s": 0.0}):
         with pytest.raises(ConfigError):
             DQNConfig(**bad)
     assert linear_schedule(1.0, 0.1, 100, 0) == 1.0

@@ -14,6 +14,7 @@ from learn.augment import SubsetPlan
 from learn.checkpoint import load_checkpoint
 from learn.config import AugmentConfig, ModelConfig, TrainConfig
 from learn.data import ViewStackDataset
+from learn.errors import ConfigError
 from learn.train import batch_loss, train
 from test_learn_data import make_toy_store, one_torch_thread  # noqa: F401  (autouse fixture)
 from test_learn_models import KINDS, TINY_ENCODER, tiny_model
@@ -74,6 +75,17 @@ def test_same_seed_gives_the_same_weights(toy_store, tmp_path):
     second = train(_config(toy_store, tmp_path / "b.pt", kind="gmvatr", epochs=1, max_targets=8))
     hashes = [json.loads(p.with_suffix(".json").read_text())["weights_sha256"] for p in (first, second)]
     assert hashes[0] == hashes[1]
+
+
+def test_time_limit_stops_after_the_epoch_that_passes_it(toy_store, tmp_path):
+    """With a time limit far below one epoch's time, a five-epoch run stops after epoch 1, still
+    writes a loadable checkpoint and records that one epoch ran."""
+    path = train(_config(toy_store, tmp_path / "short.pt", epochs=5, max_targets=8, time_limit_s=1e-6))
+    sidecar = json.loads(path.with_suffix(".json").read_text())
+    assert sidecar["epochs"] == 5 and sidecar["epochs_run"] == 1 and sidecar["best_epoch"] == 1
+    assert load_checkpoint(path).model.config.view_count == 6
+    with pytest.raises(ConfigError):
+        _config(toy_store, tmp_path / "bad.pt", time_limit_s=0.0)
 
 
 def test_imvp_training_fits_the_bayes_net(toy_store, tmp_path):

@@ -4,7 +4,6 @@ Stores are tiny (a few targets, 2-3 views) and most use one ray per pixel so the
 on two CPU cores; the image size stays 120 x 120 as the layout promises.
 """
 
-import os
 import shutil
 import signal
 import subprocess
