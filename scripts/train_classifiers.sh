@@ -43,11 +43,15 @@ for pid in "${pids[@]}"; do wait "$pid" || status=1; done
 [ $status -eq 0 ] || { log "a training run failed"; tail -n 5 "$RUN"/seed*/*.train.log; exit 1; }
 
 log "evaluation on the test split"
-for model in $MODELS; do
-  for seed in $SEEDS; do
+for seed in $SEEDS; do
+  for model in $MODELS; do
     python -m learn evaluate --checkpoint "$RUN/seed$seed/classifiers/$model.pt" --data "$DATA" --split test \
       --device "$DEVICE" --json "$RUN/seed$seed/$model.test.json" > "$RUN/seed$seed/$model.test.log" 2>&1 &
   done
+  if [[ " $MODELS " == *" sv "* ]]; then  # the single-view classifier once more, fused by max (SV + OR)
+    python -m learn evaluate --checkpoint "$RUN/seed$seed/classifiers/sv.pt" --data "$DATA" --split test --fusion or \
+      --device "$DEVICE" --json "$RUN/seed$seed/sv-or.test.json" > "$RUN/seed$seed/sv-or.test.log" 2>&1 &
+  fi
 done
 wait
 
