@@ -45,7 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
                      description="Multi-view sonar classifiers and view-selection policies: train, evaluate, export.",
                      formatter_class=formatter)
     commands = parser.add_subparsers(dest="command", required=True,
-                                     metavar="{train,evaluate,export-features,train-policy,evaluate-policy}")
+                                     metavar="{train,evaluate,export-features,train-policy,evaluate-policy,report}")
 
     defaults = TrainConfig(data_path="", out_path="")
     encoder_defaults = EncoderConfig()
@@ -124,6 +124,14 @@ def build_parser() -> argparse.ArgumentParser:
                         "deterministic)")
     export.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_policy_commands(commands)
+
+    report = commands.add_parser("report", help="tables of a training run's test results (Markdown + JSON)",
+                                 formatter_class=formatter,
+                                 description="Gather RUN/seedS/ (scripts/train_classifiers.sh, scripts/train_policies.sh) "
+                                             "into OUT/learning.md and OUT/learning.json: classifier accuracy by "
+                                             "number of views and policies, mean +- SD over seeds, beside the paper.")
+    report.add_argument("--run", required=True, help="run folder holding seed0/, seed1/, ...")
+    report.add_argument("--out", default="results", help="folder for learning.md and learning.json")
     return parser
 
 
@@ -174,7 +182,15 @@ def _export(args: argparse.Namespace) -> None:
     print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB)")
 
 
-_COMMANDS = {"train": _train, "evaluate": _evaluate, "export-features": _export}
+def _report(args: argparse.Namespace) -> None:
+    from .report import write_report
+
+    command = f"python -m learn report --run {args.run} --out {args.out}"
+    for path in write_report(args.run, args.out, command=command):
+        print(f"wrote {path}")
+
+
+_COMMANDS = {"train": _train, "evaluate": _evaluate, "export-features": _export, "report": _report}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

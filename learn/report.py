@@ -1,0 +1,203 @@
+"""The learning results of a training run as tables: classifiers by number of views, and policies.
+
+``python -m learn report --run RUN --out results/`` reads what ``scripts/train_classifiers.sh`` and
+``scripts/train_policies.sh`` wrote under ``RUN/seedS/`` (for every seed S found):
+
+- ``{model}.test.json`` (``python -m learn evaluate``; ``sv-or.test.json`` is SV fused by max) and
+  ``classifiers/{model}.json`` (the training sidecar: device, epochs, training time);
+- ``vqf-{model}.test.json`` (``python -m learn evaluate-policy --baselines``), where present;
+
+and writes ``learning.md`` (Markdown, the paper's figures beside ours) and ``learning.json`` (every
+number, with the seeds, commits and devices they came from). Means and standard deviations are over
+training seeds (population SD, ``ddof = 0``; a single seed has SD 0).
+"""
+
+from __future__ import annotations
+
+import datetime
+import json
+import re
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import ConfigError
+from .policy_cli import PAPER_TABLE_II
+
+CLASSIFIER_ROWS: tuple[tuple[str, str], ...] = (
+    ("gmvatr-avg", "GMVATR + AVG"),
+    ("gmvatr", "GMVATR (no AVG)"),
+    ("view-gcn", "View-GCN"),
+    ("sv", "SV + MEAN"),
+    ("sv-or", "SV + OR"),
+    ("imvp", "IMVP classifier"),
+)
+"""(file stem, row name) of the classifier table, in the paper's order."""
+
+VIEW_COLUMNS: tuple[int, ...] = (1, 2, 3, 6)
+"""Numbers of views reported (the issue's 1, 2, 3 and all 6)."""
+
+PAPER_ALL_VIEWS: dict[str, float] = {"gmvatr-avg": 0.99, "gmvatr": 0.97}
+"""The paper's Table II accuracy with every view (EXH rows), by classifier."""
+
+POLICY_ROWS: tuple[tuple[str, str], ...] = (
+    ("v-qf", "V-QF"), ("rand1", "RAND1"), ("rand2", "RAND2"), ("exh", "EXH"), ("oracle", "oracle (upper bound)"))
+"""(metrics key, row name) of the policy table."""
+
+
+def _seed_dirs(run: Path) -> list[tuple[int, Path]]:
+    found = []
+    for path in run.glob("seed*"):
+        match = re.fullmatch(r"seed(\d+)", path.name)
+        if match and path.is_dir():
+            found.append((int(match.group(1)), path))
+    if not found:
+        raise ConfigError(f"{run} has no seedS/ folders (made by scripts/train_classifiers.sh)")
+    return sorted(found)
+
+
+def _load(path: Path) -> dict | None:
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def _mean_sd(values: list[float]) -> dict[str, Any]:
+    array = np.asarray(values, dtype=np.float64)
+    return {"mean": float(array.mean()), "sd": float(array.std()), "n": int(array.size), "values": array.tolist()}
+
+
+def _cell(stat: dict[str, Any] | None, digits: int = 3) -> str:
+    if stat is None:
+        return "—"
+    return f"{stat['mean']:.{digits}f} ± {stat['sd']:.{digits}f}" if stat["n"] > 1 else f"{stat['mean']:.{digits}f}"
+
+
+def collect(run: str | Path) -> dict[str, Any]:
+    """Every number of the two tables, gathered from ``run``'s seed folders."""
+    run = Path(run)
+    seeds = _seed_dirs(run)
+    classifiers: dict[str, Any] = {}
+    provenance: dict[str, Any] = {"commits": set(), "devices": set(), "datasets": set()}
+    for stem, _ in CLASSIFIER_ROWS:
+        by_views: dict[int, list[float]] = {v: [] for v in VIEW_COLUMNS}
+        recall6, seconds, epochs, used = [], [], [], []
+        for seed, folder in seeds:
+            evaluation = _load(folder / f"{stem}.test.json")
+            if evaluation is None:
+                continue
+            used.append(seed)
+            for views in VIEW_COLUMNS:
+                by_views[views].append(evaluation["metrics"][str(views)]["accuracy"])
+            recall6.append(evaluation["metrics"][str(VIEW_COLUMNS[-1])]["macro_recall"])
+            provenance["commits"].add(evaluation.get("commit"))
+            sidecar = _load(folder / "classifiers" / f"{stem.removesuffix('-or')}.json") or {}
+            if sidecar:
+                seconds.append(sidecar["training_seconds"])
+                epochs.append(sidecar.get("epochs_run", sidecar["epochs"]))
+                provenance["devices"].add(sidecar["device"])
+                provenance["datasets"].add(json.dumps({k: sidecar["dataset"].get(k) for k in ("seed", "commit",
+                                                                                               "target_count")}))
+        if used:
+            classifiers[stem] = {
+                "seeds": used,
+                "accuracy": {str(v): _mean_sd(by_views[v]) for v in VIEW_COLUMNS},
+                "macro_recall_all_views": _mean_sd(recall6),
+                "training_seconds": _mean_sd(seconds) if seconds else None,
+                "epochs_run": epochs,
+                "paper_all_views": PAPER_ALL_VIEWS.get(stem),
+            }
+    policies: dict[str, Any] = {}
+    for kind in PAPER_TABLE_II:
+        rows: dict[str, dict[str, list[float]]] = {}
+        used = []
+        for seed, folder in seeds:
+            evaluation = _load(folder / f"vqf-{kind}.test.json")
+            if evaluation is None:
+                continue
+            used.append(seed)
+            for key, _ in POLICY_ROWS:
+                metrics = evaluation["metrics"].get(key)
+                if metrics is None:
+                    continue
+                row = rows.setdefault(key, {"accuracy": [], "macro_recall": [], "average_views": [], "mean_reward": []})
+                for name in row:
+                    row[name].append(metrics[name])
+            sidecar = _load(folder / "policies" / f"vqf-{kind}.json") or {}
+            if sidecar:
+                rows.setdefault("_training", {"wall_time_s": [], "environment_steps": []})
+                rows["_training"]["wall_time_s"].append(sidecar["wall_time_s"])
+                rows["_training"]["environment_steps"].append(sidecar["environment_steps"])
+                provenance["devices"].add(sidecar["device"])
+        if used:
+            policies[kind] = {"seeds": used, **{key: {name: _mean_sd(values) for name, values in row.items()}
+                                                 for key, row in rows.items()},
+                              "paper": PAPER_TABLE_II[kind]}
+    return {"run": str(run), "seeds": [s for s, _ in seeds], "classifiers": classifiers, "policies": policies,
+            "commits": sorted(c for c in provenance["commits"] if c), "devices": sorted(provenance["devices"]),
+            "datasets": [json.loads(d) for d in sorted(provenance["datasets"])]}
+
+
+def render_markdown(data: dict[str, Any], *, command: str) -> str:
+    """``learning.md`` from :func:`collect`'s output."""
+    lines = ["# Learning results: classifiers and view-selection policies", "",
+             f"Made by `{command}` on {data['date']} from the run folder `{data['run']}` "
+             f"(training seeds {', '.join(map(str, data['seeds']))}). Devices: {'; '.join(data['devices']) or '?'}. "
+             f"Commits: {', '.join(c[:7] for c in data['commits']) or '?'}. "
+             f"Dataset: {'; '.join(json.dumps(d) for d in data['datasets']) or '?'}.", "",
+             "## Classifiers: test accuracy by number of views", "",
+             "Accuracy over every subset of that many of the six views (all C(6, n) subsets of each test target), "
+             "mean ± SD over training seeds. The paper's figure is its Table II with every view (EXH); it reports "
+             "no per-view-count accuracy for its classifiers.", "",
+             "| model | " + " | ".join(f"{v} view{'s' if v > 1 else ''}" for v in VIEW_COLUMNS)
+             + " | macro recall, 6 views | paper, 6 views | training time [s] | epochs run |",
+             "| --- | " + " | ".join("---:" for _ in VIEW_COLUMNS) + " | ---: | ---: | ---: | ---: |"]
+    for stem, name in CLASSIFIER_ROWS:
+        row = data["classifiers"].get(stem)
+        if row is None:
+            continue
+        paper = row["paper_all_views"]
+        time_cell = "same run as SV + MEAN" if stem == "sv-or" else _cell(row["training_seconds"], 0)
+        lines.append(f"| {name} | " + " | ".join(_cell(row["accuracy"][str(v)]) for v in VIEW_COLUMNS)
+                     + f" | {_cell(row['macro_recall_all_views'])} | {paper if paper is not None else '—'}"
+                     f" | {time_cell} | {', '.join(map(str, row['epochs_run']))} |")
+    lines += ["", "Training times are wall times on the devices above, of runs that shared one device "
+                  "(all models and seeds at once).", ""]
+    if data["policies"]:
+        lines += ["## View-selection policies on the test split", "",
+                  "Every test target, every view as the first contact (K episodes per target); V-QF greedy with "
+                  "views already taken masked; RAND2 takes as many views as V-QF did for that episode; the oracle "
+                  "takes the fewest views that make the classifier right (from the predictions of every subset). "
+                  "Paper: its Table II.", ""]
+        for kind, policy in data["policies"].items():
+            name = dict(CLASSIFIER_ROWS)[kind]
+            lines += [f"### {name}", "",
+                      "| policy | accuracy | macro recall | average views | mean reward | paper accuracy "
+                      "| paper views |",
+                      "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+            for key, row_name in POLICY_ROWS:
+                row = policy.get(key)
+                if row is None:
+                    continue
+                paper = policy["paper"].get(key, {})
+                lines.append(f"| {row_name} | {_cell(row['accuracy'])} | {_cell(row['macro_recall'])} | "
+                             f"{_cell(row['average_views'], 2)} | {_cell(row['mean_reward'], 2)} | "
+                             f"{paper.get('accuracy', '—')} | {paper.get('average_views', '—')} |")
+            training = policy.get("_training")
+            if training:
+                lines += ["", f"V-QF training: {_cell(training['environment_steps'], 0)} environment steps in "
+                              f"{_cell(training['wall_time_s'], 0)} s."]
+            lines.append("")
+    return "\n".join(lines).rstrip() + "\n"
+
+
+def write_report(run: str | Path, out_dir: str | Path, *, command: str) -> tuple[Path, Path]:
+    """Write ``learning.md`` and ``learning.json`` under ``out_dir``; returns both paths."""
+    data = collect(run)
+    data["date"] = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+    data["command"] = command
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    md, js = out_dir / "learning.md", out_dir / "learning.json"
+    md.write_text(render_markdown(data, command=command))
+    js.write_text(json.dumps(data, indent=2) + "\n")
+    return md, js

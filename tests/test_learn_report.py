@@ -1,0 +1,57 @@
+"""Tests of learn.report: the run tables' means and SDs over seeds, and a clear error on a bad run."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from learn.cli import main
+from learn.report import collect, render_markdown
+
+
+def _evaluation(accuracy_by_views: dict[int, float]) -> dict:
+    return {"commit": "abc1234def", "metrics": {str(v): {"accuracy": a, "macro_recall": a / 2}
+                                               for v, a in accuracy_by_views.items()}}
+
+
+def _write_run(root, accuracies: list[float]):
+    for seed, base in enumerate(accuracies):
+        folder = root / f"seed{seed}"
+        (folder / "classifiers").mkdir(parents=True)
+        (folder / "gmvatr.test.json").write_text(json.dumps(_evaluation({v: base + 0.01 * v for v in range(1, 7)})))
+        (folder / "classifiers" / "gmvatr.json").write_text(json.dumps(
+            {"training_seconds": 100.0 + seed, "epochs": 20, "epochs_run": 20 - seed, "device": "cuda:0 (X)",
+             "dataset": {"seed": 0, "commit": "c", "target_count": 8000}}))
+    return root
+
+
+def test_means_and_sds_over_seeds(tmp_path):
+    """Two seeds at 0.70 and 0.80 (+ 0.01 per view) give mean 0.75 + 0.01 v and population SD 0.05."""
+    data = collect(_write_run(tmp_path, [0.70, 0.80]))
+    row = data["classifiers"]["gmvatr"]
+    for views in (1, 2, 3, 6):
+        stat = row["accuracy"][str(views)]
+        assert stat["n"] == 2 and math.isclose(stat["mean"], 0.75 + 0.01 * views)
+        assert math.isclose(stat["sd"], 0.05, rel_tol=1e-9)
+    assert row["epochs_run"] == [20, 19] and math.isclose(row["training_seconds"]["mean"], 100.5)
+    assert row["paper_all_views"] == 0.97 and set(data["classifiers"]) == {"gmvatr"}
+    data["date"] = "today"
+    text = render_markdown(data, command="python -m learn report")
+    assert "| GMVATR (no AVG) | 0.760 ± 0.050 | 0.770 ± 0.050 | 0.780 ± 0.050 | 0.810 ± 0.050 |" in text
+    assert "GMVATR + AVG |" not in text  # no files, no row
+
+
+def test_run_without_seed_folders_is_one_line_error(tmp_path, capsys):
+    assert main(["report", "--run", str(tmp_path), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error:") and "seed" in err[0]
+
+
+def test_cli_writes_both_files(tmp_path):
+    _write_run(tmp_path / "run", [0.9])
+    assert main(["report", "--run", str(tmp_path / "run"), "--out", str(tmp_path / "out")]) == 0
+    saved = json.loads((tmp_path / "out" / "learning.json").read_text())
+    assert saved["classifiers"]["gmvatr"]["accuracy"]["6"]["sd"] == pytest.approx(0.0)
+    assert (tmp_path / "out" / "learning.md").read_text().startswith("# Learning results")
