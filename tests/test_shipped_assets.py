@@ -1,0 +1,83 @@
+"""The trained files shipped in ``assets/`` and the tables committed under ``results/``.
+
+A fresh clone must be able to run the survey evaluation on the CPU from these files alone: they
+load with their hashes verified, fit the size budget, came from the full 8,000-target dataset, and
+the committed tables were made from exactly these files.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from learn.checkpoint import file_sha256
+from test_learn_data import one_torch_thread  # noqa: F401  (autouse fixture)
+
+from planning.assets import CLASSIFIER_KINDS, POLICY_KINDS, AssetLayout, default_assets_dir, load_assets
+from planning.tables import COLUMNS, TABLE_ORDER, paper_methods
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+ASSETS = default_assets_dir()
+BUDGET_BYTES = 15 * 1024 * 1024
+"""All of assets/ together (the learning issue's budget)."""
+
+
+def test_assets_fit_the_budget():
+    total = sum(p.stat().st_size for p in ASSETS.rglob("*") if p.is_file())
+    assert 0 < total < BUDGET_BYTES, f"assets/ holds {total / 2**20:.1f} MiB"
+
+
+def test_every_shipped_file_loads_and_came_from_the_full_dataset():
+    """Every checkpoint's weights match its sidecar's hash, every table matches its checkpoint
+    (load_assets' checks), and each classifier was trained on a GPU on the 8,000-target store."""
+    assets = load_assets(ASSETS, classifier_kinds=CLASSIFIER_KINDS, table_kinds=CLASSIFIER_KINDS,
+                         policy_kinds=POLICY_KINDS, device="cpu")
+    for kind, sidecar in assets.classifier_sidecars.items():
+        assert sidecar["dataset"]["target_count"] == 8000, kind
+        assert sidecar["device"].startswith("cuda"), kind
+        assert 0.0 <= sidecar["test_accuracy"] <= 1.0
+    for kind in CLASSIFIER_KINDS:
+        assert assets.tables[kind]["classes"].shape[0] == 1600  # the whole test split (20 % of 8,000)
+    for kind, sidecar in assets.policy_sidecars.items():
+        assert sidecar["data"]["train"]["checkpoint_sha256"] == assets.classifier_sidecars[kind]["weights_sha256"]
+
+
+@pytest.fixture(scope="module")
+def shipped_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("shipped")
+    done = subprocess.run([sys.executable, "-m", "planning", "evaluate", "--seeds", "1", "--surveys", "3",
+                           "--out", str(out), "--no-progress", "--no-plots"],
+                          cwd=REPO_ROOT, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    return out
+
+
+def test_small_evaluation_on_the_shipped_assets(shipped_run):
+    """1 seed x 3 surveys on assets/: both tables with every row and column, values in range."""
+    names = {method.key: method.name for method in paper_methods()}
+    for table in (1, 2):
+        lines = (shipped_run / f"table{table}.md").read_text().splitlines()
+        header = next(line for line in lines if line.startswith("| Method"))
+        assert all(column.label in header for column in COLUMNS)
+        for key in TABLE_ORDER[table]:
+            assert any(line.startswith(f"| {names[key]} |") or line.startswith(f"| **{names[key]}")
+                       for line in lines), key
+    record = json.loads((shipped_run / "evaluation.json").read_text())
+    for key, metrics in record["metrics"]["asr"].items():
+        assert 0.0 <= metrics["accuracy"]["mean"] <= 1.0 and 0.0 <= metrics["recall"]["mean"] <= 1.0, key
+        assert 1.0 <= metrics["views_over_targets"]["mean"] <= 6.0, key
+
+
+def test_committed_tables_were_made_from_the_shipped_files():
+    """results/evaluation.json names every shipped file with its current hash."""
+    record = json.loads((REPO_ROOT / "results" / "evaluation.json").read_text())
+    layout = AssetLayout(ASSETS)
+    assert record["survey_count"] == 100 and len(record["seeds"]) == 3
+    for name, info in record["assets"]["files"].items():
+        path = layout.root / name
+        assert path.is_file(), f"results/evaluation.json names {name}, which assets/ lacks"
+        assert file_sha256(path) == info["sha256"], f"{name} changed since results/ was made"
