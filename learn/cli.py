@@ -45,7 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
                      description="Multi-view sonar classifiers and view-selection policies: train, evaluate, export.",
                      formatter_class=formatter)
     commands = parser.add_subparsers(dest="command", required=True,
-                                     metavar="{train,evaluate,export-features,train-policy,evaluate-policy,report}")
+                                     metavar="{train,evaluate,export-features,train-policy,evaluate-policy,report,replot}")
 
     defaults = TrainConfig(data_path="", out_path="")
     encoder_defaults = EncoderConfig()
@@ -132,6 +132,12 @@ def build_parser() -> argparse.ArgumentParser:
                                              "number of views and policies, mean +- SD over seeds, beside the paper.")
     report.add_argument("--run", required=True, help="run folder holding seed0/, seed1/, ...")
     report.add_argument("--out", default="results", help="folder for learning.md and learning.json")
+
+    replot = commands.add_parser("replot", help="draw training curves again from their CSV logs",
+                                 formatter_class=formatter,
+                                 description="Write NAME.train-curve.png beside each NAME.train-log.csv "
+                                             "(classifier or V-QF logs), e.g. after a run without matplotlib.")
+    replot.add_argument("logs", nargs="+", help="NAME.train-log.csv files")
     return parser
 
 
@@ -190,7 +196,15 @@ def _report(args: argparse.Namespace) -> None:
         print(f"wrote {path}")
 
 
-_COMMANDS = {"train": _train, "evaluate": _evaluate, "export-features": _export, "report": _report}
+def _replot(args: argparse.Namespace) -> None:
+    from .report import replot_training_curve
+
+    for log in args.logs:
+        print(f"wrote {replot_training_curve(log)}")
+
+
+_COMMANDS = {"train": _train, "evaluate": _evaluate, "export-features": _export, "report": _report,
+             "replot": _replot}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -563,7 +563,10 @@ def train_dqn(cfg: DQNConfig, train_data: FeatureSet, val_data: FeatureSet, clas
     save_policy_checkpoint(q_network, out_path, provenance=sidecar)
     _write_log(log_rows, out_path.with_suffix(".train-log.csv"))
     title = f"V-QF {out_path.stem}: {steps_done:,} steps, {wall_s:.0f} s, {device_description(device)}"
-    plot_learning_curves(log_rows, out_path.with_suffix(".train-curve.png"), title=title)
+    try:
+        plot_learning_curves(log_rows, out_path.with_suffix(".train-curve.png"), title=title)
+    except ImportError:  # a GPU machine without matplotlib: `python -m learn replot` draws it later from the CSV
+        print(f"matplotlib is not installed: skipped {out_path.with_suffix('.train-curve.png')}")
     return TrainedPolicy(out_path, q_network, best["metrics"], log_rows)
 
 

@@ -201,3 +201,43 @@ def write_report(run: str | Path, out_dir: str | Path, *, command: str) -> tuple
     md.write_text(render_markdown(data, command=command))
     js.write_text(json.dumps(data, indent=2) + "\n")
     return md, js
+
+
+def replot_training_curve(log_csv: str | Path) -> Path:
+    """Draw ``NAME.train-curve.png`` again from ``NAME.train-log.csv`` (a classifier's log has an
+    ``epoch`` column, a V-QF log a ``step`` column), e.g. for runs made where matplotlib was
+    missing. The title comes from the sidecar ``NAME.json`` when it is there."""
+    import csv
+
+    log_csv = Path(log_csv)
+    if not log_csv.name.endswith(".train-log.csv") or not log_csv.is_file():
+        raise ConfigError(f"{log_csv} is not a NAME.train-log.csv file")
+    with open(log_csv, newline="") as handle:
+        rows = [{k: _number(v) for k, v in row.items()} for row in csv.DictReader(handle)]
+    if not rows:
+        raise ConfigError(f"{log_csv} has no rows")
+    stem = log_csv.name.removesuffix(".train-log.csv")
+    png = log_csv.with_name(stem + ".train-curve.png")
+    sidecar = _load(log_csv.with_name(stem + ".json")) or {}
+    if "epoch" in rows[0]:
+        from .train import plot_training_curve
+
+        best = max(range(len(rows)), key=lambda i: (rows[i]["val_accuracy"], -i))
+        kind = (sidecar.get("model_config") or {}).get("kind", stem)
+        plot_training_curve(rows, int(rows[best]["epoch"]), f"{kind}, seed {sidecar.get('seed', '?')}", png)
+    elif "step" in rows[0]:
+        from .dqn import plot_learning_curves
+
+        title = (f"V-QF {stem}: {sidecar['environment_steps']:,} steps, {sidecar['wall_time_s']:.0f} s, "
+                 f"{sidecar['device']}") if sidecar else f"V-QF {stem}"
+        plot_learning_curves(rows, png, title=title)
+    else:
+        raise ConfigError(f"{log_csv} has neither an epoch nor a step column")
+    return png
+
+
+def _number(text: str) -> Any:
+    try:
+        return float(text) if any(c in text for c in ".eEn") else int(text)
+    except ValueError:
+        return text

@@ -126,7 +126,8 @@ def _write_log(rows: list[dict[str, Any]], path: Path) -> None:
         writer.writerows(rows)
 
 
-def _plot_curve(rows: list[dict[str, Any]], best_epoch: int, title: str, path: Path) -> None:
+def plot_training_curve(rows: list[dict[str, Any]], best_epoch: int, title: str, path: Path) -> None:
+    """Training loss and validation accuracy per epoch (the rows of NAME.train-log.csv) as a PNG."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -249,8 +250,8 @@ def train(cfg: TrainConfig) -> Path:
             break
     epochs_run = len(rows)
     try:
-        _plot_curve(rows, best_epoch, f"{model_cfg.kind.value}, seed {cfg.seed}", curve_path)
-    except ImportError:  # a GPU machine without matplotlib: the CSV log has the same numbers
+        plot_training_curve(rows, best_epoch, f"{model_cfg.kind.value}, seed {cfg.seed}", curve_path)
+    except ImportError:  # a GPU machine without matplotlib: `python -m learn replot` draws it later from the CSV
         print(f"matplotlib is not installed: skipped {curve_path}")
 
     model.load_state_dict(best_state)

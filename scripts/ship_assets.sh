@@ -1,0 +1,28 @@
+#!/usr/bin/env bash
+# Copy one training seed's files from a run folder into assets/ (what a fresh clone's survey
+# evaluation reads), then print the folder's size against the 15 MB budget.
+#
+#   bash scripts/ship_assets.sh runs/full/seed0
+set -euo pipefail
+SRC=${1:?usage: bash scripts/ship_assets.sh RUN/seedS}
+DEST=$(cd "$(dirname "$0")/.." && pwd)/assets
+for kind in gmvatr-avg gmvatr view-gcn sv imvp; do
+  for f in "$SRC/classifiers/$kind".{pt,json,train-log.csv} "$SRC/features/$kind.test-features.npz"; do
+    [ -f "$f" ] || { echo "error: missing $f" >&2; exit 2; }
+  done
+done
+mkdir -p "$DEST/classifiers" "$DEST/features" "$DEST/policies"
+for kind in gmvatr-avg gmvatr view-gcn sv imvp; do
+  cp "$SRC/classifiers/$kind".{pt,json,train-log.csv} "$DEST/classifiers/"
+  cp "$SRC/features/$kind.test-features.npz" "$DEST/features/"
+done
+for kind in gmvatr-avg gmvatr; do
+  for f in "$SRC/policies/vqf-$kind".{pt,json,train-log.csv}; do
+    if [ -f "$f" ]; then cp "$f" "$DEST/policies/"; else echo "warning: missing $f" >&2; fi
+  done
+done
+# The curves are drawn here from the CSV logs (the GPU machine may lack matplotlib).
+python -m learn replot "$DEST"/classifiers/*.train-log.csv $(ls "$DEST"/policies/*.train-log.csv 2>/dev/null)
+bytes=$(du -sb "$DEST" | cut -f1)
+echo "assets/: $(( bytes / 1024 )) KiB of the 15 MiB budget"
+[ "$bytes" -lt $(( 15 * 1024 * 1024 )) ] || { echo "error: assets/ is over its budget" >&2; exit 1; }
