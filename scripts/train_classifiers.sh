@@ -25,8 +25,10 @@ timed() { local name=$1; shift; local t0=$(date +%s%N); "$@"; local t1=$(date +%
 if [ "${DATASET:-1}" = 1 ]; then
 log "dataset: $TARGETS targets x 6 views on $DEVICE"
 timed dataset python -m sonarsim dataset --out "$DATA" --targets "$TARGETS" --views 6 --seed 0 --device "$DEVICE" --no-progress 2>&1 | tee "$RUN/dataset.log"
-timed verify python -m sonarsim verify "$DATA" --device "$DEVICE" --no-progress 2>&1 | tee "$RUN/verify.log"
 du -sb "$DATA" | tee "$RUN/dataset_size.txt"
+# verify reads every chunk on the host while the GPU trains: it runs beside the training
+( timed verify python -m sonarsim verify "$DATA" --device "$DEVICE" --no-progress > "$RUN/verify.log" 2>&1 ) &
+verify_pid=$!
 fi
 
 log "training: models [$MODELS], seeds [$SEEDS], $EPOCHS epochs, all at once"
@@ -41,6 +43,7 @@ done
 status=0
 for pid in "${pids[@]}"; do wait "$pid" || status=1; done
 [ $status -eq 0 ] || { log "a training run failed"; tail -n 5 "$RUN"/seed*/*.train.log; exit 1; }
+if [ -n "${verify_pid:-}" ]; then wait "$verify_pid" || { log "verify found problems"; cat "$RUN/verify.log"; exit 1; }; fi
 
 log "evaluation on the test split"
 for seed in $SEEDS; do
