@@ -17,6 +17,10 @@ EPOCHS=${EPOCHS:-20}
 SEEDS=${SEEDS:-0 1 2}
 MODELS=${MODELS:-gmvatr-avg gmvatr view-gcn sv imvp}
 TIME_LIMIT=${TIME_LIMIT:-}   # seconds: each training run stops after the epoch past it (best epoch kept)
+TRAIN_ARGS=${TRAIN_ARGS:-}   # extra `learn train` flags for every run, e.g. "--batch-size 16 --lr 1e-3"
+# Many runs share the host's cores: one math thread each keeps them from starving one another
+# (15 runs with torch's default threads on 16 cores did not finish one epoch in 7 minutes).
+export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}
 mkdir -p "$RUN"
 for seed in $SEEDS; do mkdir -p "$RUN/seed$seed/classifiers" "$RUN/seed$seed/features"; done
 log() { echo "[$(date -u +%H:%M:%S)] $*" | tee -a "$RUN/pipeline.log"; }
@@ -36,7 +40,7 @@ pids=()
 for model in $MODELS; do
   for seed in $SEEDS; do
     ( timed "train-$model-s$seed" python -m learn train --model "$model" --data "$DATA" --out "$RUN/seed$seed/classifiers/$model.pt" \
-        --epochs "$EPOCHS" --device "$DEVICE" --seed "$seed" --no-progress ${TIME_LIMIT:+--time-limit "$TIME_LIMIT"} > "$RUN/seed$seed/$model.train.log" 2>&1 ) &
+        --epochs "$EPOCHS" --device "$DEVICE" --seed "$seed" --no-progress ${TIME_LIMIT:+--time-limit "$TIME_LIMIT"} $TRAIN_ARGS > "$RUN/seed$seed/$model.train.log" 2>&1 ) &
     pids+=($!)
   done
 done
