@@ -74,7 +74,8 @@ def main(argv=None) -> int:
     args.out.with_suffix(".json").write_text(json.dumps(record, indent=2) + "\n")
     lines = ["## CPU inference time per target (shipped classifiers)", "",
              f"`python benchmarks/inference_cpu.py --targets {args.targets} "
-             f"--threads {' '.join(map(str, args.threads))}` on {record['machine']}, torch {record['torch']}, commit {record['commit']}, {record['date']}. One "
+             f"--threads {' '.join(map(str, args.threads))}` on {record['machine']}, torch {record['torch']}, "
+             f"commit {record['commit']}, {record['date']}. One "
              "target = its 6 views through the encoder as one batch, then the head; batch size 1, float32, "
              f"{WARMUP} warm-up targets.", "",
              "| model | parameters | torch threads | median [ms] | p90 [ms] |", "| --- | ---: | ---: | ---: | ---: |"]

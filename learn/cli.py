@@ -127,9 +127,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     report = commands.add_parser("report", help="tables of a training run's test results (Markdown + JSON)",
                                  formatter_class=formatter,
-                                 description="Gather RUN/seedS/ (scripts/train_classifiers.sh, scripts/train_policies.sh) "
-                                             "into OUT/learning.md and OUT/learning.json: classifier accuracy by "
-                                             "number of views and policies, mean +- SD over seeds, beside the paper.")
+                                 description="Gather RUN/seedS/ (scripts/train_classifiers.sh, "
+                                             "scripts/train_policies.sh) into OUT/learning.md and OUT/learning.json: "
+                                             "classifier accuracy by number of views and policies, mean +- SD over "
+                                             "seeds, beside the paper.")
     report.add_argument("--run", required=True, help="run folder holding seed0/, seed1/, ...")
     report.add_argument("--out", default="results", help="folder for learning.md and learning.json")
 
