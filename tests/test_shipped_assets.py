@@ -77,7 +77,7 @@ def test_committed_tables_were_made_from_the_shipped_files():
     """results/evaluation.json names every shipped file with its current hash."""
     record = json.loads((REPO_ROOT / "results" / "evaluation.json").read_text())
     layout = AssetLayout(ASSETS)
-    assert record["survey_count"] == 100 and len(record["seeds"]) == 3
+    assert record["surveys_per_seed"] == 100 and len(record["seeds"]) == 3
     for name, info in record["assets"]["files"].items():
         path = layout.root / name
         assert path.is_file(), f"results/evaluation.json names {name}, which assets/ lacks"
