@@ -79,9 +79,9 @@ def git_commit() -> str:
     try:
         result = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent,
                                 capture_output=True, text=True, timeout=10, check=False)
+        commit = result.stdout.strip() if result.returncode == 0 else ""
     except (OSError, subprocess.SubprocessError):
-        result = None
-    commit = result.stdout.strip() if result is not None and result.returncode == 0 else ""
+        commit = ""
     return commit or os.environ.get("GIT_COMMIT", "unknown")
 
 

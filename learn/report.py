@@ -38,8 +38,6 @@ CLASSIFIER_ROWS: tuple[tuple[str, str], ...] = (
 VIEW_COLUMNS: tuple[int, ...] = (1, 2, 3, 6)
 """Numbers of views reported (the issue's 1, 2, 3 and all 6)."""
 
-PAPER_ALL_VIEWS: dict[str, float] = {"gmvatr-avg": 0.99, "gmvatr": 0.97}
-"""The paper's Table II accuracy with every view (EXH rows), by classifier."""
 
 POLICY_ROWS: tuple[tuple[str, str], ...] = (
     ("v-qf", "V-QF"), ("rand1", "RAND1"), ("rand2", "RAND2"), ("exh", "EXH"), ("oracle", "oracle (upper bound)"))
@@ -104,7 +102,8 @@ def collect(run: str | Path) -> dict[str, Any]:
                 "macro_recall_all_views": _mean_sd(recall6),
                 "training_seconds": _mean_sd(seconds) if seconds else None,
                 "epochs_run": epochs,
-                "paper_all_views": PAPER_ALL_VIEWS.get(stem),
+                # the paper's Table II accuracy with every view (its EXH rows)
+                "paper_all_views": PAPER_TABLE_II.get(stem, {}).get("exh", {}).get("accuracy"),
             }
     policies: dict[str, Any] = {}
     for kind in PAPER_TABLE_II:
@@ -237,7 +236,10 @@ def replot_training_curve(log_csv: str | Path) -> Path:
 
 
 def _number(text: str) -> Any:
-    try:
-        return float(text) if any(c in text for c in ".eEn") else int(text)
-    except ValueError:
-        return text
+    """A CSV cell as int, else float, else the text itself (empty cells and the split column)."""
+    for parse in (int, float):
+        try:
+            return parse(text)
+        except ValueError:
+            pass
+    return text

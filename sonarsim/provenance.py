@@ -22,14 +22,11 @@ def _git(*args: str) -> str | None:
     return done.stdout.strip() if done.returncode == 0 else None
 
 
-def git_state() -> tuple[str, bool]:
-    """(commit of this checkout, whether tracked files have local changes)."""
-    commit = _git("rev-parse", "HEAD")
-    if not commit:
-        return os.environ.get("GIT_COMMIT", "unknown"), False
-    return commit, bool(_git("status", "--porcelain", "--untracked-files=no"))
-
-
 def git_commit() -> str:
     """Commit of this checkout (full hash), ``$GIT_COMMIT`` without git, or ``"unknown"``."""
-    return git_state()[0]
+    return _git("rev-parse", "HEAD") or os.environ.get("GIT_COMMIT", "unknown")
+
+
+def git_state() -> tuple[str, bool]:
+    """(commit of this checkout, whether tracked files have local changes; False without git)."""
+    return git_commit(), bool(_git("status", "--porcelain", "--untracked-files=no"))
