@@ -1,0 +1,129 @@
+"""The dataset's difficulty check on the real classifiers: is one view ambiguous, are six informative?
+
+    python benchmarks/difficulty_check.py            # reads results/learning.json and results/evaluation.json
+
+The dataset issue asks for single-view test accuracy near the paper's (0.6 to 0.8) and at least 0.9
+with all six views. This reads what ``python -m learn report`` and ``python -m planning evaluate``
+wrote for the trained classifiers (mean over training seeds, every view of every test target alone,
+then all six) and the single-pass row of the survey table (the SV classifier on the closest OID leg's
+view, the paper's 0.628), and checks both targets.
+
+It also bounds the paper's own single-view accuracy from its Table II. A policy's first view is
+given; a target classified after one view used one view, any other at least two, so with average
+views AV at least a fraction 2 - AV of the targets stopped after one view. Their accuracy is then
+at least (acc - (AV - 1)) / (2 - AV), and over all targets the classifier's single-view accuracy on
+the first view is at least acc - (AV - 1): the accuracy that the targets with more views could have
+added at most. Writes ``benchmarks/results/difficulty_gpu.md`` and ``.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import json
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+SINGLE_VIEW_BAND = (0.6, 0.8)
+"""The dataset issue's target for single-view test accuracy (the paper's single pass: 0.628)."""
+ALL_VIEWS_FLOOR = 0.9
+"""The dataset issue's target for six views."""
+MODEL_NAMES = {"gmvatr-avg": "GMVATR + AVG", "gmvatr": "GMVATR (no AVG)", "view-gcn": "View-GCN",
+               "sv": "SV + MEAN", "imvp": "IMVP classifier"}
+
+
+def first_view_bound(accuracy: float, average_views: float) -> tuple[float, float]:
+    """(bound over all targets, bound over the targets that stopped after one view).
+
+    Args:
+        accuracy: a policy's accuracy whose first view is given.
+        average_views: its average views per target, in [1, 2].
+    """
+    if not 1.0 <= average_views <= 2.0:
+        raise ValueError(f"the bound needs 1 <= average views <= 2 (got {average_views})")
+    extra = average_views - 1.0
+    single = 2.0 - average_views
+    return accuracy - extra, (accuracy - extra) / single
+
+
+def load_json(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise SystemExit(f"error: cannot read {path} ({exc}); run `python -m learn report` and "
+                         "`python -m planning evaluate` first") from None
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--learning", type=Path, default=ROOT / "results" / "learning.json", help="learn report's JSON")
+    p.add_argument("--evaluation", type=Path, default=ROOT / "results" / "evaluation.json", help="planning evaluate's JSON")
+    p.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "difficulty_gpu", help="output stem (.md, .json)")
+    args = p.parse_args(argv)
+    learning, evaluation = load_json(args.learning), load_json(args.evaluation)
+
+    rows = []
+    for kind, name in MODEL_NAMES.items():
+        record = learning["classifiers"].get(kind)
+        if record is None:
+            continue
+        one, six = record["accuracy"]["1"], record["accuracy"]["6"]
+        rows.append({"model": kind, "name": name, "one_view": one, "six_views": six,
+                     "one_view_in_band": SINGLE_VIEW_BAND[0] <= one["mean"] <= SINGLE_VIEW_BAND[1],
+                     "six_views_ok": six["mean"] >= ALL_VIEWS_FLOOR})
+    single_pass = evaluation["metrics"]["asr"]["single-pass"]["accuracy"]
+    paper_single_pass = evaluation["paper"]["table1"]["single-pass"]["accuracy"]["mean"]
+    bounds = []
+    for kind, policies in learning["policies"].items():
+        for policy in ("rand2", "v-qf"):
+            paper = policies["paper"][policy]
+            if paper["average_views"] > 2.0:  # too many views for the bound to say anything
+                continue
+            over_all, over_stopped = first_view_bound(paper["accuracy"], paper["average_views"])
+            bounds.append({"classifier": kind, "policy": policy, "paper_accuracy": paper["accuracy"],
+                           "paper_average_views": paper["average_views"], "single_view_at_least": over_all,
+                           "stopped_targets_at_least": over_stopped})
+
+    date = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    devices = ", ".join(learning.get("devices", [])) or "?"
+    commits = ", ".join(c[:7] for c in learning.get("commits", [])) or "?"
+    lines = ["## Difficulty check on the trained classifiers", "",
+             f"`python benchmarks/difficulty_check.py` on {date}, from `results/learning.json` (classifiers trained on "
+             f"{devices}, commit {commits}, seeds {', '.join(map(str, learning['seeds']))}) and `results/evaluation.json`. "
+             f"Targets of the dataset issue: one view in {SINGLE_VIEW_BAND[0]} to {SINGLE_VIEW_BAND[1]}, six views at least "
+             f"{ALL_VIEWS_FLOOR}.", "",
+             "| classifier | 1 view | 6 views | 1 view in the band | 6 views >= 0.9 |", "| --- | ---: | ---: | :---: | :---: |"]
+    for row in rows:
+        lines.append(f"| {row['name']} | {row['one_view']['mean']:.3f} ± {row['one_view']['sd']:.3f} | "
+                     f"{row['six_views']['mean']:.3f} ± {row['six_views']['sd']:.3f} | "
+                     f"{'yes' if row['one_view_in_band'] else 'no'} | {'yes' if row['six_views_ok'] else 'no'} |")
+    lines += ["", f"Single Pass LM in the survey table (SV on the closest OID leg's view): {single_pass['mean']:.3f} ± "
+              f"{single_pass['sd']:.3f}; the paper's {paper_single_pass}.", "",
+              "The paper's own single-view accuracy, bounded from its Table II (first view given; see the script's docstring):", "",
+              "| classifier | policy | paper accuracy | paper AV | single view at least | targets stopped after one view at least |",
+              "| --- | --- | ---: | ---: | ---: | ---: |"]
+    for b in bounds:
+        lines.append(f"| {MODEL_NAMES[b['classifier']]} | {b['policy'].upper()} | {b['paper_accuracy']:.2f} | "
+                     f"{b['paper_average_views']:.2f} | {b['single_view_at_least']:.2f} | {b['stopped_targets_at_least']:.2f} |")
+    band_ok = all(r["one_view_in_band"] for r in rows)
+    six_ok = all(r["six_views_ok"] for r in rows)
+    verdict = ("calibrated: every classifier's single view is in the band and six views reach 0.9" if band_ok and six_ok else
+               "not calibrated: " + "; ".join(filter(None, [
+                   None if band_ok else "single views are " + ("easier" if min(r["one_view"]["mean"] for r in rows) > SINGLE_VIEW_BAND[1]
+                                                               else "outside the band") + " than the target",
+                   None if six_ok else "six views stay below 0.9"])))
+    lines += ["", f"Verdict: {verdict}.", ""]
+    text = "\n".join(lines)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.with_suffix(".md").write_text(text)
+    args.out.with_suffix(".json").write_text(json.dumps(
+        {"date": date, "rows": rows, "single_pass": single_pass, "paper_single_pass": paper_single_pass,
+         "paper_bounds": bounds, "calibrated": band_ok and six_ok, "band": SINGLE_VIEW_BAND,
+         "six_view_floor": ALL_VIEWS_FLOOR, "sources": [str(args.learning), str(args.evaluation)]}, indent=1))
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
