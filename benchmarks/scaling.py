@@ -2,6 +2,7 @@
 
     python benchmarks/scaling.py --targets 8000 --workers 1 2 4 --device cuda --out /tmp/scaling
     python benchmarks/scaling.py --targets 48 --workers 1 2 --device cpu --out /tmp/scaling --md benchmarks/results/scaling_cpu.md
+    python benchmarks/scaling.py --targets 8000 --workers 1 2 4 --device cuda --gpus-per-worker 0.25 --out /tmp/scaling  # one GPU shared
 
 For each worker count G it runs ``python -m sonarsim dataset --workers G`` (G = 1 as a real
 one-worker Ray run) into its own store, reads the job's own wall time from the store's ``attrs["runs"]``, and compares every target's images and labels with the first store's, target by
@@ -26,12 +27,12 @@ import numpy as np
 from sonarsim.provenance import git_commit
 
 
-def run_store(out: Path, targets: int, workers: int, device: str, seed: int) -> dict:
+def run_store(out: Path, targets: int, workers: int, device: str, seed: int, gpus_per_worker: float) -> dict:
     if out.exists():
         shutil.rmtree(out)
     command = [sys.executable, "-m", "sonarsim", "dataset", "--out", str(out), "--targets", str(targets),
                "--views", "6", "--seed", str(seed), "--device", device, "--workers", str(workers), "--ray", "local",
-               "--no-progress"]
+               "--gpus-per-worker", str(gpus_per_worker), "--no-progress"]
     done = subprocess.run(command, capture_output=True, text=True)
     if done.returncode != 0:
         raise SystemExit(f"error: {' '.join(command)} failed: {done.stderr.strip().splitlines()[-1:]}")
@@ -60,13 +61,15 @@ def main(argv=None) -> int:
     p.add_argument("--workers", type=int, nargs="+", default=[1, 2, 4], help="worker counts to run")
     p.add_argument("--device", default="cuda", help="device of every worker")
     p.add_argument("--seed", type=int, default=0, help="dataset seed")
+    p.add_argument("--gpus-per-worker", type=float, default=1.0,
+                   help="share of a GPU per worker (e.g. 0.25: up to four workers on one GPU)")
     p.add_argument("--out", type=Path, required=True, help="folder for the stores")
     p.add_argument("--md", type=Path, default=None, help="write the Markdown table here")
     args = p.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     rows = []
     for workers in args.workers:
-        rows.append(run_store(args.out / f"w{workers}", args.targets, workers, args.device, args.seed))
+        rows.append(run_store(args.out / f"w{workers}", args.targets, workers, args.device, args.seed, args.gpus_per_worker))
         rows[-1]["views_per_s"] = args.targets * 6 / rows[-1]["run"]["wall_s"]
         print(f"{workers} worker(s): {rows[-1]['views_per_s']:.1f} views/s over the whole job", flush=True)
     base = rows[0]
@@ -76,7 +79,8 @@ def main(argv=None) -> int:
     date = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
     machine = f"{platform.node()} ({os.cpu_count()} cores)"
     lines = [f"## Dataset scaling over Ray workers ({args.device})", "",
-             f"`python benchmarks/scaling.py --targets {args.targets} --workers {' '.join(map(str, args.workers))} --device {args.device}`; "
+             f"`python benchmarks/scaling.py --targets {args.targets} --workers {' '.join(map(str, args.workers))} --device {args.device}"
+             f"{f' --gpus-per-worker {args.gpus_per_worker:g}' if args.gpus_per_worker != 1 else ''}`; "
              f"{machine}, commit `{commit}`, {date}. Wall time is the job's own record (`attrs['runs']`); views/s = views / wall time.", "",
              "| workers | wall s | views/s | scaling efficiency | targets identical to the first store |",
              "| ---: | ---: | ---: | ---: | ---: |"]

@@ -145,7 +145,8 @@ class LiveBank(ViewBank):
                                         side="right"))
             class_index = min(drawn, self._last_class)
             specs.append(sample_scene(target_rng, self.class_names[class_index],
-                                      materials=self.sonar.materials, terrain_kind=self.dataset.terrain))
+                                      materials=self.sonar.materials, terrain_kind=self.dataset.terrain,
+                                      ranges=self.dataset.scene))
             classes.append(class_index)
         self._surveys[serial] = {"specs": specs, "root": root, "scenes": None}
         return SurveyTargets(tuple((serial, i) for i in range(count)), np.asarray(classes, np.int64))
@@ -236,6 +237,7 @@ class LiveBank(ViewBank):
                               f"pixel, {sonar.physics} physics"),
             "class_weights": list(self.dataset.class_weights),
             "terrain": self.dataset.terrain,
+            "scene_ranges": self.dataset.scene.to_dict(),
             "image_dtype": self.dataset.dtype,
             "renderer_device": self.warp_device,
             "prefetch_ring": self.prefetch_ring,

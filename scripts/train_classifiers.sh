@@ -18,6 +18,7 @@ SEEDS=${SEEDS:-0 1 2}
 MODELS=${MODELS:-gmvatr-avg gmvatr view-gcn sv imvp}
 TIME_LIMIT=${TIME_LIMIT:-}   # seconds: each training run stops after the epoch past it (best epoch kept)
 TRAIN_ARGS=${TRAIN_ARGS:-}   # extra `learn train` flags for every run, e.g. "--batch-size 16 --lr 1e-3"
+DATASET_ARGS=${DATASET_ARGS:-}   # extra `sonarsim dataset` flags, e.g. the ranges "--size-spread 1.6 --burial 0 0.7"
 # Many runs share the host's cores: one math thread each keeps them from starving one another
 # (15 runs with torch's default threads on 16 cores did not finish one epoch in 7 minutes).
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}
@@ -28,7 +29,7 @@ timed() { local name=$1; shift; local t0=$(date +%s%N); "$@"; local t1=$(date +%
 
 if [ "${DATASET:-1}" = 1 ]; then
 log "dataset: $TARGETS targets x 6 views on $DEVICE"
-timed dataset python -m sonarsim dataset --out "$DATA" --targets "$TARGETS" --views 6 --seed 0 --device "$DEVICE" --no-progress 2>&1 | tee "$RUN/dataset.log"
+timed dataset python -m sonarsim dataset --out "$DATA" --targets "$TARGETS" --views 6 --seed 0 --device "$DEVICE" --no-progress $DATASET_ARGS 2>&1 | tee "$RUN/dataset.log"
 du -sb "$DATA" | tee "$RUN/dataset_size.txt"
 # verify reads every chunk on the host while the GPU trains: it runs beside the training
 ( timed verify python -m sonarsim verify "$DATA" --device "$DEVICE" --no-progress > "$RUN/verify.log" 2>&1 ) &

@@ -11,7 +11,7 @@ from .config import Materials, SonarConfig
 from .dataset import DatasetConfig, generate_dataset
 from .errors import ConfigError, DatasetError, SonarSimError
 from .render import RenderedViews, SceneBatch, SideScanRenderer, default_device
-from .scene import SceneSpec, sample_scene
+from .scene import SceneRanges, SceneSpec, sample_scene
 from .targets import CLASS_NAMES, CLASS_SHAPES, TargetSpec, sample_target
 from .terrain import TerrainSpec, sample_terrain
 from .verify import verify_dataset
@@ -27,6 +27,7 @@ __all__ = [
     "Materials",
     "RenderedViews",
     "SceneBatch",
+    "SceneRanges",
     "SceneSpec",
     "SideScanRenderer",
     "SonarConfig",

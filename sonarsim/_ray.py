@@ -45,7 +45,8 @@ def _render_shard_task(config_dict: dict, path: str, indices: list[int], device:
 class RayRunner:
     """A Ray connection for one ``generate_dataset`` run: local cluster or joined cluster."""
 
-    def __init__(self, *, workers: int | None, address: str | None, device: str | None, log: Callable[[str], None]):
+    def __init__(self, *, workers: int | None, address: str | None, device: str | None, log: Callable[[str], None],
+                 gpus_per_worker: float = 1.0):
         """
         Args:
             workers: tasks in flight at once (a local cluster gets as many CPUs); None: 1 on a
@@ -54,7 +55,10 @@ class RayRunner:
             device: 'cpu', 'cuda' (or 'cuda:N', taken as 'cuda'), or None for GPUs where the
                 cluster has them.
             log: receives warnings.
+            gpus_per_worker: share of a GPU each CUDA task holds, in (0, 1].
         """
+        if not (isinstance(gpus_per_worker, (int, float)) and 0 < gpus_per_worker <= 1):
+            raise DatasetError(f"--gpus-per-worker must be in (0, 1] (got {gpus_per_worker!r})")
         ray = import_ray()
         self._ray = ray
         local = address in (None, "local")
@@ -86,11 +90,12 @@ class RayRunner:
                 raise DatasetError(f"--device must be cpu, cuda or cuda:N (got {device!r})")
             if kind == "cuda" and not gpus:
                 raise DatasetError("--device cuda: the Ray cluster has no GPU; use --device cpu")
+            fit = int(gpus / gpus_per_worker + 1e-9)  # CUDA tasks the cluster's GPUs hold at once
             if workers is None:
-                workers = 1 if local else max(1, gpus if kind == "cuda" else int(ray.cluster_resources().get("CPU", 1)))
-            if kind == "cuda" and workers > gpus:
-                log(f"warning: {workers} workers asked for but the cluster has {gpus} GPU{'s' if gpus != 1 else ''}; "
-                    f"{gpus} task{'s' if gpus != 1 else ''} run at once")
+                workers = 1 if local else max(1, fit if kind == "cuda" else int(ray.cluster_resources().get("CPU", 1)))
+            if kind == "cuda" and workers > fit:
+                log(f"warning: {workers} workers asked for but the cluster's {gpus} GPU{'s' if gpus != 1 else ''} hold "
+                    f"{fit} task{'s' if fit != 1 else ''} of {gpus_per_worker:g} GPU at once")
         except BaseException:
             self.close()
             raise
@@ -99,7 +104,7 @@ class RayRunner:
         # Inside a task Ray shows the task only its own GPU, as cuda:0.
         self._task_device = "cuda:0" if kind == "cuda" else "cpu"
         self._task = ray.remote(
-            num_cpus=1, num_gpus=1 if kind == "cuda" else 0, max_retries=TASK_RETRIES, retry_exceptions=False
+            num_cpus=1, num_gpus=gpus_per_worker if kind == "cuda" else 0, max_retries=TASK_RETRIES, retry_exceptions=False
         )(_render_shard_task).options(name="render_shard")
 
     def render(

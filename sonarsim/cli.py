@@ -111,6 +111,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _add_dataset_parser(sub, fmt) -> None:
     from .dataset import DEFAULT_CLASS_WEIGHTS, IMAGE_DTYPES, MAX_VIEW_COUNT
+    from .scene import MU_JITTER
+    from .targets import BURIAL_FRACTION_RANGE
 
     d = sub.add_parser(
         "dataset",
@@ -133,11 +135,24 @@ def _add_dataset_parser(sub, fmt) -> None:
     d.add_argument("--rays-per-bin", type=int, default=4, help="advanced: fan rays per range bin (part of the store's identity)")
     d.add_argument("--along-track-rays", type=int, default=4, help="advanced: rays across the horizontal beam (part of the identity)")
     _add_sonar_options(d)
+    d.add_argument("--noise-level", type=finite_float, default=0.002,
+                   help="advanced: mean additive noise intensity (exponential), on the images' linear scale (part of the identity)")
+    ranges = d.add_argument_group("randomisation ranges (the difficulty knobs; part of the store's identity)")
+    ranges.add_argument("--size-spread", type=finite_float, default=1.0,
+                        help="every class's size ranges widened (>1) or narrowed (<1) about their centres")
+    ranges.add_argument("--tilt-scale", type=finite_float, default=1.0, help="every class's tilt range times this")
+    ranges.add_argument("--burial", type=finite_float, nargs=2, default=list(BURIAL_FRACTION_RANGE), metavar=("MIN", "MAX"),
+                        help="burial as a fraction of the target's height")
+    ranges.add_argument("--terrain-amplitude-scale", type=finite_float, default=1.0, help="seabed relief amplitudes times this")
+    ranges.add_argument("--mu-jitter", type=finite_float, nargs=2, default=list(MU_JITTER), metavar=("MIN", "MAX"),
+                        help="random factor on the target's and the seabed's backscatter strengths")
     d.add_argument("--batch", type=int, default=None, metavar="B", help="targets per launch and per Ray task (None: 256 on cuda, 16 on cpu)")
     d.add_argument("--workers", type=int, default=None, metavar="W",
                    help="W > 1 starts a local Ray cluster of W workers (one GPU each where GPUs exist); None: in-process")
     d.add_argument("--ray", default=None, metavar="ADDRESS",
                    help="join a running Ray cluster (e.g. auto, ray://host:10001), or 'local' to start one even for --workers 1")
+    d.add_argument("--gpus-per-worker", type=finite_float, default=1.0, metavar="F",
+                   help="with Ray on CUDA: share of a GPU each worker holds, in (0, 1]; 0.25 lets four workers share one GPU")
     d.add_argument("--no-progress", action="store_true", help="no progress bar (also off when stderr is not a terminal)")
 
 
@@ -193,13 +208,17 @@ def cmd_gallery(args) -> int:
 def cmd_dataset(args) -> int:
     from .config import SonarConfig
     from .dataset import DatasetConfig, generate_dataset
+    from .scene import SceneRanges
 
     sonar = SonarConfig(
         physics=args.physics,
         range_mode=args.range_mode,
         rays_per_bin=args.rays_per_bin,
         along_track_rays=args.along_track_rays,
+        noise_level=args.noise_level,
     )
+    scene = SceneRanges(size_spread=args.size_spread, tilt_scale=args.tilt_scale, burial_fraction=tuple(args.burial),
+                        terrain_amplitude_scale=args.terrain_amplitude_scale, mu_jitter=tuple(args.mu_jitter))
     config = DatasetConfig(
         target_count=args.targets,
         view_count=args.views,
@@ -208,6 +227,7 @@ def cmd_dataset(args) -> int:
         dtype=args.dtype,
         terrain=args.terrain,
         sonar=sonar,
+        scene=scene,
     )
     use_ray = args.ray is not None or (args.workers or 1) > 1
     # With Ray the workers' devices count, not this machine's: the cluster checks --device.
@@ -220,6 +240,7 @@ def cmd_dataset(args) -> int:
         batch_targets=args.batch,
         workers=args.workers,
         ray_address=args.ray,
+        gpus_per_worker=args.gpus_per_worker,
         progress=not args.no_progress and sys.stderr.isatty(),
     )
     print(summary.format())

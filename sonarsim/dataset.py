@@ -58,7 +58,7 @@ from . import __version__
 from .config import Materials, SonarConfig
 from .errors import ConfigError, DatasetError
 from .provenance import git_state
-from .scene import SceneSpec, sample_scene
+from .scene import SceneRanges, SceneSpec, sample_scene
 from .targets import CLASS_NAMES
 from .terrain import TERRAIN_KINDS
 from .view import LABEL_NAMES
@@ -105,6 +105,8 @@ class DatasetConfig:
     """Seabed relief of every scene: 'perlin' or 'flat'."""
     sonar: SonarConfig = field(default_factory=SonarConfig)
     """Sonar, pass and image settings."""
+    scene: SceneRanges = field(default_factory=SceneRanges)
+    """Randomisation ranges of the scenes (the difficulty knobs)."""
 
     def __post_init__(self) -> None:
         def is_int(value) -> bool:
@@ -141,6 +143,8 @@ class DatasetConfig:
             raise ConfigError(f"--terrain must be one of {', '.join(TERRAIN_KINDS)} (got {self.terrain!r})")
         if not isinstance(self.sonar, SonarConfig):
             raise ConfigError(f"sonar must be a SonarConfig (got {type(self.sonar).__name__})")
+        if not isinstance(self.scene, SceneRanges):
+            raise ConfigError(f"scene must be a SceneRanges (got {type(self.scene).__name__})")
 
     def to_dict(self) -> dict:
         """Plain-JSON view (the store's ``attrs["config"]``)."""
@@ -152,17 +156,23 @@ class DatasetConfig:
             "dtype": self.dtype,
             "terrain": self.terrain,
             "sonar": self.sonar.to_dict(),
+            "scene": self.scene.to_dict(),
         }
 
     @classmethod
     def from_dict(cls, data: dict) -> "DatasetConfig":
-        """Inverse of ``to_dict``. Raises ConfigError on unknown or missing keys."""
+        """Inverse of ``to_dict``. Raises ConfigError on unknown or missing keys.
+
+        A config without ``scene`` (stores made before the ranges were settings) has the
+        default ranges, which is what made it.
+        """
         try:
             sonar = dict(data["sonar"])
             materials = Materials(**sonar.pop("materials"))
-            fields = {k: v for k, v in data.items() if k != "sonar"}
+            fields = {k: v for k, v in data.items() if k not in ("sonar", "scene")}
             fields["class_weights"] = tuple(fields["class_weights"])
-            return cls(**fields, sonar=SonarConfig(**sonar, materials=materials))
+            scene = SceneRanges.from_dict(data["scene"]) if "scene" in data else SceneRanges()
+            return cls(**fields, sonar=SonarConfig(**sonar, materials=materials), scene=scene)
         except (KeyError, TypeError) as exc:
             raise ConfigError(f"not a dataset config ({type(exc).__name__}: {exc})") from None
 
@@ -213,7 +223,8 @@ def draw_target(config: DatasetConfig, index: int) -> TargetDraw:
     drawn = int(np.searchsorted(cumulative, rng.random() * cumulative[-1], side="right"))
     # Rounding can put the draw just past the end; the last class with a weight takes it.
     class_index = min(drawn, int(np.flatnonzero(np.asarray(config.class_weights) > 0)[-1]))
-    scene = sample_scene(rng, CLASS_NAMES[class_index], materials=config.sonar.materials, terrain_kind=config.terrain)
+    scene = sample_scene(rng, CLASS_NAMES[class_index], materials=config.sonar.materials, terrain_kind=config.terrain,
+                         ranges=config.scene)
     theta0_deg = np.float32(rng.uniform(0.0, 360.0))
     if theta0_deg >= 360.0:  # float32 rounding of a draw just below 360
         theta0_deg = np.float32(0.0)
@@ -637,6 +648,12 @@ _FLAGS = {
     "sonar.range_mode": "--range-mode",
     "sonar.rays_per_bin": "--rays-per-bin",
     "sonar.along_track_rays": "--along-track-rays",
+    "sonar.noise_level": "--noise-level",
+    "scene.size_spread": "--size-spread",
+    "scene.tilt_scale": "--tilt-scale",
+    "scene.burial_fraction": "--burial",
+    "scene.terrain_amplitude_scale": "--terrain-amplitude-scale",
+    "scene.mu_jitter": "--mu-jitter",
 }
 
 
@@ -662,7 +679,12 @@ def check_identity(path: Path, attrs: dict, config: DatasetConfig) -> None:
     fix = f"use another --out or delete {path}"
     if attrs.get("version") != __version__:
         raise DatasetError(f"{path} was made by sonarsim {attrs.get('version')}, not {__version__}; {fix}")
-    found = _first_difference(attrs.get("config"), _json(config.to_dict()))
+    stored = attrs.get("config")
+    try:  # a store from before a setting existed compares as if it had the setting's default
+        stored = _json(DatasetConfig.from_dict(stored).to_dict())
+    except (ConfigError, TypeError, AttributeError):
+        pass
+    found = _first_difference(stored, _json(config.to_dict()))
     if found:
         key, old, new = found
         if key in _FLAGS:
@@ -790,6 +812,8 @@ class DatasetSummary:
     store_files: int
     disk_bytes: int
     complete: bool
+    ranges: str = "defaults"
+    """The scenes' randomisation ranges that differ from the defaults (``SceneRanges.describe``)."""
 
     def format(self) -> str:
         """A few lines for people."""
@@ -802,6 +826,7 @@ class DatasetSummary:
             + f"; device {self.device}, batch {self.batch_targets}, {self.workers} worker{'s' if self.workers != 1 else ''}",
             "  classes: " + ", ".join(f"{k} {v}" for k, v in self.class_counts.items()),
             "  split: " + ", ".join(f"{k} {v}" for k, v in self.split_counts.items()),
+            f"  scene ranges: {self.ranges}",
             f"  time {self.wall_s:.1f} s (rendering {self.render_s:.1f} s): {self.views_per_s:.1f} views/s",
             f"  store: {self.store_bytes / 1e6:.1f} MB in {self.store_files} files ({self.disk_bytes / 1e6:.1f} MB on disk)",
         ]
@@ -836,6 +861,7 @@ def generate_dataset(
     batch_targets: int | None = None,
     workers: int | None = None,
     ray_address: str | None = None,
+    gpus_per_worker: float = 1.0,
     progress: bool = False,
     log: Callable[[str], None] | None = None,
 ) -> DatasetSummary:
@@ -855,6 +881,8 @@ def generate_dataset(
         workers: Ray workers; more than 1 starts a local Ray cluster (None or 1: in-process).
         ray_address: join this Ray cluster ('auto', 'ray://host:10001', ...), or 'local' to start
             a local one with ``workers`` workers even for one worker.
+        gpus_per_worker: with Ray on CUDA, the share of a GPU each task holds, in (0, 1]; 0.25 lets
+            four tasks share one GPU (their CPU-side work overlaps the others' rendering).
         progress: show a progress bar (views, views/s, ETA) on stderr.
         log: receives warnings (default: stderr).
 
@@ -870,6 +898,8 @@ def generate_dataset(
     path = Path(out_dir)
     _check_positive("--batch", batch_targets)
     _check_positive("--workers", workers)
+    if not (isinstance(gpus_per_worker, (int, float)) and 0 < gpus_per_worker <= 1):
+        raise ConfigError(f"--gpus-per-worker must be in (0, 1] (got {gpus_per_worker!r})")
     state = _inspect_out_dir(path)
     existing = None
     if state == "store":
@@ -886,7 +916,7 @@ def generate_dataset(
     if use_ray:
         from ._ray import RayRunner
 
-        runner = RayRunner(workers=workers, address=ray_address, device=device, log=log)
+        runner = RayRunner(workers=workers, address=ray_address, device=device, gpus_per_worker=gpus_per_worker, log=log)
         device, workers = runner.device, runner.workers
     else:
         device, workers = _resolve_local_device(device), 1
@@ -922,6 +952,7 @@ def generate_dataset(
             "device_kind": device_kind,
             "batch_targets": batch_targets,
             "workers": workers,
+            "gpus_per_worker": gpus_per_worker if use_ray and device == "cuda" else None,
             "ray": ray_address if ray_address is not None else ("local" if use_ray else None),
             "host": platform.node(),
             "commit": commit,
@@ -987,6 +1018,7 @@ def generate_dataset(
         size, files, disk = store_size(path)
         classes, splits = metadata["classes"], metadata["split"]
         return DatasetSummary(
+            ranges=config.scene.describe(),
             path=str(path),
             target_count=config.target_count,
             view_count=config.view_count,

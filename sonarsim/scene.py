@@ -10,11 +10,76 @@ import numpy as np
 
 from .config import Materials
 from .errors import ConfigError
-from .targets import CLASS_SHAPES, TargetSpec, sample_target
+from .targets import BURIAL_FRACTION_RANGE, CLASS_SHAPES, TargetSpec, sample_target, spread_range
 from .terrain import TerrainSpec, sample_terrain
 
 MU_JITTER = (0.5, 1.5)
 """Random factor on each scene's seabed and target backscatter strengths."""
+MAX_TILT_DEG = 45.0
+"""Largest tilt range a SceneRanges may ask for [deg]."""
+
+
+@dataclass(frozen=True)
+class SceneRanges:
+    """How widely ``sample_scene`` randomises a scene: the dataset's difficulty knobs.
+
+    The defaults are the documented ranges (``targets.CLASS_SHAPES``, ``BURIAL_FRACTION_RANGE``,
+    ``terrain.AMPLITUDE_RANGE_M``, ``MU_JITTER``) and give exactly the draws of a store made
+    before these knobs existed. Every setting changes values, never the number of draws, so the
+    (seed, target, view) derivation of the randomness holds for any ranges.
+    """
+
+    size_spread: float = 1.0
+    """Each class's dimension ranges widened (> 1) or narrowed (< 1) about their centres: more
+    overlap between classes makes a single view's size less telling."""
+    tilt_scale: float = 1.0
+    """Each class's tilt range times this (0: every target level)."""
+    burial_fraction: tuple[float, float] = BURIAL_FRACTION_RANGE
+    """(min, max) burial as a fraction of the target's height, in [0, 1)."""
+    terrain_amplitude_scale: float = 1.0
+    """The seabed relief's amplitude range times this (clutter and false shadows)."""
+    mu_jitter: tuple[float, float] = MU_JITTER
+    """(min, max) random factor on the target's and the seabed's backscatter strengths."""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "burial_fraction", tuple(float(v) for v in self.burial_fraction))
+        object.__setattr__(self, "mu_jitter", tuple(float(v) for v in self.mu_jitter))
+        for name in ("size_spread", "tilt_scale", "terrain_amplitude_scale"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ConfigError(f"--{name.replace('_', '-')} must be a finite number >= 0 (got {value!r})")
+            object.__setattr__(self, name, float(value))
+        if self.size_spread <= 0:
+            raise ConfigError(f"--size-spread must be > 0 (got {self.size_spread:g})")
+        for class_name, shape in CLASS_SHAPES.items():
+            for dim, (lo, hi) in zip(shape.dim_names, shape.dim_ranges_m):
+                if spread_range(lo, hi, self.size_spread)[0] <= 0:
+                    largest = (hi + lo) / (hi - lo)
+                    raise ConfigError(f"--size-spread {self.size_spread:g} takes the {class_name}'s {dim} to 0 m or "
+                                      f"below; use at most {largest:.3g}")
+        widest = max(shape.tilt_range_deg for shape in CLASS_SHAPES.values()) * self.tilt_scale
+        if widest > MAX_TILT_DEG:
+            raise ConfigError(f"--tilt-scale {self.tilt_scale:g} gives tilts up to {widest:g} deg; at most {MAX_TILT_DEG:g}")
+        lo, hi = self.burial_fraction
+        if len(self.burial_fraction) != 2 or not (0 <= lo <= hi < 1):
+            raise ConfigError(f"--burial takes MIN MAX with 0 <= MIN <= MAX < 1 (got {lo:g} {hi:g})")
+        lo, hi = self.mu_jitter
+        if len(self.mu_jitter) != 2 or not (0 < lo <= hi and math.isfinite(hi)):
+            raise ConfigError(f"--mu-jitter takes MIN MAX with 0 < MIN <= MAX (got {lo:g} {hi:g})")
+
+    def to_dict(self) -> dict:
+        return {"size_spread": self.size_spread, "tilt_scale": self.tilt_scale,
+                "burial_fraction": list(self.burial_fraction),
+                "terrain_amplitude_scale": self.terrain_amplitude_scale, "mu_jitter": list(self.mu_jitter)}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "SceneRanges":
+        return cls(**{**data, "burial_fraction": tuple(data["burial_fraction"]), "mu_jitter": tuple(data["mu_jitter"])})
+
+    def describe(self) -> str:
+        """One line for logs: the settings that differ from the defaults."""
+        changed = [f"{k} {v}" for k, v in self.to_dict().items() if v != SceneRanges().to_dict()[k]]
+        return "defaults" if not changed else ", ".join(changed)
 
 
 @dataclass(frozen=True)
@@ -52,6 +117,7 @@ def sample_scene(
     dims_m=None,
     yaw_rad=None,
     jitter_materials: bool = True,
+    ranges: SceneRanges = SceneRanges(),
 ) -> SceneSpec:
     """Draw a random scene of a class: size, pose, burial, terrain and materials.
 
@@ -63,10 +129,12 @@ def sample_scene(
         dims_m: explicit dimensions (else drawn from the class's ranges) [m].
         yaw_rad: explicit yaw (else uniform) [rad].
         jitter_materials: draw mu around the nominal values (off for exact physics checks).
+        ranges: how widely sizes, tilt, burial, relief and mu are drawn.
     """
-    target = sample_target(rng, class_name, dims_m=dims_m, yaw_rad=yaw_rad)
-    terrain = sample_terrain(rng, terrain_kind)
-    jitter = rng.uniform(*MU_JITTER, size=2) if jitter_materials else np.ones(2)
+    target = sample_target(rng, class_name, dims_m=dims_m, yaw_rad=yaw_rad, size_spread=ranges.size_spread,
+                           tilt_scale=ranges.tilt_scale, burial_fraction=ranges.burial_fraction)
+    terrain = sample_terrain(rng, terrain_kind, amplitude_scale=ranges.terrain_amplitude_scale)
+    jitter = rng.uniform(*ranges.mu_jitter, size=2) if jitter_materials else np.ones(2)
     mu_nominal = getattr(materials, CLASS_SHAPES[class_name].material)
     return SceneSpec(
         target=target,

@@ -106,15 +106,43 @@ def dims_help() -> str:
     return "; ".join(f"{c}: {' '.join(s.dim_names)}" for c, s in CLASS_SHAPES.items())
 
 
-def sample_target(rng: np.random.Generator, class_name: str, *, dims_m=None, yaw_rad=None) -> TargetSpec:
-    """Draw a target of a class with random size (unless given), yaw (unless given), tilt and burial."""
+def spread_range(lo: float, hi: float, spread: float) -> tuple[float, float]:
+    """[lo, hi] widened (spread > 1) or narrowed (spread < 1) about its centre; spread 1 keeps it exactly."""
+    if spread == 1.0:
+        return lo, hi
+    centre, half = 0.5 * (lo + hi), 0.5 * (hi - lo) * spread
+    return centre - half, centre + half
+
+
+def sample_target(
+    rng: np.random.Generator,
+    class_name: str,
+    *,
+    dims_m=None,
+    yaw_rad=None,
+    size_spread: float = 1.0,
+    tilt_scale: float = 1.0,
+    burial_fraction=BURIAL_FRACTION_RANGE,
+) -> TargetSpec:
+    """Draw a target of a class with random size (unless given), yaw (unless given), tilt and burial.
+
+    Args:
+        rng: the only source of randomness (the same draws whatever the ranges).
+        class_name: one of CLASS_NAMES.
+        dims_m: explicit dimensions, else drawn from the class's ranges [m].
+        yaw_rad: explicit heading, else uniform [rad].
+        size_spread: the class's dimension ranges widened about their centres by this factor.
+        tilt_scale: the class's tilt range times this factor.
+        burial_fraction: (min, max) burial as a fraction of the target's height.
+    """
     if class_name not in CLASS_SHAPES:
         raise ConfigError(f"unknown target {class_name!r}; choose one of {', '.join(CLASS_NAMES)}")
     shape = CLASS_SHAPES[class_name]
-    drawn = tuple(float(rng.uniform(lo, hi)) for lo, hi in shape.dim_ranges_m)
+    drawn = tuple(float(rng.uniform(*spread_range(lo, hi, size_spread))) for lo, hi in shape.dim_ranges_m)
     yaw_drawn = float(rng.uniform(0.0, 2 * math.pi))
-    tilt = math.radians(float(rng.uniform(-shape.tilt_range_deg, shape.tilt_range_deg)))
-    burial_fraction = float(rng.uniform(*BURIAL_FRACTION_RANGE))
+    tilt_range_deg = shape.tilt_range_deg * tilt_scale
+    tilt = math.radians(float(rng.uniform(-tilt_range_deg, tilt_range_deg)))
+    burial_fraction = float(rng.uniform(*burial_fraction))
     shape_seed = int(rng.integers(0, 2**31 - 1))
     dims = tuple(float(d) for d in dims_m) if dims_m is not None else drawn
     check_dims(class_name, dims)

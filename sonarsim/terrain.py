@@ -52,15 +52,15 @@ class TerrainSpec:
             raise ConfigError(f"terrain wavelength_m must be > 0 (got {self.wavelength_m!r})")
 
 
-def sample_terrain(rng: np.random.Generator, kind: str = "perlin") -> TerrainSpec:
-    """Draw a random seabed of the given kind."""
+def sample_terrain(rng: np.random.Generator, kind: str = "perlin", *, amplitude_scale: float = 1.0) -> TerrainSpec:
+    """Draw a random seabed of the given kind; ``amplitude_scale`` multiplies the relief's range."""
     seed = int(rng.integers(0, 2**31 - 1))
     if kind == "flat":
         return TerrainSpec(kind="flat", seed=seed, amplitude_m=0.0)
     return TerrainSpec(
         kind=kind,
         seed=seed,
-        amplitude_m=float(rng.uniform(*AMPLITUDE_RANGE_M)),
+        amplitude_m=float(rng.uniform(AMPLITUDE_RANGE_M[0] * amplitude_scale, AMPLITUDE_RANGE_M[1] * amplitude_scale)),
         wavelength_m=float(rng.uniform(*WAVELENGTH_RANGE_M)),
         persistence=float(rng.uniform(*PERSISTENCE_RANGE)),
     )

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sonarsim import CLASS_NAMES, DatasetError, SonarConfig, sample_scene
+from sonarsim import CLASS_NAMES, DatasetError, SceneRanges, SonarConfig, sample_scene
 from sonarsim.dataset import (
     DatasetConfig,
     digest,
@@ -316,6 +316,8 @@ def test_resume_refuses_a_changed_simulator(reference, tmp_path):
         pytest.param({"sonar": SonarConfig()}, "--rays-per-bin 1, not 4", id="rays"),
         pytest.param({"sonar": CHEAP_SONAR.replace(speckle_looks=LOOKS + 1)}, f"sonar.speckle_looks = {LOOKS}, not {LOOKS + 1}",
                      id="sonar-field"),
+        pytest.param({"scene": SceneRanges(size_spread=1.2)}, "--size-spread 1, not 1.2", id="size-spread"),
+        pytest.param({"scene": SceneRanges(burial_fraction=(0.1, 0.6))}, "--burial 0 0.4, not 0.1 0.6", id="burial"),
     ],
 )
 def test_mismatched_arguments_refused(reference, changes, words):
@@ -351,6 +353,12 @@ def test_mismatch_on_the_command_line(reference, tmp_path, capsys):
         pytest.param(["--class-weights", "1", "1", "1", "1", "-1"], ["--class-weights", ">= 0"], id="negative-weight"),
         pytest.param(["--seed", "-1"], ["--seed"], id="negative-seed"),
         pytest.param(["--targets", "ten"], ["--targets", "ten"], id="not-a-number"),
+        pytest.param(["--burial", "0.5", "0.2"], ["--burial", "MIN <= MAX"], id="burial-order"),
+        pytest.param(["--size-spread", "9"], ["--size-spread", "at most"], id="size-spread-too-wide"),
+        pytest.param(["--tilt-scale", "10"], ["--tilt-scale", "at most"], id="tilt-too-wide"),
+        pytest.param(["--mu-jitter", "0", "1"], ["--mu-jitter", "0 < MIN"], id="mu-jitter-zero"),
+        pytest.param(["--noise-level", "-1"], ["noise_level", ">= 0"], id="negative-noise"),
+        pytest.param(["--gpus-per-worker", "1.5"], ["--gpus-per-worker", "(0, 1]"], id="gpu-share"),
     ],
 )
 def test_bad_arguments_one_line_exit_2_nothing_created(tmp_path, capsys, args, words):

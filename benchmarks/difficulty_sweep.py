@@ -1,0 +1,135 @@
+"""Calibrate the dataset's difficulty: candidate randomisation ranges, each judged by real classifiers.
+
+    python benchmarks/difficulty_sweep.py --out /tmp/sweep --targets 3000 --device cuda --time-limit 180
+    python benchmarks/difficulty_sweep.py --out /tmp/sweep --targets 30 --device cpu --epochs 1 --only base
+
+For every candidate (a name and the `sonarsim dataset` flags that make it) this renders a store,
+trains the single-view classifier (SV) and GMVATR + AVG on it, all candidates' trainings at once
+on one device with a time limit each, evaluates both on the test split and reads their accuracy
+with one view and with all six. The dataset issue asks for one view near the paper's 0.6 to 0.8 and
+six views at 0.9 or more. Writes ``OUT/sweep.json`` and, with ``--md``, a Markdown table (device,
+commit, date). Stores stay under OUT (they are large); nothing is deleted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import json
+import os
+import shlex
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+SINGLE_VIEW_BAND = (0.6, 0.8)
+ALL_VIEWS_FLOOR = 0.9
+MODELS = ("sv", "gmvatr-avg")
+CANDIDATES = {
+    # name: flags of `python -m sonarsim dataset` (each tests one cause of easy single views)
+    "base": "",
+    "sizes": "--size-spread 1.6",
+    "pose": "--tilt-scale 3 --burial 0 0.7",
+    "clutter": "--terrain-amplitude-scale 3 --mu-jitter 0.3 2.0",
+    "noise": "--noise-level 0.01",
+    "all": "--size-spread 1.6 --tilt-scale 3 --burial 0 0.7 --terrain-amplitude-scale 3 --mu-jitter 0.3 2.0 --noise-level 0.01",
+}
+
+
+def run(command: list[str], log: Path, env: dict) -> subprocess.Popen:
+    log.parent.mkdir(parents=True, exist_ok=True)
+    return subprocess.Popen(command, stdout=log.open("w"), stderr=subprocess.STDOUT, env=env)
+
+
+def wait_all(processes: dict[str, subprocess.Popen], what: str) -> None:
+    failed = [name for name, p in processes.items() if p.wait() != 0]
+    if failed:
+        raise SystemExit(f"error: {what} failed for {', '.join(failed)} (see the logs under --out)")
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--out", type=Path, required=True, help="folder for the stores, checkpoints and logs")
+    p.add_argument("--targets", type=int, default=3000, help="targets per candidate store")
+    p.add_argument("--device", default="cuda", help="device of rendering, training and evaluation")
+    p.add_argument("--epochs", type=int, default=15, help="training epochs (the time limit usually stops them first)")
+    p.add_argument("--time-limit", type=float, default=180.0, help="seconds per training run (all run at once)")
+    p.add_argument("--train-args", default="--encoder-blocks 1,1,1,1", help="extra `learn train` flags")
+    p.add_argument("--only", nargs="+", default=None, choices=sorted(CANDIDATES), help="run these candidates only")
+    p.add_argument("--md", type=Path, default=None, help="write the Markdown table here")
+    args = p.parse_args(argv)
+    if args.targets < 10:
+        raise SystemExit("error: --targets must be >= 10 (every split needs targets)")
+    names = args.only or list(CANDIDATES)
+    env = {**os.environ, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1")}
+    py = sys.executable
+    t0 = time.time()
+
+    stores = {}
+    for name in names:  # one at a time: each launch fills the device
+        store = args.out / name / "store"
+        stores[name] = store
+        command = [py, "-m", "sonarsim", "dataset", "--out", str(store), "--targets", str(args.targets), "--views", "6",
+                   "--seed", "0", "--device", args.device, "--no-progress", *shlex.split(CANDIDATES[name])]
+        wait_all({name: run(command, args.out / name / "dataset.log", env)}, "the dataset")
+    render_s = time.time() - t0
+
+    trainings = {}
+    for name in names:
+        for model in MODELS:
+            command = [py, "-m", "learn", "train", "--model", model, "--data", str(stores[name]),
+                       "--out", str(args.out / name / f"{model}.pt"), "--epochs", str(args.epochs), "--device", args.device,
+                       "--seed", "0", "--no-progress", "--time-limit", str(args.time_limit), *shlex.split(args.train_args)]
+            trainings[f"{name}/{model}"] = run(command, args.out / name / f"{model}.train.log", env)
+    wait_all(trainings, "training")
+    train_s = time.time() - t0 - render_s
+
+    evaluations = {}
+    for name in names:
+        for model in MODELS:
+            command = [py, "-m", "learn", "evaluate", "--checkpoint", str(args.out / name / f"{model}.pt"),
+                       "--data", str(stores[name]), "--split", "test", "--device", args.device,
+                       "--json", str(args.out / name / f"{model}.test.json")]
+            evaluations[f"{name}/{model}"] = run(command, args.out / name / f"{model}.test.log", env)
+    wait_all(evaluations, "evaluation")
+
+    rows = []
+    for name in names:
+        row = {"candidate": name, "flags": CANDIDATES[name]}
+        for model in MODELS:
+            record = json.loads((args.out / name / f"{model}.test.json").read_text())
+            views = sorted(record["metrics"], key=int)
+            row[model] = {"one_view": record["metrics"]["1"]["accuracy"], "all_views": record["metrics"][views[-1]]["accuracy"],
+                          "device": record["device"], "commit": record["commit"]}
+        one = row["gmvatr-avg"]["one_view"]
+        row["calibrated"] = (SINGLE_VIEW_BAND[0] <= one <= SINGLE_VIEW_BAND[1]
+                             and row["gmvatr-avg"]["all_views"] >= ALL_VIEWS_FLOOR)
+        rows.append(row)
+    record = {"targets": args.targets, "time_limit_s": args.time_limit, "train_args": args.train_args,
+              "render_s": round(render_s, 1), "train_s": round(train_s, 1), "wall_s": round(time.time() - t0, 1),
+              "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"), "rows": rows}
+    (args.out / "sweep.json").write_text(json.dumps(record, indent=1))
+
+    first = rows[0][MODELS[0]]
+    lines = ["## Difficulty sweep: candidate ranges judged by the trained classifiers", "",
+             f"`python benchmarks/difficulty_sweep.py --targets {args.targets} --time-limit {args.time_limit:g} --device {args.device}`; "
+             f"{first['device']}, commit `{first['commit'][:7]}`, {record['date']}; each store {args.targets} targets x 6 views "
+             f"(seed 0), SV and GMVATR + AVG trained with `{args.train_args}`, all at once, {args.time_limit:g} s each. "
+             f"Target: one view in {SINGLE_VIEW_BAND[0]} to {SINGLE_VIEW_BAND[1]}, six views at least {ALL_VIEWS_FLOOR}.", "",
+             "| candidate | `sonarsim dataset` flags | SV, 1 view | SV + MEAN, 6 views | GMVATR + AVG, 1 view | GMVATR + AVG, 6 views | in band |",
+             "| --- | --- | ---: | ---: | ---: | ---: | :---: |"]
+    for row in rows:
+        lines.append(f"| {row['candidate']} | `{row['flags'] or '(defaults)'}` | {row['sv']['one_view']:.3f} | "
+                     f"{row['sv']['all_views']:.3f} | {row['gmvatr-avg']['one_view']:.3f} | {row['gmvatr-avg']['all_views']:.3f} | "
+                     f"{'yes' if row['calibrated'] else 'no'} |")
+    text = "\n".join(lines) + "\n"
+    print(text)
+    if args.md:
+        args.md.parent.mkdir(parents=True, exist_ok=True)
+        args.md.write_text(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

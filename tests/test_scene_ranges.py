@@ -1,0 +1,118 @@
+"""The dataset's randomisation ranges (SceneRanges): what each knob does to the draws, and what it keeps."""
+
+import math
+
+import numpy as np
+import pytest
+
+from sonarsim import CLASS_NAMES, SceneRanges, sample_scene
+from sonarsim.dataset import DatasetConfig, check_identity, draw_target
+from sonarsim.errors import ConfigError, DatasetError
+from sonarsim.targets import BURIAL_FRACTION_RANGE, CLASS_SHAPES, spread_range, target_height_m
+
+
+def _scenes(class_name, ranges, count=200, seed=0):
+    return [sample_scene(np.random.default_rng([seed, n]), class_name, ranges=ranges) for n in range(count)]
+
+
+def test_default_ranges_are_the_documented_ones_exactly():
+    """SceneRanges() draws what sample_scene drew before the knobs existed: same dataclass values."""
+    for name in CLASS_NAMES:
+        for n in range(20):
+            plain = sample_scene(np.random.default_rng([1, n]), name)
+            ranged = sample_scene(np.random.default_rng([1, n]), name, ranges=SceneRanges())
+            assert plain == ranged
+    assert SceneRanges().burial_fraction == BURIAL_FRACTION_RANGE
+
+
+def test_knobs_change_values_but_never_the_number_of_draws():
+    """Seeds drawn after the ranged values (rock shape, terrain, texture) are the same for any ranges,
+    so a store's randomness stays a function of (seed, target, view) whatever the knobs."""
+    wide = SceneRanges(size_spread=1.5, tilt_scale=2.0, burial_fraction=(0.2, 0.7), terrain_amplitude_scale=3.0,
+                       mu_jitter=(0.2, 2.0))
+    for name in CLASS_NAMES:
+        for n in range(10):
+            a = sample_scene(np.random.default_rng([2, n]), name)
+            b = sample_scene(np.random.default_rng([2, n]), name, ranges=wide)
+            assert a.texture_seed == b.texture_seed and a.terrain.seed == b.terrain.seed
+            assert a.target.shape_seed == b.target.shape_seed and a.target.yaw_rad == b.target.yaw_rad
+            assert a.target.dims_m != b.target.dims_m
+
+
+def test_size_spread_widens_about_the_centre():
+    for name in ("cylinder", "block"):
+        shape = CLASS_SHAPES[name]
+        scenes = _scenes(name, SceneRanges(size_spread=1.5))
+        for d, (lo, hi) in enumerate(shape.dim_ranges_m):
+            values = np.array([s.target.dims_m[d] for s in scenes])
+            wide_lo, wide_hi = spread_range(lo, hi, 1.5)
+            assert wide_lo == pytest.approx(lo - 0.25 * (hi - lo)) and wide_hi == pytest.approx(hi + 0.25 * (hi - lo))
+            assert values.min() >= wide_lo and values.max() <= wide_hi
+            assert values.min() < lo or values.max() > hi  # 200 draws reach outside the default range
+    narrow = _scenes("cone", SceneRanges(size_spread=0.1))
+    lo, hi = CLASS_SHAPES["cone"].dim_ranges_m[0]
+    base = np.array([s.target.dims_m[0] for s in narrow])
+    assert np.all(np.abs(base - 0.5 * (lo + hi)) <= 0.05 * (hi - lo) + 1e-12)
+
+
+def test_tilt_burial_relief_and_mu():
+    level = _scenes("block", SceneRanges(tilt_scale=0.0), count=30)
+    assert all(s.target.tilt_rad == 0.0 for s in level)
+    buried = _scenes("cone", SceneRanges(burial_fraction=(0.5, 0.5)), count=30)
+    for s in buried:
+        assert s.target.burial_m == pytest.approx(0.5 * target_height_m("cone", s.target.dims_m))
+    flat = _scenes("rock", SceneRanges(terrain_amplitude_scale=0.0), count=30)
+    assert all(s.terrain.amplitude_m == 0.0 for s in flat)
+    fixed = _scenes("pyramid", SceneRanges(mu_jitter=(1.0, 1.0)), count=10)
+    assert all(s.mu_target == 1.0 and s.mu_seabed == 0.5 for s in fixed)
+    tilted = _scenes("cylinder", SceneRanges(tilt_scale=2.0))
+    limit = math.radians(2.0 * CLASS_SHAPES["cylinder"].tilt_range_deg)
+    tilts = np.abs([s.target.tilt_rad for s in tilted])
+    assert tilts.max() <= limit and tilts.max() > math.radians(CLASS_SHAPES["cylinder"].tilt_range_deg)
+
+
+@pytest.mark.parametrize(
+    "kwargs, words",
+    [
+        ({"size_spread": 0.0}, "--size-spread must be > 0"),
+        ({"size_spread": 5.0}, "use at most"),
+        ({"tilt_scale": -1.0}, "--tilt-scale must be"),
+        ({"tilt_scale": 4.0}, "at most 45"),
+        ({"burial_fraction": (0.3, 0.1)}, "--burial"),
+        ({"burial_fraction": (0.0, 1.0)}, "--burial"),
+        ({"mu_jitter": (0.0, 1.0)}, "--mu-jitter"),
+        ({"terrain_amplitude_scale": float("nan")}, "--terrain-amplitude-scale"),
+    ],
+)
+def test_bad_ranges_are_one_line_errors(kwargs, words):
+    with pytest.raises(ConfigError) as info:
+        SceneRanges(**kwargs)
+    assert words in str(info.value) and "\n" not in str(info.value)
+
+
+def test_the_config_records_the_ranges_and_reads_old_configs():
+    ranges = SceneRanges(size_spread=1.3, burial_fraction=(0.1, 0.6))
+    config = DatasetConfig(target_count=4, scene=ranges)
+    data = config.to_dict()
+    assert data["scene"]["size_spread"] == 1.3 and data["scene"]["burial_fraction"] == [0.1, 0.6]
+    assert DatasetConfig.from_dict(data) == config
+    assert SceneRanges().describe() == "defaults"
+    assert ranges.describe() == "size_spread 1.3, burial_fraction [0.1, 0.6]"
+    old = DatasetConfig(target_count=4).to_dict()
+    del old["scene"]  # a store made before the ranges were settings
+    assert DatasetConfig.from_dict(old).scene == SceneRanges()
+    target = draw_target(config, 2).scene.target
+    assert target.burial_m >= 0.1 * target_height_m(target.class_name, target.dims_m) - 1e-12
+
+
+def test_identity_of_a_store_from_before_the_ranges(tmp_path):
+    """A store whose config has no 'scene' matches the default ranges and refuses others."""
+    from sonarsim import __version__
+    import json
+
+    old = json.loads(json.dumps(DatasetConfig(target_count=4).to_dict()))
+    del old["scene"]
+    attrs = {"version": __version__, "config": old}
+    check_identity(tmp_path, attrs, DatasetConfig(target_count=4))
+    with pytest.raises(DatasetError, match="--size-spread 1, not 1.5"):
+        check_identity(tmp_path, attrs, DatasetConfig(target_count=4, scene=SceneRanges(size_spread=1.5)))
