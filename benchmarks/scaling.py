@@ -2,7 +2,10 @@
 
     python benchmarks/scaling.py --targets 8000 --workers 1 2 4 --device cuda --out /tmp/scaling
     python benchmarks/scaling.py --targets 48 --workers 1 2 --device cpu --out /tmp/scaling --md benchmarks/results/scaling_cpu.md
-    python benchmarks/scaling.py --targets 8000 --workers 1 2 4 --device cuda --gpus-per-worker 0.25 --out /tmp/scaling  # one GPU shared
+    python benchmarks/scaling.py --targets 8000 --workers 1 2 4 --device cuda --gpus-per-worker 0.25 --live-surveys 20 --out /tmp/scaling
+
+With ``--live-surveys N`` it also runs the closed-loop survey evaluation (``planning evaluate
+--views live``) on 1..G workers and checks that its tables equal the one-worker run's.
 
 For each worker count G it runs ``python -m sonarsim dataset --workers G`` (G = 1 as a real
 one-worker Ray run) into its own store, reads the job's own wall time from the store's ``attrs["runs"]``, and compares every target's images and labels with the first store's, target by
@@ -55,6 +58,34 @@ def same_targets(a: Path, b: Path) -> tuple[int, int]:
     return equal, n
 
 
+def live_scaling(args) -> list[str]:
+    """The closed-loop evaluation (every view rendered on demand) on 1..G workers: Markdown lines."""
+    rows = []
+    for workers in args.workers:
+        out = args.out / f"live{workers}"
+        command = [sys.executable, "-m", "planning", "evaluate", "--preset", "paper", "--views", "live", "--seeds", "1",
+                   "--surveys", str(args.live_surveys), "--device", args.device, "--workers", str(workers), "--ray", "local",
+                   "--gpus-per-worker", str(args.gpus_per_worker), "--out", str(out), "--no-plots", "--no-progress"]
+        if args.assets:
+            command += ["--assets", args.assets]
+        done = subprocess.run(command, capture_output=True, text=True)
+        if done.returncode != 0:
+            raise SystemExit(f"error: {' '.join(command)} failed: {done.stderr.strip().splitlines()[-1:]}")
+        record = json.loads((out / "evaluation_live.json").read_text())
+        tables = b"".join((out / name).read_bytes() for name in ("table1_live.csv", "table2_live.csv"))
+        rows.append({"workers": workers, "wall_s": record["wall_time_s"], "tables": tables,
+                     "views": record["assets"]["live"]["views_rendered"]})
+        print(f"live, {workers} worker(s): {record['wall_time_s']:.1f} s", flush=True)
+    base = rows[0]
+    lines = ["", f"Closed-loop evaluation (`planning evaluate --views live`, 1 seed x {args.live_surveys} surveys, "
+                 f"{base['views']} views rendered on demand) on the same workers:", "",
+             "| workers | wall s | speed-up | tables identical to the first run |", "| ---: | ---: | ---: | :---: |"]
+    for row in rows:
+        lines.append(f"| {row['workers']} | {row['wall_s']:.1f} | {base['wall_s'] / row['wall_s']:.2f} | "
+                     f"{'yes' if row['tables'] == base['tables'] else 'no'} |")
+    return lines
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--targets", type=int, default=8000, help="targets per store")
@@ -65,6 +96,9 @@ def main(argv=None) -> int:
                    help="share of a GPU per worker (e.g. 0.25: up to four workers on one GPU)")
     p.add_argument("--out", type=Path, required=True, help="folder for the stores")
     p.add_argument("--md", type=Path, default=None, help="write the Markdown table here")
+    p.add_argument("--live-surveys", type=int, default=0,
+                   help="also time `planning evaluate --views live` on the same workers with this many surveys (0: no)")
+    p.add_argument("--assets", default=None, help="assets folder of the live evaluation (None: the shipped assets/)")
     args = p.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     rows = []
@@ -80,7 +114,8 @@ def main(argv=None) -> int:
     machine = f"{platform.node()} ({os.cpu_count()} cores)"
     lines = [f"## Dataset scaling over Ray workers ({args.device})", "",
              f"`python benchmarks/scaling.py --targets {args.targets} --workers {' '.join(map(str, args.workers))} --device {args.device}"
-             f"{f' --gpus-per-worker {args.gpus_per_worker:g}' if args.gpus_per_worker != 1 else ''}`; "
+             f"{f' --gpus-per-worker {args.gpus_per_worker:g}' if args.gpus_per_worker != 1 else ''}"
+             f"{f' --live-surveys {args.live_surveys}' if args.live_surveys else ''}`; "
              f"{machine}, commit `{commit}`, {date}. Wall time is the job's own record (`attrs['runs']`); views/s = views / wall time.", "",
              "| workers | wall s | views/s | scaling efficiency | targets identical to the first store |",
              "| ---: | ---: | ---: | ---: | ---: |"]
@@ -89,6 +124,8 @@ def main(argv=None) -> int:
         rate = row["views_per_s"]
         lines.append(f"| {row['workers']} | {row['run']['wall_s']:.1f} | {rate:.1f} | {rate / (row['workers'] * base_rate):.0%} | "
                      f"{row['equal']} / {row['compared']} |")
+    if args.live_surveys > 0:
+        lines += live_scaling(args)
     text = "\n".join(lines) + "\n"
     print(text)
     if args.md:

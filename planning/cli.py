@@ -132,6 +132,12 @@ def _add_evaluate(commands, formatter) -> None:
                           help="live: fan rays per range bin; unset: the training data's")
     evaluate.add_argument("--live-along-track-rays", type=int, default=None,
                           help="live: along-track rays per ping; unset: the training data's")
+    evaluate.add_argument("--workers", type=int, default=1,
+                          help="W > 1 shares the surveys among W local Ray workers (same tables as one process)")
+    evaluate.add_argument("--ray", default=None, metavar="ADDRESS",
+                          help="join a running Ray cluster (e.g. auto), or 'local' to start one even for --workers 1")
+    evaluate.add_argument("--gpus-per-worker", type=float, default=1.0,
+                          help="with Ray on CUDA: share of a GPU each worker holds, in (0, 1]")
     evaluate.add_argument("--no-plots", action="store_true", help="skip the two figures")
     evaluate.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
@@ -243,6 +249,9 @@ def _evaluate(args: argparse.Namespace, argv: list[str]) -> int:
             device=device,
             live=live,
             progress=not args.no_progress,
+            workers=args.workers,
+            ray_address=args.ray,
+            gpus_per_worker=args.gpus_per_worker,
         )
         run = run_tables(config)
         write_outputs(run, args.out, argv=argv, plots=not args.no_plots)

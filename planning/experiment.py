@@ -37,7 +37,7 @@ import json
 import os
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -150,6 +150,12 @@ class TablesConfig:
     """Live views only: sonar overrides."""
     progress: bool = True
     """Show a progress bar over surveys x methods (stderr)."""
+    workers: int = 1
+    """Ray workers sharing the surveys (1 and no ``ray_address``: this process alone)."""
+    ray_address: str | None = None
+    """A running Ray cluster to join ('auto', 'ray://host:10001'), or 'local' to start one."""
+    gpus_per_worker: float = 1.0
+    """With Ray on CUDA: the share of a GPU each worker holds, in (0, 1]."""
 
     def __post_init__(self) -> None:
         if isinstance(self.surveys, bool) or not isinstance(self.surveys, int) or self.surveys < 1:
@@ -160,6 +166,10 @@ class TablesConfig:
             raise ConfigError(f"--views must be replay or live (got {self.views!r})")
         if not self.strategies:
             raise ConfigError("run at least one strategy")
+        if isinstance(self.workers, bool) or not isinstance(self.workers, int) or self.workers < 1:
+            raise ConfigError(f"--workers must be >= 1 (got {self.workers!r})")
+        if not (isinstance(self.gpus_per_worker, (int, float)) and 0 < self.gpus_per_worker <= 1):
+            raise ConfigError(f"--gpus-per-worker must be in (0, 1] (got {self.gpus_per_worker!r})")
         object.__setattr__(self, "strategies", tuple(Strategy(s) for s in self.strategies))
         object.__setattr__(self, "assets_dir", Path(self.assets_dir))
 
@@ -232,81 +242,130 @@ def run_tables(config: TablesConfig) -> TablesRun:
 def _run_tables(config: TablesConfig) -> TablesRun:
     from tqdm import tqdm
 
-    from .classified import ReplayBank, classify_survey, make_view_policy, survey_items
-
     started = time.perf_counter()
     methods = select_methods(paper_methods(view_gcn_policy=config.view_gcn_policy), config.method_keys)
-    classifier_kinds = list(dict.fromkeys(kind for method in methods for kind in method.classifier_kinds))
-    policy_kinds = list(dict.fromkeys(kind for method in methods for kind in method.policy_kinds))
-    live = config.views == "live"
-    assets = load_assets(config.assets_dir, classifier_kinds=classifier_kinds,
-                         table_kinds=() if live else classifier_kinds, policy_kinds=policy_kinds,
-                         device=config.device)
-    if live:
-        from .live import LiveBank
+    strategies = [str(s) for s in config.strategies]
+    pairs = [(seed, index) for seed in config.seeds for index in range(config.surveys)]
+    with tqdm(total=len(pairs) * len(methods), desc=f"{config.preset} {config.views}", unit="row",
+              disable=not config.progress, file=sys.stderr) as bar:
+        if config.workers == 1 and config.ray_address is None:
+            evaluator = SurveyEvaluator(config)
+            done = {**evaluator.run(pairs, on_row=lambda: bar.update(1)), "provenance": evaluator.provenance()}
+        else:
+            from ._ray import evaluate_on_ray
 
-        bank = LiveBank(assets, config.survey, config.live, device=config.device,
-                        prefetch_ring=any(method.policy == "exh" for method in methods))
-    else:
-        bank = ReplayBank(assets, device=config.device)
-    survey_config = config.survey
-    if bank.view_count != survey_config.view_count:
-        raise ConfigError(f"the classifiers see K = {bank.view_count} views per target, the survey flies "
-                          f"K = {survey_config.view_count}: pass --view-count {bank.view_count}")
-
-    plan = plan_lawnmower(survey_config)
-    strategies = config.strategies
-    policies = _policy_order(methods)
-    by_policy = {key: [m for m in methods if m.policy == key] for key in policies}
-    rows = {str(s): {m.key: [] for m in methods} for s in strategies}
-    views = {str(s): {m.key: [] for m in methods} for s in strategies}
-    per_seed: dict[str, dict[str, dict[str, Any]]] = {str(s): {m.key: {} for m in methods} for s in strategies}
-    example: dict[str, Any] = {}
-    total = len(config.seeds) * config.surveys * len(methods)
-    with tqdm(total=total, desc=f"{config.preset} {config.views}", unit="row", disable=not config.progress,
-              file=sys.stderr) as bar:
-        for seed in config.seeds:
-            seed_rows = {str(s): {m.key: [] for m in methods} for s in strategies}
-            seed_views = {str(s): {m.key: [] for m in methods} for s in strategies}
-            for survey_index, generator in enumerate(np.random.default_rng(seed).spawn(config.surveys)):
-                layout = random_layout(survey_config, generator)
-                targets = bank.draw_targets(generator, survey_config.target_count)
-                policy_seed = generator.bit_generator.seed_seq
-                results: dict[tuple[str, Strategy], SurveyResult] = {}
-                for key in policies:
-                    policy = make_view_policy(key, bank, targets)
-                    for strategy in strategies:
-                        results[key, strategy] = simulate_survey(strategy, layout, policy, survey_config, plan=plan,
-                                                                 policy_seed=policy_seed)
-                # One batched classifier call per classifier and survey; the rows then hit the cache.
-                for kind in classifier_kinds:
-                    items = [item for method in methods if method.classifier == kind for strategy in strategies
-                             for item in survey_items(results[method.policy, strategy], targets, bank.view_count)[1]]
-                    bank.warm(kind, items)
-                for key in policies:
-                    for method in by_policy[key]:
-                        for strategy in strategies:
-                            result = results[key, strategy]
-                            y_true, y_pred = classify_survey(bank, targets, method, result)
-                            seed_rows[str(strategy)][method.key].append(
-                                survey_metrics(result, survey_config, y_true=y_true, y_pred=y_pred))
-                            seed_views[str(strategy)][method.key].extend(result.view_counts.tolist())
-                        bar.update(1)
-                if not example:
-                    example = _example(seed, survey_index, layout, targets, results, methods, bank)
-                bank.end_survey()
-            for strategy in map(str, strategies):
-                for method in methods:
-                    rows[strategy][method.key].extend(seed_rows[strategy][method.key])
-                    views[strategy][method.key].extend(seed_views[strategy][method.key])
-                    per_seed[strategy][method.key][str(seed)] = {
-                        **summarize(seed_rows[strategy][method.key]),
-                        "views_over_targets": mean_sd(seed_views[strategy][method.key]),
-                    }
+            done = evaluate_on_ray(config, pairs, on_rows=bar.update)
+    # Every survey's rows in (seed, survey) order, whichever process evaluated them.
+    rows = {s: {m.key: [] for m in methods} for s in strategies}
+    views = {s: {m.key: [] for m in methods} for s in strategies}
+    per_seed: dict[str, dict[str, dict[str, Any]]] = {s: {m.key: {} for m in methods} for s in strategies}
+    for seed in config.seeds:
+        surveys = [survey for survey in done["surveys"] if survey["seed"] == seed]
+        for strategy in strategies:
+            for method in methods:
+                seed_rows = [survey["rows"][strategy][method.key] for survey in surveys]
+                seed_views = [v for survey in surveys for v in survey["views"][strategy][method.key]]
+                rows[strategy][method.key].extend(seed_rows)
+                views[strategy][method.key].extend(seed_views)
+                per_seed[strategy][method.key][str(seed)] = {**summarize(seed_rows),
+                                                             "views_over_targets": mean_sd(seed_views)}
     summary = {s: {key: {**summarize(values), "views_over_targets": mean_sd(views[s][key])}
                    for key, values in by_method.items()} for s, by_method in rows.items()}
-    provenance = _provenance(assets, bank, live)
-    return TablesRun(config, methods, summary, per_seed, example, provenance, time.perf_counter() - started)
+    return TablesRun(config, methods, summary, per_seed, done["example"], done["provenance"],
+                     time.perf_counter() - started)
+
+
+class SurveyEvaluator:
+    """Flies and classifies surveys of one evaluation: the assets, the view bank and the plan,
+    loaded once, for any surveys asked of it (in this process, or as a Ray worker).
+
+    A survey depends only on its (seed, survey index): its generator is child ``index`` of
+    ``default_rng(seed).spawn(surveys)``, so any split of the surveys over processes gives the
+    same rows.
+    """
+
+    def __init__(self, config: TablesConfig):
+        from .classified import ReplayBank
+
+        self.config = config
+        self.methods = select_methods(paper_methods(view_gcn_policy=config.view_gcn_policy), config.method_keys)
+        methods = self.methods
+        self.classifier_kinds = list(dict.fromkeys(kind for method in methods for kind in method.classifier_kinds))
+        policy_kinds = list(dict.fromkeys(kind for method in methods for kind in method.policy_kinds))
+        self.live = config.views == "live"
+        self.assets = load_assets(config.assets_dir, classifier_kinds=self.classifier_kinds,
+                                  table_kinds=() if self.live else self.classifier_kinds, policy_kinds=policy_kinds,
+                                  device=config.device)
+        if self.live:
+            from .live import LiveBank
+
+            self.bank = LiveBank(self.assets, config.survey, config.live, device=config.device,
+                                 prefetch_ring=any(method.policy == "exh" for method in methods))
+        else:
+            self.bank = ReplayBank(self.assets, device=config.device)
+        if self.bank.view_count != config.survey.view_count:
+            raise ConfigError(f"the classifiers see K = {self.bank.view_count} views per target, the survey flies "
+                              f"K = {config.survey.view_count}: pass --view-count {self.bank.view_count}")
+        self.plan = plan_lawnmower(config.survey)
+        self.policies = _policy_order(methods)
+        self.by_policy = {key: [m for m in methods if m.policy == key] for key in self.policies}
+
+    def run(self, pairs: Sequence[tuple[int, int]], *, on_row: Callable[[], None] | None = None) -> dict[str, Any]:
+        """The surveys ``pairs`` ((seed, survey index) each).
+
+        Args:
+            pairs: which surveys.
+            on_row: called after each method of each survey (progress).
+
+        Returns:
+            ``surveys``: per pair, ``{seed, survey, rows: strategy -> method -> metrics, views:
+            strategy -> method -> views per target}``; ``example``: the evaluation's first survey
+            if it is among the pairs, else None.
+        """
+        from .classified import classify_survey, make_view_policy, survey_items
+
+        config, bank, methods = self.config, self.bank, self.methods
+        survey_config, strategies = config.survey, config.strategies
+        generators = {seed: np.random.default_rng(seed).spawn(config.surveys) for seed in dict.fromkeys(s for s, _ in pairs)}
+        first = (config.seeds[0], 0)
+        surveys, example = [], None
+        for seed, survey_index in pairs:
+            generator = generators[seed][survey_index]
+            layout = random_layout(survey_config, generator)
+            targets = bank.draw_targets(generator, survey_config.target_count)
+            policy_seed = generator.bit_generator.seed_seq
+            results: dict[tuple[str, Strategy], SurveyResult] = {}
+            for key in self.policies:
+                policy = make_view_policy(key, bank, targets)
+                for strategy in strategies:
+                    results[key, strategy] = simulate_survey(strategy, layout, policy, survey_config, plan=self.plan,
+                                                             policy_seed=policy_seed)
+            # One batched classifier call per classifier and survey; the rows then hit the cache.
+            for kind in self.classifier_kinds:
+                items = [item for method in methods if method.classifier == kind for strategy in strategies
+                         for item in survey_items(results[method.policy, strategy], targets, bank.view_count)[1]]
+                bank.warm(kind, items)
+            rows = {str(s): {} for s in strategies}
+            views = {str(s): {} for s in strategies}
+            for key in self.policies:
+                for method in self.by_policy[key]:
+                    for strategy in strategies:
+                        result = results[key, strategy]
+                        y_true, y_pred = classify_survey(bank, targets, method, result)
+                        rows[str(strategy)][method.key] = survey_metrics(result, survey_config, y_true=y_true,
+                                                                         y_pred=y_pred)
+                        views[str(strategy)][method.key] = result.view_counts.tolist()
+                    if on_row is not None:
+                        on_row()
+            if (seed, survey_index) == first:
+                example = _example(seed, survey_index, layout, targets, results, methods, bank)
+            bank.end_survey()
+            surveys.append({"seed": seed, "survey": survey_index, "rows": rows, "views": views})
+        return {"surveys": surveys, "example": example}
+
+    def provenance(self) -> dict[str, Any]:
+        """Assets' hashes and provenance; the test split (replay) or what was rendered (live)."""
+        return _provenance(self.assets, self.bank, self.live)
 
 
 def _example(seed, survey_index, layout, targets, results, methods, bank) -> dict[str, Any]:
@@ -389,6 +448,7 @@ def result_record(run: TablesRun, *, argv: Sequence[str] | None = None) -> dict[
         "commit": git_commit(),
         "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         "device": config.device,
+        "workers": config.workers,
         "wall_time_s": round(run.wall_time_s, 3),
         "argv": list(argv) if argv is not None else None,
     }

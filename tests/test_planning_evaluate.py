@@ -165,6 +165,30 @@ def test_same_seed_gives_the_same_tables(small_run, tiny_assets, tmp_path):
         assert (again / name).read_bytes() == (out / name).read_bytes(), name
 
 
+def test_ray_workers_give_the_tables_of_one_process(small_run, tiny_assets, tmp_path):
+    """Surveys shared by 2 local Ray workers: the same tables, CSVs and per-seed numbers."""
+    pytest.importorskip("ray")
+    from planning.cli import main
+
+    out, _ = small_run
+    shared = tmp_path / "shared"
+    assert main(["evaluate", "--assets", str(tiny_assets), "--seeds", "1", "--surveys", "3", "--strategy", "both",
+                 "--out", str(shared), "--no-progress", "--no-plots", "--workers", "2"]) == 0
+    for name in ("table1.md", "table2.md", "table1.csv", "table2.csv", "table1_sr.md", "table2_sr.csv"):
+        assert (shared / name).read_bytes() == (out / name).read_bytes(), name
+    one, two = (json.loads((folder / "evaluation.json").read_text()) for folder in (out, shared))
+    assert one["per_seed"] == two["per_seed"] and one["example_survey"] == two["example_survey"]
+    assert two["workers"] == 2 and two["assets"]["workers"] == 2
+
+
+@pytest.mark.parametrize("args, words", [(["--workers", "0"], "--workers must be >= 1"),
+                                         (["--gpus-per-worker", "2"], "--gpus-per-worker must be in (0, 1]")])
+def test_bad_worker_options_are_one_line_errors(tiny_assets, tmp_path, capsys, args, words):
+    line = _error_line(capsys, ["evaluate", "--assets", str(tiny_assets), "--seeds", "1", "--surveys", "1",
+                                "--out", str(tmp_path / "out"), "--no-progress", *args])
+    assert words in line
+
+
 def _copy(assets: Path, tmp_path: Path) -> Path:
     copy = tmp_path / "assets"
     shutil.copytree(assets, copy)
@@ -370,3 +394,18 @@ def _rows_of(text: str) -> dict[str, list[str]]:
             cells = [cell.strip() for cell in line.strip("|").split("|")]
             rows[cells[0]] = cells[1:]
     return rows
+
+
+def test_live_counters_add_up_over_ray_workers():
+    """Provenance of a Ray run: the first worker's, with views rendered and times summed."""
+    from planning._ray import _merge_provenance
+
+    parts = [{"files": {"a": 1}, "live": {"views_rendered": 10, "render_launches": 2, "render_s": 1.25,
+                                          "encode_s": 0.5, "sonar": {"image_size": 120}}},
+             {"files": {"a": 1}, "live": {"views_rendered": 7, "render_launches": 1, "render_s": 0.75,
+                                          "encode_s": 0.25, "sonar": {"image_size": 120}}}]
+    merged = _merge_provenance(parts, 2)
+    assert merged["live"]["views_rendered"] == 17 and merged["live"]["render_launches"] == 3
+    assert merged["live"]["render_s"] == pytest.approx(2.0) and merged["live"]["encode_s"] == pytest.approx(0.75)
+    assert merged["live"]["sonar"] == {"image_size": 120} and merged["workers"] == 2
+    assert parts[0]["live"]["views_rendered"] == 10  # the parts are not changed

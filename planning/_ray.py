@@ -1,0 +1,133 @@
+"""Ray scale-out of the survey evaluation (the optional ``ray`` extra).
+
+Each Ray worker is an actor holding one :class:`planning.experiment.SurveyEvaluator` (assets,
+view bank and plan loaded once) and flies the shards of (seed, survey index) pairs it is given;
+the driver keeps the shards in order, so the tables are those of a one-process run whatever the
+number of workers. On CUDA each worker holds ``gpus_per_worker`` of a GPU (several may share one).
+Ray is imported only here, and only when asked for.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import os
+from collections import deque
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from .errors import ConfigError
+
+INSTALL_HINT = 'pip install -e ".[ray]" (or pip install "ray>=2.9")'
+ACTOR_RESTARTS = 2
+"""Times a worker that died is started again (its shard is then run again)."""
+SHARDS_PER_WORKER = 4
+"""Shards per worker: small enough for a live progress bar, large enough to keep workers busy."""
+LIVE_COUNTERS = ("views_rendered", "render_launches", "render_s", "encode_s")
+"""Live-view counters that add up over workers."""
+
+
+class _Worker:
+    """Body of a Ray actor: one evaluator for the whole run."""
+
+    def __init__(self, config):
+        from .experiment import SurveyEvaluator
+
+        self.evaluator = SurveyEvaluator(config)
+
+    def run(self, pairs):
+        return self.evaluator.run(pairs)
+
+    def provenance(self):
+        return self.evaluator.provenance()
+
+
+def _merge_provenance(parts: list[dict[str, Any]], workers: int) -> dict[str, Any]:
+    """The first worker's provenance, with the live counters summed over all of them."""
+    merged = dict(parts[0])
+    if "live" in merged:
+        live = dict(merged["live"])
+        for key in LIVE_COUNTERS:
+            if key in live:
+                total = sum(part["live"][key] for part in parts)
+                live[key] = round(total, 3) if isinstance(total, float) else total
+        merged["live"] = live
+    merged["workers"] = workers
+    return merged
+
+
+def evaluate_on_ray(config, pairs: Sequence[tuple[int, int]], *, on_rows: Callable[[int], None] | None = None) -> dict:
+    """Evaluate ``pairs`` on Ray workers; returns what ``SurveyEvaluator.run`` returns, plus provenance.
+
+    Args:
+        config: the evaluation (``workers``, ``ray_address``, ``gpus_per_worker``, ``device``).
+        pairs: (seed, survey index) of every survey, in table order.
+        on_rows: receives the number of rows done after each shard (progress).
+    """
+    try:
+        import ray
+    except ImportError:
+        raise ConfigError(f"--workers > 1 and --ray need Ray, which is not installed; install it with {INSTALL_HINT}") from None
+    local = config.ray_address in (None, "local")
+    owned = not ray.is_initialized()
+    if owned:
+        options = dict(include_dashboard=False, log_to_driver=False, logging_level=logging.ERROR, configure_logging=True)
+        cache = os.environ.get("WARP_CACHE_PATH")
+        if cache:  # workers reuse the driver's compiled Warp kernels
+            options["runtime_env"] = {"env_vars": {"WARP_CACHE_PATH": str(Path(cache).resolve())}}
+        try:
+            if local:
+                ray.init(address="local", num_cpus=config.workers, **options)
+            else:
+                ray.init(address=config.ray_address, **options)
+        except Exception as exc:  # Ray raises ConnectionError, RuntimeError, ValueError, ...
+            where = "start a local Ray cluster" if local else f"join the Ray cluster at {config.ray_address}"
+            raise ConfigError(f"cannot {where}: {type(exc).__name__}: {' '.join(str(exc).split())}") from None
+    try:
+        cuda = config.device.startswith("cuda")
+        if cuda and not ray.cluster_resources().get("GPU", 0):
+            raise ConfigError("--device cuda: the Ray cluster has no GPU; use --device cpu")
+        # Inside an actor Ray shows only its own GPU, as cuda:0.
+        worker_config = dataclasses.replace(config, progress=False, workers=1, ray_address=None,
+                                            device="cuda" if cuda else config.device)
+        actor = ray.remote(num_cpus=1, num_gpus=config.gpus_per_worker if cuda else 0, max_restarts=ACTOR_RESTARTS,
+                           max_task_retries=ACTOR_RESTARTS)(_Worker)
+        workers = [actor.remote(worker_config) for _ in range(config.workers)]
+        size = max(1, math.ceil(len(pairs) / (SHARDS_PER_WORKER * config.workers)))
+        shards = deque(enumerate(pairs[i : i + size] for i in range(0, len(pairs), size)))
+        rows_per_survey = len(_methods(config))
+        idle, pending, done = deque(workers), {}, {}
+        while shards or pending:
+            while shards and idle:
+                index, shard = shards.popleft()
+                worker = idle.popleft()
+                pending[worker.run.remote(list(shard))] = (index, worker, shard)
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            for ref in ready:
+                index, worker, shard = pending.pop(ref)
+                try:
+                    done[index] = ray.get(ref)
+                except ray.exceptions.RayError as exc:
+                    cause = getattr(exc, "cause", None) or exc
+                    first, last = shard[0], shard[-1]
+                    raise ConfigError(f"surveys {first}..{last} failed on a Ray worker: {type(cause).__name__}: "
+                                      f"{' '.join(str(cause).split())}") from None
+                idle.append(worker)
+                if on_rows is not None:
+                    on_rows(len(shard) * rows_per_survey)
+        parts = [done[i] for i in sorted(done)]
+        provenance = _merge_provenance(ray.get([w.provenance.remote() for w in workers]), config.workers)
+        example = next((part["example"] for part in parts if part["example"] is not None), None)
+        return {"surveys": [s for part in parts for s in part["surveys"]], "example": example, "provenance": provenance}
+    finally:
+        if owned and ray.is_initialized():
+            ray.shutdown()
+
+
+def _methods(config):
+    """The rows an evaluation runs (for the progress count)."""
+    from .tables import paper_methods, select_methods
+
+    return select_methods(paper_methods(view_gcn_policy=config.view_gcn_policy), config.method_keys)
