@@ -33,8 +33,12 @@ class _Worker:
     """Body of a Ray actor: one evaluator for the whole run."""
 
     def __init__(self, config):
+        import torch
+
         from .experiment import SurveyEvaluator
 
+        if config.views == "replay":  # as run_tables does in one process
+            torch.set_num_threads(1)
         self.evaluator = SurveyEvaluator(config)
 
     def run(self, pairs):
@@ -85,16 +89,26 @@ def evaluate_on_ray(config, pairs: Sequence[tuple[int, int]], *, on_rows: Callab
         except Exception as exc:  # Ray raises ConnectionError, RuntimeError, ValueError, ...
             where = "start a local Ray cluster" if local else f"join the Ray cluster at {config.ray_address}"
             raise ConfigError(f"cannot {where}: {type(exc).__name__}: {' '.join(str(exc).split())}") from None
+    workers = []
     try:
         cuda = config.device.startswith("cuda")
-        if cuda and not ray.cluster_resources().get("GPU", 0):
+        resources = ray.cluster_resources()
+        gpus, cpus = resources.get("GPU", 0), resources.get("CPU", 0)
+        if cuda and not gpus:
             raise ConfigError("--device cuda: the Ray cluster has no GPU; use --device cpu")
-        # Inside an actor Ray shows only its own GPU, as cuda:0.
+        # Every worker must be placed at once, or its shards would wait forever.
+        fit = int(gpus / config.gpus_per_worker + 1e-9) if cuda else int(cpus)
+        if config.workers > fit:
+            what = f"{gpus:g} GPU{'s' if gpus != 1 else ''} at {config.gpus_per_worker:g} per worker" if cuda else f"{cpus:g} CPUs"
+            raise ConfigError(f"--workers {config.workers}: the Ray cluster's {what} hold {fit} workers; "
+                              f"ask for at most {fit}{' or lower --gpus-per-worker' if cuda else ''}")
+        # Inside an actor Ray shows only its own GPU, as cuda:0; paths must mean the same to every worker.
         worker_config = dataclasses.replace(config, progress=False, workers=1, ray_address=None,
-                                            device="cuda" if cuda else config.device)
+                                            device="cuda" if cuda else config.device,
+                                            assets_dir=Path(config.assets_dir).resolve())
         actor = ray.remote(num_cpus=1, num_gpus=config.gpus_per_worker if cuda else 0, max_restarts=ACTOR_RESTARTS,
                            max_task_retries=ACTOR_RESTARTS)(_Worker)
-        workers = [actor.remote(worker_config) for _ in range(config.workers)]
+        workers += [actor.remote(worker_config) for _ in range(config.workers)]
         size = max(1, math.ceil(len(pairs) / (SHARDS_PER_WORKER * config.workers)))
         shards = deque(enumerate(pairs[i : i + size] for i in range(0, len(pairs), size)))
         rows_per_survey = len(_methods(config))
@@ -122,6 +136,8 @@ def evaluate_on_ray(config, pairs: Sequence[tuple[int, int]], *, on_rows: Callab
         example = next((part["example"] for part in parts if part["example"] is not None), None)
         return {"surveys": [s for part in parts for s in part["surveys"]], "example": example, "provenance": provenance}
     finally:
+        for worker in workers:  # a cluster we joined keeps running: free its GPUs now
+            ray.kill(worker)
         if owned and ray.is_initialized():
             ray.shutdown()
 

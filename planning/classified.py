@@ -123,7 +123,9 @@ class ViewBank(abc.ABC):
         """Class probabilities float32 [Q, C] of view sets (graph classifiers), uncached."""
 
     def end_survey(self) -> None:
-        """Called after each survey: a bank may free what only that survey needed."""
+        """Called after each survey. The classifier outputs are dropped, so that every survey's come
+        from its own batch whatever surveys this process ran before (Ray workers split them)."""
+        self._probs.clear()
 
     # -- classification -------------------------------------------------------------------------
     def class_probs(self, kind: str, items: Sequence[Item]) -> np.ndarray:

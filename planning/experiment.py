@@ -162,6 +162,8 @@ class TablesConfig:
             raise ConfigError(f"--surveys must be >= 1 (got {self.surveys!r})")
         if not self.seeds:
             raise ConfigError("--seeds must be >= 1")
+        if len(set(self.seeds)) != len(self.seeds):
+            raise ConfigError(f"seeds must be distinct (got {list(self.seeds)})")
         if self.views not in VIEWS_MODES:
             raise ConfigError(f"--views must be replay or live (got {self.views!r})")
         if not self.strategies:

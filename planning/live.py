@@ -153,6 +153,7 @@ class LiveBank(ViewBank):
 
     def end_survey(self) -> None:
         """Frees the finished surveys' scenes on the device (their features stay cached)."""
+        super().end_survey()
         for survey in self._surveys.values():
             survey["scenes"] = None
 

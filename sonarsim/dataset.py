@@ -173,7 +173,7 @@ class DatasetConfig:
             fields["class_weights"] = tuple(fields["class_weights"])
             scene = SceneRanges.from_dict(data["scene"]) if "scene" in data else SceneRanges()
             return cls(**fields, sonar=SonarConfig(**sonar, materials=materials), scene=scene)
-        except (KeyError, TypeError) as exc:
+        except (KeyError, TypeError, ValueError) as exc:
             raise ConfigError(f"not a dataset config ({type(exc).__name__}: {exc})") from None
 
     @property
@@ -682,7 +682,7 @@ def check_identity(path: Path, attrs: dict, config: DatasetConfig) -> None:
     stored = attrs.get("config")
     try:  # a store from before a setting existed compares as if it had the setting's default
         stored = _json(DatasetConfig.from_dict(stored).to_dict())
-    except (ConfigError, TypeError, AttributeError):
+    except (ConfigError, TypeError, ValueError, AttributeError):
         pass
     found = _first_difference(stored, _json(config.to_dict()))
     if found:

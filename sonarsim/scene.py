@@ -17,6 +17,8 @@ MU_JITTER = (0.5, 1.5)
 """Random factor on each scene's seabed and target backscatter strengths."""
 MAX_TILT_DEG = 45.0
 """Largest tilt range a SceneRanges may ask for [deg]."""
+MAX_TERRAIN_AMPLITUDE_SCALE = 10.0
+"""Largest relief scale: 10 x 12 cm stays well below the sonar's 3 m altitude."""
 
 
 @dataclass(frozen=True)
@@ -42,29 +44,38 @@ class SceneRanges:
     """(min, max) random factor on the target's and the seabed's backscatter strengths."""
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "burial_fraction", tuple(float(v) for v in self.burial_fraction))
-        object.__setattr__(self, "mu_jitter", tuple(float(v) for v in self.mu_jitter))
+        for name, flag in (("burial_fraction", "--burial"), ("mu_jitter", "--mu-jitter")):
+            value = getattr(self, name)
+            try:
+                pair = tuple(float(v) for v in value)
+            except (TypeError, ValueError):
+                pair = ()
+            if len(pair) != 2 or not all(math.isfinite(v) for v in pair):
+                raise ConfigError(f"{flag} takes MIN MAX, two finite numbers (got {value!r})")
+            object.__setattr__(self, name, pair)
         for name in ("size_spread", "tilt_scale", "terrain_amplitude_scale"):
             value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
                 raise ConfigError(f"--{name.replace('_', '-')} must be a finite number >= 0 (got {value!r})")
             object.__setattr__(self, name, float(value))
         if self.size_spread <= 0:
             raise ConfigError(f"--size-spread must be > 0 (got {self.size_spread:g})")
-        for class_name, shape in CLASS_SHAPES.items():
-            for dim, (lo, hi) in zip(shape.dim_names, shape.dim_ranges_m):
-                if spread_range(lo, hi, self.size_spread)[0] <= 0:
-                    largest = (hi + lo) / (hi - lo)
-                    raise ConfigError(f"--size-spread {self.size_spread:g} takes the {class_name}'s {dim} to 0 m or "
-                                      f"below; use at most {largest:.3g}")
+        # Widening [lo, hi] by s about its centre keeps lo > 0 while s < (hi + lo) / (hi - lo).
+        limit = min((hi + lo) / (hi - lo) for shape in CLASS_SHAPES.values() for lo, hi in shape.dim_ranges_m)
+        if self.size_spread >= limit:
+            raise ConfigError(f"--size-spread {self.size_spread:g} takes some class's size to 0 m or below; "
+                              f"use less than {math.floor(limit * 1000) / 1000:g}")
         widest = max(shape.tilt_range_deg for shape in CLASS_SHAPES.values()) * self.tilt_scale
         if widest > MAX_TILT_DEG:
             raise ConfigError(f"--tilt-scale {self.tilt_scale:g} gives tilts up to {widest:g} deg; at most {MAX_TILT_DEG:g}")
+        if self.terrain_amplitude_scale > MAX_TERRAIN_AMPLITUDE_SCALE:
+            raise ConfigError(f"--terrain-amplitude-scale must be at most {MAX_TERRAIN_AMPLITUDE_SCALE:g} "
+                              f"(got {self.terrain_amplitude_scale:g})")
         lo, hi = self.burial_fraction
-        if len(self.burial_fraction) != 2 or not (0 <= lo <= hi < 1):
+        if not 0 <= lo <= hi < 1:
             raise ConfigError(f"--burial takes MIN MAX with 0 <= MIN <= MAX < 1 (got {lo:g} {hi:g})")
         lo, hi = self.mu_jitter
-        if len(self.mu_jitter) != 2 or not (0 < lo <= hi and math.isfinite(hi)):
+        if not 0 < lo <= hi:
             raise ConfigError(f"--mu-jitter takes MIN MAX with 0 < MIN <= MAX (got {lo:g} {hi:g})")
 
     def to_dict(self) -> dict:
@@ -74,7 +85,7 @@ class SceneRanges:
 
     @classmethod
     def from_dict(cls, data: dict) -> "SceneRanges":
-        return cls(**{**data, "burial_fraction": tuple(data["burial_fraction"]), "mu_jitter": tuple(data["mu_jitter"])})
+        return cls(**data)
 
     def describe(self) -> str:
         """One line for logs: the settings that differ from the defaults."""

@@ -181,6 +181,20 @@ def test_ray_workers_give_the_tables_of_one_process(small_run, tiny_assets, tmp_
     assert two["workers"] == 2 and two["assets"]["workers"] == 2
 
 
+def test_more_workers_than_the_cluster_holds_is_refused(tiny_assets, tmp_path, capsys):
+    """Workers that could never be placed would wait forever: refused with one line instead."""
+    ray = pytest.importorskip("ray")
+    import logging
+
+    ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False, logging_level=logging.ERROR)
+    try:
+        line = _error_line(capsys, ["evaluate", "--assets", str(tiny_assets), "--seeds", "1", "--surveys", "1",
+                                    "--out", str(tmp_path / "out"), "--no-progress", "--workers", "2", "--ray", "auto"])
+    finally:
+        ray.shutdown()
+    assert "--workers 2" in line and "hold 1 workers" in line
+
+
 @pytest.mark.parametrize("args, words", [(["--workers", "0"], "--workers must be >= 1"),
                                          (["--gpus-per-worker", "2"], "--gpus-per-worker must be in (0, 1]")])
 def test_bad_worker_options_are_one_line_errors(tiny_assets, tmp_path, capsys, args, words):

@@ -75,7 +75,12 @@ def test_tilt_burial_relief_and_mu():
     "kwargs, words",
     [
         ({"size_spread": 0.0}, "--size-spread must be > 0"),
-        ({"size_spread": 5.0}, "use at most"),
+        ({"size_spread": 5.0}, "use less than 1.857"),
+        ({"size_spread": 1.9}, "use less than 1.857"),  # the rock's height is the tightest range
+        ({"burial_fraction": (0.1, 0.2, 0.3)}, "--burial takes MIN MAX"),
+        ({"burial_fraction": 0.3}, "--burial takes MIN MAX"),
+        ({"mu_jitter": ("a", "b")}, "--mu-jitter takes MIN MAX"),
+        ({"terrain_amplitude_scale": 20.0}, "--terrain-amplitude-scale must be at most 10"),
         ({"tilt_scale": -1.0}, "--tilt-scale must be"),
         ({"tilt_scale": 4.0}, "at most 45"),
         ({"burial_fraction": (0.3, 0.1)}, "--burial"),

@@ -354,7 +354,7 @@ def test_mismatch_on_the_command_line(reference, tmp_path, capsys):
         pytest.param(["--seed", "-1"], ["--seed"], id="negative-seed"),
         pytest.param(["--targets", "ten"], ["--targets", "ten"], id="not-a-number"),
         pytest.param(["--burial", "0.5", "0.2"], ["--burial", "MIN <= MAX"], id="burial-order"),
-        pytest.param(["--size-spread", "9"], ["--size-spread", "at most"], id="size-spread-too-wide"),
+        pytest.param(["--size-spread", "9"], ["--size-spread", "use less than"], id="size-spread-too-wide"),
         pytest.param(["--tilt-scale", "10"], ["--tilt-scale", "at most"], id="tilt-too-wide"),
         pytest.param(["--mu-jitter", "0", "1"], ["--mu-jitter", "0 < MIN"], id="mu-jitter-zero"),
         pytest.param(["--noise-level", "-1"], ["noise_level", ">= 0"], id="negative-noise"),
