@@ -83,7 +83,7 @@ def evaluate_on_ray(config, pairs: Sequence[tuple[int, int]], *, on_rows: Callab
             options["runtime_env"] = {"env_vars": {"WARP_CACHE_PATH": str(Path(cache).resolve())}}
         try:
             if local:
-                ray.init(address="local", num_cpus=config.workers, **options)
+                ray.init(address="local", num_cpus=config.workers or 1, **options)
             else:
                 ray.init(address=config.ray_address, **options)
         except Exception as exc:  # Ray raises ConnectionError, RuntimeError, ValueError, ...
@@ -98,9 +98,10 @@ def evaluate_on_ray(config, pairs: Sequence[tuple[int, int]], *, on_rows: Callab
             raise ConfigError("--device cuda: the Ray cluster has no GPU; use --device cpu")
         # Every worker must be placed at once, or its shards would wait forever.
         fit = int(gpus / config.gpus_per_worker + 1e-9) if cuda else int(cpus)
-        if config.workers > fit:
+        count = config.workers or max(1, fit)  # unset: as many as the cluster holds
+        if count > fit:
             what = f"{gpus:g} GPU{'s' if gpus != 1 else ''} at {config.gpus_per_worker:g} per worker" if cuda else f"{cpus:g} CPUs"
-            raise ConfigError(f"--workers {config.workers}: the Ray cluster's {what} hold {fit} workers; "
+            raise ConfigError(f"--workers {count}: the Ray cluster's {what} hold {fit} workers; "
                               f"ask for at most {fit}{' or lower --gpus-per-worker' if cuda else ''}")
         # Inside an actor Ray shows only its own GPU, as cuda:0; paths must mean the same to every worker.
         worker_config = dataclasses.replace(config, progress=False, workers=1, ray_address=None,
@@ -108,8 +109,8 @@ def evaluate_on_ray(config, pairs: Sequence[tuple[int, int]], *, on_rows: Callab
                                             assets_dir=Path(config.assets_dir).resolve())
         actor = ray.remote(num_cpus=1, num_gpus=config.gpus_per_worker if cuda else 0, max_restarts=ACTOR_RESTARTS,
                            max_task_retries=ACTOR_RESTARTS)(_Worker)
-        workers += [actor.remote(worker_config) for _ in range(config.workers)]
-        size = max(1, math.ceil(len(pairs) / (SHARDS_PER_WORKER * config.workers)))
+        workers += [actor.remote(worker_config) for _ in range(count)]
+        size = max(1, math.ceil(len(pairs) / (SHARDS_PER_WORKER * count)))
         shards = deque(enumerate(pairs[i : i + size] for i in range(0, len(pairs), size)))
         rows_per_survey = len(_methods(config))
         idle, pending, done = deque(workers), {}, {}
@@ -132,7 +133,7 @@ def evaluate_on_ray(config, pairs: Sequence[tuple[int, int]], *, on_rows: Callab
                 if on_rows is not None:
                     on_rows(len(shard) * rows_per_survey)
         parts = [done[i] for i in sorted(done)]
-        provenance = _merge_provenance(ray.get([w.provenance.remote() for w in workers]), config.workers)
+        provenance = _merge_provenance(ray.get([w.provenance.remote() for w in workers]), count)
         example = next((part["example"] for part in parts if part["example"] is not None), None)
         return {"surveys": [s for part in parts for s in part["surveys"]], "example": example, "provenance": provenance}
     finally:

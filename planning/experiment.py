@@ -150,8 +150,9 @@ class TablesConfig:
     """Live views only: sonar overrides."""
     progress: bool = True
     """Show a progress bar over surveys x methods (stderr)."""
-    workers: int = 1
-    """Ray workers sharing the surveys (1 and no ``ray_address``: this process alone)."""
+    workers: int | None = 1
+    """Ray workers sharing the surveys (1 and no ``ray_address``: this process alone; None: 1, or
+    as many as a joined cluster holds)."""
     ray_address: str | None = None
     """A running Ray cluster to join ('auto', 'ray://host:10001'), or 'local' to start one."""
     gpus_per_worker: float = 1.0
@@ -168,7 +169,8 @@ class TablesConfig:
             raise ConfigError(f"--views must be replay or live (got {self.views!r})")
         if not self.strategies:
             raise ConfigError("run at least one strategy")
-        if isinstance(self.workers, bool) or not isinstance(self.workers, int) or self.workers < 1:
+        if self.workers is not None and (isinstance(self.workers, bool) or not isinstance(self.workers, int)
+                                         or self.workers < 1):
             raise ConfigError(f"--workers must be >= 1 (got {self.workers!r})")
         if not (isinstance(self.gpus_per_worker, (int, float)) and 0 < self.gpus_per_worker <= 1):
             raise ConfigError(f"--gpus-per-worker must be in (0, 1] (got {self.gpus_per_worker!r})")
@@ -250,7 +252,7 @@ def _run_tables(config: TablesConfig) -> TablesRun:
     pairs = [(seed, index) for seed in config.seeds for index in range(config.surveys)]
     with tqdm(total=len(pairs) * len(methods), desc=f"{config.preset} {config.views}", unit="row",
               disable=not config.progress, file=sys.stderr) as bar:
-        if config.workers == 1 and config.ray_address is None:
+        if config.workers in (1, None) and config.ray_address is None:
             evaluator = SurveyEvaluator(config)
             done = {**evaluator.run(pairs, on_row=lambda: bar.update(1)), "provenance": evaluator.provenance()}
         else:
@@ -450,7 +452,7 @@ def result_record(run: TablesRun, *, argv: Sequence[str] | None = None) -> dict[
         "commit": git_commit(),
         "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         "device": config.device,
-        "workers": config.workers,
+        "workers": run.provenance.get("workers", 1),
         "wall_time_s": round(run.wall_time_s, 3),
         "argv": list(argv) if argv is not None else None,
     }

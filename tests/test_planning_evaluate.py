@@ -190,9 +190,15 @@ def test_more_workers_than_the_cluster_holds_is_refused(tiny_assets, tmp_path, c
     try:
         line = _error_line(capsys, ["evaluate", "--assets", str(tiny_assets), "--seeds", "1", "--surveys", "1",
                                     "--out", str(tmp_path / "out"), "--no-progress", "--workers", "2", "--ray", "auto"])
+        # Without --workers, a joined cluster gets as many workers as it holds.
+        from planning.cli import main
+
+        assert main(["evaluate", "--assets", str(tiny_assets), "--seeds", "1", "--surveys", "2", "--out",
+                     str(tmp_path / "sized"), "--no-progress", "--no-plots", "--ray", "auto"]) == 0
     finally:
         ray.shutdown()
     assert "--workers 2" in line and "hold 1 workers" in line
+    assert json.loads((tmp_path / "sized" / "evaluation.json").read_text())["workers"] == 1
 
 
 @pytest.mark.parametrize("args, words", [(["--workers", "0"], "--workers must be >= 1"),
