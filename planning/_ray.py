@@ -1,4 +1,4 @@
-"""Ray scale-out of the survey evaluation (the optional ``ray`` extra).
+"""Ray scale-out of the survey evaluation (the optional ``ray`` extra; the connection is sonarsim's).
 
 Each Ray worker is an actor holding one :class:`planning.experiment.SurveyEvaluator` (assets,
 view bank and plan loaded once) and flies the shards of (seed, survey index) pairs it is given;
@@ -10,9 +10,7 @@ Ray is imported only here, and only when asked for.
 from __future__ import annotations
 
 import dataclasses
-import logging
 import math
-import os
 from collections import deque
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -20,7 +18,6 @@ from typing import Any
 
 from .errors import ConfigError
 
-INSTALL_HINT = 'pip install -e ".[ray]" (or pip install "ray>=2.9")'
 ACTOR_RESTARTS = 2
 """Times a worker that died is started again (its shard is then run again)."""
 SHARDS_PER_WORKER = 4
@@ -62,33 +59,22 @@ def _merge_provenance(parts: list[dict[str, Any]], workers: int) -> dict[str, An
     return merged
 
 
-def evaluate_on_ray(config, pairs: Sequence[tuple[int, int]], *, on_rows: Callable[[int], None] | None = None) -> dict:
+def evaluate_on_ray(config, pairs: Sequence[tuple[int, int]], *,
+                    on_surveys: Callable[[int], None] | None = None) -> dict:
     """Evaluate ``pairs`` on Ray workers; returns what ``SurveyEvaluator.run`` returns, plus provenance.
 
     Args:
         config: the evaluation (``workers``, ``ray_address``, ``gpus_per_worker``, ``device``).
         pairs: (seed, survey index) of every survey, in table order.
-        on_rows: receives the number of rows done after each shard (progress).
+        on_surveys: receives the number of surveys done after each shard (progress).
     """
+    from sonarsim._ray import connect
+    from sonarsim.errors import SonarSimError
+
     try:
-        import ray
-    except ImportError:
-        raise ConfigError(f"--workers > 1 and --ray need Ray, which is not installed; install it with {INSTALL_HINT}") from None
-    local = config.ray_address in (None, "local")
-    owned = not ray.is_initialized()
-    if owned:
-        options = dict(include_dashboard=False, log_to_driver=False, logging_level=logging.ERROR, configure_logging=True)
-        cache = os.environ.get("WARP_CACHE_PATH")
-        if cache:  # workers reuse the driver's compiled Warp kernels
-            options["runtime_env"] = {"env_vars": {"WARP_CACHE_PATH": str(Path(cache).resolve())}}
-        try:
-            if local:
-                ray.init(address="local", num_cpus=config.workers or 1, **options)
-            else:
-                ray.init(address=config.ray_address, **options)
-        except Exception as exc:  # Ray raises ConnectionError, RuntimeError, ValueError, ...
-            where = "start a local Ray cluster" if local else f"join the Ray cluster at {config.ray_address}"
-            raise ConfigError(f"cannot {where}: {type(exc).__name__}: {' '.join(str(exc).split())}") from None
+        ray, owned = connect(config.ray_address, config.workers)
+    except SonarSimError as exc:  # no Ray, or no cluster: one line, as the CLI prints it
+        raise ConfigError(str(exc)) from None
     workers = []
     try:
         cuda = config.device.startswith("cuda")
@@ -112,7 +98,6 @@ def evaluate_on_ray(config, pairs: Sequence[tuple[int, int]], *, on_rows: Callab
         workers += [actor.remote(worker_config) for _ in range(count)]
         size = max(1, math.ceil(len(pairs) / (SHARDS_PER_WORKER * count)))
         shards = deque(enumerate(pairs[i : i + size] for i in range(0, len(pairs), size)))
-        rows_per_survey = len(_methods(config))
         idle, pending, done = deque(workers), {}, {}
         while shards or pending:
             while shards and idle:
@@ -130,8 +115,8 @@ def evaluate_on_ray(config, pairs: Sequence[tuple[int, int]], *, on_rows: Callab
                     raise ConfigError(f"surveys {first}..{last} failed on a Ray worker: {type(cause).__name__}: "
                                       f"{' '.join(str(cause).split())}") from None
                 idle.append(worker)
-                if on_rows is not None:
-                    on_rows(len(shard) * rows_per_survey)
+                if on_surveys is not None:
+                    on_surveys(len(shard))
         parts = [done[i] for i in sorted(done)]
         provenance = _merge_provenance(ray.get([w.provenance.remote() for w in workers]), count)
         example = next((part["example"] for part in parts if part["example"] is not None), None)
@@ -141,10 +126,3 @@ def evaluate_on_ray(config, pairs: Sequence[tuple[int, int]], *, on_rows: Callab
             ray.kill(worker)
         if owned and ray.is_initialized():
             ray.shutdown()
-
-
-def _methods(config):
-    """The rows an evaluation runs (for the progress count)."""
-    from .tables import paper_methods, select_methods
-
-    return select_methods(paper_methods(view_gcn_policy=config.view_gcn_policy), config.method_keys)

@@ -177,6 +177,10 @@ class TablesConfig:
         object.__setattr__(self, "strategies", tuple(Strategy(s) for s in self.strategies))
         object.__setattr__(self, "assets_dir", Path(self.assets_dir))
 
+    def methods(self) -> tuple[Method, ...]:
+        """The table rows this evaluation runs."""
+        return select_methods(paper_methods(view_gcn_policy=self.view_gcn_policy), self.method_keys)
+
 
 @dataclass
 class TablesRun:
@@ -247,7 +251,7 @@ def _run_tables(config: TablesConfig) -> TablesRun:
     from tqdm import tqdm
 
     started = time.perf_counter()
-    methods = select_methods(paper_methods(view_gcn_policy=config.view_gcn_policy), config.method_keys)
+    methods = config.methods()
     strategies = [str(s) for s in config.strategies]
     pairs = [(seed, index) for seed in config.seeds for index in range(config.surveys)]
     with tqdm(total=len(pairs) * len(methods), desc=f"{config.preset} {config.views}", unit="row",
@@ -258,7 +262,7 @@ def _run_tables(config: TablesConfig) -> TablesRun:
         else:
             from ._ray import evaluate_on_ray
 
-            done = evaluate_on_ray(config, pairs, on_rows=bar.update)
+            done = evaluate_on_ray(config, pairs, on_surveys=lambda count: bar.update(count * len(methods)))
     # Every survey's rows in (seed, survey) order, whichever process evaluated them.
     rows = {s: {m.key: [] for m in methods} for s in strategies}
     views = {s: {m.key: [] for m in methods} for s in strategies}
@@ -292,8 +296,7 @@ class SurveyEvaluator:
         from .classified import ReplayBank
 
         self.config = config
-        self.methods = select_methods(paper_methods(view_gcn_policy=config.view_gcn_policy), config.method_keys)
-        methods = self.methods
+        self.methods = methods = config.methods()
         self.classifier_kinds = list(dict.fromkeys(kind for method in methods for kind in method.classifier_kinds))
         policy_kinds = list(dict.fromkeys(kind for method in methods for kind in method.policy_kinds))
         self.live = config.views == "live"

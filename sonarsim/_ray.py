@@ -31,6 +31,37 @@ def import_ray():
     return ray
 
 
+def connect(address: str | None, workers: int | None):
+    """Ray, with a cluster: this process's own if it has one, else a local cluster of ``workers``
+    CPUs (``address`` None or 'local') or the running one at ``address``.
+
+    Returns:
+        (the ``ray`` module, whether this call started the connection, to shut it down after).
+
+    Raises:
+        DatasetError: Ray is not installed, or the cluster could not be started or joined.
+    """
+    ray = import_ray()
+    if ray.is_initialized():
+        return ray, False
+    local = address in (None, "local")
+    options = dict(include_dashboard=False, log_to_driver=False, logging_level=logging.ERROR, configure_logging=True)
+    # Workers compile nothing if they share the driver's Warp kernel cache.
+    cache = os.environ.get("WARP_CACHE_PATH")
+    if cache:
+        options["runtime_env"] = {"env_vars": {"WARP_CACHE_PATH": str(Path(cache).resolve())}}
+    try:
+        if local:
+            ray.init(address="local", num_cpus=workers or 1, **options)
+        else:
+            ray.init(address=address, **options)
+    except Exception as exc:  # Ray raises ConnectionError, RuntimeError, ValueError, ...
+        where = "start a local Ray cluster" if local else f"join the Ray cluster at {address}"
+        detail = " ".join(str(exc).split())  # one line, whatever Ray wrote
+        raise DatasetError(f"cannot {where}: {type(exc).__name__}: {detail}") from None
+    return ray, True
+
+
 def _render_shard_task(config_dict: dict, path: str, indices: list[int], device: str, batch_targets: int) -> int:
     """Body of a Ray task: render and write a shard of targets; returns the count written.
 
@@ -57,29 +88,11 @@ class RayRunner:
             log: receives warnings.
             gpus_per_worker: share of a GPU each CUDA task holds, in (0, 1].
         """
-        if not (isinstance(gpus_per_worker, (int, float)) and 0 < gpus_per_worker <= 1):
-            raise DatasetError(f"--gpus-per-worker must be in (0, 1] (got {gpus_per_worker!r})")
-        ray = import_ray()
-        self._ray = ray
         local = address in (None, "local")
         # A local cluster renders like this process does (same machine, same devices).
         self.local = local
-        self._owned = not ray.is_initialized()
-        if self._owned:
-            options = dict(include_dashboard=False, log_to_driver=False, logging_level=logging.ERROR, configure_logging=True)
-            # Workers compile nothing if they share the driver's Warp kernel cache.
-            cache = os.environ.get("WARP_CACHE_PATH")
-            if cache:
-                options["runtime_env"] = {"env_vars": {"WARP_CACHE_PATH": str(Path(cache).resolve())}}
-            try:
-                if local:
-                    ray.init(address="local", num_cpus=workers or 1, **options)
-                else:
-                    ray.init(address=address, **options)
-            except Exception as exc:  # Ray raises ConnectionError, RuntimeError, ValueError, ...
-                where = "start a local Ray cluster" if local else f"join the Ray cluster at {address}"
-                detail = " ".join(str(exc).split())  # one line, whatever Ray wrote
-                raise DatasetError(f"cannot {where}: {type(exc).__name__}: {detail}") from None
+        ray, self._owned = connect(address, workers)
+        self._ray = ray
         try:
             gpus = int(ray.cluster_resources().get("GPU", 0))
             if device is None:

@@ -89,7 +89,8 @@ class SceneRanges:
 
     def describe(self) -> str:
         """One line for logs: the settings that differ from the defaults."""
-        changed = [f"{k} {v}" for k, v in self.to_dict().items() if v != SceneRanges().to_dict()[k]]
+        defaults = SceneRanges().to_dict()
+        changed = [f"{k} {v}" for k, v in self.to_dict().items() if v != defaults[k]]
         return "defaults" if not changed else ", ".join(changed)
 
 
