@@ -27,13 +27,16 @@ SINGLE_VIEW_BAND = (0.6, 0.8)
 ALL_VIEWS_FLOOR = 0.9
 MODELS = ("sv", "gmvatr-avg")
 CANDIDATES = {
-    # name: flags of `python -m sonarsim dataset` (each tests one cause of easy single views)
+    # name: flags of `python -m sonarsim dataset`. The single knobs show what makes single views
+    # easy; mild < all < strong is a ladder of every knob at once, to land inside the band.
     "base": "",
     "sizes": "--size-spread 1.6",
     "pose": "--tilt-scale 3 --burial 0 0.7",
     "clutter": "--terrain-amplitude-scale 3 --mu-jitter 0.3 2.0",
     "noise": "--noise-level 0.01",
+    "mild": "--size-spread 1.3 --tilt-scale 2 --burial 0 0.55 --terrain-amplitude-scale 2 --mu-jitter 0.4 1.75 --noise-level 0.006",
     "all": "--size-spread 1.6 --tilt-scale 3 --burial 0 0.7 --terrain-amplitude-scale 3 --mu-jitter 0.3 2.0 --noise-level 0.01",
+    "strong": "--size-spread 1.8 --tilt-scale 3 --burial 0 0.8 --terrain-amplitude-scale 4 --mu-jitter 0.25 2.5 --noise-level 0.02",
 }
 
 
