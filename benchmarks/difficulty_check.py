@@ -1,6 +1,8 @@
 """The dataset's difficulty check on the real classifiers: is one view ambiguous, are six informative?
 
     python benchmarks/difficulty_check.py            # reads results/learning.json and results/evaluation.json
+    python benchmarks/difficulty_check.py --learning results/difficulty-mild/learning.json \
+        --evaluation results/difficulty-mild/evaluation.json --out benchmarks/results/difficulty_gpu_mild
 
 The dataset issue asks for single-view test accuracy near the paper's (0.6 to 0.8) and at least 0.9
 with all six views. This reads what ``python -m learn report`` and ``python -m planning evaluate``
@@ -88,11 +90,20 @@ def main(argv=None) -> int:
     date = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
     devices = ", ".join(learning.get("devices", [])) or "?"
     commits = ", ".join(c[:7] for c in learning.get("commits", [])) or "?"
-    lines = ["## Difficulty check on the trained classifiers", "",
-             f"`python benchmarks/difficulty_check.py` on {date}, from `results/learning.json` (classifiers trained on "
-             f"{devices}, commit {commits}, seeds {', '.join(map(str, learning['seeds']))}) and `results/evaluation.json`. "
+    def shown(path: Path) -> str:
+        return str(path.resolve().relative_to(ROOT)) if path.resolve().is_relative_to(ROOT) else str(path)
+
+    command = "python benchmarks/difficulty_check.py" + "".join(
+        f" --{name} {shown(path)}" for name, path in (("learning", args.learning), ("evaluation", args.evaluation),
+                                                      ("out", args.out)) if path != p.get_default(name))
+    ranges = sorted({json.dumps({k: d.get(k) for k in ("scene", "noise_level")}) for d in learning.get("datasets", [])})
+    lines = [f"## Difficulty check on the trained classifiers ({shown(args.learning)})", "",
+             f"`{command}` on {date}, from `{shown(args.learning)}` (models trained on "
+             f"{devices}, commit {commits}, seeds {', '.join(map(str, learning['seeds']))}) and `{shown(args.evaluation)}`. "
              f"Targets of the dataset issue: one view in {SINGLE_VIEW_BAND[0]} to {SINGLE_VIEW_BAND[1]}, six views at least "
              f"{ALL_VIEWS_FLOOR}.", "",
+             "Dataset ranges (`sonarsim.SceneRanges` and the noise level; null: a store made before they were recorded): "
+             + "; ".join(f"`{r}`" for r in ranges) + ".", "",
              "| classifier | 1 view | 6 views | 1 view in the band | 6 views >= 0.9 |", "| --- | ---: | ---: | :---: | :---: |"]
     for row in rows:
         lines.append(f"| {row['name']} | {row['one_view']['mean']:.3f} ± {row['one_view']['sd']:.3f} | "
@@ -108,11 +119,17 @@ def main(argv=None) -> int:
                      f"{b['paper_average_views']:.2f} | {b['single_view_at_least']:.2f} | {b['stopped_targets_at_least']:.2f} |")
     band_ok = all(r["one_view_in_band"] for r in rows)
     six_ok = all(r["six_views_ok"] for r in rows)
-    verdict = ("calibrated: every classifier's single view is in the band and six views reach 0.9" if band_ok and six_ok else
-               "not calibrated: " + "; ".join(filter(None, [
-                   None if band_ok else "single views are " + ("easier" if min(r["one_view"]["mean"] for r in rows) > SINGLE_VIEW_BAND[1]
-                                                               else "outside the band") + " than the target",
-                   None if six_ok else "six views stay below 0.9"])))
+    outside = [r["name"] for r in rows if not r["one_view_in_band"]]
+    if band_ok and six_ok:
+        verdict = "calibrated: every classifier's single view is in the band and six views reach 0.9"
+    else:
+        problems = []
+        if not band_ok:
+            easier = all(r["one_view"]["mean"] > SINGLE_VIEW_BAND[1] for r in rows if not r["one_view_in_band"])
+            problems.append(f"single views {'above' if easier else 'outside'} the band for {', '.join(outside)}")
+        if not six_ok:
+            problems.append("six views below 0.9 for " + ", ".join(r["name"] for r in rows if not r["six_views_ok"]))
+        verdict = "not calibrated: " + "; ".join(problems)
     lines += ["", f"Verdict: {verdict}.", ""]
     text = "\n".join(lines)
     args.out.parent.mkdir(parents=True, exist_ok=True)

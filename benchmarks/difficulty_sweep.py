@@ -1,6 +1,6 @@
 """Calibrate the dataset's difficulty: candidate randomisation ranges, each judged by real classifiers.
 
-    python benchmarks/difficulty_sweep.py --out /tmp/sweep --targets 3000 --device cuda --time-limit 180
+    python benchmarks/difficulty_sweep.py --out /tmp/sweep --targets 2500 --device cuda --only base light mild all
     python benchmarks/difficulty_sweep.py --out /tmp/sweep --targets 30 --device cpu --epochs 1 --only base
 
 For every candidate (a name and the `sonarsim dataset` flags that make it) this renders a store,
@@ -9,6 +9,11 @@ on one device with a time limit each, evaluates both on the test split and reads
 with one view and with all six. The dataset issue asks for one view near the paper's 0.6 to 0.8 and
 six views at 0.9 or more. Writes ``OUT/sweep.json`` and, with ``--md``, a Markdown table (device,
 commit, date). Stores stay under OUT (they are large); nothing is deleted.
+
+Small stores need many epochs: 1,750 training targets are 28 optimizer steps an epoch, and 15
+epochs left SV at the majority class on every candidate. A row whose accuracy is within 0.02 of
+the test split's majority-class share is marked as not learned: its number says nothing about the
+data. Timing on one H200 (8 candidates x 2 models at once): about 6 s an epoch each.
 """
 
 from __future__ import annotations
@@ -24,16 +29,20 @@ import time
 from pathlib import Path
 
 SINGLE_VIEW_BAND = (0.6, 0.8)
+NOT_LEARNED_MARGIN = 0.02
+"""Accuracy this close to the majority-class share means the classifier learned nothing."""
 ALL_VIEWS_FLOOR = 0.9
 MODELS = ("sv", "gmvatr-avg")
 CANDIDATES = {
     # name: flags of `python -m sonarsim dataset`. The single knobs show what makes single views
-    # easy; mild < all < strong is a ladder of every knob at once, to land inside the band.
+    # easy; light < mild < all < strong is a ladder of every knob at once, to land inside the band.
+    # (Full retraining on mild: GMVATR + AVG 0.71 with one view but 0.85 with six; results/difficulty-mild/.)
     "base": "",
     "sizes": "--size-spread 1.6",
     "pose": "--tilt-scale 3 --burial 0 0.7",
     "clutter": "--terrain-amplitude-scale 3 --mu-jitter 0.3 2.0",
     "noise": "--noise-level 0.01",
+    "light": "--size-spread 1.15 --tilt-scale 1.5 --burial 0 0.48 --terrain-amplitude-scale 1.5 --mu-jitter 0.45 1.6 --noise-level 0.004",
     "mild": "--size-spread 1.3 --tilt-scale 2 --burial 0 0.55 --terrain-amplitude-scale 2 --mu-jitter 0.4 1.75 --noise-level 0.006",
     "all": "--size-spread 1.6 --tilt-scale 3 --burial 0 0.7 --terrain-amplitude-scale 3 --mu-jitter 0.3 2.0 --noise-level 0.01",
     "strong": "--size-spread 1.8 --tilt-scale 3 --burial 0 0.8 --terrain-amplitude-scale 4 --mu-jitter 0.25 2.5 --noise-level 0.02",
@@ -43,6 +52,16 @@ CANDIDATES = {
 def run(command: list[str], log: Path, env: dict) -> subprocess.Popen:
     log.parent.mkdir(parents=True, exist_ok=True)
     return subprocess.Popen(command, stdout=log.open("w"), stderr=subprocess.STDOUT, env=env)
+
+
+def majority_share(store: Path) -> float:
+    """Share of the test split's most common class (what a classifier that learned nothing scores)."""
+    import numpy as np
+    import zarr
+
+    root = zarr.open_group(str(store), mode="r")
+    classes = np.asarray(root["classes"][:])[np.asarray(root["split"][:]) == 2]
+    return float(np.bincount(classes).max() / len(classes))
 
 
 def wait_all(processes: dict[str, subprocess.Popen], what: str) -> None:
@@ -56,8 +75,8 @@ def main(argv=None) -> int:
     p.add_argument("--out", type=Path, required=True, help="folder for the stores, checkpoints and logs")
     p.add_argument("--targets", type=int, default=3000, help="targets per candidate store")
     p.add_argument("--device", default="cuda", help="device of rendering, training and evaluation")
-    p.add_argument("--epochs", type=int, default=15, help="training epochs (the time limit usually stops them first)")
-    p.add_argument("--time-limit", type=float, default=180.0, help="seconds per training run (all run at once)")
+    p.add_argument("--epochs", type=int, default=80, help="training epochs (the time limit usually stops them first)")
+    p.add_argument("--time-limit", type=float, default=200.0, help="seconds per training run (all run at once)")
     p.add_argument("--train-args", default="--encoder-blocks 1,1,1,1", help="extra `learn train` flags")
     p.add_argument("--only", nargs="+", default=None, choices=sorted(CANDIDATES), help="run these candidates only")
     p.add_argument("--md", type=Path, default=None, help="write the Markdown table here")
@@ -99,15 +118,16 @@ def main(argv=None) -> int:
 
     rows = []
     for name in names:
-        row = {"candidate": name, "flags": CANDIDATES[name]}
+        row = {"candidate": name, "flags": CANDIDATES[name], "majority_share": majority_share(stores[name])}
         for model in MODELS:
             record = json.loads((args.out / name / f"{model}.test.json").read_text())
             views = sorted(record["metrics"], key=int)
-            row[model] = {"one_view": record["metrics"]["1"]["accuracy"], "all_views": record["metrics"][views[-1]]["accuracy"],
+            all_views = record["metrics"][views[-1]]["accuracy"]
+            row[model] = {"one_view": record["metrics"]["1"]["accuracy"], "all_views": all_views,
+                          "learned": all_views > row["majority_share"] + NOT_LEARNED_MARGIN,
                           "device": record["device"], "commit": record["commit"]}
-        one = row["gmvatr-avg"]["one_view"]
-        row["calibrated"] = (SINGLE_VIEW_BAND[0] <= one <= SINGLE_VIEW_BAND[1]
-                             and row["gmvatr-avg"]["all_views"] >= ALL_VIEWS_FLOOR)
+        row["calibrated"] = all(row[m]["learned"] and SINGLE_VIEW_BAND[0] <= row[m]["one_view"] <= SINGLE_VIEW_BAND[1]
+                                for m in MODELS) and row["gmvatr-avg"]["all_views"] >= ALL_VIEWS_FLOOR
         rows.append(row)
     record = {"targets": args.targets, "time_limit_s": args.time_limit, "train_args": args.train_args,
               "render_s": round(render_s, 1), "train_s": round(train_s, 1), "wall_s": round(time.time() - t0, 1),
@@ -122,10 +142,17 @@ def main(argv=None) -> int:
              f"Target: one view in {SINGLE_VIEW_BAND[0]} to {SINGLE_VIEW_BAND[1]}, six views at least {ALL_VIEWS_FLOOR}.", "",
              "| candidate | `sonarsim dataset` flags | SV, 1 view | SV + MEAN, 6 views | GMVATR + AVG, 1 view | GMVATR + AVG, 6 views | in band |",
              "| --- | --- | ---: | ---: | ---: | ---: | :---: |"]
+
+    def cell(row: dict, model: str, key: str) -> str:
+        return f"{row[model][key]:.3f}" + ("" if row[model]["learned"] else " (not learned)")
+
     for row in rows:
-        lines.append(f"| {row['candidate']} | `{row['flags'] or '(defaults)'}` | {row['sv']['one_view']:.3f} | "
-                     f"{row['sv']['all_views']:.3f} | {row['gmvatr-avg']['one_view']:.3f} | {row['gmvatr-avg']['all_views']:.3f} | "
+        lines.append(f"| {row['candidate']} | `{row['flags'] or '(defaults)'}` | {cell(row, 'sv', 'one_view')} | "
+                     f"{cell(row, 'sv', 'all_views')} | {cell(row, 'gmvatr-avg', 'one_view')} | {cell(row, 'gmvatr-avg', 'all_views')} | "
                      f"{'yes' if row['calibrated'] else 'no'} |")
+    if not all(row[m]["learned"] for row in rows for m in MODELS):
+        lines += ["", f"(not learned): accuracy within {NOT_LEARNED_MARGIN} of the majority class's share of the test "
+                  "split; raise --epochs or --time-limit."]
     text = "\n".join(lines) + "\n"
     print(text)
     if args.md:

@@ -73,16 +73,19 @@ def file_sha256(path: str | Path) -> str:
 
 
 def git_commit() -> str:
-    """``git rev-parse HEAD`` of the repository holding this package; in a copy without git (the
-    GPU machine) the ``GIT_COMMIT`` environment variable; else ``"unknown"``. (``sonarsim`` has
-    the same function; it is not imported here because importing it loads Warp.)"""
+    """``$GIT_COMMIT`` where set (a copy of the working tree, like the GPU machine's, may have no
+    ``.git`` or a stale one), else ``git rev-parse HEAD`` of the repository holding this package,
+    else ``"unknown"``. (``sonarsim.provenance`` has the same rule; it is not imported here because
+    importing sonarsim loads Warp.)"""
+    if os.environ.get("GIT_COMMIT"):
+        return os.environ["GIT_COMMIT"]
     try:
         result = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent,
                                 capture_output=True, text=True, timeout=10, check=False)
         commit = result.stdout.strip() if result.returncode == 0 else ""
     except (OSError, subprocess.SubprocessError):
         commit = ""
-    return commit or os.environ.get("GIT_COMMIT", "unknown")
+    return commit or "unknown"
 
 
 def device_description(device: torch.device | str) -> str:

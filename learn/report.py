@@ -93,8 +93,12 @@ def collect(run: str | Path) -> dict[str, Any]:
                 seconds.append(sidecar["training_seconds"])
                 epochs.append(sidecar.get("epochs_run", sidecar["epochs"]))
                 provenance["devices"].add(sidecar["device"])
-                provenance["datasets"].add(json.dumps({k: sidecar["dataset"].get(k) for k in ("seed", "commit",
-                                                                                               "target_count")}))
+                dataset = sidecar["dataset"]
+                config = dataset.get("config") or {}
+                provenance["datasets"].add(json.dumps({
+                    **{k: dataset.get(k) for k in ("seed", "commit", "target_count")},
+                    # the randomisation ranges: what the difficulty check is about
+                    "scene": config.get("scene"), "noise_level": (config.get("sonar") or {}).get("noise_level")}))
         if used:
             classifiers[stem] = {
                 "seeds": used,
@@ -109,6 +113,7 @@ def collect(run: str | Path) -> dict[str, Any]:
     for kind in PAPER_TABLE_II:
         rows: dict[str, dict[str, list[float]]] = {}
         used = []
+        training_devices: set[str] = set()
         for seed, folder in seeds:
             evaluation = _load(folder / f"vqf-{kind}.test.json")
             if evaluation is None:
@@ -126,11 +131,12 @@ def collect(run: str | Path) -> dict[str, Any]:
                 rows.setdefault("_training", {"wall_time_s": [], "environment_steps": []})
                 rows["_training"]["wall_time_s"].append(sidecar["wall_time_s"])
                 rows["_training"]["environment_steps"].append(sidecar["environment_steps"])
+                training_devices.add(sidecar["device"])
                 provenance["devices"].add(sidecar["device"])
         if used:
             policies[kind] = {"seeds": used, **{key: {name: _mean_sd(values) for name, values in row.items()}
                                                  for key, row in rows.items()},
-                              "paper": PAPER_TABLE_II[kind]}
+                              "paper": PAPER_TABLE_II[kind], "training_devices": sorted(training_devices)}
     return {"run": str(run), "seeds": [s for s, _ in seeds], "classifiers": classifiers, "policies": policies,
             "commits": sorted(c for c in provenance["commits"] if c), "devices": sorted(provenance["devices"]),
             "datasets": [json.loads(d) for d in sorted(provenance["datasets"])]}
@@ -183,8 +189,9 @@ def render_markdown(data: dict[str, Any], *, command: str) -> str:
                              f"{paper.get('accuracy', '—')} | {paper.get('average_views', '—')} |")
             training = policy.get("_training")
             if training:
+                on = ", ".join(policy.get("training_devices", [])) or "?"
                 lines += ["", f"V-QF training: {_cell(training['environment_steps'], 0)} environment steps in "
-                              f"{_cell(training['wall_time_s'], 0)} s."]
+                              f"{_cell(training['wall_time_s'], 0)} s on {on}."]
             lines.append("")
     return "\n".join(lines).rstrip() + "\n"
 

@@ -1,8 +1,7 @@
 """Which code made a file: the commit of this checkout, for every sidecar and results file.
 
-A copy of the repository without ``.git`` (the GPU machine gets the working tree only) reports the
-``GIT_COMMIT`` environment variable instead, so a run there can still name its commit; with
-neither, the commit is ``"unknown"``.
+``GIT_COMMIT``, where set, names the commit instead of git: a copy of the working tree (the GPU
+machine's) may have no ``.git`` or a stale one. With neither, the commit is ``"unknown"``.
 """
 
 from __future__ import annotations
@@ -23,8 +22,8 @@ def _git(*args: str) -> str | None:
 
 
 def git_commit() -> str:
-    """Commit of this checkout (full hash), ``$GIT_COMMIT`` without git, or ``"unknown"``."""
-    return _git("rev-parse", "HEAD") or os.environ.get("GIT_COMMIT", "unknown")
+    """``$GIT_COMMIT`` where set, else the commit of this checkout (full hash), else ``"unknown"``."""
+    return os.environ.get("GIT_COMMIT") or _git("rev-parse", "HEAD") or "unknown"
 
 
 def git_state() -> tuple[str, bool]:
