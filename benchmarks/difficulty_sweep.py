@@ -13,7 +13,8 @@ commit, date). Stores stay under OUT (they are large); nothing is deleted.
 Small stores need many epochs: 1,750 training targets are 28 optimizer steps an epoch, and 15
 epochs left SV at the majority class on every candidate. A row whose accuracy is within 0.02 of
 the test split's majority-class share is marked as not learned: its number says nothing about the
-data. Timing on one H200 (8 candidates x 2 models at once): about 6 s an epoch each.
+data. Timing on one H200, 2,500-target stores: 4 candidates x 2 models at once take about 6 s an
+epoch for GMVATR + AVG and 4 s for SV; 8 candidates at once, about twice that.
 """
 
 from __future__ import annotations
