@@ -47,6 +47,13 @@ CANDIDATES = {
     "mild": "--size-spread 1.3 --tilt-scale 2 --burial 0 0.55 --terrain-amplitude-scale 2 --mu-jitter 0.4 1.75 --noise-level 0.006",
     "all": "--size-spread 1.6 --tilt-scale 3 --burial 0 0.7 --terrain-amplitude-scale 3 --mu-jitter 0.3 2.0 --noise-level 0.01",
     "strong": "--size-spread 1.8 --tilt-scale 3 --burial 0 0.8 --terrain-amplitude-scale 4 --mu-jitter 0.25 2.5 --noise-level 0.02",
+    # Noise is the one knob drawn afresh for every view: it hides the acoustic shadow of one view
+    # (at 0.03 the seabed is about twice the shadow's level, against nine times at the default)
+    # while six views together still show it. The target's own draws (size, pose, burial, seabed,
+    # reflectivity) are shared by its views, so no number of views undoes them.
+    "mild-noisy": "--size-spread 1.3 --tilt-scale 2 --burial 0 0.55 --terrain-amplitude-scale 2 --mu-jitter 0.4 1.75 --noise-level 0.02",
+    "light-noisy": "--size-spread 1.15 --tilt-scale 1.5 --burial 0 0.48 --terrain-amplitude-scale 1.5 --mu-jitter 0.45 1.6 --noise-level 0.03",
+    "noisy": "--noise-level 0.04",
 }
 
 

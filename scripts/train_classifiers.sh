@@ -19,6 +19,10 @@ MODELS=${MODELS:-gmvatr-avg gmvatr view-gcn sv imvp}
 TIME_LIMIT=${TIME_LIMIT:-}   # seconds: each training run stops after the epoch past it (best epoch kept)
 TRAIN_ARGS=${TRAIN_ARGS:-}   # extra `learn train` flags for every run, e.g. "--batch-size 16 --lr 1e-3"
 DATASET_ARGS=${DATASET_ARGS:-}   # extra `sonarsim dataset` flags, e.g. the ranges "--size-spread 1.6 --burial 0 0.7"
+# Steps to run (1) or skip (0), to split a run over several sessions: DATASET, TRAIN (keeps the
+# checkpoints already in $RUN when 0), EVALUATE (test split) and EXPORT (feature tables).
+TRAIN=${TRAIN:-1}
+EVALUATE=${EVALUATE:-1}
 # Many runs share the host's cores: one math thread each keeps them from starving one another
 # (15 runs with torch's default threads on 16 cores did not finish one epoch in 7 minutes).
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}
@@ -36,6 +40,7 @@ du -sb "$DATA" | tee "$RUN/dataset_size.txt"
 verify_pid=$!
 fi
 
+if [ "$TRAIN" = 1 ]; then
 log "training: models [$MODELS], seeds [$SEEDS], $EPOCHS epochs, all at once"
 pids=()
 for model in $MODELS; do
@@ -48,8 +53,10 @@ done
 status=0
 for pid in "${pids[@]}"; do wait "$pid" || status=1; done
 [ $status -eq 0 ] || { log "a training run failed"; tail -n 5 "$RUN"/seed*/*.train.log; exit 1; }
+fi
 if [ -n "${verify_pid:-}" ]; then wait "$verify_pid" || { log "verify found problems"; cat "$RUN/verify.log"; exit 1; }; fi
 
+if [ "$EVALUATE" = 1 ]; then
 log "evaluation on the test split"
 for seed in $SEEDS; do
   for model in $MODELS; do
@@ -62,6 +69,7 @@ for seed in $SEEDS; do
   fi
 done
 wait
+fi
 
 if [ "${EXPORT:-1}" = 1 ]; then
   first=${SEEDS%% *}
