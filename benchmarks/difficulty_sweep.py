@@ -53,6 +53,7 @@ CANDIDATES = {
     # reflectivity) are shared by its views, so no number of views undoes them.
     "mild-noisy": "--size-spread 1.3 --tilt-scale 2 --burial 0 0.55 --terrain-amplitude-scale 2 --mu-jitter 0.4 1.75 --noise-level 0.02",
     "light-noisy": "--size-spread 1.15 --tilt-scale 1.5 --burial 0 0.48 --terrain-amplitude-scale 1.5 --mu-jitter 0.45 1.6 --noise-level 0.03",
+    "light-noisier": "--size-spread 1.15 --tilt-scale 1.5 --burial 0 0.48 --terrain-amplitude-scale 1.5 --mu-jitter 0.45 1.6 --noise-level 0.045",
     "noisy": "--noise-level 0.04",
 }
 
