@@ -2,6 +2,7 @@
 
     python benchmarks/difficulty_sweep.py --out /tmp/sweep --targets 2500 --device cuda --only base light mild all
     python benchmarks/difficulty_sweep.py --out /tmp/sweep --targets 30 --device cpu --epochs 1 --only base
+    python benchmarks/difficulty_sweep.py --out /tmp/sweep --only light-noisy --collect --md table.md
 
 For every candidate (a name and the `sonarsim dataset` flags that make it) this renders a store,
 trains the single-view classifier (SV) and GMVATR + AVG on it, all candidates' trainings at once
@@ -9,6 +10,13 @@ on one device with a time limit each, evaluates both on the test split and reads
 with one view and with all six. The dataset issue asks for one view near the paper's 0.6 to 0.8 and
 six views at 0.9 or more. Writes ``OUT/sweep.json`` and, with ``--md``, a Markdown table (device,
 commit, date). Stores stay under OUT (they are large); nothing is deleted.
+
+``--collect`` renders and trains nothing: it tabulates the runs already under OUT (each
+``OUT/NAME/`` with ``store/`` and, per model, the checkpoint's ``.json`` sidecar and
+``.test.json``), for example a run made step by step with the same CLIs, or one whose
+evaluation finished before the job was stopped. Either way each row first checks that the
+store's recorded ranges are the candidate's, and the table names the training settings that
+the checkpoints record (batch, epochs run, device) rather than what was asked for.
 
 Small stores need many epochs: 1,750 training targets are 28 optimizer steps an epoch, and 15
 epochs left SV at the majority class on every candidate. A row whose accuracy is within 0.02 of
@@ -54,6 +62,7 @@ CANDIDATES = {
     "mild-noisy": "--size-spread 1.3 --tilt-scale 2 --burial 0 0.55 --terrain-amplitude-scale 2 --mu-jitter 0.4 1.75 --noise-level 0.02",
     "light-noisy": "--size-spread 1.15 --tilt-scale 1.5 --burial 0 0.48 --terrain-amplitude-scale 1.5 --mu-jitter 0.45 1.6 --noise-level 0.03",
     "light-noisier": "--size-spread 1.15 --tilt-scale 1.5 --burial 0 0.48 --terrain-amplitude-scale 1.5 --mu-jitter 0.45 1.6 --noise-level 0.045",
+    "mild-noisier": "--size-spread 1.3 --tilt-scale 2 --burial 0 0.55 --terrain-amplitude-scale 2 --mu-jitter 0.4 1.75 --noise-level 0.03",
     "noisy": "--noise-level 0.04",
 }
 
@@ -73,6 +82,29 @@ def majority_share(store: Path) -> float:
     return float(np.bincount(classes).max() / len(classes))
 
 
+def check_store_ranges(name: str, store: Path) -> None:
+    """Refuse a store whose recorded scene ranges or sonar settings are not the candidate's flags."""
+    import zarr
+
+    from sonarsim.cli import build_parser, dataset_config_from_args
+    from sonarsim.dataset import DatasetConfig
+
+    recorded = DatasetConfig.from_dict(dict(zarr.open_group(str(store), mode="r").attrs["config"]))
+    asked = dataset_config_from_args(build_parser().parse_args(["dataset", "--out", str(store), *shlex.split(CANDIDATES[name])]))
+    if (recorded.scene, recorded.sonar) != (asked.scene, asked.sonar):
+        raise SystemExit(f"error: {store} was not made with the flags of candidate {name!r} "
+                         f"(it records scene ranges: {recorded.scene.describe()}, noise level {recorded.sonar.noise_level:g})")
+
+
+def training_record(sidecar: Path) -> dict:
+    """What the checkpoint's sidecar says of its training (not what the sweep asked for)."""
+    meta = json.loads(sidecar.read_text())
+    config = meta["training_config"]
+    return {"batch_size": config["batch_size"], "epochs": meta["epochs"], "epochs_run": meta["epochs_run"],
+            "best_epoch": meta["best_epoch"], "time_limit_s": config.get("time_limit_s"), "device": meta["device"],
+            "encoder_blocks": config["model"]["encoder"].get("stage_blocks"), "training_s": meta.get("training_seconds")}
+
+
 def wait_all(processes: dict[str, subprocess.Popen], what: str) -> None:
     failed = [name for name, p in processes.items() if p.wait() != 0]
     if failed:
@@ -89,6 +121,8 @@ def main(argv=None) -> int:
     p.add_argument("--train-args", default="--encoder-blocks 1,1,1,1", help="extra `learn train` flags")
     p.add_argument("--only", nargs="+", default=None, choices=sorted(CANDIDATES), help="run these candidates only")
     p.add_argument("--md", type=Path, default=None, help="write the Markdown table here")
+    p.add_argument("--collect", action="store_true",
+                   help="render and train nothing: tabulate the runs already under --out (see the module docstring)")
     args = p.parse_args(argv)
     if args.targets < 10:
         raise SystemExit("error: --targets must be >= 10 (every split needs targets)")
@@ -97,10 +131,11 @@ def main(argv=None) -> int:
     py = sys.executable
     t0 = time.time()
 
-    stores = {}
+    stores = {name: args.out / name / "store" for name in names}
+    if args.collect:
+        return tabulate(args, names, stores, {"render_s": None, "train_s": None, "wall_s": None, "collected": True})
     for name in names:  # one at a time: each launch fills the device
-        store = args.out / name / "store"
-        stores[name] = store
+        store = stores[name]
         command = [py, "-m", "sonarsim", "dataset", "--out", str(store), "--targets", str(args.targets), "--views", "6",
                    "--seed", "0", "--device", args.device, "--no-progress", *shlex.split(CANDIDATES[name])]
         wait_all({name: run(command, args.out / name / "dataset.log", env)}, "the dataset")
@@ -124,9 +159,18 @@ def main(argv=None) -> int:
                        "--json", str(args.out / name / f"{model}.test.json")]
             evaluations[f"{name}/{model}"] = run(command, args.out / name / f"{model}.test.log", env)
     wait_all(evaluations, "evaluation")
+    return tabulate(args, names, stores, {"render_s": round(render_s, 1), "train_s": round(train_s, 1),
+                                          "wall_s": round(time.time() - t0, 1), "collected": False})
 
+
+def tabulate(args, names: list[str], stores: dict[str, Path], timing: dict) -> int:
+    """Read every candidate's test results; write OUT/sweep.json and the Markdown table."""
     rows = []
     for name in names:
+        for path in [stores[name]] + [args.out / name / f"{m}{ext}" for m in MODELS for ext in (".json", ".test.json")]:
+            if not path.exists():
+                raise SystemExit(f"error: {path} is missing: run the sweep for {name!r} without --collect first")
+        check_store_ranges(name, stores[name])
         row = {"candidate": name, "flags": CANDIDATES[name], "majority_share": majority_share(stores[name])}
         for model in MODELS:
             record = json.loads((args.out / name / f"{model}.test.json").read_text())
@@ -134,31 +178,46 @@ def main(argv=None) -> int:
             all_views = record["metrics"][views[-1]]["accuracy"]
             row[model] = {"one_view": record["metrics"]["1"]["accuracy"], "all_views": all_views,
                           "learned": all_views > row["majority_share"] + NOT_LEARNED_MARGIN,
-                          "device": record["device"], "commit": record["commit"]}
+                          "device": record["device"], "commit": record["commit"],
+                          "training": training_record(args.out / name / f"{model}.json")}
         row["calibrated"] = all(row[m]["learned"] and SINGLE_VIEW_BAND[0] <= row[m]["one_view"] <= SINGLE_VIEW_BAND[1]
                                 for m in MODELS) and row["gmvatr-avg"]["all_views"] >= ALL_VIEWS_FLOOR
         rows.append(row)
-    record = {"targets": args.targets, "time_limit_s": args.time_limit, "train_args": args.train_args,
-              "render_s": round(render_s, 1), "train_s": round(train_s, 1), "wall_s": round(time.time() - t0, 1),
+    import zarr
+
+    targets = {name: int(zarr.open_group(str(stores[name]), mode="r")["classes"].shape[0]) for name in names}
+    asked = {} if timing["collected"] else {"epochs": args.epochs, "time_limit_s": args.time_limit, "train_args": args.train_args}
+    record = {"targets": targets, **asked, **timing,
               "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"), "rows": rows}
     (args.out / "sweep.json").write_text(json.dumps(record, indent=1))
 
     first = rows[0][MODELS[0]]
+    how = ("tabulated with `--collect` from runs already under --out" if timing["collected"] else
+           f"`python benchmarks/difficulty_sweep.py --targets {args.targets} --epochs {args.epochs} --time-limit {args.time_limit:g} "
+           f"--device {args.device} --train-args '{args.train_args}'`, all trainings at once")
     lines = ["## Difficulty sweep: candidate ranges judged by the trained classifiers", "",
-             f"`python benchmarks/difficulty_sweep.py --targets {args.targets} --time-limit {args.time_limit:g} --device {args.device}`; "
-             f"{first['device']}, commit `{first['commit'][:7]}`, {record['date']}; each store {args.targets} targets x 6 views "
-             f"(seed 0), SV and GMVATR + AVG trained with `{args.train_args}`, all at once, {args.time_limit:g} s each. "
+             f"{how}; evaluated on {first['device']}, commit `{first['commit'][:7]}`, {record['date']}. Each store: targets x 6 views "
+             f"(seed 0, 70/10/20 split); SV and GMVATR + AVG trained as their checkpoints record (last column). "
              f"Target: one view in {SINGLE_VIEW_BAND[0]} to {SINGLE_VIEW_BAND[1]}, six views at least {ALL_VIEWS_FLOOR}.", "",
-             "| candidate | `sonarsim dataset` flags | SV, 1 view | SV + MEAN, 6 views | GMVATR + AVG, 1 view | GMVATR + AVG, 6 views | in band |",
-             "| --- | --- | ---: | ---: | ---: | ---: | :---: |"]
+             "| candidate | `sonarsim dataset` flags | targets | SV, 1 view | SV + MEAN, 6 views | GMVATR + AVG, 1 view | "
+             "GMVATR + AVG, 6 views | in band | training (SV; GMVATR + AVG) |",
+             "| --- | --- | ---: | ---: | ---: | ---: | ---: | :---: | --- |"]
+
+    def trained(row: dict) -> str:
+        parts = []
+        for model in MODELS:
+            t = row[model]["training"]
+            parts.append(f"{t['device']}, blocks {','.join(map(str, t['encoder_blocks']))}, batch {t['batch_size']}, "
+                         f"{t['epochs_run']} of {t['epochs']} epochs")
+        return "; ".join(parts)
 
     def cell(row: dict, model: str, key: str) -> str:
         return f"{row[model][key]:.3f}" + ("" if row[model]["learned"] else " (not learned)")
 
     for row in rows:
-        lines.append(f"| {row['candidate']} | `{row['flags'] or '(defaults)'}` | {cell(row, 'sv', 'one_view')} | "
+        lines.append(f"| {row['candidate']} | `{row['flags'] or '(defaults)'}` | {targets[row['candidate']]} | {cell(row, 'sv', 'one_view')} | "
                      f"{cell(row, 'sv', 'all_views')} | {cell(row, 'gmvatr-avg', 'one_view')} | {cell(row, 'gmvatr-avg', 'all_views')} | "
-                     f"{'yes' if row['calibrated'] else 'no'} |")
+                     f"{'yes' if row['calibrated'] else 'no'} | {trained(row)} |")
     if not all(row[m]["learned"] for row in rows for m in MODELS):
         lines += ["", f"(not learned): accuracy within {NOT_LEARNED_MARGIN} of the majority class's share of the test "
                   "split; raise --epochs or --time-limit."]

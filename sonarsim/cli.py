@@ -205,9 +205,10 @@ def cmd_gallery(args) -> int:
     return 0
 
 
-def cmd_dataset(args) -> int:
+def dataset_config_from_args(args):
+    """The ``DatasetConfig`` that ``sonarsim dataset`` flags describe (parsed by ``build_parser``)."""
     from .config import SonarConfig
-    from .dataset import DatasetConfig, generate_dataset
+    from .dataset import DatasetConfig
     from .scene import SceneRanges
 
     sonar = SonarConfig(
@@ -229,6 +230,13 @@ def cmd_dataset(args) -> int:
         sonar=sonar,
         scene=scene,
     )
+    return config
+
+
+def cmd_dataset(args) -> int:
+    from .dataset import generate_dataset
+
+    config = dataset_config_from_args(args)
     use_ray = args.ray is not None or (args.workers or 1) > 1
     # With Ray the workers' devices count, not this machine's: the cluster checks --device.
     _quiet_warp()
