@@ -105,6 +105,19 @@ def training_record(sidecar: Path) -> dict:
             "encoder_blocks": config["model"]["encoder"].get("stage_blocks"), "training_s": meta.get("training_seconds")}
 
 
+def commits(rows: list[dict]) -> str:
+    """'commit abc1234' or, when the rows were evaluated at several commits, each with its candidates."""
+    by_commit: dict[str, list[str]] = {}
+    for row in rows:
+        for model in MODELS:
+            names = by_commit.setdefault(row[model]["commit"][:7], [])
+            if row["candidate"] not in names:
+                names.append(row["candidate"])
+    if len(by_commit) == 1:
+        return f"commit `{next(iter(by_commit))}`"
+    return "commits " + ", ".join(f"`{c}` ({', '.join(names)})" for c, names in by_commit.items())
+
+
 def wait_all(processes: dict[str, subprocess.Popen], what: str) -> None:
     failed = [name for name, p in processes.items() if p.wait() != 0]
     if failed:
@@ -196,7 +209,7 @@ def tabulate(args, names: list[str], stores: dict[str, Path], timing: dict) -> i
            f"`python benchmarks/difficulty_sweep.py --targets {args.targets} --epochs {args.epochs} --time-limit {args.time_limit:g} "
            f"--device {args.device} --train-args '{args.train_args}'`, all trainings at once")
     lines = ["## Difficulty sweep: candidate ranges judged by the trained classifiers", "",
-             f"{how}; evaluated on {first['device']}, commit `{first['commit'][:7]}`, {record['date']}. Each store: targets x 6 views "
+             f"{how}; evaluated on {first['device']}, {commits(rows)}, {record['date']}. Each store: targets x 6 views "
              f"(seed 0, 70/10/20 split); SV and GMVATR + AVG trained as their checkpoints record (last column). "
              f"Target: one view in {SINGLE_VIEW_BAND[0]} to {SINGLE_VIEW_BAND[1]}, six views at least {ALL_VIEWS_FLOOR}.", "",
              "| candidate | `sonarsim dataset` flags | targets | SV, 1 view | SV + MEAN, 6 views | GMVATR + AVG, 1 view | "
