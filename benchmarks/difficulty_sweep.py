@@ -72,28 +72,25 @@ def run(command: list[str], log: Path, env: dict) -> subprocess.Popen:
     return subprocess.Popen(command, stdout=log.open("w"), stderr=subprocess.STDOUT, env=env)
 
 
-def majority_share(store: Path) -> float:
-    """Share of the test split's most common class (what a classifier that learned nothing scores)."""
+def read_store(name: str, store: Path) -> dict:
+    """The store's target count and its test split's majority-class share (what a classifier that
+    learned nothing scores); refuses a store whose recorded scene ranges or sonar settings are not
+    the candidate's flags."""
     import numpy as np
-    import zarr
-
-    root = zarr.open_group(str(store), mode="r")
-    classes = np.asarray(root["classes"][:])[np.asarray(root["split"][:]) == 2]
-    return float(np.bincount(classes).max() / len(classes))
-
-
-def check_store_ranges(name: str, store: Path) -> None:
-    """Refuse a store whose recorded scene ranges or sonar settings are not the candidate's flags."""
     import zarr
 
     from sonarsim.cli import build_parser, dataset_config_from_args
     from sonarsim.dataset import DatasetConfig
 
-    recorded = DatasetConfig.from_dict(dict(zarr.open_group(str(store), mode="r").attrs["config"]))
+    root = zarr.open_group(str(store), mode="r")
+    recorded = DatasetConfig.from_dict(dict(root.attrs["config"]))
     asked = dataset_config_from_args(build_parser().parse_args(["dataset", "--out", str(store), *shlex.split(CANDIDATES[name])]))
     if (recorded.scene, recorded.sonar) != (asked.scene, asked.sonar):
         raise SystemExit(f"error: {store} was not made with the flags of candidate {name!r} "
                          f"(it records scene ranges: {recorded.scene.describe()}, noise level {recorded.sonar.noise_level:g})")
+    classes = np.asarray(root["classes"][:])
+    test = classes[np.asarray(root["split"][:]) == 2]
+    return {"targets": int(len(classes)), "majority_share": float(np.bincount(test).max() / len(test))}
 
 
 def training_record(sidecar: Path) -> dict:
@@ -183,8 +180,7 @@ def tabulate(args, names: list[str], stores: dict[str, Path], timing: dict) -> i
         for path in [stores[name]] + [args.out / name / f"{m}{ext}" for m in MODELS for ext in (".json", ".test.json")]:
             if not path.exists():
                 raise SystemExit(f"error: {path} is missing: run the sweep for {name!r} without --collect first")
-        check_store_ranges(name, stores[name])
-        row = {"candidate": name, "flags": CANDIDATES[name], "majority_share": majority_share(stores[name])}
+        row = {"candidate": name, "flags": CANDIDATES[name], **read_store(name, stores[name])}
         for model in MODELS:
             record = json.loads((args.out / name / f"{model}.test.json").read_text())
             views = sorted(record["metrics"], key=int)
@@ -196,9 +192,7 @@ def tabulate(args, names: list[str], stores: dict[str, Path], timing: dict) -> i
         row["calibrated"] = all(row[m]["learned"] and SINGLE_VIEW_BAND[0] <= row[m]["one_view"] <= SINGLE_VIEW_BAND[1]
                                 for m in MODELS) and row["gmvatr-avg"]["all_views"] >= ALL_VIEWS_FLOOR
         rows.append(row)
-    import zarr
-
-    targets = {name: int(zarr.open_group(str(stores[name]), mode="r")["classes"].shape[0]) for name in names}
+    targets = {row["candidate"]: row["targets"] for row in rows}
     asked = {} if timing["collected"] else {"epochs": args.epochs, "time_limit_s": args.time_limit, "train_args": args.train_args}
     record = {"targets": targets, **asked, **timing,
               "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"), "rows": rows}
@@ -228,7 +222,7 @@ def tabulate(args, names: list[str], stores: dict[str, Path], timing: dict) -> i
         return f"{row[model][key]:.3f}" + ("" if row[model]["learned"] else " (not learned)")
 
     for row in rows:
-        lines.append(f"| {row['candidate']} | `{row['flags'] or '(defaults)'}` | {targets[row['candidate']]} | {cell(row, 'sv', 'one_view')} | "
+        lines.append(f"| {row['candidate']} | `{row['flags'] or '(defaults)'}` | {row['targets']} | {cell(row, 'sv', 'one_view')} | "
                      f"{cell(row, 'sv', 'all_views')} | {cell(row, 'gmvatr-avg', 'one_view')} | {cell(row, 'gmvatr-avg', 'all_views')} | "
                      f"{'yes' if row['calibrated'] else 'no'} | {trained(row)} |")
     if not all(row[m]["learned"] for row in rows for m in MODELS):

@@ -220,7 +220,7 @@ def dataset_config_from_args(args):
     )
     scene = SceneRanges(size_spread=args.size_spread, tilt_scale=args.tilt_scale, burial_fraction=tuple(args.burial),
                         terrain_amplitude_scale=args.terrain_amplitude_scale, mu_jitter=tuple(args.mu_jitter))
-    config = DatasetConfig(
+    return DatasetConfig(
         target_count=args.targets,
         view_count=args.views,
         seed=args.seed,
@@ -230,7 +230,6 @@ def dataset_config_from_args(args):
         sonar=sonar,
         scene=scene,
     )
-    return config
 
 
 def cmd_dataset(args) -> int:
