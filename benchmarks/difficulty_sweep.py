@@ -64,6 +64,14 @@ CANDIDATES = {
     "light-noisier": "--size-spread 1.15 --tilt-scale 1.5 --burial 0 0.48 --terrain-amplitude-scale 1.5 --mu-jitter 0.45 1.6 --noise-level 0.045",
     "mild-noisier": "--size-spread 1.3 --tilt-scale 2 --burial 0 0.55 --terrain-amplitude-scale 2 --mu-jitter 0.4 1.75 --noise-level 0.03",
     "noisy": "--noise-level 0.04",
+    # Per-view signal-to-noise ratio: each view's noise level drawn log-uniformly (--view-noise),
+    # so some passes of a target are too noisy to tell its class while others are clear. At a
+    # noise level of 1 the highlight (about 1 where a face looks at the sonar) is barely above
+    # the noise; the ranges' upper ends set the share of such views.
+    "snr-3": "--view-noise 0.002 3",
+    "snr-10": "--view-noise 0.002 10",
+    "light-snr-3": "--size-spread 1.15 --tilt-scale 1.5 --burial 0 0.48 --terrain-amplitude-scale 1.5 --mu-jitter 0.45 1.6 --view-noise 0.004 3",
+    "light-snr-10": "--size-spread 1.15 --tilt-scale 1.5 --burial 0 0.48 --terrain-amplitude-scale 1.5 --mu-jitter 0.45 1.6 --view-noise 0.004 10",
 }
 
 

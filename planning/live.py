@@ -12,7 +12,9 @@ scenes, and a view exists only once a policy asks for the leg that images it:
 2. *Views*: ring leg r of a target is the pass at heading ``oid_heading0_rad + 2 pi r / K`` (the
    planner's leg), rendered with ``sonarsim.SideScanRenderer`` at the sonar settings of the
    training data (the classifier sidecar's dataset config; optionally cheapened for CPU runs)
-   with speckle seed ``SeedSequence(entropy, spawn_key=(*survey_key, LIVE_STREAM, i, r))``. A
+   with speckle seed ``SeedSequence(entropy, spawn_key=(*survey_key, LIVE_STREAM, i, r))`` and,
+   where that data drew each view's noise level (``SceneRanges.view_noise_level``), a noise level
+   drawn from ``SeedSequence(entropy, spawn_key=(*survey_key, LIVE_STREAM, i, r, NOISE_TAG))``. A
    survey's scenes are built on the device once, at its first request. When a row flies every
    leg (EXH), the first request for a target renders its whole ring in one launch (the same
    pixels as one by one: a view depends only on its scene, heading and seed); otherwise each
@@ -42,6 +44,8 @@ from .config import SurveyConfig
 from .errors import ConfigError
 
 LIVE_STREAM = 0x4C495645
+NOISE_TAG = 1
+"""Last spawn-key word of a live view's noise-level stream (its speckle seed's key has none)."""
 """Tag ("LIVE") that separates live scenes' seed streams from every other use of a survey's seed."""
 
 LIVE_NOTES: tuple[str, ...] = (
@@ -162,6 +166,18 @@ class LiveBank(ViewBank):
         child = np.random.SeedSequence(root.entropy, spawn_key=(*root.spawn_key, LIVE_STREAM, index, ring))
         return int(child.generate_state(1)[0]) & 0x7FFFFFFF
 
+    def _noise_levels(self, root: np.random.SeedSequence, index: int, rings: Sequence[int]):
+        """Each leg's noise level where the training data drew one per view, else None."""
+        from sonarsim import draw_view_noise_levels
+
+        if self.dataset.scene.view_noise_level is None:
+            return None
+        levels = []
+        for ring in rings:
+            child = np.random.SeedSequence(root.entropy, spawn_key=(*root.spawn_key, LIVE_STREAM, index, ring, NOISE_TAG))
+            levels.append(draw_view_noise_levels(np.random.default_rng(child), self.dataset.scene, 1)[0])
+        return np.asarray(levels, np.float32)
+
     def _ensure(self, key: Hashable, ring: Sequence[int]) -> None:
         """Renders and encodes the views of ``ring`` not seen yet (the whole ring if prefetching)."""
         anchor = next(iter(self.classifiers))
@@ -178,7 +194,7 @@ class LiveBank(ViewBank):
         headings = [math.fmod(heading0 + 2.0 * math.pi * r / self.view_count, 2.0 * math.pi) for r in missing]
         seeds = [self._speckle_seed(survey["root"], index, r) for r in missing]
         rendered = self.renderer.render(survey["scenes"], scene_index=[index] * len(missing), heading_rad=headings,
-                                        seeds=seeds)
+                                        seeds=seeds, noise_level=self._noise_levels(survey["root"], index, missing))
         # Stored as the dataset stores views (float16 by default), so the encoders see the same values.
         images = np.array(rendered.image.numpy(), dtype=self.dataset.dtype, copy=True).astype(np.float32)
         self.views_rendered += len(missing)
@@ -247,5 +263,7 @@ class LiveBank(ViewBank):
             "render_s": round(self.render_s, 3),
             "encode_s": round(self.encode_s, 3),
             "seed_streams": "target i: SeedSequence(survey entropy, spawn_key=(*survey key, LIVE_STREAM, i)); "
-                            "view r: spawn_key=(..., LIVE_STREAM, i, r); LIVE_STREAM = 0x4C495645",
+                            "view r: spawn_key=(..., LIVE_STREAM, i, r); LIVE_STREAM = 0x4C495645
+NOISE_TAG = 1
+"""Last spawn-key word of a live view's noise-level stream (its speckle seed's key has none)."""",
         }

@@ -11,7 +11,7 @@ from .config import Materials, SonarConfig
 from .dataset import DatasetConfig, generate_dataset
 from .errors import ConfigError, DatasetError, SonarSimError
 from .render import RenderedViews, SceneBatch, SideScanRenderer, default_device
-from .scene import SceneRanges, SceneSpec, sample_scene
+from .scene import SceneRanges, SceneSpec, draw_view_noise_levels, sample_scene
 from .targets import CLASS_NAMES, CLASS_SHAPES, TargetSpec, sample_target
 from .terrain import TerrainSpec, sample_terrain
 from .verify import verify_dataset
@@ -37,6 +37,7 @@ __all__ = [
     "TerrainSpec",
     "__version__",
     "default_device",
+    "draw_view_noise_levels",
     "generate_dataset",
     "render_views",
     "sample_scene",

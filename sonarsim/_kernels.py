@@ -47,7 +47,6 @@ class SonarParams:
     use_texture_image: int
     texture_extent_m: float
     speckle_looks: int
-    noise_level: float
     # Numerics
     deterministic: int
 
@@ -260,6 +259,7 @@ def cast_views(
 def finalize_views(
     p: SonarParams,
     view_seed: wp.array(dtype=wp.uint32),
+    view_noise_level: wp.array(dtype=float),
     energy: wp.array3d(dtype=float),
     energy_fixed: wp.array3d(dtype=wp.int64),
     hits: wp.array3d(dtype=int),
@@ -304,8 +304,9 @@ def finalize_views(
             for _ in range(p.speckle_looks):
                 speckle += -wp.log(1.0 - wp.randf(state))
             value = value * speckle / float(p.speckle_looks)
-        if p.noise_level > 0.0:
-            value = value + p.noise_level * (-wp.log(1.0 - wp.randf(state)))
+        noise_level = view_noise_level[v]
+        if noise_level > 0.0:
+            value = value + noise_level * (-wp.log(1.0 - wp.randf(state)))
     out_image[v, ping, b] = value
 
 

@@ -146,6 +146,9 @@ def _add_dataset_parser(sub, fmt) -> None:
     ranges.add_argument("--terrain-amplitude-scale", type=finite_float, default=1.0, help="seabed relief amplitudes times this")
     ranges.add_argument("--mu-jitter", type=finite_float, nargs=2, default=list(MU_JITTER), metavar=("MIN", "MAX"),
                         help="random factor on the target's and the seabed's backscatter strengths")
+    ranges.add_argument("--view-noise", type=finite_float, nargs=2, default=None, metavar=("MIN", "MAX"),
+                        help="draw each view's noise level log-uniformly in [MIN, MAX] (replaces --noise-level): "
+                             "passes of one target differ in signal-to-noise ratio")
     d.add_argument("--batch", type=int, default=None, metavar="B", help="targets per launch and per Ray task (None: 256 on cuda, 16 on cpu)")
     d.add_argument("--workers", type=int, default=None, metavar="W",
                    help="W > 1 starts a local Ray cluster of W workers (one GPU each where GPUs exist); None: in-process")
@@ -219,7 +222,8 @@ def dataset_config_from_args(args):
         noise_level=args.noise_level,
     )
     scene = SceneRanges(size_spread=args.size_spread, tilt_scale=args.tilt_scale, burial_fraction=tuple(args.burial),
-                        terrain_amplitude_scale=args.terrain_amplitude_scale, mu_jitter=tuple(args.mu_jitter))
+                        terrain_amplitude_scale=args.terrain_amplitude_scale, mu_jitter=tuple(args.mu_jitter),
+                        view_noise_level=None if args.view_noise is None else tuple(args.view_noise))
     return DatasetConfig(
         target_count=args.targets,
         view_count=args.views,

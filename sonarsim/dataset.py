@@ -11,7 +11,8 @@ Layout of the group at DIR (N targets, K views, H x W = 120 x 120 pixels):
   reduced mod 360); ``volume_m3``: float32 [N].
 - Per-target metadata: ``dims_m`` float32 [N, 3] (NaN-padded for 2-dimension classes),
   ``yaw_deg``, ``tilt_deg``, ``burial_m``, ``mu_target``, ``mu_seabed``, terrain parameters,
-  ``terrain_seed``, ``texture_seed``, ``shape_seed`` [N] and ``speckle_seed`` int64 [N, K].
+  ``terrain_seed``, ``texture_seed``, ``shape_seed`` [N] and ``speckle_seed`` int64 [N, K];
+  with per-view noise levels (``config.scene.view_noise_level``), ``noise_level`` float32 [N, K].
 - ``range_m`` [W] and ``along_m`` [H]: the image axes.
 - ``checksum``: uint64 [N, 2] (BLAKE2b-64 of the target's images and labels chunks' raw bytes),
   one chunk per target: the completion record, written after the target's images and labels.
@@ -22,7 +23,8 @@ Layout of the group at DIR (N targets, K views, H x W = 120 x 120 pixels):
 Randomness. Every draw derives from (seed, target index, view index) only, through NumPy seed
 sequences with a stream tag as the second word: target n draws its class, scene and first heading
 from ``default_rng([seed, 0, n])`` in that order; view k's speckle seed is the first word of
-``SeedSequence([seed, 1, n, k])`` (31 bits); the split permutes ``range(N)`` with
+``SeedSequence([seed, 1, n, k])`` (31 bits); per-view noise levels, where asked for, are the K
+draws of ``default_rng([seed, 3, n])``, so they change nothing else; the split permutes ``range(N)`` with
 ``default_rng([seed, 2])`` and gives the first round(0.7 N) targets of the permutation to train,
 the next round(0.1 N) to val and the rest to test. (The tag matters: a seed sequence pads short
 entropy with zeros, so untagged ``[seed, n]`` and ``[seed, n, 0]`` would be the same stream.) The
@@ -58,7 +60,7 @@ from . import __version__
 from .config import Materials, SonarConfig
 from .errors import ConfigError, DatasetError
 from .provenance import git_state
-from .scene import SceneRanges, SceneSpec, sample_scene
+from .scene import SceneRanges, SceneSpec, draw_view_noise_levels, sample_scene
 from .targets import CLASS_NAMES
 from .terrain import TERRAIN_KINDS
 from .view import LABEL_NAMES
@@ -78,6 +80,7 @@ size, so smaller batches only make the progress bar move more often."""
 _STREAM_TARGET = 0
 _STREAM_VIEW = 1
 _STREAM_SPLIT = 2
+_STREAM_VIEW_NOISE = 3
 _ZSTD_LEVEL = 3
 _PARTIAL_FILE = re.compile(r"\.[0-9a-f]{32}\.partial$")
 """Name of the temporary file zarr's LocalStore writes before renaming it onto a chunk."""
@@ -198,6 +201,9 @@ class TargetDraw:
     """float64 [K]: heading of each view's pass, theta_0 + 360 k / K [deg]."""
     speckle_seeds: np.ndarray
     """int64 [K]: speckle and noise seed of each view."""
+    noise_levels: np.ndarray | None = None
+    """float32 [K]: mean additive noise intensity of each view, where the ranges draw it per view
+    (``SceneRanges.view_noise_level``); None: the sonar's ``noise_level`` for every view."""
 
     @property
     def class_index(self) -> int:
@@ -231,7 +237,11 @@ def draw_target(config: DatasetConfig, index: int) -> TargetDraw:
     k = np.arange(config.view_count, dtype=np.float64)
     thetas_deg = float(theta0_deg) + 360.0 * k / config.view_count
     seeds = np.array([speckle_seed(config.seed, index, int(v)) for v in k], dtype=np.int64)
-    return TargetDraw(index=index, scene=scene, thetas_deg=thetas_deg, speckle_seeds=seeds)
+    # A stream of its own: the scene, the headings and the speckle are those of the same store
+    # without per-view noise levels.
+    noise_rng = np.random.default_rng([config.seed, _STREAM_VIEW_NOISE, index])
+    noise_levels = draw_view_noise_levels(noise_rng, config.scene, config.view_count)
+    return TargetDraw(index=index, scene=scene, thetas_deg=thetas_deg, speckle_seeds=seeds, noise_levels=noise_levels)
 
 
 def split_counts(target_count: int) -> tuple[int, int, int]:
@@ -264,7 +274,11 @@ def metadata_arrays(config: DatasetConfig, draws: Sequence[TargetDraw]) -> dict[
         return np.array([get(d) for d in draws], dtype=dtype)
 
     range_m, along_m = image_axes(config.sonar)
+    per_view = {}
+    if config.scene.view_noise_level is not None:
+        per_view["noise_level"] = np.stack([d.noise_levels for d in draws]).astype(np.float32)
     return {
+        **per_view,
         "classes": per_target(lambda d: d.class_index, np.int64),
         "split": split_codes(config),
         "thetas_deg": np.stack([d.thetas_deg for d in draws]).astype(np.float32),
@@ -295,6 +309,8 @@ ARRAY_DESCRIPTIONS = {
     "split": "0 train, 1 val, 2 test",
     "thetas_deg": "heading of each view's pass [deg]; view k = thetas_deg[:, 0] + 360 k / K, not reduced mod 360",
     "speckle_seed": "speckle and noise seed of each view",
+    "noise_level": "mean additive noise intensity of each view, on the images' linear scale (only in stores "
+                   "made with per-view noise levels, config.scene.view_noise_level)",
     "volume_m3": "volume of the whole target, buried part included [m^3]",
     "dims_m": "target dimensions in the class's order (attrs.class_dims), NaN-padded [m]",
     "yaw_deg": "heading of the target's body x axis, counter-clockwise from the scene's +x [deg]",
@@ -327,14 +343,17 @@ def digest(values: np.ndarray) -> int:
 
 
 def _render_job(config: DatasetConfig, draws: Sequence[TargetDraw]) -> tuple:
-    """(specs, scene_index, heading_rad, seeds) of every view of some targets, for the renderer."""
+    """(specs, scene_index, heading_rad, seeds, noise_level) of every view of some targets, for the
+    renderer (noise_level None: the sonar's own for every view)."""
     thetas_deg = np.concatenate([d.thetas_deg for d in draws])
+    noise = None if config.scene.view_noise_level is None else np.concatenate([d.noise_levels for d in draws])
     return (
         [d.scene for d in draws],
         np.repeat(np.arange(len(draws)), config.view_count),
         # Reduce in degrees, exactly, as render_views does, so theta + 360 casts the same rays.
         np.radians(np.mod(thetas_deg, 360.0)),
         np.concatenate([d.speckle_seeds for d in draws]),
+        noise,
     )
 
 
@@ -654,6 +673,7 @@ _FLAGS = {
     "scene.burial_fraction": "--burial",
     "scene.terrain_amplitude_scale": "--terrain-amplitude-scale",
     "scene.mu_jitter": "--mu-jitter",
+    "scene.view_noise_level": "--view-noise",
 }
 
 
@@ -669,6 +689,8 @@ def _first_difference(old, new, prefix: str = ""):
 
 
 def _describe(value) -> str:
+    if value is None:
+        return "(not given)"
     if isinstance(value, list):
         return " ".join(f"{v:g}" if isinstance(v, float) else str(v) for v in value)
     return f"{value:g}" if isinstance(value, float) else str(value)

@@ -57,7 +57,6 @@ def sonar_params(config: SonarConfig) -> _kernels.SonarParams:
     p.use_texture_image = 0
     p.texture_extent_m = config.patch_size_m * math.sqrt(2.0)
     p.speckle_looks = config.speckle_looks if config.physics == "full" else 0
-    p.noise_level = config.noise_level if config.physics == "full" else 0.0
     p.deterministic = int(config.deterministic)
     return p
 
@@ -333,7 +332,7 @@ class SideScanRenderer:
         self._labels = wp.zeros(shape, dtype=wp.uint8, device=d)
         self._capacity = view_count
 
-    def render(self, scenes: SceneBatch, *, scene_index, heading_rad, seeds) -> RenderedViews:
+    def render(self, scenes: SceneBatch, *, scene_index, heading_rad, seeds, noise_level=None) -> RenderedViews:
         """Render views of resident scenes in one launch.
 
         Args:
@@ -341,6 +340,8 @@ class SideScanRenderer:
             scene_index: int [view]: which scene each view looks at.
             heading_rad: float [view]: heading theta of each view's pass [rad].
             seeds: int [view]: speckle and noise seed of each view.
+            noise_level: float [view]: mean additive noise intensity of each view (the full
+                physics only); None: the config's ``noise_level`` for every view.
 
         Returns:
             RenderedViews whose arrays are [view, image_size, image_size] on the device.
@@ -357,6 +358,11 @@ class SideScanRenderer:
             raise ConfigError("heading_rad must be finite")
         # Reduce the heading once, in float64, so theta and theta + 360 deg cast the same rays.
         heading_rad = np.mod(heading_rad, 2 * math.pi)
+        if noise_level is None:
+            noise_level = np.full(view_count, self.config.noise_level, dtype=np.float32)
+        noise_level = np.asarray(noise_level, dtype=np.float32)
+        if noise_level.shape != (view_count,) or not np.all(np.isfinite(noise_level)) or noise_level.min() < 0:
+            raise ConfigError("noise_level must hold one finite value >= 0 per view")
 
         fan_first, fan_count = self.fan_extent(scenes, scene_index)
         cfg = self.config
@@ -376,6 +382,7 @@ class SideScanRenderer:
         view_fan_first = wp.array(fan_first, dtype=int, device=d)
         view_fan_count = wp.array(fan_count, dtype=int, device=d)
         view_seed = wp.array((seeds % (2**31)).astype(np.uint32), dtype=wp.uint32, device=d)
+        view_noise = wp.array(noise_level, dtype=float, device=d)  # read by the full physics only
 
         def launch(a: int, b: int) -> None:
             """Cast and finalise views [a, b): every per-view array is sliced alike."""
@@ -401,7 +408,7 @@ class SideScanRenderer:
             wp.launch(
                 _kernels.finalize_views,
                 dim=(b - a, cfg.image_size, cfg.image_size),
-                inputs=[self.params, view_seed[a:b], energy[a:b], energy_fixed[a:b], hits[a:b], lost[a:b]],
+                inputs=[self.params, view_seed[a:b], view_noise[a:b], energy[a:b], energy_fixed[a:b], hits[a:b], lost[a:b]],
                 outputs=[image[a:b], labels[a:b]],
                 device=d,
             )
@@ -421,18 +428,19 @@ class SideScanRenderer:
         with the device's rendering of the current one.
 
         Args:
-            jobs: iterable of (specs, scene_index, heading_rad, seeds), as for ``build_scenes``
-                and ``render``.
+            jobs: iterable of (specs, scene_index, heading_rad, seeds) or (specs, scene_index,
+                heading_rad, seeds, noise_level), as for ``build_scenes`` and ``render``.
 
         Yields:
             (image, labels) numpy arrays [view, rows, cols] per job, in order.
         """
         pending = None
-        for specs, scene_index, heading_rad, seeds in jobs:
+        for specs, scene_index, heading_rad, seeds, *noise in jobs:
             prepared = self.prepare_scenes(specs)  # runs while the device renders the last job
             if pending is not None:
                 yield pending.numpy()
             scenes = self.build_scenes(prepared)
-            pending = self.render(scenes, scene_index=scene_index, heading_rad=heading_rad, seeds=seeds)
+            pending = self.render(scenes, scene_index=scene_index, heading_rad=heading_rad, seeds=seeds,
+                                  noise_level=noise[0] if noise else None)
         if pending is not None:
             yield pending.numpy()

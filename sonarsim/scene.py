@@ -1,4 +1,5 @@
-"""A scene: one target on one seabed, with its materials. Views of a scene differ only in theta."""
+"""A scene: one target on one seabed, with its materials. Views of a scene differ in theta and, where
+``SceneRanges.view_noise_level`` asks for it, in their noise level (the pass's signal-to-noise ratio)."""
 
 from __future__ import annotations
 
@@ -42,6 +43,11 @@ class SceneRanges:
     """The seabed relief's amplitude range times this (clutter and false shadows)."""
     mu_jitter: tuple[float, float] = MU_JITTER
     """(min, max) random factor on the target's and the seabed's backscatter strengths."""
+    view_noise_level: tuple[float, float] | None = None
+    """(min, max) of each view's mean additive noise intensity, drawn log-uniformly for every view
+    (``draw_view_noise_levels``), in place of the sonar's one ``noise_level``: passes of one target
+    differ in signal-to-noise ratio, so a view can be too noisy to tell the class while another of
+    the same target is clear. None: every view has the sonar's ``noise_level``."""
 
     def __post_init__(self) -> None:
         for name, flag in (("burial_fraction", "--burial"), ("mu_jitter", "--mu-jitter")):
@@ -77,11 +83,20 @@ class SceneRanges:
         lo, hi = self.mu_jitter
         if not 0 < lo <= hi:
             raise ConfigError(f"--mu-jitter takes MIN MAX with 0 < MIN <= MAX (got {lo:g} {hi:g})")
+        if self.view_noise_level is not None:
+            try:
+                pair = tuple(float(v) for v in self.view_noise_level)
+            except (TypeError, ValueError):
+                pair = ()
+            if len(pair) != 2 or not all(math.isfinite(v) for v in pair) or not 0 < pair[0] <= pair[1]:
+                raise ConfigError(f"--view-noise takes MIN MAX with 0 < MIN <= MAX (got {self.view_noise_level!r})")
+            object.__setattr__(self, "view_noise_level", pair)
 
     def to_dict(self) -> dict:
         return {"size_spread": self.size_spread, "tilt_scale": self.tilt_scale,
                 "burial_fraction": list(self.burial_fraction),
-                "terrain_amplitude_scale": self.terrain_amplitude_scale, "mu_jitter": list(self.mu_jitter)}
+                "terrain_amplitude_scale": self.terrain_amplitude_scale, "mu_jitter": list(self.mu_jitter),
+                "view_noise_level": None if self.view_noise_level is None else list(self.view_noise_level)}
 
     @classmethod
     def from_dict(cls, data: dict) -> "SceneRanges":
@@ -155,3 +170,14 @@ def sample_scene(
         mu_seabed=float(materials.seabed * jitter[1]),
         texture_seed=int(rng.integers(0, 2**31 - 1)),
     )
+
+
+def draw_view_noise_levels(rng: np.random.Generator, ranges: SceneRanges, count: int) -> np.ndarray | None:
+    """Mean additive noise intensity of each of ``count`` views, log-uniform in
+    ``ranges.view_noise_level`` (every decade of signal-to-noise ratio equally likely), as float32,
+    the precision the renderer uses; None where the ranges draw no per-view noise (no draw is made).
+    """
+    if ranges.view_noise_level is None:
+        return None
+    lo, hi = ranges.view_noise_level
+    return np.exp(rng.uniform(math.log(lo), math.log(hi), size=count)).astype(np.float32)
