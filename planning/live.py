@@ -263,7 +263,6 @@ class LiveBank(ViewBank):
             "render_s": round(self.render_s, 3),
             "encode_s": round(self.encode_s, 3),
             "seed_streams": "target i: SeedSequence(survey entropy, spawn_key=(*survey key, LIVE_STREAM, i)); "
-                            "view r: spawn_key=(..., LIVE_STREAM, i, r); LIVE_STREAM = 0x4C495645
-NOISE_TAG = 1
-"""Last spawn-key word of a live view's noise-level stream (its speckle seed's key has none)."""",
+                            "view r: spawn_key=(..., LIVE_STREAM, i, r); LIVE_STREAM = 0x4C495645; "
+                            "view r's noise level, where drawn: spawn_key=(..., LIVE_STREAM, i, r, 1)",
         }
