@@ -42,8 +42,10 @@ NOT_LEARNED_MARGIN = 0.02
 """Accuracy this close to the majority-class share means the classifier learned nothing."""
 ALL_VIEWS_FLOOR = 0.9
 MODELS = ("sv", "gmvatr-avg")
+BASE_FLAGS = ["--difficulty", "easy"]
+"""Every candidate's flags apply on top of the easy ranges (SceneRanges()'s defaults)."""
 CANDIDATES = {
-    # name: flags of `python -m sonarsim dataset`. The single knobs show what makes single views
+    # name: flags of `python -m sonarsim dataset`, after BASE_FLAGS. The single knobs show what makes single views
     # easy; light < mild < all < strong is a ladder of every knob at once, to land inside the band.
     # (Full retraining on mild: GMVATR + AVG 0.71 with one view but 0.85 with six; results/difficulty-mild/.)
     "base": "",
@@ -72,7 +74,14 @@ CANDIDATES = {
     "snr-10": "--view-noise 0.002 10",
     "light-snr-3": "--size-spread 1.15 --tilt-scale 1.5 --burial 0 0.48 --terrain-amplitude-scale 1.5 --mu-jitter 0.45 1.6 --view-noise 0.004 3",
     "light-snr-10": "--size-spread 1.15 --tilt-scale 1.5 --burial 0 0.48 --terrain-amplitude-scale 1.5 --mu-jitter 0.45 1.6 --view-noise 0.004 10",
+    # light-snr-10 became the calibrated preset, the dataset's default (sonarsim.scene.DIFFICULTY_PRESETS).
+    "calibrated": "--difficulty calibrated",
 }
+
+
+def candidate_flags(name: str) -> list[str]:
+    """The `sonarsim dataset` arguments of a candidate (a later --difficulty replaces the base's)."""
+    return [*BASE_FLAGS, *shlex.split(CANDIDATES[name])]
 
 
 def run(command: list[str], log: Path, env: dict) -> subprocess.Popen:
@@ -92,7 +101,7 @@ def read_store(name: str, store: Path) -> dict:
 
     root = zarr.open_group(str(store), mode="r")
     recorded = DatasetConfig.from_dict(dict(root.attrs["config"]))
-    asked = dataset_config_from_args(build_parser().parse_args(["dataset", "--out", str(store), *shlex.split(CANDIDATES[name])]))
+    asked = dataset_config_from_args(build_parser().parse_args(["dataset", "--out", str(store), *candidate_flags(name)]))
     if (recorded.scene, recorded.sonar) != (asked.scene, asked.sonar):
         raise SystemExit(f"error: {store} was not made with the flags of candidate {name!r} "
                          f"(it records scene ranges: {recorded.scene.describe()}, noise level {recorded.sonar.noise_level:g})")
@@ -155,7 +164,7 @@ def main(argv=None) -> int:
     for name in names:  # one at a time: each launch fills the device
         store = stores[name]
         command = [py, "-m", "sonarsim", "dataset", "--out", str(store), "--targets", str(args.targets), "--views", "6",
-                   "--seed", "0", "--device", args.device, "--no-progress", *shlex.split(CANDIDATES[name])]
+                   "--seed", "0", "--device", args.device, "--no-progress", *candidate_flags(name)]
         wait_all({name: run(command, args.out / name / "dataset.log", env)}, "the dataset")
     render_s = time.time() - t0
 
@@ -214,7 +223,7 @@ def tabulate(args, names: list[str], stores: dict[str, Path], timing: dict) -> i
              f"{how}; evaluated on {first['device']}, {commits(rows)}, {record['date']}. Each store: targets x 6 views "
              f"(seed 0, 70/10/20 split); SV and GMVATR + AVG trained as their checkpoints record (last column). "
              f"Target: one view in {SINGLE_VIEW_BAND[0]} to {SINGLE_VIEW_BAND[1]}, six views at least {ALL_VIEWS_FLOOR}.", "",
-             "| candidate | `sonarsim dataset` flags | targets | SV, 1 view | SV + MEAN, 6 views | GMVATR + AVG, 1 view | "
+             "| candidate | `sonarsim dataset` flags (after `--difficulty easy`) | targets | SV, 1 view | SV + MEAN, 6 views | GMVATR + AVG, 1 view | "
              "GMVATR + AVG, 6 views | in band | training (SV; GMVATR + AVG) |",
              "| --- | --- | ---: | ---: | ---: | ---: | ---: | :---: | --- |"]
 
@@ -230,7 +239,7 @@ def tabulate(args, names: list[str], stores: dict[str, Path], timing: dict) -> i
         return f"{row[model][key]:.3f}" + ("" if row[model]["learned"] else " (not learned)")
 
     for row in rows:
-        lines.append(f"| {row['candidate']} | `{row['flags'] or '(defaults)'}` | {row['targets']} | {cell(row, 'sv', 'one_view')} | "
+        lines.append(f"| {row['candidate']} | `{row['flags'] or '(none: the easy ranges)'}` | {row['targets']} | {cell(row, 'sv', 'one_view')} | "
                      f"{cell(row, 'sv', 'all_views')} | {cell(row, 'gmvatr-avg', 'one_view')} | {cell(row, 'gmvatr-avg', 'all_views')} | "
                      f"{'yes' if row['calibrated'] else 'no'} | {trained(row)} |")
     if not all(row[m]["learned"] for row in rows for m in MODELS):

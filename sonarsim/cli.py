@@ -111,8 +111,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _add_dataset_parser(sub, fmt) -> None:
     from .dataset import DEFAULT_CLASS_WEIGHTS, IMAGE_DTYPES, MAX_VIEW_COUNT
-    from .scene import MU_JITTER
-    from .targets import BURIAL_FRACTION_RANGE
+    from .scene import DEFAULT_DIFFICULTY, DIFFICULTY_PRESETS
 
     d = sub.add_parser(
         "dataset",
@@ -135,20 +134,26 @@ def _add_dataset_parser(sub, fmt) -> None:
     d.add_argument("--rays-per-bin", type=int, default=4, help="advanced: fan rays per range bin (part of the store's identity)")
     d.add_argument("--along-track-rays", type=int, default=4, help="advanced: rays across the horizontal beam (part of the identity)")
     _add_sonar_options(d)
-    d.add_argument("--noise-level", type=finite_float, default=0.002,
-                   help="advanced: mean additive noise intensity (exponential), on the images' linear scale (part of the identity)")
-    ranges = d.add_argument_group("randomisation ranges (the difficulty knobs; part of the store's identity)")
-    ranges.add_argument("--size-spread", type=finite_float, default=1.0,
+    d.add_argument("--noise-level", type=finite_float, default=None,
+                   help="advanced: one mean additive noise intensity (exponential) for every view, on the images' "
+                        "linear scale, where the ranges draw none per view (--difficulty easy); default 0.002")
+    ranges = d.add_argument_group(
+        "randomisation ranges (the difficulty knobs; part of the store's identity)",
+        "A preset sets every knob; a knob given on the command line replaces the preset's value.")
+    ranges.add_argument("--difficulty", choices=sorted(DIFFICULTY_PRESETS), default=DEFAULT_DIFFICULTY,
+                        help="calibrated: one view 0.6 to 0.8 accurate, six at 0.9 or more (per-view noise levels); "
+                             "easy: the first ranges, on which assets/ was trained")
+    ranges.add_argument("--size-spread", type=finite_float, default=None,
                         help="every class's size ranges widened (>1) or narrowed (<1) about their centres")
-    ranges.add_argument("--tilt-scale", type=finite_float, default=1.0, help="every class's tilt range times this")
-    ranges.add_argument("--burial", type=finite_float, nargs=2, default=list(BURIAL_FRACTION_RANGE), metavar=("MIN", "MAX"),
+    ranges.add_argument("--tilt-scale", type=finite_float, default=None, help="every class's tilt range times this")
+    ranges.add_argument("--burial", type=finite_float, nargs=2, default=None, metavar=("MIN", "MAX"),
                         help="burial as a fraction of the target's height")
-    ranges.add_argument("--terrain-amplitude-scale", type=finite_float, default=1.0, help="seabed relief amplitudes times this")
-    ranges.add_argument("--mu-jitter", type=finite_float, nargs=2, default=list(MU_JITTER), metavar=("MIN", "MAX"),
+    ranges.add_argument("--terrain-amplitude-scale", type=finite_float, default=None, help="seabed relief amplitudes times this")
+    ranges.add_argument("--mu-jitter", type=finite_float, nargs=2, default=None, metavar=("MIN", "MAX"),
                         help="random factor on the target's and the seabed's backscatter strengths")
     ranges.add_argument("--view-noise", type=finite_float, nargs=2, default=None, metavar=("MIN", "MAX"),
-                        help="draw each view's noise level log-uniformly in [MIN, MAX] (replaces --noise-level): "
-                             "passes of one target differ in signal-to-noise ratio")
+                        help="draw each view's noise level log-uniformly in [MIN, MAX]: passes of one target differ "
+                             "in signal-to-noise ratio")
     d.add_argument("--batch", type=int, default=None, metavar="B", help="targets per launch and per Ray task (None: 256 on cuda, 16 on cpu)")
     d.add_argument("--workers", type=int, default=None, metavar="W",
                    help="W > 1 starts a local Ray cluster of W workers (one GPU each where GPUs exist); None: in-process")
@@ -209,21 +214,31 @@ def cmd_gallery(args) -> int:
 
 
 def dataset_config_from_args(args):
-    """The ``DatasetConfig`` that ``sonarsim dataset`` flags describe (parsed by ``build_parser``)."""
+    """The ``DatasetConfig`` that ``sonarsim dataset`` flags describe (parsed by ``build_parser``):
+    the ``--difficulty`` preset's ranges, with each knob given on the command line in its place."""
+    import dataclasses
+
     from .config import SonarConfig
     from .dataset import DatasetConfig
-    from .scene import SceneRanges
+    from .errors import ConfigError
+    from .scene import DIFFICULTY_PRESETS
 
+    knobs = {"size_spread": args.size_spread, "tilt_scale": args.tilt_scale,
+             "burial_fraction": None if args.burial is None else tuple(args.burial),
+             "terrain_amplitude_scale": args.terrain_amplitude_scale,
+             "mu_jitter": None if args.mu_jitter is None else tuple(args.mu_jitter),
+             "view_noise_level": None if args.view_noise is None else tuple(args.view_noise)}
+    scene = dataclasses.replace(DIFFICULTY_PRESETS[args.difficulty], **{k: v for k, v in knobs.items() if v is not None})
+    if args.noise_level is not None and scene.view_noise_level is not None:
+        raise ConfigError("--noise-level sets one level for every view, but these ranges draw each view's (--view-noise); "
+                          "use --difficulty easy with --noise-level, or --view-noise MIN MAX")
     sonar = SonarConfig(
         physics=args.physics,
         range_mode=args.range_mode,
         rays_per_bin=args.rays_per_bin,
         along_track_rays=args.along_track_rays,
-        noise_level=args.noise_level,
+        noise_level=SonarConfig.noise_level if args.noise_level is None else args.noise_level,
     )
-    scene = SceneRanges(size_spread=args.size_spread, tilt_scale=args.tilt_scale, burial_fraction=tuple(args.burial),
-                        terrain_amplitude_scale=args.terrain_amplitude_scale, mu_jitter=tuple(args.mu_jitter),
-                        view_noise_level=None if args.view_noise is None else tuple(args.view_noise))
     return DatasetConfig(
         target_count=args.targets,
         view_count=args.views,

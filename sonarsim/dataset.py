@@ -60,7 +60,7 @@ from . import __version__
 from .config import Materials, SonarConfig
 from .errors import ConfigError, DatasetError
 from .provenance import git_state
-from .scene import SceneRanges, SceneSpec, draw_view_noise_levels, sample_scene
+from .scene import DEFAULT_DIFFICULTY, DIFFICULTY_PRESETS, SceneRanges, SceneSpec, draw_view_noise_levels, sample_scene
 from .targets import CLASS_NAMES
 from .terrain import TERRAIN_KINDS
 from .view import LABEL_NAMES
@@ -108,8 +108,9 @@ class DatasetConfig:
     """Seabed relief of every scene: 'perlin' or 'flat'."""
     sonar: SonarConfig = field(default_factory=SonarConfig)
     """Sonar, pass and image settings."""
-    scene: SceneRanges = field(default_factory=SceneRanges)
-    """Randomisation ranges of the scenes (the difficulty knobs)."""
+    scene: SceneRanges = field(default_factory=lambda: DIFFICULTY_PRESETS[DEFAULT_DIFFICULTY])
+    """Randomisation ranges of the scenes and views (the difficulty knobs); default: the
+    calibrated preset (``scene.DIFFICULTY_PRESETS``)."""
 
     def __post_init__(self) -> None:
         def is_int(value) -> bool:
@@ -166,8 +167,9 @@ class DatasetConfig:
     def from_dict(cls, data: dict) -> "DatasetConfig":
         """Inverse of ``to_dict``. Raises ConfigError on unknown or missing keys.
 
-        A config without ``scene`` (stores made before the ranges were settings) has the
-        default ranges, which is what made it.
+        A config without ``scene`` (stores made before the ranges were settings) has the easy
+        ranges (``SceneRanges()``), which is what made it; a ``scene`` without a later knob has
+        that knob's ``SceneRanges`` default, which is what the earlier code did.
         """
         try:
             sonar = dict(data["sonar"])
@@ -709,6 +711,8 @@ def check_identity(path: Path, attrs: dict, config: DatasetConfig) -> None:
     found = _first_difference(stored, _json(config.to_dict()))
     if found:
         key, old, new = found
+        if key.startswith("scene.") and isinstance(stored, dict) and stored.get("scene") == _json(SceneRanges().to_dict()):
+            fix = f"add --difficulty easy to finish it (it has the easy ranges), or use another --out or delete {path}"
         if key in _FLAGS:
             raise DatasetError(f"{path} was made with {_FLAGS[key]} {_describe(old)}, not {_describe(new)}; {fix}")
         raise DatasetError(f"{path} was made with {key} = {_describe(old)}, not {_describe(new)}; {fix}")

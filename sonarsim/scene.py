@@ -103,10 +103,30 @@ class SceneRanges:
         return cls(**data)
 
     def describe(self) -> str:
-        """One line for logs: the settings that differ from the defaults."""
+        """One line for logs: the preset these ranges are, or the settings that differ from the
+        easy preset (``SceneRanges()``)."""
+        for name, preset in DIFFICULTY_PRESETS.items():
+            if self == preset:
+                return f"{name} preset"
         defaults = SceneRanges().to_dict()
-        changed = [f"{k} {v}" for k, v in self.to_dict().items() if v != defaults[k]]
-        return "defaults" if not changed else ", ".join(changed)
+        return ", ".join(f"{k} {v}" for k, v in self.to_dict().items() if v != defaults[k])
+
+
+DIFFICULTY_PRESETS: dict[str, SceneRanges] = {
+    # The first ranges (SceneRanges()'s defaults, on which assets/ was trained): one view already
+    # tells the class at 0.89 to 0.95 (benchmarks/results/difficulty_gpu.md).
+    "easy": SceneRanges(),
+    # Chosen by training SV and GMVATR + AVG on candidate stores (benchmarks/difficulty_sweep.py,
+    # candidate light-snr-10): the ranges widened a little, and every view's noise level drawn
+    # log-uniformly over 3.4 decades, so that about a quarter of the passes bury the highlight in
+    # noise while most of a target's six are clear. One view in 0.6 to 0.8, six at 0.9 or more
+    # (benchmarks/results/difficulty_sweep_gpu.md, results/difficulty-calibrated/).
+    "calibrated": SceneRanges(size_spread=1.15, tilt_scale=1.5, burial_fraction=(0.0, 0.48), terrain_amplitude_scale=1.5,
+                              mu_jitter=(0.45, 1.6), view_noise_level=(0.004, 10.0)),
+}
+"""Named randomisation ranges (``sonarsim dataset --difficulty NAME``)."""
+DEFAULT_DIFFICULTY = "calibrated"
+"""The preset of ``DatasetConfig``'s and ``sonarsim dataset``'s default ranges."""
 
 
 @dataclass(frozen=True)

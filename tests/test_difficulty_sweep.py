@@ -21,8 +21,8 @@ def _candidate_run(out: Path, name: str, accuracies: dict, *, made_as: str | Non
 
     folder = out / name
     store = make_toy_store(folder / "store", target_count=30)
-    flags = difficulty_sweep.CANDIDATES[made_as or name]
-    config = dataset_config_from_args(build_parser().parse_args(["dataset", "--out", "x", "--targets", "30", *flags.split()]))
+    flags = difficulty_sweep.candidate_flags(made_as or name)
+    config = dataset_config_from_args(build_parser().parse_args(["dataset", "--out", "x", "--targets", "30", *flags]))
     zarr.open_group(str(store), mode="r+").attrs["config"] = json.loads(json.dumps(config.to_dict()))
     for model, (one, six) in accuracies.items():
         sidecar = {"training_config": {"batch_size": 8, "time_limit_s": None, "model": {"encoder": {"stage_blocks": [1, 1, 1, 1]}}},
@@ -59,3 +59,15 @@ def test_collect_names_what_is_missing(tmp_path):
     _candidate_run(tmp_path, "noisy", {"sv": (0.75, 0.93)})
     with pytest.raises(SystemExit, match="gmvatr-avg.json is missing"):
         difficulty_sweep.main(["--out", str(tmp_path), "--only", "noisy", "--collect"])
+
+
+def test_the_calibrated_preset_is_the_sweep_candidate_that_was_judged():
+    """The default ranges are exactly what the sweep trained and evaluated as light-snr-10."""
+    from sonarsim.scene import DIFFICULTY_PRESETS
+
+    def scene(name):
+        args = build_parser().parse_args(["dataset", "--out", "x", *difficulty_sweep.candidate_flags(name)])
+        return dataset_config_from_args(args).scene
+
+    assert scene("light-snr-10") == scene("calibrated") == DIFFICULTY_PRESETS["calibrated"]
+    assert scene("base") == DIFFICULTY_PRESETS["easy"]

@@ -101,7 +101,8 @@ def test_the_config_records_the_ranges_and_reads_old_configs():
     data = config.to_dict()
     assert data["scene"]["size_spread"] == 1.3 and data["scene"]["burial_fraction"] == [0.1, 0.6]
     assert DatasetConfig.from_dict(data) == config
-    assert SceneRanges().describe() == "defaults"
+    assert SceneRanges().describe() == "easy preset"
+    assert DatasetConfig().scene.describe() == "calibrated preset"  # the dataset's default ranges
     assert ranges.describe() == "size_spread 1.3, burial_fraction [0.1, 0.6]"
     old = DatasetConfig(target_count=4).to_dict()
     del old["scene"]  # a store made before the ranges were settings
@@ -111,13 +112,34 @@ def test_the_config_records_the_ranges_and_reads_old_configs():
 
 
 def test_identity_of_a_store_from_before_the_ranges(tmp_path):
-    """A store whose config has no 'scene' matches the default ranges and refuses others."""
+    """A store whose config has no 'scene' has the easy ranges: it matches them, refuses others, and
+    the refusal of the (calibrated) default says how to finish it."""
     from sonarsim import __version__
     import json
 
-    old = json.loads(json.dumps(DatasetConfig(target_count=4).to_dict()))
+    old = json.loads(json.dumps(DatasetConfig(target_count=4, scene=SceneRanges()).to_dict()))
     del old["scene"]
     attrs = {"version": __version__, "config": old}
-    check_identity(tmp_path, attrs, DatasetConfig(target_count=4))
-    with pytest.raises(DatasetError, match="--size-spread 1, not 1.5"):
+    check_identity(tmp_path, attrs, DatasetConfig(target_count=4, scene=SceneRanges()))
+    with pytest.raises(DatasetError, match="--size-spread 1, not 1.5.*add --difficulty easy"):
         check_identity(tmp_path, attrs, DatasetConfig(target_count=4, scene=SceneRanges(size_spread=1.5)))
+    with pytest.raises(DatasetError, match="--size-spread 1, not 1.15; add --difficulty easy to finish it"):
+        check_identity(tmp_path, attrs, DatasetConfig(target_count=4))
+
+
+def test_command_line_presets_and_knobs():
+    from sonarsim.cli import build_parser, dataset_config_from_args
+    from sonarsim.scene import DIFFICULTY_PRESETS
+
+    def config(*flags):
+        return dataset_config_from_args(build_parser().parse_args(["dataset", "--out", "x", *flags]))
+
+    assert config().scene == DIFFICULTY_PRESETS["calibrated"] == DatasetConfig().scene
+    assert config("--difficulty", "easy").scene == SceneRanges()
+    # a knob replaces the preset's value and keeps the rest
+    tilted = config("--tilt-scale", "2").scene
+    assert tilted.tilt_scale == 2.0 and tilted.view_noise_level == (0.004, 10.0) and tilted.size_spread == 1.15
+    assert config("--difficulty", "easy", "--noise-level", "0.01").sonar.noise_level == 0.01
+    assert config().sonar.noise_level == 0.002
+    with pytest.raises(ConfigError, match="--noise-level sets one level for every view"):
+        config("--noise-level", "0.01")

@@ -4,6 +4,7 @@ Stores are tiny (a few targets, 2-3 views) and most use one ray per pixel so the
 on two CPU cores; the image size stays 120 x 120 as the layout promises.
 """
 
+import dataclasses
 import shutil
 import signal
 import subprocess
@@ -316,8 +317,11 @@ def test_resume_refuses_a_changed_simulator(reference, tmp_path):
         pytest.param({"sonar": SonarConfig()}, "--rays-per-bin 1, not 4", id="rays"),
         pytest.param({"sonar": CHEAP_SONAR.replace(speckle_looks=LOOKS + 1)}, f"sonar.speckle_looks = {LOOKS}, not {LOOKS + 1}",
                      id="sonar-field"),
-        pytest.param({"scene": SceneRanges(size_spread=1.2)}, "--size-spread 1, not 1.2", id="size-spread"),
-        pytest.param({"scene": SceneRanges(burial_fraction=(0.1, 0.6))}, "--burial 0 0.4, not 0.1 0.6", id="burial"),
+        pytest.param({"scene": dataclasses.replace(SMALL.scene, size_spread=1.2)}, "--size-spread 1.15, not 1.2", id="size-spread"),
+        pytest.param({"scene": dataclasses.replace(SMALL.scene, burial_fraction=(0.1, 0.6))}, "--burial 0 0.48, not 0.1 0.6",
+                     id="burial"),
+        pytest.param({"scene": dataclasses.replace(SMALL.scene, view_noise_level=(0.01, 1.0))}, "--view-noise 0.004 10, not 0.01 1",
+                     id="view-noise"),
     ],
 )
 def test_mismatched_arguments_refused(reference, changes, words):
@@ -357,7 +361,8 @@ def test_mismatch_on_the_command_line(reference, tmp_path, capsys):
         pytest.param(["--size-spread", "9"], ["--size-spread", "use less than"], id="size-spread-too-wide"),
         pytest.param(["--tilt-scale", "10"], ["--tilt-scale", "at most"], id="tilt-too-wide"),
         pytest.param(["--mu-jitter", "0", "1"], ["--mu-jitter", "0 < MIN"], id="mu-jitter-zero"),
-        pytest.param(["--noise-level", "-1"], ["noise_level", ">= 0"], id="negative-noise"),
+        pytest.param(["--difficulty", "easy", "--noise-level", "-1"], ["noise_level", ">= 0"], id="negative-noise"),
+        pytest.param(["--view-noise", "0", "1"], ["--view-noise", "0 < MIN"], id="view-noise-zero"),
         pytest.param(["--gpus-per-worker", "1.5"], ["--gpus-per-worker", "(0, 1]"], id="gpu-share"),
     ],
 )

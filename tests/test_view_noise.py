@@ -25,7 +25,7 @@ def test_levels_are_log_uniform_within_the_range():
 
 
 def test_draws_depend_on_seed_and_indices_and_change_nothing_else():
-    plain = DatasetConfig(target_count=20, view_count=6, seed=4)
+    plain = DatasetConfig(target_count=20, view_count=6, seed=4, scene=SceneRanges())
     noisy = dataclasses.replace(plain, scene=NOISY)
     for n in (0, 7, 19):
         a, b = draw_target(plain, n), draw_target(noisy, n)
@@ -42,7 +42,7 @@ def test_draws_depend_on_seed_and_indices_and_change_nothing_else():
 def test_noise_adds_its_mean_and_leaves_the_labels():
     """The noise is additive and exponential with the view's mean: two renders of one view that
     differ only in the level differ, pixel by pixel, by (level difference) x the same Exp(1) draw."""
-    config = DatasetConfig(target_count=2, view_count=2, seed=1, sonar=CHEAP_SONAR)
+    config = DatasetConfig(target_count=2, view_count=2, seed=1, sonar=CHEAP_SONAR, scene=SceneRanges())
     draw = draw_target(config, 0)
     renderer = SideScanRenderer(CHEAP_SONAR, device="cpu")
     low = dataclasses.replace(draw, noise_levels=np.array([0.002, 0.002], np.float32),
