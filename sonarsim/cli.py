@@ -141,19 +141,24 @@ def _add_dataset_parser(sub, fmt) -> None:
         "randomisation ranges (the difficulty knobs; part of the store's identity)",
         "A preset sets every knob; a knob given on the command line replaces the preset's value.")
     ranges.add_argument("--difficulty", choices=sorted(DIFFICULTY_PRESETS), default=DEFAULT_DIFFICULTY,
-                        help="calibrated: one view 0.6 to 0.8 accurate, six at 0.9 or more (per-view noise levels); "
-                             "easy: the first ranges, on which assets/ was trained")
-    ranges.add_argument("--size-spread", type=finite_float, default=None,
-                        help="every class's size ranges widened (>1) or narrowed (<1) about their centres")
-    ranges.add_argument("--tilt-scale", type=finite_float, default=None, help="every class's tilt range times this")
-    ranges.add_argument("--burial", type=finite_float, nargs=2, default=None, metavar=("MIN", "MAX"),
-                        help="burial as a fraction of the target's height")
-    ranges.add_argument("--terrain-amplitude-scale", type=finite_float, default=None, help="seabed relief amplitudes times this")
-    ranges.add_argument("--mu-jitter", type=finite_float, nargs=2, default=None, metavar=("MIN", "MAX"),
-                        help="random factor on the target's and the seabed's backscatter strengths")
-    ranges.add_argument("--view-noise", type=finite_float, nargs=2, default=None, metavar=("MIN", "MAX"),
-                        help="draw each view's noise level log-uniformly in [MIN, MAX]: passes of one target differ "
-                             "in signal-to-noise ratio")
+                        help="calibrated: per-view noise levels, so that one view is ambiguous and six are not (graph "
+                             "classifiers about 0.75 accurate with one view, 0.96 with six); easy: the first ranges, "
+                             "on which assets/ was trained")
+    def knob(flag: str, field: str, help: str, pair: bool = False) -> None:
+        def show(value):
+            return "off" if value is None else " ".join(f"{v:g}" for v in value) if pair else f"{value:g}"
+
+        presets = ", ".join(f"{name} {show(getattr(r, field))}" for name, r in sorted(DIFFICULTY_PRESETS.items()))
+        ranges.add_argument(flag, type=finite_float, nargs=2 if pair else None, default=argparse.SUPPRESS,
+                            metavar=("MIN", "MAX") if pair else "X", help=f"{help} (presets: {presets})")
+
+    knob("--size-spread", "size_spread", "every class's size ranges widened (>1) or narrowed (<1) about their centres")
+    knob("--tilt-scale", "tilt_scale", "every class's tilt range times this")
+    knob("--burial", "burial_fraction", "burial as a fraction of the target's height", pair=True)
+    knob("--terrain-amplitude-scale", "terrain_amplitude_scale", "seabed relief amplitudes times this")
+    knob("--mu-jitter", "mu_jitter", "random factor on the target's and the seabed's backscatter strengths", pair=True)
+    knob("--view-noise", "view_noise_level", "draw each view's noise level log-uniformly in [MIN, MAX]: passes of one "
+         "target differ in signal-to-noise ratio", pair=True)
     d.add_argument("--batch", type=int, default=None, metavar="B", help="targets per launch and per Ray task (None: 256 on cuda, 16 on cpu)")
     d.add_argument("--workers", type=int, default=None, metavar="W",
                    help="W > 1 starts a local Ray cluster of W workers (one GPU each where GPUs exist); None: in-process")
@@ -223,12 +228,11 @@ def dataset_config_from_args(args):
     from .errors import ConfigError
     from .scene import DIFFICULTY_PRESETS
 
-    knobs = {"size_spread": args.size_spread, "tilt_scale": args.tilt_scale,
-             "burial_fraction": None if args.burial is None else tuple(args.burial),
-             "terrain_amplitude_scale": args.terrain_amplitude_scale,
-             "mu_jitter": None if args.mu_jitter is None else tuple(args.mu_jitter),
-             "view_noise_level": None if args.view_noise is None else tuple(args.view_noise)}
-    scene = dataclasses.replace(DIFFICULTY_PRESETS[args.difficulty], **{k: v for k, v in knobs.items() if v is not None})
+    flags = {"size_spread": "size_spread", "tilt_scale": "tilt_scale", "burial": "burial_fraction",
+             "terrain_amplitude_scale": "terrain_amplitude_scale", "mu_jitter": "mu_jitter", "view_noise": "view_noise_level"}
+    given = {field: getattr(args, flag) for flag, field in flags.items() if hasattr(args, flag)}  # absent: not given
+    given = {field: tuple(v) if isinstance(v, list) else v for field, v in given.items()}
+    scene = dataclasses.replace(DIFFICULTY_PRESETS[args.difficulty], **given)
     if args.noise_level is not None and scene.view_noise_level is not None:
         raise ConfigError("--noise-level sets one level for every view, but these ranges draw each view's (--view-noise); "
                           "use --difficulty easy with --noise-level, or --view-noise MIN MAX")

@@ -118,9 +118,10 @@ DIFFICULTY_PRESETS: dict[str, SceneRanges] = {
     "easy": SceneRanges(),
     # Chosen by training SV and GMVATR + AVG on candidate stores (benchmarks/difficulty_sweep.py,
     # candidate light-snr-10): the ranges widened a little, and every view's noise level drawn
-    # log-uniformly over 3.4 decades, so that about a quarter of the passes bury the highlight in
-    # noise while most of a target's six are clear. One view in 0.6 to 0.8, six at 0.9 or more
-    # (benchmarks/results/difficulty_sweep_gpu.md, results/difficulty-calibrated/).
+    # log-uniformly over 3.4 decades, so that about 30% of the passes bury the highlight in
+    # noise while most of a target's six are clear. At full size the graph classifiers score 0.74
+    # to 0.76 with one view and 0.96 with six, SV 0.84 and 0.96 (results/difficulty-calibrated/;
+    # the 4,000-target sweep: benchmarks/results/difficulty_sweep_gpu.md).
     "calibrated": SceneRanges(size_spread=1.15, tilt_scale=1.5, burial_fraction=(0.0, 0.48), terrain_amplitude_scale=1.5,
                               mu_jitter=(0.45, 1.6), view_noise_level=(0.004, 10.0)),
 }
