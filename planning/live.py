@@ -44,9 +44,9 @@ from .config import SurveyConfig
 from .errors import ConfigError
 
 LIVE_STREAM = 0x4C495645
+"""Tag ("LIVE") that separates live scenes' seed streams from every other use of a survey's seed."""
 NOISE_TAG = 1
 """Last spawn-key word of a live view's noise-level stream (its speckle seed's key has none)."""
-"""Tag ("LIVE") that separates live scenes' seed streams from every other use of a survey's seed."""
 
 LIVE_NOTES: tuple[str, ...] = (
     "Live views: each survey's targets are new random scenes (class by the training data's class weights, "

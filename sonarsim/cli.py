@@ -149,7 +149,8 @@ def _add_dataset_parser(sub, fmt) -> None:
             return "off" if value is None else " ".join(f"{v:g}" for v in value) if pair else f"{value:g}"
 
         presets = ", ".join(f"{name} {show(getattr(r, field))}" for name, r in sorted(DIFFICULTY_PRESETS.items()))
-        ranges.add_argument(flag, type=finite_float, nargs=2 if pair else None, default=argparse.SUPPRESS,
+        # dest: the SceneRanges field; SUPPRESS leaves it out of args unless given
+        ranges.add_argument(flag, type=finite_float, nargs=2 if pair else None, default=argparse.SUPPRESS, dest=field,
                             metavar=("MIN", "MAX") if pair else "X", help=f"{help} (presets: {presets})")
 
     knob("--size-spread", "size_spread", "every class's size ranges widened (>1) or narrowed (<1) about their centres")
@@ -226,12 +227,9 @@ def dataset_config_from_args(args):
     from .config import SonarConfig
     from .dataset import DatasetConfig
     from .errors import ConfigError
-    from .scene import DIFFICULTY_PRESETS
+    from .scene import DIFFICULTY_PRESETS, SceneRanges
 
-    flags = {"size_spread": "size_spread", "tilt_scale": "tilt_scale", "burial": "burial_fraction",
-             "terrain_amplitude_scale": "terrain_amplitude_scale", "mu_jitter": "mu_jitter", "view_noise": "view_noise_level"}
-    given = {field: getattr(args, flag) for flag, field in flags.items() if hasattr(args, flag)}  # absent: not given
-    given = {field: tuple(v) if isinstance(v, list) else v for field, v in given.items()}
+    given = {f.name: getattr(args, f.name) for f in dataclasses.fields(SceneRanges) if hasattr(args, f.name)}
     scene = dataclasses.replace(DIFFICULTY_PRESETS[args.difficulty], **given)
     if args.noise_level is not None and scene.view_noise_level is not None:
         raise ConfigError("--noise-level sets one level for every view, but these ranges draw each view's (--view-noise); "

@@ -50,8 +50,10 @@ class SceneRanges:
     the same target is clear. None: every view has the sonar's ``noise_level``."""
 
     def __post_init__(self) -> None:
-        for name, flag in (("burial_fraction", "--burial"), ("mu_jitter", "--mu-jitter")):
+        for name, flag in (("burial_fraction", "--burial"), ("mu_jitter", "--mu-jitter"), ("view_noise_level", "--view-noise")):
             value = getattr(self, name)
+            if value is None and name == "view_noise_level":  # off: one noise level for every view
+                continue
             try:
                 pair = tuple(float(v) for v in value)
             except (TypeError, ValueError):
@@ -83,14 +85,9 @@ class SceneRanges:
         lo, hi = self.mu_jitter
         if not 0 < lo <= hi:
             raise ConfigError(f"--mu-jitter takes MIN MAX with 0 < MIN <= MAX (got {lo:g} {hi:g})")
-        if self.view_noise_level is not None:
-            try:
-                pair = tuple(float(v) for v in self.view_noise_level)
-            except (TypeError, ValueError):
-                pair = ()
-            if len(pair) != 2 or not all(math.isfinite(v) for v in pair) or not 0 < pair[0] <= pair[1]:
-                raise ConfigError(f"--view-noise takes MIN MAX with 0 < MIN <= MAX (got {self.view_noise_level!r})")
-            object.__setattr__(self, "view_noise_level", pair)
+        if self.view_noise_level is not None and not 0 < self.view_noise_level[0] <= self.view_noise_level[1]:
+            lo, hi = self.view_noise_level
+            raise ConfigError(f"--view-noise takes MIN MAX with 0 < MIN <= MAX (got {lo:g} {hi:g})")
 
     def to_dict(self) -> dict:
         return {"size_spread": self.size_spread, "tilt_scale": self.tilt_scale,
