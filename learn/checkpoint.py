@@ -20,11 +20,13 @@ import hashlib
 import io
 import json
 import os
-import subprocess
 from pathlib import Path
 from typing import Any, NamedTuple
 
 import torch
+
+from sonarsim.atomic import atomic_write_bytes, atomic_write_text
+from sonarsim.provenance import git_commit
 
 from .config import ModelConfig, config_to_dict
 from .errors import CheckpointError, ConfigError
@@ -70,22 +72,6 @@ def file_sha256(path: str | Path) -> str:
         for block in iter(lambda: handle.read(1 << 20), b""):
             digest.update(block)
     return digest.hexdigest()
-
-
-def git_commit() -> str:
-    """``$GIT_COMMIT`` where set (a copy of the working tree, like the GPU machine's, may have no
-    ``.git`` or a stale one), else ``git rev-parse HEAD`` of the repository holding this package,
-    else ``"unknown"``. (``sonarsim.provenance`` has the same rule; it is not imported here because
-    importing sonarsim loads Warp.)"""
-    if os.environ.get("GIT_COMMIT"):
-        return os.environ["GIT_COMMIT"]
-    try:
-        result = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent,
-                                capture_output=True, text=True, timeout=10, check=False)
-        commit = result.stdout.strip() if result.returncode == 0 else ""
-    except (OSError, subprocess.SubprocessError):
-        commit = ""
-    return commit or "unknown"
 
 
 def device_description(device: torch.device | str) -> str:
@@ -142,9 +128,7 @@ def save_checkpoint(model: MultiViewClassifier, path: str | Path, *, provenance:
     # the same weights then give the same bytes, and the same hash, wherever they are saved.
     buffer = io.BytesIO()
     torch.save(payload, buffer)
-    temporary = path.with_name(path.name + ".tmp")
-    temporary.write_bytes(buffer.getvalue())
-    os.replace(temporary, path)
+    atomic_write_bytes(path, buffer.getvalue())
     sidecar = {
         "format": CHECKPOINT_FORMAT,
         "weights_file": path.name,
@@ -155,9 +139,7 @@ def save_checkpoint(model: MultiViewClassifier, path: str | Path, *, provenance:
         **provenance,
     }
     side = sidecar_path(path)
-    temporary = side.with_name(side.name + ".tmp")
-    temporary.write_text(json.dumps(sidecar, indent=2, sort_keys=False) + "\n")
-    os.replace(temporary, side)
+    atomic_write_text(side, json.dumps(sidecar, indent=2, sort_keys=False) + "\n")
     return path
 
 

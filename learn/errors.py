@@ -7,10 +7,12 @@ bug and keeps its traceback.
 
 from __future__ import annotations
 
+from sonarsim.errors import ProjectError
+
 __all__ = ["CheckpointError", "ConfigError", "DatasetError", "LearnError"]
 
 
-class LearnError(Exception):
+class LearnError(ProjectError):
     """Base class of the user-facing errors of ``learn``."""
 
 

@@ -5,8 +5,10 @@ with a single line that names the value and the fix; ``planning.cli.main`` print
 ``error: ...`` and exits 2. A ``PolicyError`` is a bug in a view policy and keeps its traceback.
 """
 
+from sonarsim.errors import ProjectError
 
-class PlanningError(Exception):
+
+class PlanningError(ProjectError):
     """Base class of the planning package's exceptions."""
 
 

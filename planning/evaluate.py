@@ -36,7 +36,9 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from ._io import atomic_write_text
+from sonarsim.atomic import atomic_write_text
+from sonarsim.provenance import git_commit
+
 from .asr import Strategy, SurveyResult, simulate_survey, validate_layout
 from .config import SurveyConfig
 from .errors import ConfigError
@@ -330,10 +332,3 @@ def result_record(
 def write_json(path: str | os.PathLike, data: dict) -> Path:
     """Writes ``data`` as JSON atomically (temporary file, then rename), creating parents."""
     return atomic_write_text(path, json.dumps(data, indent=2, allow_nan=False) + "\n")
-
-
-def git_commit() -> str:
-    """The commit of this checkout (``learn.checkpoint.git_commit``, imported only when a record is written)."""
-    from learn.checkpoint import git_commit as checkout_commit
-
-    return checkout_commit()

@@ -44,7 +44,7 @@ from typing import Any
 
 import numpy as np
 
-from ._io import atomic_write_text
+from sonarsim.atomic import atomic_write_text
 from .asr import Strategy, SurveyResult, simulate_survey
 from .assets import (
     AssetLayout,

@@ -12,7 +12,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from ._io import atomic_write
+from sonarsim.atomic import atomic_write
 from .asr import Strategy
 from .config import SurveyConfig
 from .tables import Method

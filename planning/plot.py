@@ -10,7 +10,7 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 
-from ._io import atomic_write
+from sonarsim.atomic import atomic_write
 from .asr import PieceKind, SurveyResult
 from .config import SurveyConfig
 from .oid_legs import oid_legs_for

@@ -3,45 +3,62 @@
 Public API (the one import path users need)::
 
     from sonarsim import SonarConfig, SideScanRenderer, sample_scene, render_views
+
+Owns: scene building, the Warp kernels, views, dataset stores and their verification, and the
+project's shared plumbing that imports neither Warp nor torch (``sonarsim.errors`` the error root,
+``sonarsim.atomic`` atomic file output, ``sonarsim.provenance`` the provenance record). Must not
+import ``learn`` or ``planning``.
+
+Symbols are imported on first use, so ``import sonarsim.atomic`` or ``sonarsim.provenance`` does
+not load Warp; ``from sonarsim import SideScanRenderer`` does.
 """
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
 
 __version__ = "0.1.0"
 
-from .config import Materials, SonarConfig
-from .dataset import DatasetConfig, generate_dataset
-from .errors import ConfigError, DatasetError, SonarSimError
-from .render import RenderedViews, SceneBatch, SideScanRenderer, default_device
-from .scene import SceneRanges, SceneSpec, draw_view_noise_levels, sample_scene
-from .targets import CLASS_NAMES, CLASS_SHAPES, TargetSpec, sample_target
-from .terrain import TerrainSpec, sample_terrain
-from .verify import verify_dataset
-from .view import LABEL_NAMES, SonarView, render_views
+_HOME = {
+    "CLASS_NAMES": "targets",
+    "CLASS_SHAPES": "targets",
+    "LABEL_NAMES": "view",
+    "ConfigError": "errors",
+    "DatasetConfig": "dataset",
+    "DatasetError": "errors",
+    "Materials": "config",
+    "RenderedViews": "render",
+    "SceneBatch": "render",
+    "SceneRanges": "scene",
+    "SceneSpec": "scene",
+    "SideScanRenderer": "render",
+    "SonarConfig": "config",
+    "SonarSimError": "errors",
+    "SonarView": "view",
+    "TargetSpec": "targets",
+    "TerrainSpec": "terrain",
+    "default_device": "render",
+    "draw_view_noise_levels": "scene",
+    "generate_dataset": "dataset",
+    "render_views": "view",
+    "sample_scene": "scene",
+    "sample_target": "targets",
+    "sample_terrain": "terrain",
+    "verify_dataset": "verify",
+}
 
-__all__ = [
-    "CLASS_NAMES",
-    "CLASS_SHAPES",
-    "LABEL_NAMES",
-    "ConfigError",
-    "DatasetConfig",
-    "DatasetError",
-    "Materials",
-    "RenderedViews",
-    "SceneBatch",
-    "SceneRanges",
-    "SceneSpec",
-    "SideScanRenderer",
-    "SonarConfig",
-    "SonarSimError",
-    "SonarView",
-    "TargetSpec",
-    "TerrainSpec",
-    "__version__",
-    "default_device",
-    "draw_view_noise_levels",
-    "generate_dataset",
-    "render_views",
-    "sample_scene",
-    "sample_target",
-    "sample_terrain",
-    "verify_dataset",
-]
+__all__ = sorted(_HOME) + ["__version__"]
+
+
+def __getattr__(name: str) -> Any:
+    home = _HOME.get(name)
+    if home is None:
+        raise AttributeError(f"module 'sonarsim' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{home}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_HOME))

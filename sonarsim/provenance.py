@@ -29,3 +29,38 @@ def git_commit() -> str:
 def git_state() -> tuple[str, bool]:
     """(commit of this checkout, whether tracked files have local changes; False without git)."""
     return git_commit(), bool(_git("status", "--porcelain", "--untracked-files=no"))
+
+
+def _version(package: str) -> str | None:
+    from importlib import metadata
+
+    try:
+        return metadata.version(package)
+    except metadata.PackageNotFoundError:
+        return None
+
+
+def provenance_record(*, device: str | None = None, argv: list[str] | None = None) -> dict:
+    """The one provenance schema of every sidecar and results file.
+
+    Keys: ``commit`` (full hash or ``"unknown"``), ``dirty`` (tracked files had local changes),
+    ``device`` (as the caller describes it, e.g. ``cuda:0 (NVIDIA H100 80GB HBM3)``), ``date_utc``
+    (ISO 8601, seconds), ``argv`` (the command line, or None) and ``versions`` (python and the
+    installed versions of the packages that shape the numbers; read from package metadata, so no
+    package is imported).
+    """
+    import datetime
+    import platform
+
+    commit, dirty = git_state()
+    return {
+        "commit": commit,
+        "dirty": dirty,
+        "device": device,
+        "date_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "argv": list(argv) if argv is not None else None,
+        "versions": {
+            "python": platform.python_version(),
+            **{name: _version(name) for name in ("sonarsim", "warp-lang", "numpy", "torch", "zarr")},
+        },
+    }

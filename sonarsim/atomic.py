@@ -1,0 +1,112 @@
+"""Atomic file output, the one way every output file of the project is written.
+
+A file is written to a temporary name beside its destination, flushed to disk, then renamed over
+it (``os.replace`` is atomic on POSIX), so a failed or interrupted write (an exception, a full
+disk, a SIGKILL) leaves the old file intact and no partial file under the destination's name.
+Imports neither Warp nor torch.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from .errors import OutputError
+
+__all__ = [
+    "atomic_write",
+    "atomic_write_bytes",
+    "atomic_write_json",
+    "atomic_write_text",
+    "check_output_path",
+]
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def check_output_path(path: str | os.PathLike, *, create_parents: bool = True, what: str = "output") -> Path:
+    """Refuse, before any work starts, an output path that cannot be written.
+
+    Args:
+        path: the file that will be written.
+        create_parents: the folder may be created (its nearest existing ancestor must be writable).
+        what: how the error names the path (e.g. ``--out``).
+
+    Returns:
+        ``path`` as a Path.
+
+    Raises:
+        OutputError: the path is a folder, or its folder is missing (with ``create_parents`` off),
+            not a folder, or not writable.
+    """
+    out = Path(path)
+    if out.is_dir():
+        raise OutputError(f"{what} {out}: is a folder; give a file name")
+    folder = out.parent
+    while not folder.exists():
+        if not create_parents:
+            raise OutputError(f"{what} {out}: folder {out.parent} does not exist")
+        if folder.parent == folder:
+            break
+        folder = folder.parent
+    if not folder.is_dir():
+        raise OutputError(f"{what} {out}: {folder} is not a folder")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise OutputError(f"{what} {out}: folder {folder} is not writable")
+    return out
+
+
+def atomic_write(path: str | os.PathLike, write: Callable[[str], None], *, suffix: str = ".tmp") -> Path:
+    """Call ``write(temporary_path)``, then rename the temporary file to ``path``.
+
+    Parents are created. The file gets the usual permissions (0666 less the umask; ``mkstemp`` alone
+    makes 0600). ``suffix`` ends the temporary name, for writers that infer a format from it or
+    append one (``numpy.savez`` adds ``.npz`` to any other name). If ``write`` raises, the temporary file is removed and ``path`` is untouched; an
+    ``OSError`` (disk full, read-only folder) becomes an :class:`OutputError` naming the path.
+
+    Returns:
+        ``path`` as a Path.
+    """
+    out = Path(path)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        handle, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=suffix)
+    except OSError as exc:
+        raise OutputError(f"cannot write {out}: {exc.strerror or exc}") from None
+    os.close(handle)
+    try:
+        write(tmp)
+        with open(tmp, "rb+") as flushed:  # the bytes reach the disk before the rename
+            os.fsync(flushed.fileno())
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, out)
+    except OSError as exc:
+        raise OutputError(f"cannot write {out}: {exc.strerror or exc}") from None
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return out
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically."""
+    return atomic_write(path, lambda tmp: Path(tmp).write_bytes(data))
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` atomically."""
+    return atomic_write(path, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
+
+
+def atomic_write_json(path: str | os.PathLike, value: Any, *, indent: int | None = 2) -> Path:
+    """Write ``value`` as JSON (strict: NaN and infinities are refused) with a final newline."""
+    text = json.dumps(value, indent=indent, allow_nan=False) + "\n"
+    return atomic_write_text(path, text)
