@@ -1,0 +1,134 @@
+"""Golden outputs: a small store, one render and the replayed Tables I/II, pinned by SHA-256.
+
+These hashes were recorded from the code before the package layout was reorganised. Moving code
+between modules must not change a single byte of what the simulator, the dataset writer or the
+survey evaluation produce; a change that is meant to alter these outputs updates the hashes in the
+same commit and says why.
+
+Everything that defines the bytes is spelled out on the command line (difficulty preset, sonar
+settings, class weights, dtype), so that a later change of a CLI default does not show up here. What
+legitimately varies between runs (wall times, commit, dates, host) is left out of the hashes.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
+#: sonarsim dataset: 3 targets x 2 views, seed 5, easy ranges, today's sonar defaults written out.
+DATASET_ARGS = [
+    "dataset", "--targets", "3", "--views", "2", "--seed", "5", "--device", "cpu",
+    "--difficulty", "easy", "--class-weights", "0.125", "0.125", "0.125", "0.125", "0.5",
+    "--dtype", "float16", "--terrain", "perlin", "--rays-per-bin", "4", "--along-track-rays", "4",
+    "--physics", "full", "--range-mode", "slant", "--noise-level", "0.002", "--batch", "16",
+    "--no-progress",
+]
+#: sonarsim render: one cone view at heading 60 deg, seed 3, full physics, slant range.
+RENDER_ARGS = [
+    "render", "--target", "cone", "--theta", "60", "--seed", "3", "--terrain", "perlin",
+    "--physics", "full", "--range-mode", "slant", "--device", "cpu",
+]
+#: planning evaluate: replay from the shipped assets, paper preset, ASR and SR, 1 seed x 2 surveys.
+EVALUATE_ARGS = [
+    "evaluate", "--preset", "paper", "--seeds", "1", "--surveys", "2", "--seed", "0",
+    "--strategy", "both", "--views", "replay", "--device", "cpu", "--no-plots", "--no-progress",
+]
+
+GOLDEN_STORE = {
+    "config": "be9156b092ec60b37b93c7f3e671df4340061b6b5e032bc61d7e027b8075b5c0",
+    "arrays": "5614af5aa2d2a8e8071591123243985cd06e3950814fb2b75f7e48533cc91cb5",
+}
+GOLDEN_RENDER = "ed34eb81c487002ad7c92ffdca899076dd711b9912250ab6091a32f03d040ca4"
+GOLDEN_TABLES = {
+    "evaluation.json:metrics": "0e49217106697df912e33d59282d3882fc24cf50e569dcef193115f14927d174",
+    "evaluation.json:per_seed": "52505190693b56e1ba18f838cded8a2708e21e8923672a4fb7c0dae04372eb4d",
+    "table1.csv": "7949ac13f1f418defc8d93bab62cfb05ae4ef0512b222febb7e5a5bce504978f",
+    "table1_sr.csv": "1424c25425907ac2e400449d1805c4170a4ad99f699ce3d573f3e47f42c4255c",
+    "table2.csv": "86f56d928578a753b9ea231db754a9b7e03134d9937695cf6038d2fe7b6a505c",
+    "table2_sr.csv": "38ce6e26f083ee71c561a95e0a4c9e557884ec3a701f7fc39a3dc7fdda21ea41",
+}
+
+
+def _sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def _array_digest(name: str, array: np.ndarray) -> bytes:
+    array = np.ascontiguousarray(array)
+    header = f"{name}|{array.dtype.str}|{array.shape}|".encode()
+    return header + hashlib.sha256(array.tobytes()).digest()
+
+
+def _canonical_json(value) -> bytes:
+    return json.dumps(value, sort_keys=True, separators=(",", ":")).encode()
+
+
+def store_digests(store_dir: Path) -> dict[str, str]:
+    """SHA-256 of a store's config and of every array (name, dtype, shape and bytes, in name order)."""
+    import zarr
+
+    root = zarr.open_group(str(store_dir), mode="r")
+    arrays = hashlib.sha256()
+    for name in sorted(root.array_keys()):
+        arrays.update(_array_digest(name, root[name][...]))
+    return {"config": _sha256(_canonical_json(root.attrs["config"])), "arrays": arrays.hexdigest()}
+
+
+def render_digest(npz_path: Path) -> str:
+    """SHA-256 of a rendered view's arrays and of its metadata without the package version."""
+    with np.load(npz_path) as data:
+        digest = hashlib.sha256()
+        for name in ("image", "labels", "range_m", "along_m"):
+            digest.update(_array_digest(name, data[name]))
+        meta = json.loads(str(data["meta"]))
+    meta.pop("version", None)
+    digest.update(_canonical_json(meta))
+    return digest.hexdigest()
+
+
+def table_digests(out_dir: Path) -> dict[str, str]:
+    """SHA-256 of each table's CSV and of the per-seed metrics in evaluation.json."""
+    digests = {path.name: _sha256(path.read_bytes()) for path in sorted(out_dir.glob("table*.csv"))}
+    record = json.loads((out_dir / "evaluation.json").read_text())
+    digests["evaluation.json:per_seed"] = _sha256(_canonical_json(record["per_seed"]))
+    digests["evaluation.json:metrics"] = _sha256(_canonical_json(record["metrics"]))
+    return digests
+
+
+@pytest.fixture(scope="module")
+def golden_dir(tmp_path_factory) -> Path:
+    return tmp_path_factory.mktemp("golden")
+
+
+def test_small_store_bytes_are_unchanged(golden_dir):
+    """A 3-target easy store rendered on the CPU holds exactly the pinned arrays and config."""
+    from sonarsim.cli import main
+
+    store = golden_dir / "store"
+    assert main([*DATASET_ARGS, "--out", str(store)]) == 0
+    assert store_digests(store) == GOLDEN_STORE
+
+
+def test_render_bytes_are_unchanged(golden_dir):
+    """One rendered cone view (image, labels, axes, metadata) is byte for byte the pinned one."""
+    from sonarsim.cli import main
+
+    out = golden_dir / "cone.npz"
+    assert main([*RENDER_ARGS, "--out", str(out)]) == 0
+    assert render_digest(out) == GOLDEN_RENDER
+
+
+def test_replayed_tables_are_unchanged(golden_dir):
+    """Tables I/II replayed from the shipped assets (ASR and SR) give the pinned CSVs and metrics."""
+    from planning.cli import main
+
+    out = golden_dir / "tables"
+    args = [*EVALUATE_ARGS, "--assets", str(REPO_ROOT / "assets"), "--out", str(out)]
+    assert main(args) == 0
+    assert table_digests(out) == GOLDEN_TABLES
