@@ -1,0 +1,294 @@
+"""The package layout, read from the source with ``ast``: import direction, cycles, sizes.
+
+Rules (DESIGN.md, "Layout"): dependencies point one way, ``planning -> learn -> sonarsim``; no two
+of our modules import each other, directly or through others; planning proper (paths, surveys,
+metrics, the policy adapter) loads neither torch nor Warp, not even through our own modules; no
+module over 600 lines and no function over 80 lines outside the tests.
+
+The graph holds every import statement, at module level or inside a function (a deferred import
+is still a dependency), except those under ``if TYPE_CHECKING:``. ``from pkg import name`` points
+at ``pkg.name`` when that is a module, at the module a lazy ``__init__`` maps ``name`` to
+(``_HOME``), and at ``pkg`` otherwise. Importing ``a.b.c`` also runs ``a/__init__`` and
+``a/b/__init__``: those parent edges count for what a module loads, not for cycles.
+"""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from functools import lru_cache
+from pathlib import Path
+
+import pytest
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("sonarsim", "learn", "planning")
+#: Python outside the packages that the size limits cover too.
+OTHER_CODE = ("benchmarks", "scripts")
+HEAVY = frozenset({"torch", "torchvision", "torch_geometric", "warp"})
+#: planning proper: paths, surveys, metrics, configs, errors and the view-policy adapter.
+PLANNING_PROPER = (
+    "planning",
+    "planning.asr",
+    "planning.config",
+    "planning.dubins",
+    "planning.errors",
+    "planning.lawnmower",
+    "planning.metrics",
+    "planning.oid_legs",
+    "planning.policies",
+)
+#: torch- and Warp-free shared plumbing.
+LIGHT_BASE = ("sonarsim", "sonarsim.errors", "sonarsim.atomic", "sonarsim.provenance")
+MAX_MODULE_LINES = 600
+MAX_FUNCTION_LINES = 80
+
+
+def _module_name(path: Path) -> str:
+    parts = list(path.relative_to(REPO_ROOT).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+@lru_cache(maxsize=None)
+def _modules() -> dict[str, Path]:
+    """Every module of our packages, by dotted name."""
+    found = {}
+    for package in PACKAGES:
+        for path in sorted((REPO_ROOT / package).rglob("*.py")):
+            found[_module_name(path)] = path
+    return found
+
+
+def _is_package(name: str) -> bool:
+    return _modules()[name].name == "__init__.py"
+
+
+def _lazy_homes(name: str) -> dict[str, str]:
+    """A lazy ``__init__``'s ``_HOME`` map (symbol -> submodule), or {}."""
+    tree = ast.parse(_modules()[name].read_text())
+    for node in tree.body:
+        target = node.targets[0] if isinstance(node, ast.Assign) and len(node.targets) == 1 else None
+        if isinstance(target, ast.Name) and target.id == "_HOME" and isinstance(node.value, ast.Dict):
+            return {k.value: v.value for k, v in zip(node.value.keys, node.value.values)}
+    return {}
+
+
+def _type_checking_nodes(tree: ast.AST) -> set[int]:
+    skipped = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+            skipped.update(id(child) for stmt in node.body for child in ast.walk(stmt))
+    return skipped
+
+
+def _resolve_from(name: str, node: ast.ImportFrom) -> str:
+    if node.level == 0:
+        return node.module or ""
+    base = name.split(".") if _is_package(name) else name.split(".")[:-1]
+    base = base[: len(base) - (node.level - 1)]
+    return ".".join(base + ([node.module] if node.module else []))
+
+
+def _targets(importer: str, node: ast.AST) -> list[str]:
+    """Dotted names that one import statement loads (ours resolved to modules, others as written)."""
+    modules = _modules()
+    if isinstance(node, ast.Import):
+        return [alias.name for alias in node.names]
+    source = _resolve_from(importer, node)
+    if source not in modules:
+        return [source]
+    homes = _lazy_homes(source) if _is_package(source) else {}
+    out = []
+    for alias in node.names:
+        if f"{source}.{alias.name}" in modules:
+            out.append(f"{source}.{alias.name}")
+        elif alias.name in homes:
+            out.append(f"{source}.{homes[alias.name]}")
+        else:
+            out.append(source)
+    return out
+
+
+@lru_cache(maxsize=None)
+def _imports(name: str) -> tuple[frozenset[str], frozenset[str]]:
+    """(our modules, external top-level packages) that ``name`` imports directly."""
+    tree = ast.parse(_modules()[name].read_text())
+    skipped = _type_checking_nodes(tree)
+    ours, external = set(), set()
+    for node in ast.walk(tree):
+        if not isinstance(node, (ast.Import, ast.ImportFrom)) or id(node) in skipped:
+            continue
+        for target in _targets(name, node):
+            top = target.split(".")[0]
+            if top in PACKAGES:
+                # `import a.b.c` where a.b.c is not a module (an attribute): keep its longest module
+                while target not in _modules():
+                    target = target.rsplit(".", 1)[0]
+                if target != name:
+                    ours.add(target)
+            elif top:
+                external.add(top)
+    return frozenset(ours), frozenset(external)
+
+
+def _parents(name: str) -> list[str]:
+    parts = name.split(".")
+    return [".".join(parts[:i]) for i in range(1, len(parts))]
+
+
+def _loaded(name: str) -> tuple[set[str], set[str]]:
+    """Our modules and external packages that importing ``name`` loads, parents included."""
+    seen, external, todo = set(), set(), [name, *_parents(name)]
+    while todo:
+        module = todo.pop()
+        if module in seen:
+            continue
+        seen.add(module)
+        ours, ext = _imports(module)
+        external |= ext
+        for target in ours:
+            todo.extend([target, *_parents(target)])
+    return seen, external
+
+
+def _heavy_path(name: str) -> str | None:
+    """One chain of imports from ``name`` to torch or Warp, or None."""
+    parent = {name: None}
+    todo = [name, *_parents(name)]
+    for p in _parents(name):
+        parent[p] = name
+    while todo:
+        module = todo.pop(0)
+        ours, external = _imports(module)
+        heavy = sorted(external & HEAVY)
+        if heavy:
+            chain, node = [heavy[0]], module
+            while node is not None:
+                chain.append(node)
+                node = parent[node]
+            return " <- ".join(chain)
+        for target in sorted(ours):
+            for step in (target, *_parents(target)):
+                if step not in parent:
+                    parent[step] = module
+                    todo.append(step)
+    return None
+
+
+def _cycles() -> list[list[str]]:
+    """Strongly connected components of more than one module (Tarjan), each sorted."""
+    graph = {name: sorted(_imports(name)[0]) for name in _modules()}
+    index, low, stack, on_stack, found = {}, {}, [], set(), []
+
+    def visit(node: str) -> None:
+        index[node] = low[node] = len(index)
+        stack.append(node)
+        on_stack.add(node)
+        for succ in graph[node]:
+            if succ not in index:
+                visit(succ)
+                low[node] = min(low[node], low[succ])
+            elif succ in on_stack:
+                low[node] = min(low[node], index[succ])
+        if low[node] == index[node]:
+            component = []
+            while True:
+                member = stack.pop()
+                on_stack.discard(member)
+                component.append(member)
+                if member == node:
+                    break
+            if len(component) > 1:
+                found.append(sorted(component))
+
+    for name in sorted(graph):
+        if name not in index:
+            visit(name)
+    return sorted(found)
+
+
+def _code_files() -> list[Path]:
+    files = [path for path in _modules().values()]
+    for folder in OTHER_CODE:
+        files.extend(sorted((REPO_ROOT / folder).rglob("*.py")))
+    return files
+
+
+def _long_functions(path: Path) -> list[str]:
+    tree = ast.parse(path.read_text())
+    out = []
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            length = node.end_lineno - node.lineno + 1
+            if length > MAX_FUNCTION_LINES:
+                out.append(f"{path.relative_to(REPO_ROOT)}:{node.lineno} {node.name} ({length} lines)")
+    return out
+
+
+def test_the_graph_sees_known_edges():
+    """The parser finds imports of every form: relative, lazy-package symbols, deferred, external."""
+    assert "planning.dubins" in _imports("planning.lawnmower")[0]
+    assert "sonarsim.errors" in _imports("sonarsim.cli")[0]
+    assert "learn.avg" in _imports("learn.gmvatr")[0]
+    assert "warp" in _loaded("sonarsim.render")[1]
+    assert "torch" in _loaded("learn.avg")[1]
+    # `from sonarsim import SideScanRenderer` reaches the renderer through the lazy map
+    assert _targets("x", ast.parse("from sonarsim import SideScanRenderer").body[0]) == ["sonarsim.render"]
+
+
+def test_no_import_cycles():
+    """No two of our modules depend on each other, directly or through others."""
+    assert _cycles() == []
+
+
+@pytest.mark.parametrize(
+    ("package", "forbidden"),
+    [
+        pytest.param("sonarsim", ("learn", "planning"), id="sonarsim"),
+        pytest.param("learn", ("planning",), id="learn"),
+    ],
+)
+def test_dependencies_point_one_way(package, forbidden):
+    """sonarsim imports neither learn nor planning; learn does not import planning."""
+    wrong = [
+        f"{name} -> {target}"
+        for name in _modules()
+        if name.split(".")[0] == package
+        for target in _imports(name)[0]
+        if target.split(".")[0] in forbidden
+    ]
+    assert wrong == []
+
+
+@pytest.mark.parametrize("name", [*PLANNING_PROPER, *LIGHT_BASE])
+def test_light_modules_load_no_torch_and_no_warp(name):
+    """Planning proper and the shared plumbing reach neither torch nor Warp through any import."""
+    assert _heavy_path(name) is None
+
+
+def test_light_modules_load_no_torch_and_no_warp_at_run_time():
+    """The same holds for a real interpreter: importing them leaves torch and warp unloaded."""
+    code = (
+        "import sys\n"
+        f"for name in {[*PLANNING_PROPER, *LIGHT_BASE]!r}: __import__(name)\n"
+        "print(sorted(m for m in ('torch', 'warp', 'torch_geometric') if m in sys.modules))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], cwd=REPO_ROOT, capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "[]"
+
+
+def test_no_module_over_600_lines():
+    """Every module outside tests/ stays at or under 600 lines."""
+    long = [f"{path.relative_to(REPO_ROOT)} ({n} lines)" for path in _code_files()
+            if (n := len(path.read_text().splitlines())) > MAX_MODULE_LINES]
+    assert long == []
+
+
+def test_no_function_over_80_lines():
+    """Every function outside tests/ stays at or under 80 lines."""
+    assert [line for path in _code_files() for line in _long_functions(path)] == []
