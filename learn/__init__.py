@@ -65,7 +65,7 @@ _HOME = {
     "ViewEncoder": "encoder",
     "ViewGCN": "baselines",
     "ViewStackDataset": "data",
-    "build_model": "models",
+    "build_model": "factory",
     "evaluate_checkpoint": "evaluate",
     "load_checkpoint": "checkpoint",
     "load_feature_table": "export_features",

@@ -30,7 +30,8 @@ from sonarsim.provenance import git_commit
 
 from .config import ModelConfig, config_to_dict
 from .errors import CheckpointError, ConfigError
-from .models import MultiViewClassifier, build_model
+from .factory import build_model
+from .models import MultiViewClassifier
 
 __all__ = [
     "CHECKPOINT_FORMAT",

@@ -11,8 +11,8 @@ import argparse
 import sys
 import warnings
 from collections.abc import Sequence
-from typing import NoReturn
 
+from .cli_base import OneLineErrorParser
 from .config import AugmentConfig, EncoderArch, EncoderConfig, Fusion, ModelConfig, ModelKind, TrainConfig
 from .data import SPLITS
 from .errors import LearnError
@@ -21,13 +21,6 @@ from .runtime import default_device
 
 __all__ = ["build_parser", "main"]
 
-
-class _Parser(argparse.ArgumentParser):
-    """ArgumentParser whose usage errors are one ``error: ...`` line and exit status 2."""
-
-    def error(self, message: str) -> NoReturn:
-        print(f"error: {message}", file=sys.stderr)
-        raise SystemExit(2)
 
 
 def _int_tuple(text: str) -> tuple[int, ...]:
@@ -41,7 +34,7 @@ def _int_tuple(text: str) -> tuple[int, ...]:
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``python -m learn``."""
     formatter = argparse.ArgumentDefaultsHelpFormatter
-    parser = _Parser(prog="python -m learn",
+    parser = OneLineErrorParser(prog="python -m learn",
                      description="Multi-view sonar classifiers and view-selection policies: train, evaluate, export.",
                      formatter_class=formatter)
     commands = parser.add_subparsers(dest="command", required=True,

@@ -1,4 +1,4 @@
-"""The frozen-classifier interface shared by every model, and the model factory.
+"""The frozen-classifier interface shared by every model (the factory is ``learn.factory``).
 
 Every classifier splits into two calls so that a policy (the V-QF DQN, a survey planner) can run a
 frozen classifier on stored features without re-running the CNN:
@@ -17,10 +17,10 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from .config import ModelConfig, ModelKind
+from .config import ModelConfig
 from .encoder import ViewEncoder
 
-__all__ = ["MultiViewClassifier", "build_model"]
+__all__ = ["MultiViewClassifier"]
 
 
 class MultiViewClassifier(nn.Module):
@@ -108,21 +108,3 @@ class MultiViewClassifier(nn.Module):
         """Class logits [G, C] of view sets from images [V, 1, H, W] (see ``classify_features``)."""
         return self.classify_features(self.encode(images), angles_rad, batch, graph_count)
 
-
-def build_model(config: ModelConfig) -> MultiViewClassifier:
-    """Construct the classifier named by ``config.kind`` (weights freshly initialised)."""
-    if config.kind in (ModelKind.GMVATR_AVG, ModelKind.GMVATR):
-        from .gmvatr import GMVATR
-
-        return GMVATR(config)
-    if config.kind == ModelKind.VIEW_GCN:
-        from .baselines import ViewGCN
-
-        return ViewGCN(config)
-    if config.kind == ModelKind.SV:
-        from .baselines import SingleViewClassifier
-
-        return SingleViewClassifier(config)
-    from .imvp import IMVPClassifier
-
-    return IMVPClassifier(config)

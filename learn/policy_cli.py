@@ -26,28 +26,15 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from .cli_base import OneLineErrorParser
 from .errors import ConfigError, LearnError
+from .paper import PAPER_TABLE_II
 
-__all__ = ["POLICY_COMMANDS", "PAPER_TABLE_II", "add_policy_commands", "main", "run_policy_command"]
+__all__ = ["POLICY_COMMANDS", "add_policy_commands", "main", "run_policy_command"]
 
 POLICY_COMMANDS = ("train-policy", "evaluate-policy")
 """The subcommands this module adds."""
 
-PAPER_TABLE_II: dict[str, dict[str, dict[str, float]]] = {
-    "gmvatr-avg": {
-        "rand1": {"accuracy": 0.97, "recall": 0.94, "average_views": 4.59},
-        "rand2": {"accuracy": 0.92, "recall": 0.90, "average_views": 1.18},
-        "exh": {"accuracy": 0.99, "recall": 0.98, "average_views": 6.00},
-        "v-qf": {"accuracy": 0.95, "recall": 0.93, "average_views": 1.18},
-    },
-    "gmvatr": {
-        "rand1": {"accuracy": 0.94, "recall": 0.92, "average_views": 4.59},
-        "rand2": {"accuracy": 0.85, "recall": 0.81, "average_views": 1.18},
-        "exh": {"accuracy": 0.97, "recall": 0.97, "average_views": 6.00},
-        "v-qf": {"accuracy": 0.92, "recall": 0.89, "average_views": 2.35},
-    },
-}
-"""The paper's Table II (survey ablations; its recall taken to be macro recall), by classifier kind."""
 
 
 def add_policy_commands(subparsers: Any) -> None:
@@ -341,9 +328,7 @@ def _evaluate_policy(args: argparse.Namespace) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     """A parser with just the policy subcommands (``python -m learn.policy_cli``)."""
-    from .cli import _Parser  # one-line usage errors, exit status 2, as ``python -m learn``
-
-    parser = _Parser(prog="python -m learn.policy_cli", description="Train and evaluate the V-QF view policy.",
+    parser = OneLineErrorParser(prog="python -m learn.policy_cli", description="Train and evaluate the V-QF view policy.",
                      formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     commands = parser.add_subparsers(dest="command", required=True, metavar="{" + ",".join(POLICY_COMMANDS) + "}")
     add_policy_commands(commands)

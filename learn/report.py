@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from .errors import ConfigError
-from .policy_cli import PAPER_TABLE_II
+from .paper import PAPER_TABLE_II
 
 CLASSIFIER_ROWS: tuple[tuple[str, str], ...] = (
     ("gmvatr-avg", "GMVATR + AVG"),

@@ -42,7 +42,8 @@ from .data import ViewStack, ViewStackDataset, read_store_info
 from .encoder import count_parameters, load_encoder_weights
 from .errors import DatasetError
 from .evaluate import balanced_accuracy, classify_subsets, encode_dataset
-from .models import MultiViewClassifier, build_model
+from .factory import build_model
+from .models import MultiViewClassifier
 from .runtime import resolve_device, seed_everything
 
 __all__ = ["batch_loss", "train"]

@@ -1,7 +1,7 @@
 """Ray scale-out of the survey evaluation (the optional ``ray`` extra; the connection is sonarsim's).
 
-Each Ray worker is an actor holding one :class:`planning.experiment.SurveyEvaluator` (assets,
-view bank and plan loaded once) and flies the shards of (seed, survey index) pairs it is given;
+Each Ray worker is an actor holding one evaluator (the caller's class, in practice
+:class:`planning.experiment.SurveyEvaluator`: assets, view bank and plan loaded once) and flies the shards of (seed, survey index) pairs it is given;
 the driver keeps the shards in order, so the tables are those of a one-process run whatever the
 number of workers. On CUDA each worker holds ``gpus_per_worker`` of a GPU (several may share one).
 Ray is imported only here, and only when asked for.
@@ -29,14 +29,12 @@ LIVE_COUNTERS = ("views_rendered", "render_launches", "render_s", "encode_s")
 class _Worker:
     """Body of a Ray actor: one evaluator for the whole run."""
 
-    def __init__(self, config):
+    def __init__(self, config, evaluator_class):
         import torch
-
-        from .experiment import SurveyEvaluator
 
         if config.views == "replay":  # as run_tables does in one process
             torch.set_num_threads(1)
-        self.evaluator = SurveyEvaluator(config)
+        self.evaluator = evaluator_class(config)
 
     def run(self, pairs):
         return self.evaluator.run(pairs)
@@ -59,13 +57,15 @@ def _merge_provenance(parts: list[dict[str, Any]], workers: int) -> dict[str, An
     return merged
 
 
-def evaluate_on_ray(config, pairs: Sequence[tuple[int, int]], *,
+def evaluate_on_ray(config, pairs: Sequence[tuple[int, int]], evaluator_class: type, *,
                     on_surveys: Callable[[int], None] | None = None) -> dict:
-    """Evaluate ``pairs`` on Ray workers; returns what ``SurveyEvaluator.run`` returns, plus provenance.
+    """Evaluate ``pairs`` on Ray workers; returns what ``evaluator.run`` returns, plus provenance.
 
     Args:
         config: the evaluation (``workers``, ``ray_address``, ``gpus_per_worker``, ``device``).
         pairs: (seed, survey index) of every survey, in table order.
+        evaluator_class: built once per worker as ``evaluator_class(config)``; its ``run(pairs)``
+            flies surveys and its ``provenance()`` describes them.
         on_surveys: receives the number of surveys done after each shard (progress).
     """
     from sonarsim._ray import connect
@@ -95,7 +95,7 @@ def evaluate_on_ray(config, pairs: Sequence[tuple[int, int]], *,
                                             assets_dir=Path(config.assets_dir).resolve())
         actor = ray.remote(num_cpus=1, num_gpus=config.gpus_per_worker if cuda else 0, max_restarts=ACTOR_RESTARTS,
                            max_task_retries=ACTOR_RESTARTS)(_Worker)
-        workers += [actor.remote(worker_config) for _ in range(count)]
+        workers += [actor.remote(worker_config, evaluator_class) for _ in range(count)]
         size = max(1, math.ceil(len(pairs) / (SHARDS_PER_WORKER * count)))
         shards = deque(enumerate(pairs[i : i + size] for i in range(0, len(pairs), size)))
         idle, pending, done = deque(workers), {}, {}

@@ -62,6 +62,7 @@ from .metrics import mean_sd, summarize
 from .tables import (
     PAPER_TABLE_1,
     PAPER_TABLE_2,
+    RESULT_FORMAT,
     TABLE_ORDER,
     Method,
     format_csv,
@@ -69,9 +70,6 @@ from .tables import (
     paper_methods,
     select_methods,
 )
-
-RESULT_FORMAT = "planning.tables/1"
-"""Format tag of ``evaluation.json``."""
 VIEWS_MODES = ("replay", "live")
 """Where views come from: the test split's feature tables, or the simulator on demand."""
 
@@ -262,7 +260,7 @@ def _run_tables(config: TablesConfig) -> TablesRun:
         else:
             from ._ray import evaluate_on_ray
 
-            done = evaluate_on_ray(config, pairs, on_surveys=lambda count: bar.update(count * len(methods)))
+            done = evaluate_on_ray(config, pairs, SurveyEvaluator, on_surveys=lambda count: bar.update(count * len(methods)))
     # Every survey's rows in (seed, survey) order, whichever process evaluated them.
     rows = {s: {m.key: [] for m in methods} for s in strategies}
     views = {s: {m.key: [] for m in methods} for s in strategies}

@@ -23,8 +23,10 @@ import os
 from pathlib import Path
 from typing import Any
 
+from sonarsim.atomic import atomic_write_text
+
 from .config import PRESETS
-from .tables import COLUMNS, PAPER_TABLE_1, PAPER_TABLE_2, TABLE_ORDER
+from .tables import COLUMNS, PAPER_TABLE_1, PAPER_TABLE_2, RESULT_FORMAT, TABLE_ORDER
 
 _METRIC_NAMES = {
     "accuracy": "accuracy", "time_h": "time", "recall": "recall", "coverage_rate_km2_per_h": "CR",
@@ -40,8 +42,6 @@ def _count(count: int, noun: str) -> str:
 
 def find_records(out: str | os.PathLike) -> list[tuple[Path, dict[str, Any]]]:
     """The result files of a results folder, ``paper`` first, replayed before live views."""
-    from .experiment import RESULT_FORMAT
-
     out = Path(out)
     found = []
     for preset in PRESETS:
@@ -362,6 +362,4 @@ def render_reproduction(out: str | os.PathLike) -> str:
 
 def write_reproduction(out: str | os.PathLike) -> Path:
     """Regenerates ``out/REPRODUCTION.md`` from the result files under ``out`` (atomically)."""
-    from .experiment import write_text
-
-    return write_text(Path(out) / "REPRODUCTION.md", render_reproduction(out))
+    return atomic_write_text(Path(out) / "REPRODUCTION.md", render_reproduction(out))

@@ -47,6 +47,9 @@ from dataclasses import dataclass
 
 from .errors import ConfigError
 
+RESULT_FORMAT = "planning.tables/1"
+"""Format tag of the tables' ``evaluation.json``."""
+
 POLICY_KEYS: tuple[str, ...] = ("single-pass", "exh", "rand1", "rand2", "imvp", "vqf-gmvatr-avg", "vqf-gmvatr")
 """View policies the rows use. ``rand2`` takes its counts from ``vqf-gmvatr-avg``."""
 

@@ -12,7 +12,7 @@ from learn.checkpoint import load_checkpoint, round_to_saved_precision, save_che
 from learn.config import EncoderConfig, ModelConfig
 from learn.encoder import ViewEncoder, load_encoder_weights
 from learn.errors import CheckpointError
-from learn.models import build_model
+from learn.factory import build_model
 from test_learn_data import one_torch_thread  # noqa: F401  (autouse fixture)
 from test_learn_models import TINY_ENCODER, random_view_sets, tiny_model
 

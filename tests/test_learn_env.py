@@ -40,7 +40,7 @@ from learn.env import (
     visited_from_slots,
 )
 from learn.frozen import FrozenClassifier
-from learn.models import build_model
+from learn.factory import build_model
 from test_learn_data import one_torch_thread  # noqa: F401  (autouse fixture)
 
 K = 6

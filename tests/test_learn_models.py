@@ -12,7 +12,7 @@ from torch_geometric.nn import GCNConv
 from learn.avg import AngularViewGraph, fully_connected_edges, graph_positions, wrap_angle_rad
 from learn.baselines import knn_ring_edges
 from learn.config import EncoderConfig, ModelConfig, ModelKind
-from learn.models import build_model
+from learn.factory import build_model
 from test_learn_data import one_torch_thread  # noqa: F401  (autouse fixture)
 
 KINDS = [kind.value for kind in ModelKind]
