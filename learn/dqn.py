@@ -1,8 +1,10 @@
 """V-QF, the View-Q Function: a DQN that learns which side to scan (paper, Sec. III-C).
 
-The file reads top to bottom: the configuration (:class:`DQNConfig`), the Q-network
-(:class:`ViewQNetwork`), three small helpers (schedule, action mask, random valid actions), the
-training loop (:func:`train_dqn`), then checkpoints with provenance and the learning-curve plot.
+The file reads top to bottom: the configuration (:class:`DQNConfig`), two small helpers (schedule,
+random valid actions), then the training loop (:func:`train_dqn`). The Q-network and greedy action
+selection are :mod:`learn.vqf`, the checkpoints :func:`learn.checkpoint.save_policy_checkpoint` and
+:func:`learn.checkpoint.load_policy_checkpoint`, the learning-curve plot
+:func:`learn.plots.plot_learning_curves`.
 
 **What the paper gives.** DQN with experience replay and a separate target network of the same
 architecture, "one GCNConv layer then two fully-connected layers", over the angular view graph of
@@ -42,10 +44,7 @@ import copy
 import csv
 import dataclasses
 import datetime
-import io
-import json
 import math
-import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -56,45 +55,30 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .avg import AngularViewGraph
-from .env import (
-    BatchClassifier,
-    DeviceFeatures,
-    EpisodeOutcome,
-    FeatureSet,
-    VectorViewSelectionEnv,
-    ViewReward,
-    all_episodes,
-    episode_metrics,
-    run_episodes,
+from .errors import ConfigError
+from .features import DeviceFeatures, FeatureSet, all_episodes
+from .frozen import FrozenClassifier
+from .replay import ReplayBuffer, Transitions
+from .rollouts import EpisodeOutcome, VectorViewSelectionEnv, ViewReward, episode_metrics, run_episodes
+from .runtime import resolve_device, seed_everything
+from .vqf import (
+    QNetworkConfig,
+    ViewQNetwork,
+    greedy_actions,
+    greedy_state_actions,
+    masked_q_values,
+    state_q_values,
     visited_from_slots,
 )
-from .errors import CheckpointError, ConfigError
-from .replay import ReplayBuffer, Transitions
-from .runtime import resolve_device, seed_everything
 
 __all__ = [
-    "POLICY_FORMAT",
     "DQNConfig",
-    "LoadedPolicy",
-    "QNetworkConfig",
     "TrainedPolicy",
-    "ViewQNetwork",
     "evaluate_network",
-    "greedy_actions",
     "linear_schedule",
-    "load_policy_checkpoint",
-    "masked_q_values",
-    "plot_learning_curves",
     "random_valid_actions",
-    "save_policy_checkpoint",
-    "state_q_values",
     "train_dqn",
 ]
-
-POLICY_FORMAT = "learn.vqf/1"
-"""Format tag of V-QF checkpoints (weights and sidecar)."""
-
 
 # ---------------------------------------------------------------------------------------------
 # Configuration
@@ -186,124 +170,6 @@ class DQNConfig:
             raise ConfigError("learning_starts and max_grad_norm must be >= 0")
 
 
-@dataclass(frozen=True)
-class QNetworkConfig:
-    """Shape of a :class:`ViewQNetwork` (stored in its checkpoint)."""
-
-    feature_dim: int
-    """F, the frozen encoder's feature size"""
-    view_count: int
-    """K; the network outputs K + 1 Q-values (K slots, then STOP)"""
-    class_count: int
-    """C of the frozen classifier"""
-    hidden: int = 64
-    """GCNConv and first linear layer width"""
-    avg_hidden: int = 16
-    """edge-MLP hidden width"""
-    class_prob_input: bool = False
-    """classifier probabilities are a graph-level input"""
-
-
-# ---------------------------------------------------------------------------------------------
-# The Q-network
-# ---------------------------------------------------------------------------------------------
-
-
-class ViewQNetwork(nn.Module):
-    """Q-values of the K + 1 actions from the angular view graph of the captured views.
-
-    Node i is a captured view: its standardised frozen features x_i and (cos theta_i, sin
-    theta_i), theta_i its angle from the first contact. One GCNConv (Kipf and Welling, ICLR 2017)
-    runs over the AVG (fully connected with self loops; edge weights
-    sigma(MLP([wrap(theta_j - theta_i), i, j])) from this network's own
-    :class:`learn.avg.AngularViewGraph`, i and j capture positions):
-
-    .. math::
-        h_i = \\mathrm{ReLU}\\Big(\\sum_j \\frac{E_{ij}}{\\sqrt{d_i d_j}}
-              W [x_j, \\cos\\theta_j, \\sin\\theta_j] + b\\Big)
-
-    Mean and max pooling over the nodes, concatenated with the visited-by-slot mask (and the
-    classifier's probabilities when configured), go through two linear layers:
-    ``Q = W_2 ReLU(W_1 g + b_1) + b_2``, K + 1 outputs (slot 0..K-1, STOP).
-
-    Args:
-        config: the shape.
-
-    Shapes:
-        features (V, F), angles_rad (V,), batch (V,), visited (G, K), class_probs (G, C) -> (G, K + 1)
-    """
-
-    def __init__(self, config: QNetworkConfig) -> None:
-        super().__init__()
-        self.config = config
-        feature_dim, view_count = config.feature_dim, config.view_count
-        self.register_buffer("feature_mean", torch.zeros(feature_dim))
-        self.register_buffer("feature_scale", torch.ones(feature_dim))
-        self.avg = AngularViewGraph(config.avg_hidden)
-        # Imported here, not at the top, so that building the CLI (DQNConfig's defaults) does not
-        # import torch_geometric.
-        from torch_geometric.nn import GCNConv
-
-        # The AVG already has self loops, whose weight it learns.
-        self.conv = GCNConv(feature_dim + 2, config.hidden, add_self_loops=False, normalize=True)
-        graph_inputs = 2 * config.hidden + view_count + (config.class_count if config.class_prob_input else 0)
-        self.fc1 = nn.Linear(graph_inputs, config.hidden)
-        self.fc2 = nn.Linear(config.hidden, view_count + 1)
-
-    @torch.no_grad()
-    def set_feature_statistics(self, features: np.ndarray | torch.Tensor) -> None:
-        """Standardise node features with these statistics ([..., F], e.g. the train split's views)."""
-        values = torch.as_tensor(np.asarray(features) if not torch.is_tensor(features) else features,
-                                 dtype=torch.float32).reshape(-1, self.config.feature_dim)
-        self.feature_mean.copy_(values.mean(0))
-        self.feature_scale.copy_(values.std(0).clamp(min=1e-3))
-
-    def forward(self, features: torch.Tensor, angles_rad: torch.Tensor, batch: torch.Tensor, graph_count: int,
-                visited: torch.Tensor, class_probs: torch.Tensor | None = None) -> torch.Tensor:
-        """Q-values, unmasked.
-
-        Args:
-            features: float32 [V, F], each graph's captured views contiguous, capture order.
-            angles_rad: float32 [V], angles from the first contact [rad].
-            batch: int64 [V], non-decreasing graph index.
-            graph_count: G.
-            visited: bool [G, K], captured slots.
-            class_probs: float32 [G, C], required when ``config.class_prob_input``.
-
-        Returns:
-            float32 [G, K + 1].
-        """
-        x = (features - self.feature_mean) / self.feature_scale
-        x = torch.cat([x, torch.cos(angles_rad)[:, None], torch.sin(angles_rad)[:, None]], dim=1)
-        edge_index, edge_weight = self.avg(angles_rad, batch, graph_count)
-        nodes = torch.relu(self.conv(x, edge_index, edge_weight))
-        graph = [*_mean_max_pool(nodes, batch, graph_count), visited.float()]
-        if self.config.class_prob_input:
-            if class_probs is None:
-                raise ValueError("this Q-network takes the classifier's probabilities: pass class_probs")
-            graph.append(class_probs.float())
-        return self.fc2(torch.relu(self.fc1(torch.cat(graph, dim=1))))
-
-
-def _mean_max_pool(nodes: torch.Tensor, batch: torch.Tensor, graph_count: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """Per-graph mean and max of node states [V, H] -> ([G, H], [G, H]); every graph has a node."""
-    counts = torch.zeros(graph_count, device=nodes.device, dtype=nodes.dtype).index_add_(
-        0, batch, torch.ones_like(batch, dtype=nodes.dtype))
-    mean = torch.zeros(graph_count, nodes.shape[1], device=nodes.device, dtype=nodes.dtype).index_add_(
-        0, batch, nodes) / counts.clamp(min=1)[:, None]
-    # Node states are ReLU outputs (>= 0), so starting the max from 0 changes nothing.
-    maximum = torch.zeros_like(mean).scatter_reduce(0, batch[:, None].expand_as(nodes), nodes, reduce="amax")
-    return mean, maximum
-
-
-def state_q_values(network: ViewQNetwork, data: DeviceFeatures, target: torch.Tensor, rotation: torch.Tensor,
-                   slots: torch.Tensor, probs: torch.Tensor | None = None) -> torch.Tensor:
-    """Unmasked Q-values [B, K + 1] of B states given as (target, rotation, slots [B, K], probs [B, C])."""
-    features, angles, batch = data.gather_nodes(target, rotation, slots)
-    visited = visited_from_slots(slots, data.view_count)
-    return network(features, angles, batch, slots.shape[0], visited, probs)
-
-
 # ---------------------------------------------------------------------------------------------
 # Small pure helpers
 # ---------------------------------------------------------------------------------------------
@@ -316,33 +182,16 @@ def linear_schedule(start: float, end: float, duration: float, t: float) -> floa
     return start + (end - start) * min(t / duration, 1.0)
 
 
-def masked_q_values(q_values: torch.Tensor, visited: torch.Tensor) -> torch.Tensor:
-    """Q-values [B, K + 1] with captured slots (visited [B, K]) at -inf; STOP is always allowed."""
-    invalid = torch.cat([visited, torch.zeros_like(visited[:, :1])], dim=1)
-    return q_values.masked_fill(invalid, float("-inf"))
-
-
 def random_valid_actions(visited: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
     """One action per row, uniform over the slots not captured (visited [B, K]) and STOP: int64 [B]."""
     weights = torch.cat([(~visited).float(), torch.ones_like(visited[:, :1], dtype=torch.float32)], dim=1)
     return torch.multinomial(weights, 1, generator=generator).squeeze(1)
 
 
-def greedy_actions(network: ViewQNetwork):
-    """An action chooser for :func:`learn.env.run_episodes`: the masked greedy action."""
-
-    @torch.no_grad()
-    def choose(env: VectorViewSelectionEnv, episodes: torch.Tensor) -> torch.Tensor:
-        q_values = state_q_values(network, env.data, env.target, env.rotation, env.slots, env.probs)
-        return masked_q_values(q_values, env.visited).argmax(1)
-
-    return choose
-
-
-def evaluate_network(network: ViewQNetwork, data: DeviceFeatures, classifier: BatchClassifier, targets: np.ndarray,
+def evaluate_network(network: ViewQNetwork, data: DeviceFeatures, classifier: FrozenClassifier, targets: np.ndarray,
                      rotations: np.ndarray, *,
                      reward: ViewReward = ViewReward()) -> tuple[dict[str, Any], EpisodeOutcome]:
-    """Greedy-policy metrics (:func:`learn.env.episode_metrics`) and outcomes on fixed episodes."""
+    """Greedy-policy metrics (:func:`learn.rollouts.episode_metrics`) and outcomes on fixed episodes."""
     was_training = network.training
     network.eval()
     outcome = run_episodes(data, classifier, targets, rotations, greedy_actions(network), device=data.device,
@@ -403,7 +252,7 @@ def train_dqn(cfg: DQNConfig, train_data: FeatureSet, val_data: FeatureSet, clas
         train_data: features of the training split (episodes are drawn from it).
         val_data: features of the validation split (model selection only).
         classifier: the frozen classifier (:class:`learn.frozen.FrozenClassifier`, a model, or
-            anything :class:`learn.env.BatchClassifier` accepts).
+            anything :class:`learn.frozen.FrozenClassifier` accepts).
         out_path: checkpoint weights file (.pt); sidecar, log and curve go beside it.
         provenance: extra JSON-ready facts for the sidecar (e.g. the classifier's path and hash).
 
@@ -412,7 +261,8 @@ def train_dqn(cfg: DQNConfig, train_data: FeatureSet, val_data: FeatureSet, clas
     """
     from tqdm import tqdm
 
-    from .checkpoint import device_description, git_commit
+    from .checkpoint import device_description, git_commit, save_policy_checkpoint
+    from .plots import plot_learning_curves
 
     started = time.perf_counter()
     device = resolve_device(cfg.device)
@@ -422,7 +272,7 @@ def train_dqn(cfg: DQNConfig, train_data: FeatureSet, val_data: FeatureSet, clas
     if train_data.view_count != val_data.view_count or train_data.feature_dim != val_data.feature_dim:
         raise ConfigError(f"train features [*, {train_data.view_count}, {train_data.feature_dim}] and val features "
                           f"[*, {val_data.view_count}, {val_data.feature_dim}] differ in K or F")
-    classify = BatchClassifier(classifier, device)
+    classify = FrozenClassifier(classifier, device)
     train_features, val_features = DeviceFeatures(train_data, device), DeviceFeatures(val_data, device)
     env = VectorViewSelectionEnv(train_features, classify, env_count=cfg.env_count, device=device, reward=cfg.reward,
                                  all_rotations=cfg.all_rotations, seed=cfg.seed)
@@ -474,9 +324,8 @@ def train_dqn(cfg: DQNConfig, train_data: FeatureSet, val_data: FeatureSet, clas
         # The step updates the state in place (and auto-resets finished episodes): copy it first.
         target, rotation, slots, probs = env.target.clone(), env.rotation.clone(), env.slots.clone(), env.probs.clone()
         with torch.no_grad():
-            q_values = state_q_values(q_network, train_features, target, rotation, slots,
-                                      probs if cfg.class_prob_input else None)
-            greedy = masked_q_values(q_values, env.visited).argmax(1)
+            greedy = greedy_state_actions(q_network, train_features, target, rotation, slots,
+                                          probs if cfg.class_prob_input else None)
         explore = torch.rand(cfg.env_count, device=device, generator=generator) < epsilon
         actions = torch.where(explore, random_valid_actions(env.visited, generator), greedy)
         step = env.step(actions)
@@ -596,128 +445,3 @@ def _write_log(rows: list[dict[str, Any]], path: Path) -> None:
         writer.writerows(rows)
 
 
-# ---------------------------------------------------------------------------------------------
-# Checkpoints with provenance
-# ---------------------------------------------------------------------------------------------
-
-
-class LoadedPolicy(NamedTuple):
-    """A loaded, verified V-QF checkpoint."""
-
-    network: ViewQNetwork
-    """eval mode, on the requested device"""
-    sidecar: dict[str, Any]
-    """provenance"""
-    path: Path
-    """the weights file"""
-
-
-def save_policy_checkpoint(network: ViewQNetwork, path: str | Path, *, provenance: dict[str, Any]) -> Path:
-    """Write ``path`` (float32 weights) and its sidecar ``NAME.json`` with the weights' sha256.
-
-    (``learn.checkpoint``'s helpers are imported inside the functions that use them: importing
-    them loads torchvision, which the CLI's parser, which reads :class:`DQNConfig`, does not need.)
-
-    Args:
-        network: the Q-network.
-        path: weights file (.pt); parent folders are created.
-        provenance: JSON-ready facts for the sidecar.
-
-    Returns:
-        The weights path.
-    """
-    from .checkpoint import file_sha256, sidecar_path
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    network_config = dataclasses.asdict(network.config)
-    state = {k: v.detach().cpu().float().clone() for k, v in network.state_dict().items()}
-    buffer = io.BytesIO()  # through a buffer: the bytes (and hash) do not depend on the file name
-    torch.save({"format": POLICY_FORMAT, "network_config": network_config, "state_dict": state}, buffer)
-    temporary = path.with_name(path.name + ".tmp")
-    temporary.write_bytes(buffer.getvalue())
-    os.replace(temporary, path)
-    sidecar = {"format": POLICY_FORMAT, "weights_file": path.name, "weights_sha256": file_sha256(path),
-               "weights_bytes": path.stat().st_size, **provenance, "network_config": network_config}
-    side = sidecar_path(path)
-    temporary = side.with_name(side.name + ".tmp")
-    temporary.write_text(json.dumps(sidecar, indent=2, default=str) + "\n")
-    os.replace(temporary, side)
-    return path
-
-
-def load_policy_checkpoint(path: str | Path, *, device: torch.device | str = "cpu") -> LoadedPolicy:
-    """Load and verify a V-QF checkpoint (weights ``NAME.pt`` or sidecar ``NAME.json``).
-
-    Raises:
-        CheckpointError: missing files, wrong format, a weights hash that does not match the
-            sidecar (corrupted or replaced), or weights that do not fit the network.
-    """
-    from .checkpoint import load_sidecar_json, load_verified_payload
-
-    path = Path(path)
-    side, sidecar = load_sidecar_json(path, what="policy", kind="a V-QF checkpoint")
-    if not isinstance(sidecar, dict) or sidecar.get("format") != POLICY_FORMAT:
-        found = sidecar.get("format") if isinstance(sidecar, dict) else None
-        hint = " (that is a classifier checkpoint; pass a V-QF policy)" if found == "learn.checkpoint/1" else ""
-        raise CheckpointError(f"{side} is not a {POLICY_FORMAT} policy sidecar{hint}")
-    weights = side.with_name(str(sidecar.get("weights_file", ""))) if path.suffix == ".json" else path
-    payload = load_verified_payload(weights, sidecar, what="policy", file_format=POLICY_FORMAT)
-    if payload.get("network_config") != sidecar.get("network_config"):
-        raise CheckpointError(f"policy {weights}: network config in the weights does not match its sidecar")
-    try:
-        network = ViewQNetwork(QNetworkConfig(**payload["network_config"]))
-        network.load_state_dict(payload["state_dict"], strict=True)
-    except (TypeError, RuntimeError, KeyError) as exc:
-        raise CheckpointError(f"policy {weights} does not fit a V-QF network ({type(exc).__name__})") from None
-    return LoadedPolicy(network.to(device).eval(), sidecar, weights)
-
-
-# ---------------------------------------------------------------------------------------------
-# Learning curves
-# ---------------------------------------------------------------------------------------------
-
-
-def plot_learning_curves(rows: list[dict[str, Any]], path: str | Path, *, title: str = "V-QF") -> Path:
-    """Plot return, accuracy, views per target (train epsilon-greedy and val greedy) and loss.
-
-    Args:
-        rows: log rows as written by :func:`train_dqn`.
-        path: PNG to write.
-        title: figure title.
-
-    Returns:
-        The PNG path.
-    """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    train = [r for r in rows if r["split"] == "train"]
-    val = [r for r in rows if r["split"] == "val"]
-    figure, axes = plt.subplots(2, 2, figsize=(10, 7), sharex=True)
-    panels = [("return", "mean return per episode"), ("accuracy", "accuracy at STOP"),
-              ("views", "views per target")]
-    for axis, (key, label) in zip(axes.flat, panels):
-        axis.plot([r["step"] for r in train], [r[key] for r in train], label="train (epsilon-greedy)", lw=1)
-        axis.plot([r["step"] for r in val], [r[key] for r in val], "o-", label="val (greedy)", ms=3)
-        axis.set_ylabel(label)
-        axis.grid(alpha=0.3)
-    axes[0, 0].legend(loc="lower right", fontsize=8)
-    loss_axis = axes[1, 1]
-    loss_axis.plot([r["step"] for r in train], [r.get("loss", float("nan")) for r in train], color="C3", lw=1)
-    loss_axis.set_ylabel("Huber TD loss", color="C3")
-    loss_axis.grid(alpha=0.3)
-    epsilon_axis = loss_axis.twinx()
-    epsilon_axis.plot([r["step"] for r in train], [r.get("epsilon", float("nan")) for r in train], color="C2", lw=1)
-    epsilon_axis.set_ylabel("epsilon", color="C2")
-    for axis in axes[1]:
-        axis.set_xlabel("environment steps")
-    figure.suptitle(title, fontsize=10)
-    figure.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(path, dpi=110)
-    plt.close(figure)
-    return path

@@ -13,34 +13,52 @@ numpy or torch inputs::
 
 from __future__ import annotations
 
+import copy
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 
-from .checkpoint import load_checkpoint
-from .models import MultiViewClassifier
+from .errors import ConfigError
 
-__all__ = ["FrozenClassifier"]
+__all__ = ["FrozenClassifier", "as_frozen_classifier"]
 
 
 class FrozenClassifier:
     """Eval-mode, no-grad front end of a classifier: features in, probabilities out.
 
+    numpy in and out (:meth:`predict_proba`, :meth:`predict_proba_batch`, :meth:`encode`), or
+    torch tensors on its device (calling it: what the rollouts and the DQN use).
+
     Args:
-        model: a trained classifier.
+        model: a trained classifier (:class:`learn.models.MultiViewClassifier`), another
+            FrozenClassifier, or any object with ``classify_features(features [V, F], angles_rad [V],
+            batch [V], graph_count) -> logits [G, C]`` (test stubs). A model on another device is
+            copied there, not moved.
         device: where to run it (CPU is fast enough for the heads).
     """
 
-    def __init__(self, model: MultiViewClassifier, device: torch.device | str = "cpu") -> None:
+    def __init__(self, model: Any, device: torch.device | str = "cpu") -> None:
         self.device = torch.device(device)
-        self.model = model.to(self.device).eval()
-        for parameter in self.model.parameters():
-            parameter.requires_grad_(False)
+        model = getattr(model, "model", model)
+        if not hasattr(model, "classify_features"):
+            raise ConfigError(f"classifier {type(model).__name__} has no classify_features(features, "
+                              "angles_rad, batch, graph_count)")
+        if isinstance(model, torch.nn.Module):
+            parameter = next(iter(model.parameters()), None)
+            if parameter is not None and parameter.device != self.device:
+                model = copy.deepcopy(model).to(self.device)
+            model.eval()
+            for parameter in model.parameters():
+                parameter.requires_grad_(False)
+        self.model = model
 
     @classmethod
     def from_checkpoint(cls, path: str | Path, device: torch.device | str = "cpu") -> FrozenClassifier:
         """Load and verify a checkpoint (see :func:`learn.checkpoint.load_checkpoint`)."""
+        from .checkpoint import load_checkpoint
+
         return cls(load_checkpoint(path, device=device).model, device)
 
     @property
@@ -82,7 +100,7 @@ class FrozenClassifier:
         Returns:
             float32 [C].
         """
-        return self.predict_proba_batch(features, angles_rad, None)[0]
+        return self.predict_proba_batch(features, angles_rad, np.zeros(len(features), dtype=np.int64), 1)[0]
 
     @torch.no_grad()
     def predict_proba_batch(self, features: np.ndarray | torch.Tensor, angles_rad: np.ndarray | torch.Tensor,
@@ -103,3 +121,27 @@ class FrozenClassifier:
         index = None if batch is None else self._tensor(batch, torch.int64)
         logits = self.model.classify_features(x, angles, index, graph_count)
         return torch.softmax(logits, dim=-1).cpu().numpy()
+
+    @torch.no_grad()
+    def __call__(self, features: torch.Tensor, angles_rad: torch.Tensor, batch: torch.Tensor,
+                 graph_count: int) -> torch.Tensor:
+        """Class probabilities of view sets given as tensors on this device.
+
+        Args:
+            features: float32 [V, F]; each set's rows contiguous, in capture order.
+            angles_rad: float32 [V] [rad].
+            batch: int64 [V], non-decreasing set index.
+            graph_count: G.
+
+        Returns:
+            float32 [G, C].
+        """
+        logits = self.model.classify_features(features, angles_rad, batch, graph_count)
+        return torch.softmax(logits.float(), dim=-1)
+
+
+def as_frozen_classifier(classifier: Any, device: torch.device | str) -> FrozenClassifier:
+    """``classifier`` itself if it is a :class:`FrozenClassifier` on ``device``, else a wrapper of its model."""
+    if isinstance(classifier, FrozenClassifier) and classifier.device == torch.device(device):
+        return classifier
+    return FrozenClassifier(classifier, device)

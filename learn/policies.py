@@ -3,8 +3,7 @@
 Every policy starts from slot 0 (the first contact) and returns further slots until STOP. They
 share one interface, :class:`FeaturePolicy`:
 
-- the planner's protocol (``planning.policies.ViewPolicy``, by duck typing; ``learn`` does not
-  import ``planning``): ``reset(target_index, rng)`` then ``next_view(captured_slots, context) ->
+- the planner's protocol (:class:`learn.view_policies.ViewPolicy`, which ``planning`` uses): ``reset(target_index, rng)`` then ``next_view(captured_slots, context) ->
   int | None`` (None = STOP; the first call, with nothing captured, returns 0). The survey's
   target i is row ``rows[i]`` of the policy's feature table, as given to
   :meth:`FeaturePolicy.bind_targets` (default: row i), seen from first-view rotation
@@ -46,18 +45,12 @@ from typing import Any, NamedTuple
 import numpy as np
 import torch
 
-from .env import (
-    DeviceFeatures,
-    EpisodeOutcome,
-    FeatureSet,
-    ViewReward,
-    as_batch_classifier,
-    episode_metrics,
-    run_episodes,
-    sequence_actions,
-    visited_from_slots,
-)
 from .errors import ConfigError
+from .features import DeviceFeatures, FeatureSet
+from .frozen import as_frozen_classifier
+from .rollouts import EpisodeOutcome, ViewReward, episode_metrics, run_episodes, sequence_actions
+from .view_policies import ViewSequences, exhaustive_orders, padded, random_orders
+from .vqf import greedy_actions, greedy_state_actions
 
 __all__ = [
     "POLICY_NAMES",
@@ -75,21 +68,6 @@ __all__ = [
 
 POLICY_NAMES = ("v-qf", "rand1", "rand2", "exh", "oracle")
 """Names of the policies, as in reports."""
-
-
-class ViewSequences(NamedTuple):
-    """Views chosen for E episodes."""
-
-    slots: np.ndarray
-    """int64 [E, K], slots in capture order (slot 0 first), -1 after the last"""
-    counts: np.ndarray
-    """int64 [E], views taken (1..K)"""
-
-
-def _padded(order: np.ndarray, counts: np.ndarray) -> ViewSequences:
-    """Keep the first ``counts[e]`` slots of each row of ``order`` [E, K]; -1 after them."""
-    keep = np.arange(order.shape[1])[None, :] < counts[:, None]
-    return ViewSequences(np.where(keep, order, -1).astype(np.int64), counts.astype(np.int64))
 
 
 class FeaturePolicy:
@@ -197,15 +175,7 @@ class ExhaustivePolicy(FeaturePolicy):
     name = "exh"
 
     def select_views(self, targets, rotations, rng=None) -> ViewSequences:
-        episode_count = np.asarray(targets).size
-        order = np.tile(np.arange(self.view_count, dtype=np.int64), (episode_count, 1))
-        return ViewSequences(order, np.full(episode_count, self.view_count, dtype=np.int64))
-
-
-def _random_orders(episode_count: int, view_count: int, rng: np.random.Generator) -> np.ndarray:
-    """Slot 0, then a uniformly random order of slots 1..K-1, per episode: int64 [E, K]."""
-    others = np.argsort(rng.random((episode_count, view_count - 1)), axis=1) + 1
-    return np.concatenate([np.zeros((episode_count, 1), dtype=np.int64), others], axis=1)
+        return exhaustive_orders(np.asarray(targets).size, self.view_count)
 
 
 class RandomViewsPolicy(FeaturePolicy):
@@ -217,14 +187,14 @@ class RandomViewsPolicy(FeaturePolicy):
         rng = np.random.default_rng(0) if rng is None else rng
         episode_count = np.asarray(targets).size
         counts = rng.integers(1, self.view_count + 1, size=episode_count)
-        return _padded(_random_orders(episode_count, self.view_count, rng), counts)
+        return padded(random_orders(episode_count, self.view_count, rng), counts)
 
 
 class VQFPolicy(FeaturePolicy):
     """V-QF: the trained Q-network, greedy over the slots not yet captured.
 
     Args:
-        network: a :class:`learn.dqn.ViewQNetwork` (e.g. ``load_policy_checkpoint(path).network``).
+        network: a :class:`learn.vqf.ViewQNetwork` (e.g. ``load_policy_checkpoint(path).network``).
         data: the feature table.
         classifier: the frozen classifier the network was trained with (its predictions decide
             the reward, and the network may take its probabilities as input).
@@ -243,22 +213,20 @@ class VQFPolicy(FeaturePolicy):
             raise ConfigError(f"V-QF network expects K = {network.config.view_count}, F = "
                               f"{network.config.feature_dim}; the features have K = {data.view_count}, "
                               f"F = {data.feature_dim}")
-        self.classifier = as_batch_classifier(classifier, self.device)
+        self.classifier = as_frozen_classifier(classifier, self.device)
         self.features = DeviceFeatures(data, self.device)
         self.reward = reward
 
     @classmethod
     def from_checkpoint(cls, path: str | Path, data: FeatureSet, classifier: Any, *,
                         device: torch.device | str = "cpu") -> VQFPolicy:
-        """Load a verified V-QF checkpoint (see :func:`learn.dqn.load_policy_checkpoint`)."""
-        from .dqn import load_policy_checkpoint
+        """Load a verified V-QF checkpoint (see :func:`learn.checkpoint.load_policy_checkpoint`)."""
+        from .checkpoint import load_policy_checkpoint
 
         return cls(load_policy_checkpoint(path, device=device).network, data, classifier, device=device)
 
     def rollout(self, targets: np.ndarray, rotations: np.ndarray) -> EpisodeOutcome:
         """Greedy episodes (targets [E], rotations [E])."""
-        from .dqn import greedy_actions
-
         return run_episodes(self.features, self.classifier, targets, rotations, greedy_actions(self.network),
                             device=self.device, reward=self.reward)
 
@@ -269,8 +237,6 @@ class VQFPolicy(FeaturePolicy):
     @torch.no_grad()
     def next_view(self, captured_slots: Sequence[int], context: Any = None) -> int | None:
         """The greedy action on exactly the captured slots (no precomputed sequence)."""
-        from .dqn import masked_q_values, state_q_values
-
         self._check_context(context)
         row, rotation = self._current_episode(context)
         if not captured_slots:
@@ -285,8 +251,7 @@ class VQFPolicy(FeaturePolicy):
         if self.network.config.class_prob_input:
             features, angles, batch = self.features.gather_nodes(target, rotation_tensor, slots)
             probs = self.classifier(features, angles, batch, 1)
-        q_values = state_q_values(self.network, self.features, target, rotation_tensor, slots, probs)
-        action = int(masked_q_values(q_values, visited_from_slots(slots, self.view_count)).argmax(1))
+        action = int(greedy_state_actions(self.network, self.features, target, rotation_tensor, slots, probs)[0])
         return None if action == self.view_count else action
 
 
@@ -306,7 +271,7 @@ class MatchedRandomPolicy(FeaturePolicy):
     def select_views(self, targets, rotations, rng=None) -> ViewSequences:
         rng = np.random.default_rng(0) if rng is None else rng
         counts = self.vqf.select_views(targets, rotations).counts
-        return _padded(_random_orders(counts.size, self.view_count, rng), counts)
+        return padded(random_orders(counts.size, self.view_count, rng), counts)
 
 
 def ordered_sequences(view_count: int) -> list[tuple[int, ...]]:
@@ -338,7 +303,7 @@ class OraclePolicy(FeaturePolicy):
                  graphs_per_batch: int = 131072) -> None:
         super().__init__(data)
         self.device = torch.device(device)
-        self.classifier = as_batch_classifier(classifier, self.device)
+        self.classifier = as_frozen_classifier(classifier, self.device)
         self.features = DeviceFeatures(data, self.device)
         sequences = ordered_sequences(self.view_count)
         order = np.full((len(sequences), self.view_count), -1, dtype=np.int64)
@@ -380,7 +345,7 @@ class PolicyEvaluation(NamedTuple):
     """What :func:`evaluate_policies` returns."""
 
     metrics: dict[str, dict[str, Any]]
-    """policy name -> :func:`learn.env.episode_metrics`"""
+    """policy name -> :func:`learn.rollouts.episode_metrics`"""
     outcomes: dict[str, EpisodeOutcome]
     """policy name -> its episodes"""
 
@@ -406,7 +371,7 @@ def evaluate_policies(policies: Sequence[FeaturePolicy], data: FeatureSet | Devi
     """
     device = torch.device(device)
     features = data if isinstance(data, DeviceFeatures) else DeviceFeatures(data, device)
-    batch_classifier = as_batch_classifier(classifier, device)
+    batch_classifier = as_frozen_classifier(classifier, device)
     names = [policy.name for policy in policies]
     if len(set(names)) != len(names):
         raise ConfigError(f"policy names must differ (got {names})")

@@ -155,7 +155,7 @@ def _check_features_match(data: Any, classifier_sidecar: dict[str, Any], what: s
 
 def _train_policy(args: argparse.Namespace) -> None:
     from .dqn import DQNConfig, train_dqn
-    from .env import FeatureSet
+    from .features import FeatureSet
     from .runtime import resolve_device
 
     use_tables = args.features_train is not None or args.features_val is not None
@@ -238,8 +238,9 @@ def _evaluate_policy(args: argparse.Namespace) -> None:
     import numpy as np
 
     from .checkpoint import device_description, git_commit
-    from .dqn import load_policy_checkpoint
-    from .env import FeatureSet, ViewReward, all_episodes, sample_episodes
+    from .checkpoint import load_policy_checkpoint
+    from .features import FeatureSet, all_episodes, sample_episodes
+    from .rollouts import ViewReward
     from .policies import (
         ExhaustivePolicy,
         MatchedRandomPolicy,

@@ -2,7 +2,7 @@
 
 A state of the view-selection MDP is fully described by its episode (target row, first-view
 rotation) and the slots captured so far in capture order: the node features and angles are looked
-up in the split's :class:`learn.env.DeviceFeatures` when a batch is sampled. So a transition takes
+up in the split's :class:`learn.features.DeviceFeatures` when a batch is sampled. So a transition takes
 a few dozen bytes instead of two [K, F] feature blocks, and a million of them fit in a few tens
 of megabytes of GPU memory. The frozen classifier's probabilities are stored only when the
 Q-network takes them as an input (``class_count > 0``).

@@ -226,13 +226,13 @@ def replot_training_curve(log_csv: str | Path) -> Path:
     png = log_csv.with_name(stem + ".train-curve.png")
     sidecar = _load(log_csv.with_name(stem + ".json")) or {}
     if "epoch" in rows[0]:
-        from .train import plot_training_curve
+        from .plots import plot_training_curve
 
         best = max(range(len(rows)), key=lambda i: (rows[i]["val_accuracy"], -i))
         kind = (sidecar.get("model_config") or {}).get("kind", stem)
         plot_training_curve(rows, int(rows[best]["epoch"]), f"{kind}, seed {sidecar.get('seed', '?')}", png)
     elif "step" in rows[0]:
-        from .dqn import plot_learning_curves
+        from .plots import plot_learning_curves
 
         title = (f"V-QF {stem}: {sidecar['environment_steps']:,} steps, {sidecar['wall_time_s']:.0f} s, "
                  f"{sidecar['device']}") if sidecar else f"V-QF {stem}"

@@ -44,6 +44,7 @@ from .errors import DatasetError
 from .evaluate import balanced_accuracy, classify_subsets, encode_dataset
 from .factory import build_model
 from .models import MultiViewClassifier
+from .plots import plot_training_curve
 from .runtime import resolve_device, seed_everything
 
 __all__ = ["batch_loss", "train"]
@@ -125,29 +126,6 @@ def _write_log(rows: list[dict[str, Any]], path: Path) -> None:
         writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
-
-
-def plot_training_curve(rows: list[dict[str, Any]], best_epoch: int, title: str, path: Path) -> None:
-    """Training loss and validation accuracy per epoch (the rows of NAME.train-log.csv) as a PNG."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    epochs = [r["epoch"] for r in rows]
-    fig, (ax_loss, ax_acc) = plt.subplots(1, 2, figsize=(8.0, 3.2))
-    ax_loss.plot(epochs, [r["train_loss"] for r in rows], marker=".")
-    ax_loss.set_xlabel("epoch")
-    ax_loss.set_ylabel("training loss")
-    ax_acc.plot(epochs, [r["val_accuracy"] for r in rows], marker=".", color="tab:green")
-    ax_acc.axvline(best_epoch, color="grey", linestyle="--", linewidth=0.8, label=f"best (epoch {best_epoch})")
-    ax_acc.set_xlabel("epoch")
-    ax_acc.set_ylabel("val balanced accuracy")
-    ax_acc.legend(fontsize=7)
-    fig.suptitle(title, fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 def train(cfg: TrainConfig) -> Path:

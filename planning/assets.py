@@ -6,7 +6,7 @@ package's location, never from the working directory) holds::
     classifiers/{kind}.pt + {kind}.json       learn checkpoints (learn.checkpoint), kind in
                                               gmvatr-avg, gmvatr, view-gcn, sv, imvp
     features/{kind}.test-features.npz         python -m learn export-features --split test
-    policies/vqf-{kind}.pt + vqf-{kind}.json  V-QF checkpoints (learn.dqn), kind in gmvatr-avg, gmvatr
+    policies/vqf-{kind}.pt + vqf-{kind}.json  V-QF checkpoints (learn.checkpoint), kind in gmvatr-avg, gmvatr
 
 Only the files of the methods asked for are needed; replayed views need the feature tables, live
 views (rendered on demand) only the checkpoints. Every check fails with one line
@@ -98,7 +98,7 @@ class Assets:
     tables: dict[str, dict] = field(default_factory=dict)
     """kind -> feature table (``learn.export_features.load_feature_table``)."""
     policies: dict[str, Any] = field(default_factory=dict)
-    """kind -> ``learn.dqn.ViewQNetwork`` (eval mode)."""
+    """kind -> ``learn.vqf.ViewQNetwork`` (eval mode)."""
     policy_sidecars: dict[str, dict] = field(default_factory=dict)
     """kind -> the V-QF checkpoint's sidecar."""
     files: dict[str, dict] = field(default_factory=dict)
@@ -257,7 +257,7 @@ def load_assets(
 
     for kind in policy_kinds:
         path = layout.policy(kind)
-        from learn.dqn import load_policy_checkpoint
+        from learn.checkpoint import load_policy_checkpoint
 
         try:
             loaded = load_policy_checkpoint(path, device=device)

@@ -41,7 +41,7 @@ import torch
 
 from .asr import SurveyResult
 from .errors import ConfigError, PolicyError
-from .policies import Exhaustive, RandomK, SinglePass, ViewContext, ViewPolicy
+from .policies import Exhaustive, MatchedRandomK, RandomK, SinglePass, ViewContext, ViewPolicy
 from .tables import Method
 
 ORDER_FREE_KINDS = frozenset({"gmvatr", "view-gcn"})
@@ -83,7 +83,7 @@ class ViewBank(abc.ABC):
     Args:
         view_count: K.
         class_count: C.
-        policies: classifier kind -> V-QF network (``learn.dqn.ViewQNetwork``).
+        policies: classifier kind -> V-QF network (``learn.vqf.ViewQNetwork``).
         imvp_net: IMVP's Bayes net (``learn.imvp.IMVPBayesNet``), or None without IMVP.
         device: torch device of the V-QF networks.
     """
@@ -170,7 +170,7 @@ class ViewBank(abc.ABC):
 
     @torch.no_grad()
     def _vqf_action(self, kind: str, key: Hashable, first_ring: int, slots: tuple[int, ...]) -> int | None:
-        from learn.dqn import masked_q_values
+        from learn.vqf import greedy_action
 
         network = self.policies.get(kind)
         if network is None:
@@ -186,15 +186,15 @@ class ViewBank(abc.ABC):
             probs = torch.as_tensor(model_probs(self.classifiers[kind], [(features, angles_rad)]),
                                     dtype=torch.float32)
         device = self.device
-        q_values = network(
+        action = int(greedy_action(
+            network,
             torch.as_tensor(features, dtype=torch.float32, device=device),
             torch.as_tensor(angles_rad, dtype=torch.float32, device=device),
             torch.zeros(len(ring), dtype=torch.long, device=device),
             1,
             visited.to(device),
             None if probs is None else probs.to(device),
-        )
-        action = int(masked_q_values(q_values, visited.to(device)).argmax(1)[0])
+        )[0])
         return None if action == view_count else action
 
     def vqf_slots(self, kind: str, key: Hashable, first_ring: int) -> tuple[int, ...]:
@@ -262,37 +262,14 @@ class VQFPolicy:
         return self.bank.vqf_next(self.kind, self._key, _first_ring(context, self.name), tuple(captured_slots))
 
 
-class Rand2Policy:
-    """RAND2: as many views as V-QF takes for this target (from this first leg), random slots.
+def rand2_policy(bank: ViewBank, targets: SurveyTargets, kind: str = "gmvatr-avg") -> MatchedRandomK:
+    """RAND2: as many views as V-QF (on classifier ``kind``) takes for this target from this first
+    leg, the other slots at random (:class:`learn.view_policies.MatchedRandomK`)."""
 
-    Args:
-        bank: where V-QF's decisions come from.
-        targets: the survey's targets.
-        kind: the classifier of the V-QF whose counts are used.
-    """
+    def vqf_count(target_index: int, context: ViewContext) -> int:
+        return len(bank.vqf_slots(kind, targets.keys[target_index], _first_ring(context, "rand2")))
 
-    name = "rand2"
-
-    def __init__(self, bank: ViewBank, targets: SurveyTargets, kind: str = "gmvatr-avg") -> None:
-        self.bank, self.targets, self.kind = bank, targets, kind
-        self._key: Hashable = None
-        self._rng: np.random.Generator | None = None
-        self._order: list[int] | None = None
-
-    def reset(self, target_index: int, rng: np.random.Generator) -> None:
-        """Keeps the target's generator; the count and order are fixed at the first call."""
-        self._key = self.targets.keys[target_index]
-        self._rng = rng
-        self._order = None
-
-    def next_view(self, captured_slots: list[int], context: ViewContext) -> int | None:
-        """Slot 0, then random other slots, until V-QF's count is reached."""
-        if self._order is None or not captured_slots:
-            count = len(self.bank.vqf_slots(self.kind, self._key, _first_ring(context, self.name)))
-            others = self._rng.permutation(np.arange(1, context.view_count))[: count - 1]
-            self._order = [0, *(int(slot) for slot in others)]
-        count = len(captured_slots)
-        return self._order[count] if count < len(self._order) else None
+    return MatchedRandomK(vqf_count)
 
 
 class IMVPPolicy:
@@ -333,7 +310,7 @@ def make_view_policy(key: str, bank: ViewBank, targets: SurveyTargets) -> ViewPo
     if key == "rand1":
         return RandomK(None)
     if key == "rand2":
-        return Rand2Policy(bank, targets, "gmvatr-avg")
+        return rand2_policy(bank, targets, "gmvatr-avg")
     if key == "imvp":
         return IMVPPolicy(bank, targets)
     if key.startswith("vqf-"):

@@ -10,20 +10,11 @@ import numpy as np
 import pytest
 import torch
 
-from learn.dqn import (
-    DQNConfig,
-    QNetworkConfig,
-    ViewQNetwork,
-    greedy_actions,
-    linear_schedule,
-    load_policy_checkpoint,
-    masked_q_values,
-    random_valid_actions,
-    save_policy_checkpoint,
-    state_q_values,
-    train_dqn,
-)
-from learn.env import DeviceFeatures, VectorViewSelectionEnv, all_episodes, run_episodes
+from learn.checkpoint import load_policy_checkpoint, save_policy_checkpoint
+from learn.dqn import DQNConfig, linear_schedule, random_valid_actions, train_dqn
+from learn.features import DeviceFeatures, all_episodes
+from learn.rollouts import VectorViewSelectionEnv, run_episodes
+from learn.vqf import QNetworkConfig, ViewQNetwork, greedy_actions, masked_q_values, state_q_values
 from learn.errors import CheckpointError, ConfigError
 from learn.replay import ReplayBuffer
 from test_learn_data import one_torch_thread  # noqa: F401  (autouse fixture)

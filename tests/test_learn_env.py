@@ -25,21 +25,11 @@ import torch
 from gymnasium.utils.env_checker import check_env
 
 from learn.config import EncoderConfig, ModelConfig
-from learn.env import (
-    ENV_ID,
-    DeviceFeatures,
-    FeatureSet,
-    VectorViewSelectionEnv,
-    ViewReward,
-    ViewSelectionEnv,
-    all_episodes,
-    episode_metrics,
-    run_episodes,
-    sample_episodes,
-    sequence_actions,
-    visited_from_slots,
-)
+from learn.env import ENV_ID, ViewSelectionEnv
+from learn.features import DeviceFeatures, FeatureSet, all_episodes, sample_episodes
+from learn.rollouts import VectorViewSelectionEnv, ViewReward, episode_metrics, run_episodes, sequence_actions
 from learn.frozen import FrozenClassifier
+from learn.vqf import visited_from_slots
 from learn.factory import build_model
 from test_learn_data import one_torch_thread  # noqa: F401  (autouse fixture)
 

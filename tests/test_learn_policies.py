@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from learn.checkpoint import save_checkpoint
-from learn.env import FeatureSet, all_episodes
+from learn.features import FeatureSet, all_episodes
 from learn.export_features import FEATURES_FORMAT
 from learn.frozen import FrozenClassifier
 from learn.policies import (

@@ -22,7 +22,8 @@ import torch
 
 from learn.checkpoint import read_sidecar, save_checkpoint
 from learn.data import read_store_info
-from learn.dqn import QNetworkConfig, ViewQNetwork, save_policy_checkpoint
+from learn.checkpoint import save_policy_checkpoint
+from learn.vqf import QNetworkConfig, ViewQNetwork
 from learn.export_features import export_features, load_feature_table
 from test_learn_data import make_toy_store, one_torch_thread  # noqa: F401  (autouse fixture)
 from test_learn_models import tiny_model
@@ -305,11 +306,9 @@ def test_authors_code_preset_sits_beside_paper(tiny_assets, tmp_path):
     assert not (out / "authors-code" / "REPRODUCTION.md").exists()
 
 
-def test_policies_agree_with_learn(tiny_assets):
-    """The planner's V-QF flies what learn's environment plays greedily, IMVP what its greedy planner
-    chooses, and GMVATR + AVG classifies the legs flown in capture order."""
-    from learn.dqn import greedy_actions, load_policy_checkpoint
-    from learn.env import FeatureSet, run_episodes
+def test_imvp_and_capture_order_agree_with_learn(tiny_assets):
+    """IMVP flies what its greedy planner chooses, and GMVATR + AVG classifies the legs flown in
+    capture order. (V-QF's choice is one function, ``learn.vqf.greedy_action``, for both.)"""
     from learn.frozen import FrozenClassifier
     from planning.assets import load_assets
     from planning.classified import ReplayBank
@@ -319,17 +318,6 @@ def test_policies_agree_with_learn(tiny_assets):
     bank = ReplayBank(assets)
     table = assets.tables["gmvatr-avg"]
     frozen = FrozenClassifier.from_checkpoint(tiny_assets / "classifiers" / "gmvatr-avg.pt")
-    shipped = load_policy_checkpoint(tiny_assets / "policies" / "vqf-gmvatr-avg.pt").network
-    torch.manual_seed(4)
-    with_probs = ViewQNetwork(QNetworkConfig(shipped.config.feature_dim, 6, 5, class_prob_input=True)).eval()
-    rows = np.repeat(np.arange(bank.row_count), 6)
-    rotations = np.tile(np.arange(6), bank.row_count)
-    for network in (shipped, with_probs):  # the paper's state, and ours with the classifier's probabilities
-        bank = ReplayBank(assets)
-        bank.policies["gmvatr-avg"] = network
-        outcome = run_episodes(FeatureSet.from_table(table), frozen, rows, rotations, greedy_actions(network))
-        for row, rotation, slots, count in zip(rows, rotations, outcome.slots, outcome.views):
-            assert bank.vqf_slots("gmvatr-avg", int(row), int(rotation)) == tuple(int(s) for s in slots[:count])
 
     net = bank.imvp_net
     imvp = assets.tables["imvp"]

@@ -1,0 +1,80 @@
+"""Every training plot of learn in one place: the classifiers' and V-QF's learning curves.
+
+matplotlib is imported inside each function (Agg backend), so importing this module is cheap and a
+machine without matplotlib still trains (``python -m learn replot`` draws the curves later).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+__all__ = ["plot_learning_curves", "plot_training_curve"]
+
+
+def plot_training_curve(rows: list[dict[str, Any]], best_epoch: int, title: str, path: Path) -> None:
+    """Training loss and validation accuracy per epoch (the rows of NAME.train-log.csv) as a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    epochs = [r["epoch"] for r in rows]
+    fig, (ax_loss, ax_acc) = plt.subplots(1, 2, figsize=(8.0, 3.2))
+    ax_loss.plot(epochs, [r["train_loss"] for r in rows], marker=".")
+    ax_loss.set_xlabel("epoch")
+    ax_loss.set_ylabel("training loss")
+    ax_acc.plot(epochs, [r["val_accuracy"] for r in rows], marker=".", color="tab:green")
+    ax_acc.axvline(best_epoch, color="grey", linestyle="--", linewidth=0.8, label=f"best (epoch {best_epoch})")
+    ax_acc.set_xlabel("epoch")
+    ax_acc.set_ylabel("val balanced accuracy")
+    ax_acc.legend(fontsize=7)
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_learning_curves(rows: list[dict[str, Any]], path: str | Path, *, title: str = "V-QF") -> Path:
+    """Plot return, accuracy, views per target (train epsilon-greedy and val greedy) and loss.
+
+    Args:
+        rows: log rows as written by :func:`train_dqn`.
+        path: PNG to write.
+        title: figure title.
+
+    Returns:
+        The PNG path.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    train = [r for r in rows if r["split"] == "train"]
+    val = [r for r in rows if r["split"] == "val"]
+    figure, axes = plt.subplots(2, 2, figsize=(10, 7), sharex=True)
+    panels = [("return", "mean return per episode"), ("accuracy", "accuracy at STOP"),
+              ("views", "views per target")]
+    for axis, (key, label) in zip(axes.flat, panels):
+        axis.plot([r["step"] for r in train], [r[key] for r in train], label="train (epsilon-greedy)", lw=1)
+        axis.plot([r["step"] for r in val], [r[key] for r in val], "o-", label="val (greedy)", ms=3)
+        axis.set_ylabel(label)
+        axis.grid(alpha=0.3)
+    axes[0, 0].legend(loc="lower right", fontsize=8)
+    loss_axis = axes[1, 1]
+    loss_axis.plot([r["step"] for r in train], [r.get("loss", float("nan")) for r in train], color="C3", lw=1)
+    loss_axis.set_ylabel("Huber TD loss", color="C3")
+    loss_axis.grid(alpha=0.3)
+    epsilon_axis = loss_axis.twinx()
+    epsilon_axis.plot([r["step"] for r in train], [r.get("epsilon", float("nan")) for r in train], color="C2", lw=1)
+    epsilon_axis.set_ylabel("epsilon", color="C2")
+    for axis in axes[1]:
+        axis.set_xlabel("environment steps")
+    figure.suptitle(title, fontsize=10)
+    figure.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+    return path
