@@ -3,8 +3,8 @@
 Every policy starts from slot 0 (the first contact) and returns further slots until STOP. They
 share one interface, :class:`FeaturePolicy`:
 
-- the planner's protocol (:class:`learn.view_policies.ViewPolicy`, which ``planning`` uses): ``reset(target_index, rng)`` then ``next_view(captured_slots, context) ->
-  int | None`` (None = STOP; the first call, with nothing captured, returns 0). The survey's
+- the planner's protocol (:class:`learn.view_policies.ViewPolicy`, which ``planning`` uses):
+  ``reset(target_index, rng)`` then ``next_view(captured_slots, context) -> int | None`` (None = STOP; the first call, with nothing captured, returns 0). The survey's
   target i is row ``rows[i]`` of the policy's feature table, as given to
   :meth:`FeaturePolicy.bind_targets` (default: row i), seen from first-view rotation
   ``rotations[i]`` if given, else from the planner's ``context.first_ring_index`` (slot s is

@@ -1,8 +1,8 @@
 """Ray scale-out of the survey evaluation (the optional ``ray`` extra; the connection is sonarsim's).
 
 Each Ray worker is an actor holding one evaluator (the caller's class, in practice
-:class:`planning.experiment.SurveyEvaluator`: assets, view bank and plan loaded once) and flies the shards of (seed, survey index) pairs it is given;
-the driver keeps the shards in order, so the tables are those of a one-process run whatever the
+:class:`planning.experiment.SurveyEvaluator`: assets, view bank and plan loaded once) and flies
+the shards of (seed, survey index) pairs it is given; the driver keeps the shards in order, so the tables are those of a one-process run whatever the
 number of workers. On CUDA each worker holds ``gpus_per_worker`` of a GPU (several may share one).
 Ray is imported only here, and only when asked for.
 """
