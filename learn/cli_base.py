@@ -1,4 +1,5 @@
-"""What every ``python -m learn`` command line shares: the parser class with one-line errors.
+"""What every ``python -m learn`` command line shares: the parser class with one-line errors, and
+flags derived from the config dataclasses (default, type and help written once, in the dataclass).
 
 Library modules never import a CLI module; the CLI modules (``learn.cli``, ``learn.policy_cli``)
 import this one.
@@ -7,10 +8,16 @@ import this one.
 from __future__ import annotations
 
 import argparse
+import ast
+import dataclasses
+import inspect
 import sys
-from typing import NoReturn
+import textwrap
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any, NoReturn
 
-__all__ = ["OneLineErrorParser"]
+__all__ = ["ConfigFlag", "OneLineErrorParser", "add_config_flags", "config_kwargs", "field_docs"]
 
 
 class OneLineErrorParser(argparse.ArgumentParser):
@@ -19,3 +26,60 @@ class OneLineErrorParser(argparse.ArgumentParser):
     def error(self, message: str) -> NoReturn:
         print(f"error: {message}", file=sys.stderr)
         raise SystemExit(2)
+
+
+def field_docs(config_class: type) -> dict[str, str]:
+    """The docstring under each field of a dataclass (``name: type = default`` then ``\"\"\"doc\"\"\"``),
+    read from its source, first sentence-ish line joined to one line."""
+    tree = ast.parse(textwrap.dedent(inspect.getsource(config_class)))
+    body = tree.body[0].body
+    docs = {}
+    for node, following in zip(body, body[1:]):
+        if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
+                and isinstance(following, ast.Expr) and isinstance(following.value, ast.Constant)
+                and isinstance(following.value.value, str)):
+            docs[node.target.id] = " ".join(following.value.value.split())
+    return docs
+
+
+@dataclass(frozen=True)
+class ConfigFlag:
+    """One command-line flag that sets one field of a config dataclass.
+
+    The default is the dataclass's, so it is typed once; the help is the field's docstring unless
+    given. A bool field becomes a switch that sets the opposite of its default.
+    """
+
+    flag: str
+    """e.g. ``--steps``"""
+    field: str
+    """the dataclass field, also the argparse ``dest``"""
+    help: str | None = None
+    """replaces the field's docstring (e.g. for a switch named after the opposite of the field)"""
+    type: Callable[[str], Any] | None = None
+    """parser of the value; None: the type of the default (needed where the default is None)"""
+    metavar: str | None = None
+    """shown in ``--help``"""
+
+
+def add_config_flags(parser: argparse.ArgumentParser, config_class: type, flags: Sequence[ConfigFlag]) -> None:
+    """Add ``flags`` to ``parser`` with the defaults and docstrings of ``config_class()``'s fields."""
+    defaults, docs = config_class(), field_docs(config_class)
+    names = {f.name for f in dataclasses.fields(config_class)}
+    for spec in flags:
+        if spec.field not in names:
+            raise TypeError(f"{config_class.__name__} has no field {spec.field!r} (flag {spec.flag})")
+        default = getattr(defaults, spec.field)
+        text = spec.help or docs.get(spec.field, "")
+        if isinstance(default, bool):
+            parser.add_argument(spec.flag, dest=spec.field, action="store_false" if default else "store_true",
+                                help=text)
+            continue
+        kind = spec.type or type(default)
+        metavar = spec.metavar or spec.flag.lstrip("-").upper().replace("-", "_")
+        parser.add_argument(spec.flag, dest=spec.field, type=kind, default=default, metavar=metavar, help=text)
+
+
+def config_kwargs(args: argparse.Namespace, flags: Sequence[ConfigFlag]) -> dict[str, Any]:
+    """The fields the flags set, as keyword arguments of the config dataclass."""
+    return {spec.field: getattr(args, spec.field) for spec in flags}

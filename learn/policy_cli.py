@@ -26,7 +26,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from .cli_base import OneLineErrorParser
+from .cli_base import ConfigFlag, OneLineErrorParser, add_config_flags, config_kwargs
 from .errors import ConfigError, LearnError
 from .paper import PAPER_TABLE_II
 
@@ -34,6 +34,33 @@ __all__ = ["POLICY_COMMANDS", "add_policy_commands", "main", "run_policy_command
 
 POLICY_COMMANDS = ("train-policy", "evaluate-policy")
 """The subcommands this module adds."""
+
+DQN_FLAGS: tuple[ConfigFlag, ...] = (
+    ConfigFlag("--steps", "total_steps"),
+    ConfigFlag("--time-limit", "time_limit_s", type=float, metavar="SECONDS"),
+    ConfigFlag("--envs", "env_count"),
+    ConfigFlag("--batch-size", "batch_size"),
+    ConfigFlag("--updates-per-iteration", "updates_per_iteration"),
+    ConfigFlag("--buffer-size", "buffer_size"),
+    ConfigFlag("--lr", "learning_rate"),
+    ConfigFlag("--gamma", "gamma"),
+    ConfigFlag("--double", "double_dqn"),
+    ConfigFlag("--target-sync-steps", "target_sync_steps"),
+    ConfigFlag("--tau", "tau"),
+    ConfigFlag("--learning-starts", "learning_starts"),
+    ConfigFlag("--exploration-fraction", "exploration_fraction"),
+    ConfigFlag("--start-epsilon", "start_epsilon"),
+    ConfigFlag("--end-epsilon", "end_epsilon"),
+    ConfigFlag("--hidden", "hidden"),
+    ConfigFlag("--class-probs", "class_prob_input"),
+    ConfigFlag("--first-view-only", "all_rotations", help="only physical view 0 is ever the first contact "
+               "(default: all K)"),
+    ConfigFlag("--log-every", "log_every_steps"),
+    ConfigFlag("--eval-every", "eval_every_steps"),
+    ConfigFlag("--seed", "seed"),
+    ConfigFlag("--no-progress", "progress", help="no progress bar"),
+)
+"""train-policy's flags, each setting one :class:`learn.dqn.DQNConfig` field (its default and docstring)."""
 
 
 
@@ -49,7 +76,6 @@ def add_policy_commands(subparsers: Any) -> None:
     from .runtime import default_device
 
     formatter = argparse.ArgumentDefaultsHelpFormatter
-    defaults = DQNConfig()
     train = subparsers.add_parser(
         "train-policy", help="train the V-QF view policy (DQN) on a frozen classifier", formatter_class=formatter,
         description="Train V-QF on the frozen classifier's features of the train split, select on val; writes "
@@ -60,39 +86,9 @@ def add_policy_commands(subparsers: Any) -> None:
                        "instead of --data")
     train.add_argument("--features-val", default=None, help="val-split feature table (.npz), with --features-train")
     train.add_argument("--out", required=True, help="policy weights file to write, e.g. assets/vqf-gmvatr-avg.pt")
-    train.add_argument("--steps", type=int, default=defaults.total_steps, help="environment steps (paper: ~3.5M)")
-    train.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
-                       help="stop once past this wall time, keeping the best policy so far")
-    train.add_argument("--envs", type=int, default=defaults.env_count, help="environments stepped in parallel")
-    train.add_argument("--batch-size", type=int, default=defaults.batch_size, help="transitions per gradient step")
-    train.add_argument("--updates-per-iteration", type=int, default=defaults.updates_per_iteration,
-                       help="gradient steps per parallel environment step")
-    train.add_argument("--buffer-size", type=int, default=defaults.buffer_size, help="replay capacity [transitions]")
-    train.add_argument("--lr", type=float, default=defaults.learning_rate, help="Adam learning rate")
-    train.add_argument("--gamma", type=float, default=defaults.gamma, help="discount factor")
-    train.add_argument("--double", action="store_true", help="Double DQN targets")
-    train.add_argument("--target-sync-steps", type=int, default=defaults.target_sync_steps,
-                       help="environment steps between target-network updates")
-    train.add_argument("--tau", type=float, default=defaults.tau, help="target update fraction (1: hard copy)")
-    train.add_argument("--learning-starts", type=int, default=defaults.learning_starts,
-                       help="environment steps of random actions before learning")
-    train.add_argument("--exploration-fraction", type=float, default=defaults.exploration_fraction,
-                       help="fraction of --steps over which epsilon decays")
-    train.add_argument("--start-epsilon", type=float, default=defaults.start_epsilon, help="initial epsilon")
-    train.add_argument("--end-epsilon", type=float, default=defaults.end_epsilon, help="final epsilon")
-    train.add_argument("--hidden", type=int, default=defaults.hidden, help="Q-network width")
-    train.add_argument("--class-probs", action="store_true",
-                       help="also give the Q-network the classifier's probabilities (not in the paper)")
-    train.add_argument("--first-view-only", action="store_true",
-                       help="only physical view 0 is ever the first contact (default: all K)")
-    train.add_argument("--log-every", type=int, default=defaults.log_every_steps,
-                       help="environment steps between log rows")
-    train.add_argument("--eval-every", type=int, default=defaults.eval_every_steps,
-                       help="environment steps between validation evaluations (model selection)")
+    add_config_flags(train, DQNConfig, DQN_FLAGS)
     train.add_argument("--encode-batch-size", type=int, default=64, help="targets per encoder batch (--data)")
     train.add_argument("--device", default=default_device(), help="torch device")
-    train.add_argument("--seed", type=int, default=defaults.seed, help="seed of random, numpy, torch, environments")
-    train.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     evaluate = subparsers.add_parser(
         "evaluate-policy", help="accuracy, recall, views and reward of V-QF and the baselines",
@@ -171,15 +167,7 @@ def _train_policy(args: argparse.Namespace) -> None:
     if args.encode_batch_size < 1:
         raise ConfigError(f"--encode-batch-size must be >= 1 (got {args.encode_batch_size})")
     device = resolve_device(args.device)
-    cfg = DQNConfig(
-        total_steps=args.steps, env_count=args.envs, buffer_size=args.buffer_size, batch_size=args.batch_size,
-        updates_per_iteration=args.updates_per_iteration, learning_rate=args.lr, gamma=args.gamma,
-        target_sync_steps=args.target_sync_steps, tau=args.tau, start_epsilon=args.start_epsilon,
-        end_epsilon=args.end_epsilon, exploration_fraction=args.exploration_fraction,
-        learning_starts=args.learning_starts, double_dqn=args.double, hidden=args.hidden,
-        class_prob_input=args.class_probs, all_rotations=not args.first_view_only, log_every_steps=args.log_every,
-        eval_every_steps=args.eval_every, seed=args.seed, device=str(device), time_limit_s=args.time_limit,
-        progress=not args.no_progress)
+    cfg = DQNConfig(**config_kwargs(args, DQN_FLAGS), device=str(device))
     classifier, classifier_sidecar, classifier_path = _load_classifier(args.classifier, device)
     if use_tables:
         train_data, val_data = FeatureSet.load(args.features_train), FeatureSet.load(args.features_val)
@@ -188,7 +176,7 @@ def _train_policy(args: argparse.Namespace) -> None:
     else:
         train_data, val_data = (FeatureSet.from_store(classifier_path, args.data, split, device=device,
                                                       batch_size=args.encode_batch_size,
-                                                      progress=not args.no_progress) for split in ("train", "val"))
+                                                      progress=args.progress) for split in ("train", "val"))
     provenance = {"classifier": {
         "path": os.path.relpath(classifier_path.resolve(), out.resolve().parent),
         "weights_sha256": classifier_sidecar.get("weights_sha256"),
@@ -234,12 +222,41 @@ def format_policy_table(metrics: dict[str, dict[str, Any]], paper: dict[str, dic
     return "\n".join(lines)
 
 
+def _policy_classifier(args: argparse.Namespace, loaded: Any, device: Any) -> tuple[Any, dict[str, Any], Path]:
+    """The classifier ``--classifier`` names, or the one the policy's sidecar records; checked to be
+    the one the policy was trained with."""
+    sidecar = loaded.sidecar
+    classifier_path = Path(args.classifier) if args.classifier else _recorded_classifier(loaded.path, sidecar)
+    classifier, classifier_sidecar, classifier_path = _load_classifier(classifier_path, device)
+    recorded_sha = (sidecar.get("classifier") or {}).get("weights_sha256")
+    if recorded_sha and recorded_sha != classifier_sidecar.get("weights_sha256"):
+        raise ConfigError(f"classifier {classifier_path} is not the one policy {loaded.path} was trained with "
+                          f"(sha256 {str(classifier_sidecar.get('weights_sha256'))[:12]}... vs {recorded_sha[:12]}...)")
+    return classifier, classifier_sidecar, classifier_path
+
+
+def _evaluation_features(args: argparse.Namespace, classifier_sidecar: dict[str, Any], classifier_path: Path,
+                         device: Any) -> Any:
+    """The split's FeatureSet: ``--features`` (checked against the split and classifier) or encoded ``--data``."""
+    from .features import FeatureSet
+
+    if args.features is not None:
+        data = FeatureSet.load(args.features)
+        table_split = data.info.get("split")
+        if table_split is not None and table_split != args.split:
+            raise ConfigError(f"--features {args.features} holds split {table_split!r}, not --split {args.split}")
+        _check_features_match(data, classifier_sidecar, f"--features {args.features}")
+        return data
+    return FeatureSet.from_store(classifier_path, args.data, args.split, device=device,
+                                 batch_size=args.encode_batch_size, progress=not args.no_progress)
+
+
 def _evaluate_policy(args: argparse.Namespace) -> None:
     import numpy as np
 
     from .checkpoint import device_description, git_commit
     from .checkpoint import load_policy_checkpoint
-    from .features import FeatureSet, all_episodes, sample_episodes
+    from .features import all_episodes, sample_episodes
     from .rollouts import ViewReward
     from .policies import (
         ExhaustivePolicy,
@@ -261,21 +278,8 @@ def _evaluate_policy(args: argparse.Namespace) -> None:
     seed_everything(args.seed)
     loaded = load_policy_checkpoint(args.policy, device=device)
     sidecar = loaded.sidecar
-    classifier_path = Path(args.classifier) if args.classifier else _recorded_classifier(loaded.path, sidecar)
-    classifier, classifier_sidecar, classifier_path = _load_classifier(classifier_path, device)
-    recorded_sha = (sidecar.get("classifier") or {}).get("weights_sha256")
-    if recorded_sha and recorded_sha != classifier_sidecar.get("weights_sha256"):
-        raise ConfigError(f"classifier {classifier_path} is not the one policy {loaded.path} was trained with "
-                          f"(sha256 {str(classifier_sidecar.get('weights_sha256'))[:12]}... vs {recorded_sha[:12]}...)")
-    if args.features is not None:
-        data = FeatureSet.load(args.features)
-        table_split = data.info.get("split")
-        if table_split is not None and table_split != args.split:
-            raise ConfigError(f"--features {args.features} holds split {table_split!r}, not --split {args.split}")
-        _check_features_match(data, classifier_sidecar, f"--features {args.features}")
-    else:
-        data = FeatureSet.from_store(classifier_path, args.data, args.split, device=device,
-                                     batch_size=args.encode_batch_size, progress=not args.no_progress)
+    classifier, classifier_sidecar, classifier_path = _policy_classifier(args, loaded, device)
+    data = _evaluation_features(args, classifier_sidecar, classifier_path, device)
     dqn_config = sidecar.get("dqn_config", {})
     all_rotations = bool(dqn_config.get("all_rotations", True))
     reward = ViewReward(**dqn_config["reward"]) if "reward" in dqn_config else ViewReward()

@@ -241,3 +241,36 @@ def test_cli_refuses_features_of_another_classifier(cli_files, capsys, tmp_path)
     assert status == 2
     error = capsys.readouterr().err.strip()
     assert error.count("\n") == 0 and "same --checkpoint" in error
+
+
+def _train_policy_args(*extra: str):
+    from learn.policy_cli import build_parser
+
+    return build_parser().parse_args(["train-policy", "--classifier", "c.pt", "--data", "d", "--out", "o.pt",
+                                      *extra])
+
+
+def test_train_policy_flags_take_dqn_config_defaults():
+    """Without flags, train-policy's config is DQNConfig's defaults (the one place they are typed)."""
+    from learn.cli_base import config_kwargs
+    from learn.dqn import DQNConfig
+    from learn.policy_cli import DQN_FLAGS
+
+    args = _train_policy_args()
+    assert DQNConfig(**config_kwargs(args, DQN_FLAGS)) == DQNConfig()
+    assert args.total_steps == 3_500_000 and args.learning_rate == 5e-4 and args.all_rotations is True
+
+
+def test_train_policy_flags_set_their_fields():
+    """Each flag sets its own field, values parsed with the field's type; switches flip the default."""
+    from learn.cli_base import config_kwargs
+    from learn.dqn import DQNConfig
+    from learn.policy_cli import DQN_FLAGS
+
+    args = _train_policy_args("--steps", "2048", "--lr", "0.001", "--time-limit", "12.5", "--double",
+                              "--first-view-only", "--no-progress", "--eval-every", "512")
+    cfg = DQNConfig(**config_kwargs(args, DQN_FLAGS))
+    assert (cfg.total_steps, cfg.learning_rate, cfg.time_limit_s, cfg.eval_every_steps) == (2048, 0.001, 12.5, 512)
+    assert isinstance(cfg.total_steps, int)
+    assert cfg.double_dqn is True and cfg.all_rotations is False and cfg.progress is False
+    assert cfg.env_count == 1024  # untouched fields keep their defaults
