@@ -61,13 +61,35 @@ def test_collect_names_what_is_missing(tmp_path):
         difficulty_sweep.main(["--out", str(tmp_path), "--only", "noisy", "--collect"])
 
 
+#: The ranges of the candidate the GPU sweep judged in the band (benchmarks/results/difficulty_sweep_gpu.md,
+#: row light-snr-10: --size-spread 1.15 --tilt-scale 1.5 --burial 0 0.48 --terrain-amplitude-scale 1.5
+#: --mu-jitter 0.45 1.6 --view-noise 0.004 10 on the easy ranges).
+JUDGED_LIGHT_SNR_10 = dict(size_spread=1.15, tilt_scale=1.5, burial_fraction=(0.0, 0.48), terrain_amplitude_scale=1.5,
+                           mu_jitter=(0.45, 1.6), view_noise_level=(0.004, 10.0))
+#: The first ranges, on which assets/ was trained: burial up to 40%, backscatter +-50%, no per-view noise.
+EASY = dict(size_spread=1.0, tilt_scale=1.0, burial_fraction=(0.0, 0.4), terrain_amplitude_scale=1.0,
+            mu_jitter=(0.5, 1.5), view_noise_level=None)
+
+
+def _scene_of(*flags: str):
+    args = build_parser().parse_args(["dataset", "--out", "x", *flags])
+    return dataset_config_from_args(args).scene
+
+
 def test_the_calibrated_preset_is_the_sweep_candidate_that_was_judged():
-    """The default ranges are exactly what the sweep trained and evaluated as light-snr-10."""
-    from sonarsim.scene import DIFFICULTY_PRESETS
+    """The dataset's default ranges (no flags), ``--difficulty calibrated`` and the sweep's light-snr-10
+    candidate are all the ranges recorded in the sweep's results table."""
+    from sonarsim import SceneRanges
 
-    def scene(name):
-        args = build_parser().parse_args(["dataset", "--out", "x", *difficulty_sweep.candidate_flags(name)])
-        return dataset_config_from_args(args).scene
+    judged = SceneRanges(**JUDGED_LIGHT_SNR_10)
+    assert _scene_of() == judged
+    assert _scene_of("--difficulty", "calibrated") == judged
+    assert _scene_of(*difficulty_sweep.candidate_flags("light-snr-10")) == judged
 
-    assert scene("light-snr-10") == scene("calibrated") == DIFFICULTY_PRESETS["calibrated"]
-    assert scene("base") == DIFFICULTY_PRESETS["easy"]
+
+def test_the_sweep_base_is_the_easy_ranges():
+    """The sweep's base candidate and ``--difficulty easy`` are the first, documented ranges."""
+    from sonarsim import SceneRanges
+
+    assert _scene_of(*difficulty_sweep.candidate_flags("base")) == SceneRanges(**EASY)
+    assert _scene_of("--difficulty", "easy") == SceneRanges(**EASY)

@@ -75,12 +75,19 @@ def test_formulas_reproduce_paper_table_i(recall_, time_h, cr, ce):
 
 
 def test_paper_single_pass_row_implies_another_time():
-    """The paper's single-pass CR (0.442) and CE (0.171) both imply T = 3.26 h, not its 3.871 h."""
-    implied_by_cr_h = 1.44 / 0.442
-    implied_by_ce_h = 0.558 / 0.171
-    assert implied_by_cr_h == pytest.approx(3.26, abs=0.01)
-    assert implied_by_ce_h == pytest.approx(3.26, abs=0.01)
-    assert coverage_rate_km2_per_h(1200.0, 1200.0, 3.871) == pytest.approx(0.372, abs=0.001)
+    """The paper's single-pass CR (0.442) and CE (0.171) both hold at T = 3.26 h under our formulas,
+    not at its stated 3.871 h (which gives CR 0.372 and CE 0.144)."""
+    from planning.tables import PAPER_TABLE_1
+
+    row = PAPER_TABLE_1["single-pass"]
+    recall_, stated_h = row["recall"][0], row["time_h"][0]
+    implied_h = 3.26
+    assert coverage_rate_km2_per_h(1200.0, 1200.0, implied_h) == pytest.approx(row["coverage_rate_km2_per_h"][0],
+                                                                             abs=0.001)
+    assert classification_efficiency(recall_, 1 - recall_, implied_h) == pytest.approx(
+        row["classification_efficiency_per_h"][0], abs=0.001)
+    assert coverage_rate_km2_per_h(1200.0, 1200.0, stated_h) == pytest.approx(0.372, abs=0.001)
+    assert classification_efficiency(recall_, 1 - recall_, stated_h) == pytest.approx(0.144, abs=0.001)
 
 
 def test_time_conversions():

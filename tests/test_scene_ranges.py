@@ -16,13 +16,35 @@ def _scenes(class_name, ranges, count=200, seed=0):
 
 
 def test_default_ranges_are_the_documented_ones_exactly():
-    """SceneRanges() draws what sample_scene drew before the knobs existed: same dataclass values."""
-    for name in CLASS_NAMES:
-        for n in range(20):
-            plain = sample_scene(np.random.default_rng([1, n]), name)
-            ranged = sample_scene(np.random.default_rng([1, n]), name, ranges=SceneRanges())
-            assert plain == ranged
-    assert SceneRanges().burial_fraction == BURIAL_FRACTION_RANGE
+    """SceneRanges() holds the documented easy ranges: sizes and tilts as CLASS_SHAPES gives them,
+    burial up to 40% of the height, backscatter strengths jittered by +-50%, the relief's own
+    amplitudes, one noise level for every view."""
+    assert SceneRanges() == SceneRanges(size_spread=1.0, tilt_scale=1.0, burial_fraction=(0.0, 0.4),
+                                        terrain_amplitude_scale=1.0, mu_jitter=(0.5, 1.5), view_noise_level=None)
+    assert BURIAL_FRACTION_RANGE == (0.0, 0.4)
+
+
+@pytest.mark.parametrize(
+    ("class_name", "n", "expected"),
+    [
+        pytest.param("cylinder", 0, ((0.7559108123501284, 0.35306491748563096), 0.9057815605287021,
+                                     0.15660820079594306, 0.04403869834940262, 1866217507, 909086626,
+                                     0.10104728532024859, 0.5275591132430684, 0.6267565543374033, 1799343697),
+                     id="cylinder"),
+        pytest.param("rock", 3, ((0.3098480471438763, 0.3114736902572792, 0.32590547485036025), 5.730348068935706,
+                                 0.17635926916560438, 0.012522540103261988, 2003323711, 1079441468,
+                                 0.0756281541845201, 1.2935116760009904, 0.6140289651879971, 485948987),
+                     id="rock"),
+    ],
+)
+def test_default_ranges_draw_the_recorded_scenes(class_name, n, expected):
+    """With the default ranges, sample_scene draws exactly the scenes recorded from the code that made
+    the shipped assets' store (dims, yaw, tilt, burial, seeds, relief, backscatter strengths)."""
+    scene = sample_scene(np.random.default_rng([1, n]), class_name, ranges=SceneRanges())
+    t = scene.target
+    drawn = (t.dims_m, t.yaw_rad, t.tilt_rad, t.burial_m, t.shape_seed, scene.terrain.seed, scene.terrain.amplitude_m,
+             scene.mu_target, scene.mu_seabed, scene.texture_seed)
+    assert drawn == expected
 
 
 def test_knobs_change_values_but_never_the_number_of_draws():
