@@ -35,17 +35,7 @@ from .dubins import (
     word_path,
 )
 from .errors import ConfigError, LayoutError, PlanningError, PolicyError
-from .evaluate import (
-    COMPARISON_NOTES,
-    PAPER_TABLE_I,
-    EvaluationResult,
-    evaluate,
-    lawnmower_summary,
-    random_layout,
-    result_record,
-    survey_metrics,
-    write_json,
-)
+from .evaluate import EvaluationResult, evaluate, lawnmower_summary, random_layout, survey_metrics
 from .lawnmower import (
     LawnmowerPlan,
     SurveyLeg,
@@ -98,8 +88,7 @@ __all__ = [
     # metrics and evaluation
     "accuracy", "recall", "true_positive_false_negative", "total_time_h", "per_target_time_h",
     "classification_efficiency", "coverage_rate_km2_per_h", "average_views", "mean_sd", "summarize",
-    "EvaluationResult", "evaluate", "random_layout", "survey_metrics", "result_record",
-    "lawnmower_summary", "write_json", "PAPER_TABLE_I", "COMPARISON_NOTES",
+    "EvaluationResult", "evaluate", "random_layout", "survey_metrics", "lawnmower_summary",
     # plotting
     "plot_surveys",
 ]

@@ -27,7 +27,8 @@ import numpy as np
 from .asr import Strategy
 from .config import PRESETS, SurveyConfig, describe_presets
 from .errors import ConfigError, LayoutError, PlanningError
-from .evaluate import evaluate, result_record, write_json
+from .evaluate import evaluate
+from .survey_record import result_record, write_json
 from .policies import POLICY_NAMES, make_policy
 
 

@@ -5,39 +5,17 @@ survey; it draws the survey's N targets uniformly in the region, and its seed se
 policy (target i gets a child keyed by i, see ``planning.asr.target_generator``). SR and ASR see
 the same layouts and the same policy draws.
 
-How our times compare with the paper's Table I (single pass 3.871 +- 0.016 h, exhaustive
-7.380 +- 0.028 h); ours are closed-form path length / speed, 3 seeds x 100 surveys, ASR:
-
-- ``paper``: single pass 2.179 +- 0.000 h, exhaustive 4.885 +- 0.008 h. The lawnmower is
-  12 lines x 1200 m + 11 Dubins turns of pi * 15 + 70 m = 15.69 km, and the single pass is
-  exactly that, whatever the layout (SD 0). The paper's 3.871 h is 27.9 km at 2 m/s, more
-  survey line than its stated 100 m spacing gives: its exact lawnmower conventions are unknown.
-- ``authors-code``: single pass 3.679 +- 0.000 h (21 lines + 20 turns of 4 pi + 52 m =
-  26.49 km), exhaustive 6.069 +- 0.009 h. The paper's reacquisition increment (exhaustive minus
-  single pass, 3.509 h) is what this preset gives once the authors' two double counts are added
-  back (each OID pass once more: 96 x 75 m = 1.0 h; a straight jump from the last exit back to
-  the waypoint: about 0.7 km, 0.09 h): 7.162 - 3.679 = 3.483 h. The remaining 0.19 h of the
-  single pass (and its non-zero SD) is unexplained; it would match one extra pass per target
-  (16 x 75 m = 0.167 h). We do not reproduce the double counts.
-- The paper's single-pass row is not self-consistent: its CR 0.442 and CE 0.171 both imply
-  T = 3.26 h (1.44 / 0.442; 0.558 / 0.171), not the 3.871 h of its time column. The other rows
-  satisfy CR = H W / T and CE = recall / T.
+The JSON record of an evaluation, and how its times compare with the paper's, are
+``planning.survey_record``.
 """
 
 from __future__ import annotations
 
-import datetime
-import json
-import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
-
-from sonarsim.atomic import atomic_write_text
-from sonarsim.provenance import git_commit
 
 from .asr import Strategy, SurveyResult, simulate_survey, validate_layout
 from .config import SurveyConfig
@@ -58,36 +36,6 @@ from .policies import ViewPolicy
 
 Classifier = Callable[[SurveyResult], tuple[Sequence[int], Sequence[int]]]
 """Applied after a survey: returns ``(y_true, y_pred)`` per target (y_pred -1 if not found)."""
-
-PAPER_TABLE_I: dict[str, dict[str, dict[str, float]]] = {
-    "single-pass": {
-        "time_h": {"mean": 3.871, "sd": 0.016},
-        "coverage_rate_km2_per_h": {"mean": 0.442, "sd": 0.002},
-        "views_per_target": {"mean": 1.0, "sd": 0.0},
-    },
-    "exhaustive": {
-        "time_h": {"mean": 7.380, "sd": 0.028},
-        "coverage_rate_km2_per_h": {"mean": 0.195, "sd": 0.001},
-        "views_per_target": {"mean": 6.0, "sd": 0.0},
-    },
-}
-"""The paper's Table I rows that need no classifier (Single Pass LM and SV + * + EXH)."""
-
-COMPARISON_NOTES: tuple[str, ...] = (
-    "Times are closed-form path length / speed (plus dives when a vertical speed is set); the "
-    "single pass is the lawnmower alone and does not depend on the layout (SD 0).",
-    "paper preset: 12 lines x 1200 m + 11 turns (pi*15 + 70 m) = 15.69 km = 2.179 h at 2 m/s. The "
-    "paper's 3.871 h (27.9 km) implies more survey line than its stated 100 m spacing gives; its "
-    "exact lawnmower conventions are unknown.",
-    "authors-code preset: 21 lines + 20 turns (4*pi + 52 m) = 26.49 km = 3.679 h. The authors' code "
-    "also counted each OID pass once more (exhaustive: 96 x 75 m = 1.0 h) and a straight jump back "
-    "to the waypoint (~0.7 km); with those added, exhaustive minus single pass is 3.48 h against "
-    "the paper's 3.509 h. We do not reproduce them. The single pass's remaining 0.19 h is "
-    "unexplained (one extra pass per target, 16 x 75 m = 0.167 h, would match it).",
-    "The paper's single-pass row is not self-consistent: its CR 0.442 and CE 0.171 imply "
-    "T = 3.26 h, not 3.871 h; the other rows satisfy CR = HW/T and CE = recall/T.",
-)
-
 
 @dataclass(frozen=True)
 class EvaluationResult:
@@ -222,17 +170,9 @@ def evaluate(
         for seed in seeds:
             seed_rows = {s: [] for s in strategies}
             for generator in np.random.default_rng(seed).spawn(surveys):
-                if fixed_layout is None:
-                    layout = random_layout(config, generator)
-                else:
-                    layout = fixed_layout
-                policy_seed = generator.bit_generator.seed_seq
-                for strategy in strategies:
-                    result = simulate_survey(
-                        strategy, layout, policy, config, plan=plan, policy_seed=policy_seed
-                    )
-                    labels = classifier(result) if classifier is not None else (None, None)
-                    row = survey_metrics(result, config, y_true=labels[0], y_pred=labels[1])
+                layout = random_layout(config, generator) if fixed_layout is None else fixed_layout
+                flown = _fly_strategies(strategies, layout, policy, config, plan, generator, classifier)
+                for strategy, (result, row) in flown.items():
                     seed_rows[strategy].append(row)
                     views[strategy].extend(result.view_counts.tolist())
                     if keep_results:
@@ -260,6 +200,18 @@ def evaluate(
     )
 
 
+def _fly_strategies(strategies, layout, policy, config, plan, generator, classifier):
+    """Each strategy's survey of one layout, with the policy seeded from the survey's generator, and
+    its metrics row: strategy -> (SurveyResult, row)."""
+    policy_seed = generator.bit_generator.seed_seq
+    flown = {}
+    for strategy in strategies:
+        result = simulate_survey(strategy, layout, policy, config, plan=plan, policy_seed=policy_seed)
+        labels = classifier(result) if classifier is not None else (None, None)
+        flown[strategy] = result, survey_metrics(result, config, y_true=labels[0], y_pred=labels[1])
+    return flown
+
+
 def lawnmower_summary(plan: LawnmowerPlan, config: SurveyConfig) -> dict:
     """Line count, lengths [m], time [h] and swath coverage of the lawnmower."""
     return {
@@ -273,62 +225,3 @@ def lawnmower_summary(plan: LawnmowerPlan, config: SurveyConfig) -> dict:
             plan.swaths, config.region_width_m, config.region_height_m, grid_step_m=5.0
         ),
     }
-
-
-def result_record(
-    evaluation: EvaluationResult,
-    *,
-    strategy: Strategy | str = Strategy.ASR,
-    preset: str | None = None,
-    policy_k: int | None = None,
-    argv: Sequence[str] | None = None,
-    wall_time_s: float | None = None,
-) -> dict:
-    """The JSON-ready record of an evaluation: config, seeds, metrics, provenance.
-
-    Args:
-        evaluation: what ``evaluate`` returned.
-        strategy: whose metrics go under ``"metrics"`` (all strategies run are under
-            ``"metrics_by_strategy"``).
-        preset: name of the preset the config came from, if any.
-        policy_k: the policy's k, if any.
-        argv: the command line, recorded as given.
-        wall_time_s: how long the evaluation took [s].
-    """
-    strategy = Strategy(strategy)
-    if strategy not in evaluation.summary:
-        ran = ", ".join(str(s) for s in evaluation.summary)
-        raise ConfigError(f"strategy {strategy} was not run: pick one of {ran}")
-    record = {
-        "kind": "planning.survey",
-        "preset": preset,
-        "config": evaluation.config.to_dict(),
-        "policy": {"name": evaluation.policy_name, "k": policy_k},
-        "strategy": str(strategy),
-        "seeds": list(evaluation.seeds),
-        "surveys_per_seed": evaluation.surveys_per_seed,
-        "survey_count": len(evaluation.seeds) * evaluation.surveys_per_seed,
-        "sd": "sample SD (ddof=1) pooled over all seeds x surveys",
-        "units": {"time_h": "h", "coverage_rate_km2_per_h": "km^2/h", "*_km": "km"},
-        "metrics": evaluation.summary[strategy],
-        "metrics_by_strategy": {str(s): summary for s, summary in evaluation.summary.items()},
-        "per_seed": {
-            str(s): {str(seed): summary for seed, summary in seeds.items()}
-            for s, seeds in evaluation.per_seed.items()
-        },
-        "views_over_targets": {str(s): v for s, v in evaluation.views_over_targets.items()},
-        "lawnmower": lawnmower_summary(evaluation.lawnmower, evaluation.config),
-        "paper_table_i": PAPER_TABLE_I.get(evaluation.policy_name),
-        "notes": list(COMPARISON_NOTES),
-        "commit": git_commit(),
-        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-        "device": "cpu (numpy)",
-        "wall_time_s": wall_time_s,
-        "argv": list(argv) if argv is not None else None,
-    }
-    return record
-
-
-def write_json(path: str | os.PathLike, data: dict) -> Path:
-    """Writes ``data`` as JSON atomically (temporary file, then rename), creating parents."""
-    return atomic_write_text(path, json.dumps(data, indent=2, allow_nan=False) + "\n")

@@ -45,6 +45,8 @@ from typing import Any
 import numpy as np
 
 from sonarsim.atomic import atomic_write_text
+from sonarsim.provenance import git_commit
+
 from .asr import Strategy, SurveyResult, simulate_survey
 from .assets import (
     AssetLayout,
@@ -56,7 +58,8 @@ from .assets import (
 )
 from .config import SurveyConfig
 from .errors import ConfigError
-from .evaluate import COMPARISON_NOTES, git_commit, lawnmower_summary, random_layout, survey_metrics, write_json
+from .evaluate import lawnmower_summary, random_layout, survey_metrics
+from .survey_record import COMPARISON_NOTES, write_json
 from .lawnmower import plan_lawnmower
 from .metrics import mean_sd, summarize
 from .tables import (

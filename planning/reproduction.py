@@ -11,7 +11,7 @@ lawnmower and how much reacquisition, what fixes the average views of the row's 
 classifier was trained on), the SR strategy beside ASR when it was run, and live views beside
 replayed ones when both exist. A closing section lists the causes shared by all rows: our
 simulator is not the authors', no ImageNet weights (a compact encoder trained from scratch, not
-ResNet-50), the presets' lawnmower conventions (``planning.evaluate.COMPARISON_NOTES``), the
+ResNet-50), the presets' lawnmower conventions (``planning.survey_record.COMPARISON_NOTES``), the
 contradiction inside the paper's single-pass row, and the protocol choices where the paper is
 silent.
 """

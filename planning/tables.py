@@ -45,6 +45,8 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
+from learn.paper import PAPER_TABLE_II
+
 from .errors import ConfigError
 
 RESULT_FORMAT = "planning.tables/1"
@@ -192,16 +194,12 @@ PAPER_TABLE_1: dict[str, dict[str, tuple[float, float]]] = {
 """The paper's Table I: method key -> metric -> (mean, SD)."""
 
 PAPER_TABLE_2: dict[str, dict[str, float]] = {
-    "gmvatr+rand1": {"accuracy": 0.94, "recall": 0.92, "views_over_targets": 4.59},
-    "gmvatr+rand2": {"accuracy": 0.85, "recall": 0.81, "views_over_targets": 1.18},
-    "gmvatr+exh": {"accuracy": 0.97, "recall": 0.97, "views_over_targets": 6.00},
-    "gmvatr+vqf": {"accuracy": 0.92, "recall": 0.89, "views_over_targets": 2.35},
-    "gmvatr-avg+rand1": {"accuracy": 0.97, "recall": 0.94, "views_over_targets": 4.59},
-    "gmvatr-avg+rand2": {"accuracy": 0.92, "recall": 0.90, "views_over_targets": 1.18},
-    "gmvatr-avg+exh": {"accuracy": 0.99, "recall": 0.98, "views_over_targets": 6.00},
-    "gmvatr-avg+vqf": {"accuracy": 0.95, "recall": 0.93, "views_over_targets": 1.18},
+    f"{kind}+{'vqf' if policy == 'v-qf' else policy}": {
+        "accuracy": row["accuracy"], "recall": row["recall"], "views_over_targets": row["average_views"]}
+    for kind in ("gmvatr", "gmvatr-avg")
+    for policy, row in PAPER_TABLE_II[kind].items()
 }
-"""The paper's Table II (means only): method key -> metric -> mean."""
+"""The paper's Table II (means only): method key -> metric -> mean, from its one home, ``learn.paper``."""
 
 
 @dataclass(frozen=True)
