@@ -243,6 +243,109 @@ def _td_loss(q_network: ViewQNetwork, target_network: ViewQNetwork, data: Device
     return F.smooth_l1_loss(q_taken, td_target), q_taken.detach().mean()
 
 
+class _Window:
+    """Sums over the episodes finished and the updates made since the last log row; they stay on the
+    device so that the loop does not wait on the GPU between log rows."""
+
+    _SUMS = ("episodes", "return", "correct", "views", "loss", "q")
+
+    def __init__(self, device: torch.device, started: float) -> None:
+        zero = torch.zeros((), device=device)
+        self.sums = {key: zero.clone() for key in self._SUMS}
+        self.updates = 0
+        self.started = started
+        self.step = 0
+
+    def add_step(self, step: Any) -> None:
+        """Count the episodes that ``step`` (a :class:`learn.rollouts.VectorStep`) finished."""
+        done = step.done.float()
+        self.sums["episodes"] += done.sum()
+        self.sums["return"] += (step.episode_return * done).sum()
+        self.sums["correct"] += (step.correct.float() * done).sum()
+        self.sums["views"] += (step.next_count.float() * done).sum()
+
+    def add_update(self, loss: torch.Tensor, q_mean: torch.Tensor) -> None:
+        self.sums["loss"] += loss.detach()
+        self.sums["q"] += q_mean
+        self.updates += 1
+
+    def row(self, steps_done: int, epsilon: float, run_started: float) -> dict[str, Any]:
+        """The training-log row of this window; then the window starts again."""
+        now = time.perf_counter()
+        sums = self.sums
+        episodes = max(sums["episodes"].item(), 1.0)
+        updates = max(self.updates, 1)
+        row = {"step": steps_done, "split": "train", "episodes": int(sums["episodes"].item()),
+               "return": sums["return"].item() / episodes, "accuracy": sums["correct"].item() / episodes,
+               "views": sums["views"].item() / episodes, "epsilon": epsilon,
+               "loss": sums["loss"].item() / updates if self.updates else float("nan"),
+               "q_mean": sums["q"].item() / updates if self.updates else float("nan"),
+               "steps_per_s": (steps_done - self.step) / max(now - self.started, 1e-9),
+               "wall_s": now - run_started}
+        for value in sums.values():
+            value.zero_()
+        self.updates, self.started, self.step = 0, now, steps_done
+        return row
+
+
+class _Networks(NamedTuple):
+    """What one run trains: the online and target Q-networks, their optimizer and the replay."""
+
+    q: ViewQNetwork
+    target: ViewQNetwork
+    optimizer: torch.optim.Optimizer
+    replay: ReplayBuffer
+
+
+def _networks(cfg: DQNConfig, train_data: FeatureSet, class_count: int, device: torch.device) -> _Networks:
+    network_config = QNetworkConfig(train_data.feature_dim, train_data.view_count, class_count, cfg.hidden,
+                                    cfg.avg_hidden, cfg.class_prob_input)
+    q_network = ViewQNetwork(network_config)
+    q_network.set_feature_statistics(train_data.features)
+    q_network.to(device)
+    target_network = copy.deepcopy(q_network)
+    target_network.requires_grad_(False)
+    optimizer = torch.optim.Adam(q_network.parameters(), lr=cfg.learning_rate)
+    replay = ReplayBuffer(cfg.buffer_size, train_data.view_count, class_count if cfg.class_prob_input else 0, device)
+    return _Networks(q_network, target_network, optimizer, replay)
+
+
+def _act(env: VectorViewSelectionEnv, nets: _Networks, features: DeviceFeatures, epsilon: float, cfg: DQNConfig,
+         generator: torch.Generator) -> Any:
+    """ALGO LOGIC: one epsilon-greedy step of every environment, among the slots not captured, into
+    the replay; returns the :class:`learn.rollouts.VectorStep`."""
+    # The step updates the state in place (and auto-resets finished episodes): copy it first.
+    target, rotation, slots, probs = env.target.clone(), env.rotation.clone(), env.slots.clone(), env.probs.clone()
+    with torch.no_grad():
+        greedy = greedy_state_actions(nets.q, features, target, rotation, slots, probs if cfg.class_prob_input else None)
+    explore = torch.rand(cfg.env_count, device=features.device, generator=generator) < epsilon
+    actions = torch.where(explore, random_valid_actions(env.visited, generator), greedy)
+    step = env.step(actions)
+    nets.replay.add(target, rotation, slots, probs, actions, step.reward, step.next_slots, step.next_probs, step.done)
+    return step
+
+
+def _learn(nets: _Networks, features: DeviceFeatures, cfg: DQNConfig, generator: torch.Generator,
+           window: _Window) -> int:
+    """ALGO LOGIC: ``updates_per_iteration`` gradient steps on replayed transitions; returns their count."""
+    for _ in range(cfg.updates_per_iteration):
+        batch = nets.replay.sample(cfg.batch_size, generator)
+        loss, q_mean = _td_loss(nets.q, nets.target, features, batch, cfg)
+        nets.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        if cfg.max_grad_norm > 0:
+            nn.utils.clip_grad_norm_(nets.q.parameters(), cfg.max_grad_norm)
+        nets.optimizer.step()
+        window.add_update(loss, q_mean)
+    return cfg.updates_per_iteration
+
+
+@torch.no_grad()
+def _sync_target(nets: _Networks, tau: float) -> None:
+    for online, target in zip(nets.q.parameters(), nets.target.parameters()):
+        target.lerp_(online, tau)
+
+
 def train_dqn(cfg: DQNConfig, train_data: FeatureSet, val_data: FeatureSet, classifier: Any, *,
               out_path: str | Path, provenance: dict[str, Any] | None = None) -> TrainedPolicy:
     """Train V-QF on precomputed features and save the best-on-validation checkpoint.
@@ -261,9 +364,6 @@ def train_dqn(cfg: DQNConfig, train_data: FeatureSet, val_data: FeatureSet, clas
     """
     from tqdm import tqdm
 
-    from .checkpoint import device_description, git_commit, save_policy_checkpoint
-    from .plots import plot_learning_curves
-
     started = time.perf_counter()
     device = resolve_device(cfg.device)
     seed_everything(cfg.seed)
@@ -277,108 +377,41 @@ def train_dqn(cfg: DQNConfig, train_data: FeatureSet, val_data: FeatureSet, clas
     env = VectorViewSelectionEnv(train_features, classify, env_count=cfg.env_count, device=device, reward=cfg.reward,
                                  all_rotations=cfg.all_rotations, seed=cfg.seed)
     env.reset()
-    view_count, class_count = train_data.view_count, int(env.probs.shape[1])
-    network_config = QNetworkConfig(train_data.feature_dim, view_count, class_count, cfg.hidden, cfg.avg_hidden,
-                                    cfg.class_prob_input)
-    q_network = ViewQNetwork(network_config)
-    q_network.set_feature_statistics(train_data.features)
-    q_network.to(device)
-    target_network = copy.deepcopy(q_network)
-    target_network.requires_grad_(False)
-    optimizer = torch.optim.Adam(q_network.parameters(), lr=cfg.learning_rate)
-    replay = ReplayBuffer(cfg.buffer_size, view_count, class_count if cfg.class_prob_input else 0, device)
-    val_targets, val_rotations = all_episodes(val_data, all_rotations=cfg.all_rotations)
+    nets = _networks(cfg, train_data, int(env.probs.shape[1]), device)
+    selection = _Selection(nets.q, val_features, classify, *all_episodes(val_data, all_rotations=cfg.all_rotations),
+                           cfg.reward, started)
 
     iterations = math.ceil(cfg.total_steps / cfg.env_count)
     sync_every = max(1, round(cfg.target_sync_steps / cfg.env_count))
     decay_steps = cfg.exploration_fraction * cfg.total_steps
-    log_rows: list[dict[str, Any]] = []
-    best: dict[str, Any] = {"key": (-math.inf, -math.inf), "state": None, "metrics": None, "step": 0}
-    # Window sums stay on the device so that the loop does not wait on the GPU between log rows.
-    zero = torch.zeros((), device=device)
-    window = {"episodes": zero.clone(), "return": zero.clone(), "correct": zero.clone(), "views": zero.clone(),
-              "loss": zero.clone(), "q": zero.clone(), "updates": 0}
-    next_log, next_eval, window_started = cfg.log_every_steps, cfg.eval_every_steps, time.perf_counter()
-    last_log_step = 0
-
-    def evaluate(step: int) -> None:
-        metrics, _ = evaluate_network(q_network, val_features, classify, val_targets, val_rotations,
-                                      reward=cfg.reward)
-        log_rows.append({"step": step, "split": "val", "episodes": metrics["episode_count"],
-                         "return": metrics["mean_reward"], "accuracy": metrics["accuracy"],
-                         "macro_recall": metrics["macro_recall"], "views": metrics["average_views"],
-                         "wall_s": time.perf_counter() - started})
-        key = (metrics["mean_reward"], metrics["accuracy"])
-        if key > best["key"]:
-            best.update(key=key, metrics=metrics, step=step,
-                        state={k: v.detach().cpu().clone() for k, v in q_network.state_dict().items()})
-
+    window = _Window(device, time.perf_counter())
+    next_log, next_eval = cfg.log_every_steps, cfg.eval_every_steps
     bar = tqdm(total=iterations * cfg.env_count, unit="step", unit_scale=True, disable=not cfg.progress,
                desc="train-policy")
     steps_done = gradient_steps = 0
     for iteration in range(iterations):
-        # ALGO LOGIC: act epsilon-greedily in every environment, among the slots not captured
         epsilon = linear_schedule(cfg.start_epsilon, cfg.end_epsilon, decay_steps, steps_done)
         if steps_done < cfg.learning_starts:
             epsilon = 1.0
-        # The step updates the state in place (and auto-resets finished episodes): copy it first.
-        target, rotation, slots, probs = env.target.clone(), env.rotation.clone(), env.slots.clone(), env.probs.clone()
-        with torch.no_grad():
-            greedy = greedy_state_actions(q_network, train_features, target, rotation, slots,
-                                          probs if cfg.class_prob_input else None)
-        explore = torch.rand(cfg.env_count, device=device, generator=generator) < epsilon
-        actions = torch.where(explore, random_valid_actions(env.visited, generator), greedy)
-        step = env.step(actions)
-        replay.add(target, rotation, slots, probs, actions, step.reward, step.next_slots, step.next_probs, step.done)
-        done = step.done.float()
-        window["episodes"] += done.sum()
-        window["return"] += (step.episode_return * done).sum()
-        window["correct"] += (step.correct.float() * done).sum()
-        window["views"] += (step.next_count.float() * done).sum()
+        window.add_step(_act(env, nets, train_features, epsilon, cfg, generator))
         steps_done += cfg.env_count
-
-        # ALGO LOGIC: learn from replay; sync the target network
         if steps_done > cfg.learning_starts:
-            for _ in range(cfg.updates_per_iteration):
-                batch = replay.sample(cfg.batch_size, generator)
-                loss, q_mean = _td_loss(q_network, target_network, train_features, batch, cfg)
-                optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                if cfg.max_grad_norm > 0:
-                    nn.utils.clip_grad_norm_(q_network.parameters(), cfg.max_grad_norm)
-                optimizer.step()
-                window["loss"] += loss.detach()
-                window["q"] += q_mean
-                window["updates"] += 1
-                gradient_steps += 1
+            gradient_steps += _learn(nets, train_features, cfg, generator, window)
         if (iteration + 1) % sync_every == 0:
-            with torch.no_grad():
-                for online, target in zip(q_network.parameters(), target_network.parameters()):
-                    target.lerp_(online, cfg.tau)
+            _sync_target(nets, cfg.tau)
 
         # Logging and validation (the only places that wait for the device)
         out_of_time = cfg.time_limit_s is not None and time.perf_counter() - started > cfg.time_limit_s
-        if steps_done >= next_log or iteration == iterations - 1 or out_of_time:
-            now = time.perf_counter()
-            episodes = max(window["episodes"].item(), 1.0)
-            updates = max(window["updates"], 1)
-            row = {"step": steps_done, "split": "train", "episodes": int(window["episodes"].item()),
-                   "return": window["return"].item() / episodes, "accuracy": window["correct"].item() / episodes,
-                   "views": window["views"].item() / episodes, "epsilon": epsilon,
-                   "loss": window["loss"].item() / updates if window["updates"] else float("nan"),
-                   "q_mean": window["q"].item() / updates if window["updates"] else float("nan"),
-                   "steps_per_s": (steps_done - last_log_step) / max(now - window_started, 1e-9),
-                   "wall_s": now - started}
-            log_rows.append(row)
+        last = iteration == iterations - 1 or out_of_time
+        if steps_done >= next_log or last:
+            row = window.row(steps_done, epsilon, started)
+            selection.log_rows.append(row)
             bar.set_postfix(ret=f"{row['return']:.2f}", acc=f"{row['accuracy']:.3f}", views=f"{row['views']:.2f}",
                             eps=f"{epsilon:.2f}")
-            for key in ("episodes", "return", "correct", "views", "loss", "q"):
-                window[key].zero_()
-            window["updates"], window_started, last_log_step = 0, now, steps_done
             while next_log <= steps_done:
                 next_log += cfg.log_every_steps
-        if steps_done >= next_eval or iteration == iterations - 1 or out_of_time:
-            evaluate(steps_done)
+        if steps_done >= next_eval or last:
+            selection.evaluate(steps_done)
             while next_eval <= steps_done:
                 next_eval += cfg.eval_every_steps
         bar.update(cfg.env_count)
@@ -387,36 +420,73 @@ def train_dqn(cfg: DQNConfig, train_data: FeatureSet, val_data: FeatureSet, clas
                        f"{iterations * cfg.env_count:,} steps")
             break
     bar.close()
+    nets.q.load_state_dict(selection.best_state)
+    nets.q.eval()
+    counts = {"environment_steps": steps_done, "gradient_steps": gradient_steps}
+    return _save_run(cfg, nets.q, selection, train_data, val_data, device, counts, started, Path(out_path),
+                     provenance)
 
-    q_network.load_state_dict(best["state"])
-    q_network.eval()
+
+class _Selection:
+    """Model selection on the validation split: the greedy policy's metrics at each evaluation, and
+    the weights with the highest mean val return (ties: higher accuracy). Holds the training log."""
+
+    def __init__(self, network: ViewQNetwork, features: DeviceFeatures, classify: FrozenClassifier,
+                 targets: np.ndarray, rotations: np.ndarray, reward: ViewReward, started: float) -> None:
+        self.network, self.features, self.classify = network, features, classify
+        self.targets, self.rotations, self.reward, self.started = targets, rotations, reward, started
+        self.log_rows: list[dict[str, Any]] = []
+        self.best_key = (-math.inf, -math.inf)
+        self.best_state: dict[str, torch.Tensor] | None = None
+        self.best_metrics: dict[str, Any] | None = None
+        self.best_step = 0
+
+    def evaluate(self, step: int) -> None:
+        metrics, _ = evaluate_network(self.network, self.features, self.classify, self.targets, self.rotations,
+                                      reward=self.reward)
+        self.log_rows.append({"step": step, "split": "val", "episodes": metrics["episode_count"],
+                              "return": metrics["mean_reward"], "accuracy": metrics["accuracy"],
+                              "macro_recall": metrics["macro_recall"], "views": metrics["average_views"],
+                              "wall_s": time.perf_counter() - self.started})
+        key = (metrics["mean_reward"], metrics["accuracy"])
+        if key > self.best_key:
+            self.best_key, self.best_metrics, self.best_step = key, metrics, step
+            self.best_state = {k: v.detach().cpu().clone() for k, v in self.network.state_dict().items()}
+
+
+def _save_run(cfg: DQNConfig, network: ViewQNetwork, selection: _Selection, train_data: FeatureSet,
+              val_data: FeatureSet, device: torch.device, counts: dict[str, int], started: float, out_path: Path,
+              provenance: dict[str, Any] | None) -> TrainedPolicy:
+    """Checkpoint and sidecar, training log and curve of a finished run."""
+    from .checkpoint import device_description, git_commit, save_policy_checkpoint
+    from .plots import plot_learning_curves
+
     wall_s = time.perf_counter() - started
-    out_path = Path(out_path)
     sidecar = {
         "policy": "v-qf",
         "dqn_config": _plain(dataclasses.asdict(cfg)),
-        "network_config": dataclasses.asdict(network_config),
+        "network_config": dataclasses.asdict(network.config),
         "data": {"train": _data_info(train_data), "val": _data_info(val_data)},
         "seed": cfg.seed,
         "commit": git_commit(),
         "device": device_description(device),
         "torch": torch.__version__,
-        "environment_steps": steps_done,
-        "gradient_steps": gradient_steps,
+        **counts,
         "wall_time_s": round(wall_s, 2),
-        "selected_step": best["step"],
-        "val_metrics": best["metrics"],
+        "selected_step": selection.best_step,
+        "val_metrics": selection.best_metrics,
         "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         **(provenance or {}),
     }
-    save_policy_checkpoint(q_network, out_path, provenance=sidecar)
+    save_policy_checkpoint(network, out_path, provenance=sidecar)
+    log_rows = selection.log_rows
     _write_log(log_rows, out_path.with_suffix(".train-log.csv"))
-    title = f"V-QF {out_path.stem}: {steps_done:,} steps, {wall_s:.0f} s, {device_description(device)}"
+    title = f"V-QF {out_path.stem}: {counts['environment_steps']:,} steps, {wall_s:.0f} s, {device_description(device)}"
     try:
         plot_learning_curves(log_rows, out_path.with_suffix(".train-curve.png"), title=title)
     except ImportError:  # a GPU machine without matplotlib: `python -m learn replot` draws it later from the CSV
         print(f"matplotlib is not installed: skipped {out_path.with_suffix('.train-curve.png')}")
-    return TrainedPolicy(out_path, q_network, best["metrics"], log_rows)
+    return TrainedPolicy(out_path, network, selection.best_metrics, log_rows)
 
 
 def _plain(value: Any) -> Any:
