@@ -26,6 +26,8 @@ import json
 import sys
 from pathlib import Path
 
+from sonarsim.atomic import atomic_write_text
+
 ROOT = Path(__file__).resolve().parent.parent
 SINGLE_VIEW_BAND = (0.6, 0.8)
 """The dataset issue's target for single-view test accuracy (the paper's single pass: 0.628)."""
@@ -57,14 +59,8 @@ def load_json(path: Path) -> dict:
                          "`python -m planning evaluate` first") from None
 
 
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--learning", type=Path, default=ROOT / "results" / "learning.json", help="learn report's JSON")
-    p.add_argument("--evaluation", type=Path, default=ROOT / "results" / "evaluation.json", help="planning evaluate's JSON")
-    p.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "difficulty_gpu", help="output stem (.md, .json)")
-    args = p.parse_args(argv)
-    learning, evaluation = load_json(args.learning), load_json(args.evaluation)
-
+def classifier_rows(learning: dict) -> list[dict]:
+    """Each classifier's accuracy with one and six views, and whether each meets its target."""
     rows = []
     for kind, name in MODEL_NAMES.items():
         record = learning["classifiers"].get(kind)
@@ -74,8 +70,11 @@ def main(argv=None) -> int:
         rows.append({"model": kind, "name": name, "one_view": one, "six_views": six,
                      "one_view_in_band": SINGLE_VIEW_BAND[0] <= one["mean"] <= SINGLE_VIEW_BAND[1],
                      "six_views_ok": six["mean"] >= ALL_VIEWS_FLOOR})
-    single_pass = evaluation["metrics"]["asr"]["single-pass"]["accuracy"]
-    paper_single_pass = evaluation["paper"]["table1"]["single-pass"]["accuracy"]["mean"]
+    return rows
+
+
+def paper_bounds(learning: dict) -> list[dict]:
+    """Lower bounds on the paper's single-view accuracy from its Table II rows with few views."""
     bounds = []
     for kind, policies in learning["policies"].items():
         for policy in ("rand2", "v-qf"):
@@ -86,6 +85,36 @@ def main(argv=None) -> int:
             bounds.append({"classifier": kind, "policy": policy, "paper_accuracy": paper["accuracy"],
                            "paper_average_views": paper["average_views"], "single_view_at_least": over_all,
                            "stopped_targets_at_least": over_stopped})
+    return bounds
+
+
+def calibration_verdict(rows: list[dict]) -> str:
+    """One line: calibrated, or what is outside its target."""
+    band_ok = all(r["one_view_in_band"] for r in rows)
+    six_ok = all(r["six_views_ok"] for r in rows)
+    if band_ok and six_ok:
+        return "calibrated: every classifier's single view is in the band and six views reach 0.9"
+    problems = []
+    if not band_ok:
+        outside = [r["name"] for r in rows if not r["one_view_in_band"]]
+        easier = all(r["one_view"]["mean"] > SINGLE_VIEW_BAND[1] for r in rows if not r["one_view_in_band"])
+        problems.append(f"single views {'above' if easier else 'outside'} the band for {', '.join(outside)}")
+    if not six_ok:
+        problems.append("six views below 0.9 for " + ", ".join(r["name"] for r in rows if not r["six_views_ok"]))
+    return "not calibrated: " + "; ".join(problems)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--learning", type=Path, default=ROOT / "results" / "learning.json", help="learn report's JSON")
+    p.add_argument("--evaluation", type=Path, default=ROOT / "results" / "evaluation.json", help="planning evaluate's JSON")
+    p.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "difficulty_gpu", help="output stem (.md, .json)")
+    args = p.parse_args(argv)
+    learning, evaluation = load_json(args.learning), load_json(args.evaluation)
+
+    rows, bounds = classifier_rows(learning), paper_bounds(learning)
+    single_pass = evaluation["metrics"]["asr"]["single-pass"]["accuracy"]
+    paper_single_pass = evaluation["paper"]["table1"]["single-pass"]["accuracy"]["mean"]
 
     date = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
     devices = ", ".join(learning.get("devices", [])) or "?"
@@ -119,22 +148,11 @@ def main(argv=None) -> int:
                      f"{b['paper_average_views']:.2f} | {b['single_view_at_least']:.2f} | {b['stopped_targets_at_least']:.2f} |")
     band_ok = all(r["one_view_in_band"] for r in rows)
     six_ok = all(r["six_views_ok"] for r in rows)
-    outside = [r["name"] for r in rows if not r["one_view_in_band"]]
-    if band_ok and six_ok:
-        verdict = "calibrated: every classifier's single view is in the band and six views reach 0.9"
-    else:
-        problems = []
-        if not band_ok:
-            easier = all(r["one_view"]["mean"] > SINGLE_VIEW_BAND[1] for r in rows if not r["one_view_in_band"])
-            problems.append(f"single views {'above' if easier else 'outside'} the band for {', '.join(outside)}")
-        if not six_ok:
-            problems.append("six views below 0.9 for " + ", ".join(r["name"] for r in rows if not r["six_views_ok"]))
-        verdict = "not calibrated: " + "; ".join(problems)
+    verdict = calibration_verdict(rows)
     lines += ["", f"Verdict: {verdict}.", ""]
     text = "\n".join(lines)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.with_suffix(".md").write_text(text)
-    args.out.with_suffix(".json").write_text(json.dumps(
+    atomic_write_text(args.out.with_suffix(".md"), text)
+    atomic_write_text(args.out.with_suffix(".json"), json.dumps(
         {"date": date, "rows": rows, "single_pass": single_pass, "paper_single_pass": paper_single_pass,
          "paper_bounds": bounds, "calibrated": band_ok and six_ok, "band": SINGLE_VIEW_BAND,
          "six_view_floor": ALL_VIEWS_FLOOR, "sources": [str(args.learning), str(args.evaluation)]}, indent=1))
