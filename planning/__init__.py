@@ -8,21 +8,8 @@ plotting. Import everything from here::
     result = evaluate(SurveyConfig.paper(), Exhaustive(), seeds=[0, 1, 2], surveys=100)
 """
 
-from .asr import (
-    Contact,
-    PathPiece,
-    PieceKind,
-    Strategy,
-    SurveyResult,
-    TargetRecord,
-    TimeBreakdown,
-    detect_contacts,
-    simulate_asr,
-    simulate_sr,
-    simulate_survey,
-    target_generator,
-    validate_layout,
-)
+from .survey import detect_contacts, simulate_asr, simulate_sr, simulate_survey, target_generator, validate_layout
+from .survey_model import Contact, PathPiece, PieceKind, Strategy, SurveyResult, TargetRecord, TimeBreakdown
 from .config import PRESETS, LegMetric, LinePlacement, Side, SurveyConfig, describe_presets
 from .dubins import (
     WORDS,

@@ -39,7 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from .asr import SurveyResult
+from .survey_model import SurveyResult
 from .errors import ConfigError, PolicyError
 from .policies import Exhaustive, MatchedRandomK, RandomK, SinglePass, ViewContext, ViewPolicy
 from .tables import Method

@@ -24,7 +24,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .asr import Strategy
+from .survey_model import Strategy
 from .config import PRESETS, SurveyConfig, describe_presets
 from .errors import ConfigError, LayoutError, PlanningError
 from .evaluate import evaluate

@@ -2,7 +2,7 @@
 
 Seeding: for each seed s, ``np.random.default_rng(s).spawn(surveys)`` gives one generator per
 survey; it draws the survey's N targets uniformly in the region, and its seed sequence seeds the
-policy (target i gets a child keyed by i, see ``planning.asr.target_generator``). SR and ASR see
+policy (target i gets a child keyed by i, see ``planning.survey.target_generator``). SR and ASR see
 the same layouts and the same policy draws.
 
 The JSON record of an evaluation, and how its times compare with the paper's, are
@@ -17,7 +17,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from tqdm import tqdm
 
-from .asr import Strategy, SurveyResult, simulate_survey, validate_layout
+from .survey import simulate_survey, validate_layout
+from .survey_model import Strategy, SurveyResult
 from .config import SurveyConfig
 from .errors import ConfigError
 from .lawnmower import LawnmowerPlan, coverage_fraction, plan_lawnmower

@@ -9,7 +9,7 @@ Protocol (each choice also recorded in the result JSON's ``notes``):
   or N new random scenes (live views, ``planning.live``). Its seed sequence seeds the policies;
   target i of a survey gets its own child generator, so every RAND1 row draws the same views, and
   SR and ASR capture the same views of the same target.
-- Every row flies the same survey with the planner (``planning.asr.simulate_survey``): the first
+- Every row flies the same survey with the planner (``planning.survey.simulate_survey``): the first
   view of each contact is its closest OID leg (slot 0); later views come from the row's policy;
   the row's classifier decides at STOP on the views captured, in capture order
   (``planning.classified``). Rows that share a policy share the simulated survey.
@@ -47,7 +47,8 @@ import numpy as np
 from sonarsim.atomic import atomic_write_text
 from sonarsim.provenance import git_commit
 
-from .asr import Strategy, SurveyResult, simulate_survey
+from .survey import simulate_survey
+from .survey_model import Strategy, SurveyResult
 from .assets import (
     AssetLayout,
     classifier_summary,

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from sonarsim.atomic import atomic_write
-from .asr import Strategy
+from .survey_model import Strategy
 from .config import SurveyConfig
 from .tables import Method
 

@@ -11,7 +11,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from sonarsim.atomic import atomic_write
-from .asr import PieceKind, SurveyResult
+from .survey_model import PieceKind, SurveyResult
 from .config import SurveyConfig
 from .oid_legs import oid_legs_for
 

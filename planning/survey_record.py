@@ -31,7 +31,7 @@ from pathlib import Path
 from sonarsim.atomic import atomic_write_text
 from sonarsim.provenance import git_commit
 
-from .asr import Strategy
+from .survey_model import Strategy
 from .errors import ConfigError
 from .evaluate import EvaluationResult, lawnmower_summary
 from .tables import PAPER_TABLE_1

@@ -38,6 +38,9 @@ PLANNING_PROPER = (
     "planning.metrics",
     "planning.oid_legs",
     "planning.policies",
+    "planning.sr",
+    "planning.survey",
+    "planning.survey_model",
 )
 #: torch- and Warp-free shared plumbing.
 LIGHT_BASE = ("sonarsim", "sonarsim.errors", "sonarsim.atomic", "sonarsim.provenance")
