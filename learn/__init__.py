@@ -1,4 +1,13 @@
-"""Multi-view classifiers for side scan sonar: the angular view graph, GMVATR and the baselines.
+"""learn: multi-view classifiers for side scan sonar and the V-QF view policy.
+
+Owns: view encoders, the angular view graph, GMVATR and the baselines (``models`` the base,
+``factory`` the constructor), IMVP, training and evaluation, checkpoints (``checkpoint``, classifiers
+and V-QF policies), the frozen-classifier wrapper (``frozen``), feature tables (``features``), the
+V-QF MDP (``env`` the Gymnasium environment, ``rollouts`` the batched one), the V-QF network and its
+greedy action (``vqf``), DQN training (``dqn``), the view policies (``view_policies``, numpy only,
+which ``planning`` drives; ``policies`` on feature tables), plots (``plots``) and the CLIs
+(``cli``, ``policy_cli``; no library module imports them). May import ``sonarsim``; must not import
+``planning``.
 
 Every classifier has the frozen-classifier interface (:class:`MultiViewClassifier`):
 ``encode(images [V, 1, H, W]) -> features [V, F]`` and

@@ -18,7 +18,6 @@ import torch
 from .errors import ConfigError
 from .features import DeviceFeatures, FeatureSet
 from .frozen import as_frozen_classifier
-from .vqf import visited_from_slots
 
 __all__ = ["ActionChooser", "EpisodeOutcome", "VectorStep", "VectorViewSelectionEnv", "ViewReward", "episode_metrics",
            "run_episodes", "sequence_actions"]

@@ -266,6 +266,13 @@ def test_dependencies_point_one_way(package, forbidden):
     assert wrong == []
 
 
+def test_planning_proper_does_not_import_the_evaluation_harness():
+    """planning proper (and the planning package itself) reach nothing of planning.evaluation."""
+    wrong = {name: sorted(m for m in _loaded(name)[0] if m.startswith("planning.evaluation"))
+             for name in PLANNING_PROPER}
+    assert {name: found for name, found in wrong.items() if found} == {}
+
+
 @pytest.mark.parametrize("name", [*PLANNING_PROPER, *LIGHT_BASE])
 def test_light_modules_load_no_torch_and_no_warp(name):
     """Planning proper and the shared plumbing reach neither torch nor Warp through any import."""
