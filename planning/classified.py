@@ -1,4 +1,6 @@
-"""Classifier-backed view policies (V-QF, RAND2, IMVP) and the classification at STOP.
+"""View banks (the views, V-QF's and IMVP's decisions on them) and the classification at STOP.
+
+The survey policies that ask a bank for decisions are ``planning.policies`` (V-QF, RAND2, IMVP).
 
 **Views by ring index.** The planner flies a target's OID legs by slot: slot 0 is the closest leg
 and slot s is ring leg ``r = (c + s) mod K`` (``c`` the first leg's ring index,
@@ -40,8 +42,7 @@ import numpy as np
 import torch
 
 from .survey_model import SurveyResult
-from .errors import ConfigError, PolicyError
-from .policies import Exhaustive, MatchedRandomK, RandomK, SinglePass, ViewContext, ViewPolicy
+from .errors import ConfigError
 from .tables import Method
 
 ORDER_FREE_KINDS = frozenset({"gmvatr", "view-gcn"})
@@ -229,93 +230,6 @@ class ViewBank(abc.ABC):
                 action = None if ring_next is None else (ring_next - first_ring) % view_count
             self._imvp[cache_key] = action
         return self._imvp[cache_key]
-
-
-def _first_ring(context: ViewContext, name: str) -> int:
-    if context.first_ring_index is None:
-        raise PolicyError(f"policy {name} needs ViewContext.first_ring_index to find the views it flies")
-    return int(context.first_ring_index)
-
-
-class VQFPolicy:
-    """V-QF (Algorithm 1): slot 0, then the masked greedy action of the Q-network until STOP.
-
-    Args:
-        bank: where the captured views' features come from.
-        targets: the survey's targets.
-        kind: the classifier whose features the V-QF was trained on.
-    """
-
-    def __init__(self, bank: ViewBank, targets: SurveyTargets, kind: str) -> None:
-        self.bank, self.targets, self.kind = bank, targets, kind
-        self.name = f"vqf-{kind}"
-        self._key: Hashable = None
-
-    def reset(self, target_index: int, rng: np.random.Generator) -> None:
-        """Looks up the target; V-QF draws nothing."""
-        self._key = self.targets.keys[target_index]
-
-    def next_view(self, captured_slots: list[int], context: ViewContext) -> int | None:
-        """Slot 0 first; then V-QF's action on the captured views."""
-        if not captured_slots:
-            return 0
-        return self.bank.vqf_next(self.kind, self._key, _first_ring(context, self.name), tuple(captured_slots))
-
-
-def rand2_policy(bank: ViewBank, targets: SurveyTargets, kind: str = "gmvatr-avg") -> MatchedRandomK:
-    """RAND2: as many views as V-QF (on classifier ``kind``) takes for this target from this first
-    leg, the other slots at random (:class:`learn.view_policies.MatchedRandomK`)."""
-
-    def vqf_count(target_index: int, context: ViewContext) -> int:
-        return len(bank.vqf_slots(kind, targets.keys[target_index], _first_ring(context, "rand2")))
-
-    return MatchedRandomK(vqf_count)
-
-
-class IMVPPolicy:
-    """IMVP's own planner: the Bayes net's next best view until its posterior reaches 0.85.
-
-    Args:
-        bank: where the heads' per-view outputs come from.
-        targets: the survey's targets.
-    """
-
-    name = "imvp"
-
-    def __init__(self, bank: ViewBank, targets: SurveyTargets) -> None:
-        self.bank, self.targets = bank, targets
-        self._key: Hashable = None
-
-    def reset(self, target_index: int, rng: np.random.Generator) -> None:
-        """Looks up the target; IMVP draws nothing."""
-        self._key = self.targets.keys[target_index]
-
-    def next_view(self, captured_slots: list[int], context: ViewContext) -> int | None:
-        """Slot 0 first; then the slot of highest expected classification likelihood, or STOP."""
-        if not captured_slots:
-            return 0
-        return self.bank.imvp_next(self._key, _first_ring(context, self.name), tuple(captured_slots))
-
-
-def make_view_policy(key: str, bank: ViewBank, targets: SurveyTargets) -> ViewPolicy:
-    """The view policy of a table row (``planning.tables.POLICY_KEYS``) for one survey.
-
-    Raises:
-        ConfigError: an unknown key.
-    """
-    if key == "single-pass":
-        return SinglePass()
-    if key == "exh":
-        return Exhaustive()
-    if key == "rand1":
-        return RandomK(None)
-    if key == "rand2":
-        return rand2_policy(bank, targets, "gmvatr-avg")
-    if key == "imvp":
-        return IMVPPolicy(bank, targets)
-    if key.startswith("vqf-"):
-        return VQFPolicy(bank, targets, key.removeprefix("vqf-"))
-    raise ConfigError(f"unknown view policy {key!r}")
 
 
 def survey_items(result: SurveyResult, targets: SurveyTargets, view_count: int) -> tuple[list[int], list[Item]]:

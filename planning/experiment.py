@@ -331,7 +331,8 @@ class SurveyEvaluator:
             strategy -> method -> views per target}``; ``example``: the evaluation's first survey
             if it is among the pairs, else None.
         """
-        from .classified import classify_survey, make_view_policy, survey_items
+        from .classified import classify_survey, survey_items
+        from .policies import make_view_policy
 
         config, bank, methods = self.config, self.bank, self.methods
         survey_config, strategies = config.survey, config.strategies

@@ -341,7 +341,8 @@ def test_survey_captures_match_the_ring(tiny_assets):
     are its own rollout from that first leg."""
     from planning import SurveyConfig, random_layout, simulate_survey
     from planning.assets import load_assets
-    from planning.classified import ReplayBank, VQFPolicy, ring_of, survey_items
+    from planning.classified import ReplayBank, ring_of, survey_items
+    from planning.policies import VQFPolicy
 
     assets = load_assets(tiny_assets, classifier_kinds=["gmvatr-avg"], table_kinds=["gmvatr-avg"],
                          policy_kinds=["gmvatr-avg"])
