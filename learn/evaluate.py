@@ -29,6 +29,7 @@ from .config import Fusion, ModelKind
 from .data import SPLITS, ViewStackDataset
 from .errors import ConfigError
 from .models import MultiViewClassifier
+from .plots import plot_confusions
 from .runtime import resolve_device
 
 __all__ = [
@@ -42,7 +43,6 @@ __all__ = [
     "macro_recall",
     "metrics_by_view_count",
     "parse_view_counts",
-    "plot_confusions",
 ]
 
 
@@ -350,36 +350,3 @@ def format_report(result: dict[str, Any]) -> str:
     for name, row in zip(names, confusion):
         lines.append(f"{name:<{width}}" + "".join(f"{v:>{width}d}" for v in row))
     return "\n".join(lines)
-
-
-def plot_confusions(result: dict[str, Any], png_path: str | Path) -> None:
-    """One row-normalised confusion matrix per evaluated view count, in one PNG."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    names = result["class_names"]
-    counts = list(result["metrics"])
-    columns = min(3, len(counts))
-    rows = math.ceil(len(counts) / columns)
-    fig, axes = plt.subplots(rows, columns, figsize=(3.2 * columns, 3.3 * rows), squeeze=False)
-    for ax in axes.flat[len(counts):]:
-        ax.axis("off")
-    for ax, n in zip(axes.flat, counts):
-        confusion = np.array(result["metrics"][n]["confusion"], dtype=np.float64)
-        normalised = confusion / np.maximum(confusion.sum(axis=1, keepdims=True), 1)
-        ax.imshow(normalised, vmin=0, vmax=1, cmap="Blues")
-        for i in range(len(names)):
-            for j in range(len(names)):
-                ax.text(j, i, f"{normalised[i, j]:.2f}", ha="center", va="center", fontsize=6,
-                        color="white" if normalised[i, j] > 0.5 else "black")
-        ax.set_xticks(range(len(names)), names, rotation=45, ha="right", fontsize=7)
-        ax.set_yticks(range(len(names)), names, fontsize=7)
-        ax.set_title(f"{n} view(s): acc {result['metrics'][n]['accuracy']:.3f}", fontsize=8)
-        ax.set_xlabel("predicted", fontsize=7)
-        ax.set_ylabel("true", fontsize=7)
-    fig.suptitle(f"{result['model_kind']} on {result['split']} split", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(png_path, dpi=110)
-    plt.close(fig)

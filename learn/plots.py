@@ -1,4 +1,4 @@
-"""Every training plot of learn in one place: the classifiers' and V-QF's learning curves.
+"""Every plot of learn in one place: the classifiers' and V-QF's learning curves, the confusion matrices.
 
 matplotlib is imported inside each function (Agg backend), so importing this module is cheap and a
 machine without matplotlib still trains (``python -m learn replot`` draws the curves later).
@@ -6,10 +6,13 @@ machine without matplotlib still trains (``python -m learn replot`` draws the cu
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
-__all__ = ["plot_learning_curves", "plot_training_curve"]
+import numpy as np
+
+__all__ = ["plot_confusions", "plot_learning_curves", "plot_training_curve"]
 
 
 def plot_training_curve(rows: list[dict[str, Any]], best_epoch: int, title: str, path: Path) -> None:
@@ -78,3 +81,36 @@ def plot_learning_curves(rows: list[dict[str, Any]], path: str | Path, *, title:
     figure.savefig(path, dpi=110)
     plt.close(figure)
     return path
+
+
+def plot_confusions(result: dict[str, Any], png_path: str | Path) -> None:
+    """One row-normalised confusion matrix per evaluated view count, in one PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = result["class_names"]
+    counts = list(result["metrics"])
+    columns = min(3, len(counts))
+    rows = math.ceil(len(counts) / columns)
+    fig, axes = plt.subplots(rows, columns, figsize=(3.2 * columns, 3.3 * rows), squeeze=False)
+    for ax in axes.flat[len(counts):]:
+        ax.axis("off")
+    for ax, n in zip(axes.flat, counts):
+        confusion = np.array(result["metrics"][n]["confusion"], dtype=np.float64)
+        normalised = confusion / np.maximum(confusion.sum(axis=1, keepdims=True), 1)
+        ax.imshow(normalised, vmin=0, vmax=1, cmap="Blues")
+        for i in range(len(names)):
+            for j in range(len(names)):
+                ax.text(j, i, f"{normalised[i, j]:.2f}", ha="center", va="center", fontsize=6,
+                        color="white" if normalised[i, j] > 0.5 else "black")
+        ax.set_xticks(range(len(names)), names, rotation=45, ha="right", fontsize=7)
+        ax.set_yticks(range(len(names)), names, fontsize=7)
+        ax.set_title(f"{n} view(s): acc {result['metrics'][n]['accuracy']:.3f}", fontsize=8)
+        ax.set_xlabel("predicted", fontsize=7)
+        ax.set_ylabel("true", fontsize=7)
+    fig.suptitle(f"{result['model_kind']} on {result['split']} split", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(png_path, dpi=110)
+    plt.close(fig)
