@@ -71,9 +71,9 @@ def add_config_flags(parser: argparse.ArgumentParser, config_class: type, flags:
             raise TypeError(f"{config_class.__name__} has no field {spec.field!r} (flag {spec.flag})")
         default = getattr(defaults, spec.field)
         text = spec.help or docs.get(spec.field, "")
-        if isinstance(default, bool):
+        if isinstance(default, bool):  # a switch: absent unless given, so --help shows no default
             parser.add_argument(spec.flag, dest=spec.field, action="store_false" if default else "store_true",
-                                help=text)
+                                default=argparse.SUPPRESS, help=text)
             continue
         kind = spec.type or type(default)
         metavar = spec.metavar or spec.flag.lstrip("-").upper().replace("-", "_")
@@ -81,5 +81,6 @@ def add_config_flags(parser: argparse.ArgumentParser, config_class: type, flags:
 
 
 def config_kwargs(args: argparse.Namespace, flags: Sequence[ConfigFlag]) -> dict[str, Any]:
-    """The fields the flags set, as keyword arguments of the config dataclass."""
-    return {spec.field: getattr(args, spec.field) for spec in flags}
+    """The fields the flags set, as keyword arguments of the config dataclass (a switch not given is
+    left out: the dataclass's default applies)."""
+    return {spec.field: getattr(args, spec.field) for spec in flags if hasattr(args, spec.field)}

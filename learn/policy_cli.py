@@ -176,7 +176,7 @@ def _train_policy(args: argparse.Namespace) -> None:
     else:
         train_data, val_data = (FeatureSet.from_store(classifier_path, args.data, split, device=device,
                                                       batch_size=args.encode_batch_size,
-                                                      progress=args.progress) for split in ("train", "val"))
+                                                      progress=cfg.progress) for split in ("train", "val"))
     provenance = {"classifier": {
         "path": os.path.relpath(classifier_path.resolve(), out.resolve().parent),
         "weights_sha256": classifier_sidecar.get("weights_sha256"),

@@ -258,7 +258,19 @@ def test_train_policy_flags_take_dqn_config_defaults():
 
     args = _train_policy_args()
     assert DQNConfig(**config_kwargs(args, DQN_FLAGS)) == DQNConfig()
-    assert args.total_steps == 3_500_000 and args.learning_rate == 5e-4 and args.all_rotations is True
+    assert args.total_steps == 3_500_000 and args.learning_rate == 5e-4
+    assert not hasattr(args, "all_rotations")  # a switch not given leaves the dataclass's default
+
+
+def test_train_policy_help_is_the_config_fields_docstrings(capsys):
+    """--help shows each field's docstring and default; switches show no misleading default."""
+    from learn.policy_cli import build_parser
+
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["train-policy", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "--lr LR Adam step size (default: 0.0005)" in text
+    assert "--no-progress no progress bar --encode-batch-size" in text
 
 
 def test_train_policy_flags_set_their_fields():
