@@ -25,7 +25,7 @@ __all__ = ["ActionChooser", "EpisodeOutcome", "VectorStep", "VectorViewSelection
 
 @dataclass(frozen=True)
 class ViewReward:
-    """The reward of the V-QF MDP (module docstring); defaults are the paper's values."""
+    """The reward of the V-QF MDP (rules in :mod:`learn.env`); defaults are the paper's values."""
 
     correct: float = 10.0
     """STOP with the right prediction (paper: +10)"""
