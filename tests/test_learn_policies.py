@@ -286,3 +286,39 @@ def test_train_policy_flags_set_their_fields():
     assert isinstance(cfg.total_steps, int)
     assert cfg.double_dqn is True and cfg.all_rotations is False and cfg.progress is False
     assert cfg.env_count == 1024  # untouched fields keep their defaults
+
+
+def _fly(policy, rng, view_count=K):
+    """The slots a policy flies for one target, driven as the survey planner drives it."""
+    from learn.view_policies import ViewContext
+
+    context = ViewContext(0, view_count, tuple(2 * math.pi * s / view_count for s in range(view_count)), (0.0, 0.0),
+                          0.0, first_ring_index=0)
+    policy.reset(0, rng)
+    captured: list[int] = []
+    while len(captured) < view_count and (slot := policy.next_view(list(captured), context)) is not None:
+        captured.append(slot)
+    return captured
+
+
+@pytest.mark.parametrize("count", range(1, K + 1))
+def test_rand2_flies_what_random_k_flies_with_the_matched_count(count):
+    """RAND2 (MatchedRandomK) is RandomK with the count taken from the matched policy: the same
+    slots from the same generator, starting at slot 0, none repeated."""
+    from learn.view_policies import MatchedRandomK, RandomK
+
+    for seed in range(5):
+        matched = _fly(MatchedRandomK(lambda target, context: count), np.random.default_rng(seed))
+        fixed = _fly(RandomK(count), np.random.default_rng(seed))
+        assert matched == fixed and len(matched) == count and matched[0] == 0 and len(set(matched)) == count
+
+
+def test_rand1_counts_are_uniform_over_1_to_k():
+    """RAND1 (RandomK without k) draws its view count uniformly in 1..K, per target generator."""
+    from learn.view_policies import RandomK
+
+    counts = np.bincount([len(_fly(RandomK(None), np.random.default_rng([3, n]))) for n in range(3000)],
+                         minlength=K + 1)
+    assert counts[0] == 0
+    expected = 3000 / K
+    assert np.all(np.abs(counts[1:] - expected) < 5 * np.sqrt(expected))  # 5 sigma of a binomial count
