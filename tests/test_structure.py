@@ -15,6 +15,7 @@ at ``pkg.name`` when that is a module, at the module a lazy ``__init__`` maps ``
 from __future__ import annotations
 
 import ast
+import importlib
 import subprocess
 import sys
 from functools import lru_cache
@@ -240,6 +241,34 @@ def test_the_graph_sees_known_edges():
     assert "torch" in _loaded("learn.avg")[1]
     # `from sonarsim import SideScanRenderer` reaches the renderer through the lazy map
     assert _targets("x", ast.parse("from sonarsim import SideScanRenderer").body[0]) == ["sonarsim.render"]
+
+
+def _top_level_names(name: str) -> set[str]:
+    tree = ast.parse(_modules()[name].read_text())
+    names = set()
+    for node in tree.body:
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            names.add(node.name)
+        elif isinstance(node, ast.Assign):
+            names.update(t.id for t in node.targets if isinstance(t, ast.Name))
+        elif isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
+            names.add(node.target.id)
+        elif isinstance(node, (ast.Import, ast.ImportFrom)):
+            names.update((a.asname or a.name).split(".")[0] for a in node.names)
+    return names
+
+
+@pytest.mark.parametrize("package", ["sonarsim", "learn"])
+def test_lazy_package_maps_name_real_homes(package):
+    """Every symbol a lazy ``__init__`` hands out (``_HOME``) is defined in the module it names, and
+    ``__all__`` lists exactly those symbols (plus ``__version__``)."""
+    homes = _lazy_homes(package)
+    assert homes
+    missing = [f"{symbol} -> {package}.{home}" for symbol, home in sorted(homes.items())
+               if f"{package}.{home}" not in _modules() or symbol not in _top_level_names(f"{package}.{home}")]
+    assert missing == []
+    exported = importlib.import_module(package).__all__
+    assert sorted(set(exported) - {"__version__"}) == sorted(homes)
 
 
 def test_no_import_cycles():
