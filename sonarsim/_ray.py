@@ -62,15 +62,30 @@ def connect(address: str | None, workers: int | None):
     return ray, True
 
 
-def _render_shard_task(config_dict: dict, path: str, indices: list[int], device: str, batch_targets: int) -> int:
-    """Body of a Ray task: render and write a shard of targets; returns the count written.
+def _render_shard_task(config_dict: dict, path: str, indices: list[int], layout: dict, device: str, batch_targets: int) -> int:
+    """Body of a Ray task: render and write whole units (shards) of targets; returns the count written.
 
     A CPU task holds one of the cluster's CPUs, so it renders on one thread.
     """
-    from .dataset import DatasetConfig, render_shard
+    from .dataset.config import DatasetConfig
+    from .dataset.writer import render_shard
 
     config = DatasetConfig.from_dict(config_dict)
-    return render_shard(config, path, indices, device=device, batch_targets=batch_targets, cpu_threads=1)
+    return render_shard(config, path, indices, layout, device=device, batch_targets=batch_targets, cpu_threads=1)
+
+
+def _tasks(indices: list[int], unit_targets: int, batch_targets: int) -> list[list[int]]:
+    """Sorted target indices cut into tasks of whole units, about ``batch_targets`` targets each."""
+    units: dict[int, list[int]] = {}
+    for n in sorted(indices):
+        units.setdefault(n // unit_targets, []).append(n)
+    tasks, current = [], []
+    for unit in sorted(units):
+        current.extend(units[unit])
+        if len(current) >= batch_targets:
+            tasks.append(current)
+            current = []
+    return tasks + ([current] if current else [])
 
 
 class RayRunner:
@@ -125,19 +140,21 @@ class RayRunner:
         config,
         path: Path,
         indices: Sequence[int],
+        layout: dict,
         *,
+        unit_targets: int,
         batch_targets: int,
         on_done: Callable[[int], None] | None = None,
     ) -> int:
-        """Render targets as shards of ``batch_targets`` on the cluster, ``workers`` at a time.
+        """Render targets on the cluster, ``workers`` tasks at a time, each task about
+        ``batch_targets`` targets made of whole store units (shards of ``unit_targets``).
 
         Returns:
-            Targets written. Raises DatasetError if a shard fails after its retries (the store
+            Targets written. Raises DatasetError if a task fails after its retries (the store
             stays resumable).
         """
         ray = self._ray
-        indices = [int(n) for n in indices]
-        shards = deque(indices[i : i + batch_targets] for i in range(0, len(indices), batch_targets))
+        shards = deque(_tasks([int(n) for n in indices], unit_targets, batch_targets))
         config_dict = config.to_dict()
         where = str(Path(path).resolve())
         pending: dict = {}
@@ -145,7 +162,7 @@ class RayRunner:
         while shards or pending:
             while shards and len(pending) < self.workers:
                 shard = shards.popleft()
-                pending[self._task.remote(config_dict, where, shard, self._task_device, batch_targets)] = shard
+                pending[self._task.remote(config_dict, where, shard, layout, self._task_device, batch_targets)] = shard
             ready, _ = ray.wait(list(pending), num_returns=1)
             for ref in ready:
                 shard = pending.pop(ref)

@@ -167,6 +167,8 @@ def _add_dataset_parser(sub, fmt) -> None:
                    help="join a running Ray cluster (e.g. auto, ray://host:10001), or 'local' to start one even for --workers 1")
     d.add_argument("--gpus-per-worker", type=finite_float, default=1.0, metavar="F",
                    help="with Ray on CUDA: share of a GPU each worker holds, in (0, 1]; 0.25 lets four workers share one GPU")
+    d.add_argument("--shard-targets", type=int, default=None, metavar="S",
+                   help="targets per shard file of a new store (None: 32; 0: one file per chunk); a store keeps its own")
     d.add_argument("--no-progress", action="store_true", help="no progress bar (also off when stderr is not a terminal)")
 
 
@@ -269,6 +271,7 @@ def cmd_dataset(args) -> int:
         workers=args.workers,
         ray_address=args.ray,
         gpus_per_worker=args.gpus_per_worker,
+        shard_targets=args.shard_targets,
         progress=not args.no_progress and sys.stderr.isatty(),
     )
     print(summary.format())

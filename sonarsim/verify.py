@@ -1,8 +1,11 @@
 """Verification of a dataset store: layout, metadata, split, completeness and recomputed samples.
 
 ``verify_dataset`` reads a store written by ``generate_dataset`` and reports, check by check,
-what it found. Zarr returns the fill value for a missing chunk, so chunks are looked for on disk;
-a corrupt chunk fails to decode or no longer matches its per-target BLAKE2b record. Metadata is
+what it found. Only a Zarr v3 store whose arrays name the expected codecs is read. Every array's
+``zarr.json`` is compared with the one its config and layout give. Zarr returns the fill value for
+a missing chunk, so chunks are looked for on disk; the targets' files (shards, or one file per
+chunk in stores of the first layout) are read and checked on a thread pool, and a corrupt chunk,
+named by its target, fails to decode or no longer matches its per-target BLAKE2b record. Metadata is
 drawn again from the seed and compared exactly. A few targets are rendered again and compared
 byte for byte when this device kind is the one that made the store (else with a tolerance, as
 CPU and GPU floating point differ in the last bits).
@@ -18,19 +21,13 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
-from .dataset import (
-    SPLIT_NAMES,
-    SPLIT_PERCENT,
-    TARGET_ARRAYS,
-    DatasetConfig,
-    check_targets,
-    chunk_key,
-    draw_target,
-    metadata_arrays,
-    open_store,
-    render_draws,
-    split_counts,
-)
+from .dataset.config import SPLIT_NAMES, SPLIT_PERCENT, DatasetConfig
+from .dataset.identity import array_differences
+from .dataset.integrity import check_targets
+from .dataset.layout import TARGET_ARRAYS, StoreLayout, array_specs, expected_array_metadata, open_store
+from .dataset.lock import StoreLock
+from .dataset.seeds import draw_target, metadata_arrays, split_counts
+from .dataset.writer import render_draws
 from .errors import ConfigError, DatasetError
 
 MAX_LISTED = 20
@@ -96,19 +93,6 @@ class VerifyReport:
         return "\n".join(lines)
 
 
-def _expected_layout(config: DatasetConfig, metadata: dict[str, np.ndarray]) -> dict[str, tuple]:
-    n, k = config.target_count, config.view_count
-    h, w = config.image_shape
-    layout = {
-        "images": ((n, k, h, w), np.dtype(config.dtype), (1, k, h, w)),
-        "labels": ((n, k, h, w), np.dtype(np.uint8), (1, k, h, w)),
-        "checksum": ((n, 2), np.dtype(np.uint64), (1, 2)),
-    }
-    for name, values in metadata.items():
-        layout[name] = (values.shape, values.dtype, values.shape)
-    return layout
-
-
 def _store_device_kinds(attrs: dict) -> set[str]:
     """Device kinds of the runs that may have rendered targets ('cpu', 'cuda')."""
     return {r.get("device_kind", "?") for r in attrs.get("runs", []) if r.get("rendered_targets", 1)}
@@ -169,31 +153,27 @@ def verify_dataset(
     )
     if attrs.get("version") != __version__:
         report.notes.append(f"the store was made by sonarsim {attrs.get('version')}, this is {__version__}")
+    lock = StoreLock(path, shared=True)
+    if lock.try_acquire():
+        lock.release()
+    else:
+        report.notes.append(f"a dataset job is writing this store now ({lock.holder()}); what it has not written yet "
+                            "is reported as missing")
 
-    # Layout: every array, its shape, dtype and chunks.
+    # Layout: every array's zarr.json as this config and layout give it, and nothing else.
     draws = [draw_target(config, n) for n in range(n_targets)]
     metadata = metadata_arrays(config, draws)
-    layout = _expected_layout(config, metadata)
-    present = set(group.array_keys())
-    problems = []
-    usable = set()
-    for name, (shape, dtype, chunks) in layout.items():
-        if name not in present:
-            problems.append(f"array {name} is missing")
-            continue
-        array = group[name]
-        found = []
-        if tuple(array.shape) != tuple(shape):
-            found.append(f"shape {tuple(array.shape)}, expected {tuple(shape)}")
-        if np.dtype(array.dtype) != dtype:
-            found.append(f"dtype {array.dtype}, expected {dtype}")
-        if tuple(array.chunks) != tuple(chunks):
-            found.append(f"chunks {tuple(array.chunks)}, expected {tuple(chunks)}")
-        if found:
-            problems.append(f"array {name}: " + "; ".join(found))
-        else:
-            usable.add(name)
-    report.add("layout", problems, f"{len(layout)} arrays with the expected shapes, dtypes and chunks")
+    try:
+        layout = StoreLayout.from_attrs(attrs.get("layout"))
+    except DatasetError as exc:
+        report.add("layout", [str(exc)], "")
+        return done()
+    expected = expected_array_metadata(array_specs(config, metadata, layout))
+    problems = array_differences(path, expected)
+    usable = {name for name in expected if not any(p.startswith(f"array {name} ") or p.startswith(f"array {name}:")
+                                                   for p in problems)}
+    shape = f"{layout.shard_targets} targets per shard file" if layout.sharded else "one file per chunk"
+    report.add("layout", problems, f"{len(expected)} arrays with the expected metadata ({shape})")
 
     # Metadata: drawn again from the seed, compared exactly.
     problems = []
@@ -202,7 +182,7 @@ def verify_dataset(
         if name not in usable:
             continue
         array = group[name]
-        key = chunk_key(array, (0,) * array.ndim)
+        key = f"{name}/c/" + "/".join(["0"] * array.ndim)
         if not (path / key).is_file():
             problems.append(f"{name}: chunk {key} is missing")
             continue
@@ -240,7 +220,7 @@ def verify_dataset(
     bad: set[int] = set()
     if all(name in usable for name in TARGET_ARRAYS):
         with tqdm(total=n_targets, unit="target", desc="verify", disable=not progress, dynamic_ncols=True) as bar:
-            target_problems = check_targets(path, group, range(n_targets), on_done=bar.update)
+            target_problems = check_targets(path, layout, config, range(n_targets), on_done=bar.update)
         bad = {p.index for p in target_problems}
         report.add(
             "targets",

@@ -1,0 +1,228 @@
+"""Rendering targets and writing them into a store, a whole unit (shard) per file.
+
+The main thread renders batches of targets (the renderer overlaps the next batch's scene building
+and the device-to-host copy with the device's work) and copies each target's views, converted to
+the store's dtype, into the buffer of its unit; a full unit goes to a thread pool sized to the
+machine, which hashes every target (the completion records, from the bytes in memory), compresses
+the chunks, and writes the unit's images and labels files and then its checksum file, each to a
+temporary name, flushed and renamed. A target is done once its checksum file is in place, which
+happens only after its images and labels files are; a job killed at any moment leaves whole files
+only, and the next run writes every unit without a checksum file again, to the same bytes.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from ..atomic import atomic_write_bytes
+from ..errors import DatasetError
+from .config import DatasetConfig
+from .integrity import digest, encode_chunk, thread_count, unit_file_bytes
+from .layout import StoreLayout
+from .seeds import TargetDraw, draw_target
+
+
+def _render_job(config: DatasetConfig, draws: Sequence[TargetDraw]) -> tuple:
+    """(specs, scene_index, heading_rad, seeds, noise_level) of every view of some targets, for the
+    renderer (noise_level None: the sonar's own for every view)."""
+    thetas_deg = np.concatenate([d.thetas_deg for d in draws])
+    noise = None if config.scene.view_noise_level is None else np.concatenate([d.noise_levels for d in draws])
+    return (
+        [d.scene for d in draws],
+        np.repeat(np.arange(len(draws)), config.view_count),
+        # Reduce in degrees, exactly, as render_views does, so theta + 360 casts the same rays.
+        np.radians(np.mod(thetas_deg, 360.0)),
+        np.concatenate([d.speckle_seeds for d in draws]),
+        noise,
+    )
+
+
+def _stored_form(config: DatasetConfig, target_count: int, image: np.ndarray, labels: np.ndarray):
+    """Rendered [view, H, W] arrays as the store holds them: [B, K, H, W] in the store's dtypes.
+
+    Copies: the renderer's host arrays may alias its buffers, which the next launch reuses.
+    """
+    shape = (target_count, config.view_count, *config.image_shape)
+    return (
+        np.array(image, dtype=config.dtype, copy=True).reshape(shape),
+        np.array(labels, dtype=np.uint8, copy=True).reshape(shape),
+    )
+
+
+def render_draws(renderer, config: DatasetConfig, draws: Sequence[TargetDraw]) -> tuple[np.ndarray, np.ndarray]:
+    """Render every view of some targets in one launch.
+
+    Args:
+        renderer: a ``SideScanRenderer`` built with ``config.sonar``.
+        config: the dataset config (views per target, image dtype).
+        draws: the targets.
+
+    Returns:
+        images: [B, K, H, W] in ``config.dtype``, linear intensity; labels: uint8 [B, K, H, W].
+    """
+    ((image, labels),) = list(renderer.render_many([_render_job(config, draws)]))
+    return _stored_form(config, len(draws), image, labels)
+
+
+def _fsync_dir(folder: Path) -> None:
+    """Make a rename in ``folder`` durable (the checksum file must not outlive its data)."""
+    fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def write_unit(root: Path, layout: StoreLayout, unit: int, images: np.ndarray, labels: np.ndarray) -> dict[str, float]:
+    """Hash, compress and write one unit: images and labels files, then the checksum file.
+
+    Returns:
+        Seconds spent hashing, compressing and writing (for profiles).
+    """
+    began = time.perf_counter()
+    records = np.array([[digest(im), digest(lb)] for im, lb in zip(images, labels)], dtype=np.uint64)
+    hashed = time.perf_counter()
+    files = {
+        "images": unit_file_bytes(layout, [encode_chunk(im) for im in images]),
+        "labels": unit_file_bytes(layout, [encode_chunk(lb) for lb in labels]),
+        "checksum": unit_file_bytes(layout, [encode_chunk(r) for r in records]),
+    }
+    compressed = time.perf_counter()
+    for name in ("images", "labels"):
+        target = root / layout.unit_key(name, 4, unit)
+        atomic_write_bytes(target, files[name])
+        _fsync_dir(target.parent)
+    atomic_write_bytes(root / layout.unit_key("checksum", 2, unit), files["checksum"])
+    return {"hash_s": hashed - began, "compress_s": compressed - hashed, "write_s": time.perf_counter() - compressed}
+
+
+def unit_folders(root: Path, layout: StoreLayout, units: Sequence[int]) -> None:
+    """Create the folders of the units' files up front (from one thread)."""
+    for unit in units:
+        for name, ndim in (("images", 4), ("labels", 4), ("checksum", 2)):
+            (root / layout.unit_key(name, ndim, unit)).parent.mkdir(parents=True, exist_ok=True)
+
+
+class TargetRenderer:
+    """Renders targets and writes them into a store, unit by unit (see the module's docstring)."""
+
+    def __init__(
+        self,
+        config: DatasetConfig,
+        path: str | os.PathLike,
+        layout: StoreLayout,
+        *,
+        device: str,
+        batch_targets: int,
+        cpu_threads: int | None = None,
+        write_threads: int | None = None,
+    ):
+        """
+        Args:
+            config: the store's config.
+            path: the store (created already).
+            layout: the store's layout.
+            device: Warp device.
+            batch_targets: targets per launch.
+            cpu_threads: CPU threads per launch (default: all cores; a Ray task uses its share).
+            write_threads: threads hashing, compressing and writing (default: the machine's cores).
+        """
+        from ..render import SideScanRenderer
+
+        self.config = config
+        self.root = Path(path)
+        self.layout = layout
+        self.batch_targets = batch_targets
+        self.renderer = SideScanRenderer(config.sonar, device=device, cpu_threads=cpu_threads)
+        self.write_threads = write_threads or thread_count()
+        self.profile = {"render_s": 0.0, "stage_s": 0.0, "hash_s": 0.0, "compress_s": 0.0, "write_s": 0.0, "wait_s": 0.0}
+        """Seconds: rendering (waiting for the renderer), staging (dtype conversion into unit
+        buffers), and summed over the pool's threads hashing, compressing, writing; wait_s: the
+        main thread waiting for the pool."""
+
+    def _unit_buffers(self, unit: int) -> dict:
+        first, stop = self.layout.unit_range(unit, self.config.target_count)
+        shape = (stop - first, self.config.view_count, *self.config.image_shape)
+        return {"first": first, "left": stop - first, "images": np.empty(shape, dtype=self.config.dtype),
+                "labels": np.empty(shape, dtype=np.uint8)}
+
+    def run(self, indices: Sequence[int], draw: Callable[[int], TargetDraw], on_done: Callable[[int], None] | None = None) -> int:
+        """Render and write whole units; ``on_done(targets)`` as each unit's checksum file lands.
+
+        ``indices`` must be every target of the units they touch.
+        """
+        from concurrent.futures import ThreadPoolExecutor
+
+        indices = sorted(int(n) for n in indices)
+        units = self.layout.units(indices, self.config.target_count)
+        if sum(len(range(*self.layout.unit_range(u, self.config.target_count))) for u in units) != len(indices):
+            raise DatasetError("internal: targets to render must fill whole shards")
+        unit_folders(self.root, self.layout, units)
+        batches = [indices[i : i + self.batch_targets] for i in range(0, len(indices), self.batch_targets)]
+        jobs = (_render_job(self.config, [draw(n) for n in batch]) for batch in batches)
+        buffers: dict[int, dict] = {}
+        pending: deque = deque()
+        k = self.config.view_count
+
+        def finish(future, count: int) -> None:
+            began = time.perf_counter()
+            for key, value in future.result().items():
+                self.profile[key] += value
+            self.profile["wait_s"] += time.perf_counter() - began
+            if on_done:
+                on_done(count)
+
+        with ThreadPoolExecutor(max_workers=self.write_threads, thread_name_prefix="dataset-writer") as pool:
+            rendered = iter(self.renderer.render_many(jobs))
+            for batch in batches:
+                began = time.perf_counter()
+                image, labels = next(rendered)
+                staged = time.perf_counter()
+                self.profile["render_s"] += staged - began
+                image = image.reshape(len(batch), k, *self.config.image_shape)
+                labels = labels.reshape(len(batch), k, *self.config.image_shape)
+                for pos, n in enumerate(batch):
+                    unit = self.layout.unit_of(n)
+                    buf = buffers.get(unit) or buffers.setdefault(unit, self._unit_buffers(unit))
+                    np.copyto(buf["images"][n - buf["first"]], image[pos], casting="unsafe")
+                    buf["labels"][n - buf["first"]] = labels[pos]
+                    buf["left"] -= 1
+                    if buf["left"] == 0:
+                        del buffers[unit]
+                        future = pool.submit(write_unit, self.root, self.layout, unit, buf["images"], buf["labels"])
+                        pending.append((future, len(buf["images"])))
+                self.profile["stage_s"] += time.perf_counter() - staged
+                while len(pending) > 2 * self.write_threads or (pending and pending[0][0].done()):
+                    finish(*pending.popleft())
+            while pending:
+                finish(*pending.popleft())
+        return len(indices)
+
+
+def render_shard(
+    config: DatasetConfig,
+    path: str | os.PathLike,
+    indices: Sequence[int],
+    layout: dict,
+    *,
+    device: str,
+    batch_targets: int,
+    cpu_threads: int | None = None,
+) -> int:
+    """Render and write some whole units of an existing store (the body of a Ray task).
+
+    Returns:
+        The number of targets written.
+    """
+    writer = TargetRenderer(config, path, StoreLayout.from_attrs(layout), device=device, batch_targets=batch_targets,
+                            cpu_threads=cpu_threads, write_threads=cpu_threads)
+    return writer.run(indices, lambda n: draw_target(config, n))
+
+
+__all__ = ["TargetRenderer", "render_draws", "render_shard", "write_unit"]
