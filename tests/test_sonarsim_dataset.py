@@ -1,7 +1,9 @@
 """Dataset generation: layout, reproducibility, resume after a kill, refusals, bad arguments, Ray.
 
 Stores are tiny (a few targets, 2-3 views) and most use one ray per pixel so the suite stays fast
-on two CPU cores; the image size stays 120 x 120 as the layout promises.
+on two CPU cores; the image size stays 120 x 120 as the layout promises. They are sharded with 4
+targets per shard file, so that 8 targets make two shards; the first layout (one file per chunk),
+sharded against unsharded, the lock and the refusals of damaged stores have test_dataset_*.py.
 """
 
 import dataclasses
@@ -19,9 +21,11 @@ import pytest
 from sonarsim import CLASS_NAMES, DatasetError, SceneRanges, SonarConfig, sample_scene
 from sonarsim.dataset import (
     DatasetConfig,
+    StoreLayout,
     digest,
     draw_target,
     generate_dataset,
+    read_records,
     speckle_seed,
     split_codes,
     split_counts,
@@ -31,7 +35,8 @@ CHEAP_SONAR = SonarConfig(rays_per_bin=1, along_track_rays=1)
 CHEAP_FLAGS = ["--rays-per-bin", "1", "--along-track-rays", "1"]
 LOOKS = SonarConfig().speckle_looks
 SMALL = DatasetConfig(target_count=8, view_count=3, seed=3, sonar=CHEAP_SONAR)
-SMALL_FLAGS = ["--targets", "8", "--views", "3", "--seed", "3", *CHEAP_FLAGS, "--device", "cpu"]
+SHARDS = 4
+SMALL_FLAGS = ["--targets", "8", "--views", "3", "--seed", "3", *CHEAP_FLAGS, "--device", "cpu", "--shard-targets", "4"]
 
 
 def store_bytes(path: Path) -> dict[str, bytes]:
@@ -81,7 +86,7 @@ def run_main(args, capsys) -> tuple[int, list[str]]:
 def reference(tmp_path_factory) -> Path:
     """The SMALL store made in one uninterrupted in-process run, 5 targets per launch."""
     path = tmp_path_factory.mktemp("reference") / "ds"
-    summary = generate_dataset(SMALL, path, device="cpu", batch_targets=5)
+    summary = generate_dataset(SMALL, path, device="cpu", batch_targets=5, shard_targets=SHARDS)
     assert summary.complete and summary.rendered_targets == SMALL.target_count
     return path
 
@@ -197,32 +202,37 @@ def test_batch_size_does_not_change_bytes(reference, tmp_path, device):
     five = reference
     if device != "cpu":
         five = tmp_path / "five"
-        generate_dataset(SMALL, five, device=device, batch_targets=5)
-    generate_dataset(SMALL, tmp_path / "one", device=device, batch_targets=1)
+        generate_dataset(SMALL, five, device=device, batch_targets=5, shard_targets=SHARDS)
+    generate_dataset(SMALL, tmp_path / "one", device=device, batch_targets=1, shard_targets=SHARDS)
     assert_same_store(five, tmp_path / "one")
 
 
-def test_killed_and_resumed_equals_uninterrupted(tmp_path):
-    """SIGKILL mid-run, then the same command again: the store equals an uninterrupted run's."""
+def test_killed_mid_shard_and_resumed_equals_uninterrupted(tmp_path):
+    """SIGKILL mid-run (one target per launch, so the kill lands while a shard is half rendered),
+    then the same command again: the store equals an uninterrupted run's, byte for byte; the killed
+    run's whole shards are kept, its partial one is rendered again."""
     config = DatasetConfig(target_count=24, view_count=2, seed=9, sonar=CHEAP_SONAR)
-    flags = ["--targets", "24", "--views", "2", "--seed", "9", *CHEAP_FLAGS, "--device", "cpu", "--no-progress"]
+    flags = ["--targets", "24", "--views", "2", "--seed", "9", *CHEAP_FLAGS, "--device", "cpu", "--no-progress",
+             "--shard-targets", "3"]
     uninterrupted = tmp_path / "uninterrupted"
-    generate_dataset(config, uninterrupted, device="cpu", batch_targets=7)
+    generate_dataset(config, uninterrupted, device="cpu", batch_targets=7, shard_targets=3)
 
     out = tmp_path / "ds"
     job = subprocess.Popen([sys.executable, "-m", "sonarsim", "dataset", "--out", str(out), "--batch", "1", *flags],
                            cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    def records() -> int:  # completion records on disk (each chunk file appears by a rename)
-        return sum(1 for _ in (out / "checksum" / "c").glob("*/0"))
+
+    def records() -> int:  # targets with a completion record (each shard file appears by a rename)
+        return int(read_records(out, StoreLayout(3), config).sum()) if (out / "checksum").is_dir() else 0
 
     deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and job.poll() is None and records() < 3:
+    while time.monotonic() < deadline and job.poll() is None and records() < 6:
         time.sleep(0.005)
+    time.sleep(0.15)  # into the next shard
     assert job.poll() is None, "the job ended before it could be killed"
     job.send_signal(signal.SIGKILL)
     job.wait()
     written = records()
-    assert 3 <= written < config.target_count, written
+    assert 6 <= written < config.target_count and written % 3 == 0, written
 
     done = run_cli("dataset", "--out", str(out), "--batch", "5", *flags, cwd=tmp_path)
     assert done.returncode == 0, done.stderr
@@ -231,27 +241,27 @@ def test_killed_and_resumed_equals_uninterrupted(tmp_path):
     assert_same_store(uninterrupted, out)
 
 
-def test_resume_renders_missing_invalid_and_corrupt_targets(reference, tmp_path):
-    """Missing or unreadable records are rendered again; corrupt chunks behind a valid record are
-    found by the final read-back and rendered again; stray temporary files are removed."""
+def test_resume_renders_missing_and_corrupt_shards(reference, tmp_path):
+    """A shard without its checksum file is rendered again; a shard corrupted behind valid records
+    is found by the check of earlier runs' targets and rendered again; stray temporary files are
+    removed; the store ends equal to the uninterrupted one."""
     import zarr
 
     out = tmp_path / "ds"
     shutil.copytree(reference, out)
-    (out / "checksum/c/1/0").unlink()  # record missing: target 1 counts as not written
-    (out / "images/c/2/0/0/0").write_bytes(b"partial")  # a partial chunk and no record
-    (out / "checksum/c/2/0").unlink()
-    (out / "checksum/c/3/0").write_bytes(b"\x00garbage")  # an undecodable record
-    (out / "labels/c/4/0/0/0").unlink()  # chunk gone behind a valid record
-    (out / "images/c/6/0/0/0").write_bytes(b"\x28\xb5\x2f\xfd" + b"x" * 64)  # corrupt behind a valid record
-    (out / "images/c/0/0/0/0.0123456789abcdef0123456789abcdef.partial").write_bytes(b"left by a killed writer")
+    (out / "checksum/c/0/0").unlink()  # shard 0 (targets 0-3) counts as not written
+    images = out / "images/c/1/0/0/0"  # shard 1 (targets 4-7): a byte changed behind its records
+    data = bytearray(images.read_bytes())
+    data[100] ^= 0xFF
+    images.write_bytes(bytes(data))
+    (out / "images/c/0/0/0/.0.abc.tmp").write_bytes(b"left by a killed writer")
     zarr.open_group(str(out), mode="r+").attrs["complete"] = False
 
     warnings = []
     summary = generate_dataset(SMALL, out, device="cpu", batch_targets=2, log=warnings.append)
-    assert summary.reused_targets == SMALL.target_count - 3
-    assert summary.repaired_targets == 2 and summary.rendered_targets == 5
-    assert any("failed the final check" in w for w in warnings)
+    assert summary.rendered_targets == 8 and summary.reused_targets == 0
+    assert summary.repaired_targets >= 1
+    assert any("failed the check of their chunks" in w and "images/c/1/0/0/0" in w for w in warnings), warnings
     assert_same_store(reference, out)
 
 
@@ -299,7 +309,7 @@ def test_resume_refuses_a_changed_simulator(reference, tmp_path):
     stack[0, 0, 0] += np.float16(0.5)  # stored bytes (and their record) from "another renderer"
     g["images"][0] = stack
     g["checksum"][0] = np.array([digest(stack), digest(g["labels"][0])], dtype=np.uint64)
-    (renderer / "checksum/c/5/0").unlink()  # something left to do
+    (renderer / "checksum/c/1/0").unlink()  # something left to do (targets 4-7)
     before = store_bytes(renderer)
     with pytest.raises(DatasetError, match="target 0 renders differently now"):
         generate_dataset(SMALL, renderer, device="cpu")
@@ -434,14 +444,15 @@ def ray_session():
 
 def test_two_ray_workers_equal_one_process(reference, ray_session, tmp_path):
     """Shards on 2 Ray workers write exactly the bytes of a single-process run."""
-    summary = generate_dataset(SMALL, tmp_path / "ds", device="cpu", batch_targets=3, workers=2)
+    summary = generate_dataset(SMALL, tmp_path / "ds", device="cpu", batch_targets=3, workers=2, shard_targets=SHARDS)
     assert summary.workers == 2 and summary.rendered_targets == SMALL.target_count
     assert_same_store(reference, tmp_path / "ds")
 
 
 def test_ray_one_worker_equals_in_process(reference, ray_session, tmp_path):
     """A real 1-worker Ray run (--ray local --workers 1) equals the in-process run too."""
-    generate_dataset(SMALL, tmp_path / "ds", device="cpu", batch_targets=4, workers=1, ray_address="local")
+    generate_dataset(SMALL, tmp_path / "ds", device="cpu", batch_targets=4, workers=1, ray_address="local",
+                     shard_targets=SHARDS)
     assert_same_store(reference, tmp_path / "ds")
 
 

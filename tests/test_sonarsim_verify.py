@@ -1,4 +1,8 @@
-"""`sonarsim verify`: a good store passes; deleted, corrupted or tampered chunks are found and named."""
+"""`sonarsim verify`: a good store passes; deleted, corrupted or tampered chunks are found and named.
+
+The store is sharded, 4 targets per shard file (targets 0-3 in shard 0, 4-5 in shard 1); stores of
+the first layout (one file per chunk) are covered in test_dataset_old_layout.py.
+"""
 
 import shutil
 import subprocess
@@ -10,6 +14,8 @@ import pytest
 
 from sonarsim import SonarConfig
 from sonarsim.dataset import DatasetConfig, digest, generate_dataset
+from sonarsim.dataset.integrity import split_unit_file
+from sonarsim.dataset.layout import StoreLayout
 from sonarsim.verify import verify_dataset
 
 SMALL = DatasetConfig(target_count=6, view_count=2, seed=2, sonar=SonarConfig(rays_per_bin=1, along_track_rays=1))
@@ -22,8 +28,19 @@ def run_cli(*args, cwd):
 @pytest.fixture(scope="module")
 def good_store(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("verify") / "ds"
-    generate_dataset(SMALL, path, device="cpu", batch_targets=4)
+    generate_dataset(SMALL, path, device="cpu", batch_targets=3, shard_targets=4)
     return path
+
+
+def garble_chunk(store: Path, key: str, slot: int) -> None:
+    """Overwrite the chunk in ``slot`` of the shard file ``key`` with bytes that are no zstd frame,
+    leaving the shard's index (and its CRC32C) intact."""
+    path = store / key
+    data = bytearray(path.read_bytes())
+    chunk = split_unit_file(StoreLayout(4), bytes(data), 4)[slot]
+    start = bytes(data).index(chunk)
+    data[start + 4 : start + len(chunk)] = b"x" * (len(chunk) - 4)
+    path.write_bytes(bytes(data))
 
 
 @pytest.fixture
@@ -50,12 +67,24 @@ def test_good_store_passes_on_the_command_line(good_store, tmp_path):
 
 
 def test_corrupted_chunk_is_found_and_named(store, tmp_path):
-    """A garbled chunk: exit 1, the report names the target and the chunk."""
-    (store / "labels/c/4/0/0/0").write_bytes(b"\x28\xb5\x2f\xfd" + b"not zstd" * 8)
+    """A garbled chunk inside a shard: exit 1, the report names the target, the shard and the slot."""
+    garble_chunk(store, "labels/c/1/0/0/0", 1)  # target 5
     done = run_cli("verify", str(store), "--device", "cpu", cwd=tmp_path)
     assert done.returncode == 1, done.stdout + done.stderr
-    assert "FAIL  targets" in done.stdout and "target 4: labels/c/4/0/0/0 cannot be decoded" in done.stdout
+    assert "FAIL  targets" in done.stdout
+    assert "target 5: labels/c/1/0/0/0 (chunk 1 of the shard) cannot be decoded" in done.stdout
     assert "FAILED: 1 problem found" in done.stdout
+
+
+def test_corrupted_shard_index_names_its_targets(store):
+    """A shard whose index fails its CRC32C: every target of that shard is named, no other."""
+    path = store / "images/c/0/0/0/0"
+    data = bytearray(path.read_bytes())
+    data[-10] ^= 0xFF
+    path.write_bytes(bytes(data))
+    found = problems(verify_dataset(store, samples=0))
+    assert [p.split(":")[0] for p in found] == [f"target {n}" for n in range(4)]
+    assert all("shard index does not match its CRC32C" in p for p in found)
 
 
 def test_silently_corrupted_chunk_is_found(store):
@@ -68,30 +97,31 @@ def test_silently_corrupted_chunk_is_found(store):
     images[1] = stack
     report = verify_dataset(store, samples=0)
     assert not report.ok
-    assert problems(report) == ["target 1: images/c/1/0/0/0 does not match its checksum record (corrupted)"]
+    assert problems(report) == ["target 1: images/c/0/0/0/0 (chunk 1 of the shard) does not match its checksum record (corrupted)"]
 
 
 def test_deleted_chunks_are_found_and_named(store):
-    """Zarr would read a deleted chunk as its fill value; verify looks for the file and names it."""
-    (store / "images/c/2/0/0/0").unlink()
-    (store / "checksum/c/5/0").unlink()
+    """Zarr would read a deleted shard as its fill value; verify looks for the file and names the
+    targets it held."""
+    (store / "images/c/0/0/0/0").unlink()
+    (store / "checksum/c/1/0").unlink()
     report = verify_dataset(store, samples=0)
     found = problems(report)
-    assert "target 2: images/c/2/0/0/0 is missing" in found
-    assert "target 5: checksum/c/5/0 is missing" in found
-    assert len(found) == 2
+    assert found == [f"target {n}: images/c/0/0/0/0 is missing" for n in range(4)] + [
+        f"target {n}: checksum/c/1/0 is missing" for n in (4, 5)]
 
 
 def test_unwritten_target_and_incomplete_flag(store):
     """A target never written, and a store not marked complete, are both reported."""
     import zarr
 
-    for name in ("images/c/3/0/0/0", "labels/c/3/0/0/0", "checksum/c/3/0"):
+    for name in ("images/c/1/0/0/0", "labels/c/1/0/0/0", "checksum/c/1/0"):
         (store / name).unlink()
     zarr.open_group(str(store), mode="r+").attrs["complete"] = False
     report = verify_dataset(store, samples=0)
     found = problems(report)
-    assert "target 3: checksum/c/3/0 is missing: the target has not been written" in found
+    assert "target 4: checksum/c/1/0 is missing: the target has not been written" in found
+    assert "target 5: checksum/c/1/0 is missing: the target has not been written" in found
     assert any("attrs.complete is not true" in p for p in found)
 
 
