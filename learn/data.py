@@ -1,6 +1,7 @@
 """Reading the multi-view dataset store (a Zarr v3 group written by ``sonarsim dataset``).
 
-The store is read with ``zarr`` alone; ``sonarsim`` is not imported. Layout used here
+The store is read with ``zarr`` (opened as Zarr v3 only, after ``sonarsim.dataset.zarr_v3`` has
+checked that every array names only codecs that run no code; that module loads no Warp). Layout used here
 (N targets, K views per target, H x W pixels):
 
 - ``images``: float16/float32 [N, K, H, W], linear sonar intensity, one chunk per target.
@@ -97,17 +98,17 @@ def open_store(path: str | Path) -> Any:
         DatasetError: the store is missing, not a Zarr group, lacks a required array or is not
             complete.
     """
-    import zarr
+    from sonarsim.dataset.zarr_v3 import open_v3_group
+    from sonarsim.errors import DatasetError as StoreError
 
     path = Path(path)
     if not path.exists():
         raise DatasetError(f"dataset store {path} does not exist; pass --data DIR of a "
                            "store written by `python -m sonarsim dataset`")
     try:
-        group = zarr.open_group(str(path), mode="r")
-    except Exception as exc:  # zarr raises several types for "not a group"
-        raise DatasetError(f"dataset store {path} is not a readable Zarr group "
-                           f"({type(exc).__name__}: {exc})") from None
+        group = open_v3_group(path, mode="r")
+    except StoreError as exc:  # not Zarr v3, an unsafe codec, or unreadable: one line
+        raise DatasetError(f"dataset store {path}: {exc}") from None
     names = set(group.array_keys())
     missing = [name for name in _REQUIRED_ARRAYS if name not in names]
     if missing:
@@ -294,7 +295,7 @@ class ViewStackDataset(Dataset):
         if self._images is None:
             import zarr
 
-            self._images = zarr.open_group(self.path, mode="r")["images"]
+            self._images = zarr.open_group(self.path, mode="r", zarr_format=3)["images"]
         return np.asarray(self._images[int(self.indices[item])])
 
     def __getitem__(self, item: int) -> ViewStack:

@@ -67,7 +67,7 @@ def check_v3_tree(path: str | os.PathLike) -> None:
         raise DatasetError(f"{root} is a Zarr v2 store ({found[0]}); only Zarr v3 stores are read")
     if found:
         raise DatasetError(f"{root} holds Zarr v2 metadata ({found[0]}) beside zarr.json; only Zarr v3 stores are read")
-    meta = read_json(root / "zarr.json", f"{root} is not a dataset store")
+    meta = read_json(root / "zarr.json", f"{root} is not a readable Zarr v3 store")
     if meta.get("zarr_format") != 3:
         raise DatasetError(f"{root}/zarr.json is Zarr format {meta.get('zarr_format')!r}; only Zarr v3 stores are read")
     if meta.get("node_type") == "array":
