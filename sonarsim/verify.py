@@ -121,8 +121,6 @@ def verify_dataset(
     Raises:
         DatasetError: ``path`` does not exist or is not a directory (a usage error).
     """
-    from tqdm import tqdm
-
     started = time.perf_counter()
     path = Path(path)
     if not path.exists():
@@ -132,23 +130,24 @@ def verify_dataset(
     if not (isinstance(samples, int) and samples >= 0):
         raise ConfigError(f"--samples must be an integer >= 0 (got {samples!r})")
     report = VerifyReport(str(path))
+    _run_checks(report, path, samples=samples, seed=seed, device=device, progress=progress)
+    report.elapsed_s = time.perf_counter() - started
+    return report
 
-    def done() -> VerifyReport:
-        report.elapsed_s = time.perf_counter() - started
-        return report
 
+def _run_checks(report: VerifyReport, path: Path, *, samples: int, seed: int, device, progress: bool) -> None:
     try:
         group = open_store(path)
         attrs = dict(group.attrs)
         config = DatasetConfig.from_dict(attrs.get("config") or {})
+        layout = StoreLayout.from_attrs(attrs.get("layout"))
     except (DatasetError, ConfigError) as exc:
         report.add("store", [str(exc)], "")
-        return done()
-    n_targets, n_views = config.target_count, config.view_count
+        return
     kinds = _store_device_kinds(attrs)
     report.header = (
-        f"verify {path}: {n_targets} targets x {n_views} views, images {config.dtype}, seed {config.seed}, "
-        f"sonarsim {attrs.get('version')} (commit {str(attrs.get('commit', 'unknown'))[:12]}), "
+        f"verify {path}: {config.target_count} targets x {config.view_count} views, images {config.dtype}, "
+        f"seed {config.seed}, sonarsim {attrs.get('version')} (commit {str(attrs.get('commit', 'unknown'))[:12]}), "
         f"rendered on {'/'.join(sorted(kinds)) or 'nothing yet'}"
     )
     if attrs.get("version") != __version__:
@@ -159,23 +158,42 @@ def verify_dataset(
     else:
         report.notes.append(f"a dataset job is writing this store now ({lock.holder()}); what it has not written yet "
                             "is reported as missing")
-
-    # Layout: every array's zarr.json as this config and layout give it, and nothing else.
-    draws = [draw_target(config, n) for n in range(n_targets)]
+    draws = [draw_target(config, n) for n in range(config.target_count)]
     metadata = metadata_arrays(config, draws)
-    try:
-        layout = StoreLayout.from_attrs(attrs.get("layout"))
-    except DatasetError as exc:
-        report.add("layout", [str(exc)], "")
-        return done()
+    usable = _check_layout(report, path, config, metadata, layout)
+    stored = _check_metadata(report, path, group, config, metadata, usable)
+    if "split" in stored:
+        _check_split(report, stored["split"], config.target_count)
+    bad: set[int] = set()
+    targets_usable = all(name in usable for name in TARGET_ARRAYS)
+    if targets_usable:
+        bad = _check_targets(report, path, layout, config, progress)
+    report.add(
+        "complete",
+        [] if attrs.get("complete") is True else ["attrs.complete is not true: generation has not finished; "
+                                                  "run the same dataset command again to finish it"],
+        "attrs.complete is true",
+        "the store is not marked complete",
+    )
+    # Recompute a few good targets and compare.
+    good = [n for n in range(config.target_count) if n not in bad] if targets_usable else []
+    if samples and good:
+        report.checks.append(_recompute(group, config, draws, good, samples=samples, seed=seed, device=device, kinds=kinds))
+
+
+def _check_layout(report: VerifyReport, path: Path, config, metadata, layout: StoreLayout) -> set[str]:
+    """Every array's zarr.json as this config and layout give it, and nothing else; returns the
+    arrays that can be read."""
     expected = expected_array_metadata(array_specs(config, metadata, layout))
     problems = array_differences(path, expected)
-    usable = {name for name in expected if not any(p.startswith(f"array {name} ") or p.startswith(f"array {name}:")
-                                                   for p in problems)}
+    usable = {name for name in expected if not any(p.startswith((f"array {name} ", f"array {name}:")) for p in problems)}
     shape = f"{layout.shard_targets} targets per shard file" if layout.sharded else "one file per chunk"
     report.add("layout", problems, f"{len(expected)} arrays with the expected metadata ({shape})")
+    return usable
 
-    # Metadata: drawn again from the seed, compared exactly.
+
+def _check_metadata(report: VerifyReport, path: Path, group, config, metadata, usable: set[str]) -> dict:
+    """Metadata drawn again from the seed, compared exactly; returns the arrays read."""
     problems = []
     stored = {}
     for name, expected in metadata.items():
@@ -202,45 +220,38 @@ def verify_dataset(
                 f"(first at index {tuple(int(i) for i in wrong[0])}); chunk {key}"
             )
     report.add("metadata", problems, f"{len(metadata)} arrays equal those drawn again from seed {config.seed}")
+    return stored
 
-    # Split: codes, exact 70/10/20 sizes.
-    expected_counts = split_counts(n_targets)
-    if "split" in stored:
-        codes = stored["split"]
-        counts = [int(np.sum(codes == s)) for s in range(len(SPLIT_NAMES))]
-        problems = []
-        if np.any(codes >= len(SPLIT_NAMES)):
-            problems.append(f"split holds codes outside 0..{len(SPLIT_NAMES) - 1}")
-        if tuple(counts) != expected_counts:
-            problems.append(f"split sizes {counts}, expected {list(expected_counts)}")
-        text = ", ".join(f"{name} {c}" for name, c in zip(SPLIT_NAMES, counts))
-        report.add("split", problems, f"{text} ({'/'.join(str(p) for p in SPLIT_PERCENT)})")
 
-    # Targets: every chunk present, decodable, finite and equal to its record.
-    bad: set[int] = set()
-    if all(name in usable for name in TARGET_ARRAYS):
-        with tqdm(total=n_targets, unit="target", desc="verify", disable=not progress, dynamic_ncols=True) as bar:
-            target_problems = check_targets(path, layout, config, range(n_targets), on_done=bar.update)
-        bad = {p.index for p in target_problems}
-        report.add(
-            "targets",
-            [str(p) for p in target_problems],
-            f"{n_targets} of {n_targets} complete; chunks present, decodable, finite and equal to their checksums",
-            f"{n_targets - len(bad)} of {n_targets} complete, {len(bad)} with problems",
-        )
+def _check_split(report: VerifyReport, codes: np.ndarray, target_count: int) -> None:
+    """Split codes in range and of the exact 70/10/20 sizes."""
+    expected_counts = split_counts(target_count)
+    counts = [int(np.sum(codes == s)) for s in range(len(SPLIT_NAMES))]
+    problems = []
+    if np.any(codes >= len(SPLIT_NAMES)):
+        problems.append(f"split holds codes outside 0..{len(SPLIT_NAMES) - 1}")
+    if tuple(counts) != expected_counts:
+        problems.append(f"split sizes {counts}, expected {list(expected_counts)}")
+    text = ", ".join(f"{name} {c}" for name, c in zip(SPLIT_NAMES, counts))
+    report.add("split", problems, f"{text} ({'/'.join(str(p) for p in SPLIT_PERCENT)})")
+
+
+def _check_targets(report: VerifyReport, path: Path, layout: StoreLayout, config, progress: bool) -> set[int]:
+    """Every chunk present, decodable, finite and equal to its record (files read on a thread
+    pool); returns the targets with problems."""
+    from tqdm import tqdm
+
+    n = config.target_count
+    with tqdm(total=n, unit="target", desc="verify", disable=not progress, dynamic_ncols=True) as bar:
+        problems = check_targets(path, layout, config, range(n), on_done=bar.update)
+    bad = {p.index for p in problems}
     report.add(
-        "complete",
-        [] if attrs.get("complete") is True else ["attrs.complete is not true: generation has not finished; "
-                                                  "run the same dataset command again to finish it"],
-        "attrs.complete is true",
-        "the store is not marked complete",
+        "targets",
+        [str(p) for p in problems],
+        f"{n} of {n} complete; chunks present, decodable, finite and equal to their checksums",
+        f"{n - len(bad)} of {n} complete, {len(bad)} with problems",
     )
-
-    # Recompute a few good targets and compare.
-    good = [n for n in range(n_targets) if n not in bad] if all(name in usable for name in TARGET_ARRAYS) else []
-    if samples and good:
-        report.checks.append(_recompute(group, config, draws, good, samples=samples, seed=seed, device=device, kinds=kinds))
-    return done()
+    return bad
 
 
 def _recompute(group, config, draws, good, *, samples, seed, device, kinds) -> Check:
