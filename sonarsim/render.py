@@ -183,6 +183,7 @@ class SideScanRenderer:
         self.cpu_threads = max(1, cpu_threads or os.cpu_count() or 1)
         self.profile = profile
         self._capacity = 0
+        self._pinned: dict[int, tuple[wp.array, wp.array]] = {}  # host copy slots of render_many (CUDA)
 
     # -- scenes ---------------------------------------------------------------------------
     def prepare_scenes(self, specs: list[SceneSpec]) -> "PreparedScenes":
@@ -427,20 +428,63 @@ class SideScanRenderer:
         """Render a stream of batches, overlapping the host work of the next batch (target meshes)
         with the device's rendering of the current one.
 
+        On CUDA each batch's images and labels are copied into pinned host buffers asynchronously,
+        queued right after its launch, so the device goes on to the next batch without waiting for
+        the host; batch i is handed over while the device renders batch i + 1.
+
         Args:
             jobs: iterable of (specs, scene_index, heading_rad, seeds) or (specs, scene_index,
                 heading_rad, seeds, noise_level), as for ``build_scenes`` and ``render``.
 
         Yields:
-            (image, labels) numpy arrays [view, rows, cols] per job, in order.
+            (image, labels) numpy arrays [view, rows, cols] per job, in order; they view buffers
+            the renderer reuses, so they are valid until the next job is asked for.
         """
-        pending = None
-        for specs, scene_index, heading_rad, seeds, *noise in jobs:
-            prepared = self.prepare_scenes(specs)  # runs while the device renders the last job
+        if self.device.is_cpu:  # a CPU launch returns when done: nothing to overlap it with
+            pending = None
+            for specs, scene_index, heading_rad, seeds, *noise in jobs:
+                prepared = self.prepare_scenes(specs)
+                if pending is not None:
+                    yield pending.numpy()
+                scenes = self.build_scenes(prepared)
+                pending = self.render(scenes, scene_index=scene_index, heading_rad=heading_rad, seeds=seeds,
+                                      noise_level=noise[0] if noise else None)
             if pending is not None:
                 yield pending.numpy()
+            return
+        pending = None
+        for slot, (specs, scene_index, heading_rad, seeds, *noise) in enumerate(jobs):
+            prepared = self.prepare_scenes(specs)  # runs while the device renders the last job
             scenes = self.build_scenes(prepared)
-            pending = self.render(scenes, scene_index=scene_index, heading_rad=heading_rad, seeds=seeds,
-                                  noise_level=noise[0] if noise else None)
+            views = self.render(scenes, scene_index=scene_index, heading_rad=heading_rad, seeds=seeds,
+                                noise_level=noise[0] if noise else None)
+            copied = self._copy_to_host(views, slot % 2)
+            if pending is not None:
+                yield self._host_arrays(pending)
+            pending = copied
         if pending is not None:
-            yield pending.numpy()
+            yield self._host_arrays(pending)
+
+    def _copy_to_host(self, views: RenderedViews, slot: int):
+        """Queue the copy of a render's outputs into pinned host buffer ``slot`` (two slots: one
+        being filled by the device while the host reads the other); returns what ``_host_arrays``
+        needs to wait for it."""
+        count = views.image.shape[0]
+        image, labels = self._pinned.get(slot, (None, None))
+        if image is None or image.shape[0] < count:
+            shape = (count, *views.image.shape[1:])
+            image = wp.empty(shape, dtype=float, device="cpu", pinned=True)
+            labels = wp.empty(shape, dtype=wp.uint8, device="cpu", pinned=True)
+            self._pinned[slot] = (image, labels)
+        wp.copy(image[:count], views.image)
+        wp.copy(labels[:count], views.labels)
+        event = wp.Event(self.device)
+        wp.get_stream(self.device).record_event(event)
+        return image, labels, count, event
+
+    @staticmethod
+    def _host_arrays(copied):
+        """Wait for a queued copy; the host arrays [view, rows, cols] it filled."""
+        image, labels, count, event = copied
+        wp.synchronize_event(event)
+        return image.numpy()[:count], labels.numpy()[:count]
