@@ -182,8 +182,10 @@ class Bench:
         """Render ``views`` views in launches of ``batch`` views; return the measured rates."""
         wp = self.wp
         renderer = self.renderer(**config)
+        batch = min(batch, views)  # --views N renders about N views, even below one batch
         scenes_per_launch = max(1, batch // VIEWS_PER_SCENE)
-        launches = max(1, math.ceil(views / (scenes_per_launch * VIEWS_PER_SCENE)))
+        per_launch = batch if batch < VIEWS_PER_SCENE else scenes_per_launch * VIEWS_PER_SCENE
+        launches = max(1, round(views / per_launch))
         specs = make_specs(scenes_per_launch * launches, seed)
         chunks = [specs[i * scenes_per_launch:(i + 1) * scenes_per_launch] for i in range(launches)]
         si, heading, seeds = view_arrays(scenes_per_launch)
@@ -357,53 +359,9 @@ def embree_peer(bench: Bench, views: int, seed: int) -> dict:
     }
 
 
-def main(argv=None) -> int:
-    args = parse_args(argv)
-    import warp as wp
-
-    wp.config.log_level = logging.WARNING
-    cache = tempfile.mkdtemp(prefix="warp-cache-")
-    wp.config.kernel_cache_dir = cache  # an empty cache, so the first load measures a real compile
-    wp.init()
-    device = "cuda:0" if args.device == "cuda" else "cpu"
-    if device.startswith("cuda") and not wp.is_cuda_available():
-        print("error: --device cuda but no CUDA device is available", file=sys.stderr)
-        return 2
-    bench = Bench(wp, device)
-    repeats = 3 if device.startswith("cuda") else 1
-    result = {
-        "device": device,
-        "device_name": device_name(wp, device),
-        "warp_version": wp.__version__,
-        "commit": git_commit()[:7],
-        "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-        "config": {"views": args.views, "batch": args.batch, "seed": args.seed, "views_per_scene": VIEWS_PER_SCENE},
-    }
-    result["compile_s"] = compile_seconds(wp, device)
-    from sonarsim import SonarConfig
-
-    cfg = SonarConfig()
-    result["settings"] = {"rays_per_pixel": cfg.rays_per_pixel, "image_size": cfg.image_size,
-                          "terrain_resolution_m": cfg.terrain_resolution_m, "physics": cfg.physics,
-                          "deterministic": cfg.deterministic}
-    print(f"{result['device_name']}: compile {result['compile_s']:.1f} s", flush=True)
-    headline = bench.point(args.views, args.batch, args.seed, repeats, True)
-    result.update(headline)
-    print(f"headline: {headline['views_per_s']:.0f} views/s end to end, {headline['render_views_per_s']:.0f} views/s render only, "
-          f"{headline['rays_per_s'] / 1e9:.2f} G rays/s ({headline['render_over_raycast']:.0%} of raw ray casting), "
-          f"{headline['rays_per_view']:.0f} rays/view", flush=True)
-    sweep_views = args.sweep_views or min(args.views, 4096)
-    sweeps = {}
-    result["sweeps"] = sweeps
-
-    def save():
-        if args.json:
-            args.json.parent.mkdir(parents=True, exist_ok=True)
-            tmp = args.json.with_suffix(".tmp")
-            tmp.write_text(json.dumps(result, indent=1))
-            tmp.replace(args.json)
-
-    save()
+def run_sweeps(bench, args, sweeps: dict, sweep_views: int, repeats: int, save) -> None:
+    """The sweeps asked for, each saved as soon as it is done."""
+    device = bench.device
     if "batch" in args.sweeps:
         sizes = [b for b in (6, 24, 96, 384, 1536, 4096) if b <= max(sweep_views, 6)]
         rows = []
@@ -449,6 +407,57 @@ def main(argv=None) -> int:
                 print(f"{row['mode']}: failed: {row['error']}", flush=True)
             else:
                 print(f"{row['mode']}: {row['render_views_per_s']:.0f} views/s, bit-identical {row['bit_identical_run_to_run']}", flush=True)
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    import warp as wp
+
+    wp.config.log_level = logging.WARNING
+    cache = tempfile.mkdtemp(prefix="warp-cache-")
+    wp.config.kernel_cache_dir = cache  # an empty cache, so the first load measures a real compile
+    wp.init()
+    device = "cuda:0" if args.device == "cuda" else "cpu"
+    if device.startswith("cuda") and not wp.is_cuda_available():
+        print("error: --device cuda but no CUDA device is available", file=sys.stderr)
+        return 2
+    bench = Bench(wp, device)
+    repeats = 3 if device.startswith("cuda") else 1
+    result = {
+        "device": device,
+        "device_name": device_name(wp, device),
+        "warp_version": wp.__version__,
+        "commit": git_commit()[:7],
+        "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "config": {"views": args.views, "batch": args.batch, "seed": args.seed, "views_per_scene": VIEWS_PER_SCENE},
+    }
+    result["compile_s"] = compile_seconds(wp, device)
+    from sonarsim import SonarConfig
+
+    cfg = SonarConfig()
+    result["settings"] = {"rays_per_pixel": cfg.rays_per_pixel, "image_size": cfg.image_size,
+                          "terrain_resolution_m": cfg.terrain_resolution_m, "physics": cfg.physics,
+                          "deterministic": cfg.deterministic}
+    print(f"{result['device_name']}: compile {result['compile_s']:.1f} s", flush=True)
+    headline = bench.point(args.views, args.batch, args.seed, repeats, True)
+    result.update(headline)
+    print(f"headline ({headline['views']} views in launches of {headline['batch_views']}): "
+          f"{headline['views_per_s']:.0f} views/s end to end, {headline['render_views_per_s']:.0f} views/s render only, "
+          f"{headline['rays_per_s'] / 1e9:.2f} G rays/s ({headline['render_over_raycast']:.0%} of raw ray casting), "
+          f"{headline['rays_per_view']:.0f} rays/view", flush=True)
+    sweep_views = args.sweep_views or min(args.views, 4096)
+    sweeps = {}
+    result["sweeps"] = sweeps
+
+    def save():
+        if args.json:
+            args.json.parent.mkdir(parents=True, exist_ok=True)
+            tmp = args.json.with_suffix(".tmp")
+            tmp.write_text(json.dumps(result, indent=1))
+            tmp.replace(args.json)
+
+    save()
+    run_sweeps(bench, args, sweeps, sweep_views, repeats, save)
     if args.embree:
         result["embree"] = embree_peer(bench, args.embree_views, args.seed)
         print(f"embree: {result['embree']['embree_rays_per_s'] / 1e6:.2f} M rays/s", flush=True)

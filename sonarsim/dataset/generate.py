@@ -252,8 +252,10 @@ def _run(job: _Job, requested: StoreLayout | None, started: float) -> DatasetSum
         runs = list(attrs.get("runs", []))
         _check_canary(job, attrs, draws, done, runs)
     else:
+        began = time.perf_counter()
         _new_store(path, config, metadata, commit, job.layout)
         attrs, done, runs = read_attrs(path), np.zeros(config.target_count, dtype=bool), []
+        job.profile["create_s"] = time.perf_counter() - began
     run_record = _run_record(job, commit, dirty)
     runs.append(run_record)
     attrs["runs"] = runs
@@ -351,6 +353,7 @@ def _render(job: _Job, draws: list, indices: list[int], reused: int) -> float:
             renderer = job.local_renderer()
             renderer.run(indices, draws.__getitem__, on_done=lambda t: bar.update(t * views))
             job.profile.update({key: round(value, 4) for key, value in renderer.profile.items()})
+            job.profile["write_threads"] = renderer.write_threads
     return time.perf_counter() - began
 
 

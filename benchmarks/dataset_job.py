@@ -1,0 +1,156 @@
+"""The whole dataset job, timed: ``generate_dataset`` into a fresh store, then ``verify`` of it.
+
+    python benchmarks/dataset_job.py --targets 8000 --views 6 --device cuda --out-dir benchmarks/results
+    python benchmarks/dataset_job.py --targets 40 --views 6 --device cpu --out-dir /tmp/bench   # a small CPU run
+
+Writes ``OUT_DIR/dataset_<gpu or cpu>.json`` (after the job, then again after verify) with
+  - ``views_per_s``: views of the whole job (setup, store creation, rendering, writing) per second
+    of its wall time ``wall_s``;
+  - ``render_views_per_s``: views per second of the time the job's main thread spent in the
+    renderer (scene building, launches, waiting for the device and the copies to the host);
+  - ``write_views_per_s``: views per second that the write pool sustains when all its threads are
+    busy (views / (summed thread seconds hashing, compressing, writing / threads));
+  - ``verify_s``: ``verify`` of the store (every chunk read and checked, 3 targets rendered again);
+  - ``files``, ``bytes``: the store's file count and size; ``device_name``, ``commit``, ``date``,
+    ``config``; ``profile``: seconds per stage.
+and prints the profile. With ``--out-dir benchmarks/results`` it regenerates benchmarks/RESULTS.md.
+The store goes to a temporary folder (``--store`` to choose; removed unless ``--keep``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import os
+import platform
+import re
+import runpy
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+
+
+def parse_args(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--targets", type=int, default=8000, help="targets N")
+    p.add_argument("--views", type=int, default=6, help="views K per target")
+    p.add_argument("--seed", type=int, default=0, help="dataset seed")
+    p.add_argument("--device", choices=("cpu", "cuda"), default="cuda", help="Warp device")
+    p.add_argument("--batch", type=int, default=None, help="targets per launch (None: the job's default)")
+    p.add_argument("--shard-targets", type=int, default=None, help="targets per shard file (None: the default)")
+    p.add_argument("--out-dir", type=Path, default=HERE / "results", help="folder of the results JSON")
+    p.add_argument("--store", type=Path, default=None, help="store directory (must not exist; default: a temporary one)")
+    p.add_argument("--keep", action="store_true", help="keep the store")
+    return p.parse_args(argv)
+
+
+def device_name(device: str) -> str:
+    import warp as wp
+
+    if device.startswith("cuda"):
+        return wp.get_device(device).name
+    return f"{platform.processor() or platform.machine()} ({os.cpu_count()} cores)"
+
+
+def short_name(device: str, name: str) -> str:
+    """'h100', 'h200', ... from a GPU's name; 'cpu' for the CPU."""
+    if not device.startswith("cuda"):
+        return "cpu"
+    found = re.search(r"\b([a-z]{1,2}\d{2,4})\b", name.lower())
+    return found.group(1) if found else "cuda"
+
+
+def job_record(args, summary, wall_s: float, device: str) -> dict:
+    from sonarsim.provenance import git_commit
+
+    views = args.targets * args.views
+    profile = summary.profile
+    threads = profile.get("write_threads", 1)
+    busy_s = (profile.get("hash_s", 0) + profile.get("compress_s", 0) + profile.get("write_s", 0)) / max(threads, 1)
+    return {
+        "benchmark": "dataset_job",
+        "device": summary.device,
+        "device_name": device_name(device),
+        "commit": git_commit()[:7],
+        "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "config": {"targets": args.targets, "views": args.views, "seed": args.seed, "batch_targets": summary.batch_targets,
+                   "layout": summary.layout},
+        "views": views,
+        "wall_s": round(wall_s, 3),
+        "views_per_s": round(views / wall_s, 1),
+        "render_views_per_s": round(views / profile["render_s"], 1) if profile.get("render_s") else None,
+        "write_views_per_s": round(views / busy_s, 1) if busy_s > 0 else None,
+        "verify_s": None,
+        "files": summary.store_files,
+        "bytes": summary.store_bytes,
+        "profile": profile,
+    }
+
+
+def save(record: dict, path: Path) -> None:
+    from sonarsim.atomic import atomic_write_json
+
+    atomic_write_json(path, record)
+
+
+def print_profile(record: dict) -> None:
+    p = record["profile"]
+    print(f"{record['device_name']}: {record['views']} views in {record['wall_s']:.2f} s = {record['views_per_s']:.0f} views/s "
+          f"(render {record['render_views_per_s']} views/s, write pool {record['write_views_per_s']} views/s)")
+    print(f"  main thread: setup (draws, metadata) {p.get('setup_s', 0):.2f} s, store creation {p.get('create_s', 0):.2f} s, "
+          f"renderer {p.get('render_s', 0):.2f} s, host copy and dtype conversion {p.get('stage_s', 0):.2f} s, "
+          f"waiting for the write pool {p.get('wait_s', 0):.2f} s")
+    print(f"  write pool ({p.get('write_threads')} threads, summed): checksums {p.get('hash_s', 0):.2f} s, "
+          f"compression {p.get('compress_s', 0):.2f} s, writes {p.get('write_s', 0):.2f} s")
+    print(f"  store: {record['files']} files, {record['bytes'] / 1e6:.1f} MB ({record['config']['layout']})")
+    if record["verify_s"] is not None:
+        print(f"  verify: {record['verify_s']:.2f} s, {'OK' if record['verify_ok'] else 'FAILED'}")
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    from sonarsim.atomic import check_output_path
+    from sonarsim.dataset import DatasetConfig, generate_dataset
+    from sonarsim.errors import ProjectError
+    from sonarsim.verify import verify_dataset
+
+    device = "cuda:0" if args.device == "cuda" else "cpu"
+    temp = None
+    store = args.store
+    if store is None:
+        temp = Path(tempfile.mkdtemp(prefix="sonarsim-dataset-job-"))
+        store = temp / "store"
+    try:
+        config = DatasetConfig(target_count=args.targets, view_count=args.views, seed=args.seed)
+        check_output_path(args.out_dir / "dataset_cpu.json", what="--out-dir")
+        began = time.perf_counter()
+        summary = generate_dataset(config, store, device=device, batch_targets=args.batch, shard_targets=args.shard_targets)
+        wall_s = time.perf_counter() - began
+        record = job_record(args, summary, wall_s, device)
+        out = args.out_dir / f"dataset_{short_name(device, record['device_name'])}.json"
+        save(record, out)
+        began = time.perf_counter()
+        report = verify_dataset(store, samples=3, device=device)
+        record.update(verify_s=round(time.perf_counter() - began, 3), verify_ok=report.ok)
+        save(record, out)
+        print_profile(record)
+        if not report.ok:
+            print(report.format())
+        print(f"wrote {out}")
+    except ProjectError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        if temp is not None and not args.keep:
+            shutil.rmtree(temp, ignore_errors=True)
+    if args.out_dir.resolve() == (HERE / "results").resolve():
+        runpy.run_path(str(HERE / "make_results.py"), run_name="make_results")["main"]([])
+    return 0 if report.ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
