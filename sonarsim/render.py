@@ -186,9 +186,10 @@ class SideScanRenderer:
         self._pinned: dict[int, tuple[wp.array, wp.array]] = {}  # host copy slots of render_many (CUDA)
 
     # -- scenes ---------------------------------------------------------------------------
-    def prepare_scenes(self, specs: list[SceneSpec]) -> "PreparedScenes":
+    @staticmethod
+    def prepare_scenes(specs: list[SceneSpec]) -> "PreparedScenes":
         """Host half of building: target meshes in their resting pose on z = 0 (no device work,
-        so it can overlap a render still running on the device)."""
+        so it can overlap a render still running on the device, or run in another process)."""
         if not specs:
             raise ConfigError("build_scenes needs at least one scene")
         start = time.perf_counter()
@@ -434,7 +435,8 @@ class SideScanRenderer:
 
         Args:
             jobs: iterable of (specs, scene_index, heading_rad, seeds) or (specs, scene_index,
-                heading_rad, seeds, noise_level), as for ``build_scenes`` and ``render``.
+                heading_rad, seeds, noise_level), as for ``build_scenes`` and ``render``; specs may
+                be ``PreparedScenes`` made ahead (``prepare_scenes``).
 
         Yields:
             (image, labels) numpy arrays [view, rows, cols] per job, in order; they view buffers
@@ -443,7 +445,7 @@ class SideScanRenderer:
         if self.device.is_cpu:  # a CPU launch returns when done: nothing to overlap it with
             pending = None
             for specs, scene_index, heading_rad, seeds, *noise in jobs:
-                prepared = self.prepare_scenes(specs)
+                prepared = specs if isinstance(specs, PreparedScenes) else self.prepare_scenes(specs)
                 if pending is not None:
                     yield pending.numpy()
                 scenes = self.build_scenes(prepared)
@@ -454,7 +456,8 @@ class SideScanRenderer:
             return
         pending = None
         for slot, (specs, scene_index, heading_rad, seeds, *noise) in enumerate(jobs):
-            prepared = self.prepare_scenes(specs)  # runs while the device renders the last job
+            # Runs while the device renders the last job (or was done ahead, in another process).
+            prepared = specs if isinstance(specs, PreparedScenes) else self.prepare_scenes(specs)
             scenes = self.build_scenes(prepared)
             views = self.render(scenes, scene_index=scene_index, heading_rad=heading_rad, seeds=seeds,
                                 noise_level=noise[0] if noise else None)

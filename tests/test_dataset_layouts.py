@@ -113,3 +113,22 @@ def test_old_layout_resumes_missing_invalid_and_corrupt_targets(stores, tmp_path
     assert before == after
     assert "layout" not in dict(zarr.open_group(str(out), mode="r").attrs)
     assert verify_dataset(out, samples=0).ok
+
+
+def test_host_pool_changes_nothing(stores, tmp_path):
+    """Draws, metadata and target meshes made by worker processes give the same store as those
+    made in this process."""
+    from sonarsim.dataset.hostpool import HostPool
+
+    with HostPool(2) as pool:
+        draws, metadata = pool.draws_and_metadata(CONFIG)
+    serial_draws, serial = HostPool(0).draws_and_metadata(CONFIG)
+    assert [d.scene for d in draws] == [d.scene for d in serial_draws]
+    assert sorted(metadata) == sorted(serial)
+    for name in serial:
+        assert metadata[name].dtype == serial[name].dtype and metadata[name].tobytes() == serial[name].tobytes(), name
+    generate_dataset(CONFIG, tmp_path / "pooled", device="cpu", batch_targets=2, shard_targets=3, host_processes=2)
+    assert arrays(tmp_path / "pooled") == arrays(stores["sharded"])
+    for unit in range(3):
+        key = f"images/c/{unit}/0/0/0"
+        assert (tmp_path / "pooled" / key).read_bytes() == (stores["sharded"] / key).read_bytes()

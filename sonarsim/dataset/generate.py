@@ -39,8 +39,8 @@ from .layout import (
     store_size,
     write_attrs,
 )
+from .hostpool import HostPool, default_processes
 from .lock import StoreLock
-from .seeds import draw_target, metadata_arrays
 from .writer import TargetRenderer, render_draws
 
 
@@ -101,12 +101,25 @@ def _stderr(message: str) -> None:
     print(message, file=sys.stderr)
 
 
-def _check_options(batch_targets, workers, gpus_per_worker) -> None:
+def _make_dir(path: Path) -> bool:
+    """Create the store's directory if it is missing; whether this call made it."""
+    try:
+        path.mkdir()
+        return True
+    except FileExistsError:  # a folder, or another job's just now: the lock decides
+        return False
+    except OSError as exc:
+        raise DatasetError(f"cannot create --out {path}: {exc.strerror}") from None
+
+
+def _check_options(batch_targets, workers, gpus_per_worker, host_processes) -> None:
     for flag, value in (("--batch", batch_targets), ("--workers", workers)):
         if value is not None and not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
             raise ConfigError(f"{flag} must be an integer >= 1 (got {value!r})")
     if not (isinstance(gpus_per_worker, (int, float)) and 0 < gpus_per_worker <= 1):
         raise ConfigError(f"--gpus-per-worker must be in (0, 1] (got {gpus_per_worker!r})")
+    if host_processes is not None and not (isinstance(host_processes, int) and host_processes >= 0):
+        raise ConfigError(f"host_processes must be an integer >= 0 (got {host_processes!r})")
 
 
 def _resolve_local_device(device: str | None) -> str:
@@ -139,6 +152,7 @@ class _Job:
     progress: bool
     gpus_per_worker: float
     ray_address: str | None
+    host: HostPool
     profile: dict = field(default_factory=dict)
     local: TargetRenderer | None = None
 
@@ -150,7 +164,7 @@ class _Job:
         """In-process rendering keeps one renderer for the whole run (it also renders the canary)."""
         if self.local is None:
             self.local = TargetRenderer(self.config, self.path, self.layout, device=self.device,
-                                        batch_targets=self.batch_targets)
+                                        batch_targets=self.batch_targets, host=self.host)
         return self.local
 
 
@@ -164,6 +178,7 @@ def generate_dataset(
     ray_address: str | None = None,
     gpus_per_worker: float = 1.0,
     shard_targets: int | None = None,
+    host_processes: int | None = None,
     progress: bool = False,
     log: Callable[[str], None] | None = None,
 ) -> DatasetSummary:
@@ -187,6 +202,8 @@ def generate_dataset(
         gpus_per_worker: with Ray on CUDA, the share of a GPU each task holds, in (0, 1].
         shard_targets: targets per shard file of a new store (default 32; 0: one file per chunk);
             an existing store keeps its own layout.
+        host_processes: worker processes for the host's share (drawing targets, target meshes);
+            default one per core for jobs of 256 targets or more, none for smaller ones.
         progress: show a progress bar (views, views/s, ETA) on stderr.
         log: receives warnings (default: stderr).
 
@@ -199,32 +216,28 @@ def generate_dataset(
     """
     started = time.perf_counter()
     path = Path(out_dir)
-    _check_options(batch_targets, workers, gpus_per_worker)
+    _check_options(batch_targets, workers, gpus_per_worker, host_processes)
     requested = None if shard_targets is None else StoreLayout(shard_targets)
     inspect_out_dir(path)  # a bad --out is refused before anything starts
+    # Forked first, before Warp, zarr or this run start threads.
+    host = HostPool(default_processes(config.target_count) if host_processes is None else host_processes)
     runner = None
     use_ray = ray_address is not None or (workers or 1) > 1
-    if use_ray:
-        from .._ray import RayRunner
-
-        runner = RayRunner(workers=workers, address=ray_address, device=device, gpus_per_worker=gpus_per_worker, log=log or _stderr)
-        device, workers = runner.device, runner.workers
-    else:
-        device, workers = _resolve_local_device(device), 1
-    created = False
     try:
-        try:
-            path.mkdir()
-            created = True
-        except FileExistsError:
-            pass
-        except OSError as exc:
-            raise DatasetError(f"cannot create --out {path}: {exc.strerror}") from None
+        if use_ray:
+            from .._ray import RayRunner
+
+            runner = RayRunner(workers=workers, address=ray_address, device=device, gpus_per_worker=gpus_per_worker,
+                               log=log or _stderr)
+            device, workers = runner.device, runner.workers
+        else:
+            device, workers = _resolve_local_device(device), 1
+        created = _make_dir(path)
         with StoreLock(path):
             kind = "cuda" if device.startswith("cuda") else "cpu"
             job = _Job(config, path, requested or StoreLayout(), device, workers,
                        batch_targets or DEFAULT_BATCH_TARGETS[kind], runner, log or _stderr, progress,
-                       gpus_per_worker, ray_address)
+                       gpus_per_worker, ray_address, host)
             try:
                 return _run(job, requested, started)
             except BaseException:
@@ -232,6 +245,7 @@ def generate_dataset(
                     path.rmdir()  # made by this run, nothing in it: as if never asked for
                 raise
     finally:
+        host.close()
         if runner is not None:
             runner.close()
 
@@ -241,8 +255,7 @@ def _run(job: _Job, requested: StoreLayout | None, started: float) -> DatasetSum
     config, path = job.config, job.path
     attrs = _existing_attrs(job, requested) if inspect_out_dir(path) == "store" else None
     began = time.perf_counter()
-    draws = [draw_target(config, n) for n in range(config.target_count)]
-    metadata = metadata_arrays(config, draws)
+    draws, metadata = job.host.draws_and_metadata(config)
     commit, dirty = git_state()
     job.profile["setup_s"] = time.perf_counter() - began
     if attrs is not None:

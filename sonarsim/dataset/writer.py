@@ -122,6 +122,7 @@ class TargetRenderer:
         batch_targets: int,
         cpu_threads: int | None = None,
         write_threads: int | None = None,
+        host=None,
     ):
         """
         Args:
@@ -132,6 +133,8 @@ class TargetRenderer:
             batch_targets: targets per launch.
             cpu_threads: CPU threads per launch (default: all cores; a Ray task uses its share).
             write_threads: threads hashing, compressing and writing (default: the machine's cores).
+            host: a ``HostPool`` that builds the target meshes of the coming launches in worker
+                processes (None: the renderer builds them while the device works).
         """
         from ..render import SideScanRenderer
 
@@ -141,6 +144,7 @@ class TargetRenderer:
         self.batch_targets = batch_targets
         self.renderer = SideScanRenderer(config.sonar, device=device, cpu_threads=cpu_threads)
         self.write_threads = write_threads or thread_count()
+        self.host = host
         self.profile = {"render_s": 0.0, "stage_s": 0.0, "hash_s": 0.0, "compress_s": 0.0, "write_s": 0.0, "wait_s": 0.0}
         """Seconds: rendering (waiting for the renderer), staging (dtype conversion into unit
         buffers), and summed over the pool's threads hashing, compressing, writing; wait_s: the
@@ -151,6 +155,16 @@ class TargetRenderer:
         shape = (stop - first, self.config.view_count, *self.config.image_shape)
         return {"first": first, "left": stop - first, "images": np.empty(shape, dtype=self.config.dtype),
                 "labels": np.empty(shape, dtype=np.uint8)}
+
+    def _jobs(self, batches: list[list[int]], draw: Callable[[int], TargetDraw]):
+        """The renderer's jobs, one per batch; their target meshes made ahead by the host pool."""
+        from .hostpool import HostPool
+
+        host = self.host or HostPool(0)
+        draws = [[draw(n) for n in batch] for batch in batches]
+        specs = host.prepared([[d.scene for d in batch] for batch in draws])
+        for prepared, batch in zip(specs, draws):
+            yield (prepared, *_render_job(self.config, batch)[1:])
 
     def run(self, indices: Sequence[int], draw: Callable[[int], TargetDraw], on_done: Callable[[int], None] | None = None) -> int:
         """Render and write whole units; ``on_done(targets)`` as each unit's checksum file lands.
@@ -165,7 +179,7 @@ class TargetRenderer:
             raise DatasetError("internal: targets to render must fill whole shards")
         unit_folders(self.root, self.layout, units)
         batches = [indices[i : i + self.batch_targets] for i in range(0, len(indices), self.batch_targets)]
-        jobs = (_render_job(self.config, [draw(n) for n in batch]) for batch in batches)
+        jobs = self._jobs(batches, draw)
         buffers: dict[int, dict] = {}
         pending: deque = deque()
         k = self.config.view_count

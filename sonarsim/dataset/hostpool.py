@@ -1,0 +1,107 @@
+"""The host's share of a dataset job, spread over processes: drawing targets, their metadata, and
+the target meshes of each launch.
+
+These are Python (scene sampling, rock meshes), so threads would share one core; a pool of worker
+processes runs them on all of the machine's cores while the main process feeds the device. Every
+result is a pure function of (config, target indices), so the store does not depend on whether
+or how a pool was used. The workers are forked when the pool is made, which ``generate_dataset``
+does before Warp, zarr or any thread of its own has started, and they never touch a device.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+from collections import deque
+from collections.abc import Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+from .config import DatasetConfig
+from .seeds import TargetDraw, draw_target, metadata_arrays
+
+MIN_TARGETS = 256
+"""Jobs of fewer targets run this work in the main process (starting a pool costs more)."""
+_GLOBAL_ARRAYS = ("split", "range_m", "along_m")
+"""Metadata that is not per target (drawn once for the whole store)."""
+
+
+def _draw_chunk(config: DatasetConfig, first: int, stop: int) -> tuple[list[TargetDraw], dict[str, np.ndarray]]:
+    draws = [draw_target(config, n) for n in range(first, stop)]
+    rows = metadata_arrays(config, draws)
+    return draws, {name: values for name, values in rows.items() if name not in _GLOBAL_ARRAYS}
+
+
+def _prepare(specs):
+    from ..render import SideScanRenderer
+
+    return SideScanRenderer.prepare_scenes(specs)
+
+
+def _noop() -> int:
+    return os.getpid()
+
+
+def default_processes(target_count: int) -> int:
+    """Worker processes for a job: none for small jobs, else one per core (at most 16)."""
+    cores = os.cpu_count() or 1
+    return 0 if target_count < MIN_TARGETS or cores < 2 else min(cores, 16)
+
+
+class HostPool:
+    """Worker processes for draws, metadata and target meshes (``processes`` 0: this process)."""
+
+    def __init__(self, processes: int):
+        self.processes = processes
+        self._pool = None
+        if processes > 0:
+            self._pool = ProcessPoolExecutor(processes, mp_context=multiprocessing.get_context("fork"))
+            # With fork, every worker starts on the first submission: do it now, before threads exist.
+            self._pool.submit(_noop).result()
+
+    def draws_and_metadata(self, config: DatasetConfig) -> tuple[list[TargetDraw], dict[str, np.ndarray]]:
+        """Every target's draw and the store's metadata arrays, as ``metadata_arrays`` gives them."""
+        count = config.target_count
+        if self._pool is None:
+            draws = [draw_target(config, n) for n in range(count)]
+            return draws, metadata_arrays(config, draws)
+        step = max(1, -(-count // (4 * self.processes)))
+        bounds = [(first, min(first + step, count)) for first in range(0, count, step)]
+        parts = list(self._pool.map(_draw_chunk, [config] * len(bounds), *zip(*bounds)))
+        draws = [d for part, _ in parts for d in part]
+        whole = metadata_arrays(config, draws[:1])  # the arrays that are not per target, and the order
+        metadata = {}
+        for name, values in whole.items():
+            metadata[name] = values if name in _GLOBAL_ARRAYS else np.concatenate([rows[name] for _, rows in parts])
+        return draws, metadata
+
+    def prepared(self, batches: Sequence[Sequence], ahead: int | None = None) -> Iterator:
+        """Prepared target meshes (``SideScanRenderer.prepare_scenes``) of each batch of scene
+        specs, in order, ``ahead`` batches in flight; the specs themselves without a pool (the
+        renderer then prepares them while the device works)."""
+        if self._pool is None:
+            yield from batches
+            return
+        ahead = ahead or 2 * self.processes
+        pending: deque = deque()
+        for batch in batches:
+            pending.append(self._pool.submit(_prepare, list(batch)))
+            if len(pending) >= ahead:
+                yield pending.popleft().result()
+        while pending:
+            yield pending.popleft().result()
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+    def __enter__(self) -> "HostPool":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+__all__ = ["HostPool", "default_processes"]
