@@ -26,7 +26,8 @@ from .dataset.identity import array_differences
 from .dataset.integrity import check_targets
 from .dataset.layout import TARGET_ARRAYS, StoreLayout, array_specs, expected_array_metadata, open_store
 from .dataset.lock import StoreLock
-from .dataset.seeds import draw_target, metadata_arrays, split_counts
+from .dataset.hostpool import HostPool, default_processes
+from .dataset.seeds import split_counts
 from .dataset.writer import render_draws
 from .errors import ConfigError, DatasetError
 
@@ -158,8 +159,8 @@ def _run_checks(report: VerifyReport, path: Path, *, samples: int, seed: int, de
     else:
         report.notes.append(f"a dataset job is writing this store now ({lock.holder()}); what it has not written yet "
                             "is reported as missing")
-    draws = [draw_target(config, n) for n in range(config.target_count)]
-    metadata = metadata_arrays(config, draws)
+    with HostPool(default_processes(config.target_count)) as pool:  # the draws, on every core
+        draws, metadata = pool.draws_and_metadata(config)
     usable = _check_layout(report, path, config, metadata, layout)
     stored = _check_metadata(report, path, group, config, metadata, usable)
     if "split" in stored:
