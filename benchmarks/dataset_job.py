@@ -53,7 +53,15 @@ def device_name(device: str) -> str:
 
     if device.startswith("cuda"):
         return wp.get_device(device).name
-    return f"{platform.processor() or platform.machine()} ({os.cpu_count()} cores)"
+    model = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{model} ({os.cpu_count()} cores)"
 
 
 def short_name(device: str, name: str) -> str:
@@ -102,7 +110,8 @@ def print_profile(record: dict) -> None:
     print(f"{record['device_name']}: {record['views']} views in {record['wall_s']:.2f} s = {record['views_per_s']:.0f} views/s "
           f"(render {record['render_views_per_s']} views/s, write pool {record['write_views_per_s']} views/s)")
     print(f"  main thread: setup (draws, metadata) {p.get('setup_s', 0):.2f} s, store creation {p.get('create_s', 0):.2f} s, "
-          f"renderer {p.get('render_s', 0):.2f} s, host copy and dtype conversion {p.get('stage_s', 0):.2f} s, "
+          f"renderer {p.get('render_s', 0):.2f} s (of it waiting for device-to-host copies {p.get('host_copy_wait_s', 0):.2f} s), "
+          f"host staging and dtype conversion {p.get('stage_s', 0):.2f} s, "
           f"waiting for the write pool {p.get('wait_s', 0):.2f} s")
     print(f"  write pool ({p.get('write_threads')} threads, summed): checksums {p.get('hash_s', 0):.2f} s, "
           f"compression {p.get('compress_s', 0):.2f} s, writes {p.get('write_s', 0):.2f} s")

@@ -184,6 +184,8 @@ class SideScanRenderer:
         self.profile = profile
         self._capacity = 0
         self._pinned: dict[int, tuple[wp.array, wp.array]] = {}  # host copy slots of render_many (CUDA)
+        self.host_copy_wait_s = 0.0
+        """Seconds ``render_many`` has waited for device-to-host copies (CUDA; for profiles)."""
 
     # -- scenes ---------------------------------------------------------------------------
     @staticmethod
@@ -485,9 +487,10 @@ class SideScanRenderer:
         wp.get_stream(self.device).record_event(event)
         return image, labels, count, event
 
-    @staticmethod
-    def _host_arrays(copied):
+    def _host_arrays(self, copied):
         """Wait for a queued copy; the host arrays [view, rows, cols] it filled."""
         image, labels, count, event = copied
+        began = time.perf_counter()
         wp.synchronize_event(event)
+        self.host_copy_wait_s += time.perf_counter() - began
         return image.numpy()[:count], labels.numpy()[:count]

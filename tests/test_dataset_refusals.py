@@ -114,6 +114,14 @@ def test_mismatch_refused_on_the_command_line(store, tmp_path):
     assert "data_type" in lines[0]
 
 
+def test_other_shard_size_refused(store):
+    """--shard-targets on an existing store must be its own: another size is refused, untouched."""
+    before = snapshot(store)
+    with pytest.raises(DatasetError, match="has 2 targets per shard file, not 3 targets per shard file"):
+        generate_dataset(CONFIG, store, device="cpu", shard_targets=3)
+    assert snapshot(store) == before
+
+
 def v2_store(path: Path) -> Path:
     """A Zarr v2 group with the arrays of a dataset store (as a hostile store could be)."""
     import zarr

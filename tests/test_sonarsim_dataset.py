@@ -374,6 +374,7 @@ def test_mismatch_on_the_command_line(reference, tmp_path, capsys):
         pytest.param(["--difficulty", "easy", "--noise-level", "-1"], ["noise_level", ">= 0"], id="negative-noise"),
         pytest.param(["--view-noise", "0", "1"], ["--view-noise", "0 < MIN"], id="view-noise-zero"),
         pytest.param(["--gpus-per-worker", "1.5"], ["--gpus-per-worker", "(0, 1]"], id="gpu-share"),
+        pytest.param(["--shard-targets", "-1"], ["--shard-targets", "0..1024"], id="negative-shards"),
     ],
 )
 def test_bad_arguments_one_line_exit_2_nothing_created(tmp_path, capsys, args, words):

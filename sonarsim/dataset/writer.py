@@ -146,9 +146,9 @@ class TargetRenderer:
         self.write_threads = write_threads or thread_count()
         self.host = host
         self.profile = {"render_s": 0.0, "stage_s": 0.0, "hash_s": 0.0, "compress_s": 0.0, "write_s": 0.0, "wait_s": 0.0}
-        """Seconds: rendering (waiting for the renderer), staging (dtype conversion into unit
-        buffers), and summed over the pool's threads hashing, compressing, writing; wait_s: the
-        main thread waiting for the pool."""
+        """Seconds: rendering (the main thread in the renderer, host_copy_wait_s of it waiting for
+        device-to-host copies), staging (dtype conversion into unit buffers), and summed over the
+        pool's threads hashing, compressing, writing; wait_s: the main thread waiting for the pool."""
 
     def _unit_buffers(self, unit: int) -> dict:
         first, stop = self.layout.unit_range(unit, self.config.target_count)
@@ -216,6 +216,7 @@ class TargetRenderer:
                     finish(*pending.popleft())
             while pending:
                 finish(*pending.popleft())
+        self.profile["host_copy_wait_s"] = self.renderer.host_copy_wait_s
         return len(indices)
 
 
