@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
+import logging
 import os
 import platform
 import re
@@ -122,6 +123,9 @@ def print_profile(record: dict) -> None:
 
 def main(argv=None) -> int:
     args = parse_args(argv)
+    import warp as wp
+
+    wp.config.log_level = logging.WARNING
     from sonarsim.atomic import check_output_path
     from sonarsim.dataset import DatasetConfig, generate_dataset
     from sonarsim.errors import ProjectError

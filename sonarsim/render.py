@@ -483,8 +483,7 @@ class SideScanRenderer:
             self._pinned[slot] = (image, labels)
         wp.copy(image[:count], views.image)
         wp.copy(labels[:count], views.labels)
-        event = wp.Event(self.device)
-        wp.get_stream(self.device).record_event(event)
+        event = wp.get_stream(self.device).record_event()  # done once both copies are
         return image, labels, count, event
 
     def _host_arrays(self, copied):

@@ -39,6 +39,16 @@ def _prepare(specs):
     return SideScanRenderer.prepare_scenes(specs)
 
 
+def _warm_up() -> None:
+    """Import and build once, before forking, what every worker would otherwise do itself (trimesh,
+    the unit meshes of every class)."""
+    from ..render import SideScanRenderer
+    from ..scene import sample_scene
+    from ..targets import CLASS_NAMES
+
+    SideScanRenderer.prepare_scenes([sample_scene(np.random.default_rng(0), name) for name in CLASS_NAMES])
+
+
 def _noop() -> int:
     return os.getpid()
 
@@ -56,6 +66,7 @@ class HostPool:
         self.processes = processes
         self._pool = None
         if processes > 0:
+            _warm_up()
             self._pool = ProcessPoolExecutor(processes, mp_context=multiprocessing.get_context("fork"))
             # With fork, every worker starts on the first submission: do it now, before threads exist.
             self._pool.submit(_noop).result()
