@@ -34,8 +34,9 @@ directory and a second one is refused (``lock``).
 
 Modules: ``config`` (the identity), ``seeds`` (per-target randomness and metadata), ``layout``
 (arrays, files, creating and opening), ``identity`` (checks before a job writes), ``integrity``
-(checksums, the shard format, target checks), ``writer`` (rendering and writing units), ``lock``,
-``zarr_v3`` (opening untrusted stores), ``generate`` (the job). Submodules are imported on first
+(checksums, the shard format, target checks), ``writer`` (rendering and writing units),
+``hostpool`` (draws and target meshes in worker processes), ``lock``, ``zarr_v3`` (opening
+untrusted stores), ``generate`` (the job). Submodules are imported on first
 use, so ``sonarsim.dataset.zarr_v3`` loads no Warp.
 """
 
