@@ -208,7 +208,8 @@ def test_batch_size_does_not_change_bytes(reference, tmp_path, device):
 
 
 def test_killed_mid_shard_and_resumed_equals_uninterrupted(tmp_path):
-    """SIGKILL mid-run (one target per launch, so the kill lands while a shard is half rendered),
+    """SIGKILL mid-run (one target per launch, killed as soon as two shards are on disk, so while the
+    third is being rendered),
     then the same command again: the store equals an uninterrupted run's, byte for byte; the killed
     run's whole shards are kept, its partial one is rendered again."""
     config = DatasetConfig(target_count=24, view_count=2, seed=9, sonar=CHEAP_SONAR)
@@ -227,7 +228,6 @@ def test_killed_mid_shard_and_resumed_equals_uninterrupted(tmp_path):
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and job.poll() is None and records() < 6:
         time.sleep(0.005)
-    time.sleep(0.15)  # into the next shard
     assert job.poll() is None, "the job ended before it could be killed"
     job.send_signal(signal.SIGKILL)
     job.wait()
