@@ -184,11 +184,10 @@ def generate_dataset(
 ) -> DatasetSummary:
     """Write the store at ``out_dir``, or finish one that an earlier run of the same config began.
 
-    Before it changes an existing store, a run checks that the store was made with the same config
-    and package version, that every array's metadata is the one this config gives, that the
-    metadata this code draws from the seed equals the stored metadata, and (when the device kind is
-    the store's) that one stored target renders to the same bytes again; so resuming never mixes
-    two simulators in one store. One job at a time: a second job on the same store is refused.
+    Before it changes an existing store, a run checks its config and package version, every
+    array's metadata, the metadata drawn again from the seed, and (on the store's device kind) that
+    one stored target renders to the same bytes again: resuming never mixes two simulators in one
+    store. One job at a time: a second job on the same store is refused.
 
     Args:
         config: what the store holds (its identity).
@@ -286,6 +285,7 @@ def _run(job: _Job, requested: StoreLayout | None, started: float) -> DatasetSum
         write_attrs(path, attrs)
     _warn_mixed_devices(job, runs, todo, reused)
     render_s = _render(job, draws, todo, reused) if todo else 0.0
+    remove_temp_files(path)  # a Ray worker killed while writing leaves one (its retry wrote the file)
 
     views_per_s = len(todo) * config.view_count / render_s if todo and render_s > 0 else 0.0
     wall_s = time.perf_counter() - started
