@@ -10,9 +10,23 @@ from __future__ import annotations
 
 import fcntl
 import os
+import platform
 from pathlib import Path
 
 from ..errors import DatasetError
+
+
+def _alive_here(run: dict) -> bool:
+    """False for a run record of this host whose process is gone (a killed job's record)."""
+    if run.get("host") != platform.node() or not isinstance(run.get("pid"), int):
+        return True
+    try:
+        os.kill(run["pid"], 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # alive, another user's
+        return True
+    return True
 
 
 def _holder(path: Path) -> str:
@@ -24,8 +38,8 @@ def _holder(path: Path) -> str:
         run = runs[-1] if runs and runs[-1].get("status") == "running" else None
     except (DatasetError, AttributeError, TypeError):
         run = None
-    if not run:
-        return "a job that is creating it"
+    if not run or not _alive_here(run):
+        return "a job still starting: its run record is not written yet"
     return f"pid {run.get('pid', '?')} on host {run.get('host', '?')}, started {run.get('started_utc', '?')}"
 
 
