@@ -154,3 +154,14 @@ def test_untrusted_stores_refused_by_verify_and_learn(good, tmp_path, kind, word
     with pytest.raises(LearnDatasetError) as info:
         open_store(path)
     assert words in str(info.value) and str(path) in str(info.value) and "\n" not in str(info.value)
+
+
+def test_lost_metadata_chunk_is_written_again(good, store):
+    """A metadata array whose chunk is gone (its zarr.json intact) is not a mismatch: the seed gives
+    it back, and the rerun writes the same bytes again, rendering nothing."""
+    (store / "classes/c/0").unlink()
+    warnings = []
+    summary = generate_dataset(CONFIG, store, device="cpu", log=warnings.append)
+    assert summary.rendered_targets == 0
+    assert any("metadata array classes cannot be read" in w for w in warnings), warnings
+    assert (store / "classes/c/0").read_bytes() == (good / "classes/c/0").read_bytes()

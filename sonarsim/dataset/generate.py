@@ -26,6 +26,7 @@ from ..errors import ConfigError, DatasetError
 from ..provenance import git_state
 from ..targets import CLASS_NAMES
 from .config import DEFAULT_BATCH_TARGETS, FORMAT, SPLIT_NAMES, DatasetConfig
+from .hostpool import HostPool, default_processes
 from .identity import _json, check_arrays, check_identity
 from .integrity import check_targets, check_unit, digest, read_records, read_target
 from .layout import (
@@ -39,7 +40,6 @@ from .layout import (
     store_size,
     write_attrs,
 )
-from .hostpool import HostPool, default_processes
 from .lock import StoreLock
 from .writer import TargetRenderer, render_draws
 
@@ -52,11 +52,11 @@ class DatasetSummary:
     target_count: int
     view_count: int
     rendered_targets: int
-    """Targets rendered by this run (including any rendered again after the final check)."""
+    """Targets rendered by this run (whole shards: those with a target not done or failing its check)."""
     reused_targets: int
     """Targets already complete in the store when this run started."""
     repaired_targets: int
-    """Targets whose chunks failed the final check and were rendered again."""
+    """Targets of earlier runs whose chunks failed their check, rendered again by this run."""
     class_counts: dict[str, int]
     split_counts: dict[str, int]
     device: str
@@ -259,10 +259,11 @@ def _run(job: _Job, requested: StoreLayout | None, started: float) -> DatasetSum
     job.profile["setup_s"] = time.perf_counter() - began
     if attrs is not None:
         check_arrays(path, config, metadata, job.layout)
-        _check_metadata(path, config, metadata, job.log)
+        unreadable = _check_metadata(path, metadata)
         done = read_records(path, job.layout, config)
         runs = list(attrs.get("runs", []))
         _check_canary(job, attrs, draws, done, runs)
+        _rewrite_metadata(path, metadata, unreadable, job.log)  # every refusal is behind us
     else:
         began = time.perf_counter()
         _new_store(path, config, metadata, commit, job.layout)
@@ -448,12 +449,12 @@ def _create_store(path: Path, config: DatasetConfig, metadata: dict[str, np.ndar
     write_attrs(path, {**attrs, "metadata_written": True})
 
 
-def _check_metadata(path: Path, config: DatasetConfig, metadata: dict[str, np.ndarray], log: Callable[[str], None]) -> None:
+def _check_metadata(path: Path, metadata: dict[str, np.ndarray]) -> list[tuple[str, str]]:
     """Refuse a store whose metadata differs from what this code draws from the same config (the
-    scene sampler changed since); then write again a metadata array whose chunk cannot be read."""
+    scene sampler changed since); returns the metadata arrays whose chunk cannot be read (name, why)."""
     import zarr
 
-    group = zarr.open_group(str(path), mode="r+", zarr_format=3)
+    group = zarr.open_group(str(path), mode="r", zarr_format=3)
     differing, unreadable = [], []
     for name, expected in metadata.items():
         try:
@@ -471,6 +472,16 @@ def _check_metadata(path: Path, config: DatasetConfig, metadata: dict[str, np.nd
             f"{path} holds other scenes than this code draws for its arguments ({', '.join(differing[:4])} differ): "
             f"the scene sampler changed since commit {made} made it; use another --out or delete {path}"
         )
+    return unreadable
+
+
+def _rewrite_metadata(path: Path, metadata: dict[str, np.ndarray], unreadable: list, log: Callable[[str], None]) -> None:
+    """Write again, from the seed, the metadata arrays whose chunk could not be read."""
+    import zarr
+
+    if not unreadable:
+        return
+    group = zarr.open_group(str(path), mode="r+", zarr_format=3)
     for name, why in unreadable:
         log(f"warning: {path}: metadata array {name} cannot be read ({why}); writing it again")
         group[name][...] = metadata[name]
