@@ -182,8 +182,10 @@ class Bench:
         """Render ``views`` views in launches of ``batch`` views; return the measured rates."""
         wp = self.wp
         renderer = self.renderer(**config)
+        batch = min(batch, views)  # --views N renders about N views, even below one batch
         scenes_per_launch = max(1, batch // VIEWS_PER_SCENE)
-        launches = max(1, math.ceil(views / (scenes_per_launch * VIEWS_PER_SCENE)))
+        per_launch = batch if batch < VIEWS_PER_SCENE else scenes_per_launch * VIEWS_PER_SCENE
+        launches = max(1, round(views / per_launch))
         specs = make_specs(scenes_per_launch * launches, seed)
         chunks = [specs[i * scenes_per_launch:(i + 1) * scenes_per_launch] for i in range(launches)]
         si, heading, seeds = view_arrays(scenes_per_launch)
@@ -377,8 +379,9 @@ def _run_header(wp, device: str, args) -> dict:
     return result
 
 
-def _run_sweeps(bench, args, device: str, sweep_views: int, repeats: int, sweeps: dict, save) -> None:
-    """The sweeps named by --sweeps, each saved as soon as it is done."""
+def run_sweeps(bench, args, sweeps: dict, sweep_views: int, repeats: int, save) -> None:
+    """The sweeps asked for, each saved as soon as it is done."""
+    device = bench.device
     if "batch" in args.sweeps:
         sizes = [b for b in (6, 24, 96, 384, 1536, 4096) if b <= max(sweep_views, 6)]
         rows = []
@@ -446,7 +449,8 @@ def main(argv=None) -> int:
     print(f"{result['device_name']}: compile {result['compile_s']:.1f} s", flush=True)
     headline = bench.point(args.views, args.batch, args.seed, repeats, True)
     result.update(headline)
-    print(f"headline: {headline['views_per_s']:.0f} views/s end to end, {headline['render_views_per_s']:.0f} views/s render only, "
+    print(f"headline ({headline['views']} views in launches of {headline['batch_views']}): "
+          f"{headline['views_per_s']:.0f} views/s end to end, {headline['render_views_per_s']:.0f} views/s render only, "
           f"{headline['rays_per_s'] / 1e9:.2f} G rays/s ({headline['render_over_raycast']:.0%} of raw ray casting), "
           f"{headline['rays_per_view']:.0f} rays/view", flush=True)
     sweep_views = args.sweep_views or min(args.views, 4096)
@@ -458,7 +462,7 @@ def main(argv=None) -> int:
             atomic_write_text(args.json, json.dumps(result, indent=1))
 
     save()
-    _run_sweeps(bench, args, device, sweep_views, repeats, sweeps, save)
+    run_sweeps(bench, args, sweeps, sweep_views, repeats, save)
     if args.embree:
         result["embree"] = embree_peer(bench, args.embree_views, args.seed)
         print(f"embree: {result['embree']['embree_rays_per_s'] / 1e6:.2f} M rays/s", flush=True)

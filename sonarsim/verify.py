@@ -1,8 +1,11 @@
 """Verification of a dataset store: layout, metadata, split, completeness and recomputed samples.
 
 ``verify_dataset`` reads a store written by ``generate_dataset`` and reports, check by check,
-what it found. Zarr returns the fill value for a missing chunk, so chunks are looked for on disk;
-a corrupt chunk fails to decode or no longer matches its per-target BLAKE2b record. Metadata is
+what it found. Only a Zarr v3 store whose arrays name the expected codecs is read. Every array's
+``zarr.json`` is compared with the one its config and layout give. Zarr returns the fill value for
+a missing chunk, so chunks are looked for on disk; the targets' files (shards, or one file per
+chunk in stores of the first layout) are read and checked on a thread pool, and a corrupt chunk,
+named by its target, fails to decode or no longer matches its per-target BLAKE2b record. Metadata is
 drawn again from the seed and compared exactly. A few targets are rendered again and compared
 byte for byte when this device kind is the one that made the store (else with a tolerance, as
 CPU and GPU floating point differ in the last bits).
@@ -18,19 +21,14 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
-from .dataset import (
-    SPLIT_NAMES,
-    SPLIT_PERCENT,
-    TARGET_ARRAYS,
-    DatasetConfig,
-    check_targets,
-    chunk_key,
-    draw_target,
-    metadata_arrays,
-    open_store,
-    render_draws,
-    split_counts,
-)
+from .dataset.config import SPLIT_NAMES, SPLIT_PERCENT, DatasetConfig
+from .dataset.identity import array_differences
+from .dataset.integrity import check_targets
+from .dataset.layout import TARGET_ARRAYS, StoreLayout, array_specs, expected_array_metadata, open_store
+from .dataset.lock import StoreLock
+from .dataset.hostpool import HostPool, default_processes
+from .dataset.seeds import split_counts
+from .dataset.writer import render_draws
 from .errors import ConfigError, DatasetError
 
 MAX_LISTED = 20
@@ -96,19 +94,6 @@ class VerifyReport:
         return "\n".join(lines)
 
 
-def _expected_layout(config: DatasetConfig, metadata: dict[str, np.ndarray]) -> dict[str, tuple]:
-    n, k = config.target_count, config.view_count
-    h, w = config.image_shape
-    layout = {
-        "images": ((n, k, h, w), np.dtype(config.dtype), (1, k, h, w)),
-        "labels": ((n, k, h, w), np.dtype(np.uint8), (1, k, h, w)),
-        "checksum": ((n, 2), np.dtype(np.uint64), (1, 2)),
-    }
-    for name, values in metadata.items():
-        layout[name] = (values.shape, values.dtype, values.shape)
-    return layout
-
-
 def _store_device_kinds(attrs: dict) -> set[str]:
     """Device kinds of the runs that may have rendered targets ('cpu', 'cuda')."""
     return {r.get("device_kind", "?") for r in attrs.get("runs", []) if r.get("rendered_targets", 1)}
@@ -137,8 +122,6 @@ def verify_dataset(
     Raises:
         DatasetError: ``path`` does not exist or is not a directory (a usage error).
     """
-    from tqdm import tqdm
-
     started = time.perf_counter()
     path = Path(path)
     if not path.exists():
@@ -148,61 +131,77 @@ def verify_dataset(
     if not (isinstance(samples, int) and samples >= 0):
         raise ConfigError(f"--samples must be an integer >= 0 (got {samples!r})")
     report = VerifyReport(str(path))
+    _run_checks(report, path, samples=samples, seed=seed, device=device, progress=progress)
+    report.elapsed_s = time.perf_counter() - started
+    return report
 
-    def done() -> VerifyReport:
-        report.elapsed_s = time.perf_counter() - started
-        return report
 
+def _run_checks(report: VerifyReport, path: Path, *, samples: int, seed: int, device, progress: bool) -> None:
     try:
         group = open_store(path)
         attrs = dict(group.attrs)
         config = DatasetConfig.from_dict(attrs.get("config") or {})
+        layout = StoreLayout.from_attrs(attrs.get("layout"))
     except (DatasetError, ConfigError) as exc:
         report.add("store", [str(exc)], "")
-        return done()
-    n_targets, n_views = config.target_count, config.view_count
+        return
     kinds = _store_device_kinds(attrs)
     report.header = (
-        f"verify {path}: {n_targets} targets x {n_views} views, images {config.dtype}, seed {config.seed}, "
-        f"sonarsim {attrs.get('version')} (commit {str(attrs.get('commit', 'unknown'))[:12]}), "
+        f"verify {path}: {config.target_count} targets x {config.view_count} views, images {config.dtype}, "
+        f"seed {config.seed}, sonarsim {attrs.get('version')} (commit {str(attrs.get('commit', 'unknown'))[:12]}), "
         f"rendered on {'/'.join(sorted(kinds)) or 'nothing yet'}"
     )
     if attrs.get("version") != __version__:
         report.notes.append(f"the store was made by sonarsim {attrs.get('version')}, this is {__version__}")
+    lock = StoreLock(path, shared=True)
+    if lock.try_acquire():
+        lock.release()
+    else:
+        report.notes.append(f"a dataset job is writing this store now ({lock.holder()}); what it has not written yet "
+                            "is reported as missing")
+    with HostPool(default_processes(config.target_count)) as pool:  # the draws, on every core
+        draws, metadata = pool.draws_and_metadata(config)
+    usable = _check_layout(report, path, config, metadata, layout)
+    stored = _check_metadata(report, path, group, config, metadata, usable)
+    if "split" in stored:
+        _check_split(report, stored["split"], config.target_count)
+    bad: set[int] = set()
+    targets_usable = all(name in usable for name in TARGET_ARRAYS)
+    if targets_usable:
+        bad = _check_targets(report, path, layout, config, progress)
+    report.add(
+        "complete",
+        [] if attrs.get("complete") is True else ["attrs.complete is not true: generation has not finished; "
+                                                  "run the same dataset command again to finish it"],
+        "attrs.complete is true",
+        "the store is not marked complete",
+    )
+    # Recompute a few good targets and compare.
+    good = [n for n in range(config.target_count) if n not in bad] if targets_usable else []
+    if samples and good:
+        report.checks.append(_recompute(group, config, draws, good, samples=samples, seed=seed, device=device, kinds=kinds))
 
-    # Layout: every array, its shape, dtype and chunks.
-    draws = [draw_target(config, n) for n in range(n_targets)]
-    metadata = metadata_arrays(config, draws)
-    layout = _expected_layout(config, metadata)
-    present = set(group.array_keys())
-    problems = []
-    usable = set()
-    for name, (shape, dtype, chunks) in layout.items():
-        if name not in present:
-            problems.append(f"array {name} is missing")
-            continue
-        array = group[name]
-        found = []
-        if tuple(array.shape) != tuple(shape):
-            found.append(f"shape {tuple(array.shape)}, expected {tuple(shape)}")
-        if np.dtype(array.dtype) != dtype:
-            found.append(f"dtype {array.dtype}, expected {dtype}")
-        if tuple(array.chunks) != tuple(chunks):
-            found.append(f"chunks {tuple(array.chunks)}, expected {tuple(chunks)}")
-        if found:
-            problems.append(f"array {name}: " + "; ".join(found))
-        else:
-            usable.add(name)
-    report.add("layout", problems, f"{len(layout)} arrays with the expected shapes, dtypes and chunks")
 
-    # Metadata: drawn again from the seed, compared exactly.
+def _check_layout(report: VerifyReport, path: Path, config, metadata, layout: StoreLayout) -> set[str]:
+    """Every array's zarr.json as this config and layout give it, and nothing else; returns the
+    arrays that can be read."""
+    expected = expected_array_metadata(array_specs(config, metadata, layout))
+    problems = array_differences(path, expected)
+    usable = {name for name in expected if not any(p.startswith((f"array {name} ", f"array {name}:")) for p in problems)}
+    shape = f"{layout.shard_targets} targets per shard file" if layout.sharded else "one file per chunk"
+    report.add("layout", problems, f"{len(expected)} arrays with the expected metadata ({shape})")
+    return usable
+
+
+def _check_metadata(report: VerifyReport, path: Path, group, config, metadata, usable: set[str]) -> dict:
+    """Metadata drawn again from the seed, compared exactly; returns the arrays read."""
     problems = []
     stored = {}
     for name, expected in metadata.items():
         if name not in usable:
             continue
         array = group[name]
-        key = chunk_key(array, (0,) * array.ndim)
+        key = f"{name}/c/" + "/".join(["0"] * array.ndim)
         if not (path / key).is_file():
             problems.append(f"{name}: chunk {key} is missing")
             continue
@@ -222,45 +221,38 @@ def verify_dataset(
                 f"(first at index {tuple(int(i) for i in wrong[0])}); chunk {key}"
             )
     report.add("metadata", problems, f"{len(metadata)} arrays equal those drawn again from seed {config.seed}")
+    return stored
 
-    # Split: codes, exact 70/10/20 sizes.
-    expected_counts = split_counts(n_targets)
-    if "split" in stored:
-        codes = stored["split"]
-        counts = [int(np.sum(codes == s)) for s in range(len(SPLIT_NAMES))]
-        problems = []
-        if np.any(codes >= len(SPLIT_NAMES)):
-            problems.append(f"split holds codes outside 0..{len(SPLIT_NAMES) - 1}")
-        if tuple(counts) != expected_counts:
-            problems.append(f"split sizes {counts}, expected {list(expected_counts)}")
-        text = ", ".join(f"{name} {c}" for name, c in zip(SPLIT_NAMES, counts))
-        report.add("split", problems, f"{text} ({'/'.join(str(p) for p in SPLIT_PERCENT)})")
 
-    # Targets: every chunk present, decodable, finite and equal to its record.
-    bad: set[int] = set()
-    if all(name in usable for name in TARGET_ARRAYS):
-        with tqdm(total=n_targets, unit="target", desc="verify", disable=not progress, dynamic_ncols=True) as bar:
-            target_problems = check_targets(path, group, range(n_targets), on_done=bar.update)
-        bad = {p.index for p in target_problems}
-        report.add(
-            "targets",
-            [str(p) for p in target_problems],
-            f"{n_targets} of {n_targets} complete; chunks present, decodable, finite and equal to their checksums",
-            f"{n_targets - len(bad)} of {n_targets} complete, {len(bad)} with problems",
-        )
+def _check_split(report: VerifyReport, codes: np.ndarray, target_count: int) -> None:
+    """Split codes in range and of the exact 70/10/20 sizes."""
+    expected_counts = split_counts(target_count)
+    counts = [int(np.sum(codes == s)) for s in range(len(SPLIT_NAMES))]
+    problems = []
+    if np.any(codes >= len(SPLIT_NAMES)):
+        problems.append(f"split holds codes outside 0..{len(SPLIT_NAMES) - 1}")
+    if tuple(counts) != expected_counts:
+        problems.append(f"split sizes {counts}, expected {list(expected_counts)}")
+    text = ", ".join(f"{name} {c}" for name, c in zip(SPLIT_NAMES, counts))
+    report.add("split", problems, f"{text} ({'/'.join(str(p) for p in SPLIT_PERCENT)})")
+
+
+def _check_targets(report: VerifyReport, path: Path, layout: StoreLayout, config, progress: bool) -> set[int]:
+    """Every chunk present, decodable, finite and equal to its record (files read on a thread
+    pool); returns the targets with problems."""
+    from tqdm import tqdm
+
+    n = config.target_count
+    with tqdm(total=n, unit="target", desc="verify", disable=not progress, dynamic_ncols=True) as bar:
+        problems = check_targets(path, layout, config, range(n), on_done=bar.update)
+    bad = {p.index for p in problems}
     report.add(
-        "complete",
-        [] if attrs.get("complete") is True else ["attrs.complete is not true: generation has not finished; "
-                                                  "run the same dataset command again to finish it"],
-        "attrs.complete is true",
-        "the store is not marked complete",
+        "targets",
+        [str(p) for p in problems],
+        f"{n} of {n} complete; chunks present, decodable, finite and equal to their checksums",
+        f"{n - len(bad)} of {n} complete, {len(bad)} with problems",
     )
-
-    # Recompute a few good targets and compare.
-    good = [n for n in range(n_targets) if n not in bad] if all(name in usable for name in TARGET_ARRAYS) else []
-    if samples and good:
-        report.checks.append(_recompute(group, config, draws, good, samples=samples, seed=seed, device=device, kinds=kinds))
-    return done()
+    return bad
 
 
 def _recompute(group, config, draws, good, *, samples, seed, device, kinds) -> Check:
