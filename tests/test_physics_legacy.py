@@ -1,0 +1,31 @@
+"""The legacy physics stays bit-for-bit: stores made before the physical model must still verify."""
+
+import hashlib
+
+import numpy as np
+import pytest
+
+from sonarsim import SonarConfig, render_views, sample_scene
+from sonarsim.scene import DIFFICULTY_PRESETS
+from sonarsim.targets import CLASS_NAMES
+
+# Recorded on the CPU with the code as it was before the physical model existed (commit 628fd54).
+LEGACY_SHA256 = {
+    ("full", "slant"): "e32c46f3ead1aec0f6dd5d2deba32fcfa1bb6f754f0fefae7acb26aea6b9c968",
+    ("ideal", "slant"): "de3eec80736a0e51349b999a7c9e4c0b737c9af11c5f7d193f5fd4e6b2527522",
+    ("full", "ground"): "ae9c27fbe0f0eccdb9afffd5bdb8e274bc6cc3d2088a9dc3ea2503fe7d726250",
+}
+
+
+@pytest.mark.parametrize("physics, range_mode", list(LEGACY_SHA256), ids=lambda v: str(v))
+def test_legacy_settings_render_the_recorded_bytes(physics, range_mode):
+    """Every class under the calibrated ranges, two headings each: images and labels hash as recorded."""
+    rng = np.random.default_rng(1234)
+    scenes = [sample_scene(rng, c, ranges=DIFFICULTY_PRESETS["calibrated"]) for c in CLASS_NAMES]
+    views = [(s, 37.0 + 60.0 * k, 1000 + 10 * s + k) for s in range(len(scenes)) for k in range(2)]
+    out = render_views(scenes, views, config=SonarConfig(physics=physics, range_mode=range_mode), device="cpu")
+    digest = hashlib.sha256()
+    for view in out:
+        digest.update(np.ascontiguousarray(view.image, dtype="<f4").tobytes())
+        digest.update(view.labels.tobytes())
+    assert digest.hexdigest() == LEGACY_SHA256[(physics, range_mode)]
