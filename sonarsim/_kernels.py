@@ -255,6 +255,27 @@ def cast_views(
         wp.atomic_add(out_hits, v, ping, b, 1)
 
 
+@wp.func
+def pixel_label(packed_hits: int, packed_lost: int, rays: int) -> wp.uint8:
+    """Label of a pixel from its packed hit and lost-ray counters (integer logic only)."""
+    seabed_hits = packed_hits % COUNT_SHIFT
+    target_hits = packed_hits / COUNT_SHIFT
+    shadowed = packed_lost % COUNT_SHIFT
+    missed = packed_lost / COUNT_SHIFT
+
+    label = wp.uint8(LABEL_SEABED)
+    if target_hits > 0 and target_hits >= seabed_hits:
+        label = wp.uint8(LABEL_HIGHLIGHT)
+    elif shadowed > seabed_hits:
+        label = wp.uint8(LABEL_SHADOW)
+    elif seabed_hits + target_hits == 0:
+        if 2 * missed >= rays:
+            label = wp.uint8(LABEL_NO_DATA)
+        else:
+            label = wp.uint8(LABEL_SHADOW)  # seabed hidden by seabed relief
+    return label
+
+
 @wp.kernel
 def finalize_views(
     p: SonarParams,
@@ -277,24 +298,7 @@ def finalize_views(
         value = float(energy_fixed[v, ping, b]) / FIXED_POINT_SCALE
     value = value / rays
 
-    packed_hits = hits[v, ping, b]
-    seabed_hits = packed_hits % COUNT_SHIFT
-    target_hits = packed_hits / COUNT_SHIFT
-    packed_lost = lost[v, ping, b]
-    shadowed = packed_lost % COUNT_SHIFT
-    missed = packed_lost / COUNT_SHIFT
-
-    label = wp.uint8(LABEL_SEABED)
-    if target_hits > 0 and target_hits >= seabed_hits:
-        label = wp.uint8(LABEL_HIGHLIGHT)
-    elif shadowed > seabed_hits:
-        label = wp.uint8(LABEL_SHADOW)
-    elif seabed_hits + target_hits == 0:
-        if 2 * missed >= int(rays):
-            label = wp.uint8(LABEL_NO_DATA)
-        else:
-            label = wp.uint8(LABEL_SHADOW)  # seabed hidden by seabed relief
-    out_labels[v, ping, b] = label
+    out_labels[v, ping, b] = pixel_label(hits[v, ping, b], lost[v, ping, b], p.rays_per_bin * p.along_rays)
 
     if p.full != 0:
         state = wp.rand_init(wp.int32(view_seed[v]), ping * p.bin_count + b)

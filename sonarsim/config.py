@@ -12,8 +12,12 @@ import math
 from dataclasses import dataclass, field
 
 from .errors import ConfigError
+from .motion import PassMotion
 
 PHYSICS_MODELS = ("full", "ideal")
+PHYSICS_VERSIONS = ("legacy", "physical")
+"""'legacy': the model before the physical one, bit for bit (old stores verify); 'physical':
+per-material Lambert and specular scattering, pass motion, noise from the sonar equation."""
 RANGE_MODES = ("slant", "ground")
 
 
@@ -92,12 +96,34 @@ class SonarConfig:
     noise_level: float = 0.002
     """Mean of the additive (exponentially distributed) noise intensity; 0 = off."""
 
+    # Physical model (physics_version 'physical'; ignored by 'legacy'). A store made before these
+    # fields existed has the legacy version, which reads none of them.
+    physics_version: str = "legacy"
+    """Scattering and noise model: one of ``PHYSICS_VERSIONS``. Switch the default here."""
+    source_level_db: float = 205.0
+    """Source level SL [dB re 1 uPa at 1 m] (small 900 kHz class side scans: 200 to 215)."""
+    noise_spectral_level_db: float = 44.0
+    """Noise spectrum level NL [dB re 1 uPa^2/Hz]: thermal noise at 900 kHz, -15 + 20 log10(f / kHz)."""
+    directivity_index_db: float = 30.0
+    """Receive directivity index DI [dB] (a 0.3 x 40 deg beam)."""
+    pulse_length_s: float = 50e-6
+    """Pulse length tau [s]: bandwidth 1/tau, range resolution c tau / 2."""
+    sound_speed_mps: float = 1500.0
+    """Sound speed c [m/s]."""
+    saturation: float = 1000.0
+    """Receiver saturation: the largest image value (physical model) [image units, 30 dB above
+    ``materials.IMAGE_REFERENCE_DB``]."""
+    motion: PassMotion = field(default_factory=PassMotion)
+    """Bounds of the vehicle's motion per pass (default: none)."""
+
     # Numerics
     deterministic: bool = True
     """Accumulate returns in 64-bit fixed point (integer atomics do not depend on order), so a
     batch is bit-identical run to run on CUDA too. False uses float atomics."""
 
     def __post_init__(self) -> None:
+        if isinstance(self.motion, dict):  # read back from a store's JSON
+            object.__setattr__(self, "motion", PassMotion(**self.motion))
         self.validate()
 
     def validate(self) -> None:
@@ -133,6 +159,17 @@ class SonarConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ConfigError(f"{name} must be a finite number >= 0 (got {value!r})")
+        if self.physics_version not in PHYSICS_VERSIONS:
+            raise ConfigError(f"physics_version must be one of {', '.join(PHYSICS_VERSIONS)} (got {self.physics_version!r})")
+        for name in ("pulse_length_s", "sound_speed_mps", "saturation"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ConfigError(f"{name} must be a finite number > 0 (got {value!r})")
+        for name in ("source_level_db", "noise_spectral_level_db", "directivity_index_db"):
+            if not math.isfinite(getattr(self, name)):
+                raise ConfigError(f"{name} must be finite (got {getattr(self, name)!r})")
+        if not isinstance(self.motion, PassMotion):
+            raise ConfigError(f"motion must be a PassMotion (got {type(self.motion).__name__})")
         for name in ("seabed", "target", "rock"):
             value = getattr(self.materials, name)
             if not (math.isfinite(value) and value > 0):
@@ -146,6 +183,16 @@ class SonarConfig:
     def ideal(cls, **changes) -> "SonarConfig":
         """The 'ideal' physics: no beam pattern, spreading, gain, texture or noise."""
         return cls(physics="ideal", **changes)
+
+    @classmethod
+    def physical(cls, **changes) -> "SonarConfig":
+        """The physical model: Lambert and specular scattering per material, the documented pass
+        motion, noise from the sonar equation (no extra additive noise) and the absorption of
+        sea water at 900 kHz (Francois and Garrison 1982, about 0.3 dB/m at 10 C)."""
+        settings = dict(physics_version="physical", motion=PassMotion.documented(), noise_level=0.0,
+                        absorption_db_per_m=0.3)
+        settings.update(changes)
+        return cls(**settings)
 
     # Derived geometry, in one place.
     @property

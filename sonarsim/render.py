@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from . import _kernels
+from . import _kernels, _kernels_physical, pass_geometry
 from .config import SonarConfig
 from .errors import ConfigError
 from .scene import SceneSpec
@@ -109,6 +109,10 @@ class SceneBatch:
     build_timings: dict
     """Seconds spent building: host (target meshes), terrain (device, until its summary is read
     back), mesh (uploads and BVH; includes the device time only when the renderer profiles)."""
+    specular: wp.array | None = None
+    """Reflection coefficient R^2 of each target's specular lobe [image units] (physical model)."""
+    two_slope2: wp.array | None = None
+    """2 s^2 of each target's RMS slope s (physical model)."""
 
     def __len__(self) -> int:
         return len(self.specs)
@@ -279,6 +283,8 @@ class SideScanRenderer:
             ground_height_m=centre,
             triangle_count=int(all_groups.shape[0]),
             build_timings={"host_s": host_s, "terrain_s": sync_s, "mesh_s": mesh_s},
+            specular=wp.array([s.specular for s in specs], dtype=float, device=device),
+            two_slope2=wp.array([2.0 * s.rms_slope**2 for s in specs], dtype=float, device=device),
         )
 
     # -- views ----------------------------------------------------------------------------
@@ -364,8 +370,15 @@ class SideScanRenderer:
         if noise_level.shape != (view_count,) or not np.all(np.isfinite(noise_level)) or noise_level.min() < 0:
             raise ConfigError("noise_level must hold one finite value >= 0 per view")
 
-        fan_first, fan_count = self.fan_extent(scenes, scene_index)
         cfg = self.config
+        physical = cfg.physics_version == "physical"
+        if physical:
+            geometry, _ = pass_geometry.view_geometry(cfg, seeds)
+            fan_first, fan_count = pass_geometry.fan_extent(
+                cfg, geometry, scenes.terrain_low_m[scene_index], scenes.terrain_high_m[scene_index],
+                scenes.target_top_m[scene_index], scenes.target_radius_m[scene_index])
+        else:
+            fan_first, fan_count = self.fan_extent(scenes, scene_index)
         d = self.device
         self._buffers(view_count)
         energy = self._energy[:view_count]
@@ -383,6 +396,9 @@ class SideScanRenderer:
         view_fan_count = wp.array(fan_count, dtype=int, device=d)
         view_seed = wp.array((seeds % (2**31)).astype(np.uint32), dtype=wp.uint32, device=d)
         view_noise = wp.array(noise_level, dtype=float, device=d)  # read by the full physics only
+        if physical:
+            return self._render_physical(scenes, view_scene, view_heading, view_fan_first, view_fan_count, view_seed,
+                                         view_noise, geometry, fan_count, view_count)
 
         def launch(a: int, b: int) -> None:
             """Cast and finalise views [a, b): every per-view array is sliced alike."""
@@ -409,6 +425,49 @@ class SideScanRenderer:
                 _kernels.finalize_views,
                 dim=(b - a, cfg.image_size, cfg.image_size),
                 inputs=[self.params, view_seed[a:b], view_noise[a:b], energy[a:b], energy_fixed[a:b], hits[a:b], lost[a:b]],
+                outputs=[image[a:b], labels[a:b]],
+                device=d,
+            )
+
+        threads = min(self.cpu_threads, view_count) if d.is_cpu else 1
+        if threads == 1:
+            launch(0, view_count)
+        else:
+            bounds = np.linspace(0, view_count, threads + 1).round().astype(int)
+            with ThreadPoolExecutor(threads) as pool:
+                list(pool.map(launch, bounds[:-1], bounds[1:]))
+        rays = int(fan_count.sum()) * cfg.image_size * cfg.along_track_rays
+        return RenderedViews(image=image, labels=labels, ray_count=rays)
+
+    def _render_physical(self, scenes, view_scene, view_heading, view_fan_first, view_fan_count, view_seed, view_noise,
+                         geometry, fan_count, view_count) -> RenderedViews:
+        """``render`` for the physical model (``_kernels_physical``): per-view pass geometry and noise floor."""
+        cfg = self.config
+        d = self.device
+        params = sonar_params(cfg)
+        params.max_slant_range_m = float(pass_geometry.window_far_slant_m(cfg, geometry).max()) + 0.1
+        view_geometry = wp.array(geometry, dtype=float, device=d)
+        floor = wp.array(pass_geometry.noise_floor_per_bin(cfg, geometry), dtype=float, device=d)
+        energy, energy_fixed = self._energy[:view_count], self._energy_fixed[:view_count]
+        hits, lost = self._hits[:view_count], self._lost[:view_count]
+        image, labels = self._image[:view_count], self._labels[:view_count]
+
+        def launch(a: int, b: int) -> None:
+            """Cast and finalise views [a, b): every per-view array is sliced alike."""
+            wp.launch(
+                _kernels_physical.cast_views_physical,
+                dim=(b - a, cfg.image_size * cfg.along_track_rays, int(fan_count[a:b].max())),
+                inputs=[scenes.mesh.id, scenes.terrain_face_count, params, view_scene[a:b], view_heading[a:b],
+                        view_fan_first[a:b], view_fan_count[a:b], view_geometry[a:b], scenes.mu_target, scenes.specular,
+                        scenes.two_slope2, scenes.mu_seabed, scenes.texture_seed, self.texture],
+                outputs=[energy[a:b], energy_fixed[a:b], hits[a:b], lost[a:b]],
+                device=d,
+            )
+            wp.launch(
+                _kernels_physical.finalize_views_physical,
+                dim=(b - a, cfg.image_size, cfg.image_size),
+                inputs=[params, cfg.saturation, view_seed[a:b], view_noise[a:b], floor[a:b], energy[a:b], energy_fixed[a:b],
+                        hits[a:b], lost[a:b]],
                 outputs=[image[a:b], labels[a:b]],
                 device=d,
             )

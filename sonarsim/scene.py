@@ -9,10 +9,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import Materials
+from .config import Materials, SonarConfig
 from .errors import ConfigError
-from .targets import BURIAL_FRACTION_RANGE, CLASS_SHAPES, TargetSpec, sample_target, spread_range
-from .terrain import TerrainSpec, sample_terrain
+from .materials import CLASS_MATERIALS, MATERIALS
+from .targets import BURIAL_FRACTION_RANGE, CLASS_SHAPES, POSE_MODELS, TargetSpec, sample_target, spread_range
+from .terrain import SEABED_MODELS, SEABED_TYPES, TerrainSpec, sample_seabed, sample_terrain
+
+MATERIAL_MODELS = ("legacy", "physical")
+"""'legacy': one Lambert strength per target class group (``config.Materials``); 'physical': each
+scene's target made of a material of ``materials.CLASS_MATERIALS`` (diffuse and specular)."""
+SPECULAR_JITTER = (0.7, 1.4)
+"""Random factor on a physical material's reflection coefficient R^2."""
+SLOPE_JITTER = (0.8, 1.25)
+"""Random factor on a physical material's RMS slope (the lobe's width)."""
 
 MU_JITTER = (0.5, 1.5)
 """Random factor on each scene's seabed and target backscatter strengths."""
@@ -48,8 +57,18 @@ class SceneRanges:
     (``draw_view_noise_levels``), in place of the sonar's one ``noise_level``: passes of one target
     differ in signal-to-noise ratio, so a view can be too noisy to tell the class while another of
     the same target is clear. None: every view has the sonar's ``noise_level``."""
+    pose_model: str = "legacy"
+    """How poses are drawn: 'legacy' (yaw and a small tilt), 'resting' (3-D resting poses) or
+    'authors' (Euler angles uniform in +-90 deg, largest dimension 0.5 m); see ``poses.py``."""
+    seabed_model: str = "legacy"
+    """'legacy' (fBm relief) or 'types' (flat sand, rippled sand, mud, gravel; ``terrain.SEABED_TYPES``)."""
+    material_model: str = "legacy"
+    """'legacy' (``config.Materials``) or 'physical' (a material per scene, ``materials.CLASS_MATERIALS``)."""
 
     def __post_init__(self) -> None:
+        for name, choices in (("pose_model", POSE_MODELS), ("seabed_model", SEABED_MODELS), ("material_model", MATERIAL_MODELS)):
+            if getattr(self, name) not in choices:
+                raise ConfigError(f"--{name.replace('_', '-')} must be one of {', '.join(choices)} (got {getattr(self, name)!r})")
         for name, flag in (("burial_fraction", "--burial"), ("mu_jitter", "--mu-jitter"), ("view_noise_level", "--view-noise")):
             value = getattr(self, name)
             if value is None and name == "view_noise_level":  # off: one noise level for every view
@@ -93,7 +112,8 @@ class SceneRanges:
         return {"size_spread": self.size_spread, "tilt_scale": self.tilt_scale,
                 "burial_fraction": list(self.burial_fraction),
                 "terrain_amplitude_scale": self.terrain_amplitude_scale, "mu_jitter": list(self.mu_jitter),
-                "view_noise_level": None if self.view_noise_level is None else list(self.view_noise_level)}
+                "view_noise_level": None if self.view_noise_level is None else list(self.view_noise_level),
+                "pose_model": self.pose_model, "seabed_model": self.seabed_model, "material_model": self.material_model}
 
     @classmethod
     def from_dict(cls, data: dict) -> "SceneRanges":
@@ -121,10 +141,28 @@ DIFFICULTY_PRESETS: dict[str, SceneRanges] = {
     # the 4,000-target sweep: benchmarks/results/difficulty_sweep_gpu.md).
     "calibrated": SceneRanges(size_spread=1.15, tilt_scale=1.5, burial_fraction=(0.0, 0.48), terrain_amplitude_scale=1.5,
                               mu_jitter=(0.45, 1.6), view_noise_level=(0.004, 10.0)),
+    # The physical model's scenes: 3-D resting poses, seabed types with ripples and stones, a
+    # material per target; no per-view noise lottery (the sonar equation sets the noise). Rendered
+    # with ``difficulty_sonar_config('physical')`` (SonarConfig.physical()).
+    "physical": SceneRanges(size_spread=1.15, burial_fraction=(0.0, 0.3), mu_jitter=(0.7, 1.4),
+                            pose_model="resting", seabed_model="types", material_model="physical"),
 }
 """Named randomisation ranges (``sonarsim dataset --difficulty NAME``)."""
+DIFFICULTY_PHYSICS = {"easy": "legacy", "calibrated": "legacy", "physical": "physical"}
+"""The sonar model each preset is rendered with (``difficulty_sonar_config``)."""
 DEFAULT_DIFFICULTY = "calibrated"
-"""The preset of ``DatasetConfig``'s and ``sonarsim dataset``'s default ranges."""
+"""The preset of ``DatasetConfig``'s and ``sonarsim dataset``'s default ranges (and, through
+``difficulty_sonar_config``, sonar model)."""
+
+
+def difficulty_sonar_config(name: str, **changes) -> SonarConfig:
+    """The sonar config a difficulty preset is rendered with: ``SonarConfig.physical()`` for the
+    physical preset, ``SonarConfig()`` (legacy) for the others; ``changes`` replace fields."""
+    if name not in DIFFICULTY_PRESETS:
+        raise ConfigError(f"--difficulty must be one of {', '.join(sorted(DIFFICULTY_PRESETS))} (got {name!r})")
+    if DIFFICULTY_PHYSICS.get(name, "legacy") == "physical":
+        return SonarConfig.physical(**changes)
+    return SonarConfig(**changes)
 
 
 @dataclass(frozen=True)
@@ -139,12 +177,20 @@ class SceneSpec:
     """Mean backscatter strength of the seabed (dimensionless)."""
     texture_seed: int = 0
     """Seed of the seabed reflectivity texture."""
+    target_material: str = ""
+    """The target's material (``materials.MATERIALS``; '' under the legacy material model)."""
+    specular: float = 0.0
+    """Normal-incidence reflection coefficient R^2 of the target's specular lobe, image units (physical model)."""
+    rms_slope: float = 0.1
+    """RMS slope of the target's surface, the lobe's width [rad] (physical model)."""
 
     def __post_init__(self) -> None:
-        for name in ("mu_target", "mu_seabed"):
+        for name in ("mu_target", "mu_seabed", "rms_slope"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ConfigError(f"{name} must be > 0 (got {value!r})")
+        if not (math.isfinite(self.specular) and self.specular >= 0):
+            raise ConfigError(f"specular must be >= 0 (got {self.specular!r})")
 
     def to_dict(self) -> dict:
         """Plain-JSON description (for metadata)."""
@@ -177,9 +223,14 @@ def sample_scene(
         ranges: how widely sizes, tilt, burial, relief and mu are drawn.
     """
     target = sample_target(rng, class_name, dims_m=dims_m, yaw_rad=yaw_rad, size_spread=ranges.size_spread,
-                           tilt_scale=ranges.tilt_scale, burial_fraction=ranges.burial_fraction)
-    terrain = sample_terrain(rng, terrain_kind, amplitude_scale=ranges.terrain_amplitude_scale)
+                           tilt_scale=ranges.tilt_scale, burial_fraction=ranges.burial_fraction, pose_model=ranges.pose_model)
+    if ranges.seabed_model == "types":
+        terrain = sample_seabed(rng, terrain_kind, amplitude_scale=ranges.terrain_amplitude_scale)
+    else:
+        terrain = sample_terrain(rng, terrain_kind, amplitude_scale=ranges.terrain_amplitude_scale)
     jitter = rng.uniform(*ranges.mu_jitter, size=2) if jitter_materials else np.ones(2)
+    if ranges.material_model == "physical":
+        return _physical_materials(rng, target, terrain, jitter, jitter_materials)
     mu_nominal = getattr(materials, CLASS_SHAPES[class_name].material)
     return SceneSpec(
         target=target,
@@ -187,6 +238,25 @@ def sample_scene(
         mu_target=float(mu_nominal * jitter[0]),
         mu_seabed=float(materials.seabed * jitter[1]),
         texture_seed=int(rng.integers(0, 2**31 - 1)),
+    )
+
+
+def _physical_materials(rng, target: TargetSpec, terrain: TerrainSpec, jitter, jitter_materials: bool) -> SceneSpec:
+    """A scene whose target is made of a material drawn from its class's (physical model)."""
+    choices = CLASS_MATERIALS[target.class_name]
+    name = choices[int(rng.integers(0, len(choices)))]
+    material = MATERIALS[name]
+    spread = rng.uniform(size=2) if jitter_materials else np.full(2, 0.5)
+    seabed = MATERIALS[SEABED_TYPES[terrain.seabed_type][0]] if terrain.seabed_type else MATERIALS["sand"]
+    return SceneSpec(
+        target=target,
+        terrain=terrain,
+        mu_target=float(material.lambert * jitter[0]),
+        mu_seabed=float(seabed.lambert * jitter[1]),
+        texture_seed=int(rng.integers(0, 2**31 - 1)),
+        target_material=name,
+        specular=float(material.specular * (SPECULAR_JITTER[0] + spread[0] * (SPECULAR_JITTER[1] - SPECULAR_JITTER[0]))),
+        rms_slope=float(material.rms_slope * (SLOPE_JITTER[0] + spread[1] * (SLOPE_JITTER[1] - SLOPE_JITTER[0]))),
     )
 
 

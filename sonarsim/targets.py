@@ -4,10 +4,12 @@ Each class has documented dimensions (metres, ``TargetSpec.dims_m``) and randomi
 Meshes are built from unit templates (made once) scaled, tilted, yawed and set on the seabed, so
 building thousands of targets for a dataset batch costs milliseconds.
 
-Body frame: x is the long axis, z up. Tilt rotates about the body y axis (a pitch: one end of a
-cylinder lifts), then yaw
-rotates about the vertical; the lowest point rests on the seabed height under the target, then
-the target sinks by ``burial_m``.
+Body frame: x is the long axis, z up. Roll rotates about the body x axis, then tilt about the body
+y axis (a pitch: one end of a cylinder lifts), then yaw about the vertical; the lowest point rests
+on the seabed height under the target, then the target sinks by ``burial_m``.
+
+Pose models (``POSE_MODELS``, ``SceneRanges.pose_model``): 'legacy' draws a yaw and a small tilt;
+'resting' draws a 3-D resting pose (``poses.py``); 'authors' draws the paper's authors' convention.
 """
 
 from __future__ import annotations
@@ -48,6 +50,9 @@ CLASS_SHAPES: dict[str, ClassShape] = {
     "rock": ClassShape(("length", "width", "height"), ((0.3, 1.0), (0.25, 0.7), (0.18, 0.5)), 15.0, "rock"),
 }
 
+POSE_MODELS = ("legacy", "resting", "authors")
+"""How a target's pose is drawn (``sample_target``)."""
+
 BURIAL_FRACTION_RANGE = (0.0, 0.4)
 """Random burial, as a fraction of the target's height."""
 
@@ -64,6 +69,8 @@ class TargetSpec:
     """Heading of the body x axis, counter-clockwise from the scene's +x [rad]."""
     tilt_rad: float = 0.0
     """Pitch about the body y axis [rad]."""
+    roll_rad: float = 0.0
+    """Roll about the body x axis, applied before the pitch [rad] (resting poses)."""
     burial_m: float = 0.0
     """Depth by which the target sinks below its resting height [m]."""
     shape_seed: int = 0
@@ -71,7 +78,7 @@ class TargetSpec:
 
     def __post_init__(self) -> None:
         check_dims(self.class_name, self.dims_m)
-        for name in ("yaw_rad", "tilt_rad", "burial_m"):
+        for name in ("yaw_rad", "tilt_rad", "roll_rad", "burial_m"):
             if not math.isfinite(getattr(self, name)):
                 raise ConfigError(f"{name} must be finite (got {getattr(self, name)!r})")
         if self.burial_m < 0:
@@ -123,6 +130,7 @@ def sample_target(
     size_spread: float = 1.0,
     tilt_scale: float = 1.0,
     burial_fraction=BURIAL_FRACTION_RANGE,
+    pose_model: str = "legacy",
 ) -> TargetSpec:
     """Draw a target of a class with random size (unless given), yaw (unless given), tilt and burial.
 
@@ -134,7 +142,13 @@ def sample_target(
         size_spread: the class's dimension ranges widened about their centres by this factor.
         tilt_scale: the class's tilt range times this factor.
         burial_fraction: (min, max) burial as a fraction of the target's height.
+        pose_model: 'legacy' (yaw and a small tilt), 'resting' or 'authors' (``poses.draw_pose``).
     """
+    if pose_model != "legacy":
+        from .poses import sample_posed_target
+
+        return sample_posed_target(rng, class_name, pose_model, dims_m=dims_m, yaw_rad=yaw_rad, size_spread=size_spread,
+                                   tilt_scale=tilt_scale, burial_fraction=burial_fraction)
     if class_name not in CLASS_SHAPES:
         raise ConfigError(f"unknown target {class_name!r}; choose one of {', '.join(CLASS_NAMES)}")
     shape = CLASS_SHAPES[class_name]
@@ -275,7 +289,11 @@ def target_mesh(spec: TargetSpec, *, ground_height_m: float = 0.0) -> tuple[np.n
     cy, sy = math.cos(spec.yaw_rad), math.sin(spec.yaw_rad)
     pitch = np.array([[ct, 0, st], [0, 1, 0], [-st, 0, ct]])
     yaw = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
+    rotation = yaw @ pitch
+    if spec.roll_rad != 0.0:  # resting poses only: the legacy product is left exactly as it was
+        cr, sr = math.cos(spec.roll_rad), math.sin(spec.roll_rad)
+        rotation = rotation @ np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
     centre = np.array([(points[:, 0].max() + points[:, 0].min()) / 2, (points[:, 1].max() + points[:, 1].min()) / 2, 0])
-    points = (points - centre) @ (yaw @ pitch).T
+    points = (points - centre) @ rotation.T
     points[:, 2] += ground_height_m - points[:, 2].min() - spec.burial_m
     return points.astype(np.float32), faces.astype(np.int32)

@@ -1,4 +1,6 @@
-"""Seabed terrain: heightmap meshes of fBm Perlin noise (``wp.noise`` octaves), or flat.
+"""Seabed terrain: heightmap meshes of fBm Perlin noise (``wp.noise`` octaves), or flat; with the
+'types' seabed model, each scene's seabed is one of ``SEABED_TYPES``: flat sand, rippled sand,
+mud or gravel with stones (``sample_seabed``).
 
 All scenes of a batch share one grid layout: a square of side ``patch * sqrt(2) + 2 * margin``
 centred on the target, which covers the patch at every heading. Heights are computed on the
@@ -17,6 +19,25 @@ from . import _kernels
 from .errors import ConfigError
 
 TERRAIN_KINDS = ("perlin", "flat")
+SEABED_MODELS = ("legacy", "types")
+"""'legacy': fBm relief of the legacy ranges, one seabed strength; 'types': ``SEABED_TYPES``."""
+SEABED_TYPES: dict[str, tuple[str, float]] = {
+    "flat_sand": ("sand", 0.25),
+    "rippled_sand": ("sand", 0.35),
+    "mud": ("mud", 0.2),
+    "gravel": ("gravel", 0.2),
+}
+"""Seabed type -> (material of ``materials.MATERIALS``, share of scenes)."""
+RIPPLE_WAVELENGTH_RANGE_M = (0.3, 1.5)
+"""Sand ripple wavelength [m] (wave ripples of medium sand)."""
+RIPPLE_HEIGHT_RANGE_M = (0.01, 0.10)
+"""Sand ripple height, trough to crest [m]."""
+RIPPLE_DEFECT_RANGE = (0.1, 0.6)
+"""Crest phase wander, in wavelengths, of the ripple defects (bends, splits, crest ends)."""
+STONE_HEIGHT_RANGE_M = (0.03, 0.10)
+"""Largest gravel stone height [m]."""
+STONE_SIZE_RANGE_M = (0.08, 0.2)
+"""Gravel stone size (the noise scale of the stone field) [m]."""
 
 AMPLITUDE_RANGE_M = (0.01, 0.12)
 """Random terrain amplitude (peak of the fBm) [m]."""
@@ -42,6 +63,20 @@ class TerrainSpec:
     """fBm gain per octave."""
     octaves: int = 4
     """fBm octaves."""
+    seabed_type: str = ""
+    """One of ``SEABED_TYPES`` ('' for the legacy seabed)."""
+    ripple_height_m: float = 0.0
+    """Sand ripple height, trough to crest [m]; 0: no ripples."""
+    ripple_wavelength_m: float = 0.6
+    """Sand ripple wavelength [m]."""
+    ripple_direction_rad: float = 0.0
+    """Direction of the ripples' crest normal, counter-clockwise from the scene's +x [rad]."""
+    ripple_defects: float = 0.0
+    """Crest phase wander of the defects [wavelengths]."""
+    stone_height_m: float = 0.0
+    """Largest gravel stone height [m]; 0: no stones."""
+    stone_size_m: float = 0.15
+    """Gravel stone size [m]."""
 
     def __post_init__(self) -> None:
         if self.kind not in TERRAIN_KINDS:
@@ -50,6 +85,19 @@ class TerrainSpec:
             raise ConfigError(f"terrain amplitude_m must be >= 0 (got {self.amplitude_m!r})")
         if not (math.isfinite(self.wavelength_m) and self.wavelength_m > 0):
             raise ConfigError(f"terrain wavelength_m must be > 0 (got {self.wavelength_m!r})")
+        if self.seabed_type and self.seabed_type not in SEABED_TYPES:
+            raise ConfigError(f"unknown seabed type {self.seabed_type!r}; choose one of {', '.join(SEABED_TYPES)}")
+        for name in ("ripple_height_m", "stone_height_m", "ripple_defects"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                raise ConfigError(f"terrain {name} must be >= 0 (got {getattr(self, name)!r})")
+        for name in ("ripple_wavelength_m", "stone_size_m"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
+                raise ConfigError(f"terrain {name} must be > 0 (got {getattr(self, name)!r})")
+
+    @property
+    def has_features(self) -> bool:
+        """Whether the seabed has ripples or stones (rendered by the seabed kernel)."""
+        return self.ripple_height_m > 0 or self.stone_height_m > 0
 
 
 def sample_terrain(rng: np.random.Generator, kind: str = "perlin", *, amplitude_scale: float = 1.0) -> TerrainSpec:
@@ -64,6 +112,35 @@ def sample_terrain(rng: np.random.Generator, kind: str = "perlin", *, amplitude_
         wavelength_m=float(rng.uniform(*WAVELENGTH_RANGE_M)),
         persistence=float(rng.uniform(*PERSISTENCE_RANGE)),
     )
+
+
+def sample_seabed(rng: np.random.Generator, kind: str = "perlin", *, amplitude_scale: float = 1.0) -> TerrainSpec:
+    """Draw a seabed of the 'types' model: its type by ``SEABED_TYPES``'s shares, then its relief.
+
+    Flat sand and mud have gentle relief (mud smoother), rippled sand adds ripples of random
+    wavelength, height and crest direction with defects, gravel is rougher and strewn with stones.
+    ``kind`` 'flat' keeps the plane z = 0 but still draws (and records) a type.
+    """
+    names = list(SEABED_TYPES)
+    shares = np.array([SEABED_TYPES[n][1] for n in names])
+    seabed_type = names[int(np.searchsorted(np.cumsum(shares) / shares.sum(), rng.random(), side="right").clip(0, len(names) - 1))]
+    seed = int(rng.integers(0, 2**31 - 1))
+    relief = {"flat_sand": (0.005, 0.03, 0.4), "rippled_sand": (0.005, 0.02, 0.4), "mud": (0.003, 0.015, 0.35),
+              "gravel": (0.01, 0.05, 0.6)}[seabed_type]
+    amplitude = float(rng.uniform(relief[0], relief[1])) * amplitude_scale
+    wavelength = float(rng.uniform(*WAVELENGTH_RANGE_M))
+    extras = {}
+    if seabed_type == "rippled_sand":
+        extras = dict(ripple_height_m=float(rng.uniform(*RIPPLE_HEIGHT_RANGE_M)),
+                      ripple_wavelength_m=float(rng.uniform(*RIPPLE_WAVELENGTH_RANGE_M)),
+                      ripple_direction_rad=float(rng.uniform(0.0, math.pi)),
+                      ripple_defects=float(rng.uniform(*RIPPLE_DEFECT_RANGE)))
+    elif seabed_type == "gravel":
+        extras = dict(stone_height_m=float(rng.uniform(*STONE_HEIGHT_RANGE_M)), stone_size_m=float(rng.uniform(*STONE_SIZE_RANGE_M)))
+    if kind == "flat":
+        return TerrainSpec(kind="flat", seed=seed, amplitude_m=0.0, seabed_type=seabed_type)
+    return TerrainSpec(kind=kind, seed=seed, amplitude_m=amplitude, wavelength_m=wavelength, persistence=relief[2],
+                       seabed_type=seabed_type, **extras)
 
 
 def terrain_grid_size(patch_size_m: float, resolution_m: float, margin_m: float = 0.3) -> int:
@@ -89,6 +166,8 @@ def terrain_points(
     persistence = np.array([s.persistence for s in specs], dtype=np.float32)
     octaves = max(s.octaves for s in specs)
     points = wp.empty(count * grid_size * grid_size, dtype=wp.vec3, device=device)
+    if any(s.has_features for s in specs):
+        return _seabed_points(specs, seeds, amplitude, wavelength, persistence, octaves, grid_size, spacing_m, points, device)
     wp.launch(
         _kernels.terrain_heights,
         dim=(count, grid_size, grid_size),
@@ -97,6 +176,34 @@ def terrain_points(
             wp.array(amplitude, dtype=float, device=device),
             wp.array(wavelength, dtype=float, device=device),
             wp.array(persistence, dtype=float, device=device),
+            octaves,
+            grid_size,
+            spacing_m,
+        ],
+        outputs=[points],
+        device=device,
+    )
+    return points
+
+
+def _seabed_points(specs, seeds, amplitude, wavelength, persistence, octaves, grid_size, spacing_m, points, device):
+    """Heights of seabeds with ripples or stones (``_kernels_physical.terrain_heights_seabed``)."""
+    from . import _kernels_physical
+
+    flat = [s.kind == "flat" for s in specs]
+    ripple = np.array([(0.0 if f else s.ripple_height_m, s.ripple_wavelength_m, s.ripple_direction_rad, s.ripple_defects)
+                       for s, f in zip(specs, flat)], dtype=np.float32)
+    stones = np.array([(0.0 if f else s.stone_height_m, s.stone_size_m) for s, f in zip(specs, flat)], dtype=np.float32)
+    wp.launch(
+        _kernels_physical.terrain_heights_seabed,
+        dim=(len(specs), grid_size, grid_size),
+        inputs=[
+            wp.array(seeds, dtype=wp.uint32, device=device),
+            wp.array(amplitude, dtype=float, device=device),
+            wp.array(wavelength, dtype=float, device=device),
+            wp.array(persistence, dtype=float, device=device),
+            wp.array(ripple, dtype=wp.vec4, device=device),
+            wp.array(stones, dtype=wp.vec2, device=device),
             octaves,
             grid_size,
             spacing_m,

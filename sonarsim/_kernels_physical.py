@@ -1,0 +1,250 @@
+"""Warp kernels of the physical model (``SonarConfig.physics_version == 'physical'``).
+
+The legacy kernels in ``_kernels`` are left as they were, so stores made with them still render
+bit for bit; these share their helpers (fBm, beam pattern, labels). What differs:
+
+- per-view pass geometry with vehicle motion (``VIEW_*`` columns, from ``motion.py``);
+- scattering per unit area: Lambert mu cos^2 plus a Kirchhoff specular lobe (``materials.py``),
+  weighted per ray by sin(depression) / cos(incidence) so that a tilted facet follows the law
+  per unit area (a facet's ray count already carries one cos(incidence));
+- calibrated images (TVG removes spreading and absorption exactly) with the sonar equation's
+  noise floor per range bin (``sonar_equation.py``) and receiver saturation;
+- seabeds with sand ripples and gravel stones.
+"""
+
+import warp as wp
+
+from ._kernels import COUNT_SHIFT, FIXED_POINT_SCALE, SonarParams, fbm, gaussian_beam, pixel_label, seabed_reflectivity
+
+wp.set_module_options({"enable_backward": False})
+
+# Columns of the per-view geometry array [view, VIEW_COLUMNS] (float32), filled by render.py.
+VIEW_ALTITUDE = 0  # mean height of the sonar above z = 0 [m]
+VIEW_RANGE = 1  # closest-approach ground range [m]
+VIEW_BIN_NEAR = 2  # range of the first bin's near edge, slant or ground [m]
+VIEW_FIRST_PING = 3  # along-track position of the first ping [m]
+VIEW_ROLL = 4  # constant roll [rad]
+VIEW_PITCH = 5  # pitch [rad]
+VIEW_CRAB = 6  # crab (look direction minus the track's normal) [rad]
+VIEW_HEAVE_AMPLITUDE = 7  # [m]
+VIEW_ROLL_AMPLITUDE = 8  # [rad]
+VIEW_WAVE_NUMBER = 9  # of the heave and roll series along track [rad/m]
+VIEW_HEAVE_PHASE = 10  # [rad]
+VIEW_ROLL_PHASE = 11  # [rad]
+VIEW_COLUMNS = 12
+
+MAX_RAY_INTENSITY = 1.0e7  # keeps the fixed-point sums far from int64 overflow
+
+
+@wp.struct
+class PassRay:
+    origin: wp.vec3
+    direction: wp.vec3
+    altitude_m: float
+    sin_depression: float
+    psi_rad: float
+    roll_rad: float
+    aim_bin: int
+
+
+@wp.func
+def pass_ray(p: SonarParams, geometry: wp.array2d(dtype=float), v: int, heading_rad: float, fan_first: int,
+             ping: int, along: int, k: int) -> PassRay:
+    """Ray k of a ping of a moving sonar: aimed at the flat seabed from the ping's actual height,
+    uniformly in the column coordinate, then turned by crab and pitch."""
+    s = geometry[v, VIEW_FIRST_PING] + float(ping) * p.ping_spacing_m
+    wave = geometry[v, VIEW_WAVE_NUMBER] * s
+    h = geometry[v, VIEW_ALTITUDE] + geometry[v, VIEW_HEAVE_AMPLITUDE] * wp.sin(wave + geometry[v, VIEW_HEAVE_PHASE])
+    bin_near = geometry[v, VIEW_BIN_NEAR]
+    u = bin_near + (float(k - fan_first) + 0.5) * p.bin_size_m / float(p.rays_per_bin)
+    aim_slant = u
+    if p.ground_range != 0:
+        aim_slant = wp.sqrt(u * u + h * h)
+    sin_dep = wp.min(h / aim_slant, 1.0)
+    cos_dep = wp.sqrt(1.0 - sin_dep * sin_dep)
+
+    track = wp.vec3(wp.cos(heading_rad), wp.sin(heading_rad), 0.0)
+    port = wp.vec3(-wp.sin(heading_rad), wp.cos(heading_rad), 0.0)
+    psi = p.beam_width_h_rad * ((float(along) + 0.5) / float(p.along_rays) - 0.5)
+    look = psi + geometry[v, VIEW_CRAB]
+    d = (port * wp.cos(look) + track * wp.sin(look)) * cos_dep + wp.vec3(0.0, 0.0, -sin_dep)
+    # pitch turns the fan about the port axis
+    pitch = geometry[v, VIEW_PITCH]
+    d_track = wp.dot(d, track)
+    d_up = d[2]
+    d = d + track * (d_track * (wp.cos(pitch) - 1.0) + d_up * wp.sin(pitch))
+    d = wp.vec3(d[0], d[1], -d_track * wp.sin(pitch) + d_up * wp.cos(pitch))
+
+    ray = PassRay()
+    ray.origin = port * (-geometry[v, VIEW_RANGE]) + track * s + wp.vec3(0.0, 0.0, h)
+    ray.direction = wp.normalize(d)
+    ray.altitude_m = h
+    ray.sin_depression = sin_dep
+    ray.psi_rad = psi
+    ray.roll_rad = geometry[v, VIEW_ROLL] + geometry[v, VIEW_ROLL_AMPLITUDE] * wp.sin(wave + geometry[v, VIEW_ROLL_PHASE])
+    ray.aim_bin = int(wp.floor((u - bin_near) / p.bin_size_m))
+    return ray
+
+
+@wp.func
+def backscatter_per_area(mu: float, specular: float, two_slope2: float, cos_inc: float) -> float:
+    """sigma(incidence): Lambert mu cos^2 plus the Kirchhoff lobe R^2 exp(-tan^2 / 2s^2) / (2 s^2 cos^4)."""
+    c2 = cos_inc * cos_inc
+    sigma = mu * c2
+    if specular > 0.0:
+        tan2 = (1.0 - c2) / c2
+        sigma += specular * wp.exp(-tan2 / two_slope2) / (two_slope2 * c2 * c2)
+    return sigma
+
+
+@wp.kernel
+def cast_views_physical(
+    scene_mesh: wp.uint64,
+    terrain_face_count: int,
+    p: SonarParams,
+    # Per view
+    view_scene: wp.array(dtype=int),
+    view_heading_rad: wp.array(dtype=float),
+    view_fan_first: wp.array(dtype=int),
+    view_fan_count: wp.array(dtype=int),
+    view_geometry: wp.array2d(dtype=float),
+    # Per scene
+    scene_mu_target: wp.array(dtype=float),
+    scene_specular: wp.array(dtype=float),
+    scene_two_slope2: wp.array(dtype=float),
+    scene_mu_seabed: wp.array(dtype=float),
+    scene_texture_seed: wp.array(dtype=wp.uint32),
+    texture: wp.array2d(dtype=float),
+    # Outputs, [view, ping, bin]
+    out_energy: wp.array3d(dtype=float),
+    out_energy_fixed: wp.array3d(dtype=wp.int64),
+    out_hits: wp.array3d(dtype=int),
+    out_lost: wp.array3d(dtype=int),
+):
+    v, ping_ray, k = wp.tid()
+    if k >= view_fan_count[v]:
+        return
+    ping = ping_ray / p.along_rays
+    ray = pass_ray(p, view_geometry, v, view_heading_rad[v], view_fan_first[v], ping, ping_ray - ping * p.along_rays, k)
+    scene = view_scene[v]
+    hit = wp.mesh_query_ray(scene_mesh, ray.origin, ray.direction, p.max_slant_range_m, wp.mesh_get_group_root(scene_mesh, scene))
+    aim_in_window = ray.aim_bin >= 0 and ray.aim_bin < p.bin_count
+    if not hit.result:
+        if aim_in_window:
+            wp.atomic_add(out_lost, v, ping, ray.aim_bin, COUNT_SHIFT)
+        return
+    on_target = hit.face >= terrain_face_count
+    if on_target and aim_in_window:
+        wp.atomic_add(out_lost, v, ping, ray.aim_bin, 1)  # the aimed seabed is in the target's shadow
+
+    t = hit.t
+    u = t
+    if p.ground_range != 0:
+        u = wp.sqrt(wp.max(t * t - ray.altitude_m * ray.altitude_m, 0.0))
+    b = int(wp.floor((u - view_geometry[v, VIEW_BIN_NEAR]) / p.bin_size_m))
+    if b < 0 or b >= p.bin_count:
+        return
+    cos_inc = wp.abs(wp.dot(hit.normal, ray.direction))
+    intensity = float(0.0)
+    if cos_inc > 1.0e-3:
+        sigma = float(0.0)
+        if on_target:
+            sigma = backscatter_per_area(scene_mu_target[scene], scene_specular[scene], scene_two_slope2[scene], cos_inc)
+        else:
+            point = ray.origin + ray.direction * t
+            mu = scene_mu_seabed[scene] * seabed_reflectivity(p, point, scene_texture_seed[scene], texture)
+            sigma = mu * cos_inc * cos_inc
+        # Rays fall on the flat seabed at a density sin(depression) / cos(incidence) times that on a
+        # facet of incidence cos: this weight makes the bin's sum sigma times the facet's area.
+        intensity = wp.min(sigma * ray.sin_depression / cos_inc, MAX_RAY_INTENSITY)
+        if p.full != 0:
+            dep = wp.asin(ray.sin_depression)
+            beam = gaussian_beam(dep - p.beam_tilt_rad + ray.roll_rad, p.beam_width_v_rad) * gaussian_beam(ray.psi_rad, p.beam_width_h_rad)
+            intensity = intensity * beam * beam  # calibrated: TVG removes spreading and absorption
+
+    if p.deterministic != 0:
+        wp.atomic_add(out_energy_fixed, v, ping, b, wp.int64(intensity * FIXED_POINT_SCALE + 0.5))
+    else:
+        wp.atomic_add(out_energy, v, ping, b, intensity)
+    if on_target:
+        wp.atomic_add(out_hits, v, ping, b, COUNT_SHIFT)
+    else:
+        wp.atomic_add(out_hits, v, ping, b, 1)
+
+
+@wp.kernel
+def finalize_views_physical(
+    p: SonarParams,
+    saturation: float,
+    view_seed: wp.array(dtype=wp.uint32),
+    view_noise_level: wp.array(dtype=float),
+    noise_floor: wp.array2d(dtype=float),
+    energy: wp.array3d(dtype=float),
+    energy_fixed: wp.array3d(dtype=wp.int64),
+    hits: wp.array3d(dtype=int),
+    lost: wp.array3d(dtype=int),
+    # Outputs
+    out_image: wp.array3d(dtype=float),
+    out_labels: wp.array3d(dtype=wp.uint8),
+):
+    v, ping, b = wp.tid()
+    rays = p.rays_per_bin * p.along_rays
+    value = energy[v, ping, b]
+    if p.deterministic != 0:
+        value = float(energy_fixed[v, ping, b]) / FIXED_POINT_SCALE
+    value = value / float(rays)
+    out_labels[v, ping, b] = pixel_label(hits[v, ping, b], lost[v, ping, b], rays)
+    if p.full != 0:
+        state = wp.rand_init(wp.int32(view_seed[v]), ping * p.bin_count + b)
+        if p.speckle_looks > 0:
+            speckle = float(0.0)
+            for _ in range(p.speckle_looks):
+                speckle += -wp.log(1.0 - wp.randf(state))
+            value = value * speckle / float(p.speckle_looks)
+        # the sonar equation's noise floor of this range bin, plus any extra (ablation) noise
+        noise = noise_floor[v, b] + view_noise_level[v]
+        value = value + noise * (-wp.log(1.0 - wp.randf(state)))
+        value = wp.min(value, saturation)
+    out_image[v, ping, b] = value
+
+
+@wp.kernel
+def terrain_heights_seabed(
+    scene_seed: wp.array(dtype=wp.uint32),
+    scene_amplitude_m: wp.array(dtype=float),
+    scene_wavelength_m: wp.array(dtype=float),
+    scene_persistence: wp.array(dtype=float),
+    scene_ripple: wp.array(dtype=wp.vec4),
+    scene_stones: wp.array(dtype=wp.vec2),
+    octaves: int,
+    grid_size: int,
+    spacing_m: float,
+    # Outputs
+    out_points: wp.array(dtype=wp.vec3),
+):
+    """fBm relief (as ``_kernels.terrain_heights``) plus sand ripples and gravel stones.
+
+    scene_ripple: (height [m], wavelength [m], crest normal direction [rad], defect strength);
+    scene_stones: (largest stone height [m], stone size [m]).
+    """
+    s, iy, ix = wp.tid()
+    half = 0.5 * float(grid_size - 1) * spacing_m
+    x = float(ix) * spacing_m - half
+    y = float(iy) * spacing_m - half
+    xy = wp.vec2(x, y)
+    state = wp.rand_init(wp.int32(scene_seed[s]))
+    z = scene_amplitude_m[s] * fbm(state, xy / scene_wavelength_m[s], octaves, scene_persistence[s])
+    ripple = scene_ripple[s]
+    if ripple[0] > 0.0:
+        wavelength = ripple[1]
+        across = x * wp.cos(ripple[2]) + y * wp.sin(ripple[2])
+        # defects: a slowly varying phase bends, splits and ends crests; the height wanders
+        bend = fbm(wp.rand_init(wp.int32(scene_seed[s]), 1), xy / (4.0 * wavelength), 2, 0.5)
+        fade = wp.clamp(0.75 + 0.6 * fbm(wp.rand_init(wp.int32(scene_seed[s]), 2), xy / (2.5 * wavelength), 2, 0.5), 0.2, 1.0)
+        phase = 6.2831853 * (across / wavelength + ripple[3] * bend)
+        z += 0.5 * ripple[0] * fade * wp.sin(phase)
+    stones = scene_stones[s]
+    if stones[0] > 0.0:
+        bump = wp.noise(wp.rand_init(wp.int32(scene_seed[s]), 3), xy / stones[1])
+        z += stones[0] * wp.max(bump - 0.3, 0.0) / 0.7
+    out_points[(s * grid_size + iy) * grid_size + ix] = wp.vec3(x, y, z)

@@ -1,0 +1,89 @@
+"""Backscatter of the physical model's materials: a diffuse Lambert term plus a specular lobe.
+
+Per unit area of a facet seen at incidence ``theta`` (between the facet normal and the direction
+back to the sonar) the backscatter cross-section is
+
+    sigma(theta) = mu * cos^2(theta)                                             (Lambert)
+                 + R^2 / (2 s^2 cos^4(theta)) * exp(-tan^2(theta) / (2 s^2))      (specular)
+
+The diffuse term is Lambert's law, the usual model of rough seabeds and weathered surfaces at
+high frequency (APL-UW high-frequency ocean environmental acoustic models handbook, 1994, gives
+Lambert parameters of about -27 dB for sand, -33 dB for mud and silt, -20 dB for gravel). The
+specular term is the Kirchhoff (geometric optics) facet model of a surface whose slopes are
+Gaussian with RMS slope ``s`` and whose normal-incidence power reflection coefficient is R^2: the
+same split into a Lambertian and a specular lobe that Bell and Linnett (1997) and Gueriot and
+Sintes (2010) use in their side scan ray tracers. Its half-power half-width is about
+``atan(1.18 s)``: s = 0.1 gives 7 deg, s = 0.2 gives 13 deg, the 5 to 15 deg of smooth man-made
+surfaces; rock and sediment have no lobe.
+
+Strengths are in dB re 1 m^2/m^2. The renderer's images are in units of ``IMAGE_REFERENCE_DB``
+(a Lambert seabed of that strength seen at normal incidence reads 1).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+IMAGE_REFERENCE_DB = -25.0
+"""Backscatter strength of one image unit [dB re 1 m^2/m^2] (keeps sand near the legacy scale)."""
+
+
+@dataclass(frozen=True)
+class Material:
+    """Scattering parameters of one surface."""
+
+    lambert_db: float
+    """Lambert parameter mu [dB re 1 m^2/m^2]: diffuse sigma = mu cos^2(incidence)."""
+    reflection_db: float = -math.inf
+    """Normal-incidence power reflection coefficient R^2 of the specular lobe [dB]; -inf: none."""
+    rms_slope: float = 0.1
+    """RMS slope s of the surface's micro-facets (width of the specular lobe) [rad]."""
+
+    @property
+    def lambert(self) -> float:
+        """mu in image units (linear)."""
+        return 10.0 ** ((self.lambert_db - IMAGE_REFERENCE_DB) / 10.0)
+
+    @property
+    def specular(self) -> float:
+        """R^2 in image units (linear); 0 without a lobe."""
+        if self.reflection_db == -math.inf:
+            return 0.0
+        return 10.0 ** ((self.reflection_db - IMAGE_REFERENCE_DB) / 10.0)
+
+    def sigma(self, incidence_rad):
+        """Backscatter cross-section per unit area at an incidence [image units] (numpy or float)."""
+        import numpy as np
+
+        c = np.cos(incidence_rad)
+        out = self.lambert * c * c
+        if self.specular > 0:
+            t = np.tan(incidence_rad)
+            s2 = self.rms_slope**2
+            out = out + self.specular / (2 * s2 * c**4) * np.exp(-t * t / (2 * s2))
+        return out
+
+
+# Man-made surfaces: steel and smooth plastic reflect strongly (R^2 of steel in water about 0.88,
+# of hard plastic about 0.1 to 0.3); concrete is rougher and reflects less. Diffuse parts after
+# measured target strengths of weathered objects (tens of dB below the mirror return).
+MATERIALS: dict[str, Material] = {
+    "steel": Material(lambert_db=-18.0, reflection_db=-0.6, rms_slope=0.10),
+    "plastic": Material(lambert_db=-20.0, reflection_db=-7.0, rms_slope=0.12),
+    "concrete": Material(lambert_db=-15.0, reflection_db=-10.0, rms_slope=0.25),
+    "rock": Material(lambert_db=-15.0),
+    "sand": Material(lambert_db=-27.0),
+    "mud": Material(lambert_db=-33.0),
+    "gravel": Material(lambert_db=-20.0),
+}
+"""Named materials of the physical model."""
+
+CLASS_MATERIALS: dict[str, tuple[str, ...]] = {
+    "cylinder": ("steel", "plastic"),
+    "cone": ("steel", "plastic", "concrete"),
+    "block": ("concrete", "steel"),
+    "pyramid": ("concrete", "steel"),
+    "rock": ("rock",),
+}
+"""Materials a class is made of (one drawn uniformly per scene)."""
