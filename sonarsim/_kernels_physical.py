@@ -41,6 +41,7 @@ class PassRay:
     origin: wp.vec3
     direction: wp.vec3
     altitude_m: float
+    aim_slant_m: float
     sin_depression: float
     psi_rad: float
     roll_rad: float
@@ -79,6 +80,7 @@ def pass_ray(p: SonarParams, geometry: wp.array2d(dtype=float), v: int, heading_
     ray.origin = port * (-geometry[v, VIEW_RANGE]) + track * s + wp.vec3(0.0, 0.0, h)
     ray.direction = wp.normalize(d)
     ray.altitude_m = h
+    ray.aim_slant_m = aim_slant
     ray.sin_depression = sin_dep
     ray.psi_rad = psi
     ray.roll_rad = geometry[v, VIEW_ROLL] + geometry[v, VIEW_ROLL_AMPLITUDE] * wp.sin(wave + geometry[v, VIEW_ROLL_PHASE])
@@ -95,6 +97,25 @@ def backscatter_per_area(mu: float, specular: float, two_slope2: float, cos_inc:
         tan2 = (1.0 - c2) / c2
         sigma += specular * wp.exp(-tan2 / two_slope2) / (two_slope2 * c2 * c2)
     return sigma
+
+
+@wp.func
+def facet_weight(p: SonarParams, ray: PassRay, t: float, cos_inc: float) -> float:
+    """Area a ray stands for on the surface it hits, over the flat-seabed area of the pixel it lands in.
+
+    The fan's rays are spaced evenly in aimed range; where they cross the flat seabed each stands
+    for 1/rays of a pixel's area. A facet met at distance t (not at the aimed range) with incidence
+    theta collects rays at a density higher by (u / t) sin(depression) / cos(theta) per unit area,
+    and the pixel where it lands (slant columns) has a flat-seabed area cos(grazing) larger or
+    smaller than the aimed one: sigma times this weight, summed over a pixel's rays and divided by
+    their number, is the backscatter per flat-seabed area; on the flat seabed it is exactly sigma.
+    """
+    h2 = ray.altitude_m * ray.altitude_m
+    if p.ground_range != 0:
+        return ray.sin_depression * (t / ray.aim_slant_m) / cos_inc
+    ground_hit = wp.sqrt(wp.max(t * t - h2, 0.0))
+    ground_aim = wp.max(wp.sqrt(wp.max(ray.aim_slant_m * ray.aim_slant_m - h2, 0.0)), 1.0e-3)
+    return ray.sin_depression * (ground_hit / ground_aim) / cos_inc
 
 
 @wp.kernel
@@ -154,9 +175,7 @@ def cast_views_physical(
             point = ray.origin + ray.direction * t
             mu = scene_mu_seabed[scene] * seabed_reflectivity(p, point, scene_texture_seed[scene], texture)
             sigma = mu * cos_inc * cos_inc
-        # Rays fall on the flat seabed at a density sin(depression) / cos(incidence) times that on a
-        # facet of incidence cos: this weight makes the bin's sum sigma times the facet's area.
-        intensity = wp.min(sigma * ray.sin_depression / cos_inc, MAX_RAY_INTENSITY)
+        intensity = wp.min(sigma * facet_weight(p, ray, t, cos_inc), MAX_RAY_INTENSITY)
         if p.full != 0:
             dep = wp.asin(ray.sin_depression)
             beam = gaussian_beam(dep - p.beam_tilt_rad + ray.roll_rad, p.beam_width_v_rad) * gaussian_beam(ray.psi_rad, p.beam_width_h_rad)

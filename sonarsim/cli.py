@@ -74,9 +74,17 @@ def _add_sonar_options(p: argparse.ArgumentParser) -> None:
 
 
 def _sonar_config(args):
-    from .config import SonarConfig
+    from .scene import difficulty_sonar_config
 
-    return SonarConfig(physics=args.physics, range_mode=args.range_mode)
+    return difficulty_sonar_config(getattr(args, "difficulty", "easy"), physics=args.physics, range_mode=args.range_mode)
+
+
+def _add_scene_preset(p: argparse.ArgumentParser, default: str) -> None:
+    from .scene import DIFFICULTY_PRESETS
+
+    p.add_argument("--difficulty", choices=sorted(DIFFICULTY_PRESETS), default=default,
+                   help="scene ranges and sonar model: physical is the physical model (specular targets, resting "
+                        "poses, seabed types, pass motion, sonar-equation noise)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -96,6 +104,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default=None, help="output .png (8-bit display image) or .npz (arrays + meta); default <target>_theta<deg>.png")
     r.add_argument("--palette", choices=("gray", "gold"), default="gray", help="PNG colours")
     _add_sonar_options(r)
+    _add_scene_preset(r, "easy")
 
     g = sub.add_parser("gallery", help="contact sheet: five classes x six angles", formatter_class=fmt)
     g.add_argument("--out", default="gallery.png", help="output .png")
@@ -103,6 +112,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--palette", choices=("gray", "gold"), default="gold", help="colours")
     g.add_argument("--scale", type=int, default=1, choices=(1, 2, 3, 4), help="pixels per image pixel")
     _add_sonar_options(g)
+    _add_scene_preset(g, "physical")
 
     _add_dataset_parser(sub, fmt)
     _add_verify_parser(sub, fmt)
@@ -143,7 +153,8 @@ def _add_dataset_parser(sub, fmt) -> None:
     ranges.add_argument("--difficulty", choices=sorted(DIFFICULTY_PRESETS), default=DEFAULT_DIFFICULTY,
                         help="calibrated: per-view noise levels, so that one view is ambiguous and six are not (graph "
                              "classifiers about 0.75 accurate with one view, 0.96 with six); easy: the first ranges, "
-                             "on which assets/ was trained")
+                             "on which assets/ was trained; physical: the physical model (specular targets, resting "
+                             "poses, seabed types, pass motion, sonar-equation noise; SonarConfig.physical())")
     def knob(flag: str, field: str, help: str, pair: bool = False) -> None:
         def show(value):
             return "off" if value is None else " ".join(f"{v:g}" for v in value) if pair else f"{value:g}"
@@ -193,7 +204,10 @@ def cmd_render(args) -> int:
     config = _sonar_config(args)
     rng = np.random.default_rng(args.seed)
     yaw_rad = None if args.yaw is None else math.radians(args.yaw)
-    scene = sample_scene(rng, args.target, materials=config.materials, terrain_kind=args.terrain, dims_m=args.dims, yaw_rad=yaw_rad)
+    from .scene import DIFFICULTY_PRESETS
+
+    scene = sample_scene(rng, args.target, materials=config.materials, terrain_kind=args.terrain, dims_m=args.dims, yaw_rad=yaw_rad,
+                         ranges=DIFFICULTY_PRESETS[args.difficulty])
     speckle_seed = int(np.random.default_rng([args.seed, 1]).integers(0, 2**31 - 1))
     device = resolve_device(args.device)
     (view,) = render_views([scene], [(0, args.theta, speckle_seed)], config=config, device=device)
@@ -214,7 +228,10 @@ def cmd_gallery(args) -> int:
 
         raise ConfigError(f"gallery output must be a .png (got {out})")
     device = resolve_device(args.device)
-    render_gallery(out, config=_sonar_config(args), seed=args.seed, device=device, palette=args.palette, scale=args.scale)
+    from .scene import DIFFICULTY_PRESETS
+
+    render_gallery(out, config=_sonar_config(args), seed=args.seed, device=device, palette=args.palette, scale=args.scale,
+                   ranges=DIFFICULTY_PRESETS[args.difficulty])
     print(out)
     return 0
 
@@ -224,23 +241,19 @@ def dataset_config_from_args(args):
     the ``--difficulty`` preset's ranges, with each knob given on the command line in its place."""
     import dataclasses
 
-    from .config import SonarConfig
     from .dataset import DatasetConfig
     from .errors import ConfigError
-    from .scene import DIFFICULTY_PRESETS, SceneRanges
+    from .scene import DIFFICULTY_PRESETS, SceneRanges, difficulty_sonar_config
 
     given = {f.name: getattr(args, f.name) for f in dataclasses.fields(SceneRanges) if hasattr(args, f.name)}
     scene = dataclasses.replace(DIFFICULTY_PRESETS[args.difficulty], **given)
     if args.noise_level is not None and scene.view_noise_level is not None:
         raise ConfigError("--noise-level sets one level for every view, but these ranges draw each view's (--view-noise); "
                           "use --difficulty easy with --noise-level, or --view-noise MIN MAX")
-    sonar = SonarConfig(
-        physics=args.physics,
-        range_mode=args.range_mode,
-        rays_per_bin=args.rays_per_bin,
-        along_track_rays=args.along_track_rays,
-        noise_level=SonarConfig.noise_level if args.noise_level is None else args.noise_level,
-    )
+    noise = {} if args.noise_level is None else {"noise_level": args.noise_level}
+    # the preset's sonar model (legacy, or SonarConfig.physical() for the physical preset)
+    sonar = difficulty_sonar_config(args.difficulty, physics=args.physics, range_mode=args.range_mode,
+                                    rays_per_bin=args.rays_per_bin, along_track_rays=args.along_track_rays, **noise)
     return DatasetConfig(
         target_count=args.targets,
         view_count=args.views,

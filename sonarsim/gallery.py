@@ -8,19 +8,23 @@ import numpy as np
 
 from .config import SonarConfig
 from .palette import to_display
-from .scene import sample_scene
+from .scene import SceneRanges, sample_scene
 from .targets import CLASS_NAMES
 from .view import _atomic_write, render_views
 
 GALLERY_THETAS_DEG = (0, 60, 120, 180, 240, 300)
 
 
-def render_gallery(out: Path, *, config: SonarConfig, seed: int = 0, device=None, palette: str = "gold", scale: int = 2) -> Path:
-    """Render every class at six headings and write a labelled PNG grid (rows classes, columns theta)."""
+def render_gallery(out: Path, *, config: SonarConfig, seed: int = 0, device=None, palette: str = "gold", scale: int = 2,
+                   ranges: SceneRanges = SceneRanges()) -> Path:
+    """Render every class at six headings and write a labelled PNG grid (rows classes, columns theta).
+
+    Each row's label names the class, and under the physical model its material and seabed type.
+    """
     import cv2
 
     rng = np.random.default_rng(seed)
-    scenes = [sample_scene(rng, name, materials=config.materials) for name in CLASS_NAMES]
+    scenes = [sample_scene(rng, name, materials=config.materials, ranges=ranges) for name in CLASS_NAMES]
     views = [(s, float(t), seed * 1000 + 10 * s + k) for s in range(len(scenes)) for k, t in enumerate(GALLERY_THETAS_DEG)]
     rendered = render_views(scenes, views, config=config, device=device)
     size = config.image_size * scale
@@ -33,6 +37,8 @@ def render_gallery(out: Path, *, config: SonarConfig, seed: int = 0, device=None
     for r, name in enumerate(CLASS_NAMES):
         y = header_h + r * (size + pad)
         cv2.putText(sheet, name, (4, y + size // 2), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+        for line, text in enumerate((scenes[r].target_material, scenes[r].terrain.seabed_type.replace("_", " "))):
+            cv2.putText(sheet, text, (4, y + size // 2 + 16 * (line + 1)), cv2.FONT_HERSHEY_SIMPLEX, 0.38, (60, 60, 60), 1, cv2.LINE_AA)
         for c in range(cols):
             tile = to_display(rendered[r * cols + c].image, palette=palette)
             if tile.ndim == 2:

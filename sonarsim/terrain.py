@@ -31,7 +31,9 @@ SEABED_TYPES: dict[str, tuple[str, float]] = {
 RIPPLE_WAVELENGTH_RANGE_M = (0.3, 1.5)
 """Sand ripple wavelength [m] (wave ripples of medium sand)."""
 RIPPLE_HEIGHT_RANGE_M = (0.01, 0.10)
-"""Sand ripple height, trough to crest [m]."""
+"""Sand ripple height, trough to crest [m] (the drawn steepness times the wavelength, clipped to this)."""
+RIPPLE_STEEPNESS_RANGE = (0.04, 0.17)
+"""Ripple height over wavelength: wave ripples stay below about 0.17 (sand's angle of repose)."""
 RIPPLE_DEFECT_RANGE = (0.1, 0.6)
 """Crest phase wander, in wavelengths, of the ripple defects (bends, splits, crest ends)."""
 STONE_HEIGHT_RANGE_M = (0.03, 0.10)
@@ -131,8 +133,9 @@ def sample_seabed(rng: np.random.Generator, kind: str = "perlin", *, amplitude_s
     wavelength = float(rng.uniform(*WAVELENGTH_RANGE_M))
     extras = {}
     if seabed_type == "rippled_sand":
-        extras = dict(ripple_height_m=float(rng.uniform(*RIPPLE_HEIGHT_RANGE_M)),
-                      ripple_wavelength_m=float(rng.uniform(*RIPPLE_WAVELENGTH_RANGE_M)),
+        ripple_wavelength_m = float(rng.uniform(*RIPPLE_WAVELENGTH_RANGE_M))
+        ripple_height_m = float(np.clip(rng.uniform(*RIPPLE_STEEPNESS_RANGE) * ripple_wavelength_m, *RIPPLE_HEIGHT_RANGE_M))
+        extras = dict(ripple_height_m=ripple_height_m, ripple_wavelength_m=ripple_wavelength_m,
                       ripple_direction_rad=float(rng.uniform(0.0, math.pi)),
                       ripple_defects=float(rng.uniform(*RIPPLE_DEFECT_RANGE)))
     elif seabed_type == "gravel":
