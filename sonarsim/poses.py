@@ -4,8 +4,8 @@
 
 - cylinder: on its side (3 in 4), rolled about its axis, or nose-down (1 in 4): its axis pitched
   25 to 60 deg and its lower end buried, 20 to 50 % of the posed height;
-- cone: upright (3 in 5) or tipped onto its side (its slant line on the seabed, the axis pitched
-  by 90 deg minus the half-angle);
+- cone: upright (3 in 5) or tipped onto its side (apex and a base rim point on the seabed: the
+  axis pitched by 90 deg plus the half-angle, so that it points down towards the apex);
 - block: on any of its three face pairs (a roll or pitch of 90 deg);
 - pyramid: on its base (3 in 5) or on a side face (pitched by 180 deg minus atan(2 H / L));
 - rock: a uniformly random orientation.
@@ -47,7 +47,7 @@ def _resting_angles(rng: np.random.Generator, class_name: str, dims, tilt_rad: f
     if class_name == "cone":
         if u < 0.4:
             half_angle = math.atan(dims[0] / 2 / dims[1])
-            return 0.0, sign * (math.pi / 2 - half_angle) + tilt_rad, False
+            return 0.0, sign * (math.pi / 2 + half_angle) + tilt_rad, False
         return 0.0, tilt_rad, False
     if class_name == "block":
         face = int(u * 3)
