@@ -1,4 +1,4 @@
-"""Command line: ``python -m learn train|evaluate|export-features``.
+"""Command line: ``python -m learn train|evaluate|export-features|headroom``.
 
 Each subcommand builds a config and calls one library function. User mistakes print one line,
 ``error: ...``, to stderr and exit with status 2; other exceptions are bugs and keep their
@@ -15,6 +15,8 @@ from typing import NoReturn
 
 from .config import AugmentConfig, EncoderArch, EncoderConfig, Fusion, ModelConfig, ModelKind, TrainConfig
 from .data import SPLITS
+from sonarsim.errors import ProjectError
+
 from .errors import LearnError
 from .policy_cli import POLICY_COMMANDS, add_policy_commands, run_policy_command
 from .runtime import default_device
@@ -45,7 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
                      description="Multi-view sonar classifiers and view-selection policies: train, evaluate, export.",
                      formatter_class=formatter)
     commands = parser.add_subparsers(dest="command", required=True,
-                                     metavar="{train,evaluate,export-features,train-policy,evaluate-policy,report,replot}")
+                                     metavar="{train,evaluate,export-features,headroom,train-policy,evaluate-policy,report,replot}")
 
     defaults = TrainConfig(data_path="", out_path="")
     encoder_defaults = EncoderConfig()
@@ -125,6 +127,20 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_policy_commands(commands)
 
+    headroom = commands.add_parser("headroom", help="how much the second view's choice can matter (JSON)",
+                                   formatter_class=formatter,
+                                   description="Accuracy after a second view chosen by random, the best fixed "
+                                               "offset, a probe on the first view's features and the label oracle, "
+                                               "over the episodes whose first view is wrong (learn.headroom).")
+    headroom.add_argument("--checkpoint", required=True, help="classifier weights (.pt) or sidecar (.json)")
+    headroom.add_argument("--data", required=True, help="dataset store (Zarr directory)")
+    headroom.add_argument("--split", choices=list(SPLITS), default="val", help="split (model decisions: val only)")
+    headroom.add_argument("--json", required=True, help="output JSON, e.g. results/headroom.json")
+    headroom.add_argument("--batch-size", type=int, default=64, help="targets per encoder batch")
+    headroom.add_argument("--device", default=default_device(), help="torch device")
+    headroom.add_argument("--seed", type=int, default=0, help="seed of the probe's cross-validation folds")
+    headroom.add_argument("--no-progress", action="store_true", help="no progress bar")
+
     report = commands.add_parser("report", help="tables of a training run's test results (Markdown + JSON)",
                                  formatter_class=formatter,
                                  description="Gather RUN/seedS/ (scripts/train_classifiers.sh, "
@@ -189,6 +205,23 @@ def _export(args: argparse.Namespace) -> None:
     print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB)")
 
 
+def _headroom(args: argparse.Namespace) -> None:
+    from sonarsim.atomic import atomic_write_json, check_output_path
+    from sonarsim.provenance import provenance_record
+
+    from .headroom import format_headroom, headroom_report
+
+    if args.batch_size < 1:
+        raise LearnError(f"--batch-size must be >= 1 (got {args.batch_size})")
+    path = check_output_path(args.json, what="--json")
+    result = headroom_report(args.checkpoint, args.data, split=args.split, device=args.device,
+                             batch_size=args.batch_size, seed=args.seed, progress=not args.no_progress)
+    result["provenance"] = provenance_record(device=str(args.device), argv=sys.argv)
+    atomic_write_json(path, result)
+    print(format_headroom(result))
+    print(f"wrote {path}")
+
+
 def _report(args: argparse.Namespace) -> None:
     from .report import write_report
 
@@ -204,7 +237,7 @@ def _replot(args: argparse.Namespace) -> None:
         print(f"wrote {replot_training_curve(log)}")
 
 
-_COMMANDS = {"train": _train, "evaluate": _evaluate, "export-features": _export, "report": _report,
+_COMMANDS = {"train": _train, "evaluate": _evaluate, "export-features": _export, "headroom": _headroom, "report": _report,
              "replot": _replot}
 
 
@@ -218,6 +251,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         _COMMANDS[args.command](args)
     except LearnError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except ProjectError as exc:  # e.g. an output path refused by sonarsim.atomic
         print(f"error: {exc}", file=sys.stderr)
         return 2
     return 0

@@ -1,0 +1,209 @@
+"""How much the choice of the second view can matter: the "which side" headroom of a classifier.
+
+``python -m learn headroom --data DIR --checkpoint CK --split val --json PATH``
+
+For every target n of a split and every first view i (an episode), the classifier sees view i
+alone; where it is wrong, one more view j != i is added and the pair (i, j), in that capture
+order, is classified again. Over the episodes whose first view is wrong the report gives the
+accuracy after the second view chosen by
+
+- ``random``: a uniformly random other view (the exact expectation over the K - 1 choices);
+- ``best_fixed_offset``: the one offset (j - i) mod K that is best on this split (an in-sample
+  upper bound of any fixed rule);
+- ``probe``: a chooser trained on the first view's encoder features, one logistic regression per
+  offset predicting whether that offset makes the pair right; it takes the offset of highest
+  predicted probability. Cross-validated: folds by target, each fold scored by a probe fitted on
+  the others;
+- ``oracle``: any offset that makes the pair right (knows the label);
+
+plus single-view and all-view accuracy, and single-view accuracy per class and aspect bin (the
+target's yaw relative to the pass heading, 12 bins of 30 deg). A large ``probe - random`` means the
+first view tells where to look next; ``probe - best_fixed_offset`` means it beats a fixed habit.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import ConfigError
+
+__all__ = ["ASPECT_BINS", "headroom_from_predictions", "headroom_report", "probe_choices"]
+
+ASPECT_BINS = 12
+"""Aspect bins over 360 deg of the per-class single-view accuracy."""
+PROBE_FOLDS = 5
+"""Cross-validation folds of the probe (by target)."""
+
+
+def _fit_logistic(x: np.ndarray, y: np.ndarray, *, l2: float, steps: int = 300, lr: float = 0.5) -> np.ndarray:
+    """Weights [F + 1, O] of O independent L2-regularised logistic regressions (full-batch gradient
+    descent with a fixed step on standardised inputs; convex, so the result is deterministic)."""
+    xb = np.concatenate([x, np.ones((len(x), 1))], axis=1)
+    w = np.zeros((xb.shape[1], y.shape[1]))
+    for _ in range(steps):
+        p = 1.0 / (1.0 + np.exp(-np.clip(xb @ w, -30, 30)))
+        grad = xb.T @ (p - y) / len(x)
+        grad[:-1] += l2 * w[:-1]
+        w -= lr * grad
+    return w
+
+
+def probe_choices(features: np.ndarray, correct: np.ndarray, groups: np.ndarray, *, folds: int = PROBE_FOLDS,
+                  l2: float = 1e-2, seed: int = 0) -> np.ndarray:
+    """Cross-validated choice of an offset per episode from its first view's features.
+
+    Args:
+        features: float [E, F] first-view features of each episode.
+        correct: bool [E, O] whether each offset makes the pair right.
+        groups: int [E] target of each episode (a target's episodes share a fold).
+        folds: cross-validation folds.
+        l2: L2 penalty on the standardised features.
+        seed: seed of the fold assignment.
+
+    Returns:
+        int [E]: the chosen offset's column in ``correct``.
+    """
+    unique = np.unique(groups)
+    fold_of_group = np.random.default_rng(seed).permutation(len(unique)) % max(2, min(folds, len(unique)))
+    fold = fold_of_group[np.searchsorted(unique, groups)]
+    chosen = np.zeros(len(features), dtype=np.int64)
+    x = np.asarray(features, dtype=np.float64)
+    y = np.asarray(correct, dtype=np.float64)
+    for f in np.unique(fold):
+        train, test = fold != f, fold == f
+        if not train.any():
+            continue
+        mean, std = x[train].mean(axis=0), x[train].std(axis=0) + 1e-6
+        w = _fit_logistic((x[train] - mean) / std, y[train], l2=l2)
+        xt = np.concatenate([(x[test] - mean) / std, np.ones((int(test.sum()), 1))], axis=1)
+        chosen[test] = np.argmax(xt @ w, axis=1)
+    return chosen
+
+
+def _aspect_table(correct1: np.ndarray, classes: np.ndarray, aspect_deg: np.ndarray, class_names) -> dict:
+    """Single-view accuracy and count per class and aspect bin."""
+    bins = (np.mod(aspect_deg, 360.0) // (360.0 / ASPECT_BINS)).astype(int).clip(0, ASPECT_BINS - 1)
+    table = {}
+    for c, name in enumerate(class_names):
+        rows = classes == c
+        accuracy, count = [], []
+        for b in range(ASPECT_BINS):
+            cell = correct1[rows][bins[rows] == b]
+            count.append(int(cell.size))
+            accuracy.append(float(cell.mean()) if cell.size else None)
+        table[name] = {"accuracy": accuracy, "count": count}
+    return {"bin_width_deg": 360.0 / ASPECT_BINS, "by_class": table}
+
+
+def headroom_from_predictions(correct1: np.ndarray, correct2: np.ndarray, correct_all: np.ndarray,
+                              features: np.ndarray, classes: np.ndarray, *, aspect_deg: np.ndarray | None = None,
+                              class_names=None, seed: int = 0) -> dict[str, Any]:
+    """The headroom numbers from per-episode correctness (the report's arithmetic).
+
+    Args:
+        correct1: bool [N, K]: view i alone is classified right.
+        correct2: bool [N, K, K]: the ordered pair (i, j) is classified right (diagonal unused).
+        correct_all: bool [N]: all K views together are classified right.
+        features: float [N, K, F]: encoder features of each view (the probe's input).
+        classes: int [N]: true class.
+        aspect_deg: float [N, K]: target yaw relative to each view's heading [deg], or None.
+        class_names: names of the classes (for the aspect table).
+        seed: seed of the probe's folds.
+    """
+    n, k = correct1.shape
+    if correct2.shape != (n, k, k) or correct_all.shape != (n,) or features.shape[:2] != (n, k) or k < 2:
+        raise ConfigError("headroom needs correct1 [N, K], correct2 [N, K, K], correct_all [N], features [N, K, F], K >= 2")
+    offsets = np.arange(1, k)
+    # after[n, i, o-1]: the pair (i, i + o) is right
+    after = np.stack([correct2[np.arange(n)[:, None], np.arange(k)[None, :], (np.arange(k)[None, :] + o) % k] for o in offsets],
+                     axis=-1)
+    wrong = ~correct1
+    episodes = after[wrong].astype(bool)  # [E, K - 1]
+    target_of_episode = np.nonzero(wrong)[0]
+    result: dict[str, Any] = {
+        "single_view_accuracy": float(correct1.mean()),
+        "six_view_accuracy": float(correct_all.mean()) if k == 6 else None,
+        "all_view_accuracy": float(correct_all.mean()),
+        "view_count": int(k),
+        "target_count": int(n),
+        "first_view_wrong_episodes": int(len(episodes)),
+    }
+    if len(episodes) == 0:
+        result.update(random=None, best_fixed_offset=None, probe=None, oracle=None, per_offset={})
+        return result
+    per_offset = episodes.mean(axis=0)
+    best = int(np.argmax(per_offset))
+    chosen = probe_choices(features[wrong], episodes, target_of_episode, seed=seed)
+    result.update(
+        random=float(per_offset.mean()),
+        best_fixed_offset=float(per_offset[best]),
+        best_fixed_offset_deg=float(360.0 * offsets[best] / k),
+        probe=float(episodes[np.arange(len(episodes)), chosen].mean()),
+        oracle=float(episodes.any(axis=1).mean()),
+        per_offset={f"{360.0 * o / k:g}": float(a) for o, a in zip(offsets, per_offset)},
+        probe_offset_share={f"{360.0 * o / k:g}": float(np.mean(chosen == i)) for i, o in enumerate(offsets)},
+    )
+    if aspect_deg is not None:
+        names = class_names or [str(c) for c in range(int(classes.max()) + 1)]
+        result["single_view_by_aspect"] = _aspect_table(correct1, classes[:, None].repeat(k, 1), aspect_deg, names)
+    return result
+
+
+def headroom_report(checkpoint: str | Path, data: str | Path, *, split: str = "val", device: str | None = None,
+                    batch_size: int = 64, seed: int = 0, progress: bool = False) -> dict[str, Any]:
+    """Encode a split with a trained classifier and compute ``headroom_from_predictions``."""
+    from .checkpoint import load_checkpoint
+    from .data import ViewStackDataset, open_store
+    from .evaluate import classify_subsets, encode_dataset
+    from .runtime import resolve_device
+
+    torch_device = resolve_device(device)
+    loaded = load_checkpoint(checkpoint, device=torch_device)
+    model, config = loaded.model, loaded.model.config
+    dataset = ViewStackDataset(data, split, volume_bin_edges_m3=config.volume_bin_edges_m3, aspect_bin_count=config.aspect_bins)
+    k = dataset.info.view_count
+    if k != config.view_count:
+        raise ConfigError(f"store {data} has {k} views, checkpoint expects {config.view_count}")
+    encoded = encode_dataset(model, dataset, device=torch_device, batch_size=batch_size, progress=progress)
+    labels = encoded.labels.numpy()
+    singles = [(i,) for i in range(k)]
+    pairs = [(i, j) for i in range(k) for j in range(k) if i != j]
+    probs = classify_subsets(model, encoded.features, encoded.angles_rad, singles + pairs + [tuple(range(k))], device=torch_device)
+    predicted = probs.argmax(-1) == labels[:, None]
+    correct1 = predicted[:, :k]
+    correct2 = np.zeros((len(labels), k, k), dtype=bool)
+    for column, (i, j) in enumerate(pairs):
+        correct2[:, i, j] = predicted[:, k + column]
+    group = open_store(data)
+    indices = encoded.indices.numpy()
+    aspect = None
+    if "yaw_deg" in group and "thetas_deg" in group:
+        yaw = np.asarray(group["yaw_deg"][:], dtype=np.float64)[indices]
+        thetas = np.asarray(group["thetas_deg"][:], dtype=np.float64)[indices]
+        aspect = yaw[:, None] - thetas
+    result = headroom_from_predictions(correct1, correct2, predicted[:, -1], encoded.features.numpy(), labels,
+                                       aspect_deg=aspect, class_names=list(dataset.info.class_names), seed=seed)
+    result.update(split=split, checkpoint=str(checkpoint), checkpoint_sha256=str(loaded.sidecar.get("weights_sha256")),
+                  model_kind=config.kind.value, data=str(data))
+    return result
+
+
+def format_headroom(result: dict[str, Any]) -> str:
+    """A few lines for the terminal."""
+    def show(key):
+        value = result.get(key)
+        return "n/a" if value is None else f"{value:.3f}"
+
+    lines = [f"split {result.get('split')}: single view {show('single_view_accuracy')}, all views {show('all_view_accuracy')}",
+             f"first view wrong: {result['first_view_wrong_episodes']} episodes; second view chosen by "
+             f"random {show('random')}, best fixed offset {show('best_fixed_offset')}"
+             + (f" ({result['best_fixed_offset_deg']:g} deg)" if result.get("best_fixed_offset_deg") is not None else "")
+             + f", probe {show('probe')}, oracle {show('oracle')}"]
+    if result.get("probe") is not None:
+        lines.append(f"probe - random {result['probe'] - result['random']:+.3f}, "
+                     f"probe - best fixed {result['probe'] - result['best_fixed_offset']:+.3f}")
+    return "\n".join(lines)
+

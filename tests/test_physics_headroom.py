@@ -1,0 +1,77 @@
+"""The headroom report's arithmetic on synthetic tables whose answers are known."""
+
+import numpy as np
+import pytest
+
+from learn.headroom import ASPECT_BINS, headroom_from_predictions
+
+
+def synthetic(target_count=240, view_count=6, seed=0):
+    """Every first view is wrong; the right second view is offset 1 when the first view's feature 0
+    is positive, offset 3 otherwise; other features are noise."""
+    rng = np.random.default_rng(seed)
+    sign = rng.choice([-1.0, 1.0], size=(target_count, view_count))
+    features = np.concatenate([sign[..., None], rng.normal(size=(target_count, view_count, 7))], axis=-1)
+    correct2 = np.zeros((target_count, view_count, view_count), dtype=bool)
+    for n in range(target_count):
+        for i in range(view_count):
+            correct2[n, i, (i + (1 if sign[n, i] > 0 else 3)) % view_count] = True
+    correct1 = np.zeros((target_count, view_count), dtype=bool)
+    correct_all = np.arange(target_count) % 4 != 0  # 0.75
+    return correct1, correct2, correct_all, features, rng.integers(0, 5, size=target_count), sign
+
+
+def test_known_answers():
+    """random = 1/(K-1), best fixed offset = the larger of the two offsets' shares, probe = oracle = 1."""
+    correct1, correct2, correct_all, features, classes, sign = synthetic()
+    result = headroom_from_predictions(correct1, correct2, correct_all, features, classes)
+    assert result["first_view_wrong_episodes"] == correct1.size
+    assert result["single_view_accuracy"] == 0.0 and result["six_view_accuracy"] == 0.75
+    assert result["random"] == pytest.approx(1 / 5)
+    share_positive = (sign > 0).mean()
+    assert result["best_fixed_offset"] == pytest.approx(max(share_positive, 1 - share_positive))
+    assert result["best_fixed_offset_deg"] == (60.0 if share_positive > 0.5 else 180.0)
+    assert result["per_offset"]["60"] == pytest.approx(share_positive)
+    assert result["per_offset"]["120"] == 0.0
+    assert result["oracle"] == 1.0
+    assert result["probe"] >= 0.98
+
+
+def test_only_wrong_first_views_count_and_noise_features_do_not_help():
+    """Episodes whose first view is right are left out; with features unrelated to the answer the
+    cross-validated probe is no better than the best fixed offset (it cannot see the test fold)."""
+    correct1, correct2, correct_all, features, classes, sign = synthetic(seed=1)
+    correct1[: len(correct1) // 2] = True
+    noise = np.random.default_rng(5).normal(size=features.shape)
+    result = headroom_from_predictions(correct1, correct2, correct_all, noise, classes)
+    assert result["first_view_wrong_episodes"] == correct1.size // 2
+    assert result["single_view_accuracy"] == 0.5
+    assert result["probe"] <= result["best_fixed_offset"] + 0.05
+    assert result["probe"] < 0.7
+
+
+def test_aspect_table_counts_every_view():
+    """The per-class aspect table bins every view once, and its accuracies are the bins' means."""
+    correct1, correct2, correct_all, features, classes, _ = synthetic(seed=2)
+    correct1 = np.random.default_rng(3).random(correct1.shape) < 0.6
+    aspect = np.random.default_rng(4).uniform(-360, 720, size=correct1.shape)
+    result = headroom_from_predictions(correct1, correct2, correct_all, features, classes, aspect_deg=aspect,
+                                       class_names=["a", "b", "c", "d", "e"])
+    table = result["single_view_by_aspect"]["by_class"]
+    assert sum(sum(t["count"]) for t in table.values()) == correct1.size
+    bins = (np.mod(aspect, 360) // 30).astype(int)
+    rows = np.repeat(classes[:, None], correct1.shape[1], axis=1) == 2
+    expected = correct1[rows & (bins == 7)].mean()
+    assert table["c"]["accuracy"][7] == pytest.approx(expected) and len(table["c"]["count"]) == ASPECT_BINS
+
+
+def test_cli_refuses_an_unwritable_json_before_work(tmp_path, capsys):
+    """A --json under a file (not a folder) exits 2 with one error line, before the checkpoint is read."""
+    from learn.cli import main
+
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    status = main(["headroom", "--checkpoint", str(tmp_path / "missing.pt"), "--data", str(tmp_path), "--json",
+                   str(blocker / "headroom.json")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert status == 2 and len(err) == 1 and err[0].startswith("error: ") and "missing.pt" not in err[0]
