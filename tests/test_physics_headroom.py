@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from learn.headroom import ASPECT_BINS, headroom_from_predictions
+from test_learn_data import make_toy_store, one_torch_thread  # noqa: F401  (autouse fixture)
 
 
 def synthetic(target_count=240, view_count=6, seed=0):
@@ -75,3 +76,28 @@ def test_cli_refuses_an_unwritable_json_before_work(tmp_path, capsys):
                    str(blocker / "headroom.json")])
     err = capsys.readouterr().err.strip().splitlines()
     assert status == 2 and len(err) == 1 and err[0].startswith("error: ") and "missing.pt" not in err[0]
+
+
+def test_cli_end_to_end_on_a_toy_store(tmp_path, capsys):
+    """A two-epoch toy classifier: the JSON holds the required keys, consistent with each other."""
+    import json
+
+    from learn.cli import main
+
+    store = make_toy_store(tmp_path / "toy.zarr", target_count=30)
+    flags = ["--encoder-widths", "4,8,8,8", "--encoder-blocks", "1,1,1,1", "--device", "cpu", "--no-progress"]
+    assert main(["train", "--model", "gmvatr-avg", "--data", str(store), "--out", str(tmp_path / "m.pt"), "--epochs", "1",
+                 "--batch-size", "8", "--seed", "1", *flags]) == 0
+    out = tmp_path / "results" / "headroom.json"
+    assert main(["headroom", "--checkpoint", str(tmp_path / "m.pt"), "--data", str(store), "--split", "val",
+                 "--json", str(out), "--device", "cpu", "--no-progress"]) == 0
+    result = json.loads(out.read_text())
+    for key in ("single_view_accuracy", "six_view_accuracy", "first_view_wrong_episodes", "random",
+                "best_fixed_offset", "probe", "oracle", "split"):
+        assert key in result, key
+    assert result["split"] == "val" and result["target_count"] == 6
+    assert result["first_view_wrong_episodes"] == round((1 - result["single_view_accuracy"]) * 36)
+    if result["first_view_wrong_episodes"]:
+        assert result["random"] <= result["best_fixed_offset"] <= result["oracle"]
+        assert result["probe"] <= result["oracle"]
+    assert result["provenance"]["commit"]
