@@ -52,6 +52,8 @@ def parse_args(argv=None):
     p.add_argument("--embree", action="store_true", help="also cast the same rays with trimesh's Embree backend (CPU)")
     p.add_argument("--embree-views", type=int, default=12, help="views for the Embree peer comparison")
     p.add_argument("--seed", type=int, default=0, help="seed of the scenes")
+    p.add_argument("--difficulty", default="easy", help="scene ranges and sonar model (sonarsim dataset --difficulty; "
+                   "physical: the physical model)")
     p.add_argument("--json", type=Path, default=None, help="write the results here")
     args = p.parse_args(argv)
     if args.views < 1 or args.batch < 1:
@@ -105,12 +107,13 @@ def raycast_kernel():
 
 # --------------------------------------------------------------------------------------------
 
-def make_specs(count: int, seed: int):
+def make_specs(count: int, seed: int, difficulty: str = "easy"):
     from sonarsim import CLASS_NAMES, sample_scene
+    from sonarsim.scene import DIFFICULTY_PRESETS
 
     rng = np.random.default_rng(seed)
     classes = rng.choice(len(CLASS_NAMES), size=count, p=[0.125, 0.125, 0.125, 0.125, 0.5])
-    return [sample_scene(rng, CLASS_NAMES[c]) for c in classes]
+    return [sample_scene(rng, CLASS_NAMES[c], ranges=DIFFICULTY_PRESETS[difficulty]) for c in classes]
 
 
 def view_arrays(scene_count: int):
@@ -121,19 +124,21 @@ def view_arrays(scene_count: int):
 
 
 class Bench:
-    def __init__(self, wp, device: str):
+    def __init__(self, wp, device: str, difficulty: str = "easy"):
         self.wp = wp
         self.device = device
+        self.difficulty = difficulty  # scene ranges and sonar model (scene.difficulty_sonar_config)
         self.cast_only = raycast_kernel()
 
     def sync(self):
         self.wp.synchronize_device(self.device)
 
     def renderer(self, **config):
-        from sonarsim import SideScanRenderer, SonarConfig
+        from sonarsim import SideScanRenderer
+        from sonarsim.scene import difficulty_sonar_config
 
         bvh = config.pop("bvh_constructor", None)
-        return SideScanRenderer(SonarConfig(**config), device=self.device, bvh_constructor=bvh)
+        return SideScanRenderer(difficulty_sonar_config(self.difficulty, **config), device=self.device, bvh_constructor=bvh)
 
     def time_render(self, renderer, scenes, scene_index, heading, seeds, repeats: int) -> tuple[float, int]:
         renderer.render(scenes, scene_index=scene_index, heading_rad=heading, seeds=seeds)  # warm-up
@@ -184,7 +189,7 @@ class Bench:
         renderer = self.renderer(**config)
         scenes_per_launch = max(1, batch // VIEWS_PER_SCENE)
         launches = max(1, math.ceil(views / (scenes_per_launch * VIEWS_PER_SCENE)))
-        specs = make_specs(scenes_per_launch * launches, seed)
+        specs = make_specs(scenes_per_launch * launches, seed, self.difficulty)
         chunks = [specs[i * scenes_per_launch:(i + 1) * scenes_per_launch] for i in range(launches)]
         si, heading, seeds = view_arrays(scenes_per_launch)
         if batch < VIEWS_PER_SCENE:  # fewer views than one scene has: the first `batch` of them
@@ -275,7 +280,7 @@ def determinism_sweep(bench: Bench, views: int, seed: int, repeats: int) -> list
         row["mode"] = name
         # bit-identical run to run?
         renderer = bench.renderer(deterministic=deterministic)
-        scenes = renderer.build_scenes(make_specs(max(1, views // VIEWS_PER_SCENE), seed))
+        scenes = renderer.build_scenes(make_specs(max(1, views // VIEWS_PER_SCENE), seed, bench.difficulty))
         si, heading, seeds = view_arrays(len(scenes))
         first = renderer.render(scenes, scene_index=si, heading_rad=heading, seeds=seeds).image.numpy().copy()
         same = all(np.array_equal(first, renderer.render(scenes, scene_index=si, heading_rad=heading, seeds=seeds).image.numpy()) for _ in range(3))
@@ -327,7 +332,7 @@ def embree_peer(bench: Bench, views: int, seed: int) -> dict:
 
     renderer = bench.renderer()
     scene_count = max(1, views // VIEWS_PER_SCENE)
-    scenes = renderer.build_scenes(make_specs(scene_count, seed))
+    scenes = renderer.build_scenes(make_specs(scene_count, seed, bench.difficulty))
     si, heading, seeds = view_arrays(scene_count)
     fan_first, fan_count = renderer.fan_extent(scenes, si)
     total_rays = 0
@@ -369,7 +374,7 @@ def main(argv=None) -> int:
     if device.startswith("cuda") and not wp.is_cuda_available():
         print("error: --device cuda but no CUDA device is available", file=sys.stderr)
         return 2
-    bench = Bench(wp, device)
+    bench = Bench(wp, device, args.difficulty)
     repeats = 3 if device.startswith("cuda") else 1
     result = {
         "device": device,
@@ -377,15 +382,16 @@ def main(argv=None) -> int:
         "warp_version": wp.__version__,
         "commit": git_commit()[:7],
         "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-        "config": {"views": args.views, "batch": args.batch, "seed": args.seed, "views_per_scene": VIEWS_PER_SCENE},
+        "config": {"views": args.views, "batch": args.batch, "seed": args.seed, "views_per_scene": VIEWS_PER_SCENE,
+                   "difficulty": args.difficulty},
     }
     result["compile_s"] = compile_seconds(wp, device)
-    from sonarsim import SonarConfig
+    from sonarsim.scene import difficulty_sonar_config
 
-    cfg = SonarConfig()
+    cfg = difficulty_sonar_config(args.difficulty)
     result["settings"] = {"rays_per_pixel": cfg.rays_per_pixel, "image_size": cfg.image_size,
                           "terrain_resolution_m": cfg.terrain_resolution_m, "physics": cfg.physics,
-                          "deterministic": cfg.deterministic}
+                          "physics_version": cfg.physics_version, "deterministic": cfg.deterministic}
     print(f"{result['device_name']}: compile {result['compile_s']:.1f} s", flush=True)
     headline = bench.point(args.views, args.batch, args.seed, repeats, True)
     result.update(headline)

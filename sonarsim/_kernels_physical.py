@@ -18,20 +18,19 @@ from ._kernels import COUNT_SHIFT, FIXED_POINT_SCALE, SonarParams, fbm, gaussian
 
 wp.set_module_options({"enable_backward": False})
 
-# Columns of the per-view geometry array [view, VIEW_COLUMNS] (float32), filled by render.py.
+# Columns of the per-view geometry array [view, VIEW_COLUMNS] (float32), filled by pass_geometry.py.
 VIEW_ALTITUDE = 0  # mean height of the sonar above z = 0 [m]
 VIEW_RANGE = 1  # closest-approach ground range [m]
 VIEW_BIN_NEAR = 2  # range of the first bin's near edge, slant or ground [m]
 VIEW_FIRST_PING = 3  # along-track position of the first ping [m]
-VIEW_ROLL = 4  # constant roll [rad]
-VIEW_PITCH = 5  # pitch [rad]
-VIEW_CRAB = 6  # crab (look direction minus the track's normal) [rad]
-VIEW_HEAVE_AMPLITUDE = 7  # [m]
-VIEW_ROLL_AMPLITUDE = 8  # [rad]
-VIEW_WAVE_NUMBER = 9  # of the heave and roll series along track [rad/m]
-VIEW_HEAVE_PHASE = 10  # [rad]
-VIEW_ROLL_PHASE = 11  # [rad]
-VIEW_COLUMNS = 12
+VIEW_CRAB = 4  # crab (look direction minus the track's normal) [rad]
+VIEW_COS_PITCH = 5
+VIEW_SIN_PITCH = 6
+VIEW_COLUMNS = 7
+# Per-ping motion [view, ping, PING_COLUMNS]: the heave and roll series, sampled on the host.
+PING_HEAVE = 0  # [m]
+PING_ROLL = 1  # constant roll plus its series [rad]
+PING_COLUMNS = 2
 
 MAX_RAY_INTENSITY = 1.0e7  # keeps the fixed-point sums far from int64 overflow
 
@@ -49,13 +48,12 @@ class PassRay:
 
 
 @wp.func
-def pass_ray(p: SonarParams, geometry: wp.array2d(dtype=float), v: int, heading_rad: float, fan_first: int,
-             ping: int, along: int, k: int) -> PassRay:
+def pass_ray(p: SonarParams, geometry: wp.array2d(dtype=float), ping_motion: wp.array3d(dtype=float), v: int,
+             heading_rad: float, fan_first: int, ping: int, along: int, k: int) -> PassRay:
     """Ray k of a ping of a moving sonar: aimed at the flat seabed from the ping's actual height,
-    uniformly in the column coordinate, then turned by crab and pitch."""
+    uniformly in the column coordinate, then turned by crab and pitch (both keep it unit length)."""
     s = geometry[v, VIEW_FIRST_PING] + float(ping) * p.ping_spacing_m
-    wave = geometry[v, VIEW_WAVE_NUMBER] * s
-    h = geometry[v, VIEW_ALTITUDE] + geometry[v, VIEW_HEAVE_AMPLITUDE] * wp.sin(wave + geometry[v, VIEW_HEAVE_PHASE])
+    h = geometry[v, VIEW_ALTITUDE] + ping_motion[v, ping, PING_HEAVE]
     bin_near = geometry[v, VIEW_BIN_NEAR]
     u = bin_near + (float(k - fan_first) + 0.5) * p.bin_size_m / float(p.rays_per_bin)
     aim_slant = u
@@ -65,25 +63,23 @@ def pass_ray(p: SonarParams, geometry: wp.array2d(dtype=float), v: int, heading_
     cos_dep = wp.sqrt(1.0 - sin_dep * sin_dep)
 
     track = wp.vec3(wp.cos(heading_rad), wp.sin(heading_rad), 0.0)
-    port = wp.vec3(-wp.sin(heading_rad), wp.cos(heading_rad), 0.0)
+    port = wp.vec3(-track[1], track[0], 0.0)
     psi = p.beam_width_h_rad * ((float(along) + 0.5) / float(p.along_rays) - 0.5)
     look = psi + geometry[v, VIEW_CRAB]
-    d = (port * wp.cos(look) + track * wp.sin(look)) * cos_dep + wp.vec3(0.0, 0.0, -sin_dep)
-    # pitch turns the fan about the port axis
-    pitch = geometry[v, VIEW_PITCH]
-    d_track = wp.dot(d, track)
-    d_up = d[2]
-    d = d + track * (d_track * (wp.cos(pitch) - 1.0) + d_up * wp.sin(pitch))
-    d = wp.vec3(d[0], d[1], -d_track * wp.sin(pitch) + d_up * wp.cos(pitch))
-
+    # the fan turned by pitch about the port axis: along-track and vertical components mix
+    d_track = wp.sin(look) * cos_dep
+    d_up = -sin_dep
+    cos_p = geometry[v, VIEW_COS_PITCH]
+    sin_p = geometry[v, VIEW_SIN_PITCH]
     ray = PassRay()
     ray.origin = port * (-geometry[v, VIEW_RANGE]) + track * s + wp.vec3(0.0, 0.0, h)
-    ray.direction = wp.normalize(d)
+    ray.direction = port * (wp.cos(look) * cos_dep) + track * (d_track * cos_p + d_up * sin_p) \
+        + wp.vec3(0.0, 0.0, d_up * cos_p - d_track * sin_p)
     ray.altitude_m = h
     ray.aim_slant_m = aim_slant
     ray.sin_depression = sin_dep
     ray.psi_rad = psi
-    ray.roll_rad = geometry[v, VIEW_ROLL] + geometry[v, VIEW_ROLL_AMPLITUDE] * wp.sin(wave + geometry[v, VIEW_ROLL_PHASE])
+    ray.roll_rad = ping_motion[v, ping, PING_ROLL]
     ray.aim_bin = int(wp.floor((u - bin_near) / p.bin_size_m))
     return ray
 
@@ -129,6 +125,7 @@ def cast_views_physical(
     view_fan_first: wp.array(dtype=int),
     view_fan_count: wp.array(dtype=int),
     view_geometry: wp.array2d(dtype=float),
+    view_ping_motion: wp.array3d(dtype=float),
     # Per scene
     scene_mu_target: wp.array(dtype=float),
     scene_specular: wp.array(dtype=float),
@@ -146,7 +143,8 @@ def cast_views_physical(
     if k >= view_fan_count[v]:
         return
     ping = ping_ray / p.along_rays
-    ray = pass_ray(p, view_geometry, v, view_heading_rad[v], view_fan_first[v], ping, ping_ray - ping * p.along_rays, k)
+    ray = pass_ray(p, view_geometry, view_ping_motion, v, view_heading_rad[v], view_fan_first[v], ping,
+                   ping_ray - ping * p.along_rays, k)
     scene = view_scene[v]
     hit = wp.mesh_query_ray(scene_mesh, ray.origin, ray.direction, p.max_slant_range_m, wp.mesh_get_group_root(scene_mesh, scene))
     aim_in_window = ray.aim_bin >= 0 and ray.aim_bin < p.bin_count

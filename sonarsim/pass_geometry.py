@@ -16,12 +16,12 @@ from .config import SonarConfig
 from .motion import MOTION_FIELDS, pass_motion
 from .sonar_equation import noise_floor
 
-VIEW_COLUMNS = 12  # must match _kernels_physical.VIEW_COLUMNS (checked in render.py)
-FAN_MARGIN_RAYS = 4
+VIEW_COLUMNS = 7  # _kernels_physical.VIEW_COLUMNS (a test checks they agree)
+FAN_MARGIN_RAYS = 2
 """Extra fan rays on each side of the computed extent (pitch lengthens a ray's way to the seabed)."""
 
 
-def view_geometry(config: SonarConfig, seeds) -> tuple[np.ndarray, np.ndarray]:
+def view_geometry(config: SonarConfig, seeds) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Each view's pass geometry for ``_kernels_physical`` and the motion it was drawn from.
 
     Args:
@@ -30,6 +30,7 @@ def view_geometry(config: SonarConfig, seeds) -> tuple[np.ndarray, np.ndarray]:
 
     Returns:
         geometry: float32 [view, VIEW_COLUMNS] (columns ``_kernels_physical.VIEW_*``);
+        ping_motion: float32 [view, ping, 2]: heave [m] and roll [rad] of every ping;
         motion: float64 [view, len(MOTION_FIELDS)].
     """
     motion = pass_motion(seeds, config.motion)
@@ -43,13 +44,22 @@ def view_geometry(config: SonarConfig, seeds) -> tuple[np.ndarray, np.ndarray]:
     cos_dep = np.sqrt(1 - sin_dep**2)
     crab, pitch = col["crab_rad"], col["pitch_rad"]
     d_track = np.sin(crab) * cos_dep * np.cos(pitch) - sin_dep * np.sin(pitch)
-    d_up = -np.sin(crab) * cos_dep * np.sin(pitch) - sin_dep * np.cos(pitch)
+    d_up = -sin_dep * np.cos(pitch) - np.sin(crab) * cos_dep * np.sin(pitch)
     along_offset = h / -d_up * d_track
     first_ping = -half + config.pixel_size_m / 2 - along_offset
-    geometry = np.stack([h, r, bin_near, first_ping, col["roll_rad"], pitch, crab, col["heave_amplitude_m"],
-                         col["roll_amplitude_rad"], col["wave_number_per_m"], col["heave_phase_rad"], col["roll_phase_rad"]], axis=1)
+    geometry = np.stack([h, r, bin_near, first_ping, crab, np.cos(pitch), np.sin(pitch)], axis=1)
     assert geometry.shape[1] == VIEW_COLUMNS
-    return geometry.astype(np.float32), motion
+    s = first_ping[:, None] + np.arange(config.image_size)[None, :] * config.pixel_size_m
+    wave = col["wave_number_per_m"][:, None] * s
+    heave = col["heave_amplitude_m"][:, None] * np.sin(wave + col["heave_phase_rad"][:, None])
+    roll = col["roll_rad"][:, None] + col["roll_amplitude_rad"][:, None] * np.sin(wave + col["roll_phase_rad"][:, None])
+    ping_motion = np.stack([heave, roll], axis=-1)
+    return geometry.astype(np.float32), ping_motion.astype(np.float32), motion
+
+
+def heave_bound_m(config: SonarConfig) -> float:
+    """Largest heave of any ping [m]."""
+    return config.motion.heave_amplitude_m
 
 
 def window_far_slant_m(config: SonarConfig, geometry: np.ndarray) -> np.ndarray:
@@ -57,7 +67,7 @@ def window_far_slant_m(config: SonarConfig, geometry: np.ndarray) -> np.ndarray:
     g = geometry.astype(np.float64)
     far = g[:, 2] + config.image_size * config.bin_size_m
     if config.range_mode == "ground":
-        far = np.hypot(far, g[:, 0] + g[:, 7])
+        far = np.hypot(far, g[:, 0] + heave_bound_m(config))
     return far
 
 
@@ -78,7 +88,8 @@ def fan_extent(config: SonarConfig, geometry: np.ndarray, terrain_low_m, terrain
     before = np.zeros(len(g))
     after = np.zeros(len(g))
     step = config.bin_size_m / config.rays_per_bin
-    for h in (g[:, 0] - g[:, 7], g[:, 0] + g[:, 7]):
+    heave = heave_bound_m(config)
+    for h in (g[:, 0] - heave, g[:, 0] + heave):
         near_slant = np.hypot(u0, h) if config.range_mode == "ground" else u0
         far_ground = np.sqrt(np.maximum(far_slant**2 - h * h, 0.0))
         target_ground = np.minimum(g[:, 1] + np.asarray(target_radius_m, np.float64), far_ground)

@@ -373,7 +373,7 @@ class SideScanRenderer:
         cfg = self.config
         physical = cfg.physics_version == "physical"
         if physical:
-            geometry, _ = pass_geometry.view_geometry(cfg, seeds)
+            geometry, ping_motion, _ = pass_geometry.view_geometry(cfg, seeds)
             fan_first, fan_count = pass_geometry.fan_extent(
                 cfg, geometry, scenes.terrain_low_m[scene_index], scenes.terrain_high_m[scene_index],
                 scenes.target_top_m[scene_index], scenes.target_radius_m[scene_index])
@@ -398,7 +398,7 @@ class SideScanRenderer:
         view_noise = wp.array(noise_level, dtype=float, device=d)  # read by the full physics only
         if physical:
             return self._render_physical(scenes, view_scene, view_heading, view_fan_first, view_fan_count, view_seed,
-                                         view_noise, geometry, fan_count, view_count)
+                                         view_noise, geometry, ping_motion, fan_count, view_count)
 
         def launch(a: int, b: int) -> None:
             """Cast and finalise views [a, b): every per-view array is sliced alike."""
@@ -440,13 +440,14 @@ class SideScanRenderer:
         return RenderedViews(image=image, labels=labels, ray_count=rays)
 
     def _render_physical(self, scenes, view_scene, view_heading, view_fan_first, view_fan_count, view_seed, view_noise,
-                         geometry, fan_count, view_count) -> RenderedViews:
+                         geometry, ping_motion, fan_count, view_count) -> RenderedViews:
         """``render`` for the physical model (``_kernels_physical``): per-view pass geometry and noise floor."""
         cfg = self.config
         d = self.device
         params = sonar_params(cfg)
         params.max_slant_range_m = float(pass_geometry.window_far_slant_m(cfg, geometry).max()) + 0.1
         view_geometry = wp.array(geometry, dtype=float, device=d)
+        view_ping_motion = wp.array(ping_motion, dtype=float, device=d)
         floor = wp.array(pass_geometry.noise_floor_per_bin(cfg, geometry), dtype=float, device=d)
         energy, energy_fixed = self._energy[:view_count], self._energy_fixed[:view_count]
         hits, lost = self._hits[:view_count], self._lost[:view_count]
@@ -458,7 +459,7 @@ class SideScanRenderer:
                 _kernels_physical.cast_views_physical,
                 dim=(b - a, cfg.image_size * cfg.along_track_rays, int(fan_count[a:b].max())),
                 inputs=[scenes.mesh.id, scenes.terrain_face_count, params, view_scene[a:b], view_heading[a:b],
-                        view_fan_first[a:b], view_fan_count[a:b], view_geometry[a:b], scenes.mu_target, scenes.specular,
+                        view_fan_first[a:b], view_fan_count[a:b], view_geometry[a:b], view_ping_motion[a:b], scenes.mu_target, scenes.specular,
                         scenes.two_slope2, scenes.mu_seabed, scenes.texture_seed, self.texture],
                 outputs=[energy[a:b], energy_fixed[a:b], hits[a:b], lost[a:b]],
                 device=d,

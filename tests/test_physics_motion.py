@@ -16,7 +16,8 @@ from sonarsim.scene import DIFFICULTY_PRESETS, SceneRanges, SceneSpec, difficult
 from sonarsim.sonar_equation import noise_equivalent_sigma_db, noise_floor
 from sonarsim.targets import TargetSpec
 from sonarsim.terrain import TerrainSpec
-from sonarsim._kernels_physical import VIEW_COLUMNS
+from sonarsim import pass_geometry
+from sonarsim._kernels_physical import PING_COLUMNS, VIEW_COLUMNS
 
 MU = 0.5
 LABEL_SHADOW = 2
@@ -51,8 +52,10 @@ def test_motion_is_its_own_stream_and_off_by_default():
     assert np.array_equal(draw_pass_motion(42, bounds), draw_pass_motion(42, bounds))
     assert not np.array_equal(draw_pass_motion(42, bounds), draw_pass_motion(43, bounds))
     assert not PassMotion().enabled and not np.any(pass_motion([1, 2, 3], PassMotion()))
-    geometry, _ = view_geometry(SonarConfig.physical(), [5, 6])
-    assert geometry.shape == (2, VIEW_COLUMNS)
+    geometry, ping_motion, _ = view_geometry(SonarConfig.physical(), [5, 6])
+    assert geometry.shape == (2, VIEW_COLUMNS) and VIEW_COLUMNS == pass_geometry.VIEW_COLUMNS
+    assert ping_motion.shape == (2, SonarConfig().image_size, PING_COLUMNS)
+    assert np.abs(ping_motion[..., 0]).max() <= PassMotion.documented().heave_amplitude_m + 1e-7
 
 
 def test_altitude_error_reaches_the_kernel(device):
@@ -61,7 +64,7 @@ def test_altitude_error_reaches_the_kernel(device):
     bounds = PassMotion(altitude_error_m=0.5, range_error_m=1.0)
     cfg = SonarConfig.physical(physics="ideal", image_size=40, along_track_rays=2, motion=bounds)
     seed = 3
-    geometry, motion = view_geometry(cfg, [seed])
+    geometry, _, motion = view_geometry(cfg, [seed])
     h = cfg.altitude_m + motion[0, 0]
     assert abs(motion[0, 0]) > 0.1  # this seed moves the sonar noticeably
     (view,) = render_views([flat_scene((0.05, 0.05, 0.02))], [(0, 0.0, seed)], config=cfg, device=device)
@@ -77,7 +80,7 @@ def test_roll_moves_the_seabed_through_the_vertical_beam(device):
                                beam_width_vertical_deg=20.0, texture_contrast=0.0, motion=PassMotion(roll_deg=3.0))
     level = dataclasses.replace(cfg, motion=PassMotion())
     seed = 11
-    roll = view_geometry(cfg, [seed])[1][0, MOTION_FIELDS.index("roll_rad")]
+    roll = view_geometry(cfg, [seed])[2][0, MOTION_FIELDS.index("roll_rad")]
     assert abs(math.degrees(roll)) > 1.0
     scene = flat_scene((0.05, 0.05, 0.02))
     (rolled,) = render_views([scene], [(0, 0.0, seed)], config=cfg, device=device)
