@@ -171,6 +171,18 @@ def _add_dataset_parser(sub, fmt) -> None:
     knob("--mu-jitter", "mu_jitter", "random factor on the target's and the seabed's backscatter strengths", pair=True)
     knob("--view-noise", "view_noise_level", "draw each view's noise level log-uniformly in [MIN, MAX]: passes of one "
          "target differ in signal-to-noise ratio", pair=True)
+    from .scene import MATERIAL_MODELS
+    from .targets import POSE_MODELS
+    from .terrain import SEABED_MODELS
+
+    for flag, field, choices, what in (("--pose-model", "pose_model", POSE_MODELS, "target poses: legacy (yaw, small tilt), "
+                                        "resting (3-D resting poses) or authors (Euler angles +-90 deg, largest side 0.5 m)"),
+                                       ("--seabed-model", "seabed_model", SEABED_MODELS, "seabed: legacy fBm or types (flat "
+                                        "sand, rippled sand, mud, gravel with stones)"),
+                                       ("--material-model", "material_model", MATERIAL_MODELS, "target materials: legacy or "
+                                        "physical (steel, plastic, concrete, rock; diffuse and specular)")):
+        presets = ", ".join(f"{name} {getattr(r, field)}" for name, r in sorted(DIFFICULTY_PRESETS.items()))
+        ranges.add_argument(flag, choices=choices, default=argparse.SUPPRESS, dest=field, help=f"{what} (presets: {presets})")
     d.add_argument("--batch", type=int, default=None, metavar="B", help="targets per launch and per Ray task (None: 256 on cuda, 16 on cpu)")
     d.add_argument("--workers", type=int, default=None, metavar="W",
                    help="W > 1 starts a local Ray cluster of W workers (one GPU each where GPUs exist); None: in-process")

@@ -73,8 +73,12 @@ class SonarConfig:
     physics: str = "full"
     """'full': beam pattern, spreading loss, TVG and speckle; 'ideal': each pixel is the mean
     of mu * cos^2(incidence) over its rays, nothing else."""
+    physics_version: str = "legacy"
+    """Scattering and noise model, one of ``PHYSICS_VERSIONS``. Stays 'legacy' by default: a store
+    made before this field existed reads back as legacy. The physical model is
+    ``SonarConfig.physical()`` (the dataset's ``--difficulty physical``)."""
     materials: Materials = field(default_factory=Materials)
-    """Backscatter strengths."""
+    """Backscatter strengths (legacy materials; the physical model's are ``materials.MATERIALS``)."""
     beam_tilt_deg: float = 15.0
     """Depression angle of the vertical beam's axis below horizontal [deg]."""
     beam_width_vertical_deg: float = 40.0
@@ -98,8 +102,6 @@ class SonarConfig:
 
     # Physical model (physics_version 'physical'; ignored by 'legacy'). A store made before these
     # fields existed has the legacy version, which reads none of them.
-    physics_version: str = "legacy"
-    """Scattering and noise model: one of ``PHYSICS_VERSIONS``. Switch the default here."""
     source_level_db: float = 205.0
     """Source level SL [dB re 1 uPa at 1 m] (small 900 kHz class side scans: 200 to 215)."""
     noise_spectral_level_db: float = 44.0
