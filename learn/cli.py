@@ -127,19 +127,7 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_policy_commands(commands)
 
-    headroom = commands.add_parser("headroom", help="how much the second view's choice can matter (JSON)",
-                                   formatter_class=formatter,
-                                   description="Accuracy after a second view chosen by random, the best fixed "
-                                               "offset, a probe on the first view's features and the label oracle, "
-                                               "over the episodes whose first view is wrong (learn.headroom).")
-    headroom.add_argument("--checkpoint", required=True, help="classifier weights (.pt) or sidecar (.json)")
-    headroom.add_argument("--data", required=True, help="dataset store (Zarr directory)")
-    headroom.add_argument("--split", choices=list(SPLITS), default="val", help="split (model decisions: val only)")
-    headroom.add_argument("--json", required=True, help="output JSON, e.g. results/headroom.json")
-    headroom.add_argument("--batch-size", type=int, default=64, help="targets per encoder batch")
-    headroom.add_argument("--device", default=default_device(), help="torch device")
-    headroom.add_argument("--seed", type=int, default=0, help="seed of the probe's cross-validation folds")
-    headroom.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_headroom_parser(commands, formatter)
 
     report = commands.add_parser("report", help="tables of a training run's test results (Markdown + JSON)",
                                  formatter_class=formatter,
@@ -156,6 +144,23 @@ def build_parser() -> argparse.ArgumentParser:
                                              "(classifier or V-QF logs), e.g. after a run without matplotlib.")
     replot.add_argument("logs", nargs="+", help="NAME.train-log.csv files")
     return parser
+
+
+def _add_headroom_parser(commands, formatter) -> None:
+    """The `headroom` subcommand (learn.headroom)."""
+    headroom = commands.add_parser("headroom", help="how much the second view's choice can matter (JSON)",
+                                   formatter_class=formatter,
+                                   description="Accuracy after a second view chosen by random, the best fixed "
+                                               "offset, a probe on the first view's features and the label oracle, "
+                                               "over the episodes whose first view is wrong (learn.headroom).")
+    headroom.add_argument("--checkpoint", required=True, help="classifier weights (.pt) or sidecar (.json)")
+    headroom.add_argument("--data", required=True, help="dataset store (Zarr directory)")
+    headroom.add_argument("--split", choices=list(SPLITS), default="val", help="split (model decisions: val only)")
+    headroom.add_argument("--json", required=True, help="output JSON, e.g. results/headroom.json")
+    headroom.add_argument("--batch-size", type=int, default=64, help="targets per encoder batch")
+    headroom.add_argument("--device", default=default_device(), help="torch device")
+    headroom.add_argument("--seed", type=int, default=0, help="seed of the probe's cross-validation folds")
+    headroom.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def _train(args: argparse.Namespace) -> None:

@@ -3,7 +3,7 @@
 #
 #   bash scripts/physics_pipeline.sh OUT            # full: 8,000 x 6 store, GMVATR + AVG to a plateau (~7 min on an H100)
 #   bash scripts/physics_pipeline.sh OUT sweep      # candidates on 2,000-target stores (~6 min on an H100)
-#   DEVICE=cpu TARGETS=30 SWEEP_TARGETS=30 THROUGHPUT_VIEWS=12 EPOCHS=1 TIME_LIMIT=10 bash scripts/physics_pipeline.sh /tmp/p   # CPU smoke run
+#   DEVICE=cpu TARGETS=30 SWEEP_TARGETS=30 THROUGHPUT_VIEWS=12 THROUGHPUT_BATCH=12 EPOCHS=1 TIME_LIMIT=10 bash scripts/physics_pipeline.sh /tmp/p   # CPU smoke run
 #
 # Small result files land in OUT as each step ends (pipeline.log, throughput-*.json, stats.json,
 # headroom.json, the checkpoint's sidecar, training logs); stores go under $STORE_ROOT (large, not in OUT).
@@ -18,6 +18,7 @@ EPOCHS=${EPOCHS:-60}
 TARGETS=${TARGETS:-8000}
 SWEEP_TARGETS=${SWEEP_TARGETS:-2000}
 THROUGHPUT_VIEWS=${THROUGHPUT_VIEWS:-12288}
+THROUGHPUT_BATCH=${THROUGHPUT_BATCH:-4096}
 TRAIN_ARGS=${TRAIN_ARGS:---encoder-blocks 1,1,1,1}
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-2}
 mkdir -p "$OUT" "$STORE_ROOT"
@@ -45,9 +46,9 @@ stats() {  # NAME JSON [MAX_TARGETS]
 
 if [ "$MODE" = full ]; then
   log "throughput at 16 rays per pixel: physical preset, then the legacy (easy) baseline on the same card"
-  python benchmarks/throughput.py --device "${DEVICE%%:*}" --views "$THROUGHPUT_VIEWS" --batch 4096 --sweeps --difficulty physical \
+  python benchmarks/throughput.py --device "${DEVICE%%:*}" --views "$THROUGHPUT_VIEWS" --batch "$THROUGHPUT_BATCH" --sweeps --difficulty physical \
     --json "$OUT/throughput-physical.json" 2>&1 | tail -n 2 | tee -a "$OUT/pipeline.log"
-  python benchmarks/throughput.py --device "${DEVICE%%:*}" --views "$THROUGHPUT_VIEWS" --batch 4096 --sweeps --difficulty easy \
+  python benchmarks/throughput.py --device "${DEVICE%%:*}" --views "$THROUGHPUT_VIEWS" --batch "$THROUGHPUT_BATCH" --sweeps --difficulty easy \
     --json "$OUT/throughput-easy.json" 2>&1 | tail -n 2 | tee -a "$OUT/pipeline.log"
   log "store: $TARGETS x 6, --difficulty physical"
   store physical-8000 "$TARGETS" --difficulty physical

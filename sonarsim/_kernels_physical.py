@@ -146,7 +146,12 @@ def cast_views_physical(
     ray = pass_ray(p, view_geometry, view_ping_motion, v, view_heading_rad[v], view_fan_first[v], ping,
                    ping_ray - ping * p.along_rays, k)
     scene = view_scene[v]
-    hit = wp.mesh_query_ray(scene_mesh, ray.origin, ray.direction, p.max_slant_range_m, wp.mesh_get_group_root(scene_mesh, scene))
+    # This view's own far window edge (as seen from this ping), so that a view never depends on
+    # the other views of its launch: a hit beyond it could not land in the image anyway.
+    max_range = view_geometry[v, VIEW_BIN_NEAR] + float(p.bin_count) * p.bin_size_m
+    if p.ground_range != 0:
+        max_range = wp.sqrt(max_range * max_range + ray.altitude_m * ray.altitude_m)
+    hit = wp.mesh_query_ray(scene_mesh, ray.origin, ray.direction, max_range, wp.mesh_get_group_root(scene_mesh, scene))
     aim_in_window = ray.aim_bin >= 0 and ray.aim_bin < p.bin_count
     if not hit.result:
         if aim_in_window:

@@ -338,20 +338,8 @@ class SideScanRenderer:
         self._labels = wp.zeros(shape, dtype=wp.uint8, device=d)
         self._capacity = view_count
 
-    def render(self, scenes: SceneBatch, *, scene_index, heading_rad, seeds, noise_level=None) -> RenderedViews:
-        """Render views of resident scenes in one launch.
-
-        Args:
-            scenes: from ``build_scenes``.
-            scene_index: int [view]: which scene each view looks at.
-            heading_rad: float [view]: heading theta of each view's pass [rad].
-            seeds: int [view]: speckle and noise seed of each view.
-            noise_level: float [view]: mean additive noise intensity of each view (the full
-                physics only); None: the config's ``noise_level`` for every view.
-
-        Returns:
-            RenderedViews whose arrays are [view, image_size, image_size] on the device.
-        """
+    def _check_views(self, scenes: SceneBatch, scene_index, heading_rad, seeds, noise_level):
+        """``render``'s per-view arguments as arrays, checked; headings reduced to [0, 2 pi)."""
         scene_index = np.asarray(scene_index, dtype=np.int32)
         heading_rad = np.asarray(heading_rad, dtype=np.float64)
         seeds = np.asarray(seeds, dtype=np.int64)
@@ -369,7 +357,34 @@ class SideScanRenderer:
         noise_level = np.asarray(noise_level, dtype=np.float32)
         if noise_level.shape != (view_count,) or not np.all(np.isfinite(noise_level)) or noise_level.min() < 0:
             raise ConfigError("noise_level must hold one finite value >= 0 per view")
+        return scene_index, heading_rad, seeds, noise_level
 
+    def _launch_split(self, launch, view_count: int) -> None:
+        """Run ``launch(a, b)`` over all views: once on CUDA, over threads on the CPU."""
+        threads = min(self.cpu_threads, view_count) if self.device.is_cpu else 1
+        if threads == 1:
+            launch(0, view_count)
+        else:
+            bounds = np.linspace(0, view_count, threads + 1).round().astype(int)
+            with ThreadPoolExecutor(threads) as pool:
+                list(pool.map(launch, bounds[:-1], bounds[1:]))
+
+    def render(self, scenes: SceneBatch, *, scene_index, heading_rad, seeds, noise_level=None) -> RenderedViews:
+        """Render views of resident scenes in one launch.
+
+        Args:
+            scenes: from ``build_scenes``.
+            scene_index: int [view]: which scene each view looks at.
+            heading_rad: float [view]: heading theta of each view's pass [rad].
+            seeds: int [view]: speckle and noise seed of each view.
+            noise_level: float [view]: mean additive noise intensity of each view (the full
+                physics only); None: the config's ``noise_level`` for every view.
+
+        Returns:
+            RenderedViews whose arrays are [view, image_size, image_size] on the device.
+        """
+        scene_index, heading_rad, seeds, noise_level = self._check_views(scenes, scene_index, heading_rad, seeds, noise_level)
+        view_count = len(scene_index)
         cfg = self.config
         physical = cfg.physics_version == "physical"
         if physical:
@@ -429,13 +444,7 @@ class SideScanRenderer:
                 device=d,
             )
 
-        threads = min(self.cpu_threads, view_count) if d.is_cpu else 1
-        if threads == 1:
-            launch(0, view_count)
-        else:
-            bounds = np.linspace(0, view_count, threads + 1).round().astype(int)
-            with ThreadPoolExecutor(threads) as pool:
-                list(pool.map(launch, bounds[:-1], bounds[1:]))
+        self._launch_split(launch, view_count)
         rays = int(fan_count.sum()) * cfg.image_size * cfg.along_track_rays
         return RenderedViews(image=image, labels=labels, ray_count=rays)
 
@@ -444,8 +453,7 @@ class SideScanRenderer:
         """``render`` for the physical model (``_kernels_physical``): per-view pass geometry and noise floor."""
         cfg = self.config
         d = self.device
-        params = sonar_params(cfg)
-        params.max_slant_range_m = float(pass_geometry.window_far_slant_m(cfg, geometry).max()) + 0.1
+        params = self.params  # max_slant_range_m unused: each view casts to its own far edge
         view_geometry = wp.array(geometry, dtype=float, device=d)
         view_ping_motion = wp.array(ping_motion, dtype=float, device=d)
         floor = wp.array(pass_geometry.noise_floor_per_bin(cfg, geometry), dtype=float, device=d)
@@ -473,13 +481,7 @@ class SideScanRenderer:
                 device=d,
             )
 
-        threads = min(self.cpu_threads, view_count) if d.is_cpu else 1
-        if threads == 1:
-            launch(0, view_count)
-        else:
-            bounds = np.linspace(0, view_count, threads + 1).round().astype(int)
-            with ThreadPoolExecutor(threads) as pool:
-                list(pool.map(launch, bounds[:-1], bounds[1:]))
+        self._launch_split(launch, view_count)
         rays = int(fan_count.sum()) * cfg.image_size * cfg.along_track_rays
         return RenderedViews(image=image, labels=labels, ray_count=rays)
 

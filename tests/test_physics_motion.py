@@ -155,3 +155,14 @@ def test_physical_preset_scenes_are_reproducible():
     a = sample_scene(np.random.default_rng(9), "cylinder", ranges=DIFFICULTY_PRESETS["physical"])
     b = sample_scene(np.random.default_rng(9), "cylinder", ranges=DIFFICULTY_PRESETS["physical"])
     assert a == b and a.target_material in ("steel", "plastic") and a.terrain.seabed_type
+
+
+def test_a_view_does_not_depend_on_its_launch(device):
+    """Physical model with motion: a view rendered alone and beside other scenes' views is bit-identical
+    (image and labels), as the dataset's resume and verify need."""
+    cfg = SonarConfig.physical(image_size=32, along_track_rays=2)
+    rng = np.random.default_rng(4)
+    scenes = [sample_scene(rng, name, ranges=DIFFICULTY_PRESETS["physical"]) for name in ("cone", "rock", "cylinder")]
+    alone = render_views([scenes[0]], [(0, 30.0, 5)], config=cfg, device=device)[0]
+    batch = render_views(scenes, [(1, 200.0, 9), (0, 30.0, 5), (2, 75.0, 2)], config=cfg, device=device)[1]
+    assert np.array_equal(alone.image, batch.image) and np.array_equal(alone.labels, batch.labels)
