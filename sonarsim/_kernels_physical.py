@@ -1,0 +1,272 @@
+"""Warp kernels of the physical model (``SonarConfig.physics_version == 'physical'``).
+
+The legacy kernels in ``_kernels`` are left as they were, so stores made with them still render
+bit for bit; these share their helpers (fBm, beam pattern, labels). What differs:
+
+- per-view pass geometry with vehicle motion (``VIEW_*`` columns, from ``motion.py``);
+- scattering per unit area: Lambert mu cos^2 plus a Kirchhoff specular lobe (``materials.py``),
+  weighted per ray by sin(depression) / cos(incidence) so that a tilted facet follows the law
+  per unit area (a facet's ray count already carries one cos(incidence));
+- calibrated images (TVG removes spreading and absorption exactly) with the sonar equation's
+  noise floor per range bin (``sonar_equation.py``) and receiver saturation;
+- seabeds with sand ripples and gravel stones.
+"""
+
+import warp as wp
+
+from ._kernels import COUNT_SHIFT, FIXED_POINT_SCALE, SonarParams, fbm, gaussian_beam, pixel_label, seabed_reflectivity
+
+wp.set_module_options({"enable_backward": False})
+
+# Columns of the per-view geometry array [view, VIEW_COLUMNS] (float32), filled by pass_geometry.py.
+VIEW_ALTITUDE = 0  # mean height of the sonar above z = 0 [m]
+VIEW_RANGE = 1  # closest-approach ground range [m]
+VIEW_BIN_NEAR = 2  # range of the first bin's near edge, slant or ground [m]
+VIEW_FIRST_PING = 3  # along-track position of the first ping [m]
+VIEW_CRAB = 4  # crab (look direction minus the track's normal) [rad]
+VIEW_COS_PITCH = 5
+VIEW_SIN_PITCH = 6
+VIEW_COLUMNS = 7
+# Per-ping motion [view, ping, PING_COLUMNS]: the heave and roll series, sampled on the host.
+PING_HEAVE = 0  # [m]
+PING_ROLL = 1  # constant roll plus its series [rad]
+PING_COLUMNS = 2
+
+MAX_RAY_INTENSITY = 1.0e7  # keeps the fixed-point sums far from int64 overflow
+
+
+@wp.struct
+class PassRay:
+    origin: wp.vec3
+    direction: wp.vec3
+    altitude_m: float
+    aim_slant_m: float
+    sin_depression: float
+    psi_rad: float
+    roll_rad: float
+    aim_bin: int
+
+
+@wp.func
+def pass_ray(p: SonarParams, geometry: wp.array2d(dtype=float), ping_motion: wp.array3d(dtype=float), v: int,
+             heading_rad: float, fan_first: int, ping: int, along: int, k: int) -> PassRay:
+    """Ray k of a ping of a moving sonar: aimed at the flat seabed from the ping's actual height,
+    uniformly in the column coordinate, then turned by crab and pitch (both keep it unit length)."""
+    s = geometry[v, VIEW_FIRST_PING] + float(ping) * p.ping_spacing_m
+    h = geometry[v, VIEW_ALTITUDE] + ping_motion[v, ping, PING_HEAVE]
+    bin_near = geometry[v, VIEW_BIN_NEAR]
+    u = bin_near + (float(k - fan_first) + 0.5) * p.bin_size_m / float(p.rays_per_bin)
+    aim_slant = u
+    if p.ground_range != 0:
+        aim_slant = wp.sqrt(u * u + h * h)
+    sin_dep = wp.min(h / aim_slant, 1.0)
+    cos_dep = wp.sqrt(1.0 - sin_dep * sin_dep)
+
+    track = wp.vec3(wp.cos(heading_rad), wp.sin(heading_rad), 0.0)
+    port = wp.vec3(-track[1], track[0], 0.0)
+    psi = p.beam_width_h_rad * ((float(along) + 0.5) / float(p.along_rays) - 0.5)
+    look = psi + geometry[v, VIEW_CRAB]
+    # the fan turned by pitch about the port axis: along-track and vertical components mix
+    d_track = wp.sin(look) * cos_dep
+    d_up = -sin_dep
+    cos_p = geometry[v, VIEW_COS_PITCH]
+    sin_p = geometry[v, VIEW_SIN_PITCH]
+    ray = PassRay()
+    ray.origin = port * (-geometry[v, VIEW_RANGE]) + track * s + wp.vec3(0.0, 0.0, h)
+    ray.direction = port * (wp.cos(look) * cos_dep) + track * (d_track * cos_p + d_up * sin_p) \
+        + wp.vec3(0.0, 0.0, d_up * cos_p - d_track * sin_p)
+    ray.altitude_m = h
+    ray.aim_slant_m = aim_slant
+    ray.sin_depression = sin_dep
+    ray.psi_rad = psi
+    ray.roll_rad = ping_motion[v, ping, PING_ROLL]
+    ray.aim_bin = int(wp.floor((u - bin_near) / p.bin_size_m))
+    return ray
+
+
+@wp.func
+def backscatter_per_area(mu: float, specular: float, two_slope2: float, cos_inc: float) -> float:
+    """sigma(incidence): Lambert mu cos^2 plus the Kirchhoff lobe R^2 exp(-tan^2 / 2s^2) / (2 s^2 cos^4)."""
+    c2 = cos_inc * cos_inc
+    sigma = mu * c2
+    if specular > 0.0:
+        tan2 = (1.0 - c2) / c2
+        sigma += specular * wp.exp(-tan2 / two_slope2) / (two_slope2 * c2 * c2)
+    return sigma
+
+
+@wp.func
+def facet_weight(p: SonarParams, ray: PassRay, t: float, cos_inc: float) -> float:
+    """Area a ray stands for on the surface it hits, over the flat-seabed area of the pixel it lands in.
+
+    The fan's rays are spaced evenly in aimed range; where they cross the flat seabed each stands
+    for 1/rays of a pixel's area. A facet met at distance t (not at the aimed range) with incidence
+    theta collects rays at a density higher by (u / t) sin(depression) / cos(theta) per unit area,
+    and the pixel where it lands (slant columns) has a flat-seabed area cos(grazing) larger or
+    smaller than the aimed one: sigma times this weight, summed over a pixel's rays and divided by
+    their number, is the backscatter per flat-seabed area; on the flat seabed it is exactly sigma.
+    """
+    h2 = ray.altitude_m * ray.altitude_m
+    if p.ground_range != 0:
+        return ray.sin_depression * (t / ray.aim_slant_m) / cos_inc
+    ground_hit = wp.sqrt(wp.max(t * t - h2, 0.0))
+    ground_aim = wp.max(wp.sqrt(wp.max(ray.aim_slant_m * ray.aim_slant_m - h2, 0.0)), 1.0e-3)
+    return ray.sin_depression * (ground_hit / ground_aim) / cos_inc
+
+
+@wp.kernel
+def cast_views_physical(
+    scene_mesh: wp.uint64,
+    terrain_face_count: int,
+    p: SonarParams,
+    # Per view
+    view_scene: wp.array(dtype=int),
+    view_heading_rad: wp.array(dtype=float),
+    view_fan_first: wp.array(dtype=int),
+    view_fan_count: wp.array(dtype=int),
+    view_geometry: wp.array2d(dtype=float),
+    view_ping_motion: wp.array3d(dtype=float),
+    # Per scene
+    scene_mu_target: wp.array(dtype=float),
+    scene_specular: wp.array(dtype=float),
+    scene_two_slope2: wp.array(dtype=float),
+    scene_mu_seabed: wp.array(dtype=float),
+    scene_texture_seed: wp.array(dtype=wp.uint32),
+    texture: wp.array2d(dtype=float),
+    # Outputs, [view, ping, bin]
+    out_energy: wp.array3d(dtype=float),
+    out_energy_fixed: wp.array3d(dtype=wp.int64),
+    out_hits: wp.array3d(dtype=int),
+    out_lost: wp.array3d(dtype=int),
+):
+    v, ping_ray, k = wp.tid()
+    if k >= view_fan_count[v]:
+        return
+    ping = ping_ray / p.along_rays
+    ray = pass_ray(p, view_geometry, view_ping_motion, v, view_heading_rad[v], view_fan_first[v], ping,
+                   ping_ray - ping * p.along_rays, k)
+    scene = view_scene[v]
+    # This view's own far window edge (as seen from this ping), so that a view never depends on
+    # the other views of its launch: a hit beyond it could not land in the image anyway.
+    max_range = view_geometry[v, VIEW_BIN_NEAR] + float(p.bin_count) * p.bin_size_m
+    if p.ground_range != 0:
+        max_range = wp.sqrt(max_range * max_range + ray.altitude_m * ray.altitude_m)
+    hit = wp.mesh_query_ray(scene_mesh, ray.origin, ray.direction, max_range, wp.mesh_get_group_root(scene_mesh, scene))
+    aim_in_window = ray.aim_bin >= 0 and ray.aim_bin < p.bin_count
+    if not hit.result:
+        if aim_in_window:
+            wp.atomic_add(out_lost, v, ping, ray.aim_bin, COUNT_SHIFT)
+        return
+    on_target = hit.face >= terrain_face_count
+    if on_target and aim_in_window:
+        wp.atomic_add(out_lost, v, ping, ray.aim_bin, 1)  # the aimed seabed is in the target's shadow
+
+    t = hit.t
+    u = t
+    if p.ground_range != 0:
+        u = wp.sqrt(wp.max(t * t - ray.altitude_m * ray.altitude_m, 0.0))
+    b = int(wp.floor((u - view_geometry[v, VIEW_BIN_NEAR]) / p.bin_size_m))
+    if b < 0 or b >= p.bin_count:
+        return
+    cos_inc = wp.abs(wp.dot(hit.normal, ray.direction))
+    intensity = float(0.0)
+    if cos_inc > 1.0e-3:
+        sigma = float(0.0)
+        if on_target:
+            sigma = backscatter_per_area(scene_mu_target[scene], scene_specular[scene], scene_two_slope2[scene], cos_inc)
+        else:
+            point = ray.origin + ray.direction * t
+            mu = scene_mu_seabed[scene] * seabed_reflectivity(p, point, scene_texture_seed[scene], texture)
+            sigma = mu * cos_inc * cos_inc
+        intensity = wp.min(sigma * facet_weight(p, ray, t, cos_inc), MAX_RAY_INTENSITY)
+        if p.full != 0:
+            dep = wp.asin(ray.sin_depression)
+            beam = gaussian_beam(dep - p.beam_tilt_rad + ray.roll_rad, p.beam_width_v_rad) * gaussian_beam(ray.psi_rad, p.beam_width_h_rad)
+            intensity = intensity * beam * beam  # calibrated: TVG removes spreading and absorption
+
+    if p.deterministic != 0:
+        wp.atomic_add(out_energy_fixed, v, ping, b, wp.int64(intensity * FIXED_POINT_SCALE + 0.5))
+    else:
+        wp.atomic_add(out_energy, v, ping, b, intensity)
+    if on_target:
+        wp.atomic_add(out_hits, v, ping, b, COUNT_SHIFT)
+    else:
+        wp.atomic_add(out_hits, v, ping, b, 1)
+
+
+@wp.kernel
+def finalize_views_physical(
+    p: SonarParams,
+    saturation: float,
+    view_seed: wp.array(dtype=wp.uint32),
+    view_noise_level: wp.array(dtype=float),
+    noise_floor: wp.array2d(dtype=float),
+    energy: wp.array3d(dtype=float),
+    energy_fixed: wp.array3d(dtype=wp.int64),
+    hits: wp.array3d(dtype=int),
+    lost: wp.array3d(dtype=int),
+    # Outputs
+    out_image: wp.array3d(dtype=float),
+    out_labels: wp.array3d(dtype=wp.uint8),
+):
+    v, ping, b = wp.tid()
+    rays = p.rays_per_bin * p.along_rays
+    value = energy[v, ping, b]
+    if p.deterministic != 0:
+        value = float(energy_fixed[v, ping, b]) / FIXED_POINT_SCALE
+    value = value / float(rays)
+    out_labels[v, ping, b] = pixel_label(hits[v, ping, b], lost[v, ping, b], rays)
+    if p.full != 0:
+        state = wp.rand_init(wp.int32(view_seed[v]), ping * p.bin_count + b)
+        if p.speckle_looks > 0:
+            speckle = float(0.0)
+            for _ in range(p.speckle_looks):
+                speckle += -wp.log(1.0 - wp.randf(state))
+            value = value * speckle / float(p.speckle_looks)
+        # the sonar equation's noise floor of this range bin, plus any extra (ablation) noise
+        noise = noise_floor[v, b] + view_noise_level[v]
+        value = value + noise * (-wp.log(1.0 - wp.randf(state)))
+        value = wp.min(value, saturation)
+    out_image[v, ping, b] = value
+
+
+@wp.kernel
+def terrain_heights_seabed(
+    scene_seed: wp.array(dtype=wp.uint32),
+    scene_amplitude_m: wp.array(dtype=float),
+    scene_wavelength_m: wp.array(dtype=float),
+    scene_persistence: wp.array(dtype=float),
+    scene_ripple: wp.array(dtype=wp.vec4),
+    scene_stones: wp.array(dtype=wp.vec2),
+    octaves: int,
+    grid_size: int,
+    spacing_m: float,
+    # Outputs
+    out_points: wp.array(dtype=wp.vec3),
+):
+    """fBm relief (as ``_kernels.terrain_heights``) plus sand ripples and gravel stones.
+
+    scene_ripple: (height [m], wavelength [m], crest normal direction [rad], defect strength);
+    scene_stones: (largest stone height [m], stone size [m]).
+    """
+    s, iy, ix = wp.tid()
+    half = 0.5 * float(grid_size - 1) * spacing_m
+    x = float(ix) * spacing_m - half
+    y = float(iy) * spacing_m - half
+    xy = wp.vec2(x, y)
+    state = wp.rand_init(wp.int32(scene_seed[s]))
+    z = scene_amplitude_m[s] * fbm(state, xy / scene_wavelength_m[s], octaves, scene_persistence[s])
+    ripple = scene_ripple[s]
+    if ripple[0] > 0.0:
+        wavelength = ripple[1]
+        across = x * wp.cos(ripple[2]) + y * wp.sin(ripple[2])
+        # defects: a slowly varying phase bends, splits and ends crests; the height wanders
+        bend = fbm(wp.rand_init(wp.int32(scene_seed[s]), 1), xy / (4.0 * wavelength), 2, 0.5)
+        fade = wp.clamp(0.75 + 0.6 * fbm(wp.rand_init(wp.int32(scene_seed[s]), 2), xy / (2.5 * wavelength), 2, 0.5), 0.2, 1.0)
+        phase = 6.2831853 * (across / wavelength + ripple[3] * bend)
+        z += 0.5 * ripple[0] * fade * wp.sin(phase)
+    stones = scene_stones[s]
+    if stones[0] > 0.0:
+        bump = wp.noise(wp.rand_init(wp.int32(scene_seed[s]), 3), xy / stones[1])
+        z += stones[0] * wp.max(bump - 0.3, 0.0) / 0.7
+    out_points[(s * grid_size + iy) * grid_size + ix] = wp.vec3(x, y, z)
