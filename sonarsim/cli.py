@@ -1,4 +1,4 @@
-"""Command line: ``python -m sonarsim render | gallery | dataset | verify``.
+"""Command line: ``python -m sonarsim render | gallery | dataset | verify | swath``.
 
 Each subcommand builds a config and calls a library function. User mistakes print one line,
 ``error: ...``, on stderr and exit with status 2; bugs keep their traceback.
@@ -106,6 +106,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     _add_dataset_parser(sub, fmt)
     _add_verify_parser(sub, fmt)
+    from .swath_cli import add_swath_parser
+
+    add_swath_parser(sub, fmt)
     return parser
 
 
@@ -288,7 +291,10 @@ def cmd_verify(args) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    handlers = {"render": cmd_render, "gallery": cmd_gallery, "dataset": cmd_dataset, "verify": cmd_verify}
+    from .swath_cli import cmd_swath
+
+    handlers = {"render": cmd_render, "gallery": cmd_gallery, "dataset": cmd_dataset, "verify": cmd_verify,
+                "swath": cmd_swath}
     try:
         return handlers[args.command](args)
     except SonarSimError as exc:

@@ -363,3 +363,86 @@ def ping_seeds(spec: SurveySpec, line_index: int, first_ping: int, count: int) -
         z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
         z = z ^ (z >> np.uint64(31))
     return (z & np.uint64(0x7FFFFFFF)).astype(np.uint32)
+
+
+# -- survey files: a plan as JSON, random targets --------------------------------------------------
+def draw_survey_targets(rng: np.random.Generator, count: int, region_m, *, margin_m: float = 2.0,
+                        materials=None) -> tuple[SurveyTarget, ...]:
+    """``count`` random targets, uniform over the region (``margin_m`` inside its edges): class
+    uniform over the five, size and pose as the OID data draw them (``targets.sample_target``), mu
+    the class material's nominal strength."""
+    from .config import Materials
+    from .targets import CLASS_NAMES, CLASS_SHAPES, sample_target
+
+    materials = materials or Materials()
+    x0, y0, x1, y1 = region_m
+    out = []
+    for _ in range(count):
+        class_name = CLASS_NAMES[int(rng.integers(0, len(CLASS_NAMES)))]
+        target = sample_target(rng, class_name)
+        x = float(rng.uniform(x0 + margin_m, x1 - margin_m))
+        y = float(rng.uniform(y0 + margin_m, y1 - margin_m))
+        out.append(SurveyTarget(target, x, y, float(getattr(materials, CLASS_SHAPES[class_name].material))))
+    return tuple(out)
+
+
+def target_to_dict(t: SurveyTarget) -> dict:
+    spec = t.target
+    return {"class_name": spec.class_name, "dims_m": list(spec.dims_m), "yaw_rad": spec.yaw_rad,
+            "tilt_rad": spec.tilt_rad, "burial_m": spec.burial_m, "shape_seed": spec.shape_seed,
+            "x_m": t.x_m, "y_m": t.y_m, "mu": t.mu}
+
+
+def target_from_dict(d: dict) -> SurveyTarget:
+    try:
+        spec = TargetSpec(class_name=d["class_name"], dims_m=tuple(float(v) for v in d["dims_m"]),
+                          yaw_rad=float(d.get("yaw_rad", 0.0)), tilt_rad=float(d.get("tilt_rad", 0.0)),
+                          burial_m=float(d.get("burial_m", 0.0)), shape_seed=int(d.get("shape_seed", 0)))
+        return SurveyTarget(spec, float(d["x_m"]), float(d["y_m"]), float(d.get("mu", 1.0)))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ConfigError(f"a target needs class_name, dims_m, x_m and y_m ({exc})") from None
+
+
+def spec_to_dict(spec: SurveySpec) -> dict:
+    """Plain JSON of a survey (the plan file format, targets included)."""
+    return {
+        "region_m": list(spec.region_m),
+        "lines": [{"start_xy_m": list(line.start_xy_m), "end_xy_m": list(line.end_xy_m)} for line in spec.lines],
+        "targets": [target_to_dict(t) for t in spec.targets],
+        "terrain": dataclasses.asdict(spec.terrain),
+        "mu_seabed": spec.mu_seabed,
+        "seed": spec.seed,
+        "start_time_s": spec.start_time_s,
+        "line_gap_s": spec.line_gap_s,
+    }
+
+
+def spec_from_dict(data: dict, *, seed: int | None = None, target_count: int | None = None) -> SurveySpec:
+    """A survey from its plan JSON: ``lines`` (each ``start_xy_m``, ``end_xy_m``) and optional
+    ``region_m``, ``targets``, ``target_count`` (random targets drawn from the seed when no targets
+    are listed), ``terrain``, ``mu_seabed``, ``seed``, ``start_time_s``, ``line_gap_s``.
+
+    Args:
+        seed, target_count: override the file's values where given.
+    """
+    if not isinstance(data, dict) or not isinstance(data.get("lines"), list):
+        raise ConfigError("a survey plan is a JSON object with a list 'lines' of {start_xy_m, end_xy_m}")
+    try:
+        lines = tuple(SurveyLine(tuple(line["start_xy_m"]), tuple(line["end_xy_m"])) for line in data["lines"])
+    except (KeyError, TypeError) as exc:
+        raise ConfigError(f"every line of a plan needs start_xy_m and end_xy_m ({exc})") from None
+    seed = int(data.get("seed", 0) if seed is None else seed)
+    region = tuple(float(v) for v in data.get("region_m", (0.0, 0.0, 1200.0, 1200.0)))
+    if len(region) != 4:
+        raise ConfigError(f"region_m must be X_MIN Y_MIN X_MAX Y_MAX (got {data.get('region_m')!r})")
+    terrain = TerrainSpec(**data["terrain"]) if isinstance(data.get("terrain"), dict) else TerrainSpec()
+    targets = tuple(target_from_dict(t) for t in data.get("targets") or ())
+    count = data.get("target_count", 0) if target_count is None else target_count
+    if not targets and count:
+        if int(count) < 0:
+            raise ConfigError(f"target_count must be >= 0 (got {count})")
+        rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(SURVEY_STREAM, 0xFFFD)))
+        targets = draw_survey_targets(rng, int(count), region)
+    return SurveySpec(lines=lines, targets=targets, region_m=region, terrain=terrain,
+                      mu_seabed=float(data.get("mu_seabed", 0.5)), seed=seed,
+                      start_time_s=float(data.get("start_time_s", 0.0)), line_gap_s=float(data.get("line_gap_s", 60.0)))

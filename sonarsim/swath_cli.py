@@ -1,0 +1,138 @@
+"""``python -m sonarsim swath``: render survey lines into a survey store, with PNG, XTF and mosaic.
+
+The lines come from ``--line X0 Y0 X1 Y1`` (repeatable) or a plan file (``--plan FILE.json``, the
+format of ``sonarsim.swath.spec_from_dict``; ``planning.survey_views.write_lawnmower_plan`` writes
+the paper's lawnmower as one). Every output path is checked before any rendering starts.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+
+def add_swath_parser(sub, fmt) -> None:
+    from .cli import finite_float, positive_float
+    from .swath import SwathConfig
+    from .xtf import SAMPLE_FORMATS
+
+    d = SwathConfig()
+    s = sub.add_parser(
+        "swath", formatter_class=fmt,
+        help="render survey lines (full-swath waterfalls, both sides) into a Zarr store; PNG, XTF and mosaic",
+        description="Render straight survey lines at survey geometry (paper: 50 m range, 10 m height from bottom, "
+                    "2 m/s) over one procedural seabed with targets, into a Zarr v3 survey store at --out.")
+    s.add_argument("--out", required=True, metavar="DIR", help="survey store (a new directory, e.g. survey.zarr)")
+    s.add_argument("--line", type=finite_float, nargs=4, action="append", metavar=("X0", "Y0", "X1", "Y1"),
+                   help="a survey line from (X0, Y0) to (X1, Y1) [m] (repeat for several, flown in order)")
+    s.add_argument("--plan", metavar="FILE.json", help="survey plan: lines (and optionally region, targets, seed)")
+    s.add_argument("--region", type=finite_float, nargs=4, metavar=("XMIN", "YMIN", "XMAX", "YMAX"), default=None,
+                   help="survey region [m] (default: the plan's, else 0 0 1200 1200); every line must lie inside")
+    s.add_argument("--targets", type=int, default=None, metavar="N",
+                   help="random targets drawn from --seed over the region (default: the plan's targets, else 16)")
+    s.add_argument("--seed", type=int, default=None, help="survey seed: seabed, targets, motion, speckle (default: plan's, else 0)")
+    s.add_argument("--range-m", type=positive_float, default=d.range_m, help="slant range per side [m]")
+    s.add_argument("--altitude-m", type=positive_float, default=d.altitude_m, help="height from bottom [m]")
+    s.add_argument("--speed-mps", type=positive_float, default=d.speed_mps, help="speed along the lines [m/s]")
+    s.add_argument("--bin-size-m", type=positive_float, default=d.bin_size_m, help="slant-range bin [m]")
+    s.add_argument("--rays-per-bin", type=int, default=d.rays_per_bin, help="fan rays per range bin")
+    s.add_argument("--along-track-rays", type=int, default=d.along_track_rays, help="rays across the horizontal beam")
+    s.add_argument("--block-pings", type=int, default=d.block_pings, help="pings per block (one terrain tile each)")
+    s.add_argument("--terrain", choices=("perlin", "flat"), default="perlin", help="seabed relief")
+    s.add_argument("--physics", choices=("full", "ideal"), default="full", help="'ideal': mu cos^2 only")
+    s.add_argument("--no-motion", action="store_true", help="fly the lines exactly, level, at the nominal altitude")
+    s.add_argument("--dtype", choices=("float16", "float32"), default="float16", help="storage type of the waterfalls")
+    s.add_argument("--png", metavar="FILE.png", help="waterfall image of one line (--png-line)")
+    s.add_argument("--png-line", type=int, default=0, help="which line --png shows")
+    s.add_argument("--xtf", metavar="DIR", help="also write one XTF file per line into DIR (line_000.xtf, ...)")
+    s.add_argument("--xtf-format", choices=tuple(SAMPLE_FORMATS), default="uint16", help="XTF sample format")
+    s.add_argument("--mosaic", metavar="FILE.png", help="geo-referenced mosaic of the survey with targets marked")
+    s.add_argument("--mosaic-resolution-m", type=positive_float, default=1.0, help="mosaic cell size [m]")
+    s.add_argument("--device", default=None, help="cpu, cuda or cuda:N (default: cuda where available, else cpu)")
+    s.add_argument("--no-progress", action="store_true", help="no per-line progress on stderr")
+
+
+def _read_plan(path: str) -> dict:
+    from .errors import ConfigError
+
+    try:
+        return json.loads(Path(path).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(f"--plan {path}: no such file") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ConfigError(f"--plan {path}: not a readable JSON plan ({exc})") from None
+
+
+def survey_from_args(args):
+    """(SurveySpec, SwathConfig) that the flags describe; raises ConfigError naming the flag."""
+    from .errors import ConfigError
+    from .swath import SwathConfig, VehicleMotion, spec_from_dict
+
+    if bool(args.line) == bool(args.plan):
+        raise ConfigError("give the lines with --line X0 Y0 X1 Y1 (repeatable) or --plan FILE.json, one of the two")
+    plan = _read_plan(args.plan) if args.plan else {"lines": [{"start_xy_m": l[:2], "end_xy_m": l[2:]} for l in args.line]}
+    if args.region is not None:
+        plan["region_m"] = list(args.region)
+    if args.terrain == "flat":
+        plan["terrain"] = {"kind": "flat", "amplitude_m": 0.0}
+    if args.targets is not None and args.targets < 0:
+        raise ConfigError(f"--targets must be >= 0 (got {args.targets})")
+    count = args.targets if args.targets is not None else (None if plan.get("targets") else plan.get("target_count", 16))
+    if args.targets is not None:
+        plan["targets"] = []
+    spec = spec_from_dict(plan, seed=args.seed, target_count=count)
+    for flag in ("rays_per_bin", "along_track_rays", "block_pings"):
+        if getattr(args, flag) < 1:
+            raise ConfigError(f"--{flag.replace('_', '-')} must be >= 1 (got {getattr(args, flag)})")
+    config = SwathConfig(range_m=args.range_m, altitude_m=args.altitude_m, speed_mps=args.speed_mps,
+                         bin_size_m=args.bin_size_m, rays_per_bin=args.rays_per_bin,
+                         along_track_rays=args.along_track_rays, block_pings=args.block_pings, physics=args.physics,
+                         motion=VehicleMotion.still() if args.no_motion else VehicleMotion())
+    return spec, config
+
+
+def _check_outputs(args, spec) -> None:
+    from .atomic import check_output_path
+    from .errors import ConfigError
+    from .swath_store import check_store_path
+
+    check_store_path(args.out)
+    for flag in ("png", "mosaic"):
+        value = getattr(args, flag)
+        if value is not None:
+            if Path(value).suffix.lower() != ".png":
+                raise ConfigError(f"--{flag} {value} must end in .png")
+            check_output_path(value, what=f"--{flag}")
+    if args.png is not None and not 0 <= args.png_line < len(spec.lines):
+        raise ConfigError(f"--png-line {args.png_line} does not exist: the survey has {len(spec.lines)} line(s)")
+    if args.xtf is not None:
+        check_output_path(Path(args.xtf) / "line_000.xtf", what="--xtf")
+
+
+def cmd_swath(args) -> int:
+    from .cli import resolve_device
+    from .provenance import provenance_record
+    from .swath_store import open_survey, read_line, render_survey, waterfall_display, write_png
+
+    spec, config = survey_from_args(args)
+    _check_outputs(args, spec)
+    device = resolve_device(args.device)
+    summary = render_survey(spec, config, args.out, device=device, dtype=args.dtype,
+                            provenance=provenance_record(device=device, argv=sys.argv), progress=not args.no_progress)
+    print(summary.format())
+    group = open_survey(summary.path)
+    if args.png:
+        print(write_png(args.png, waterfall_display(read_line(group, args.png_line))))
+    if args.xtf:
+        from .xtf import write_xtf
+
+        for index in range(len(spec.lines)):
+            line = read_line(group, index)
+            print(write_xtf(Path(args.xtf) / f"line_{index:03d}.xtf", line.port, line.starboard, line.nav, config,
+                            sample_format=args.xtf_format))
+    if args.mosaic:
+        from .mosaic import write_mosaic_png
+
+        print(write_mosaic_png(group, args.mosaic, resolution_m=args.mosaic_resolution_m))
+    return 0

@@ -1,0 +1,295 @@
+"""Survey stores: every line's waterfalls, labels and navigation, and the targets, in one Zarr v3 group.
+
+Layout of ``SURVEY.zarr`` (a user opens it with ``zarr`` alone)::
+
+    attrs            format "sonarsim-swath", config (SwathConfig), survey (plan JSON with targets),
+                     provenance (commit, device, date, argv), units, conventions
+    line_000/        attrs: start_xy_m, end_xy_m, heading_rad, ping_count
+      port           [ping, bin]  linear intensity (float16 or float32), bin 0 at the sonar
+      starboard      [ping, bin]
+      labels_port    [ping, bin]  uint8: 0 seabed, 1 target highlight, 2 shadow, 3 no data
+      labels_starboard
+      nav/time_s, x_m, y_m, heading_rad, altitude_m, roll_rad, pitch_rad, along_m   float64 [ping]
+    targets/         class_index int8, x_m, y_m, z_m, yaw_rad, tilt_rad, burial_m, volume_m3, mu
+                     float64 [target]; dims_m float64 [target, 3] (NaN-padded); attrs: class_names
+
+The store is written under a temporary name beside ``--out`` and renamed when complete, so an
+interrupted run leaves no partial store under that name.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .errors import ConfigError, DatasetError, OutputError
+from .swath import SurveySpec, SwathConfig, line_navigation, spec_to_dict
+from .targets import CLASS_NAMES
+
+FORMAT = "sonarsim-swath"
+STORE_DTYPES = ("float16", "float32")
+NAV_FIELDS = ("time_s", "x_m", "y_m", "heading_rad", "altitude_m", "roll_rad", "pitch_rad", "along_m")
+SIDES = ("port", "starboard")
+
+
+def check_store_path(path: str | os.PathLike, what: str = "--out") -> Path:
+    """Refuse, before any work, a store path that exists or whose folder cannot be written."""
+    out = Path(path)
+    if out.exists():
+        raise OutputError(f"{what} {out} already exists: remove it or choose another path")
+    folder = out.parent if str(out.parent) else Path(".")
+    while not folder.exists() and folder.parent != folder:
+        folder = folder.parent
+    if not folder.is_dir() or not os.access(folder, os.W_OK | os.X_OK):
+        raise OutputError(f"{what} {out}: folder {folder} is not a writable folder")
+    return out
+
+
+@dataclass
+class SurveySummary:
+    """What ``render_survey`` did."""
+
+    path: Path
+    lines: int
+    pings: int
+    wall_s: float
+    render_s: float
+    rays: int
+
+    def format(self) -> str:
+        return (f"{self.path}: {self.lines} line(s), {self.pings} pings in {self.wall_s:.1f} s "
+                f"({self.pings / max(self.wall_s, 1e-9):.0f} pings/s, {self.rays / 1e6:.1f} M rays)")
+
+
+def _targets_arrays(spec: SurveySpec, renderer) -> dict[str, np.ndarray]:
+    targets = spec.targets
+    n = len(targets)
+    dims = np.full((n, 3), np.nan)
+    for i, t in enumerate(targets):
+        dims[i, : len(t.target.dims_m)] = t.target.dims_m
+    ground = renderer.seabed_heights(np.array([[t.x_m, t.y_m] for t in targets]).reshape(-1, 2)).astype(np.float64)
+    return {
+        "class_index": np.array([CLASS_NAMES.index(t.target.class_name) for t in targets], np.int8),
+        "x_m": np.array([t.x_m for t in targets], np.float64),
+        "y_m": np.array([t.y_m for t in targets], np.float64),
+        "z_m": ground,
+        "yaw_rad": np.array([t.target.yaw_rad for t in targets], np.float64),
+        "tilt_rad": np.array([t.target.tilt_rad for t in targets], np.float64),
+        "burial_m": np.array([t.target.burial_m for t in targets], np.float64),
+        "volume_m3": np.array([t.target.volume_m3 for t in targets], np.float64),
+        "mu": np.array([t.mu for t in targets], np.float64),
+        "dims_m": dims,
+    }
+
+
+def _write_array(group, name: str, values: np.ndarray, chunks=None) -> None:
+    from zarr.codecs import ZstdCodec
+
+    values = np.asarray(values)
+    shape = values.shape if values.size else (0,) + values.shape[1:]
+    chunk_shape = chunks or (tuple(max(1, s) for s in shape))
+    array = group.create_array(name=name, shape=shape, dtype=values.dtype, chunks=chunk_shape,
+                               compressors=ZstdCodec(level=1), fill_value=0)
+    if values.size:
+        array[...] = values
+
+
+def render_survey(
+    spec: SurveySpec,
+    config: SwathConfig,
+    out: str | os.PathLike,
+    *,
+    device=None,
+    dtype: str = "float16",
+    provenance: dict | None = None,
+    progress: bool = False,
+    renderer=None,
+) -> SurveySummary:
+    """Render every line of a survey into a new Zarr store at ``out`` (layout in the module docstring).
+
+    Args:
+        spec: the survey.
+        config: the sonar.
+        out: the store's directory; must not exist.
+        device: Warp device.
+        dtype: storage type of the waterfalls ('float16' or 'float32').
+        provenance: ``sonarsim.provenance.provenance_record(...)`` to store (default: made here).
+        progress: one line per line rendered on stderr.
+        renderer: a ``SwathRenderer`` of this spec and config to reuse.
+    """
+    import zarr
+
+    from .provenance import provenance_record
+    from .swath_render import SwathRenderer
+
+    if dtype not in STORE_DTYPES:
+        raise ConfigError(f"--dtype must be one of {', '.join(STORE_DTYPES)} (got {dtype!r})")
+    out = check_store_path(out)
+    started = time.perf_counter()
+    renderer = renderer or SwathRenderer(config, spec, device=device)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        group = zarr.open_group(str(tmp), mode="w", zarr_format=3)
+        group.attrs.update({
+            "format": FORMAT, "version": __version__, "config": config.to_dict(), "survey": spec_to_dict(spec),
+            "resolved_terrain": {**spec_to_dict(spec)["terrain"], "seed": renderer.terrain.seed},
+            "provenance": provenance or provenance_record(device=str(renderer.device), argv=sys.argv),
+            "units": "intensity linear (Lambert mu cos^2 with beam, spreading and TVG); lengths m; angles rad; time s",
+            "conventions": "x east, y north; heading counter-clockwise from +x; roll starboard down positive; pitch nose "
+                           "up positive; bin b covers slant range [b, b + 1) * bin_size_m; port is left of the heading",
+            "complete": False,
+        })
+        targets = group.create_group("targets")
+        targets.attrs["class_names"] = list(CLASS_NAMES)
+        for name, values in _targets_arrays(spec, renderer).items():
+            _write_array(targets, name, values)
+        pings = rays = 0
+        render_s = 0.0
+        for index in range(len(spec.lines)):
+            t0 = time.perf_counter()
+            line_pings, line_rays, line_render_s = _write_line(group, renderer, spec, config, index, dtype)
+            pings, rays, render_s = pings + line_pings, rays + line_rays, render_s + line_render_s
+            if progress:
+                print(f"line {index + 1}/{len(spec.lines)}: {line_pings} pings in {time.perf_counter() - t0:.1f} s",
+                      file=sys.stderr)
+        group.attrs["complete"] = True
+        os.chmod(tmp, 0o777 & ~_umask())
+        os.replace(tmp, out)
+    except OSError as exc:
+        raise OutputError(f"cannot write {out}: {exc.strerror or exc}") from None
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+    return SurveySummary(out, len(spec.lines), pings, time.perf_counter() - started, render_s, rays)
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def _write_line(group, renderer, spec: SurveySpec, config: SwathConfig, index: int, dtype: str):
+    """Render line ``index`` block by block into ``line_{index:03d}``; returns (pings, rays, render s)."""
+    from zarr.codecs import ZstdCodec
+
+    line = spec.lines[index]
+    nav = line_navigation(spec, config, index)
+    count, bins = len(nav), config.bin_count
+    g = group.create_group(f"line_{index:03d}")
+    g.attrs.update({"start_xy_m": list(line.start_xy_m), "end_xy_m": list(line.end_xy_m),
+                    "heading_rad": line.heading_rad, "ping_count": count})
+    chunks = (config.block_pings, bins)
+    common = {"compressors": ZstdCodec(level=1), "fill_value": 0}
+    arrays = {side: g.create_array(name=side, shape=(count, bins), dtype=dtype, chunks=chunks, **common)
+              for side in SIDES}
+    labels = {side: g.create_array(name=f"labels_{side}", shape=(count, bins), dtype="uint8", chunks=chunks, **common)
+              for side in SIDES}
+    navg = g.create_group("nav")
+    for name, values in nav.as_dict().items():
+        _write_array(navg, name, values)
+    rays, render_s = 0, 0.0
+    t0 = time.perf_counter()
+    for block in renderer.render_line(index):
+        render_s += time.perf_counter() - t0
+        a, b = block.first_ping, block.first_ping + len(block.image)
+        for s, side in enumerate(SIDES):
+            arrays[side][a:b] = block.image[:, s].astype(dtype)
+            labels[side][a:b] = block.labels[:, s]
+        rays += block.ray_count
+        t0 = time.perf_counter()
+    return count, rays, render_s
+
+
+# -- reading --------------------------------------------------------------------------------------
+@dataclass
+class StoredLine:
+    """One line of a survey store, read into memory."""
+
+    index: int
+    port: np.ndarray
+    """float32 [ping, bin]."""
+    starboard: np.ndarray
+    labels_port: np.ndarray
+    labels_starboard: np.ndarray
+    nav: dict[str, np.ndarray]
+    """NAV_FIELDS -> float64 [ping]."""
+    attrs: dict
+
+
+def open_survey(path: str | os.PathLike):
+    """The store's zarr group (read-only), after checking it is a complete survey store."""
+    import zarr
+
+    path = Path(path)
+    if not (path / "zarr.json").is_file():
+        raise DatasetError(f"{path} is not a survey store (no zarr.json): make one with python -m sonarsim swath")
+    group = zarr.open_group(str(path), mode="r")
+    if group.attrs.get("format") != FORMAT:
+        raise DatasetError(f"{path} is not a survey store (format {group.attrs.get('format')!r})")
+    if not group.attrs.get("complete"):
+        raise DatasetError(f"{path} is incomplete: render it again")
+    return group
+
+
+def line_count(group) -> int:
+    return len(group.attrs["survey"]["lines"])
+
+
+def read_line(group, index: int, *, pings: slice = slice(None)) -> StoredLine:
+    """Line ``index`` (optionally some of its pings) as numpy arrays."""
+    if not 0 <= index < line_count(group):
+        raise ConfigError(f"line {index} does not exist: the survey has {line_count(group)} line(s)")
+    g = group[f"line_{index:03d}"]
+    return StoredLine(
+        index=index,
+        port=np.asarray(g["port"][pings], np.float32),
+        starboard=np.asarray(g["starboard"][pings], np.float32),
+        labels_port=np.asarray(g["labels_port"][pings]),
+        labels_starboard=np.asarray(g["labels_starboard"][pings]),
+        nav={name: np.asarray(g["nav"][name][pings], np.float64) for name in NAV_FIELDS},
+        attrs=dict(g.attrs),
+    )
+
+
+def read_targets(group) -> dict[str, np.ndarray]:
+    t = group["targets"]
+    return {name: np.asarray(t[name][...]) for name in t.array_keys()}
+
+
+def waterfall_display(line: StoredLine, *, max_rows: int = 2000, max_cols: int = 2000) -> np.ndarray:
+    """uint8 [rows, cols] gray image of a line's waterfall: port on the left (far range at the left
+    edge), starboard on the right, first ping at the bottom; block-averaged to at most
+    ``max_rows`` x ``max_cols`` pixels."""
+    from .palette import to_display
+
+    full = np.concatenate([line.port[:, ::-1], line.starboard], axis=1)
+    rows, cols = full.shape
+    fr, fc = max(1, -(-rows // max_rows)), max(1, -(-cols // max_cols))
+    trimmed = full[: rows - rows % fr or rows, : cols - cols % fc or cols]
+    if fr > 1 or fc > 1:
+        r, c = trimmed.shape[0] // fr, trimmed.shape[1] // fc
+        trimmed = trimmed[: r * fr, : c * fc].reshape(r, fr, c, fc).mean(axis=(1, 3))
+    return to_display(trimmed[::-1], palette="gray")
+
+
+def write_png(path: str | os.PathLike, image: np.ndarray) -> Path:
+    """An 8-bit image (gray [rows, cols] or RGB [rows, cols, 3]) as PNG, atomically."""
+    import cv2
+
+    from .atomic import atomic_write_bytes
+
+    data = image[..., ::-1] if image.ndim == 3 else image
+    ok, encoded = cv2.imencode(".png", np.ascontiguousarray(data), [cv2.IMWRITE_PNG_COMPRESSION, 9])
+    if not ok:  # pragma: no cover - cv2 failure
+        raise OutputError(f"could not encode {path} as PNG")
+    return atomic_write_bytes(path, encoded.tobytes())
