@@ -82,6 +82,7 @@ class SwathRenderer:
         self.params = self._sonar_params()
         self.targets = self._host_targets()
         top = max([t.top_m for t in self.targets], default=0.0) + (0.0 if self.flat else self.terrain.amplitude_m)
+        self._top_m = top
         lowest = config.altitude_m - config.motion.heave_m - top
         first_bin = max(0, int(math.floor(0.9 * lowest / config.bin_size_m)))
         self.swath_params = self._swath_params(first_bin)
@@ -262,10 +263,16 @@ class SwathRenderer:
         image, labels = self._image[:views], self._labels[:views]
         wp.launch(_kernels.finalize_views, dim=(views, 1, cfg.bin_count),
                   inputs=[self.params, seeds, self._noise[:views], *outputs], outputs=[image, labels], device=d)
+        # copies: on the CPU .numpy() is a view of the block buffers, which the next block reuses
+        labels_host = labels.numpy().reshape(n, 2, cfg.bin_count).copy()
+        # Bins wholly nearer than the seabed below the vehicle are the water column (the nadir
+        # gap): no echo can come from there, so they hold no data rather than a shadow.
+        water = (np.arange(1, cfg.bin_count + 1) * cfg.bin_size_m)[None, :] < nav.altitude_m[a:b, None] - self._top_m
+        labels_host[water[:, None, :] & (labels_host == _kernels.LABEL_SHADOW)] = _kernels.LABEL_NO_DATA
         return SwathBlock(
             first_ping=a,
-            image=image.numpy().reshape(n, 2, cfg.bin_count),
-            labels=labels.numpy().reshape(n, 2, cfg.bin_count),
+            image=image.numpy().reshape(n, 2, cfg.bin_count).copy(),
+            labels=labels_host,
             tile_vertices=bounds[2] * bounds[3],
             ray_count=n * 2 * rays_per_ping,
         )
