@@ -1,4 +1,4 @@
-"""Command line: ``python -m planning survey|evaluate|presets``.
+"""Command line: ``python -m planning survey|evaluate|presets|swath-plan``.
 
 Example (the paper's exhaustive baseline, 3 seeds x 100 surveys, a few seconds)::
 
@@ -89,6 +89,9 @@ def build_parser() -> argparse.ArgumentParser:
     commands.add_parser(
         "presets", help="print every field of every preset side by side", formatter_class=formatter
     )
+    from .survey_plan import add_swath_plan_parser
+
+    add_swath_plan_parser(commands, formatter)
     return parser
 
 
@@ -153,6 +156,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         command_line = list(sys.argv[1:] if argv is None else argv)
         if args.command == "evaluate":
             return _evaluate(args, command_line)
+        if args.command == "swath-plan":
+            from .survey_plan import swath_plan_command
+
+            return swath_plan_command(args)
         return _survey(args, command_line)
     except (PlanningError, ValueError) as error:
         sys.stderr.write(f"error: {error}\n")

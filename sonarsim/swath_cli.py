@@ -32,9 +32,12 @@ def add_swath_parser(sub, fmt) -> None:
     s.add_argument("--targets", type=int, default=None, metavar="N",
                    help="random targets drawn from --seed over the region (default: the plan's targets, else 16)")
     s.add_argument("--seed", type=int, default=None, help="survey seed: seabed, targets, motion, speckle (default: plan's, else 0)")
-    s.add_argument("--range-m", type=positive_float, default=d.range_m, help="slant range per side [m]")
-    s.add_argument("--altitude-m", type=positive_float, default=d.altitude_m, help="height from bottom [m]")
-    s.add_argument("--speed-mps", type=positive_float, default=d.speed_mps, help="speed along the lines [m/s]")
+    s.add_argument("--range-m", type=positive_float, default=None,
+                   help=f"slant range per side [m] (default: the plan's 'survey' entry, else {d.range_m:g})")
+    s.add_argument("--altitude-m", type=positive_float, default=None,
+                   help=f"height from bottom [m] (default: the plan's, else {d.altitude_m:g})")
+    s.add_argument("--speed-mps", type=positive_float, default=None,
+                   help=f"speed along the lines [m/s] (default: the plan's, else {d.speed_mps:g})")
     s.add_argument("--bin-size-m", type=positive_float, default=d.bin_size_m, help="slant-range bin [m]")
     s.add_argument("--rays-per-bin", type=int, default=d.rays_per_bin, help="fan rays per range bin")
     s.add_argument("--along-track-rays", type=int, default=d.along_track_rays, help="rays across the horizontal beam")
@@ -85,7 +88,10 @@ def survey_from_args(args):
     for flag in ("rays_per_bin", "along_track_rays", "block_pings"):
         if getattr(args, flag) < 1:
             raise ConfigError(f"--{flag.replace('_', '-')} must be >= 1 (got {getattr(args, flag)})")
-    config = SwathConfig(range_m=args.range_m, altitude_m=args.altitude_m, speed_mps=args.speed_mps,
+    survey = plan.get("survey") if isinstance(plan.get("survey"), dict) else {}
+    given = {name: getattr(args, name) if getattr(args, name) is not None else survey.get(name, getattr(SwathConfig, name))
+             for name in ("range_m", "altitude_m", "speed_mps")}
+    config = SwathConfig(**given,
                          bin_size_m=args.bin_size_m, rays_per_bin=args.rays_per_bin,
                          along_track_rays=args.along_track_rays, block_pings=args.block_pings, physics=args.physics,
                          motion=VehicleMotion.still() if args.no_motion else VehicleMotion())

@@ -1,0 +1,113 @@
+"""Survey-geometry side scan throughput: the paper's whole lawnmower, and a 100 m segment of a line.
+
+    python benchmarks/swath.py --device cuda --out benchmarks/results      # swath_gpu.json
+    python benchmarks/swath.py --device cpu --out benchmarks/results --segment-only   # swath_cpu.json
+
+Measures, at the renderer's defaults (50 m range, 10 m height from bottom, 2 m/s, 5 cm bins,
+2 rays per bin, vehicle motion, 16 random targets):
+
+- ``survey_wall_s``: the paper's lawnmower (``planning.survey_plan``: 12 lines of 1.2 km, both
+  sides) rendered end to end into a new Zarr survey store (tiles, rays, finalisation, copies to the
+  host, compression and writes), after one warm-up ping has compiled the kernels;
+- ``line_wall_s``: a 100 m segment of one line (751 pings), rendered and copied to the host;
+- ``pings`` (of the survey, or of the segment with ``--segment-only``), ``rays``,
+  ``peak_device_memory_bytes`` (CUDA: Warp's memory pool high-water mark; CPU: the process's peak
+  resident memory), ``device_name``, ``commit``, ``date_utc``, the config.
+
+Results go to ``OUT/swath_<gpu|cpu>.json``, written as each part finishes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import resource
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+
+def parse_args(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--device", choices=("cpu", "cuda"), default="cuda", help="Warp device")
+    p.add_argument("--out", type=Path, default=Path("benchmarks/results"), help="folder of swath_<gpu|cpu>.json")
+    p.add_argument("--segment-only", action="store_true", help="skip the whole survey (CPU)")
+    p.add_argument("--seed", type=int, default=0, help="survey seed")
+    p.add_argument("--store-dir", type=Path, default=None, help="where the survey store is written (default: a temporary folder, removed)")
+    return p.parse_args(argv)
+
+
+def _peak_memory(device) -> int:
+    import warp as wp
+
+    if device.is_cuda:
+        return int(wp.get_mempool_used_mem_high(device))
+    return int(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss) * 1024
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    import warp as wp
+
+    wp.config.log_level = logging.WARNING
+    from planning.config import SurveyConfig
+    from planning.survey_plan import lawnmower_plan_json, swath_config_for
+    from sonarsim.atomic import atomic_write_json
+    from sonarsim.provenance import provenance_record
+    from sonarsim.swath import SurveyLine, spec_from_dict
+    from sonarsim.swath_render import SwathRenderer
+    from sonarsim.swath_store import render_survey
+
+    device = wp.get_device("cuda:0" if args.device == "cuda" else "cpu")
+    kind = "gpu" if device.is_cuda else "cpu"
+    out_file = args.out / f"swath_{kind}.json"
+    survey = SurveyConfig.paper()
+    config = swath_config_for(survey)
+    spec = spec_from_dict(lawnmower_plan_json(survey, seed=args.seed))
+    record = {
+        "device_name": device.name if device.is_cuda else f"cpu ({device.name})",
+        **{k: v for k, v in provenance_record(device=str(device), argv=sys.argv).items() if k != "device"},
+        "config": config.to_dict(),
+        "survey": {"lines": len(spec.lines), "line_length_m": spec.lines[0].length_m, "targets": len(spec.targets)},
+        "survey_wall_s": None, "line_wall_s": None, "pings": None, "rays": None, "peak_device_memory_bytes": None,
+    }
+
+    # Warm-up: compile (or load) the kernels on one ping.
+    started = time.perf_counter()
+    renderer = SwathRenderer(config, spec, device=device)
+    list(renderer.render_line(0, ping_count=1))
+    wp.synchronize_device(device)
+    record["warmup_s"] = round(time.perf_counter() - started, 3)
+
+    # A 100 m segment of the first line, from its middle.
+    segment = 100.0
+    count = int(segment / config.ping_spacing_m) + 1
+    first = spec.lines[0].ping_count(config) // 2
+    started = time.perf_counter()
+    rays = sum(block.ray_count for block in renderer.render_line(0, first_ping=first, ping_count=count))
+    wp.synchronize_device(device)
+    record.update(line_wall_s=round(time.perf_counter() - started, 3), line_pings=count, line_rays=rays,
+                  pings=count, rays=rays, peak_device_memory_bytes=_peak_memory(device))
+    atomic_write_json(out_file, record)
+    print(f"100 m segment: {count} pings in {record['line_wall_s']:.2f} s on {record['device_name']}")
+
+    if not args.segment_only:
+        with tempfile.TemporaryDirectory(dir=args.store_dir) as folder:
+            started = time.perf_counter()
+            summary = render_survey(spec, config, Path(folder) / "survey.zarr", device=device, renderer=renderer,
+                                    progress=True)
+            wp.synchronize_device(device)
+            record.update(survey_wall_s=round(time.perf_counter() - started, 3), pings=summary.pings,
+                          rays=summary.rays, survey_render_s=round(summary.render_s, 3),
+                          peak_device_memory_bytes=_peak_memory(device),
+                          pings_per_s=round(summary.pings / max(record.get("survey_wall_s") or 1e-9, 1e-9), 1),
+                          survey_flight_h=round(sum(l.length_m for l in spec.lines) / config.speed_mps / 3600, 3))
+        atomic_write_json(out_file, record)
+        print(f"survey: {summary.pings} pings ({len(spec.lines)} lines) in {record['survey_wall_s']:.1f} s")
+    print(out_file)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,124 @@
+"""The lawnmower as a side scan survey plan: line specs for ``sonarsim swath``.
+
+``sonarsim`` imports nothing of ``planning``, so the survey's lines reach the renderer as plain
+data: :func:`lawnmower_plan_json` turns a :class:`~planning.lawnmower.LawnmowerPlan` into the plan
+file format of ``sonarsim.swath.spec_from_dict`` (region, lines in flight order, targets or a target
+count, seed). Render the paper's whole survey with::
+
+    python -m planning swath-plan --out plan.json                 # 12 lines of 1.2 km, 16 targets
+    python -m sonarsim swath --plan plan.json --out survey.zarr --mosaic survey.png
+
+or from Python, :func:`render_lawnmower`. Imports neither Warp nor torch (``render_lawnmower``
+imports sonarsim's renderer when called).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+from .config import SurveyConfig
+from .lawnmower import LawnmowerPlan, plan_lawnmower
+
+
+def lawnmower_lines(plan: LawnmowerPlan) -> list[dict[str, list[float]]]:
+    """The survey lines in flight order, ``{"start_xy_m": [x, y], "end_xy_m": [x, y]}`` each [m]."""
+    lines = []
+    for leg in plan.legs:
+        x_end, y_end, _ = leg.end
+        # rounded to the nanometre: cos(-pi / 2) is not exactly 0
+        lines.append({"start_xy_m": [round(float(leg.start[0]), 9), round(float(leg.start[1]), 9)],
+                      "end_xy_m": [round(float(x_end), 9), round(float(y_end), 9)]})
+    return lines
+
+
+def lawnmower_plan_json(config: SurveyConfig, *, seed: int = 0, target_count: int | None = None,
+                        targets: list[dict] | None = None) -> dict[str, Any]:
+    """A survey plan (``sonarsim.swath.spec_from_dict``'s format) of a survey configuration's lawnmower.
+
+    Args:
+        config: region, line spacing and placement (``plan_lawnmower``); the swath's range, height
+            from bottom and speed are the renderer's settings (``sonarsim swath --range-m ...``;
+            :func:`swath_config_for` gives them from ``config``).
+        seed: the survey seed (seabed, targets, motion, speckle).
+        target_count: random targets drawn from the seed (default: ``config.target_count``).
+        targets: explicit targets (``sonarsim.swath.target_to_dict`` entries) instead.
+    """
+    plan = plan_lawnmower(config)
+    out: dict[str, Any] = {
+        "region_m": [0.0, 0.0, float(config.region_width_m), float(config.region_height_m)],
+        "lines": lawnmower_lines(plan),
+        "seed": int(seed),
+        "line_gap_s": float(plan.turn_length_m / max(len(plan.turns), 1) / config.speed_mps),
+        "survey": {"range_m": config.sensor_range_m, "altitude_m": config.survey_altitude_m, "speed_mps": config.speed_mps},
+    }
+    if targets is not None:
+        out["targets"] = list(targets)
+    else:
+        out["target_count"] = int(config.target_count if target_count is None else target_count)
+    return out
+
+
+def write_lawnmower_plan(path: str | os.PathLike, config: SurveyConfig, **kwargs) -> Path:
+    """Writes :func:`lawnmower_plan_json` to ``path`` (atomically)."""
+    from sonarsim.atomic import atomic_write_json
+
+    return atomic_write_json(path, lawnmower_plan_json(config, **kwargs))
+
+
+def swath_config_for(config: SurveyConfig, **changes):
+    """The ``sonarsim.swath.SwathConfig`` of a survey configuration: its sensor range, survey height
+    from bottom and speed, the renderer's defaults for the rest."""
+    from sonarsim.swath import SwathConfig
+
+    return SwathConfig(range_m=config.sensor_range_m, altitude_m=config.survey_altitude_m,
+                       speed_mps=config.speed_mps, **changes)
+
+
+def render_lawnmower(config: SurveyConfig, out: str | os.PathLike, *, seed: int = 0, target_count: int | None = None,
+                     device=None, progress: bool = False, **swath_changes):
+    """Renders the whole lawnmower of ``config`` into a survey store at ``out``.
+
+    Returns:
+        ``sonarsim.swath_store.SurveySummary``.
+    """
+    from sonarsim.swath import spec_from_dict
+    from sonarsim.swath_store import render_survey
+
+    spec = spec_from_dict(lawnmower_plan_json(config, seed=seed, target_count=target_count))
+    return render_survey(spec, swath_config_for(config, **swath_changes), out, device=device, progress=progress)
+
+
+def add_swath_plan_parser(commands, formatter) -> None:
+    """The ``swath-plan`` subcommand of ``python -m planning``."""
+    from .config import PRESETS
+
+    p = commands.add_parser(
+        "swath-plan", formatter_class=formatter,
+        help="write a preset's lawnmower as a survey plan for python -m sonarsim swath --plan",
+        description="Write the lawnmower of a preset (lines in flight order, region, targets, seed, and the "
+                    "survey's range, height from bottom and speed) as a JSON plan for python -m sonarsim swath.")
+    p.add_argument("--preset", choices=list(PRESETS), default="paper", help="survey parameters")
+    p.add_argument("--seed", type=int, default=0, help="survey seed (seabed, targets, motion, speckle)")
+    p.add_argument("--target-count", type=int, default=None, help="random targets (default: the preset's N)")
+    p.add_argument("--out", required=True, metavar="FILE.json", help="the plan file")
+
+
+def swath_plan_command(args) -> int:
+    """``python -m planning swath-plan``: one line naming the file written."""
+    from sonarsim.atomic import check_output_path
+    from sonarsim.errors import ProjectError
+
+    from .errors import ConfigError
+
+    if args.target_count is not None and args.target_count < 0:
+        raise ConfigError(f"--target-count must be >= 0 (got {args.target_count})")
+    try:
+        check_output_path(args.out, what="--out")
+        path = write_lawnmower_plan(args.out, SurveyConfig.from_preset(args.preset), seed=args.seed,
+                                    target_count=args.target_count)
+    except ProjectError as error:
+        raise ConfigError(str(error)) from None
+    print(path)
+    return 0
