@@ -180,6 +180,17 @@ class SwathConfig:
     def replace(self, **changes) -> "SwathConfig":
         return dataclasses.replace(self, **changes)
 
+    @classmethod
+    def from_sonar(cls, sonar: SonarConfig, **changes) -> "SwathConfig":
+        """The survey sonar with an OID sonar config's physics (beam, gain, texture, speckle, noise,
+        rays), e.g. the one a dataset was rendered with; geometry from ``changes`` or the defaults."""
+        physics = {name: getattr(sonar, name) for name in (
+            "beam_width_horizontal_deg", "beam_tilt_deg", "beam_width_vertical_deg", "absorption_db_per_m",
+            "tvg_exponent", "physics", "texture_contrast", "texture_wavelength_m", "speckle_looks", "noise_level",
+            "deterministic")}
+        physics["reference_range_m"] = sonar.closest_range_m
+        return cls(**{**physics, **changes})
+
     def to_dict(self) -> dict:
         out = dataclasses.asdict(self)
         out["ping_period_s"] = self.ping_period_s

@@ -27,6 +27,7 @@ class SwathParams:
     fan_count: int
     rays_per_bin: int
     along_rays: int
+    first_side: int  # the launch's side index 0 is this side (0 port, 1 starboard)
     max_slant_m: float
     # Beam and gain
     beam_width_h_rad: float
@@ -141,7 +142,8 @@ def cast_swath(
     out_hits: wp.array3d(dtype=int),
     out_lost: wp.array3d(dtype=int),
 ):
-    ping, side, k = wp.tid()
+    ping, launch_side, k = wp.tid()
+    side = s.first_side + launch_side
     along = k / s.fan_count
     f = k - along * s.fan_count
     origin = ping_position[ping]

@@ -62,7 +62,9 @@ class SwathRenderer:
         >>> for block in renderer.render_line(0): ...
     """
 
-    def __init__(self, config: SwathConfig, spec: SurveySpec, *, device=None, cpu_threads: int | None = None):
+    def __init__(self, config: SwathConfig, spec: SurveySpec, *, device=None, cpu_threads: int | None = None,
+                 aim_window_m: tuple[float, float] | None = None, side: int | None = None,
+                 ground_band_m: tuple[float, float] | None = None):
         """
         Args:
             config: sonar and sampling.
@@ -70,6 +72,12 @@ class SwathRenderer:
             device: Warp device ('cpu', 'cuda', 'cuda:0'); default CUDA where available.
             cpu_threads: on the CPU, each block's pings are cast by this many threads (a Warp CPU
                 launch runs on one core); results do not depend on it. Default: all cores.
+            aim_window_m: cast only the rays aimed (on the flat seabed) at slant ranges in
+                [near, far) [m]: for a crop around one target (``swath_views``); bins outside get
+                no rays. Default: the whole swath.
+            side: cast one side only (0 port, 1 starboard; the other stays empty). Default: both.
+            ground_band_m: the ground ranges [near, far] [m] from the track that the terrain tiles
+                must cover (rays aimed inside ``aim_window_m`` land there). Default: [0, range_m].
         """
         self.config = config
         self.spec = spec
@@ -84,8 +92,14 @@ class SwathRenderer:
         top = max([t.top_m for t in self.targets], default=0.0) + (0.0 if self.flat else self.terrain.amplitude_m)
         self._top_m = top
         lowest = config.altitude_m - config.motion.heave_m - top
-        first_bin = max(0, int(math.floor(0.9 * lowest / config.bin_size_m)))
-        self.swath_params = self._swath_params(first_bin)
+        first_bin, end_bin = max(0, int(math.floor(0.9 * lowest / config.bin_size_m))), config.bin_count
+        if aim_window_m is not None:
+            first_bin = max(first_bin, int(math.floor(aim_window_m[0] / config.bin_size_m)))
+            end_bin = max(first_bin + 1, min(end_bin, int(math.ceil(aim_window_m[1] / config.bin_size_m))))
+        self.swath_params = self._swath_params(first_bin, end_bin)
+        self.sides = (0, 1) if side is None else (int(side),)
+        self.swath_params.first_side = self.sides[0]
+        self.ground_band_m = (0.0, config.range_m) if ground_band_m is None else tuple(map(float, ground_band_m))
         self.texture = wp.array(np.ones((2, 2), np.float32), dtype=float, device=self.device)
         self._allocate()
 
@@ -102,13 +116,13 @@ class SwathRenderer:
         p.max_slant_range_m = cfg.range_m
         return p
 
-    def _swath_params(self, first_bin: int) -> swath_kernels.SwathParams:
+    def _swath_params(self, first_bin: int, end_bin: int) -> swath_kernels.SwathParams:
         cfg = self.config
         s = swath_kernels.SwathParams()
         s.bin_count = cfg.bin_count
         s.bin_size_m = cfg.bin_size_m
         s.fan_first_bin = min(first_bin, cfg.bin_count - 1)
-        s.fan_count = (cfg.bin_count - s.fan_first_bin) * cfg.rays_per_bin
+        s.fan_count = (end_bin - s.fan_first_bin) * cfg.rays_per_bin
         s.rays_per_bin = cfg.rays_per_bin
         s.along_rays = cfg.along_track_rays
         s.max_slant_m = cfg.bin_count * cfg.bin_size_m
@@ -160,13 +174,18 @@ class SwathRenderer:
     # -- tiles ----------------------------------------------------------------------------------
     def tile_bounds(self, x_m: np.ndarray, y_m: np.ndarray, heading_rad: np.ndarray, pitch_rad: np.ndarray):
         """World-grid index box ``(ix0, iy0, columns, rows)`` of the seabed a block of pings can see:
-        every ping's swath (``range_m`` to either side of its heading) plus the along-track reach of
-        the horizontal beam and the pitch at full range, and one grid cell."""
+        every ping's swath (the ground band, ``[0, range_m]`` by default, on each side cast) plus the
+        along-track reach of the horizontal beam and the pitch at full range, and two grid cells."""
         cfg = self.config
         reach = cfg.range_m
         port_x, port_y = -np.sin(heading_rad), np.cos(heading_rad)
-        xs = np.concatenate([x_m + reach * port_x, x_m - reach * port_x])
-        ys = np.concatenate([y_m + reach * port_y, y_m - reach * port_y])
+        xs, ys = [], []
+        for side in self.sides:
+            sign = 1.0 if side == 0 else -1.0
+            for ground in self.ground_band_m:
+                xs.append(x_m + sign * ground * port_x)
+                ys.append(y_m + sign * ground * port_y)
+        xs, ys = np.concatenate(xs), np.concatenate(ys)
         spread = math.radians(cfg.beam_width_horizontal_deg) / 2 + float(np.abs(pitch_rad).max(initial=0.0))
         margin = reach * math.sin(min(spread, math.pi / 4)) + 2.0 * self.tile_spacing_m
         sp = self.tile_spacing_m
@@ -247,7 +266,7 @@ class SwathRenderer:
         rays_per_ping = s.fan_count * s.along_rays
 
         def cast(i0: int, i1: int) -> None:
-            wp.launch(swath_kernels.cast_swath, dim=(i1 - i0, 2, rays_per_ping),
+            wp.launch(swath_kernels.cast_swath, dim=(i1 - i0, len(self.sides), rays_per_ping),
                       inputs=[mesh.id, terrain_faces, self.params, s, *(x[i0:i1] for x in arrays), face_target,
                               target_mu, float(self.spec.mu_seabed), wp.uint32(self.texture_seed), self.texture],
                       outputs=[o[2 * i0:2 * i1] for o in outputs], device=d)
@@ -274,5 +293,5 @@ class SwathRenderer:
             image=image.numpy().reshape(n, 2, cfg.bin_count).copy(),
             labels=labels_host,
             tile_vertices=bounds[2] * bounds[3],
-            ray_count=n * 2 * rays_per_ping,
+            ray_count=n * len(self.sides) * rays_per_ping,
         )
