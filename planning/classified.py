@@ -96,6 +96,9 @@ class ViewBank(abc.ABC):
         self.device = torch.device(device)
         self.classifiers: dict = {}
         """kind -> ``learn.frozen.FrozenClassifier``, set by subclasses."""
+        self.survey_views = None
+        """The Single Pass LM row's survey-geometry views (``planning.survey_views``), or None: the
+        closest OID leg's view stands in."""
         self._probs: dict[tuple, np.ndarray] = {}
         self._vqf: dict[tuple, int | None] = {}
         self._imvp: dict[tuple, int | None] = {}
@@ -358,7 +361,11 @@ def classify_survey(
     """``(y_true, y_pred)`` int64 [N] of one survey; -1 for targets never contacted."""
     indices, items = survey_items(result, targets, bank.view_count)
     predicted = np.full(len(result.targets), -1, dtype=np.int64)
-    if items:
+    if items and method.policy == "single-pass" and bank.survey_views is not None:
+        # the survey's own view of each contact: its crop of the survey line's swath
+        predicted[indices] = bank.survey_views.predict([targets.keys[i] for i in indices],
+                                                       [result.targets[i] for i in indices])
+    elif items:
         predicted[indices] = bank.predict(method.classifier, method.fusion, items)
     return np.asarray(targets.classes, np.int64), predicted
 

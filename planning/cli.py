@@ -1,4 +1,4 @@
-"""Command line: ``python -m planning survey|evaluate|presets|swath-plan``.
+"""Command line: ``python -m planning survey|evaluate|presets|swath-plan|survey-views``.
 
 Example (the paper's exhaustive baseline, 3 seeds x 100 surveys, a few seconds)::
 
@@ -90,8 +90,10 @@ def build_parser() -> argparse.ArgumentParser:
         "presets", help="print every field of every preset side by side", formatter_class=formatter
     )
     from .survey_plan import add_swath_plan_parser
+    from .survey_views import add_survey_views_parser
 
     add_swath_plan_parser(commands, formatter)
+    add_survey_views_parser(commands, formatter)
     return parser
 
 
@@ -160,6 +162,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             from .survey_plan import swath_plan_command
 
             return swath_plan_command(args)
+        if args.command == "survey-views":
+            from .survey_views import survey_views_command
+
+            return survey_views_command(args)
         return _survey(args, command_line)
     except (PlanningError, ValueError) as error:
         sys.stderr.write(f"error: {error}\n")

@@ -85,9 +85,10 @@ PROTOCOL_NOTES: tuple[str, ...] = (
     "the stored view (c + s) mod K of the target (stored view k lies 360 k / K deg from the first), "
     "so the features used are those of the legs flown.",
     "Targets never contacted count as wrong (false negatives); the shipped presets contact every target.",
-    "Single Pass LM: no reacquisition; the SV classifier classifies the closest OID leg's view, which "
-    "stands for the survey-line image (not in the dataset; a survey-line view at HFB 10 m and up to 50 m "
-    "range would be coarser).",
+    "Single Pass LM: no reacquisition; the SV classifier classifies the survey's own view of each contact, "
+    "its crop of the survey line's swath at the real across-track range, HFB 10 m and the swath's resolution "
+    "(planning.survey_views: rendered live, or replayed from assets/features/sv.survey-views.npz by range bin); "
+    "without that bank the closest OID leg's view stands in (assets.single_pass_views says which).",
     "RAND / RAND1: slot 0 then a count drawn uniformly in 1..K and random other slots; all RAND1 rows "
     "share their draws.",
     "RAND2: random slots, as many as GMVATR + AVG + V-QF takes for that target from that first leg, for "
@@ -314,6 +315,9 @@ class SurveyEvaluator:
             raise ConfigError(f"the classifiers see K = {self.bank.view_count} views per target, the survey flies "
                               f"K = {config.survey.view_count}: pass --view-count {self.bank.view_count}")
         self.plan = plan_lawnmower(config.survey)
+        from .survey_views import attach_survey_views
+
+        self.single_pass_views = attach_survey_views(self)
         self.policies = _policy_order(methods)
         self.by_policy = {key: [m for m in methods if m.policy == key] for key in self.policies}
 
@@ -372,7 +376,7 @@ class SurveyEvaluator:
 
     def provenance(self) -> dict[str, Any]:
         """Assets' hashes and provenance; the test split (replay) or what was rendered (live)."""
-        return _provenance(self.assets, self.bank, self.live)
+        return {**_provenance(self.assets, self.bank, self.live), "single_pass_views": self.single_pass_views}
 
 
 def _example(seed, survey_index, layout, targets, results, methods, bank) -> dict[str, Any]:
