@@ -1,0 +1,106 @@
+"""The survey side of the swath: the lawnmower as a plan, survey-geometry crops, and the Single Pass
+LM row classified from them (live and replayed)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from test_learn_data import make_toy_store, one_torch_thread  # noqa: F401  (autouse fixture)
+from test_planning_evaluate import make_tiny_assets
+
+from planning.config import SurveyConfig
+from planning.lawnmower import plan_lawnmower
+from planning.survey_plan import lawnmower_plan_json
+from planning.survey_views import RANGE_BIN_EDGES_M, contact_geometry, range_bin
+from sonarsim.swath import SwathConfig, VehicleMotion, spec_from_dict
+from sonarsim.swath_views import SurveyViewRequest, render_survey_view
+
+
+@pytest.fixture(scope="module")
+def tiny_assets(tmp_path_factory):
+    base = tmp_path_factory.mktemp("swath-assets")
+    return make_tiny_assets(base / "assets", make_toy_store(base / "toy.zarr", target_count=100))
+
+
+def test_paper_lawnmower_becomes_twelve_survey_lines():
+    """The paper's plan: 12 lines of 1.2 km at x = 50 ... 1150 m, alternating south and north, inside the
+    region, with the survey's range, height from bottom and speed for the renderer."""
+    plan = lawnmower_plan_json(SurveyConfig.paper(), seed=3)
+    spec = spec_from_dict(plan)
+    assert len(spec.lines) == 12 and len(spec.targets) == 16
+    assert [line.start_xy_m[0] for line in spec.lines] == [50.0 + 100.0 * i for i in range(12)]
+    assert all(line.length_m == pytest.approx(1200.0) for line in spec.lines)
+    headings = [round(math.degrees(line.heading_rad)) for line in spec.lines]
+    assert headings == [-90, 90] * 6
+    assert plan["survey"] == {"range_m": 50.0, "altitude_m": 10.0, "speed_mps": 2.0}
+    assert spec_from_dict(plan).targets == spec.targets  # the seed fixes the targets
+
+
+@pytest.mark.parametrize("across_m, expected", [
+    pytest.param(0.0, 0, id="nadir"), pytest.param(4.99, 0, id="first-bin"), pytest.param(-5.0, 1, id="edge-starboard"),
+    pytest.param(47.0, 9, id="far"), pytest.param(50.0, 9, id="swath-edge")])
+def test_range_bin_of_an_across_track_distance(across_m, expected):
+    """Bins of 5 m from nadir to the 50 m edge, either side."""
+    assert range_bin(across_m, RANGE_BIN_EDGES_M) == expected
+
+
+def test_contact_geometry_gives_the_line_heading_and_signed_range():
+    """A target east of a southbound line is to its port side (positive across-track)."""
+    from planning.asr import Contact, TargetRecord
+    from planning.config import Side
+
+    plan = plan_lawnmower(SurveyConfig.paper())  # line 0: x = 50 m, heading south
+    contact = Contact(target_index=0, leg_index=0, along_m=300.0, pose=(50.0, 900.0, -math.pi / 2), side=Side.PORT)
+    record = TargetRecord(0, (81.0, 900.0), contact, 0, (), ())
+    heading, across = contact_geometry(record, plan)
+    assert heading == pytest.approx(-math.pi / 2) and across == pytest.approx(31.0)
+
+
+@pytest.mark.parametrize("across_m", [pytest.param(12.0, id="port-12m"), pytest.param(-30.0, id="starboard-30m")])
+def test_survey_crop_is_centred_on_the_target_with_its_shadow_behind(across_m):
+    """A block's crop has its highlight in the middle rows, on the near side of the centre column,
+    and its shadow beyond it, on either side of the line; columns span the patch's slant window."""
+    from sonarsim import SceneRanges, sample_scene
+
+    scene = sample_scene(np.random.default_rng(1), "block", dims_m=(1.0, 0.8, 0.5), terrain_kind="flat",
+                         jitter_materials=False, ranges=SceneRanges(burial_fraction=(0.0, 0.0)))
+    config = SwathConfig(motion=VehicleMotion.still(), noise_level=0.0)
+    view = render_survey_view(SurveyViewRequest(scene, 0.3, across_m, seed=2), config, device="cpu")
+    assert view.image.shape == (120, 120)
+    rows, cols = np.nonzero(view.labels == 1)
+    assert abs(rows.mean() - 59.5) < 12 and cols.mean() < 62
+    shadow_rows, shadow_cols = np.nonzero(view.labels == 2)
+    assert shadow_cols.mean() > cols.mean() + 5 and abs(shadow_rows.mean() - 59.5) < 15
+    assert view.slant_range_m == pytest.approx(math.hypot(abs(across_m), 10.0))
+    assert view.rows_per_ping == pytest.approx(120 / (3.0 / config.ping_spacing_m))
+
+
+def test_single_pass_row_classifies_survey_crops_live_and_replayed(tiny_assets, tmp_path):
+    """Live: the Single Pass LM row renders each contact's survey crop. Replayed: with a bank in the
+    assets the row reads it (the provenance says which), and the bank's report has every range bin."""
+    from planning.assets import load_assets
+    from planning.cli import main
+    from planning.survey_views import accuracy_report, bank_path, build_survey_view_bank
+
+    out = tmp_path / "out"
+    common = ["evaluate", "--assets", str(tiny_assets), "--seeds", "1", "--surveys", "1", "--target-count", "3",
+              "--methods", "single-pass", "--out", str(out), "--no-progress", "--no-plots"]
+    assert main([*common, "--views", "live", "--live-image-size", "32"]) == 0
+    record = json.loads((out / "evaluation_live.json").read_text())
+    assert record["assets"]["single_pass_views"] == "survey-geometry crops rendered live"
+    assert main(common) == 0
+    assert json.loads((out / "evaluation.json").read_text())["assets"]["single_pass_views"].startswith("closest OID")
+
+    assets = load_assets(tiny_assets, classifier_kinds=["sv"], table_kinds=["sv"])
+    bank = build_survey_view_bank(assets, SurveyConfig.paper())
+    rows, bins, classes = bank["view_probs"].shape
+    assert rows == len(assets.tables["sv"]["target_index"]) and bins == 10 and classes == 5
+    np.savez(bank_path(tiny_assets), **bank)
+    assert main(common) == 0
+    assert json.loads((out / "evaluation.json").read_text())["assets"]["single_pass_views"].startswith("survey-geometry bank")
+    report = accuracy_report(bank)
+    assert report.count("\n| ") == 11 and "45-50" in report
