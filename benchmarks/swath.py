@@ -14,7 +14,8 @@ Measures, at the renderer's defaults (50 m range, 10 m height from bottom, 2 m/s
   ``peak_device_memory_bytes`` (CUDA: Warp's memory pool high-water mark; CPU: the process's peak
   resident memory), ``device_name``, ``commit``, ``date_utc``, the config.
 
-Results go to ``OUT/swath_<gpu|cpu>.json``, written as each part finishes.
+Results go to ``OUT/swath_<gpu|cpu>.json``, written as each part finishes, and a Markdown section
+``OUT/swath_<gpu|cpu>.md`` that ``benchmarks/make_results.py`` includes in RESULTS.md.
 """
 
 from __future__ import annotations
@@ -46,6 +47,32 @@ def _peak_memory(device) -> int:
     return int(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss) * 1024
 
 
+def markdown(record: dict) -> str:
+    """The RESULTS.md section of one run."""
+    def cell(value, digits=1):
+        return "-" if value is None else f"{value:,.{digits}f}"
+
+    config = record["config"]
+    survey = record["survey"]
+    memory = record.get("peak_device_memory_bytes")
+    on_cpu = record["device_name"].startswith("cpu")
+    what = "peak resident memory of the process" if on_cpu else "Warp memory pool high-water mark"
+    return "\n".join([
+        f"## Survey-geometry swath ({record['device_name']})", "",
+        f"The paper's lawnmower ({survey['lines']} lines of {survey['line_length_m']:g} m, both sides, "
+        f"{config['range_m']:g} m range, HFB {config['altitude_m']:g} m, {config['speed_mps']:g} m/s, a ping every "
+        f"{config['ping_period_s'] * 1000:.1f} ms = {config['ping_spacing_m'] * 100:.1f} cm, {config['bin_count']} bins of "
+        f"{config['bin_size_m'] * 100:g} cm per side, {config['rays_per_bin']} x {config['along_track_rays']} rays per bin, "
+        f"{survey['targets']} targets) rendered end to end into a Zarr survey store, and a 100 m segment of one line "
+        "(`benchmarks/swath.py`).", "",
+        "| device | survey wall s | survey pings | 100 m segment wall s | segment pings | peak memory |",
+        "| --- | ---: | ---: | ---: | ---: | ---: |",
+        f"| {record['device_name']} | {cell(record.get('survey_wall_s'))} | "
+        f"{record['pings'] if record.get('survey_wall_s') is not None else '-'} | {cell(record['line_wall_s'], 2)} | "
+        f"{record['line_pings']} | {cell(memory / 2**20 if memory else None, 0)} MiB |", "",
+        f"Peak memory: {what}. Commit `{record['commit']}`, {record['date_utc']} (`swath_{record['_kind']}.json`).", ""])
+
+
 def main(argv=None) -> int:
     args = parse_args(argv)
     import warp as wp
@@ -53,7 +80,7 @@ def main(argv=None) -> int:
     wp.config.log_level = logging.WARNING
     from planning.config import SurveyConfig
     from planning.survey_plan import lawnmower_plan_json, swath_config_for
-    from sonarsim.atomic import atomic_write_json
+    from sonarsim.atomic import atomic_write_json, atomic_write_text
     from sonarsim.provenance import provenance_record
     from sonarsim.swath import SurveyLine, spec_from_dict
     from sonarsim.swath_render import SwathRenderer
@@ -73,6 +100,10 @@ def main(argv=None) -> int:
         "survey_wall_s": None, "line_wall_s": None, "pings": None, "rays": None, "peak_device_memory_bytes": None,
     }
 
+    def save() -> None:
+        atomic_write_json(out_file, record)
+        atomic_write_text(out_file.with_suffix(".md"), markdown({**record, "_kind": kind}))
+
     # Warm-up: compile (or load) the kernels on one ping.
     started = time.perf_counter()
     renderer = SwathRenderer(config, spec, device=device)
@@ -89,7 +120,7 @@ def main(argv=None) -> int:
     wp.synchronize_device(device)
     record.update(line_wall_s=round(time.perf_counter() - started, 3), line_pings=count, line_rays=rays,
                   pings=count, rays=rays, peak_device_memory_bytes=_peak_memory(device))
-    atomic_write_json(out_file, record)
+    save()
     print(f"100 m segment: {count} pings in {record['line_wall_s']:.2f} s on {record['device_name']}")
 
     if not args.segment_only:
@@ -103,7 +134,7 @@ def main(argv=None) -> int:
                           peak_device_memory_bytes=_peak_memory(device),
                           pings_per_s=round(summary.pings / max(record.get("survey_wall_s") or 1e-9, 1e-9), 1),
                           survey_flight_h=round(sum(l.length_m for l in spec.lines) / config.speed_mps / 3600, 3))
-        atomic_write_json(out_file, record)
+        save()
         print(f"survey: {summary.pings} pings ({len(spec.lines)} lines) in {record['survey_wall_s']:.1f} s")
     print(out_file)
     return 0

@@ -3,6 +3,7 @@
 Public API (the one import path users need)::
 
     from sonarsim import SonarConfig, SideScanRenderer, sample_scene, render_views
+    from sonarsim import SwathConfig, SurveySpec, SurveyLine, render_survey, write_xtf   # survey lines
 
 Owns: scene building, the Warp kernels, views, dataset stores and their verification, and the
 project's shared plumbing that imports neither Warp nor torch (``sonarsim.errors`` the error root,
@@ -36,16 +37,26 @@ _HOME = {
     "SonarConfig": "config",
     "SonarSimError": "errors",
     "SonarView": "view",
+    "SurveyLine": "swath",
+    "SurveySpec": "swath",
+    "SurveyTarget": "swath",
+    "SurveyViewRequest": "swath_views",
+    "SwathConfig": "swath",
+    "SwathRenderer": "swath_render",
+    "VehicleMotion": "swath",
     "TargetSpec": "targets",
     "TerrainSpec": "terrain",
     "default_device": "render",
     "draw_view_noise_levels": "scene",
     "generate_dataset": "dataset",
+    "render_survey": "swath_store",
+    "render_survey_view": "swath_views",
     "render_views": "view",
     "sample_scene": "scene",
     "sample_target": "targets",
     "sample_terrain": "terrain",
     "verify_dataset": "verify",
+    "write_xtf": "xtf",
 }
 
 __all__ = sorted(_HOME) + ["__version__"]

@@ -119,6 +119,24 @@ def tile_faces(
     out_indices[3 * face + 5] = v01
 
 
+@wp.func
+def fan_direction(sin_dep: float, cos_dep: float, psi: float, side_sign: float, pitch: float, heading: float) -> wp.vec3:
+    """World direction of a fan ray of depression asin(sin_dep), along-track angle psi, on one side.
+
+    Body frame x forward, y port, z up: the fan lies in the body's y-z plane, spread by psi
+    along-track. Pitch (nose up positive) turns it about y, so a nose-up vehicle looks ahead; then
+    the heading (counter-clockwise from +x) turns it into the world.
+    """
+    body = wp.vec3(cos_dep * wp.sin(psi), side_sign * cos_dep * wp.cos(psi), -sin_dep)
+    cp = wp.cos(pitch)
+    sp = wp.sin(pitch)
+    x1 = body[0] * cp - body[2] * sp
+    z1 = body[0] * sp + body[2] * cp
+    ch = wp.cos(heading)
+    sh = wp.sin(heading)
+    return wp.normalize(wp.vec3(x1 * ch - body[1] * sh, x1 * sh + body[1] * ch, z1))
+
+
 @wp.kernel
 def cast_swath(
     mesh: wp.uint64,
@@ -144,10 +162,10 @@ def cast_swath(
 ):
     ping, launch_side, k = wp.tid()
     side = s.first_side + launch_side
-    along = k / s.fan_count
+    along = k / s.fan_count  # along-track ray, then fan ray f
     f = k - along * s.fan_count
     origin = ping_position[ping]
-    h = origin[2]
+    h = origin[2]  # height over the reference plane
     # Aim at a slant range spaced uniformly, rays_per_bin to a bin, on the flat seabed z = 0 below
     # the vehicle: on a flat seabed every bin then receives the same number of rays, as in the
     # OID views, and the pixel is the mean return per aimed ray.
@@ -157,21 +175,7 @@ def cast_swath(
     aim_bin = s.fan_first_bin + f / s.rays_per_bin
     side_sign = 1.0 - 2.0 * float(side)  # +1 port (left of the heading), -1 starboard
     psi = s.beam_width_h_rad * ((float(along) + 0.5) / float(s.along_rays) - 0.5)
-
-    # Body frame x forward, y port, z up: the fan lies in the body's y-z plane, spread by psi
-    # along-track. Pitch (nose up positive) turns it about y, so a nose-up vehicle looks ahead;
-    # then the heading (counter-clockwise from +x) turns it into the world.
-    body = wp.vec3(cos_dep * wp.sin(psi), side_sign * cos_dep * wp.cos(psi), -sin_dep)
-    pitch = ping_pitch_rad[ping]
-    cp = wp.cos(pitch)
-    sp = wp.sin(pitch)
-    x1 = body[0] * cp - body[2] * sp
-    z1 = body[0] * sp + body[2] * cp
-    heading = ping_heading_rad[ping]
-    ch = wp.cos(heading)
-    sh = wp.sin(heading)
-    direction = wp.normalize(wp.vec3(x1 * ch - body[1] * sh, x1 * sh + body[1] * ch, z1))
-
+    direction = fan_direction(sin_dep, cos_dep, psi, side_sign, ping_pitch_rad[ping], ping_heading_rad[ping])
     v = ping * 2 + side
     aim_in_window = aim_bin >= 0 and aim_bin < s.bin_count
     hit = wp.mesh_query_ray(mesh, origin, direction, s.max_slant_m)
@@ -189,7 +193,7 @@ def cast_swath(
     if b < 0 or b >= s.bin_count:
         return
     cos_inc = wp.abs(wp.dot(hit.normal, direction))
-    mu = seabed_mu
+    mu = float(0.0)
     if on_target:
         mu = target_mu[face_target[hit.face - terrain_face_count]]
     else:
