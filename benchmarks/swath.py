@@ -82,7 +82,7 @@ def main(argv=None) -> int:
     from planning.survey_plan import lawnmower_plan_json, swath_config_for
     from sonarsim.atomic import atomic_write_json, atomic_write_text
     from sonarsim.provenance import provenance_record
-    from sonarsim.swath import SurveyLine, spec_from_dict
+    from sonarsim.swath import spec_from_dict
     from sonarsim.swath_render import SwathRenderer
     from sonarsim.swath_store import render_survey
 

@@ -61,7 +61,7 @@ class SurveyView:
     """Crop rows per ping: how much the crop is upsampled along-track."""
 
 
-def crop_window(config: SwathConfig, ground_m: float, altitude_m: float, patch_size_m: float) -> tuple[float, float]:
+def crop_window(ground_m: float, altitude_m: float, patch_size_m: float) -> tuple[float, float]:
     """Slant ranges of the crop's near and far edges [m] (the OID views' slant window)."""
     g0, g1 = max(ground_m - patch_size_m / 2, 0.0), ground_m + patch_size_m / 2
     return math.hypot(g0, altitude_m), math.hypot(g1, altitude_m)
@@ -120,7 +120,6 @@ def render_survey_view(request: SurveyViewRequest, config: SwathConfig, *, patch
                       region_m=(0.0, 0.0, 2 * _CENTRE_M, 2 * _CENTRE_M), terrain=scene.terrain,
                       mu_seabed=scene.mu_seabed, seed=int(request.seed))
     h = config.altitude_m
-    near, far = crop_window(config, ground_m, h, patch_size_m)
     lift = h / max(h - _TOP_MARGIN_M, 1e-3)  # a ray aimed this much further can still meet a target's top
     aim = (math.hypot(max(ground_m - patch_size_m / 2 - 1.0, 0.0), h + config.motion.heave_m) - 0.5,
            math.hypot((ground_m + patch_size_m / 2) * lift + 1.0, h) + 0.5)
@@ -133,7 +132,7 @@ def render_survey_view(request: SurveyViewRequest, config: SwathConfig, *, patch
     nav = line_navigation(spec, config, 0)
     closest_ping = int(np.argmin(np.abs(nav.along_m - half)))
     altitude = float(nav.altitude_m[closest_ping])
-    window = crop_window(config, ground_m, altitude, patch_size_m)
+    window = crop_window(ground_m, altitude, patch_size_m)
     crop, crop_labels = cut_crop(image[:, side], labels[:, side], nav.along_m, half, window, config.bin_size_m,
                                  patch_size_m=patch_size_m, image_size=image_size)
     if side == 1:

@@ -11,7 +11,8 @@ Conventions, as the format's readers expect them:
 - Positions in metres (``NavUnits`` 0): ``SensorXcoordinate`` east, ``SensorYcoordinate`` north.
 - ``SensorHeading`` in degrees clockwise from north; ``SensorRoll`` positive to starboard,
   ``SensorPitch`` positive nose up [deg]; ``SensorPrimaryAltitude`` the height from bottom [m].
-- ``SoundVelocity`` is half the speed of sound (750 m/s for 1500 m/s), the one-way convention.
+- ``SoundVelocity`` is half the speed of sound (750 m/s for 1500 m/s), the one-way convention;
+  ``SensorSpeed`` and ``ShipSpeed`` are in knots; the time fields are UTC from ``EPOCH``.
 - Port samples run from far range to nadir (so that port next to starboard reads as the usual
   display, nadir in the middle); starboard samples from nadir outward.
 - Samples are unsigned 16-bit; a channel's intensity is ``sample * 2**-Weight`` with one
