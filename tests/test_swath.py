@@ -140,3 +140,23 @@ def test_ping_rate_and_spacing_from_range_and_speed():
     assert len(nav) == 9001
     assert np.allclose(np.diff(nav.time_s), config.ping_period_s)
     assert np.allclose(np.hypot(np.diff(nav.x_m), np.diff(nav.y_m)), config.ping_spacing_m)
+
+
+def test_memory_per_block_is_bounded_over_a_kilometre_line():
+    """Every block of a 1.2 km line gets a tile of the same bounded size (about its pings' swath),
+    never one kilometre-scale mesh, and the tiles cover every ping's swath."""
+    config = SwathConfig()
+    spec = SurveySpec(lines=(SurveyLine((50.0, 1200.0), (50.0, 0.0)),), region_m=(0, 0, 1200, 1200))
+    renderer = SwathRenderer(config, spec, device="cpu")
+    nav = line_navigation(spec, config, 0)
+    sp = renderer.tile_spacing_m
+    bound = ((2 * config.range_m + 10) / sp) * ((config.block_pings * config.ping_spacing_m + 10) / sp)
+    for a in range(0, len(nav), config.block_pings):
+        b = min(a + config.block_pings, len(nav))
+        ix0, iy0, columns, rows = renderer.tile_bounds(nav.x_m[a:b], nav.y_m[a:b], nav.heading_rad[a:b], nav.pitch_rad[a:b])
+        assert columns * rows < bound
+        for sign in (1.0, -1.0):  # both swath edges of every ping lie inside the tile
+            x = nav.x_m[a:b] + sign * config.range_m * -np.sin(nav.heading_rad[a:b])
+            y = nav.y_m[a:b] + sign * config.range_m * np.cos(nav.heading_rad[a:b])
+            assert (x > ix0 * sp).all() and (x < (ix0 + columns - 1) * sp).all()
+            assert (y > iy0 * sp).all() and (y < (iy0 + rows - 1) * sp).all()
