@@ -99,17 +99,20 @@ class ReplaySurveyViews:
     def __init__(self, path: Path, assets, plan, *, table_rows: np.ndarray):
         with np.load(path, allow_pickle=False) as data:
             bank = {key: data[key] for key in data.files}
+        from .assets import AssetError, display_path
+
+        shown = display_path(path)
         if str(bank.get("format")) != BANK_FORMAT:
-            raise ConfigError(f"{path} is not a survey-view bank ({BANK_FORMAT})")
+            raise AssetError(f"{shown} is not a survey-view bank ({BANK_FORMAT})")
         expected = assets.classifier_sidecars["sv"]["weights_sha256"]
         if str(bank["checkpoint_sha256"]) != expected:
-            raise ConfigError(f"{path} was made with another sv checkpoint: make it again with python -m planning "
-                              "survey-views")
+            raise AssetError(f"{shown} was made with another sv checkpoint than the shipped one: make it again with "
+                             "python -m planning survey-views")
         rows = {int(n): i for i, n in enumerate(bank["target_index"])}
         missing = [int(n) for n in table_rows if int(n) not in rows]
         if missing:
-            raise ConfigError(f"{path} lacks {len(missing)} test targets (e.g. target {missing[0]}): make it for "
-                              "every row (python -m planning survey-views without --rows)")
+            raise AssetError(f"{shown} lacks {len(missing)} test targets (e.g. target {missing[0]}): make it for "
+                             "every row (python -m planning survey-views without --rows)")
         self.path, self.plan = path, plan
         self.bank_row = np.array([rows[int(n)] for n in table_rows], np.int64)  # feature-table row -> bank row
         self.edges = tuple(float(v) for v in bank["range_bin_edges_m"])
@@ -177,8 +180,12 @@ def attach_survey_views(evaluator) -> str:
     path = bank_path(config.assets_dir)
     if not path.is_file():
         return (f"closest OID leg's view (no survey-view bank at {path}; make one with python -m planning survey-views)")
-    table_rows = np.asarray(evaluator.assets.tables["sv"]["target_index"], np.int64)
-    bank.survey_views = ReplaySurveyViews(path, evaluator.assets, evaluator.plan, table_rows=table_rows)
+    from learn.checkpoint import file_sha256
+
+    assets = evaluator.assets
+    table_rows = np.asarray(assets.tables["sv"]["target_index"], np.int64)
+    bank.survey_views = ReplaySurveyViews(path, assets, evaluator.plan, table_rows=table_rows)
+    assets.files[assets.layout.relative(path)] = {"sha256": file_sha256(path), "bytes": path.stat().st_size}
     return f"{ReplaySurveyViews.source} ({path.name})"
 
 
