@@ -207,6 +207,7 @@ def build_survey_view_bank(assets, survey: SurveyConfig, *, rows: int | None = N
 
     from .live import _dataset_config
 
+    commit = git_commit()  # the code that renders the bank, whatever is committed meanwhile
     dataset, source = _dataset_config(assets)
     table = assets.tables["sv"]
     target_index = np.asarray(table["target_index"], np.int64)[: rows or None]
@@ -246,7 +247,7 @@ def build_survey_view_bank(assets, survey: SurveyConfig, *, rows: int | None = N
         "checkpoint_sha256": np.array(assets.classifier_sidecars["sv"]["weights_sha256"]),
         "swath_config": np.array(json.dumps(swath.to_dict())),
         "dataset_config_source": np.array(source),
-        "commit": np.array(git_commit()),
+        "commit": np.array(commit),
         "device": np.array(str(device)),
     }
 
@@ -260,7 +261,8 @@ def accuracy_report(bank: dict[str, Any]) -> str:
     edges, slant, grazing = bank["range_bin_edges_m"], bank["slant_range_m"], bank["grazing_deg"]
     n = len(classes)
     sd = lambda p: math.sqrt(max(p * (1 - p), 0.0) / max(n, 1))  # noqa: E731
-    lines = [f"SV accuracy on {n} test targets: survey-geometry crops (HFB {float(bank['altitude_m']):g} m) by "
+    lines = [f"## Single Pass LM views: SV accuracy on survey-geometry crops by range ({bank['device']})", "",
+             f"SV accuracy on {n} test targets: survey-geometry crops (HFB {float(bank['altitude_m']):g} m) by "
              f"across-track range, beside the same targets' OID view (view 0) accuracy {oid:.3f} +- {sd(oid):.3f}.",
              "", "| across-track range [m] | slant range [m] | grazing [deg] | survey crop accuracy | OID view accuracy |",
              "|---|---|---|---|---|"]
@@ -290,7 +292,7 @@ def add_survey_views_parser(commands, formatter) -> None:
                     "beside the OID views'.")
     p.add_argument("--assets", default=str(default_assets_dir()), help="assets folder (sv checkpoint and feature table)")
     p.add_argument("--preset", choices=list(PRESETS), default="paper", help="survey geometry (range, HFB, speed)")
-    p.add_argument("--out", default=None, metavar="FILE.npz", help="the bank (default: ASSETS/features/sv.survey-views.npz)")
+    p.add_argument("--out", default=None, metavar="FILE.npz", help="the bank; unset: ASSETS/features/sv.survey-views.npz")
     p.add_argument("--report", default=None, metavar="FILE.md", help="also write the accuracy by range bin here")
     p.add_argument("--rows", type=int, default=None, help="only the first N test targets (a small CPU bank)")
     p.add_argument("--device", default="cpu", help="cpu or cuda (renderer and classifier)")
