@@ -24,10 +24,11 @@ GMVATR + V-QF               gmvatr        V-QF trained on GMVATR's (no AVG) feat
 
 Choices where the paper is silent, and why:
 
-- *Single Pass LM* has no image from the survey line at 10 m HFB and 50 m range (the dataset holds
-  OID views only), so it classifies the view of the closest OID leg, i.e. slot 0, with the SV
-  classifier. That view is sharper than a survey-line image would be: the row is an upper bound
-  on what a single pass gives.
+- *Single Pass LM* classifies, with the SV classifier, the survey's own view of each contact: its
+  crop of the survey line's swath at 10 m HFB and the target's across-track range (0 to 50 m), at
+  the swath's resolution (``planning.survey_views``: rendered live, or replayed from the bank in
+  ``assets/features/sv.survey-views.npz`` by 5 m range bin). Without that bank the view of the
+  closest OID leg (slot 0, HFB 3 m, 12 m range) stands in, an upper bound on what a single pass gives.
 - *View-GCN*'s AV in the paper (1.21) is close to V-QF's (1.18), far from RAND's or EXH's: it was
   run with a V-QF-like policy. We give it the GMVATR + AVG V-QF's view choices (its own features
   drive nothing: View-GCN has no policy of its own); ``view_gcn_policy="rand1"`` gives it RAND1.
@@ -108,7 +109,7 @@ def paper_methods(*, view_gcn_policy: str = "vqf") -> tuple[Method, ...]:
                else "View-GCN classifies RAND1's views")
     return (
         Method("single-pass", "Single Pass LM", (1,), "sv", "mean", "single-pass",
-               "no reacquisition; SV classifies the closest OID leg's view (slot 0)"),
+               "no reacquisition; SV classifies the contact's crop of the survey line's swath (planning.survey_views)"),
         Method("sv-or+exh", "SV + OR + EXH", (1,), "sv", "or", "exh", "all K views, SV max fusion"),
         Method("sv-mean+exh", "SV + MEAN + EXH", (1,), "sv", "mean", "exh", "all K views, SV mean fusion"),
         Method("sv-or+rand", "SV + OR + RAND", (1,), "sv", "or", "rand1",
