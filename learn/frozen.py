@@ -47,7 +47,7 @@ class FrozenClassifier:
                               "angles_rad, batch, graph_count)")
         if isinstance(model, torch.nn.Module):
             parameter = next(iter(model.parameters()), None)
-            if parameter is not None and parameter.device != self.device:
+            if parameter is not None and not _same_device(parameter.device, self.device):
                 model = copy.deepcopy(model).to(self.device)
             model.eval()
             for parameter in model.parameters():
@@ -140,8 +140,19 @@ class FrozenClassifier:
         return torch.softmax(logits.float(), dim=-1)
 
 
+def _same_device(a: torch.device, b: torch.device) -> bool:
+    """Whether two torch devices are one (``cuda`` and ``cuda:0`` are, on a machine whose current
+    CUDA device is 0)."""
+    if a.type != b.type:
+        return False
+    if a.type != "cuda" or (a.index is not None and b.index is not None):
+        return a.index == b.index
+    current = torch.cuda.current_device() if torch.cuda.is_available() else 0
+    return (current if a.index is None else a.index) == (current if b.index is None else b.index)
+
+
 def as_frozen_classifier(classifier: Any, device: torch.device | str) -> FrozenClassifier:
     """``classifier`` itself if it is a :class:`FrozenClassifier` on ``device``, else a wrapper of its model."""
-    if isinstance(classifier, FrozenClassifier) and classifier.device == torch.device(device):
+    if isinstance(classifier, FrozenClassifier) and _same_device(classifier.device, torch.device(device)):
         return classifier
     return FrozenClassifier(classifier, device)
