@@ -37,8 +37,10 @@ class SceneRanges:
 
     The defaults are the documented ranges (``targets.CLASS_SHAPES``, ``BURIAL_FRACTION_RANGE``,
     ``terrain.AMPLITUDE_RANGE_M``, ``MU_JITTER``) and give exactly the draws of a store made
-    before these knobs existed. Every setting changes values, never the number of draws, so the
-    (seed, target, view) derivation of the randomness holds for any ranges.
+    before these knobs existed. Under the legacy models every setting changes values, never the number
+    of draws; the 'resting'/'authors' poses, 'types' seabeds and 'physical' materials draw more (and
+    other) values, but still only from the target's own generator, so the (seed, target, view)
+    derivation of the randomness holds for any ranges.
     """
 
     size_spread: float = 1.0
@@ -152,7 +154,8 @@ DIFFICULTY_PHYSICS = {"easy": "legacy", "calibrated": "legacy", "physical": "phy
 """The sonar model each preset is rendered with (``difficulty_sonar_config``)."""
 DEFAULT_DIFFICULTY = "calibrated"
 """The preset of ``DatasetConfig``'s and ``sonarsim dataset``'s default ranges (and, through
-``difficulty_sonar_config``, sonar model)."""
+``difficulty_sonar_config``, sonar model). Making the physical model the default is this one line:
+``DEFAULT_DIFFICULTY = "physical"``."""
 
 
 def difficulty_sonar_config(name: str, **changes) -> SonarConfig:
