@@ -10,8 +10,8 @@ accuracy after the second view chosen by
 - ``random``: a uniformly random other view (the exact expectation over the K - 1 choices);
 - ``best_fixed_offset``: the one offset (j - i) mod K that is best on this split (an in-sample
   upper bound of any fixed rule);
-- ``probe``: a chooser trained on the first view's encoder features, one logistic regression per
-  offset predicting whether that offset makes the pair right; it takes the offset of highest
+- ``probe``: a chooser trained on the first view's encoder features (their 32 leading principal
+  components), one logistic regression per offset predicting whether that offset makes the pair right; it takes the offset of highest
   predicted probability. Cross-validated: folds by target, each fold scored by a probe fitted on
   the others;
 - ``oracle``: any offset that makes the pair right (knows the label);
@@ -36,6 +36,8 @@ ASPECT_BINS = 12
 """Aspect bins over 360 deg of the per-class single-view accuracy."""
 PROBE_FOLDS = 5
 """Cross-validation folds of the probe (by target)."""
+PROBE_COMPONENTS = 32
+"""Principal components of the first view's features the probe reads."""
 
 
 def _fit_logistic(x: np.ndarray, y: np.ndarray, *, l2: float, steps: int = 300, lr: float = 0.5) -> np.ndarray:
@@ -77,8 +79,12 @@ def probe_choices(features: np.ndarray, correct: np.ndarray, groups: np.ndarray,
         if not train.any():
             continue
         mean, std = x[train].mean(axis=0), x[train].std(axis=0) + 1e-6
-        w = _fit_logistic((x[train] - mean) / std, y[train], l2=l2)
-        xt = np.concatenate([(x[test] - mean) / std, np.ones((int(test.sum()), 1))], axis=1)
+        z = (x[train] - mean) / std
+        # the training fold's leading principal components: a few hundred episodes cannot fit
+        # hundreds of features without overfitting
+        basis = np.linalg.svd(z, full_matrices=False)[2][:PROBE_COMPONENTS].T
+        w = _fit_logistic(z @ basis, y[train], l2=l2)
+        xt = np.concatenate([((x[test] - mean) / std) @ basis, np.ones((int(test.sum()), 1))], axis=1)
         chosen[test] = np.argmax(xt @ w, axis=1)
     return chosen
 
