@@ -181,7 +181,9 @@ def cast_views_physical(
         intensity = wp.min(sigma * facet_weight(p, ray, t, cos_inc), MAX_RAY_INTENSITY)
         if p.full != 0:
             dep = wp.asin(ray.sin_depression)
-            beam = gaussian_beam(dep - p.beam_tilt_rad + ray.roll_rad, p.beam_width_v_rad) * gaussian_beam(ray.psi_rad, p.beam_width_h_rad)
+            # roll lifts the port beam's axis: its depression is the tilt minus the roll
+            beam = gaussian_beam(dep - p.beam_tilt_rad + ray.roll_rad, p.beam_width_v_rad)
+            beam = beam * gaussian_beam(ray.psi_rad, p.beam_width_h_rad)
             intensity = intensity * beam * beam  # calibrated: TVG removes spreading and absorption
 
     if p.deterministic != 0:

@@ -467,8 +467,9 @@ class SideScanRenderer:
                 _kernels_physical.cast_views_physical,
                 dim=(b - a, cfg.image_size * cfg.along_track_rays, int(fan_count[a:b].max())),
                 inputs=[scenes.mesh.id, scenes.terrain_face_count, params, view_scene[a:b], view_heading[a:b],
-                        view_fan_first[a:b], view_fan_count[a:b], view_geometry[a:b], view_ping_motion[a:b], scenes.mu_target, scenes.specular,
-                        scenes.two_slope2, scenes.mu_seabed, scenes.texture_seed, self.texture],
+                        view_fan_first[a:b], view_fan_count[a:b], view_geometry[a:b], view_ping_motion[a:b],
+                        scenes.mu_target, scenes.specular, scenes.two_slope2, scenes.mu_seabed, scenes.texture_seed,
+                        self.texture],
                 outputs=[energy[a:b], energy_fixed[a:b], hits[a:b], lost[a:b]],
                 device=d,
             )
