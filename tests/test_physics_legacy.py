@@ -29,3 +29,16 @@ def test_legacy_settings_render_the_recorded_bytes(physics, range_mode):
         digest.update(np.ascontiguousarray(view.image, dtype="<f4").tobytes())
         digest.update(view.labels.tobytes())
     assert digest.hexdigest() == LEGACY_SHA256[(physics, range_mode)]
+
+
+def test_a_legacy_store_is_refused_by_the_physical_preset(tmp_path, capsys):
+    """Finishing a legacy store with --difficulty physical exits 2 with one line naming the model."""
+    from sonarsim.cli import main
+
+    out = tmp_path / "store"
+    common = ["dataset", "--out", str(out), "--targets", "1", "--views", "1", "--device", "cpu", "--no-progress"]
+    assert main(common + ["--difficulty", "easy"]) == 0
+    capsys.readouterr()
+    assert main(common + ["--difficulty", "physical"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and "physics_version = legacy, not physical" in err[0]
