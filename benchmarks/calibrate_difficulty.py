@@ -26,6 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
+from sonarsim.atomic import atomic_write_text
+
 
 def view_features(images: np.ndarray, labels: np.ndarray, block: int = 5) -> np.ndarray:
     """float32 [V, F] features of views: images and labels [V, 120, 120]."""
@@ -97,8 +99,7 @@ def main(argv=None) -> int:
     for m, accuracy in by_views.items():
         print(f"{m} view{'s' if m > 1 else ' '}: test accuracy {accuracy:.3f}")
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(result, indent=1) + "\n")
+        atomic_write_text(args.json, json.dumps(result, indent=1) + "\n")
         print(f"wrote {args.json}")
     return 0
 

@@ -26,6 +26,8 @@ import json
 import sys
 from pathlib import Path
 
+from sonarsim.atomic import atomic_write_text
+
 ROOT = Path(__file__).resolve().parent.parent
 SINGLE_VIEW_BAND = (0.6, 0.8)
 """The dataset issue's target for single-view test accuracy (the paper's single pass: 0.628)."""
@@ -132,9 +134,8 @@ def main(argv=None) -> int:
         verdict = "not calibrated: " + "; ".join(problems)
     lines += ["", f"Verdict: {verdict}.", ""]
     text = "\n".join(lines)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.with_suffix(".md").write_text(text)
-    args.out.with_suffix(".json").write_text(json.dumps(
+    atomic_write_text(args.out.with_suffix(".md"), text)
+    atomic_write_text(args.out.with_suffix(".json"), json.dumps(
         {"date": date, "rows": rows, "single_pass": single_pass, "paper_single_pass": paper_single_pass,
          "paper_bounds": bounds, "calibrated": band_ok and six_ok, "band": SINGLE_VIEW_BAND,
          "six_view_floor": ALL_VIEWS_FLOOR, "sources": [str(args.learning), str(args.evaluation)]}, indent=1))

@@ -37,6 +37,8 @@ import sys
 import time
 from pathlib import Path
 
+from sonarsim.atomic import atomic_write_text
+
 SINGLE_VIEW_BAND = (0.6, 0.8)
 NOT_LEARNED_MARGIN = 0.02
 """Accuracy this close to the majority-class share means the classifier learned nothing."""
@@ -213,7 +215,7 @@ def tabulate(args, names: list[str], stores: dict[str, Path], timing: dict) -> i
     asked = {} if timing["collected"] else {"epochs": args.epochs, "time_limit_s": args.time_limit, "train_args": args.train_args}
     record = {"targets": targets, **asked, **timing,
               "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"), "rows": rows}
-    (args.out / "sweep.json").write_text(json.dumps(record, indent=1))
+    atomic_write_text(args.out / "sweep.json", json.dumps(record, indent=1))
 
     first = rows[0][MODELS[0]]
     how = ("tabulated with `--collect` from runs already under --out" if timing["collected"] else
@@ -248,8 +250,7 @@ def tabulate(args, names: list[str], stores: dict[str, Path], timing: dict) -> i
     text = "\n".join(lines) + "\n"
     print(text)
     if args.md:
-        args.md.parent.mkdir(parents=True, exist_ok=True)
-        args.md.write_text(text)
+        atomic_write_text(args.md, text)
     return 0
 
 

@@ -1,6 +1,6 @@
 """CPU inference time per target of the shipped classifiers: six 120 x 120 views in, class out.
 
-    python benchmarks/inference_cpu.py [--assets assets] [--targets 50] [--threads 1 2]
+    python benchmarks/inference_cpu.py [--assets DIR] [--targets 50] [--threads 1 2]
 
 One target is one forward pass over its K views (encoder on the K images as one batch, then the
 head on the view graph), batch size 1, eval mode, no autograd, float32. The images are drawn from a
@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
-import json
 import os
 import platform
 import time
@@ -22,6 +21,8 @@ import numpy as np
 import torch
 
 from learn.checkpoint import git_commit, load_checkpoint
+from sonarsim.atomic import atomic_write_json, atomic_write_text
+from sonarsim.shipped import assets_dir
 
 KINDS = ("gmvatr-avg", "gmvatr", "view-gcn", "sv", "imvp")
 WARMUP = 5
@@ -42,7 +43,7 @@ def time_per_target(model, views: torch.Tensor, angles: torch.Tensor, targets: i
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    parser.add_argument("--assets", type=Path, default=Path(__file__).resolve().parents[1] / "assets")
+    parser.add_argument("--assets", type=Path, default=assets_dir(), help="shipped classifiers (default: the installed assets)")
     parser.add_argument("--targets", type=int, default=50, help="timed targets per model")
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="torch intra-op thread counts")
     parser.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "results" / "inference_cpu")
@@ -70,8 +71,7 @@ def main(argv=None) -> int:
     record = {"rows": rows, "commit": git_commit()[:7], "date": _dt.datetime.now(_dt.timezone.utc).isoformat(
         timespec="seconds"), "machine": f"{platform.processor() or platform.machine()} ({os.cpu_count()} cores)",
         "torch": torch.__version__, "targets": args.targets, "assets": str(args.assets)}
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.with_suffix(".json").write_text(json.dumps(record, indent=2) + "\n")
+    atomic_write_json(args.out.with_suffix(".json"), record)
     lines = ["## CPU inference time per target (shipped classifiers)", "",
              f"`python benchmarks/inference_cpu.py --targets {args.targets} "
              f"--threads {' '.join(map(str, args.threads))}` on {record['machine']}, torch {record['torch']}, "
@@ -81,7 +81,7 @@ def main(argv=None) -> int:
              "| model | parameters | torch threads | median [ms] | p90 [ms] |", "| --- | ---: | ---: | ---: | ---: |"]
     lines += [f"| {r['model']} | {r['parameters']:,} | {r['threads']} | {r['median_ms']:.1f} | {r['p90_ms']:.1f} |"
               for r in rows]
-    args.out.with_suffix(".md").write_text("\n".join(lines) + "\n")
+    atomic_write_text(args.out.with_suffix(".md"), "\n".join(lines) + "\n")
     print(f"wrote {args.out.with_suffix('.md')} and .json")
     return 0
 

@@ -12,6 +12,8 @@ import argparse
 import json
 from pathlib import Path
 
+from sonarsim.atomic import atomic_write, atomic_write_text
+
 HERE = Path(__file__).resolve().parent
 
 
@@ -140,7 +142,7 @@ def plot(runs: list[dict], path: Path) -> bool:
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=120, format="png"), suffix=".png")
     plt.close(fig)
     return True
 
@@ -163,7 +165,7 @@ def main(argv=None) -> int:
     extra = sorted(args.results.glob("*.md"))
     for path in extra:  # sections other scripts write (dataset timings, scaling), included verbatim
         lines += [path.read_text().rstrip(), ""]
-    args.out.write_text("\n".join(lines) + "\n")
+    atomic_write_text(args.out, "\n".join(lines) + "\n")
     print(f"wrote {args.out}")
     return 0
 

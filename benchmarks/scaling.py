@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sonarsim.atomic import atomic_write_text
 from sonarsim.provenance import git_commit
 
 
@@ -129,9 +130,8 @@ def main(argv=None) -> int:
     text = "\n".join(lines) + "\n"
     print(text)
     if args.md:
-        args.md.parent.mkdir(parents=True, exist_ok=True)
-        args.md.write_text(text)
-    (args.out / "scaling.json").write_text(json.dumps(rows, indent=1, default=str))
+        atomic_write_text(args.md, text)
+    atomic_write_text(args.out / "scaling.json", json.dumps(rows, indent=1, default=str))
     return 0
 
 

@@ -36,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sonarsim.atomic import atomic_write_text
 from sonarsim.provenance import git_commit
 
 VIEWS_PER_SCENE = 6
@@ -398,10 +399,7 @@ def main(argv=None) -> int:
 
     def save():
         if args.json:
-            args.json.parent.mkdir(parents=True, exist_ok=True)
-            tmp = args.json.with_suffix(".tmp")
-            tmp.write_text(json.dumps(result, indent=1))
-            tmp.replace(args.json)
+            atomic_write_text(args.json, json.dumps(result, indent=1))
 
     save()
     if "batch" in args.sweeps:

@@ -45,7 +45,6 @@ import datetime
 import io
 import json
 import math
-import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -55,6 +54,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
+
+from sonarsim.atomic import atomic_write, atomic_write_bytes, atomic_write_text
 
 from .avg import AngularViewGraph
 from .env import (
@@ -589,11 +590,11 @@ _LOG_COLUMNS = ("step", "split", "episodes", "return", "accuracy", "macro_recall
 
 
 def _write_log(rows: list[dict[str, Any]], path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=_LOG_COLUMNS, extrasaction="ignore")
-        writer.writeheader()
-        writer.writerows(rows)
+    text = io.StringIO(newline="")
+    writer = csv.DictWriter(text, fieldnames=_LOG_COLUMNS, extrasaction="ignore")
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write_text(path, text.getvalue())
 
 
 # ---------------------------------------------------------------------------------------------
@@ -634,15 +635,11 @@ def save_policy_checkpoint(network: ViewQNetwork, path: str | Path, *, provenanc
     state = {k: v.detach().cpu().float().clone() for k, v in network.state_dict().items()}
     buffer = io.BytesIO()  # through a buffer: the bytes (and hash) do not depend on the file name
     torch.save({"format": POLICY_FORMAT, "network_config": network_config, "state_dict": state}, buffer)
-    temporary = path.with_name(path.name + ".tmp")
-    temporary.write_bytes(buffer.getvalue())
-    os.replace(temporary, path)
+    atomic_write_bytes(path, buffer.getvalue())
     sidecar = {"format": POLICY_FORMAT, "weights_file": path.name, "weights_sha256": file_sha256(path),
                "weights_bytes": path.stat().st_size, **provenance, "network_config": network_config}
     side = sidecar_path(path)
-    temporary = side.with_name(side.name + ".tmp")
-    temporary.write_text(json.dumps(sidecar, indent=2, default=str) + "\n")
-    os.replace(temporary, side)
+    atomic_write_text(side, json.dumps(sidecar, indent=2, default=str) + "\n")
     return path
 
 
@@ -717,7 +714,6 @@ def plot_learning_curves(rows: list[dict[str, Any]], path: str | Path, *, title:
     figure.suptitle(title, fontsize=10)
     figure.tight_layout()
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(path, dpi=110)
+    atomic_write(path, lambda tmp: figure.savefig(tmp, dpi=110, format="png"), suffix=".png")
     plt.close(figure)
     return path

@@ -23,6 +23,8 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader
 
+from sonarsim.atomic import atomic_write, atomic_write_text
+
 from .augment import SubsetPlan, enumerate_subsets
 from .checkpoint import device_description, git_commit, load_checkpoint
 from .config import Fusion, ModelKind
@@ -317,8 +319,7 @@ def evaluate_checkpoint(
     if json_path is None:
         json_path = loaded.path.with_name(f"{loaded.path.stem}.eval-{split}.json")
     json_path = Path(json_path)
-    json_path.parent.mkdir(parents=True, exist_ok=True)
-    json_path.write_text(json.dumps(result) + "\n")
+    atomic_write_text(json_path, json.dumps(result) + "\n")
     png_path = json_path.with_suffix(".confusion.png")
     try:
         plot_confusions(result, png_path)
@@ -381,5 +382,5 @@ def plot_confusions(result: dict[str, Any], png_path: str | Path) -> None:
         ax.set_ylabel("true", fontsize=7)
     fig.suptitle(f"{result['model_kind']} on {result['split']} split", fontsize=9)
     fig.tight_layout()
-    fig.savefig(png_path, dpi=110)
+    atomic_write(png_path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"), suffix=".png")
     plt.close(fig)

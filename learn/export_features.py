@@ -48,6 +48,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from sonarsim.atomic import atomic_write
+
 from .augment import enumerate_subsets, subset_mask
 from .checkpoint import load_checkpoint
 from .config import ModelKind
@@ -135,11 +137,7 @@ def export_features(
             net = model.bayes_net()
             for name in ("class_prior", "volume_given_class", "shape_cpt", "volume_obs_cpt"):
                 table[name] = getattr(net, name).astype(np.float32)
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with open(out, "wb") as handle:  # an open handle keeps numpy from appending .npz
-        np.savez_compressed(handle, **table)
-    return out
+    return atomic_write(out, lambda tmp: np.savez_compressed(tmp, **table), suffix=".npz")
 
 
 def _probs(logits: torch.Tensor, target_count: int, view_count: int) -> np.ndarray:

@@ -26,6 +26,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from sonarsim.atomic import atomic_write_text
+
 from .errors import ConfigError, LearnError
 
 __all__ = ["POLICY_COMMANDS", "PAPER_TABLE_II", "add_policy_commands", "main", "run_policy_command"]
@@ -326,8 +328,7 @@ def _evaluate_policy(args: argparse.Namespace) -> None:
         "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
     }
     json_path = Path(args.json) if args.json else loaded.path.with_name(f"{loaded.path.stem}.eval-{args.split}.json")
-    json_path.parent.mkdir(parents=True, exist_ok=True)
-    json_path.write_text(json.dumps(result, indent=2) + "\n")
+    atomic_write_text(json_path, json.dumps(result, indent=2) + "\n")
     print(f"{args.split}: {targets.size} episodes ({data.target_count} targets"
           f"{', every first view' if all_rotations and not args.episodes else ''}); classifier {model_kind}")
     print(format_policy_table(evaluation.metrics, paper))

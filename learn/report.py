@@ -22,6 +22,8 @@ from typing import Any
 
 import numpy as np
 
+from sonarsim.atomic import atomic_write_text
+
 from .errors import ConfigError
 from .policy_cli import PAPER_TABLE_II
 
@@ -202,10 +204,9 @@ def write_report(run: str | Path, out_dir: str | Path, *, command: str) -> tuple
     data["date"] = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
     data["command"] = command
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     md, js = out_dir / "learning.md", out_dir / "learning.json"
-    md.write_text(render_markdown(data, command=command))
-    js.write_text(json.dumps(data, indent=2) + "\n")
+    atomic_write_text(md, render_markdown(data, command=command))
+    atomic_write_text(js, json.dumps(data, indent=2) + "\n")
     return md, js
 
 

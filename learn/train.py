@@ -25,6 +25,7 @@ import copy
 import csv
 import dataclasses
 import datetime
+import io
 import math
 import time
 from pathlib import Path
@@ -34,6 +35,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 from torch.utils.data import DataLoader
+
+from sonarsim.atomic import atomic_write, atomic_write_text
 
 from .augment import SonarRandAugment, SubsetPlan
 from .checkpoint import device_description, git_commit, round_to_saved_precision, save_checkpoint
@@ -120,10 +123,11 @@ def _fit_imvp_bayes_net(model: MultiViewClassifier, dataset: ViewStackDataset, d
 
 
 def _write_log(rows: list[dict[str, Any]], path: Path) -> None:
-    with open(path, "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    text = io.StringIO(newline="")
+    writer = csv.DictWriter(text, fieldnames=list(rows[0]))
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write_text(path, text.getvalue())
 
 
 def plot_training_curve(rows: list[dict[str, Any]], best_epoch: int, title: str, path: Path) -> None:
@@ -145,7 +149,7 @@ def plot_training_curve(rows: list[dict[str, Any]], best_epoch: int, title: str,
     ax_acc.legend(fontsize=7)
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"), suffix=".png")
     plt.close(fig)
 
 

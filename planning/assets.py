@@ -1,7 +1,8 @@
 """The trained files a survey evaluation needs, and the checks made before any survey runs.
 
-An assets folder (``--assets DIR``; by default the repository's ``assets/``, found from this
-package's location, never from the working directory) holds::
+An assets folder (``--assets DIR``; by default the shipped ``assets/``, found through
+``importlib.resources`` by :func:`sonarsim.shipped.assets_dir` in a checkout and in an installed
+wheel alike, never from the working directory) holds::
 
     classifiers/{kind}.pt + {kind}.json       learn checkpoints (learn.checkpoint), kind in
                                               gmvatr-avg, gmvatr, view-gcn, sv, imvp
@@ -45,8 +46,10 @@ class AssetError(PlanningError):
 
 
 def default_assets_dir() -> Path:
-    """The repository's ``assets/`` folder, beside the ``planning`` package."""
-    return Path(__file__).resolve().parent.parent / "assets"
+    """The shipped ``assets/`` folder (:func:`sonarsim.shipped.assets_dir`)."""
+    from sonarsim.shipped import assets_dir
+
+    return assets_dir()
 
 
 def display_path(path: str | os.PathLike) -> str:

@@ -5,13 +5,14 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from . import __version__
+from .atomic import atomic_write_bytes
+from .atomic import check_output_path as atomic_check_output_path
 from .config import SonarConfig
 from .errors import ConfigError
 from .palette import to_display
@@ -48,55 +49,27 @@ class SonarView:
             ok, encoded = cv2.imencode(".png", rgb[..., ::-1] if rgb.ndim == 3 else rgb)
             if not ok:  # pragma: no cover - cv2 failure
                 raise ConfigError(f"could not encode {path} as PNG")
-            _atomic_write(path, encoded.tobytes())
-        else:
-            import io
+            return atomic_write_bytes(path, encoded.tobytes())
+        import io
 
-            buffer = io.BytesIO()
-            np.savez_compressed(
-                buffer,
-                image=self.image,
-                labels=self.labels,
-                range_m=self.range_m,
-                along_m=self.along_m,
-                meta=np.array(json.dumps(self.meta)),
-            )
-            _atomic_write(path, buffer.getvalue())
-        return path
+        buffer = io.BytesIO()
+        np.savez_compressed(
+            buffer,
+            image=self.image,
+            labels=self.labels,
+            range_m=self.range_m,
+            along_m=self.along_m,
+            meta=np.array(json.dumps(self.meta)),
+        )
+        return atomic_write_bytes(path, buffer.getvalue())
 
 
 def check_output_path(path: Path) -> None:
-    """Raise ConfigError unless ``path`` has a known suffix and its folder exists and is writable."""
+    """Refuse, before rendering, an output that is not a .png or .npz or whose folder is missing,
+    not writable, or that is a folder (:func:`sonarsim.atomic.check_output_path`)."""
     if path.suffix.lower() not in OUTPUT_SUFFIXES:
         raise ConfigError(f"output {path} must end in {' or '.join(OUTPUT_SUFFIXES)}")
-    folder = path.parent if str(path.parent) else Path(".")
-    if not folder.is_dir():
-        raise ConfigError(f"cannot write {path}: folder {folder} does not exist")
-    if path.is_dir():
-        raise ConfigError(f"cannot write {path}: it is a folder")
-    if not os.access(folder, os.W_OK):
-        raise ConfigError(f"cannot write {path}: folder {folder} is not writable")
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    """Write to a temporary file beside ``path`` and rename, so no partial file is ever left."""
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent or ".")
-    except OSError as exc:
-        raise ConfigError(f"cannot write {path}: {exc.strerror}") from None
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the usual permissions
-        os.replace(tmp, path)
-    except BaseException as exc:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        if isinstance(exc, OSError):
-            raise ConfigError(f"cannot write {path}: {exc.strerror}") from None
-        raise
+    atomic_check_output_path(path, create_parents=False, what="--out")
 
 
 def image_axes(config: SonarConfig) -> tuple[np.ndarray, np.ndarray]:

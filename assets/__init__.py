@@ -1,0 +1,4 @@
+"""The shipped files, installed as the package ``sonarsim_assets`` (``setup.py`` maps this folder).
+
+Nothing here is code: locate the files with :func:`sonarsim.shipped.assets_dir`.
+"""
