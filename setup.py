@@ -1,9 +1,14 @@
 """Package discovery for pyproject.toml: the code packages, and ``assets/`` shipped as the data
-package ``sonarsim_assets`` (pyproject's own package finder cannot map a folder to another name)."""
+package ``sonarsim_assets`` (pyproject's own package finder cannot map a folder to another name).
+Its subfolders (classifiers/, features/, policies/) are listed as its data subpackages."""
 
-from setuptools import find_packages, setup
+from setuptools import find_namespace_packages, find_packages, setup
+
+ASSETS = "sonarsim_assets"
+data_folders = [f"{ASSETS}.{name}" for name in find_namespace_packages(where="assets", exclude=["*__pycache__*"])]
 
 setup(
-    packages=[*find_packages(include=["sonarsim*", "learn*", "planning*"]), "sonarsim_assets"],
-    package_dir={"sonarsim_assets": "assets"},
+    packages=[*find_packages(include=["sonarsim*", "learn*", "planning*"]), ASSETS, *data_folders],
+    package_dir={ASSETS: "assets"},
+    package_data={ASSETS: ["*.md", "*.png"], **{folder: ["*"] for folder in data_folders}},
 )

@@ -4,7 +4,8 @@ Every classifier has the frozen-classifier interface (:class:`MultiViewClassifie
 ``encode(images [V, 1, H, W]) -> features [V, F]`` and
 ``classify_features(features [V, F], angles_rad [V], batch [V]) -> logits [G, C]``.
 
-Symbols are imported on first use, so ``import learn`` stays light (no torch_geometric, no pgmpy).
+Symbols are imported on first use, so ``import learn`` stays light (no torch_geometric, no pgmpy); it
+registers the Gymnasium environment ``learn/ViewSelection-v0`` (``learn.env``, loaded on make).
 The entry points that share their module's name live in those modules:
 ``learn.train.train(cfg)`` and ``learn.export_features.export_features(...)``.
 """
@@ -83,3 +84,14 @@ def __getattr__(name: str) -> Any:
 
 def __dir__() -> list[str]:
     return sorted(set(globals()) | set(__all__))
+
+
+def _register_environment() -> None:
+    """Register ``learn/ViewSelection-v0`` (:class:`learn.env.ViewSelectionEnv`, imported on make)."""
+    import gymnasium
+
+    if "learn/ViewSelection-v0" not in gymnasium.registry:
+        gymnasium.register(id="learn/ViewSelection-v0", entry_point="learn.env:ViewSelectionEnv")
+
+
+_register_environment()

@@ -4,8 +4,8 @@ One episode is one target. The vehicle has its first view (slot 0, the first con
 it then captures more views, one per step, until it chooses STOP. A frozen classifier predicts the
 class from the captured views after every capture. Two implementations share these rules:
 
-- :class:`ViewSelectionEnv`, a ``gymnasium.Env`` (registered as ``learn/ViewSelection-v0`` when
-  this module is imported), one episode at a time, numpy observations;
+- :class:`ViewSelectionEnv`, a ``gymnasium.Env`` (registered as ``learn/ViewSelection-v0`` by
+  ``import learn``), one episode at a time, numpy observations;
 - :class:`VectorViewSelectionEnv`, B episodes at once on torch tensors (CPU or CUDA), with one
   batched classifier call per step and automatic reset: the DQN trains on it.
 
@@ -79,7 +79,8 @@ __all__ = [
 ]
 
 ENV_ID = "learn/ViewSelection-v0"
-"""Gymnasium id of :class:`ViewSelectionEnv`: ``gymnasium.make(ENV_ID, data=..., classifier=...)``."""
+"""Gymnasium id of :class:`ViewSelectionEnv` (registered by ``learn/__init__.py``): ``gymnasium.make(ENV_ID)``
+plays the shipped classifier's test split, ``gymnasium.make(ENV_ID, data=..., classifier=...)`` any other."""
 
 _TWO_PI = 2.0 * math.pi
 
@@ -714,10 +715,11 @@ class ViewSelectionEnv(gym.Env):
     """One target per episode: capture views until STOP (rules in the module docstring).
 
     Args:
-        data: a :class:`FeatureSet` or a feature table dict (``load_feature_table``).
+        data: a :class:`FeatureSet` or a feature table dict (``load_feature_table``); None (with
+            ``classifier`` None): the shipped GMVATR + AVG test split (:mod:`learn.shipped`).
         classifier: the frozen classifier: an object with ``predict_proba(features [n, F],
             angles_rad [n]) -> [C]`` (e.g. :class:`learn.frozen.FrozenClassifier`) or with
-            ``classify_features`` (see :class:`BatchClassifier`).
+            ``classify_features`` (see :class:`BatchClassifier`); None: the shipped one.
         reward: reward values.
         all_rotations: every physical view may be the first contact (False: only view 0).
         render_mode: must be None (nothing to render).
@@ -729,10 +731,16 @@ class ViewSelectionEnv(gym.Env):
 
     metadata: dict[str, Any] = {"render_modes": []}
 
-    def __init__(self, data: FeatureSet | Mapping[str, Any], classifier: Any, *, reward: ViewReward = ViewReward(),
-                 all_rotations: bool = True, render_mode: str | None = None) -> None:
+    def __init__(self, data: FeatureSet | Mapping[str, Any] | None = None, classifier: Any = None, *,
+                 reward: ViewReward = ViewReward(), all_rotations: bool = True, render_mode: str | None = None) -> None:
         if render_mode is not None:
             raise ConfigError(f"ViewSelectionEnv has no render modes (got {render_mode!r})")
+        if (data is None) != (classifier is None):
+            raise ConfigError("ViewSelectionEnv: give both data and classifier, or neither (the shipped gmvatr-avg)")
+        if data is None:
+            from .shipped import shipped_environment_inputs
+
+            data, classifier = shipped_environment_inputs()
         self.render_mode = None
         self.data = data if isinstance(data, FeatureSet) else FeatureSet.from_table(data)
         if hasattr(classifier, "predict_proba"):
@@ -834,6 +842,3 @@ class ViewSelectionEnv(gym.Env):
             self._done = True
         return self._observation(), float(reward), terminated, False, self._info()
 
-
-if ENV_ID not in gym.registry:
-    gym.register(id=ENV_ID, entry_point="learn.env:ViewSelectionEnv")

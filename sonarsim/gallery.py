@@ -6,11 +6,12 @@ from pathlib import Path
 
 import numpy as np
 
+from .atomic import atomic_write_bytes
 from .config import SonarConfig
 from .palette import to_display
 from .scene import sample_scene
 from .targets import CLASS_NAMES
-from .view import _atomic_write, render_views
+from .view import render_views
 
 GALLERY_THETAS_DEG = (0, 60, 120, 180, 240, 300)
 
@@ -41,5 +42,5 @@ def render_gallery(out: Path, *, config: SonarConfig, seed: int = 0, device=None
             x = label_w + c * (size + pad)
             sheet[y : y + size, x : x + size] = tile
     ok, encoded = cv2.imencode(".png", sheet[..., ::-1])
-    _atomic_write(out, encoded.tobytes())
+    atomic_write_bytes(out, encoded.tobytes())
     return out
