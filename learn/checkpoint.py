@@ -19,7 +19,7 @@ from __future__ import annotations
 import hashlib
 import io
 import json
-import os
+import math
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -123,7 +123,9 @@ def save_checkpoint(model: MultiViewClassifier, path: str | Path, *, provenance:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     model_config = config_to_dict(model.config)
-    payload = {"format": CHECKPOINT_FORMAT, "model_config": model_config, "state_dict": _saved_state(model, dtype)}
+    state = _saved_state(model, dtype)
+    refuse_non_finite(state, path)
+    payload = {"format": CHECKPOINT_FORMAT, "model_config": model_config, "state_dict": state}
     # Serialised through a buffer so the archive's inner name does not depend on the file name:
     # the same weights then give the same bytes, and the same hash, wherever they are saved.
     buffer = io.BytesIO()
@@ -141,6 +143,29 @@ def save_checkpoint(model: MultiViewClassifier, path: str | Path, *, provenance:
     side = sidecar_path(path)
     atomic_write_text(side, json.dumps(sidecar, indent=2, sort_keys=False) + "\n")
     return path
+
+
+def refuse_non_finite(state: dict[str, torch.Tensor], path: Path) -> None:
+    """Refuse to save weights that hold NaN or infinity (a diverged training run).
+
+    Raises:
+        CheckpointError: naming the first such tensor and the fix.
+    """
+    for name, tensor in state.items():
+        if tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
+            raise CheckpointError(f"training diverged: {name} holds NaN or infinity, so {path} was not written; "
+                                  "lower --lr")
+
+
+def finite_loss(value: float, where: str) -> float:
+    """``value`` if it is finite; else a diverged run stops here, before it saves anything.
+
+    Raises:
+        CheckpointError: the loss is NaN or infinite (``where``: e.g. ``epoch 3``).
+    """
+    if not math.isfinite(value):
+        raise CheckpointError(f"training diverged: the loss is {value} at {where}; lower --lr")
+    return value
 
 
 def load_sidecar_json(path: str | Path, *, what: str, kind: str) -> tuple[Path, Any]:
@@ -168,7 +193,24 @@ def read_sidecar(path: str | Path) -> dict[str, Any]:
     side, sidecar = load_sidecar_json(path, what="checkpoint", kind="a checkpoint")
     if not isinstance(sidecar, dict) or sidecar.get("format") != CHECKPOINT_FORMAT:
         raise CheckpointError(f"checkpoint sidecar {side} is not a {CHECKPOINT_FORMAT} sidecar")
+    check_sidecar_fields(side, sidecar, {"weights_file": str, "weights_sha256": str, "model_config": dict})
     return sidecar
+
+
+def check_sidecar_fields(side: Path, sidecar: dict[str, Any], types: dict[str, type]) -> None:
+    """Refuse a sidecar whose fields have the wrong type, or whose ``weights_file`` is not a plain
+    file name beside it (a path such as ``../../x`` is never followed).
+
+    Raises:
+        CheckpointError: naming the sidecar, the field and what it holds.
+    """
+    for key, kind in types.items():
+        if not isinstance(sidecar.get(key), kind):
+            raise CheckpointError(f"sidecar {side}: {key} must be a JSON {'object' if kind is dict else 'string'} "
+                                  f"(got {sidecar.get(key)!r:.60}); write it again with the command that made it")
+    name = sidecar.get("weights_file")
+    if isinstance(name, str) and (name in ("", ".", "..") or Path(name).name != name or "\\" in name):
+        raise CheckpointError(f"sidecar {side}: weights_file must be a file name in the sidecar's folder (got {name!r})")
 
 
 def load_verified_payload(weights: Path, sidecar: dict[str, Any], *, what: str, file_format: str) -> dict[str, Any]:
@@ -215,7 +257,7 @@ def load_checkpoint(path: str | Path, *, device: torch.device | str = "cpu") -> 
     """
     path = Path(path)
     sidecar = read_sidecar(path)
-    weights = path.with_name(sidecar.get("weights_file", "")) if path.suffix == ".json" else path
+    weights = path.with_name(sidecar["weights_file"]) if path.suffix == ".json" else path
     payload = load_verified_payload(weights, sidecar, what="checkpoint", file_format=CHECKPOINT_FORMAT)
     if payload.get("model_config") != sidecar.get("model_config"):
         raise CheckpointError(f"checkpoint {weights}: model config in the weights does not match its sidecar")

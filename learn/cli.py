@@ -11,11 +11,16 @@ import argparse
 import sys
 import warnings
 from collections.abc import Sequence
+from pathlib import Path
 from typing import NoReturn
+
+from sonarsim import argtypes
+from sonarsim.atomic import check_output_path
+from sonarsim.errors import ProjectError, os_error_line
 
 from .config import AugmentConfig, EncoderArch, EncoderConfig, Fusion, ModelConfig, ModelKind, TrainConfig
 from .data import SPLITS
-from .errors import LearnError
+from .errors import ConfigError
 from .policy_cli import POLICY_COMMANDS, add_policy_commands, run_policy_command
 from .runtime import default_device
 
@@ -57,15 +62,15 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--model", required=True, choices=[k.value for k in ModelKind], help="classifier to train")
     train.add_argument("--data", required=True, help="dataset store (Zarr directory)")
     train.add_argument("--out", required=True, help="checkpoint weights file to write, e.g. assets/gmvatr-avg.pt")
-    train.add_argument("--epochs", type=int, default=defaults.epochs, help="passes over the training split")
-    train.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
+    train.add_argument("--epochs", type=argtypes.positive_int, default=defaults.epochs, help="passes over the training split")
+    train.add_argument("--time-limit", type=argtypes.finite_float, default=None, metavar="SECONDS",
                        help="stop after the epoch that ends past this wall time, keeping the best epoch so far")
-    train.add_argument("--batch-size", type=int, default=defaults.batch_size, help="targets per step (all views each)")
-    train.add_argument("--lr", type=float, default=defaults.lr, help="AdamW learning rate")
-    train.add_argument("--weight-decay", type=float, default=defaults.weight_decay, help="AdamW weight decay")
+    train.add_argument("--batch-size", type=argtypes.positive_int, default=defaults.batch_size, help="targets per step (all views each)")
+    train.add_argument("--lr", type=argtypes.positive_float, default=defaults.lr, help="AdamW learning rate")
+    train.add_argument("--weight-decay", type=argtypes.finite_float, default=defaults.weight_decay, help="AdamW weight decay")
     train.add_argument("--constant-lr", action="store_true", help="no cosine decay of the learning rate")
     train.add_argument("--device", default=default_device(), help="torch device")
-    train.add_argument("--seed", type=int, default=defaults.seed, help="seed of random, numpy and torch")
+    train.add_argument("--seed", type=argtypes.seed, default=defaults.seed, help="seed of random, numpy and torch")
     train.add_argument("--encoder", choices=[a.value for a in EncoderArch], default=encoder_defaults.arch.value,
                        help="view encoder backbone")
     train.add_argument("--encoder-widths", type=_int_tuple, default=encoder_defaults.stage_widths,
@@ -76,10 +81,10 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--knn-k", type=int, default=model_defaults.knn_k, help="view-gcn: neighbours on the angle ring")
     train.add_argument("--fusion", choices=[f.value for f in Fusion], default=model_defaults.fusion.value,
                        help="sv: default fusion stored in the checkpoint")
-    train.add_argument("--dropout", type=float, default=model_defaults.dropout, help="dropout before the last layer")
+    train.add_argument("--dropout", type=argtypes.finite_float, default=model_defaults.dropout, help="dropout before the last layer")
     train.add_argument("--augment-ops", type=int, default=augment_defaults.num_ops,
                        help="RandAugment operations per view (0 disables)")
-    train.add_argument("--augment-magnitude", type=float, default=augment_defaults.magnitude,
+    train.add_argument("--augment-magnitude", type=argtypes.finite_float, default=augment_defaults.magnitude,
                        help="RandAugment magnitude in [0, 1]")
     train.add_argument("--workers", type=int, default=defaults.workers, help="DataLoader worker processes")
     train.add_argument("--no-preload", action="store_true", help="read images per target instead of preloading")
@@ -98,13 +103,13 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--data", required=True, help="dataset store (Zarr directory)")
     evaluate.add_argument("--split", choices=list(SPLITS), default="test", help="split to evaluate")
     evaluate.add_argument("--views", default=None, help="view counts, e.g. 1..6, 2 or 1,3,6 (default: all)")
-    evaluate.add_argument("--batch-size", type=int, default=64, help="targets per encoder batch")
+    evaluate.add_argument("--batch-size", type=argtypes.positive_int, default=64, help="targets per encoder batch")
     evaluate.add_argument("--json", default=None,
                           help="output JSON (default: <checkpoint stem>.eval-<split>.json beside the checkpoint)")
     evaluate.add_argument("--fusion", choices=[f.value for f in Fusion], default=None,
                           help="sv only: fusion rule (default: the checkpoint's)")
     evaluate.add_argument("--device", default=default_device(), help="torch device")
-    evaluate.add_argument("--seed", type=int, default=0, help="seed of random, numpy and torch (evaluation itself "
+    evaluate.add_argument("--seed", type=argtypes.seed, default=0, help="seed of random, numpy and torch (evaluation itself "
                           "is deterministic)")
     evaluate.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -116,11 +121,11 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("--data", required=True, help="dataset store (Zarr directory)")
     export.add_argument("--split", choices=list(SPLITS), default="test", help="split to export")
     export.add_argument("--out", required=True, help="output .npz, e.g. assets/gmvatr-avg.test-features.npz")
-    export.add_argument("--batch-size", type=int, default=64, help="targets per encoder batch")
+    export.add_argument("--batch-size", type=argtypes.positive_int, default=64, help="targets per encoder batch")
     export.add_argument("--no-features", action="store_true", help="omit the per-view encoder features")
     export.add_argument("--no-subset-probs", action="store_true", help="omit the per-subset probabilities")
     export.add_argument("--device", default=default_device(), help="torch device")
-    export.add_argument("--seed", type=int, default=0, help="seed of random, numpy and torch (export itself is "
+    export.add_argument("--seed", type=argtypes.seed, default=0, help="seed of random, numpy and torch (export itself is "
                         "deterministic)")
     export.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_policy_commands(commands)
@@ -145,6 +150,10 @@ def build_parser() -> argparse.ArgumentParser:
 def _train(args: argparse.Namespace) -> None:
     from .train import train
 
+    if not args.out.endswith(".pt"):
+        raise ConfigError(f"--out must name a .pt weights file (got {args.out})")
+    check_output_path(args.out, what="--out")  # and NAME.json, .train-log.csv, .train-curve.png beside it
+
     model = ModelConfig(
         kind=ModelKind(args.model),
         encoder=EncoderConfig(arch=EncoderArch(args.encoder), stage_widths=args.encoder_widths,
@@ -167,8 +176,9 @@ def _evaluate(args: argparse.Namespace) -> None:
     from .runtime import seed_everything
 
     seed_everything(args.seed)
-    if args.batch_size < 1:
-        raise LearnError(f"--batch-size must be >= 1 (got {args.batch_size})")
+    checkpoint = Path(args.checkpoint)
+    check_output_path(args.json or checkpoint.with_name(f"{checkpoint.stem}.eval-{args.split}.json"),
+                      what="--json" if args.json else "the default --json (beside the checkpoint)")
     result = evaluate_checkpoint(args.checkpoint, args.data, args.split, views=args.views, batch_size=args.batch_size,
                                  device=args.device, json_path=args.json, fusion=args.fusion,
                                  progress=not args.no_progress)
@@ -181,8 +191,7 @@ def _export(args: argparse.Namespace) -> None:
     from .runtime import seed_everything
 
     seed_everything(args.seed)
-    if args.batch_size < 1:
-        raise LearnError(f"--batch-size must be >= 1 (got {args.batch_size})")
+    check_output_path(args.out, what="--out")
     path = export_features(args.checkpoint, args.data, args.out, split=args.split, device=args.device,
                            batch_size=args.batch_size, include_features=not args.no_features,
                            include_subset_probs=not args.no_subset_probs, progress=not args.no_progress)
@@ -193,6 +202,7 @@ def _report(args: argparse.Namespace) -> None:
     from .report import write_report
 
     command = f"python -m learn report --run {args.run} --out {args.out}"
+    check_output_path(Path(args.out) / "learning.md", what="--out")
     for path in write_report(args.run, args.out, command=command):
         print(f"wrote {path}")
 
@@ -200,6 +210,8 @@ def _report(args: argparse.Namespace) -> None:
 def _replot(args: argparse.Namespace) -> None:
     from .report import replot_training_curve
 
+    for log in args.logs:
+        check_output_path(Path(log).with_name(Path(log).name.removesuffix(".train-log.csv") + ".train-curve.png"))
     for log in args.logs:
         print(f"wrote {replot_training_curve(log)}")
 
@@ -217,7 +229,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return run_policy_command(args)
     try:
         _COMMANDS[args.command](args)
-    except LearnError as exc:
+    except ProjectError as exc:
         print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # the environment failed (a full disk, a vanished folder): one line, no traceback
+        print(f"error: {os_error_line(exc)}", file=sys.stderr)
         return 2
     return 0

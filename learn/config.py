@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -272,8 +273,8 @@ class TrainConfig:
             raise ConfigError(f"--batch-size must be >= 1 (got {self.batch_size})")
         if self.eval_batch_size < 1:
             raise ConfigError(f"eval batch size must be >= 1 (got {self.eval_batch_size})")
-        if self.lr <= 0:
-            raise ConfigError(f"--lr must be > 0 (got {self.lr})")
+        if not math.isfinite(self.lr) or self.lr <= 0:
+            raise ConfigError(f"--lr must be a finite number > 0 (got {self.lr})")
         if self.weight_decay < 0:
             raise ConfigError(f"--weight-decay must be >= 0 (got {self.weight_decay})")
         if self.workers < 0:

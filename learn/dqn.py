@@ -174,8 +174,8 @@ class DQNConfig:
                               f"(env_count = {self.env_count})")
         if self.time_limit_s is not None and not self.time_limit_s > 0:
             raise ConfigError(f"time limit must be > 0 seconds (got {self.time_limit_s})")
-        if self.learning_rate <= 0:
-            raise ConfigError(f"learning_rate must be > 0 (got {self.learning_rate})")
+        if not math.isfinite(self.learning_rate) or self.learning_rate <= 0:
+            raise ConfigError(f"--lr must be a finite number > 0 (got {self.learning_rate})")
         if not 0.0 <= self.gamma <= 1.0:
             raise ConfigError(f"gamma must be in [0, 1] (got {self.gamma})")
         if not 0.0 < self.tau <= 1.0:
@@ -413,7 +413,7 @@ def train_dqn(cfg: DQNConfig, train_data: FeatureSet, val_data: FeatureSet, clas
     """
     from tqdm import tqdm
 
-    from .checkpoint import device_description, git_commit
+    from .checkpoint import device_description, finite_loss, git_commit
 
     started = time.perf_counter()
     device = resolve_device(cfg.device)
@@ -517,7 +517,7 @@ def train_dqn(cfg: DQNConfig, train_data: FeatureSet, val_data: FeatureSet, clas
             row = {"step": steps_done, "split": "train", "episodes": int(window["episodes"].item()),
                    "return": window["return"].item() / episodes, "accuracy": window["correct"].item() / episodes,
                    "views": window["views"].item() / episodes, "epsilon": epsilon,
-                   "loss": window["loss"].item() / updates if window["updates"] else float("nan"),
+                   "loss": finite_loss(window["loss"].item(), f"step {steps_done}") / updates if window["updates"] else float("nan"),
                    "q_mean": window["q"].item() / updates if window["updates"] else float("nan"),
                    "steps_per_s": (steps_done - last_log_step) / max(now - window_started, 1e-9),
                    "wall_s": now - started}
@@ -627,12 +627,13 @@ def save_policy_checkpoint(network: ViewQNetwork, path: str | Path, *, provenanc
     Returns:
         The weights path.
     """
-    from .checkpoint import file_sha256, sidecar_path
+    from .checkpoint import file_sha256, refuse_non_finite, sidecar_path
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     network_config = dataclasses.asdict(network.config)
     state = {k: v.detach().cpu().float().clone() for k, v in network.state_dict().items()}
+    refuse_non_finite(state, path)
     buffer = io.BytesIO()  # through a buffer: the bytes (and hash) do not depend on the file name
     torch.save({"format": POLICY_FORMAT, "network_config": network_config, "state_dict": state}, buffer)
     atomic_write_bytes(path, buffer.getvalue())
@@ -650,7 +651,7 @@ def load_policy_checkpoint(path: str | Path, *, device: torch.device | str = "cp
         CheckpointError: missing files, wrong format, a weights hash that does not match the
             sidecar (corrupted or replaced), or weights that do not fit the network.
     """
-    from .checkpoint import load_sidecar_json, load_verified_payload
+    from .checkpoint import check_sidecar_fields, load_sidecar_json, load_verified_payload
 
     path = Path(path)
     side, sidecar = load_sidecar_json(path, what="policy", kind="a V-QF checkpoint")
@@ -658,7 +659,8 @@ def load_policy_checkpoint(path: str | Path, *, device: torch.device | str = "cp
         found = sidecar.get("format") if isinstance(sidecar, dict) else None
         hint = " (that is a classifier checkpoint; pass a V-QF policy)" if found == "learn.checkpoint/1" else ""
         raise CheckpointError(f"{side} is not a {POLICY_FORMAT} policy sidecar{hint}")
-    weights = side.with_name(str(sidecar.get("weights_file", ""))) if path.suffix == ".json" else path
+    check_sidecar_fields(side, sidecar, {"weights_file": str, "weights_sha256": str, "network_config": dict})
+    weights = side.with_name(sidecar["weights_file"]) if path.suffix == ".json" else path
     payload = load_verified_payload(weights, sidecar, what="policy", file_format=POLICY_FORMAT)
     if payload.get("network_config") != sidecar.get("network_config"):
         raise CheckpointError(f"policy {weights}: network config in the weights does not match its sidecar")

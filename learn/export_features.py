@@ -42,6 +42,8 @@ millisecond per view set).
 from __future__ import annotations
 
 import json
+import zipfile
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -140,6 +142,26 @@ def export_features(
     return atomic_write(out, lambda tmp: np.savez_compressed(tmp, **table), suffix=".npz")
 
 
+_SIGNATURES = {b"\x89PNG": "a PNG image", b"\x93NUMPY": "a single .npy array", b"\x80": "a pickle",
+               b"{": "JSON text", b"%PDF": "a PDF document"}
+
+
+def _check_npz_signature(path: Path) -> None:
+    """Refuse, by its first bytes, a file that is not a zip archive (an ``.npz``).
+
+    Raises:
+        DatasetError: the file is empty, or names what it looks like instead.
+    """
+    with open(path, "rb") as handle:
+        head = handle.read(8)
+    if not head:
+        raise DatasetError(f"feature table {path} is empty; export it again with `python -m learn export-features`")
+    if head.startswith(b"PK\x03\x04") or head.startswith(b"PK\x05\x06"):
+        return
+    looks = next((name for magic, name in _SIGNATURES.items() if head.startswith(magic)), "not an .npz archive")
+    raise DatasetError(f"feature table {path} is {looks}, not an .npz written by `python -m learn export-features`")
+
+
 def _probs(logits: torch.Tensor, target_count: int, view_count: int) -> np.ndarray:
     return torch.softmax(logits.float(), -1).view(target_count, view_count, -1).cpu().numpy().astype(np.float16)
 
@@ -159,11 +181,13 @@ def load_feature_table(path: str | Path) -> dict[str, Any]:
     path = Path(path)
     if not path.is_file():
         raise DatasetError(f"feature table {path} not found; write it with `python -m learn export-features`")
+    _check_npz_signature(path)
     try:
         with np.load(path, allow_pickle=False) as archive:
             table = {key: archive[key] for key in archive.files}
-    except (OSError, ValueError) as exc:
-        raise DatasetError(f"feature table {path} cannot be read ({exc})") from None
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as exc:
+        raise DatasetError(f"feature table {path} is truncated or corrupted ({type(exc).__name__}); "
+                           "export it again with `python -m learn export-features`") from None
     if str(table.get("format", "")) != FEATURES_FORMAT:
         raise DatasetError(f"{path} is not a {FEATURES_FORMAT} feature table")
     for key, value in list(table.items()):

@@ -28,7 +28,11 @@ from typing import Any
 
 from sonarsim.atomic import atomic_write_text
 
-from .errors import ConfigError, LearnError
+from sonarsim import argtypes
+from sonarsim.atomic import check_output_path
+from sonarsim.errors import ProjectError, os_error_line
+
+from .errors import ConfigError
 
 __all__ = ["POLICY_COMMANDS", "PAPER_TABLE_II", "add_policy_commands", "main", "run_policy_command"]
 
@@ -75,27 +79,27 @@ def add_policy_commands(subparsers: Any) -> None:
                        "instead of --data")
     train.add_argument("--features-val", default=None, help="val-split feature table (.npz), with --features-train")
     train.add_argument("--out", required=True, help="policy weights file to write, e.g. assets/vqf-gmvatr-avg.pt")
-    train.add_argument("--steps", type=int, default=defaults.total_steps, help="environment steps (paper: ~3.5M)")
-    train.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
+    train.add_argument("--steps", type=argtypes.positive_int, default=defaults.total_steps, help="environment steps (paper: ~3.5M)")
+    train.add_argument("--time-limit", type=argtypes.finite_float, default=None, metavar="SECONDS",
                        help="stop once past this wall time, keeping the best policy so far")
-    train.add_argument("--envs", type=int, default=defaults.env_count, help="environments stepped in parallel")
-    train.add_argument("--batch-size", type=int, default=defaults.batch_size, help="transitions per gradient step")
+    train.add_argument("--envs", type=argtypes.positive_int, default=defaults.env_count, help="environments stepped in parallel")
+    train.add_argument("--batch-size", type=argtypes.positive_int, default=defaults.batch_size, help="transitions per gradient step")
     train.add_argument("--updates-per-iteration", type=int, default=defaults.updates_per_iteration,
                        help="gradient steps per parallel environment step")
-    train.add_argument("--buffer-size", type=int, default=defaults.buffer_size, help="replay capacity [transitions]")
-    train.add_argument("--lr", type=float, default=defaults.learning_rate, help="Adam learning rate")
-    train.add_argument("--gamma", type=float, default=defaults.gamma, help="discount factor")
+    train.add_argument("--buffer-size", type=argtypes.positive_int, default=defaults.buffer_size, help="replay capacity [transitions]")
+    train.add_argument("--lr", type=argtypes.positive_float, default=defaults.learning_rate, help="Adam learning rate")
+    train.add_argument("--gamma", type=argtypes.finite_float, default=defaults.gamma, help="discount factor")
     train.add_argument("--double", action="store_true", help="Double DQN targets")
     train.add_argument("--target-sync-steps", type=int, default=defaults.target_sync_steps,
                        help="environment steps between target-network updates")
-    train.add_argument("--tau", type=float, default=defaults.tau, help="target update fraction (1: hard copy)")
+    train.add_argument("--tau", type=argtypes.finite_float, default=defaults.tau, help="target update fraction (1: hard copy)")
     train.add_argument("--learning-starts", type=int, default=defaults.learning_starts,
                        help="environment steps of random actions before learning")
-    train.add_argument("--exploration-fraction", type=float, default=defaults.exploration_fraction,
+    train.add_argument("--exploration-fraction", type=argtypes.finite_float, default=defaults.exploration_fraction,
                        help="fraction of --steps over which epsilon decays")
-    train.add_argument("--start-epsilon", type=float, default=defaults.start_epsilon, help="initial epsilon")
-    train.add_argument("--end-epsilon", type=float, default=defaults.end_epsilon, help="final epsilon")
-    train.add_argument("--hidden", type=int, default=defaults.hidden, help="Q-network width")
+    train.add_argument("--start-epsilon", type=argtypes.finite_float, default=defaults.start_epsilon, help="initial epsilon")
+    train.add_argument("--end-epsilon", type=argtypes.finite_float, default=defaults.end_epsilon, help="final epsilon")
+    train.add_argument("--hidden", type=argtypes.positive_int, default=defaults.hidden, help="Q-network width")
     train.add_argument("--class-probs", action="store_true",
                        help="also give the Q-network the classifier's probabilities (not in the paper)")
     train.add_argument("--first-view-only", action="store_true",
@@ -104,9 +108,9 @@ def add_policy_commands(subparsers: Any) -> None:
                        help="environment steps between log rows")
     train.add_argument("--eval-every", type=int, default=defaults.eval_every_steps,
                        help="environment steps between validation evaluations (model selection)")
-    train.add_argument("--encode-batch-size", type=int, default=64, help="targets per encoder batch (--data)")
+    train.add_argument("--encode-batch-size", type=argtypes.positive_int, default=64, help="targets per encoder batch (--data)")
     train.add_argument("--device", default=default_device(), help="torch device")
-    train.add_argument("--seed", type=int, default=defaults.seed, help="seed of random, numpy, torch, environments")
+    train.add_argument("--seed", type=argtypes.seed, default=defaults.seed, help="seed of random, numpy, torch, environments")
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     evaluate = subparsers.add_parser(
@@ -125,9 +129,9 @@ def add_policy_commands(subparsers: Any) -> None:
                           help="episodes drawn with --seed (0: every target from every first view)")
     evaluate.add_argument("--json", default=None,
                           help="output JSON; if omitted, <policy stem>.eval-<split>.json beside the policy")
-    evaluate.add_argument("--encode-batch-size", type=int, default=64, help="targets per encoder batch (--data)")
+    evaluate.add_argument("--encode-batch-size", type=argtypes.positive_int, default=64, help="targets per encoder batch (--data)")
     evaluate.add_argument("--device", default=default_device(), help="torch device")
-    evaluate.add_argument("--seed", type=int, default=0, help="seed of the episode sample and the random baselines")
+    evaluate.add_argument("--seed", type=argtypes.seed, default=0, help="seed of the episode sample and the random baselines")
     evaluate.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -140,8 +144,11 @@ def run_policy_command(args: argparse.Namespace) -> int:
     commands = {"train-policy": _train_policy, "evaluate-policy": _evaluate_policy}
     try:
         commands[args.command](args)
-    except LearnError as exc:
+    except ProjectError as exc:
         print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # the environment failed (a full disk, a vanished folder): one line, no traceback
+        print(f"error: {os_error_line(exc)}", file=sys.stderr)
         return 2
     return 0
 
@@ -183,8 +190,7 @@ def _train_policy(args: argparse.Namespace) -> None:
     out = Path(args.out)
     if out.suffix != ".pt":
         raise ConfigError(f"--out must name a .pt weights file (got {args.out})")
-    if args.encode_batch_size < 1:
-        raise ConfigError(f"--encode-batch-size must be >= 1 (got {args.encode_batch_size})")
+    check_output_path(out, what="--out")  # and NAME.json, .train-log.csv, .train-curve.png beside it
     device = resolve_device(args.device)
     cfg = DQNConfig(
         total_steps=args.steps, env_count=args.envs, buffer_size=args.buffer_size, batch_size=args.batch_size,
@@ -269,8 +275,9 @@ def _evaluate_policy(args: argparse.Namespace) -> None:
         raise ConfigError("give the split's data: --data DIR or --features FILE.npz (one of them)")
     if args.episodes < 0:
         raise ConfigError(f"--episodes must be >= 0 (got {args.episodes})")
-    if args.encode_batch_size < 1:
-        raise ConfigError(f"--encode-batch-size must be >= 1 (got {args.encode_batch_size})")
+    policy = Path(args.policy)
+    check_output_path(args.json or policy.with_name(f"{policy.stem}.eval-{args.split}.json"),
+                      what="--json" if args.json else "the default --json (beside the policy)")
     device = resolve_device(args.device)
     seed_everything(args.seed)
     loaded = load_policy_checkpoint(args.policy, device=device)

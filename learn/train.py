@@ -39,7 +39,7 @@ from torch.utils.data import DataLoader
 from sonarsim.atomic import atomic_write, atomic_write_text
 
 from .augment import SonarRandAugment, SubsetPlan
-from .checkpoint import device_description, git_commit, round_to_saved_precision, save_checkpoint
+from .checkpoint import device_description, finite_loss, git_commit, round_to_saved_precision, save_checkpoint
 from .config import GRAPH_KINDS, ModelKind, TrainConfig, config_to_dict
 from .data import ViewStack, ViewStackDataset, read_store_info
 from .encoder import count_parameters, load_encoder_weights
@@ -235,7 +235,7 @@ def train(cfg: TrainConfig) -> Path:
             scaler.step(optimizer)
             scaler.update()
             scheduler.step()
-            loss_sum += float(loss.detach()) * target_count
+            loss_sum += finite_loss(float(loss.detach()), f"epoch {epoch}") * target_count
             loss_count += target_count
             bar.set_postfix(loss=f"{loss_sum / loss_count:.4f}")
         train_loss = loss_sum / max(loss_count, 1)

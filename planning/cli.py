@@ -21,13 +21,19 @@ import sys
 import time
 import warnings
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 
+from sonarsim import argtypes
+from sonarsim.atomic import check_output_path
+from sonarsim.errors import ProjectError, os_error_line
+
 from .asr import Strategy
 from .config import PRESETS, SurveyConfig, describe_presets
-from .errors import ConfigError, LayoutError, PlanningError
+from .errors import ConfigError, LayoutError
 from .evaluate import evaluate, result_record, write_json
+from .limits import check_survey_size
 from .policies import POLICY_NAMES, make_policy
 
 
@@ -64,9 +70,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--strategy", choices=[str(s) for s in Strategy], default="asr",
         help="whose metrics go under 'metrics' (SR and ASR are both run and recorded)",
     )
-    survey.add_argument("--seeds", type=int, default=3, help="number of seeds: --seed, --seed + 1, ...")
-    survey.add_argument("--surveys", type=int, default=100, help="surveys per seed")
-    survey.add_argument("--seed", type=int, default=0, help="first seed")
+    survey.add_argument("--seeds", type=argtypes.positive_int, default=3, help="number of seeds: --seed, --seed + 1, ...")
+    survey.add_argument("--surveys", type=argtypes.positive_int, default=100, help="surveys per seed")
+    survey.add_argument("--seed", type=argtypes.seed, default=0, help="first seed")
     survey.add_argument("--out", default="results/survey.json", help="JSON result (folders made)")
     survey.add_argument("--plot", default=None, help="also draw the first survey (SR, ASR) to PNG")
     survey.add_argument(
@@ -75,14 +81,14 @@ def build_parser() -> argparse.ArgumentParser:
     survey.add_argument("--device", choices=["cpu"], default="cpu", help="planning runs on numpy")
     survey.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     overrides = survey.add_argument_group("overrides of the preset (default: the preset's value)")
-    overrides.add_argument("--target-count", type=int, default=None, help="N, targets per survey")
-    overrides.add_argument("--view-count", type=int, default=None, help="K, OID legs per target")
-    overrides.add_argument("--speed-mps", type=float, default=None, help="horizontal speed [m/s]")
+    overrides.add_argument("--target-count", type=argtypes.positive_int, default=None, help="N, targets per survey")
+    overrides.add_argument("--view-count", type=argtypes.positive_int, default=None, help="K, OID legs per target")
+    overrides.add_argument("--speed-mps", type=argtypes.finite_float, default=None, help="horizontal speed [m/s]")
     overrides.add_argument(
-        "--vertical-speed-mps", type=float, default=None,
+        "--vertical-speed-mps", type=argtypes.finite_float, default=None,
         help="dive speed [m/s] (unset: dives not modelled)",
     )
-    overrides.add_argument("--nadir-gap-m", type=float, default=None, help="nadir gap half-width [m]")
+    overrides.add_argument("--nadir-gap-m", type=argtypes.finite_float, default=None, help="nadir gap half-width [m]")
 
     _add_evaluate(commands, formatter)
 
@@ -106,9 +112,9 @@ def _add_evaluate(commands, formatter) -> None:
     )
     evaluate.add_argument("--preset", choices=[*PRESETS, "all"], default="paper",
                           help="survey parameters; 'all' runs every preset (others go to OUT/<preset>/)")
-    evaluate.add_argument("--seeds", type=int, default=3, help="number of seeds: --seed, --seed + 1, ...")
-    evaluate.add_argument("--surveys", type=int, default=100, help="surveys per seed")
-    evaluate.add_argument("--seed", type=int, default=0, help="first seed")
+    evaluate.add_argument("--seeds", type=argtypes.positive_int, default=3, help="number of seeds: --seed, --seed + 1, ...")
+    evaluate.add_argument("--surveys", type=argtypes.positive_int, default=100, help="surveys per seed")
+    evaluate.add_argument("--seed", type=argtypes.seed, default=0, help="first seed")
     evaluate.add_argument("--out", default="results", help="results folder (made if missing)")
     evaluate.add_argument("--assets", default=str(default_assets_dir()),
                           help="folder of classifiers/, features/ and policies/")
@@ -122,9 +128,9 @@ def _add_evaluate(commands, formatter) -> None:
                           help="comma-separated row keys to run (see planning.tables); unset: every row")
     evaluate.add_argument("--view-gcn-policy", choices=["vqf", "rand1"], default="vqf",
                           help="View-GCN's views: GMVATR + AVG V-QF's choices, or RAND1")
-    evaluate.add_argument("--target-count", type=int, default=None,
+    evaluate.add_argument("--target-count", type=argtypes.positive_int, default=None,
                           help="N, targets per survey; unset: the preset's (16)")
-    evaluate.add_argument("--view-count", type=int, default=None,
+    evaluate.add_argument("--view-count", type=argtypes.positive_int, default=None,
                           help="K, OID legs per target; unset: the preset's (6)")
     evaluate.add_argument("--live-image-size", type=int, default=None,
                           help="live: pixels per side of a view; unset: the training data's")
@@ -137,7 +143,7 @@ def _add_evaluate(commands, formatter) -> None:
                                "unset: this process, or as many workers as a --ray cluster holds")
     evaluate.add_argument("--ray", default=None, metavar="ADDRESS",
                           help="join a running Ray cluster (e.g. auto), or 'local' to start one even for --workers 1")
-    evaluate.add_argument("--gpus-per-worker", type=float, default=1.0,
+    evaluate.add_argument("--gpus-per-worker", type=argtypes.finite_float, default=1.0,
                           help="with Ray on CUDA: share of a GPU each worker holds, in (0, 1]")
     evaluate.add_argument("--no-plots", action="store_true", help="skip the two figures")
     evaluate.add_argument("--no-progress", action="store_true", help="hide the progress bar")
@@ -154,11 +160,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "evaluate":
             return _evaluate(args, command_line)
         return _survey(args, command_line)
-    except (PlanningError, ValueError) as error:
+    except (ProjectError, ValueError) as error:
         sys.stderr.write(f"error: {error}\n")
         return 2
-    except OSError as error:
-        sys.stderr.write(f"error: {error.strerror or error}: {error.filename or ''}\n")
+    except OSError as error:  # the environment failed (a full disk, a vanished folder): one line
+        sys.stderr.write(f"error: {os_error_line(error)}\n")
         return 2
 
 
@@ -171,6 +177,10 @@ def _survey(args: argparse.Namespace, argv: list[str]) -> int:
         vertical_speed_mps=args.vertical_speed_mps,
         nadir_gap_m=args.nadir_gap_m,
     )
+    check_output_path(args.out, what="--out")
+    if args.plot:
+        check_output_path(args.plot, what="--plot")
+    check_survey_size(config, seeds=args.seeds, surveys=args.surveys)
     policy = make_policy(args.policy, args.k)
     if args.k is not None and args.k > config.view_count:
         raise ConfigError(f"--k {args.k} exceeds the view count K = {config.view_count}")
@@ -228,7 +238,11 @@ def _evaluate(args: argparse.Namespace, argv: list[str]) -> int:
         raise ConfigError(f"--seeds must be >= 1 (got {args.seeds})")
     if args.surveys < 1:
         raise ConfigError(f"--surveys must be >= 1 (got {args.surveys})")
+    check_output_path(Path(args.out) / "REPRODUCTION.md", what="--out")
     presets = list(PRESETS) if args.preset == "all" else [args.preset]
+    for preset in presets:  # every preset's size is checked before the first runs
+        check_survey_size(SurveyConfig.from_preset(preset, target_count=args.target_count, view_count=args.view_count),
+                          seeds=args.seeds, surveys=args.surveys)
     strategies = (Strategy.ASR, Strategy.SR) if args.strategy == "both" else (Strategy(args.strategy),)
     methods = None
     if args.methods is not None:

@@ -45,6 +45,8 @@ from typing import Any
 import numpy as np
 
 from sonarsim.atomic import atomic_write_text
+from sonarsim.errors import OutputError
+
 from .asr import Strategy, SurveyResult, simulate_survey
 from .assets import (
     AssetLayout,
@@ -480,7 +482,11 @@ def _caption(run: TablesRun, table: int, strategy: Strategy) -> str:
 
 def write_outputs(run: TablesRun, out: str | os.PathLike, *, argv: Sequence[str] | None = None,
                   plots: bool = True) -> list[Path]:
-    """Writes a run's tables, CSVs, JSON and plots, then regenerates ``REPRODUCTION.md``.
+    """Writes a run's tables, CSVs, JSON and plots, and regenerates ``REPRODUCTION.md``, all or nothing.
+
+    Every file is first written into a staging folder inside ``out`` (same file system); only when
+    all of them are there are they renamed into place. A failure (a full disk) leaves ``out`` as it
+    was: never some files of this run beside others of an earlier one.
 
     Args:
         run: what :func:`run_tables` returned.
@@ -491,10 +497,40 @@ def write_outputs(run: TablesRun, out: str | os.PathLike, *, argv: Sequence[str]
     Returns:
         The files written.
     """
-    from .reproduction import write_reproduction
+    import shutil
+    import tempfile
 
+    from .reproduction import render_reproduction
+
+    out = Path(out)
+    folder = output_dir(out, run.config.preset)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        staging = Path(tempfile.mkdtemp(prefix=".evaluate-", dir=out))
+    except OSError as error:
+        raise OutputError(f"cannot write {out}: {error.strerror or error}") from None
+    try:
+        staged, record_path, record = _stage_outputs(run, staging, argv=argv, plots=plots)
+        reproduction = render_reproduction(out, replace={folder / record_path.name: record})
+        staged.append(write_text(staging / "REPRODUCTION.md", reproduction))
+        written = []
+        for path in staged:  # renames need no space: once every file is staged, this does not fail
+            final = (folder if path.parent == staging / "run" else out) / path.name
+            final.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(path, final)
+            written.append(final)
+    except OSError as error:
+        raise OutputError(f"cannot write {folder}: {error.strerror or error}") from None
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return written
+
+
+def _stage_outputs(run: TablesRun, folder: Path, *, argv: Sequence[str] | None,
+                   plots: bool) -> tuple[list[Path], Path, dict[str, Any]]:
+    """Writes a run's files into ``folder/run/``; returns them, the result JSON's path and record."""
     config = run.config
-    folder = output_dir(out, config.preset)
+    folder = folder / "run"
     suffix = file_suffix(config.views)
     survey_count = len(config.seeds) * config.surveys
     written = []
@@ -508,7 +544,8 @@ def write_outputs(run: TablesRun, out: str | os.PathLike, *, argv: Sequence[str]
             written.append(write_text(folder / f"table{table}{tag}{suffix}.csv",
                                       format_csv(summary, run.methods, table, survey_count=survey_count)))
     record = result_record(run, argv=argv)
-    written.append(write_json(folder / f"evaluation{suffix}.json", record))
+    record_path = write_json(folder / f"evaluation{suffix}.json", record)
+    written.append(record_path)
     if plots:
         from .figures import plot_accuracy_vs_time, plot_trajectories
 
@@ -518,8 +555,7 @@ def write_outputs(run: TablesRun, out: str | os.PathLike, *, argv: Sequence[str]
                                              title=f"{config.preset}, {first.upper()}, {config.views} views"))
         written.append(plot_trajectories(run.example, run.methods, config.survey, first,
                                          folder / f"trajectory{suffix}.png"))
-    written.append(write_reproduction(out))
-    return written
+    return written, record_path, record
 
 
 def load_record(path: str | os.PathLike) -> dict[str, Any]:

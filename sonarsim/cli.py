@@ -14,7 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import SonarSimError
+from .argtypes import finite_float, non_negative_int, seed
+from .errors import ProjectError
 
 TARGETS = ("cylinder", "cone", "block", "pyramid", "rock")
 
@@ -24,23 +25,6 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message: str):  # noqa: D401 - argparse API
         self.exit(2, f"error: {message} (see {self.prog} --help)\n")
-
-
-def finite_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
-    return value
-
-
-def positive_float(text: str) -> float:
-    value = finite_float(text)
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}")
-    return value
 
 
 def _quiet_warp() -> None:
@@ -89,7 +73,7 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("render", help="render one OID view of a target", formatter_class=fmt)
     r.add_argument("--target", choices=TARGETS, default="cone", help="target class")
     r.add_argument("--theta", type=finite_float, default=0.0, help="heading of the pass [deg]")
-    r.add_argument("--seed", type=int, default=0, help="seed of the scene (size, pose, terrain) and of the speckle")
+    r.add_argument("--seed", type=seed, default=0, help="seed of the scene (size, pose, terrain) and of the speckle")
     r.add_argument("--terrain", choices=("perlin", "flat"), default="perlin", help="seabed relief")
     r.add_argument("--dims", type=finite_float, nargs="+", metavar="M", help=f"target dimensions [m]: {dims_help()}")
     r.add_argument("--yaw", type=finite_float, default=None, help="target yaw [deg] (default: random)")
@@ -99,7 +83,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     g = sub.add_parser("gallery", help="contact sheet: five classes x six angles", formatter_class=fmt)
     g.add_argument("--out", default="gallery.png", help="output .png")
-    g.add_argument("--seed", type=int, default=0, help="seed of the scenes")
+    g.add_argument("--seed", type=seed, default=0, help="seed of the scenes")
     g.add_argument("--palette", choices=("gray", "gold"), default="gold", help="colours")
     g.add_argument("--scale", type=int, default=1, choices=(1, 2, 3, 4), help="pixels per image pixel")
     _add_sonar_options(g)
@@ -123,7 +107,7 @@ def _add_dataset_parser(sub, fmt) -> None:
     d.add_argument("--out", required=True, metavar="DIR", help="store directory: new, empty, or a store begun with the same arguments")
     d.add_argument("--targets", type=int, default=8000, metavar="N", help="targets (one scene each)")
     d.add_argument("--views", type=int, default=6, metavar="K", help=f"views per target, 360/K deg apart (1..{MAX_VIEW_COUNT})")
-    d.add_argument("--seed", type=int, default=0, help="dataset seed: scenes, headings, speckle and the 70/10/20 split derive from it")
+    d.add_argument("--seed", type=seed, default=0, help="dataset seed: scenes, headings, speckle and the 70/10/20 split derive from it")
     d.add_argument(
         "--class-weights", type=finite_float, nargs=5, default=list(DEFAULT_CLASS_WEIGHTS),
         metavar=("CYLINDER", "CONE", "BLOCK", "PYRAMID", "ROCK"),
@@ -178,8 +162,8 @@ def _add_verify_parser(sub, fmt) -> None:
         formatter_class=fmt,
     )
     v.add_argument("dir", metavar="DIR", help="the store's directory")
-    v.add_argument("--samples", type=int, default=3, help="targets rendered again and compared with the store (0: none)")
-    v.add_argument("--seed", type=int, default=0, help="seed of the choice of targets rendered again")
+    v.add_argument("--samples", type=non_negative_int, default=3, help="targets rendered again and compared with the store (0: none)")
+    v.add_argument("--seed", type=seed, default=0, help="seed of the choice of targets rendered again")
     v.add_argument("--device", default=None, help="cpu, cuda or cuda:N for rendering them (None: cuda where available, else cpu)")
     v.add_argument("--no-progress", action="store_true", help="no progress bar (also off when stderr is not a terminal)")
 
@@ -229,6 +213,10 @@ def dataset_config_from_args(args):
     from .errors import ConfigError
     from .scene import DIFFICULTY_PRESETS, SceneRanges
 
+    total = sum(args.class_weights)  # each is finite (argparse); their sum may still overflow
+    if min(args.class_weights) < 0 or not 0 < total < math.inf:
+        raise ConfigError(f"--class-weights must be >= 0 with a finite sum > 0 (got {' '.join(map(str, args.class_weights))}); "
+                          "they are relative, e.g. 1 1 1 1 4")
     given = {f.name: getattr(args, f.name) for f in dataclasses.fields(SceneRanges) if hasattr(args, f.name)}
     scene = dataclasses.replace(DIFFICULTY_PRESETS[args.difficulty], **given)
     if args.noise_level is not None and scene.view_noise_level is not None:
@@ -261,6 +249,7 @@ def cmd_dataset(args) -> int:
     # With Ray the workers' devices count, not this machine's: the cluster checks --device.
     _quiet_warp()
     device = args.device if use_ray else resolve_device(args.device)
+    _check_dataset_size(config, args, device)
     summary = generate_dataset(
         config,
         args.out,
@@ -273,6 +262,17 @@ def cmd_dataset(args) -> int:
     )
     print(summary.format())
     return 0
+
+
+def _check_dataset_size(config, args, device: str | None) -> None:
+    """Refuse, in well under a second, a store this machine cannot hold or render within a week
+    (:func:`sonarsim.limits.check_dataset_job`); with Ray and no --device, the workers are taken to have GPUs."""
+    from .limits import check_dataset_job
+
+    check_dataset_job(target_count=config.target_count, view_count=config.view_count,
+                      image_size=config.sonar.image_size, image_bytes=np.dtype(config.dtype).itemsize,
+                      rays_per_pixel=config.sonar.rays_per_bin * config.sonar.along_track_rays,
+                      device_kind="cpu" if device == "cpu" else "cuda", workers=args.workers or 1, out=args.out)
 
 
 def cmd_verify(args) -> int:
@@ -291,8 +291,11 @@ def main(argv: list[str] | None = None) -> int:
     handlers = {"render": cmd_render, "gallery": cmd_gallery, "dataset": cmd_dataset, "verify": cmd_verify}
     try:
         return handlers[args.command](args)
-    except SonarSimError as exc:
+    except ProjectError as exc:
         print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # the environment failed (a full disk, a vanished folder): one line, no traceback
+        print(f"error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "), file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("error: interrupted", file=sys.stderr)

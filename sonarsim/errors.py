@@ -25,3 +25,9 @@ class DatasetError(SonarSimError):
 
 class OutputError(SonarSimError):
     """An output path cannot be written (missing or read-only folder, a folder in its place, disk full)."""
+
+
+def os_error_line(exc: OSError) -> str:
+    """One line for an environment failure (a full disk, a vanished folder): what failed, and where."""
+    where = f": {exc.filename}" if exc.filename else ""
+    return f"{exc.strerror or exc}{where}"

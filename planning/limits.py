@@ -1,0 +1,46 @@
+"""Up-front size check of a survey job: refuse, in well under a second and with the estimate, one
+that this machine cannot hold or finish within a week (as ``sonarsim.limits`` does for datasets).
+
+Measured on the project's 2-core CPU (``planning survey``, paper preset): about 28 kB of memory
+per target of a survey and 6 to 10 ms per target and survey; the estimates take a third of that
+time, so that a refusal is never wrong.
+"""
+
+from __future__ import annotations
+
+from sonarsim.limits import MAX_DAYS, JobEstimate, available_memory_bytes
+
+from .config import SurveyConfig
+from .errors import ConfigError
+
+__all__ = ["check_survey_size", "survey_estimate"]
+
+BYTES_PER_TARGET = 20e3
+"""Memory per target of one survey (its layout, contacts, legs and the recorded example paths) [B]."""
+SECONDS_PER_TARGET_SURVEY = 2e-3
+"""Optimistic time per target and survey [s]."""
+
+
+def survey_estimate(config: SurveyConfig, *, seeds: int, surveys: int) -> JobEstimate:
+    """What ``seeds x surveys`` surveys of ``config.target_count`` targets need at least."""
+    target_surveys = float(config.target_count) * seeds * surveys
+    return JobEstimate(memory_bytes=float(config.target_count) * BYTES_PER_TARGET, disk_bytes=0.0,
+                       duration_s=target_surveys * SECONDS_PER_TARGET_SURVEY)
+
+
+def check_survey_size(config: SurveyConfig, *, seeds: int, surveys: int) -> JobEstimate:
+    """Refuse a survey job over this machine's memory or over :data:`sonarsim.limits.MAX_DAYS`.
+
+    Raises:
+        ConfigError: one line with the sizes, the estimate and the fix.
+    """
+    estimate = survey_estimate(config, seeds=seeds, surveys=surveys)
+    sizes = f"--target-count {config.target_count} with --seeds {seeds} --surveys {surveys}"
+    memory = available_memory_bytes()
+    if estimate.memory_bytes > memory:
+        raise ConfigError(f"{sizes} needs at least {estimate.describe()}, more than this machine's "
+                          f"{memory / 1e9:.3g} GB of memory: use fewer targets per survey")
+    if estimate.duration_s > MAX_DAYS * 86400:
+        raise ConfigError(f"{sizes} needs at least {estimate.describe()}, over the {MAX_DAYS:g}-day limit: "
+                          "use fewer targets or surveys")
+    return estimate

@@ -1,0 +1,70 @@
+"""Command-line value types shared by every CLI (``sonarsim``, ``learn``, ``planning``).
+
+Each is an ``argparse`` ``type=``: a bad value becomes argparse's one-line usage error (exit 2)
+that names the flag, before any work starts. Imports neither Warp nor torch.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+__all__ = ["MAX_SEED", "finite_float", "non_negative_int", "positive_finite_float", "positive_float", "positive_int",
+           "seed"]
+
+MAX_SEED = 2**32 - 1
+"""Largest seed: every generator the project seeds (numpy, random, torch, Warp) takes 0 .. 2^32 - 1."""
+
+
+def finite_float(text: str) -> float:
+    """A finite number (no nan, no inf)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return value
+
+
+def positive_float(text: str) -> float:
+    """A finite number > 0."""
+    value = finite_float(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}")
+    return value
+
+
+positive_finite_float = positive_float
+"""Alias that says both conditions, for rates such as ``--lr``."""
+
+
+def _integer(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+
+
+def non_negative_int(text: str) -> int:
+    """An integer >= 0."""
+    value = _integer(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    """An integer >= 1."""
+    value = _integer(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+    return value
+
+
+def seed(text: str) -> int:
+    """A seed: an integer in 0 .. 2^32 - 1."""
+    value = _integer(text)
+    if not 0 <= value <= MAX_SEED:
+        raise argparse.ArgumentTypeError(f"a seed is an integer from 0 to {MAX_SEED}, got {text!r}")
+    return value
