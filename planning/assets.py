@@ -20,7 +20,14 @@ views (rendered on demand) only the checkpoints. Every check fails with one line
   checkpoint sidecar's ``weights_sha256``): both files;
 - a V-QF policy trained on another classifier's features (its sidecar's
   ``data.train.checkpoint_sha256``): both files;
-- feature tables of different test targets (``target_index`` differs): both files.
+- feature tables of different test targets (``target_index`` differs): both files;
+- a file that does not match the folder's ``MANIFEST.json`` (the SHA-256 of every file, sidecars
+  included, written by :func:`write_manifest` when the assets are shipped): the file, edited or
+  replaced since.
+
+Figures quoted from sidecars (a classifier's test accuracy, a policy's validation metrics) reach
+results only when the folder has a manifest that covers them; without one they are left out
+(:attr:`Assets.verified`), never taken on trust.
 
 torch, torch_geometric and pgmpy are imported by :func:`load_assets`, not by this module.
 """
@@ -43,6 +50,64 @@ POLICY_KINDS: tuple[str, ...] = ("gmvatr-avg", "gmvatr")
 
 class AssetError(PlanningError):
     """A shipped checkpoint or feature table is missing, corrupted or does not match another."""
+
+
+MANIFEST_NAME = "MANIFEST.json"
+"""The assets folder's list of files with their SHA-256 and size."""
+MANIFEST_FORMAT = "planning.assets-manifest/1"
+"""Format tag of the manifest."""
+
+
+def write_manifest(root: str | os.PathLike) -> Path:
+    """Record the SHA-256 and size of every file under ``classifiers/``, ``features/`` and
+    ``policies/`` in ``MANIFEST.json`` (``scripts/ship_assets.sh`` calls it after copying them)."""
+    from learn.checkpoint import file_sha256
+    from sonarsim.atomic import atomic_write_json
+
+    root = Path(root)
+    files = {path.relative_to(root).as_posix(): {"sha256": file_sha256(path), "bytes": path.stat().st_size}
+             for folder in ("classifiers", "features", "policies") for path in sorted((root / folder).glob("*"))
+             if path.is_file()}
+    return atomic_write_json(root / MANIFEST_NAME, {"format": MANIFEST_FORMAT, "files": files})
+
+
+def read_manifest(root: Path) -> dict[str, dict] | None:
+    """The manifest's ``files`` (relative name -> sha256, bytes), or None when the folder has none.
+
+    Raises:
+        AssetError: the manifest is not valid JSON or not a manifest.
+    """
+    import json
+
+    path = root / MANIFEST_NAME
+    if not path.is_file():
+        return None
+    try:
+        manifest = json.loads(path.read_text())
+    except (OSError, ValueError) as error:
+        raise AssetError(f"{display_path(path)} cannot be read ({error})") from None
+    if not isinstance(manifest, dict) or manifest.get("format") != MANIFEST_FORMAT \
+            or not isinstance(manifest.get("files"), dict):
+        raise AssetError(f"{display_path(path)} is not a {MANIFEST_FORMAT} manifest")
+    return manifest["files"]
+
+
+def check_manifest(layout: AssetLayout, manifest: dict[str, dict], paths: Iterable[Path]) -> None:
+    """Every file in ``paths`` is listed in the manifest with its current SHA-256.
+
+    Raises:
+        AssetError: a file is not listed, or was edited or replaced since the manifest was written.
+    """
+    from learn.checkpoint import file_sha256
+
+    for path in paths:
+        name = layout.relative(path)
+        entry = manifest.get(name)
+        if not isinstance(entry, dict):
+            raise AssetError(f"{display_path(path)} is not in {MANIFEST_NAME}: ship the assets with scripts/ship_assets.sh")
+        if file_sha256(path) != entry.get("sha256"):
+            raise AssetError(f"{display_path(path)} does not match {MANIFEST_NAME} (edited or replaced since the "
+                             "assets were shipped): restore it, or ship the assets again with scripts/ship_assets.sh")
 
 
 def default_assets_dir() -> Path:
@@ -106,6 +171,9 @@ class Assets:
     """kind -> the V-QF checkpoint's sidecar."""
     files: dict[str, dict] = field(default_factory=dict)
     """File name relative to the assets folder -> ``{"sha256", "bytes"}``."""
+    verified: bool = False
+    """Every file read (sidecars included) matched the folder's ``MANIFEST.json``; figures quoted
+    from the sidecars are reported only then."""
 
 
 def _missing(path: Path, hint: str) -> AssetError:
@@ -204,13 +272,19 @@ def load_assets(
     # need that classifier's checkpoint to be checked against.
     classifier_kinds = list(dict.fromkeys([*classifier_kinds, *table_kinds, *policy_kinds]))
     check_files_exist(layout, classifier_kinds=classifier_kinds, table_kinds=table_kinds, policy_kinds=policy_kinds)
+    manifest = read_manifest(layout.root)
+    if manifest is not None:  # before anything is loaded: an edited sidecar never reaches a result
+        weights = ([layout.classifier(kind) for kind in classifier_kinds]
+                   + [layout.policy(kind) for kind in policy_kinds])
+        check_manifest(layout, manifest, [*weights, *(path.with_suffix(".json") for path in weights),
+                                          *(layout.features(kind) for kind in table_kinds)])
 
     from learn.checkpoint import file_sha256
     from learn.errors import LearnError
     from learn.export_features import load_feature_table
     from learn.frozen import FrozenClassifier
 
-    assets = Assets(layout)
+    assets = Assets(layout, verified=manifest is not None)
     for kind in classifier_kinds:
         path = layout.classifier(kind)
         try:
@@ -290,13 +364,27 @@ def load_assets(
     return assets
 
 
-def classifier_summary(sidecar: dict) -> dict:
-    """The provenance of a classifier checkpoint that results quote (accuracies, data, encoder)."""
-    dataset = sidecar.get("dataset") or {}
-    model = sidecar.get("model_config") or {}
+def _figure(value: Any, verified: bool) -> float | None:
+    """A figure quoted from a sidecar: only from a manifest-verified folder, and only a finite number."""
+    import math
+
+    if not verified or isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        return None
+    return value
+
+
+def _dict(value: Any) -> dict:
+    return value if isinstance(value, dict) else {}
+
+
+def classifier_summary(sidecar: dict, *, verified: bool = False) -> dict:
+    """The provenance of a classifier checkpoint that results quote (accuracies, data, encoder);
+    the accuracies only when ``verified`` (:attr:`Assets.verified`)."""
+    dataset = _dict(sidecar.get("dataset"))
+    model = _dict(sidecar.get("model_config"))
     return {
-        "val_accuracy": sidecar.get("val_accuracy"),
-        "test_accuracy": sidecar.get("test_accuracy"),
+        "val_accuracy": _figure(sidecar.get("val_accuracy"), verified),
+        "test_accuracy": _figure(sidecar.get("test_accuracy"), verified),
         "metric": sidecar.get("metric"),
         "epochs": sidecar.get("epochs"),
         "device": sidecar.get("device"),
@@ -308,12 +396,13 @@ def classifier_summary(sidecar: dict) -> dict:
     }
 
 
-def policy_summary(sidecar: dict) -> dict:
-    """The provenance of a V-QF checkpoint that results quote (steps, validation metrics)."""
+def policy_summary(sidecar: dict, *, verified: bool = False) -> dict:
+    """The provenance of a V-QF checkpoint that results quote (steps, validation metrics); the
+    figures only when ``verified`` (:attr:`Assets.verified`)."""
     return {
-        "environment_steps": sidecar.get("environment_steps"),
-        "selected_step": sidecar.get("selected_step"),
-        "val_metrics": {key: (sidecar.get("val_metrics") or {}).get(key)
+        "environment_steps": _figure(sidecar.get("environment_steps"), verified),
+        "selected_step": _figure(sidecar.get("selected_step"), verified),
+        "val_metrics": {key: _figure(_dict(sidecar.get("val_metrics")).get(key), verified)
                         for key in ("accuracy", "macro_recall", "average_views", "mean_reward")},
         "device": sidecar.get("device"),
         "commit": sidecar.get("commit"),

@@ -403,8 +403,11 @@ def _provenance(assets, bank, live: bool) -> dict[str, Any]:
     info: dict[str, Any] = {
         "dir": display_path(layout.root),
         "files": assets.files,
-        "classifiers": {kind: classifier_summary(sidecar) for kind, sidecar in assets.classifier_sidecars.items()},
-        "policies": {kind: policy_summary(sidecar) for kind, sidecar in assets.policy_sidecars.items()},
+        "classifiers": {kind: classifier_summary(sidecar, verified=assets.verified)
+                        for kind, sidecar in assets.classifier_sidecars.items()},
+        "policies": {kind: policy_summary(sidecar, verified=assets.verified)
+                     for kind, sidecar in assets.policy_sidecars.items()},
+        "verified_by_manifest": assets.verified,
     }
     if live:
         info["live"] = bank.describe()
