@@ -68,7 +68,7 @@ def evaluate_on_ray(config, pairs: Sequence[tuple[int, int]], *,
         pairs: (seed, survey index) of every survey, in table order.
         on_surveys: receives the number of surveys done after each shard (progress).
     """
-    from sonarsim._ray import connect
+    from sonarsim._ray import connect, shutdown_quietly
     from sonarsim.errors import SonarSimError
 
     try:
@@ -124,5 +124,5 @@ def evaluate_on_ray(config, pairs: Sequence[tuple[int, int]], *,
     finally:
         for worker in workers:  # a cluster we joined keeps running: free its GPUs now
             ray.kill(worker)
-        if owned and ray.is_initialized():
-            ray.shutdown()
+        if owned:
+            shutdown_quietly(ray)

@@ -9,10 +9,15 @@ work was spread. Ray is imported only here, and only when asked for.
 
 from __future__ import annotations
 
+import atexit
+import contextlib
 import logging
 import os
+import signal
+import sys
+import threading
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
 from .errors import DatasetError
@@ -51,15 +56,59 @@ def connect(address: str | None, workers: int | None):
     if cache:
         options["runtime_env"] = {"env_vars": {"WARP_CACHE_PATH": str(Path(cache).resolve())}}
     try:
-        if local:
-            ray.init(address="local", num_cpus=workers or 1, **options)
-        else:
-            ray.init(address=address, **options)
+        with stdout_to_stderr():  # Ray's banners and warnings never mix with a command's results
+            if local:
+                ray.init(address="local", num_cpus=workers or 1, **options)
+            else:
+                ray.init(address=address, **options)
     except Exception as exc:  # Ray raises ConnectionError, RuntimeError, ValueError, ...
         where = "start a local Ray cluster" if local else f"join the Ray cluster at {address}"
         detail = " ".join(str(exc).split())  # one line, whatever Ray wrote
         raise DatasetError(f"cannot {where}: {type(exc).__name__}: {detail}") from None
+    if local:
+        shutdown_with_driver(ray)
     return ray, True
+
+
+@contextlib.contextmanager
+def stdout_to_stderr() -> Iterator[None]:
+    """Send what is written to stdout, by Python or by native code (file descriptor 1), to stderr."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        os.dup2(2, 1)
+        with contextlib.redirect_stdout(sys.stderr):
+            yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+def shutdown_with_driver(ray) -> None:
+    """Shut a cluster this process started down when the process ends: at exit, and on SIGTERM or
+    SIGHUP (a scheduler stopping the job, a closed terminal), which would otherwise end the
+    process without running exit handlers and leave Ray's agents running. SIGINT already raises
+    KeyboardInterrupt, after which the exit handler runs. Nothing can run on SIGKILL."""
+    atexit.register(shutdown_quietly, ray)
+    if threading.current_thread() is not threading.main_thread():
+        return  # signal handlers can only be set from the main thread
+
+    def on_signal(signum, frame):
+        shutdown_quietly(ray)
+        signal.signal(signum, signal.SIG_DFL)
+        os.kill(os.getpid(), signum)  # end as the signal would have, with its exit status
+
+    for signum in (signal.SIGTERM, signal.SIGHUP):
+        if signal.getsignal(signum) in (signal.SIG_DFL, None):
+            signal.signal(signum, on_signal)
+
+
+def shutdown_quietly(ray) -> None:
+    """``ray.shutdown()`` if connected, with anything Ray prints sent to stderr."""
+    if ray.is_initialized():
+        with stdout_to_stderr():
+            ray.shutdown()
 
 
 def _render_shard_task(config_dict: dict, path: str, indices: list[int], device: str, batch_targets: int) -> int:
@@ -167,5 +216,5 @@ class RayRunner:
 
     def close(self) -> None:
         """Shut down a Ray connection this runner opened (one it found open stays open)."""
-        if self._owned and self._ray.is_initialized():
-            self._ray.shutdown()
+        if self._owned:
+            shutdown_quietly(self._ray)
