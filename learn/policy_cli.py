@@ -150,6 +150,9 @@ def run_policy_command(args: argparse.Namespace) -> int:
     except OSError as exc:  # the environment failed (a full disk, a vanished folder): one line, no traceback
         print(f"error: {os_error_line(exc)}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("error: interrupted", file=sys.stderr)
+        return 130
     return 0
 
 

@@ -166,6 +166,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except OSError as error:  # the environment failed (a full disk, a vanished folder): one line
         sys.stderr.write(f"error: {os_error_line(error)}\n")
         return 2
+    except KeyboardInterrupt:
+        sys.stderr.write("error: interrupted\n")
+        return 130
 
 
 def _survey(args: argparse.Namespace, argv: list[str]) -> int:
