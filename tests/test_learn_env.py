@@ -132,11 +132,11 @@ def test_check_env_passes_for_stub_and_frozen_classifier():
         env.close()
 
 
-def test_registration_happens_on_import_of_learn_env_only():
-    """``import learn`` does not register the environment; ``import learn.env`` does."""
-    code = ("import gymnasium, learn; assert 'learn/ViewSelection-v0' not in gymnasium.registry; "
-            "import learn.env; assert 'learn/ViewSelection-v0' in gymnasium.registry; "
-            "import sys; assert 'torch_geometric' not in sys.modules")
+def test_import_learn_registers_the_environment_without_loading_it():
+    """``import learn`` registers the environment (``gymnasium.make`` then works as the Gymnasium API
+    expects) without importing learn.env or torch_geometric; make loads it."""
+    code = ("import gymnasium, learn, sys; assert 'learn/ViewSelection-v0' in gymnasium.registry; "
+            "assert 'learn.env' not in sys.modules and 'torch_geometric' not in sys.modules")
     subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, timeout=120)
 
 
