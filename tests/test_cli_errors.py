@@ -187,3 +187,29 @@ def test_non_finite_weights_are_never_saved(tmp_path):
         save_checkpoint(model, tmp_path / "m.pt", provenance={})
     assert list(tmp_path.iterdir()) == []
     assert np.isnan(next(model.parameters()).detach().numpy()).all()
+
+
+def test_a_diverged_policy_is_never_saved(tmp_path):
+    """The V-QF writer refuses a Q-network holding infinities: nothing is written."""
+    import torch
+
+    from learn.dqn import load_policy_checkpoint, save_policy_checkpoint
+    from learn.errors import CheckpointError
+
+    network = load_policy_checkpoint(POLICY).network
+    with torch.no_grad():
+        next(network.parameters())[0] = float("inf")
+    with pytest.raises(CheckpointError, match="diverged"):
+        save_policy_checkpoint(network, tmp_path / "p.pt", provenance={})
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_diverged_loss_stops_training():
+    """A NaN or infinite loss stops training with one line naming where; a finite one passes."""
+    from learn.checkpoint import finite_loss
+    from learn.errors import CheckpointError
+
+    assert finite_loss(0.25, "epoch 1") == 0.25
+    for value in (float("nan"), float("inf")):
+        with pytest.raises(CheckpointError, match="diverged: the loss is .* at epoch 2; lower --lr"):
+            finite_loss(value, "epoch 2")
