@@ -33,7 +33,7 @@ from .asr import Strategy
 from .config import PRESETS, SurveyConfig, describe_presets
 from .errors import ConfigError, LayoutError
 from .evaluate import evaluate, result_record, write_json
-from .limits import check_survey_size
+from .limits import check_live_rendering, check_survey_size
 from .policies import POLICY_NAMES, make_policy
 
 
@@ -244,8 +244,13 @@ def _evaluate(args: argparse.Namespace, argv: list[str]) -> int:
     check_output_path(Path(args.out) / "REPRODUCTION.md", what="--out")
     presets = list(PRESETS) if args.preset == "all" else [args.preset]
     for preset in presets:  # every preset's size is checked before the first runs
-        check_survey_size(SurveyConfig.from_preset(preset, target_count=args.target_count, view_count=args.view_count),
-                          seeds=args.seeds, surveys=args.surveys)
+        survey = SurveyConfig.from_preset(preset, target_count=args.target_count, view_count=args.view_count)
+        check_survey_size(survey, seeds=args.seeds, surveys=args.surveys)
+        if args.views == "live":
+            check_live_rendering(views=args.seeds * args.surveys * survey.target_count * survey.view_count,
+                                 image_size=args.live_image_size or 120,
+                                 rays_per_pixel=(args.live_rays_per_bin or 4) * (args.live_along_track_rays or 4),
+                                 device=args.device, workers=args.workers or 1)
     strategies = (Strategy.ASR, Strategy.SR) if args.strategy == "both" else (Strategy(args.strategy),)
     methods = None
     if args.methods is not None:

@@ -8,12 +8,13 @@ time, so that a refusal is never wrong.
 
 from __future__ import annotations
 
-from sonarsim.limits import MAX_DAYS, JobEstimate, available_memory_bytes
+from sonarsim.limits import CPU_VIEWS_PER_S, GPU_VIEWS_PER_S, MAX_DAYS, REFERENCE_RAYS_PER_PIXEL, JobEstimate, \
+    available_memory_bytes
 
 from .config import SurveyConfig
 from .errors import ConfigError
 
-__all__ = ["check_survey_size", "survey_estimate"]
+__all__ = ["check_live_rendering", "check_survey_size", "survey_estimate"]
 
 BYTES_PER_TARGET = 20e3
 """Memory per target of one survey (its layout, contacts, legs and the recorded example paths) [B]."""
@@ -44,3 +45,26 @@ def check_survey_size(config: SurveyConfig, *, seeds: int, surveys: int) -> JobE
         raise ConfigError(f"{sizes} needs at least {estimate.describe()}, over the {MAX_DAYS:g}-day limit: "
                           "use fewer targets or surveys")
     return estimate
+
+
+def check_live_rendering(*, views: int, image_size: int, rays_per_pixel: int, device: str, workers: int) -> float:
+    """Refuse a live evaluation whose rendering alone would take over :data:`sonarsim.limits.MAX_DAYS`
+    at the measured rate (``views`` rendered at most once each: seeds x surveys x N x K).
+
+    Returns:
+        The optimistic rendering time [s].
+
+    Raises:
+        ConfigError: one line with the estimate and the fix.
+    """
+    if rays_per_pixel < 1 or image_size < 1:
+        return 0.0  # not a size: the renderer's own check names the flag
+    rate = (GPU_VIEWS_PER_S if device.startswith("cuda") else CPU_VIEWS_PER_S) * max(workers, 1)
+    rate *= REFERENCE_RAYS_PER_PIXEL / rays_per_pixel * (120 / image_size) ** 2
+    duration_s = views / rate
+    if duration_s > MAX_DAYS * 86400:
+        estimate = JobEstimate(memory_bytes=0.0, disk_bytes=0.0, duration_s=duration_s)
+        raise ConfigError(f"--views live renders up to {views:,} views at {rays_per_pixel} rays per pixel: "
+                          f"{estimate.describe().split(', ')[-1]} on {max(workers, 1)} {device} worker(s), over the "
+                          f"{MAX_DAYS:g}-day limit: fewer seeds, surveys or rays, or more workers")
+    return duration_s

@@ -112,6 +112,8 @@ CASES = [
     pytest.param("planning", "evaluate --seeds 1 --surveys 1 --out {d}/plain-file/ev", "not a folder",
                  id="evaluate-out-under-file"),
     pytest.param("planning", f"evaluate --target-count {BIG} --out {{o}}/ev", "memory", id="evaluate-target-bound"),
+    pytest.param("planning", "evaluate --views live --live-rays-per-bin 100000 --out {o}/ev", "7-day",
+                 id="evaluate-live-rays-bound"),
 ]
 
 
