@@ -153,6 +153,13 @@ def _train(args: argparse.Namespace) -> None:
     if not args.out.endswith(".pt"):
         raise ConfigError(f"--out must name a .pt weights file (got {args.out})")
     check_output_path(args.out, what="--out")  # and NAME.json, .train-log.csv, .train-curve.png beside it
+    if args.time_limit is None:  # a time limit bounds the run itself
+        from .data import read_store_info
+        from .limits import check_training_size
+
+        info = read_store_info(args.data)
+        check_training_size(epochs=args.epochs, target_count=min(info.target_count, args.max_targets or info.target_count),
+                            view_count=info.view_count)
 
     model = ModelConfig(
         kind=ModelKind(args.model),

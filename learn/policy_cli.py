@@ -194,6 +194,10 @@ def _train_policy(args: argparse.Namespace) -> None:
     if out.suffix != ".pt":
         raise ConfigError(f"--out must name a .pt weights file (got {args.out})")
     check_output_path(out, what="--out")  # and NAME.json, .train-log.csv, .train-curve.png beside it
+    if args.time_limit is None:  # a time limit bounds the run itself
+        from .limits import check_policy_steps
+
+        check_policy_steps(args.steps)
     device = resolve_device(args.device)
     cfg = DQNConfig(
         total_steps=args.steps, env_count=args.envs, buffer_size=args.buffer_size, batch_size=args.batch_size,

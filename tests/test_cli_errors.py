@@ -86,6 +86,10 @@ CASES = [
     pytest.param("learn", "train --model sv --data {d}/toy.zarr --out {o}/m.pt --seed -3", "--seed", id="train-negative-seed"),
     pytest.param("learn", "train --model sv --data {d}/toy.zarr --out {o}/m.pt --epochs 0", "--epochs", id="train-zero-epochs"),
     pytest.param("learn", "train --model sv --data {d}/toy.zarr --out {d}/folder.pt", "is a folder", id="train-out-is-folder"),
+    pytest.param("learn", f"train --model sv --data {{d}}/toy.zarr --out {{o}}/m.pt --epochs {BIG}", "7-day",
+                 id="train-epochs-bound"),
+    pytest.param("learn", f"train-policy --classifier {GMVATR} --features-train {GMVATR_TABLE} --features-val {GMVATR_TABLE} "
+                 f"--out {{o}}/p.pt --steps {BIG}000 --device cpu", "7-day", id="train-policy-steps-bound"),
     pytest.param("learn", f"evaluate --checkpoint {SV} --data {{d}}/toy.zarr --json {{d}}/folder.json --device cpu",
                  "is a folder", id="evaluate-json-is-folder"),
     pytest.param("learn", "evaluate --checkpoint {d}/traversal/sv.json --data {d}/toy.zarr --json {o}/e.json --device cpu",
