@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from .argtypes import finite_float, non_negative_int, seed
-from .errors import ProjectError
+from .errors import ProjectError, os_error_line
 
 TARGETS = ("cylinder", "cone", "block", "pyramid", "rock")
 
@@ -295,7 +295,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:  # the environment failed (a full disk, a vanished folder): one line, no traceback
-        print(f"error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "), file=sys.stderr)
+        print(f"error: {os_error_line(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("error: interrupted", file=sys.stderr)
