@@ -25,7 +25,7 @@ from typing import Any, NamedTuple
 
 import torch
 
-from sonarsim.atomic import atomic_write_bytes, atomic_write_text
+from sonarsim.atomic import atomic_write_files
 from sonarsim.provenance import git_commit
 
 from .config import ModelConfig, config_to_dict
@@ -130,18 +130,18 @@ def save_checkpoint(model: MultiViewClassifier, path: str | Path, *, provenance:
     # the same weights then give the same bytes, and the same hash, wherever they are saved.
     buffer = io.BytesIO()
     torch.save(payload, buffer)
-    atomic_write_bytes(path, buffer.getvalue())
+    weights = buffer.getvalue()
     sidecar = {
         "format": CHECKPOINT_FORMAT,
         "weights_file": path.name,
-        "weights_sha256": file_sha256(path),
-        "weights_bytes": path.stat().st_size,
+        "weights_sha256": hashlib.sha256(weights).hexdigest(),
+        "weights_bytes": len(weights),
         "weights_dtype": dtype,
         "model_config": model_config,
         **provenance,
     }
-    side = sidecar_path(path)
-    atomic_write_text(side, json.dumps(sidecar, indent=2, sort_keys=False) + "\n")
+    text = json.dumps(sidecar, indent=2, sort_keys=False) + "\n"
+    atomic_write_files({path: weights, sidecar_path(path): text.encode()})  # the pair changes together
     return path
 
 

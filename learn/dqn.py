@@ -42,6 +42,7 @@ import copy
 import csv
 import dataclasses
 import datetime
+import hashlib
 import io
 import json
 import math
@@ -55,7 +56,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from sonarsim.atomic import atomic_write, atomic_write_bytes, atomic_write_text
+from sonarsim.atomic import atomic_write, atomic_write_files, atomic_write_text
 
 from .avg import AngularViewGraph
 from .env import (
@@ -627,7 +628,7 @@ def save_policy_checkpoint(network: ViewQNetwork, path: str | Path, *, provenanc
     Returns:
         The weights path.
     """
-    from .checkpoint import file_sha256, refuse_non_finite, sidecar_path
+    from .checkpoint import refuse_non_finite, sidecar_path
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -636,11 +637,11 @@ def save_policy_checkpoint(network: ViewQNetwork, path: str | Path, *, provenanc
     refuse_non_finite(state, path)
     buffer = io.BytesIO()  # through a buffer: the bytes (and hash) do not depend on the file name
     torch.save({"format": POLICY_FORMAT, "network_config": network_config, "state_dict": state}, buffer)
-    atomic_write_bytes(path, buffer.getvalue())
-    sidecar = {"format": POLICY_FORMAT, "weights_file": path.name, "weights_sha256": file_sha256(path),
-               "weights_bytes": path.stat().st_size, **provenance, "network_config": network_config}
-    side = sidecar_path(path)
-    atomic_write_text(side, json.dumps(sidecar, indent=2, default=str) + "\n")
+    weights = buffer.getvalue()
+    sidecar = {"format": POLICY_FORMAT, "weights_file": path.name, "weights_sha256": hashlib.sha256(weights).hexdigest(),
+               "weights_bytes": len(weights), **provenance, "network_config": network_config}
+    text = json.dumps(sidecar, indent=2, default=str) + "\n"
+    atomic_write_files({path: weights, sidecar_path(path): text.encode()})  # the pair changes together
     return path
 
 

@@ -20,6 +20,7 @@ from .errors import OutputError
 __all__ = [
     "atomic_write",
     "atomic_write_bytes",
+    "atomic_write_files",
     "atomic_write_json",
     "atomic_write_text",
     "check_output_path",
@@ -94,6 +95,38 @@ def atomic_write(path: str | os.PathLike, write: Callable[[str], None], *, suffi
         if os.path.exists(tmp):
             os.unlink(tmp)
     return out
+
+
+def atomic_write_files(files: dict[str | os.PathLike, bytes]) -> list[Path]:
+    """Write several files all or nothing: every one to a temporary file beside it first, then all
+    renamed (renames need no space). A failure while writing leaves every destination untouched,
+    e.g. a checkpoint's weights and its sidecar, which must change together.
+
+    Returns:
+        The paths, in order.
+    """
+    staged: list[tuple[str, Path]] = []
+    try:
+        for path, data in files.items():
+            out = Path(path)
+            out.parent.mkdir(parents=True, exist_ok=True)
+            handle, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp")
+            staged.append((tmp, out))
+            with os.fdopen(handle, "wb") as stream:
+                stream.write(data)
+                stream.flush()
+                os.fsync(stream.fileno())
+            os.chmod(tmp, 0o666 & ~_umask())
+        for tmp, out in staged:
+            os.replace(tmp, out)
+    except OSError as exc:
+        where = staged[-1][1] if staged else Path(next(iter(files), "."))
+        raise OutputError(f"cannot write {where}: {exc.strerror or exc}") from None
+    finally:
+        for tmp, _ in staged:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+    return [out for _, out in staged]
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:

@@ -137,3 +137,32 @@ def test_no_output_is_written_in_place():
                 if DIRECT_WRITE.search(code) and not THROUGH_ATOMIC.search(call):
                     offenders.append(f"{name}:{number}: {line.strip()}")
     assert offenders == []
+
+
+def test_a_checkpoint_and_its_sidecar_change_together(tmp_path, monkeypatch):
+    """Saving a checkpoint over an old one, the disk filling while the sidecar is written: both old
+    files are intact (never new weights beside an old sidecar), and nothing else is left."""
+    import os
+
+    import sonarsim.atomic as atomic
+    from learn.checkpoint import load_checkpoint, save_checkpoint
+    from sonarsim.errors import OutputError
+
+    model = load_checkpoint(SV).model
+    out = tmp_path / "m.pt"
+    save_checkpoint(model, out, provenance={"run": "old"})
+    before = _digest(tmp_path)
+    calls, real_fsync = [], os.fsync
+
+    def fsync(fd):
+        calls.append(fd)
+        if len(calls) == 2:  # the sidecar, after the weights
+            raise OSError(errno.ENOSPC, "No space left on device")
+        real_fsync(fd)
+
+    monkeypatch.setattr(atomic.os, "fsync", fsync)
+    with pytest.raises(OutputError, match="No space left"):
+        save_checkpoint(model, out, provenance={"run": "new"})
+    monkeypatch.undo()
+    assert _digest(tmp_path) == before and len(calls) == 2
+    assert load_checkpoint(out).sidecar["run"] == "old"
