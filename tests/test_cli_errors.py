@@ -219,3 +219,23 @@ def test_a_diverged_loss_stops_training():
     for value in (float("nan"), float("inf")):
         with pytest.raises(CheckpointError, match="diverged: the loss is .* at epoch 2; lower --lr"):
             finite_loss(value, "epoch 2")
+
+
+def test_survey_plot_into_a_read_only_folder_writes_nothing(tmp_path, monkeypatch, capsys):
+    """``planning survey --plot`` into a read-only folder is refused before the surveys run: one
+    line naming --plot, and no JSON written (the folder is made read-only through os.access, which
+    the check asks, so the test also holds where it runs as root)."""
+    import os
+
+    import sonarsim.atomic as atomic
+    from planning.cli import main
+
+    read_only = tmp_path / "read-only"
+    read_only.mkdir()
+    real_access = os.access
+    monkeypatch.setattr(atomic.os, "access", lambda path, mode: Path(path) != read_only and real_access(path, mode))
+    out = tmp_path / "s.json"
+    assert main(["survey", "--seeds", "1", "--surveys", "1", "--out", str(out), "--plot", str(read_only / "p.png")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: --plot") and "not writable" in err[0]
+    assert not out.exists() and list(read_only.iterdir()) == []
