@@ -12,7 +12,7 @@ import argparse
 import json
 from pathlib import Path
 
-from sonarsim.atomic import atomic_write_text
+from sonarsim.atomic import atomic_write, atomic_write_text
 
 HERE = Path(__file__).resolve().parent
 
@@ -162,7 +162,7 @@ def plot(runs: list[dict], path: Path) -> bool:
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=120, format="png"), suffix=".png")
     plt.close(fig)
     return True
 

@@ -36,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sonarsim.atomic import atomic_write_text
 from sonarsim.provenance import git_commit
 
 VIEWS_PER_SCENE = 6
@@ -439,7 +440,6 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     import warp as wp
 
-    from sonarsim.atomic import atomic_write_text
 
     wp.config.log_level = logging.WARNING
     cache = tempfile.mkdtemp(prefix="warp-cache-")

@@ -44,6 +44,7 @@ import copy
 import csv
 import dataclasses
 import datetime
+import io
 import math
 import time
 from dataclasses import dataclass, field
@@ -54,6 +55,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
+
+from sonarsim.atomic import atomic_write_text
 
 from .errors import ConfigError
 from .features import DeviceFeatures, FeatureSet, all_episodes
@@ -157,8 +160,8 @@ class DQNConfig:
                               f"(env_count = {self.env_count})")
         if self.time_limit_s is not None and not self.time_limit_s > 0:
             raise ConfigError(f"time limit must be > 0 seconds (got {self.time_limit_s})")
-        if self.learning_rate <= 0:
-            raise ConfigError(f"learning_rate must be > 0 (got {self.learning_rate})")
+        if not math.isfinite(self.learning_rate) or self.learning_rate <= 0:
+            raise ConfigError(f"--lr must be a finite number > 0 (got {self.learning_rate})")
         if not 0.0 <= self.gamma <= 1.0:
             raise ConfigError(f"gamma must be in [0, 1] (got {self.gamma})")
         if not 0.0 < self.tau <= 1.0:
@@ -270,7 +273,13 @@ class _Window:
         self.updates += 1
 
     def row(self, steps_done: int, epsilon: float, run_started: float) -> dict[str, Any]:
-        """The training-log row of this window; then the window starts again."""
+        """The training-log row of this window; then the window starts again.
+
+        Raises:
+            CheckpointError: the summed loss is not finite (training diverged; nothing is saved).
+        """
+        from .checkpoint import finite_loss
+
         now = time.perf_counter()
         sums = self.sums
         episodes = max(sums["episodes"].item(), 1.0)
@@ -278,7 +287,7 @@ class _Window:
         row = {"step": steps_done, "split": "train", "episodes": int(sums["episodes"].item()),
                "return": sums["return"].item() / episodes, "accuracy": sums["correct"].item() / episodes,
                "views": sums["views"].item() / episodes, "epsilon": epsilon,
-               "loss": sums["loss"].item() / updates if self.updates else float("nan"),
+               "loss": finite_loss(sums["loss"].item(), f"step {steps_done}") / updates if self.updates else float("nan"),
                "q_mean": sums["q"].item() / updates if self.updates else float("nan"),
                "steps_per_s": (steps_done - self.step) / max(now - self.started, 1e-9),
                "wall_s": now - run_started}
@@ -508,10 +517,10 @@ _LOG_COLUMNS = ("step", "split", "episodes", "return", "accuracy", "macro_recall
 
 
 def _write_log(rows: list[dict[str, Any]], path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=_LOG_COLUMNS, extrasaction="ignore")
-        writer.writeheader()
-        writer.writerows(rows)
+    text = io.StringIO(newline="")
+    writer = csv.DictWriter(text, fieldnames=_LOG_COLUMNS, extrasaction="ignore")
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write_text(path, text.getvalue())
 
 

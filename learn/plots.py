@@ -12,6 +12,8 @@ from typing import Any
 
 import numpy as np
 
+from sonarsim.atomic import atomic_write
+
 __all__ = ["plot_confusions", "plot_learning_curves", "plot_training_curve"]
 
 
@@ -34,7 +36,7 @@ def plot_training_curve(rows: list[dict[str, Any]], best_epoch: int, title: str,
     ax_acc.legend(fontsize=7)
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"), suffix=".png")
     plt.close(fig)
 
 
@@ -77,8 +79,7 @@ def plot_learning_curves(rows: list[dict[str, Any]], path: str | Path, *, title:
     figure.suptitle(title, fontsize=10)
     figure.tight_layout()
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(path, dpi=110)
+    atomic_write(path, lambda tmp: figure.savefig(tmp, dpi=110, format="png"), suffix=".png")
     plt.close(figure)
     return path
 
@@ -112,5 +113,5 @@ def plot_confusions(result: dict[str, Any], png_path: str | Path) -> None:
         ax.set_ylabel("true", fontsize=7)
     fig.suptitle(f"{result['model_kind']} on {result['split']} split", fontsize=9)
     fig.tight_layout()
-    fig.savefig(png_path, dpi=110)
+    atomic_write(png_path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"), suffix=".png")
     plt.close(fig)

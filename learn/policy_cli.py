@@ -26,8 +26,12 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from sonarsim import argtypes
+from sonarsim.atomic import atomic_write_text, check_output_path
+from sonarsim.errors import ProjectError, os_error_line
+
 from .cli_base import ConfigFlag, OneLineErrorParser, add_config_flags, config_kwargs
-from .errors import ConfigError, LearnError
+from .errors import ConfigError
 from .paper import PAPER_TABLE_II
 
 __all__ = ["POLICY_COMMANDS", "add_policy_commands", "main", "run_policy_command"]
@@ -36,28 +40,28 @@ POLICY_COMMANDS = ("train-policy", "evaluate-policy")
 """The subcommands this module adds."""
 
 DQN_FLAGS: tuple[ConfigFlag, ...] = (
-    ConfigFlag("--steps", "total_steps"),
-    ConfigFlag("--time-limit", "time_limit_s", type=float, metavar="SECONDS"),
-    ConfigFlag("--envs", "env_count"),
-    ConfigFlag("--batch-size", "batch_size"),
+    ConfigFlag("--steps", "total_steps", type=argtypes.positive_int),
+    ConfigFlag("--time-limit", "time_limit_s", type=argtypes.finite_float, metavar="SECONDS"),
+    ConfigFlag("--envs", "env_count", type=argtypes.positive_int),
+    ConfigFlag("--batch-size", "batch_size", type=argtypes.positive_int),
     ConfigFlag("--updates-per-iteration", "updates_per_iteration"),
-    ConfigFlag("--buffer-size", "buffer_size"),
-    ConfigFlag("--lr", "learning_rate"),
-    ConfigFlag("--gamma", "gamma"),
+    ConfigFlag("--buffer-size", "buffer_size", type=argtypes.positive_int),
+    ConfigFlag("--lr", "learning_rate", type=argtypes.positive_float),
+    ConfigFlag("--gamma", "gamma", type=argtypes.finite_float),
     ConfigFlag("--double", "double_dqn"),
     ConfigFlag("--target-sync-steps", "target_sync_steps"),
-    ConfigFlag("--tau", "tau"),
+    ConfigFlag("--tau", "tau", type=argtypes.finite_float),
     ConfigFlag("--learning-starts", "learning_starts"),
-    ConfigFlag("--exploration-fraction", "exploration_fraction"),
-    ConfigFlag("--start-epsilon", "start_epsilon"),
-    ConfigFlag("--end-epsilon", "end_epsilon"),
-    ConfigFlag("--hidden", "hidden"),
+    ConfigFlag("--exploration-fraction", "exploration_fraction", type=argtypes.finite_float),
+    ConfigFlag("--start-epsilon", "start_epsilon", type=argtypes.finite_float),
+    ConfigFlag("--end-epsilon", "end_epsilon", type=argtypes.finite_float),
+    ConfigFlag("--hidden", "hidden", type=argtypes.positive_int),
     ConfigFlag("--class-probs", "class_prob_input"),
     ConfigFlag("--first-view-only", "all_rotations", help="only physical view 0 is ever the first contact "
                "(default: all K)"),
     ConfigFlag("--log-every", "log_every_steps"),
     ConfigFlag("--eval-every", "eval_every_steps"),
-    ConfigFlag("--seed", "seed"),
+    ConfigFlag("--seed", "seed", type=argtypes.seed),
     ConfigFlag("--no-progress", "progress", help="no progress bar"),
 )
 """train-policy's flags, each setting one :class:`learn.dqn.DQNConfig` field (its default and docstring)."""
@@ -87,7 +91,7 @@ def add_policy_commands(subparsers: Any) -> None:
     train.add_argument("--features-val", default=None, help="val-split feature table (.npz), with --features-train")
     train.add_argument("--out", required=True, help="policy weights file to write, e.g. assets/vqf-gmvatr-avg.pt")
     add_config_flags(train, DQNConfig, DQN_FLAGS)
-    train.add_argument("--encode-batch-size", type=int, default=64, help="targets per encoder batch (--data)")
+    train.add_argument("--encode-batch-size", type=argtypes.positive_int, default=64, help="targets per encoder batch (--data)")
     train.add_argument("--device", default=default_device(), help="torch device")
 
     evaluate = subparsers.add_parser(
@@ -106,9 +110,9 @@ def add_policy_commands(subparsers: Any) -> None:
                           help="episodes drawn with --seed (0: every target from every first view)")
     evaluate.add_argument("--json", default=None,
                           help="output JSON; if omitted, <policy stem>.eval-<split>.json beside the policy")
-    evaluate.add_argument("--encode-batch-size", type=int, default=64, help="targets per encoder batch (--data)")
+    evaluate.add_argument("--encode-batch-size", type=argtypes.positive_int, default=64, help="targets per encoder batch (--data)")
     evaluate.add_argument("--device", default=default_device(), help="torch device")
-    evaluate.add_argument("--seed", type=int, default=0, help="seed of the episode sample and the random baselines")
+    evaluate.add_argument("--seed", type=argtypes.seed, default=0, help="seed of the episode sample and the random baselines")
     evaluate.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -121,9 +125,15 @@ def run_policy_command(args: argparse.Namespace) -> int:
     commands = {"train-policy": _train_policy, "evaluate-policy": _evaluate_policy}
     try:
         commands[args.command](args)
-    except LearnError as exc:
+    except ProjectError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # the environment failed (a full disk, a vanished folder): one line, no traceback
+        print(f"error: {os_error_line(exc)}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("error: interrupted", file=sys.stderr)
+        return 130
     return 0
 
 
@@ -164,8 +174,11 @@ def _train_policy(args: argparse.Namespace) -> None:
     out = Path(args.out)
     if out.suffix != ".pt":
         raise ConfigError(f"--out must name a .pt weights file (got {args.out})")
-    if args.encode_batch_size < 1:
-        raise ConfigError(f"--encode-batch-size must be >= 1 (got {args.encode_batch_size})")
+    check_output_path(out, what="--out")  # and NAME.json, .train-log.csv, .train-curve.png beside it
+    if args.time_limit_s is None:  # a time limit bounds the run itself
+        from .limits import check_policy_steps
+
+        check_policy_steps(args.total_steps)
     device = resolve_device(args.device)
     cfg = DQNConfig(**config_kwargs(args, DQN_FLAGS), device=str(device))
     classifier, classifier_sidecar, classifier_path = _load_classifier(args.classifier, device)
@@ -272,8 +285,9 @@ def _evaluate_policy(args: argparse.Namespace) -> None:
         raise ConfigError("give the split's data: --data DIR or --features FILE.npz (one of them)")
     if args.episodes < 0:
         raise ConfigError(f"--episodes must be >= 0 (got {args.episodes})")
-    if args.encode_batch_size < 1:
-        raise ConfigError(f"--encode-batch-size must be >= 1 (got {args.encode_batch_size})")
+    policy = Path(args.policy)
+    check_output_path(args.json or policy.with_name(f"{policy.stem}.eval-{args.split}.json"),
+                      what="--json" if args.json else "the default --json (beside the policy)")
     device = resolve_device(args.device)
     seed_everything(args.seed)
     loaded = load_policy_checkpoint(args.policy, device=device)
@@ -318,8 +332,7 @@ def _evaluate_policy(args: argparse.Namespace) -> None:
         "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
     }
     json_path = Path(args.json) if args.json else loaded.path.with_name(f"{loaded.path.stem}.eval-{args.split}.json")
-    json_path.parent.mkdir(parents=True, exist_ok=True)
-    json_path.write_text(json.dumps(result, indent=2) + "\n")
+    atomic_write_text(json_path, json.dumps(result, indent=2) + "\n")
     print(f"{args.split}: {targets.size} episodes ({data.target_count} targets"
           f"{', every first view' if all_rotations and not args.episodes else ''}); classifier {model_kind}")
     print(format_policy_table(evaluation.metrics, paper))

@@ -25,6 +25,7 @@ import copy
 import csv
 import dataclasses
 import datetime
+import io
 import math
 import time
 from pathlib import Path
@@ -35,8 +36,10 @@ import torch
 import torch.nn.functional as F
 from torch.utils.data import DataLoader
 
+from sonarsim.atomic import atomic_write_text
+
 from .augment import SonarRandAugment, SubsetPlan
-from .checkpoint import device_description, git_commit, round_to_saved_precision, save_checkpoint
+from .checkpoint import device_description, finite_loss, git_commit, round_to_saved_precision, save_checkpoint
 from .config import GRAPH_KINDS, ModelKind, TrainConfig, config_to_dict
 from .data import ViewStack, ViewStackDataset, read_store_info
 from .encoder import count_parameters, load_encoder_weights
@@ -122,10 +125,11 @@ def _fit_imvp_bayes_net(model: MultiViewClassifier, dataset: ViewStackDataset, d
 
 
 def _write_log(rows: list[dict[str, Any]], path: Path) -> None:
-    with open(path, "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    text = io.StringIO(newline="")
+    writer = csv.DictWriter(text, fieldnames=list(rows[0]))
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write_text(path, text.getvalue())
 
 
 def train(cfg: TrainConfig) -> Path:
@@ -210,7 +214,7 @@ def train(cfg: TrainConfig) -> Path:
             scaler.step(optimizer)
             scaler.update()
             scheduler.step()
-            loss_sum += float(loss.detach()) * target_count
+            loss_sum += finite_loss(float(loss.detach()), f"epoch {epoch}") * target_count
             loss_count += target_count
             bar.set_postfix(loss=f"{loss_sum / loss_count:.4f}")
         train_loss = loss_sum / max(loss_count, 1)

@@ -21,13 +21,19 @@ import sys
 import time
 import warnings
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 
-from .survey_model import Strategy
+from sonarsim import argtypes
+from sonarsim.atomic import check_output_path
+from sonarsim.errors import ProjectError, os_error_line
+
 from .config import PRESETS, SurveyConfig, describe_presets
-from .errors import ConfigError, LayoutError, PlanningError
+from .errors import ConfigError, LayoutError
 from .evaluate import evaluate
+from .limits import check_live_rendering, check_survey_size
+from .survey_model import Strategy
 from .survey_record import result_record, write_json
 from .policies import POLICY_NAMES, make_policy
 
@@ -67,7 +73,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     survey.add_argument("--seeds", type=int, default=3, help="number of seeds: --seed, --seed + 1, ...")
     survey.add_argument("--surveys", type=int, default=100, help="surveys per seed")
-    survey.add_argument("--seed", type=int, default=0, help="first seed")
+    survey.add_argument("--seed", type=argtypes.seed, default=0, help="first seed")
     survey.add_argument("--out", default="results/survey.json", help="JSON result (folders made)")
     survey.add_argument("--plot", default=None, help="also draw the first survey (SR, ASR) to PNG")
     survey.add_argument(
@@ -78,12 +84,12 @@ def build_parser() -> argparse.ArgumentParser:
     overrides = survey.add_argument_group("overrides of the preset (default: the preset's value)")
     overrides.add_argument("--target-count", type=int, default=None, help="N, targets per survey")
     overrides.add_argument("--view-count", type=int, default=None, help="K, OID legs per target")
-    overrides.add_argument("--speed-mps", type=float, default=None, help="horizontal speed [m/s]")
+    overrides.add_argument("--speed-mps", type=argtypes.finite_float, default=None, help="horizontal speed [m/s]")
     overrides.add_argument(
-        "--vertical-speed-mps", type=float, default=None,
+        "--vertical-speed-mps", type=argtypes.finite_float, default=None,
         help="dive speed [m/s] (unset: dives not modelled)",
     )
-    overrides.add_argument("--nadir-gap-m", type=float, default=None, help="nadir gap half-width [m]")
+    overrides.add_argument("--nadir-gap-m", type=argtypes.finite_float, default=None, help="nadir gap half-width [m]")
 
     _add_evaluate(commands, formatter)
 
@@ -114,7 +120,7 @@ def _add_evaluate(commands, formatter) -> None:
                           help="survey parameters; 'all' runs every preset (others go to OUT/<preset>/)")
     evaluate.add_argument("--seeds", type=int, default=3, help="number of seeds: --seed, --seed + 1, ...")
     evaluate.add_argument("--surveys", type=int, default=100, help="surveys per seed")
-    evaluate.add_argument("--seed", type=int, default=0, help="first seed")
+    evaluate.add_argument("--seed", type=argtypes.seed, default=0, help="first seed")
     evaluate.add_argument("--out", default="results", help="results folder (made if missing)")
     evaluate.add_argument("--assets", default=str(default_assets_dir()),
                           help="folder of classifiers/, features/ and policies/")
@@ -143,7 +149,7 @@ def _add_evaluate(commands, formatter) -> None:
                                "unset: this process, or as many workers as a --ray cluster holds")
     evaluate.add_argument("--ray", default=None, metavar="ADDRESS",
                           help="join a running Ray cluster (e.g. auto), or 'local' to start one even for --workers 1")
-    evaluate.add_argument("--gpus-per-worker", type=float, default=1.0,
+    evaluate.add_argument("--gpus-per-worker", type=argtypes.finite_float, default=1.0,
                           help="with Ray on CUDA: share of a GPU each worker holds, in (0, 1]")
     evaluate.add_argument("--no-plots", action="store_true", help="skip the two figures")
     evaluate.add_argument("--no-progress", action="store_true", help="hide the progress bar")
@@ -168,12 +174,15 @@ def main(argv: Sequence[str] | None = None) -> int:
 
             return survey_views_command(args)
         return _survey(args, command_line)
-    except (PlanningError, ValueError) as error:
+    except (ProjectError, ValueError) as error:
         sys.stderr.write(f"error: {error}\n")
         return 2
-    except OSError as error:
-        sys.stderr.write(f"error: {error.strerror or error}: {error.filename or ''}\n")
+    except OSError as error:  # the environment failed (a full disk, a vanished folder): one line
+        sys.stderr.write(f"error: {os_error_line(error)}\n")
         return 2
+    except KeyboardInterrupt:
+        sys.stderr.write("error: interrupted\n")
+        return 130
 
 
 def _survey(args: argparse.Namespace, argv: list[str]) -> int:
@@ -185,6 +194,10 @@ def _survey(args: argparse.Namespace, argv: list[str]) -> int:
         vertical_speed_mps=args.vertical_speed_mps,
         nadir_gap_m=args.nadir_gap_m,
     )
+    check_output_path(args.out, what="--out")
+    if args.plot:
+        check_output_path(args.plot, what="--plot")
+    check_survey_size(config, seeds=args.seeds, surveys=args.surveys)
     policy = make_policy(args.policy, args.k)
     if args.k is not None and args.k > config.view_count:
         raise ConfigError(f"--k {args.k} exceeds the view count K = {config.view_count}")
@@ -242,7 +255,16 @@ def _evaluate(args: argparse.Namespace, argv: list[str]) -> int:
         raise ConfigError(f"--seeds must be >= 1 (got {args.seeds})")
     if args.surveys < 1:
         raise ConfigError(f"--surveys must be >= 1 (got {args.surveys})")
+    check_output_path(Path(args.out) / "REPRODUCTION.md", what="--out")
     presets = list(PRESETS) if args.preset == "all" else [args.preset]
+    for preset in presets:  # every preset's size is checked before the first runs
+        survey = SurveyConfig.from_preset(preset, target_count=args.target_count, view_count=args.view_count)
+        check_survey_size(survey, seeds=args.seeds, surveys=args.surveys)
+        if args.views == "live":
+            check_live_rendering(views=args.seeds * args.surveys * survey.target_count * survey.view_count,
+                                 image_size=args.live_image_size or 120,
+                                 rays_per_pixel=(args.live_rays_per_bin or 4) * (args.live_along_track_rays or 4),
+                                 device=args.device, workers=args.workers or 1)
     strategies = (Strategy.ASR, Strategy.SR) if args.strategy == "both" else (Strategy(args.strategy),)
     methods = None
     if args.methods is not None:
