@@ -92,6 +92,8 @@ def render_lawnmower(config: SurveyConfig, out: str | os.PathLike, *, seed: int 
 
 def add_swath_plan_parser(commands, formatter) -> None:
     """The ``swath-plan`` subcommand of ``python -m planning``."""
+    from sonarsim import argtypes
+
     from .config import PRESETS
 
     p = commands.add_parser(
@@ -100,7 +102,7 @@ def add_swath_plan_parser(commands, formatter) -> None:
         description="Write the lawnmower of a preset (lines in flight order, region, targets, seed, and the "
                     "survey's range, height from bottom and speed) as a JSON plan for python -m sonarsim swath.")
     p.add_argument("--preset", choices=list(PRESETS), default="paper", help="survey parameters")
-    p.add_argument("--seed", type=int, default=0, help="survey seed (seabed, targets, motion, speckle)")
+    p.add_argument("--seed", type=argtypes.seed, default=0, help="survey seed (seabed, targets, motion, speckle)")
     p.add_argument("--target-count", type=int, default=None, help="random targets; unset: the preset's N")
     p.add_argument("--out", required=True, metavar="FILE.json", help="the plan file")
 

@@ -13,7 +13,7 @@ from pathlib import Path
 
 
 def add_swath_parser(sub, fmt) -> None:
-    from .cli import finite_float, positive_float
+    from .argtypes import finite_float, positive_float, seed
     from .swath import SwathConfig
     from .xtf import SAMPLE_FORMATS
 
@@ -31,7 +31,7 @@ def add_swath_parser(sub, fmt) -> None:
                    help="survey region [m] (default: the plan's, else 0 0 1200 1200); every line must lie inside")
     s.add_argument("--targets", type=int, default=None, metavar="N",
                    help="random targets drawn from --seed over the region (default: the plan's targets, else 16)")
-    s.add_argument("--seed", type=int, default=None, help="survey seed: seabed, targets, motion, speckle (default: plan's, else 0)")
+    s.add_argument("--seed", type=seed, default=None, help="survey seed: seabed, targets, motion, speckle (default: plan's, else 0)")
     s.add_argument("--range-m", type=positive_float, default=None,
                    help=f"slant range per side [m] (default: the plan's 'survey' entry, else {d.range_m:g})")
     s.add_argument("--altitude-m", type=positive_float, default=None,

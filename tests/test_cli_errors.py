@@ -199,7 +199,7 @@ def test_a_diverged_policy_is_never_saved(tmp_path):
     """The V-QF writer refuses a Q-network holding infinities: nothing is written."""
     import torch
 
-    from learn.dqn import load_policy_checkpoint, save_policy_checkpoint
+    from learn.checkpoint import load_policy_checkpoint, save_policy_checkpoint
     from learn.errors import CheckpointError
 
     network = load_policy_checkpoint(POLICY).network
