@@ -279,13 +279,21 @@ def load_assets(
         check_manifest(layout, manifest, [*weights, *(path.with_suffix(".json") for path in weights),
                                           *(layout.features(kind) for kind in table_kinds)])
 
-    from learn.checkpoint import file_sha256
+    assets = Assets(layout, verified=manifest is not None)
+    _load_classifiers(assets, classifier_kinds, device)
+    _load_tables(assets, table_kinds)
+    _load_policies(assets, policy_kinds, device)
+    return assets
+
+
+def _load_classifiers(assets: Assets, kinds: list[str], device: str) -> None:
+    """Load each classifier of ``kinds`` into ``assets``, checking it is of its kind."""
+    from learn.checkpoint import read_sidecar
     from learn.errors import LearnError
-    from learn.export_features import load_feature_table
     from learn.frozen import FrozenClassifier
 
-    assets = Assets(layout, verified=manifest is not None)
-    for kind in classifier_kinds:
+    layout = assets.layout
+    for kind in kinds:
         path = layout.classifier(kind)
         try:
             frozen = FrozenClassifier.from_checkpoint(path, device=device)
@@ -294,15 +302,21 @@ def load_assets(
         found = frozen.model.config.kind.value
         if found != kind:
             raise AssetError(f"{display_path(path)} holds a {found} classifier, expected {kind}")
-        from learn.checkpoint import read_sidecar
-
         sidecar = read_sidecar(path)
         assets.classifiers[kind] = frozen
         assets.classifier_sidecars[kind] = sidecar
         assets.files[layout.relative(path)] = {"sha256": sidecar["weights_sha256"], "bytes": path.stat().st_size}
 
+
+def _load_tables(assets: Assets, kinds: list[str]) -> None:
+    """Load each test feature table of ``kinds``, checked against its classifier and each other."""
+    from learn.checkpoint import file_sha256
+    from learn.errors import LearnError
+    from learn.export_features import load_feature_table
+
+    layout = assets.layout
     reference: tuple[Path, Any] | None = None
-    for kind in table_kinds:
+    for kind in kinds:
         path = layout.features(kind)
         try:
             table = load_feature_table(path)
@@ -332,10 +346,15 @@ def load_assets(
         assets.tables[kind] = table
         assets.files[layout.relative(path)] = {"sha256": file_sha256(path), "bytes": path.stat().st_size}
 
-    for kind in policy_kinds:
-        path = layout.policy(kind)
-        from learn.checkpoint import load_policy_checkpoint
 
+def _load_policies(assets: Assets, kinds: list[str], device: str) -> None:
+    """Load each V-QF policy of ``kinds``, checked against the classifier it was trained on."""
+    from learn.checkpoint import load_policy_checkpoint
+    from learn.errors import LearnError
+
+    layout = assets.layout
+    for kind in kinds:
+        path = layout.policy(kind)
         try:
             loaded = load_policy_checkpoint(path, device=device)
         except LearnError as error:
@@ -361,7 +380,6 @@ def load_assets(
         assets.policy_sidecars[kind] = loaded.sidecar
         assets.files[layout.relative(path)] = {"sha256": loaded.sidecar["weights_sha256"],
                                                "bytes": path.stat().st_size}
-    return assets
 
 
 def _figure(value: Any, verified: bool) -> float | None:
