@@ -70,14 +70,19 @@ def available_memory_bytes() -> float:
 
 
 def free_disk_bytes(path: str | os.PathLike) -> float:
-    """Free space [B] on the file system that would hold ``path`` (its nearest existing folder)."""
+    """Free space [B] on the file system that would hold ``path`` (its nearest existing folder).
+
+    Infinite when unknown: the folder cannot be read, or its file system reports no size at all (a
+    pseudo file system such as /proc, where creating the output then fails with its own error).
+    """
     folder = Path(path).absolute()
     while not folder.exists() and folder.parent != folder:
         folder = folder.parent
     try:
-        return float(shutil.disk_usage(folder).free)
+        usage = shutil.disk_usage(folder)
     except OSError:
         return float("inf")
+    return float(usage.free) if usage.total > 0 else float("inf")
 
 
 def dataset_estimate(*, target_count: int, view_count: int, image_size: int, image_bytes: int, rays_per_pixel: int,
