@@ -50,7 +50,7 @@ def test_range_bin_of_an_across_track_distance(across_m, expected):
 
 def test_contact_geometry_gives_the_line_heading_and_signed_range():
     """A target east of a southbound line is to its port side (positive across-track)."""
-    from planning.asr import Contact, TargetRecord
+    from planning.survey_model import Contact, TargetRecord
     from planning.config import Side
 
     plan = plan_lawnmower(SurveyConfig.paper())  # line 0: x = 50 m, heading south
