@@ -23,7 +23,7 @@ def shipped_environment_inputs(kind: str = DEFAULT_CLASSIFIER_KIND, *, device: s
     """The shipped test-split features and frozen classifier of one classifier kind.
 
     Returns:
-        (``learn.env.FeatureSet``, ``learn.frozen.FrozenClassifier`` on ``device``).
+        (``learn.features.FeatureSet``, ``learn.frozen.FrozenClassifier`` on ``device``).
 
     Raises:
         DatasetError: a file is missing, or the table was exported from another checkpoint.
