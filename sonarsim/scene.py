@@ -272,3 +272,28 @@ def draw_view_noise_levels(rng: np.random.Generator, ranges: SceneRanges, count:
         return None
     lo, hi = ranges.view_noise_level
     return np.exp(rng.uniform(math.log(lo), math.log(hi), size=count)).astype(np.float32)
+
+
+def physical_scene_metadata(spec: SceneSpec) -> dict[str, float]:
+    """Per-target values of the physical model a store may record beside the legacy ones (for
+    analysis; ``verify`` draws them again from the seed anyway). Materials and seabed types are
+    indices into ``materials.MATERIALS`` and ``terrain.SEABED_TYPES`` (-1: the legacy model).
+
+    Keys: ``roll_deg``, ``target_material`` (index), ``specular`` (R^2, image units), ``rms_slope``
+    [rad], ``seabed_type`` (index), ``ripple_height_m``, ``ripple_wavelength_m``,
+    ``ripple_direction_deg``, ``ripple_defects``, ``stone_height_m``, ``stone_size_m``.
+    """
+    terrain = spec.terrain
+    return {
+        "roll_deg": math.degrees(spec.target.roll_rad),
+        "target_material": float(list(MATERIALS).index(spec.target_material)) if spec.target_material else -1.0,
+        "specular": spec.specular,
+        "rms_slope": spec.rms_slope,
+        "seabed_type": float(list(SEABED_TYPES).index(terrain.seabed_type)) if terrain.seabed_type else -1.0,
+        "ripple_height_m": terrain.ripple_height_m,
+        "ripple_wavelength_m": terrain.ripple_wavelength_m,
+        "ripple_direction_deg": math.degrees(terrain.ripple_direction_rad),
+        "ripple_defects": terrain.ripple_defects,
+        "stone_height_m": terrain.stone_height_m,
+        "stone_size_m": terrain.stone_size_m,
+    }

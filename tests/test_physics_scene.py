@@ -105,3 +105,17 @@ def test_physical_materials_per_class():
         assert (scene.specular > 0) == (class_name != "rock"), class_name
     legacy = sample_scene(np.random.default_rng(1), "cylinder", ranges=SceneRanges())
     assert legacy.specular == 0 and legacy.target_material == "" and legacy.terrain.seabed_type == ""
+
+
+def test_physical_scene_metadata_names_material_and_seabed():
+    """The metadata helper gives indices into MATERIALS and SEABED_TYPES, -1 under the legacy models."""
+    from sonarsim.materials import MATERIALS
+    from sonarsim.scene import physical_scene_metadata
+
+    scene = sample_scene(np.random.default_rng(3), "cylinder", ranges=DIFFICULTY_PRESETS["physical"])
+    meta = physical_scene_metadata(scene)
+    assert list(MATERIALS)[int(meta["target_material"])] == scene.target_material
+    assert list(SEABED_TYPES)[int(meta["seabed_type"])] == scene.terrain.seabed_type
+    assert meta["roll_deg"] == pytest.approx(math.degrees(scene.target.roll_rad))
+    legacy = physical_scene_metadata(sample_scene(np.random.default_rng(3), "cylinder"))
+    assert legacy["target_material"] == -1 and legacy["seabed_type"] == -1 and legacy["specular"] == 0
