@@ -8,7 +8,7 @@ bit for bit; these share their helpers (fBm, beam pattern, labels). What differs
   weighted per ray by sin(depression) / cos(incidence) so that a tilted facet follows the law
   per unit area (a facet's ray count already carries one cos(incidence));
 - calibrated images (TVG removes spreading and absorption exactly) with the sonar equation's
-  noise floor per range bin (``sonar_equation.py``) and receiver saturation;
+  noise floor per range bin (``sonar_equation.py``), the pulse's range blur and receiver saturation;
 - seabeds with sand ripples and gravel stones.
 """
 
@@ -196,10 +196,22 @@ def cast_views_physical(
         wp.atomic_add(out_hits, v, ping, b, 1)
 
 
+@wp.func
+def bin_energy(p: SonarParams, energy: wp.array3d(dtype=float), energy_fixed: wp.array3d(dtype=wp.int64), v: int,
+               ping: int, b: int) -> float:
+    """Summed returns of one bin (0 outside the image)."""
+    if b < 0 or b >= p.bin_count:
+        return 0.0
+    if p.deterministic != 0:
+        return float(energy_fixed[v, ping, b]) / FIXED_POINT_SCALE
+    return energy[v, ping, b]
+
+
 @wp.kernel
 def finalize_views_physical(
     p: SonarParams,
     saturation: float,
+    pulse_spill: float,
     view_seed: wp.array(dtype=wp.uint32),
     view_noise_level: wp.array(dtype=float),
     noise_floor: wp.array2d(dtype=float),
@@ -213,9 +225,10 @@ def finalize_views_physical(
 ):
     v, ping, b = wp.tid()
     rays = p.rays_per_bin * p.along_rays
-    value = energy[v, ping, b]
-    if p.deterministic != 0:
-        value = float(energy_fixed[v, ping, b]) / FIXED_POINT_SCALE
+    # the pulse spreads each return over c tau / 2 in range: a share pulse_spill reaches each neighbour
+    value = (1.0 - 2.0 * pulse_spill) * bin_energy(p, energy, energy_fixed, v, ping, b)
+    if pulse_spill > 0.0:
+        value += pulse_spill * (bin_energy(p, energy, energy_fixed, v, ping, b - 1) + bin_energy(p, energy, energy_fixed, v, ping, b + 1))
     value = value / float(rays)
     out_labels[v, ping, b] = pixel_label(hits[v, ping, b], lost[v, ping, b], rays)
     if p.full != 0:

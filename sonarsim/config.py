@@ -112,6 +112,8 @@ class SonarConfig:
     """Pulse length tau [s]: bandwidth 1/tau, range resolution c tau / 2."""
     sound_speed_mps: float = 1500.0
     """Sound speed c [m/s]."""
+    pulse_blur: bool = True
+    """Spread each return over the pulse's range extent c tau / 2 (``pass_geometry.pulse_spill``)."""
     saturation: float = 1000.0
     """Receiver saturation: the largest image value (physical model) [image units, 30 dB above
     ``materials.IMAGE_REFERENCE_DB``]."""

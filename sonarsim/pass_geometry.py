@@ -124,3 +124,20 @@ def describe_motion(motion_row) -> dict:
         else:
             out[name] = float(value)
     return out
+
+
+def pulse_spill(config: SonarConfig) -> float:
+    """Share of a bin's returns the pulse spreads into each neighbouring range bin.
+
+    A return at a uniformly random range within a bin of width D, spread over L = c tau / 2 (a
+    rectangular pulse), reaches past the bin's edge by max(0, u + L/2 - D): on average a share
+    L / (8 D) on each side (for L <= 2 D; capped at 1/4). 0 without ``pulse_blur`` and in the
+    'ideal' physics.
+    """
+    if not config.pulse_blur or config.physics == "ideal":
+        return 0.0
+    length_m = config.sound_speed_mps * config.pulse_length_s / 2
+    width_m = config.bin_size_m
+    if config.range_mode == "ground":  # a ground bin is wider in slant range by 1 / cos(grazing)
+        width_m *= math.cos(math.atan2(config.altitude_m, config.closest_range_m))
+    return min(length_m / (8 * width_m), 0.25)

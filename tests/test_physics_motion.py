@@ -138,7 +138,7 @@ def test_configs_round_trip_and_old_dicts_mean_legacy():
     assert again == sonar and again.physics_version == "physical" and again.motion.enabled
     old = SonarConfig().to_dict()
     for key in ("physics_version", "source_level_db", "noise_spectral_level_db", "directivity_index_db", "pulse_length_s",
-                "sound_speed_mps", "saturation", "motion"):
+                "sound_speed_mps", "pulse_blur", "saturation", "motion"):
         old.pop(key)
     legacy = SonarConfig(**{**old, "materials": SonarConfig().materials})
     assert legacy == SonarConfig() and legacy.physics_version == "legacy" and not legacy.motion.enabled
@@ -166,3 +166,19 @@ def test_a_view_does_not_depend_on_its_launch(device):
     alone = render_views([scenes[0]], [(0, 30.0, 5)], config=cfg, device=device)[0]
     batch = render_views(scenes, [(1, 200.0, 9), (0, 30.0, 5), (2, 75.0, 2)], config=cfg, device=device)[1]
     assert np.array_equal(alone.image, batch.image) and np.array_equal(alone.labels, batch.labels)
+
+
+def test_pulse_blur_spreads_each_bin_into_its_neighbours(device):
+    """With the pulse blur a view is the unblurred one convolved along range with [s, 1 - 2 s, s],
+    s = (c tau / 2) / (8 bin) (about 0.19 for a 50 us pulse)."""
+    cfg = SonarConfig.physical(image_size=32, along_track_rays=2, speckle_looks=0, source_level_db=320.0,
+                               motion=PassMotion())
+    spill = pass_geometry.pulse_spill(cfg)
+    assert spill == pytest.approx(1500 * 50e-6 / 2 / (8 * cfg.bin_size_m))
+    scene = flat_scene((0.4, 0.3, 0.25))
+    (blurred,) = render_views([scene], [(0, 20.0, 3)], config=cfg, device=device)
+    (sharp,) = render_views([scene], [(0, 20.0, 3)], config=dataclasses.replace(cfg, pulse_blur=False), device=device)
+    padded = np.pad(sharp.image.astype(np.float64), ((0, 0), (1, 1)))
+    expected = (1 - 2 * spill) * padded[:, 1:-1] + spill * (padded[:, :-2] + padded[:, 2:])
+    np.testing.assert_allclose(blurred.image, expected, rtol=1e-5, atol=1e-9)
+    assert np.array_equal(blurred.labels, sharp.labels)
