@@ -207,11 +207,36 @@ def bin_energy(p: SonarParams, energy: wp.array3d(dtype=float), energy_fixed: wp
     return energy[v, ping, b]
 
 
+SPECKLE_STREAM = 4194304  # 2^22: speckle draws use rand_init offsets past the noise's per-pixel ones
+SPECKLE_LOOK_STRIDE = 1048576  # 2^20 offsets per look
+
+
+@wp.func
+def cell_speckle(p: SonarParams, seed: wp.uint32, ping: int, b: int, cell_pings: int, cell_bins: int) -> float:
+    """Speckle of mean 1, correlated over the resolution cell: each look is |sum of unit complex
+    Gaussians over cell_pings x cell_bins grid samples|^2 normalised, the samples shared with the
+    neighbouring pixels (so neighbours overlap in (cell - lag) / cell of their sums); L looks averaged."""
+    total = float(0.0)
+    stride = p.bin_count + cell_bins
+    for look in range(p.speckle_looks):
+        re = float(0.0)
+        im = float(0.0)
+        for i in range(cell_pings):
+            for j in range(cell_bins):
+                state = wp.rand_init(wp.int32(seed), SPECKLE_STREAM + look * SPECKLE_LOOK_STRIDE + (ping + i) * stride + b + j)
+                re += wp.randn(state)
+                im += wp.randn(state)
+        total += (re * re + im * im) / (2.0 * float(cell_pings * cell_bins))
+    return total / float(p.speckle_looks)
+
+
 @wp.kernel
 def finalize_views_physical(
     p: SonarParams,
     saturation: float,
     pulse_spill: float,
+    speckle_cell_pings: int,
+    speckle_cell_bins: int,
     view_seed: wp.array(dtype=wp.uint32),
     view_noise_level: wp.array(dtype=float),
     noise_floor: wp.array2d(dtype=float),
@@ -234,10 +259,7 @@ def finalize_views_physical(
     if p.full != 0:
         state = wp.rand_init(wp.int32(view_seed[v]), ping * p.bin_count + b)
         if p.speckle_looks > 0:
-            speckle = float(0.0)
-            for _ in range(p.speckle_looks):
-                speckle += -wp.log(1.0 - wp.randf(state))
-            value = value * speckle / float(p.speckle_looks)
+            value = value * cell_speckle(p, view_seed[v], ping, b, speckle_cell_pings, speckle_cell_bins)
         # the sonar equation's noise floor of this range bin, plus any extra (ablation) noise
         noise = noise_floor[v, b] + view_noise_level[v]
         value = value + noise * (-wp.log(1.0 - wp.randf(state)))

@@ -114,6 +114,8 @@ class SonarConfig:
     """Sound speed c [m/s]."""
     pulse_blur: bool = True
     """Spread each return over the pulse's range extent c tau / 2 (``pass_geometry.pulse_spill``)."""
+    correlated_speckle: bool = True
+    """Speckle correlated over the resolution cell (``pass_geometry.speckle_cell``), not per pixel."""
     saturation: float = 1000.0
     """Receiver saturation: the largest image value (physical model) [image units, 30 dB above
     ``materials.IMAGE_REFERENCE_DB``]."""

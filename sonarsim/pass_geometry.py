@@ -141,3 +141,15 @@ def pulse_spill(config: SonarConfig) -> float:
     if config.range_mode == "ground":  # a ground bin is wider in slant range by 1 / cos(grazing)
         width_m *= math.cos(math.atan2(config.altitude_m, config.closest_range_m))
     return min(length_m / (8 * width_m), 0.25)
+
+
+def speckle_cell(config: SonarConfig) -> tuple[int, int]:
+    """(pings, range bins) of the resolution cell over which speckle is correlated: the horizontal
+    beam's footprint R phi_h over the ping spacing, the range resolution c tau / 2 over the bin
+    (each at least 1; (1, 1) without ``correlated_speckle``: every pixel its own)."""
+    if not config.correlated_speckle:
+        return 1, 1
+    slant_m = math.hypot(config.closest_range_m, config.altitude_m)
+    pings = slant_m * math.radians(config.beam_width_horizontal_deg) / config.pixel_size_m
+    bins = config.sound_speed_mps * config.pulse_length_s / 2 / config.bin_size_m
+    return max(1, round(pings)), max(1, round(bins))

@@ -458,6 +458,7 @@ class SideScanRenderer:
         view_ping_motion = wp.array(ping_motion, dtype=float, device=d)
         floor = wp.array(pass_geometry.noise_floor_per_bin(cfg, geometry), dtype=float, device=d)
         spill = pass_geometry.pulse_spill(cfg)
+        cell_pings, cell_bins = pass_geometry.speckle_cell(cfg)
         energy, energy_fixed = self._energy[:view_count], self._energy_fixed[:view_count]
         hits, lost = self._hits[:view_count], self._lost[:view_count]
         image, labels = self._image[:view_count], self._labels[:view_count]
@@ -477,7 +478,7 @@ class SideScanRenderer:
             wp.launch(
                 _kernels_physical.finalize_views_physical,
                 dim=(b - a, cfg.image_size, cfg.image_size),
-                inputs=[params, cfg.saturation, spill, view_seed[a:b], view_noise[a:b], floor[a:b], energy[a:b], energy_fixed[a:b],
+                inputs=[params, cfg.saturation, spill, cell_pings, cell_bins, view_seed[a:b], view_noise[a:b], floor[a:b], energy[a:b], energy_fixed[a:b],
                         hits[a:b], lost[a:b]],
                 outputs=[image[a:b], labels[a:b]],
                 device=d,

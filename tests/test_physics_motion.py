@@ -138,7 +138,8 @@ def test_configs_round_trip_and_old_dicts_mean_legacy():
     assert again == sonar and again.physics_version == "physical" and again.motion.enabled
     old = SonarConfig().to_dict()
     for key in ("physics_version", "source_level_db", "noise_spectral_level_db", "directivity_index_db", "pulse_length_s",
-                "sound_speed_mps", "pulse_blur", "saturation", "motion"):
+                "sound_speed_mps", "pulse_blur", "correlated_speckle", "saturation",
+                "motion"):
         old.pop(key)
     legacy = SonarConfig(**{**old, "materials": SonarConfig().materials})
     assert legacy == SonarConfig() and legacy.physics_version == "legacy" and not legacy.motion.enabled
@@ -182,3 +183,26 @@ def test_pulse_blur_spreads_each_bin_into_its_neighbours(device):
     expected = (1 - 2 * spill) * padded[:, 1:-1] + spill * (padded[:, :-2] + padded[:, 2:])
     np.testing.assert_allclose(blurred.image, expected, rtol=1e-5, atol=1e-9)
     assert np.array_equal(blurred.labels, sharp.labels)
+
+
+def _lag_correlation(x: np.ndarray, lag: int, axis: int) -> float:
+    a = np.moveaxis(x, axis, 0)
+    return float(np.corrcoef(a[:-lag].ravel(), a[lag:].ravel())[0, 1])
+
+
+def test_speckle_is_exponential_and_correlated_over_the_resolution_cell(device):
+    """Flat seabed, no noise: intensity over its local mean has mean 1 and variance 1 (single look);
+    neighbours correlate as (overlap / cell)^2 of the cell (3 pings x 2 bins here): about 0.44 one ping
+    apart, 0.25 one bin apart, none a whole cell apart; per-pixel speckle has no correlation."""
+    cfg = SonarConfig.physical(rays_per_bin=1, along_track_rays=1, source_level_db=320.0, texture_contrast=0.0,
+                               pulse_blur=False, motion=PassMotion())
+    assert pass_geometry.speckle_cell(cfg) == (3, 2)
+    scene = flat_scene((0.05, 0.05, 0.02))
+    (view,) = render_views([scene], [(0, 0.0, 21)], config=cfg, device=device)
+    ratio = view.image / view.image.mean(axis=0, keepdims=True)
+    assert ratio.mean() == pytest.approx(1.0, abs=0.02) and ratio.var() == pytest.approx(1.0, rel=0.15)
+    assert 0.3 < _lag_correlation(ratio, 1, axis=0) < 0.6 and abs(_lag_correlation(ratio, 3, axis=0)) < 0.08
+    assert 0.12 < _lag_correlation(ratio, 1, axis=1) < 0.4 and abs(_lag_correlation(ratio, 2, axis=1)) < 0.08
+    (white,) = render_views([scene], [(0, 0.0, 21)], config=dataclasses.replace(cfg, correlated_speckle=False), device=device)
+    white_ratio = white.image / white.image.mean(axis=0, keepdims=True)
+    assert abs(_lag_correlation(white_ratio, 1, axis=0)) < 0.08
