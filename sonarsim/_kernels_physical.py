@@ -5,10 +5,12 @@ bit for bit; these share their helpers (fBm, beam pattern, labels). What differs
 
 - per-view pass geometry with vehicle motion (``VIEW_*`` columns, from ``motion.py``);
 - scattering per unit area: Lambert mu cos^2 plus a Kirchhoff specular lobe (``materials.py``),
-  weighted per ray by sin(depression) / cos(incidence) so that a tilted facet follows the law
-  per unit area (a facet's ray count already carries one cos(incidence));
+  weighted per ray by sin(depression) / cos(incidence) times the ratio of hit to aimed ground
+  range (``facet_weight``), so that a tilted facet follows the law per unit area (a facet's ray
+  count already carries one cos(incidence));
 - calibrated images (TVG removes spreading and absorption exactly) with the sonar equation's
-  noise floor per range bin (``sonar_equation.py``), the pulse's range blur and receiver saturation;
+  noise floor per range bin (``sonar_equation.py``), the pulse's range blur, speckle correlated over
+  the resolution cell and receiver saturation;
 - seabeds with sand ripples and gravel stones.
 """
 

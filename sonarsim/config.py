@@ -174,6 +174,9 @@ class SonarConfig:
         for name in ("source_level_db", "noise_spectral_level_db", "directivity_index_db"):
             if not math.isfinite(getattr(self, name)):
                 raise ConfigError(f"{name} must be finite (got {getattr(self, name)!r})")
+        for name in ("pulse_blur", "correlated_speckle", "deterministic"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"{name} must be true or false (got {getattr(self, name)!r})")
         if not isinstance(self.motion, PassMotion):
             raise ConfigError(f"motion must be a PassMotion (got {type(self.motion).__name__})")
         for name in ("seabed", "target", "rock"):
