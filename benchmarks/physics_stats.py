@@ -8,8 +8,10 @@ For every view of (a seeded sample of) the store's targets:
     pixel; a glint of a few pixels does not move it) and as their mean (``highlight_mean_snr_db``);
   - the noise floor at the window's centre, 10 log10 of its mean intensity [dB image units]: the part
     of the SNR's spread that comes from the noise (the pass's range and height), not the target;
-  - the shadow/seabed contrast, 10 log10(mean seabed / mean shadow) [dB] (views with fewer than
-    ``MIN_PIXELS`` shadow pixels count as failing).
+  - the shadow/seabed contrast, 10 log10(mean seabed / mean shadow) [dB], over the shadow's core
+    (shadow pixels whose four neighbours are shadow: the edge pixels are partly lit, by the seabed
+    and by the highlight's range blur; all shadow pixels where the core has fewer than
+    ``MIN_PIXELS``). Views with fewer than ``MIN_PIXELS`` shadow pixels count as failing.
 The noise floor of a view is recomputed from the store's sonar config and the view's speckle seed
 (the pass's motion stream, ``sonarsim.pass_geometry``); stores of the legacy model use the view's
 additive noise level (``noise_level``, or the config's). Reports the 5, 50 and 95 % quantiles and
@@ -58,8 +60,13 @@ def view_statistics(image: np.ndarray, labels: np.ndarray, floor: np.ndarray) ->
     if lit.sum() >= 1:
         snr_median = 10 * np.log10(np.median(image[lit]) / np.median(noise[lit]))
         snr_mean = 10 * np.log10(image[lit].mean() / noise[lit].mean())
-    if shadow.sum() >= MIN_PIXELS and seabed.sum() >= MIN_PIXELS:
-        contrast = 10 * np.log10(image[seabed].mean() / max(image[shadow].mean(), 1e-30))
+    core = shadow.copy()  # shadow pixels whose four neighbours are shadow too: edge pixels are partly lit
+    for axis in (0, 1):
+        core &= np.roll(shadow, 1, axis=axis) & np.roll(shadow, -1, axis=axis)
+    if core.sum() < MIN_PIXELS:
+        core = shadow
+    if core.sum() >= MIN_PIXELS and seabed.sum() >= MIN_PIXELS:
+        contrast = 10 * np.log10(image[seabed].mean() / max(image[core].mean(), 1e-30))
     return float(snr_median), float(snr_mean), float(contrast)
 
 
