@@ -66,11 +66,12 @@ class Material:
 
 
 # Man-made surfaces: steel and smooth plastic reflect strongly (R^2 of steel in water about 0.88,
-# of hard plastic about 0.1 to 0.3); concrete is rougher and reflects less. Diffuse parts after
-# measured target strengths of weathered objects (tens of dB below the mirror return).
+# of hard plastic about 0.1 to 0.3); concrete is rougher and reflects less. Lobes (half-power
+# half-widths): steel 8 deg, plastic 10 deg, concrete 16 deg (weathered, fouled surfaces). Diffuse
+# parts tens of dB below the mirror return, as for weathered objects.
 MATERIALS: dict[str, Material] = {
-    "steel": Material(lambert_db=-18.0, reflection_db=-0.6, rms_slope=0.10),
-    "plastic": Material(lambert_db=-20.0, reflection_db=-7.0, rms_slope=0.12),
+    "steel": Material(lambert_db=-18.0, reflection_db=-0.6, rms_slope=0.12),
+    "plastic": Material(lambert_db=-20.0, reflection_db=-7.0, rms_slope=0.15),
     "concrete": Material(lambert_db=-15.0, reflection_db=-10.0, rms_slope=0.25),
     "rock": Material(lambert_db=-15.0),
     "sand": Material(lambert_db=-27.0),
