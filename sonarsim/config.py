@@ -112,6 +112,10 @@ class SonarConfig:
     """Pulse length tau [s]: bandwidth 1/tau, range resolution c tau / 2."""
     sound_speed_mps: float = 1500.0
     """Sound speed c [m/s]."""
+    pulse_blur: bool = True
+    """Spread each return over the pulse's range extent c tau / 2 (``pass_geometry.pulse_spill``)."""
+    correlated_speckle: bool = True
+    """Speckle correlated over the resolution cell (``pass_geometry.speckle_cell``), not per pixel."""
     saturation: float = 1000.0
     """Receiver saturation: the largest image value (physical model) [image units, 30 dB above
     ``materials.IMAGE_REFERENCE_DB``]."""
@@ -170,6 +174,9 @@ class SonarConfig:
         for name in ("source_level_db", "noise_spectral_level_db", "directivity_index_db"):
             if not math.isfinite(getattr(self, name)):
                 raise ConfigError(f"{name} must be finite (got {getattr(self, name)!r})")
+        for name in ("pulse_blur", "correlated_speckle", "deterministic"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"{name} must be true or false (got {getattr(self, name)!r})")
         if not isinstance(self.motion, PassMotion):
             raise ConfigError(f"motion must be a PassMotion (got {type(self.motion).__name__})")
         for name in ("seabed", "target", "rock"):
