@@ -129,10 +129,10 @@ def main(argv=None) -> int:
             summary = render_survey(spec, config, Path(folder) / "survey.zarr", device=device, renderer=renderer,
                                     progress=True)
             wp.synchronize_device(device)
-            record.update(survey_wall_s=round(time.perf_counter() - started, 3), pings=summary.pings,
+            wall_s = time.perf_counter() - started
+            record.update(survey_wall_s=round(wall_s, 3), pings=summary.pings,
                           rays=summary.rays, survey_render_s=round(summary.render_s, 3),
-                          peak_device_memory_bytes=_peak_memory(device),
-                          pings_per_s=round(summary.pings / max(record.get("survey_wall_s") or 1e-9, 1e-9), 1),
+                          peak_device_memory_bytes=_peak_memory(device), pings_per_s=round(summary.pings / wall_s, 1),
                           survey_flight_h=round(sum(l.length_m for l in spec.lines) / config.speed_mps / 3600, 3))
         save()
         print(f"survey: {summary.pings} pings ({len(spec.lines)} lines) in {record['survey_wall_s']:.1f} s")
