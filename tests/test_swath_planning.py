@@ -104,3 +104,23 @@ def test_single_pass_row_classifies_survey_crops_live_and_replayed(tiny_assets, 
     assert json.loads((out / "evaluation.json").read_text())["assets"]["single_pass_views"].startswith("survey-geometry bank")
     report = accuracy_report(bank)
     assert report.count("\n| ") == 11 and "45-50" in report
+
+
+def test_swath_plan_command_feeds_sonarsim_swath(tmp_path, capsys):
+    """``planning swath-plan`` writes a plan that ``sonarsim swath`` reads with the preset's range,
+    height from bottom and speed; a bad count is one line and no file."""
+    from planning.cli import main as planning_main
+    from sonarsim.cli import build_parser
+    from sonarsim.swath_cli import survey_from_args
+
+    path = tmp_path / "plan.json"
+    assert planning_main(["swath-plan", "--preset", "authors-code", "--target-count", "3", "--out", str(path)]) == 0
+    args = build_parser().parse_args(["swath", "--plan", str(path), "--out", str(tmp_path / "s.zarr")])
+    spec, config = survey_from_args(args)
+    assert len(spec.lines) == 21 and len(spec.targets) == 3
+    assert (config.range_m, config.altitude_m, config.speed_mps) == (30.0, 10.0, 2.0)
+    capsys.readouterr()
+    assert planning_main(["swath-plan", "--target-count", "-1", "--out", str(tmp_path / "bad.json")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error:") and err.count("\n") == 1 and "--target-count" in err
+    assert not (tmp_path / "bad.json").exists()
