@@ -83,6 +83,11 @@ def build_parser() -> argparse.ArgumentParser:
                        help="imvp: split whose predictions fit the Bayes net")
     train.add_argument("--max-targets", type=int, default=None, help="at most this many targets per split (debug)")
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
+    train.add_argument("--patience", type=int, default=None, metavar="EPOCHS",
+                       help="early stopping: stop after this many epochs without a val rise > --min-delta")
+    train.add_argument("--min-delta", type=float, default=0.0, help="early stopping: smallest val rise that counts")
+    train.add_argument("--train-split", choices=["train", "train-fit"], default="train",
+                       help="train-fit leaves the policy's part of the train split unseen (learn.holdout)")
 
     evaluate = commands.add_parser("evaluate", help="accuracy and recall by number of views", formatter_class=formatter,
                                    description="Evaluate a checkpoint on every view subset of a split; prints a "
@@ -150,7 +155,8 @@ def _train(args: argparse.Namespace) -> None:
         mixed_precision=not args.no_mixed_precision, seed=args.seed, device=args.device, workers=args.workers,
         preload=not args.no_preload, save_dtype=args.save_dtype, encoder_weights=args.weights,
         cpt_split=args.cpt_split, max_targets=args.max_targets, time_limit_s=args.time_limit,
-        progress=not args.no_progress)
+        progress=not args.no_progress, patience_epochs=args.patience, min_delta=args.min_delta,
+        train_split=args.train_split)
     path = train(cfg)
     print(f"wrote {path} and {path.with_suffix('.json').name}")
 

@@ -260,6 +260,14 @@ class TrainConfig:
     (None: run every epoch); the sidecar records how many epochs ran"""
     progress: bool = True
     """show a tqdm progress bar"""
+    patience_epochs: int | None = None
+    """early stopping: stop once the validation balanced accuracy has not risen by more than
+    ``min_delta`` for this many epochs, keeping the best epoch (None: run every epoch)"""
+    min_delta: float = 0.0
+    """early stopping: smallest rise of the validation balanced accuracy that counts"""
+    train_split: str = "train"
+    """split the classifier learns from: ``train``, or ``train-fit`` to leave the policy's part
+    of the train split (``train-policy``, :mod:`learn.holdout`) unseen by the classifier"""
 
     def __post_init__(self) -> None:
         if isinstance(self.model, dict):
@@ -286,6 +294,12 @@ class TrainConfig:
             raise ConfigError(f"--max-targets must be >= 1 (got {self.max_targets})")
         if self.time_limit_s is not None and not self.time_limit_s > 0:
             raise ConfigError(f"--time-limit must be > 0 seconds (got {self.time_limit_s})")
+        if self.patience_epochs is not None and self.patience_epochs < 1:
+            raise ConfigError(f"--patience must be >= 1 epochs (got {self.patience_epochs})")
+        if not self.min_delta >= 0:
+            raise ConfigError(f"--min-delta must be >= 0 (got {self.min_delta})")
+        if self.train_split not in ("train", "train-fit"):
+            raise ConfigError(f"--train-split must be train or train-fit (got {self.train_split!r})")
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> TrainConfig:

@@ -40,8 +40,9 @@ __all__ = [
     "volume_bins_of",
 ]
 
-SPLITS: dict[str, int | None] = {"train": 0, "val": 1, "test": 2, "all": None}
-"""Split names and their code in the store's ``split`` array (``all``: every target)."""
+SPLITS: dict[str, int | None] = {"train": 0, "val": 1, "test": 2, "all": None, "train-fit": 0, "train-policy": 0}
+"""Split names and their code in the store's ``split`` array (``all``: every target); ``train-fit``
+and ``train-policy`` are the two parts of the train split (:mod:`learn.holdout`)."""
 
 _REQUIRED_ARRAYS = ("images", "classes", "thetas_deg", "split")
 
@@ -157,7 +158,7 @@ def split_indices(group: Any, split: str) -> np.ndarray:
 
     Args:
         group: the opened store.
-        split: ``train``, ``val``, ``test`` or ``all``.
+        split: ``train``, ``val``, ``test``, ``all``, ``train-fit`` or ``train-policy``.
 
     Returns:
         int64 [n], ascending.
@@ -168,7 +169,13 @@ def split_indices(group: Any, split: str) -> np.ndarray:
     split_codes = np.asarray(group["split"][:])
     if code is None:
         return np.arange(split_codes.shape[0], dtype=np.int64)
-    return np.flatnonzero(split_codes == code).astype(np.int64)
+    indices = np.flatnonzero(split_codes == code).astype(np.int64)
+    if split in ("train-fit", "train-policy"):
+        from .holdout import policy_holdout_mask
+
+        held_out = policy_holdout_mask(np.asarray(group["classes"][:], dtype=np.int64)[indices])
+        indices = indices[held_out] if split == "train-policy" else indices[~held_out]
+    return indices
 
 
 def view_angles_rad(thetas_deg: np.ndarray) -> np.ndarray:

@@ -1,20 +1,30 @@
 """V-QF, the View-Q Function: a DQN that learns which side to scan (paper, Sec. III-C).
 
-The file reads top to bottom: the configuration (:class:`DQNConfig`), two small helpers (schedule,
-random valid actions), then the training loop (:func:`train_dqn`). The Q-network and greedy action
-selection are :mod:`learn.vqf`, the checkpoints :func:`learn.checkpoint.save_policy_checkpoint` and
-:func:`learn.checkpoint.load_policy_checkpoint`, the learning-curve plot
-:func:`learn.plots.plot_learning_curves`.
+The file reads top to bottom: the configuration (:class:`DQNConfig`), small pure helpers
+(schedules, random valid actions, the TD loss), then the training loop (:func:`train_dqn`). The
+Q-network and greedy action selection are :mod:`learn.vqf`, n-step returns :mod:`learn.nstep`,
+the plateau rule :mod:`learn.stopping`, the checkpoints
+:func:`learn.checkpoint.save_policy_checkpoint` / :func:`learn.checkpoint.load_policy_checkpoint`,
+the learning-curve plot :func:`learn.plots.plot_learning_curves`.
 
 **What the paper gives.** DQN with experience replay and a separate target network of the same
 architecture, "one GCNConv layer then two fully-connected layers", over the angular view graph of
 the captured views, the classifier frozen; the reward of :mod:`learn.env`; about 3.5 million
 environment steps. **What it does not give, and what we chose** (each a field of
-:class:`DQNConfig`): discount gamma = 0.99 (episodes last at most K = 6 steps, so discounting
-barely favours stopping earlier; reported returns are undiscounted), Adam, Huber loss, a linear
-epsilon schedule, hard target syncs, and 1024 environments stepped in parallel on the device.
+:class:`DQNConfig`): discount gamma = 0.99 (episodes last at most K = 6 steps; reported returns
+are undiscounted), Adam, Huber loss, hard target syncs, 256 environments stepped in parallel on the
+device with 8 gradient steps per iteration, so that the paper's 3.5 M environment steps give
+about 10^5 gradient steps (8 replays of every transition at batch 1024 / 256 envs x 8 = 32).
 
-**Departures from the paper, all on by default except the last two:**
+**Training to convergence.** Exploration decays linearly over a fixed number of environment steps
+after ``learning_starts`` (``exploration_steps``), not over a fraction of the planned total, so
+the schedule does not depend on how long the run is planned to be. The run ends at the first of:
+its budget (``total_steps`` environment steps, or ``gradient_steps`` gradient steps when given), a
+plateau of the greedy validation return (``plateau_patience`` evaluations without a rise above
+``plateau_min_delta``, counted only once exploration has reached its end value), or its time
+limit. The sidecar records the steps run, the schedule and the stopping reason.
+
+**Departures from the paper, all on by default except the options:**
 
 - *Masking*: Q-values of slots already captured are set to -inf when acting and when
   bootstrapping, so the agent never repeats a view and never learns values for impossible
@@ -23,19 +33,23 @@ epsilon schedule, hard target syncs, and 1024 environments stepped in parallel o
   before the two linear layers (the mask is what decides which actions exist).
 - *Feature standardisation*: node features are standardised with the training split's per-feature
   mean and standard deviation (kept as buffers in the checkpoint).
-- *Double DQN* (``double_dqn``, off by default): the online network picks the bootstrap action,
-  the target network values it (van Hasselt et al., 2016, https://arxiv.org/abs/1509.06461).
-- *Classifier probabilities as input* (``class_prob_input``, off by default): the frozen
-  classifier's class probabilities on the captured set join the graph-level inputs; the paper's
-  state is the view graph alone.
+- *Double DQN* (``double_dqn``, option): the online network picks the bootstrap action, the
+  target network values it (van Hasselt et al., 2016, https://arxiv.org/abs/1509.06461).
+- *n-step returns* (``n_step``, option; 1 is plain DQN): :mod:`learn.nstep`.
+- *Classifier posterior in the state* (``class_prob_input``, option): the frozen classifier's class
+  probabilities on the captured set join the graph-level inputs (the captured views' angles are
+  node inputs in every case); the paper's state is the view graph alone.
+
+Which options to use is decided on the validation split (the pipeline trains the variants and
+keeps the best validation return); the test split is never used for a choice.
 
 Model selection uses the validation split only: the greedy policy is evaluated on every (target,
 first-view rotation) episode of val every ``eval_every_steps`` steps and at the end, and the
 weights with the highest mean val return (ties: higher accuracy) are kept.
 
 A run writes ``NAME.pt`` (weights), ``NAME.json`` (sidecar: config, classifier sha256, data,
-seed, commit, device, steps, wall time, val metrics, weights sha256), ``NAME.train-log.csv``
-and ``NAME.train-curve.png``.
+seed, commit, device, steps, wall time, val metrics, stopping, weights sha256),
+``NAME.train-log.csv`` and ``NAME.train-curve.png``.
 """
 
 from __future__ import annotations
@@ -44,6 +58,7 @@ import copy
 import csv
 import dataclasses
 import datetime
+import io
 import math
 import time
 from dataclasses import dataclass, field
@@ -58,9 +73,11 @@ from torch import nn
 from .errors import ConfigError
 from .features import DeviceFeatures, FeatureSet, all_episodes
 from .frozen import FrozenClassifier
+from .nstep import NStepAccumulator
 from .replay import ReplayBuffer, Transitions
 from .rollouts import EpisodeOutcome, VectorViewSelectionEnv, ViewReward, episode_metrics, run_episodes
 from .runtime import resolve_device, seed_everything
+from .stopping import PlateauStopper
 from .vqf import (
     QNetworkConfig,
     ViewQNetwork,
@@ -74,6 +91,8 @@ from .vqf import (
 __all__ = [
     "DQNConfig",
     "TrainedPolicy",
+    "bootstrap_values",
+    "epsilon_at",
     "evaluate_network",
     "linear_schedule",
     "random_valid_actions",
@@ -90,36 +109,48 @@ class DQNConfig:
     """One V-QF training run. Step counts are environment steps summed over all environments."""
 
     total_steps: int = 3_500_000
-    """environment steps to train for (paper: about 3.5 million)"""
-    env_count: int = 1024
+    """environment-step budget (paper: about 3.5 million); see ``gradient_steps``"""
+    gradient_steps: int | None = None
+    """budget in gradient steps instead: the run then plans learning_starts +
+    ceil(gradient_steps / updates_per_iteration) iterations and ignores total_steps"""
+    env_count: int = 256
     """environments stepped in parallel; one iteration = env_count environment steps"""
     buffer_size: int = 1_000_000
-    """replay capacity [transitions]; a few hundred iterations of experience at 1024 envs"""
+    """replay capacity [transitions]"""
     batch_size: int = 1024
     """transitions per gradient step"""
-    updates_per_iteration: int = 4
-    """gradient steps per iteration, so batch_size * updates / env_count transitions are
-    replayed per transition collected (4 at the defaults)"""
+    updates_per_iteration: int = 8
+    """gradient steps per iteration (3.5 M steps at 256 envs: about 1.1e5 gradient steps)"""
     learning_rate: float = 5e-4
     """Adam step size"""
     gamma: float = 0.99
     """discount; episodes last at most K steps, so this barely changes the objective"""
     target_sync_steps: int = 40_000
-    """environment steps between target-network updates (about 40 iterations at 1024 envs)"""
+    """environment steps between target-network updates"""
     tau: float = 1.0
     """target update target <- tau * online + (1 - tau) * target (1: hard copy)"""
     start_epsilon: float = 1.0
     """exploration probability at the start"""
     end_epsilon: float = 0.05
     """exploration probability after the linear decay"""
+    exploration_steps: int | None = 1_000_000
+    """environment steps after learning_starts over which epsilon decays linearly (None: over
+    exploration_fraction of the planned steps, the old rule)"""
     exploration_fraction: float = 0.4
-    """fraction of total_steps over which epsilon decays linearly"""
+    """used only when exploration_steps is None"""
     learning_starts: int = 50_000
     """environment steps of purely random actions before learning starts"""
     max_grad_norm: float = 10.0
     """gradient clipping (global L2 norm; 0 disables)"""
     double_dqn: bool = False
     """Double DQN targets (online network picks, target network values)"""
+    n_step: int = 1
+    """rewards summed per TD target (1: one-step DQN; :mod:`learn.nstep`)"""
+    plateau_patience: int | None = 4
+    """stop after this many validation evaluations without a rise of the mean return above
+    plateau_min_delta, counted once exploration is over (None: run the whole budget)"""
+    plateau_min_delta: float = 0.05
+    """smallest rise of the validation mean return that counts as progress"""
     hidden: int = 64
     """width of the GCNConv layer and of the first linear layer"""
     avg_hidden: int = 16
@@ -148,13 +179,16 @@ class DQNConfig:
         if isinstance(self.reward, dict):
             object.__setattr__(self, "reward", ViewReward(**self.reward))
         positive = ("total_steps", "env_count", "buffer_size", "batch_size", "updates_per_iteration",
-                    "target_sync_steps", "log_every_steps", "eval_every_steps", "hidden", "avg_hidden")
+                    "target_sync_steps", "log_every_steps", "eval_every_steps", "hidden", "avg_hidden", "n_step")
         for name in positive:
             if int(getattr(self, name)) < 1:
                 raise ConfigError(f"{name} must be >= 1 (got {getattr(self, name)})")
-        if self.env_count > self.buffer_size:
-            raise ConfigError(f"buffer_size ({self.buffer_size}) must hold at least one iteration "
-                              f"(env_count = {self.env_count})")
+        for name in ("gradient_steps", "exploration_steps", "plateau_patience"):
+            if getattr(self, name) is not None and int(getattr(self, name)) < 1:
+                raise ConfigError(f"{name} must be >= 1 or None (got {getattr(self, name)})")
+        if self.env_count * self.n_step > self.buffer_size:
+            raise ConfigError(f"buffer_size ({self.buffer_size}) must hold n_step iterations "
+                              f"(env_count x n_step = {self.env_count * self.n_step})")
         if self.time_limit_s is not None and not self.time_limit_s > 0:
             raise ConfigError(f"time limit must be > 0 seconds (got {self.time_limit_s})")
         if self.learning_rate <= 0:
@@ -166,8 +200,23 @@ class DQNConfig:
         for name in ("start_epsilon", "end_epsilon", "exploration_fraction"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ConfigError(f"{name} must be in [0, 1] (got {getattr(self, name)})")
-        if self.learning_starts < 0 or self.max_grad_norm < 0:
-            raise ConfigError("learning_starts and max_grad_norm must be >= 0")
+        if self.learning_starts < 0 or self.max_grad_norm < 0 or not self.plateau_min_delta >= 0:
+            raise ConfigError("learning_starts, max_grad_norm and plateau_min_delta must be >= 0")
+
+    @property
+    def iterations(self) -> int:
+        """Planned iterations (each env_count environment steps)."""
+        if self.gradient_steps is None:
+            return math.ceil(self.total_steps / self.env_count)
+        return math.ceil(self.learning_starts / self.env_count) + 1 + math.ceil(
+            self.gradient_steps / self.updates_per_iteration)
+
+    @property
+    def decay_steps(self) -> float:
+        """Environment steps, after learning_starts, over which epsilon decays."""
+        if self.exploration_steps is not None:
+            return float(self.exploration_steps)
+        return self.exploration_fraction * self.iterations * self.env_count
 
 
 # ---------------------------------------------------------------------------------------------
@@ -182,10 +231,30 @@ def linear_schedule(start: float, end: float, duration: float, t: float) -> floa
     return start + (end - start) * min(t / duration, 1.0)
 
 
+def epsilon_at(cfg: DQNConfig, steps_done: int) -> float:
+    """Exploration probability after ``steps_done`` environment steps: 1 while only random actions
+    fill the buffer, then linear from start_epsilon to end_epsilon over ``cfg.decay_steps``."""
+    if steps_done < cfg.learning_starts:
+        return 1.0
+    return linear_schedule(cfg.start_epsilon, cfg.end_epsilon, cfg.decay_steps, steps_done - cfg.learning_starts)
+
+
 def random_valid_actions(visited: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
     """One action per row, uniform over the slots not captured (visited [B, K]) and STOP: int64 [B]."""
     weights = torch.cat([(~visited).float(), torch.ones_like(visited[:, :1], dtype=torch.float32)], dim=1)
     return torch.multinomial(weights, 1, generator=generator).squeeze(1)
+
+
+def bootstrap_values(next_target_q: torch.Tensor, next_online_q: torch.Tensor | None) -> torch.Tensor:
+    """The value of the next state in the TD target, from masked Q-values [B, K + 1].
+
+    DQN: ``max_a Q_target(s', a)``. Double DQN (``next_online_q`` given): the online network picks
+    ``a* = argmax_a Q_online(s', a)`` and the target network values it, ``Q_target(s', a*)``,
+    which removes the max operator's upward bias (van Hasselt et al., 2016).
+    """
+    if next_online_q is None:
+        return next_target_q.max(1).values  # finite: STOP is always valid
+    return next_target_q.gather(1, next_online_q.argmax(1, keepdim=True)).squeeze(1)
 
 
 def evaluate_network(network: ViewQNetwork, data: DeviceFeatures, classifier: FrozenClassifier, targets: np.ndarray,
@@ -198,6 +267,28 @@ def evaluate_network(network: ViewQNetwork, data: DeviceFeatures, classifier: Fr
                            reward=reward)
     network.train(was_training)
     return episode_metrics(outcome, network.config.class_count), outcome
+
+
+def _td_loss(q_network: ViewQNetwork, target_network: ViewQNetwork, data: DeviceFeatures, batch: Transitions,
+             cfg: DQNConfig) -> tuple[torch.Tensor, torch.Tensor]:
+    """Huber loss of Q(s, a) against G + gamma^m (1 - done) V(s_m), V from :func:`bootstrap_values`."""
+    probs = batch.probs if q_network.config.class_prob_input else None
+    next_probs = batch.next_probs if q_network.config.class_prob_input else None
+    q_taken = state_q_values(q_network, data, batch.target, batch.rotation, batch.slots, probs)
+    q_taken = q_taken.gather(1, batch.action[:, None]).squeeze(1)
+    with torch.no_grad():
+        next_visited = visited_from_slots(batch.next_slots, data.view_count)
+
+        def next_q(network: ViewQNetwork) -> torch.Tensor:
+            return masked_q_values(state_q_values(network, data, batch.target, batch.rotation, batch.next_slots,
+                                                  next_probs), next_visited)
+
+        next_value = bootstrap_values(next_q(target_network), next_q(q_network) if cfg.double_dqn else None)
+        discount = cfg.gamma ** batch.steps.float()
+        # Terminal transitions do not bootstrap; where() also keeps a terminal -inf out of the sum.
+        bootstrap = torch.where(batch.done, torch.zeros_like(next_value), discount * next_value)
+        td_target = batch.reward + bootstrap
+    return F.smooth_l1_loss(q_taken, td_target), q_taken.detach().mean()
 
 
 # ---------------------------------------------------------------------------------------------
@@ -218,29 +309,137 @@ class TrainedPolicy(NamedTuple):
     """the training log (also in NAME.train-log.csv)"""
 
 
-def _td_loss(q_network: ViewQNetwork, target_network: ViewQNetwork, data: DeviceFeatures, batch: Transitions,
-             cfg: DQNConfig) -> tuple[torch.Tensor, torch.Tensor]:
-    """Huber loss of Q(s, a) against r + gamma (1 - done) max_a' Q_target(s', a') over valid a'."""
-    probs = batch.probs if q_network.config.class_prob_input else None
-    next_probs = batch.next_probs if q_network.config.class_prob_input else None
-    q_taken = state_q_values(q_network, data, batch.target, batch.rotation, batch.slots, probs)
-    q_taken = q_taken.gather(1, batch.action[:, None]).squeeze(1)
-    with torch.no_grad():
-        next_visited = visited_from_slots(batch.next_slots, data.view_count)
-        next_target = masked_q_values(
-            state_q_values(target_network, data, batch.target, batch.rotation, batch.next_slots, next_probs),
-            next_visited)
-        if cfg.double_dqn:
-            next_online = masked_q_values(
-                state_q_values(q_network, data, batch.target, batch.rotation, batch.next_slots, next_probs),
-                next_visited)
-            next_value = next_target.gather(1, next_online.argmax(1, keepdim=True)).squeeze(1)
-        else:
-            next_value = next_target.max(1).values  # finite: STOP is always valid
-        # Terminal transitions do not bootstrap; where() also keeps a terminal -inf out of the sum.
-        bootstrap = torch.where(batch.done, torch.zeros_like(next_value), cfg.gamma * next_value)
-        td_target = batch.reward + bootstrap
-    return F.smooth_l1_loss(q_taken, td_target), q_taken.detach().mean()
+class _Run:
+    """The state of one training run: environments, networks, replay, counters and the log.
+
+    :func:`train_dqn` drives it: :meth:`act` (one epsilon-greedy iteration), :meth:`learn`
+    (gradient steps), :meth:`sync`, :meth:`log` and :meth:`evaluate`.
+    """
+
+    def __init__(self, cfg: DQNConfig, train_data: FeatureSet, val_data: FeatureSet, classifier: Any,
+                 device: torch.device) -> None:
+        self.cfg, self.device, self.started = cfg, device, time.perf_counter()
+        self.generator = torch.Generator(device=device)
+        self.generator.manual_seed(cfg.seed)
+        self.classify = FrozenClassifier(classifier, device)
+        self.train_features, self.val_features = DeviceFeatures(train_data, device), DeviceFeatures(val_data, device)
+        self.env = VectorViewSelectionEnv(self.train_features, self.classify, env_count=cfg.env_count, device=device,
+                                          reward=cfg.reward, all_rotations=cfg.all_rotations, seed=cfg.seed)
+        self.env.reset()
+        view_count, class_count = train_data.view_count, int(self.env.probs.shape[1])
+        self.network_config = QNetworkConfig(train_data.feature_dim, view_count, class_count, cfg.hidden,
+                                             cfg.avg_hidden, cfg.class_prob_input)
+        self.q_network = ViewQNetwork(self.network_config)
+        self.q_network.set_feature_statistics(train_data.features)
+        self.q_network.to(device)
+        self.target_network = copy.deepcopy(self.q_network)
+        self.target_network.requires_grad_(False)
+        self.optimizer = torch.optim.Adam(self.q_network.parameters(), lr=cfg.learning_rate)
+        self.replay = ReplayBuffer(cfg.buffer_size, view_count, class_count if cfg.class_prob_input else 0, device)
+        self.nstep = NStepAccumulator(cfg.n_step, cfg.gamma)
+        self.val_episodes = all_episodes(val_data, all_rotations=cfg.all_rotations)
+        self.log_rows: list[dict[str, Any]] = []
+        self.best: dict[str, Any] = {"key": (-math.inf, -math.inf), "state": None, "metrics": None, "step": 0}
+        self.stopper = PlateauStopper(cfg.plateau_patience, cfg.plateau_min_delta)
+        self.steps_done = self.gradient_steps = 0
+        self.epsilon = 1.0
+        # Window sums stay on the device so that the loop does not wait on the GPU between log rows.
+        zero = torch.zeros((), device=device)
+        self.window = {key: zero.clone() for key in ("episodes", "return", "correct", "views", "loss", "q")}
+        self.window_updates, self.window_started, self.last_log_step = 0, time.perf_counter(), 0
+
+    @property
+    def exploration_over(self) -> bool:
+        """Epsilon has reached its end value."""
+        return self.steps_done >= self.cfg.learning_starts + self.cfg.decay_steps
+
+    def budget_reached(self) -> bool:
+        """The planned environment or gradient steps are done."""
+        cfg = self.cfg
+        if cfg.gradient_steps is not None:
+            return self.gradient_steps >= cfg.gradient_steps
+        return self.steps_done >= cfg.iterations * cfg.env_count
+
+    def act(self) -> None:
+        """One epsilon-greedy step of every environment, among the slots not captured."""
+        cfg, env = self.cfg, self.env
+        self.epsilon = epsilon_at(cfg, self.steps_done)
+        # The step updates the state in place (and auto-resets finished episodes): copy it first.
+        target, rotation, slots, probs = env.target.clone(), env.rotation.clone(), env.slots.clone(), env.probs.clone()
+        with torch.no_grad():
+            greedy = greedy_state_actions(self.q_network, self.train_features, target, rotation, slots,
+                                          probs if cfg.class_prob_input else None)
+        explore = torch.rand(cfg.env_count, device=self.device, generator=self.generator) < self.epsilon
+        actions = torch.where(explore, random_valid_actions(env.visited, self.generator), greedy)
+        step = env.step(actions)
+        ready = self.nstep.push(target, rotation, slots, probs, actions, step)
+        self.replay.add(ready.target, ready.rotation, ready.slots, ready.probs, ready.action, ready.reward,
+                        ready.next_slots, ready.next_probs, ready.done, ready.steps)
+        done = step.done.float()
+        self.window["episodes"] += done.sum()
+        self.window["return"] += (step.episode_return * done).sum()
+        self.window["correct"] += (step.correct.float() * done).sum()
+        self.window["views"] += (step.next_count.float() * done).sum()
+        self.steps_done += cfg.env_count
+
+    def learn(self) -> None:
+        """The iteration's gradient steps on uniform replay samples."""
+        cfg = self.cfg
+        updates = cfg.updates_per_iteration
+        if cfg.gradient_steps is not None:
+            updates = min(updates, cfg.gradient_steps - self.gradient_steps)
+        for _ in range(updates):
+            batch = self.replay.sample(cfg.batch_size, self.generator)
+            loss, q_mean = _td_loss(self.q_network, self.target_network, self.train_features, batch, cfg)
+            self.optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            if cfg.max_grad_norm > 0:
+                nn.utils.clip_grad_norm_(self.q_network.parameters(), cfg.max_grad_norm)
+            self.optimizer.step()
+            self.window["loss"] += loss.detach()
+            self.window["q"] += q_mean
+            self.window_updates += 1
+            self.gradient_steps += 1
+
+    @torch.no_grad()
+    def sync(self) -> None:
+        """target <- tau * online + (1 - tau) * target."""
+        for online, target in zip(self.q_network.parameters(), self.target_network.parameters()):
+            target.lerp_(online, self.cfg.tau)
+
+    def log(self) -> dict[str, Any]:
+        """Append a training row (means over the window since the last row) and reset the window."""
+        now, window, updates = time.perf_counter(), self.window, self.window_updates
+        episodes = max(window["episodes"].item(), 1.0)
+        row = {"step": self.steps_done, "split": "train", "episodes": int(window["episodes"].item()),
+               "return": window["return"].item() / episodes, "accuracy": window["correct"].item() / episodes,
+               "views": window["views"].item() / episodes, "epsilon": self.epsilon,
+               "loss": window["loss"].item() / updates if updates else float("nan"),
+               "q_mean": window["q"].item() / updates if updates else float("nan"),
+               "gradient_steps": self.gradient_steps,
+               "steps_per_s": (self.steps_done - self.last_log_step) / max(now - self.window_started, 1e-9),
+               "wall_s": now - self.started}
+        self.log_rows.append(row)
+        for value in window.values():
+            value.zero_()
+        self.window_updates, self.window_started, self.last_log_step = 0, now, self.steps_done
+        return row
+
+    def evaluate(self) -> None:
+        """Greedy validation: keep the best weights; feed the plateau rule once exploration is over."""
+        targets, rotations = self.val_episodes
+        metrics, _ = evaluate_network(self.q_network, self.val_features, self.classify, targets, rotations,
+                                      reward=self.cfg.reward)
+        self.log_rows.append({"step": self.steps_done, "split": "val", "episodes": metrics["episode_count"],
+                              "return": metrics["mean_reward"], "accuracy": metrics["accuracy"],
+                              "macro_recall": metrics["macro_recall"], "views": metrics["average_views"],
+                              "gradient_steps": self.gradient_steps, "wall_s": time.perf_counter() - self.started})
+        key = (metrics["mean_reward"], metrics["accuracy"])
+        if key > self.best["key"]:
+            self.best.update(key=key, metrics=metrics, step=self.steps_done,
+                             state={k: v.detach().cpu().clone() for k, v in self.q_network.state_dict().items()})
+        if self.exploration_over:
+            self.stopper.update(metrics["mean_reward"])
 
 
 def train_dqn(cfg: DQNConfig, train_data: FeatureSet, val_data: FeatureSet, classifier: Any, *,
@@ -249,8 +448,8 @@ def train_dqn(cfg: DQNConfig, train_data: FeatureSet, val_data: FeatureSet, clas
 
     Args:
         cfg: the run's configuration.
-        train_data: features of the training split (episodes are drawn from it).
-        val_data: features of the validation split (model selection only).
+        train_data: features of the policy's training data (episodes are drawn from it).
+        val_data: features of the validation split (model selection and stopping only).
         classifier: the frozen classifier (:class:`learn.frozen.FrozenClassifier`, a model, or
             anything :class:`learn.frozen.FrozenClassifier` accepts).
         out_path: checkpoint weights file (.pt); sidecar, log and curve go beside it.
@@ -261,162 +460,100 @@ def train_dqn(cfg: DQNConfig, train_data: FeatureSet, val_data: FeatureSet, clas
     """
     from tqdm import tqdm
 
-    from .checkpoint import device_description, git_commit, save_policy_checkpoint
-    from .plots import plot_learning_curves
-
-    started = time.perf_counter()
     device = resolve_device(cfg.device)
     seed_everything(cfg.seed)
-    generator = torch.Generator(device=device)
-    generator.manual_seed(cfg.seed)
     if train_data.view_count != val_data.view_count or train_data.feature_dim != val_data.feature_dim:
         raise ConfigError(f"train features [*, {train_data.view_count}, {train_data.feature_dim}] and val features "
                           f"[*, {val_data.view_count}, {val_data.feature_dim}] differ in K or F")
-    classify = FrozenClassifier(classifier, device)
-    train_features, val_features = DeviceFeatures(train_data, device), DeviceFeatures(val_data, device)
-    env = VectorViewSelectionEnv(train_features, classify, env_count=cfg.env_count, device=device, reward=cfg.reward,
-                                 all_rotations=cfg.all_rotations, seed=cfg.seed)
-    env.reset()
-    view_count, class_count = train_data.view_count, int(env.probs.shape[1])
-    network_config = QNetworkConfig(train_data.feature_dim, view_count, class_count, cfg.hidden, cfg.avg_hidden,
-                                    cfg.class_prob_input)
-    q_network = ViewQNetwork(network_config)
-    q_network.set_feature_statistics(train_data.features)
-    q_network.to(device)
-    target_network = copy.deepcopy(q_network)
-    target_network.requires_grad_(False)
-    optimizer = torch.optim.Adam(q_network.parameters(), lr=cfg.learning_rate)
-    replay = ReplayBuffer(cfg.buffer_size, view_count, class_count if cfg.class_prob_input else 0, device)
-    val_targets, val_rotations = all_episodes(val_data, all_rotations=cfg.all_rotations)
-
-    iterations = math.ceil(cfg.total_steps / cfg.env_count)
+    run = _Run(cfg, train_data, val_data, classifier, device)
     sync_every = max(1, round(cfg.target_sync_steps / cfg.env_count))
-    decay_steps = cfg.exploration_fraction * cfg.total_steps
-    log_rows: list[dict[str, Any]] = []
-    best: dict[str, Any] = {"key": (-math.inf, -math.inf), "state": None, "metrics": None, "step": 0}
-    # Window sums stay on the device so that the loop does not wait on the GPU between log rows.
-    zero = torch.zeros((), device=device)
-    window = {"episodes": zero.clone(), "return": zero.clone(), "correct": zero.clone(), "views": zero.clone(),
-              "loss": zero.clone(), "q": zero.clone(), "updates": 0}
-    next_log, next_eval, window_started = cfg.log_every_steps, cfg.eval_every_steps, time.perf_counter()
-    last_log_step = 0
-
-    def evaluate(step: int) -> None:
-        metrics, _ = evaluate_network(q_network, val_features, classify, val_targets, val_rotations,
-                                      reward=cfg.reward)
-        log_rows.append({"step": step, "split": "val", "episodes": metrics["episode_count"],
-                         "return": metrics["mean_reward"], "accuracy": metrics["accuracy"],
-                         "macro_recall": metrics["macro_recall"], "views": metrics["average_views"],
-                         "wall_s": time.perf_counter() - started})
-        key = (metrics["mean_reward"], metrics["accuracy"])
-        if key > best["key"]:
-            best.update(key=key, metrics=metrics, step=step,
-                        state={k: v.detach().cpu().clone() for k, v in q_network.state_dict().items()})
-
-    bar = tqdm(total=iterations * cfg.env_count, unit="step", unit_scale=True, disable=not cfg.progress,
+    next_log, next_eval, iteration, stop_reason = cfg.log_every_steps, cfg.eval_every_steps, 0, "budget"
+    bar = tqdm(total=cfg.iterations * cfg.env_count, unit="step", unit_scale=True, disable=not cfg.progress,
                desc="train-policy")
-    steps_done = gradient_steps = 0
-    for iteration in range(iterations):
-        # ALGO LOGIC: act epsilon-greedily in every environment, among the slots not captured
-        epsilon = linear_schedule(cfg.start_epsilon, cfg.end_epsilon, decay_steps, steps_done)
-        if steps_done < cfg.learning_starts:
-            epsilon = 1.0
-        # The step updates the state in place (and auto-resets finished episodes): copy it first.
-        target, rotation, slots, probs = env.target.clone(), env.rotation.clone(), env.slots.clone(), env.probs.clone()
-        with torch.no_grad():
-            greedy = greedy_state_actions(q_network, train_features, target, rotation, slots,
-                                          probs if cfg.class_prob_input else None)
-        explore = torch.rand(cfg.env_count, device=device, generator=generator) < epsilon
-        actions = torch.where(explore, random_valid_actions(env.visited, generator), greedy)
-        step = env.step(actions)
-        replay.add(target, rotation, slots, probs, actions, step.reward, step.next_slots, step.next_probs, step.done)
-        done = step.done.float()
-        window["episodes"] += done.sum()
-        window["return"] += (step.episode_return * done).sum()
-        window["correct"] += (step.correct.float() * done).sum()
-        window["views"] += (step.next_count.float() * done).sum()
-        steps_done += cfg.env_count
-
-        # ALGO LOGIC: learn from replay; sync the target network
-        if steps_done > cfg.learning_starts:
-            for _ in range(cfg.updates_per_iteration):
-                batch = replay.sample(cfg.batch_size, generator)
-                loss, q_mean = _td_loss(q_network, target_network, train_features, batch, cfg)
-                optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                if cfg.max_grad_norm > 0:
-                    nn.utils.clip_grad_norm_(q_network.parameters(), cfg.max_grad_norm)
-                optimizer.step()
-                window["loss"] += loss.detach()
-                window["q"] += q_mean
-                window["updates"] += 1
-                gradient_steps += 1
-        if (iteration + 1) % sync_every == 0:
-            with torch.no_grad():
-                for online, target in zip(q_network.parameters(), target_network.parameters()):
-                    target.lerp_(online, cfg.tau)
-
+    while True:
+        # ALGO LOGIC: act, learn from replay, sync the target network
+        run.act()
+        if run.steps_done > cfg.learning_starts:
+            run.learn()
+        iteration += 1
+        if iteration % sync_every == 0:
+            run.sync()
         # Logging and validation (the only places that wait for the device)
-        out_of_time = cfg.time_limit_s is not None and time.perf_counter() - started > cfg.time_limit_s
-        if steps_done >= next_log or iteration == iterations - 1 or out_of_time:
-            now = time.perf_counter()
-            episodes = max(window["episodes"].item(), 1.0)
-            updates = max(window["updates"], 1)
-            row = {"step": steps_done, "split": "train", "episodes": int(window["episodes"].item()),
-                   "return": window["return"].item() / episodes, "accuracy": window["correct"].item() / episodes,
-                   "views": window["views"].item() / episodes, "epsilon": epsilon,
-                   "loss": window["loss"].item() / updates if window["updates"] else float("nan"),
-                   "q_mean": window["q"].item() / updates if window["updates"] else float("nan"),
-                   "steps_per_s": (steps_done - last_log_step) / max(now - window_started, 1e-9),
-                   "wall_s": now - started}
-            log_rows.append(row)
-            bar.set_postfix(ret=f"{row['return']:.2f}", acc=f"{row['accuracy']:.3f}", views=f"{row['views']:.2f}",
-                            eps=f"{epsilon:.2f}")
-            for key in ("episodes", "return", "correct", "views", "loss", "q"):
-                window[key].zero_()
-            window["updates"], window_started, last_log_step = 0, now, steps_done
-            while next_log <= steps_done:
-                next_log += cfg.log_every_steps
-        if steps_done >= next_eval or iteration == iterations - 1 or out_of_time:
-            evaluate(steps_done)
-            while next_eval <= steps_done:
-                next_eval += cfg.eval_every_steps
+        out_of_time = cfg.time_limit_s is not None and time.perf_counter() - run.started > cfg.time_limit_s
+        last = run.budget_reached() or out_of_time
+        if run.steps_done >= next_log or last:
+            row = run.log()
+            bar.set_postfix(ret=f"{row['return']:.2f}", acc=f"{row['accuracy']:.3f}", eps=f"{run.epsilon:.2f}")
+            next_log = _next_mark(next_log, run.steps_done, cfg.log_every_steps)
+        if run.steps_done >= next_eval or last:
+            run.evaluate()
+            next_eval = _next_mark(next_eval, run.steps_done, cfg.eval_every_steps)
         bar.update(cfg.env_count)
-        if out_of_time:
-            tqdm.write(f"time limit of {cfg.time_limit_s:g} s reached after {steps_done:,} of "
-                       f"{iterations * cfg.env_count:,} steps")
+        if run.stopper.plateaued:
+            stop_reason = "plateau"
+            tqdm.write(f"validation return plateaued after {run.steps_done:,} steps ({run.gradient_steps:,} "
+                       "gradient steps)")
+            break
+        if last:
+            stop_reason = "time_limit" if out_of_time and not run.budget_reached() else "budget"
+            if stop_reason == "time_limit":
+                tqdm.write(f"time limit of {cfg.time_limit_s:g} s reached after {run.steps_done:,} steps")
             break
     bar.close()
+    return _save(run, Path(out_path), stop_reason, provenance)
 
-    q_network.load_state_dict(best["state"])
+
+def _next_mark(mark: int, step: int, every: int) -> int:
+    """The first multiple-of-``every`` mark after ``step`` (``mark`` the current one)."""
+    while mark <= step:
+        mark += every
+    return mark
+
+
+def _save(run: _Run, out_path: Path, stop_reason: str, provenance: dict[str, Any] | None) -> TrainedPolicy:
+    """Load the best weights, write checkpoint, sidecar, log and curve."""
+    from .checkpoint import device_description, git_commit, save_policy_checkpoint
+    from .plots import plot_learning_curves
+
+    cfg, q_network = run.cfg, run.q_network
+    q_network.load_state_dict(run.best["state"])
     q_network.eval()
-    wall_s = time.perf_counter() - started
-    out_path = Path(out_path)
+    wall_s = time.perf_counter() - run.started
     sidecar = {
         "policy": "v-qf",
         "dqn_config": _plain(dataclasses.asdict(cfg)),
-        "network_config": dataclasses.asdict(network_config),
-        "data": {"train": _data_info(train_data), "val": _data_info(val_data)},
+        "network_config": dataclasses.asdict(run.network_config),
+        "data": {"train": _data_info(run.train_features.source), "val": _data_info(run.val_features.source)},
         "seed": cfg.seed,
         "commit": git_commit(),
-        "device": device_description(device),
+        "device": device_description(run.device),
         "torch": torch.__version__,
-        "environment_steps": steps_done,
-        "gradient_steps": gradient_steps,
+        "environment_steps": run.steps_done,
+        "planned_environment_steps": cfg.iterations * cfg.env_count,
+        "gradient_steps": run.gradient_steps,
+        "replay_ratio": cfg.batch_size * cfg.updates_per_iteration / cfg.env_count,
+        "exploration": {"schedule": "linear after learning_starts", "start_epsilon": cfg.start_epsilon,
+                        "end_epsilon": cfg.end_epsilon, "learning_starts": cfg.learning_starts,
+                        "decay_environment_steps": cfg.decay_steps, "final_epsilon": run.epsilon},
+        "stopping": {"reason": stop_reason, "plateau_patience": cfg.plateau_patience,
+                     "plateau_min_delta": cfg.plateau_min_delta, "metric": "val mean return (greedy)",
+                     "evaluations_counted": run.stopper.evaluations,
+                     "evaluations_since_best": run.stopper.since_best},
         "wall_time_s": round(wall_s, 2),
-        "selected_step": best["step"],
-        "val_metrics": best["metrics"],
+        "selected_step": run.best["step"],
+        "val_metrics": run.best["metrics"],
         "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         **(provenance or {}),
     }
     save_policy_checkpoint(q_network, out_path, provenance=sidecar)
-    _write_log(log_rows, out_path.with_suffix(".train-log.csv"))
-    title = f"V-QF {out_path.stem}: {steps_done:,} steps, {wall_s:.0f} s, {device_description(device)}"
+    _write_log(run.log_rows, out_path.with_suffix(".train-log.csv"))
+    title = (f"V-QF {out_path.stem}: {run.steps_done:,} steps, {run.gradient_steps:,} updates, {wall_s:.0f} s, "
+             f"{device_description(run.device)}")
     try:
-        plot_learning_curves(log_rows, out_path.with_suffix(".train-curve.png"), title=title)
+        plot_learning_curves(run.log_rows, out_path.with_suffix(".train-curve.png"), title=title)
     except ImportError:  # a GPU machine without matplotlib: `python -m learn replot` draws it later from the CSV
         print(f"matplotlib is not installed: skipped {out_path.with_suffix('.train-curve.png')}")
-    return TrainedPolicy(out_path, q_network, best["metrics"], log_rows)
+    return TrainedPolicy(out_path, q_network, run.best["metrics"], run.log_rows)
 
 
 def _plain(value: Any) -> Any:
@@ -434,14 +571,14 @@ def _data_info(data: FeatureSet) -> dict[str, Any]:
 
 
 _LOG_COLUMNS = ("step", "split", "episodes", "return", "accuracy", "macro_recall", "views", "epsilon", "loss",
-                "q_mean", "steps_per_s", "wall_s")
+                "q_mean", "gradient_steps", "steps_per_s", "wall_s")
 
 
 def _write_log(rows: list[dict[str, Any]], path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=_LOG_COLUMNS, extrasaction="ignore")
-        writer.writeheader()
-        writer.writerows(rows)
+    from sonarsim.atomic import atomic_write_text
 
-
+    text = io.StringIO(newline="")
+    writer = csv.DictWriter(text, fieldnames=_LOG_COLUMNS, extrasaction="ignore")
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write_text(path, text.getvalue())

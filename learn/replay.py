@@ -43,6 +43,9 @@ class Transitions(NamedTuple):
     """float32 [M, C] after the action"""
     done: torch.Tensor
     """bool [M], the episode ended with this transition (no bootstrapping from next_*)"""
+    steps: torch.Tensor
+    """int64 [M], rewards summed in ``reward`` (n-step returns, :mod:`learn.nstep`); the
+    bootstrap from next_* is discounted by gamma^steps"""
 
 
 class ReplayBuffer:
@@ -85,16 +88,18 @@ class ReplayBuffer:
         self._next_slots = empty(view_count, dtype=torch.int16)
         self._next_probs = empty(class_count, dtype=torch.float16)
         self._done = empty(dtype=torch.bool)
+        self._steps = empty(dtype=torch.int16)
 
     def __len__(self) -> int:
         return self.size
 
     def add(self, target: torch.Tensor, rotation: torch.Tensor, slots: torch.Tensor, probs: torch.Tensor | None,
             action: torch.Tensor, reward: torch.Tensor, next_slots: torch.Tensor, next_probs: torch.Tensor | None,
-            done: torch.Tensor) -> None:
+            done: torch.Tensor, steps: torch.Tensor | None = None) -> None:
         """Append B transitions (shapes as in :class:`Transitions`, with M = B).
 
-        ``probs`` and ``next_probs`` are ignored (may be None) when the buffer stores none.
+        ``probs`` and ``next_probs`` are ignored (may be None) when the buffer stores none;
+        ``steps`` None means one-step transitions.
         """
         count = int(target.shape[0])
         if count > self.capacity:
@@ -107,6 +112,7 @@ class ReplayBuffer:
         self._reward[index] = reward.to(self.device, torch.float32)
         self._next_slots[index] = next_slots.to(self.device, torch.int16)
         self._done[index] = done.to(self.device, torch.bool)
+        self._steps[index] = 1 if steps is None else steps.to(self.device, torch.int16)
         if self.class_count:
             self._probs[index] = probs.to(self.device, torch.float16)
             self._next_probs[index] = next_probs.to(self.device, torch.float16)
@@ -133,4 +139,5 @@ class ReplayBuffer:
             next_slots=self._next_slots[index].long(),
             next_probs=self._next_probs[index].float(),
             done=self._done[index],
+            steps=self._steps[index].long(),
         )

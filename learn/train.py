@@ -46,6 +46,7 @@ from .factory import build_model
 from .models import MultiViewClassifier
 from .plots import plot_training_curve
 from .runtime import resolve_device, seed_everything
+from .stopping import PlateauStopper
 
 __all__ = ["batch_loss", "train"]
 
@@ -159,7 +160,7 @@ def train(cfg: TrainConfig) -> Path:
                                 volume_bin_edges_m3=model_cfg.volume_bin_edges_m3,
                                 aspect_bin_count=model_cfg.aspect_bins)
 
-    train_set, val_set = split_set("train", cfg.preload), split_set("val", cfg.preload)
+    train_set, val_set = split_set(cfg.train_split, cfg.preload), split_set("val", cfg.preload)
 
     model = build_model(model_cfg)
     if cfg.encoder_weights:
@@ -187,7 +188,8 @@ def train(cfg: TrainConfig) -> Path:
                f"{cfg.epochs} epochs of {len(loader)} steps")
 
     rows: list[dict[str, Any]] = []
-    best_accuracy, best_epoch, best_state = -1.0, 0, None
+    best_epoch, best_state, stop_reason = 0, None, "budget"
+    stopper = PlateauStopper(cfg.patience_epochs, cfg.min_delta)
     started = time.time()
     for epoch in range(1, cfg.epochs + 1):
         model.train()
@@ -217,14 +219,20 @@ def train(cfg: TrainConfig) -> Path:
         val_accuracy = _validation_accuracy(model, val_set, plan, device, cfg.eval_batch_size)
         rows.append({"epoch": epoch, "train_loss": round(train_loss, 6), "val_accuracy": round(val_accuracy, 6),
                      "lr": optimizer.param_groups[0]["lr"], "seconds": round(time.time() - epoch_start, 2)})
-        improved = val_accuracy > best_accuracy
+        improved = stopper.update(val_accuracy)
         if improved:
-            best_accuracy, best_epoch = val_accuracy, epoch
+            best_epoch = epoch
             best_state = copy.deepcopy({k: v.detach().cpu() for k, v in model.state_dict().items()})
         tqdm.write(f"epoch {epoch:3d}: train loss {train_loss:.4f}, val balanced accuracy {val_accuracy:.4f}"
                    + (" (best)" if improved else ""))
         _write_log(rows, log_path)
+        if stopper.plateaued and epoch < cfg.epochs:
+            stop_reason = "plateau"
+            tqdm.write(f"validation plateau: no rise > {cfg.min_delta:g} for {cfg.patience_epochs} epochs "
+                       f"after epoch {epoch} (best {best_epoch})")
+            break
         if cfg.time_limit_s is not None and time.time() - started > cfg.time_limit_s and epoch < cfg.epochs:
+            stop_reason = "time_limit"
             tqdm.write(f"time limit of {cfg.time_limit_s:g} s reached after epoch {epoch} of {cfg.epochs}")
             break
     epochs_run = len(rows)
@@ -254,6 +262,7 @@ def train(cfg: TrainConfig) -> Path:
             "image_shape": list(info.image_shape),
             "class_names": list(info.class_names),
             "split_sizes": {"train": len(train_set), "val": len(val_set), "test": len(test_set)},
+            "train_split": cfg.train_split,
             "seed": info.attrs.get("seed"),
             "version": info.attrs.get("version"),
             "commit": info.attrs.get("commit"),
@@ -268,6 +277,9 @@ def train(cfg: TrainConfig) -> Path:
         "epochs": cfg.epochs,
         "epochs_run": epochs_run,
         "best_epoch": best_epoch,
+        "stop_reason": stop_reason,
+        "early_stopping": {"patience_epochs": cfg.patience_epochs, "min_delta": cfg.min_delta,
+                           "metric": "val balanced accuracy"},
         "training_seconds": round(time.time() - started, 1),
         "metric": "balanced accuracy: mean over view counts 1..K of the accuracy over all subsets of that size",
         "val_accuracy": val_accuracy,

@@ -22,8 +22,9 @@ from test_learn_env import K, STOP, SumStub, informative_table, random_table, ti
 
 #: A few thousand steps, sized so that a 2-core CPU learns the informative-view problem in seconds.
 SHORT_RUN = DQNConfig(total_steps=8000, env_count=32, buffer_size=20000, batch_size=128, updates_per_iteration=1,
-                      learning_rate=1e-3, target_sync_steps=500, learning_starts=500, exploration_fraction=0.5,
-                      log_every_steps=1000, eval_every_steps=1000, all_rotations=False, hidden=32, progress=False)
+                      learning_rate=1e-3, target_sync_steps=500, learning_starts=500, exploration_steps=3500,
+                      log_every_steps=1000, eval_every_steps=1000, all_rotations=False, hidden=32, progress=False,
+                      plateau_patience=None)
 
 
 def random_network(feature_dim: int = 8, *, class_count: int = 5, seed: int = 0, **kwargs) -> ViewQNetwork:
