@@ -16,6 +16,7 @@ from .cli_base import OneLineErrorParser
 from .config import AugmentConfig, EncoderArch, EncoderConfig, Fusion, ModelConfig, ModelKind, TrainConfig
 from .data import SPLITS
 from .errors import LearnError
+from .compare_cli import COMPARE_COMMANDS, add_compare_commands, run_compare_command
 from .policy_cli import POLICY_COMMANDS, add_policy_commands, run_policy_command
 from .runtime import default_device
 
@@ -38,7 +39,8 @@ def build_parser() -> argparse.ArgumentParser:
                      description="Multi-view sonar classifiers and view-selection policies: train, evaluate, export.",
                      formatter_class=formatter)
     commands = parser.add_subparsers(dest="command", required=True,
-                                     metavar="{train,evaluate,export-features,train-policy,evaluate-policy,report,replot}")
+                                     metavar="{train,evaluate,export-features,train-policy,evaluate-policy,report,replot,"
+                                            "compare,summary}")
 
     defaults = TrainConfig(data_path="", out_path="")
     encoder_defaults = EncoderConfig()
@@ -122,6 +124,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "deterministic)")
     export.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_policy_commands(commands)
+    add_compare_commands(commands)
 
     report = commands.add_parser("report", help="tables of a training run's test results (Markdown + JSON)",
                                  formatter_class=formatter,
@@ -214,6 +217,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.command in POLICY_COMMANDS:
         return run_policy_command(args)
+    if args.command in COMPARE_COMMANDS:
+        return run_compare_command(args)
     try:
         _COMMANDS[args.command](args)
     except LearnError as exc:

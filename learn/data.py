@@ -276,9 +276,12 @@ class ViewStackDataset(Dataset):
         else:
             self.volume_m3 = None
             self.volume_bins = np.full(indices.shape, -1, dtype=np.int64)
+        self.aspect_deg: np.ndarray | None = None
+        """float64 [n, K], the target's yaw relative to each view's pass heading [deg] (None without yaw)"""
         if self.info.has_yaw:
             yaw_deg = np.asarray(group["yaw_deg"][:], dtype=np.float64)[indices]
             self.aspect_bins = aspect_bins_of(yaw_deg, thetas_deg, aspect_bin_count)
+            self.aspect_deg = np.mod(yaw_deg[:, None] - thetas_deg, 360.0)
         else:
             self.aspect_bins = np.zeros(thetas_deg.shape, dtype=np.int64)
         self._preloaded: np.ndarray | None = None

@@ -18,6 +18,8 @@ target_index        int64 [N]        index of each target in the store
 classes             int64 [N]        true class
 angles_rad          float32 [N, K]   view k's offset from the target's first contact [rad]
 volume_m3           float32 [N]      target volume [m^3] (when the store has it)
+aspect_deg          float32 [N, K]   target yaw minus view k's pass heading [deg] (when the store
+                                     has yaw): the pose-aware chooser's knowledge
 features            float16 [N,K,F]  encoder features (eval mode, no augmentation); give rows
                                      in capture order to ``classify_features``
 subset_probs        float16 [N,2^K,C]  class probabilities of each view subset; row m is the
@@ -112,6 +114,8 @@ def export_features(
     }
     if dataset.volume_m3 is not None:
         table["volume_m3"] = dataset.volume_m3.astype(np.float32)
+    if dataset.aspect_deg is not None:
+        table["aspect_deg"] = dataset.aspect_deg.astype(np.float32)
     if include_features:
         table["features"] = encoded.features.numpy().astype(np.float16)
     if include_subset_probs:

@@ -1,0 +1,96 @@
+"""Command line of the paired comparisons and the summary: ``python -m learn compare|summary``.
+
+``learn.cli`` adds these subcommands with :func:`add_compare_commands` and dispatches them with
+:func:`run_compare_command`. User mistakes print one line, ``error: ...``, to stderr and exit with
+status 2; other exceptions are bugs and keep their traceback.
+
+- ``compare --policy P --features-val F --features-test F [--features-fit F] [--no-avg-features-test F]
+  --json OUT``: every policy on the same test episodes, choices on val (:func:`learn.paired.compare`).
+- ``summary --runs DIR... --out results/summary.json`` (:mod:`learn.summary`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+from sonarsim.errors import ProjectError
+
+__all__ = ["COMPARE_COMMANDS", "add_compare_commands", "run_compare_command"]
+
+COMPARE_COMMANDS = ("compare", "summary")
+"""The subcommands this module adds."""
+
+
+def add_compare_commands(subparsers: Any) -> None:
+    """Add ``compare`` and ``summary`` to an argparse subparsers object."""
+    from .runtime import default_device
+
+    formatter = argparse.ArgumentDefaultsHelpFormatter
+    compare = subparsers.add_parser(
+        "compare", help="paired comparisons of V-QF and the baselines with bootstrap CIs", formatter_class=formatter,
+        description="Run V-QF, RAND1/2 (masked and the paper's unmasked), EXH, confidence stop + best fixed order, "
+                    "the pose-aware chooser and the label oracle on the same test episodes; the baselines' choices "
+                    "are made on val; writes the paired differences with 95%% bootstrap intervals over targets.")
+    compare.add_argument("--policy", required=True, help="V-QF checkpoint (.pt or its .json)")
+    compare.add_argument("--classifier", default=None, help="classifier (default: the one the policy records)")
+    compare.add_argument("--features-val", required=True, help="val-split feature table (.npz)")
+    compare.add_argument("--features-test", required=True, help="test-split feature table with subset_probs (.npz)")
+    compare.add_argument("--features-fit", default=None,
+                         help="the policy's training table (train-policy, with aspect_deg): fits the pose-aware chooser")
+    compare.add_argument("--no-avg-features-test", default=None,
+                         help="test table of the same-seed classifier without AVG: adds avg_minus_no_avg")
+    compare.add_argument("--json", required=True, help="output JSON")
+    compare.add_argument("--resamples", type=int, default=10_000, help="bootstrap resamples")
+    compare.add_argument("--seed", type=int, default=0, help="seed of the random policies and the bootstrap")
+    compare.add_argument("--device", default=default_device(), help="torch device")
+
+    summary = subparsers.add_parser(
+        "summary", help="results/summary.json from the pipeline's seed folders", formatter_class=formatter,
+        description="Pool the paired comparisons and evaluations of every training seed into one JSON "
+                    "(layout: learn.summary).")
+    summary.add_argument("--runs", nargs="+", required=True, help="run folders holding seedS/ (or seedS/ folders)")
+    summary.add_argument("--out", default="results/summary.json", help="output JSON")
+    summary.add_argument("--model", default="gmvatr-avg", help="classifier whose V-QF the summary is about")
+    summary.add_argument("--resamples", type=int, default=10_000, help="bootstrap resamples")
+    summary.add_argument("--seed", type=int, default=0, help="seed of the bootstrap")
+
+
+def _compare(args: argparse.Namespace) -> None:
+    from sonarsim.atomic import atomic_write_json, check_output_path
+
+    from .paired import compare
+    from .runtime import resolve_device, seed_everything
+
+    path = check_output_path(args.json, what="--json")
+    seed_everything(args.seed)
+    result = compare(args.policy, args.features_val, args.features_test, classifier_path=args.classifier,
+                     fit_features=args.features_fit, no_avg_test_features=args.no_avg_features_test, seed=args.seed,
+                     resamples=args.resamples, device=str(resolve_device(args.device)))
+    atomic_write_json(path, result)
+    print(f"{'policy':<24} {'knows':<12} {'accuracy':>9} {'views':>6}")
+    for name, metrics in result["metrics"].items():
+        print(f"{name:<24} {metrics['knows'].split(' ')[0]:<12} {metrics['accuracy']:>9.4f} "
+              f"{metrics['average_views']:>6.2f}")
+    for key, value in result["comparisons"].items():
+        low, high = value["ci95"]
+        print(f"{key:<34} {value['mean']:+.4f}  95% CI [{low:+.4f}, {high:+.4f}]")
+    print(f"wrote {path}")
+
+
+def _summary(args: argparse.Namespace) -> None:
+    from .summary import write_summary
+
+    path = write_summary(args.runs, args.out, model=args.model, resamples=args.resamples, seed=args.seed)
+    print(f"wrote {path}")
+
+
+def run_compare_command(args: argparse.Namespace) -> int:
+    """Run a parsed ``compare`` or ``summary``; returns the exit status (2: user mistake)."""
+    try:
+        {"compare": _compare, "summary": _summary}[args.command](args)
+    except ProjectError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0
