@@ -40,7 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
                      formatter_class=formatter)
     commands = parser.add_subparsers(dest="command", required=True,
                                      metavar="{train,evaluate,export-features,train-policy,evaluate-policy,report,replot,"
-                                            "compare,summary}")
+                                            "compare,summary,select-policy}")
 
     defaults = TrainConfig(data_path="", out_path="")
     encoder_defaults = EncoderConfig()

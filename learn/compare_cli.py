@@ -7,19 +7,27 @@ status 2; other exceptions are bugs and keep their traceback.
 - ``compare --policy P --features-val F --features-test F [--features-fit F] [--no-avg-features-test F]
   --json OUT``: every policy on the same test episodes, choices on val (:func:`learn.paired.compare`).
 - ``summary --runs DIR... --out results/summary.json`` (:mod:`learn.summary`).
+- ``select-policy --candidates A.pt B.pt ... --out vqf-KIND.pt``: of V-QF runs that differ only in
+  their options (Double DQN, n-step, posterior input), keep the one with the highest validation
+  return (ties: the first listed), copied with its sidecar, which then names the candidates and
+  their validation returns. The test split plays no part.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
+from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from sonarsim.errors import ProjectError
 
 __all__ = ["COMPARE_COMMANDS", "add_compare_commands", "run_compare_command"]
 
-COMPARE_COMMANDS = ("compare", "summary")
+COMPARE_COMMANDS = ("compare", "summary", "select-policy")
 """The subcommands this module adds."""
 
 
@@ -56,6 +64,13 @@ def add_compare_commands(subparsers: Any) -> None:
     summary.add_argument("--resamples", type=int, default=10_000, help="bootstrap resamples")
     summary.add_argument("--seed", type=int, default=0, help="seed of the bootstrap")
 
+    select = subparsers.add_parser(
+        "select-policy", help="keep the V-QF variant with the best validation return", formatter_class=formatter,
+        description="Copy the candidate with the highest val mean return (from its sidecar) to --out, with its "
+                    "sidecar, recording every candidate's val return.")
+    select.add_argument("--candidates", nargs="+", required=True, help="V-QF checkpoints (.pt) of one classifier")
+    select.add_argument("--out", required=True, help="the selected policy's path, e.g. policies/vqf-gmvatr-avg.pt")
+
 
 def _compare(args: argparse.Namespace) -> None:
     from sonarsim.atomic import atomic_write_json, check_output_path
@@ -86,10 +101,48 @@ def _summary(args: argparse.Namespace) -> None:
     print(f"wrote {path}")
 
 
+def select_policy(candidates: list[str | Path], out: str | Path) -> dict[str, Any]:
+    """Copy the candidate V-QF with the best validation return to ``out`` (see the module docstring).
+
+    Returns:
+        The selected candidate's new sidecar.
+    """
+    from sonarsim.atomic import atomic_write_bytes, atomic_write_text, check_output_path
+
+    from .checkpoint import load_policy_checkpoint
+    from .errors import ConfigError
+
+    out = check_output_path(out, what="--out")
+    if out.suffix != ".pt":
+        raise ConfigError(f"--out must name a .pt weights file (got {out})")
+    loaded = [load_policy_checkpoint(path) for path in candidates]
+    if len({str(p.sidecar.get("classifier", {}).get("weights_sha256")) for p in loaded}) != 1:
+        raise ConfigError("the candidates were trained on different classifiers; select among one classifier's runs")
+    returns = [float(p.sidecar["val_metrics"]["mean_reward"]) for p in loaded]
+    best = int(np.argmax(returns))  # the first of equal maxima
+    chosen = loaded[best]
+    if out.parent.resolve() != chosen.path.parent.resolve():
+        raise ConfigError(f"--out {out} must sit beside the candidates (their classifier paths are relative)")
+    sidecar = dict(chosen.sidecar)
+    sidecar["weights_file"] = out.name
+    sidecar["selection"] = {"rule": "highest val mean return (greedy), ties: first listed", "selected": chosen.path.name,
+                            "candidates": {p.path.name: r for p, r in zip(loaded, returns)}}
+    atomic_write_bytes(out, chosen.path.read_bytes())
+    atomic_write_text(out.with_suffix(".json"), json.dumps(sidecar, indent=2, default=str) + "\n")
+    return sidecar
+
+
+def _select(args: argparse.Namespace) -> None:
+    sidecar = select_policy(args.candidates, args.out)
+    for name, value in sidecar["selection"]["candidates"].items():
+        print(f"{name:<40} val return {value:8.4f}{'  (selected)' if name == sidecar['selection']['selected'] else ''}")
+    print(f"wrote {args.out}")
+
+
 def run_compare_command(args: argparse.Namespace) -> int:
-    """Run a parsed ``compare`` or ``summary``; returns the exit status (2: user mistake)."""
+    """Run a parsed ``compare``, ``summary`` or ``select-policy``; returns the exit status (2: user mistake)."""
     try:
-        {"compare": _compare, "summary": _summary}[args.command](args)
+        {"compare": _compare, "summary": _summary, "select-policy": _select}[args.command](args)
     except ProjectError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

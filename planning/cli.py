@@ -120,8 +120,9 @@ def _add_evaluate(commands, formatter) -> None:
                           help="torch device of the models (live: also the renderer's)")
     evaluate.add_argument("--methods", default=None,
                           help="comma-separated row keys to run (see planning.tables); unset: every row")
-    evaluate.add_argument("--view-gcn-policy", choices=["vqf", "rand1"], default="vqf",
-                          help="View-GCN's views: GMVATR + AVG V-QF's choices, or RAND1")
+    evaluate.add_argument("--view-gcn-policy", choices=["vqf", "own-vqf", "rand1"], default="vqf",
+                          help="View-GCN's views: GMVATR + AVG V-QF's choices, its own V-QF "
+                               "(policies/vqf-view-gcn.pt), or RAND1")
     evaluate.add_argument("--target-count", type=int, default=None,
                           help="N, targets per survey; unset: the preset's (16)")
     evaluate.add_argument("--view-count", type=int, default=None,

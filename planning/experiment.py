@@ -139,7 +139,7 @@ class TablesConfig:
     method_keys: tuple[str, ...] | None = None
     """Rows to run (None: every row of both tables)."""
     view_gcn_policy: str = "vqf"
-    """View-GCN's views: ``vqf`` (GMVATR + AVG V-QF's choices) or ``rand1``."""
+    """View-GCN's views: ``vqf`` (GMVATR + AVG V-QF's choices), ``own-vqf`` (its own V-QF) or ``rand1``."""
     assets_dir: Path = field(default_factory=default_assets_dir)
     """The assets folder."""
     device: str = "cpu"

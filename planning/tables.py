@@ -87,28 +87,32 @@ class Method:
 def policy_classifiers(policy: str) -> tuple[str, ...]:
     """Classifiers whose outputs a view policy reads (IMVP's heads, V-QF's features)."""
     return {"imvp": ("imvp",), "vqf-gmvatr-avg": ("gmvatr-avg",), "rand2": ("gmvatr-avg",),
-            "vqf-gmvatr": ("gmvatr",)}.get(policy, ())
+            "vqf-gmvatr": ("gmvatr",), "vqf-view-gcn": ("view-gcn",)}.get(policy, ())
 
 
 def policy_vqf_kinds(policy: str) -> tuple[str, ...]:
     """V-QF checkpoints (by classifier) a view policy runs."""
-    return {"vqf-gmvatr-avg": ("gmvatr-avg",), "rand2": ("gmvatr-avg",), "vqf-gmvatr": ("gmvatr",)}.get(policy, ())
+    return {"vqf-gmvatr-avg": ("gmvatr-avg",), "rand2": ("gmvatr-avg",), "vqf-gmvatr": ("gmvatr",),
+            "vqf-view-gcn": ("view-gcn",)}.get(policy, ())
 
 
 def paper_methods(*, view_gcn_policy: str = "vqf") -> tuple[Method, ...]:
     """Every row of Tables I and II, in the paper's order (Table I, then Table II's others).
 
     Args:
-        view_gcn_policy: ``vqf`` (GMVATR + AVG V-QF's view choices) or ``rand1``.
+        view_gcn_policy: ``vqf`` (GMVATR + AVG V-QF's view choices), ``own-vqf`` (a V-QF trained on
+            View-GCN's own features, ``policies/vqf-view-gcn.pt``, as the paper's View-GCN had its
+            own policy; its feature table must then keep its features) or ``rand1``.
 
     Raises:
         ConfigError: an unknown ``view_gcn_policy``.
     """
-    if view_gcn_policy not in ("vqf", "rand1"):
-        raise ConfigError(f"view_gcn_policy must be vqf or rand1 (got {view_gcn_policy!r})")
-    gcn_policy = "vqf-gmvatr-avg" if view_gcn_policy == "vqf" else "rand1"
-    gcn_how = ("View-GCN classifies the views GMVATR + AVG's V-QF chooses" if view_gcn_policy == "vqf"
-               else "View-GCN classifies RAND1's views")
+    if view_gcn_policy not in ("vqf", "own-vqf", "rand1"):
+        raise ConfigError(f"view_gcn_policy must be vqf, own-vqf or rand1 (got {view_gcn_policy!r})")
+    gcn_policy = {"vqf": "vqf-gmvatr-avg", "own-vqf": "vqf-view-gcn", "rand1": "rand1"}[view_gcn_policy]
+    gcn_how = {"vqf": "View-GCN classifies the views GMVATR + AVG's V-QF chooses",
+               "own-vqf": "View-GCN with its own V-QF (trained on View-GCN's features)",
+               "rand1": "View-GCN classifies RAND1's views"}[view_gcn_policy]
     return (
         Method("single-pass", "Single Pass LM", (1,), "sv", "mean", "single-pass",
                "no reacquisition; SV classifies the closest OID leg's view (slot 0)"),

@@ -227,3 +227,30 @@ def test_summary_user_errors_exit_2_with_one_line(tmp_path, capsys):
         lines = capsys.readouterr().err.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("error: ")
     assert not (tmp_path / "s.json").exists()
+
+
+def test_select_policy_keeps_the_best_validation_return(tmp_path, capsys):
+    """Of three candidates, the one with the highest val return is copied (weights and sidecar),
+    loads and verifies under its new name, and its sidecar lists every candidate."""
+    from learn.checkpoint import load_policy_checkpoint
+
+    for name, value in (("a", 1.0), ("b", 3.0), ("c", 3.0)):
+        save_policy_checkpoint(random_network(seed=len(name) + ord(name)), tmp_path / f"vqf.{name}.pt", provenance={
+            "classifier": {"weights_sha256": "x"}, "val_metrics": {"mean_reward": value}})
+    assert main(["select-policy", "--candidates", *(str(tmp_path / f"vqf.{n}.pt") for n in "abc"),
+                 "--out", str(tmp_path / "vqf.pt")]) == 0
+    loaded = load_policy_checkpoint(tmp_path / "vqf.pt")
+    assert loaded.sidecar["selection"]["selected"] == "vqf.b.pt"
+    assert loaded.sidecar["selection"]["candidates"] == {"vqf.a.pt": 1.0, "vqf.b.pt": 3.0, "vqf.c.pt": 3.0}
+    assert (tmp_path / "vqf.pt").read_bytes() == (tmp_path / "vqf.b.pt").read_bytes()
+
+
+def test_view_gcn_can_fly_its_own_vqf():
+    """The survey tables' View-GCN row can use its own V-QF (policies/vqf-view-gcn.pt)."""
+    from planning.tables import paper_methods
+
+    row = next(m for m in paper_methods(view_gcn_policy="own-vqf") if m.key == "view-gcn")
+    assert row.policy == "vqf-view-gcn" and row.policy_kinds == ("view-gcn",)
+    assert next(m for m in paper_methods() if m.key == "view-gcn").policy == "vqf-gmvatr-avg"
+    with pytest.raises(Exception):
+        paper_methods(view_gcn_policy="own")
