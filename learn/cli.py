@@ -88,6 +88,8 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--patience", type=int, default=None, metavar="EPOCHS",
                        help="early stopping: stop after this many epochs without a val rise > --min-delta")
     train.add_argument("--min-delta", type=float, default=0.0, help="early stopping: smallest val rise that counts")
+    train.add_argument("--resume", action="store_true",
+                       help="save the state after every epoch and continue from it when run again")
     train.add_argument("--train-split", choices=["train", "train-fit"], default="train",
                        help="train-fit leaves the policy's part of the train split unseen (learn.holdout)")
 
@@ -159,7 +161,7 @@ def _train(args: argparse.Namespace) -> None:
         preload=not args.no_preload, save_dtype=args.save_dtype, encoder_weights=args.weights,
         cpt_split=args.cpt_split, max_targets=args.max_targets, time_limit_s=args.time_limit,
         progress=not args.no_progress, patience_epochs=args.patience, min_delta=args.min_delta,
-        train_split=args.train_split)
+        train_split=args.train_split, resume=args.resume)
     path = train(cfg)
     print(f"wrote {path} and {path.with_suffix('.json').name}")
 

@@ -265,6 +265,9 @@ class TrainConfig:
     ``min_delta`` for this many epochs, keeping the best epoch (None: run every epoch)"""
     min_delta: float = 0.0
     """early stopping: smallest rise of the validation balanced accuracy that counts"""
+    resume: bool = False
+    """write NAME.resume.pt after every epoch and continue from it when started again
+    (:mod:`learn.resume`)"""
     train_split: str = "train"
     """split the classifier learns from: ``train``, or ``train-fit`` to leave the policy's part
     of the train split (``train-policy``, :mod:`learn.holdout`) unseen by the classifier"""

@@ -46,6 +46,7 @@ from .factory import build_model
 from .models import MultiViewClassifier
 from .plots import plot_training_curve
 from .runtime import resolve_device, seed_everything
+from .resume import load_training_state, resume_path, save_training_state
 from .stopping import PlateauStopper
 
 __all__ = ["batch_loss", "train"]
@@ -190,8 +191,16 @@ def train(cfg: TrainConfig) -> Path:
     rows: list[dict[str, Any]] = []
     best_epoch, best_state, stop_reason = 0, None, "budget"
     stopper = PlateauStopper(cfg.patience_epochs, cfg.min_delta)
-    started = time.time()
-    for epoch in range(1, cfg.epochs + 1):
+    modules = {"model": model, "optimizer": optimizer, "scheduler": scheduler, "scaler": scaler}
+    restored = (load_training_state(resume_path(out_path), config=config_to_dict(cfg), modules=modules,
+                                    generator=generator) if cfg.resume else None)
+    if restored is not None:
+        rows, best_epoch, best_state, stopper = (restored["extra"][k] for k in ("rows", "best_epoch", "best_state",
+                                                                                   "stopper"))
+        tqdm.write(f"resuming after epoch {restored['epoch']} from {resume_path(out_path)}")
+    first_epoch = 1 if restored is None else restored["epoch"] + 1
+    started = time.time() - (0.0 if restored is None else restored["elapsed_s"])
+    for epoch in range(first_epoch, cfg.epochs + 1):
         model.train()
         epoch_start, loss_sum, loss_count = time.time(), 0.0, 0
         bar = tqdm(loader, desc=f"epoch {epoch}/{cfg.epochs}", disable=not cfg.progress, leave=False)
@@ -235,6 +244,11 @@ def train(cfg: TrainConfig) -> Path:
             stop_reason = "time_limit"
             tqdm.write(f"time limit of {cfg.time_limit_s:g} s reached after epoch {epoch} of {cfg.epochs}")
             break
+        if cfg.resume:
+            save_training_state(resume_path(out_path), config=config_to_dict(cfg), epoch=epoch,
+                                elapsed_s=time.time() - started, modules=modules, generator=generator,
+                                extra={"rows": rows, "best_epoch": best_epoch, "best_state": best_state,
+                                       "stopper": stopper})
     epochs_run = len(rows)
     try:
         plot_training_curve(rows, best_epoch, f"{model_cfg.kind.value}, seed {cfg.seed}", curve_path)
@@ -290,4 +304,6 @@ def train(cfg: TrainConfig) -> Path:
         "train_log": log_path.name,
         "train_curve": curve_path.name,
     }
-    return save_checkpoint(model, out_path, provenance=provenance, dtype=cfg.save_dtype)
+    saved = save_checkpoint(model, out_path, provenance=provenance, dtype=cfg.save_dtype)
+    resume_path(out_path).unlink(missing_ok=True)
+    return saved

@@ -197,3 +197,43 @@ def test_classifier_stops_on_a_plateau_and_trains_on_train_fit(tmp_path):
     assert sidecar["best_epoch"] in (1, 2) and sidecar["early_stopping"]["patience_epochs"] == 1
     assert sidecar["dataset"]["train_split"] == "train-fit"
     assert sidecar["dataset"]["split_sizes"]["train"] == split_indices(open_store(store), "train-fit").size
+
+
+def test_interrupted_classifier_training_resumes_to_the_same_weights(tmp_path, monkeypatch):
+    """A 3-epoch run interrupted after epoch 1 and started again ends with the same weights as one
+    never interrupted; the resume file is gone afterwards, and other settings are refused."""
+    import learn.train as train_module
+    from learn.config import AugmentConfig, ModelConfig, TrainConfig
+    from learn.resume import resume_path
+    from test_learn_env import TINY_ENCODER
+
+    store = make_toy_store(tmp_path / "toy.zarr", target_count=24, size=32)
+
+    def config(name, **changes):
+        return TrainConfig(data_path=str(store), out_path=str(tmp_path / name / "sv.pt"),
+                           model=ModelConfig(kind="sv", encoder=TINY_ENCODER), augment=AugmentConfig(), epochs=3,
+                           batch_size=8, progress=False, resume=True, seed=5, **changes)
+
+    straight = json.loads(train_module.train(config("a")).with_suffix(".json").read_text())
+    real_write_log, calls = train_module._write_log, []
+
+    def interrupting_write_log(rows, path):
+        calls.append(len(rows))
+        real_write_log(rows, path)
+        if len(calls) == 2:
+            raise KeyboardInterrupt  # during epoch 2, after epoch 1's state was saved
+
+    monkeypatch.setattr(train_module, "_write_log", interrupting_write_log)
+    with pytest.raises(KeyboardInterrupt):
+        train_module.train(config("b"))
+    monkeypatch.setattr(train_module, "_write_log", real_write_log)
+    assert resume_path(tmp_path / "b" / "sv.pt").is_file()
+    with pytest.raises(ConfigError, match="other settings"):
+        train_module.train(config("b", lr=1e-3))
+    epochs_trained = []
+    monkeypatch.setattr(train_module, "_write_log", lambda rows, path: (epochs_trained.append(rows[-1]["epoch"]),
+                                                                        real_write_log(rows, path)))
+    resumed = json.loads(train_module.train(config("b")).with_suffix(".json").read_text())
+    assert epochs_trained == [2, 3]  # it continued; it did not start over
+    assert resumed["weights_sha256"] == straight["weights_sha256"] and resumed["epochs_run"] == 3
+    assert not resume_path(tmp_path / "b" / "sv.pt").exists()
