@@ -85,13 +85,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help="imvp: split whose predictions fit the Bayes net")
     train.add_argument("--max-targets", type=int, default=None, help="at most this many targets per split (debug)")
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
-    train.add_argument("--patience", type=int, default=None, metavar="EPOCHS",
-                       help="early stopping: stop after this many epochs without a val rise > --min-delta")
-    train.add_argument("--min-delta", type=float, default=0.0, help="early stopping: smallest val rise that counts")
-    train.add_argument("--resume", action="store_true",
-                       help="save the state after every epoch and continue from it when run again")
-    train.add_argument("--train-split", choices=["train", "train-fit"], default="train",
-                       help="train-fit leaves the policy's part of the train split unseen (learn.holdout)")
+    _add_convergence_flags(train)
 
     evaluate = commands.add_parser("evaluate", help="accuracy and recall by number of views", formatter_class=formatter,
                                    description="Evaluate a checkpoint on every view subset of a split; prints a "
@@ -143,6 +137,17 @@ def build_parser() -> argparse.ArgumentParser:
                                              "(classifier or V-QF logs), e.g. after a run without matplotlib.")
     replot.add_argument("logs", nargs="+", help="NAME.train-log.csv files")
     return parser
+
+
+def _add_convergence_flags(train: argparse.ArgumentParser) -> None:
+    """train's flags of early stopping, resumption and the policy holdout."""
+    train.add_argument("--patience", type=int, default=None, metavar="EPOCHS",
+                       help="early stopping: stop after this many epochs without a val rise > --min-delta")
+    train.add_argument("--min-delta", type=float, default=0.0, help="early stopping: smallest val rise that counts")
+    train.add_argument("--resume", action="store_true",
+                       help="save the state after every epoch and continue from it when run again")
+    train.add_argument("--train-split", choices=["train", "train-fit"], default="train",
+                       help="train-fit leaves the policy's part of the train split unseen (learn.holdout)")
 
 
 def _train(args: argparse.Namespace) -> None:

@@ -93,18 +93,7 @@ def add_policy_commands(subparsers: Any) -> None:
     train.add_argument("--device", default=default_device(), help="torch device")
     train.add_argument("--seed", type=int, default=defaults.seed, help="seed of random, numpy, torch, environments")
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
-    train.add_argument("--gradient-steps", type=int, default=None,
-                       help="budget in gradient steps instead of --steps (>= 1e5 for a converged run)")
-    train.add_argument("--exploration-steps", type=int, default=defaults.exploration_steps,
-                       help="environment steps after --learning-starts over which epsilon decays")
-    train.add_argument("--n-step", type=int, default=defaults.n_step, help="rewards summed per TD target")
-    train.add_argument("--plateau-patience", type=int, default=defaults.plateau_patience,
-                       help="stop after this many val evaluations without progress, once exploration is over "
-                            "(0: never)")
-    train.add_argument("--plateau-min-delta", type=float, default=defaults.plateau_min_delta,
-                       help="smallest rise of the val mean return that counts as progress")
-    train.add_argument("--features-test", default=None,
-                       help="test-split feature table (.npz): records policy_train_vs_test_gap in the sidecar")
+    _add_convergence_flags(train, defaults)
 
     evaluate = subparsers.add_parser(
         "evaluate-policy", help="accuracy, recall, views and reward of V-QF and the baselines",
@@ -126,6 +115,23 @@ def add_policy_commands(subparsers: Any) -> None:
     evaluate.add_argument("--device", default=default_device(), help="torch device")
     evaluate.add_argument("--seed", type=int, default=0, help="seed of the episode sample and the random baselines")
     evaluate.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _add_convergence_flags(train: Any, defaults: Any) -> None:
+    """train-policy's flags of the budget, the plateau stop, n-step returns and the leakage check."""
+    train.add_argument("--gradient-steps", type=int, default=None,
+                       help="budget in gradient steps instead of --steps (>= 1e5 for a converged run)")
+    train.add_argument("--exploration-steps", type=int, default=defaults.exploration_steps,
+                       help="environment steps after --learning-starts over which epsilon decays (0: "
+                            "--exploration-fraction of the planned steps)")
+    train.add_argument("--n-step", type=int, default=defaults.n_step, help="rewards summed per TD target")
+    train.add_argument("--plateau-patience", type=int, default=defaults.plateau_patience,
+                       help="stop after this many val evaluations without progress, once exploration is over "
+                            "(0: never)")
+    train.add_argument("--plateau-min-delta", type=float, default=defaults.plateau_min_delta,
+                       help="smallest rise of the val mean return that counts as progress")
+    train.add_argument("--features-test", default=None,
+                       help="test-split feature table (.npz): records policy_train_vs_test_gap in the sidecar")
 
 
 def run_policy_command(args: argparse.Namespace) -> int:
@@ -191,8 +197,9 @@ def _train_policy(args: argparse.Namespace) -> None:
         learning_starts=args.learning_starts, double_dqn=args.double, hidden=args.hidden,
         class_prob_input=args.class_probs, all_rotations=not args.first_view_only, log_every_steps=args.log_every,
         eval_every_steps=args.eval_every, seed=args.seed, device=str(device), time_limit_s=args.time_limit,
-        progress=not args.no_progress, gradient_steps=args.gradient_steps, exploration_steps=args.exploration_steps,
+        progress=not args.no_progress, gradient_steps=args.gradient_steps,
         n_step=args.n_step, plateau_patience=args.plateau_patience or None,
+        exploration_steps=args.exploration_steps or None,
         plateau_min_delta=args.plateau_min_delta)
     classifier, classifier_sidecar, classifier_path = _load_classifier(args.classifier, device)
     if use_tables:

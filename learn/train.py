@@ -130,6 +130,25 @@ def _write_log(rows: list[dict[str, Any]], path: Path) -> None:
         writer.writerows(rows)
 
 
+_RESUMED = ("rows", "best_epoch", "best_state", "stopper")
+"""What the training loop keeps in a resume file beside the modules' states."""
+
+
+def _restore(cfg: TrainConfig, out_path: Path, modules: dict[str, Any],
+             generator: torch.Generator) -> dict[str, Any] | None:
+    """The state of an interrupted run (:mod:`learn.resume`), with ``started`` moved back by its time."""
+    from tqdm import tqdm
+
+    if not cfg.resume:
+        return None
+    restored = load_training_state(resume_path(out_path), config=config_to_dict(cfg), modules=modules,
+                                   generator=generator)
+    if restored is not None:
+        restored["started"] = time.time() - restored["elapsed_s"]
+        tqdm.write(f"resuming after epoch {restored['epoch']} from {resume_path(out_path)}")
+    return restored
+
+
 def train(cfg: TrainConfig) -> Path:
     """Train one classifier and write its checkpoint, sidecar, log and curve.
 
@@ -192,14 +211,10 @@ def train(cfg: TrainConfig) -> Path:
     best_epoch, best_state, stop_reason = 0, None, "budget"
     stopper = PlateauStopper(cfg.patience_epochs, cfg.min_delta)
     modules = {"model": model, "optimizer": optimizer, "scheduler": scheduler, "scaler": scaler}
-    restored = (load_training_state(resume_path(out_path), config=config_to_dict(cfg), modules=modules,
-                                    generator=generator) if cfg.resume else None)
+    restored = _restore(cfg, out_path, modules, generator)
     if restored is not None:
-        rows, best_epoch, best_state, stopper = (restored["extra"][k] for k in ("rows", "best_epoch", "best_state",
-                                                                                   "stopper"))
-        tqdm.write(f"resuming after epoch {restored['epoch']} from {resume_path(out_path)}")
-    first_epoch = 1 if restored is None else restored["epoch"] + 1
-    started = time.time() - (0.0 if restored is None else restored["elapsed_s"])
+        rows, best_epoch, best_state, stopper = (restored["extra"][k] for k in _RESUMED)
+    first_epoch, started = (1, time.time()) if restored is None else (restored["epoch"] + 1, restored["started"])
     for epoch in range(first_epoch, cfg.epochs + 1):
         model.train()
         epoch_start, loss_sum, loss_count = time.time(), 0.0, 0
@@ -245,10 +260,9 @@ def train(cfg: TrainConfig) -> Path:
             tqdm.write(f"time limit of {cfg.time_limit_s:g} s reached after epoch {epoch} of {cfg.epochs}")
             break
         if cfg.resume:
-            save_training_state(resume_path(out_path), config=config_to_dict(cfg), epoch=epoch,
-                                elapsed_s=time.time() - started, modules=modules, generator=generator,
-                                extra={"rows": rows, "best_epoch": best_epoch, "best_state": best_state,
-                                       "stopper": stopper})
+            save_training_state(resume_path(out_path), config=config_to_dict(cfg), epoch=epoch, generator=generator,
+                                elapsed_s=time.time() - started, modules=modules,
+                                extra=dict(zip(_RESUMED, (rows, best_epoch, best_state, stopper))))
     epochs_run = len(rows)
     try:
         plot_training_curve(rows, best_epoch, f"{model_cfg.kind.value}, seed {cfg.seed}", curve_path)
