@@ -70,7 +70,9 @@ finish_stage() {
 
 if [ "${1:-}" = bundle ]; then
   BUNDLE_DIR=${BUNDLE_DIR:?set BUNDLE_DIR, e.g. \$OUT}
-  tar czf - --exclude='*.npz' --exclude='*.resume.pt' -C "$(dirname "$RUN")" "$(basename "$RUN")" \
+  # BUNDLE_RESUME=1 keeps unfinished classifier runs' resume states (about 3.6 MB each at the default size)
+  excludes=(--exclude='*.npz'); [ "${BUNDLE_RESUME:-0}" = 1 ] || excludes+=(--exclude='*.resume.pt')
+  tar czf - "${excludes[@]}" -C "$(dirname "$RUN")" "$(basename "$RUN")" \
     | split -b 15M - "$BUNDLE_DIR/run.tgz.part-"
   ls -l "$BUNDLE_DIR"/run.tgz.part-*; exit 0
 fi

@@ -1,0 +1,143 @@
+"""V-QF gradient steps per second on one device, alone and with several runs sharing it.
+
+    python benchmarks/vqf_throughput.py --device cuda --seconds 60 --concurrency 1 3 9 --out benchmarks/results
+
+Each run is :func:`learn.dqn.train_dqn` at the pipeline's settings (256 environments, 8 gradient
+steps per iteration, batch 1024; ``--flags`` adds a variant's options, e.g. ``--double --n-step 3``)
+on seeded random features of the default size (1,400 policy-training targets, 800 validation
+targets, K = 6, F = 96) with a randomly initialised GMVATR + AVG head as the frozen classifier: the
+cost of a step does not depend on what the features mean. Every run stops at its time limit, so
+the sidecar's gradient steps over its wall time is the rate. ``--concurrency`` starts that many
+runs at once as separate processes, as ``scripts/pipeline.sh`` does. Writes
+``OUT/vqf_throughput.json`` and ``.md`` after every concurrency level, with the time 10^5 gradient
+steps would take at that rate.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+FEATURE_DIM = 96
+"""The default compact encoder's feature size (its last stage width)."""
+
+
+def _tables(seed: int):
+    from learn.features import FeatureSet
+
+    rng = np.random.default_rng(seed)
+
+    def table(count: int) -> FeatureSet:
+        features = np.abs(rng.normal(size=(count, 6, FEATURE_DIM))).astype(np.float32)
+        angles = np.tile(np.arange(6, dtype=np.float32) * (np.pi / 3), (count, 1))
+        return FeatureSet(features, angles, rng.integers(0, 5, count))
+
+    return table(1400), table(800)
+
+
+def worker(args: argparse.Namespace) -> None:
+    """One timed run (a subprocess of :func:`main`); its sidecar is the result."""
+    import torch
+
+    from learn.config import EncoderConfig, ModelConfig
+    from learn.dqn import DQNConfig, train_dqn
+    from learn.factory import build_model
+
+    torch.manual_seed(args.seed)
+    classifier = build_model(ModelConfig(kind="gmvatr-avg", encoder=EncoderConfig(stage_blocks=(1, 1, 1, 1)))).eval()
+    flags = args.flags.split()
+    # A short random warm-up and frequent log rows: the rate is read from the rows after learning starts.
+    cfg = DQNConfig(gradient_steps=10**7, time_limit_s=args.seconds, plateau_patience=None, device=args.device,
+                    learning_starts=2048, log_every_steps=256 * 5,
+                    seed=args.seed, progress=False, double_dqn="--double" in flags,
+                    n_step=int(flags[flags.index("--n-step") + 1]) if "--n-step" in flags else 1,
+                    class_prob_input="--class-probs" in flags)
+    train_data, val_data = _tables(args.seed)
+    train_dqn(cfg, train_data, val_data, classifier, out_path=Path(args.worker) / f"run{args.seed}.pt")
+
+
+def _rate(log: Path) -> float:
+    """Gradient steps per second between the first and the last training-log row with learning on
+    (validation evaluations in between count, as in a real run)."""
+    import csv
+
+    rows = [r for r in csv.DictReader(log.open()) if r["split"] == "train" and int(r["gradient_steps"]) > 0]
+    if len(rows) < 2:
+        raise SystemExit(f"error: fewer than two log rows with learning in {log}; raise --seconds")
+    first, last = rows[0], rows[-1]
+    return (int(last["gradient_steps"]) - int(first["gradient_steps"])) / (float(last["wall_s"]) - float(first["wall_s"]))
+
+
+def _level(args: argparse.Namespace, count: int, folder: Path) -> dict:
+    processes = [subprocess.Popen([sys.executable, __file__, "--worker", str(folder), "--seed", str(seed),
+                                   "--seconds", str(args.seconds), "--device", args.device, "--flags", args.flags])
+                 for seed in range(count)]
+    if any(process.wait() != 0 for process in processes):
+        raise SystemExit(f"error: a run at concurrency {count} failed")
+    sidecars = [json.loads((folder / f"run{seed}.json").read_text()) for seed in range(count)]
+    rates = [_rate(folder / f"run{seed}.train-log.csv") for seed in range(count)]
+    return {"concurrency": count, "gradient_steps_per_s_each": rates,
+            "gradient_steps_per_s_total": float(sum(rates)),
+            "minutes_for_1e5_steps_each": 1e5 / min(rates) / 60.0,
+            "device": sidecars[0]["device"]}
+
+
+def _write(out: Path, record: dict) -> None:
+    from sonarsim.atomic import atomic_write_json, atomic_write_text
+
+    atomic_write_json(out / "vqf_throughput.json", record)
+    lines = [f"## V-QF training throughput ({record['device']}, commit {record['commit'][:7]}, {record['date']})", "",
+             f"`{record['command']}`: each run {record['seconds']} s, flags `{record['flags'] or 'none'}`.", "",
+             "| runs at once | gradient steps/s per run | all runs | minutes for 10^5 steps per run |",
+             "| ---: | ---: | ---: | ---: |"]
+    for level in record["levels"]:
+        each = level["gradient_steps_per_s_each"]
+        lines.append(f"| {level['concurrency']} | {min(each):.1f} to {max(each):.1f} | "
+                     f"{level['gradient_steps_per_s_total']:.1f} | {level['minutes_for_1e5_steps_each']:.1f} |")
+    atomic_write_text(out / "vqf_throughput.md", "\n".join(lines) + "\n")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser.add_argument("--device", default="cuda", help="torch device")
+    parser.add_argument("--seconds", type=float, default=60.0, help="wall time of each run [s]")
+    parser.add_argument("--concurrency", type=int, nargs="+", default=[1, 3, 9], help="runs at once")
+    parser.add_argument("--flags", default="", help="variant options, e.g. '--double --n-step 3'")
+    parser.add_argument("--out", default="benchmarks/results", help="folder for the JSON and Markdown")
+    parser.add_argument("--worker", default=None, help=argparse.SUPPRESS)
+    parser.add_argument("--seed", type=int, default=0, help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.worker:
+        worker(args)
+        return 0
+    from learn.checkpoint import git_commit
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    record = {"command": "python benchmarks/vqf_throughput.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+              "seconds": args.seconds, "flags": args.flags, "commit": git_commit(),
+              "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"), "levels": []}
+    for count in args.concurrency:
+        started = time.perf_counter()
+        with tempfile.TemporaryDirectory() as folder:
+            level = _level(args, count, Path(folder))
+        level["wall_s"] = round(time.perf_counter() - started, 1)
+        record["levels"].append(level)
+        record["device"] = level["device"]
+        _write(out, record)
+        print(f"{count} at once: {level['gradient_steps_per_s_total']:.1f} gradient steps/s in all, "
+              f"{level['minutes_for_1e5_steps_each']:.1f} min for 1e5 per run", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
