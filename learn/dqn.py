@@ -36,6 +36,7 @@ limit. The sidecar records the steps run, the schedule and the stopping reason.
 - *Double DQN* (``double_dqn``, option): the online network picks the bootstrap action, the
   target network values it (van Hasselt et al., 2016, https://arxiv.org/abs/1509.06461).
 - *n-step returns* (``n_step``, option; 1 is plain DQN): :mod:`learn.nstep`.
+- *Dueling head* (``dueling``, option): Q = V + A - mean A (Wang et al., 2016).
 - *Classifier posterior in the state* (``class_prob_input``, option): the frozen classifier's class
   probabilities on the captured set join the graph-level inputs (the captured views' angles are
   node inputs in every case); the paper's state is the view graph alone.
@@ -146,6 +147,8 @@ class DQNConfig:
     """Double DQN targets (online network picks, target network values)"""
     n_step: int = 1
     """rewards summed per TD target (1: one-step DQN; :mod:`learn.nstep`)"""
+    dueling: bool = False
+    """dueling Q head, Q = V + A - mean A (:class:`learn.vqf.ViewQNetwork`)"""
     plateau_patience: int | None = 4
     """stop after this many validation evaluations without a rise of the mean return above
     plateau_min_delta, counted once exploration is over (None: run the whole budget)"""
@@ -328,7 +331,7 @@ class _Run:
         self.env.reset()
         view_count, class_count = train_data.view_count, int(self.env.probs.shape[1])
         self.network_config = QNetworkConfig(train_data.feature_dim, view_count, class_count, cfg.hidden,
-                                             cfg.avg_hidden, cfg.class_prob_input)
+                                             cfg.avg_hidden, cfg.class_prob_input, cfg.dueling)
         self.q_network = ViewQNetwork(self.network_config)
         self.q_network.set_feature_statistics(train_data.features)
         self.q_network.to(device)

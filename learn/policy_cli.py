@@ -125,6 +125,7 @@ def _add_convergence_flags(train: Any, defaults: Any) -> None:
                        help="environment steps after --learning-starts over which epsilon decays (0: "
                             "--exploration-fraction of the planned steps)")
     train.add_argument("--n-step", type=int, default=defaults.n_step, help="rewards summed per TD target")
+    train.add_argument("--dueling", action="store_true", help="dueling Q head (Q = V + A - mean A)")
     train.add_argument("--plateau-patience", type=int, default=defaults.plateau_patience,
                        help="stop after this many val evaluations without progress, once exploration is over "
                             "(0: never)")
@@ -198,7 +199,7 @@ def _train_policy(args: argparse.Namespace) -> None:
         class_prob_input=args.class_probs, all_rotations=not args.first_view_only, log_every_steps=args.log_every,
         eval_every_steps=args.eval_every, seed=args.seed, device=str(device), time_limit_s=args.time_limit,
         progress=not args.no_progress, gradient_steps=args.gradient_steps,
-        n_step=args.n_step, plateau_patience=args.plateau_patience or None,
+        n_step=args.n_step, dueling=args.dueling, plateau_patience=args.plateau_patience or None,
         exploration_steps=args.exploration_steps or None,
         plateau_min_delta=args.plateau_min_delta)
     classifier, classifier_sidecar, classifier_path = _load_classifier(args.classifier, device)

@@ -50,6 +50,8 @@ class QNetworkConfig:
     """edge-MLP hidden width"""
     class_prob_input: bool = False
     """classifier probabilities are a graph-level input"""
+    dueling: bool = False
+    """dueling head (Wang et al., 2016): Q = V + A - mean_a A instead of one linear output layer"""
 
 
 
@@ -69,7 +71,9 @@ class ViewQNetwork(nn.Module):
 
     Mean and max pooling over the nodes, concatenated with the visited-by-slot mask (and the
     classifier's probabilities when configured), go through two linear layers:
-    ``Q = W_2 ReLU(W_1 g + b_1) + b_2``, K + 1 outputs (slot 0..K-1, STOP).
+    ``Q = W_2 ReLU(W_1 g + b_1) + b_2``, K + 1 outputs (slot 0..K-1, STOP). With ``dueling``
+    (Wang et al., 2016, https://arxiv.org/abs/1511.06581) the second layer gives advantages A and a
+    third linear layer the value V of the same hidden state: ``Q = V + A - mean_a A``.
 
     Args:
         config: the shape.
@@ -94,6 +98,8 @@ class ViewQNetwork(nn.Module):
         graph_inputs = 2 * config.hidden + view_count + (config.class_count if config.class_prob_input else 0)
         self.fc1 = nn.Linear(graph_inputs, config.hidden)
         self.fc2 = nn.Linear(config.hidden, view_count + 1)
+        # The dueling head's state value V(s); fc2 then gives the advantages A(s, a).
+        self.value = nn.Linear(config.hidden, 1) if config.dueling else None
 
     @torch.no_grad()
     def set_feature_statistics(self, features: np.ndarray | torch.Tensor) -> None:
@@ -127,7 +133,12 @@ class ViewQNetwork(nn.Module):
             if class_probs is None:
                 raise ValueError("this Q-network takes the classifier's probabilities: pass class_probs")
             graph.append(class_probs.float())
-        return self.fc2(torch.relu(self.fc1(torch.cat(graph, dim=1))))
+        hidden = torch.relu(self.fc1(torch.cat(graph, dim=1)))
+        if self.value is None:
+            return self.fc2(hidden)
+        advantage = self.fc2(hidden)
+        # Centring the advantages makes V and A identifiable: the mean Q over actions is V(s).
+        return self.value(hidden) + advantage - advantage.mean(dim=1, keepdim=True)
 
 
 def _mean_max_pool(nodes: torch.Tensor, batch: torch.Tensor, graph_count: int) -> tuple[torch.Tensor, torch.Tensor]:

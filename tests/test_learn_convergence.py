@@ -237,3 +237,29 @@ def test_interrupted_classifier_training_resumes_to_the_same_weights(tmp_path, m
     assert epochs_trained == [2, 3]  # it continued; it did not start over
     assert resumed["weights_sha256"] == straight["weights_sha256"] and resumed["epochs_run"] == 3
     assert not resume_path(tmp_path / "b" / "sv.pt").exists()
+
+
+def test_dueling_head_mean_q_is_the_state_value(tmp_path):
+    """With the dueling head, the mean Q over the K + 1 actions equals the value head's output for
+    every state (the centring that makes V and A identifiable); a saved dueling policy loads as one."""
+    from learn.checkpoint import load_policy_checkpoint, save_policy_checkpoint
+    from learn.features import DeviceFeatures
+    from learn.vqf import state_q_values
+    from test_learn_dqn import random_network
+    from test_learn_env import random_table
+
+    network = random_network(dueling=True)
+    values = []
+    network.value.register_forward_hook(lambda module, inputs, output: values.append(output.squeeze(1)))
+    data = DeviceFeatures(random_table(5, seed=4))
+    slots = torch.full((5, K), -1)
+    slots[:, :2] = torch.tensor([0, 3])
+    with torch.no_grad():
+        q = state_q_values(network, data, torch.arange(5), torch.arange(5) % K, slots)
+    torch.testing.assert_close(q.mean(1), values[0])
+    assert not torch.allclose(q, q[:, :1].expand_as(q))  # the advantages are not all equal
+    save_policy_checkpoint(network, tmp_path / "d.pt", provenance={})
+    loaded = load_policy_checkpoint(tmp_path / "d.pt").network
+    assert loaded.config.dueling
+    with torch.no_grad():
+        torch.testing.assert_close(state_q_values(loaded, data, torch.arange(5), torch.arange(5) % K, slots), q)

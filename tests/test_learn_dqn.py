@@ -139,9 +139,11 @@ def test_greedy_policy_never_repeats_a_view_in_episodes():
 @pytest.mark.parametrize("options", [
     pytest.param({"double_dqn": True}, id="double-dqn"),
     pytest.param({"class_prob_input": True, "all_rotations": True, "tau": 0.5}, id="class-probs-polyak"),
+    pytest.param({"dueling": True, "n_step": 3}, id="dueling-n-step"),
 ])
 def test_training_options_run(tmp_path, options):
-    """Double DQN, classifier-probability inputs and Polyak target updates train end to end."""
+    """Double DQN, classifier-probability inputs, Polyak target updates, the dueling head and
+    n-step returns train end to end."""
     cfg = dataclasses.replace(SHORT_RUN, total_steps=640, learning_starts=64, log_every_steps=320,
                               eval_every_steps=640, **options)
     result = train_dqn(cfg, random_table(6, seed=0), random_table(3, seed=1), tiny_classifier(),
