@@ -16,12 +16,8 @@ status 2; other exceptions are bugs and keep their traceback.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
-from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 from sonarsim.errors import ProjectError
 
@@ -101,38 +97,9 @@ def _summary(args: argparse.Namespace) -> None:
     print(f"wrote {path}")
 
 
-def select_policy(candidates: list[str | Path], out: str | Path) -> dict[str, Any]:
-    """Copy the candidate V-QF with the best validation return to ``out`` (see the module docstring).
-
-    Returns:
-        The selected candidate's new sidecar.
-    """
-    from sonarsim.atomic import atomic_write_bytes, atomic_write_text, check_output_path
-
-    from .checkpoint import load_policy_checkpoint
-    from .errors import ConfigError
-
-    out = check_output_path(out, what="--out")
-    if out.suffix != ".pt":
-        raise ConfigError(f"--out must name a .pt weights file (got {out})")
-    loaded = [load_policy_checkpoint(path) for path in candidates]
-    if len({str(p.sidecar.get("classifier", {}).get("weights_sha256")) for p in loaded}) != 1:
-        raise ConfigError("the candidates were trained on different classifiers; select among one classifier's runs")
-    returns = [float(p.sidecar["val_metrics"]["mean_reward"]) for p in loaded]
-    best = int(np.argmax(returns))  # the first of equal maxima
-    chosen = loaded[best]
-    if out.parent.resolve() != chosen.path.parent.resolve():
-        raise ConfigError(f"--out {out} must sit beside the candidates (their classifier paths are relative)")
-    sidecar = dict(chosen.sidecar)
-    sidecar["weights_file"] = out.name
-    sidecar["selection"] = {"rule": "highest val mean return (greedy), ties: first listed", "selected": chosen.path.name,
-                            "candidates": {p.path.name: r for p, r in zip(loaded, returns)}}
-    atomic_write_bytes(out, chosen.path.read_bytes())
-    atomic_write_text(out.with_suffix(".json"), json.dumps(sidecar, indent=2, default=str) + "\n")
-    return sidecar
-
-
 def _select(args: argparse.Namespace) -> None:
+    from .selection import select_policy
+
     sidecar = select_policy(args.candidates, args.out)
     for name, value in sidecar["selection"]["candidates"].items():
         print(f"{name:<40} val return {value:8.4f}{'  (selected)' if name == sidecar['selection']['selected'] else ''}")

@@ -14,13 +14,11 @@ from learn.cli import main
 from learn.features import FeatureSet, all_episodes
 from learn.paired import (
     bootstrap_mean_ci,
-    compare,
     paired_difference,
     per_target_balanced_accuracy,
     per_target_means,
     pooled_difference,
 )
-from learn.policies import VQFPolicy
 from learn.reference_policies import (
     ConfidenceStopPolicy,
     PoseAwarePolicy,
