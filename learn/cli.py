@@ -1,4 +1,5 @@
-"""Command line: ``python -m learn train|evaluate|export-features|headroom``.
+"""Command line: ``python -m learn train|evaluate|export-features|headroom|report|replot``, with the
+policy subcommands of :mod:`learn.policy_cli` and the comparisons of :mod:`learn.compare_cli`.
 
 Each subcommand builds a config and calls one library function. User mistakes print one line,
 ``error: ...``, to stderr and exit with status 2; other exceptions are bugs and keep their
@@ -17,7 +18,8 @@ from sonarsim import argtypes
 from sonarsim.atomic import check_output_path
 from sonarsim.errors import ProjectError, os_error_line
 
-from .cli_base import OneLineErrorParser
+from .cli_base import ConfigFlag, OneLineErrorParser, add_config_flags, config_kwargs
+from .compare_cli import COMPARE_COMMANDS, add_compare_commands, run_compare_command
 from .config import AugmentConfig, EncoderArch, EncoderConfig, Fusion, ModelConfig, ModelKind, TrainConfig
 from .data import SPLITS
 from .errors import ConfigError
@@ -26,6 +28,14 @@ from .runtime import default_device
 
 __all__ = ["build_parser", "main"]
 
+TRAIN_CONVERGENCE_FLAGS: tuple[ConfigFlag, ...] = (
+    ConfigFlag("--patience", "patience_epochs", type=argtypes.positive_int, metavar="EPOCHS"),
+    ConfigFlag("--min-delta", "min_delta", type=argtypes.finite_float),
+    ConfigFlag("--resume", "resume"),
+    ConfigFlag("--train-split", "train_split", type=str, choices=("train", "train-fit")),
+)
+"""train's flags of early stopping, resumption and the policy holdout, each setting one
+:class:`learn.config.TrainConfig` field (its default and docstring)."""
 
 
 def _int_tuple(text: str) -> tuple[int, ...]:
@@ -43,8 +53,67 @@ def build_parser() -> argparse.ArgumentParser:
                      description="Multi-view sonar classifiers and view-selection policies: train, evaluate, export.",
                      formatter_class=formatter)
     commands = parser.add_subparsers(dest="command", required=True,
-                                     metavar="{train,evaluate,export-features,headroom,train-policy,evaluate-policy,report,replot}")
+                                     metavar="{train,evaluate,export-features,headroom,train-policy,evaluate-policy,"
+                                             "report,replot,compare,summary,select-policy}")
 
+    _add_train_parser(commands, formatter)
+
+    evaluate = commands.add_parser("evaluate", help="accuracy and recall by number of views", formatter_class=formatter,
+                                   description="Evaluate a checkpoint on every view subset of a split; prints a "
+                                               "table and the confusion matrix, writes JSON and a PNG.")
+    evaluate.add_argument("--checkpoint", required=True, help="checkpoint weights (.pt) or sidecar (.json)")
+    evaluate.add_argument("--data", required=True, help="dataset store (Zarr directory)")
+    evaluate.add_argument("--split", choices=list(SPLITS), default="test", help="split to evaluate")
+    evaluate.add_argument("--views", default=None, help="view counts, e.g. 1..6, 2 or 1,3,6 (default: all)")
+    evaluate.add_argument("--batch-size", type=argtypes.positive_int, default=64, help="targets per encoder batch")
+    evaluate.add_argument("--json", default=None,
+                          help="output JSON (default: <checkpoint stem>.eval-<split>.json beside the checkpoint)")
+    evaluate.add_argument("--fusion", choices=[f.value for f in Fusion], default=None,
+                          help="sv only: fusion rule (default: the checkpoint's)")
+    evaluate.add_argument("--device", default=default_device(), help="torch device")
+    evaluate.add_argument("--seed", type=argtypes.seed, default=0, help="seed of random, numpy and torch (evaluation itself "
+                          "is deterministic)")
+    evaluate.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    export = commands.add_parser("export-features", help="per-view features and per-subset predictions (.npz)",
+                                 formatter_class=formatter,
+                                 description="Write the table a CPU-only survey evaluation needs "
+                                             "(layout: learn.export_features).")
+    export.add_argument("--checkpoint", required=True, help="checkpoint weights (.pt) or sidecar (.json)")
+    export.add_argument("--data", required=True, help="dataset store (Zarr directory)")
+    export.add_argument("--split", choices=list(SPLITS), default="test", help="split to export")
+    export.add_argument("--out", required=True, help="output .npz, e.g. assets/gmvatr-avg.test-features.npz")
+    export.add_argument("--batch-size", type=argtypes.positive_int, default=64, help="targets per encoder batch")
+    export.add_argument("--no-features", action="store_true", help="omit the per-view encoder features")
+    export.add_argument("--no-subset-probs", action="store_true", help="omit the per-subset probabilities")
+    export.add_argument("--device", default=default_device(), help="torch device")
+    export.add_argument("--seed", type=argtypes.seed, default=0, help="seed of random, numpy and torch (export itself is "
+                        "deterministic)")
+    export.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_policy_commands(commands)
+    add_compare_commands(commands)
+
+    _add_headroom_parser(commands, formatter)
+
+    report = commands.add_parser("report", help="tables of a training run's test results (Markdown + JSON)",
+                                 formatter_class=formatter,
+                                 description="Gather RUN/seedS/ (scripts/train_classifiers.sh, "
+                                             "scripts/train_policies.sh) into OUT/learning.md and OUT/learning.json: "
+                                             "classifier accuracy by number of views and policies, mean +- SD over "
+                                             "seeds, beside the paper.")
+    report.add_argument("--run", required=True, help="run folder holding seed0/, seed1/, ...")
+    report.add_argument("--out", default="results", help="folder for learning.md and learning.json")
+
+    replot = commands.add_parser("replot", help="draw training curves again from their CSV logs",
+                                 formatter_class=formatter,
+                                 description="Write NAME.train-curve.png beside each NAME.train-log.csv "
+                                             "(classifier or V-QF logs), e.g. after a run without matplotlib.")
+    replot.add_argument("logs", nargs="+", help="NAME.train-log.csv files")
+    return parser
+
+
+def _add_train_parser(commands, formatter) -> None:
+    """The `train` subcommand (learn.train)."""
     defaults = TrainConfig(data_path="", out_path="")
     encoder_defaults = EncoderConfig()
     model_defaults = ModelConfig()
@@ -88,58 +157,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help="imvp: split whose predictions fit the Bayes net")
     train.add_argument("--max-targets", type=int, default=None, help="at most this many targets per split (debug)")
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
-
-    evaluate = commands.add_parser("evaluate", help="accuracy and recall by number of views", formatter_class=formatter,
-                                   description="Evaluate a checkpoint on every view subset of a split; prints a "
-                                               "table and the confusion matrix, writes JSON and a PNG.")
-    evaluate.add_argument("--checkpoint", required=True, help="checkpoint weights (.pt) or sidecar (.json)")
-    evaluate.add_argument("--data", required=True, help="dataset store (Zarr directory)")
-    evaluate.add_argument("--split", choices=list(SPLITS), default="test", help="split to evaluate")
-    evaluate.add_argument("--views", default=None, help="view counts, e.g. 1..6, 2 or 1,3,6 (default: all)")
-    evaluate.add_argument("--batch-size", type=argtypes.positive_int, default=64, help="targets per encoder batch")
-    evaluate.add_argument("--json", default=None,
-                          help="output JSON (default: <checkpoint stem>.eval-<split>.json beside the checkpoint)")
-    evaluate.add_argument("--fusion", choices=[f.value for f in Fusion], default=None,
-                          help="sv only: fusion rule (default: the checkpoint's)")
-    evaluate.add_argument("--device", default=default_device(), help="torch device")
-    evaluate.add_argument("--seed", type=argtypes.seed, default=0, help="seed of random, numpy and torch (evaluation itself "
-                          "is deterministic)")
-    evaluate.add_argument("--no-progress", action="store_true", help="no progress bar")
-
-    export = commands.add_parser("export-features", help="per-view features and per-subset predictions (.npz)",
-                                 formatter_class=formatter,
-                                 description="Write the table a CPU-only survey evaluation needs "
-                                             "(layout: learn.export_features).")
-    export.add_argument("--checkpoint", required=True, help="checkpoint weights (.pt) or sidecar (.json)")
-    export.add_argument("--data", required=True, help="dataset store (Zarr directory)")
-    export.add_argument("--split", choices=list(SPLITS), default="test", help="split to export")
-    export.add_argument("--out", required=True, help="output .npz, e.g. assets/gmvatr-avg.test-features.npz")
-    export.add_argument("--batch-size", type=argtypes.positive_int, default=64, help="targets per encoder batch")
-    export.add_argument("--no-features", action="store_true", help="omit the per-view encoder features")
-    export.add_argument("--no-subset-probs", action="store_true", help="omit the per-subset probabilities")
-    export.add_argument("--device", default=default_device(), help="torch device")
-    export.add_argument("--seed", type=argtypes.seed, default=0, help="seed of random, numpy and torch (export itself is "
-                        "deterministic)")
-    export.add_argument("--no-progress", action="store_true", help="no progress bar")
-    add_policy_commands(commands)
-
-    _add_headroom_parser(commands, formatter)
-
-    report = commands.add_parser("report", help="tables of a training run's test results (Markdown + JSON)",
-                                 formatter_class=formatter,
-                                 description="Gather RUN/seedS/ (scripts/train_classifiers.sh, "
-                                             "scripts/train_policies.sh) into OUT/learning.md and OUT/learning.json: "
-                                             "classifier accuracy by number of views and policies, mean +- SD over "
-                                             "seeds, beside the paper.")
-    report.add_argument("--run", required=True, help="run folder holding seed0/, seed1/, ...")
-    report.add_argument("--out", default="results", help="folder for learning.md and learning.json")
-
-    replot = commands.add_parser("replot", help="draw training curves again from their CSV logs",
-                                 formatter_class=formatter,
-                                 description="Write NAME.train-curve.png beside each NAME.train-log.csv "
-                                             "(classifier or V-QF logs), e.g. after a run without matplotlib.")
-    replot.add_argument("logs", nargs="+", help="NAME.train-log.csv files")
-    return parser
+    add_config_flags(train, TrainConfig, TRAIN_CONVERGENCE_FLAGS)
 
 
 def _add_headroom_parser(commands, formatter) -> None:
@@ -185,7 +203,7 @@ def _train(args: argparse.Namespace) -> None:
         mixed_precision=not args.no_mixed_precision, seed=args.seed, device=args.device, workers=args.workers,
         preload=not args.no_preload, save_dtype=args.save_dtype, encoder_weights=args.weights,
         cpt_split=args.cpt_split, max_targets=args.max_targets, time_limit_s=args.time_limit,
-        progress=not args.no_progress)
+        progress=not args.no_progress, **config_kwargs(args, TRAIN_CONVERGENCE_FLAGS))
     path = train(cfg)
     print(f"wrote {path} and {path.with_suffix('.json').name}")
 
@@ -261,6 +279,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.command in POLICY_COMMANDS:
         return run_policy_command(args)
+    if args.command in COMPARE_COMMANDS:
+        return run_compare_command(args)
     try:
         _COMMANDS[args.command](args)
     except ProjectError as exc:

@@ -60,24 +60,38 @@ class ConfigFlag:
     """parser of the value; None: the type of the default (needed where the default is None)"""
     metavar: str | None = None
     """shown in ``--help``"""
+    choices: tuple[str, ...] | None = None
+    """the values allowed (None: any the type accepts)"""
+
+
+def _field_defaults(config_class: type) -> dict[str, Any]:
+    """Each field's default as the dataclass declares it (fields without one are left out), so that a
+    class with required fields (e.g. TrainConfig's paths) needs no instance."""
+    defaults = {}
+    for spec in dataclasses.fields(config_class):
+        if spec.default is not dataclasses.MISSING:
+            defaults[spec.name] = spec.default
+        elif spec.default_factory is not dataclasses.MISSING:
+            defaults[spec.name] = spec.default_factory()
+    return defaults
 
 
 def add_config_flags(parser: argparse.ArgumentParser, config_class: type, flags: Sequence[ConfigFlag]) -> None:
-    """Add ``flags`` to ``parser`` with the defaults and docstrings of ``config_class()``'s fields."""
-    defaults, docs = config_class(), field_docs(config_class)
-    names = {f.name for f in dataclasses.fields(config_class)}
+    """Add ``flags`` to ``parser`` with the defaults and docstrings of ``config_class``'s fields."""
+    defaults, docs = _field_defaults(config_class), field_docs(config_class)
     for spec in flags:
-        if spec.field not in names:
-            raise TypeError(f"{config_class.__name__} has no field {spec.field!r} (flag {spec.flag})")
-        default = getattr(defaults, spec.field)
+        if spec.field not in defaults:
+            raise TypeError(f"{config_class.__name__} has no field {spec.field!r} with a default (flag {spec.flag})")
+        default = defaults[spec.field]
         text = spec.help or docs.get(spec.field, "")
         if isinstance(default, bool):  # a switch: absent unless given, so --help shows no default
             parser.add_argument(spec.flag, dest=spec.field, action="store_false" if default else "store_true",
                                 default=argparse.SUPPRESS, help=text)
             continue
         kind = spec.type or type(default)
-        metavar = spec.metavar or spec.flag.lstrip("-").upper().replace("-", "_")
-        parser.add_argument(spec.flag, dest=spec.field, type=kind, default=default, metavar=metavar, help=text)
+        metavar = spec.metavar or (None if spec.choices else spec.flag.lstrip("-").upper().replace("-", "_"))
+        parser.add_argument(spec.flag, dest=spec.field, type=kind, default=default, metavar=metavar,
+                            choices=spec.choices, help=text)
 
 
 def config_kwargs(args: argparse.Namespace, flags: Sequence[ConfigFlag]) -> dict[str, Any]:

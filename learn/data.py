@@ -41,8 +41,9 @@ __all__ = [
     "volume_bins_of",
 ]
 
-SPLITS: dict[str, int | None] = {"train": 0, "val": 1, "test": 2, "all": None}
-"""Split names and their code in the store's ``split`` array (``all``: every target)."""
+SPLITS: dict[str, int | None] = {"train": 0, "val": 1, "test": 2, "all": None, "train-fit": 0, "train-policy": 0}
+"""Split names and their code in the store's ``split`` array (``all``: every target); ``train-fit``
+and ``train-policy`` are the two parts of the train split (:mod:`learn.holdout`)."""
 
 _REQUIRED_ARRAYS = ("images", "classes", "thetas_deg", "split")
 
@@ -158,7 +159,7 @@ def split_indices(group: Any, split: str) -> np.ndarray:
 
     Args:
         group: the opened store.
-        split: ``train``, ``val``, ``test`` or ``all``.
+        split: ``train``, ``val``, ``test``, ``all``, ``train-fit`` or ``train-policy``.
 
     Returns:
         int64 [n], ascending.
@@ -169,7 +170,13 @@ def split_indices(group: Any, split: str) -> np.ndarray:
     split_codes = np.asarray(group["split"][:])
     if code is None:
         return np.arange(split_codes.shape[0], dtype=np.int64)
-    return np.flatnonzero(split_codes == code).astype(np.int64)
+    indices = np.flatnonzero(split_codes == code).astype(np.int64)
+    if split in ("train-fit", "train-policy"):
+        from .holdout import policy_holdout_mask
+
+        held_out = policy_holdout_mask(np.asarray(group["classes"][:], dtype=np.int64)[indices])
+        indices = indices[held_out] if split == "train-policy" else indices[~held_out]
+    return indices
 
 
 def view_angles_rad(thetas_deg: np.ndarray) -> np.ndarray:
@@ -270,9 +277,12 @@ class ViewStackDataset(Dataset):
         else:
             self.volume_m3 = None
             self.volume_bins = np.full(indices.shape, -1, dtype=np.int64)
+        self.aspect_deg: np.ndarray | None = None
+        """float64 [n, K], the target's yaw relative to each view's pass heading [deg] (None without yaw)"""
         if self.info.has_yaw:
             yaw_deg = np.asarray(group["yaw_deg"][:], dtype=np.float64)[indices]
             self.aspect_bins = aspect_bins_of(yaw_deg, thetas_deg, aspect_bin_count)
+            self.aspect_deg = np.mod(yaw_deg[:, None] - thetas_deg, 360.0)
         else:
             self.aspect_bins = np.zeros(thetas_deg.shape, dtype=np.int64)
         self._preloaded: np.ndarray | None = None

@@ -45,7 +45,8 @@ def check_training_size(*, epochs: int, target_count: int, view_count: int) -> f
                                "use fewer epochs (or --time-limit)")
 
 
-def check_policy_steps(steps: int) -> float:
-    """Refuse ``--steps`` that no machine runs within a week; returns the optimistic time [s]."""
-    return _refuse_if_too_long(float(steps) / POLICY_STEPS_PER_S, f"--steps {steps}",
+def check_policy_steps(steps: int, what: str | None = None) -> float:
+    """Refuse a V-QF run of ``steps`` environment steps that no machine runs within a week; returns
+    the optimistic time [s]. ``what`` names the flag that planned them (default ``--steps STEPS``)."""
+    return _refuse_if_too_long(float(steps) / POLICY_STEPS_PER_S, what or f"--steps {steps}",
                                "use fewer steps (the paper used about 3.5 M) or --time-limit")

@@ -39,8 +39,17 @@ __all__ = ["POLICY_COMMANDS", "add_policy_commands", "main", "run_policy_command
 POLICY_COMMANDS = ("train-policy", "evaluate-policy")
 """The subcommands this module adds."""
 
+
+
+def _count_or_none(text: str) -> int | None:
+    """An integer >= 0, where 0 means None (no such limit)."""
+    return argtypes.non_negative_int(text) or None
+
+
 DQN_FLAGS: tuple[ConfigFlag, ...] = (
     ConfigFlag("--steps", "total_steps", type=argtypes.positive_int),
+    ConfigFlag("--gradient-steps", "gradient_steps", type=argtypes.positive_int,
+               help="budget in gradient steps instead of --steps (>= 1e5 for a converged run)"),
     ConfigFlag("--time-limit", "time_limit_s", type=argtypes.finite_float, metavar="SECONDS"),
     ConfigFlag("--envs", "env_count", type=argtypes.positive_int),
     ConfigFlag("--batch-size", "batch_size", type=argtypes.positive_int),
@@ -49,9 +58,14 @@ DQN_FLAGS: tuple[ConfigFlag, ...] = (
     ConfigFlag("--lr", "learning_rate", type=argtypes.positive_float),
     ConfigFlag("--gamma", "gamma", type=argtypes.finite_float),
     ConfigFlag("--double", "double_dqn"),
+    ConfigFlag("--n-step", "n_step", type=argtypes.positive_int),
+    ConfigFlag("--dueling", "dueling"),
     ConfigFlag("--target-sync-steps", "target_sync_steps"),
     ConfigFlag("--tau", "tau", type=argtypes.finite_float),
     ConfigFlag("--learning-starts", "learning_starts"),
+    ConfigFlag("--exploration-steps", "exploration_steps", type=_count_or_none,
+               help="environment steps after --learning-starts over which epsilon decays (0: "
+                    "--exploration-fraction of the planned steps)"),
     ConfigFlag("--exploration-fraction", "exploration_fraction", type=argtypes.finite_float),
     ConfigFlag("--start-epsilon", "start_epsilon", type=argtypes.finite_float),
     ConfigFlag("--end-epsilon", "end_epsilon", type=argtypes.finite_float),
@@ -61,6 +75,9 @@ DQN_FLAGS: tuple[ConfigFlag, ...] = (
                "(default: all K)"),
     ConfigFlag("--log-every", "log_every_steps"),
     ConfigFlag("--eval-every", "eval_every_steps"),
+    ConfigFlag("--plateau-patience", "plateau_patience", type=_count_or_none,
+               help="stop after this many val evaluations without progress, once exploration is over (0: never)"),
+    ConfigFlag("--plateau-min-delta", "plateau_min_delta", type=argtypes.finite_float),
     ConfigFlag("--seed", "seed", type=argtypes.seed),
     ConfigFlag("--no-progress", "progress", help="no progress bar"),
 )
@@ -93,6 +110,8 @@ def add_policy_commands(subparsers: Any) -> None:
     add_config_flags(train, DQNConfig, DQN_FLAGS)
     train.add_argument("--encode-batch-size", type=argtypes.positive_int, default=64, help="targets per encoder batch (--data)")
     train.add_argument("--device", default=default_device(), help="torch device")
+    train.add_argument("--features-test", default=None,
+                       help="test-split feature table (.npz): records policy_train_vs_test_gap in the sidecar")
 
     evaluate = subparsers.add_parser(
         "evaluate-policy", help="accuracy, recall, views and reward of V-QF and the baselines",
@@ -175,12 +194,13 @@ def _train_policy(args: argparse.Namespace) -> None:
     if out.suffix != ".pt":
         raise ConfigError(f"--out must name a .pt weights file (got {args.out})")
     check_output_path(out, what="--out")  # and NAME.json, .train-log.csv, .train-curve.png beside it
-    if args.time_limit_s is None:  # a time limit bounds the run itself
-        from .limits import check_policy_steps
-
-        check_policy_steps(args.total_steps)
     device = resolve_device(args.device)
     cfg = DQNConfig(**config_kwargs(args, DQN_FLAGS), device=str(device))
+    if cfg.time_limit_s is None:  # a time limit bounds the run itself
+        from .limits import check_policy_steps
+
+        check_policy_steps(cfg.iterations * cfg.env_count, what=f"--steps {cfg.total_steps}" if cfg.gradient_steps
+                           is None else f"--gradient-steps {cfg.gradient_steps}")
     classifier, classifier_sidecar, classifier_path = _load_classifier(args.classifier, device)
     if use_tables:
         train_data, val_data = FeatureSet.load(args.features_train), FeatureSet.load(args.features_val)
@@ -196,6 +216,15 @@ def _train_policy(args: argparse.Namespace) -> None:
         "model_kind": classifier_sidecar.get("model_config", {}).get("kind"),
         "commit": classifier_sidecar.get("commit"),
     }}
+    if args.features_test is not None:
+        from .leakage import leakage_record
+
+        test_data = FeatureSet.load(args.features_test)
+        _check_features_match(test_data, classifier_sidecar, f"--features-test {args.features_test}")
+        provenance["leakage"] = leakage_record(classifier, train_data, test_data, device=device)
+        print(f"policy_train_vs_test_gap: {provenance['leakage']['policy_train_vs_test_gap']:+.4f} "
+              f"({'within' if provenance['leakage']['within_tolerance'] else 'OUTSIDE'} +-"
+              f"{provenance['leakage']['tolerance']})")
     result = train_dqn(cfg, train_data, val_data, classifier, out_path=out, provenance=provenance)
     metrics = result.val_metrics
     print(f"val (greedy, {metrics['episode_count']} episodes): accuracy {metrics['accuracy']:.4f}, macro recall "

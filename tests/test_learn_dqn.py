@@ -22,8 +22,9 @@ from test_learn_env import K, STOP, SumStub, informative_table, random_table, ti
 
 #: A few thousand steps, sized so that a 2-core CPU learns the informative-view problem in seconds.
 SHORT_RUN = DQNConfig(total_steps=8000, env_count=32, buffer_size=20000, batch_size=128, updates_per_iteration=1,
-                      learning_rate=1e-3, target_sync_steps=500, learning_starts=500, exploration_fraction=0.5,
-                      log_every_steps=1000, eval_every_steps=1000, all_rotations=False, hidden=32, progress=False)
+                      learning_rate=1e-3, target_sync_steps=500, learning_starts=500, exploration_steps=3500,
+                      log_every_steps=1000, eval_every_steps=1000, all_rotations=False, hidden=32, progress=False,
+                      plateau_patience=None)
 
 
 def random_network(feature_dim: int = 8, *, class_count: int = 5, seed: int = 0, **kwargs) -> ViewQNetwork:
@@ -138,9 +139,11 @@ def test_greedy_policy_never_repeats_a_view_in_episodes():
 @pytest.mark.parametrize("options", [
     pytest.param({"double_dqn": True}, id="double-dqn"),
     pytest.param({"class_prob_input": True, "all_rotations": True, "tau": 0.5}, id="class-probs-polyak"),
+    pytest.param({"dueling": True, "n_step": 3}, id="dueling-n-step"),
 ])
 def test_training_options_run(tmp_path, options):
-    """Double DQN, classifier-probability inputs and Polyak target updates train end to end."""
+    """Double DQN, classifier-probability inputs, Polyak target updates, the dueling head and
+    n-step returns train end to end."""
     cfg = dataclasses.replace(SHORT_RUN, total_steps=640, learning_starts=64, log_every_steps=320,
                               eval_every_steps=640, **options)
     result = train_dqn(cfg, random_table(6, seed=0), random_table(3, seed=1), tiny_classifier(),

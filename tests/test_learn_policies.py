@@ -285,7 +285,25 @@ def test_train_policy_flags_set_their_fields():
     assert (cfg.total_steps, cfg.learning_rate, cfg.time_limit_s, cfg.eval_every_steps) == (2048, 0.001, 12.5, 512)
     assert isinstance(cfg.total_steps, int)
     assert cfg.double_dqn is True and cfg.all_rotations is False and cfg.progress is False
-    assert cfg.env_count == 1024  # untouched fields keep their defaults
+    assert cfg.env_count == DQNConfig().env_count  # untouched fields keep their defaults
+
+
+def test_train_policy_convergence_flags_set_their_fields():
+    """The budget, schedule, n-step, dueling and plateau flags set their DQNConfig fields; 0 turns
+    the plateau stop and the fixed exploration schedule off (None), as the dataclass spells it."""
+    from learn.cli_base import config_kwargs
+    from learn.dqn import DQNConfig
+    from learn.policy_cli import DQN_FLAGS
+
+    args = _train_policy_args("--gradient-steps", "100", "--n-step", "3", "--dueling", "--plateau-patience", "0",
+                              "--exploration-steps", "0", "--plateau-min-delta", "0.5")
+    cfg = DQNConfig(**config_kwargs(args, DQN_FLAGS))
+    assert (cfg.gradient_steps, cfg.n_step, cfg.dueling, cfg.plateau_min_delta) == (100, 3, True, 0.5)
+    assert cfg.plateau_patience is None and cfg.exploration_steps is None
+    assert cfg.decay_steps == cfg.exploration_fraction * cfg.iterations * cfg.env_count
+    defaults = DQNConfig(**config_kwargs(_train_policy_args(), DQN_FLAGS))
+    assert (defaults.plateau_patience, defaults.exploration_steps) == (DQNConfig().plateau_patience,
+                                                                       DQNConfig().exploration_steps)
 
 
 def _fly(policy, rng, view_count=K):
