@@ -29,8 +29,11 @@ from .runtime import default_device
 __all__ = ["build_parser", "main"]
 
 TRAIN_CONVERGENCE_FLAGS: tuple[ConfigFlag, ...] = (
-    ConfigFlag("--patience", "patience_epochs", type=argtypes.positive_int, metavar="EPOCHS"),
-    ConfigFlag("--min-delta", "min_delta", type=argtypes.finite_float),
+    ConfigFlag("--patience", "patience_epochs", type=argtypes.positive_int, metavar="EPOCHS",
+               help="early stopping: stop after this many epochs without a val balanced-accuracy rise above "
+                    "--min-delta, keeping the best epoch (absent: run every epoch)"),
+    ConfigFlag("--min-delta", "min_delta", type=argtypes.finite_float,
+               help="early stopping: smallest rise of the val balanced accuracy that counts"),
     ConfigFlag("--resume", "resume"),
     ConfigFlag("--train-split", "train_split", type=str, choices=("train", "train-fit")),
 )
