@@ -29,7 +29,7 @@ import io
 import math
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch
@@ -153,17 +153,33 @@ def _restore(cfg: TrainConfig, out_path: Path, modules: dict[str, Any],
     return restored
 
 
-def train(cfg: TrainConfig) -> Path:
-    """Train one classifier and write its checkpoint, sidecar, log and curve.
+class _Setup(NamedTuple):
+    """What one classifier run trains with (:func:`_prepare`)."""
 
-    Args:
-        cfg: the run; ``cfg.model.view_count`` and ``class_count`` are replaced by the store's.
+    cfg: TrainConfig
+    """the run, with the store's view and class counts in its model config"""
+    info: Any
+    device: torch.device
+    generator: torch.Generator
+    use_amp: bool
+    model: MultiViewClassifier
+    plan: SubsetPlan
+    augment: SonarRandAugment
+    optimizer: torch.optim.Optimizer
+    loader: DataLoader
+    scheduler: Any
+    scaler: Any
+    train_set: ViewStackDataset
+    val_set: ViewStackDataset
 
-    Returns:
-        The checkpoint weights path.
-    """
-    from tqdm import tqdm
 
+def _split_set(cfg: TrainConfig, split: str, preload: bool) -> ViewStackDataset:
+    return ViewStackDataset(cfg.data_path, split, preload=preload, max_targets=cfg.max_targets,
+                            volume_bin_edges_m3=cfg.model.volume_bin_edges_m3, aspect_bin_count=cfg.model.aspect_bins)
+
+
+def _prepare(cfg: TrainConfig) -> _Setup:
+    """Seed, read the store, build the model, optimiser, schedule and loader."""
     device = resolve_device(cfg.device)
     generator = seed_everything(cfg.seed)
     use_amp = cfg.mixed_precision and device.type == "cuda"
@@ -178,13 +194,7 @@ def train(cfg: TrainConfig) -> Path:
     model_cfg = dataclasses.replace(cfg.model, view_count=info.view_count, class_count=len(info.class_names),
                                     aspect_bins=aspect_bins)
     cfg = dataclasses.replace(cfg, model=model_cfg)
-
-    def split_set(split: str, preload: bool) -> ViewStackDataset:
-        return ViewStackDataset(cfg.data_path, split, preload=preload, max_targets=cfg.max_targets,
-                                volume_bin_edges_m3=model_cfg.volume_bin_edges_m3,
-                                aspect_bin_count=model_cfg.aspect_bins)
-
-    train_set, val_set = split_set(cfg.train_split, cfg.preload), split_set("val", cfg.preload)
+    train_set, val_set = _split_set(cfg, cfg.train_split, cfg.preload), _split_set(cfg, "val", cfg.preload)
 
     model = build_model(model_cfg)
     if cfg.encoder_weights:
@@ -201,52 +211,80 @@ def train(cfg: TrainConfig) -> Path:
         optimizer, (lambda step: 0.5 * (1.0 + math.cos(math.pi * min(step, total_steps) / total_steps)))
         if cfg.cosine_schedule else (lambda step: 1.0))
     scaler = torch.amp.GradScaler(device.type, enabled=use_amp)
+    return _Setup(cfg, info, device, generator, use_amp, model, plan, augment, optimizer, loader, scheduler, scaler,
+                  train_set, val_set)
 
+
+def _train_epoch(run: _Setup, epoch: int) -> float:
+    """One pass over the training split; returns the mean loss per target.
+
+    Raises:
+        CheckpointError: the loss is not finite (training diverged; nothing is saved).
+    """
+    from tqdm import tqdm
+
+    cfg, model, device, generator = run.cfg, run.model, run.device, run.generator
+    model.train()
+    loss_sum, loss_count = 0.0, 0
+    bar = tqdm(run.loader, desc=f"epoch {epoch}/{cfg.epochs}", disable=not cfg.progress, leave=False)
+    for stack in bar:
+        stack = _to_device(stack, device)
+        target_count, view_count = stack.images.shape[:2]
+        with torch.no_grad():
+            images = run.augment(stack.images.flatten(0, 1))
+        with torch.autocast(device_type=device.type, dtype=torch.float16, enabled=run.use_amp):
+            features = model.encode(images).view(target_count, view_count, -1)
+        loss = batch_loss(model, stack, features.float(), run.plan, shuffle_order=cfg.shuffle_capture_order,
+                          generator=generator)
+        run.optimizer.zero_grad(set_to_none=True)
+        run.scaler.scale(loss).backward()
+        if cfg.grad_clip_norm > 0:
+            run.scaler.unscale_(run.optimizer)
+            torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip_norm)
+        run.scaler.step(run.optimizer)
+        run.scaler.update()
+        run.scheduler.step()
+        loss_sum += finite_loss(float(loss.detach()), f"epoch {epoch}") * target_count
+        loss_count += target_count
+        bar.set_postfix(loss=f"{loss_sum / loss_count:.4f}")
+    return loss_sum / max(loss_count, 1)
+
+
+def train(cfg: TrainConfig) -> Path:
+    """Train one classifier and write its checkpoint, sidecar, log and curve.
+
+    Args:
+        cfg: the run; ``cfg.model.view_count`` and ``class_count`` are replaced by the store's.
+
+    Returns:
+        The checkpoint weights path.
+    """
+    from tqdm import tqdm
+
+    run = _prepare(cfg)
+    cfg, model, model_cfg, generator = run.cfg, run.model, run.cfg.model, run.generator
     out_path = Path(cfg.out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
     log_path = out_path.with_name(out_path.stem + ".train-log.csv")
-    curve_path = out_path.with_name(out_path.stem + ".train-curve.png")
-    tqdm.write(f"training {model_cfg.kind.value} on {device_description(device)}: "
-               f"{len(train_set)} train / {len(val_set)} val targets, {info.view_count} views, "
+    tqdm.write(f"training {model_cfg.kind.value} on {device_description(run.device)}: "
+               f"{len(run.train_set)} train / {len(run.val_set)} val targets, {run.info.view_count} views, "
                f"encoder {model_cfg.encoder.arch.value} ({count_parameters(model.encoder):,} parameters), "
-               f"{cfg.epochs} epochs of {len(loader)} steps")
+               f"{cfg.epochs} epochs of {len(run.loader)} steps")
 
     rows: list[dict[str, Any]] = []
     best_epoch, best_state, stop_reason = 0, None, "budget"
     stopper = PlateauStopper(cfg.patience_epochs, cfg.min_delta)
-    modules = {"model": model, "optimizer": optimizer, "scheduler": scheduler, "scaler": scaler}
+    modules = {"model": model, "optimizer": run.optimizer, "scheduler": run.scheduler, "scaler": run.scaler}
     restored = _restore(cfg, out_path, modules, generator)
     if restored is not None:
         rows, best_epoch, best_state, stopper = (restored["extra"][k] for k in _RESUMED)
     first_epoch, started = (1, time.time()) if restored is None else (restored["epoch"] + 1, restored["started"])
     for epoch in range(first_epoch, cfg.epochs + 1):
-        model.train()
-        epoch_start, loss_sum, loss_count = time.time(), 0.0, 0
-        bar = tqdm(loader, desc=f"epoch {epoch}/{cfg.epochs}", disable=not cfg.progress, leave=False)
-        for stack in bar:
-            stack = _to_device(stack, device)
-            target_count, view_count = stack.images.shape[:2]
-            with torch.no_grad():
-                images = augment(stack.images.flatten(0, 1))
-            with torch.autocast(device_type=device.type, dtype=torch.float16, enabled=use_amp):
-                features = model.encode(images).view(target_count, view_count, -1)
-            loss = batch_loss(model, stack, features.float(), plan, shuffle_order=cfg.shuffle_capture_order,
-                              generator=generator)
-            optimizer.zero_grad(set_to_none=True)
-            scaler.scale(loss).backward()
-            if cfg.grad_clip_norm > 0:
-                scaler.unscale_(optimizer)
-                torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip_norm)
-            scaler.step(optimizer)
-            scaler.update()
-            scheduler.step()
-            loss_sum += finite_loss(float(loss.detach()), f"epoch {epoch}") * target_count
-            loss_count += target_count
-            bar.set_postfix(loss=f"{loss_sum / loss_count:.4f}")
-        train_loss = loss_sum / max(loss_count, 1)
-        val_accuracy = _validation_accuracy(model, val_set, plan, device, cfg.eval_batch_size)
+        epoch_start = time.time()
+        train_loss = _train_epoch(run, epoch)
+        val_accuracy = _validation_accuracy(model, run.val_set, run.plan, run.device, cfg.eval_batch_size)
         rows.append({"epoch": epoch, "train_loss": round(train_loss, 6), "val_accuracy": round(val_accuracy, 6),
-                     "lr": optimizer.param_groups[0]["lr"], "seconds": round(time.time() - epoch_start, 2)})
+                     "lr": run.optimizer.param_groups[0]["lr"], "seconds": round(time.time() - epoch_start, 2)})
         improved = stopper.update(val_accuracy)
         if improved:
             best_epoch = epoch
@@ -267,24 +305,33 @@ def train(cfg: TrainConfig) -> Path:
             save_training_state(resume_path(out_path), config=config_to_dict(cfg), epoch=epoch, generator=generator,
                                 elapsed_s=time.time() - started, modules=modules,
                                 extra=dict(zip(_RESUMED, (rows, best_epoch, best_state, stopper))))
-    epochs_run = len(rows)
+    model.load_state_dict(best_state)
+    history = {"epochs_run": len(rows), "best_epoch": best_epoch, "stop_reason": stop_reason, "started": started}
+    return _finish(run, rows, history, out_path)
+
+
+def _finish(run: _Setup, rows: list[dict[str, Any]], history: dict[str, Any], out_path: Path) -> Path:
+    """Curve, IMVP's Bayes net, the final val and test accuracies, then checkpoint and sidecar."""
+    from tqdm import tqdm
+
+    cfg, model, model_cfg, device = run.cfg, run.model, run.cfg.model, run.device
+    curve_path = out_path.with_name(out_path.stem + ".train-curve.png")
     try:
-        plot_training_curve(rows, best_epoch, f"{model_cfg.kind.value}, seed {cfg.seed}", curve_path)
+        plot_training_curve(rows, history["best_epoch"], f"{model_cfg.kind.value}, seed {cfg.seed}", curve_path)
     except ImportError:  # a GPU machine without matplotlib: `python -m learn replot` draws it later from the CSV
         print(f"matplotlib is not installed: skipped {curve_path}")
 
-    model.load_state_dict(best_state)
     if model_cfg.kind == ModelKind.IMVP:
-        cpt_set = train_set if cfg.cpt_split == "train" else val_set
+        cpt_set = run.train_set if cfg.cpt_split == "train" else run.val_set
         _fit_imvp_bayes_net(model, cpt_set, device, cfg.eval_batch_size)
-    val_accuracy_fp32 = _validation_accuracy(model, val_set, plan, device, cfg.eval_batch_size)
+    val_accuracy_fp32 = _validation_accuracy(model, run.val_set, run.plan, device, cfg.eval_batch_size)
     round_to_saved_precision(model, cfg.save_dtype)
-    val_accuracy = _validation_accuracy(model, val_set, plan, device, cfg.eval_batch_size)
-    test_set = split_set("test", False)
-    test_accuracy = _validation_accuracy(model, test_set, plan, device, cfg.eval_batch_size)
-    tqdm.write(f"best epoch {best_epoch}: val balanced accuracy {val_accuracy:.4f} "
+    val_accuracy = _validation_accuracy(model, run.val_set, run.plan, device, cfg.eval_batch_size)
+    test_set = _split_set(cfg, "test", False)
+    test_accuracy = _validation_accuracy(model, test_set, run.plan, device, cfg.eval_batch_size)
+    tqdm.write(f"best epoch {history['best_epoch']}: val balanced accuracy {val_accuracy:.4f} "
                f"({cfg.save_dtype}; {val_accuracy_fp32:.4f} at float32), test {test_accuracy:.4f}")
-
+    info = run.info
     provenance = {
         "training_config": config_to_dict(cfg),
         "dataset": {
@@ -293,7 +340,7 @@ def train(cfg: TrainConfig) -> Path:
             "view_count": info.view_count,
             "image_shape": list(info.image_shape),
             "class_names": list(info.class_names),
-            "split_sizes": {"train": len(train_set), "val": len(val_set), "test": len(test_set)},
+            "split_sizes": {"train": len(run.train_set), "val": len(run.val_set), "test": len(test_set)},
             "train_split": cfg.train_split,
             "seed": info.attrs.get("seed"),
             "version": info.attrs.get("version"),
@@ -304,22 +351,22 @@ def train(cfg: TrainConfig) -> Path:
         "commit": git_commit(),
         "device": device_description(device),
         "torch_version": torch.__version__,
-        "mixed_precision": use_amp,
+        "mixed_precision": run.use_amp,
         "date_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         "epochs": cfg.epochs,
-        "epochs_run": epochs_run,
-        "best_epoch": best_epoch,
-        "stop_reason": stop_reason,
+        "epochs_run": history["epochs_run"],
+        "best_epoch": history["best_epoch"],
+        "stop_reason": history["stop_reason"],
         "early_stopping": {"patience_epochs": cfg.patience_epochs, "min_delta": cfg.min_delta,
                            "metric": "val balanced accuracy"},
-        "training_seconds": round(time.time() - started, 1),
+        "training_seconds": round(time.time() - history["started"], 1),
         "metric": "balanced accuracy: mean over view counts 1..K of the accuracy over all subsets of that size",
         "val_accuracy": val_accuracy,
         "val_accuracy_float32": val_accuracy_fp32,
         "test_accuracy": test_accuracy,
         "parameter_count": {"encoder": count_parameters(model.encoder), "total": count_parameters(model)},
         "feature_dim": model.feature_dim,
-        "train_log": log_path.name,
+        "train_log": out_path.with_name(out_path.stem + ".train-log.csv").name,
         "train_curve": curve_path.name,
     }
     saved = save_checkpoint(model, out_path, provenance=provenance, dtype=cfg.save_dtype)
