@@ -40,16 +40,23 @@ EVALUATE_ARGS = [
     "--strategy", "both", "--views", "replay", "--device", "cpu", "--no-plots", "--no-progress",
 ]
 
-GOLDEN_STORE = {
-    "config": "be9156b092ec60b37b93c7f3e671df4340061b6b5e032bc61d7e027b8075b5c0",
-    "arrays": "5614af5aa2d2a8e8071591123243985cd06e3950814fb2b75f7e48533cc91cb5",
-}
-GOLDEN_RENDER = "ed34eb81c487002ad7c92ffdca899076dd711b9912250ab6091a32f03d040ca4"
+# The pixels and arrays: recorded before the restructuring and unchanged since (the sharded store
+# layout, the physical model's new config fields and the survey-geometry Single Pass LM left them
+# alone).
+GOLDEN_STORE_ARRAYS = "5614af5aa2d2a8e8071591123243985cd06e3950814fb2b75f7e48533cc91cb5"
+GOLDEN_RENDER_ARRAYS = "f59d2bc0e5fa11d75438dd953652374cd53272afceeff57f484302363a4fe5bf"
+# What deliberately changed once since the first recording: the store's config and the view's
+# metadata gained the physical model's fields (physics_version, motion, poses, seabed and material
+# models, all at their legacy values here); Table I's Single Pass LM row is classified from the
+# survey line's own crop (assets/features/sv.survey-views.npz) instead of an OID view. Table II and
+# the SR tables' other rows are as first recorded.
+GOLDEN_STORE_CONFIG = "472e215379d379c3e2e4f93c9fb65487fa4d37eb05968eec61cacc13522f907a"
+GOLDEN_RENDER = "ea77ad21089f2555222049b76657c44aa354b91e0d1f6ad7f80d51c2b5f9e60f"
 GOLDEN_TABLES = {
-    "evaluation.json:metrics": "0e49217106697df912e33d59282d3882fc24cf50e569dcef193115f14927d174",
-    "evaluation.json:per_seed": "52505190693b56e1ba18f838cded8a2708e21e8923672a4fb7c0dae04372eb4d",
-    "table1.csv": "7949ac13f1f418defc8d93bab62cfb05ae4ef0512b222febb7e5a5bce504978f",
-    "table1_sr.csv": "1424c25425907ac2e400449d1805c4170a4ad99f699ce3d573f3e47f42c4255c",
+    "evaluation.json:metrics": "cd410eab83cfcbedbcd30f04f89cab4b3042cbe9c9093ddf555ba391ea1eaf13",
+    "evaluation.json:per_seed": "e85d4679d4d409a2b4381786e7b001e9be1d7a8798ed01907900a5b233051ba8",
+    "table1.csv": "82406874ac116550a97cc2c242de5f07666bd03cc637f29b2efa9e5e6f868db3",
+    "table1_sr.csv": "5b8c0baea33138a5e368928494236251e918b509279e89ad77dcf9c2095d284a",
     "table2.csv": "86f56d928578a753b9ea231db754a9b7e03134d9937695cf6038d2fe7b6a505c",
     "table2_sr.csv": "38ce6e26f083ee71c561a95e0a4c9e557884ec3a701f7fc39a3dc7fdda21ea41",
 }
@@ -80,16 +87,17 @@ def store_digests(store_dir: Path) -> dict[str, str]:
     return {"config": _sha256(_canonical_json(root.attrs["config"])), "arrays": arrays.hexdigest()}
 
 
-def render_digest(npz_path: Path) -> str:
-    """SHA-256 of a rendered view's arrays and of its metadata without the package version."""
+def render_digests(npz_path: Path) -> tuple[str, str]:
+    """SHA-256 of a rendered view's arrays, and of the arrays with its metadata (less the version)."""
     with np.load(npz_path) as data:
         digest = hashlib.sha256()
         for name in ("image", "labels", "range_m", "along_m"):
             digest.update(_array_digest(name, data[name]))
         meta = json.loads(str(data["meta"]))
+    arrays = digest.hexdigest()
     meta.pop("version", None)
     digest.update(_canonical_json(meta))
-    return digest.hexdigest()
+    return arrays, digest.hexdigest()
 
 
 def table_digests(out_dir: Path) -> dict[str, str]:
@@ -112,7 +120,7 @@ def test_small_store_bytes_are_unchanged(golden_dir):
 
     store = golden_dir / "store"
     assert main([*DATASET_ARGS, "--out", str(store)]) == 0
-    assert store_digests(store) == GOLDEN_STORE
+    assert store_digests(store) == {"config": GOLDEN_STORE_CONFIG, "arrays": GOLDEN_STORE_ARRAYS}
 
 
 def test_render_bytes_are_unchanged(golden_dir):
@@ -121,7 +129,7 @@ def test_render_bytes_are_unchanged(golden_dir):
 
     out = golden_dir / "cone.npz"
     assert main([*RENDER_ARGS, "--out", str(out)]) == 0
-    assert render_digest(out) == GOLDEN_RENDER
+    assert render_digests(out) == (GOLDEN_RENDER_ARRAYS, GOLDEN_RENDER)
 
 
 def test_replayed_tables_are_unchanged(golden_dir):

@@ -145,8 +145,11 @@ def test_identity_of_a_store_from_before_the_ranges(tmp_path):
     check_identity(tmp_path, attrs, DatasetConfig(target_count=4, scene=SceneRanges()))
     with pytest.raises(DatasetError, match="--size-spread 1, not 1.5.*add --difficulty easy"):
         check_identity(tmp_path, attrs, DatasetConfig(target_count=4, scene=SceneRanges(size_spread=1.5)))
-    with pytest.raises(DatasetError, match="--size-spread 1, not 1.15; add --difficulty easy to finish it"):
+    # two whole presets: the refusal names the presets, not the first knob in which they differ
+    with pytest.raises(DatasetError, match="made with --difficulty easy, not --difficulty calibrated; "
+                                           "add --difficulty easy to finish it") as refused:
         check_identity(tmp_path, attrs, DatasetConfig(target_count=4))
+    assert "--size-spread" not in str(refused.value)
 
 
 def test_command_line_presets_and_knobs():

@@ -16,7 +16,6 @@ import numpy as np
 
 from .. import __version__
 from ..errors import ConfigError, DatasetError
-from ..scene import SceneRanges
 from .config import DatasetConfig
 from .layout import StoreLayout, array_specs, expected_array_metadata
 
@@ -44,7 +43,21 @@ _FLAGS = {
     "scene.terrain_amplitude_scale": "--terrain-amplitude-scale",
     "scene.mu_jitter": "--mu-jitter",
     "scene.view_noise_level": "--view-noise",
+    "sonar.physics_version": "--difficulty",
+    "scene.pose_model": "--pose-model",
+    "scene.seabed_model": "--seabed-model",
+    "scene.material_model": "--material-model",
 }
+
+
+def _preset_name(scene) -> str | None:
+    """The ``--difficulty`` preset whose ranges are exactly ``scene`` (a JSON dict), or None."""
+    from ..scene import DIFFICULTY_PRESETS
+
+    for name, preset in DIFFICULTY_PRESETS.items():
+        if _json(preset.to_dict()) == scene:
+            return name
+    return None
 
 
 def _first_difference(old, new, prefix: str = ""):
@@ -76,11 +89,18 @@ def check_identity(path: Path, attrs: dict, config: DatasetConfig) -> None:
         stored = _json(DatasetConfig.from_dict(stored).to_dict())
     except (ConfigError, TypeError, ValueError, AttributeError):
         pass
-    found = _first_difference(stored, _json(config.to_dict()))
+    wanted = _json(config.to_dict())
+    found = _first_difference(stored, wanted)
     if found:
         key, old, new = found
-        if key.startswith("scene.") and isinstance(stored, dict) and stored.get("scene") == _json(SceneRanges().to_dict()):
-            fix = f"add --difficulty easy to finish it (it has the easy ranges), or use another --out or delete {path}"
+        made_with = _preset_name(stored.get("scene")) if isinstance(stored, dict) else None
+        asked_for = _preset_name(wanted.get("scene"))
+        if key.startswith("scene.") and made_with and asked_for and made_with != asked_for:
+            # both sides are whole presets: name the preset, not the first knob in which they differ
+            raise DatasetError(f"{path} was made with --difficulty {made_with}, not --difficulty {asked_for}; "
+                               f"add --difficulty {made_with} to finish it, or use another --out or delete {path}")
+        if key.startswith("scene.") and made_with:
+            fix = f"add --difficulty {made_with} to finish it (it has those ranges), or use another --out or delete {path}"
         if key in _FLAGS:
             raise DatasetError(f"{path} was made with {_FLAGS[key]} {_describe(old)}, not {_describe(new)}; {fix}")
         raise DatasetError(f"{path} was made with {key} = {_describe(old)}, not {_describe(new)}; {fix}")
