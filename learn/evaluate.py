@@ -240,6 +240,23 @@ def _imvp_policy_metrics(model: MultiViewClassifier, encoded: EncodedSplit, clas
     }
 
 
+def _load_for_evaluation(checkpoint, data, split: str, fusion: str | None, torch_device):
+    """The checkpoint (with ``fusion`` applied, SV only) and the split of the store, checked to match."""
+    loaded = load_checkpoint(checkpoint, device=torch_device)
+    model, config = loaded.model, loaded.model.config
+    if fusion is not None:
+        if config.kind != ModelKind.SV:
+            raise ConfigError(f"--fusion applies to sv models only (checkpoint is {config.kind.value})")
+        model.fusion = Fusion(fusion)
+    dataset = ViewStackDataset(data, split, volume_bin_edges_m3=config.volume_bin_edges_m3,
+                               aspect_bin_count=config.aspect_bins)
+    info = dataset.info
+    if info.view_count != config.view_count or len(info.class_names) != config.class_count:
+        raise ConfigError(f"store {data} has {info.view_count} views and {len(info.class_names)} classes, "
+                          f"checkpoint expects {config.view_count} and {config.class_count}")
+    return loaded, dataset
+
+
 def evaluate_checkpoint(
     checkpoint: str | Path,
     data: str | Path,
@@ -272,18 +289,8 @@ def evaluate_checkpoint(
     if split not in SPLITS:
         raise ConfigError(f"--split must be one of {', '.join(SPLITS)} (got {split!r})")
     torch_device = resolve_device(device)
-    loaded = load_checkpoint(checkpoint, device=torch_device)
-    model, config = loaded.model, loaded.model.config
-    if fusion is not None:
-        if config.kind != ModelKind.SV:
-            raise ConfigError(f"--fusion applies to sv models only (checkpoint is {config.kind.value})")
-        model.fusion = Fusion(fusion)
-    dataset = ViewStackDataset(data, split, volume_bin_edges_m3=config.volume_bin_edges_m3,
-                               aspect_bin_count=config.aspect_bins)
-    info = dataset.info
-    if info.view_count != config.view_count or len(info.class_names) != config.class_count:
-        raise ConfigError(f"store {data} has {info.view_count} views and {len(info.class_names)} classes, "
-                          f"checkpoint expects {config.view_count} and {config.class_count}")
+    loaded, dataset = _load_for_evaluation(checkpoint, data, split, fusion, torch_device)
+    model, config, info = loaded.model, loaded.model.config, dataset.info
     view_counts = parse_view_counts(views, config.view_count)
     subsets = [s for s in enumerate_subsets(config.view_count) if len(s) in view_counts]
     encoded = encode_dataset(model, dataset, device=torch_device, batch_size=batch_size, progress=progress)

@@ -15,7 +15,9 @@ from pathlib import Path
 import numpy as np
 
 from .argtypes import finite_float, non_negative_int, seed
+from .device import quiet_warp, resolve_device
 from .errors import ProjectError, os_error_line
+
 
 TARGETS = ("cylinder", "cone", "block", "pyramid", "rock")
 
@@ -25,30 +27,6 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message: str):  # noqa: D401 - argparse API
         self.exit(2, f"error: {message} (see {self.prog} --help)\n")
-
-
-def _quiet_warp() -> None:
-    import warp as wp
-
-    wp.config.log_level = logging.WARNING
-
-
-def resolve_device(name: str | None) -> str:
-    """'cpu', 'cuda' or 'cuda:N'; default CUDA where available. Raises SonarSimError if unusable."""
-    _quiet_warp()
-    import warp as wp
-
-    from .errors import ConfigError
-
-    if name is None:
-        return "cuda:0" if wp.is_cuda_available() else "cpu"
-    if name.startswith("cuda"):
-        if not wp.is_cuda_available():
-            raise ConfigError(f"--device {name}: no CUDA device on this machine; use --device cpu")
-        return "cuda:0" if name == "cuda" else name
-    if name != "cpu":
-        raise ConfigError(f"--device must be cpu, cuda or cuda:N (got {name!r})")
-    return name
 
 
 def _add_sonar_options(p: argparse.ArgumentParser) -> None:
@@ -277,7 +255,7 @@ def cmd_dataset(args) -> int:
     config = dataset_config_from_args(args)
     use_ray = args.ray is not None or (args.workers or 1) > 1
     # With Ray the workers' devices count, not this machine's: the cluster checks --device.
-    _quiet_warp()
+    quiet_warp()
     device = args.device if use_ray else resolve_device(args.device)
     _check_dataset_size(config, args, device)
     summary = generate_dataset(

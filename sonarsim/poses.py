@@ -26,7 +26,7 @@ import math
 import numpy as np
 
 from .errors import ConfigError
-from .targets import CLASS_SHAPES, TargetSpec, _body_mesh, check_dims, spread_range
+from .targets import CLASS_SHAPES, TargetSpec, _body_mesh, check_dims, sample_target, spread_range
 
 NOSE_DOWN_PITCH_DEG = (25.0, 60.0)
 """Pitch of a nose-down cylinder's axis [deg]."""
@@ -102,3 +102,12 @@ def sample_posed_target(rng: np.random.Generator, class_name: str, pose_model: s
     height = posed_height_m(class_name, dims, roll, tilt, shape_seed)
     return TargetSpec(class_name=class_name, dims_m=dims, yaw_rad=float(yaw) if yaw_rad is None else float(yaw_rad),
                       tilt_rad=float(tilt), roll_rad=float(roll), burial_m=burial * height, shape_seed=shape_seed)
+
+
+def sample_target_with_pose(rng: np.random.Generator, class_name: str, pose_model: str = "legacy", **draw) -> TargetSpec:
+    """Draw a target under a pose model: 'legacy' (``targets.sample_target``: yaw and a small tilt),
+    'resting' or 'authors' (:func:`sample_posed_target`). ``draw`` holds the other keyword arguments
+    of those functions (dims_m, yaw_rad, size_spread, tilt_scale, burial_fraction)."""
+    if pose_model == "legacy":
+        return sample_target(rng, class_name, **draw)
+    return sample_posed_target(rng, class_name, pose_model, **draw)

@@ -12,7 +12,8 @@ import numpy as np
 from .config import Materials, SonarConfig
 from .errors import ConfigError
 from .materials import CLASS_MATERIALS, MATERIALS
-from .targets import BURIAL_FRACTION_RANGE, CLASS_SHAPES, POSE_MODELS, TargetSpec, sample_target, spread_range
+from .poses import sample_target_with_pose
+from .targets import BURIAL_FRACTION_RANGE, CLASS_SHAPES, POSE_MODELS, TargetSpec, spread_range
 from .terrain import SEABED_MODELS, SEABED_TYPES, TerrainSpec, sample_seabed, sample_terrain
 
 MATERIAL_MODELS = ("legacy", "physical")
@@ -225,8 +226,9 @@ def sample_scene(
         jitter_materials: draw mu around the nominal values (off for exact physics checks).
         ranges: how widely sizes, tilt, burial, relief and mu are drawn.
     """
-    target = sample_target(rng, class_name, dims_m=dims_m, yaw_rad=yaw_rad, size_spread=ranges.size_spread,
-                           tilt_scale=ranges.tilt_scale, burial_fraction=ranges.burial_fraction, pose_model=ranges.pose_model)
+    target = sample_target_with_pose(rng, class_name, ranges.pose_model, dims_m=dims_m, yaw_rad=yaw_rad,
+                                     size_spread=ranges.size_spread, tilt_scale=ranges.tilt_scale,
+                                     burial_fraction=ranges.burial_fraction)
     if ranges.seabed_model == "types":
         terrain = sample_seabed(rng, terrain_kind, amplitude_scale=ranges.terrain_amplitude_scale)
     else:

@@ -117,7 +117,7 @@ def _check_outputs(args, spec) -> None:
 
 
 def cmd_swath(args) -> int:
-    from .cli import resolve_device
+    from .device import resolve_device
     from .provenance import provenance_record
     from .swath_store import open_survey, read_line, render_survey, waterfall_display, write_png
 

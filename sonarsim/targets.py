@@ -130,7 +130,6 @@ def sample_target(
     size_spread: float = 1.0,
     tilt_scale: float = 1.0,
     burial_fraction=BURIAL_FRACTION_RANGE,
-    pose_model: str = "legacy",
 ) -> TargetSpec:
     """Draw a target of a class with random size (unless given), yaw (unless given), tilt and burial.
 
@@ -142,13 +141,9 @@ def sample_target(
         size_spread: the class's dimension ranges widened about their centres by this factor.
         tilt_scale: the class's tilt range times this factor.
         burial_fraction: (min, max) burial as a fraction of the target's height.
-        pose_model: 'legacy' (yaw and a small tilt), 'resting' or 'authors' (``poses.draw_pose``).
-    """
-    if pose_model != "legacy":
-        from .poses import sample_posed_target
 
-        return sample_posed_target(rng, class_name, pose_model, dims_m=dims_m, yaw_rad=yaw_rad, size_spread=size_spread,
-                                   tilt_scale=tilt_scale, burial_fraction=burial_fraction)
+    The legacy pose (yaw and a small tilt); ``poses.sample_target_with_pose`` draws the others.
+    """
     if class_name not in CLASS_SHAPES:
         raise ConfigError(f"unknown target {class_name!r}; choose one of {', '.join(CLASS_NAMES)}")
     shape = CLASS_SHAPES[class_name]

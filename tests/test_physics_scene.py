@@ -6,16 +6,16 @@ import math
 import numpy as np
 import pytest
 
-from sonarsim.poses import AUTHORS_LARGEST_DIMENSION_M, NOSE_DOWN_BURIAL_FRACTION, posed_height_m
+from sonarsim.poses import AUTHORS_LARGEST_DIMENSION_M, NOSE_DOWN_BURIAL_FRACTION, posed_height_m, sample_target_with_pose
 from sonarsim.scene import DIFFICULTY_PRESETS, SceneRanges, sample_scene
-from sonarsim.targets import sample_target, target_mesh
+from sonarsim.targets import target_mesh
 from sonarsim.terrain import RIPPLE_HEIGHT_RANGE_M, RIPPLE_WAVELENGTH_RANGE_M, SEABED_TYPES, sample_seabed
 
 
 def resting(class_name, seed, **ranges):
     settings = dict(tilt_scale=0.0, burial_fraction=(0.0, 0.0))
     settings.update(ranges)
-    return sample_target(np.random.default_rng(seed), class_name, pose_model="resting", **settings)
+    return sample_target_with_pose(np.random.default_rng(seed), class_name, "resting", **settings)
 
 
 def lowest_vertices(spec, tolerance_m=1e-4) -> int:
@@ -74,7 +74,7 @@ def test_nose_down_cylinders_are_steep_and_partly_buried():
 def test_authors_convention():
     """The authors' poses: roll, pitch and yaw within +-90 deg, the largest dimension 0.5 m."""
     for seed in range(20):
-        spec = sample_target(np.random.default_rng(seed), "block", pose_model="authors")
+        spec = sample_target_with_pose(np.random.default_rng(seed), "block", "authors")
         assert max(spec.dims_m) == pytest.approx(AUTHORS_LARGEST_DIMENSION_M)
         for angle in (spec.roll_rad, spec.tilt_rad, spec.yaw_rad):
             assert abs(angle) <= math.pi / 2
