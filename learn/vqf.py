@@ -4,7 +4,7 @@
 angular view graph of the captured views. :func:`greedy_action` is the one masked greedy choice
 that every user of a trained V-QF makes: the training loop's exploitation step, the batched
 rollouts (:func:`greedy_actions`), the policy evaluation (:class:`learn.policies.VQFPolicy`)
-and the surveys (``planning.classified``). Training is :mod:`learn.dqn`; checkpoints are
+and the surveys (``planning.evaluation.classified``). Training is :mod:`learn.dqn`; checkpoints are
 :func:`learn.checkpoint.save_policy_checkpoint` / :func:`learn.checkpoint.load_policy_checkpoint`.
 """
 

@@ -5,7 +5,7 @@ Example (the paper's exhaustive baseline, 3 seeds x 100 surveys, a few seconds):
     python -m planning survey --preset paper --policy exhaustive --seeds 3 --surveys 100 \\
         --out results/paper-exhaustive.json --plot results/paper-exhaustive.png
 
-Every row of the paper's Tables I and II from the shipped checkpoints (``planning.experiment``)::
+Every row of the paper's Tables I and II from the shipped checkpoints (``planning.evaluation.experiment``)::
 
     python -m planning evaluate --preset paper --seeds 3 --surveys 100 --out results/
     python -m planning evaluate --preset authors-code --out results/   # into results/authors-code/
@@ -28,7 +28,7 @@ from .survey_model import Strategy
 from .config import PRESETS, SurveyConfig, describe_presets
 from .errors import ConfigError, LayoutError, PlanningError
 from .evaluate import evaluate
-from .survey_record import result_record, write_json
+from .evaluation.survey_record import result_record, write_json
 from .policies import POLICY_NAMES, make_policy
 
 
@@ -95,7 +95,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _add_evaluate(commands, formatter) -> None:
     """The ``evaluate`` subcommand: the paper's Tables I and II from the shipped assets."""
-    from .assets import default_assets_dir
+    from .evaluation.assets import default_assets_dir
 
     evaluate = commands.add_parser(
         "evaluate",
@@ -120,7 +120,7 @@ def _add_evaluate(commands, formatter) -> None:
     evaluate.add_argument("--device", default="cpu",
                           help="torch device of the models (live: also the renderer's)")
     evaluate.add_argument("--methods", default=None,
-                          help="comma-separated row keys to run (see planning.tables); unset: every row")
+                          help="comma-separated row keys to run (see planning.evaluation.tables); unset: every row")
     evaluate.add_argument("--view-gcn-policy", choices=["vqf", "rand1"], default="vqf",
                           help="View-GCN's views: GMVATR + AVG V-QF's choices, or RAND1")
     evaluate.add_argument("--target-count", type=int, default=None,
@@ -216,7 +216,7 @@ def _evaluate(args: argparse.Namespace, argv: list[str]) -> int:
     # Heavy modules (torch, torch_geometric, warp) load here, so that `survey` stays light.
     import warnings
 
-    from .experiment import LiveOptions, TablesConfig, output_dir, run_tables, write_outputs
+    from .evaluation.experiment import LiveOptions, TablesConfig, output_dir, run_tables, write_outputs
 
     warnings.filterwarnings("ignore", message=r".*torch\.jit\.script.*deprecated", category=FutureWarning)
     if args.views == "live":  # as sonarsim's CLI: no Warp banner in the middle of the progress bar

@@ -6,7 +6,7 @@ policy (target i gets a child keyed by i, see ``planning.survey.target_generator
 the same layouts and the same policy draws.
 
 The JSON record of an evaluation, and how its times compare with the paper's, are
-``planning.survey_record``.
+``planning.evaluation.survey_record``.
 """
 
 from __future__ import annotations

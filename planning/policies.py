@@ -2,11 +2,11 @@
 
 The protocol (:class:`ViewContext`, :class:`ViewPolicy`) and every simple policy (single pass,
 EXH, FIRST-k, RAND1, RAND2) are :mod:`learn.view_policies`, which the policy evaluation uses too.
-The learned ones fly by asking a view bank (``planning.classified.ViewBank``: the views, V-QF's
+The learned ones fly by asking a view bank (``planning.evaluation.classified.ViewBank``: the views, V-QF's
 greedy action from :func:`learn.vqf.greedy_action`, IMVP's next view) for each decision:
 :class:`VQFPolicy`, :class:`IMVPPolicy`, and RAND2 with V-QF's counts (:func:`rand2_policy`).
 :func:`make_policy` builds a policy from the survey CLI's names, :func:`make_view_policy` from a
-table row's key (``planning.tables.POLICY_KEYS``).
+table row's key (``planning.evaluation.tables.POLICY_KEYS``).
 
 It imports :mod:`learn.view_policies` only (numpy) and reaches the bank by duck typing: planning
 proper loads no torch and nothing of the evaluation harness.
@@ -135,7 +135,7 @@ class IMVPPolicy:
 
 
 def make_view_policy(key: str, bank: Any, targets: Any) -> ViewPolicy:
-    """The view policy of a table row (``planning.tables.POLICY_KEYS``) for one survey.
+    """The view policy of a table row (``planning.evaluation.tables.POLICY_KEYS``) for one survey.
 
     Raises:
         ConfigError: an unknown key.

@@ -74,7 +74,7 @@ fi
 if [ "${EXPORT:-1}" = 1 ]; then
   first=${SEEDS%% *}
   log "feature tables of seed $first (test: features and subset predictions; train, val: features for the policies)"
-  # What the survey evaluation reads (planning.assets): GMVATR's with and without AVG keep their
+  # What the survey evaluation reads (planning.evaluation.assets): GMVATR's with and without AVG keep their
   # encoder features (V-QF's input); the others only their predictions, to keep assets/ small.
   declare -A slim=([view-gcn]="--no-features" [sv]="--no-features --no-subset-probs" [imvp]="--no-features --no-subset-probs")
   for model in $MODELS; do

@@ -28,8 +28,8 @@ from learn.export_features import export_features, load_feature_table
 from test_learn_data import make_toy_store, one_torch_thread  # noqa: F401  (autouse fixture)
 from test_learn_models import tiny_model
 
-from planning.assets import CLASSIFIER_KINDS, POLICY_KINDS
-from planning.tables import COLUMNS, TABLE_ORDER, paper_methods
+from planning.evaluation.assets import CLASSIFIER_KINDS, POLICY_KINDS
+from planning.evaluation.tables import COLUMNS, TABLE_ORDER, paper_methods
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 METHOD_NAMES = {method.key: method.name for method in paper_methods()}
@@ -310,8 +310,8 @@ def test_imvp_and_capture_order_agree_with_learn(tiny_assets):
     """IMVP flies what its greedy planner chooses, and GMVATR + AVG classifies the legs flown in
     capture order. (V-QF's choice is one function, ``learn.vqf.greedy_action``, for both.)"""
     from learn.frozen import FrozenClassifier
-    from planning.assets import load_assets
-    from planning.classified import ReplayBank
+    from planning.evaluation.assets import load_assets
+    from planning.evaluation.classified import ReplayBank
 
     assets = load_assets(tiny_assets, classifier_kinds=CLASSIFIER_KINDS, table_kinds=CLASSIFIER_KINDS,
                          policy_kinds=POLICY_KINDS)
@@ -340,8 +340,8 @@ def test_survey_captures_match_the_ring(tiny_assets):
     """In a simulated survey each contact's slots map to ring views (c + s) mod K, and the V-QF's captures
     are its own rollout from that first leg."""
     from planning import SurveyConfig, random_layout, simulate_survey
-    from planning.assets import load_assets
-    from planning.classified import ReplayBank, ring_of, survey_items
+    from planning.evaluation.assets import load_assets
+    from planning.evaluation.classified import ReplayBank, ring_of, survey_items
     from planning.policies import VQFPolicy
 
     assets = load_assets(tiny_assets, classifier_kinds=["gmvatr-avg"], table_kinds=["gmvatr-avg"],
@@ -376,7 +376,7 @@ def test_planning_cli_stays_light():
 def test_table_marks_best_and_second_per_column():
     """Bold marks the best mean of each column (highest accuracy, lowest time), italics the second,
     ties share the mark, and rows come in the paper's order whatever the summary's order."""
-    from planning.tables import format_table
+    from planning.evaluation.tables import format_table
 
     methods = paper_methods()
 
@@ -407,7 +407,7 @@ def _rows_of(text: str) -> dict[str, list[str]]:
 
 def test_live_counters_add_up_over_ray_workers():
     """Provenance of a Ray run: the first worker's, with views rendered and times summed."""
-    from planning._ray import _merge_provenance
+    from planning.evaluation._ray import _merge_provenance
 
     parts = [{"files": {"a": 1}, "live": {"views_rendered": 10, "render_launches": 2, "render_s": 1.25,
                                           "encode_s": 0.5, "sonar": {"image_size": 120}}},

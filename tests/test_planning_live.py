@@ -14,7 +14,7 @@ import pytest
 from test_learn_data import make_toy_store, one_torch_thread  # noqa: F401  (autouse fixture)
 from test_planning_evaluate import METHOD_NAMES, _table_rows, make_tiny_assets
 
-from planning.tables import TABLE_ORDER
+from planning.evaluation.tables import TABLE_ORDER
 
 CHEAP_SONAR = ["--live-image-size", "32", "--live-rays-per-bin", "1", "--live-along-track-rays", "1"]
 
@@ -59,9 +59,9 @@ def test_live_views_are_on_demand_and_reproducible(tiny_assets):
     """Without an EXH row only the requested views are rendered, and the same survey seed renders
     the same targets and pixels again."""
     from planning import SurveyConfig
-    from planning.assets import load_assets
-    from planning.experiment import LiveOptions
-    from planning.live import LiveBank
+    from planning.evaluation.assets import load_assets
+    from planning.evaluation.experiment import LiveOptions
+    from planning.evaluation.live import LiveBank
 
     assets = load_assets(tiny_assets, classifier_kinds=["gmvatr-avg", "sv"])
     options = LiveOptions(image_size=32, rays_per_bin=1, along_track_rays=1)

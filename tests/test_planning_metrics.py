@@ -77,7 +77,7 @@ def test_formulas_reproduce_paper_table_i(recall_, time_h, cr, ce):
 def test_paper_single_pass_row_implies_another_time():
     """The paper's single-pass CR (0.442) and CE (0.171) both hold at T = 3.26 h under our formulas,
     not at its stated 3.871 h (which gives CR 0.372 and CE 0.144)."""
-    from planning.tables import PAPER_TABLE_1
+    from planning.evaluation.tables import PAPER_TABLE_1
 
     row = PAPER_TABLE_1["single-pass"]
     recall_, stated_h = row["recall"][0], row["time_h"][0]

@@ -17,8 +17,8 @@ import pytest
 from learn.checkpoint import file_sha256
 from test_learn_data import one_torch_thread  # noqa: F401  (autouse fixture)
 
-from planning.assets import CLASSIFIER_KINDS, POLICY_KINDS, AssetLayout, default_assets_dir, load_assets
-from planning.tables import COLUMNS, TABLE_ORDER, paper_methods
+from planning.evaluation.assets import CLASSIFIER_KINDS, POLICY_KINDS, AssetLayout, default_assets_dir, load_assets
+from planning.evaluation.tables import COLUMNS, TABLE_ORDER, paper_methods
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 ASSETS = default_assets_dir()

@@ -13,8 +13,8 @@ from pathlib import Path
 from typing import Any
 
 from sonarsim.atomic import atomic_write
-from .survey_model import Strategy
-from .config import SurveyConfig
+from ..survey_model import Strategy
+from ..config import SurveyConfig
 from .tables import Method
 
 
@@ -99,7 +99,7 @@ def plot_trajectories(
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from .plot import _draw
+    from ..plot import _draw
 
     policies = list(dict.fromkeys(method.policy for method in methods))
     columns = min(4, len(policies))

@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .errors import PlanningError
+from ..errors import PlanningError
 
 CLASSIFIER_KINDS: tuple[str, ...] = ("gmvatr-avg", "gmvatr", "view-gcn", "sv", "imvp")
 """Classifiers of the paper's Tables I and II, by ``learn.config.ModelKind`` value."""
@@ -46,7 +46,7 @@ class AssetError(PlanningError):
 
 def default_assets_dir() -> Path:
     """The repository's ``assets/`` folder, beside the ``planning`` package."""
-    return Path(__file__).resolve().parent.parent / "assets"
+    return Path(__file__).resolve().parents[2] / "assets"
 
 
 def display_path(path: str | os.PathLike) -> str:

@@ -47,7 +47,7 @@ from dataclasses import dataclass
 
 from learn.paper import PAPER_TABLE_II
 
-from .errors import ConfigError
+from ..errors import ConfigError
 
 RESULT_FORMAT = "planning.tables/1"
 """Format tag of the tables' ``evaluation.json``."""

@@ -31,9 +31,9 @@ from pathlib import Path
 from sonarsim.atomic import atomic_write_text
 from sonarsim.provenance import git_commit
 
-from .survey_model import Strategy
-from .errors import ConfigError
-from .evaluate import EvaluationResult, lawnmower_summary
+from ..survey_model import Strategy
+from ..errors import ConfigError
+from ..evaluate import EvaluationResult, lawnmower_summary
 from .tables import PAPER_TABLE_1
 
 __all__ = ["COMPARISON_NOTES", "PAPER_TABLE_I", "result_record", "write_json"]
@@ -47,7 +47,7 @@ PAPER_TABLE_I: dict[str, dict[str, dict[str, float]]] = {
     for policy, row in (("single-pass", "single-pass"), ("exhaustive", "sv-or+exh"))
 }
 """The paper's Table I rows that need no classifier (Single Pass LM and SV + * + EXH), by survey
-policy name, from the one copy of Table I (``planning.tables.PAPER_TABLE_1``)."""
+policy name, from the one copy of Table I (``planning.evaluation.tables.PAPER_TABLE_1``)."""
 
 COMPARISON_NOTES: tuple[str, ...] = (
     "Times are closed-form path length / speed (plus dives when a vertical speed is set); the "

@@ -21,7 +21,7 @@ scenes, and a view exists only once a policy asks for the leg that images it:
    requested view is rendered alone. Views are stored as the dataset stores them (float16 by
    default) and encoded at once by every classifier's encoder (``FrozenClassifier.encode``); the
    images are then dropped, the features kept per (target, leg) for the rest of the run.
-3. *Decisions and classification* are those of replayed views (``planning.classified``), on these
+3. *Decisions and classification* are those of replayed views (``planning.evaluation.classified``), on these
    features: V-QF and IMVP on the fly, classifiers on the captured views in capture order;
    order-free classifiers run their model instead of a ``subset_probs`` look-up.
 
@@ -40,8 +40,8 @@ import torch
 
 from .assets import Assets
 from .classified import Item, SurveyTargets, ViewBank, model_probs
-from .config import SurveyConfig
-from .errors import ConfigError
+from ..config import SurveyConfig
+from ..errors import ConfigError
 
 LIVE_STREAM = 0x4C495645
 """Tag ("LIVE") that separates live scenes' seed streams from every other use of a survey's seed."""
@@ -83,7 +83,7 @@ class LiveBank(ViewBank):
     Args:
         assets: loaded classifiers and policies (no feature tables needed).
         survey: the survey configuration (ring headings, K).
-        options: ``planning.experiment.LiveOptions``, sonar overrides.
+        options: ``planning.evaluation.experiment.LiveOptions``, sonar overrides.
         device: torch device of the models and Warp device of the renderer (``cpu``, ``cuda``).
         prefetch_ring: render a target's whole ring at its first request.
     """

@@ -6,13 +6,13 @@ Protocol (each choice also recorded in the result JSON's ``notes``):
   one generator per survey. It first draws the N target positions uniformly in the region (so the
   layouts are those of ``python -m planning survey`` with the same seeds), then the N targets: N
   distinct rows of the test split's feature tables (replayed views; rows repeat across surveys),
-  or N new random scenes (live views, ``planning.live``). Its seed sequence seeds the policies;
+  or N new random scenes (live views, ``planning.evaluation.live``). Its seed sequence seeds the policies;
   target i of a survey gets its own child generator, so every RAND1 row draws the same views, and
   SR and ASR capture the same views of the same target.
 - Every row flies the same survey with the planner (``planning.survey.simulate_survey``): the first
   view of each contact is its closest OID leg (slot 0); later views come from the row's policy;
   the row's classifier decides at STOP on the views captured, in capture order
-  (``planning.classified``). Rows that share a policy share the simulated survey.
+  (``planning.evaluation.classified``). Rows that share a policy share the simulated survey.
 - Targets never contacted count as wrong (a false negative of their class); with the shipped
   presets every target lies in a swath, so none is missed.
 - Per survey: accuracy, macro recall, time, coverage rate, CE = recall / T, average views
@@ -25,7 +25,7 @@ Files written under ``out`` (the ``paper`` preset at the top, any other preset i
 its name; live views add ``_live`` before the extension): ``table1.md``, ``table2.md``,
 ``table1.csv``, ``table2.csv``, ``evaluation.json`` (config, commit, date, assets' hashes, seeds,
 per-method mean and SD, per-seed summaries, wall time), ``accuracy_vs_time.png``,
-``trajectory.png``, and ``REPRODUCTION.md`` at the top (``planning.reproduction``). Every file is
+``trajectory.png``, and ``REPRODUCTION.md`` at the top (``planning.evaluation.reproduction``). Every file is
 written atomically.
 """
 
@@ -47,8 +47,8 @@ import numpy as np
 from sonarsim.atomic import atomic_write_text
 from sonarsim.provenance import git_commit
 
-from .survey import simulate_survey
-from .survey_model import Strategy, SurveyResult
+from ..survey import simulate_survey
+from ..survey_model import Strategy, SurveyResult
 from .assets import (
     AssetLayout,
     classifier_summary,
@@ -57,12 +57,12 @@ from .assets import (
     load_assets,
     policy_summary,
 )
-from .config import SurveyConfig
-from .errors import ConfigError
-from .evaluate import lawnmower_summary, random_layout, survey_metrics
+from ..config import SurveyConfig
+from ..errors import ConfigError
+from ..evaluate import lawnmower_summary, random_layout, survey_metrics
 from .survey_record import COMPARISON_NOTES, write_json
-from .lawnmower import plan_lawnmower
-from .metrics import mean_sd, summarize
+from ..lawnmower import plan_lawnmower
+from ..metrics import mean_sd, summarize
 from .tables import (
     PAPER_TABLE_1,
     PAPER_TABLE_2,
@@ -332,7 +332,7 @@ class SurveyEvaluator:
             if it is among the pairs, else None.
         """
         from .classified import classify_survey, survey_items
-        from .policies import make_view_policy
+        from ..policies import make_view_policy
 
         config, bank, methods = self.config, self.bank, self.methods
         survey_config, strategies = config.survey, config.strategies

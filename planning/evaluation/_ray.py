@@ -1,7 +1,7 @@
 """Ray scale-out of the survey evaluation (the optional ``ray`` extra; the connection is sonarsim's).
 
 Each Ray worker is an actor holding one evaluator (the caller's class, in practice
-:class:`planning.experiment.SurveyEvaluator`: assets, view bank and plan loaded once) and flies
+:class:`planning.evaluation.experiment.SurveyEvaluator`: assets, view bank and plan loaded once) and flies
 the shards of (seed, survey index) pairs it is given; the driver keeps the shards in order, so the tables are those of a one-process run whatever the
 number of workers. On CUDA each worker holds ``gpus_per_worker`` of a GPU (several may share one).
 Ray is imported only here, and only when asked for.
@@ -16,7 +16,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from .errors import ConfigError
+from ..errors import ConfigError
 
 ACTOR_RESTARTS = 2
 """Times a worker that died is started again (its shard is then run again)."""

@@ -2,7 +2,7 @@
 
 Everything in the file is computed from the ``evaluation*.json`` files of a results folder (the
 ``paper`` preset at the top, other presets in subfolders) and from the paper's numbers in
-``planning.tables``; nothing in it is typed by hand, so it is regenerated after every run and
+``planning.evaluation.tables``; nothing in it is typed by hand, so it is regenerated after every run and
 never drifts from the tables beside it.
 
 For every preset and view mode found: Table I and Table II as "ours / paper (ours - paper)" per
@@ -11,7 +11,7 @@ lawnmower and how much reacquisition, what fixes the average views of the row's 
 classifier was trained on), the SR strategy beside ASR when it was run, and live views beside
 replayed ones when both exist. A closing section lists the causes shared by all rows: our
 simulator is not the authors', no ImageNet weights (a compact encoder trained from scratch, not
-ResNet-50), the presets' lawnmower conventions (``planning.survey_record.COMPARISON_NOTES``), the
+ResNet-50), the presets' lawnmower conventions (``planning.evaluation.survey_record.COMPARISON_NOTES``), the
 contradiction inside the paper's single-pass row, and the protocol choices where the paper is
 silent.
 """
@@ -25,7 +25,7 @@ from typing import Any
 
 from sonarsim.atomic import atomic_write_text
 
-from .config import PRESETS
+from ..config import PRESETS
 from .tables import COLUMNS, PAPER_TABLE_1, PAPER_TABLE_2, RESULT_FORMAT, TABLE_ORDER
 
 _METRIC_NAMES = {

@@ -12,7 +12,7 @@ models angles measured from the first captured view, ``(angle[r] - angle[c]) mod
 
 **Where views come from.** A :class:`ViewBank` hands out each view as every classifier sees it:
 :class:`ReplayBank` reads the test split's exported feature tables (``learn.export_features``);
-``planning.live.LiveBank`` renders the view with the simulator when it is first asked for and
+``planning.evaluation.live.LiveBank`` renders the view with the simulator when it is first asked for and
 encodes it with each classifier's encoder.
 
 **Classification at STOP** (:meth:`ViewBank.predict`), on the captured views in capture order:
@@ -41,8 +41,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from .survey_model import SurveyResult
-from .errors import ConfigError
+from ..survey_model import SurveyResult
+from ..errors import ConfigError
 from .tables import Method
 
 ORDER_FREE_KINDS = frozenset({"gmvatr", "view-gcn"})
