@@ -1,8 +1,13 @@
 """Survey planning for side scan sonar: lawnmower, Dubins paths, OID legs, SR and ASR surveys.
 
-The paper's Algorithm 1 (adaptive survey and reacquisition) and its traditional baseline, with
-the simple view policies and the survey metrics of its Table I. Pure numpy; matplotlib only when
-plotting. Import everything from here::
+Owns, as planning proper: Dubins paths (``dubins``), the lawnmower (``lawnmower``), OID legs
+(``oid_legs``), presets (``config``), errors, one simulated survey (``survey``, its result types in
+``survey_model``, the routes of the paper's Algorithm 1 in ``asr`` and of the traditional baseline in
+``sr``), the survey metrics and their protocol over seeds x surveys (``metrics``, ``evaluate``), the
+view-policy adapter to ``learn.view_policies`` (``policies``) and survey plots (``plot``). Planning
+proper imports numpy and ``learn.view_policies`` only: no torch, no Warp, and nothing of
+``planning.evaluation``, the end-to-end harness of Tables I and II (assets, view banks, reports),
+which sits on top of it. matplotlib only when plotting. Import everything from here::
 
     from planning import SurveyConfig, Exhaustive, evaluate
     result = evaluate(SurveyConfig.paper(), Exhaustive(), seeds=[0, 1, 2], surveys=100)

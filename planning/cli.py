@@ -24,12 +24,12 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .survey_model import Strategy
 from .config import PRESETS, SurveyConfig, describe_presets
 from .errors import ConfigError, LayoutError, PlanningError
 from .evaluate import evaluate
 from .evaluation.survey_record import result_record, write_json
 from .policies import POLICY_NAMES, make_policy
+from .survey_model import Strategy
 
 
 class _Parser(argparse.ArgumentParser):

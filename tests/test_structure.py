@@ -43,8 +43,8 @@ PLANNING_PROPER = (
     "planning.survey",
     "planning.survey_model",
 )
-#: torch- and Warp-free shared plumbing.
-LIGHT_BASE = ("sonarsim", "sonarsim.errors", "sonarsim.atomic", "sonarsim.provenance")
+#: torch- and Warp-free shared plumbing, and the harness package itself (its modules load torch when used).
+LIGHT_BASE = ("sonarsim", "sonarsim.errors", "sonarsim.atomic", "sonarsim.provenance", "planning.evaluation")
 MAX_MODULE_LINES = 600
 MAX_FUNCTION_LINES = 80
 

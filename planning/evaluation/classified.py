@@ -41,8 +41,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from ..survey_model import SurveyResult
 from ..errors import ConfigError
+from ..survey_model import SurveyResult
 from .tables import Method
 
 ORDER_FREE_KINDS = frozenset({"gmvatr", "view-gcn"})

@@ -47,6 +47,11 @@ import numpy as np
 from sonarsim.atomic import atomic_write_text
 from sonarsim.provenance import git_commit
 
+from ..config import SurveyConfig
+from ..errors import ConfigError
+from ..evaluate import lawnmower_summary, random_layout, survey_metrics
+from ..lawnmower import plan_lawnmower
+from ..metrics import mean_sd, summarize
 from ..survey import simulate_survey
 from ..survey_model import Strategy, SurveyResult
 from .assets import (
@@ -57,12 +62,7 @@ from .assets import (
     load_assets,
     policy_summary,
 )
-from ..config import SurveyConfig
-from ..errors import ConfigError
-from ..evaluate import lawnmower_summary, random_layout, survey_metrics
 from .survey_record import COMPARISON_NOTES, write_json
-from ..lawnmower import plan_lawnmower
-from ..metrics import mean_sd, summarize
 from .tables import (
     PAPER_TABLE_1,
     PAPER_TABLE_2,

@@ -13,8 +13,8 @@ from pathlib import Path
 from typing import Any
 
 from sonarsim.atomic import atomic_write
-from ..survey_model import Strategy
 from ..config import SurveyConfig
+from ..survey_model import Strategy
 from .tables import Method
 
 

@@ -38,10 +38,10 @@ from collections.abc import Hashable, Sequence
 import numpy as np
 import torch
 
-from .assets import Assets
-from .classified import Item, SurveyTargets, ViewBank, model_probs
 from ..config import SurveyConfig
 from ..errors import ConfigError
+from .assets import Assets
+from .classified import Item, SurveyTargets, ViewBank, model_probs
 
 LIVE_STREAM = 0x4C495645
 """Tag ("LIVE") that separates live scenes' seed streams from every other use of a survey's seed."""

@@ -31,9 +31,9 @@ from pathlib import Path
 from sonarsim.atomic import atomic_write_text
 from sonarsim.provenance import git_commit
 
-from ..survey_model import Strategy
 from ..errors import ConfigError
 from ..evaluate import EvaluationResult, lawnmower_summary
+from ..survey_model import Strategy
 from .tables import PAPER_TABLE_1
 
 __all__ = ["COMPARISON_NOTES", "PAPER_TABLE_I", "result_record", "write_json"]
