@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .errors import PlanningError
+from ..errors import PlanningError
 
 CLASSIFIER_KINDS: tuple[str, ...] = ("gmvatr-avg", "gmvatr", "view-gcn", "sv", "imvp")
 """Classifiers of the paper's Tables I and II, by ``learn.config.ModelKind`` value."""
