@@ -6,7 +6,7 @@
 Measures, at the renderer's defaults (50 m range, 10 m height from bottom, 2 m/s, 5 cm bins,
 2 rays per bin, vehicle motion, 16 random targets):
 
-- ``survey_wall_s``: the paper's lawnmower (``planning.survey_plan``: 12 lines of 1.2 km, both
+- ``survey_wall_s``: the paper's lawnmower (``planning.evaluation.survey_plan``: 12 lines of 1.2 km, both
   sides) rendered end to end into a new Zarr survey store (tiles, rays, finalisation, copies to the
   host, compression and writes), after one warm-up ping has compiled the kernels;
 - ``line_wall_s``: a 100 m segment of one line (751 pings), rendered and copied to the host;
@@ -79,7 +79,7 @@ def main(argv=None) -> int:
 
     wp.config.log_level = logging.WARNING
     from planning.config import SurveyConfig
-    from planning.survey_plan import lawnmower_plan_json, swath_config_for
+    from planning.evaluation.survey_plan import lawnmower_plan_json, swath_config_for
     from sonarsim.atomic import atomic_write_json, atomic_write_text
     from sonarsim.provenance import provenance_record
     from sonarsim.swath import spec_from_dict

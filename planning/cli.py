@@ -96,8 +96,8 @@ def build_parser() -> argparse.ArgumentParser:
     commands.add_parser(
         "presets", help="print every field of every preset side by side", formatter_class=formatter
     )
-    from .survey_plan import add_swath_plan_parser
-    from .survey_views import add_survey_views_parser
+    from .evaluation.survey_plan import add_swath_plan_parser
+    from .evaluation.survey_views import add_survey_views_parser
 
     add_swath_plan_parser(commands, formatter)
     add_survey_views_parser(commands, formatter)
@@ -167,11 +167,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "evaluate":
             return _evaluate(args, command_line)
         if args.command == "swath-plan":
-            from .survey_plan import swath_plan_command
+            from .evaluation.survey_plan import swath_plan_command
 
             return swath_plan_command(args)
         if args.command == "survey-views":
-            from .survey_views import survey_views_command
+            from .evaluation.survey_views import survey_views_command
 
             return survey_views_command(args)
         return _survey(args, command_line)

@@ -24,7 +24,7 @@ done
 # The curves are drawn here from the CSV logs (the GPU machine may lack matplotlib).
 python -m learn replot "$DEST"/classifiers/*.train-log.csv $(ls "$DEST"/policies/*.train-log.csv 2>/dev/null)
 # The SHA-256 of every file (sidecars included): planning refuses a file edited after this.
-python -c 'import sys; from planning.assets import write_manifest; write_manifest(sys.argv[1])' "$DEST"
+python -c 'import sys; from planning.evaluation.assets import write_manifest; write_manifest(sys.argv[1])' "$DEST"
 bytes=$(du -sb "$DEST" | cut -f1)
 echo "assets/: $(( bytes / 1024 )) KiB of the 15 MiB budget"
 [ "$bytes" -lt $(( 15 * 1024 * 1024 )) ] || { echo "error: assets/ is over its budget" >&2; exit 1; }

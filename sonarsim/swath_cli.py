@@ -1,7 +1,7 @@
 """``python -m sonarsim swath``: render survey lines into a survey store, with PNG, XTF and mosaic.
 
 The lines come from ``--line X0 Y0 X1 Y1`` (repeatable) or a plan file (``--plan FILE.json``, the
-format of ``sonarsim.swath.spec_from_dict``; ``planning.survey_views.write_lawnmower_plan`` writes
+format of ``sonarsim.swath.spec_from_dict``; ``planning.evaluation.survey_plan.write_lawnmower_plan`` writes
 the paper's lawnmower as one). Every output path is checked before any rendering starts.
 """
 

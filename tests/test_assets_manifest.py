@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from planning.assets import MANIFEST_NAME, AssetError, classifier_summary, load_assets, write_manifest
+from planning.evaluation.assets import MANIFEST_NAME, AssetError, classifier_summary, load_assets, write_manifest
 from sonarsim.shipped import assets_dir
 
 

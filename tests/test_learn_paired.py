@@ -245,7 +245,7 @@ def test_select_policy_keeps_the_best_validation_return(tmp_path, capsys):
 
 def test_view_gcn_can_fly_its_own_vqf():
     """The survey tables' View-GCN row can use its own V-QF (policies/vqf-view-gcn.pt)."""
-    from planning.tables import paper_methods
+    from planning.evaluation.tables import paper_methods
 
     row = next(m for m in paper_methods(view_gcn_policy="own-vqf") if m.key == "view-gcn")
     assert row.policy == "vqf-view-gcn" and row.policy_kinds == ("view-gcn",)

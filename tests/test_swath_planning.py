@@ -14,8 +14,8 @@ from test_planning_evaluate import make_tiny_assets
 
 from planning.config import SurveyConfig
 from planning.lawnmower import plan_lawnmower
-from planning.survey_plan import lawnmower_plan_json
-from planning.survey_views import RANGE_BIN_EDGES_M, contact_geometry, range_bin
+from planning.evaluation.survey_plan import lawnmower_plan_json
+from planning.evaluation.survey_views import RANGE_BIN_EDGES_M, contact_geometry, range_bin
 from sonarsim.swath import SwathConfig, VehicleMotion, spec_from_dict
 from sonarsim.swath_views import SurveyViewRequest, render_survey_view
 
@@ -82,9 +82,9 @@ def test_survey_crop_is_centred_on_the_target_with_its_shadow_behind(across_m):
 def test_single_pass_row_classifies_survey_crops_live_and_replayed(tiny_assets, tmp_path):
     """Live: the Single Pass LM row renders each contact's survey crop. Replayed: with a bank in the
     assets the row reads it (the provenance says which), and the bank's report has every range bin."""
-    from planning.assets import load_assets
+    from planning.evaluation.assets import load_assets
     from planning.cli import main
-    from planning.survey_views import accuracy_report, bank_path, build_survey_view_bank
+    from planning.evaluation.survey_views import accuracy_report, bank_path, build_survey_view_bank
 
     out = tmp_path / "out"
     common = ["evaluate", "--assets", str(tiny_assets), "--seeds", "1", "--surveys", "1", "--target-count", "3",

@@ -34,8 +34,8 @@ from typing import Any
 
 import numpy as np
 
-from .config import SurveyConfig
-from .errors import ConfigError
+from ..config import SurveyConfig
+from ..errors import ConfigError
 
 BANK_FORMAT = "planning.survey-views/1"
 RANGE_BIN_EDGES_M = tuple(float(v) for v in np.arange(0.0, 50.0 + 1e-9, 5.0))
@@ -281,7 +281,7 @@ def accuracy_report(bank: dict[str, Any]) -> str:
 def add_survey_views_parser(commands, formatter) -> None:
     """The ``survey-views`` subcommand of ``python -m planning``."""
     from .assets import default_assets_dir
-    from .config import PRESETS
+    from ..config import PRESETS
 
     p = commands.add_parser(
         "survey-views", formatter_class=formatter,

@@ -18,8 +18,8 @@ import os
 from pathlib import Path
 from typing import Any
 
-from .config import SurveyConfig
-from .lawnmower import LawnmowerPlan, plan_lawnmower
+from ..config import SurveyConfig
+from ..lawnmower import LawnmowerPlan, plan_lawnmower
 
 
 def lawnmower_lines(plan: LawnmowerPlan) -> list[dict[str, list[float]]]:
@@ -94,7 +94,7 @@ def add_swath_plan_parser(commands, formatter) -> None:
     """The ``swath-plan`` subcommand of ``python -m planning``."""
     from sonarsim import argtypes
 
-    from .config import PRESETS
+    from ..config import PRESETS
 
     p = commands.add_parser(
         "swath-plan", formatter_class=formatter,
@@ -112,7 +112,7 @@ def swath_plan_command(args) -> int:
     from sonarsim.atomic import check_output_path
     from sonarsim.errors import ProjectError
 
-    from .errors import ConfigError
+    from ..errors import ConfigError
 
     if args.target_count is not None and args.target_count < 0:
         raise ConfigError(f"--target-count must be >= 0 (got {args.target_count})")
