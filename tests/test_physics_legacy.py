@@ -32,7 +32,7 @@ def test_legacy_settings_render_the_recorded_bytes(physics, range_mode):
 
 
 def test_a_legacy_store_is_refused_by_the_physical_preset(tmp_path, capsys):
-    """Finishing a legacy store with --difficulty physical exits 2 with one line naming the model."""
+    """Finishing a legacy store with --difficulty physical exits 2 with one line naming both presets."""
     from sonarsim.cli import main
 
     out = tmp_path / "store"
@@ -41,4 +41,4 @@ def test_a_legacy_store_is_refused_by_the_physical_preset(tmp_path, capsys):
     capsys.readouterr()
     assert main(common + ["--difficulty", "physical"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("error: ") and "physics_version = legacy, not physical" in err[0]
+    assert len(err) == 1 and err[0].startswith("error: ") and "made with --difficulty easy, not --difficulty physical" in err[0]

@@ -43,7 +43,6 @@ _FLAGS = {
     "scene.terrain_amplitude_scale": "--terrain-amplitude-scale",
     "scene.mu_jitter": "--mu-jitter",
     "scene.view_noise_level": "--view-noise",
-    "sonar.physics_version": "--difficulty",
     "scene.pose_model": "--pose-model",
     "scene.seabed_model": "--seabed-model",
     "scene.material_model": "--material-model",
@@ -95,7 +94,7 @@ def check_identity(path: Path, attrs: dict, config: DatasetConfig) -> None:
         key, old, new = found
         made_with = _preset_name(stored.get("scene")) if isinstance(stored, dict) else None
         asked_for = _preset_name(wanted.get("scene"))
-        if key.startswith("scene.") and made_with and asked_for and made_with != asked_for:
+        if made_with and asked_for and made_with != asked_for:
             # both sides are whole presets: name the preset, not the first knob in which they differ
             raise DatasetError(f"{path} was made with --difficulty {made_with}, not --difficulty {asked_for}; "
                                f"add --difficulty {made_with} to finish it, or use another --out or delete {path}")
