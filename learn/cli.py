@@ -16,7 +16,7 @@ from pathlib import Path
 
 from sonarsim import argtypes
 from sonarsim.atomic import check_output_path
-from sonarsim.errors import ProjectError, os_error_line
+from sonarsim.errors import run_command
 
 from .cli_base import ConfigFlag, OneLineErrorParser, add_config_flags, config_kwargs
 from .compare_cli import COMPARE_COMMANDS, add_compare_commands, run_compare_command
@@ -284,15 +284,4 @@ def main(argv: Sequence[str] | None = None) -> int:
         return run_policy_command(args)
     if args.command in COMPARE_COMMANDS:
         return run_compare_command(args)
-    try:
-        _COMMANDS[args.command](args)
-    except ProjectError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:  # the environment failed (a full disk, a vanished folder): one line, no traceback
-        print(f"error: {os_error_line(exc)}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("error: interrupted", file=sys.stderr)
-        return 130
-    return 0
+    return run_command(_COMMANDS[args.command], args)

@@ -16,11 +16,10 @@ status 2; other exceptions are bugs and keep their traceback.
 from __future__ import annotations
 
 import argparse
-import sys
 from typing import Any
 
 from sonarsim import argtypes
-from sonarsim.errors import ProjectError, os_error_line
+from sonarsim.errors import run_command
 
 __all__ = ["COMPARE_COMMANDS", "add_compare_commands", "run_compare_command"]
 
@@ -109,15 +108,4 @@ def _select(args: argparse.Namespace) -> None:
 
 def run_compare_command(args: argparse.Namespace) -> int:
     """Run a parsed ``compare``, ``summary`` or ``select-policy``; returns the exit status (2: user mistake)."""
-    try:
-        {"compare": _compare, "summary": _summary, "select-policy": _select}[args.command](args)
-    except ProjectError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:  # the environment failed (a full disk, a vanished folder): one line, no traceback
-        print(f"error: {os_error_line(exc)}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("error: interrupted", file=sys.stderr)
-        return 130
-    return 0
+    return run_command({"compare": _compare, "summary": _summary, "select-policy": _select}[args.command], args)

@@ -21,14 +21,13 @@ import dataclasses
 import datetime
 import json
 import os
-import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from sonarsim import argtypes
 from sonarsim.atomic import atomic_write_text, check_output_path
-from sonarsim.errors import ProjectError, os_error_line
+from sonarsim.errors import run_command
 
 from .cli_base import ConfigFlag, OneLineErrorParser, add_config_flags, config_kwargs
 from .errors import ConfigError
@@ -142,18 +141,7 @@ def run_policy_command(args: argparse.Namespace) -> int:
     # torch_geometric scripts a few helpers at import; torch warns about that on every run.
     warnings.filterwarnings("ignore", message=r".*torch\.jit\.script.*deprecated", category=FutureWarning)
     commands = {"train-policy": _train_policy, "evaluate-policy": _evaluate_policy}
-    try:
-        commands[args.command](args)
-    except ProjectError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:  # the environment failed (a full disk, a vanished folder): one line, no traceback
-        print(f"error: {os_error_line(exc)}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("error: interrupted", file=sys.stderr)
-        return 130
-    return 0
+    return run_command(commands[args.command], args)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -7,7 +7,6 @@ Each subcommand builds a config and calls a library function. User mistakes prin
 from __future__ import annotations
 
 import argparse
-import logging
 import math
 import sys
 from pathlib import Path
@@ -16,7 +15,7 @@ import numpy as np
 
 from .argtypes import finite_float, non_negative_int, seed
 from .device import quiet_warp, resolve_device
-from .errors import ProjectError, os_error_line
+from .errors import run_command
 
 
 TARGETS = ("cylinder", "cone", "block", "pyramid", "rock")
@@ -301,14 +300,4 @@ def main(argv: list[str] | None = None) -> int:
 
     handlers = {"render": cmd_render, "gallery": cmd_gallery, "dataset": cmd_dataset, "verify": cmd_verify,
                 "swath": cmd_swath}
-    try:
-        return handlers[args.command](args)
-    except ProjectError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:  # the environment failed (a full disk, a vanished folder): one line, no traceback
-        print(f"error: {os_error_line(exc)}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("error: interrupted", file=sys.stderr)
-        return 130
+    return run_command(handlers[args.command], args)

@@ -31,3 +31,24 @@ def os_error_line(exc: OSError) -> str:
     """One line for an environment failure (a full disk, a vanished folder): what failed, and where."""
     where = f": {exc.filename}" if exc.filename else ""
     return f"{exc.strerror or exc}{where}"
+
+
+def run_command(handler, args) -> int:
+    """Run one CLI command: ``handler(args)``'s exit status (an int; any other result counts as 0), or, for a user
+    mistake (:class:`ProjectError`) or an environment failure (``OSError``: a full disk, a vanished
+    folder), one ``error:`` line on stderr and status 2; status 130 on Ctrl-C. Any other exception
+    is a bug and keeps its traceback."""
+    import sys
+
+    try:
+        status = handler(args)
+    except ProjectError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"error: {os_error_line(exc)}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("error: interrupted", file=sys.stderr)
+        return 130
+    return status if isinstance(status, int) and not isinstance(status, bool) else 0
