@@ -17,16 +17,16 @@ real check.
 from __future__ import annotations
 
 import argparse
-import datetime as _dt
 import itertools
 import json
-import subprocess
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
 from sonarsim.atomic import atomic_write_text
+from sonarsim.provenance import provenance_record
 
 
 def view_features(images: np.ndarray, labels: np.ndarray, block: int = 5) -> np.ndarray:
@@ -86,14 +86,13 @@ def main(argv=None) -> int:
             fused = probs[:, list(subset)].mean(axis=1)
             hits.append((model.classes_[fused.argmax(axis=1)] == truth).mean())
         by_views[m] = float(np.mean(hits))
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip() or "unknown"
     result = {
         "data": str(args.data), "targets": int(n), "views": int(k),
         "train_targets": int((split == 0).sum()), "test_targets": int(len(test_rows)),
         "classifier": f"logistic regression (C = {strength}, chosen on val: {val_accuracy:.3f})",
         "test_accuracy_by_views": by_views,
         "store_config_seed": group.attrs.get("seed"), "store_commit": group.attrs.get("commit"),
-        "commit": commit, "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        **provenance_record(device="cpu", argv=sys.argv),
         "wall_s": time.perf_counter() - start,
     }
     for m, accuracy in by_views.items():

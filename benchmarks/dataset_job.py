@@ -11,7 +11,7 @@ Writes ``OUT_DIR/dataset_<gpu or cpu>.json`` (after the job, then again after ve
   - ``write_views_per_s``: views per second that the write pool sustains when all its threads are
     busy (views / (summed thread seconds hashing, compressing, writing / threads));
   - ``verify_s``: ``verify`` of the store (every chunk read and checked, 3 targets rendered again);
-  - ``files``, ``bytes``: the store's file count and size; ``device_name``, ``commit``, ``date``,
+  - ``files``, ``bytes``: the store's file count and size; ``device_name``, the provenance keys (``commit``, ``dirty``, ``device``, ``date_utc``, ``argv``, ``versions``),
     ``config``; ``profile``: seconds per stage.
 and prints the profile. With ``--out-dir benchmarks/results`` it regenerates benchmarks/RESULTS.md.
 The store goes to a temporary folder (``--store`` to choose; removed unless ``--keep``).
@@ -20,7 +20,6 @@ The store goes to a temporary folder (``--store`` to choose; removed unless ``--
 from __future__ import annotations
 
 import argparse
-import datetime as _dt
 import logging
 import os
 import platform
@@ -74,7 +73,7 @@ def short_name(device: str, name: str) -> str:
 
 
 def job_record(args, summary, wall_s: float, device: str) -> dict:
-    from sonarsim.provenance import git_commit
+    from sonarsim.provenance import provenance_record
 
     views = args.targets * args.views
     profile = summary.profile
@@ -82,10 +81,8 @@ def job_record(args, summary, wall_s: float, device: str) -> dict:
     busy_s = (profile.get("hash_s", 0) + profile.get("compress_s", 0) + profile.get("write_s", 0)) / max(threads, 1)
     return {
         "benchmark": "dataset_job",
-        "device": summary.device,
         "device_name": device_name(device),
-        "commit": git_commit()[:7],
-        "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        **provenance_record(device=summary.device, argv=sys.argv),
         "config": {"targets": args.targets, "views": args.views, "seed": args.seed, "batch_targets": summary.batch_targets,
                    "layout": summary.layout},
         "views": views,

@@ -21,12 +21,12 @@ added at most. Writes ``benchmarks/results/difficulty_gpu.md`` and ``.json``.
 from __future__ import annotations
 
 import argparse
-import datetime as _dt
 import json
 import sys
 from pathlib import Path
 
 from sonarsim.atomic import atomic_write_text
+from sonarsim.provenance import provenance_record
 
 ROOT = Path(__file__).resolve().parent.parent
 SINGLE_VIEW_BAND = (0.6, 0.8)
@@ -116,7 +116,8 @@ def main(argv=None) -> int:
     single_pass = evaluation["metrics"]["asr"]["single-pass"]["accuracy"]
     paper_single_pass = evaluation["paper"]["table1"]["single-pass"]["accuracy"]["mean"]
 
-    date = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    provenance = provenance_record(device=None, argv=sys.argv)
+    date = provenance["date_utc"]
     devices = ", ".join(learning.get("devices", [])) or "?"
     commits = ", ".join(c[:7] for c in learning.get("commits", [])) or "?"
     def shown(path: Path) -> str:
@@ -153,7 +154,7 @@ def main(argv=None) -> int:
     text = "\n".join(lines)
     atomic_write_text(args.out.with_suffix(".md"), text)
     atomic_write_text(args.out.with_suffix(".json"), json.dumps(
-        {"date": date, "rows": rows, "single_pass": single_pass, "paper_single_pass": paper_single_pass,
+        {**provenance, "rows": rows, "single_pass": single_pass, "paper_single_pass": paper_single_pass,
          "paper_bounds": bounds, "calibrated": band_ok and six_ok, "band": SINGLE_VIEW_BAND,
          "six_view_floor": ALL_VIEWS_FLOOR, "sources": [str(args.learning), str(args.evaluation)]}, indent=1))
     print(text)

@@ -28,7 +28,6 @@ epoch for GMVATR + AVG and 4 s for SV; 8 candidates at once, about twice that.
 from __future__ import annotations
 
 import argparse
-import datetime as _dt
 import json
 import os
 import shlex
@@ -38,6 +37,7 @@ import time
 from pathlib import Path
 
 from sonarsim.atomic import atomic_write_text
+from sonarsim.provenance import provenance_record
 
 SINGLE_VIEW_BAND = (0.6, 0.8)
 NOT_LEARNED_MARGIN = 0.02
@@ -214,7 +214,7 @@ def tabulate(args, names: list[str], stores: dict[str, Path], timing: dict) -> i
     targets = {row["candidate"]: row["targets"] for row in rows}
     asked = {} if timing["collected"] else {"epochs": args.epochs, "time_limit_s": args.time_limit, "train_args": args.train_args}
     record = {"targets": targets, **asked, **timing,
-              "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"), "rows": rows}
+              **provenance_record(device=None, argv=sys.argv), "rows": rows}
     atomic_write_text(args.out / "sweep.json", json.dumps(record, indent=1))
 
     first = rows[0][MODELS[0]]
@@ -222,7 +222,7 @@ def tabulate(args, names: list[str], stores: dict[str, Path], timing: dict) -> i
            f"`python benchmarks/difficulty_sweep.py --targets {args.targets} --epochs {args.epochs} --time-limit {args.time_limit:g} "
            f"--device {args.device} --train-args '{args.train_args}'`, all trainings at once")
     lines = ["## Difficulty sweep: candidate ranges judged by the trained classifiers", "",
-             f"{how}; evaluated on {first['device']}, {commits(rows)}, {record['date']}. Each store: targets x 6 views "
+             f"{how}; evaluated on {first['device']}, {commits(rows)}, {record['date_utc']}. Each store: targets x 6 views "
              f"(seed 0, 70/10/20 split); SV and GMVATR + AVG trained as their checkpoints record (last column). "
              f"Target: one view in {SINGLE_VIEW_BAND[0]} to {SINGLE_VIEW_BAND[1]}, six views at least {ALL_VIEWS_FLOOR}.", "",
              "| candidate | `sonarsim dataset` flags (after `--difficulty easy`) | targets | SV, 1 view | SV + MEAN, 6 views | GMVATR + AVG, 1 view | "

@@ -11,17 +11,18 @@ the first 5 targets warm up and are not timed. Writes benchmarks/results/inferen
 from __future__ import annotations
 
 import argparse
-import datetime as _dt
 import os
 import platform
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from learn.checkpoint import git_commit, load_checkpoint
+from learn.checkpoint import load_checkpoint
 from sonarsim.atomic import atomic_write_json, atomic_write_text
+from sonarsim.provenance import provenance_record
 from sonarsim.shipped import assets_dir
 
 KINDS = ("gmvatr-avg", "gmvatr", "view-gcn", "sv", "imvp")
@@ -68,8 +69,8 @@ def main(argv=None) -> int:
                          "parameters": sum(p.numel() for p in model.parameters())})
             print(f"{kind:10s} {threads} thread(s): {rows[-1]['median_ms']:.1f} ms per target (median)", flush=True)
 
-    record = {"rows": rows, "commit": git_commit()[:7], "date": _dt.datetime.now(_dt.timezone.utc).isoformat(
-        timespec="seconds"), "machine": f"{platform.processor() or platform.machine()} ({os.cpu_count()} cores)",
+    record = {"rows": rows, **provenance_record(device="cpu", argv=sys.argv),
+              "machine": f"{platform.processor() or platform.machine()} ({os.cpu_count()} cores)",
         "torch": torch.__version__, "targets": args.targets, "assets": str(args.assets)}
     atomic_write_json(args.out.with_suffix(".json"), record)
     lines = ["## CPU inference time per target (shipped classifiers)", "",

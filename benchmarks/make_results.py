@@ -39,7 +39,7 @@ def fmt(x, digits=0):
 
 
 def provenance(run: dict) -> str:
-    return f"{run['device_name']}, warp {run['warp_version']}, commit `{run['commit']}`, {run['date']} (`{run['_file']}`)"
+    return f"{run['device_name']}, warp {run['warp_version']}, commit `{str(run['commit'])[:7]}`, {run.get('date_utc', run.get('date'))} (`{run['_file']}`)"
 
 
 def throughput_section(runs: list[dict]) -> list[str]:
@@ -129,7 +129,7 @@ def dataset_job_section(jobs: list[dict]) -> list[str]:
         verify = "-" if r.get("verify_s") is None else f"{r['verify_s']:.1f}"
         out.append(f"| {r['device_name']} | {c['targets']} x {c['views']} | {fmt(r['views_per_s'])} | {r['wall_s']:.1f} | "
                    f"{fmt(r.get('render_views_per_s'))} | {fmt(r.get('write_views_per_s'))} | {verify} | {r['files']:,} | "
-                   f"{r['bytes'] / 1e6:.0f} | {c['layout']} | `{r['commit']}`, {r['date']} (`{r['_file']}`) |")
+                   f"{r['bytes'] / 1e6:.0f} | {c['layout']} | `{str(r['commit'])[:7]}`, {r.get('date_utc', r.get('date'))} (`{r['_file']}`) |")
     return out + [""]
 
 

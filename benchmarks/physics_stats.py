@@ -22,7 +22,6 @@ their spread (wanted: highlight SNR spread <= 10 dB), and the share of views wit
 from __future__ import annotations
 
 import argparse
-import datetime as _dt
 import json
 import sys
 from pathlib import Path
@@ -151,8 +150,7 @@ def main(argv=None) -> int:
     except ProjectError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    result["provenance"] = provenance_record(device="cpu", argv=sys.argv)
-    result["date"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    result.update(provenance_record(device="cpu", argv=sys.argv))
     atomic_write_json(out, result)
     s, c = result["highlight_snr_db"], result["contrast_db"]
     print(f"highlight SNR (median pixel) p5 {s.get('p5', float('nan')):.1f}, p95 {s.get('p95', float('nan')):.1f} dB: spread "

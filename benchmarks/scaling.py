@@ -16,7 +16,6 @@ commit and date.
 from __future__ import annotations
 
 import argparse
-import datetime as _dt
 import json
 import os
 import platform
@@ -28,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from sonarsim.atomic import atomic_write_text
-from sonarsim.provenance import git_commit
+from sonarsim.provenance import provenance_record
 
 
 def run_store(out: Path, targets: int, workers: int, device: str, seed: int, gpus_per_worker: float) -> dict:
@@ -110,8 +109,8 @@ def main(argv=None) -> int:
     base = rows[0]
     for row in rows:
         row["equal"], row["compared"] = same_targets(args.out / f"w{base['workers']}", args.out / f"w{row['workers']}")
-    commit = git_commit()[:7]
-    date = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    provenance = provenance_record(device=args.device, argv=sys.argv)
+    commit, date = provenance["commit"][:7], provenance["date_utc"]
     machine = f"{platform.node()} ({os.cpu_count()} cores)"
     lines = [f"## Dataset scaling over Ray workers ({args.device})", "",
              f"`python benchmarks/scaling.py --targets {args.targets} --workers {' '.join(map(str, args.workers))} --device {args.device}"
@@ -131,7 +130,7 @@ def main(argv=None) -> int:
     print(text)
     if args.md:
         atomic_write_text(args.md, text)
-    atomic_write_text(args.out / "scaling.json", json.dumps(rows, indent=1, default=str))
+    atomic_write_text(args.out / "scaling.json", json.dumps({**provenance, "rows": rows}, indent=1, default=str))
     return 0
 
 

@@ -21,7 +21,6 @@ first hit) so Warp-CPU and Warp-CUDA can be compared with it.
 from __future__ import annotations
 
 import argparse
-import datetime as _dt
 import gc
 import json
 import logging
@@ -37,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from sonarsim.atomic import atomic_write_text
-from sonarsim.provenance import git_commit
+from sonarsim.provenance import provenance_record
 
 VIEWS_PER_SCENE = 6
 
@@ -368,11 +367,9 @@ def embree_peer(bench: Bench, views: int, seed: int) -> dict:
 def _run_header(wp, device: str, args) -> dict:
     """Device, versions, commit, date, config, compile time and sonar settings of the run."""
     result = {
-        "device": device,
         "device_name": device_name(wp, device),
         "warp_version": wp.__version__,
-        "commit": git_commit()[:7],
-        "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        **provenance_record(device=str(device), argv=sys.argv),
         "config": {"views": args.views, "batch": args.batch, "seed": args.seed, "views_per_scene": VIEWS_PER_SCENE,
                    "difficulty": args.difficulty},
     }

@@ -16,7 +16,6 @@ steps would take at that rate.
 from __future__ import annotations
 
 import argparse
-import datetime as _dt
 import json
 import subprocess
 import sys
@@ -94,7 +93,7 @@ def _write(out: Path, record: dict) -> None:
     from sonarsim.atomic import atomic_write_json, atomic_write_text
 
     atomic_write_json(out / "vqf_throughput.json", record)
-    lines = [f"## V-QF training throughput ({record['device']}, commit {record['commit'][:7]}, {record['date']})", "",
+    lines = [f"## V-QF training throughput ({record['device']}, commit {record['commit'][:7]}, {record['date_utc']})", "",
              f"`{record['command']}`: each run {record['seconds']} s, flags `{record['flags'] or 'none'}`.", "",
              "| runs at once | gradient steps/s per run | all runs | minutes for 10^5 steps per run |",
              "| ---: | ---: | ---: | ---: |"]
@@ -119,13 +118,13 @@ def main(argv: list[str] | None = None) -> int:
     if args.worker:
         worker(args)
         return 0
-    from learn.checkpoint import git_commit
+    from sonarsim.provenance import provenance_record
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     record = {"command": "python benchmarks/vqf_throughput.py " + " ".join(argv if argv is not None else sys.argv[1:]),
-              "seconds": args.seconds, "flags": args.flags, "commit": git_commit(),
-              "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"), "levels": []}
+              "seconds": args.seconds, "flags": args.flags,
+              **provenance_record(device=None, argv=sys.argv), "levels": []}
     for count in args.concurrency:
         started = time.perf_counter()
         with tempfile.TemporaryDirectory() as folder:

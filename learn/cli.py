@@ -247,7 +247,7 @@ def _headroom(args: argparse.Namespace) -> None:
     path = check_output_path(args.json, what="--json")
     result = headroom_report(args.checkpoint, args.data, split=args.split, device=args.device,
                              batch_size=args.batch_size, seed=args.seed, progress=not args.no_progress)
-    result["provenance"] = provenance_record(device=str(args.device), argv=sys.argv)
+    result.update(provenance_record(device=str(args.device), argv=sys.argv))
     atomic_write_json(path, result)
     print(format_headroom(result))
     print(f"wrote {path}")

@@ -57,8 +57,8 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import datetime
 import math
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -513,7 +513,9 @@ def _next_mark(mark: int, step: int, every: int) -> int:
 
 def _save(run: _Run, out_path: Path, stop_reason: str, provenance: dict[str, Any] | None) -> TrainedPolicy:
     """Load the best weights, write checkpoint, sidecar, log and curve."""
-    from .checkpoint import device_description, git_commit, save_policy_checkpoint
+    from sonarsim.provenance import provenance_record
+
+    from .checkpoint import device_description, save_policy_checkpoint
     from .plots import plot_learning_curves
 
     cfg, q_network = run.cfg, run.q_network
@@ -526,8 +528,7 @@ def _save(run: _Run, out_path: Path, stop_reason: str, provenance: dict[str, Any
         "network_config": dataclasses.asdict(q_network.config),
         "data": {"train": _data_info(run.train_features.source), "val": _data_info(run.val_features.source)},
         "seed": cfg.seed,
-        "commit": git_commit(),
-        "device": device_description(run.device),
+        **provenance_record(device=device_description(run.device), argv=sys.argv),
         "torch": torch.__version__,
         "environment_steps": run.steps_done,
         "planned_environment_steps": cfg.iterations * cfg.env_count,
@@ -543,7 +544,6 @@ def _save(run: _Run, out_path: Path, stop_reason: str, provenance: dict[str, Any
         "wall_time_s": round(wall_s, 2),
         "selected_step": run.best["step"],
         "val_metrics": run.best["metrics"],
-        "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         **(provenance or {}),
     }
     save_policy_checkpoint(q_network, out_path, provenance=sidecar)

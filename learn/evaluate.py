@@ -13,9 +13,9 @@ The JSON file holds the metrics and every target's class probabilities for every
 
 from __future__ import annotations
 
-import datetime
 import json
 import math
+import sys
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -24,9 +24,10 @@ import torch
 from torch.utils.data import DataLoader
 
 from sonarsim.atomic import atomic_write_text
+from sonarsim.provenance import provenance_record
 
 from .augment import SubsetPlan, enumerate_subsets
-from .checkpoint import device_description, git_commit, load_checkpoint
+from .checkpoint import device_description, load_checkpoint
 from .config import Fusion, ModelKind
 from .data import SPLITS, ViewStackDataset
 from .errors import ConfigError
@@ -311,9 +312,7 @@ def evaluate_checkpoint(
         "subset_order": "ascending slot order (capture order for order-dependent models)",
         "metrics": {str(n): m for n, m in by_size.items()},
         "balanced_accuracy": float(np.mean([m["accuracy"] for m in by_size.values()])),
-        "device": device_description(torch_device),
-        "commit": git_commit(),
-        "date_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        **provenance_record(device=device_description(torch_device), argv=sys.argv),
     }
     if config.kind == ModelKind.IMVP and bool(model.bayes_fitted):
         result["imvp_policy"] = _imvp_policy_metrics(model, encoded, config.class_count, torch_device)

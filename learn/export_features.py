@@ -12,6 +12,7 @@ format              str              ``learn.features/1``
 model_kind          str              ``gmvatr-avg``, ``gmvatr``, ``view-gcn``, ``sv`` or ``imvp``
 checkpoint_sha256   str              SHA-256 of the checkpoint's weights file
 sidecar_json        str              the checkpoint's sidecar (provenance), as JSON text
+provenance_json     str              the export's own provenance record (``sonarsim.provenance``), as JSON text
 split               str              split exported
 class_names         str [C]          class names in label order
 target_index        int64 [N]        index of each target in the store
@@ -44,6 +45,7 @@ millisecond per view set).
 from __future__ import annotations
 
 import json
+import sys
 import zipfile
 import zlib
 from pathlib import Path
@@ -53,6 +55,7 @@ import numpy as np
 import torch
 
 from sonarsim.atomic import atomic_write
+from sonarsim.provenance import provenance_record
 
 from .augment import enumerate_subsets, subset_mask
 from .checkpoint import load_checkpoint
@@ -110,6 +113,7 @@ def export_features(
         "model_kind": np.array(config.kind.value),
         "checkpoint_sha256": np.array(str(loaded.sidecar.get("weights_sha256"))),
         "sidecar_json": np.array(json.dumps(loaded.sidecar)),
+        "provenance_json": np.array(json.dumps(provenance_record(device=str(torch_device), argv=sys.argv))),
         "split": np.array(split),
         "class_names": np.array(list(dataset.info.class_names)),
         "target_index": encoded.indices.numpy().astype(np.int64),

@@ -17,7 +17,7 @@ pose-aware orders) is made on validation or on the policy's training data, never
 
 from __future__ import annotations
 
-import datetime
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -199,7 +199,9 @@ def compare(policy_path: str | Path, val_features: str | Path, test_features: st
     Returns:
         The JSON-ready comparison record (format :data:`PAIRED_FORMAT`).
     """
-    from .checkpoint import device_description, git_commit, load_policy_checkpoint
+    from sonarsim.provenance import provenance_record
+
+    from .checkpoint import device_description, load_policy_checkpoint
     from .export_features import load_feature_table
     from .features import FeatureSet, all_episodes
     from .frozen import FrozenClassifier
@@ -241,8 +243,7 @@ def compare(policy_path: str | Path, val_features: str | Path, test_features: st
             "model_kind": (loaded.sidecar.get("classifier") or {}).get("model_kind"),
             "episodes": {"count": int(targets.size), "targets": test.target_count, "all_rotations": True},
             "choices": choices, "metrics": metrics, "comparisons": comparisons, "per_target": per_target,
-            "commit": git_commit(), "device": device_description(device),
-            "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")}
+            **provenance_record(device=device_description(device), argv=sys.argv)}
 
 
 def _recorded_classifier(policy_path: Path, sidecar: dict[str, Any]) -> Path:

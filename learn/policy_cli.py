@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import datetime
 import json
 import os
 import sys
@@ -296,7 +295,9 @@ def _evaluation_features(args: argparse.Namespace, classifier_sidecar: dict[str,
 def _evaluate_policy(args: argparse.Namespace) -> None:
     import numpy as np
 
-    from .checkpoint import device_description, git_commit
+    from sonarsim.provenance import provenance_record
+
+    from .checkpoint import device_description
     from .checkpoint import load_policy_checkpoint
     from .features import all_episodes, sample_episodes
     from .rollouts import ViewReward
@@ -356,9 +357,7 @@ def _evaluate_policy(args: argparse.Namespace) -> None:
         "reward": dataclasses.asdict(reward),
         "metrics": evaluation.metrics,
         "paper_table_ii": paper,
-        "commit": git_commit(),
-        "device": device_description(device),
-        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        **provenance_record(device=device_description(device), argv=sys.argv),
     }
     json_path = Path(args.json) if args.json else loaded.path.with_name(f"{loaded.path.stem}.eval-{args.split}.json")
     atomic_write_text(json_path, json.dumps(result, indent=2) + "\n")

@@ -14,15 +14,16 @@ training seeds (population SD, ``ddof = 0``; a single seed has SD 0).
 
 from __future__ import annotations
 
-import datetime
 import json
 import re
+import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from sonarsim.atomic import atomic_write_text
+from sonarsim.provenance import provenance_record
 
 from .errors import ConfigError
 from .paper import PAPER_TABLE_II
@@ -147,7 +148,7 @@ def collect(run: str | Path) -> dict[str, Any]:
 def render_markdown(data: dict[str, Any], *, command: str) -> str:
     """``learning.md`` from :func:`collect`'s output."""
     lines = ["# Learning results: classifiers and view-selection policies", "",
-             f"Made by `{command}` on {data['date']} from the run folder `{data['run']}` "
+             f"Made by `{command}` on {data['date_utc']} from the run folder `{data['run']}` "
              f"(training seeds {', '.join(map(str, data['seeds']))}). Devices: {'; '.join(data['devices']) or '?'}. "
              f"Commits: {', '.join(c[:7] for c in data['commits']) or '?'}. "
              f"Dataset: {'; '.join(json.dumps(d) for d in data['datasets']) or '?'}.", "",
@@ -201,7 +202,7 @@ def render_markdown(data: dict[str, Any], *, command: str) -> str:
 def write_report(run: str | Path, out_dir: str | Path, *, command: str) -> tuple[Path, Path]:
     """Write ``learning.md`` and ``learning.json`` under ``out_dir``; returns both paths."""
     data = collect(run)
-    data["date"] = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+    data.update(provenance_record(device=None, argv=sys.argv))
     data["command"] = command
     out_dir = Path(out_dir)
     md, js = out_dir / "learning.md", out_dir / "learning.json"

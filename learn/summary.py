@@ -19,13 +19,15 @@ number of views per classifier): ``{"mean", "sd", "values"}`` over training seed
 
 from __future__ import annotations
 
-import datetime
 import json
 import re
+import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from sonarsim.provenance import provenance_record
 
 from .errors import ConfigError
 from .report import CLASSIFIER_ROWS, _mean_sd
@@ -119,7 +121,7 @@ def summarise(runs: list[str | Path], *, model: str = "gmvatr-avg", no_avg_model
     summary["table1"] = _table1(folders)
     summary["sources"] = [str(folder) for _, folder in folders]
     summary["commits"] = sorted({p.get("commit") for p in paired if p.get("commit")})
-    summary["date"] = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+    summary.update(provenance_record(device=None, argv=sys.argv))
     return summary
 
 

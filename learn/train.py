@@ -24,9 +24,9 @@ from __future__ import annotations
 import copy
 import csv
 import dataclasses
-import datetime
 import io
 import math
+import sys
 import time
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -37,9 +37,10 @@ import torch.nn.functional as F
 from torch.utils.data import DataLoader
 
 from sonarsim.atomic import atomic_write_text
+from sonarsim.provenance import provenance_record
 
 from .augment import SonarRandAugment, SubsetPlan
-from .checkpoint import device_description, finite_loss, git_commit, round_to_saved_precision, save_checkpoint
+from .checkpoint import device_description, finite_loss, round_to_saved_precision, save_checkpoint
 from .config import GRAPH_KINDS, ModelKind, TrainConfig, config_to_dict
 from .data import ViewStack, ViewStackDataset, read_store_info
 from .encoder import count_parameters, load_encoder_weights
@@ -348,11 +349,9 @@ def _finish(run: _Setup, rows: list[dict[str, Any]], history: dict[str, Any], ou
             "config": info.attrs.get("config"),
         },
         "seed": cfg.seed,
-        "commit": git_commit(),
-        "device": device_description(device),
+        **provenance_record(device=device_description(device), argv=sys.argv),
         "torch_version": torch.__version__,
         "mixed_precision": run.use_amp,
-        "date_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         "epochs": cfg.epochs,
         "epochs_run": history["epochs_run"],
         "best_epoch": history["best_epoch"],

@@ -3,7 +3,7 @@
 Layout of ``SURVEY.zarr`` (a user opens it with ``zarr`` alone)::
 
     attrs            format "sonarsim-swath", config (SwathConfig), survey (plan JSON with targets),
-                     provenance (commit, device, date, argv), units, conventions
+                     provenance (commit, dirty, device, date_utc, argv, versions), units, conventions
     line_000/        attrs: start_xy_m, end_xy_m, heading_rad, ping_count
       port           [ping, bin]  linear intensity (float16 or float32), bin 0 at the sonar
       starboard      [ping, bin]
@@ -142,11 +142,11 @@ def render_survey(
         group.attrs.update({
             "format": FORMAT, "version": __version__, "config": config.to_dict(), "survey": spec_to_dict(spec),
             "resolved_terrain": {**spec_to_dict(spec)["terrain"], "seed": renderer.terrain.seed},
-            "provenance": provenance or provenance_record(device=str(renderer.device), argv=sys.argv),
             "units": "intensity linear (Lambert mu cos^2 with beam, spreading and TVG); lengths m; angles rad; time s",
             "conventions": "x east, y north; heading counter-clockwise from +x; roll starboard down positive; pitch nose "
                            "up positive; bin b covers slant range [b, b + 1) * bin_size_m; port is left of the heading",
             "complete": False,
+            **(provenance or provenance_record(device=str(renderer.device), argv=sys.argv)),
         })
         targets = group.create_group("targets")
         targets.attrs["class_names"] = list(CLASS_NAMES)

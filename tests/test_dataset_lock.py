@@ -44,7 +44,7 @@ def test_second_job_refused_and_lock_free_after_sigkill(tmp_path, capsys):
         assert job.poll() is None, "the first job ended before the second was refused"
         assert rc == 2 and len(lines) == 1, lines
         assert lines[0].startswith(f"error: {out} is in use by another dataset job (pid {job.pid} on host ")
-        assert record["started_utc"] in lines[0]
+        assert record["date_utc"] in lines[0]
         assert not StoreLock(out).try_acquire()
     finally:
         job.send_signal(signal.SIGKILL)

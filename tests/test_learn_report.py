@@ -37,7 +37,7 @@ def test_means_and_sds_over_seeds(tmp_path):
         assert math.isclose(stat["sd"], 0.05, rel_tol=1e-9)
     assert row["epochs_run"] == [20, 19] and math.isclose(row["training_seconds"]["mean"], 100.5)
     assert row["paper_all_views"] == 0.97 and set(data["classifiers"]) == {"gmvatr"}
-    data["date"] = "today"
+    data["date_utc"] = "today"
     text = render_markdown(data, command="python -m learn report")
     assert "| GMVATR (no AVG) | 0.760 ± 0.050 | 0.770 ± 0.050 | 0.780 ± 0.050 | 0.810 ± 0.050 |" in text
     assert "GMVATR + AVG |" not in text  # no files, no row

@@ -100,4 +100,4 @@ def test_cli_end_to_end_on_a_toy_store(tmp_path, capsys):
     if result["first_view_wrong_episodes"]:
         assert result["random"] <= result["best_fixed_offset"] <= result["oracle"]
         assert result["probe"] <= result["oracle"]
-    assert result["provenance"]["commit"]
+    assert result["commit"]

@@ -33,7 +33,7 @@ def test_survey_paper_protocol_runs_in_seconds(tmp_path):
     record = json.loads(out.read_text())
     assert record["seeds"] == [0, 1, 2] and record["survey_count"] == 300
     assert record["config"]["line_spacing_m"] == 100.0 and record["preset"] == "paper"
-    assert record["commit"] and record["date"] and record["policy"]["name"] == "exhaustive"
+    assert record["commit"] and record["date_utc"] and record["policy"]["name"] == "exhaustive"
     metrics = record["metrics"]
     assert set(metrics["time_h"]) == {"mean", "sd"}
     assert metrics["views_per_target"] == {"mean": 6.0, "sd": 0.0}

@@ -113,7 +113,7 @@ def test_small_evaluation_has_every_row_and_column(small_run):
         assert {f"{c.metric}_mean" for c in COLUMNS} <= set(records[0])
     record = json.loads((out / "evaluation.json").read_text())
     assert record["seeds"] == [0] and record["survey_count"] == 3 and record["preset"] == "paper"
-    assert record["commit"] and record["date"] and record["wall_time_s"] > 0
+    assert record["commit"] and record["date_utc"] and record["wall_time_s"] > 0
     assert record["config"]["line_spacing_m"] == 100.0 and record["notes"] and record["comparison_notes"]
     assert set(record["assets"]["files"]) >= {"classifiers/sv.pt", "features/sv.test-features.npz",
                                               "policies/vqf-gmvatr-avg.pt"}

@@ -32,7 +32,6 @@ written atomically.
 from __future__ import annotations
 
 import dataclasses
-import datetime
 import json
 import os
 import sys
@@ -46,7 +45,7 @@ import numpy as np
 
 from sonarsim.atomic import atomic_write_text
 from sonarsim.errors import OutputError
-from sonarsim.provenance import git_commit
+from sonarsim.provenance import provenance_record
 
 from ..config import SurveyConfig
 from ..errors import ConfigError
@@ -463,12 +462,9 @@ def result_record(run: TablesRun, *, argv: Sequence[str] | None = None) -> dict[
         "example_survey": {key: value for key, value in run.example.items() if key != "results"},
         "notes": notes,
         "comparison_notes": list(COMPARISON_NOTES),
-        "commit": git_commit(),
-        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-        "device": config.device,
+        **provenance_record(device=config.device, argv=argv),
         "workers": run.provenance.get("workers", 1),
         "wall_time_s": round(run.wall_time_s, 3),
-        "argv": list(argv) if argv is not None else None,
     }
 
 

@@ -350,7 +350,7 @@ def render_reproduction(out: str | os.PathLike, *, replace: dict[Path, dict[str,
     for path, record in records:
         lines.append(f"| `{path.relative_to(out).as_posix()}` | {record['preset']} | {record['views']} | "
                      f"{', '.join(record['strategies'])} | {len(record['seeds'])} x {record['surveys_per_seed']} "
-                     f"(N = {record['target_count']}) | `{str(record.get('commit'))[:10]}` | {record.get('date')} | "
+                     f"(N = {record['target_count']}) | `{str(record.get('commit'))[:10]}` | {record.get('date_utc', record.get('date'))} | "
                      f"{record.get('wall_time_s', 0):.1f} s |")
     replayed = {record["preset"]: record for _, record in records if record["views"] == "replay"}
     for path, record in records:

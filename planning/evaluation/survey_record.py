@@ -22,14 +22,13 @@ How our times compare with the paper's Table I (single pass 3.871 +- 0.016 h, ex
 
 from __future__ import annotations
 
-import datetime
 import json
 import os
 from collections.abc import Sequence
 from pathlib import Path
 
 from sonarsim.atomic import atomic_write_text
-from sonarsim.provenance import git_commit
+from sonarsim.provenance import provenance_record
 
 from ..errors import ConfigError
 from ..evaluate import EvaluationResult, lawnmower_summary
@@ -110,11 +109,8 @@ def result_record(
         "lawnmower": lawnmower_summary(evaluation.lawnmower, evaluation.config),
         "paper_table_i": PAPER_TABLE_I.get(evaluation.policy_name),
         "notes": list(COMPARISON_NOTES),
-        "commit": git_commit(),
-        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-        "device": "cpu (numpy)",
+        **provenance_record(device="cpu (numpy)", argv=argv),
         "wall_time_s": wall_time_s,
-        "argv": list(argv) if argv is not None else None,
     }
     return record
 

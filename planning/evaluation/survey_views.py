@@ -202,12 +202,13 @@ def build_survey_view_bank(assets, survey: SurveyConfig, *, rows: int | None = N
     import json
 
     from sonarsim.dataset import draw_target
-    from sonarsim.provenance import git_commit
+    from sonarsim.provenance import provenance_record
     from sonarsim.swath_views import SurveyViewRequest
 
     from .live import _dataset_config
 
-    commit = git_commit()  # the code that renders the bank, whatever is committed meanwhile
+    # the code that renders the bank, whatever is committed meanwhile
+    provenance = provenance_record(device=str(device), argv=sys.argv)
     dataset, source = _dataset_config(assets)
     table = assets.tables["sv"]
     target_index = np.asarray(table["target_index"], np.int64)[: rows or None]
@@ -247,8 +248,9 @@ def build_survey_view_bank(assets, survey: SurveyConfig, *, rows: int | None = N
         "checkpoint_sha256": np.array(assets.classifier_sidecars["sv"]["weights_sha256"]),
         "swath_config": np.array(json.dumps(swath.to_dict())),
         "dataset_config_source": np.array(source),
-        "commit": np.array(commit),
+        "commit": np.array(provenance["commit"]),
         "device": np.array(str(device)),
+        "provenance_json": np.array(json.dumps(provenance)),
     }
 
 

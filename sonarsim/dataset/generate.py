@@ -17,13 +17,12 @@ import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import ConfigError, DatasetError
-from ..provenance import git_state
+from ..provenance import git_commit, provenance_record
 from ..targets import CLASS_NAMES
 from .config import DEFAULT_BATCH_TARGETS, FORMAT, SPLIT_NAMES, DatasetConfig
 from .hostpool import HostPool, default_processes
@@ -255,7 +254,7 @@ def _run(job: _Job, requested: StoreLayout | None, started: float) -> DatasetSum
     attrs = _existing_attrs(job, requested) if inspect_out_dir(path) == "store" else None
     began = time.perf_counter()
     draws, metadata = job.host.draws_and_metadata(config)
-    commit, dirty = git_state()
+    commit = git_commit()
     job.profile["setup_s"] = time.perf_counter() - began
     if attrs is not None:
         check_arrays(path, config, metadata, job.layout)
@@ -269,7 +268,7 @@ def _run(job: _Job, requested: StoreLayout | None, started: float) -> DatasetSum
         _new_store(path, config, metadata, commit, job.layout)
         attrs, done, runs = read_attrs(path), np.zeros(config.target_count, dtype=bool), []
         job.profile["create_s"] = time.perf_counter() - began
-    run_record = _run_record(job, commit, dirty)
+    run_record = _run_record(job)
     runs.append(run_record)
     attrs["runs"] = runs
     write_attrs(path, attrs)
@@ -314,23 +313,19 @@ def _existing_attrs(job: _Job, requested: StoreLayout | None) -> dict | None:
     return attrs if attrs.get("metadata_written", False) else None
 
 
-def _run_record(job: _Job, commit: str, dirty: bool) -> dict:
-    import warp as wp
-
+def _run_record(job: _Job) -> dict:
+    """One run's record in the store's ``runs``: the shared provenance keys (commit, dirty, device,
+    date_utc, argv, versions) and this job's own (pid, host, workers, status...)."""
     use_ray = job.runner is not None
     return {
-        "started_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        **provenance_record(device=job.device, argv=sys.argv),
         "pid": os.getpid(),
         "host": platform.node(),
-        "device": job.device,
         "device_kind": job.device_kind,
         "batch_targets": job.batch_targets,
         "workers": job.workers,
         "gpus_per_worker": job.gpus_per_worker if use_ray and job.device == "cuda" else None,
         "ray": job.ray_address if job.ray_address is not None else ("local" if use_ray else None),
-        "commit": commit,
-        "commit_dirty": dirty,
-        "warp_version": wp.__version__,
         "status": "running",
     }
 
