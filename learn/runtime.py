@@ -7,37 +7,36 @@ import random
 import numpy as np
 import torch
 
+from sonarsim.device import parse_device
+from sonarsim.errors import ConfigError as SonarSimConfigError
+
 from .errors import ConfigError
 
 __all__ = ["default_device", "resolve_device", "seed_everything"]
 
 
 def default_device() -> str:
-    """``cuda`` when a CUDA device is present, else ``cpu``."""
-    return "cuda" if torch.cuda.is_available() else "cpu"
+    """``cuda`` when a CUDA device is present, else ``cpu`` (``--device``'s default, sonarsim.device)."""
+    return parse_device(None, cuda_available=torch.cuda.is_available)
 
 
 def resolve_device(name: str | None) -> torch.device:
     """A torch device from a ``--device`` value, refusing CUDA when none is present.
 
     Args:
-        name: e.g. ``cpu``, ``cuda``, ``cuda:1``; None picks :func:`default_device`.
+        name: ``cpu``, ``cuda`` or ``cuda:N`` (``sonarsim.device.parse_device``); None picks
+            :func:`default_device`.
 
     Returns:
         The device.
     """
-    name = default_device() if name is None else name
-    try:
-        device = torch.device(name)
-    except (RuntimeError, ValueError):
-        raise ConfigError(f"--device {name!r} is not a torch device (try cpu or cuda)") from None
-    if device.type == "cuda":
-        if not torch.cuda.is_available():
-            raise ConfigError(f"--device {name} requested but no CUDA device is available; use --device cpu")
-        if device.index is not None and device.index >= torch.cuda.device_count():
-            raise ConfigError(f"--device {name}: only {torch.cuda.device_count()} CUDA device(s) present")
-    elif device.type != "cpu":
-        raise ConfigError(f"--device {name}: only cpu and cuda are supported")
+    try:  # the one rule of every command (sonarsim.device), raised as learn's own error
+        name = parse_device(name, cuda_available=torch.cuda.is_available)
+    except SonarSimConfigError as exc:
+        raise ConfigError(str(exc)) from None
+    device = torch.device(name)
+    if device.index is not None and device.index >= torch.cuda.device_count():
+        raise ConfigError(f"--device {name}: only {torch.cuda.device_count()} CUDA device(s) present")
     return device
 
 

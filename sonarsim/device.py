@@ -1,8 +1,39 @@
-"""Warp device resolution for every sonarsim command: one rule for ``--device``."""
+"""The one ``--device`` rule of every command, and its Warp resolution.
+
+:func:`parse_device` is the rule itself and imports neither Warp nor torch: ``learn.runtime``
+(torch) and :func:`resolve_device` (Warp) both call it, each with its own CUDA availability check,
+so both packages accept and refuse the same values with the same messages.
+"""
 
 from __future__ import annotations
 
 import logging
+import re
+from collections.abc import Callable
+
+from .errors import ConfigError
+
+_CUDA_INDEX = re.compile(r"cuda:(0|[1-9][0-9]*)")
+"""``cuda:N``: a decimal index without sign or leading zeros."""
+
+
+def parse_device(name: str | None, *, cuda_available: Callable[[], bool]) -> str:
+    """The ``--device`` rule: ``cpu``, ``cuda`` or ``cuda:N``, as given; None picks ``cuda`` where
+    ``cuda_available()`` says a CUDA device exists, else ``cpu``.
+
+    ``cuda_available`` is called only when the answer depends on it (never for ``cpu``).
+
+    Raises:
+        ConfigError: any other value, or a CUDA device on a machine without one (one line naming
+            ``--device`` and the fix).
+    """
+    if name is None:
+        return "cuda" if cuda_available() else "cpu"
+    if name not in ("cpu", "cuda") and not _CUDA_INDEX.fullmatch(name):
+        raise ConfigError(f"--device must be cpu, cuda or cuda:N (got {name!r})")
+    if name != "cpu" and not cuda_available():
+        raise ConfigError(f"--device {name}: no CUDA device on this machine; use --device cpu")
+    return name
 
 
 def quiet_warp() -> None:
@@ -13,18 +44,10 @@ def quiet_warp() -> None:
 
 
 def resolve_device(name: str | None) -> str:
-    """'cpu', 'cuda' or 'cuda:N'; default CUDA where available. Raises SonarSimError if unusable."""
+    """A Warp device name from a ``--device`` value (:func:`parse_device`): ``cpu`` or ``cuda:N``
+    (``cuda`` and the CUDA default are ``cuda:0``). Raises ConfigError if unusable."""
     quiet_warp()
     import warp as wp
 
-    from .errors import ConfigError
-
-    if name is None:
-        return "cuda:0" if wp.is_cuda_available() else "cpu"
-    if name.startswith("cuda"):
-        if not wp.is_cuda_available():
-            raise ConfigError(f"--device {name}: no CUDA device on this machine; use --device cpu")
-        return "cuda:0" if name == "cuda" else name
-    if name != "cpu":
-        raise ConfigError(f"--device must be cpu, cuda or cuda:N (got {name!r})")
-    return name
+    parsed = parse_device(name, cuda_available=wp.is_cuda_available)
+    return "cuda:0" if parsed == "cuda" else parsed

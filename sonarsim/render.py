@@ -20,6 +20,7 @@ import warp as wp
 
 from . import _kernels, _kernels_physical, pass_geometry
 from .config import SonarConfig
+from .device import parse_device
 from .errors import ConfigError
 from .scene import SceneSpec
 from .targets import target_mesh
@@ -27,8 +28,8 @@ from .terrain import terrain_faces, terrain_grid_size, terrain_heights_summary, 
 
 
 def default_device() -> str:
-    """CUDA where a GPU exists, else the CPU."""
-    return "cuda:0" if wp.is_cuda_available() else "cpu"
+    """CUDA where a GPU exists (``cuda:0``), else the CPU: ``--device``'s default (sonarsim.device)."""
+    return "cuda:0" if parse_device(None, cuda_available=wp.is_cuda_available) == "cuda" else "cpu"
 
 
 def sonar_params(config: SonarConfig) -> _kernels.SonarParams:

@@ -297,7 +297,7 @@ def add_survey_views_parser(commands, formatter) -> None:
     p.add_argument("--out", default=None, metavar="FILE.npz", help="the bank; unset: ASSETS/features/sv.survey-views.npz")
     p.add_argument("--report", default=None, metavar="FILE.md", help="also write the accuracy by range bin here")
     p.add_argument("--rows", type=int, default=None, help="only the first N test targets (a small CPU bank)")
-    p.add_argument("--device", default="cpu", help="cpu or cuda (renderer and classifier)")
+    p.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (renderer and classifier)")
     p.add_argument("--no-progress", action="store_true", help="no progress lines")
 
 
@@ -306,6 +306,7 @@ def survey_views_command(args) -> int:
     import io
 
     from sonarsim.atomic import atomic_write_bytes, atomic_write_text, check_output_path
+    from sonarsim.device import resolve_device
     from sonarsim.errors import ProjectError
 
     from .assets import load_assets
@@ -317,7 +318,7 @@ def survey_views_command(args) -> int:
         check_output_path(out, what="--out")
         if args.report:
             check_output_path(args.report, what="--report")
-        device = "cuda:0" if args.device == "cuda" else args.device
+        device = resolve_device(args.device)  # the one --device rule; cpu or cuda:N
         assets = load_assets(args.assets, classifier_kinds=["sv"], table_kinds=["sv"],
                              device="cuda" if device.startswith("cuda") else "cpu")
         bank = build_survey_view_bank(assets, SurveyConfig.from_preset(args.preset), rows=args.rows, device=device,
