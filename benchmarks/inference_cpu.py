@@ -76,7 +76,7 @@ def main(argv=None) -> int:
     lines = ["## CPU inference time per target (shipped classifiers)", "",
              f"`python benchmarks/inference_cpu.py --targets {args.targets} "
              f"--threads {' '.join(map(str, args.threads))}` on {record['machine']}, torch {record['torch']}, "
-             f"commit {record['commit']}, {record['date']}. One "
+             f"commit {record['commit'][:7]}, {record['date_utc']}. One "
              "target = its 6 views through the encoder as one batch, then the head; batch size 1, float32, "
              f"{WARMUP} warm-up targets.", "",
              "| model | parameters | torch threads | median [ms] | p90 [ms] |", "| --- | ---: | ---: | ---: | ---: |"]

@@ -12,7 +12,8 @@ Measures, at the renderer's defaults (50 m range, 10 m height from bottom, 2 m/s
 - ``line_wall_s``: a 100 m segment of one line (751 pings), rendered and copied to the host;
 - ``pings`` (of the survey, or of the segment with ``--segment-only``), ``rays``,
   ``peak_device_memory_bytes`` (CUDA: Warp's memory pool high-water mark; CPU: the process's peak
-  resident memory), ``device_name``, ``commit``, ``date_utc``, the config.
+  resident memory), ``device_name``, the provenance keys (``commit``, ``dirty``, ``device``, ``date_utc``, ``argv``,
+  ``versions``), the config.
 
 Results go to ``OUT/swath_<gpu|cpu>.json``, written as each part finishes, and a Markdown section
 ``OUT/swath_<gpu|cpu>.md`` that ``benchmarks/make_results.py`` includes in RESULTS.md.
@@ -94,7 +95,7 @@ def main(argv=None) -> int:
     spec = spec_from_dict(lawnmower_plan_json(survey, seed=args.seed))
     record = {
         "device_name": device.name if device.is_cuda else f"cpu ({device.name})",
-        **{k: v for k, v in provenance_record(device=str(device), argv=sys.argv).items() if k != "device"},
+        **provenance_record(device=str(device), argv=sys.argv),
         "config": config.to_dict(),
         "survey": {"lines": len(spec.lines), "line_length_m": spec.lines[0].length_m, "targets": len(spec.targets)},
         "survey_wall_s": None, "line_wall_s": None, "pings": None, "rays": None, "peak_device_memory_bytes": None,
