@@ -20,7 +20,7 @@ Layout of the group at DIR (N targets, K views, H x W = 120 x 120 pixels):
   one chunk per target: the completion record, written after the target's images and labels.
 - ``attrs``: ``format``, ``layout``, ``class_names``, ``label_names``, ``config`` (everything that
   defines the bytes), ``seed``, ``version``, ``commit``, ``complete``, and ``runs`` (how it was
-  made: device, batch, workers, wall time, views/s), kept apart from ``config``.
+  made: ``sonarsim.provenance.provenance_record``'s keys, batch, workers, wall time, views/s), kept apart from ``config``.
 
 Randomness (``seeds``): every draw derives from (seed, target index, view index) only, and the
 renderer's result for a view does not depend on the other scenes of its batch, so the store's

@@ -40,7 +40,7 @@ def _holder(path: Path) -> str:
         run = None
     if not run or not _alive_here(run):
         return "a job still starting: its run record is not written yet"
-    return f"pid {run.get('pid', '?')} on host {run.get('host', '?')}, started {run.get('date_utc', '?')}"
+    return f"pid {run.get('pid', '?')} on host {run.get('host', '?')}, started {run.get('date_utc', run.get('started_utc', '?'))}"
 
 
 class StoreLock:
