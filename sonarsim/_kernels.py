@@ -240,7 +240,9 @@ def cast_views(
         dep = wp.asin(ray.sin_depression)
         beam = gaussian_beam(dep - p.beam_tilt_rad, p.beam_width_v_rad) * gaussian_beam(ray.psi_rad, p.beam_width_h_rad)
         r_rel = t / p.closest_range_m
-        # two-way spherical spreading (40 log r) and absorption, against the receiver's TVG
+        # two-way spherical spreading (40 log r) and absorption, against the receiver's TVG. The TVG is
+        # documented as 10 N log r but computed here as N log r (3 log r): a known slip of the legacy
+        # model, kept because changing it would change the bytes of every legacy store (README).
         loss_db = 40.0 * wp.log10(r_rel) + 2.0 * p.absorption_db_per_m * (t - p.closest_range_m)
         gain_db = p.tvg_exponent * wp.log10(r_rel) + 2.0 * p.absorption_db_per_m * (t - p.closest_range_m)
         intensity = intensity * beam * beam * wp.pow(10.0, (gain_db - loss_db) / 10.0)
