@@ -19,14 +19,13 @@ transition ``(s_t, a_t, G, s_{t+m}, done, m)`` as soon as its m is known, for th
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import numpy as np
 import torch
 
 from .errors import ConfigError
+from .replay import Transitions
 
-__all__ = ["NStepAccumulator", "NStepBatch", "nstep_targets"]
+__all__ = ["NStepAccumulator", "nstep_targets"]
 
 
 def nstep_targets(rewards: np.ndarray, dones: np.ndarray, gamma: float, n: int) -> tuple[np.ndarray, np.ndarray,
@@ -57,25 +56,6 @@ def nstep_targets(rewards: np.ndarray, dones: np.ndarray, gamma: float, n: int) 
                 done[t] = True
                 break
     return returns, steps, done
-
-
-class NStepBatch(NamedTuple):
-    """Transitions whose n-step sum is complete (M rows, M varies per step)."""
-
-    target: torch.Tensor
-    rotation: torch.Tensor
-    slots: torch.Tensor
-    probs: torch.Tensor
-    action: torch.Tensor
-    reward: torch.Tensor
-    """float32 [M], sum_{i<m} gamma^i r_{t+i}"""
-    next_slots: torch.Tensor
-    """int64 [M, K], the state m steps later (before any reset)"""
-    next_probs: torch.Tensor
-    done: torch.Tensor
-    """bool [M], the episode ended within the m steps"""
-    steps: torch.Tensor
-    """int64 [M], m"""
 
 
 class NStepAccumulator:
@@ -110,8 +90,10 @@ class NStepAccumulator:
                          "valid": torch.zeros(shape, dtype=torch.bool, device=target.device)}
 
     def push(self, target: torch.Tensor, rotation: torch.Tensor, slots: torch.Tensor, probs: torch.Tensor,
-             action: torch.Tensor, step) -> NStepBatch:
-        """Add this step's transitions and return those now complete (shapes as :class:`NStepBatch`)."""
+             action: torch.Tensor, step) -> Transitions:
+        """Add this step's transitions and return those now complete (M rows, M varies per step;
+        ``reward`` the n-step sum, ``next_*`` the state ``steps`` steps later, ``done`` whether the
+        episode ended within them)."""
         if self._pending is None:
             self._allocate(target, rotation, slots, probs, action)
         pending, row = self._pending, self._time % self.n
@@ -128,7 +110,7 @@ class NStepAccumulator:
         pending["steps"] += valid.long()
         complete = valid & ((pending["steps"] >= self.n) | step.done[None, :])
         which, env = torch.nonzero(complete, as_tuple=True)
-        batch = NStepBatch(
+        batch = Transitions(
             pending["target"][which, env], pending["rotation"][which, env], pending["slots"][which, env],
             pending["probs"][which, env], pending["action"][which, env], pending["reward"][which, env],
             step.next_slots[env], step.next_probs[env], step.done[env], pending["steps"][which, env])

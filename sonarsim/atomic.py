@@ -72,34 +72,44 @@ def check_output_path(path: str | os.PathLike, *, create_parents: bool = True, w
     return out
 
 
+def _stage(out: Path, suffix: str = ".tmp") -> str:
+    """A new empty temporary file beside ``out`` (parents created); the caller writes and removes it."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    handle, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=suffix)
+    os.close(handle)
+    return tmp
+
+
+def _seal(tmp: str) -> None:
+    """Flush a written temporary file to disk and give it the usual permissions (0666 less the
+    umask; ``mkstemp`` alone makes 0600), ready to be renamed into place."""
+    with open(tmp, "rb+") as flushed:
+        os.fsync(flushed.fileno())
+    os.chmod(tmp, 0o666 & ~_umask())
+
+
 def atomic_write(path: str | os.PathLike, write: Callable[[str], None], *, suffix: str = ".tmp") -> Path:
     """Call ``write(temporary_path)``, then rename the temporary file to ``path``.
 
-    Parents are created. The file gets the usual permissions (0666 less the umask; ``mkstemp`` alone
-    makes 0600). ``suffix`` ends the temporary name, for writers that infer a format from it or
-    append one (``numpy.savez`` adds ``.npz`` to any other name). If ``write`` raises, the temporary file is removed and ``path`` is untouched; an
-    ``OSError`` (disk full, read-only folder) becomes an :class:`OutputError` naming the path.
+    Parents are created. ``suffix`` ends the temporary name, for writers that infer a format from
+    it or append one (``numpy.savez`` adds ``.npz`` to any other name). If ``write`` raises, the
+    temporary file is removed and ``path`` is untouched; an ``OSError`` (disk full, read-only
+    folder) becomes an :class:`OutputError` naming the path.
 
     Returns:
         ``path`` as a Path.
     """
     out = Path(path)
+    tmp = None
     try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        handle, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=suffix)
-    except OSError as exc:
-        raise OutputError(f"cannot write {out}: {exc.strerror or exc}") from None
-    os.close(handle)
-    try:
+        tmp = _stage(out, suffix)
         write(tmp)
-        with open(tmp, "rb+") as flushed:  # the bytes reach the disk before the rename
-            os.fsync(flushed.fileno())
-        os.chmod(tmp, 0o666 & ~_umask())
+        _seal(tmp)
         os.replace(tmp, out)
     except OSError as exc:
         raise OutputError(f"cannot write {out}: {exc.strerror or exc}") from None
     finally:
-        if os.path.exists(tmp):
+        if tmp is not None and os.path.exists(tmp):
             os.unlink(tmp)
     return out
 
@@ -116,14 +126,9 @@ def atomic_write_files(files: dict[str | os.PathLike, bytes]) -> list[Path]:
     try:
         for path, data in files.items():
             out = Path(path)
-            out.parent.mkdir(parents=True, exist_ok=True)
-            handle, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp")
-            staged.append((tmp, out))
-            with os.fdopen(handle, "wb") as stream:
-                stream.write(data)
-                stream.flush()
-                os.fsync(stream.fileno())
-            os.chmod(tmp, 0o666 & ~_umask())
+            staged.append((_stage(out), out))
+            Path(staged[-1][0]).write_bytes(data)
+            _seal(staged[-1][0])
         for tmp, out in staged:
             os.replace(tmp, out)
     except OSError as exc:

@@ -27,6 +27,18 @@ from .targets import target_mesh
 from .terrain import terrain_faces, terrain_grid_size, terrain_heights_summary, terrain_points
 
 
+def launch_split(launch, count: int, threads: int) -> None:
+    """Run ``launch(a, b)`` over ``[0, count)``: in one call, or split over ``threads`` threads (a Warp
+    CPU launch runs on one core; CUDA needs one launch)."""
+    threads = min(threads, count)
+    if threads <= 1:
+        launch(0, count)
+        return
+    bounds = np.linspace(0, count, threads + 1).round().astype(int)
+    with ThreadPoolExecutor(threads) as pool:
+        list(pool.map(launch, bounds[:-1], bounds[1:]))
+
+
 def default_device() -> str:
     """CUDA where a GPU exists (``cuda:0``), else the CPU: ``--device``'s default (sonarsim.device)."""
     return "cuda:0" if parse_device(None, cuda_available=wp.is_cuda_available) == "cuda" else "cpu"
@@ -365,14 +377,7 @@ class SideScanRenderer:
         return scene_index, heading_rad, seeds, noise_level
 
     def _launch_split(self, launch, view_count: int) -> None:
-        """Run ``launch(a, b)`` over all views: once on CUDA, over threads on the CPU."""
-        threads = min(self.cpu_threads, view_count) if self.device.is_cpu else 1
-        if threads == 1:
-            launch(0, view_count)
-        else:
-            bounds = np.linspace(0, view_count, threads + 1).round().astype(int)
-            with ThreadPoolExecutor(threads) as pool:
-                list(pool.map(launch, bounds[:-1], bounds[1:]))
+        launch_split(launch, view_count, self.cpu_threads if self.device.is_cpu else 1)
 
     def render(self, scenes: SceneBatch, *, scene_index, heading_rad, seeds, noise_level=None) -> RenderedViews:
         """Render views of resident scenes in one launch.

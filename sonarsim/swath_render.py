@@ -13,14 +13,13 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Iterator
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 import warp as wp
 
 from . import _kernels, swath_kernels
-from .render import default_device, sonar_params
+from .render import default_device, launch_split, sonar_params
 from .swath import SurveySpec, SwathConfig, line_navigation, ping_seeds
 from .targets import target_mesh
 
@@ -271,13 +270,7 @@ class SwathRenderer:
                               target_mu, float(self.spec.mu_seabed), wp.uint32(self.texture_seed), self.texture],
                       outputs=[o[2 * i0:2 * i1] for o in outputs], device=d)
 
-        threads = min(self.cpu_threads, n) if d.is_cpu else 1
-        if threads == 1:
-            cast(0, n)
-        else:
-            bounds_i = np.linspace(0, n, threads + 1).round().astype(int)
-            with ThreadPoolExecutor(threads) as pool:
-                list(pool.map(cast, bounds_i[:-1], bounds_i[1:]))
+        launch_split(cast, n, self.cpu_threads if d.is_cpu else 1)
         seeds = wp.array(ping_seeds(self.spec, line_index, a, n), dtype=wp.uint32, device=d)
         image, labels = self._image[:views], self._labels[:views]
         wp.launch(_kernels.finalize_views, dim=(views, 1, cfg.bin_count),
