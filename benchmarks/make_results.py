@@ -48,13 +48,15 @@ def throughput_section(runs: list[dict]) -> list[str]:
            "5 cm terrain grid; K = 6 views per scene. *End to end*: scenes built (terrain, targets, BVH), "
            "views rendered, images and labels copied to the host. *Render*: scenes resident, render launches only. "
            "*Ray cast*: the same rays through the same `mesh_query_ray` call with nothing else "
-           "(on the CPU both split over the same threads).", "",
-           "| device | views | batch | end to end views/s | render views/s | rays/view | render rays/s | ray-cast rays/s | render / ray cast | compile s | build s/launch | memory/view |",
-           "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+           "(on the CPU both split over the same threads). *Scenes*: the `--difficulty` preset (its sonar model), "
+           "and how rays find the terrain (BVH, or the physical model's heightfield walk).", "",
+           "| device | scenes | views | batch | end to end views/s | render views/s | rays/view | render rays/s | ray-cast rays/s | render / ray cast | compile s | build s/launch | memory/view |",
+           "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for r in runs:
         mem = r.get("device_memory_bytes_per_view")
+        scenes = f"{r.get('config', {}).get('difficulty', 'easy')}, {r.get('terrain_query', 'bvh')}"
         out.append(
-            f"| {r['device_name']} | {r['views']} | {r['batch_views']} | {fmt(r.get('views_per_s'))} | {fmt(r['render_views_per_s'])} | "
+            f"| {r['device_name']} | {scenes} | {r['views']} | {r['batch_views']} | {fmt(r.get('views_per_s'))} | {fmt(r['render_views_per_s'])} | "
             f"{fmt(r['rays_per_view'])} | {fmt(r['rays_per_s'])} | {fmt(r['raycast_rays_per_s'])} | {r['render_over_raycast']:.0%} | "
             f"{r['compile_s']:.1f} | {r['bvh_build_s_per_launch']:.3f} | {fmt(mem / 2**20, 2) + ' MiB' if mem else '-'} |")
     out.append("")
@@ -104,12 +106,16 @@ def embree_section(runs: list[dict]) -> list[str]:
     out = ["## Peer: Embree on the CPU, the same rays", "",
            "trimesh's Embree backend (`embreex`) casts exactly the rays of the Warp kernels (same origins and "
            "directions, same count) against the same scene's terrain and target merged into one mesh, first hit "
-           "only, from one thread; Warp's figure is the whole render (cast, backscatter, binning, speckle).", "",
-           "| machine | Embree rays/s | Embree views/s | Warp render rays/s (this run's device) | device |",
-           "| --- | ---: | ---: | ---: | --- |"]
+           "only, from one thread; Warp's figure is the whole render (cast, backscatter, binning, speckle) over all "
+           "the machine's cores. With the physical preset the peer casts each view's fan without the vehicle's "
+           "motion (the same fans and scenes; motion moves the rays by centimetres).", "",
+           "| machine | scenes | Embree rays/s | Embree views/s | Warp render rays/s (this run's device) | device |",
+           "| --- | --- | ---: | ---: | ---: | --- |"]
     for r in rows:
         e = r["embree"]
-        out.append(f"| {r['device_name']} | {fmt(e['embree_rays_per_s'])} | {e['embree_views_per_s']:.1f} | {fmt(r['rays_per_s'])} | {r['device']} |")
+        scenes = f"{r.get('config', {}).get('difficulty', 'easy')}, {r.get('terrain_query', 'bvh')}"
+        out.append(f"| {r['device_name']} | {scenes} | {fmt(e['embree_rays_per_s'])} | {e['embree_views_per_s']:.1f} | "
+                   f"{fmt(r['rays_per_s'])} | {r['device']} |")
     return out + [""]
 
 

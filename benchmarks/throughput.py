@@ -46,8 +46,9 @@ def parse_args(argv=None):
     p.add_argument("--device", choices=("cpu", "cuda"), default="cuda", help="Warp device")
     p.add_argument("--views", type=int, default=48000, help="views rendered for the headline figures")
     p.add_argument("--batch", type=int, default=4096, help="views per launch")
-    p.add_argument("--sweeps", nargs="*", default=["batch", "rays", "terrain", "determinism", "bvh"],
-                   choices=("batch", "rays", "terrain", "determinism", "bvh"), help="sweeps to run")
+    p.add_argument("--sweeps", nargs="*", default=["batch", "rays", "terrain", "determinism", "bvh", "query"],
+                   choices=("batch", "rays", "terrain", "determinism", "bvh", "query"),
+                   help="sweeps to run (query: the physical model's terrain query, BVH against heightfield walk)")
     p.add_argument("--sweep-views", type=int, default=None, help="views per sweep point (default: min(views, 4096))")
     p.add_argument("--embree", action="store_true", help="also cast the same rays with trimesh's Embree backend (CPU)")
     p.add_argument("--embree-views", type=int, default=12, help="views for the Embree peer comparison")
@@ -138,7 +139,9 @@ class Bench:
         from sonarsim.scene import difficulty_sonar_config
 
         bvh = config.pop("bvh_constructor", None)
-        return SideScanRenderer(difficulty_sonar_config(self.difficulty, **config), device=self.device, bvh_constructor=bvh)
+        query = config.pop("terrain_query", None)
+        return SideScanRenderer(difficulty_sonar_config(self.difficulty, **config), device=self.device, bvh_constructor=bvh,
+                                terrain_query=query)
 
     def time_render(self, renderer, scenes, scene_index, heading, seeds, repeats: int) -> tuple[float, int]:
         renderer.render(scenes, scene_index=scene_index, heading_rad=heading, seeds=seeds)  # warm-up
@@ -226,6 +229,7 @@ class Bench:
         if self.device.startswith("cuda"):
             mem = wp.get_mempool_used_mem_current(self.device)
         result = {
+            "terrain_query": renderer.terrain_query,
             "views": counted_views,
             "batch_views": len(si),
             "requested_batch_views": batch,
@@ -424,6 +428,14 @@ def run_sweeps(bench, args, sweeps: dict, sweep_views: int, repeats: int, save) 
             print(f"bvh {name}: {row['render_views_per_s']:.0f} views/s, build {row['bvh_build_s_per_view'] * 1e3:.3f} ms/view", flush=True)
         sweeps["bvh"] = rows
         save()
+    if "query" in args.sweeps and bench.difficulty == "physical":
+        rows = []
+        for name in ("bvh", "heightfield"):
+            row = bench.point(sweep_views, sweep_views, args.seed, repeats, False, terrain_query=name)
+            rows.append(row)
+            print(f"terrain query {name}: {row['render_views_per_s']:.0f} views/s, {row['rays_per_s'] / 1e6:.2f} M rays/s", flush=True)
+        sweeps["query"] = rows
+        save()
     if "determinism" in args.sweeps:
         sweeps["determinism"] = determinism_sweep(bench, sweep_views, args.seed, repeats)
         for row in sweeps["determinism"]:
@@ -454,7 +466,7 @@ def main(argv=None) -> int:
     result.update(headline)
     print(f"headline ({headline['views']} views in launches of {headline['batch_views']}): "
           f"{headline['views_per_s']:.0f} views/s end to end, {headline['render_views_per_s']:.0f} views/s render only, "
-          f"{headline['rays_per_s'] / 1e9:.2f} G rays/s ({headline['render_over_raycast']:.0%} of raw ray casting), "
+          f"{headline['rays_per_s'] / 1e6:.2f} M rays/s ({headline['render_over_raycast']:.0%} of the BVH's bare ray cast), "
           f"{headline['rays_per_view']:.0f} rays/view", flush=True)
     sweep_views = args.sweep_views or min(args.views, 4096)
     sweeps = {}

@@ -16,6 +16,7 @@ bit for bit; these share their helpers (fBm, beam pattern, labels). What differs
 
 import warp as wp
 
+from ._heightfield import Heightfield, scene_query
 from ._kernels import COUNT_SHIFT, FIXED_POINT_SCALE, SonarParams, fbm, gaussian_beam, pixel_label, seabed_reflectivity
 
 wp.set_module_options({"enable_backward": False})
@@ -119,6 +120,7 @@ def facet_weight(p: SonarParams, ray: PassRay, t: float, cos_inc: float) -> floa
 @wp.kernel
 def cast_views_physical(
     scene_mesh: wp.uint64,
+    terrain: Heightfield,
     terrain_face_count: int,
     p: SonarParams,
     # Per view
@@ -153,7 +155,7 @@ def cast_views_physical(
     max_range = view_geometry[v, VIEW_BIN_NEAR] + float(p.bin_count) * p.bin_size_m
     if p.ground_range != 0:
         max_range = wp.sqrt(max_range * max_range + ray.altitude_m * ray.altitude_m)
-    hit = wp.mesh_query_ray(scene_mesh, ray.origin, ray.direction, max_range, wp.mesh_get_group_root(scene_mesh, scene))
+    hit = scene_query(scene_mesh, terrain, scene, ray.origin, ray.direction, max_range)  # BVH or grid walk
     aim_in_window = ray.aim_bin >= 0 and ray.aim_bin < p.bin_count
     if not hit.result:
         if aim_in_window:

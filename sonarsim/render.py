@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from . import _kernels, _kernels_physical, pass_geometry
+from . import _heightfield, _kernels, _kernels_physical, pass_geometry
 from .config import SonarConfig
 from .device import parse_device
 from .errors import ConfigError
@@ -126,6 +126,10 @@ class SceneBatch:
     """Reflection coefficient R^2 of each target's specular lobe [image units] (physical model)."""
     two_slope2: wp.array | None = None
     """2 s^2 of each target's RMS slope s (physical model)."""
+    heightfield: object = None
+    """``_heightfield.Heightfield`` of the terrain grids, for the physical kernel (disabled: the BVH)."""
+    target_mesh: wp.Mesh | None = None
+    """The targets alone, one group per scene (only with the heightfield query)."""
 
     def __len__(self) -> int:
         return len(self.specs)
@@ -169,6 +173,7 @@ class SideScanRenderer:
         bvh_constructor: str | None = None,
         cpu_threads: int | None = None,
         profile: bool = False,
+        terrain_query: str | None = None,
     ):
         """
         Args:
@@ -184,6 +189,12 @@ class SideScanRenderer:
                 GIL); default: all cores. Results do not depend on it.
             profile: synchronise after each build phase so that ``SceneBatch.build_timings``
                 measure device time too (slower; for benchmarks).
+            terrain_query: how the physical model's rays find the terrain: 'bvh' (one BVH over
+                terrain and target) or 'heightfield' (a walk over the terrain's grid, the target
+                through its own BVH: ``_heightfield``); default: 'heightfield' on the CPU (about
+                twice as fast there), 'bvh' on CUDA. The two agree up to float rounding, so a
+                store's bytes depend on it as they depend on the device kind. The legacy model
+                always uses the BVH (its stores' bytes).
         """
         self.config = config or SonarConfig()
         self.device = wp.get_device(device or default_device())
@@ -197,6 +208,11 @@ class SideScanRenderer:
             texture = np.ones((2, 2), dtype=np.float32)
         self.texture = wp.array(texture, dtype=float, device=self.device)
         self.bvh_constructor = bvh_constructor
+        if terrain_query not in (None, "bvh", "heightfield"):
+            raise ConfigError(f"terrain_query must be 'bvh' or 'heightfield' (got {terrain_query!r})")
+        if terrain_query == "heightfield" and self.config.physics_version != "physical":
+            raise ConfigError("terrain_query 'heightfield' needs the physical model (physics_version 'physical')")
+        self.terrain_query = terrain_query or ("heightfield" if self.device.is_cpu and self.config.physics_version == "physical" else "bvh")
         self.cpu_threads = max(1, cpu_threads or os.cpu_count() or 1)
         self.profile = profile
         self._capacity = 0
@@ -281,6 +297,9 @@ class SideScanRenderer:
         wp.copy(all_groups, groups)
         wp.copy(all_groups, wp.array(target_g, dtype=int, device=device), dest_offset=terrain_faces_n)
         mesh = wp.Mesh(points=all_points, indices=all_indices, groups=all_groups, bvh_constructor=self.bvh_constructor)
+        heightfield, target_mesh = _heightfield.build_heightfield(
+            self.terrain_query == "heightfield", points, count, grid_size, spacing_m, low, high, int(terrain_faces_n),
+            target_p, prepared.target_faces, target_g, device)
         if self.profile:
             wp.synchronize_device(device)
         mesh_s = time.perf_counter() - start - sync_s
@@ -302,6 +321,8 @@ class SideScanRenderer:
             build_timings={"host_s": host_s, "terrain_s": sync_s, "mesh_s": mesh_s},
             specular=wp.array([s.specular for s in specs], dtype=float, device=device),
             two_slope2=wp.array([2.0 * s.rms_slope**2 for s in specs], dtype=float, device=device),
+            heightfield=heightfield,
+            target_mesh=target_mesh,
         )
 
     # -- views ----------------------------------------------------------------------------
@@ -464,6 +485,7 @@ class SideScanRenderer:
         cfg = self.config
         d = self.device
         params = self.params  # max_slant_range_m unused: each view casts to its own far edge
+        terrain = scenes.heightfield if scenes.heightfield is not None else _heightfield.disabled()
         view_geometry = wp.array(geometry, dtype=float, device=d)
         view_ping_motion = wp.array(ping_motion, dtype=float, device=d)
         floor = wp.array(pass_geometry.noise_floor_per_bin(cfg, geometry), dtype=float, device=d)
@@ -478,7 +500,7 @@ class SideScanRenderer:
             wp.launch(
                 _kernels_physical.cast_views_physical,
                 dim=(b - a, cfg.image_size * cfg.along_track_rays, int(fan_count[a:b].max())),
-                inputs=[scenes.mesh.id, scenes.terrain_face_count, params, view_scene[a:b], view_heading[a:b],
+                inputs=[scenes.mesh.id, terrain, scenes.terrain_face_count, params, view_scene[a:b], view_heading[a:b],
                         view_fan_first[a:b], view_fan_count[a:b], view_geometry[a:b], view_ping_motion[a:b],
                         scenes.mu_target, scenes.specular, scenes.two_slope2, scenes.mu_seabed, scenes.texture_seed,
                         self.texture],
