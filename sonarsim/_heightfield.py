@@ -22,6 +22,7 @@ wp.set_module_options({"enable_backward": False})
 
 EDGE_TOLERANCE = 1.0e-4  # widening of the barycentric bounds (a fraction of an edge)
 BAND_MARGIN_M = 1.0e-3  # the height band is widened by this much at both ends [m]
+BOX_MARGIN_M = 1.0e-3  # the targets' bounding boxes are widened by this much [m]
 NO_HIT_T = 1.0e30
 
 
@@ -38,6 +39,8 @@ class Heightfield:
     spacing_m: float
     terrain_face_count: int  # target faces are numbered after the terrain's, as in the merged mesh
     target_mesh: wp.uint64  # the targets alone, one BVH group per scene
+    target_low_m: wp.array(dtype=wp.vec3)  # each scene's target's bounding box [m]
+    target_high_m: wp.array(dtype=wp.vec3)
 
 
 @wp.struct
@@ -153,6 +156,20 @@ def heightfield_query(hf: Heightfield, scene: int, origin: wp.vec3, d: wp.vec3, 
 
 
 @wp.func
+def box_reached(origin: wp.vec3, d: wp.vec3, low: wp.vec3, high: wp.vec3, max_t: float) -> bool:
+    """Does the ray enter the box within max_t (slab test)?"""
+    t0 = float(0.0)
+    t1 = max_t
+    for axis in range(3):
+        inv = 1.0 / wp.where(wp.abs(d[axis]) < 1.0e-12, 1.0e-12, d[axis])
+        a = (low[axis] - origin[axis]) * inv
+        b = (high[axis] - origin[axis]) * inv
+        t0 = wp.max(t0, wp.min(a, b))
+        t1 = wp.min(t1, wp.max(a, b))
+    return t0 <= t1
+
+
+@wp.func
 def scene_query(scene_mesh: wp.uint64, hf: Heightfield, scene: int, origin: wp.vec3, direction: wp.vec3,
                 max_t: float) -> SceneHit:
     """First hit of a ray in its scene: through the merged BVH, or the heightfield and the targets' mesh."""
@@ -168,6 +185,9 @@ def scene_query(scene_mesh: wp.uint64, hf: Heightfield, scene: int, origin: wp.v
     reach = max_t
     if out.result:
         reach = out.t
+    # most rays pass beside the target: a box test is far cheaper than starting a BVH query
+    if not box_reached(origin, direction, hf.target_low_m[scene], hf.target_high_m[scene], reach):
+        return out
     q = wp.mesh_query_ray(hf.target_mesh, origin, direction, reach, wp.mesh_get_group_root(hf.target_mesh, scene))
     if q.result:
         out.result = True
@@ -220,4 +240,13 @@ def build_heightfield(enabled: bool, terrain_points: wp.array, scene_count: int,
     hf.low_m = wp.array(np.asarray(low_m, dtype=np.float32), dtype=float, device=device)
     hf.high_m = wp.array(np.asarray(high_m, dtype=np.float32), dtype=float, device=device)
     hf.target_mesh = mesh.id
+    # bounding boxes, widened a little so that the box test never loses a grazing hit
+    low = np.full((scene_count, 3), np.inf, dtype=np.float32)
+    high = np.full((scene_count, 3), -np.inf, dtype=np.float32)
+    vertex_scene = np.zeros(len(target_points), dtype=np.int64)
+    vertex_scene[np.asarray(target_faces).reshape(-1, 3)] = np.asarray(target_groups)[:, None]
+    np.minimum.at(low, vertex_scene, target_points)
+    np.maximum.at(high, vertex_scene, target_points)
+    hf.target_low_m = wp.array(low - BOX_MARGIN_M, dtype=wp.vec3, device=device)
+    hf.target_high_m = wp.array(high + BOX_MARGIN_M, dtype=wp.vec3, device=device)
     return hf, mesh
