@@ -108,14 +108,16 @@ def embree_section(runs: list[dict]) -> list[str]:
            "directions, same count) against the same scene's terrain and target merged into one mesh, first hit "
            "only, from one thread; Warp's figure is the whole render (cast, backscatter, binning, speckle) over all "
            "the machine's cores. With the physical preset the peer casts each view's fan without the vehicle's "
-           "motion (the same fans and scenes; motion moves the rays by centimetres).", "",
-           "| machine | scenes | Embree rays/s | Embree views/s | Warp render rays/s (this run's device) | device |",
-           "| --- | --- | ---: | ---: | ---: | --- |"]
+           "motion (the same fans and scenes; motion moves the rays by centimetres). *Paired*: Warp's render of "
+           "each scene's views timed right after Embree's cast of them, so that a shared machine's drift hits both.", "",
+           "| machine | scenes | Embree rays/s | Embree views/s | Warp render rays/s (this run's device) | Warp paired rays/s | paired ratio | device |",
+           "| --- | --- | ---: | ---: | ---: | ---: | ---: | --- |"]
     for r in rows:
         e = r["embree"]
         scenes = f"{r.get('config', {}).get('difficulty', 'easy')}, {r.get('terrain_query', 'bvh')}"
+        ratio = f"{e['warp_over_embree']:.2f}" if "warp_over_embree" in e else "-"
         out.append(f"| {r['device_name']} | {scenes} | {fmt(e['embree_rays_per_s'])} | {e['embree_views_per_s']:.1f} | "
-                   f"{fmt(r['rays_per_s'])} | {r['device']} |")
+                   f"{fmt(r['rays_per_s'])} | {fmt(e.get('warp_rays_per_s_paired'))} | {ratio} | {r['device']} |")
     return out + [""]
 
 

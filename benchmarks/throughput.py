@@ -333,7 +333,11 @@ def scene_trimesh(scenes, s: int):
 
 
 def embree_peer(bench: Bench, views: int, seed: int) -> dict:
-    """Embree (one thread per call, as trimesh drives it) against Warp on the CPU, same rays."""
+    """Embree (one thread per call, as trimesh drives it) against Warp on the CPU, same scenes and fans.
+
+    Scene by scene, Embree's cast of a scene's views and Warp's render of the same views are timed
+    back to back, so that a shared machine's drifting speed affects both alike (``warp_over_embree``).
+    """
     from trimesh.ray.ray_pyembree import RayMeshIntersector
 
     renderer = bench.renderer()
@@ -341,8 +345,8 @@ def embree_peer(bench: Bench, views: int, seed: int) -> dict:
     scenes = renderer.build_scenes(make_specs(scene_count, seed, bench.difficulty))
     si, heading, seeds = view_arrays(scene_count)
     fan_first, fan_count = renderer.fan_extent(scenes, si)
-    total_rays = 0
-    cast_s = build_s = 0.0
+    total_rays = warp_rays = 0
+    cast_s = build_s = warp_s = 0.0
     hits = 0
     for s in range(scene_count):
         mesh = scene_trimesh(scenes, s)
@@ -350,13 +354,19 @@ def embree_peer(bench: Bench, views: int, seed: int) -> dict:
         intersector = RayMeshIntersector(mesh)
         intersector.intersects_first(np.zeros((1, 3)) + [0, -12, 3], np.array([[0, 1.0, -0.25]]))  # builds the BVH
         build_s += time.perf_counter() - t0
-        for v in np.flatnonzero(si == s):
+        mine = np.flatnonzero(si == s)
+        for v in mine:
             o, d = fan_rays_numpy(renderer, scenes, s, float(heading[v]), int(fan_first[v]), int(fan_count[v]))
             t0 = time.perf_counter()
             tri = intersector.intersects_first(o, d)
             cast_s += time.perf_counter() - t0
             total_rays += len(o)
             hits += int((tri >= 0).sum())
+        t0 = time.perf_counter()  # Warp, the same views, right after (compiled by the headline run)
+        out = renderer.render(scenes, scene_index=si[mine], heading_rad=heading[mine], seeds=seeds[mine])
+        bench.sync()
+        warp_s += time.perf_counter() - t0
+        warp_rays += out.ray_count
     return {
         "embree_views": int(len(si)),
         "embree_rays": total_rays,
@@ -365,6 +375,8 @@ def embree_peer(bench: Bench, views: int, seed: int) -> dict:
         "embree_build_s_per_scene": build_s / scene_count,
         "embree_hit_fraction": hits / total_rays,
         "embree_backend": "trimesh.ray.ray_pyembree (embreex), first hit, one thread",
+        "warp_rays_per_s_paired": warp_rays / warp_s,
+        "warp_over_embree": (warp_rays / warp_s) / (total_rays / cast_s),
     }
 
 
@@ -480,7 +492,9 @@ def main(argv=None) -> int:
     run_sweeps(bench, args, sweeps, sweep_views, repeats, save)
     if args.embree:
         result["embree"] = embree_peer(bench, args.embree_views, args.seed)
-        print(f"embree: {result['embree']['embree_rays_per_s'] / 1e6:.2f} M rays/s", flush=True)
+        e = result["embree"]
+        print(f"embree: {e['embree_rays_per_s'] / 1e6:.2f} M rays/s; Warp's render of the same views, timed beside it: "
+              f"{e['warp_rays_per_s_paired'] / 1e6:.2f} M rays/s ({e['warp_over_embree']:.2f} x)", flush=True)
     if device.startswith("cuda"):
         result["device_memory_high_bytes"] = wp.get_mempool_used_mem_high(device)
     save()
