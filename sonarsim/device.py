@@ -51,3 +51,18 @@ def resolve_device(name: str | None) -> str:
 
     parsed = parse_device(name, cuda_available=wp.is_cuda_available)
     return "cuda:0" if parsed == "cuda" else parsed
+
+
+def terrain_query_for(device_kind: str, physics_version: str) -> str:
+    """How rays find the terrain by default: the grid walk for the physical model on the CPU, else
+    the BVH (``SideScanRenderer(terrain_query=...)``)."""
+    return "heightfield" if device_kind == "cpu" and physics_version == "physical" else "bvh"
+
+
+def run_arithmetic(record: dict) -> str:
+    """What made a store run's bytes, as far as the last bits go: the device kind, plus the terrain
+    query where it is not the BVH ('cpu', 'cuda', 'cpu heightfield'). Runs made before the key was
+    recorded used the BVH."""
+    kind = str(record.get("device_kind", "?"))
+    query = record.get("terrain_query", "bvh")
+    return kind if query == "bvh" else f"{kind} {query}"

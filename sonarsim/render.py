@@ -20,7 +20,7 @@ import warp as wp
 
 from . import _heightfield, _kernels, _kernels_physical, pass_geometry
 from .config import SonarConfig
-from .device import parse_device
+from .device import parse_device, terrain_query_for
 from .errors import ConfigError
 from .scene import SceneSpec
 from .targets import target_mesh
@@ -212,7 +212,7 @@ class SideScanRenderer:
             raise ConfigError(f"terrain_query must be 'bvh' or 'heightfield' (got {terrain_query!r})")
         if terrain_query == "heightfield" and self.config.physics_version != "physical":
             raise ConfigError("terrain_query 'heightfield' needs the physical model (physics_version 'physical')")
-        self.terrain_query = terrain_query or ("heightfield" if self.device.is_cpu and self.config.physics_version == "physical" else "bvh")
+        self.terrain_query = terrain_query or terrain_query_for("cpu" if self.device.is_cpu else "cuda", self.config.physics_version)
         self.cpu_threads = max(1, cpu_threads or os.cpu_count() or 1)
         self.profile = profile
         self._capacity = 0

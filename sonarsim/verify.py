@@ -29,6 +29,7 @@ from .dataset.lock import StoreLock
 from .dataset.hostpool import HostPool, default_processes
 from .dataset.seeds import split_counts
 from .dataset.writer import render_draws
+from .device import run_arithmetic
 from .errors import ConfigError, DatasetError
 
 MAX_LISTED = 20
@@ -95,8 +96,9 @@ class VerifyReport:
 
 
 def _store_device_kinds(attrs: dict) -> set[str]:
-    """Device kinds of the runs that may have rendered targets ('cpu', 'cuda')."""
-    return {r.get("device_kind", "?") for r in attrs.get("runs", []) if r.get("rendered_targets", 1)}
+    """What made the bytes of the runs that may have rendered targets ('cpu', 'cuda', 'cpu heightfield':
+    ``device.run_arithmetic``)."""
+    return {run_arithmetic(r) for r in attrs.get("runs", []) if r.get("rendered_targets", 1)}
 
 
 def verify_dataset(
@@ -264,10 +266,11 @@ def _recompute(group, config, draws, good, *, samples, seed, device, kinds) -> C
         device = str(wp.get_device(device or default_device()))
     except (RuntimeError, ValueError) as exc:
         raise ConfigError(f"--device {device}: {exc}") from None
-    kind = "cuda" if device.startswith("cuda") else "cpu"
+    renderer = SideScanRenderer(config.sonar, device=device)
+    kind = run_arithmetic({"device_kind": "cuda" if device.startswith("cuda") else "cpu", "terrain_query": renderer.terrain_query})
     rng = np.random.default_rng(seed)
     pick = sorted(int(n) for n in rng.choice(good, size=min(samples, len(good)), replace=False))
-    images, labels = render_draws(SideScanRenderer(config.sonar, device=device), config, [draws[n] for n in pick])
+    images, labels = render_draws(renderer, config, [draws[n] for n in pick])
     exact = kinds == {kind} and group.attrs.get("version") == __version__
     which = ", ".join(str(n) for n in pick)
     problems, worst_l1, worst_labels = [], 0.0, 1.0

@@ -117,3 +117,28 @@ def test_defaults_and_refusals():
         SideScanRenderer(SonarConfig(), device="cpu", terrain_query="heightfield")
     with pytest.raises(ConfigError, match="'bvh' or 'heightfield'"):
         SideScanRenderer(SonarConfig.physical(), device="cpu", terrain_query="kd-tree")
+
+
+def test_a_store_records_its_terrain_query_and_verify_honours_it(tmp_path):
+    """A physical store made on the CPU records the grid walk and verifies byte for byte; one whose
+    runs say the BVH made it (as before the walk existed) is compared with a tolerance, and passes."""
+    import zarr
+
+    from sonarsim.dataset import DatasetConfig, generate_dataset
+    from sonarsim.device import run_arithmetic
+    from sonarsim.verify import verify_dataset
+
+    config = DatasetConfig(target_count=2, view_count=2, seed=4,
+                           sonar=SonarConfig.physical(image_size=32, rays_per_bin=1, along_track_rays=1),
+                           scene=DIFFICULTY_PRESETS["physical"])
+    store = tmp_path / "ds"
+    generate_dataset(config, store, device="cpu")
+    group = zarr.open_group(str(store), mode="r+")
+    runs = group.attrs["runs"]
+    assert runs[-1]["terrain_query"] == "heightfield" and run_arithmetic(runs[-1]) == "cpu heightfield"
+    report = verify_dataset(store, samples=1, device="cpu")
+    assert report.ok and "identical bytes" in report.checks[-1].summary, report.format()
+    del runs[-1]["terrain_query"]
+    group.attrs["runs"] = runs
+    report = verify_dataset(store, samples=1, device="cpu")
+    assert report.ok and "compared with a tolerance" in report.checks[-1].summary, report.format()

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..device import run_arithmetic, terrain_query_for
 from ..errors import ConfigError, DatasetError
 from ..provenance import git_commit, provenance_record
 from ..targets import CLASS_NAMES
@@ -158,6 +159,15 @@ class _Job:
     @property
     def device_kind(self) -> str:
         return "cuda" if self.device.startswith("cuda") else "cpu"
+
+    @property
+    def terrain_query(self) -> str:
+        return terrain_query_for(self.device_kind, self.config.sonar.physics_version)
+
+    @property
+    def arithmetic(self) -> str:
+        """What this run's bytes come from, as ``device.run_arithmetic`` names a run record's."""
+        return run_arithmetic({"device_kind": self.device_kind, "terrain_query": self.terrain_query})
 
     def local_renderer(self) -> TargetRenderer:
         """In-process rendering keeps one renderer for the whole run (it also renders the canary)."""
@@ -322,6 +332,7 @@ def _run_record(job: _Job) -> dict:
         "pid": os.getpid(),
         "host": platform.node(),
         "device_kind": job.device_kind,
+        "terrain_query": job.terrain_query,
         "batch_targets": job.batch_targets,
         "workers": job.workers,
         "gpus_per_worker": job.gpus_per_worker if use_ray and job.device == "cuda" else None,
@@ -331,10 +342,10 @@ def _run_record(job: _Job) -> dict:
 
 
 def _warn_mixed_devices(job: _Job, runs: list, todo: list, reused: int) -> None:
-    earlier = {r.get("device_kind") for r in runs[:-1] if r.get("rendered_targets", 1)}
-    if todo and reused and earlier != {job.device_kind}:
-        job.log(f"warning: {job.path} was begun on {'/'.join(sorted(str(k) for k in earlier))}; targets rendered on "
-                f"{job.device_kind} now differ from those in their last bits (CPU and GPU arithmetic differ)")
+    earlier = {run_arithmetic(r) for r in runs[:-1] if r.get("rendered_targets", 1)}
+    if todo and reused and earlier != {job.arithmetic}:
+        job.log(f"warning: {job.path} was begun on {'/'.join(sorted(earlier))}; targets rendered on "
+                f"{job.arithmetic} now differ from those in their last bits (CPU and GPU arithmetic differ)")
 
 
 def _check_done(job: _Job, done: np.ndarray) -> list[int]:
@@ -488,8 +499,8 @@ def _check_canary(job: _Job, attrs: dict, draws: list, done: np.ndarray, runs: l
     made the store, or the workers are on a cluster this process cannot render like."""
     if not done.any():
         return
-    kinds = {r.get("device_kind") for r in runs if r.get("rendered_targets", 1)}
-    if kinds != {job.device_kind} or (job.runner is not None and not job.runner.local):
+    kinds = {run_arithmetic(r) for r in runs if r.get("rendered_targets", 1)}
+    if kinds != {job.arithmetic} or (job.runner is not None and not job.runner.local):
         return
     # The canary: the first stored target whose chunks match their record (a corrupt one is
     # rendered again later, and says nothing about the renderer).
