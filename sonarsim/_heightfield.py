@@ -216,11 +216,12 @@ def disabled() -> Heightfield:
 
 def build_heightfield(enabled: bool, terrain_points: wp.array, scene_count: int, grid_size: int, spacing_m: float,
                       low_m: np.ndarray, high_m: np.ndarray, terrain_face_count: int,
-                      target_points: np.ndarray, target_faces: np.ndarray, target_groups: np.ndarray, device):
+                      target_points: np.ndarray, target_faces: np.ndarray, target_groups: np.ndarray,
+                      vertex_scene: np.ndarray, device):
     """The ``Heightfield`` of a scene batch, and the targets' mesh it refers to (keep it alive).
 
     ``enabled`` False gives a disabled struct and no mesh: ``scene_query`` then uses the merged BVH.
-    Target faces index ``target_points`` from 0.
+    Target faces index ``target_points`` from 0; ``vertex_scene`` is each target point's scene.
     """
     if not enabled:
         return disabled(), None
@@ -243,8 +244,6 @@ def build_heightfield(enabled: bool, terrain_points: wp.array, scene_count: int,
     # bounding boxes, widened a little so that the box test never loses a grazing hit
     low = np.full((scene_count, 3), np.inf, dtype=np.float32)
     high = np.full((scene_count, 3), -np.inf, dtype=np.float32)
-    vertex_scene = np.zeros(len(target_points), dtype=np.int64)
-    vertex_scene[np.asarray(target_faces).reshape(-1, 3)] = np.asarray(target_groups)[:, None]
     np.minimum.at(low, vertex_scene, target_points)
     np.maximum.at(high, vertex_scene, target_points)
     hf.target_low_m = wp.array(low - BOX_MARGIN_M, dtype=wp.vec3, device=device)

@@ -299,7 +299,7 @@ class SideScanRenderer:
         mesh = wp.Mesh(points=all_points, indices=all_indices, groups=all_groups, bvh_constructor=self.bvh_constructor)
         heightfield, target_mesh = _heightfield.build_heightfield(
             self.terrain_query == "heightfield", points, count, grid_size, spacing_m, low, high, int(terrain_faces_n),
-            target_p, prepared.target_faces, target_g, device)
+            target_p, prepared.target_faces, target_g, prepared.vertex_scene, device)
         if self.profile:
             wp.synchronize_device(device)
         mesh_s = time.perf_counter() - start - sync_s

@@ -95,7 +95,7 @@ class VerifyReport:
         return "\n".join(lines)
 
 
-def _store_device_kinds(attrs: dict) -> set[str]:
+def _store_arithmetic(attrs: dict) -> set[str]:
     """What made the bytes of the runs that may have rendered targets ('cpu', 'cuda', 'cpu heightfield':
     ``device.run_arithmetic``)."""
     return {run_arithmetic(r) for r in attrs.get("runs", []) if r.get("rendered_targets", 1)}
@@ -147,7 +147,7 @@ def _run_checks(report: VerifyReport, path: Path, *, samples: int, seed: int, de
     except (DatasetError, ConfigError) as exc:
         report.add("store", [str(exc)], "")
         return
-    kinds = _store_device_kinds(attrs)
+    kinds = _store_arithmetic(attrs)
     report.header = (
         f"verify {path}: {config.target_count} targets x {config.view_count} views, images {config.dtype}, "
         f"seed {config.seed}, sonarsim {attrs.get('version')} (commit {str(attrs.get('commit', 'unknown'))[:12]}), "

@@ -205,24 +205,21 @@ def check_files_exist(
     Raises:
         AssetError: ``missing PATH (how to make it)``.
     """
-    for kind in classifier_kinds:
-        weights = layout.classifier(kind)
+    def require_with_sidecar(weights: Path, hint: str) -> None:
         if not weights.is_file():
-            raise _missing(weights, _train_hint(layout, kind))
+            raise _missing(weights, hint)
         sidecar = weights.with_suffix(".json")
         if not sidecar.is_file():
-            raise _missing(sidecar, f"the sidecar of {display_path(weights)}; {_train_hint(layout, kind)}")
+            raise _missing(sidecar, f"the sidecar of {display_path(weights)}; {hint}")
+
+    for kind in classifier_kinds:
+        require_with_sidecar(layout.classifier(kind), _train_hint(layout, kind))
     for kind in table_kinds:
         table = layout.features(kind)
         if not table.is_file():
             raise _missing(table, _export_hint(layout, kind))
     for kind in policy_kinds:
-        weights = layout.policy(kind)
-        if not weights.is_file():
-            raise _missing(weights, _policy_hint(layout, kind))
-        sidecar = weights.with_suffix(".json")
-        if not sidecar.is_file():
-            raise _missing(sidecar, f"the sidecar of {display_path(weights)}; {_policy_hint(layout, kind)}")
+        require_with_sidecar(layout.policy(kind), _policy_hint(layout, kind))
 
 
 _TABLE_KEYS: dict[str, tuple[str, ...]] = {
