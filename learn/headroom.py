@@ -19,6 +19,10 @@ accuracy after the second view chosen by
 plus single-view and all-view accuracy, and single-view accuracy per class and aspect bin (the
 target's yaw relative to the pass heading, 12 bins of 30 deg). A large ``probe - random`` means the
 first view tells where to look next; ``probe - best_fixed_offset`` means it beats a fixed habit.
+``paired`` gives those differences (and ``oracle - random``) on the same episodes, each with a
+percentile bootstrap 95% interval over targets (``learn.paired``; a target's episodes count as
+one unit). The best fixed offset is picked on the same split, so its interval is conditional on
+that pick.
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from .errors import ConfigError
+from .paired import paired_difference
 
 __all__ = ["ASPECT_BINS", "headroom_from_predictions", "headroom_report", "probe_choices"]
 
@@ -38,6 +43,8 @@ PROBE_FOLDS = 5
 """Cross-validation folds of the probe (by target)."""
 PROBE_COMPONENTS = 32
 """Principal components of the first view's features the probe reads."""
+PAIRED_CONTRASTS = (("probe", "random"), ("probe", "best_fixed_offset"), ("oracle", "random"))
+"""Choosers compared on the same episodes, with a bootstrap 95% interval over targets."""
 
 
 def _fit_logistic(x: np.ndarray, y: np.ndarray, *, l2: float, steps: int = 300, lr: float = 0.5) -> np.ndarray:
@@ -143,15 +150,21 @@ def headroom_from_predictions(correct1: np.ndarray, correct2: np.ndarray, correc
     per_offset = episodes.mean(axis=0)
     best = int(np.argmax(per_offset))
     chosen = probe_choices(features[wrong], episodes, target_of_episode, seed=seed)
+    # per episode: the random choice's expected outcome, and each chooser's outcome
+    outcome = {"random": episodes.mean(axis=1), "best_fixed_offset": episodes[:, best],
+               "probe": episodes[np.arange(len(episodes)), chosen], "oracle": episodes.any(axis=1)}
     result.update(
-        random=float(per_offset.mean()),
+        random=float(outcome["random"].mean()),
         best_fixed_offset=float(per_offset[best]),
         best_fixed_offset_deg=float(360.0 * offsets[best] / k),
-        probe=float(episodes[np.arange(len(episodes)), chosen].mean()),
-        oracle=float(episodes.any(axis=1).mean()),
+        probe=float(outcome["probe"].mean()),
+        oracle=float(outcome["oracle"].mean()),
         per_offset={f"{360.0 * o / k:g}": float(a) for o, a in zip(offsets, per_offset)},
         probe_offset_share={f"{360.0 * o / k:g}": float(np.mean(chosen == i)) for i, o in enumerate(offsets)},
     )
+    if len(np.unique(target_of_episode)) >= 2:
+        result["paired"] = {f"{a}_minus_{b}": paired_difference(outcome[a], outcome[b], target_of_episode, seed=seed)
+                            for a, b in PAIRED_CONTRASTS}
     if aspect_deg is not None:
         names = class_names or [str(c) for c in range(int(classes.max()) + 1)]
         result["single_view_by_aspect"] = _aspect_table(correct1, classes[:, None].repeat(k, 1), aspect_deg, names)
@@ -209,7 +222,14 @@ def format_headroom(result: dict[str, Any]) -> str:
              + (f" ({result['best_fixed_offset_deg']:g} deg)" if result.get("best_fixed_offset_deg") is not None else "")
              + f", probe {show('probe')}, oracle {show('oracle')}"]
     if result.get("probe") is not None:
-        lines.append(f"probe - random {result['probe'] - result['random']:+.3f}, "
-                     f"probe - best fixed {result['probe'] - result['best_fixed_offset']:+.3f}")
+        paired = result.get("paired", {})
+
+        def contrast(name, a, b):
+            ci = paired.get(f"{a}_minus_{b}", {}).get("ci95")
+            return f"{name} {result[a] - result[b]:+.3f}" + (f" [{ci[0]:+.3f}, {ci[1]:+.3f}]" if ci else "")
+
+        lines.append(", ".join([contrast("probe - random", "probe", "random"),
+                                contrast("probe - best fixed", "probe", "best_fixed_offset"),
+                                contrast("oracle - random", "oracle", "random")]) + (" (95% CI over targets)" if paired else ""))
     return "\n".join(lines)
 

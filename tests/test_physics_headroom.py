@@ -51,6 +51,27 @@ def test_only_wrong_first_views_count_and_noise_features_do_not_help():
     assert result["probe"] < 0.7
 
 
+def test_paired_intervals_match_the_headline_and_cover_only_real_gaps():
+    """The paired differences equal the headline differences (every target has the same number of
+    episodes, so the per-target mean is the episode mean); the informative probe's interval over
+    random lies well above 0, the noise probe's interval over the best fixed offset contains 0, and
+    the oracle's constant gain (every episode has exactly one right offset) has a zero-width interval."""
+    correct1, correct2, correct_all, features, classes, _ = synthetic(seed=3)
+    result = headroom_from_predictions(correct1, correct2, correct_all, features, classes)
+    paired = result["paired"]
+    for a, b in (("probe", "random"), ("probe", "best_fixed_offset"), ("oracle", "random")):
+        item = paired[f"{a}_minus_{b}"]
+        assert item["mean"] == pytest.approx(result[a] - result[b])
+        assert item["ci95"][0] <= item["mean"] <= item["ci95"][1]
+        assert item["target_count"] == len(classes)
+    assert paired["probe_minus_random"]["ci95"][0] > 0.7
+    noise = np.random.default_rng(6).normal(size=features.shape)
+    blind = headroom_from_predictions(correct1, correct2, correct_all, noise, classes)["paired"]
+    low, high = blind["probe_minus_best_fixed_offset"]["ci95"]
+    assert low < 0.0 < high
+    assert paired["oracle_minus_random"]["ci95"] == pytest.approx([0.8, 0.8])
+
+
 def test_aspect_table_counts_every_view():
     """The per-class aspect table bins every view once, and its accuracies are the bins' means."""
     correct1, correct2, correct_all, features, classes, _ = synthetic(seed=2)
