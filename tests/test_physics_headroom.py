@@ -122,3 +122,32 @@ def test_cli_end_to_end_on_a_toy_store(tmp_path, capsys):
         assert result["random"] <= result["best_fixed_offset"] <= result["oracle"]
         assert result["probe"] <= result["oracle"]
     assert result["commit"]
+
+
+def test_headroom_table_shows_the_reports_numbers(tmp_path):
+    """scripts/headroom_table.py prints each report's accuracies, its paired intervals and the
+    per-class accuracy weighted by the aspect table's counts."""
+    import importlib.util
+    import json
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "headroom_table.py"
+    spec = importlib.util.spec_from_file_location("headroom_table", path)
+    table = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(table)
+    correct1, correct2, correct_all, features, classes, _ = synthetic(seed=4)
+    correct1 = np.random.default_rng(7).random(correct1.shape) < 0.5
+    aspect = np.random.default_rng(8).uniform(0, 360, size=correct1.shape)
+    report = headroom_from_predictions(correct1, correct2, correct_all, features, classes, aspect_deg=aspect,
+                                       class_names=["a", "b", "c", "d", "e"])
+    report.update(split="val", device="cpu", commit="0" * 40)
+    (tmp_path / "r.json").write_text(json.dumps(report))
+    out = tmp_path / "t.md"
+    assert table.main(["--run", f"toy={tmp_path / 'r.json'}", "--out", str(out)]) == 0
+    text = out.read_text()
+    row = next(line for line in text.splitlines() if line.startswith("| toy | val"))
+    assert f"| {report['probe']:.3f} |" in row and f"| {report['oracle']:.3f} |" in row
+    item = report["paired"]["probe_minus_random"]
+    assert f"{item['mean']:+.3f} [{item['ci95'][0]:+.3f}, {item['ci95'][1]:+.3f}]" in row
+    class_row = next(line for line in text.splitlines() if line.startswith("| toy | ") and line.count("|") == 7)
+    assert f"{correct1[classes == 2].mean():.3f}" == class_row.split("|")[4].strip()

@@ -1,0 +1,124 @@
+"""One Markdown table of several "which side" headroom reports (``python -m learn headroom --json``).
+
+    python scripts/headroom_table.py --run physical=results/headroom-cpu/physical.json \
+        --run easy=results/headroom-cpu/easy.json --stats physical=results/headroom-cpu/physical.stats.json \
+        --title "..." --out results/headroom-cpu/README.md
+
+Every number comes from the JSON files named (headroom reports and, optionally, the store
+statistics of ``benchmarks/physics_stats.py``); the table says which commit, device and date made
+each. The output is written to a temporary file and renamed (``sonarsim.atomic``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from sonarsim.atomic import atomic_write_text, check_output_path
+
+
+def named_path(text: str) -> tuple[str, Path]:
+    name, sep, path = text.partition("=")
+    if not sep or not name or not path:
+        raise argparse.ArgumentTypeError(f"expected NAME=PATH, got {text!r}")
+    return name, Path(path)
+
+
+def load(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as error:
+        raise SystemExit(f"error: cannot read {path}: {error}") from None
+
+
+def fmt(x, digits=3) -> str:
+    return "-" if x is None else f"{x:.{digits}f}"
+
+
+def contrast(report: dict, key: str) -> str:
+    item = report.get("paired", {}).get(key)
+    if item is None:
+        return "-"
+    low, high = item["ci95"]
+    return f"{item['mean']:+.3f} [{low:+.3f}, {high:+.3f}]"
+
+
+def class_accuracy(report: dict) -> dict[str, float]:
+    """Single-view accuracy of each class, from the per-aspect table (counts as weights)."""
+    table = report.get("single_view_by_aspect", {}).get("by_class", {})
+    out = {}
+    for name, cell in table.items():
+        count = np.asarray(cell["count"], dtype=float)
+        accuracy = np.asarray([0.0 if a is None else a for a in cell["accuracy"]])
+        out[name] = float((accuracy * count).sum() / count.sum()) if count.sum() else None
+    return out
+
+
+def markdown(runs: list[tuple[str, dict]], stats: dict[str, dict], title: str) -> str:
+    lines = [f"# {title}", "", "Made by `python scripts/headroom_table.py` from the headroom reports of "
+             "`python -m learn headroom` (and the store statistics of `benchmarks/physics_stats.py`). "
+             "Over the episodes whose first view is wrong: accuracy after one more view chosen at random, "
+             "by the best fixed offset (picked on the same split), by the cross-validated probe on the first "
+             "view's features, and by the label oracle. Differences are paired on the same episodes, with "
+             "a bootstrap 95% interval over targets.", "",
+             "| run | split | targets | 1 view | 6 views | first view wrong | random | best fixed (deg) | probe | oracle "
+             "| probe - random | probe - best fixed | oracle - random |",
+             "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for name, r in runs:
+        best = f"{fmt(r.get('best_fixed_offset'))} ({r.get('best_fixed_offset_deg', 0):g})"
+        lines.append(f"| {name} | {r.get('split')} | {r['target_count']} | {fmt(r['single_view_accuracy'])} | "
+                     f"{fmt(r['all_view_accuracy'])} | {r['first_view_wrong_episodes']} | {fmt(r.get('random'))} | {best} | "
+                     f"{fmt(r.get('probe'))} | {fmt(r.get('oracle'))} | {contrast(r, 'probe_minus_random')} | "
+                     f"{contrast(r, 'probe_minus_best_fixed_offset')} | {contrast(r, 'oracle_minus_random')} |")
+    classes = list(dict.fromkeys(c for _, r in runs for c in class_accuracy(r)))  # first seen first
+    lines += ["", "Single-view accuracy by class:", "", "| run | " + " | ".join(classes) + " |",
+              "| --- |" + " ---: |" * len(classes)]
+    for name, r in runs:
+        per_class = class_accuracy(r)
+        lines.append(f"| {name} | " + " | ".join(fmt(per_class.get(c)) for c in classes) + " |")
+    if stats:
+        lines += ["", "Store statistics (`benchmarks/physics_stats.py`): the target highlight's SNR (median lit pixel) "
+                  "and the shadow/seabed contrast, over every view.", "",
+                  "| run | views | highlight SNR p5 / p50 / p95 [dB] | 5-95% spread [dB] | contrast p5 [dB] | views with contrast >= 6 dB |",
+                  "| --- | ---: | ---: | ---: | ---: | ---: |"]
+        for name, s in stats.items():
+            snr, con = s["highlight_snr_db"], s["contrast_db"]
+            lines.append(f"| {name} | {s['views']} | {snr['p5']:.1f} / {snr['p50']:.1f} / {snr['p95']:.1f} | "
+                         f"{snr['spread_5_95']:.1f} | {con['p5']:.1f} | {100 * s['contrast_ok_share']:.1f}% |")
+    lines += ["", "Provenance:", ""]
+    for name, r in runs:
+        lines.append(f"- {name}: device {r.get('device')}, commit `{str(r.get('commit'))[:7]}`"
+                     f"{' (dirty)' if r.get('dirty') else ''}, {r.get('date_utc')}, checkpoint sha256 "
+                     f"`{str(r.get('checkpoint_sha256'))[:12]}`, data `{r.get('data')}`")
+    for name, s in stats.items():
+        lines.append(f"- {name} statistics: commit `{str(s.get('commit'))[:7]}`, {s.get('date_utc')}, "
+                     f"store seed {s.get('config', {}).get('seed')}")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--run", type=named_path, action="append", required=True, metavar="NAME=JSON",
+                   help="a headroom report (repeat for each run, in table order)")
+    p.add_argument("--stats", type=named_path, action="append", default=[], metavar="NAME=JSON",
+                   help="store statistics of benchmarks/physics_stats.py (optional, repeatable)")
+    p.add_argument("--title", default="Which side: headroom reports", help="heading of the Markdown file")
+    p.add_argument("--out", type=Path, required=True, help="Markdown file to write")
+    args = p.parse_args(argv)
+    runs = [(name, load(path)) for name, path in args.run]
+    for name, r in runs:
+        if "first_view_wrong_episodes" not in r:
+            raise SystemExit(f"error: {name}: not a headroom report (no first_view_wrong_episodes)")
+    stats = {name: load(path) for name, path in args.stats}
+    check_output_path(args.out, what="--out")
+    atomic_write_text(args.out, markdown(runs, stats, args.title))
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
