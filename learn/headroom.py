@@ -20,9 +20,9 @@ plus single-view and all-view accuracy, and single-view accuracy per class and a
 target's yaw relative to the pass heading, 12 bins of 30 deg). A large ``probe - random`` means the
 first view tells where to look next; ``probe - best_fixed_offset`` means it beats a fixed habit.
 ``paired`` gives those differences (and ``oracle - random``) on the same episodes, each with a
-percentile bootstrap 95% interval over targets (``learn.paired``; a target's episodes count as
-one unit). The best fixed offset is picked on the same split, so its interval is conditional on
-that pick.
+percentile bootstrap 95% interval over targets (``learn.paired``; a target's episodes are
+resampled together, and the statistic is the episode mean, like the headline numbers). The best
+fixed offset is picked on the same split, so its interval is conditional on that pick.
 """
 
 from __future__ import annotations
@@ -163,7 +163,8 @@ def headroom_from_predictions(correct1: np.ndarray, correct2: np.ndarray, correc
         probe_offset_share={f"{360.0 * o / k:g}": float(np.mean(chosen == i)) for i, o in enumerate(offsets)},
     )
     if len(np.unique(target_of_episode)) >= 2:
-        result["paired"] = {f"{a}_minus_{b}": paired_difference(outcome[a], outcome[b], target_of_episode, seed=seed)
+        result["paired"] = {f"{a}_minus_{b}": paired_difference(outcome[a], outcome[b], target_of_episode,
+                                                                per_episode=True, seed=seed)
                             for a, b in PAIRED_CONTRASTS}
     if aspect_deg is not None:
         names = class_names or [str(c) for c in range(int(classes.max()) + 1)]

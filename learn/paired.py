@@ -53,9 +53,13 @@ def per_target_means(values: np.ndarray, targets: np.ndarray) -> tuple[np.ndarra
     return unique, sums / np.bincount(inverse, minlength=unique.size)
 
 
-def bootstrap_mean_ci(differences: np.ndarray, *, resamples: int = 10_000, seed: int = 0,
-                      level: float = 0.95) -> dict[str, Any]:
+def bootstrap_mean_ci(differences: np.ndarray, *, weights: np.ndarray | None = None, resamples: int = 10_000,
+                      seed: int = 0, level: float = 0.95) -> dict[str, Any]:
     """Mean of per-target differences [T] and its percentile bootstrap interval.
+
+    Args:
+        weights: per-target weights [T] (e.g. episode counts), or None for the plain mean over
+            targets; each resample's statistic is then sum(w d) / sum(w) over the resampled targets.
 
     Returns:
         ``mean``, ``ci95`` ([low, high]), ``target_count``, ``resamples``, ``seed``.
@@ -65,25 +69,35 @@ def bootstrap_mean_ci(differences: np.ndarray, *, resamples: int = 10_000, seed:
         raise ConfigError(f"the bootstrap needs at least 2 per-target differences (got shape {differences.shape})")
     if resamples < 100:
         raise ConfigError(f"resamples must be >= 100 (got {resamples})")
+    w = np.ones_like(differences) if weights is None else np.asarray(weights, dtype=np.float64)
+    if w.shape != differences.shape or np.any(w <= 0):
+        raise ConfigError("bootstrap weights must be positive, one per target")
     rng = np.random.default_rng(seed)
     means = np.empty(resamples)
     for start in range(0, resamples, 1000):  # blocks keep the index array small
         count = min(1000, resamples - start)
-        means[start:start + count] = differences[rng.integers(0, differences.size, (count, differences.size))].mean(1)
+        index = rng.integers(0, differences.size, (count, differences.size))
+        means[start:start + count] = (differences[index] * w[index]).sum(1) / w[index].sum(1)
     tail = 100.0 * (1.0 - level) / 2.0
     low, high = np.percentile(means, [tail, 100.0 - tail])
-    return {"mean": float(differences.mean()), "ci95": [float(low), float(high)], "target_count": int(differences.size),
-            "resamples": int(resamples), "seed": int(seed)}
+    return {"mean": float((differences * w).sum() / w.sum()), "ci95": [float(low), float(high)],
+            "target_count": int(differences.size), "resamples": int(resamples), "seed": int(seed)}
 
 
-def paired_difference(correct_a: np.ndarray, correct_b: np.ndarray, targets: np.ndarray, **bootstrap: Any
-                      ) -> dict[str, Any]:
-    """A - B accuracy on the same episodes (bool [E] each, targets [E]) with its bootstrap interval."""
+def paired_difference(correct_a: np.ndarray, correct_b: np.ndarray, targets: np.ndarray, *, per_episode: bool = False,
+                      **bootstrap: Any) -> dict[str, Any]:
+    """A - B accuracy on the same episodes (bool [E] each, targets [E]) with its bootstrap interval.
+
+    Targets are the resampled unit either way. ``per_episode=False``: the mean over targets of each
+    target's mean difference; ``per_episode=True``: the mean over episodes (targets weighted by their
+    episode count), for sets where targets have unequal numbers of episodes.
+    """
     correct_a, correct_b = np.asarray(correct_a, np.float64), np.asarray(correct_b, np.float64)
     if correct_a.shape != correct_b.shape or correct_a.shape != np.shape(targets):
         raise ConfigError("paired outcomes must cover the same episodes")
     _, differences = per_target_means(correct_a - correct_b, targets)
-    return bootstrap_mean_ci(differences, **bootstrap)
+    weights = np.unique(np.asarray(targets, dtype=np.int64), return_counts=True)[1] if per_episode else None
+    return bootstrap_mean_ci(differences, weights=weights, **bootstrap)
 
 
 def pooled_difference(per_seed: list[dict[str, np.ndarray]], **bootstrap: Any) -> dict[str, Any]:

@@ -61,6 +61,22 @@ def test_bootstrap_interval_covers_the_truth_about_95_percent_of_the_time():
     assert 0.90 <= hits / 200 <= 0.99, hits
 
 
+def test_per_episode_weighting_is_the_episode_mean():
+    """Targets with 1 and 3 episodes: the per-episode statistic is the plain episode mean (targets
+    weighted by their episode count), the per-target one the mean of target means; a resample that
+    draws the same target every time gives that target's own mean, so the interval lies within the
+    per-target means' range; weights must be positive."""
+    a = np.array([1.0, 1.0, 1.0, 0.0])
+    b = np.zeros(4)
+    targets = np.array([5, 9, 9, 9])  # target 5: difference 1; target 9: 2/3
+    episode = paired_difference(a, b, targets, per_episode=True, resamples=500)
+    target = paired_difference(a, b, targets, resamples=500)
+    assert episode["mean"] == pytest.approx(0.75) and target["mean"] == pytest.approx((1 + 2 / 3) / 2)
+    assert 2 / 3 - 1e-12 <= episode["ci95"][0] <= episode["ci95"][1] <= 1 + 1e-12
+    with pytest.raises(Exception):
+        bootstrap_mean_ci(np.array([0.1, 0.2]), weights=np.array([1.0, 0.0]))
+
+
 def test_per_target_means_and_pooling_over_seeds():
     """Episodes average per target; pooling averages each common target over seeds and drops
     targets missing from a seed."""

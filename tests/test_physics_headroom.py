@@ -65,6 +65,13 @@ def test_paired_intervals_match_the_headline_and_cover_only_real_gaps():
         assert item["ci95"][0] <= item["mean"] <= item["ci95"][1]
         assert item["target_count"] == len(classes)
     assert paired["probe_minus_random"]["ci95"][0] > 0.7
+    correct1[::3, 0] = True  # unequal episode counts per target: the paired mean is still the episode mean
+    uneven = headroom_from_predictions(correct1, correct2, correct_all, features, classes)
+    for a, b in (("probe", "random"), ("oracle", "random")):
+        item = uneven["paired"][f"{a}_minus_{b}"]
+        assert item["mean"] == pytest.approx(uneven[a] - uneven[b])
+        assert item["ci95"][0] <= item["mean"] <= item["ci95"][1]
+    correct1[::3, 0] = False
     noise = np.random.default_rng(6).normal(size=features.shape)
     blind = headroom_from_predictions(correct1, correct2, correct_all, noise, classes)["paired"]
     low, high = blind["probe_minus_best_fixed_offset"]["ci95"]
