@@ -15,6 +15,12 @@ accuracy after the second view chosen by
   predicted probability. Cross-validated: folds by target, each fold scored by a probe fitted on
   the others;
 - ``oracle``: any offset that makes the pair right (knows the label);
+- ``best_fixed_offset_cv``: the best fixed offset cross-validated like the probe (each fold scored
+  by the offset best on the other folds), the fair fixed habit to compare the probe with;
+- ``pose_aware`` (where the store records the targets' yaw): knows the first view's true aspect bin,
+  not the class, and takes the offset best for that bin on the other folds (the training folds'
+  best offset where the bin is empty there): a realistic ceiling for a chooser that reads the pose
+  from the first view;
 
 plus single-view and all-view accuracy, and single-view accuracy per class and aspect bin (the
 target's yaw relative to the pass heading, 12 bins of 30 deg). A large ``probe - random`` means the
@@ -43,8 +49,10 @@ PROBE_FOLDS = 5
 """Cross-validation folds of the probe (by target)."""
 PROBE_COMPONENTS = 32
 """Principal components of the first view's features the probe reads."""
-PAIRED_CONTRASTS = (("probe", "random"), ("probe", "best_fixed_offset"), ("oracle", "random"))
-"""Choosers compared on the same episodes, with a bootstrap 95% interval over targets."""
+PAIRED_CONTRASTS = (("probe", "random"), ("probe", "best_fixed_offset"), ("oracle", "random"),
+                    ("probe", "best_fixed_offset_cv"), ("pose_aware", "best_fixed_offset_cv"))
+"""Choosers compared on the same episodes, with a bootstrap 95% interval over targets (those with
+``pose_aware`` only where the aspects are known)."""
 
 
 def _fit_logistic(x: np.ndarray, y: np.ndarray, *, l2: float, steps: int = 300, lr: float = 0.5) -> np.ndarray:
@@ -58,6 +66,50 @@ def _fit_logistic(x: np.ndarray, y: np.ndarray, *, l2: float, steps: int = 300, 
         grad[:-1] += l2 * w[:-1]
         w -= lr * grad
     return w
+
+
+def _target_folds(groups: np.ndarray, folds: int, seed: int) -> np.ndarray:
+    """Fold of each episode [E]; a target's episodes share a fold (seeded permutation of targets)."""
+    unique = np.unique(groups)
+    fold_of_group = np.random.default_rng(seed).permutation(len(unique)) % max(2, min(folds, len(unique)))
+    return fold_of_group[np.searchsorted(unique, groups)]
+
+
+def _aspect_bin(aspect_deg: np.ndarray) -> np.ndarray:
+    """Aspect bin (0..ASPECT_BINS-1, 30 deg each) of each aspect [deg]."""
+    return (np.mod(aspect_deg, 360.0) // (360.0 / ASPECT_BINS)).astype(int).clip(0, ASPECT_BINS - 1)
+
+
+def lookup_choices(keys: np.ndarray, correct: np.ndarray, groups: np.ndarray, *, folds: int = PROBE_FOLDS,
+                   seed: int = 0) -> np.ndarray:
+    """Cross-validated choice of an offset per episode from a discrete key (e.g. the aspect bin).
+
+    Each fold's episodes take, for their key, the offset with the highest success rate among the
+    other folds' episodes of that key; a key absent from the other folds falls back to their best
+    offset overall. With a single key this is the cross-validated best fixed offset. Folds by
+    target, as in :func:`probe_choices` (the same seed gives the same folds).
+
+    Args:
+        keys: int [E] key of each episode.
+        correct: bool [E, O] whether each offset makes the pair right.
+        groups: int [E] target of each episode.
+
+    Returns:
+        int [E]: the chosen offset's column in ``correct``.
+    """
+    fold = _target_folds(groups, folds, seed)
+    keys = np.asarray(keys, dtype=np.int64)
+    y = np.asarray(correct, dtype=np.float64)
+    chosen = np.zeros(len(keys), dtype=np.int64)
+    for f in np.unique(fold):
+        train, test = fold != f, fold == f
+        if not train.any():
+            continue
+        fallback = int(np.argmax(y[train].mean(axis=0)))
+        for key in np.unique(keys[test]):
+            rows = train & (keys == key)
+            chosen[test & (keys == key)] = int(np.argmax(y[rows].mean(axis=0))) if rows.any() else fallback
+    return chosen
 
 
 def probe_choices(features: np.ndarray, correct: np.ndarray, groups: np.ndarray, *, folds: int = PROBE_FOLDS,
@@ -75,9 +127,7 @@ def probe_choices(features: np.ndarray, correct: np.ndarray, groups: np.ndarray,
     Returns:
         int [E]: the chosen offset's column in ``correct``.
     """
-    unique = np.unique(groups)
-    fold_of_group = np.random.default_rng(seed).permutation(len(unique)) % max(2, min(folds, len(unique)))
-    fold = fold_of_group[np.searchsorted(unique, groups)]
+    fold = _target_folds(groups, folds, seed)
     chosen = np.zeros(len(features), dtype=np.int64)
     x = np.asarray(features, dtype=np.float64)
     y = np.asarray(correct, dtype=np.float64)
@@ -98,7 +148,7 @@ def probe_choices(features: np.ndarray, correct: np.ndarray, groups: np.ndarray,
 
 def _aspect_table(correct1: np.ndarray, classes: np.ndarray, aspect_deg: np.ndarray, class_names) -> dict:
     """Single-view accuracy and count per class and aspect bin."""
-    bins = (np.mod(aspect_deg, 360.0) // (360.0 / ASPECT_BINS)).astype(int).clip(0, ASPECT_BINS - 1)
+    bins = _aspect_bin(aspect_deg)
     table = {}
     for c, name in enumerate(class_names):
         rows = classes == c
@@ -145,27 +195,36 @@ def headroom_from_predictions(correct1: np.ndarray, correct2: np.ndarray, correc
         "first_view_wrong_episodes": int(len(episodes)),
     }
     if len(episodes) == 0:
-        result.update(random=None, best_fixed_offset=None, probe=None, oracle=None, per_offset={})
+        result.update(random=None, best_fixed_offset=None, probe=None, oracle=None, best_fixed_offset_cv=None,
+                      pose_aware=None, per_offset={})
         return result
     per_offset = episodes.mean(axis=0)
     best = int(np.argmax(per_offset))
     chosen = probe_choices(features[wrong], episodes, target_of_episode, seed=seed)
     # per episode: the random choice's expected outcome, and each chooser's outcome
+    rows = np.arange(len(episodes))
+    fixed_cv = lookup_choices(np.zeros(len(episodes)), episodes, target_of_episode, seed=seed)
     outcome = {"random": episodes.mean(axis=1), "best_fixed_offset": episodes[:, best],
-               "probe": episodes[np.arange(len(episodes)), chosen], "oracle": episodes.any(axis=1)}
+               "probe": episodes[rows, chosen], "oracle": episodes.any(axis=1),
+               "best_fixed_offset_cv": episodes[rows, fixed_cv]}
+    if aspect_deg is not None:
+        pose = lookup_choices(_aspect_bin(aspect_deg[wrong]), episodes, target_of_episode, seed=seed)
+        outcome["pose_aware"] = episodes[rows, pose]
     result.update(
         random=float(outcome["random"].mean()),
         best_fixed_offset=float(per_offset[best]),
         best_fixed_offset_deg=float(360.0 * offsets[best] / k),
         probe=float(outcome["probe"].mean()),
         oracle=float(outcome["oracle"].mean()),
+        best_fixed_offset_cv=float(outcome["best_fixed_offset_cv"].mean()),
+        pose_aware=float(outcome["pose_aware"].mean()) if "pose_aware" in outcome else None,
         per_offset={f"{360.0 * o / k:g}": float(a) for o, a in zip(offsets, per_offset)},
         probe_offset_share={f"{360.0 * o / k:g}": float(np.mean(chosen == i)) for i, o in enumerate(offsets)},
     )
     if len(np.unique(target_of_episode)) >= 2:
         result["paired"] = {f"{a}_minus_{b}": paired_difference(outcome[a], outcome[b], target_of_episode,
                                                                 per_episode=True, seed=seed)
-                            for a, b in PAIRED_CONTRASTS}
+                            for a, b in PAIRED_CONTRASTS if a in outcome and b in outcome}
     if aspect_deg is not None:
         names = class_names or [str(c) for c in range(int(classes.max()) + 1)]
         result["single_view_by_aspect"] = _aspect_table(correct1, classes[:, None].repeat(k, 1), aspect_deg, names)
@@ -221,7 +280,8 @@ def format_headroom(result: dict[str, Any]) -> str:
              f"first view wrong: {result['first_view_wrong_episodes']} episodes; second view chosen by "
              f"random {show('random')}, best fixed offset {show('best_fixed_offset')}"
              + (f" ({result['best_fixed_offset_deg']:g} deg)" if result.get("best_fixed_offset_deg") is not None else "")
-             + f", probe {show('probe')}, oracle {show('oracle')}"]
+             + f", probe {show('probe')}, oracle {show('oracle')}",
+             f"cross-validated: best fixed offset {show('best_fixed_offset_cv')}, pose-aware {show('pose_aware')}"]
     if result.get("probe") is not None:
         paired = result.get("paired", {})
 
@@ -232,5 +292,9 @@ def format_headroom(result: dict[str, Any]) -> str:
         lines.append(", ".join([contrast("probe - random", "probe", "random"),
                                 contrast("probe - best fixed", "probe", "best_fixed_offset"),
                                 contrast("oracle - random", "oracle", "random")]) + (" (95% CI over targets)" if paired else ""))
+        cv = [contrast("probe - fixed (cv)", "probe", "best_fixed_offset_cv")]
+        if result.get("pose_aware") is not None:
+            cv.append(contrast("pose-aware - fixed (cv)", "pose_aware", "best_fixed_offset_cv"))
+        lines.append(", ".join(cv))
     return "\n".join(lines)
 

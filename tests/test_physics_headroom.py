@@ -79,6 +79,47 @@ def test_paired_intervals_match_the_headline_and_cover_only_real_gaps():
     assert paired["oracle_minus_random"]["ci95"] == pytest.approx([0.8, 0.8])
 
 
+def test_pose_aware_chooser_reads_the_aspect_and_nothing_else():
+    """Where the right offset follows the first view's aspect (offset 1 below 180 deg, 3 above), the
+    cross-validated pose-aware chooser finds it and its interval over the cross-validated best fixed
+    offset lies far above 0; where the aspect is unrelated to the answer it gains nothing."""
+    correct1, correct2, correct_all, features, classes, _ = synthetic(seed=7)
+    n, k = correct1.shape
+    aspect = np.random.default_rng(8).uniform(0, 360, size=(n, k))
+    correct2[:] = False
+    for t in range(n):
+        for i in range(k):
+            correct2[t, i, (i + (1 if aspect[t, i] < 180 else 3)) % k] = True
+    noise = np.random.default_rng(9).normal(size=features.shape)
+    result = headroom_from_predictions(correct1, correct2, correct_all, noise, classes, aspect_deg=aspect)
+    assert result["pose_aware"] == 1.0
+    assert result["best_fixed_offset_cv"] <= 0.6
+    gain = result["paired"]["pose_aware_minus_best_fixed_offset_cv"]
+    assert gain["mean"] == pytest.approx(result["pose_aware"] - result["best_fixed_offset_cv"])
+    assert gain["ci95"][0] > 0.3
+    unrelated = np.random.default_rng(10).uniform(0, 360, size=(n, k))
+    blind = headroom_from_predictions(correct1, correct2, correct_all, noise, classes, aspect_deg=unrelated)
+    assert blind["pose_aware"] <= blind["best_fixed_offset_cv"] + 0.05
+    assert blind["paired"]["pose_aware_minus_best_fixed_offset_cv"]["ci95"][0] < 0.0
+    without = headroom_from_predictions(correct1, correct2, correct_all, noise, classes)
+    assert without["pose_aware"] is None and "pose_aware_minus_best_fixed_offset_cv" not in without["paired"]
+
+
+def test_lookup_choices_take_each_keys_best_offset_and_fall_back_for_unseen_keys():
+    """Targets 0-5 (key 0) are fixed by offset 0, targets 6-8 (key 1) by offset 1, target 9 alone has
+    key 2 (offset 2): its fold never saw key 2, so it takes the other folds' best offset overall
+    (offset 0, the most common in every fold's complement). With one key for all, every episode
+    takes offset 0."""
+    from learn.headroom import lookup_choices
+    groups = np.repeat(np.arange(10), 2)
+    keys = np.repeat([0] * 6 + [1] * 3 + [2], 2)
+    correct = np.zeros((20, 3), dtype=bool)
+    correct[np.arange(20), keys] = True
+    chosen = lookup_choices(keys, correct, groups, folds=5)
+    assert chosen.tolist() == [0] * 12 + [1] * 6 + [0, 0]
+    assert np.all(lookup_choices(np.zeros(20), correct, groups, folds=5) == 0)
+
+
 def test_aspect_table_counts_every_view():
     """The per-class aspect table bins every view once, and its accuracies are the bins' means."""
     correct1, correct2, correct_all, features, classes, _ = synthetic(seed=2)
@@ -156,5 +197,10 @@ def test_headroom_table_shows_the_reports_numbers(tmp_path):
     assert f"| {report['probe']:.3f} |" in row and f"| {report['oracle']:.3f} |" in row
     item = report["paired"]["probe_minus_random"]
     assert f"{item['mean']:+.3f} [{item['ci95'][0]:+.3f}, {item['ci95'][1]:+.3f}]" in row
-    class_row = next(line for line in text.splitlines() if line.startswith("| toy | ") and line.count("|") == 7)
+    cv_part, class_part = text.split("Cross-validated choosers")[1].split("Single-view accuracy by class")
+    cv_row = next(line for line in cv_part.splitlines() if line.startswith("| toy | "))
+    assert f"| {report['best_fixed_offset_cv']:.3f} |" in cv_row and f"| {report['pose_aware']:.3f} |" in cv_row
+    item = report["paired"]["pose_aware_minus_best_fixed_offset_cv"]
+    assert cv_row.rstrip(" |").endswith(f"{item['mean']:+.3f} [{item['ci95'][0]:+.3f}, {item['ci95'][1]:+.3f}]")
+    class_row = next(line for line in class_part.splitlines() if line.startswith("| toy | "))
     assert f"{correct1[classes == 2].mean():.3f}" == class_row.split("|")[4].strip()
