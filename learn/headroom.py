@@ -21,6 +21,9 @@ accuracy after the second view chosen by
   not the class, and takes the offset best for that bin on the other folds (the training folds'
   best offset where the bin is empty there): a realistic ceiling for a chooser that reads the pose
   from the first view;
+- ``class_pose_aware``: the same with the class as well (key: class and aspect bin). It knows the
+  label, so it is a bound, not a policy: it says how much of the oracle's gain is structure (this
+  class at this aspect is best seen from there) rather than the luck of one view's noise and clutter;
 
 plus single-view and all-view accuracy, and single-view accuracy per class and aspect bin (the
 target's yaw relative to the pass heading, 12 bins of 30 deg). A large ``probe - random`` means the
@@ -50,9 +53,10 @@ PROBE_FOLDS = 5
 PROBE_COMPONENTS = 32
 """Principal components of the first view's features the probe reads."""
 PAIRED_CONTRASTS = (("probe", "random"), ("probe", "best_fixed_offset"), ("oracle", "random"),
-                    ("probe", "best_fixed_offset_cv"), ("pose_aware", "best_fixed_offset_cv"))
+                    ("probe", "best_fixed_offset_cv"), ("pose_aware", "best_fixed_offset_cv"),
+                    ("class_pose_aware", "best_fixed_offset_cv"))
 """Choosers compared on the same episodes, with a bootstrap 95% interval over targets (those with
-``pose_aware`` only where the aspects are known)."""
+the aware choosers only where the aspects are known)."""
 
 
 def _fit_logistic(x: np.ndarray, y: np.ndarray, *, l2: float, steps: int = 300, lr: float = 0.5) -> np.ndarray:
@@ -196,7 +200,7 @@ def headroom_from_predictions(correct1: np.ndarray, correct2: np.ndarray, correc
     }
     if len(episodes) == 0:
         result.update(random=None, best_fixed_offset=None, probe=None, oracle=None, best_fixed_offset_cv=None,
-                      pose_aware=None, per_offset={})
+                      pose_aware=None, class_pose_aware=None, per_offset={})
         return result
     per_offset = episodes.mean(axis=0)
     best = int(np.argmax(per_offset))
@@ -208,8 +212,11 @@ def headroom_from_predictions(correct1: np.ndarray, correct2: np.ndarray, correc
                "probe": episodes[rows, chosen], "oracle": episodes.any(axis=1),
                "best_fixed_offset_cv": episodes[rows, fixed_cv]}
     if aspect_deg is not None:
-        pose = lookup_choices(_aspect_bin(aspect_deg[wrong]), episodes, target_of_episode, seed=seed)
-        outcome["pose_aware"] = episodes[rows, pose]
+        aspect_bin = _aspect_bin(aspect_deg[wrong])
+        pose = lookup_choices(aspect_bin, episodes, target_of_episode, seed=seed)
+        class_pose = lookup_choices(classes[target_of_episode] * ASPECT_BINS + aspect_bin, episodes, target_of_episode,
+                                    seed=seed)
+        outcome["pose_aware"], outcome["class_pose_aware"] = episodes[rows, pose], episodes[rows, class_pose]
     result.update(
         random=float(outcome["random"].mean()),
         best_fixed_offset=float(per_offset[best]),
@@ -218,6 +225,7 @@ def headroom_from_predictions(correct1: np.ndarray, correct2: np.ndarray, correc
         oracle=float(outcome["oracle"].mean()),
         best_fixed_offset_cv=float(outcome["best_fixed_offset_cv"].mean()),
         pose_aware=float(outcome["pose_aware"].mean()) if "pose_aware" in outcome else None,
+        class_pose_aware=float(outcome["class_pose_aware"].mean()) if "class_pose_aware" in outcome else None,
         per_offset={f"{360.0 * o / k:g}": float(a) for o, a in zip(offsets, per_offset)},
         probe_offset_share={f"{360.0 * o / k:g}": float(np.mean(chosen == i)) for i, o in enumerate(offsets)},
     )
@@ -281,7 +289,8 @@ def format_headroom(result: dict[str, Any]) -> str:
              f"random {show('random')}, best fixed offset {show('best_fixed_offset')}"
              + (f" ({result['best_fixed_offset_deg']:g} deg)" if result.get("best_fixed_offset_deg") is not None else "")
              + f", probe {show('probe')}, oracle {show('oracle')}",
-             f"cross-validated: best fixed offset {show('best_fixed_offset_cv')}, pose-aware {show('pose_aware')}"]
+             f"cross-validated: best fixed offset {show('best_fixed_offset_cv')}, pose-aware {show('pose_aware')}, "
+             f"class-and-pose-aware {show('class_pose_aware')} (knows the label)"]
     if result.get("probe") is not None:
         paired = result.get("paired", {})
 
@@ -295,6 +304,7 @@ def format_headroom(result: dict[str, Any]) -> str:
         cv = [contrast("probe - fixed (cv)", "probe", "best_fixed_offset_cv")]
         if result.get("pose_aware") is not None:
             cv.append(contrast("pose-aware - fixed (cv)", "pose_aware", "best_fixed_offset_cv"))
+            cv.append(contrast("class-and-pose-aware - fixed (cv)", "class_pose_aware", "best_fixed_offset_cv"))
         lines.append(", ".join(cv))
     return "\n".join(lines)
 

@@ -77,14 +77,19 @@ def markdown(runs: list[tuple[str, dict]], stats: dict[str, dict], title: str) -
     if any(r.get("best_fixed_offset_cv") is not None for _, r in runs):
         lines += ["", "Cross-validated choosers (folds by target, each fold scored by a rule fitted on the others): the "
                   "best fixed offset, the probe, and the pose-aware chooser (knows the first view's true aspect bin, "
-                  "not the class). Pose-aware minus fixed is how much knowing the pose is worth; probe minus fixed, "
-                  "how much of it the first view's features give.", "",
-                  "| run | best fixed (cv) | probe | pose-aware | probe - fixed (cv) | pose-aware - fixed (cv) |",
-                  "| --- | ---: | ---: | ---: | ---: | ---: |"]
+                  "not the class), and the class-and-pose-aware bound (knows the label too). Pose-aware minus fixed "
+                  "is how much knowing the pose is worth; probe minus fixed, how much the first view's features give; "
+                  "class-and-pose-aware minus fixed, how much of the oracle's gain is structure (this class at this "
+                  "aspect is best seen from there) rather than the luck of one view.", "",
+                  "| run | best fixed (cv) | probe | pose-aware | class + pose (knows label) | probe - fixed (cv) "
+                  "| pose-aware - fixed (cv) | class + pose - fixed (cv) |",
+                  "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
         for name, r in runs:
             lines.append(f"| {name} | {fmt(r.get('best_fixed_offset_cv'))} | {fmt(r.get('probe'))} | "
-                         f"{fmt(r.get('pose_aware'))} | {contrast(r, 'probe_minus_best_fixed_offset_cv')} | "
-                         f"{contrast(r, 'pose_aware_minus_best_fixed_offset_cv')} |")
+                         f"{fmt(r.get('pose_aware'))} | {fmt(r.get('class_pose_aware'))} | "
+                         f"{contrast(r, 'probe_minus_best_fixed_offset_cv')} | "
+                         f"{contrast(r, 'pose_aware_minus_best_fixed_offset_cv')} | "
+                         f"{contrast(r, 'class_pose_aware_minus_best_fixed_offset_cv')} |")
     classes = list(dict.fromkeys(c for _, r in runs for c in class_accuracy(r)))  # first seen first
     lines += ["", "Single-view accuracy by class:", "", "| run | " + " | ".join(classes) + " |",
               "| --- |" + " ---: |" * len(classes)]

@@ -105,6 +105,22 @@ def test_pose_aware_chooser_reads_the_aspect_and_nothing_else():
     assert without["pose_aware"] is None and "pose_aware_minus_best_fixed_offset_cv" not in without["paired"]
 
 
+def test_class_and_pose_bound_finds_structure_the_pose_alone_misses():
+    """Where the right offset follows the class (offset 1 for classes 0-1, 3 for the others) and not
+    the aspect, the class-and-pose-aware bound finds it and the pose-aware chooser gains nothing."""
+    correct1, correct2, correct_all, features, classes, _ = synthetic(seed=11)
+    n, k = correct1.shape
+    correct2[:] = False
+    for t in range(n):
+        for i in range(k):
+            correct2[t, i, (i + (1 if classes[t] < 2 else 3)) % k] = True
+    aspect = np.random.default_rng(12).uniform(0, 360, size=(n, k))
+    result = headroom_from_predictions(correct1, correct2, correct_all, features, classes, aspect_deg=aspect)
+    assert result["class_pose_aware"] == 1.0
+    assert result["pose_aware"] <= result["best_fixed_offset_cv"] + 0.05
+    assert result["paired"]["class_pose_aware_minus_best_fixed_offset_cv"]["ci95"][0] > 0.25
+
+
 def test_lookup_choices_take_each_keys_best_offset_and_fall_back_for_unseen_keys():
     """Targets 0-5 (key 0) are fixed by offset 0, targets 6-8 (key 1) by offset 1, target 9 alone has
     key 2 (offset 2): its fold never saw key 2, so it takes the other folds' best offset overall
@@ -201,6 +217,8 @@ def test_headroom_table_shows_the_reports_numbers(tmp_path):
     cv_row = next(line for line in cv_part.splitlines() if line.startswith("| toy | "))
     assert f"| {report['best_fixed_offset_cv']:.3f} |" in cv_row and f"| {report['pose_aware']:.3f} |" in cv_row
     item = report["paired"]["pose_aware_minus_best_fixed_offset_cv"]
+    assert f"| {item['mean']:+.3f} [{item['ci95'][0]:+.3f}, {item['ci95'][1]:+.3f}] |" in cv_row
+    item = report["paired"]["class_pose_aware_minus_best_fixed_offset_cv"]
     assert cv_row.rstrip(" |").endswith(f"{item['mean']:+.3f} [{item['ci95'][0]:+.3f}, {item['ci95'][1]:+.3f}]")
     class_row = next(line for line in class_part.splitlines() if line.startswith("| toy | "))
     assert f"{correct1[classes == 2].mean():.3f}" == class_row.split("|")[4].strip()
