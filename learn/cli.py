@@ -35,6 +35,7 @@ TRAIN_CONVERGENCE_FLAGS: tuple[ConfigFlag, ...] = (
     ConfigFlag("--min-delta", "min_delta", type=argtypes.finite_float,
                help="early stopping: smallest rise of the val balanced accuracy that counts"),
     ConfigFlag("--resume", "resume"),
+    ConfigFlag("--class-balanced-loss", "class_balanced_loss"),
     ConfigFlag("--train-split", "train_split", type=str, choices=("train", "train-fit")),
 )
 """train's flags of early stopping, resumption and the policy holdout, each setting one

@@ -269,6 +269,9 @@ class TrainConfig:
     resume: bool = False
     """write NAME.resume.pt after every epoch and continue from it when started again
     (:mod:`learn.resume`)"""
+    class_balanced_loss: bool = False
+    """weight each target's loss by N / (C n_c), n_c the training split's targets of its class, so
+    that every class weighs the same in the loss (rocks are about half of a store's targets)"""
     train_split: str = "train"
     """split the classifier learns from: ``train``, or ``train-fit`` to leave the policy's part
     of the train split (``train-policy``, :mod:`learn.holdout`) unseen by the classifier"""

@@ -53,12 +53,12 @@ from .runtime import resolve_device, seed_everything
 from .resume import load_training_state, resume_path, save_training_state
 from .stopping import PlateauStopper
 
-__all__ = ["batch_loss", "train"]
+__all__ = ["balanced_class_weights", "batch_loss", "train"]
 
 
 def batch_loss(model: MultiViewClassifier, stack: ViewStack, features: torch.Tensor,
                plan: SubsetPlan | None, *, shuffle_order: bool = True,
-               generator: torch.Generator | None = None) -> torch.Tensor:
+               generator: torch.Generator | None = None, class_weight: torch.Tensor | None = None) -> torch.Tensor:
     """Training loss of one batch from its encoded views.
 
     Args:
@@ -68,6 +68,8 @@ def batch_loss(model: MultiViewClassifier, stack: ViewStack, features: torch.Ten
         plan: subset plan (graph models only).
         shuffle_order: random capture order per subset (graph models).
         generator: random source for the capture order.
+        class_weight: float [C] weight of each class's losses (:func:`balanced_class_weights`), or
+            None for all 1.
 
     Returns:
         Scalar float32 loss.
@@ -75,20 +77,40 @@ def batch_loss(model: MultiViewClassifier, stack: ViewStack, features: torch.Ten
     target_count, view_count, _ = features.shape
     kind = model.config.kind
     labels = stack.label
+    weight = None if class_weight is None else class_weight.to(features.device)
     if kind in GRAPH_KINDS:
         expanded = plan.expand(target_count, features.device, shuffle_order=shuffle_order, generator=generator)
         flat = features.reshape(target_count * view_count, -1)
         logits = model.classify_features(flat[expanded.node_view], stack.angles_rad.reshape(-1)[expanded.node_view],
                                          expanded.batch, expanded.graph_count)
-        losses = F.cross_entropy(logits, labels[expanded.graph_target], reduction="none")
-        return (losses * expanded.graph_weight).sum()
+        graph_labels = labels[expanded.graph_target]
+        losses = F.cross_entropy(logits, graph_labels, reduction="none") * expanded.graph_weight
+        return (losses if weight is None else losses * weight[graph_labels]).sum()
     view_labels = labels.repeat_interleave(view_count)
     flat = features.reshape(target_count * view_count, -1).float()
+    reduction = "mean" if weight is None else "none"
+
+    def reduce(losses):  # the plain mean, or the mean of the class-weighted losses
+        return losses if weight is None else (losses * weight[view_labels]).mean()
+
     if kind == ModelKind.SV:
-        return F.cross_entropy(model.view_logits(flat), view_labels)
+        return reduce(F.cross_entropy(model.view_logits(flat), view_labels, reduction=reduction))
     shape_logits, volume_logits = model.view_heads(flat)
     volume_labels = stack.volume_bin.repeat_interleave(view_count)
-    return F.cross_entropy(shape_logits, view_labels) + F.cross_entropy(volume_logits, volume_labels)
+    return (reduce(F.cross_entropy(shape_logits, view_labels, reduction=reduction))
+            + reduce(F.cross_entropy(volume_logits, volume_labels, reduction=reduction)))
+
+
+def balanced_class_weights(labels: np.ndarray, class_count: int) -> torch.Tensor:
+    """Weight N / (C n_c) of each class c, n_c its count among the N labels: float32 [C].
+
+    Every class then carries the same total weight and, with every class present, the mean weight
+    over the labels is 1, so the loss keeps its scale. A class absent from the labels gets weight 0
+    (it has no losses).
+    """
+    counts = np.bincount(np.asarray(labels, dtype=np.int64), minlength=class_count).astype(np.float64)
+    weights = np.where(counts > 0, counts.sum() / (class_count * np.maximum(counts, 1.0)), 0.0)
+    return torch.tensor(weights, dtype=torch.float32)
 
 
 def _to_device(stack: ViewStack, device: torch.device) -> ViewStack:
@@ -172,6 +194,8 @@ class _Setup(NamedTuple):
     scaler: Any
     train_set: ViewStackDataset
     val_set: ViewStackDataset
+    class_weight: torch.Tensor | None
+    """per-class loss weights (``cfg.class_balanced_loss``), or None"""
 
 
 def _split_set(cfg: TrainConfig, split: str, preload: bool) -> ViewStackDataset:
@@ -212,8 +236,9 @@ def _prepare(cfg: TrainConfig) -> _Setup:
         optimizer, (lambda step: 0.5 * (1.0 + math.cos(math.pi * min(step, total_steps) / total_steps)))
         if cfg.cosine_schedule else (lambda step: 1.0))
     scaler = torch.amp.GradScaler(device.type, enabled=use_amp)
+    class_weight = balanced_class_weights(train_set.labels, model_cfg.class_count) if cfg.class_balanced_loss else None
     return _Setup(cfg, info, device, generator, use_amp, model, plan, augment, optimizer, loader, scheduler, scaler,
-                  train_set, val_set)
+                  train_set, val_set, class_weight)
 
 
 def _train_epoch(run: _Setup, epoch: int) -> float:
@@ -236,7 +261,7 @@ def _train_epoch(run: _Setup, epoch: int) -> float:
         with torch.autocast(device_type=device.type, dtype=torch.float16, enabled=run.use_amp):
             features = model.encode(images).view(target_count, view_count, -1)
         loss = batch_loss(model, stack, features.float(), run.plan, shuffle_order=cfg.shuffle_capture_order,
-                          generator=generator)
+                          generator=generator, class_weight=run.class_weight)
         run.optimizer.zero_grad(set_to_none=True)
         run.scaler.scale(loss).backward()
         if cfg.grad_clip_norm > 0:

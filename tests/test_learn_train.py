@@ -101,3 +101,45 @@ def test_imvp_without_yaw_drops_the_aspect(tmp_path):
     store = make_toy_store(tmp_path / "noyaw.zarr", target_count=15, with_yaw=False)
     path = train(_config(store, tmp_path / "imvp.pt", kind="imvp", epochs=1))
     assert load_checkpoint(path).model.config.aspect_bins == 1
+
+
+def test_balanced_class_weights_equalise_the_classes():
+    """N / (C n_c): each present class's total weight is N / C, a class with no labels weighs 0, and
+    with every class present the mean weight over the labels is 1."""
+    import numpy as np
+
+    from learn.train import balanced_class_weights
+    labels = np.array([0] * 6 + [1] * 3 + [3] * 1)
+    weights = balanced_class_weights(labels, 4).numpy()
+    assert weights.tolist() == pytest.approx([10 / 24, 10 / 12, 0.0, 10 / 4])
+    totals = [weights[c] * (labels == c).sum() for c in (0, 1, 3)]
+    assert totals == pytest.approx([2.5, 2.5, 2.5])
+    full = np.array([0] * 5 + [1] * 2 + [2] * 1)
+    assert balanced_class_weights(full, 3).numpy()[full].mean() == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_class_weights_scale_each_targets_loss(toy_store, kind):
+    """The weighted loss is linear in the class weights: weights of 1 give the unweighted loss,
+    weights of 2 twice it, and the losses with one class's indicator and with the others' add up
+    to the unweighted loss; a class absent from the batch contributes 0."""
+    model = tiny_model(kind, seed=0).eval()
+    stack = next(iter(DataLoader(ViewStackDataset(toy_store, "train"), batch_size=10, shuffle=False)))
+    plan = SubsetPlan(6)
+    with torch.no_grad():
+        features = model.encode(stack.images.flatten(0, 1)).view(10, 6, -1)
+
+    def loss(weight):
+        return float(batch_loss(model, stack, features, plan, shuffle_order=False, class_weight=weight))
+
+    classes = int(stack.label.max()) + 2  # one class more than the batch holds
+    plain = loss(None)
+    assert loss(torch.ones(classes)) == pytest.approx(plain, rel=1e-6)
+    assert loss(torch.full((classes,), 2.0)) == pytest.approx(2 * plain, rel=1e-6)
+    only = torch.zeros(classes)
+    only[int(stack.label[0])] = 1.0
+    assert 0.0 < loss(only) < plain
+    assert loss(only) + loss(1.0 - only) == pytest.approx(plain, rel=1e-5)
+    absent = torch.zeros(classes)
+    absent[-1] = 1.0
+    assert loss(absent) == 0.0
