@@ -79,11 +79,6 @@ def _target_folds(groups: np.ndarray, folds: int, seed: int) -> np.ndarray:
     return fold_of_group[np.searchsorted(unique, groups)]
 
 
-def _aspect_bin(aspect_deg: np.ndarray) -> np.ndarray:
-    """Aspect bin (0..ASPECT_BINS-1, 30 deg each) of each aspect [deg]."""
-    return (np.mod(aspect_deg, 360.0) // (360.0 / ASPECT_BINS)).astype(int).clip(0, ASPECT_BINS - 1)
-
-
 def lookup_choices(keys: np.ndarray, correct: np.ndarray, groups: np.ndarray, *, folds: int = PROBE_FOLDS,
                    seed: int = 0) -> np.ndarray:
     """Cross-validated choice of an offset per episode from a discrete key (e.g. the aspect bin).
@@ -152,7 +147,7 @@ def probe_choices(features: np.ndarray, correct: np.ndarray, groups: np.ndarray,
 
 def _aspect_table(correct1: np.ndarray, classes: np.ndarray, aspect_deg: np.ndarray, class_names) -> dict:
     """Single-view accuracy and count per class and aspect bin."""
-    bins = _aspect_bin(aspect_deg)
+    bins = (np.mod(aspect_deg, 360.0) // (360.0 / ASPECT_BINS)).astype(int).clip(0, ASPECT_BINS - 1)
     table = {}
     for c, name in enumerate(class_names):
         rows = classes == c
@@ -212,7 +207,9 @@ def headroom_from_predictions(correct1: np.ndarray, correct2: np.ndarray, correc
                "probe": episodes[rows, chosen], "oracle": episodes.any(axis=1),
                "best_fixed_offset_cv": episodes[rows, fixed_cv]}
     if aspect_deg is not None:
-        aspect_bin = _aspect_bin(aspect_deg[wrong])
+        from .reference_policies import aspect_bins_of_episodes  # the compare's pose-aware chooser bins the same way
+
+        aspect_bin = aspect_bins_of_episodes(aspect_deg, *np.nonzero(wrong), ASPECT_BINS)
         pose = lookup_choices(aspect_bin, episodes, target_of_episode, seed=seed)
         class_pose = lookup_choices(classes[target_of_episode] * ASPECT_BINS + aspect_bin, episodes, target_of_episode,
                                     seed=seed)
