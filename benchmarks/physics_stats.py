@@ -16,7 +16,10 @@ The noise floor of a view is recomputed from the store's sonar config and the vi
 (the pass's motion stream, ``sonarsim.pass_geometry``); stores of the legacy model use the view's
 additive noise level (``noise_level``, or the config's). Reports the 5, 50 and 95 % quantiles and
 their spread (wanted: highlight SNR spread <= 10 dB), and the share of views with contrast >= 6 dB
-(wanted: >= 95 %). Writes one JSON file with the store's config, commit and date.
+(wanted: >= 95 %). The highlight SNR's spread is also split into its between-target part (the spread
+of each target's mean over its views: material, size, burial, seabed) and its within-target part (the
+spread of each view's deviation from its target's mean: aspect, the pass's motion, speckle), overall
+and by class. Writes one JSON file with the store's config, commit and date.
 """
 
 from __future__ import annotations
@@ -77,6 +80,17 @@ def quantiles(values: np.ndarray) -> dict:
     return {"count": int(values.size), "p5": float(q5), "p50": float(q50), "p95": float(q95), "spread_5_95": float(q95 - q5)}
 
 
+def spread_decomposition(snr: np.ndarray) -> dict:
+    """Between- and within-target 5-95 % spreads of a [target, view] SNR table [dB]; targets with a NaN are left out."""
+    snr = snr[np.isfinite(snr).all(axis=1)]
+    if snr.shape[0] == 0:
+        return {"targets": 0}
+    target_mean = snr.mean(axis=1)
+    return {"targets": int(snr.shape[0]),
+            "between_target_spread_5_95": quantiles(target_mean)["spread_5_95"],
+            "within_target_spread_5_95": quantiles((snr - target_mean[:, None]).ravel())["spread_5_95"]}
+
+
 def store_statistics(path: Path, *, max_targets: int | None, seed: int) -> dict:
     import zarr
 
@@ -92,6 +106,7 @@ def store_statistics(path: Path, *, max_targets: int | None, seed: int) -> dict:
     noise_all = np.asarray(group["noise_level"][:]) if "noise_level" in group else None
     classes = np.asarray(group["classes"][:])
     rows = []
+    views = int(group["images"].shape[1])
     for t in chosen:
         images = np.asarray(group["images"][int(t)], dtype=np.float64)
         labels = np.asarray(group["labels"][int(t)])
@@ -102,19 +117,23 @@ def store_statistics(path: Path, *, max_targets: int | None, seed: int) -> dict:
     table = np.array(rows, dtype=np.float64)
     snr, snr_mean, contrast, floor_db = table[:, 1], table[:, 2], table[:, 3], table[:, 4]
     contrast_ok = np.nan_to_num(contrast, nan=-np.inf) >= CONTRAST_FLOOR_DB
+    snr_by_target = snr.reshape(len(chosen), views)
+    target_class = table[::views, 0]
     by_class = {}
     from sonarsim.targets import CLASS_NAMES
 
     for c, name in enumerate(CLASS_NAMES):
         mask = table[:, 0] == c
         by_class[name] = {"highlight_snr_db": quantiles(snr[mask]), "contrast_db": quantiles(contrast[mask]),
-                          "contrast_ok_share": float(contrast_ok[mask].mean()) if mask.any() else None}
+                          "contrast_ok_share": float(contrast_ok[mask].mean()) if mask.any() else None,
+                          "highlight_snr_decomposition": spread_decomposition(snr_by_target[target_class == c])}
     result = {
         "data": str(path),
         "targets": int(len(chosen)),
         "views": int(len(table)),
         "highlight_snr_db": quantiles(snr),
         "highlight_mean_snr_db": quantiles(snr_mean),
+        "highlight_snr_decomposition": spread_decomposition(snr_by_target),
         "contrast_db": quantiles(contrast),
         "noise_floor_db": quantiles(floor_db),
         "contrast_ok_share": float(contrast_ok.mean()),
@@ -156,6 +175,10 @@ def main(argv=None) -> int:
     print(f"highlight SNR (median pixel) p5 {s.get('p5', float('nan')):.1f}, p95 {s.get('p95', float('nan')):.1f} dB: spread "
           f"{s.get('spread_5_95', float('nan')):.1f} dB; contrast p5 {c.get('p5', float('nan')):.1f} dB, "
           f"{result['contrast_ok_share']:.1%} of views >= {CONTRAST_FLOOR_DB:g} dB; wrote {out}")
+    d = result["highlight_snr_decomposition"]
+    if d.get("targets"):
+        print(f"highlight SNR spread between targets {d['between_target_spread_5_95']:.1f} dB, within a target "
+              f"{d['within_target_spread_5_95']:.1f} dB")
     print(json.dumps(result["meets"]))
     return 0
 

@@ -58,6 +58,38 @@ def class_accuracy(report: dict) -> dict[str, float]:
     return out
 
 
+def stats_lines(stats: dict[str, dict]) -> list[str]:
+    """The store statistics' tables: SNR and contrast, then the SNR spread between and within targets by class."""
+    if not stats:
+        return []
+    lines = ["", "Store statistics (`benchmarks/physics_stats.py`): the target highlight's SNR (median lit pixel) "
+             "and the shadow/seabed contrast, over every view.", "",
+             "| run | views | highlight SNR p5 / p50 / p95 [dB] | 5-95% spread [dB] | contrast p5 [dB] | views with contrast >= 6 dB |",
+             "| --- | ---: | ---: | ---: | ---: | ---: |"]
+    for name, s in stats.items():
+        snr, con = s["highlight_snr_db"], s["contrast_db"]
+        lines.append(f"| {name} | {s['views']} | {snr['p5']:.1f} / {snr['p50']:.1f} / {snr['p95']:.1f} | "
+                     f"{snr['spread_5_95']:.1f} | {con['p5']:.1f} | {100 * s['contrast_ok_share']:.1f}% |")
+    decomposed = {name: s for name, s in stats.items() if s.get("highlight_snr_decomposition", {}).get("targets")}
+    if not decomposed:
+        return lines
+    classes = list(next(iter(decomposed.values()))["by_class"])
+    lines += ["", "The highlight SNR's 5-95% spread [dB] split in two, as between / within: between targets (the spread "
+              "of each target's mean over its views: material, size, burial, seabed) and within a target (each "
+              "view's deviation from its target's mean: aspect, the pass's motion, speckle).", "",
+              "| run | all | " + " | ".join(classes) + " |", "| --- | ---: |" + " ---: |" * len(classes)]
+
+    def pair(d: dict) -> str:
+        if not d.get("targets"):
+            return "-"
+        return f"{d['between_target_spread_5_95']:.1f} / {d['within_target_spread_5_95']:.1f}"
+
+    for name, s in decomposed.items():
+        cells = [pair(s["by_class"][c].get("highlight_snr_decomposition", {})) for c in classes]
+        lines.append(f"| {name} | {pair(s['highlight_snr_decomposition'])} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def markdown(runs: list[tuple[str, dict]], stats: dict[str, dict], title: str) -> str:
     lines = [f"# {title}", "", "Made by `python scripts/headroom_table.py` from the headroom reports of "
              "`python -m learn headroom` (and the store statistics of `benchmarks/physics_stats.py`). "
@@ -96,15 +128,7 @@ def markdown(runs: list[tuple[str, dict]], stats: dict[str, dict], title: str) -
     for name, r in runs:
         per_class = class_accuracy(r)
         lines.append(f"| {name} | " + " | ".join(fmt(per_class.get(c)) for c in classes) + " |")
-    if stats:
-        lines += ["", "Store statistics (`benchmarks/physics_stats.py`): the target highlight's SNR (median lit pixel) "
-                  "and the shadow/seabed contrast, over every view.", "",
-                  "| run | views | highlight SNR p5 / p50 / p95 [dB] | 5-95% spread [dB] | contrast p5 [dB] | views with contrast >= 6 dB |",
-                  "| --- | ---: | ---: | ---: | ---: | ---: |"]
-        for name, s in stats.items():
-            snr, con = s["highlight_snr_db"], s["contrast_db"]
-            lines.append(f"| {name} | {s['views']} | {snr['p5']:.1f} / {snr['p50']:.1f} / {snr['p95']:.1f} | "
-                         f"{snr['spread_5_95']:.1f} | {con['p5']:.1f} | {100 * s['contrast_ok_share']:.1f}% |")
+    lines += stats_lines(stats)
     lines += ["", "Provenance:", ""]
     for name, r in runs:
         lines.append(f"- {name}: device {r.get('device')}, commit `{str(r.get('commit'))[:7]}`"

@@ -39,3 +39,15 @@ def test_quantiles_spread():
     """The 5-95 % spread of 0..100 is 90; NaNs are left out."""
     q = physics_stats.quantiles(np.concatenate([np.linspace(0, 100, 1001), [np.nan]]))
     assert q["count"] == 1001 and q["spread_5_95"] == pytest.approx(90.0)
+
+
+def test_spread_decomposition_separates_targets_from_views():
+    """SNR = a_t + b_k: the between-target spread is a's, the within-target spread b's; a row with a NaN is left out."""
+    a = np.linspace(0, 100, 1001)
+    b = np.array([-3.0, -1.0, 0.0, 0.0, 1.0, 3.0])  # zero mean, so each target's mean is a_t
+    table = a[:, None] + b[None, :]
+    table = np.vstack([table, [np.nan, 0, 0, 0, 0, 0]])
+    d = physics_stats.spread_decomposition(table)
+    assert d["targets"] == 1001
+    assert d["between_target_spread_5_95"] == pytest.approx(90.0)
+    assert d["within_target_spread_5_95"] == pytest.approx(6.0)
