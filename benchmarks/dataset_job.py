@@ -2,8 +2,12 @@
 
     python benchmarks/dataset_job.py --targets 8000 --views 6 --device cuda --out-dir benchmarks/results
     python benchmarks/dataset_job.py --targets 40 --views 6 --device cpu --out-dir /tmp/bench   # a small CPU run
+    python benchmarks/dataset_job.py --targets 8000 --views 6 --device cuda --difficulty physical   # another preset
 
-Writes ``OUT_DIR/dataset_<gpu or cpu>.json`` (after the job, then again after verify) with
+Writes ``OUT_DIR/dataset_<gpu or cpu>.json`` for the dataset's default preset, and
+``OUT_DIR/dataset_<gpu or cpu>_<preset>.json`` for another ``--difficulty`` (rendered with that
+preset's sonar model, as ``sonarsim dataset --difficulty`` does), each written after the job and
+again after verify, with
   - ``views_per_s``: views of the whole job (setup, store creation, rendering, writing) per second
     of its wall time ``wall_s``;
   - ``render_views_per_s``: views per second of the time the job's main thread spent in the
@@ -39,6 +43,10 @@ def parse_args(argv=None):
     p.add_argument("--targets", type=int, default=8000, help="targets N")
     p.add_argument("--views", type=int, default=6, help="views K per target")
     p.add_argument("--seed", type=int, default=0, help="dataset seed")
+    from sonarsim.scene import DEFAULT_DIFFICULTY, DIFFICULTY_PRESETS
+
+    p.add_argument("--difficulty", choices=sorted(DIFFICULTY_PRESETS), default=DEFAULT_DIFFICULTY,
+                   help="scene ranges and sonar model (sonarsim dataset's presets)")
     p.add_argument("--device", choices=("cpu", "cuda"), default="cuda", help="Warp device")
     p.add_argument("--batch", type=int, default=None, help="targets per launch (None: the job's default)")
     p.add_argument("--shard-targets", type=int, default=None, help="targets per shard file (None: the default)")
@@ -83,7 +91,8 @@ def job_record(args, summary, wall_s: float, device: str) -> dict:
         "benchmark": "dataset_job",
         "device_name": device_name(device),
         **provenance_record(device=summary.device, argv=sys.argv),
-        "config": {"targets": args.targets, "views": args.views, "seed": args.seed, "batch_targets": summary.batch_targets,
+        "config": {"targets": args.targets, "views": args.views, "seed": args.seed, "difficulty": args.difficulty,
+                   "batch_targets": summary.batch_targets,
                    "layout": summary.layout},
         "views": views,
         "wall_s": round(wall_s, 3),
@@ -126,6 +135,7 @@ def main(argv=None) -> int:
     from sonarsim.atomic import check_output_path
     from sonarsim.dataset import DatasetConfig, generate_dataset
     from sonarsim.errors import ProjectError
+    from sonarsim.scene import DEFAULT_DIFFICULTY, DIFFICULTY_PRESETS, difficulty_sonar_config
     from sonarsim.verify import verify_dataset
 
     device = "cuda:0" if args.device == "cuda" else "cpu"
@@ -135,13 +145,15 @@ def main(argv=None) -> int:
         temp = Path(tempfile.mkdtemp(prefix="sonarsim-dataset-job-"))
         store = temp / "store"
     try:
-        config = DatasetConfig(target_count=args.targets, view_count=args.views, seed=args.seed)
+        config = DatasetConfig(target_count=args.targets, view_count=args.views, seed=args.seed,
+                               sonar=difficulty_sonar_config(args.difficulty), scene=DIFFICULTY_PRESETS[args.difficulty])
         check_output_path(args.out_dir / "dataset_cpu.json", what="--out-dir")
         began = time.perf_counter()
         summary = generate_dataset(config, store, device=device, batch_targets=args.batch, shard_targets=args.shard_targets)
         wall_s = time.perf_counter() - began
         record = job_record(args, summary, wall_s, device)
-        out = args.out_dir / f"dataset_{short_name(device, record['device_name'])}.json"
+        preset = "" if args.difficulty == DEFAULT_DIFFICULTY else f"_{args.difficulty}"
+        out = args.out_dir / f"dataset_{short_name(device, record['device_name'])}{preset}.json"
         save(record, out)
         began = time.perf_counter()
         report = verify_dataset(store, samples=3, device=device)

@@ -130,12 +130,12 @@ def dataset_job_section(jobs: list[dict]) -> list[str]:
            "compression, writes), then `verify` of it (every chunk read and checked, 3 targets rendered again). "
            "*Render*: views per second of the job's time in the renderer; *write pool*: views per second the "
            "write threads sustain when all are busy.", "",
-           "| device | targets x views | whole job views/s | wall s | render views/s | write pool views/s | verify s | files | MB | layout | commit, date |",
-           "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- | --- |"]
+           "| device | preset | targets x views | whole job views/s | wall s | render views/s | write pool views/s | verify s | files | MB | layout | commit, date |",
+           "| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- | --- |"]
     for r in jobs:
         c = r["config"]
         verify = "-" if r.get("verify_s") is None else f"{r['verify_s']:.1f}"
-        out.append(f"| {r['device_name']} | {c['targets']} x {c['views']} | {fmt(r['views_per_s'])} | {r['wall_s']:.1f} | "
+        out.append(f"| {r['device_name']} | {c.get('difficulty', '-')} | {c['targets']} x {c['views']} | {fmt(r['views_per_s'])} | {r['wall_s']:.1f} | "
                    f"{fmt(r.get('render_views_per_s'))} | {fmt(r.get('write_views_per_s'))} | {verify} | {r['files']:,} | "
                    f"{r['bytes'] / 1e6:.0f} | {c['layout']} | `{str(r['commit'])[:7]}`, {r.get('date_utc', r.get('date'))} (`{r['_file']}`) |")
     return out + [""]
