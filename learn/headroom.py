@@ -25,8 +25,10 @@ accuracy after the second view chosen by
   label, so it is a bound, not a policy: it says how much of the oracle's gain is structure (this
   class at this aspect is best seen from there) rather than the luck of one view's noise and clutter;
 
-plus single-view and all-view accuracy, and single-view accuracy per class and aspect bin (the
-target's yaw relative to the pass heading, 12 bins of 30 deg). A large ``probe - random`` means the
+plus single-view and all-view accuracy, single-view accuracy per class and aspect bin (the
+target's yaw relative to the pass heading, 12 bins of 30 deg), and from that table how much the
+accuracy turns with the aspect and what that alone would be worth to a chooser
+(``aspect_modulation``). A large ``probe - random`` means the
 first view tells where to look next; ``probe - best_fixed_offset`` means it beats a fixed habit.
 ``paired`` gives those differences (and ``oracle - random``) on the same episodes, each with a
 percentile bootstrap 95% interval over targets (``learn.paired``; a target's episodes are
@@ -44,7 +46,7 @@ import numpy as np
 from .errors import ConfigError
 from .paired import paired_difference
 
-__all__ = ["ASPECT_BINS", "headroom_from_predictions", "headroom_report", "probe_choices"]
+__all__ = ["ASPECT_BINS", "aspect_modulation", "headroom_from_predictions", "headroom_report", "probe_choices"]
 
 ASPECT_BINS = 12
 """Aspect bins over 360 deg of the per-class single-view accuracy."""
@@ -160,6 +162,55 @@ def _aspect_table(correct1: np.ndarray, classes: np.ndarray, aspect_deg: np.ndar
     return {"bin_width_deg": 360.0 / ASPECT_BINS, "by_class": table}
 
 
+def _choice_gain(accuracy: np.ndarray, count: np.ndarray, view_count: int) -> np.ndarray:
+    """Best minus mean of the other views' bin accuracies, averaged over first-view bins by count.
+
+    ``accuracy``: [..., bins]; returns [...]."""
+    step = accuracy.shape[-1] // view_count
+    others = np.stack([np.roll(accuracy, -j * step, axis=-1) for j in range(1, view_count)])  # [K - 1, ..., bins]
+    return ((others.max(axis=0) - others.mean(axis=0)) * count).sum(axis=-1) / count.sum()
+
+
+def aspect_modulation(by_aspect: dict, view_count: int, *, null_draws: int = 200, seed: int = 0) -> dict[str, Any]:
+    """How much single-view accuracy turns with the aspect, per class, and what that is worth.
+
+    From the per-class aspect table (``single_view_by_aspect``) of a store whose K views are
+    360/K deg apart: per class, the accuracy's range over the bins (max - min), the amplitudes of
+    its first and second harmonics (periods 360 and 180 deg; for accuracy m + A cos(2 aspect) the
+    second is A), and the aspect-table gain: over first views in each bin (weighted by count), the
+    best of the other K - 1 views' bin accuracies minus their mean. That gain is what choosing the
+    second view's side would be worth if a view's correctness depended on class and aspect alone
+    (not on the first view's being wrong), so it measures how far the physics' aspect dependence,
+    as this classifier sees it, can carry any chooser. A best-of-five over noisy bins is biased
+    upwards, so ``null_gain`` gives the same gain for a class whose accuracy does not depend on the
+    aspect at all (each bin binomial with the class's pooled accuracy and the bin's count; the mean
+    over ``null_draws`` seeded draws). ``all``: both averaged over the classes by their counts. A
+    class with an empty bin, or bins that are not a multiple of K, gets None.
+    """
+    rng = np.random.default_rng(seed)
+    out: dict[str, Any] = {}
+    sums, total = np.zeros(2), 0
+    for name, cell in by_aspect["by_class"].items():
+        count = np.asarray(cell["count"], dtype=np.float64)
+        bins = len(count)
+        if any(a is None for a in cell["accuracy"]) or bins % view_count or count.min() == 0:
+            out[name] = None
+            continue
+        accuracy = np.asarray(cell["accuracy"], dtype=np.float64)
+        spectrum = np.abs(np.fft.rfft(accuracy)) * 2.0 / bins
+        pooled = float((accuracy * count).sum() / count.sum())
+        null = rng.binomial(count.astype(np.int64), pooled, size=(null_draws, bins)) / count
+        gain, null_gain = float(_choice_gain(accuracy, count, view_count)), float(_choice_gain(null, count, view_count).mean())
+        out[name] = {"range": float(accuracy.max() - accuracy.min()), "first_harmonic": float(spectrum[1]),
+                     "second_harmonic": float(spectrum[2]) if bins > 4 else None, "choice_gain": gain,
+                     "null_gain": null_gain}
+        sums += np.array([gain, null_gain]) * count.sum()
+        total += int(count.sum())
+    out["all"] = {"choice_gain": float(sums[0] / total) if total else None,
+                  "null_gain": float(sums[1] / total) if total else None}
+    return out
+
+
 def headroom_from_predictions(correct1: np.ndarray, correct2: np.ndarray, correct_all: np.ndarray,
                               features: np.ndarray, classes: np.ndarray, *, aspect_deg: np.ndarray | None = None,
                               class_names=None, seed: int = 0) -> dict[str, Any]:
@@ -233,6 +284,7 @@ def headroom_from_predictions(correct1: np.ndarray, correct2: np.ndarray, correc
     if aspect_deg is not None:
         names = class_names or [str(c) for c in range(int(classes.max()) + 1)]
         result["single_view_by_aspect"] = _aspect_table(correct1, classes[:, None].repeat(k, 1), aspect_deg, names)
+        result["aspect_modulation"] = aspect_modulation(result["single_view_by_aspect"], k)
     return result
 
 

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from learn.headroom import aspect_modulation
 from sonarsim.atomic import atomic_write_text, check_output_path
 
 
@@ -56,6 +57,26 @@ def class_accuracy(report: dict) -> dict[str, float]:
         accuracy = np.asarray([0.0 if a is None else a for a in cell["accuracy"]])
         out[name] = float((accuracy * count).sum() / count.sum()) if count.sum() else None
     return out
+
+
+def modulation_lines(runs: list[tuple[str, dict]], classes: list[str]) -> list[str]:
+    """How single-view accuracy turns with the aspect (``learn.headroom.aspect_modulation``)."""
+    rows = [(name, aspect_modulation(r["single_view_by_aspect"], r["view_count"]))
+            for name, r in runs if r.get("single_view_by_aspect")]
+    if not rows:
+        return []
+    lines = ["", "How single-view accuracy turns with the aspect, per class: its range over the 30-degree bins and "
+             "the amplitude of its 180-degree harmonic (range / harmonic); and the aspect-table gain: the best of "
+             "the other views' bin accuracies minus their mean, averaged over first views, which is what "
+             "choosing the side would be worth if a view's correctness depended on class and aspect alone, beside "
+             "the same gain for accuracies that do not depend on the aspect (binomial noise in bins of these counts): "
+             "a best of five noisy bins gains something even then.", "",
+             "| run | " + " | ".join(classes) + " | aspect-table gain | noise alone |",
+             "| --- |" + " ---: |" * (len(classes) + 2)]
+    for name, m in rows:
+        cells = ["-" if m.get(c) is None else f"{m[c]['range']:.2f} / {fmt(m[c]['second_harmonic'])}" for c in classes]
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | {fmt(m['all']['choice_gain'])} | {fmt(m['all']['null_gain'])} |")
+    return lines
 
 
 def stats_lines(stats: dict[str, dict]) -> list[str]:
@@ -128,6 +149,7 @@ def markdown(runs: list[tuple[str, dict]], stats: dict[str, dict], title: str) -
     for name, r in runs:
         per_class = class_accuracy(r)
         lines.append(f"| {name} | " + " | ".join(fmt(per_class.get(c)) for c in classes) + " |")
+    lines += modulation_lines(runs, classes)
     lines += stats_lines(stats)
     lines += ["", "Provenance:", ""]
     for name, r in runs:

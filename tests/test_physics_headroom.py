@@ -220,5 +220,61 @@ def test_headroom_table_shows_the_reports_numbers(tmp_path):
     assert f"| {item['mean']:+.3f} [{item['ci95'][0]:+.3f}, {item['ci95'][1]:+.3f}] |" in cv_row
     item = report["paired"]["class_pose_aware_minus_best_fixed_offset_cv"]
     assert cv_row.rstrip(" |").endswith(f"{item['mean']:+.3f} [{item['ci95'][0]:+.3f}, {item['ci95'][1]:+.3f}]")
+    class_part, modulation_part = class_part.split("How single-view accuracy turns with the aspect")
     class_row = next(line for line in class_part.splitlines() if line.startswith("| toy | "))
     assert f"{correct1[classes == 2].mean():.3f}" == class_row.split("|")[4].strip()
+    modulation_row = next(line for line in modulation_part.splitlines() if line.startswith("| toy | "))
+    from learn.headroom import aspect_modulation
+
+    m = aspect_modulation(report["single_view_by_aspect"], 6)
+    assert modulation_row.split("|")[1 + 3].strip() == f"{m['c']['range']:.2f} / {m['c']['second_harmonic']:.3f}"
+    assert modulation_row.rstrip(" |").endswith(f"{m['all']['choice_gain']:.3f} | {m['all']['null_gain']:.3f}")
+
+
+def test_aspect_modulation_of_a_single_good_bin():
+    """Accuracy 1 in bin 0 only (12 bins, 6 views 2 bins apart): first views in the other even bins
+    have bin 0 among their five others (gain 1 - 1/5), the rest do not (gain 0), so the mean gain
+    is 5 x 0.8 / 12 = 1/3; a flat table gains nothing."""
+    from learn.headroom import aspect_modulation
+
+    table = {"by_class": {"spike": {"accuracy": [1.0] + [0.0] * 11, "count": [10] * 12},
+                          "flat": {"accuracy": [0.6] * 12, "count": [10] * 12}}}
+    result = aspect_modulation(table, 6)
+    assert result["spike"]["choice_gain"] == pytest.approx(1 / 3)
+    assert result["spike"]["range"] == pytest.approx(1.0)
+    assert result["flat"]["choice_gain"] == pytest.approx(0.0)
+    assert result["flat"]["first_harmonic"] == pytest.approx(0.0, abs=1e-12)
+    assert result["all"]["choice_gain"] == pytest.approx(1 / 6)  # equal counts
+    assert result["flat"]["null_gain"] > 0  # ten views a bin: a best of five noisy bins gains by chance
+
+
+def test_aspect_modulation_null_gain_shrinks_with_the_counts():
+    """The noise-alone gain falls like 1 / sqrt(count): 100 times the views a bin, about a tenth."""
+    from learn.headroom import aspect_modulation
+
+    def null(count):
+        table = {"by_class": {"c": {"accuracy": [0.5] * 12, "count": [count] * 12}}}
+        return aspect_modulation(table, 6, null_draws=400)["c"]["null_gain"]
+
+    ratio = null(40) / null(4000)
+    assert 8 < ratio < 12.5
+
+
+def test_aspect_modulation_of_a_mirror_symmetric_target():
+    """Accuracy m + A cos(2 aspect), a shape symmetric under 180 deg: the second harmonic is A, the
+    first 0; of the five other views (60 deg apart) the mirror repeats the first view's accuracy,
+    and the best minus the mean matches a direct computation. A class with an empty bin, or views
+    that do not divide the bins, gets None."""
+    from learn.headroom import aspect_modulation
+
+    centres = np.deg2rad(np.arange(12) * 30.0 + 15.0)
+    accuracy = 0.5 + 0.2 * np.cos(2 * centres)
+    table = {"by_class": {"c": {"accuracy": list(accuracy), "count": [5] * 12},
+                          "gap": {"accuracy": [None] + [0.5] * 11, "count": [0] + [5] * 11}}}
+    result = aspect_modulation(table, 6)
+    assert result["c"]["second_harmonic"] == pytest.approx(0.2)
+    assert result["c"]["first_harmonic"] == pytest.approx(0.0, abs=1e-12)
+    others = np.array([[accuracy[(b + 2 * j) % 12] for j in range(1, 6)] for b in range(12)])
+    assert result["c"]["choice_gain"] == pytest.approx(float(np.mean(others.max(axis=1) - others.mean(axis=1))))
+    assert result["gap"] is None
+    assert aspect_modulation(table, 5)["c"] is None
