@@ -355,5 +355,9 @@ def format_headroom(result: dict[str, Any]) -> str:
             cv.append(contrast("pose-aware - fixed (cv)", "pose_aware", "best_fixed_offset_cv"))
             cv.append(contrast("class-and-pose-aware - fixed (cv)", "class_pose_aware", "best_fixed_offset_cv"))
         lines.append(", ".join(cv))
+    modulation = (result.get("aspect_modulation") or {}).get("all", {})
+    if modulation.get("choice_gain") is not None:
+        lines.append(f"aspect-table gain of the best other view {modulation['choice_gain']:.3f} "
+                     f"(accuracies that ignore the aspect: {modulation['null_gain']:.3f})")
     return "\n".join(lines)
 
