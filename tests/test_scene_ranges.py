@@ -168,3 +168,14 @@ def test_command_line_presets_and_knobs():
     assert config().sonar.noise_level == 0.002
     with pytest.raises(ConfigError, match="--noise-level sets one level for every view"):
         config("--noise-level", "0.01")
+
+
+def test_the_default_config_is_one_preset_whole():
+    """DatasetConfig()'s ranges and sonar model are the default preset's both, so that changing
+    ``DEFAULT_DIFFICULTY`` cannot pair one preset's scenes with another's sonar model."""
+    from sonarsim.scene import DEFAULT_DIFFICULTY, DIFFICULTY_PRESETS, difficulty_sonar_config
+
+    config = DatasetConfig()
+    assert config.scene == DIFFICULTY_PRESETS[DEFAULT_DIFFICULTY]
+    assert config.sonar == difficulty_sonar_config(DEFAULT_DIFFICULTY)
+    assert difficulty_sonar_config("physical") != difficulty_sonar_config("calibrated")  # the check can fail

@@ -12,7 +12,7 @@ import numpy as np
 
 from ..config import Materials, SonarConfig
 from ..errors import ConfigError
-from ..scene import DEFAULT_DIFFICULTY, DIFFICULTY_PRESETS, SceneRanges
+from ..scene import DEFAULT_DIFFICULTY, DIFFICULTY_PRESETS, SceneRanges, difficulty_sonar_config
 from ..targets import CLASS_NAMES
 from ..terrain import TERRAIN_KINDS
 
@@ -45,8 +45,10 @@ class DatasetConfig:
     """Storage type of ``images``: 'float16' (half the size) or 'float32'."""
     terrain: str = "perlin"
     """Seabed relief of every scene: 'perlin' or 'flat'."""
-    sonar: SonarConfig = field(default_factory=SonarConfig)
-    """Sonar, pass and image settings."""
+    sonar: SonarConfig = field(default_factory=lambda: difficulty_sonar_config(DEFAULT_DIFFICULTY))
+    """Sonar, pass and image settings; default: the default preset's sonar model (legacy for the
+    calibrated preset, ``SonarConfig.physical()`` for the physical one), so that the default config
+    is one preset whole."""
     scene: SceneRanges = field(default_factory=lambda: DIFFICULTY_PRESETS[DEFAULT_DIFFICULTY])
     """Randomisation ranges of the scenes and views (the difficulty knobs); default: the
     calibrated preset (``scene.DIFFICULTY_PRESETS``)."""
