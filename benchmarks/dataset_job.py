@@ -39,12 +39,12 @@ HERE = Path(__file__).resolve().parent
 
 
 def parse_args(argv=None):
+    from sonarsim.scene import DEFAULT_DIFFICULTY, DIFFICULTY_PRESETS
+
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--targets", type=int, default=8000, help="targets N")
     p.add_argument("--views", type=int, default=6, help="views K per target")
     p.add_argument("--seed", type=int, default=0, help="dataset seed")
-    from sonarsim.scene import DEFAULT_DIFFICULTY, DIFFICULTY_PRESETS
-
     p.add_argument("--difficulty", choices=sorted(DIFFICULTY_PRESETS), default=DEFAULT_DIFFICULTY,
                    help="scene ranges and sonar model (sonarsim dataset's presets)")
     p.add_argument("--device", choices=("cpu", "cuda"), default="cuda", help="Warp device")

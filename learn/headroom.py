@@ -147,9 +147,8 @@ def probe_choices(features: np.ndarray, correct: np.ndarray, groups: np.ndarray,
     return chosen
 
 
-def _aspect_table(correct1: np.ndarray, classes: np.ndarray, aspect_deg: np.ndarray, class_names) -> dict:
-    """Single-view accuracy and count per class and aspect bin."""
-    bins = (np.mod(aspect_deg, 360.0) // (360.0 / ASPECT_BINS)).astype(int).clip(0, ASPECT_BINS - 1)
+def _aspect_table(correct1: np.ndarray, classes: np.ndarray, bins: np.ndarray, class_names) -> dict:
+    """Single-view accuracy and count per class and aspect bin (``bins``: of each view, like ``correct1``)."""
     table = {}
     for c, name in enumerate(class_names):
         rows = classes == c
@@ -257,10 +256,12 @@ def headroom_from_predictions(correct1: np.ndarray, correct2: np.ndarray, correc
     outcome = {"random": episodes.mean(axis=1), "best_fixed_offset": episodes[:, best],
                "probe": episodes[rows, chosen], "oracle": episodes.any(axis=1),
                "best_fixed_offset_cv": episodes[rows, fixed_cv]}
+    bins = None
     if aspect_deg is not None:
-        from .reference_policies import aspect_bins_of_episodes  # the compare's pose-aware chooser bins the same way
+        from .reference_policies import aspect_bins  # the compare's pose-aware chooser bins the same way
 
-        aspect_bin = aspect_bins_of_episodes(aspect_deg, *np.nonzero(wrong), ASPECT_BINS)
+        bins = aspect_bins(aspect_deg, ASPECT_BINS)  # [N, K]
+        aspect_bin = bins[wrong]  # of each episode's first view, in the episodes' order
         pose = lookup_choices(aspect_bin, episodes, target_of_episode, seed=seed)
         class_pose = lookup_choices(classes[target_of_episode] * ASPECT_BINS + aspect_bin, episodes, target_of_episode,
                                     seed=seed)
@@ -281,9 +282,9 @@ def headroom_from_predictions(correct1: np.ndarray, correct2: np.ndarray, correc
         result["paired"] = {f"{a}_minus_{b}": paired_difference(outcome[a], outcome[b], target_of_episode,
                                                                 per_episode=True, seed=seed)
                             for a, b in PAIRED_CONTRASTS if a in outcome and b in outcome}
-    if aspect_deg is not None:
+    if bins is not None:
         names = class_names or [str(c) for c in range(int(classes.max()) + 1)]
-        result["single_view_by_aspect"] = _aspect_table(correct1, classes[:, None].repeat(k, 1), aspect_deg, names)
+        result["single_view_by_aspect"] = _aspect_table(correct1, classes[:, None].repeat(k, 1), bins, names)
         result["aspect_modulation"] = aspect_modulation(result["single_view_by_aspect"], k)
     return result
 

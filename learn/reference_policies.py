@@ -194,6 +194,12 @@ def threshold_for_views(data: FeatureSet, classifier: Any, order: Sequence[int],
     return best
 
 
+def aspect_bins(aspect_deg: np.ndarray, bin_count: int) -> np.ndarray:
+    """The aspect bin of each aspect [deg]: int64 of the same shape, in 0..bin_count-1."""
+    wrapped = np.mod(np.asarray(aspect_deg, np.float64), 360.0)
+    return np.minimum((wrapped / (360.0 / bin_count)).astype(np.int64), bin_count - 1)
+
+
 def aspect_bins_of_episodes(aspect_deg: np.ndarray, targets: np.ndarray, rotations: np.ndarray,
                             bin_count: int) -> np.ndarray:
     """The aspect bin of each episode's first view: int64 [E] in 0..bin_count-1.
@@ -203,8 +209,7 @@ def aspect_bins_of_episodes(aspect_deg: np.ndarray, targets: np.ndarray, rotatio
         targets, rotations: int [E].
         bin_count: bins over 360 deg.
     """
-    first = np.mod(np.asarray(aspect_deg, np.float64)[np.asarray(targets), np.asarray(rotations)], 360.0)
-    return np.minimum((first / (360.0 / bin_count)).astype(np.int64), bin_count - 1)
+    return aspect_bins(np.asarray(aspect_deg, np.float64)[np.asarray(targets), np.asarray(rotations)], bin_count)
 
 
 class PoseAwarePolicy(FeaturePolicy):
