@@ -209,10 +209,10 @@ def _train_policy(args: argparse.Namespace) -> None:
 
         test_data = FeatureSet.load(args.features_test)
         _check_features_match(test_data, classifier_sidecar, f"--features-test {args.features_test}")
-        provenance["leakage"] = leakage_record(classifier, train_data, test_data, device=device)
-        print(f"policy_train_vs_test_gap: {provenance['leakage']['policy_train_vs_test_gap']:+.4f} "
-              f"({'within' if provenance['leakage']['within_tolerance'] else 'OUTSIDE'} +-"
-              f"{provenance['leakage']['tolerance']})")
+        leakage = provenance["leakage"] = leakage_record(classifier, train_data, test_data, device=device)
+        print(f"policy_train_vs_test_gap: {leakage['policy_train_vs_test_gap']:+.4f} "
+              f"({'within' if leakage['within_tolerance'] else 'OUTSIDE'} +-{leakage['tolerance']}; "
+              f"standard error {leakage['gap_standard_error']:.4f} over targets)")
     result = train_dqn(cfg, train_data, val_data, classifier, out_path=out, provenance=provenance)
     metrics = result.val_metrics
     print(f"val (greedy, {metrics['episode_count']} episodes): accuracy {metrics['accuracy']:.4f}, macro recall "

@@ -111,6 +111,7 @@ def summarise(runs: list[str | Path], *, model: str = "gmvatr-avg", no_avg_model
     if all(leakage):
         gaps = [record["policy_train_vs_test_gap"] for record in leakage]
         summary["policy_train_vs_test_gap"] = {**_mean_sd(gaps), "max_abs": float(np.max(np.abs(gaps))),
+                                               "standard_errors": [r.get("gap_standard_error") for r in leakage],
                                                "tolerance": leakage[0]["tolerance"],
                                                "within_tolerance": bool(all(r["within_tolerance"] for r in leakage))}
     summary["policies"] = {name: {"knows": m["knows"],

@@ -14,7 +14,7 @@ from learn.data import ViewStackDataset, open_store, split_indices
 from learn.dqn import DQNConfig, bootstrap_values, epsilon_at, train_dqn
 from learn.errors import ConfigError
 from learn.holdout import policy_holdout_mask
-from learn.leakage import GAP_TOLERANCE, leakage_record, single_view_accuracy
+from learn.leakage import GAP_TOLERANCE, gap_standard_error, leakage_record, single_view_accuracy
 from learn.features import FeatureSet
 from learn.nstep import NStepAccumulator, nstep_targets
 from learn.rollouts import VectorStep
@@ -179,6 +179,31 @@ def test_leakage_gap_is_the_single_view_accuracy_difference():
     assert record["policy_train_vs_test_gap"] == pytest.approx(0.25) and not record["within_tolerance"]
     same = leakage_record(_ViewOracle(), test, test)
     assert same["policy_train_vs_test_gap"] == 0.0 and same["within_tolerance"] and GAP_TOLERANCE == 0.01
+    # per-target accuracies 5/6, 4/6 and 3/6, 3/6: variances 1/72 and 0 over 2 targets each
+    assert record["gap_standard_error"] == pytest.approx(np.sqrt((1 / 72) / 2))
+    assert record["gap_in_standard_errors"] == pytest.approx(0.25 / np.sqrt(1 / 144))
+    assert same["gap_standard_error"] == 0.0 and same["gap_in_standard_errors"] is None
+
+
+def test_gap_standard_error_matches_the_spread_of_repeated_draws():
+    """Two splits drawn from one population of targets (each with its own accuracy, K correlated
+    views): the formula's error is close to the SD of the gap over many such draws, and well above
+    the error that treats every view as independent."""
+    rng = np.random.default_rng(0)
+
+    def split(n):
+        p = rng.beta(2.0, 1.0, size=(n, 1))  # each target's own accuracy
+        return rng.random((n, K)) < p
+
+    gaps, errors = [], []
+    for _ in range(400):
+        a, b = split(300), split(100)
+        gaps.append(a.mean() - b.mean())
+        errors.append(gap_standard_error(a, b))
+    assert np.mean(errors) == pytest.approx(np.std(gaps), rel=0.12)
+    a, b = split(300), split(100)
+    per_view = np.sqrt(a.mean() * (1 - a.mean()) / a.size + b.mean() * (1 - b.mean()) / b.size)
+    assert gap_standard_error(a, b) > 1.3 * per_view  # sqrt(0.083 / 0.037) = 1.5 expected
 
 
 def test_classifier_stops_on_a_plateau_and_trains_on_train_fit(tmp_path):
