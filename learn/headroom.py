@@ -161,13 +161,19 @@ def _aspect_table(correct1: np.ndarray, classes: np.ndarray, bins: np.ndarray, c
     return {"bin_width_deg": 360.0 / ASPECT_BINS, "by_class": table}
 
 
-def _choice_gain(accuracy: np.ndarray, count: np.ndarray, view_count: int) -> np.ndarray:
+def _choice_gain(accuracy: np.ndarray, count: np.ndarray, view_count: int, span_bins: int) -> np.ndarray:
     """Best minus mean of the other views' bin accuracies, averaged over first-view bins by count.
 
-    ``accuracy``: [..., bins]; returns [...]."""
-    step = accuracy.shape[-1] // view_count
-    others = np.stack([np.roll(accuracy, -j * step, axis=-1) for j in range(1, view_count)])  # [K - 1, ..., bins]
-    return ((others.max(axis=0) - others.mean(axis=0)) * count).sum(axis=-1) / count.sum()
+    The K headings are ``span_bins / K`` bins apart (``span_bins`` = all bins: 360/K deg; half of
+    them: 180/K deg). The first contact is any of the K views alike, and view j lies j - i steps
+    from first view i, so the gain is averaged over i too (over a whole turn every i sees the
+    same others). ``accuracy``: [..., bins]; returns [...]."""
+    step = span_bins // view_count
+    gains = []
+    for first in range(view_count):
+        others = np.stack([np.roll(accuracy, -(j - first) * step, axis=-1) for j in range(view_count) if j != first])
+        gains.append(((others.max(axis=0) - others.mean(axis=0)) * count).sum(axis=-1) / count.sum())
+    return np.mean(gains, axis=0)
 
 
 def aspect_modulation(by_aspect: dict, view_count: int, *, null_draws: int = 200, seed: int = 0) -> dict[str, Any]:
@@ -185,10 +191,17 @@ def aspect_modulation(by_aspect: dict, view_count: int, *, null_draws: int = 200
     aspect at all (each bin binomial with the class's pooled accuracy and the bin's count; the mean
     over ``null_draws`` seeded draws). ``all``: both averaged over the classes by their counts. A
     class with an empty bin, or bins that are not a multiple of K, gets None.
+
+    ``half_turn_gain`` and ``half_turn_null_gain`` (where the bins are a multiple of 2K) are the
+    same two numbers for K headings spread over half a turn, 180/K deg apart, read off the same
+    table: a what-if for the survey's reacquisition plan. A shape that looks the same after a half
+    turn shows only K/2 distinct aspects to headings 360/K apart (the view 180 deg round repeats the
+    first), and K distinct aspects to headings 180/K apart.
     """
     rng = np.random.default_rng(seed)
     out: dict[str, Any] = {}
-    sums, total = np.zeros(2), 0
+    keys = ("choice_gain", "null_gain", "half_turn_gain", "half_turn_null_gain")
+    weighted: dict[str, list[tuple[float, float]]] = {key: [] for key in keys}  # (value, views) per class
     for name, cell in by_aspect["by_class"].items():
         count = np.asarray(cell["count"], dtype=np.float64)
         bins = len(count)
@@ -199,14 +212,19 @@ def aspect_modulation(by_aspect: dict, view_count: int, *, null_draws: int = 200
         spectrum = np.abs(np.fft.rfft(accuracy)) * 2.0 / bins
         pooled = float((accuracy * count).sum() / count.sum())
         null = rng.binomial(count.astype(np.int64), pooled, size=(null_draws, bins)) / count
-        gain, null_gain = float(_choice_gain(accuracy, count, view_count)), float(_choice_gain(null, count, view_count).mean())
+        values = {"choice_gain": float(_choice_gain(accuracy, count, view_count, bins)),
+                  "null_gain": float(_choice_gain(null, count, view_count, bins).mean()),
+                  "half_turn_gain": None, "half_turn_null_gain": None}
+        if bins % (2 * view_count) == 0:
+            values["half_turn_gain"] = float(_choice_gain(accuracy, count, view_count, bins // 2))
+            values["half_turn_null_gain"] = float(_choice_gain(null, count, view_count, bins // 2).mean())
         out[name] = {"range": float(accuracy.max() - accuracy.min()), "first_harmonic": float(spectrum[1]),
-                     "second_harmonic": float(spectrum[2]) if bins > 4 else None, "choice_gain": gain,
-                     "null_gain": null_gain}
-        sums += np.array([gain, null_gain]) * count.sum()
-        total += int(count.sum())
-    out["all"] = {"choice_gain": float(sums[0] / total) if total else None,
-                  "null_gain": float(sums[1] / total) if total else None}
+                     "second_harmonic": float(spectrum[2]) if bins > 4 else None, **values}
+        for key in keys:
+            if values[key] is not None:
+                weighted[key].append((values[key], float(count.sum())))
+    out["all"] = {key: float(np.average([v for v, _ in pairs], weights=[w for _, w in pairs])) if pairs else None
+                  for key, pairs in weighted.items()}
     return out
 
 
@@ -360,5 +378,8 @@ def format_headroom(result: dict[str, Any]) -> str:
     if modulation.get("choice_gain") is not None:
         lines.append(f"aspect-table gain of the best other view {modulation['choice_gain']:.3f} "
                      f"(accuracies that ignore the aspect: {modulation['null_gain']:.3f})")
+        if modulation.get("half_turn_gain") is not None:
+            lines.append(f"  the same for headings spread over half a turn: {modulation['half_turn_gain']:.3f} "
+                         f"(ignoring the aspect: {modulation['half_turn_null_gain']:.3f})")
     return "\n".join(lines)
 

@@ -70,12 +70,16 @@ def modulation_lines(runs: list[tuple[str, dict]], classes: list[str]) -> list[s
              "the other views' bin accuracies minus their mean, averaged over first views, which is what "
              "choosing the side would be worth if a view's correctness depended on class and aspect alone, beside "
              "the same gain for accuracies that do not depend on the aspect (binomial noise in bins of these counts): "
-             "a best of five noisy bins gains something even then.", "",
-             "| run | " + " | ".join(classes) + " | aspect-table gain | noise alone |",
-             "| --- |" + " ---: |" * (len(classes) + 2)]
+             "a best of five noisy bins gains something even then. The last two columns are the same what-if for "
+             "six headings spread over half a turn (30 degrees apart) rather than a whole one, read off the same "
+             "table: to headings 60 degrees apart a shape that looks the same after a half turn shows only three "
+             "aspects, the view 180 degrees round repeating the first.", "",
+             "| run | " + " | ".join(classes) + " | aspect-table gain | noise alone | half-turn headings | noise alone |",
+             "| --- |" + " ---: |" * (len(classes) + 4)]
     for name, m in rows:
         cells = ["-" if m.get(c) is None else f"{m[c]['range']:.2f} / {fmt(m[c]['second_harmonic'])}" for c in classes]
-        lines.append(f"| {name} | " + " | ".join(cells) + f" | {fmt(m['all']['choice_gain'])} | {fmt(m['all']['null_gain'])} |")
+        gains = [fmt(m["all"].get(key)) for key in ("choice_gain", "null_gain", "half_turn_gain", "half_turn_null_gain")]
+        lines.append(f"| {name} | " + " | ".join(cells + gains) + " |")
     return lines
 
 

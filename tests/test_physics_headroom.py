@@ -278,3 +278,36 @@ def test_aspect_modulation_of_a_mirror_symmetric_target():
     assert result["c"]["choice_gain"] == pytest.approx(float(np.mean(others.max(axis=1) - others.mean(axis=1))))
     assert result["gap"] is None
     assert aspect_modulation(table, 5)["c"] is None
+
+
+def test_half_turn_headings_find_a_broadside_glint_more_often():
+    """A shape right 0.9 of the time broadside (bins 0 and 6, both sides) and 0.3 otherwise.
+    Headings 60 deg apart reach a broadside bin from the even first bins only: from 0 and 6 the
+    other broadside is among the others once (gain 0.9 - 0.42), from 2, 4, 8 and 10 both are
+    (0.9 - 0.54), so the mean gain is (2 x 0.48 + 4 x 0.36) / 12 = 0.2. Headings 30 deg apart reach
+    one broadside bin from every first bin but the broadside ones themselves: 10 x 0.48 / 12 = 0.4."""
+    from learn.headroom import aspect_modulation
+
+    accuracy = [0.9 if b in (0, 6) else 0.3 for b in range(12)]
+    result = aspect_modulation({"by_class": {"c": {"accuracy": accuracy, "count": [5] * 12}}}, 6)["c"]
+    assert result["choice_gain"] == pytest.approx(0.2)
+    assert result["half_turn_gain"] == pytest.approx(0.4)
+    assert aspect_modulation({"by_class": {"c": {"accuracy": [0.5] * 6, "count": [5] * 6}}}, 6)["c"]["half_turn_gain"] is None
+
+
+def test_choice_gain_matches_episodes_counted_one_by_one():
+    """An asymmetric table with unequal counts: the gain equals a plain loop over first views i
+    (each of the K alike), first-view bins b (by count) and the other views j at b + (j - i) steps,
+    for headings over a whole turn (2 bins a step) and over half a turn (1 bin a step)."""
+    from learn.headroom import aspect_modulation
+
+    rng = np.random.default_rng(3)
+    accuracy, count = rng.random(12), rng.integers(1, 20, 12)
+    result = aspect_modulation({"by_class": {"c": {"accuracy": list(accuracy), "count": list(count)}}}, 6)["c"]
+    for key, step in (("choice_gain", 2), ("half_turn_gain", 1)):
+        total = 0.0
+        for i in range(6):
+            for b in range(12):
+                values = [accuracy[(b + (j - i) * step) % 12] for j in range(6) if j != i]
+                total += count[b] * (max(values) - np.mean(values))
+        assert result[key] == pytest.approx(total / (6 * count.sum()))
