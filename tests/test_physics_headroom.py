@@ -228,7 +228,8 @@ def test_headroom_table_shows_the_reports_numbers(tmp_path):
 
     m = aspect_modulation(report["single_view_by_aspect"], 6)
     assert modulation_row.split("|")[1 + 3].strip() == f"{m['c']['range']:.2f} / {m['c']['second_harmonic']:.3f}"
-    assert modulation_row.rstrip(" |").endswith(f"{m['all']['choice_gain']:.3f} | {m['all']['null_gain']:.3f}")
+    gains = " | ".join(f"{m['all'][key]:.3f}" for key in ("choice_gain", "null_gain", "half_turn_gain", "half_turn_null_gain"))
+    assert modulation_row.rstrip(" |").endswith(gains)
 
 
 def test_aspect_modulation_of_a_single_good_bin():
