@@ -43,15 +43,6 @@ cp "$WORK/paired.json" "$HERE/paired-gmvatr-avg.json"
 cp "$WORK/vqf-gmvatr-avg.json" "$WORK/vqf.double-n3-posterior.train-curve.png" "$HERE/"
 for name in dqn double-n3 double-n3-posterior; do cp "$WORK/vqf.$name.json" "$WORK/vqf.$name.train-log.csv" "$HERE/"; done
 
-# The leakage check again, with the gap's standard error over targets (learn.leakage), as JSON.
-python - "$CHECKPOINT" "$WORK/train.npz" "$WORK/test.npz" "$HERE/leakage.json" <<'PY'
-import json, sys
-from learn.checkpoint import load_checkpoint
-from learn.features import FeatureSet
-from learn.leakage import leakage_record
-from sonarsim.atomic import atomic_write_json
-checkpoint, train, test, out = sys.argv[1:]
-record = leakage_record(load_checkpoint(checkpoint).model, FeatureSet.load(train), FeatureSet.load(test))
-atomic_write_json(out, record)
-print(json.dumps(record, indent=1))
-PY
+# The policy's leakage check (learn.leakage), as the V-QF sidecar records it.
+python -c "import json, sys; from sonarsim.atomic import atomic_write_json; \
+atomic_write_json(sys.argv[2], json.load(open(sys.argv[1]))['leakage'])" "$WORK/vqf-gmvatr-avg.json" "$HERE/leakage.json"
