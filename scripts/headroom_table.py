@@ -83,6 +83,36 @@ def modulation_lines(runs: list[tuple[str, dict]], classes: list[str]) -> list[s
     return lines
 
 
+SPREAD_COLUMNS = (("1 view", lambda r: r["single_view_accuracy"]), ("6 views", lambda r: r["all_view_accuracy"]),
+                  ("oracle - random", lambda r: r["paired"]["oracle_minus_random"]["mean"]),
+                  ("pose-aware - fixed (cv)", lambda r: r["paired"]["pose_aware_minus_best_fixed_offset_cv"]["mean"]),
+                  ("class + pose - fixed (cv)",
+                   lambda r: r["paired"]["class_pose_aware_minus_best_fixed_offset_cv"]["mean"]))
+"""The columns of the spread table: name, and the number read off one headroom report."""
+
+
+def spread_lines(runs: list[tuple[str, dict]], groups: list[tuple[str, list[str]]]) -> list[str]:
+    """Mean +- SD (population, over the group's runs: training seeds) of a few headroom numbers."""
+    if not groups:
+        return []
+    by_name = dict(runs)
+    lines = ["", "Over training seeds: mean +- SD (population SD over the runs named, each a classifier trained with "
+             "another seed and scored on the same episodes). A difference between two runs smaller than the SD is "
+             "no difference.", "", "| runs | seeds | " + " | ".join(name for name, _ in SPREAD_COLUMNS) + " |",
+             "| --- | ---: |" + " ---: |" * len(SPREAD_COLUMNS)]
+    for label, names in groups:
+        missing = [name for name in names if name not in by_name]
+        if missing:
+            raise SystemExit(f"error: --spread {label}: no --run named {missing[0]!r}")
+        cells = []
+        for column, read in SPREAD_COLUMNS:
+            values = np.asarray([read(by_name[name]) for name in names], dtype=float)
+            sign = "+" if " - " in column else ""  # differences carry their sign
+            cells.append(f"{values.mean():{sign}.3f} +- {values.std():.3f}")
+        lines.append(f"| {label} | {len(names)} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def stats_lines(stats: dict[str, dict]) -> list[str]:
     """The store statistics' tables: SNR and contrast, then the SNR spread between and within targets by class."""
     if not stats:
@@ -115,7 +145,8 @@ def stats_lines(stats: dict[str, dict]) -> list[str]:
     return lines
 
 
-def markdown(runs: list[tuple[str, dict]], stats: dict[str, dict], title: str) -> str:
+def markdown(runs: list[tuple[str, dict]], stats: dict[str, dict], title: str,
+             groups: list[tuple[str, list[str]]] = ()) -> str:
     lines = [f"# {title}", "", "Made by `python scripts/headroom_table.py` from the headroom reports of "
              "`python -m learn headroom` (and the store statistics of `benchmarks/physics_stats.py`). "
              "Over the episodes whose first view is wrong: accuracy after one more view chosen at random, "
@@ -154,6 +185,7 @@ def markdown(runs: list[tuple[str, dict]], stats: dict[str, dict], title: str) -
         per_class = class_accuracy(r)
         lines.append(f"| {name} | " + " | ".join(fmt(per_class.get(c)) for c in classes) + " |")
     lines += modulation_lines(runs, classes)
+    lines += spread_lines(runs, list(groups))
     lines += stats_lines(stats)
     lines += ["", "Provenance:", ""]
     for name, r in runs:
@@ -172,6 +204,8 @@ def main(argv=None) -> int:
                    help="a headroom report (repeat for each run, in table order)")
     p.add_argument("--stats", type=named_path, action="append", default=[], metavar="NAME=JSON",
                    help="store statistics of benchmarks/physics_stats.py (optional, repeatable)")
+    p.add_argument("--spread", type=named_path, action="append", default=[], metavar="LABEL=NAME|NAME|...",
+                   help="runs (by their --run names, separated by '|') to give as mean +- SD over training seeds")
     p.add_argument("--title", default="Which side: headroom reports", help="heading of the Markdown file")
     p.add_argument("--out", type=Path, required=True, help="Markdown file to write")
     args = p.parse_args(argv)
@@ -181,7 +215,8 @@ def main(argv=None) -> int:
             raise SystemExit(f"error: {name}: not a headroom report (no first_view_wrong_episodes)")
     stats = {name: load(path) for name, path in args.stats}
     check_output_path(args.out, what="--out")
-    atomic_write_text(args.out, markdown(runs, stats, args.title))
+    groups = [(label, str(names).split("|")) for label, names in args.spread]
+    atomic_write_text(args.out, markdown(runs, stats, args.title, groups))
     print(f"wrote {args.out}")
     return 0
 

@@ -312,3 +312,34 @@ def test_choice_gain_matches_episodes_counted_one_by_one():
                 values = [accuracy[(b + (j - i) * step) % 12] for j in range(6) if j != i]
                 total += count[b] * (max(values) - np.mean(values))
         assert result[key] == pytest.approx(total / (6 * count.sum()))
+
+
+def test_headroom_table_spread_over_seeds(tmp_path):
+    """--spread gives the mean and the population SD of the named runs' numbers: two reports whose
+    single-view accuracies are 0.6 and 0.8 read 0.700 +- 0.100; an unknown run name is an error."""
+    import importlib.util
+    import json
+    from pathlib import Path
+
+    import pytest
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "headroom_table.py"
+    spec = importlib.util.spec_from_file_location("headroom_table", path)
+    table = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(table)
+    correct1, correct2, correct_all, features, classes, _ = synthetic(seed=4)
+    aspect = np.random.default_rng(8).uniform(0, 360, size=correct1.shape)
+    report = headroom_from_predictions(correct1, correct2, correct_all, features, classes, aspect_deg=aspect,
+                                       class_names=["a", "b", "c", "d", "e"])
+    args = []
+    for name, accuracy in (("s0", 0.6), ("s1", 0.8)):
+        (tmp_path / f"{name}.json").write_text(json.dumps({**report, "single_view_accuracy": accuracy}))
+        args += ["--run", f"{name}={tmp_path / f'{name}.json'}"]
+    out = tmp_path / "t.md"
+    assert table.main(args + ["--spread", "both=s0|s1", "--out", str(out)]) == 0
+    row = next(line for line in out.read_text().splitlines() if line.startswith("| both | 2 |"))
+    assert row.split("|")[3].strip() == "0.700 +- 0.100"
+    oracle = report["paired"]["oracle_minus_random"]["mean"]
+    assert row.split("|")[5].strip() == f"{oracle:+.3f} +- 0.000"
+    with pytest.raises(SystemExit, match="no --run named 's2'"):
+        table.main(args + ["--spread", "bad=s0|s2", "--out", str(tmp_path / "u.md")])
