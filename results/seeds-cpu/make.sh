@@ -19,3 +19,11 @@ for seed in ${SEEDS:-1 2}; do
   cp "${ckpt%.pt}.train-log.csv" "$HERE/physical-e40-s$seed.gmvatr-avg.train-log.csv"
   cp "$WORK/s$seed.seed1-all.headroom.json" "$HERE/physical-e40-s$seed.seed1-all.headroom.json"
 done
+
+# The table: each seed's row, then mean +- SD over the three (seed 0's report is results/headroom-cpu's).
+R0=results/headroom-cpu/physical-e40full.seed1-all.headroom.json
+python scripts/headroom_table.py --run "seed 0=$R0" \
+  --run "seed 1=$HERE/physical-e40-s1.seed1-all.headroom.json" --run "seed 2=$HERE/physical-e40-s2.seed1-all.headroom.json" \
+  --spread "GMVATR + AVG, physical, 40 epochs=seed 0|seed 1|seed 2" \
+  --title "Training seeds at CPU scale: GMVATR + AVG (physical, 40 epochs) with seeds 0, 1, 2, scored on the held-out store" \
+  --out "$HERE/README.md"
