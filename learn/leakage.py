@@ -87,10 +87,10 @@ def leakage_record(classifier: Any, policy_train: FeatureSet, test: FeatureSet, 
     """
     train_correct = single_view_correct(classifier, policy_train, device=device)
     test_correct = single_view_correct(classifier, test, device=device)
-    gap = float(train_correct.mean() - test_correct.mean())
+    train_accuracy, test_accuracy = float(train_correct.mean()), float(test_correct.mean())
+    gap = train_accuracy - test_accuracy
     standard_error = gap_standard_error(train_correct, test_correct)
-    return {"policy_train_single_view_accuracy": float(train_correct.mean()),
-            "test_single_view_accuracy": float(test_correct.mean()),
+    return {"policy_train_single_view_accuracy": train_accuracy, "test_single_view_accuracy": test_accuracy,
             "policy_train_vs_test_gap": gap, "tolerance": GAP_TOLERANCE,
             "within_tolerance": bool(abs(gap) <= GAP_TOLERANCE),
             "gap_standard_error": standard_error,

@@ -29,6 +29,14 @@ def named_path(text: str) -> tuple[str, Path]:
     return name, Path(path)
 
 
+def named_runs(text: str) -> tuple[str, list[str]]:
+    """LABEL=NAME|NAME|... -> (LABEL, [NAME, ...]), the names as written (not paths)."""
+    label, sep, names = text.partition("=")
+    if not sep or not label or not names:
+        raise argparse.ArgumentTypeError(f"expected LABEL=NAME|NAME|..., got {text!r}")
+    return label, names.split("|")
+
+
 def load(path: Path) -> dict:
     try:
         return json.loads(path.read_text())
@@ -91,7 +99,7 @@ SPREAD_COLUMNS = (("1 view", lambda r: r["single_view_accuracy"]), ("6 views", l
 """The columns of the spread table: name, and the number read off one headroom report."""
 
 
-def spread_lines(runs: list[tuple[str, dict]], groups: list[tuple[str, list[str]]]) -> list[str]:
+def spread_lines(runs: list[tuple[str, dict]], groups: list[tuple[str, list[str]]] | None) -> list[str]:
     """Mean +- SD (population, over the group's runs: training seeds) of a few headroom numbers."""
     if not groups:
         return []
@@ -146,7 +154,7 @@ def stats_lines(stats: dict[str, dict]) -> list[str]:
 
 
 def markdown(runs: list[tuple[str, dict]], stats: dict[str, dict], title: str,
-             groups: list[tuple[str, list[str]]] = ()) -> str:
+             groups: list[tuple[str, list[str]]] | None = None) -> str:
     lines = [f"# {title}", "", "Made by `python scripts/headroom_table.py` from the headroom reports of "
              "`python -m learn headroom` (and the store statistics of `benchmarks/physics_stats.py`). "
              "Over the episodes whose first view is wrong: accuracy after one more view chosen at random, "
@@ -185,7 +193,7 @@ def markdown(runs: list[tuple[str, dict]], stats: dict[str, dict], title: str,
         per_class = class_accuracy(r)
         lines.append(f"| {name} | " + " | ".join(fmt(per_class.get(c)) for c in classes) + " |")
     lines += modulation_lines(runs, classes)
-    lines += spread_lines(runs, list(groups))
+    lines += spread_lines(runs, groups)
     lines += stats_lines(stats)
     lines += ["", "Provenance:", ""]
     for name, r in runs:
@@ -204,7 +212,7 @@ def main(argv=None) -> int:
                    help="a headroom report (repeat for each run, in table order)")
     p.add_argument("--stats", type=named_path, action="append", default=[], metavar="NAME=JSON",
                    help="store statistics of benchmarks/physics_stats.py (optional, repeatable)")
-    p.add_argument("--spread", type=named_path, action="append", default=[], metavar="LABEL=NAME|NAME|...",
+    p.add_argument("--spread", type=named_runs, action="append", default=[], metavar="LABEL=NAME|NAME|...",
                    help="runs (by their --run names, separated by '|') to give as mean +- SD over training seeds")
     p.add_argument("--title", default="Which side: headroom reports", help="heading of the Markdown file")
     p.add_argument("--out", type=Path, required=True, help="Markdown file to write")
@@ -215,8 +223,7 @@ def main(argv=None) -> int:
             raise SystemExit(f"error: {name}: not a headroom report (no first_view_wrong_episodes)")
     stats = {name: load(path) for name, path in args.stats}
     check_output_path(args.out, what="--out")
-    groups = [(label, str(names).split("|")) for label, names in args.spread]
-    atomic_write_text(args.out, markdown(runs, stats, args.title, groups))
+    atomic_write_text(args.out, markdown(runs, stats, args.title, args.spread))
     print(f"wrote {args.out}")
     return 0
 
