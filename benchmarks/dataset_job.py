@@ -86,7 +86,7 @@ def job_record(args, summary, wall_s: float, device: str) -> dict:
     views = args.targets * args.views
     profile = summary.profile
     threads = profile.get("write_threads", 1)
-    busy_s = (profile.get("hash_s", 0) + profile.get("compress_s", 0) + profile.get("write_s", 0)) / max(threads, 1)
+    busy_s = (profile.get("cast_s", 0) + profile.get("hash_s", 0) + profile.get("compress_s", 0) + profile.get("write_s", 0)) / max(threads, 1)
     return {
         "benchmark": "dataset_job",
         "device_name": device_name(device),
@@ -118,9 +118,10 @@ def print_profile(record: dict) -> None:
           f"(render {record['render_views_per_s']} views/s, write pool {record['write_views_per_s']} views/s)")
     print(f"  main thread: setup (draws, metadata) {p.get('setup_s', 0):.2f} s, store creation {p.get('create_s', 0):.2f} s, "
           f"renderer {p.get('render_s', 0):.2f} s (of it waiting for device-to-host copies {p.get('host_copy_wait_s', 0):.2f} s), "
-          f"host staging and dtype conversion {p.get('stage_s', 0):.2f} s, "
+          f"host staging {p.get('stage_s', 0):.2f} s, "
           f"waiting for the write pool {p.get('wait_s', 0):.2f} s")
-    print(f"  write pool ({p.get('write_threads')} threads, summed): checksums {p.get('hash_s', 0):.2f} s, "
+    print(f"  write pool ({p.get('write_threads')} threads, summed): dtype conversion {p.get('cast_s', 0):.2f} s, "
+          f"checksums {p.get('hash_s', 0):.2f} s, "
           f"compression {p.get('compress_s', 0):.2f} s, writes {p.get('write_s', 0):.2f} s")
     print(f"  store: {record['files']} files, {record['bytes'] / 1e6:.1f} MB ({record['config']['layout']})")
     if record["verify_s"] is not None:

@@ -53,10 +53,11 @@ def resolve_device(name: str | None) -> str:
     return "cuda:0" if parsed == "cuda" else parsed
 
 
-def terrain_query_for(device_kind: str, physics_version: str) -> str:
-    """How rays find the terrain by default: the grid walk for the physical model on the CPU, else
-    the BVH (``SideScanRenderer(terrain_query=...)``)."""
-    return "heightfield" if device_kind == "cpu" and physics_version == "physical" else "bvh"
+def terrain_query_for(physics_version: str) -> str:
+    """How rays find the terrain by default: the grid walk for the physical model (on the CPU about
+    twice as fast as the BVH; on an H200 2.7 times, benchmarks/RESULTS.md), the BVH for the legacy
+    model, whose stores keep their bytes (``SideScanRenderer(terrain_query=...)``)."""
+    return "heightfield" if physics_version == "physical" else "bvh"
 
 
 def run_arithmetic(record: dict) -> str:

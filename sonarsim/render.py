@@ -191,8 +191,8 @@ class SideScanRenderer:
                 measure device time too (slower; for benchmarks).
             terrain_query: how the physical model's rays find the terrain: 'bvh' (one BVH over
                 terrain and target) or 'heightfield' (a walk over the terrain's grid, the target
-                through its own BVH: ``_heightfield``); default: 'heightfield' on the CPU (about
-                twice as fast there), 'bvh' on CUDA. The two agree up to float rounding, so a
+                through its own BVH: ``_heightfield``); default: 'heightfield' (about twice as
+                fast on the CPU, 2.7 times on an H200). The two agree up to float rounding, so a
                 store's bytes depend on it as they depend on the device kind. The legacy model
                 always uses the BVH (its stores' bytes).
         """
@@ -212,7 +212,7 @@ class SideScanRenderer:
             raise ConfigError(f"terrain_query must be 'bvh' or 'heightfield' (got {terrain_query!r})")
         if terrain_query == "heightfield" and self.config.physics_version != "physical":
             raise ConfigError("terrain_query 'heightfield' needs the physical model (physics_version 'physical')")
-        self.terrain_query = terrain_query or terrain_query_for("cpu" if self.device.is_cpu else "cuda", self.config.physics_version)
+        self.terrain_query = terrain_query or terrain_query_for(self.config.physics_version)
         self.cpu_threads = max(1, cpu_threads or os.cpu_count() or 1)
         self.profile = profile
         self._capacity = 0

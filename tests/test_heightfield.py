@@ -41,29 +41,29 @@ def sonar_rays(count: int, rng: np.random.Generator, azimuth_deg=None):
     return origin.astype(np.float32), direction.astype(np.float32)
 
 
-def cast_both(scenes, scene, origin, direction):
+def cast_both(scenes, scene, origin, direction, device="cpu"):
     """(t, face, |cos incidence|) [2, ray] through the BVH (row 0) and the heightfield (row 1); t -1 for a miss."""
     n = len(origin)
-    t = wp.full((2, n), -1.0, dtype=float, device="cpu")
-    face = wp.full((2, n), -1, dtype=int, device="cpu")
-    cos = wp.zeros((2, n), dtype=float, device="cpu")
+    t = wp.full((2, n), -1.0, dtype=float, device=device)
+    face = wp.full((2, n), -1, dtype=int, device=device)
+    cos = wp.zeros((2, n), dtype=float, device=device)
     wp.launch(_cast_both, dim=n, inputs=[scenes.mesh.id, scenes.heightfield, _heightfield.disabled(),
-                                         wp.array(scene, dtype=int, device="cpu"), wp.array(origin, dtype=wp.vec3, device="cpu"),
-                                         wp.array(direction, dtype=wp.vec3, device="cpu")], outputs=[t, face, cos], device="cpu")
+                                         wp.array(scene, dtype=int, device=device), wp.array(origin, dtype=wp.vec3, device=device),
+                                         wp.array(direction, dtype=wp.vec3, device=device)], outputs=[t, face, cos], device=device)
     return t.numpy(), face.numpy(), cos.numpy()
 
 
-def test_heightfield_meets_what_the_bvh_meets():
+def test_heightfield_meets_what_the_bvh_meets(device):
     """Rough seabeds of every type with their targets: the same hit or miss for every ray, the same
     face for all but edge-grazing rays, and the same distance and incidence within float rounding."""
     rng = np.random.default_rng(5)
     specs = [sample_scene(rng, name, ranges=DIFFICULTY_PRESETS["physical"]) for name in ("cylinder", "cone", "block", "rock")]
     cfg = SonarConfig.physical()
-    scenes = SideScanRenderer(cfg, device="cpu", terrain_query="heightfield").build_scenes(specs)
+    scenes = SideScanRenderer(cfg, device=device, terrain_query="heightfield").build_scenes(specs)
     n = 40000
     origin, direction = sonar_rays(n, rng)
     scene = rng.integers(0, len(specs), n)
-    t, face, cos = cast_both(scenes, scene, origin, direction)
+    t, face, cos = cast_both(scenes, scene, origin, direction, device)
     hit = t >= 0
     assert hit[0].mean() > 0.99  # the rays are aimed inside the grid
     assert np.array_equal(hit[0], hit[1])
@@ -94,14 +94,14 @@ def test_flat_seabed_hit_is_analytic_even_along_a_grid_axis(azimuth_deg):
     np.testing.assert_allclose(cos[1][ground], -direction[ground, 2], atol=1e-5)
 
 
-def test_physical_views_agree_between_the_queries():
+def test_physical_views_agree_between_the_queries(device):
     """A physical render through either query: the same labels and, up to rounding, the same images."""
     rng = np.random.default_rng(2)
     specs = [sample_scene(rng, name, ranges=DIFFICULTY_PRESETS["physical"]) for name in ("cylinder", "rock")]
     cfg = SonarConfig.physical(image_size=48)
     views = {}
     for query in ("bvh", "heightfield"):
-        renderer = SideScanRenderer(cfg, device="cpu", terrain_query=query)
+        renderer = SideScanRenderer(cfg, device=device, terrain_query=query)
         out = renderer.render(renderer.build_scenes(specs), scene_index=[0, 0, 1, 1],
                               heading_rad=[0.0, math.pi / 3, 0.0, math.pi], seeds=[1, 2, 3, 4])
         views[query] = out.numpy()
@@ -110,9 +110,9 @@ def test_physical_views_agree_between_the_queries():
     assert np.abs(a - b).sum() / np.abs(a).sum() < 1e-3
 
 
-def test_defaults_and_refusals():
-    assert SideScanRenderer(SonarConfig.physical(), device="cpu").terrain_query == "heightfield"
-    assert SideScanRenderer(SonarConfig(), device="cpu").terrain_query == "bvh"  # legacy stores keep their bytes
+def test_defaults_and_refusals(device):
+    assert SideScanRenderer(SonarConfig.physical(), device=device).terrain_query == "heightfield"
+    assert SideScanRenderer(SonarConfig(), device=device).terrain_query == "bvh"  # legacy stores keep their bytes
     with pytest.raises(ConfigError, match="physical model"):
         SideScanRenderer(SonarConfig(), device="cpu", terrain_query="heightfield")
     with pytest.raises(ConfigError, match="'bvh' or 'heightfield'"):

@@ -162,7 +162,7 @@ class _Job:
 
     @property
     def terrain_query(self) -> str:
-        return terrain_query_for(self.device_kind, self.config.sonar.physics_version)
+        return terrain_query_for(self.config.sonar.physics_version)
 
     @property
     def arithmetic(self) -> str:

@@ -1,10 +1,11 @@
 """Rendering targets and writing them into a store, a whole unit (shard) per file.
 
 The main thread renders batches of targets (the renderer overlaps the next batch's scene building
-and the device-to-host copy with the device's work) and copies each target's views, converted to
-the store's dtype, into the buffer of its unit; a full unit goes to a thread pool sized to the
-machine, which hashes every target (the completion records, from the bytes in memory), compresses
-the chunks, and writes the unit's images and labels files and then its checksum file, each to a
+and the device-to-host copy with the device's work) and copies each target's views, as rendered
+(float32), into the buffer of its unit; a full unit goes to a thread pool sized to the machine,
+which converts it to the store's dtype (numpy releases the GIL for the cast, so the float16
+conversion, the slowest host step when the main thread did it, runs on every core), hashes every
+target (the completion records, from the bytes in memory), compresses the chunks, and writes the unit's images and labels files and then its checksum file, each to a
 temporary name, flushed and renamed. A target is done once its checksum file is in place, which
 happens only after its images and labels files are; a job killed at any moment leaves whole files
 only, and the next run writes every unit without a checksum file again, to the same bytes.
@@ -79,13 +80,17 @@ def _fsync_dir(folder: Path) -> None:
         os.close(fd)
 
 
-def write_unit(root: Path, layout: StoreLayout, unit: int, images: np.ndarray, labels: np.ndarray) -> dict[str, float]:
-    """Hash, compress and write one unit: images and labels files, then the checksum file.
+def write_unit(root: Path, layout: StoreLayout, unit: int, images: np.ndarray, labels: np.ndarray,
+               dtype: str) -> dict[str, float]:
+    """Convert one unit's images to the store's ``dtype``; hash, compress and write the unit: images
+    and labels files, then the checksum file.
 
     Returns:
-        Seconds spent hashing, compressing and writing (for profiles).
+        Seconds spent converting (cast_s), hashing, compressing and writing (for profiles).
     """
     began = time.perf_counter()
+    images = images.astype(dtype, copy=False)
+    staged = time.perf_counter()
     records = np.array([[digest(im), digest(lb)] for im, lb in zip(images, labels)], dtype=np.uint64)
     hashed = time.perf_counter()
     files = {
@@ -99,7 +104,7 @@ def write_unit(root: Path, layout: StoreLayout, unit: int, images: np.ndarray, l
         atomic_write_bytes(target, files[name])
         _fsync_dir(target.parent)
     atomic_write_bytes(root / layout.unit_key("checksum", 2, unit), files["checksum"])
-    return {"hash_s": hashed - began, "compress_s": compressed - hashed, "write_s": time.perf_counter() - compressed}
+    return {"cast_s": staged - began, "hash_s": hashed - staged, "compress_s": compressed - hashed, "write_s": time.perf_counter() - compressed}
 
 
 def unit_folders(root: Path, layout: StoreLayout, units: Sequence[int]) -> None:
@@ -145,15 +150,16 @@ class TargetRenderer:
         self.renderer = SideScanRenderer(config.sonar, device=device, cpu_threads=cpu_threads)
         self.write_threads = write_threads or thread_count()
         self.host = host
-        self.profile = {"render_s": 0.0, "stage_s": 0.0, "hash_s": 0.0, "compress_s": 0.0, "write_s": 0.0, "wait_s": 0.0}
+        self.profile = {"render_s": 0.0, "stage_s": 0.0, "cast_s": 0.0, "hash_s": 0.0, "compress_s": 0.0, "write_s": 0.0, "wait_s": 0.0}
         """Seconds: rendering (the main thread in the renderer, host_copy_wait_s of it waiting for
-        device-to-host copies), staging (dtype conversion into unit buffers), and summed over the
-        pool's threads hashing, compressing, writing; wait_s: the main thread waiting for the pool."""
+        device-to-host copies), staging (the main thread's copies into unit buffers), and summed
+        over the pool's threads converting to the store's dtype, hashing, compressing, writing;
+        wait_s: the main thread waiting for the pool."""
 
     def _unit_buffers(self, unit: int) -> dict:
         first, stop = self.layout.unit_range(unit, self.config.target_count)
         shape = (stop - first, self.config.view_count, *self.config.image_shape)
-        return {"first": first, "left": stop - first, "images": np.empty(shape, dtype=self.config.dtype),
+        return {"first": first, "left": stop - first, "images": np.empty(shape, dtype=np.float32),
                 "labels": np.empty(shape, dtype=np.uint8)}
 
     def _jobs(self, batches: list[list[int]], draw: Callable[[int], TargetDraw]):
@@ -204,12 +210,13 @@ class TargetRenderer:
                 for pos, n in enumerate(batch):
                     unit = self.layout.unit_of(n)
                     buf = buffers.get(unit) or buffers.setdefault(unit, self._unit_buffers(unit))
-                    np.copyto(buf["images"][n - buf["first"]], image[pos], casting="unsafe")
+                    buf["images"][n - buf["first"]] = image[pos]
                     buf["labels"][n - buf["first"]] = labels[pos]
                     buf["left"] -= 1
                     if buf["left"] == 0:
                         del buffers[unit]
-                        future = pool.submit(write_unit, self.root, self.layout, unit, buf["images"], buf["labels"])
+                        future = pool.submit(write_unit, self.root, self.layout, unit, buf["images"], buf["labels"],
+                                             self.config.dtype)
                         pending.append((future, len(buf["images"])))
                 self.profile["stage_s"] += time.perf_counter() - staged
                 while len(pending) > 2 * self.write_threads or (pending and pending[0][0].done()):
