@@ -11,9 +11,11 @@ import pytest
 
 from sonarsim import DatasetError, SonarConfig
 from sonarsim.dataset import DatasetConfig, generate_dataset
+from sonarsim.scene import DIFFICULTY_PRESETS
 from sonarsim.verify import verify_dataset
 
-CONFIG = DatasetConfig(target_count=4, view_count=2, seed=6, sonar=SonarConfig(rays_per_bin=1, along_track_rays=1))
+CONFIG = DatasetConfig(target_count=4, view_count=2, seed=6, sonar=SonarConfig(rays_per_bin=1, along_track_rays=1),
+                       scene=DIFFICULTY_PRESETS["calibrated"])  # the legacy model's preset
 
 
 @pytest.fixture(scope="module")
@@ -106,7 +108,7 @@ def test_mismatch_refused_on_the_command_line(store, tmp_path):
     import sys
 
     damage(store, "dtype")
-    flags = ["--targets", "4", "--views", "2", "--seed", "6", "--rays-per-bin", "1", "--along-track-rays", "1"]
+    flags = ["--targets", "4", "--views", "2", "--seed", "6", "--difficulty", "calibrated", "--rays-per-bin", "1", "--along-track-rays", "1"]
     done = subprocess.run([sys.executable, "-m", "sonarsim", "dataset", "--out", str(store), *flags, "--device", "cpu"],
                           cwd=tmp_path, capture_output=True, text=True, timeout=300)
     lines = [line for line in done.stderr.splitlines() if line.strip() and "CUDA driver" not in line]

@@ -77,12 +77,12 @@ def _scene_of(*flags: str):
 
 
 def test_the_calibrated_preset_is_the_sweep_candidate_that_was_judged():
-    """The dataset's default ranges (no flags), ``--difficulty calibrated`` and the sweep's light-snr-10
-    candidate are all the ranges recorded in the sweep's results table."""
+    """``--difficulty calibrated`` and the sweep's light-snr-10 candidate are both the ranges recorded
+    in the sweep's results table (the default was this preset until the physical one replaced it)."""
     from sonarsim import SceneRanges
 
     judged = SceneRanges(**JUDGED_LIGHT_SNR_10)
-    assert _scene_of() == judged
+    assert _scene_of() != judged  # the default is the physical preset now
     assert _scene_of("--difficulty", "calibrated") == judged
     assert _scene_of(*difficulty_sweep.candidate_flags("light-snr-10")) == judged
 

@@ -1,11 +1,12 @@
 """The dataset's randomisation ranges (SceneRanges): what each knob does to the draws, and what it keeps."""
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
-from sonarsim import CLASS_NAMES, SceneRanges, sample_scene
+from sonarsim import CLASS_NAMES, SceneRanges, SonarConfig, sample_scene
 from sonarsim.dataset import DatasetConfig, check_identity, draw_target
 from sonarsim.errors import ConfigError, DatasetError
 from sonarsim.targets import BURIAL_FRACTION_RANGE, CLASS_SHAPES, spread_range, target_height_m
@@ -124,9 +125,9 @@ def test_the_config_records_the_ranges_and_reads_old_configs():
     assert data["scene"]["size_spread"] == 1.3 and data["scene"]["burial_fraction"] == [0.1, 0.6]
     assert DatasetConfig.from_dict(data) == config
     assert SceneRanges().describe() == "easy preset"
-    assert DatasetConfig().scene.describe() == "calibrated preset"  # the dataset's default ranges
+    assert DatasetConfig().scene.describe() == "physical preset"  # the dataset's default ranges
     assert ranges.describe() == "size_spread 1.3, burial_fraction [0.1, 0.6]"
-    old = DatasetConfig(target_count=4).to_dict()
+    old = DatasetConfig(target_count=4, sonar=SonarConfig()).to_dict()  # the legacy model made those stores
     del old["scene"]  # a store made before the ranges were settings
     assert DatasetConfig.from_dict(old).scene == SceneRanges()
     target = draw_target(config, 2).scene.target
@@ -135,7 +136,7 @@ def test_the_config_records_the_ranges_and_reads_old_configs():
 
 def test_identity_of_a_store_from_before_the_ranges(tmp_path):
     """A store whose config has no 'scene' has the easy ranges: it matches them, refuses others, and
-    the refusal of the (calibrated) default says how to finish it."""
+    the refusal of the (physical) default says how to finish it."""
     from sonarsim import __version__
     import json
 
@@ -146,7 +147,7 @@ def test_identity_of_a_store_from_before_the_ranges(tmp_path):
     with pytest.raises(DatasetError, match="--size-spread 1, not 1.5.*add --difficulty easy"):
         check_identity(tmp_path, attrs, DatasetConfig(target_count=4, scene=SceneRanges(size_spread=1.5)))
     # two whole presets: the refusal names the presets, not the first knob in which they differ
-    with pytest.raises(DatasetError, match="made with --difficulty easy, not --difficulty calibrated; "
+    with pytest.raises(DatasetError, match="made with --difficulty easy, not --difficulty physical; "
                                            "add --difficulty easy to finish it") as refused:
         check_identity(tmp_path, attrs, DatasetConfig(target_count=4))
     assert "--size-spread" not in str(refused.value)
@@ -159,15 +160,17 @@ def test_command_line_presets_and_knobs():
     def config(*flags):
         return dataset_config_from_args(build_parser().parse_args(["dataset", "--out", "x", *flags]))
 
-    assert config().scene == DIFFICULTY_PRESETS["calibrated"] == DatasetConfig().scene
+    assert config().scene == DIFFICULTY_PRESETS["physical"] == DatasetConfig().scene
+    assert config().sonar == SonarConfig.physical()
     assert config("--difficulty", "easy").scene == SceneRanges()
     # a knob replaces the preset's value and keeps the rest
-    tilted = config("--tilt-scale", "2").scene
+    tilted = config("--difficulty", "calibrated", "--tilt-scale", "2").scene
     assert tilted.tilt_scale == 2.0 and tilted.view_noise_level == (0.004, 10.0) and tilted.size_spread == 1.15
+    assert config("--tilt-scale", "2").scene == dataclasses.replace(DIFFICULTY_PRESETS["physical"], tilt_scale=2.0)
     assert config("--difficulty", "easy", "--noise-level", "0.01").sonar.noise_level == 0.01
-    assert config().sonar.noise_level == 0.002
+    assert config("--difficulty", "calibrated").sonar.noise_level == 0.002
     with pytest.raises(ConfigError, match="--noise-level sets one level for every view"):
-        config("--noise-level", "0.01")
+        config("--difficulty", "calibrated", "--noise-level", "0.01")
 
 
 def test_the_default_config_is_one_preset_whole():

@@ -4,6 +4,8 @@ Stores are tiny (a few targets, 2-3 views) and most use one ray per pixel so the
 on two CPU cores; the image size stays 120 x 120 as the layout promises. They are sharded with 4
 targets per shard file, so that 8 targets make two shards; the first layout (one file per chunk),
 sharded against unsharded, the lock and the refusals of damaged stores have test_dataset_*.py.
+They name the calibrated preset (the legacy sonar model, which CHEAP_SONAR is) rather than the
+default: what they test, the store's mechanics, does not depend on the preset.
 """
 
 import dataclasses
@@ -19,6 +21,7 @@ import numpy as np
 import pytest
 
 from sonarsim import CLASS_NAMES, DatasetError, SceneRanges, SonarConfig, sample_scene
+from sonarsim.scene import DIFFICULTY_PRESETS
 from sonarsim.dataset import (
     DatasetConfig,
     StoreLayout,
@@ -32,9 +35,10 @@ from sonarsim.dataset import (
 )
 
 CHEAP_SONAR = SonarConfig(rays_per_bin=1, along_track_rays=1)
-CHEAP_FLAGS = ["--rays-per-bin", "1", "--along-track-rays", "1"]
+CHEAP_FLAGS = ["--difficulty", "calibrated", "--rays-per-bin", "1", "--along-track-rays", "1"]
+CALIBRATED = DIFFICULTY_PRESETS["calibrated"]
 LOOKS = SonarConfig().speckle_looks
-SMALL = DatasetConfig(target_count=8, view_count=3, seed=3, sonar=CHEAP_SONAR)
+SMALL = DatasetConfig(target_count=8, view_count=3, seed=3, sonar=CHEAP_SONAR, scene=CALIBRATED)
 SHARDS = 4
 SMALL_FLAGS = ["--targets", "8", "--views", "3", "--seed", "3", *CHEAP_FLAGS, "--device", "cpu", "--shard-targets", "4"]
 
@@ -163,7 +167,7 @@ def test_documented_recipe_reproduces_a_target(reference):
 
 def test_randomness_depends_on_seed_and_indices_only():
     """A target's draw does not depend on N; other seeds, targets and views draw other values."""
-    small, large = SMALL, DatasetConfig(target_count=500, view_count=3, seed=3, sonar=CHEAP_SONAR)
+    small, large = SMALL, DatasetConfig(target_count=500, view_count=3, seed=3, sonar=CHEAP_SONAR, scene=CALIBRATED)
     for n in (0, 4, 7):
         a, b = draw_target(small, n), draw_target(large, n)
         assert a.scene == b.scene and np.array_equal(a.thetas_deg, b.thetas_deg)
@@ -212,7 +216,7 @@ def test_killed_mid_shard_and_resumed_equals_uninterrupted(tmp_path):
     third is being rendered),
     then the same command again: the store equals an uninterrupted run's, byte for byte; the killed
     run's whole shards are kept, its partial one is rendered again."""
-    config = DatasetConfig(target_count=24, view_count=2, seed=9, sonar=CHEAP_SONAR)
+    config = DatasetConfig(target_count=24, view_count=2, seed=9, sonar=CHEAP_SONAR, scene=CALIBRATED)
     flags = ["--targets", "24", "--views", "2", "--seed", "9", *CHEAP_FLAGS, "--device", "cpu", "--no-progress",
              "--shard-targets", "3"]
     uninterrupted = tmp_path / "uninterrupted"
