@@ -49,6 +49,7 @@ def _add_scene_preset(p: argparse.ArgumentParser, default: str) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .scene import DEFAULT_DIFFICULTY
     from .targets import dims_help
 
     parser = _Parser(prog="python -m sonarsim", description="GPU ray-traced side scan sonar simulator (NVIDIA Warp).")
@@ -65,7 +66,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default=None, help="output .png (8-bit display image) or .npz (arrays + meta); default <target>_theta<deg>.png")
     r.add_argument("--palette", choices=("gray", "gold"), default="gray", help="PNG colours")
     _add_sonar_options(r)
-    _add_scene_preset(r, "easy")
+    _add_scene_preset(r, DEFAULT_DIFFICULTY)
 
     g = sub.add_parser("gallery", help="contact sheet: five classes x six angles", formatter_class=fmt)
     g.add_argument("--out", default="gallery.png", help="output .png")
