@@ -1,0 +1,37 @@
+#!/usr/bin/env bash
+# The GPU figures of benchmarks/RESULTS.md in one call, each step's files in OUT as soon as it ends
+# (a machine taken back mid-call still returns what was done):
+#
+#   bash benchmarks/gpu_suite.sh OUT            # dataset jobs, throughput, GPU tests (~3 min on an H100)
+#   bash benchmarks/gpu_suite.sh OUT swath      # and the whole-survey swath benchmark
+#
+# OUT/suite.log says when each step began and ended and its exit status; OUT/<step>.log is the
+# step's output. Copy the JSON files into benchmarks/results and run benchmarks/make_results.py.
+# On a copied tree without .git, set GIT_COMMIT so that the JSON files name the commit.
+set -uo pipefail
+OUT=${1:?usage: gpu_suite.sh OUT [swath]}
+EXTRA=${2:-}
+TEST_TIMEOUT_S=${TEST_TIMEOUT_S:-240}
+mkdir -p "$OUT"
+log() { echo "[$(date -u +%H:%M:%S)] $*" | tee -a "$OUT/suite.log"; }
+step() {  # NAME COMMAND...: run it, its output in OUT/NAME.log
+  local name=$1; shift
+  log "begin $name"
+  "$@" > "$OUT/$name.log" 2>&1
+  log "end $name: rc $?"
+}
+
+log "commit ${GIT_COMMIT:-$(git rev-parse HEAD 2>/dev/null || echo unknown)}"
+nvidia-smi -L >> "$OUT/suite.log" 2>&1 || true
+# The default preset (physical): heightfield terrain query on CUDA.
+step dataset-physical python benchmarks/dataset_job.py --targets 8000 --views 6 --device cuda --out-dir "$OUT"
+step dataset-calibrated python benchmarks/dataset_job.py --targets 8000 --views 6 --device cuda \
+  --difficulty calibrated --out-dir "$OUT"
+step throughput-physical python benchmarks/throughput.py --device cuda --views 12288 --batch 4096 --sweeps query \
+  --difficulty physical --json "$OUT/throughput-physical.json"
+if [ "$EXTRA" = swath ]; then
+  step swath python benchmarks/swath.py --device cuda --out "$OUT/swath"
+fi
+# Every test's CUDA parametrization (the `device` fixture marks them gpu).
+step gpu-tests timeout "$TEST_TIMEOUT_S" python -m pytest -q -m gpu -p no:cacheprovider --continue-on-collection-errors -rfE tests
+tail -3 "$OUT/gpu-tests.log" | tee -a "$OUT/suite.log"
