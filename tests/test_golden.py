@@ -29,9 +29,9 @@ DATASET_ARGS = [
     "--physics", "full", "--range-mode", "slant", "--noise-level", "0.002", "--batch", "16",
     "--no-progress",
 ]
-#: sonarsim render: one cone view at heading 60 deg, seed 3, full physics, slant range.
+#: sonarsim render: one cone view at heading 60 deg, seed 3, easy ranges, full physics, slant range.
 RENDER_ARGS = [
-    "render", "--target", "cone", "--theta", "60", "--seed", "3", "--terrain", "perlin",
+    "render", "--target", "cone", "--theta", "60", "--seed", "3", "--difficulty", "easy", "--terrain", "perlin",
     "--physics", "full", "--range-mode", "slant", "--device", "cpu",
 ]
 #: planning evaluate: replay from the shipped assets, paper preset, ASR and SR, 1 seed x 2 surveys.
