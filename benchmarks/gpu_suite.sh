@@ -4,6 +4,7 @@
 #
 #   bash benchmarks/gpu_suite.sh OUT            # dataset jobs, throughput, GPU tests (~3 min on an H100)
 #   bash benchmarks/gpu_suite.sh OUT swath      # and the whole-survey swath benchmark
+#   DEVICE=cpu TARGETS=8 THROUGHPUT_VIEWS=12 THROUGHPUT_BATCH=12 bash benchmarks/gpu_suite.sh /tmp/s   # a CPU smoke run
 #
 # OUT/suite.log says when each step began and ended and its exit status; OUT/<step>.log is the
 # step's output. Copy the JSON files into benchmarks/results and run benchmarks/make_results.py.
@@ -11,6 +12,10 @@
 set -uo pipefail
 OUT=${1:?usage: gpu_suite.sh OUT [swath]}
 EXTRA=${2:-}
+DEVICE=${DEVICE:-cuda}
+TARGETS=${TARGETS:-8000}                 # the dataset jobs' targets (6 views each)
+THROUGHPUT_VIEWS=${THROUGHPUT_VIEWS:-12288}
+THROUGHPUT_BATCH=${THROUGHPUT_BATCH:-4096}
 TEST_TIMEOUT_S=${TEST_TIMEOUT_S:-240}
 mkdir -p "$OUT"
 log() { echo "[$(date -u +%H:%M:%S)] $*" | tee -a "$OUT/suite.log"; }
@@ -24,13 +29,13 @@ step() {  # NAME COMMAND...: run it, its output in OUT/NAME.log
 log "commit ${GIT_COMMIT:-$(git rev-parse HEAD 2>/dev/null || echo unknown)}"
 nvidia-smi -L >> "$OUT/suite.log" 2>&1 || true
 # The default preset (physical): heightfield terrain query on CUDA.
-step dataset-physical python benchmarks/dataset_job.py --targets 8000 --views 6 --device cuda --out-dir "$OUT"
-step dataset-calibrated python benchmarks/dataset_job.py --targets 8000 --views 6 --device cuda \
+step dataset-physical python benchmarks/dataset_job.py --targets "$TARGETS" --views 6 --device "$DEVICE" --out-dir "$OUT"
+step dataset-calibrated python benchmarks/dataset_job.py --targets "$TARGETS" --views 6 --device "$DEVICE" \
   --difficulty calibrated --out-dir "$OUT"
-step throughput-physical python benchmarks/throughput.py --device cuda --views 12288 --batch 4096 --sweeps query \
-  --difficulty physical --json "$OUT/throughput-physical.json"
+step throughput-physical python benchmarks/throughput.py --device "$DEVICE" --views "$THROUGHPUT_VIEWS" \
+  --batch "$THROUGHPUT_BATCH" --sweeps query --difficulty physical --json "$OUT/throughput-physical.json"
 if [ "$EXTRA" = swath ]; then
-  step swath python benchmarks/swath.py --device cuda --out "$OUT/swath"
+  step swath python benchmarks/swath.py --device "$DEVICE" --out "$OUT/swath"
 fi
 # Every test's CUDA parametrization (the `device` fixture marks them gpu).
 step gpu-tests timeout "$TEST_TIMEOUT_S" python -m pytest -q -m gpu -p no:cacheprovider --continue-on-collection-errors -rfE tests
