@@ -132,3 +132,26 @@ def test_host_pool_changes_nothing(stores, tmp_path):
     for unit in range(3):
         key = f"images/c/{unit}/0/0/0"
         assert (tmp_path / "pooled" / key).read_bytes() == (stores["sharded"] / key).read_bytes()
+
+
+def test_reused_staging_buffers_change_nothing(stores, tmp_path, monkeypatch):
+    """With one write thread and a unit per target, the writer stages later units in the buffers of
+    units already written; the store's arrays are still those of the module's stores."""
+    from sonarsim.dataset import writer
+
+    monkeypatch.setattr(writer, "thread_count", lambda: 1)
+    seen: list[int] = []
+    unit_buffers = writer.TargetRenderer._unit_buffers
+
+    def spy(self, unit, spare):
+        buf = unit_buffers(self, unit, spare)
+        seen.append(id(buf["images"]))
+        return buf
+
+    monkeypatch.setattr(writer.TargetRenderer, "_unit_buffers", spy)
+    generate_dataset(CONFIG, tmp_path / "reused", device="cpu", batch_targets=2, shard_targets=1)
+    assert len(seen) == CONFIG.target_count and len(set(seen)) < len(seen)  # some buffers were reused
+    reused, sharded = arrays(tmp_path / "reused"), arrays(stores["sharded"])
+    for name in ("images", "labels", "checksum"):
+        assert reused[name] == sharded[name], name
+    assert verify_dataset(tmp_path / "reused", device="cpu", progress=False).ok

@@ -156,11 +156,17 @@ class TargetRenderer:
         over the pool's threads converting to the store's dtype, hashing, compressing, writing;
         wait_s: the main thread waiting for the pool."""
 
-    def _unit_buffers(self, unit: int) -> dict:
+    def _unit_buffers(self, unit: int, spare: list) -> dict:
+        """A unit's staging buffers: a written unit's, where one of the same shape is spare (reusing
+        them spares the main thread the page faults of fresh memory, about half of a copy's time),
+        else new ones."""
         first, stop = self.layout.unit_range(unit, self.config.target_count)
         shape = (stop - first, self.config.view_count, *self.config.image_shape)
-        return {"first": first, "left": stop - first, "images": np.empty(shape, dtype=np.float32),
-                "labels": np.empty(shape, dtype=np.uint8)}
+        if spare and spare[-1][0].shape == shape:
+            images, labels = spare.pop()
+        else:
+            images, labels = np.empty(shape, dtype=np.float32), np.empty(shape, dtype=np.uint8)
+        return {"first": first, "left": stop - first, "images": images, "labels": labels}
 
     def _jobs(self, batches: list[list[int]], draw: Callable[[int], TargetDraw]):
         """The renderer's jobs, one per batch; their target meshes made ahead by the host pool."""
@@ -190,13 +196,16 @@ class TargetRenderer:
         pending: deque = deque()
         k = self.config.view_count
 
-        def finish(future, count: int) -> None:
+        spare: list[tuple[np.ndarray, np.ndarray]] = []  # buffers of written units, free again
+
+        def finish(future, buf: dict) -> None:
             began = time.perf_counter()
             for key, value in future.result().items():
                 self.profile[key] += value
             self.profile["wait_s"] += time.perf_counter() - began
+            spare.append((buf["images"], buf["labels"]))
             if on_done:
-                on_done(count)
+                on_done(len(buf["images"]))
 
         with ThreadPoolExecutor(max_workers=self.write_threads, thread_name_prefix="dataset-writer") as pool:
             rendered = iter(self.renderer.render_many(jobs))
@@ -209,7 +218,7 @@ class TargetRenderer:
                 labels = labels.reshape(len(batch), k, *self.config.image_shape)
                 for pos, n in enumerate(batch):
                     unit = self.layout.unit_of(n)
-                    buf = buffers.get(unit) or buffers.setdefault(unit, self._unit_buffers(unit))
+                    buf = buffers.get(unit) or buffers.setdefault(unit, self._unit_buffers(unit, spare))
                     buf["images"][n - buf["first"]] = image[pos]
                     buf["labels"][n - buf["first"]] = labels[pos]
                     buf["left"] -= 1
@@ -217,7 +226,7 @@ class TargetRenderer:
                         del buffers[unit]
                         future = pool.submit(write_unit, self.root, self.layout, unit, buf["images"], buf["labels"],
                                              self.config.dtype)
-                        pending.append((future, len(buf["images"])))
+                        pending.append((future, buf))
                 self.profile["stage_s"] += time.perf_counter() - staged
                 while len(pending) > 2 * self.write_threads or (pending and pending[0][0].done()):
                     finish(*pending.popleft())
