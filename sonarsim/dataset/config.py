@@ -50,8 +50,8 @@ class DatasetConfig:
     calibrated preset, ``SonarConfig.physical()`` for the physical one), so that the default config
     is one preset whole."""
     scene: SceneRanges = field(default_factory=lambda: DIFFICULTY_PRESETS[DEFAULT_DIFFICULTY])
-    """Randomisation ranges of the scenes and views (the difficulty knobs); default: the
-    calibrated preset (``scene.DIFFICULTY_PRESETS``)."""
+    """Randomisation ranges of the scenes and views (the difficulty knobs); default: the default
+    preset's (``scene.DEFAULT_DIFFICULTY`` in ``scene.DIFFICULTY_PRESETS``)."""
 
     def __post_init__(self) -> None:
         def is_int(value) -> bool:

@@ -5,8 +5,9 @@ and the device-to-host copy with the device's work) and copies each target's vie
 (float32), into the buffer of its unit; a full unit goes to a thread pool sized to the machine,
 which converts it to the store's dtype (numpy releases the GIL for the cast, so the float16
 conversion, the slowest host step when the main thread did it, runs on every core), hashes every
-target (the completion records, from the bytes in memory), compresses the chunks, and writes the unit's images and labels files and then its checksum file, each to a
-temporary name, flushed and renamed. A target is done once its checksum file is in place, which
+target (the completion records, from the bytes in memory), compresses the chunks, and writes the
+unit's images and labels files and then its checksum file, each to a temporary name, flushed and
+renamed. A written unit's buffers stage a later unit (fresh memory would cost page faults). A target is done once its checksum file is in place, which
 happens only after its images and labels files are; a job killed at any moment leaves whole files
 only, and the next run writes every unit without a checksum file again, to the same bytes.
 """
