@@ -17,6 +17,7 @@ TARGETS=${TARGETS:-8000}                 # the dataset jobs' targets (6 views ea
 THROUGHPUT_VIEWS=${THROUGHPUT_VIEWS:-12288}
 THROUGHPUT_BATCH=${THROUGHPUT_BATCH:-4096}
 TEST_TIMEOUT_S=${TEST_TIMEOUT_S:-240}
+GPU_TESTS=${GPU_TESTS:-1}               # 0: leave the CUDA tests out (run them elsewhere)
 mkdir -p "$OUT"
 log() { echo "[$(date -u +%H:%M:%S)] $*" | tee -a "$OUT/suite.log"; }
 step() {  # NAME COMMAND...: run it, its output in OUT/NAME.log
@@ -38,5 +39,7 @@ if [ "$EXTRA" = swath ]; then
   step swath python benchmarks/swath.py --device "$DEVICE" --out "$OUT/swath"
 fi
 # Every test's CUDA parametrization (the `device` fixture marks them gpu).
-step gpu-tests timeout "$TEST_TIMEOUT_S" python -m pytest -q -m gpu -p no:cacheprovider --continue-on-collection-errors -rfE tests
-tail -3 "$OUT/gpu-tests.log" | tee -a "$OUT/suite.log"
+if [ "$GPU_TESTS" != 0 ]; then
+  step gpu-tests timeout "$TEST_TIMEOUT_S" python -m pytest -q -m gpu -p no:cacheprovider --continue-on-collection-errors -rfE tests
+  tail -3 "$OUT/gpu-tests.log" | tee -a "$OUT/suite.log"
+fi
