@@ -41,6 +41,7 @@ VQF_JOBS=${VQF_JOBS:-9}
 # V-QF variants, NAME:flags separated by '|'; select-policy keeps, per classifier and seed, the one
 # with the best validation return (the test split plays no part in the choice).
 VQF_VARIANTS=${VQF_VARIANTS:-dqn:|double-n3:--double --n-step 3|double-n3-posterior:--double --n-step 3 --class-probs}
+VQF_VARIANT_SEEDS=${VQF_VARIANT_SEEDS:-$SEEDS}   # e.g. "0": seeds 1 and 2 train only the variant seed 0 chose
 RESAMPLES=${RESAMPLES:-10000}
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}   # many runs share the host's cores
 export PYTHONUNBUFFERED=1
@@ -144,13 +145,15 @@ if has_stage features; then
   finish_stage features
 fi
 
-if has_stage policies; then
-  log "V-QF: [$POLICY_MODELS] x seeds [$SEEDS] x variants, $GRADIENT_STEPS gradient steps (or a val plateau)"
-  IFS='|' read -r -a variants <<< "$VQF_VARIANTS"
-  for seed in $SEEDS; do for model in $POLICY_MODELS; do
+# train_policies SEED_LIST MODEL [VARIANT ...]: one V-QF run per seed, model and variant (NAME:flags),
+# in the background; skips runs whose sidecar exists and seeds whose selected policy exists.
+train_policies() {
+  local seeds=$1 model=$2; shift 2
+  local seed variant name flags out S F
+  for seed in $seeds; do
     S=$RUN/seed$seed; F=$S/features/$model
     [ -f "$S/policies/vqf-$model.json" ] && continue
-    for variant in "${variants[@]}"; do
+    for variant in "$@"; do
       name=${variant%%:*}; flags=${variant#*:}
       out=$S/policies/vqf-$model.$name.pt
       [ -f "${out%.pt}.json" ] && continue
@@ -161,15 +164,50 @@ if has_stage policies; then
           --device "$DEVICE" --seed "$seed" --no-progress ${VQF_TIME_LIMIT:+--time-limit "$VQF_TIME_LIMIT"} \
           $flags $VQF_ARGS
     done
-  done; done
-  finish_stage policies-training
-  for seed in $SEEDS; do for model in $POLICY_MODELS; do
+  done
+}
+# select_policies SEED_LIST MODEL [VARIANT ...]: vqf-MODEL.pt of each seed, the best validation return
+# among its variants' runs (`learn select-policy`).
+select_policies() {
+  local seeds=$1 model=$2; shift 2
+  local seed variant S candidates
+  for seed in $seeds; do
     S=$RUN/seed$seed
     [ -f "$S/policies/vqf-$model.json" ] && continue
-    candidates=(); for variant in "${variants[@]}"; do candidates+=("$S/policies/vqf-$model.${variant%%:*}.pt"); done
+    candidates=(); for variant in "$@"; do candidates+=("$S/policies/vqf-$model.${variant%%:*}.pt"); done
     python -m learn select-policy --candidates "${candidates[@]}" --out "$S/policies/vqf-$model.pt" \
       | tee "$S/vqf-$model.select.log"
-  done; done
+  done
+}
+if has_stage policies; then
+  IFS='|' read -r -a variants <<< "$VQF_VARIANTS"
+  # Seeds of SEEDS that train every variant; each other seed trains, per classifier, only the variant
+  # that the first of them selected on its validation split (fewer runs, the choice still on val).
+  variant_seeds=""; other_seeds=""
+  for seed in $SEEDS; do
+    if [[ " $VQF_VARIANT_SEEDS " == *" $seed "* ]]; then variant_seeds+="$seed "; else other_seeds+="$seed "; fi
+  done
+  variant_seeds=${variant_seeds% }; other_seeds=${other_seeds% }
+  [ -n "$variant_seeds" ] || { log "stage policies: VQF_VARIANT_SEEDS [$VQF_VARIANT_SEEDS] holds none of SEEDS [$SEEDS]"; exit 2; }
+  log "V-QF: [$POLICY_MODELS] x seeds [$variant_seeds] x ${#variants[@]} variants${other_seeds:+, seeds [$other_seeds] x the variant selected}, $GRADIENT_STEPS gradient steps (or a val plateau)"
+  for model in $POLICY_MODELS; do train_policies "$variant_seeds" "$model" "${variants[@]}"; done
+  finish_stage policies-training
+  for model in $POLICY_MODELS; do select_policies "$variant_seeds" "$model" "${variants[@]}"; done
+  if [ -n "$other_seeds" ]; then
+    first=${variant_seeds%% *}
+    declare -A chosen=()
+    for model in $POLICY_MODELS; do
+      # the selected run's file is vqf-MODEL.NAME.pt: its variant is NAME
+      name=$(python -c 'import json, sys; print(json.load(open(sys.argv[1]))["selection"]["selected"].split(".")[-2])' \
+        "$RUN/seed$first/policies/vqf-$model.json")
+      for variant in "${variants[@]}"; do [ "${variant%%:*}" = "$name" ] && chosen[$model]=$variant; done
+      [ -n "${chosen[$model]:-}" ] || { log "stage policies: seed $first selected $name for $model, not in VQF_VARIANTS"; exit 2; }
+      log "V-QF $model: seeds [$other_seeds] train $name (selected on seed $first's validation split)"
+      train_policies "$other_seeds" "$model" "${chosen[$model]}"
+    done
+    finish_stage policies-training-selected
+    for model in $POLICY_MODELS; do select_policies "$other_seeds" "$model" "${chosen[$model]}"; done
+  fi
   log "stage policies done"
 fi
 

@@ -1,0 +1,93 @@
+#!/usr/bin/env bash
+# scripts/pipeline.sh on a machine whose commands are time-boxed and from which only one folder
+# comes back: the pipeline runs in a process session of its own (it outlives the command that
+# started it) and every command waits on it for a while, then packs what is done into BACK.
+#
+#   BACK=out bash scripts/pipeline_detached.sh start 560   # time the dataset job (its store kept for
+#                                                          # the pipeline), start the pipeline, wait
+#   BACK=out bash scripts/pipeline_detached.sh wait 560    # a later command: wait again, pack again
+#
+# Each waits until the pipeline is done or WAIT_S seconds (default 560) have passed, then writes
+# BACK/run.tgz (RUN without feature tables and resume states), BACK/feat0.tgz (seed 0's test tables,
+# which scripts/ship_assets.sh needs), BACK/bank.tgz (the survey-view bank of seed 0's SV classifier,
+# `planning survey-views`, made beside V-QF), BACK/logs.tgz and, from `start`, BACK/dataset.tgz
+# (benchmarks/dataset_job.py's JSON and log). Unpack them with `tar xzf` where RUN's parent is.
+# The CUDA tests (`pytest -m gpu`) run beside the classifiers unless GPU_TESTS=0.
+#
+# Every setting of scripts/pipeline.sh passes through (its defaults apply); a run time-boxed to
+# about ten minutes of one GPU, for instance, as planned for a short lease (untimed):
+#   SEEDS="0 1 2" POLICY_MODELS="gmvatr-avg gmvatr" MAX_EPOCHS=8 \
+#   TRAIN_ARGS="--encoder-blocks 1,1,1,1 --time-limit 250" VQF_TIME_LIMIT=120 VQF_JOBS=6 \
+#   VQF_VARIANTS="double-n3-posterior:--double --n-step 3 --class-probs" \
+#   VQF_ARGS="--exploration-steps 400000 --eval-every 100000" BACK=out bash scripts/pipeline_detached.sh start
+set -uo pipefail
+MODE=${1:?usage: BACK=DIR bash scripts/pipeline_detached.sh start|wait [WAIT_S]}
+WAIT_S=${2:-560}
+BACK=${BACK:?set BACK to the folder that comes back}
+export DATA=${DATA:-/tmp/pipeline-store} RUN=${RUN:-/tmp/pipeline-run}
+export TARGETS=${TARGETS:-8000} DEVICE=${DEVICE:-cuda} PYTHONUNBUFFERED=1
+WORK=${WORK:-$RUN.work}   # the detached job's logs, bank and DONE mark
+T0=$(date +%s)
+mkdir -p "$BACK"
+
+pack() {
+  [ -d "$RUN" ] || return 0
+  local parent name; parent=$(dirname "$RUN"); name=$(basename "$RUN")
+  tar czf "$BACK/run.tgz.tmp" --exclude='*.resume.pt' --exclude='*.npz' -C "$parent" "$name" && mv "$BACK/run.tgz.tmp" "$BACK/run.tgz"
+  if ls "$RUN"/seed0/features/*.test-features.npz > /dev/null 2>&1; then
+    (cd "$parent" && tar czf "$BACK/feat0.tgz" "$name"/seed0/features/*.test-features.npz)
+  fi
+  (cd "$WORK" && tar czf "$BACK/logs.tgz" ./*.log)
+  if [ -f "$WORK/sv.survey-views.npz" ]; then (cd "$WORK" && tar czf "$BACK/bank.tgz" sv.survey-views.npz survey_views.md); fi
+}
+
+bank() {  # the survey-view bank of seed 0's SV classifier, from an assets folder made of seed 0's files
+  local A=$WORK/assets S=$RUN/seed0 k t
+  rm -rf "$A"; mkdir -p "$A/classifiers" "$A/features" "$A/policies"
+  for k in gmvatr-avg gmvatr view-gcn sv imvp; do
+    cp "$S/classifiers/$k".{pt,json,train-log.csv} "$A/classifiers/" && cp "$S/features/$k.test-features.npz" "$A/features/" || return 1
+  done
+  python -c 'import sys; from planning.evaluation.assets import write_manifest; write_manifest(sys.argv[1])' "$A"
+  t=$(date +%s)
+  python -m planning survey-views --assets "$A" --device "$DEVICE" ${BANK_ROWS:+--rows "$BANK_ROWS"} \
+    --out "$WORK/sv.survey-views.npz" --report "$WORK/survey_views.md" --no-progress > "$WORK/survey-views.log" 2>&1
+  echo "survey-view bank: rc $? in $(( $(date +%s) - t )) s, $(date -u +%T)" >> "$WORK/times.log"
+}
+
+work() {  # the detached job
+  echo "work: start $(date -u +%T)" > "$WORK/times.log"
+  STAGES="dataset" bash scripts/pipeline.sh
+  if [ "${GPU_TESTS:-1}" != 0 ]; then
+    (timeout "${TEST_TIMEOUT_S:-240}" python -m pytest -q -m gpu -p no:cacheprovider --continue-on-collection-errors -rfE tests \
+       > "$WORK/gpu-tests.log" 2>&1; echo "gpu tests: rc $?, $(date -u +%T)" >> "$WORK/times.log") &
+  fi
+  STAGES="classifiers evaluate features" bash scripts/pipeline.sh
+  echo "work: feature tables done $(date -u +%T)" >> "$WORK/times.log"
+  bank &
+  STAGES="policies compare summary" bash scripts/pipeline.sh
+  wait
+  echo "work: done $(date -u +%T)" >> "$WORK/times.log"; touch "$WORK/DONE"
+}
+
+wait_and_pack() {
+  while [ ! -f "$WORK/DONE" ] && [ $(( $(date +%s) - T0 )) -lt "$WAIT_S" ]; do
+    sleep 15; tail -n 1 "$RUN/pipeline.log" 2>/dev/null
+  done
+  cat "$WORK/times.log" 2>/dev/null; pack; ls -l "$BACK"
+}
+
+case $MODE in
+  start)
+    mkdir -p "$WORK"; rm -f "$WORK/DONE"
+    # the job's store is the pipeline's (the same arguments) unless DATASET_ARGS asks for another
+    keep=(); [ -n "${DATASET_ARGS:-}" ] || keep=(--store "$DATA" --keep)
+    python benchmarks/dataset_job.py --targets "$TARGETS" --views 6 --device "$DEVICE" "${keep[@]}" \
+      --out-dir "$WORK" > "$WORK/dataset-job.log" 2>&1
+    tail -n 3 "$WORK/dataset-job.log"
+    (cd "$WORK" && tar czf "$BACK/dataset.tgz" dataset-job.log dataset_*.json)
+    setsid nohup bash "$0" work > "$WORK/work.log" 2>&1 < /dev/null &
+    wait_and_pack ;;
+  wait) wait_and_pack ;;
+  work) work ;;
+  *) echo "error: unknown mode $MODE (start, wait)" >&2; exit 2 ;;
+esac
