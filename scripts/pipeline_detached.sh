@@ -41,13 +41,10 @@ pack() {
   if [ -f "$WORK/sv.survey-views.npz" ]; then (cd "$WORK" && tar czf "$BACK/bank.tgz" sv.survey-views.npz survey_views.md); fi
 }
 
-bank() {  # the survey-view bank of seed 0's SV classifier, from an assets folder made of seed 0's files
-  local A=$WORK/assets S=$RUN/seed0 k t
-  rm -rf "$A"; mkdir -p "$A/classifiers" "$A/features" "$A/policies"
-  for k in gmvatr-avg gmvatr view-gcn sv imvp; do
-    cp "$S/classifiers/$k".{pt,json,train-log.csv} "$A/classifiers/" && cp "$S/features/$k.test-features.npz" "$A/features/" || return 1
-  done
-  python -c 'import sys; from planning.evaluation.assets import write_manifest; write_manifest(sys.argv[1])' "$A"
+bank() {  # the survey-view bank of seed 0's SV classifier, from an assets folder of seed 0's files
+  local A=$WORK/assets t
+  rm -rf "$A"; PLOTS=0 bash scripts/ship_assets.sh "$RUN/seed0" "$A" > "$WORK/bank-assets.log" 2>&1 \
+    || { echo "survey-view bank: assets folder failed (bank-assets.log)" >> "$WORK/times.log"; return 1; }
   t=$(date +%s)
   python -m planning survey-views --assets "$A" --device "$DEVICE" ${BANK_ROWS:+--rows "$BANK_ROWS"} \
     --out "$WORK/sv.survey-views.npz" --report "$WORK/survey_views.md" --no-progress > "$WORK/survey-views.log" 2>&1

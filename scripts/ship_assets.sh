@@ -3,9 +3,10 @@
 # evaluation reads), then print the folder's size against the 15 MB budget.
 #
 #   bash scripts/ship_assets.sh runs/full/seed0
+#   PLOTS=0 bash scripts/ship_assets.sh runs/full/seed0 /tmp/assets   # another folder, no curves drawn
 set -euo pipefail
-SRC=${1:?usage: bash scripts/ship_assets.sh RUN/seedS}
-DEST=$(cd "$(dirname "$0")/.." && pwd)/assets
+SRC=${1:?usage: bash scripts/ship_assets.sh RUN/seedS [DEST]}
+DEST=${2:-$(cd "$(dirname "$0")/.." && pwd)/assets}
 for kind in gmvatr-avg gmvatr view-gcn sv imvp; do
   for f in "$SRC/classifiers/$kind".{pt,json,train-log.csv} "$SRC/features/$kind.test-features.npz"; do
     [ -f "$f" ] || { echo "error: missing $f" >&2; exit 2; }
@@ -22,7 +23,7 @@ for kind in gmvatr-avg gmvatr; do
   done
 done
 # The curves are drawn here from the CSV logs (the GPU machine may lack matplotlib).
-python -m learn replot "$DEST"/classifiers/*.train-log.csv $(ls "$DEST"/policies/*.train-log.csv 2>/dev/null)
+[ "${PLOTS:-1}" = 0 ] || python -m learn replot "$DEST"/classifiers/*.train-log.csv $(ls "$DEST"/policies/*.train-log.csv 2>/dev/null)
 # The SHA-256 of every file (sidecars included): planning refuses a file edited after this.
 python -c 'import sys; from planning.evaluation.assets import write_manifest; write_manifest(sys.argv[1])' "$DEST"
 bytes=$(du -sb "$DEST" | cut -f1)
