@@ -16,7 +16,7 @@ DEVICE=${DEVICE:-cuda}
 TARGETS=${TARGETS:-8000}                 # the dataset jobs' targets (6 views each)
 THROUGHPUT_VIEWS=${THROUGHPUT_VIEWS:-12288}
 THROUGHPUT_BATCH=${THROUGHPUT_BATCH:-4096}
-TEST_TIMEOUT_S=${TEST_TIMEOUT_S:-240}
+export TEST_TIMEOUT_S=${TEST_TIMEOUT_S:-240}
 GPU_TESTS=${GPU_TESTS:-1}               # 0: leave the CUDA tests out (run them elsewhere)
 mkdir -p "$OUT"
 log() { echo "[$(date -u +%H:%M:%S)] $*" | tee -a "$OUT/suite.log"; }
@@ -38,8 +38,7 @@ step throughput-physical python benchmarks/throughput.py --device "$DEVICE" --vi
 if [ "$EXTRA" = swath ]; then
   step swath python benchmarks/swath.py --device "$DEVICE" --out "$OUT/swath"
 fi
-# Every test's CUDA parametrization (the `device` fixture marks them gpu).
 if [ "$GPU_TESTS" != 0 ]; then
-  step gpu-tests timeout "$TEST_TIMEOUT_S" python -m pytest -q -m gpu -p no:cacheprovider --continue-on-collection-errors -rfE tests
+  step gpu-tests bash scripts/gpu_tests.sh
   tail -3 "$OUT/gpu-tests.log" | tee -a "$OUT/suite.log"
 fi

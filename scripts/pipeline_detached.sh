@@ -55,8 +55,7 @@ work() {  # the detached job
   echo "work: start $(date -u +%T)" > "$WORK/times.log"
   STAGES="dataset" bash scripts/pipeline.sh
   if [ "${GPU_TESTS:-1}" != 0 ]; then
-    (timeout "${TEST_TIMEOUT_S:-240}" python -m pytest -q -m gpu -p no:cacheprovider --continue-on-collection-errors -rfE tests \
-       > "$WORK/gpu-tests.log" 2>&1; echo "gpu tests: rc $?, $(date -u +%T)" >> "$WORK/times.log") &
+    (bash scripts/gpu_tests.sh > "$WORK/gpu-tests.log" 2>&1; echo "gpu tests: rc $?, $(date -u +%T)" >> "$WORK/times.log") &
   fi
   STAGES="classifiers evaluate features" bash scripts/pipeline.sh
   echo "work: feature tables done $(date -u +%T)" >> "$WORK/times.log"
