@@ -115,6 +115,16 @@ def unit_folders(root: Path, layout: StoreLayout, units: Sequence[int]) -> None:
             (root / layout.unit_key(name, ndim, unit)).parent.mkdir(parents=True, exist_ok=True)
 
 
+def _unit_runs(batch: Sequence[int], layout: StoreLayout) -> list[tuple[int, int]]:
+    """[pos, stop) runs of a batch (sorted targets) whose targets are consecutive and of one unit."""
+    runs, pos = [], 0
+    for k in range(1, len(batch) + 1):
+        if k == len(batch) or batch[k] != batch[k - 1] + 1 or layout.unit_of(batch[k]) != layout.unit_of(batch[pos]):
+            runs.append((pos, k))
+            pos = k
+    return runs
+
+
 class TargetRenderer:
     """Renders targets and writes them into a store, unit by unit (see the module's docstring)."""
 
@@ -217,12 +227,15 @@ class TargetRenderer:
                 self.profile["render_s"] += staged - began
                 image = image.reshape(len(batch), k, *self.config.image_shape)
                 labels = labels.reshape(len(batch), k, *self.config.image_shape)
-                for pos, n in enumerate(batch):
-                    unit = self.layout.unit_of(n)
+                for pos, stop in _unit_runs(batch, self.layout):
+                    # One copy per run of a unit's targets, not one per target: between copies the
+                    # main thread needs the GIL, which the busy write pool holds in turns.
+                    unit = self.layout.unit_of(batch[pos])
                     buf = buffers.get(unit) or buffers.setdefault(unit, self._unit_buffers(unit, spare))
-                    buf["images"][n - buf["first"]] = image[pos]
-                    buf["labels"][n - buf["first"]] = labels[pos]
-                    buf["left"] -= 1
+                    at = batch[pos] - buf["first"]
+                    buf["images"][at : at + stop - pos] = image[pos:stop]
+                    buf["labels"][at : at + stop - pos] = labels[pos:stop]
+                    buf["left"] -= stop - pos
                     if buf["left"] == 0:
                         del buffers[unit]
                         future = pool.submit(write_unit, self.root, self.layout, unit, buf["images"], buf["labels"],
