@@ -161,14 +161,14 @@ def test_unit_runs_split_at_unit_boundaries_and_gaps():
     """The writer stages a batch in runs of consecutive targets of one unit: a run ends where the
     unit changes or a target is skipped (a repair renders only some units), and the runs cover the
     batch exactly once, in order."""
-    from sonarsim.dataset.writer import _unit_runs
+    from sonarsim.dataset.writer import unit_runs
 
     layout = StoreLayout(shard_targets=3)
     batch = [1, 2, 3, 4, 5, 9, 10, 12]
-    runs = _unit_runs(batch, layout)
+    runs = unit_runs(batch, layout)
     assert runs == [(0, 2), (2, 5), (5, 7), (7, 8)]
     assert [n for a, b in runs for n in batch[a:b]] == batch
     for a, b in runs:
         assert len({layout.unit_of(n) for n in batch[a:b]}) == 1
         assert batch[b - 1] - batch[a] == b - a - 1
-    assert _unit_runs([], layout) == []
+    assert unit_runs([], layout) == []

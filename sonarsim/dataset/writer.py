@@ -115,7 +115,7 @@ def unit_folders(root: Path, layout: StoreLayout, units: Sequence[int]) -> None:
             (root / layout.unit_key(name, ndim, unit)).parent.mkdir(parents=True, exist_ok=True)
 
 
-def _unit_runs(batch: Sequence[int], layout: StoreLayout) -> list[tuple[int, int]]:
+def unit_runs(batch: Sequence[int], layout: StoreLayout) -> list[tuple[int, int]]:
     """[pos, stop) runs of a batch (sorted targets) whose targets are consecutive and of one unit."""
     runs, pos = [], 0
     for k in range(1, len(batch) + 1):
@@ -227,7 +227,7 @@ class TargetRenderer:
                 self.profile["render_s"] += staged - began
                 image = image.reshape(len(batch), k, *self.config.image_shape)
                 labels = labels.reshape(len(batch), k, *self.config.image_shape)
-                for pos, stop in _unit_runs(batch, self.layout):
+                for pos, stop in unit_runs(batch, self.layout):
                     # One copy per run of a unit's targets, not one per target: between copies the
                     # main thread needs the GIL, which the busy write pool holds in turns.
                     unit = self.layout.unit_of(batch[pos])

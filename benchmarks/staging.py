@@ -1,0 +1,167 @@
+"""The dataset writer's host staging, timed while its write pool is busy.
+
+    python benchmarks/staging.py                       # this machine: its cores as write threads
+    python benchmarks/staging.py --write-threads 16    # as on a 16-core GPU host
+
+The main thread of a dataset job copies each rendered batch (float32 images, uint8 labels) out of
+the renderer's pinned buffers into the buffers of the store's units (shards), while the write pool
+converts, hashes, compresses and writes full units. Each copy releases the GIL, and the main thread
+must take it back before the next one, from pool threads that hold it in turns between their own
+GIL-free calls. So the number of copies per batch, not the bytes, can set the staging time. This
+benchmark times two ways of staging the same batches:
+  - ``per-target``: one copy per target and array (the writer up to commit a8ced24);
+  - ``per-run``: one copy per run of a unit's consecutive targets and array (``unit_runs``, now);
+each with the pool idle (0 threads) and with ``--write-threads`` threads running the store's own
+``write_unit`` on synthetic units into a temporary folder the whole time. No renderer, no GPU: the
+copies read a seeded random batch. Writes ``OUT_DIR/staging_<cores>cores_<threads>threads.json`` and ``.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from sonarsim.atomic import atomic_write_json, atomic_write_text
+from sonarsim.dataset.integrity import thread_count
+from sonarsim.dataset.layout import StoreLayout
+from sonarsim.dataset.writer import unit_folders, unit_runs, write_unit
+from sonarsim.provenance import provenance_record
+
+HERE = Path(__file__).resolve().parent
+IMAGE_SHAPE = (120, 120)
+
+
+def parse_args(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--write-threads", type=int, default=thread_count(), help="busy write threads (default: the cores)")
+    p.add_argument("--batch-targets", type=int, default=256, help="targets per rendered batch")
+    p.add_argument("--shard-targets", type=int, default=32, help="targets per unit (shard)")
+    p.add_argument("--views", type=int, default=6, help="views per target")
+    p.add_argument("--batches", type=int, default=8, help="batches staged per timing")
+    p.add_argument("--repeats", type=int, default=3, help="timings per case (the median is reported)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the synthetic batch and units")
+    p.add_argument("--out-dir", type=Path, default=HERE / "results", help="folder of the results")
+    args = p.parse_args(argv)
+    for name in ("batch_targets", "shard_targets", "views", "batches", "repeats"):
+        if getattr(args, name) < 1:
+            p.error(f"--{name.replace('_', '-')} must be at least 1")
+    if args.write_threads < 0:
+        p.error("--write-threads must be 0 or more")
+    return args
+
+
+def cpu_name() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return f"{line.split(':', 1)[1].strip()} ({os.cpu_count()} cores)"
+    except OSError:
+        pass
+    return f"{os.uname().machine} ({os.cpu_count()} cores)"
+
+
+def copy_spans(strategy: str, batch: list[int], layout: StoreLayout) -> list[tuple[int, int]]:
+    """[pos, stop) spans of a batch that one copy each moves into a unit buffer."""
+    if strategy == "per-target":
+        return [(pos, pos + 1) for pos in range(len(batch))]
+    return unit_runs(batch, layout)
+
+
+def stage(strategy: str, args, layout: StoreLayout, image: np.ndarray, labels: np.ndarray, units: dict) -> float:
+    """Seconds to stage ``args.batches`` batches into unit buffers, as the writer does."""
+    batch = list(range(args.batch_targets))
+    spans = copy_spans(strategy, batch, layout)
+    began = time.perf_counter()
+    for _ in range(args.batches):
+        for pos, stop in spans:
+            unit = layout.unit_of(batch[pos])
+            at = batch[pos] - unit * layout.unit_targets
+            units[unit][0][at : at + stop - pos] = image[pos:stop]
+            units[unit][1][at : at + stop - pos] = labels[pos:stop]
+    return time.perf_counter() - began
+
+
+def keep_writing(folder: Path, layout: StoreLayout, unit: int, images: np.ndarray, labels: np.ndarray, stop: threading.Event) -> None:
+    while not stop.is_set():
+        write_unit(folder, layout, unit, images, labels, "float16")
+
+
+def timed(strategy: str, threads: int, args, layout, image, labels, units, unit_data, folder: Path) -> list[float]:
+    """Staging timings [µs per view] with ``threads`` busy writers."""
+    stop = threading.Event()
+    workers = [threading.Thread(target=keep_writing, args=(folder, layout, i, *unit_data, stop), daemon=True)
+               for i in range(threads)]
+    for worker in workers:
+        worker.start()
+    try:
+        time.sleep(0.5 if threads else 0.0)  # let the writers get going
+        views = args.batches * args.batch_targets * args.views
+        return [stage(strategy, args, layout, image, labels, units) / views * 1e6 for _ in range(args.repeats)]
+    finally:
+        stop.set()
+        for worker in workers:
+            worker.join()
+
+
+def markdown(record: dict) -> str:
+    c = record["config"]
+    lines = [
+        "## Host staging of the dataset writer, with its write pool busy",
+        "",
+        f"`python benchmarks/staging.py --write-threads {c['write_threads']}` on {record['device_name']}, "
+        f"commit {record['commit'][:7]}, {record['date_utc']}. Batches of {c['batch_targets']} targets x {c['views']} views "
+        f"(120 x 120 float32 images and uint8 labels) copied into units of {c['shard_targets']} targets; "
+        f"median of {c['repeats']} timings of {c['batches']} batches each.",
+        "",
+        "| staging | copies per batch | write threads busy | µs per view |",
+        "| --- | ---: | ---: | ---: |",
+    ]
+    for row in record["rows"]:
+        lines.append(f"| {row['strategy']} | {row['copies_per_batch']} | {row['write_threads']} | {row['us_per_view']:.1f} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    layout = StoreLayout(args.shard_targets)
+    rng = np.random.default_rng(args.seed)
+    shape = (args.batch_targets, args.views, *IMAGE_SHAPE)
+    image = rng.gamma(2.0, 0.5, size=shape).astype(np.float32)
+    labels = rng.integers(0, 3, size=shape, dtype=np.uint8)
+    unit_count = layout.unit_of(args.batch_targets - 1) + 1
+    units = {u: (np.empty((layout.unit_targets, *shape[1:]), np.float32), np.empty((layout.unit_targets, *shape[1:]), np.uint8))
+             for u in range(unit_count)}
+    unit_data = (image[: layout.unit_targets].copy(), labels[: layout.unit_targets].copy())
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="sonarsim-staging-") as temp:
+        folder = Path(temp)
+        unit_folders(folder, layout, range(args.write_threads))
+        for threads in sorted({0, args.write_threads}):
+            for strategy in ("per-target", "per-run"):
+                times = timed(strategy, threads, args, layout, image, labels, units, unit_data, folder)
+                row = {"strategy": strategy, "copies_per_batch": 2 * len(copy_spans(strategy, list(range(args.batch_targets)), layout)),
+                       "write_threads": threads, "us_per_view": round(statistics.median(times), 2),
+                       "us_per_view_all": [round(t, 2) for t in times]}
+                rows.append(row)
+                print(f"{strategy:10s} {row['copies_per_batch']:4d} copies/batch, {threads:2d} busy writers: "
+                      f"{row['us_per_view']:8.1f} µs/view", flush=True)
+    record = {"benchmark": "staging", "device_name": cpu_name(), **provenance_record(device="cpu", argv=sys.argv),
+              "config": {k: getattr(args, k) for k in ("write_threads", "batch_targets", "shard_targets", "views", "batches", "repeats", "seed")},
+              "rows": rows}
+    name = f"staging_{os.cpu_count()}cores_{args.write_threads}threads"
+    atomic_write_json(args.out_dir / f"{name}.json", record)
+    atomic_write_text(args.out_dir / f"{name}.md", markdown(record))
+    print(f"wrote {args.out_dir / name}.json and .md")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
