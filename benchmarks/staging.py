@@ -36,6 +36,7 @@ from sonarsim.dataset.writer import unit_folders, unit_runs, write_unit
 from sonarsim.provenance import provenance_record
 
 HERE = Path(__file__).resolve().parent
+STRATEGIES = ("per-target", "per-run")
 IMAGE_SHAPE = (120, 120)
 
 
@@ -45,8 +46,8 @@ def parse_args(argv=None):
     p.add_argument("--batch-targets", type=int, default=256, help="targets per rendered batch")
     p.add_argument("--shard-targets", type=int, default=32, help="targets per unit (shard)")
     p.add_argument("--views", type=int, default=6, help="views per target")
-    p.add_argument("--batches", type=int, default=8, help="batches staged per timing")
-    p.add_argument("--repeats", type=int, default=3, help="timings per case (the median is reported)")
+    p.add_argument("--batches", type=int, default=16, help="batches staged per timing")
+    p.add_argument("--repeats", type=int, default=9, help="timings per case (the median is reported)")
     p.add_argument("--seed", type=int, default=0, help="seed of the synthetic batch and units")
     p.add_argument("--out-dir", type=Path, default=HERE / "results", help="folder of the results")
     args = p.parse_args(argv)
@@ -94,8 +95,9 @@ def keep_writing(folder: Path, layout: StoreLayout, unit: int, images: np.ndarra
         write_unit(folder, layout, unit, images, labels, "float16")
 
 
-def timed(strategy: str, threads: int, args, layout, image, labels, units, unit_data, folder: Path) -> list[float]:
-    """Staging timings [µs per view] with ``threads`` busy writers."""
+def timed(threads: int, args, layout, image, labels, units, unit_data, folder: Path) -> dict[str, list[float]]:
+    """Staging timings [µs per view] of each strategy with ``threads`` busy writers, the strategies
+    taking turns (so that both meet the same mix of the writers' phases)."""
     stop = threading.Event()
     workers = [threading.Thread(target=keep_writing, args=(folder, layout, i, *unit_data, stop), daemon=True)
                for i in range(threads)]
@@ -104,7 +106,11 @@ def timed(strategy: str, threads: int, args, layout, image, labels, units, unit_
     try:
         time.sleep(0.5 if threads else 0.0)  # let the writers get going
         views = args.batches * args.batch_targets * args.views
-        return [stage(strategy, args, layout, image, labels, units) / views * 1e6 for _ in range(args.repeats)]
+        times: dict[str, list[float]] = {strategy: [] for strategy in STRATEGIES}
+        for _ in range(args.repeats):
+            for strategy in STRATEGIES:
+                times[strategy].append(stage(strategy, args, layout, image, labels, units) / views * 1e6)
+        return times
     finally:
         stop.set()
         for worker in workers:
@@ -119,13 +125,13 @@ def markdown(record: dict) -> str:
         f"`python benchmarks/staging.py --write-threads {c['write_threads']}` on {record['device_name']}, "
         f"commit {record['commit'][:7]}, {record['date_utc']}. Batches of {c['batch_targets']} targets x {c['views']} views "
         f"(120 x 120 float32 images and uint8 labels) copied into units of {c['shard_targets']} targets; "
-        f"median of {c['repeats']} timings of {c['batches']} batches each.",
+        f"median of {c['repeats']} timings of {c['batches']} batches each, the two stagings taking turns.",
         "",
-        "| staging | copies per batch | write threads busy | µs per view |",
-        "| --- | ---: | ---: | ---: |",
+        "| staging | copies per batch | write threads busy | µs per view, median | range |",
+        "| --- | ---: | ---: | ---: | ---: |",
     ]
     for row in record["rows"]:
-        lines.append(f"| {row['strategy']} | {row['copies_per_batch']} | {row['write_threads']} | {row['us_per_view']:.1f} |")
+        lines.append(f"| {row['strategy']} | {row['copies_per_batch']} | {row['write_threads']} | {row['us_per_view']:.1f} | {row['us_per_view_min']:.1f}-{row['us_per_view_max']:.1f} |")
     return "\n".join(lines) + "\n"
 
 
@@ -145,14 +151,15 @@ def main(argv=None) -> int:
         folder = Path(temp)
         unit_folders(folder, layout, range(args.write_threads))
         for threads in sorted({0, args.write_threads}):
-            for strategy in ("per-target", "per-run"):
-                times = timed(strategy, threads, args, layout, image, labels, units, unit_data, folder)
+            timings = timed(threads, args, layout, image, labels, units, unit_data, folder)
+            for strategy, times in timings.items():
                 row = {"strategy": strategy, "copies_per_batch": 2 * len(copy_spans(strategy, list(range(args.batch_targets)), layout)),
                        "write_threads": threads, "us_per_view": round(statistics.median(times), 2),
+                       "us_per_view_min": round(min(times), 2), "us_per_view_max": round(max(times), 2),
                        "us_per_view_all": [round(t, 2) for t in times]}
                 rows.append(row)
                 print(f"{strategy:10s} {row['copies_per_batch']:4d} copies/batch, {threads:2d} busy writers: "
-                      f"{row['us_per_view']:8.1f} µs/view", flush=True)
+                      f"median {row['us_per_view']:6.1f} µs/view (range {row['us_per_view_min']:.1f}-{row['us_per_view_max']:.1f})", flush=True)
     record = {"benchmark": "staging", "device_name": cpu_name(), **provenance_record(device="cpu", argv=sys.argv),
               "config": {k: getattr(args, k) for k in ("write_threads", "batch_targets", "shard_targets", "views", "batches", "repeats", "seed")},
               "rows": rows}
