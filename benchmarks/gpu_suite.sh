@@ -2,7 +2,7 @@
 # The GPU figures of benchmarks/RESULTS.md in one call, each step's files in OUT as soon as it ends
 # (a machine taken back mid-call still returns what was done):
 #
-#   bash benchmarks/gpu_suite.sh OUT            # dataset jobs, throughput, GPU tests (~3 min on an H100)
+#   bash benchmarks/gpu_suite.sh OUT            # dataset jobs, host staging, throughput, GPU tests (~4 min on an H100)
 #   bash benchmarks/gpu_suite.sh OUT swath      # and the whole-survey swath benchmark
 #   DEVICE=cpu TARGETS=8 THROUGHPUT_VIEWS=12 THROUGHPUT_BATCH=12 bash benchmarks/gpu_suite.sh /tmp/s   # a CPU smoke run
 #
@@ -31,6 +31,8 @@ log "commit ${GIT_COMMIT:-$(git rev-parse HEAD 2>/dev/null || echo unknown)}"
 nvidia-smi -L >> "$OUT/suite.log" 2>&1 || true
 # The default preset (physical): heightfield terrain query on CUDA.
 step dataset-physical python benchmarks/dataset_job.py --targets "$TARGETS" --views 6 --device "$DEVICE" --out-dir "$OUT"
+# The writer's host staging, per target against per run of a shard's targets, the pool busy.
+step staging python benchmarks/staging.py --out-dir "$OUT"
 step dataset-calibrated python benchmarks/dataset_job.py --targets "$TARGETS" --views 6 --device "$DEVICE" \
   --difficulty calibrated --out-dir "$OUT"
 step throughput-physical python benchmarks/throughput.py --device "$DEVICE" --views "$THROUGHPUT_VIEWS" \
