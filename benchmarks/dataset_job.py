@@ -26,7 +26,6 @@ from __future__ import annotations
 import argparse
 import logging
 import os
-import platform
 import re
 import runpy
 import shutil
@@ -59,17 +58,11 @@ def parse_args(argv=None):
 def device_name(device: str) -> str:
     import warp as wp
 
+    from sonarsim.provenance import cpu_model
+
     if device.startswith("cuda"):
         return wp.get_device(device).name
-    model = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{model} ({os.cpu_count()} cores)"
+    return f"{cpu_model()} ({os.cpu_count()} cores)"
 
 
 def short_name(device: str, name: str) -> str:

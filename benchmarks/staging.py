@@ -33,7 +33,7 @@ from sonarsim.atomic import atomic_write_json, atomic_write_text
 from sonarsim.dataset.integrity import thread_count
 from sonarsim.dataset.layout import StoreLayout
 from sonarsim.dataset.writer import unit_folders, unit_runs, write_unit
-from sonarsim.provenance import provenance_record
+from sonarsim.provenance import cpu_model, provenance_record
 
 HERE = Path(__file__).resolve().parent
 STRATEGIES = ("per-target", "per-run")
@@ -57,16 +57,6 @@ def parse_args(argv=None):
     if args.write_threads < 0:
         p.error("--write-threads must be 0 or more")
     return args
-
-
-def cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return f"{line.split(':', 1)[1].strip()} ({os.cpu_count()} cores)"
-    except OSError:
-        pass
-    return f"{os.uname().machine} ({os.cpu_count()} cores)"
 
 
 def copy_spans(strategy: str, batch: list[int], layout: StoreLayout) -> list[tuple[int, int]]:
@@ -153,14 +143,15 @@ def main(argv=None) -> int:
         for threads in sorted({0, args.write_threads}):
             timings = timed(threads, args, layout, image, labels, units, unit_data, folder)
             for strategy, times in timings.items():
-                row = {"strategy": strategy, "copies_per_batch": 2 * len(copy_spans(strategy, list(range(args.batch_targets)), layout)),
+                copies = 2 * len(copy_spans(strategy, list(range(args.batch_targets)), layout))  # images and labels
+                row = {"strategy": strategy, "copies_per_batch": copies,
                        "write_threads": threads, "us_per_view": round(statistics.median(times), 2),
                        "us_per_view_min": round(min(times), 2), "us_per_view_max": round(max(times), 2),
                        "us_per_view_all": [round(t, 2) for t in times]}
                 rows.append(row)
                 print(f"{strategy:10s} {row['copies_per_batch']:4d} copies/batch, {threads:2d} busy writers: "
                       f"median {row['us_per_view']:6.1f} µs/view (range {row['us_per_view_min']:.1f}-{row['us_per_view_max']:.1f})", flush=True)
-    record = {"benchmark": "staging", "device_name": cpu_name(), **provenance_record(device="cpu", argv=sys.argv),
+    record = {"benchmark": "staging", "device_name": f"{cpu_model()} ({os.cpu_count()} cores)", **provenance_record(device="cpu", argv=sys.argv),
               "config": {k: getattr(args, k) for k in ("write_threads", "batch_targets", "shard_targets", "views", "batches", "repeats", "seed")},
               "rows": rows}
     name = f"staging_{os.cpu_count()}cores_{args.write_threads}threads"

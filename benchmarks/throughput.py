@@ -26,7 +26,6 @@ import json
 import logging
 import math
 import os
-import platform
 import sys
 import tempfile
 import time
@@ -63,16 +62,10 @@ def parse_args(argv=None):
 
 
 def device_name(wp, device: str) -> str:
+    from sonarsim.provenance import cpu_model
+
     if device == "cpu":
-        name = platform.processor() or platform.machine()
-        try:
-            for line in Path("/proc/cpuinfo").read_text().splitlines():
-                if line.startswith("model name"):
-                    name = line.split(":", 1)[1].strip()
-                    break
-        except OSError:
-            pass
-        return f"{name} ({os.cpu_count()} cores, views split over {os.cpu_count()} threads)"
+        return f"{cpu_model()} ({os.cpu_count()} cores, views split over {os.cpu_count()} threads)"
     return wp.get_device(device).name
 
 

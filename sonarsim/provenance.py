@@ -31,6 +31,19 @@ def git_state() -> tuple[str, bool]:
     return git_commit(), bool(_git("status", "--porcelain", "--untracked-files=no"))
 
 
+def cpu_model() -> str:
+    """The CPU's model name (from /proc/cpuinfo where there is one), for results files' device names."""
+    import platform
+
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
 def _version(package: str) -> str | None:
     from importlib import metadata
 

@@ -228,8 +228,8 @@ class TargetRenderer:
                 image = image.reshape(len(batch), k, *self.config.image_shape)
                 labels = labels.reshape(len(batch), k, *self.config.image_shape)
                 for pos, stop in unit_runs(batch, self.layout):
-                    # One copy per run of a unit's targets, not one per target: between copies the
-                    # main thread needs the GIL, which the busy write pool holds in turns.
+                    # One copy per run of a unit's targets, not one per target: each copy hands the
+                    # GIL to the busy write pool and waits to get it back (benchmarks/staging.py).
                     unit = self.layout.unit_of(batch[pos])
                     buf = buffers.get(unit) or buffers.setdefault(unit, self._unit_buffers(unit, spare))
                     at = batch[pos] - buf["first"]
