@@ -17,7 +17,9 @@ again after verify, with
   - ``verify_s``: ``verify`` of the store (every chunk read and checked, 3 targets rendered again);
   - ``files``, ``bytes``: the store's file count and size; ``device_name``, the provenance keys (``commit``, ``dirty``, ``device``, ``date_utc``, ``argv``, ``versions``),
     ``config``; ``profile``: seconds per stage.
-and prints the profile. With ``--out-dir benchmarks/results`` it regenerates benchmarks/RESULTS.md.
+and ``warmup_s``: a two-target job into a throwaway store first (not in ``wall_s``), so that a fresh
+machine's kernel compilation, paid once per kernel version, is not inside the timed job (as the other
+benchmarks warm up). It prints the profile. With ``--out-dir benchmarks/results`` it regenerates benchmarks/RESULTS.md.
 The store goes to a temporary folder (``--store`` to choose; removed unless ``--keep``).
 """
 
@@ -99,6 +101,18 @@ def job_record(args, summary, wall_s: float, device: str) -> dict:
     }
 
 
+def warm_up(config, device: str) -> float:
+    """Seconds of a two-target job of ``config`` into a throwaway store: it compiles (or loads) the kernels."""
+    from dataclasses import replace
+
+    from sonarsim.dataset import generate_dataset
+
+    began = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="sonarsim-dataset-warm-up-") as folder:
+        generate_dataset(replace(config, target_count=min(2, config.target_count)), Path(folder) / "store", device=device)
+    return time.perf_counter() - began
+
+
 def save(record: dict, path: Path) -> None:
     from sonarsim.atomic import atomic_write_json
 
@@ -142,10 +156,12 @@ def main(argv=None) -> int:
         config = DatasetConfig(target_count=args.targets, view_count=args.views, seed=args.seed,
                                sonar=difficulty_sonar_config(args.difficulty), scene=DIFFICULTY_PRESETS[args.difficulty])
         check_output_path(args.out_dir / "dataset_cpu.json", what="--out-dir")
+        warmup_s = warm_up(config, device)
         began = time.perf_counter()
         summary = generate_dataset(config, store, device=device, batch_targets=args.batch, shard_targets=args.shard_targets)
         wall_s = time.perf_counter() - began
         record = job_record(args, summary, wall_s, device)
+        record["warmup_s"] = round(warmup_s, 3)
         preset = "" if args.difficulty == DEFAULT_DIFFICULTY else f"_{args.difficulty}"
         out = args.out_dir / f"dataset_{short_name(device, record['device_name'])}{preset}.json"
         save(record, out)

@@ -3,7 +3,7 @@
 # comes back: the pipeline runs in a process session of its own (it outlives the command that
 # started it) and every command waits on it for a while, then packs what is done into BACK.
 #
-#   BACK=out bash scripts/pipeline_detached.sh start 560   # warm up, time the dataset job (its store kept for
+#   BACK=out bash scripts/pipeline_detached.sh start 560   # time the dataset job (its store kept for
 #                                                          # the pipeline), start the pipeline, wait
 #   BACK=out bash scripts/pipeline_detached.sh wait 560    # a later command: wait again, pack again
 #
@@ -77,10 +77,6 @@ case $MODE in
     mkdir -p "$WORK"; rm -f "$WORK/DONE"
     # the job's store is the pipeline's (the same arguments) unless DATASET_ARGS asks for another
     keep=(); [ -n "${DATASET_ARGS:-}" ] || keep=(--store "$DATA" --keep)
-    # a short job first (not timed, not kept), so that Warp's kernel compilation on a fresh
-    # machine is not inside the timed one
-    python benchmarks/dataset_job.py --targets 128 --views 6 --device "$DEVICE" \
-      --out-dir "$WORK/warm-up" > "$WORK/warm-up.log" 2>&1 || tail -n 3 "$WORK/warm-up.log"
     python benchmarks/dataset_job.py --targets "$TARGETS" --views 6 --device "$DEVICE" "${keep[@]}" \
       --out-dir "$WORK" > "$WORK/dataset-job.log" 2>&1
     tail -n 3 "$WORK/dataset-job.log"
