@@ -13,7 +13,10 @@ benchmark times two ways of staging the same batches:
   - ``per-run``: one copy per run of a unit's consecutive targets and array (``unit_runs``, now);
 each with the pool idle (0 threads) and with ``--write-threads`` threads running the store's own
 ``write_unit`` on synthetic units into a temporary folder the whole time. No renderer, no GPU: the
-copies read a seeded random batch. Writes ``OUT_DIR/staging_<cores>cores_<threads>threads.json`` and ``.md``.
+copies read a seeded random batch. The busy writers' own rate is reported too (views converted,
+hashed, compressed and written per second while the main thread stages): the host's write capacity,
+which a dataset job needs above the renderer's rate. It counts the units finished between the first
+and the last timing, so it may miss up to one unit per thread at either end. Writes ``OUT_DIR/staging_<cores>cores_<threads>threads.json`` and ``.md``.
 """
 
 from __future__ import annotations
@@ -80,16 +83,22 @@ def stage(strategy: str, args, layout: StoreLayout, image: np.ndarray, labels: n
     return time.perf_counter() - began
 
 
-def keep_writing(folder: Path, layout: StoreLayout, unit: int, images: np.ndarray, labels: np.ndarray, stop: threading.Event) -> None:
+def keep_writing(folder: Path, layout: StoreLayout, unit: int, images: np.ndarray, labels: np.ndarray,
+                 stop: threading.Event, written: list[int]) -> None:
+    """Write one unit again and again until ``stop``; ``written[unit]`` counts the finished writes
+    (one slot per thread, so no two threads update the same count)."""
     while not stop.is_set():
         write_unit(folder, layout, unit, images, labels, "float16")
+        written[unit] += 1
 
 
-def timed(threads: int, args, layout, image, labels, units, unit_data, folder: Path) -> dict[str, list[float]]:
+def timed(threads: int, args, layout, image, labels, units, unit_data, folder: Path) -> tuple[dict[str, list[float]], dict]:
     """Staging timings [µs per view] of each strategy with ``threads`` busy writers, the strategies
-    taking turns (so that both meet the same mix of the writers' phases)."""
+    taking turns (so that both meet the same mix of the writers' phases), and the writers' rate over
+    the same time."""
     stop = threading.Event()
-    workers = [threading.Thread(target=keep_writing, args=(folder, layout, i, *unit_data, stop), daemon=True)
+    written = [0] * threads
+    workers = [threading.Thread(target=keep_writing, args=(folder, layout, i, *unit_data, stop, written), daemon=True)
                for i in range(threads)]
     for worker in workers:
         worker.start()
@@ -97,10 +106,15 @@ def timed(threads: int, args, layout, image, labels, units, unit_data, folder: P
         time.sleep(0.5 if threads else 0.0)  # let the writers get going
         views = args.batches * args.batch_targets * args.views
         times: dict[str, list[float]] = {strategy: [] for strategy in STRATEGIES}
+        units_before, began = sum(written), time.perf_counter()
         for _ in range(args.repeats):
             for strategy in STRATEGIES:
                 times[strategy].append(stage(strategy, args, layout, image, labels, units) / views * 1e6)
-        return times
+        seconds, units_written = time.perf_counter() - began, sum(written) - units_before
+        unit_views = layout.unit_targets * args.views
+        pool = {"write_threads": threads, "units_written": units_written, "seconds": round(seconds, 6),
+                "write_views_per_s": round(units_written * unit_views / seconds, 1) if threads else None}
+        return times, pool
     finally:
         stop.set()
         for worker in workers:
@@ -122,6 +136,11 @@ def markdown(record: dict) -> str:
     ]
     for row in record["rows"]:
         lines.append(f"| {row['strategy']} | {row['copies_per_batch']} | {row['write_threads']} | {row['us_per_view']:.1f} | {row['us_per_view_min']:.1f}-{row['us_per_view_max']:.1f} |")
+    for pool in record["write_pool"]:
+        if pool["write_threads"]:
+            lines += ["", f"Meanwhile the {pool['write_threads']} busy writers finished {pool['units_written']} units of "
+                      f"{c['shard_targets'] * c['views']} views in {pool['seconds']:.1f} s: {pool['write_views_per_s']:,.0f} views/s "
+                      "converted to float16, hashed, compressed and written (the host's write capacity beside the staging)."]
     return "\n".join(lines) + "\n"
 
 
@@ -136,12 +155,16 @@ def main(argv=None) -> int:
     units = {u: (np.empty((layout.unit_targets, *shape[1:]), np.float32), np.empty((layout.unit_targets, *shape[1:]), np.uint8))
              for u in range(unit_count)}
     unit_data = (image[: layout.unit_targets].copy(), labels[: layout.unit_targets].copy())
-    rows = []
+    rows, pools = [], []
     with tempfile.TemporaryDirectory(prefix="sonarsim-staging-") as temp:
         folder = Path(temp)
         unit_folders(folder, layout, range(args.write_threads))
         for threads in sorted({0, args.write_threads}):
-            timings = timed(threads, args, layout, image, labels, units, unit_data, folder)
+            timings, pool = timed(threads, args, layout, image, labels, units, unit_data, folder)
+            pools.append(pool)
+            if threads:
+                print(f"write pool: {threads} threads, {pool['units_written']} units in {pool['seconds']:.1f} s, "
+                      f"{pool['write_views_per_s']:,.0f} views/s", flush=True)
             for strategy, times in timings.items():
                 copies = 2 * len(copy_spans(strategy, list(range(args.batch_targets)), layout))  # images and labels
                 row = {"strategy": strategy, "copies_per_batch": copies,
@@ -153,7 +176,7 @@ def main(argv=None) -> int:
                       f"median {row['us_per_view']:6.1f} µs/view (range {row['us_per_view_min']:.1f}-{row['us_per_view_max']:.1f})", flush=True)
     record = {"benchmark": "staging", "device_name": f"{cpu_model()} ({os.cpu_count()} cores)", **provenance_record(device="cpu", argv=sys.argv),
               "config": {k: getattr(args, k) for k in ("write_threads", "batch_targets", "shard_targets", "views", "batches", "repeats", "seed")},
-              "rows": rows}
+              "rows": rows, "write_pool": pools}
     name = f"staging_{os.cpu_count()}cores_{args.write_threads}threads"
     atomic_write_json(args.out_dir / f"{name}.json", record)
     atomic_write_text(args.out_dir / f"{name}.md", markdown(record))
