@@ -16,7 +16,8 @@ each with the pool idle (0 threads) and with ``--write-threads`` threads running
 copies read a seeded random batch. The busy writers' own rate is reported too (views converted,
 hashed, compressed and written per second while the main thread stages): the host's write capacity,
 which a dataset job needs above the renderer's rate. It counts the units finished between the first
-and the last timing, so it may miss up to one unit per thread at either end. Writes ``OUT_DIR/staging_<cores>cores_<threads>threads.json`` and ``.md``.
+and the last timing, whole, so it may be off by up to one unit per thread at either end.
+Writes ``OUT_DIR/staging_<cores>cores_<threads>threads.json`` and ``.md``.
 """
 
 from __future__ import annotations
