@@ -34,6 +34,8 @@ TRAIN_CONVERGENCE_FLAGS: tuple[ConfigFlag, ...] = (
                     "--min-delta, keeping the best epoch (absent: run every epoch)"),
     ConfigFlag("--min-delta", "min_delta", type=argtypes.finite_float,
                help="early stopping: smallest rise of the val balanced accuracy that counts"),
+    ConfigFlag("--min-epochs", "min_epochs", type=argtypes.non_negative_int, metavar="EPOCHS",
+               help="early stopping: never stop on a plateau before this many epochs (default 0)"),
     ConfigFlag("--resume", "resume"),
     ConfigFlag("--class-balanced-loss", "class_balanced_loss"),
     ConfigFlag("--train-split", "train_split", type=str, choices=("train", "train-fit")),

@@ -266,6 +266,9 @@ class TrainConfig:
     ``min_delta`` for this many epochs, keeping the best epoch (None: run every epoch)"""
     min_delta: float = 0.0
     """early stopping: smallest rise of the validation balanced accuracy that counts"""
+    min_epochs: int = 0
+    """early stopping: the plateau rule may stop a run only once this many epochs have run (a small
+    store's run can sit at the majority-class accuracy for its first epochs before it learns)"""
     resume: bool = False
     """write NAME.resume.pt after every epoch and continue from it when started again
     (:mod:`learn.resume`)"""
@@ -305,6 +308,8 @@ class TrainConfig:
             raise ConfigError(f"--patience must be >= 1 epochs (got {self.patience_epochs})")
         if not self.min_delta >= 0:
             raise ConfigError(f"--min-delta must be >= 0 (got {self.min_delta})")
+        if self.min_epochs < 0:
+            raise ConfigError(f"--min-epochs must be >= 0 (got {self.min_epochs})")
         if self.train_split not in ("train", "train-fit"):
             raise ConfigError(f"--train-split must be train or train-fit (got {self.train_split!r})")
 

@@ -28,10 +28,14 @@ class PlateauStopper:
         patience: evaluations without an improvement > ``min_delta`` after which to stop
             (None: never stop on a plateau).
         min_delta: smallest rise that counts as an improvement (same unit as the metric).
+        min_evaluations: evaluations before the plateau rule may stop a run (0: from the first).
+            A run that starts on a flat validation curve (a classifier still predicting the
+            majority class on a small store) is not stopped before it has begun to learn.
     """
 
     patience: int | None = None
     min_delta: float = 0.0
+    min_evaluations: int = 0
     best: float = field(default=-math.inf, init=False)
     """best value seen so far"""
     best_index: int = field(default=-1, init=False)
@@ -46,6 +50,8 @@ class PlateauStopper:
             raise ConfigError(f"patience must be >= 1 evaluations (got {self.patience})")
         if not self.min_delta >= 0:
             raise ConfigError(f"min_delta must be >= 0 (got {self.min_delta})")
+        if self.min_evaluations < 0:
+            raise ConfigError(f"min_evaluations must be >= 0 (got {self.min_evaluations})")
 
     def update(self, value: float) -> bool:
         """Record one evaluation; returns True when it is a new best.
@@ -64,5 +70,7 @@ class PlateauStopper:
 
     @property
     def plateaued(self) -> bool:
-        """True once ``patience`` evaluations in a row brought no significant improvement."""
-        return self.patience is not None and self.since_best >= self.patience
+        """True once ``patience`` evaluations in a row brought no significant improvement, and at
+        least ``min_evaluations`` evaluations were made."""
+        return (self.patience is not None and self.since_best >= self.patience
+                and self.evaluations >= self.min_evaluations)

@@ -299,7 +299,7 @@ def train(cfg: TrainConfig) -> Path:
 
     rows: list[dict[str, Any]] = []
     best_epoch, best_state, stop_reason = 0, None, "budget"
-    stopper = PlateauStopper(cfg.patience_epochs, cfg.min_delta)
+    stopper = PlateauStopper(cfg.patience_epochs, cfg.min_delta, cfg.min_epochs)
     modules = {"model": model, "optimizer": run.optimizer, "scheduler": run.scheduler, "scaler": run.scaler}
     restored = _restore(cfg, out_path, modules, generator)
     if restored is not None:
@@ -382,6 +382,7 @@ def _finish(run: _Setup, rows: list[dict[str, Any]], history: dict[str, Any], ou
         "best_epoch": history["best_epoch"],
         "stop_reason": history["stop_reason"],
         "early_stopping": {"patience_epochs": cfg.patience_epochs, "min_delta": cfg.min_delta,
+                           "min_epochs": cfg.min_epochs,
                            "metric": "val balanced accuracy"},
         "training_seconds": round(time.time() - history["started"], 1),
         "metric": "balanced accuracy: mean over view counts 1..K of the accuracy over all subsets of that size",

@@ -32,6 +32,7 @@ DATASET_ARGS=${DATASET_ARGS:-}          # extra `sonarsim dataset` flags (defaul
 MAX_EPOCHS=${MAX_EPOCHS:-150}           # upper bound; runs stop on a validation plateau first
 PATIENCE=${PATIENCE:-10}                # epochs without a val balanced-accuracy rise > MIN_DELTA
 MIN_DELTA=${MIN_DELTA:-0.002}
+MIN_EPOCHS=${MIN_EPOCHS:-0}             # no plateau stop before this epoch (small stores start flat)
 TRAIN_ARGS=${TRAIN_ARGS:---encoder-blocks 1,1,1,1}   # as the difficulty runs (benchmarks/results)
 CLASSIFIER_JOBS=${CLASSIFIER_JOBS:-15}  # trainings at once on the one device
 GRADIENT_STEPS=${GRADIENT_STEPS:-100000}
@@ -99,7 +100,7 @@ if has_stage classifiers; then
     [ -f "${out%.pt}.json" ] && continue
     limited "$CLASSIFIER_JOBS" timed "train-$model-s$seed" "$RUN/seed$seed/$model.train.log" \
       python -m learn train --model "$model" --data "$DATA" --out "$out" --train-split train-fit \
-        --epochs "$MAX_EPOCHS" --patience "$PATIENCE" --min-delta "$MIN_DELTA" --resume \
+        --epochs "$MAX_EPOCHS" --patience "$PATIENCE" --min-delta "$MIN_DELTA" --min-epochs "$MIN_EPOCHS" --resume \
         --device "$DEVICE" --seed "$seed" --no-progress $TRAIN_ARGS
   done; done
   finish_stage classifiers

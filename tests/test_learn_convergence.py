@@ -37,6 +37,22 @@ def test_plateau_stopper_counts_only_significant_rises():
     assert not PlateauStopper(patience=None).plateaued
     with pytest.raises(ConfigError):
         PlateauStopper(patience=0)
+    with pytest.raises(ConfigError):
+        PlateauStopper(patience=2, min_evaluations=-1)
+
+
+def test_plateau_stopper_waits_for_min_evaluations():
+    """A flat start (the majority-class accuracy, epoch after epoch) plateaus after `patience`
+    evaluations without min_evaluations, and only at evaluation `min_evaluations` with it; a rise
+    after that resets the count as usual."""
+    eager, patient = PlateauStopper(patience=2), PlateauStopper(patience=2, min_evaluations=5)
+    flags = []
+    for value in (0.495, 0.495, 0.495, 0.495, 0.495):
+        eager.update(value)
+        patient.update(value)
+        flags.append((eager.plateaued, patient.plateaued))
+    assert flags == [(False, False), (False, False), (True, False), (True, False), (True, True)]
+    assert patient.update(0.6) and not patient.plateaued and patient.best_index == 5
 
 
 def test_epsilon_decays_over_fixed_steps_not_the_planned_total():
@@ -208,7 +224,8 @@ def test_gap_standard_error_matches_the_spread_of_repeated_draws():
 
 def test_classifier_stops_on_a_plateau_and_trains_on_train_fit(tmp_path):
     """Patience 1 with an unreachable min_delta: a 6-epoch run stops after epoch 2, keeps epoch 1
-    or 2 as its best, says why in the sidecar, and learned from train-fit only."""
+    or 2 as its best, says why in the sidecar, and learned from train-fit only; with min_epochs 4
+    the same run stops after epoch 4."""
     from learn.config import ModelConfig, TrainConfig
     from learn.train import train
     from test_learn_env import TINY_ENCODER
@@ -222,6 +239,10 @@ def test_classifier_stops_on_a_plateau_and_trains_on_train_fit(tmp_path):
     assert sidecar["best_epoch"] in (1, 2) and sidecar["early_stopping"]["patience_epochs"] == 1
     assert sidecar["dataset"]["train_split"] == "train-fit"
     assert sidecar["dataset"]["split_sizes"]["train"] == split_indices(open_store(store), "train-fit").size
+    later = dataclasses.replace(cfg, out_path=str(tmp_path / "sv-later.pt"), min_epochs=4)
+    sidecar = json.loads(train(later).with_suffix(".json").read_text())
+    assert sidecar["epochs_run"] == 4 and sidecar["stop_reason"] == "plateau"
+    assert sidecar["early_stopping"]["min_epochs"] == 4
 
 
 def test_interrupted_classifier_training_resumes_to_the_same_weights(tmp_path, monkeypatch):
