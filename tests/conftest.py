@@ -19,3 +19,13 @@ def _devices():
 def device(request):
     """A Warp device name: every simulator test runs on each available device."""
     return request.param
+
+
+@pytest.fixture(scope="session")
+def cpu_kernels():
+    """Skips a test whose reference is rendered on the CPU where Warp cannot compile CPU kernels
+    (a Warp build without its LLVM library, as on a GPU host given only the CUDA half)."""
+    import warp as wp
+
+    if not wp.is_cpu_available():
+        pytest.skip("Warp cannot compile CPU kernels here (no LLVM library), so the CPU-made reference cannot be built")

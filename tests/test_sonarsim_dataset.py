@@ -87,7 +87,7 @@ def run_main(args, capsys) -> tuple[int, list[str]]:
 
 
 @pytest.fixture(scope="module")
-def reference(tmp_path_factory) -> Path:
+def reference(tmp_path_factory, cpu_kernels) -> Path:
     """The SMALL store made in one uninterrupted in-process run, 5 targets per launch."""
     path = tmp_path_factory.mktemp("reference") / "ds"
     summary = generate_dataset(SMALL, path, device="cpu", batch_targets=5, shard_targets=SHARDS)

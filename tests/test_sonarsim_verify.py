@@ -26,7 +26,7 @@ def run_cli(*args, cwd):
 
 
 @pytest.fixture(scope="module")
-def good_store(tmp_path_factory) -> Path:
+def good_store(tmp_path_factory, cpu_kernels) -> Path:
     path = tmp_path_factory.mktemp("verify") / "ds"
     generate_dataset(SMALL, path, device="cpu", batch_targets=3, shard_targets=4)
     return path
