@@ -2,7 +2,7 @@
 
 Runs of one classifier that differ only in their options (Double DQN, n-step returns, the
 posterior in the state, the dueling head) are compared by the greedy validation return their
-sidecars record; the best is copied, with its sidecar, to the policy's own name
+sidecars record; the best is copied, with its sidecar and training log, to the policy's own name
 (``policies/vqf-KIND.pt``), and the sidecar then lists every candidate and its return. The test
 split plays no part.
 """
@@ -46,6 +46,11 @@ def select_policy(candidates: list[str | Path], out: str | Path) -> dict[str, An
     sidecar["selection"] = {"rule": "highest val mean return (greedy), ties: first listed", "selected": chosen.path.name,
                             "candidates": {p.path.name: r for p, r in zip(loaded, returns)}}
     text = json.dumps(sidecar, indent=2, default=str) + "\n"
-    # weights and sidecar change together, as every checkpoint's (learn.checkpoint)
-    atomic_write_files({out: chosen.path.read_bytes(), out.with_suffix(".json"): text.encode()})
+    files = {out: chosen.path.read_bytes(), out.with_suffix(".json"): text.encode()}
+    # the chosen run's training log travels with it, so that its curve can be drawn under the new name
+    log = chosen.path.with_name(chosen.path.stem + ".train-log.csv")
+    if log.is_file():
+        files[out.with_name(out.stem + ".train-log.csv")] = log.read_bytes()
+    # weights, sidecar and log change together, as every checkpoint's (learn.checkpoint)
+    atomic_write_files(files)
     return sidecar

@@ -14,12 +14,15 @@
 # (benchmarks/dataset_job.py's JSON and log). Unpack them with `tar xzf` where RUN's parent is.
 # The CUDA tests (`pytest -m gpu`) run beside the classifiers unless GPU_TESTS=0.
 #
-# Every setting of scripts/pipeline.sh passes through (its defaults apply); a run time-boxed to
-# about ten minutes of one GPU, for instance, as planned for a short lease (untimed):
+# Every setting of scripts/pipeline.sh passes through (its defaults apply). This run, time-boxed for
+# a short lease, took 9 min 34 s of one H100 after the dataset job (results/pipeline-h100/):
 #   SEEDS="0 1 2" POLICY_MODELS="gmvatr-avg gmvatr" MAX_EPOCHS=8 \
 #   TRAIN_ARGS="--encoder-blocks 1,1,1,1 --time-limit 250" VQF_TIME_LIMIT=120 VQF_JOBS=6 \
 #   VQF_VARIANTS="double-n3-posterior:--double --n-step 3 --class-probs" \
 #   VQF_ARGS="--exploration-steps 400000 --eval-every 100000" BACK=out bash scripts/pipeline_detached.sh start
+# Its 8-epoch cap was also the length of the cosine schedule, which annealed the classifiers before
+# they learned; a capped run should add --constant-lr to TRAIN_ARGS (and as many epochs as fit, about
+# 24 s each with 15 trainings sharing the card).
 set -uo pipefail
 MODE=${1:?usage: BACK=DIR bash scripts/pipeline_detached.sh start|wait [WAIT_S]}
 WAIT_S=${2:-560}

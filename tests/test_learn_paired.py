@@ -244,19 +244,21 @@ def test_summary_user_errors_exit_2_with_one_line(tmp_path, capsys):
 
 
 def test_select_policy_keeps_the_best_validation_return(tmp_path, capsys):
-    """Of three candidates, the one with the highest val return is copied (weights and sidecar),
-    loads and verifies under its new name, and its sidecar lists every candidate."""
+    """Of three candidates, the one with the highest val return is copied (weights, sidecar and
+    training log), loads and verifies under its new name, and its sidecar lists every candidate."""
     from learn.checkpoint import load_policy_checkpoint
 
     for name, value in (("a", 1.0), ("b", 3.0), ("c", 3.0)):
         save_policy_checkpoint(random_network(seed=len(name) + ord(name)), tmp_path / f"vqf.{name}.pt", provenance={
             "classifier": {"weights_sha256": "x"}, "val_metrics": {"mean_reward": value}})
+        (tmp_path / f"vqf.{name}.train-log.csv").write_text(f"step,val_return\n100,{value}\n")
     assert main(["select-policy", "--candidates", *(str(tmp_path / f"vqf.{n}.pt") for n in "abc"),
                  "--out", str(tmp_path / "vqf.pt")]) == 0
     loaded = load_policy_checkpoint(tmp_path / "vqf.pt")
     assert loaded.sidecar["selection"]["selected"] == "vqf.b.pt"
     assert loaded.sidecar["selection"]["candidates"] == {"vqf.a.pt": 1.0, "vqf.b.pt": 3.0, "vqf.c.pt": 3.0}
     assert (tmp_path / "vqf.pt").read_bytes() == (tmp_path / "vqf.b.pt").read_bytes()
+    assert (tmp_path / "vqf.train-log.csv").read_text() == "step,val_return\n100,3.0\n"
 
 
 def test_view_gcn_can_fly_its_own_vqf():
