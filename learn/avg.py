@@ -108,6 +108,23 @@ class AngularViewGraph(nn.Module):
         delta = wrap_angle_rad(angles_rad[source] - angles_rad[target])
         return torch.stack([delta, positions[target].to(delta.dtype), positions[source].to(delta.dtype)], dim=1)
 
+    def dense_weights(self, angles_rad: torch.Tensor, captured: torch.Tensor) -> torch.Tensor:
+        """The AVG of padded view sets as weight matrices: the same E_ij as :meth:`forward`.
+
+        Args:
+            angles_rad: float [B, K], column c = the c-th captured view's angle [rad].
+            captured: bool [B, K], columns holding a view (a prefix of each row).
+
+        Returns:
+            float [B, K, K], [b, i, j] = E_ij, the weight of the edge j -> i; 0 where i or j is padding.
+        """
+        view_count = angles_rad.shape[1]
+        delta = wrap_angle_rad(angles_rad[:, None, :] - angles_rad[:, :, None])  # [b, i, j] = theta_j - theta_i
+        position = torch.arange(view_count, device=angles_rad.device, dtype=delta.dtype)
+        inputs = torch.stack([delta, position[None, :, None].expand_as(delta), position[None, None, :].expand_as(delta)], dim=3)
+        weights = torch.sigmoid(self.mlp(inputs)).squeeze(-1)
+        return weights * (captured[:, :, None] & captured[:, None, :])
+
     def forward(
         self, angles_rad: torch.Tensor, batch: torch.Tensor, graph_count: int
     ) -> tuple[torch.Tensor, torch.Tensor]:

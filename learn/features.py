@@ -232,10 +232,25 @@ class DeviceFeatures:
             angles_rad: float32 [V], angles from the first contact [rad].
             batch: int64 [V], the set of each row (non-decreasing).
         """
+        features, angles, captured = self.gather_padded(target, rotation, slots)
+        rows = torch.arange(slots.shape[0], device=slots.device)[:, None].expand_as(slots)
+        return features[captured], angles[captured], rows[captured]
+
+    def gather_padded(self, target: torch.Tensor, rotation: torch.Tensor,
+                      slots: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The node tensors of B captured view sets, one row of K per set (for the Q-network).
+
+        Args:
+            target, rotation, slots: as :meth:`gather_nodes`.
+
+        Returns:
+            features: float32 [B, K, F], column c = the c-th captured view (padding: slot 0's row).
+            angles_rad: float32 [B, K], angles from the first contact [rad] (padding: 0).
+            captured: bool [B, K], column c holds a captured view.
+        """
         captured = slots >= 0
         safe = slots.clamp(min=0)
         physical = self.physical_view[rotation[:, None], safe]  # [B, K]
-        features = self.features[target[:, None], physical][captured]
-        angles = self.slot_angles_rad[target[:, None], rotation[:, None], safe][captured]
-        rows = torch.arange(slots.shape[0], device=slots.device)[:, None].expand_as(slots)
-        return features, angles, rows[captured]
+        features = self.features[target[:, None], physical]
+        angles = self.slot_angles_rad[target[:, None], rotation[:, None], safe]
+        return features, angles, captured

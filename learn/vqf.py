@@ -17,7 +17,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from .avg import AngularViewGraph
+from .avg import AngularViewGraph, graph_positions
 
 if TYPE_CHECKING:
     from .features import DeviceFeatures
@@ -111,7 +111,7 @@ class ViewQNetwork(nn.Module):
 
     def forward(self, features: torch.Tensor, angles_rad: torch.Tensor, batch: torch.Tensor, graph_count: int,
                 visited: torch.Tensor, class_probs: torch.Tensor | None = None) -> torch.Tensor:
-        """Q-values, unmasked.
+        """Q-values, unmasked, of graphs given as flat node tensors (put in rows, then :meth:`forward_padded`).
 
         Args:
             features: float32 [V, F], each graph's captured views contiguous, capture order.
@@ -124,11 +124,49 @@ class ViewQNetwork(nn.Module):
         Returns:
             float32 [G, K + 1].
         """
+        view_count = self.config.view_count
+        _, _, positions = graph_positions(batch, graph_count)
+        if positions.numel() and int(positions.max()) >= view_count:
+            raise ValueError(f"a graph has more than K = {view_count} nodes")
+        padded = features.new_zeros(graph_count, view_count, features.shape[1])
+        padded[batch, positions] = features
+        angles = angles_rad.new_zeros(graph_count, view_count)
+        angles[batch, positions] = angles_rad
+        captured = torch.zeros(graph_count, view_count, dtype=torch.bool, device=features.device)
+        captured[batch, positions] = True
+        return self.forward_padded(padded, angles, captured, visited, class_probs)
+
+    def forward_padded(self, features: torch.Tensor, angles_rad: torch.Tensor, captured: torch.Tensor,
+                       visited: torch.Tensor, class_probs: torch.Tensor | None = None) -> torch.Tensor:
+        """Q-values, unmasked, of graphs given one row of K nodes each.
+
+        With at most K = 6 nodes a graph, the GCNConv is computed as batched K x K matrices,
+        ``D^-1/2 E D^-1/2 (X W^T) + b`` with D the in-degree (row sums of E, self loops included),
+        which is GCNConv's ``normalize=True`` without added self loops: the same function as its
+        message passing (tested), in a few batched products instead of gathers and scatters per edge.
+
+        Args:
+            features: float32 [G, K, F], column c = the c-th captured view (padding: any values).
+            angles_rad: float32 [G, K], angles from the first contact [rad].
+            captured: bool [G, K], columns holding a view (a prefix of each row, at least one).
+            visited: bool [G, K], captured slots.
+            class_probs: float32 [G, C], required when ``config.class_prob_input``.
+
+        Returns:
+            float32 [G, K + 1].
+        """
         x = (features - self.feature_mean) / self.feature_scale
-        x = torch.cat([x, torch.cos(angles_rad)[:, None], torch.sin(angles_rad)[:, None]], dim=1)
-        edge_index, edge_weight = self.avg(angles_rad, batch, graph_count)
-        nodes = torch.relu(self.conv(x, edge_index, edge_weight))
-        graph = [*_mean_max_pool(nodes, batch, graph_count), visited.float()]
+        x = torch.cat([x, torch.cos(angles_rad)[..., None], torch.sin(angles_rad)[..., None]], dim=2)
+        weights = self.avg.dense_weights(angles_rad, captured)  # [G, i, j]
+        degree = weights.sum(2)
+        inv_sqrt = torch.where(degree > 0, degree.clamp(min=1e-30).rsqrt(), torch.zeros_like(degree))
+        norm = inv_sqrt[:, :, None] * weights * inv_sqrt[:, None, :]
+        mask = captured[:, :, None].to(x.dtype)
+        # GCNConv's own parameters (its weight and bias), so that checkpoints keep their keys.
+        nodes = torch.relu(norm @ self.conv.lin(x) + self.conv.bias) * mask
+        mean = nodes.sum(1) / mask.sum(1).clamp(min=1)
+        # Node states are ReLU outputs (>= 0) and padding is 0, so padding changes no maximum.
+        graph = [mean, nodes.amax(1), visited.float()]
         if self.config.class_prob_input:
             if class_probs is None:
                 raise ValueError("this Q-network takes the classifier's probabilities: pass class_probs")
@@ -141,23 +179,12 @@ class ViewQNetwork(nn.Module):
         return self.value(hidden) + advantage - advantage.mean(dim=1, keepdim=True)
 
 
-def _mean_max_pool(nodes: torch.Tensor, batch: torch.Tensor, graph_count: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """Per-graph mean and max of node states [V, H] -> ([G, H], [G, H]); every graph has a node."""
-    counts = torch.zeros(graph_count, device=nodes.device, dtype=nodes.dtype).index_add_(
-        0, batch, torch.ones_like(batch, dtype=nodes.dtype))
-    mean = torch.zeros(graph_count, nodes.shape[1], device=nodes.device, dtype=nodes.dtype).index_add_(
-        0, batch, nodes) / counts.clamp(min=1)[:, None]
-    # Node states are ReLU outputs (>= 0), so starting the max from 0 changes nothing.
-    maximum = torch.zeros_like(mean).scatter_reduce(0, batch[:, None].expand_as(nodes), nodes, reduce="amax")
-    return mean, maximum
-
-
 def state_q_values(network: ViewQNetwork, data: DeviceFeatures, target: torch.Tensor, rotation: torch.Tensor,
                    slots: torch.Tensor, probs: torch.Tensor | None = None) -> torch.Tensor:
     """Unmasked Q-values [B, K + 1] of B states given as (target, rotation, slots [B, K], probs [B, C])."""
-    features, angles, batch = data.gather_nodes(target, rotation, slots)
+    features, angles, captured = data.gather_padded(target, rotation, slots)
     visited = visited_from_slots(slots, data.view_count)
-    return network(features, angles, batch, slots.shape[0], visited, probs)
+    return network.forward_padded(features, angles, captured, visited, probs)
 
 
 def visited_from_slots(slots: torch.Tensor, view_count: int) -> torch.Tensor:
@@ -192,9 +219,9 @@ def greedy_action(network: ViewQNetwork, features: torch.Tensor, angles_rad: tor
 def greedy_state_actions(network: ViewQNetwork, data: DeviceFeatures, target: torch.Tensor, rotation: torch.Tensor,
                          slots: torch.Tensor, probs: torch.Tensor | None = None) -> torch.Tensor:
     """:func:`greedy_action` of B states given as (target, rotation, slots [B, K], probs [B, C]): int64 [B]."""
-    features, angles, batch = data.gather_nodes(target, rotation, slots)
+    features, angles, captured = data.gather_padded(target, rotation, slots)
     visited = visited_from_slots(slots, data.view_count)
-    return greedy_action(network, features, angles, batch, slots.shape[0], visited, probs)
+    return masked_q_values(network.forward_padded(features, angles, captured, visited, probs), visited).argmax(1)
 
 
 def greedy_actions(network: ViewQNetwork):

@@ -14,7 +14,7 @@ from learn.checkpoint import load_policy_checkpoint, save_policy_checkpoint
 from learn.dqn import DQNConfig, linear_schedule, random_valid_actions, train_dqn
 from learn.features import DeviceFeatures, all_episodes
 from learn.rollouts import VectorViewSelectionEnv, run_episodes
-from learn.vqf import QNetworkConfig, ViewQNetwork, greedy_actions, masked_q_values, state_q_values
+from learn.vqf import QNetworkConfig, ViewQNetwork, greedy_actions, masked_q_values, state_q_values, visited_from_slots
 from learn.errors import CheckpointError, ConfigError
 from learn.replay import ReplayBuffer
 from test_learn_data import one_torch_thread  # noqa: F401  (autouse fixture)
@@ -99,6 +99,67 @@ def test_checkpoint_round_trip_and_corruption(tmp_path):
     (tmp_path / "c.json").write_text(json.dumps({"format": "learn.checkpoint/1"}))
     with pytest.raises(CheckpointError, match="classifier checkpoint"):
         load_policy_checkpoint(tmp_path / "c.json")
+
+
+@pytest.mark.parametrize("options", [{}, {"class_prob_input": True, "dueling": True}])
+def test_padded_q_network_is_gcnconv_message_passing(options):
+    """The Q-network's batched K x K convolution gives GCNConv's message passing over the AVG's
+    edges (torch_geometric, normalize=True, no added self loops), mean and max pooled: the same
+    Q-values and the same gradients, for view sets of every size and order."""
+    from learn.avg import wrap_angle_rad
+
+    torch.manual_seed(3)
+    config = QNetworkConfig(feature_dim=8, view_count=K, class_count=5, hidden=16, **options)
+    network = ViewQNetwork(config)
+    data = DeviceFeatures(random_table(target_count=40, seed=4, jitter_rad=0.3))
+    generator = torch.Generator().manual_seed(5)
+    count = 300
+    target = torch.randint(40, (count,), generator=generator)
+    rotation = torch.randint(K, (count,), generator=generator)
+    sizes = torch.randint(1, K + 1, (count,), generator=generator)
+    order = torch.stack([torch.cat([torch.zeros(1, dtype=torch.long), 1 + torch.randperm(K - 1, generator=generator)])
+                         for _ in range(count)])
+    slots = torch.where(torch.arange(K)[None, :] < sizes[:, None], order, torch.full_like(order, -1))
+    probs = torch.softmax(torch.randn(count, 5, generator=generator), 1) if config.class_prob_input else None
+    visited = visited_from_slots(slots, K)
+
+    def reference() -> torch.Tensor:
+        features, angles, batch = data.gather_nodes(target, rotation, slots)
+        x = (features - network.feature_mean) / network.feature_scale
+        x = torch.cat([x, torch.cos(angles)[:, None], torch.sin(angles)[:, None]], dim=1)
+        edge_index, edge_weight = network.avg(angles, batch, count)
+        nodes = torch.relu(network.conv(x, edge_index, edge_weight))  # torch_geometric's GCNConv.forward
+        sizes_f = torch.bincount(batch, minlength=count).float()[:, None]
+        mean = torch.zeros(count, nodes.shape[1]).index_add_(0, batch, nodes) / sizes_f
+        maximum = torch.stack([nodes[batch == g].amax(0) for g in range(count)])
+        graph = [mean, maximum, visited.float()] + ([probs] if probs is not None else [])
+        hidden = torch.relu(network.fc1(torch.cat(graph, 1)))
+        advantage = network.fc2(hidden)
+        if network.value is None:
+            return advantage
+        return network.value(hidden) + advantage - advantage.mean(1, keepdim=True)
+
+    expected = reference()
+    padded = state_q_values(network, data, target, rotation, slots, probs)
+    flat = network(*data.gather_nodes(target, rotation, slots), count, visited, probs)
+    assert torch.allclose(padded, expected, atol=1e-5, rtol=1e-5)
+    assert torch.allclose(flat, expected, atol=1e-5, rtol=1e-5)
+    # Edge weights: the padded matrix holds the sparse edge list's values, 0 across padding.
+    features, angles, captured = data.gather_padded(target, rotation, slots)
+    weights = network.avg.dense_weights(angles, captured)
+    assert (weights[~(captured[:, :, None] & captured[:, None, :])] == 0).all()
+    assert torch.allclose(weights[0, 0, 0], torch.sigmoid(network.avg.mlp(torch.tensor([0.0, 0.0, 0.0]))).squeeze())
+    if int(sizes[0]) > 1:
+        delta = wrap_angle_rad(angles[0, 1] - angles[0, 0])  # edge 1 -> 0: theta_1 - theta_0, i = 0, j = 1
+        assert torch.allclose(weights[0, 0, 1], torch.sigmoid(network.avg.mlp(torch.stack([delta, torch.tensor(0.0), torch.tensor(1.0)]))).squeeze())
+    # The same gradients for every parameter.
+    grads = []
+    for q in (lambda: state_q_values(network, data, target, rotation, slots, probs), reference):
+        network.zero_grad()
+        (q() * torch.linspace(-1, 1, K + 1)).sum().backward()
+        grads.append([parameter.grad.clone() for parameter in network.parameters()])
+    for padded_grad, reference_grad in zip(*grads):
+        assert torch.allclose(padded_grad, reference_grad, atol=1e-5, rtol=1e-4)
 
 
 def test_masking_never_selects_a_captured_slot():
