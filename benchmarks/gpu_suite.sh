@@ -2,9 +2,9 @@
 # The GPU figures of benchmarks/RESULTS.md in one call, each step's files in OUT as soon as it ends
 # (a machine taken back mid-call still returns what was done):
 #
-#   bash benchmarks/gpu_suite.sh OUT            # dataset jobs, host staging, throughput, GPU tests (~4 min on an H100)
+#   bash benchmarks/gpu_suite.sh OUT            # dataset jobs, host staging, throughput, V-QF, GPU tests (~6 min on an H100)
 #   bash benchmarks/gpu_suite.sh OUT swath      # and the whole-survey swath benchmark
-#   DEVICE=cpu TARGETS=8 THROUGHPUT_VIEWS=12 THROUGHPUT_BATCH=12 bash benchmarks/gpu_suite.sh /tmp/s   # a CPU smoke run
+#   DEVICE=cpu TARGETS=8 THROUGHPUT_VIEWS=12 THROUGHPUT_BATCH=12 VQF_SECONDS=10 bash benchmarks/gpu_suite.sh /tmp/s   # a CPU smoke run
 #
 # OUT/suite.log says when each step began and ended and its exit status; OUT/<step>.log is the
 # step's output. Copy the JSON files into benchmarks/results and run benchmarks/make_results.py.
@@ -37,6 +37,9 @@ step dataset-calibrated python benchmarks/dataset_job.py --targets "$TARGETS" --
   --difficulty calibrated --out-dir "$OUT"
 step throughput-physical python benchmarks/throughput.py --device "$DEVICE" --views "$THROUGHPUT_VIEWS" \
   --batch "$THROUGHPUT_BATCH" --sweeps query --difficulty physical --json "$OUT/throughput-physical.json"
+# V-QF gradient steps per second, one run alone and six sharing the device (the pipeline's V-QF stage).
+step vqf python benchmarks/vqf_throughput.py --device "$DEVICE" --seconds "${VQF_SECONDS:-40}" --concurrency 1 6 \
+  --flags "--double --n-step 3 --class-probs" --out "$OUT"
 if [ "$EXTRA" = swath ]; then
   step swath python benchmarks/swath.py --device "$DEVICE" --out "$OUT/swath"
 fi

@@ -9,14 +9,16 @@ targets, K = 6, F = 96) with a randomly initialised GMVATR + AVG head as the fro
 cost of a step does not depend on what the features mean. Every run stops at its time limit, so
 the sidecar's gradient steps over its wall time is the rate. ``--concurrency`` starts that many
 runs at once as separate processes, as ``scripts/pipeline.sh`` does. Writes
-``OUT/vqf_throughput.json`` and ``.md`` after every concurrency level, with the time 10^5 gradient
-steps would take at that rate.
+``OUT/vqf_throughput_<cpu, h100, ...>.json`` and ``.md`` after every concurrency level, with the
+time 10^5 gradient steps would take at that rate.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -89,11 +91,24 @@ def _level(args: argparse.Namespace, count: int, folder: Path) -> dict:
             "device": sidecars[0]["device"]}
 
 
-def _write(out: Path, record: dict) -> None:
+def _device_names(device: str) -> tuple[str, str]:
+    """The device's name and the file suffix: ('NVIDIA H100 80GB HBM3', 'h100'), or the CPU's model and 'cpu'."""
+    import torch
+
+    from sonarsim.provenance import cpu_model
+
+    if not device.startswith("cuda"):
+        return f"{cpu_model()} ({os.cpu_count()} cores)", "cpu"
+    name = torch.cuda.get_device_name(torch.device(device))
+    found = re.search(r"\b([a-z]{1,2}\d{2,4})\b", name.lower())
+    return name, found.group(1) if found else "cuda"
+
+
+def _write(out: Path, record: dict, suffix: str) -> None:
     from sonarsim.atomic import atomic_write_json, atomic_write_text
 
-    atomic_write_json(out / "vqf_throughput.json", record)
-    lines = [f"## V-QF training throughput ({record['device']}, commit {record['commit'][:7]}, {record['date_utc']})", "",
+    atomic_write_json(out / f"vqf_throughput_{suffix}.json", record)
+    lines = [f"## V-QF training throughput ({record['device_name']}, commit {record['commit'][:7]}, {record['date_utc']})", "",
              f"`{record['command']}`: each run {record['seconds']} s, flags `{record['flags'] or 'none'}`.", "",
              "| runs at once | gradient steps/s per run | all runs | minutes for 10^5 steps per run |",
              "| ---: | ---: | ---: | ---: |"]
@@ -101,7 +116,7 @@ def _write(out: Path, record: dict) -> None:
         each = level["gradient_steps_per_s_each"]
         lines.append(f"| {level['concurrency']} | {min(each):.1f} to {max(each):.1f} | "
                      f"{level['gradient_steps_per_s_total']:.1f} | {level['minutes_for_1e5_steps_each']:.1f} |")
-    atomic_write_text(out / "vqf_throughput.md", "\n".join(lines) + "\n")
+    atomic_write_text(out / f"vqf_throughput_{suffix}.md", "\n".join(lines) + "\n")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -122,8 +137,9 @@ def main(argv: list[str] | None = None) -> int:
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    device_name, suffix = _device_names(args.device)
     record = {"command": "python benchmarks/vqf_throughput.py " + " ".join(argv if argv is not None else sys.argv[1:]),
-              "seconds": args.seconds, "flags": args.flags,
+              "seconds": args.seconds, "flags": args.flags, "device_name": device_name,
               **provenance_record(device=None, argv=sys.argv), "levels": []}
     for count in args.concurrency:
         started = time.perf_counter()
@@ -132,7 +148,7 @@ def main(argv: list[str] | None = None) -> int:
         level["wall_s"] = round(time.perf_counter() - started, 1)
         record["levels"].append(level)
         record["device"] = level["device"]
-        _write(out, record)
+        _write(out, record, suffix)
         print(f"{count} at once: {level['gradient_steps_per_s_total']:.1f} gradient steps/s in all, "
               f"{level['minutes_for_1e5_steps_each']:.1f} min for 1e5 per run", flush=True)
     return 0
