@@ -78,8 +78,11 @@ def _rate(log: Path) -> float:
 
 
 def _level(args: argparse.Namespace, count: int, folder: Path) -> dict:
+    # One math thread a run, as scripts/pipeline.sh runs them (more would oversubscribe the cores).
+    env = {**os.environ, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1")}
     processes = [subprocess.Popen([sys.executable, __file__, "--worker", str(folder), "--seed", str(seed),
-                                   "--seconds", str(args.seconds), "--device", args.device, "--flags", args.flags])
+                                   "--seconds", str(args.seconds), "--device", args.device, "--flags", args.flags],
+                                  env=env)
                  for seed in range(count)]
     if any(process.wait() != 0 for process in processes):
         raise SystemExit(f"error: a run at concurrency {count} failed")
