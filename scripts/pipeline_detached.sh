@@ -6,12 +6,17 @@
 #   BACK=out bash scripts/pipeline_detached.sh start 560   # time the dataset job (its store kept for
 #                                                          # the pipeline), start the pipeline, wait
 #   BACK=out bash scripts/pipeline_detached.sh wait 560    # a later command: wait again, pack again
+#   BACK=out bash scripts/pipeline_detached.sh more        # the pieces of the last pack not yet sent
 #
-# Each waits until the pipeline is done or WAIT_S seconds (default 560) have passed, then writes
-# BACK/run.tgz (RUN without feature tables and resume states), BACK/feat0.tgz (seed 0's test tables,
-# which scripts/ship_assets.sh needs), BACK/bank.tgz (the survey-view bank of seed 0's SV classifier,
-# `planning survey-views`, made beside V-QF), BACK/logs.tgz and, from `start`, BACK/dataset.tgz
-# (benchmarks/dataset_job.py's JSON and log). Unpack them with `tar xzf` where RUN's parent is.
+# Each waits until the pipeline is done or WAIT_S seconds (default 560) have passed, then packs
+# RUN without feature tables and resume states into pieces of 15 MiB (run.tgz.part-*; with three
+# seeds the run is about 75 MB, most of it the per-target test evaluations) and writes into BACK
+# BACK/feat0.tgz (seed 0's test tables, which scripts/ship_assets.sh needs), BACK/bank.tgz (the
+# survey-view bank of seed 0's SV classifier, `planning survey-views`, made beside V-QF),
+# BACK/logs.tgz, from `start` BACK/dataset.tgz (benchmarks/dataset_job.py's JSON and log), and as
+# many pieces as fit in BACK_MB MiB (default 45, under what one call brings back); BACK/pending.txt
+# lists the rest, which `more` sends. Unpack with `cat run.tgz.part-* | tar xzf -` where RUN's
+# parent is, and `tar xzf` the others.
 # The CUDA tests (`pytest -m gpu`) run beside the classifiers unless GPU_TESTS=0.
 #
 # Every setting of scripts/pipeline.sh passes through (its defaults apply). This run, time-boxed for
@@ -24,7 +29,7 @@
 # they learned; a capped run should add --constant-lr to TRAIN_ARGS (and as many epochs as fit, about
 # 24 s each with 15 trainings sharing the card).
 set -uo pipefail
-MODE=${1:?usage: BACK=DIR bash scripts/pipeline_detached.sh start|wait [WAIT_S]}
+MODE=${1:?usage: BACK=DIR bash scripts/pipeline_detached.sh start|wait|more [WAIT_S]}
 WAIT_S=${2:-560}
 BACK=${BACK:?set BACK to the folder that comes back}
 export DATA=${DATA:-/tmp/pipeline-store} RUN=${RUN:-/tmp/pipeline-run}
@@ -36,12 +41,35 @@ mkdir -p "$BACK"
 pack() {
   [ -d "$RUN" ] || return 0
   local parent name; parent=$(dirname "$RUN"); name=$(basename "$RUN")
-  tar czf "$BACK/run.tgz.tmp" --exclude='*.resume.pt' --exclude='*.npz' -C "$parent" "$name" && mv "$BACK/run.tgz.tmp" "$BACK/run.tgz"
+  rm -f "$WORK"/run.tgz.part-* "$BACK"/run.tgz.part-*
+  tar czf - --exclude='*.resume.pt' --exclude='*.npz' -C "$parent" "$name" | split -b 15M - "$WORK/run.tgz.part-"
   if ls "$RUN"/seed0/features/*.test-features.npz > /dev/null 2>&1; then
     (cd "$parent" && tar czf "$BACK/feat0.tgz" "$name"/seed0/features/*.test-features.npz)
   fi
   (cd "$WORK" && tar czf "$BACK/logs.tgz" ./*.log)
   if [ -f "$WORK/sv.survey-views.npz" ]; then (cd "$WORK" && tar czf "$BACK/bank.tgz" sv.survey-views.npz survey_views.md); fi
+  ls "$WORK"/run.tgz.part-* > "$WORK/pending.txt"
+  send_pieces
+}
+
+send_pieces() {  # copy pending pieces into BACK while BACK stays within BACK_MB MiB
+  local budget=$(( ${BACK_MB:-45} * 1024 * 1024 )) used piece rest=()
+  [ -f "$WORK/pending.txt" ] || { echo "nothing pending: run start or wait first" >&2; return 1; }
+  used=$(du -sb "$BACK" | cut -f1)
+  while read -r piece; do
+    if [ ${#rest[@]} -eq 0 ] && [ $(( used + $(stat -c %s "$piece") )) -le "$budget" ]; then
+      cp "$piece" "$BACK/"; used=$(( used + $(stat -c %s "$piece") ))
+    else
+      rest+=("$piece")
+    fi
+  done < "$WORK/pending.txt"
+  printf '%s\n' "${rest[@]}" | sed '/^$/d' > "$WORK/pending.txt"
+  if [ -s "$WORK/pending.txt" ]; then
+    sed 's|.*/||' "$WORK/pending.txt" > "$BACK/pending.txt"
+    echo "pieces still to send (\`$0 more\`): $(tr '\n' ' ' < "$BACK/pending.txt")"
+  else
+    rm -f "$BACK/pending.txt"
+  fi
 }
 
 bank() {  # the survey-view bank of seed 0's SV classifier, from an assets folder of seed 0's files
@@ -87,6 +115,7 @@ case $MODE in
     setsid nohup bash "$0" work > "$WORK/work.log" 2>&1 < /dev/null &
     wait_and_pack ;;
   wait) wait_and_pack ;;
+  more) send_pieces; ls -l "$BACK" ;;
   work) work ;;
-  *) echo "error: unknown mode $MODE (start, wait)" >&2; exit 2 ;;
+  *) echo "error: unknown mode $MODE (start, wait, more)" >&2; exit 2 ;;
 esac
