@@ -28,7 +28,6 @@ from __future__ import annotations
 import argparse
 import logging
 import os
-import re
 import runpy
 import shutil
 import sys
@@ -65,14 +64,6 @@ def device_name(device: str) -> str:
     if device.startswith("cuda"):
         return wp.get_device(device).name
     return f"{cpu_model()} ({os.cpu_count()} cores)"
-
-
-def short_name(device: str, name: str) -> str:
-    """'h100', 'h200', ... from a GPU's name; 'cpu' for the CPU."""
-    if not device.startswith("cuda"):
-        return "cpu"
-    found = re.search(r"\b([a-z]{1,2}\d{2,4})\b", name.lower())
-    return found.group(1) if found else "cuda"
 
 
 def job_record(args, summary, wall_s: float, device: str) -> dict:
@@ -163,7 +154,9 @@ def main(argv=None) -> int:
         record = job_record(args, summary, wall_s, device)
         record["warmup_s"] = round(warmup_s, 3)
         preset = "" if args.difficulty == DEFAULT_DIFFICULTY else f"_{args.difficulty}"
-        out = args.out_dir / f"dataset_{short_name(device, record['device_name'])}{preset}.json"
+        from sonarsim.provenance import device_short_name
+
+        out = args.out_dir / f"dataset_{device_short_name(device, record['device_name'])}{preset}.json"
         save(record, out)
         began = time.perf_counter()
         report = verify_dataset(store, samples=3, device=device)

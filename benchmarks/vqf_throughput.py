@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import re
 import subprocess
 import sys
 import tempfile
@@ -98,13 +97,12 @@ def _device_names(device: str) -> tuple[str, str]:
     """The device's name and the file suffix: ('NVIDIA H100 80GB HBM3', 'h100'), or the CPU's model and 'cpu'."""
     import torch
 
-    from sonarsim.provenance import cpu_model
+    from sonarsim.provenance import cpu_model, device_short_name
 
     if not device.startswith("cuda"):
         return f"{cpu_model()} ({os.cpu_count()} cores)", "cpu"
     name = torch.cuda.get_device_name(torch.device(device))
-    found = re.search(r"\b([a-z]{1,2}\d{2,4})\b", name.lower())
-    return name, found.group(1) if found else "cuda"
+    return name, device_short_name(device, name)
 
 
 def _write(out: Path, record: dict, suffix: str) -> None:

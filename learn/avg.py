@@ -84,6 +84,11 @@ def fully_connected_edges(batch: torch.Tensor, graph_count: int) -> tuple[torch.
     return torch.stack([source, target]), positions
 
 
+def _mlp_inputs(delta_rad: torch.Tensor, target_position: torch.Tensor, source_position: torch.Tensor) -> torch.Tensor:
+    """The edge MLP's input [..., 3] of edges j -> i: (wrap(theta_j - theta_i), i, j), any leading shape."""
+    return torch.stack([delta_rad, target_position, source_position], dim=-1)
+
+
 class AngularViewGraph(nn.Module):
     """Edge weights from wrapped angle differences [rad] and within-graph slots.
 
@@ -106,7 +111,7 @@ class AngularViewGraph(nn.Module):
         """MLP inputs [E, 3]: (wrap(theta_j - theta_i), i, j) for each edge j -> i."""
         source, target = edge_index
         delta = wrap_angle_rad(angles_rad[source] - angles_rad[target])
-        return torch.stack([delta, positions[target].to(delta.dtype), positions[source].to(delta.dtype)], dim=1)
+        return _mlp_inputs(delta, positions[target].to(delta.dtype), positions[source].to(delta.dtype))
 
     def dense_weights(self, angles_rad: torch.Tensor, captured: torch.Tensor) -> torch.Tensor:
         """The AVG of padded view sets as weight matrices: the same E_ij as :meth:`forward`.
@@ -121,7 +126,7 @@ class AngularViewGraph(nn.Module):
         view_count = angles_rad.shape[1]
         delta = wrap_angle_rad(angles_rad[:, None, :] - angles_rad[:, :, None])  # [b, i, j] = theta_j - theta_i
         position = torch.arange(view_count, device=angles_rad.device, dtype=delta.dtype)
-        inputs = torch.stack([delta, position[None, :, None].expand_as(delta), position[None, None, :].expand_as(delta)], dim=3)
+        inputs = _mlp_inputs(delta, position[None, :, None].expand_as(delta), position[None, None, :].expand_as(delta))
         weights = torch.sigmoid(self.mlp(inputs)).squeeze(-1)
         return weights * (captured[:, :, None] & captured[:, None, :])
 

@@ -53,12 +53,13 @@ pack() {
 }
 
 send_pieces() {  # copy pending pieces into BACK while BACK stays within BACK_MB MiB
-  local budget=$(( ${BACK_MB:-45} * 1024 * 1024 )) used piece rest=()
+  local budget=$(( ${BACK_MB:-45} * 1024 * 1024 )) used piece size rest=()
   [ -f "$WORK/pending.txt" ] || { echo "nothing pending: run start or wait first" >&2; return 1; }
   used=$(du -sb "$BACK" | cut -f1)
   while read -r piece; do
-    if [ ${#rest[@]} -eq 0 ] && [ $(( used + $(stat -c %s "$piece") )) -le "$budget" ]; then
-      cp "$piece" "$BACK/"; used=$(( used + $(stat -c %s "$piece") ))
+    size=$(stat -c %s "$piece")
+    if [ ${#rest[@]} -eq 0 ] && [ $(( used + size )) -le "$budget" ]; then
+      cp "$piece" "$BACK/"; used=$(( used + size ))
     else
       rest+=("$piece")
     fi

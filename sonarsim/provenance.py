@@ -7,6 +7,7 @@ machine's) may have no ``.git`` or a stale one. With neither, the commit is ``"u
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 from pathlib import Path
 
@@ -42,6 +43,14 @@ def cpu_model() -> str:
     except OSError:
         pass
     return platform.processor() or platform.machine()
+
+
+def device_short_name(device: str, name: str) -> str:
+    """'h100', 'h200', ... from a GPU's name (for result file names); 'cpu' for the CPU."""
+    if not device.startswith("cuda"):
+        return "cpu"
+    found = re.search(r"\b([a-z]{1,2}\d{2,4})\b", name.lower())
+    return found.group(1) if found else "cuda"
 
 
 def _version(package: str) -> str | None:
