@@ -17,7 +17,8 @@
 # many pieces as fit in BACK_MB MiB (default 45, under what one call brings back); BACK/pending.txt
 # lists the rest, which `more` sends. Unpack with `cat run.tgz.part-* | tar xzf -` where RUN's
 # parent is, and `tar xzf` the others.
-# The CUDA tests (`pytest -m gpu`) run beside the classifiers unless GPU_TESTS=0.
+# The CUDA tests (`pytest -m gpu`) run beside the classifiers unless GPU_TESTS=0. LAST_STAGE=features
+# stops after the feature tables and the bank (the policies then run in a later lease).
 #
 # Every setting of scripts/pipeline.sh passes through (its defaults apply). This run, time-boxed for
 # a short lease, took 9 min 34 s of one H100 after the dataset job (results/pipeline-h100/):
@@ -92,7 +93,9 @@ work() {  # the detached job
   STAGES="classifiers evaluate features" bash scripts/pipeline.sh
   echo "work: feature tables done $(date -u +%T)" >> "$WORK/times.log"
   bank &
-  STAGES="policies compare summary" bash scripts/pipeline.sh
+  # LAST_STAGE=features ends the job here (a lease split in two: the policies go in a later one,
+  # which restores this run with RESTORE_DIR and re-exports the feature tables)
+  [ "${LAST_STAGE:-summary}" = features ] || STAGES="policies compare summary" bash scripts/pipeline.sh
   wait
   echo "work: done $(date -u +%T)" >> "$WORK/times.log"; touch "$WORK/DONE"
 }
