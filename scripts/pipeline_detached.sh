@@ -92,7 +92,7 @@ work() {  # the detached job
   fi
   STAGES="classifiers evaluate features" bash scripts/pipeline.sh
   echo "work: feature tables done $(date -u +%T)" >> "$WORK/times.log"
-  bank &
+  [ "${BANK:-1}" = 0 ] || bank &   # BANK=0: no bank here (make it elsewhere, `planning survey-views`)
   # LAST_STAGE=features ends the job here (a lease split in two: the policies go in a later one,
   # which restores this run with RESTORE_DIR and re-exports the feature tables)
   [ "${LAST_STAGE:-summary}" = features ] || STAGES="policies compare summary" bash scripts/pipeline.sh
