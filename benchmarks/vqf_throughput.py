@@ -1,6 +1,6 @@
 """V-QF gradient steps per second on one device, alone and with several runs sharing it.
 
-    python benchmarks/vqf_throughput.py --device cuda --seconds 60 --concurrency 1 3 9 --out benchmarks/results
+    python benchmarks/vqf_throughput.py --device cuda --seconds 60 --concurrency 1 3 9 --groups 9 --out benchmarks/results
 
 Each run is :func:`learn.dqn.train_dqn` at the pipeline's settings (256 environments, 8 gradient
 steps per iteration, batch 1024; ``--flags`` adds a variant's options, e.g. ``--double --n-step 3``)
@@ -8,7 +8,8 @@ on seeded random features of the default size (1,400 policy-training targets, 80
 targets, K = 6, F = 96) with a randomly initialised GMVATR + AVG head as the frozen classifier: the
 cost of a step does not depend on what the features mean. Every run stops at its time limit, so
 the sidecar's gradient steps over its wall time is the rate. ``--concurrency`` starts that many
-runs at once as separate processes, as ``scripts/pipeline.sh`` does. Writes
+runs at once as separate processes; ``--groups`` trains that many runs in one process as one batched
+group (:mod:`learn.dqn_group`), as ``scripts/pipeline.sh`` does (one group per variant). Writes
 ``OUT/vqf_throughput_<cpu, h100, ...>.json`` and ``.md`` after every concurrency level, with the
 time 10^5 gradient steps would take at that rate.
 """
@@ -44,24 +45,33 @@ def _tables(seed: int):
 
 
 def worker(args: argparse.Namespace) -> None:
-    """One timed run (a subprocess of :func:`main`); its sidecar is the result."""
+    """One timed process of ``args.group`` runs (a subprocess of :func:`main`); the sidecars are the result."""
     import torch
 
     from learn.config import EncoderConfig, ModelConfig
     from learn.dqn import DQNConfig, train_dqn
+    from learn.dqn_group import GroupMember, train_dqn_group
     from learn.factory import build_model
 
-    torch.manual_seed(args.seed)
-    classifier = build_model(ModelConfig(kind="gmvatr-avg", encoder=EncoderConfig(stage_blocks=(1, 1, 1, 1)))).eval()
     flags = args.flags.split()
+    seeds = range(args.seed, args.seed + args.group)
     # A short random warm-up and frequent log rows: the rate is read from the rows after learning starts.
-    cfg = DQNConfig(gradient_steps=10**7, time_limit_s=args.seconds, plateau_patience=None, device=args.device,
-                    learning_starts=2048, log_every_steps=256 * 5,
-                    seed=args.seed, progress=False, double_dqn="--double" in flags,
-                    n_step=int(flags[flags.index("--n-step") + 1]) if "--n-step" in flags else 1,
-                    class_prob_input="--class-probs" in flags)
-    train_data, val_data = _tables(args.seed)
-    train_dqn(cfg, train_data, val_data, classifier, out_path=Path(args.worker) / f"run{args.seed}.pt")
+    cfgs = [DQNConfig(gradient_steps=10**7, time_limit_s=args.seconds, plateau_patience=None, device=args.device,
+                      learning_starts=2048, log_every_steps=256 * 5,
+                      seed=seed, progress=False, double_dqn="--double" in flags,
+                      n_step=int(flags[flags.index("--n-step") + 1]) if "--n-step" in flags else 1,
+                      class_prob_input="--class-probs" in flags) for seed in seeds]
+    members = []
+    for seed in seeds:
+        torch.manual_seed(seed)
+        classifier = build_model(ModelConfig(kind="gmvatr-avg", encoder=EncoderConfig(stage_blocks=(1, 1, 1, 1)))).eval()
+        train_data, val_data = _tables(seed)
+        members.append(GroupMember(train_data, val_data, classifier, Path(args.worker) / f"run{seed}.pt"))
+    if args.group == 1:
+        member = members[0]
+        train_dqn(cfgs[0], member.train_data, member.val_data, member.classifier, out_path=member.out_path)
+    else:
+        train_dqn_group(cfgs, members)
 
 
 def _rate(log: Path) -> float:
@@ -76,21 +86,22 @@ def _rate(log: Path) -> float:
     return (int(last["gradient_steps"]) - int(first["gradient_steps"])) / (float(last["wall_s"]) - float(first["wall_s"]))
 
 
-def _level(args: argparse.Namespace, count: int, folder: Path) -> dict:
-    # One math thread a run, as scripts/pipeline.sh runs them (more would oversubscribe the cores).
+def _level(args: argparse.Namespace, processes: int, group: int, folder: Path) -> dict:
+    # One math thread a process, as scripts/pipeline.sh runs them (more would oversubscribe the cores).
     env = {**os.environ, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1")}
-    processes = [subprocess.Popen([sys.executable, __file__, "--worker", str(folder), "--seed", str(seed),
-                                   "--seconds", str(args.seconds), "--device", args.device, "--flags", args.flags],
-                                  env=env)
-                 for seed in range(count)]
-    if any(process.wait() != 0 for process in processes):
-        raise SystemExit(f"error: a run at concurrency {count} failed")
-    sidecars = [json.loads((folder / f"run{seed}.json").read_text()) for seed in range(count)]
-    rates = [_rate(folder / f"run{seed}.train-log.csv") for seed in range(count)]
-    return {"concurrency": count, "gradient_steps_per_s_each": rates,
-            "gradient_steps_per_s_total": float(sum(rates)),
-            "minutes_for_1e5_steps_each": 1e5 / min(rates) / 60.0,
-            "device": sidecars[0]["device"]}
+    starts = [process * group for process in range(processes)]
+    children = [subprocess.Popen([sys.executable, __file__, "--worker", str(folder), "--seed", str(start),
+                                  "--group", str(group), "--seconds", str(args.seconds), "--device", args.device,
+                                  "--flags", args.flags], env=env)
+                for start in starts]
+    if any(child.wait() != 0 for child in children):
+        raise SystemExit(f"error: a process at {processes} x {group} runs failed")
+    seeds = range(processes * group)
+    sidecars = [json.loads((folder / f"run{seed}.json").read_text()) for seed in seeds]
+    rates = [_rate(folder / f"run{seed}.train-log.csv") for seed in seeds]
+    return {"processes": processes, "runs_per_process": group, "concurrency": processes * group,
+            "gradient_steps_per_s_each": rates, "gradient_steps_per_s_total": float(sum(rates)),
+            "minutes_for_1e5_steps_each": 1e5 / min(rates) / 60.0, "device": sidecars[0]["device"]}
 
 
 def _device_names(device: str) -> tuple[str, str]:
@@ -111,11 +122,13 @@ def _write(out: Path, record: dict, suffix: str) -> None:
     atomic_write_json(out / f"vqf_throughput_{suffix}.json", record)
     lines = [f"## V-QF training throughput ({record['device_name']}, commit {record['commit'][:7]}, {record['date_utc']})", "",
              f"`{record['command']}`: each run {record['seconds']} s, flags `{record['flags'] or 'none'}`.", "",
-             "| runs at once | gradient steps/s per run | all runs | minutes for 10^5 steps per run |",
-             "| ---: | ---: | ---: | ---: |"]
+             "| processes | runs per process (a group) | gradient steps/s per run | all runs | "
+             "minutes for 10^5 steps per run |",
+             "| ---: | ---: | ---: | ---: | ---: |"]
     for level in record["levels"]:
         each = level["gradient_steps_per_s_each"]
-        lines.append(f"| {level['concurrency']} | {min(each):.1f} to {max(each):.1f} | "
+        lines.append(f"| {level.get('processes', level['concurrency'])} | {level.get('runs_per_process', 1)} | "
+                     f"{min(each):.1f} to {max(each):.1f} | "
                      f"{level['gradient_steps_per_s_total']:.1f} | {level['minutes_for_1e5_steps_each']:.1f} |")
     atomic_write_text(out / f"vqf_throughput_{suffix}.md", "\n".join(lines) + "\n")
 
@@ -125,11 +138,15 @@ def main(argv: list[str] | None = None) -> int:
                                      formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     parser.add_argument("--device", default="cuda", help="torch device")
     parser.add_argument("--seconds", type=float, default=60.0, help="wall time of each run [s]")
-    parser.add_argument("--concurrency", type=int, nargs="+", default=[1, 3, 9], help="runs at once")
+    parser.add_argument("--concurrency", type=int, nargs="+", default=[1, 3, 9],
+                        help="runs at once, one process each")
+    parser.add_argument("--groups", type=int, nargs="*", default=[],
+                        help="runs at once in one process, as one batched group (learn.dqn_group)")
     parser.add_argument("--flags", default="", help="variant options, e.g. '--double --n-step 3'")
     parser.add_argument("--out", default="benchmarks/results", help="folder for the JSON and Markdown")
     parser.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     parser.add_argument("--seed", type=int, default=0, help=argparse.SUPPRESS)
+    parser.add_argument("--group", type=int, default=1, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.worker:
         worker(args)
@@ -142,16 +159,17 @@ def main(argv: list[str] | None = None) -> int:
     record = {"command": "python benchmarks/vqf_throughput.py " + " ".join(argv if argv is not None else sys.argv[1:]),
               "seconds": args.seconds, "flags": args.flags, "device_name": device_name,
               **provenance_record(device=None, argv=sys.argv), "levels": []}
-    for count in args.concurrency:
+    levels = [(count, 1) for count in args.concurrency] + [(1, group) for group in args.groups]
+    for processes, group in levels:
         started = time.perf_counter()
         with tempfile.TemporaryDirectory() as folder:
-            level = _level(args, count, Path(folder))
+            level = _level(args, processes, group, Path(folder))
         level["wall_s"] = round(time.perf_counter() - started, 1)
         record["levels"].append(level)
         record["device"] = level["device"]
         _write(out, record, suffix)
-        print(f"{count} at once: {level['gradient_steps_per_s_total']:.1f} gradient steps/s in all, "
-              f"{level['minutes_for_1e5_steps_each']:.1f} min for 1e5 per run", flush=True)
+        print(f"{processes} process(es) x {group} run(s): {level['gradient_steps_per_s_total']:.1f} gradient steps/s "
+              f"in all, {level['minutes_for_1e5_steps_each']:.1f} min for 1e5 per run", flush=True)
     return 0
 
 

@@ -271,26 +271,40 @@ def evaluate_network(network: ViewQNetwork, data: DeviceFeatures, classifier: Fr
     return episode_metrics(outcome, network.config.class_count), outcome
 
 
-def _td_loss(q_network: ViewQNetwork, target_network: ViewQNetwork, data: DeviceFeatures, batch: Transitions,
-             cfg: DQNConfig) -> tuple[torch.Tensor, torch.Tensor]:
-    """Huber loss of Q(s, a) against G + gamma^m (1 - done) V(s_m), V from :func:`bootstrap_values`."""
-    probs = batch.probs if q_network.config.class_prob_input else None
-    next_probs = batch.next_probs if q_network.config.class_prob_input else None
-    q_taken = state_q_values(q_network, data, batch.target, batch.rotation, batch.slots, probs)
-    q_taken = q_taken.gather(1, batch.action[:, None]).squeeze(1)
+def td_errors(online_q: Any, target_q: Any, batch: Transitions, cfg: DQNConfig,
+              view_count: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-transition Huber loss of Q(s, a) against G + gamma^m (1 - done) V(s_m), V from
+    :func:`bootstrap_values`, and Q(s, a) itself (detached): two float32 [M].
+
+    ``online_q(slots, probs)`` and ``target_q(slots, probs)`` give the unmasked Q-values [M, K + 1]
+    of the batch's (target, rotation) with these slots (probs None unless the network takes them):
+    one network on one run's features (:func:`_td_loss`) or several runs' networks at once
+    (:mod:`learn.dqn_group`).
+    """
+    takes_probs = cfg.class_prob_input
+    probs, next_probs = (batch.probs, batch.next_probs) if takes_probs else (None, None)
+    q_taken = online_q(batch.slots, probs).gather(1, batch.action[:, None]).squeeze(1)
     with torch.no_grad():
-        next_visited = visited_from_slots(batch.next_slots, data.view_count)
-
-        def next_q(network: ViewQNetwork) -> torch.Tensor:
-            return masked_q_values(state_q_values(network, data, batch.target, batch.rotation, batch.next_slots,
-                                                  next_probs), next_visited)
-
-        next_value = bootstrap_values(next_q(target_network), next_q(q_network) if cfg.double_dqn else None)
+        next_visited = visited_from_slots(batch.next_slots, view_count)
+        next_value = bootstrap_values(masked_q_values(target_q(batch.next_slots, next_probs), next_visited),
+                                      masked_q_values(online_q(batch.next_slots, next_probs), next_visited)
+                                      if cfg.double_dqn else None)
         discount = cfg.gamma ** batch.steps.float()
         # Terminal transitions do not bootstrap; where() also keeps a terminal -inf out of the sum.
         bootstrap = torch.where(batch.done, torch.zeros_like(next_value), discount * next_value)
         td_target = batch.reward + bootstrap
-    return F.smooth_l1_loss(q_taken, td_target), q_taken.detach().mean()
+    return F.smooth_l1_loss(q_taken, td_target, reduction="none"), q_taken.detach()
+
+
+def _td_loss(q_network: ViewQNetwork, target_network: ViewQNetwork, data: DeviceFeatures, batch: Transitions,
+             cfg: DQNConfig) -> tuple[torch.Tensor, torch.Tensor]:
+    """Mean Huber loss (:func:`td_errors`) of one run's batch and the mean Q(s, a)."""
+
+    def q_of(network: ViewQNetwork):
+        return lambda slots, probs: state_q_values(network, data, batch.target, batch.rotation, slots, probs)
+
+    errors, q_taken = td_errors(q_of(q_network), q_of(target_network), batch, cfg, data.view_count)
+    return errors.mean(), q_taken.mean()
 
 
 # ---------------------------------------------------------------------------------------------
@@ -358,6 +372,8 @@ class _Run:
         self.stopper = PlateauStopper(cfg.plateau_patience, cfg.plateau_min_delta)
         self.steps_done = self.gradient_steps = 0
         self.epsilon = 1.0
+        self.finished = False
+        """saved: a group (:mod:`learn.dqn_group`) trains on, this run no longer acts nor counts steps"""
         self.window = LogWindow(device, time.perf_counter())
 
     @property
@@ -459,49 +475,90 @@ def train_dqn(cfg: DQNConfig, train_data: FeatureSet, val_data: FeatureSet, clas
     Returns:
         The checkpoint path, the selected network, its val metrics and the log.
     """
-    from tqdm import tqdm
-
     device = resolve_device(cfg.device)
     seed_everything(cfg.seed)
+    check_tables(train_data, val_data)
+    run = _Run(cfg, train_data, val_data, classifier, device)
+    return train_runs([run], [Path(out_path)], [provenance], learn=run.learn, sync=run.sync)[0]
+
+
+def check_tables(train_data: FeatureSet, val_data: FeatureSet) -> None:
+    """Refuse train and val tables of different K or F."""
     if train_data.view_count != val_data.view_count or train_data.feature_dim != val_data.feature_dim:
         raise ConfigError(f"train features [*, {train_data.view_count}, {train_data.feature_dim}] and val features "
                           f"[*, {val_data.view_count}, {val_data.feature_dim}] differ in K or F")
-    run = _Run(cfg, train_data, val_data, classifier, device)
+
+
+def train_runs(runs: list[_Run], out_paths: list[Path], provenances: list[dict[str, Any] | None], *,
+               learn: Any, sync: Any, release: Any = None) -> list[TrainedPolicy]:
+    """The training loop of one run, or of several runs of one configuration that differ only in
+    their seeds and data (:mod:`learn.dqn_group`), each saved when it stops.
+
+    Args:
+        runs: the runs (their configurations equal but for the seed).
+        out_paths, provenances: each run's checkpoint path and extra sidecar facts.
+        learn: one iteration's gradient steps of every run not finished (``_Run.learn`` for one run).
+        sync: the target-network update of every run.
+        release: called with a run just before it is saved (the group gives it weights of its own).
+
+    Returns:
+        Each run's :class:`TrainedPolicy`, in the order of ``runs``.
+    """
+    from tqdm import tqdm
+
+    cfg = runs[0].cfg
     sync_every = max(1, round(cfg.target_sync_steps / cfg.env_count))
-    next_log, next_eval, iteration, stop_reason = cfg.log_every_steps, cfg.eval_every_steps, 0, "budget"
+    next_log, next_eval, iteration = cfg.log_every_steps, cfg.eval_every_steps, 0
+    results: list[TrainedPolicy | None] = [None] * len(runs)
+    active = list(range(len(runs)))
+    started = runs[0].started
     bar = tqdm(total=cfg.iterations * cfg.env_count, unit="step", unit_scale=True, disable=not cfg.progress,
-               desc="train-policy")
-    while True:
+               desc="train-policy" if len(runs) == 1 else f"train-policy x{len(runs)}")
+
+    def finish(index: int, reason: str) -> None:
+        run = runs[index]
+        run.finished = True
+        if release is not None:
+            release(run)
+        results[index] = _save(run, out_paths[index], reason, provenances[index])
+
+    while active:
         # ALGO LOGIC: act, learn from replay, sync the target network
-        run.act()
-        if run.steps_done > cfg.learning_starts:
-            run.learn()
+        for index in active:
+            runs[index].act()
+        lead = runs[active[0]]  # every run has taken the same steps
+        if lead.steps_done > cfg.learning_starts:
+            learn()
         iteration += 1
         if iteration % sync_every == 0:
-            run.sync()
+            sync()
         # Logging and validation (the only places that wait for the device)
-        out_of_time = cfg.time_limit_s is not None and time.perf_counter() - run.started > cfg.time_limit_s
-        last = run.budget_reached() or out_of_time
-        if run.steps_done >= next_log or last:
-            row = run.log()
-            bar.set_postfix(ret=f"{row['return']:.2f}", acc=f"{row['accuracy']:.3f}", eps=f"{run.epsilon:.2f}")
-            next_log = _next_mark(next_log, run.steps_done, cfg.log_every_steps)
-        if run.steps_done >= next_eval or last:
-            run.evaluate()
-            next_eval = _next_mark(next_eval, run.steps_done, cfg.eval_every_steps)
+        out_of_time = cfg.time_limit_s is not None and time.perf_counter() - started > cfg.time_limit_s
+        last = lead.budget_reached() or out_of_time
+        if lead.steps_done >= next_log or last:
+            rows = [runs[index].log() for index in active]
+            bar.set_postfix(ret=f"{rows[0]['return']:.2f}", acc=f"{rows[0]['accuracy']:.3f}", eps=f"{lead.epsilon:.2f}")
+            next_log = _next_mark(next_log, lead.steps_done, cfg.log_every_steps)
+        if lead.steps_done >= next_eval or last:
+            for index in active:
+                runs[index].evaluate()
+            next_eval = _next_mark(next_eval, lead.steps_done, cfg.eval_every_steps)
         bar.update(cfg.env_count)
-        if run.stopper.plateaued:
-            stop_reason = "plateau"
-            tqdm.write(f"validation return plateaued after {run.steps_done:,} steps ({run.gradient_steps:,} "
-                       "gradient steps)")
-            break
-        if last:
-            stop_reason = "time_limit" if out_of_time and not run.budget_reached() else "budget"
-            if stop_reason == "time_limit":
-                tqdm.write(f"time limit of {cfg.time_limit_s:g} s reached after {run.steps_done:,} steps")
+        for index in [index for index in active if runs[index].stopper.plateaued]:
+            run = runs[index]
+            tqdm.write(f"{out_paths[index].name}: validation return plateaued after {run.steps_done:,} steps "
+                       f"({run.gradient_steps:,} gradient steps)")
+            finish(index, "plateau")
+            active.remove(index)
+        if last and active:
+            reason = "time_limit" if out_of_time and not lead.budget_reached() else "budget"
+            if reason == "time_limit":
+                tqdm.write(f"time limit of {cfg.time_limit_s:g} s reached after {lead.steps_done:,} steps")
+            for index in active:
+                finish(index, reason)
             break
     bar.close()
-    return _save(run, Path(out_path), stop_reason, provenance)
+    return results
 
 
 def _next_mark(mark: int, step: int, every: int) -> int:

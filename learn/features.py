@@ -21,7 +21,7 @@ import torch
 
 from .errors import ConfigError, DatasetError
 
-__all__ = ["DeviceFeatures", "FeatureSet", "all_episodes", "sample_episodes"]
+__all__ = ["DeviceFeatures", "FeatureSet", "all_episodes", "gather_padded", "sample_episodes"]
 
 _TWO_PI = 2.0 * math.pi
 
@@ -248,9 +248,25 @@ class DeviceFeatures:
             angles_rad: float32 [B, K], angles from the first contact [rad] (padding: 0).
             captured: bool [B, K], column c holds a captured view.
         """
-        captured = slots >= 0
-        safe = slots.clamp(min=0)
-        physical = self.physical_view[rotation[:, None], safe]  # [B, K]
-        features = self.features[target[:, None], physical]
-        angles = self.slot_angles_rad[target[:, None], rotation[:, None], safe]
-        return features, angles, captured
+        return gather_padded(self.features, self.slot_angles_rad, self.physical_view, target, rotation, slots)
+
+
+def gather_padded(features: torch.Tensor, slot_angles_rad: torch.Tensor, physical_view: torch.Tensor,
+                  target: torch.Tensor, rotation: torch.Tensor,
+                  slots: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """:meth:`DeviceFeatures.gather_padded` as a function of the tables (``torch.func.vmap`` maps it
+    over the tables of several runs, :mod:`learn.dqn_group`).
+
+    Args:
+        features, slot_angles_rad, physical_view: a :class:`DeviceFeatures`'s tables.
+        target, rotation, slots: as :meth:`DeviceFeatures.gather_nodes`.
+
+    Returns:
+        As :meth:`DeviceFeatures.gather_padded`.
+    """
+    captured = slots >= 0
+    safe = slots.clamp(min=0)
+    physical = physical_view[rotation[:, None], safe]  # [B, K]
+    gathered = features[target[:, None], physical]
+    angles = slot_angles_rad[target[:, None], rotation[:, None], safe]
+    return gathered, angles, captured

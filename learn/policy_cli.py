@@ -6,6 +6,7 @@
 other exceptions are bugs and keep their traceback.
 
 - ``train-policy --classifier PATH (--data DIR | --features-train F --features-val F) --out PATH``
+  (several classifiers, tables, outs and seeds: a group of runs trained at once, :mod:`learn.dqn_group`)
   trains V-QF (:func:`learn.dqn.train_dqn`) on the frozen classifier's features of the train split,
   selecting on val. With ``--data`` the store's train and val splits are encoded once first.
 - ``evaluate-policy --policy PATH --split test (--data DIR | --features F)`` reports accuracy,
@@ -77,10 +78,10 @@ DQN_FLAGS: tuple[ConfigFlag, ...] = (
     ConfigFlag("--plateau-patience", "plateau_patience", type=_count_or_none,
                help="stop after this many val evaluations without progress, once exploration is over (0: never)"),
     ConfigFlag("--plateau-min-delta", "plateau_min_delta", type=argtypes.finite_float),
-    ConfigFlag("--seed", "seed", type=argtypes.seed),
     ConfigFlag("--no-progress", "progress", help="no progress bar"),
 )
-"""train-policy's flags, each setting one :class:`learn.dqn.DQNConfig` field (its default and docstring)."""
+"""train-policy's flags, each setting one :class:`learn.dqn.DQNConfig` field (its default and docstring);
+``--seed`` is added on its own (one value per run of a group)."""
 
 
 
@@ -100,16 +101,21 @@ def add_policy_commands(subparsers: Any) -> None:
         "train-policy", help="train the V-QF view policy (DQN) on a frozen classifier", formatter_class=formatter,
         description="Train V-QF on the frozen classifier's features of the train split, select on val; writes "
                     "NAME.pt, NAME.json (provenance), NAME.train-log.csv and NAME.train-curve.png.")
-    train.add_argument("--classifier", required=True, help="frozen classifier checkpoint (.pt or its .json)")
+    train.add_argument("--classifier", required=True, nargs="+",
+                       help="frozen classifier checkpoint (.pt or its .json); several: a group of runs, one per "
+                            "classifier, trained at once (learn.dqn_group), each with its own tables, --out and --seed")
     train.add_argument("--data", default=None, help="dataset store; its train and val splits are encoded once")
-    train.add_argument("--features-train", default=None, help="train-split feature table (.npz from export-features), "
-                       "instead of --data")
-    train.add_argument("--features-val", default=None, help="val-split feature table (.npz), with --features-train")
-    train.add_argument("--out", required=True, help="policy weights file to write, e.g. assets/vqf-gmvatr-avg.pt")
+    train.add_argument("--features-train", default=None, nargs="+",
+                       help="train-split feature table (.npz from export-features), instead of --data")
+    train.add_argument("--features-val", default=None, nargs="+", help="val-split feature table (.npz), with --features-train")
+    train.add_argument("--out", required=True, nargs="+",
+                       help="policy weights file to write, e.g. assets/vqf-gmvatr-avg.pt")
+    train.add_argument("--seed", type=argtypes.seed, nargs="+", default=[0],
+                       help="seed of random, numpy, torch and the environments (one, or one per run of a group)")
     add_config_flags(train, DQNConfig, DQN_FLAGS)
     train.add_argument("--encode-batch-size", type=argtypes.positive_int, default=64, help="targets per encoder batch (--data)")
     train.add_argument("--device", default=default_device(), help="torch device")
-    train.add_argument("--features-test", default=None,
+    train.add_argument("--features-test", default=None, nargs="+",
                        help="test-split feature table (.npz): records policy_train_vs_test_gap in the sidecar")
 
     evaluate = subparsers.add_parser(
@@ -166,9 +172,30 @@ def _check_features_match(data: Any, classifier_sidecar: dict[str, Any], what: s
                           f"classifier's {str(expected)[:12]}...; export it with the same --checkpoint")
 
 
+def _group_lists(args: argparse.Namespace) -> list[dict[str, Any]]:
+    """One dict per run (classifier, features_train, features_val, features_test, out, seed) from
+    train-policy's lists, which have one entry per run (--seed also one for all)."""
+    count = len(args.out)
+    lists = {"classifier": args.classifier, "features_train": args.features_train,
+             "features_val": args.features_val, "features_test": args.features_test, "seed": args.seed}
+    if count > 1 and args.data is not None:
+        raise ConfigError("a group of runs (several --out) trains on feature tables: give --features-train and "
+                          "--features-val, one per run, instead of --data")
+    for name, values in lists.items():
+        if values is None:
+            lists[name] = [None] * count
+        elif name == "seed" and len(values) == 1:
+            lists[name] = values * count
+        elif len(values) != count:
+            flag = "--" + name.replace("_", "-")
+            raise ConfigError(f"{flag} names {len(values)} for {count} run{'s' if count != 1 else ''} (--out): give one per run")
+    return [{name: values[index] for name, values in lists.items()} | {"out": args.out[index]}
+            for index in range(count)]
+
+
 def _train_policy(args: argparse.Namespace) -> None:
     from .dqn import DQNConfig, train_dqn
-    from .features import FeatureSet
+    from .dqn_group import train_dqn_group
     from .runtime import resolve_device
 
     use_tables = args.features_train is not None or args.features_val is not None
@@ -178,20 +205,45 @@ def _train_policy(args: argparse.Namespace) -> None:
         raise ConfigError("give the training data: --data DIR or --features-train FILE --features-val FILE")
     if use_tables and (args.features_train is None or args.features_val is None):
         raise ConfigError("--features-train and --features-val go together")
-    out = Path(args.out)
-    if out.suffix != ".pt":
-        raise ConfigError(f"--out must name a .pt weights file (got {args.out})")
-    check_output_path(out, what="--out")  # and NAME.json, .train-log.csv, .train-curve.png beside it
+    runs = _group_lists(args)
+    for run in runs:
+        out = Path(run["out"])
+        if out.suffix != ".pt":
+            raise ConfigError(f"--out must name a .pt weights file (got {run['out']})")
+        check_output_path(out, what="--out")  # and NAME.json, .train-log.csv, .train-curve.png beside it
     device = resolve_device(args.device)
-    cfg = DQNConfig(**config_kwargs(args, DQN_FLAGS), device=str(device))
+    cfgs = [DQNConfig(**config_kwargs(args, DQN_FLAGS), seed=run["seed"], device=str(device)) for run in runs]
+    cfg = cfgs[0]
     if cfg.time_limit_s is None:  # a time limit bounds the run itself
         from .limits import check_policy_steps
 
         check_policy_steps(cfg.iterations * cfg.env_count, what=f"--steps {cfg.total_steps}" if cfg.gradient_steps
                            is None else f"--gradient-steps {cfg.gradient_steps}")
-    classifier, classifier_sidecar, classifier_path = _load_classifier(args.classifier, device)
-    if use_tables:
-        train_data, val_data = FeatureSet.load(args.features_train), FeatureSet.load(args.features_val)
+    members = [_member(run, args, cfg, device) for run in runs]
+    if len(members) == 1:
+        member = members[0]
+        results = [train_dqn(cfg, member.train_data, member.val_data, member.classifier, out_path=member.out_path,
+                             provenance=member.provenance)]
+    else:
+        results = train_dqn_group(cfgs, members)
+    for result in results:
+        metrics = result.val_metrics
+        print(f"{result.path.name} val (greedy, {metrics['episode_count']} episodes): accuracy "
+              f"{metrics['accuracy']:.4f}, macro recall {metrics['macro_recall']:.4f}, views "
+              f"{metrics['average_views']:.3f}, reward {metrics['mean_reward']:.3f}")
+        print(f"wrote {result.path}, {result.path.with_suffix('.json').name}, "
+              f"{result.path.with_suffix('.train-log.csv').name} and {result.path.with_suffix('.train-curve.png').name}")
+
+
+def _member(run: dict[str, Any], args: argparse.Namespace, cfg: Any, device: Any) -> Any:
+    """One run's classifier, tables and provenance (a :class:`learn.dqn_group.GroupMember`)."""
+    from .dqn_group import GroupMember
+    from .features import FeatureSet
+
+    out = Path(run["out"])
+    classifier, classifier_sidecar, classifier_path = _load_classifier(run["classifier"], device)
+    if run["features_train"] is not None:
+        train_data, val_data = FeatureSet.load(run["features_train"]), FeatureSet.load(run["features_val"])
         for data, flag in ((train_data, "--features-train"), (val_data, "--features-val")):
             _check_features_match(data, classifier_sidecar, f"{flag} {data.info.get('source')}")
     else:
@@ -204,21 +256,16 @@ def _train_policy(args: argparse.Namespace) -> None:
         "model_kind": classifier_sidecar.get("model_config", {}).get("kind"),
         "commit": classifier_sidecar.get("commit"),
     }}
-    if args.features_test is not None:
+    if run["features_test"] is not None:
         from .leakage import leakage_record
 
-        test_data = FeatureSet.load(args.features_test)
-        _check_features_match(test_data, classifier_sidecar, f"--features-test {args.features_test}")
+        test_data = FeatureSet.load(run["features_test"])
+        _check_features_match(test_data, classifier_sidecar, f"--features-test {run['features_test']}")
         leakage = provenance["leakage"] = leakage_record(classifier, train_data, test_data, device=device)
-        print(f"policy_train_vs_test_gap: {leakage['policy_train_vs_test_gap']:+.4f} "
+        print(f"{out.name} policy_train_vs_test_gap: {leakage['policy_train_vs_test_gap']:+.4f} "
               f"({'within' if leakage['within_tolerance'] else 'OUTSIDE'} +-{leakage['tolerance']}; "
               f"standard error {leakage['gap_standard_error']:.4f} over targets)")
-    result = train_dqn(cfg, train_data, val_data, classifier, out_path=out, provenance=provenance)
-    metrics = result.val_metrics
-    print(f"val (greedy, {metrics['episode_count']} episodes): accuracy {metrics['accuracy']:.4f}, macro recall "
-          f"{metrics['macro_recall']:.4f}, views {metrics['average_views']:.3f}, reward {metrics['mean_reward']:.3f}")
-    print(f"wrote {result.path}, {result.path.with_suffix('.json').name}, "
-          f"{result.path.with_suffix('.train-log.csv').name} and {result.path.with_suffix('.train-curve.png').name}")
+    return GroupMember(train_data, val_data, classifier, out, provenance)
 
 
 # ---------------------------------------------------------------------------------------------

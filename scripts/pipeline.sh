@@ -38,7 +38,7 @@ CLASSIFIER_JOBS=${CLASSIFIER_JOBS:-15}  # trainings at once on the one device
 GRADIENT_STEPS=${GRADIENT_STEPS:-100000}
 VQF_ARGS=${VQF_ARGS:-}                  # extra train-policy flags for every variant
 VQF_TIME_LIMIT=${VQF_TIME_LIMIT:-}      # seconds per V-QF run (keeps the best policy so far)
-VQF_JOBS=${VQF_JOBS:-9}
+VQF_JOBS=${VQF_JOBS:-3}                 # V-QF groups at once (one group per variant)
 # V-QF variants, NAME:flags separated by '|'; select-policy keeps, per classifier and seed, the one
 # with the best validation return (the test split plays no part in the choice).
 VQF_VARIANTS=${VQF_VARIANTS:-dqn:|double-n3:--double --n-step 3|double-n3-posterior:--double --n-step 3 --class-probs}
@@ -146,26 +146,27 @@ if has_stage features; then
   finish_stage features
 fi
 
-# train_policies SEED_LIST MODEL [VARIANT ...]: one V-QF run per seed, model and variant (NAME:flags),
-# in the background; skips runs whose sidecar exists and seeds whose selected policy exists.
-train_policies() {
-  local seeds=$1 model=$2; shift 2
-  local seed variant name flags out S F
-  for seed in $seeds; do
-    S=$RUN/seed$seed; F=$S/features/$model
-    [ -f "$S/policies/vqf-$model.json" ] && continue
-    for variant in "$@"; do
-      name=${variant%%:*}; flags=${variant#*:}
-      out=$S/policies/vqf-$model.$name.pt
-      [ -f "${out%.pt}.json" ] && continue
-      limited "$VQF_JOBS" timed "vqf-$model-$name-s$seed" "$S/vqf-$model.$name.train.log" \
-        python -m learn train-policy --classifier "$S/classifiers/$model.pt" \
-          --features-train "$F.train-policy-features.npz" --features-val "$F.val-features.npz" \
-          --features-test "$F.test-features.npz" --out "$out" --gradient-steps "$GRADIENT_STEPS" \
-          --device "$DEVICE" --seed "$seed" --no-progress ${VQF_TIME_LIMIT:+--time-limit "$VQF_TIME_LIMIT"} \
-          $flags $VQF_ARGS
-    done
+# train_group VARIANT SEED:MODEL...: one V-QF group (`learn train-policy` with one classifier, table
+# set, --out and --seed per member, trained at once: learn/dqn_group.py) of the variant (NAME:flags)
+# for every member whose run has no sidecar and whose seed has no selected policy, in the background.
+train_group() {
+  local variant=$1; shift
+  local name=${variant%%:*} flags=${variant#*:} member seed model S F out tag
+  local classifiers=() trains=() vals=() tests=() outs=() seeds=()
+  for member in "$@"; do
+    seed=${member%%:*}; model=${member#*:}
+    S=$RUN/seed$seed; F=$S/features/$model; out=$S/policies/vqf-$model.$name.pt
+    [ -f "$S/policies/vqf-$model.json" ] || [ -f "${out%.pt}.json" ] && continue
+    classifiers+=("$S/classifiers/$model.pt"); trains+=("$F.train-policy-features.npz"); vals+=("$F.val-features.npz")
+    tests+=("$F.test-features.npz"); outs+=("$out"); seeds+=("$seed")
   done
+  [ ${#outs[@]} -gt 0 ] || return 0
+  tag=$name-s$(printf '%s\n' "${seeds[@]}" | sort -u | paste -sd-)   # e.g. double-n3-s1-2
+  limited "$VQF_JOBS" timed "vqf-$tag" "$RUN/vqf-$tag.train.log" \
+    python -m learn train-policy --classifier "${classifiers[@]}" --features-train "${trains[@]}" \
+      --features-val "${vals[@]}" --features-test "${tests[@]}" --out "${outs[@]}" --seed "${seeds[@]}" \
+      --gradient-steps "$GRADIENT_STEPS" --device "$DEVICE" --no-progress \
+      ${VQF_TIME_LIMIT:+--time-limit "$VQF_TIME_LIMIT"} $flags $VQF_ARGS
 }
 # select_policies SEED_LIST MODEL [VARIANT ...]: vqf-MODEL.pt of each seed, the best validation return
 # among its variants' runs (`learn select-policy`).
@@ -190,8 +191,9 @@ if has_stage policies; then
   done
   variant_seeds=${variant_seeds% }; other_seeds=${other_seeds% }
   [ -n "$variant_seeds" ] || { log "stage policies: VQF_VARIANT_SEEDS [$VQF_VARIANT_SEEDS] holds none of SEEDS [$SEEDS]"; exit 2; }
-  log "V-QF: [$POLICY_MODELS] x seeds [$variant_seeds] x ${#variants[@]} variants${other_seeds:+, seeds [$other_seeds] x the variant selected}, $GRADIENT_STEPS gradient steps (or a val plateau)"
-  for model in $POLICY_MODELS; do train_policies "$variant_seeds" "$model" "${variants[@]}"; done
+  log "V-QF: [$POLICY_MODELS] x seeds [$variant_seeds] x ${#variants[@]} variants${other_seeds:+, seeds [$other_seeds] x the variant selected}, $GRADIENT_STEPS gradient steps (or a val plateau), one group per variant"
+  members=(); for seed in $variant_seeds; do for model in $POLICY_MODELS; do members+=("$seed:$model"); done; done
+  for variant in "${variants[@]}"; do train_group "$variant" "${members[@]}"; done
   finish_stage policies-training
   for model in $POLICY_MODELS; do select_policies "$variant_seeds" "$model" "${variants[@]}"; done
   if [ -n "$other_seeds" ]; then
@@ -204,7 +206,14 @@ if has_stage policies; then
       for variant in "${variants[@]}"; do [ "${variant%%:*}" = "$name" ] && chosen[$model]=$variant; done
       [ -n "${chosen[$model]:-}" ] || { log "stage policies: seed $first selected $name for $model, not in VQF_VARIANTS"; exit 2; }
       log "V-QF $model: seeds [$other_seeds] train $name (selected on seed $first's validation split)"
-      train_policies "$other_seeds" "$model" "${chosen[$model]}"
+    done
+    for variant in "${variants[@]}"; do
+      members=()
+      for model in $POLICY_MODELS; do
+        [ "${chosen[$model]}" = "$variant" ] || continue
+        for seed in $other_seeds; do members+=("$seed:$model"); done
+      done
+      [ ${#members[@]} -eq 0 ] || train_group "$variant" "${members[@]}"
     done
     finish_stage policies-training-selected
     for model in $POLICY_MODELS; do select_policies "$other_seeds" "$model" "${chosen[$model]}"; done

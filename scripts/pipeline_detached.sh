@@ -7,6 +7,7 @@
 #                                                          # the pipeline), start the pipeline, wait
 #   BACK=out bash scripts/pipeline_detached.sh wait 560    # a later command: wait again, pack again
 #   BACK=out bash scripts/pipeline_detached.sh more        # the pieces of the last pack not yet sent
+#   BACK=out RESTORE_DIR=DIR bash scripts/pipeline_detached.sh policies   # a later lease (below)
 #
 # Each waits until the pipeline is done or WAIT_S seconds (default 560) have passed, then packs
 # RUN without feature tables and resume states into pieces of 15 MiB (run.tgz.part-*; with three
@@ -19,6 +20,13 @@
 # parent is, and `tar xzf` the others.
 # The CUDA tests (`pytest -m gpu`) run beside the classifiers unless GPU_TESTS=0. LAST_STAGE=features
 # stops after the feature tables and the bank (the policies then run in a later lease).
+#
+# A lease split in two: `start` with LAST_STAGE=features ends after the classifiers' feature tables;
+# their checkpoints (RUN/seedS/classifiers, packed where RUN's parent is into DIR/run.tgz.part-*) are
+# carried to a later lease, where `policies` restores them (RESTORE_DIR), renders the store again,
+# exports the feature tables and trains the policies in the foreground (one command), then packs
+# RUN/seedS/policies, RUN/seedS/features (the tables that `learn compare` reads) and the logs into
+# pieces as above (`more` sends the rest), so that the comparisons can run elsewhere.
 #
 # Every setting of scripts/pipeline.sh passes through (its defaults apply). This run, time-boxed for
 # a short lease, took 9 min 34 s of one H100 after the dataset job (results/pipeline-h100/):
@@ -100,6 +108,15 @@ work() {  # the detached job
   echo "work: done $(date -u +%T)" >> "$WORK/times.log"; touch "$WORK/DONE"
 }
 
+pack_policies() {  # the policies, feature tables and logs of RUN, into pieces
+  local parent name; parent=$(dirname "$RUN"); name=$(basename "$RUN")
+  rm -f "$WORK"/run.tgz.part-* "$BACK"/run.tgz.part-*
+  (cd "$parent" && tar czf - "$name"/seed*/policies "$name"/seed*/features "$name"/*.log "$name"/wall_s.txt \
+     "$name"/seed*/*.log) | split -b 15M - "$WORK/run.tgz.part-"
+  ls "$WORK"/run.tgz.part-* > "$WORK/pending.txt"
+  send_pieces
+}
+
 wait_and_pack() {
   while [ ! -f "$WORK/DONE" ] && [ $(( $(date +%s) - T0 )) -lt "$WAIT_S" ]; do
     sleep 15; tail -n 1 "$RUN/pipeline.log" 2>/dev/null
@@ -120,6 +137,12 @@ case $MODE in
     wait_and_pack ;;
   wait) wait_and_pack ;;
   more) send_pieces; ls -l "$BACK" ;;
+  policies)
+    mkdir -p "$WORK"
+    : "${RESTORE_DIR:?set RESTORE_DIR to the folder of the earlier lease run.tgz.part-* (classifiers)}"
+    STAGES="dataset features policies" bash scripts/pipeline.sh > "$WORK/policies.log" 2>&1
+    echo "policies: rc $? after $(( $(date +%s) - T0 )) s"; tail -n 5 "$WORK/policies.log"
+    cp "$WORK/policies.log" "$BACK/"; pack_policies; ls -l "$BACK" ;;
   work) work ;;
-  *) echo "error: unknown mode $MODE (start, wait, more)" >&2; exit 2 ;;
+  *) echo "error: unknown mode $MODE (start, wait, more, policies)" >&2; exit 2 ;;
 esac

@@ -199,6 +199,25 @@ def test_cli_train_and_evaluate_policy(cli_files, capsys):
     assert all(m["accuracy"] <= oracle_accuracy for m in result["metrics"].values())
 
 
+def test_cli_train_policy_group(cli_files, capsys):
+    """Several --classifier / tables / --out / --seed train a group at once: each run writes its own
+    checkpoint, whose sidecar records its seed, its classifier and the group."""
+    root = cli_files
+    tables = ["--features-train", str(root / "train.npz"), str(root / "train.npz"),
+              "--features-val", str(root / "val.npz"), str(root / "val.npz"),
+              "--features-test", str(root / "test.npz"), str(root / "test.npz")]
+    assert main(["train-policy", "--classifier", str(root / "clf.pt"), str(root / "clf.pt"), *tables,
+                 "--out", str(root / "g" / "a.pt"), str(root / "g" / "b.pt"), "--seed", "3", "4", "--steps", "1024",
+                 "--envs", "64", "--batch-size", "64", "--learning-starts", "128", "--eval-every", "512",
+                 "--log-every", "256", "--device", "cpu", "--no-progress"]) == 0
+    printed = capsys.readouterr().out
+    assert "a.pt val (greedy, 48 episodes)" in printed and "b.pt val (greedy, 48 episodes)" in printed
+    for name, seed, index in (("a", 3, 0), ("b", 4, 1)):
+        sidecar = json.loads((root / "g" / f"{name}.json").read_text())
+        assert sidecar["seed"] == seed and sidecar["group"] == {"size": 2, "index": index, "seeds": [3, 4]}
+        assert sidecar["classifier"]["path"] == "../clf.pt" and "policy_train_vs_test_gap" in sidecar["leakage"]
+
+
 @pytest.mark.parametrize("argv, message", [
     pytest.param(["train-policy", "--classifier", "missing.pt", "--features-train", "t.npz", "--features-val", "v.npz",
                   "--out", "o.pt", "--device", "cpu"], "not found", id="missing-classifier"),
@@ -210,6 +229,12 @@ def test_cli_train_and_evaluate_policy(cli_files, capsys):
                  ".pt", id="out-suffix"),
     pytest.param(["train-policy", "--classifier", "c.pt", "--data", "d", "--out", "o.pt", "--steps", "ten"],
                  "invalid int", id="steps-not-int"),
+    pytest.param(["train-policy", "--classifier", "c.pt", "c.pt", "--features-train", "t.npz", "--features-val",
+                  "v.npz", "--out", "a.pt", "b.pt", "--device", "cpu"], "--features-train names 1 for 2 runs", id="group-tables"),
+    pytest.param(["train-policy", "--classifier", "c.pt", "c.pt", "--data", "d", "--out", "a.pt", "b.pt",
+                  "--device", "cpu"], "instead of --data", id="group-data"),
+    pytest.param(["train-policy", "--classifier", "c.pt", "--features-train", "t.npz", "--features-val", "v.npz",
+                  "--out", "a.pt", "--seed", "1", "2", "--device", "cpu"], "--seed names 2 for 1 run ", id="group-seeds"),
     pytest.param(["evaluate-policy", "--policy", "missing.pt", "--features", "f.npz", "--device", "cpu"],
                  "not found", id="missing-policy"),
     pytest.param(["evaluate-policy", "--policy", "p.pt", "--device", "cpu"], "--data DIR or --features",
