@@ -56,9 +56,7 @@ seed, commit, device, steps, wall time, val metrics, stopping, weights sha256),
 from __future__ import annotations
 
 import copy
-import dataclasses
 import math
-import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -69,7 +67,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .dqn_log import LogWindow, write_log
+from .dqn_log import LogWindow, save_run
 from .errors import ConfigError
 from .features import DeviceFeatures, FeatureSet, all_episodes
 from .frozen import FrozenClassifier
@@ -520,7 +518,7 @@ def train_runs(runs: list[_Run], out_paths: list[Path], provenances: list[dict[s
         run.finished = True
         if release is not None:
             release(run)
-        results[index] = _save(run, out_paths[index], reason, provenances[index])
+        results[index] = save_run(run, out_paths[index], reason, provenances[index])
 
     while active:
         # ALGO LOGIC: act, learn from replay, sync the target network
@@ -566,63 +564,3 @@ def _next_mark(mark: int, step: int, every: int) -> int:
     while mark <= step:
         mark += every
     return mark
-
-
-def _save(run: _Run, out_path: Path, stop_reason: str, provenance: dict[str, Any] | None) -> TrainedPolicy:
-    """Load the best weights, write checkpoint, sidecar, log and curve."""
-    from sonarsim.provenance import provenance_record
-
-    from .checkpoint import device_description, save_policy_checkpoint
-    from .plots import plot_learning_curves
-
-    cfg, q_network = run.cfg, run.q_network
-    q_network.load_state_dict(run.best["state"])
-    q_network.eval()
-    wall_s = time.perf_counter() - run.started
-    sidecar = {
-        "policy": "v-qf",
-        "dqn_config": _plain(dataclasses.asdict(cfg)),
-        "network_config": dataclasses.asdict(q_network.config),
-        "data": {"train": _data_info(run.train_features.source), "val": _data_info(run.val_features.source)},
-        "seed": cfg.seed,
-        **provenance_record(device=device_description(run.device), argv=sys.argv),
-        "torch": torch.__version__,
-        "environment_steps": run.steps_done,
-        "planned_environment_steps": cfg.iterations * cfg.env_count,
-        "gradient_steps": run.gradient_steps,
-        "replay_ratio": cfg.batch_size * cfg.updates_per_iteration / cfg.env_count,
-        "exploration": {"schedule": "linear after learning_starts", "start_epsilon": cfg.start_epsilon,
-                        "end_epsilon": cfg.end_epsilon, "learning_starts": cfg.learning_starts,
-                        "decay_environment_steps": cfg.decay_steps, "final_epsilon": run.epsilon},
-        "stopping": {"reason": stop_reason, "plateau_patience": cfg.plateau_patience,
-                     "plateau_min_delta": cfg.plateau_min_delta, "metric": "val mean return (greedy)",
-                     "evaluations_counted": run.stopper.evaluations,
-                     "evaluations_since_best": run.stopper.since_best},
-        "wall_time_s": round(wall_s, 2),
-        "selected_step": run.best["step"],
-        "val_metrics": run.best["metrics"],
-        **(provenance or {}),
-    }
-    save_policy_checkpoint(q_network, out_path, provenance=sidecar)
-    write_log(run.log_rows, out_path.with_suffix(".train-log.csv"))
-    title = (f"V-QF {out_path.stem}: {run.steps_done:,} steps, {run.gradient_steps:,} updates, {wall_s:.0f} s, "
-             f"{device_description(run.device)}")
-    try:
-        plot_learning_curves(run.log_rows, out_path.with_suffix(".train-curve.png"), title=title)
-    except ImportError:  # a GPU machine without matplotlib: `python -m learn replot` draws it later from the CSV
-        print(f"matplotlib is not installed: skipped {out_path.with_suffix('.train-curve.png')}")
-    return TrainedPolicy(out_path, q_network, run.best["metrics"], run.log_rows)
-
-
-def _plain(value: Any) -> Any:
-    """JSON-ready copy of nested dataclass dicts."""
-    if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    return value
-
-
-def _data_info(data: FeatureSet) -> dict[str, Any]:
-    return {"target_count": data.target_count, "view_count": data.view_count, "feature_dim": data.feature_dim,
-            "class_names": list(data.class_names), **data.info}

@@ -1,11 +1,14 @@
-"""The V-QF training log (:func:`learn.dqn.train_dqn`): the sums of one log window and the CSV
-writer of ``NAME.train-log.csv``.
+"""What a V-QF run (:func:`learn.dqn.train_dqn`) records: the sums of one log window, the CSV
+writer of ``NAME.train-log.csv``, and :func:`save_run`, which writes the finished run's checkpoint,
+sidecar, log and curve.
 """
 
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -14,7 +17,7 @@ import torch
 
 from sonarsim.atomic import atomic_write_text
 
-__all__ = ["LOG_COLUMNS", "LogWindow", "write_log"]
+__all__ = ["LOG_COLUMNS", "LogWindow", "save_run", "write_log"]
 
 
 class LogWindow:
@@ -80,3 +83,65 @@ def write_log(rows: list[dict[str, Any]], path: Path) -> None:
     writer.writeheader()
     writer.writerows(rows)
     atomic_write_text(path, text.getvalue())
+
+
+def save_run(run: Any, out_path: Path, stop_reason: str, provenance: dict[str, Any] | None) -> Any:
+    """Load a finished run's best weights (a ``learn.dqn._Run``) and write its checkpoint, sidecar, log
+    and curve; returns its :class:`learn.dqn.TrainedPolicy`."""
+    from sonarsim.provenance import provenance_record
+
+    from .checkpoint import device_description, save_policy_checkpoint
+    from .dqn import TrainedPolicy
+    from .plots import plot_learning_curves
+
+    cfg, q_network = run.cfg, run.q_network
+    q_network.load_state_dict(run.best["state"])
+    q_network.eval()
+    wall_s = time.perf_counter() - run.started
+    sidecar = {
+        "policy": "v-qf",
+        "dqn_config": _plain(dataclasses.asdict(cfg)),
+        "network_config": dataclasses.asdict(q_network.config),
+        "data": {"train": _data_info(run.train_features.source), "val": _data_info(run.val_features.source)},
+        "seed": cfg.seed,
+        **provenance_record(device=device_description(run.device), argv=sys.argv),
+        "torch": torch.__version__,
+        "environment_steps": run.steps_done,
+        "planned_environment_steps": cfg.iterations * cfg.env_count,
+        "gradient_steps": run.gradient_steps,
+        "replay_ratio": cfg.batch_size * cfg.updates_per_iteration / cfg.env_count,
+        "exploration": {"schedule": "linear after learning_starts", "start_epsilon": cfg.start_epsilon,
+                        "end_epsilon": cfg.end_epsilon, "learning_starts": cfg.learning_starts,
+                        "decay_environment_steps": cfg.decay_steps, "final_epsilon": run.epsilon},
+        "stopping": {"reason": stop_reason, "plateau_patience": cfg.plateau_patience,
+                     "plateau_min_delta": cfg.plateau_min_delta, "metric": "val mean return (greedy)",
+                     "evaluations_counted": run.stopper.evaluations,
+                     "evaluations_since_best": run.stopper.since_best},
+        "wall_time_s": round(wall_s, 2),
+        "selected_step": run.best["step"],
+        "val_metrics": run.best["metrics"],
+        **(provenance or {}),
+    }
+    save_policy_checkpoint(q_network, out_path, provenance=sidecar)
+    write_log(run.log_rows, out_path.with_suffix(".train-log.csv"))
+    title = (f"V-QF {out_path.stem}: {run.steps_done:,} steps, {run.gradient_steps:,} updates, {wall_s:.0f} s, "
+             f"{device_description(run.device)}")
+    try:
+        plot_learning_curves(run.log_rows, out_path.with_suffix(".train-curve.png"), title=title)
+    except ImportError:  # a GPU machine without matplotlib: `python -m learn replot` draws it later from the CSV
+        print(f"matplotlib is not installed: skipped {out_path.with_suffix('.train-curve.png')}")
+    return TrainedPolicy(out_path, q_network, run.best["metrics"], run.log_rows)
+
+
+def _plain(value: Any) -> Any:
+    """JSON-ready copy of nested dataclass dicts."""
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value
+
+
+def _data_info(data: Any) -> dict[str, Any]:
+    return {"target_count": data.target_count, "view_count": data.view_count, "feature_dim": data.feature_dim,
+            "class_names": list(data.class_names), **data.info}

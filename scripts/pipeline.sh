@@ -38,7 +38,8 @@ CLASSIFIER_JOBS=${CLASSIFIER_JOBS:-15}  # trainings at once on the one device
 GRADIENT_STEPS=${GRADIENT_STEPS:-100000}
 VQF_ARGS=${VQF_ARGS:-}                  # extra train-policy flags for every variant
 VQF_TIME_LIMIT=${VQF_TIME_LIMIT:-}      # seconds per V-QF run (keeps the best policy so far)
-VQF_JOBS=${VQF_JOBS:-3}                 # V-QF groups at once (one group per variant)
+VQF_JOBS=${VQF_JOBS:-3}                 # V-QF processes at once (one group per variant)
+VQF_GROUP=${VQF_GROUP:-1}               # 0: one process per V-QF run instead of one group per variant
 # V-QF variants, NAME:flags separated by '|'; select-policy keeps, per classifier and seed, the one
 # with the best validation return (the test split plays no part in the choice).
 VQF_VARIANTS=${VQF_VARIANTS:-dqn:|double-n3:--double --n-step 3|double-n3-posterior:--double --n-step 3 --class-probs}
@@ -162,11 +163,17 @@ train_group() {
   done
   [ ${#outs[@]} -gt 0 ] || return 0
   tag=$name-s$(printf '%s\n' "${seeds[@]}" | sort -u | paste -sd-)   # e.g. double-n3-s1-2
-  limited "$VQF_JOBS" timed "vqf-$tag" "$RUN/vqf-$tag.train.log" \
-    python -m learn train-policy --classifier "${classifiers[@]}" --features-train "${trains[@]}" \
-      --features-val "${vals[@]}" --features-test "${tests[@]}" --out "${outs[@]}" --seed "${seeds[@]}" \
-      --gradient-steps "$GRADIENT_STEPS" --device "$DEVICE" --no-progress \
-      ${VQF_TIME_LIMIT:+--time-limit "$VQF_TIME_LIMIT"} $flags $VQF_ARGS
+  local first=0 count=${#outs[@]} i
+  [ "$VQF_GROUP" = 1 ] || count=1   # VQF_GROUP=0: one process per run
+  while [ "$first" -lt ${#outs[@]} ]; do
+    i=$first; [ "$count" = 1 ] && tag=$name-$(basename "${outs[$i]%%.*}")-s${seeds[$i]}
+    limited "$VQF_JOBS" timed "vqf-$tag" "$RUN/vqf-$tag.train.log" \
+      python -m learn train-policy --classifier "${classifiers[@]:i:count}" --features-train "${trains[@]:i:count}" \
+        --features-val "${vals[@]:i:count}" --features-test "${tests[@]:i:count}" --out "${outs[@]:i:count}" \
+        --seed "${seeds[@]:i:count}" --gradient-steps "$GRADIENT_STEPS" --device "$DEVICE" --no-progress \
+        ${VQF_TIME_LIMIT:+--time-limit "$VQF_TIME_LIMIT"} $flags $VQF_ARGS
+    first=$(( first + count ))
+  done
 }
 # select_policies SEED_LIST MODEL [VARIANT ...]: vqf-MODEL.pt of each seed, the best validation return
 # among its variants' runs (`learn select-policy`).
