@@ -67,7 +67,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .dqn_log import LogWindow, save_run
+from .dqn_log import LogWindow, TrainedPolicy, save_run
 from .errors import ConfigError
 from .features import DeviceFeatures, FeatureSet, all_episodes
 from .frozen import FrozenClassifier
@@ -308,19 +308,6 @@ def _td_loss(q_network: ViewQNetwork, target_network: ViewQNetwork, data: Device
 # ---------------------------------------------------------------------------------------------
 # Training
 # ---------------------------------------------------------------------------------------------
-
-
-class TrainedPolicy(NamedTuple):
-    """What :func:`train_dqn` returns."""
-
-    path: Path
-    """the checkpoint weights file"""
-    network: ViewQNetwork
-    """the selected (best validation) network, eval mode"""
-    val_metrics: dict[str, Any]
-    """its validation metrics"""
-    log_rows: list[dict[str, Any]]
-    """the training log (also in NAME.train-log.csv)"""
 
 
 class _Networks(NamedTuple):

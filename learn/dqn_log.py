@@ -11,13 +11,26 @@ import io
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import torch
 
 from sonarsim.atomic import atomic_write_text
 
-__all__ = ["LOG_COLUMNS", "LogWindow", "save_run", "write_log"]
+__all__ = ["LOG_COLUMNS", "LogWindow", "TrainedPolicy", "save_run", "write_log"]
+
+
+class TrainedPolicy(NamedTuple):
+    """What :func:`learn.dqn.train_dqn` returns."""
+
+    path: Path
+    """the checkpoint weights file"""
+    network: Any
+    """the selected (best validation) network (a :class:`learn.vqf.ViewQNetwork`), eval mode"""
+    val_metrics: dict[str, Any]
+    """its validation metrics"""
+    log_rows: list[dict[str, Any]]
+    """the training log (also in NAME.train-log.csv)"""
 
 
 class LogWindow:
@@ -85,13 +98,12 @@ def write_log(rows: list[dict[str, Any]], path: Path) -> None:
     atomic_write_text(path, text.getvalue())
 
 
-def save_run(run: Any, out_path: Path, stop_reason: str, provenance: dict[str, Any] | None) -> Any:
+def save_run(run: Any, out_path: Path, stop_reason: str, provenance: dict[str, Any] | None) -> TrainedPolicy:
     """Load a finished run's best weights (a ``learn.dqn._Run``) and write its checkpoint, sidecar, log
-    and curve; returns its :class:`learn.dqn.TrainedPolicy`."""
+    and curve; returns its :class:`TrainedPolicy`."""
     from sonarsim.provenance import provenance_record
 
     from .checkpoint import device_description, save_policy_checkpoint
-    from .dqn import TrainedPolicy
     from .plots import plot_learning_curves
 
     cfg, q_network = run.cfg, run.q_network
