@@ -37,8 +37,9 @@ step dataset-calibrated python benchmarks/dataset_job.py --targets "$TARGETS" --
   --difficulty calibrated --out-dir "$OUT"
 step throughput-physical python benchmarks/throughput.py --device "$DEVICE" --views "$THROUGHPUT_VIEWS" \
   --batch "$THROUGHPUT_BATCH" --sweeps query --difficulty physical --json "$OUT/throughput-physical.json"
-# V-QF gradient steps per second, one run alone and six sharing the device (the pipeline's V-QF stage).
-step vqf python benchmarks/vqf_throughput.py --device "$DEVICE" --seconds "${VQF_SECONDS:-40}" --concurrency 1 6 \
+# V-QF gradient steps per second: one run alone, six processes sharing the device, and a group of
+# nine runs in one process (the pipeline's V-QF stage: one group per variant).
+step vqf python benchmarks/vqf_throughput.py --device "$DEVICE" --seconds "${VQF_SECONDS:-40}" --concurrency 1 6 --groups 9 \
   --flags "--double --n-step 3 --class-probs" --out "$OUT"
 if [ "$EXTRA" = swath ]; then
   step swath python benchmarks/swath.py --device "$DEVICE" --out "$OUT/swath"

@@ -1,10 +1,11 @@
 """V-QF, the View-Q Function: a DQN that learns which side to scan (paper, Sec. III-C).
 
 The file reads top to bottom: the configuration (:class:`DQNConfig`), small pure helpers
-(schedules, random valid actions, the TD loss), then the training loop (:func:`train_dqn`). The
+(schedules, random valid actions, the TD loss), then the training loop (:func:`train_dqn`, which
+runs :func:`train_runs`, the loop of one run or of a group, :mod:`learn.dqn_group`). The
 Q-network and greedy action selection are :mod:`learn.vqf`, n-step returns :mod:`learn.nstep`,
-the plateau rule :mod:`learn.stopping`, the checkpoints
-:func:`learn.checkpoint.save_policy_checkpoint` / :func:`learn.checkpoint.load_policy_checkpoint`,
+the plateau rule :mod:`learn.stopping`, what a finished run writes :func:`learn.dqn_log.save_run`, the
+checkpoints :func:`learn.checkpoint.save_policy_checkpoint` / :func:`learn.checkpoint.load_policy_checkpoint`,
 the learning-curve plot :func:`learn.plots.plot_learning_curves`.
 
 **What the paper gives.** DQN with experience replay and a separate target network of the same

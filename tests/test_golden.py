@@ -45,20 +45,21 @@ EVALUATE_ARGS = [
 # alone).
 GOLDEN_STORE_ARRAYS = "5614af5aa2d2a8e8071591123243985cd06e3950814fb2b75f7e48533cc91cb5"
 GOLDEN_RENDER_ARRAYS = "f59d2bc0e5fa11d75438dd953652374cd53272afceeff57f484302363a4fe5bf"
-# What deliberately changed once since the first recording: the store's config and the view's
+# What deliberately changed since the first recording: the store's config and the view's
 # metadata gained the physical model's fields (physics_version, motion, poses, seabed and material
 # models, all at their legacy values here); Table I's Single Pass LM row is classified from the
-# survey line's own crop (assets/features/sv.survey-views.npz) instead of an OID view. Table II and
-# the SR tables' other rows are as first recorded.
+# survey line's own crop (assets/features/sv.survey-views.npz) instead of an OID view; the tables
+# then changed with the models: assets/ was trained again on the physical default
+# (results/three-seeds-h100/), so every table row moved.
 GOLDEN_STORE_CONFIG = "472e215379d379c3e2e4f93c9fb65487fa4d37eb05968eec61cacc13522f907a"
 GOLDEN_RENDER = "ea77ad21089f2555222049b76657c44aa354b91e0d1f6ad7f80d51c2b5f9e60f"
 GOLDEN_TABLES = {
-    "evaluation.json:metrics": "cd410eab83cfcbedbcd30f04f89cab4b3042cbe9c9093ddf555ba391ea1eaf13",
-    "evaluation.json:per_seed": "e85d4679d4d409a2b4381786e7b001e9be1d7a8798ed01907900a5b233051ba8",
-    "table1.csv": "82406874ac116550a97cc2c242de5f07666bd03cc637f29b2efa9e5e6f868db3",
-    "table1_sr.csv": "5b8c0baea33138a5e368928494236251e918b509279e89ad77dcf9c2095d284a",
-    "table2.csv": "86f56d928578a753b9ea231db754a9b7e03134d9937695cf6038d2fe7b6a505c",
-    "table2_sr.csv": "38ce6e26f083ee71c561a95e0a4c9e557884ec3a701f7fc39a3dc7fdda21ea41",
+    "evaluation.json:metrics": "7d52c53c696b98d3ff78248b64959ca863247d1f159d08857205fbe771af3bcb",
+    "evaluation.json:per_seed": "13afdab5c84aea17dd7502cd0eb1ddaf5d60a2645ea854334a889edff83ea377",
+    "table1.csv": "d2485fbaff9e78babf7abb14de2ee5f5b7b07a5ea5afb99f93a450493407c937",
+    "table1_sr.csv": "a326ee8730d3f34f264e0a19e849cc4502ac3346e936b93603245afdecb2b4c3",
+    "table2.csv": "bdfe2e1bdb8e7b6ec6a4b847a0ea7eb2dab6b84ebdb0a5915f7c5cc3796bbdda",
+    "table2_sr.csv": "99e0ef2fd4b49c55c5dbbaaf696a24da814757f00036318c25c1fd6a30211845",
 }
 
 

@@ -15,7 +15,7 @@ from test_planning_evaluate import make_tiny_assets
 from planning.config import SurveyConfig
 from planning.lawnmower import plan_lawnmower
 from planning.evaluation.survey_plan import lawnmower_plan_json
-from planning.evaluation.survey_views import RANGE_BIN_EDGES_M, contact_geometry, range_bin
+from planning.evaluation.survey_views import RANGE_BIN_EDGES_M, contact_geometry, crop_across_m, range_bin
 from sonarsim.swath import SwathConfig, VehicleMotion, spec_from_dict
 from sonarsim.swath_views import SurveyViewRequest, render_survey_view
 
@@ -46,6 +46,16 @@ def test_paper_lawnmower_becomes_twelve_survey_lines():
 def test_range_bin_of_an_across_track_distance(across_m, expected):
     """Bins of 5 m from nadir to the 50 m edge, either side."""
     assert range_bin(across_m, RANGE_BIN_EDGES_M) == expected
+
+
+@pytest.mark.parametrize("across_m, expected", [(49.9, 48.499), (-49.9, -48.499), (48.499, 48.499), (20.0, 20.0),
+                                                (-3.0, -3.0), (0.0, 0.0)])
+def test_a_live_crop_fits_the_swath(across_m, expected):
+    """A contact within half a 3 m patch of the 50 m swath's far edge is rendered at the last whole
+    patch, on its own side; any nearer contact where it is."""
+    moved = crop_across_m(across_m, 50.0, 3.0)
+    assert moved == pytest.approx(expected, abs=1e-9)
+    assert abs(moved) + 1.5 < 50.0
 
 
 def test_contact_geometry_gives_the_line_heading_and_signed_range():

@@ -62,6 +62,15 @@ def range_bin(across_m: float, edges: Sequence[float] = RANGE_BIN_EDGES_M) -> in
     return int(np.clip(np.searchsorted(edges, abs(across_m), side="right") - 1, 0, len(edges) - 2))
 
 
+def crop_across_m(across_m: float, range_m: float, patch_size_m: float) -> float:
+    """Where a live crop is rendered: the contact's signed across-track distance, moved in to the
+    last whole patch of the swath where the target lies within half a patch of its far edge (a
+    contact detected at 49.9 m of a 50 m swath is rendered 1.5 m nearer, at 48.5 m, centred in its
+    crop; the bank's bins sit at 2.5 m steps, so this is finer than the replayed row)."""
+    limit = range_m - patch_size_m / 2 - 1e-3
+    return float(np.clip(across_m, -limit, limit))
+
+
 def swath_config_for(dataset, survey: SurveyConfig):
     """The survey sonar: the training data's physics (``dataset.sonar``) at the survey's range,
     height from bottom and speed."""
@@ -156,6 +165,7 @@ class LiveSurveyViews:
             survey = bank._surveys[serial]
             root = survey["root"]
             heading, across = contact_geometry(record, self.plan)
+            across = crop_across_m(across, self.swath.range_m, bank.sonar.patch_size_m)
             stream = np.random.SeedSequence(root.entropy, spawn_key=(*root.spawn_key, LIVE_STREAM, index, SURVEY_VIEW_TAG))
             seed = int(stream.generate_state(1)[0]) & 0x7FFFFFFF
             levels = draw_view_noise_levels(np.random.default_rng(stream.spawn(1)[0]), bank.dataset.scene, 1)
