@@ -133,6 +133,18 @@ def _write(out: Path, record: dict, suffix: str) -> None:
     atomic_write_text(out / f"vqf_throughput_{suffix}.md", "\n".join(lines) + "\n")
 
 
+def _portable_args(args: list[str]) -> list[str]:
+    """The arguments as the results files show them: an --out folder outside the repository (a lent
+    machine's output folder) is written OUT, one inside it relative to the repository."""
+    root = Path(__file__).resolve().parents[1]
+    shown = list(args)
+    for index, arg in enumerate(shown[:-1]):
+        if arg == "--out":
+            folder = Path(shown[index + 1]).resolve()
+            shown[index + 1] = str(folder.relative_to(root)) if folder.is_relative_to(root) else "OUT"
+    return shown
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0],
                                      formatter_class=argparse.ArgumentDefaultsHelpFormatter)
@@ -156,9 +168,10 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     device_name, suffix = _device_names(args.device)
-    record = {"command": "python benchmarks/vqf_throughput.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+    shown = _portable_args(argv if argv is not None else sys.argv[1:])
+    record = {"command": "python benchmarks/vqf_throughput.py " + " ".join(shown),
               "seconds": args.seconds, "flags": args.flags, "device_name": device_name,
-              **provenance_record(device=None, argv=sys.argv), "levels": []}
+              **provenance_record(device=None, argv=[sys.argv[0], *shown]), "levels": []}
     levels = [(count, 1) for count in args.concurrency] + [(1, group) for group in args.groups]
     for processes, group in levels:
         started = time.perf_counter()

@@ -29,6 +29,7 @@ alone bit for bit; a group is as deterministic as a single run.
 from __future__ import annotations
 
 import copy
+import dataclasses
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -39,15 +40,11 @@ from torch import nn
 from .dqn import DQNConfig, TrainedPolicy, _Run, check_tables, td_errors, train_runs
 from .errors import ConfigError
 from .features import FeatureSet, gather_padded
-from .replay import ReplayBuffer, Transitions
+from .replay import STORAGE_FIELDS, ReplayBuffer, Transitions, stored_transitions
 from .runtime import resolve_device, seed_everything
 from .vqf import ViewQNetwork, visited_from_slots
 
 __all__ = ["GroupMember", "train_dqn_group"]
-
-_REPLAY_FIELDS = ("_target", "_rotation", "_slots", "_probs", "_action", "_reward", "_next_slots", "_next_probs",
-                  "_done", "_steps")
-"""The storage tensors of :class:`learn.replay.ReplayBuffer`, in the order of :class:`Transitions`."""
 
 
 class GroupMember(NamedTuple):
@@ -90,7 +87,7 @@ class _GroupReplay:
     def __init__(self, buffers: Sequence[ReplayBuffer], device: torch.device) -> None:
         self.buffers = list(buffers)
         self.storage = {}
-        for field in _REPLAY_FIELDS:
+        for field in STORAGE_FIELDS:
             stack = torch.stack([getattr(buffer, field) for buffer in self.buffers])
             for row, buffer in enumerate(self.buffers):
                 setattr(buffer, field, stack[row])
@@ -109,11 +106,7 @@ class _GroupReplay:
             raise RuntimeError("cannot sample from an empty replay buffer")
         uniform = torch.rand(len(self.buffers), batch_size, device=self.sizes.device, generator=generator)
         index = torch.minimum((uniform * self.sizes[:, None]).long(), self.sizes[:, None].long() - 1)
-        s = {field: tensor[self.rows, index] for field, tensor in self.storage.items()}
-        return Transitions(target=s["_target"].long(), rotation=s["_rotation"].long(), slots=s["_slots"].long(),
-                           probs=s["_probs"].float(), action=s["_action"].long(), reward=s["_reward"],
-                           next_slots=s["_next_slots"].long(), next_probs=s["_next_probs"].float(),
-                           done=s["_done"], steps=s["_steps"].long())
+        return stored_transitions({field: tensor[self.rows, index] for field, tensor in self.storage.items()})
 
 
 class _GroupLearner:
@@ -224,8 +217,6 @@ def train_dqn_group(cfgs: Sequence[DQNConfig], members: Sequence[GroupMember]) -
     Returns:
         Each run's :class:`learn.dqn.TrainedPolicy`, in order.
     """
-    import dataclasses
-
     if len(cfgs) != len(members) or not members:
         raise ConfigError(f"a group needs one configuration per member ({len(cfgs)} for {len(members)})")
     first = dataclasses.replace(cfgs[0], seed=0)

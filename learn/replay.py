@@ -19,7 +19,7 @@ import torch
 
 from .errors import ConfigError
 
-__all__ = ["ReplayBuffer", "Transitions"]
+__all__ = ["STORAGE_FIELDS", "ReplayBuffer", "Transitions", "stored_transitions"]
 
 
 class Transitions(NamedTuple):
@@ -46,6 +46,21 @@ class Transitions(NamedTuple):
     steps: torch.Tensor
     """int64 [M], rewards summed in ``reward`` (n-step returns, :mod:`learn.nstep`); the
     bootstrap from next_* is discounted by gamma^steps"""
+
+
+STORAGE_FIELDS = ("_target", "_rotation", "_slots", "_probs", "_action", "_reward", "_next_slots", "_next_probs",
+                  "_done", "_steps")
+"""The storage tensors of :class:`ReplayBuffer`, in the order of :class:`Transitions`'s fields."""
+
+
+_LOSS_DTYPES = {"_probs": torch.float32, "_reward": torch.float32, "_next_probs": torch.float32, "_done": torch.bool}
+"""What the loss reads of the compactly stored fields; the others (slots, actions, ...) as int64."""
+
+
+def stored_transitions(rows: dict[str, torch.Tensor]) -> Transitions:
+    """A :class:`Transitions` of gathered storage rows (keyed as :data:`STORAGE_FIELDS`, any leading
+    shape), each widened from its stored dtype to what the loss reads."""
+    return Transitions(*(rows[name].to(_LOSS_DTYPES.get(name, torch.int64)) for name in STORAGE_FIELDS))
 
 
 class ReplayBuffer:
@@ -129,15 +144,4 @@ class ReplayBuffer:
         if self.size == 0:
             raise RuntimeError("cannot sample from an empty replay buffer")
         index = torch.randint(self.size, (batch_size,), device=self.device, generator=generator)
-        return Transitions(
-            target=self._target[index].long(),
-            rotation=self._rotation[index].long(),
-            slots=self._slots[index].long(),
-            probs=self._probs[index].float(),
-            action=self._action[index].long(),
-            reward=self._reward[index],
-            next_slots=self._next_slots[index].long(),
-            next_probs=self._next_probs[index].float(),
-            done=self._done[index],
-            steps=self._steps[index].long(),
-        )
+        return stored_transitions({name: getattr(self, name)[index] for name in STORAGE_FIELDS})

@@ -47,17 +47,21 @@ WORK=${WORK:-$RUN.work}   # the detached job's logs, bank and DONE mark
 T0=$(date +%s)
 mkdir -p "$BACK"
 
+split_pieces() {  # stdin (a tar.gz of RUN) into WORK/run.tgz.part-* of 15 MiB, all of them pending
+  rm -f "$WORK"/run.tgz.part-* "$BACK"/run.tgz.part-*
+  split -b 15M - "$WORK/run.tgz.part-"
+  ls "$WORK"/run.tgz.part-* > "$WORK/pending.txt"
+}
+
 pack() {
   [ -d "$RUN" ] || return 0
   local parent name; parent=$(dirname "$RUN"); name=$(basename "$RUN")
-  rm -f "$WORK"/run.tgz.part-* "$BACK"/run.tgz.part-*
-  tar czf - --exclude='*.resume.pt' --exclude='*.npz' -C "$parent" "$name" | split -b 15M - "$WORK/run.tgz.part-"
+  tar czf - --exclude='*.resume.pt' --exclude='*.npz' -C "$parent" "$name" | split_pieces
   if ls "$RUN"/seed0/features/*.test-features.npz > /dev/null 2>&1; then
     (cd "$parent" && tar czf "$BACK/feat0.tgz" "$name"/seed0/features/*.test-features.npz)
   fi
   (cd "$WORK" && tar czf "$BACK/logs.tgz" ./*.log)
   if [ -f "$WORK/sv.survey-views.npz" ]; then (cd "$WORK" && tar czf "$BACK/bank.tgz" sv.survey-views.npz survey_views.md); fi
-  ls "$WORK"/run.tgz.part-* > "$WORK/pending.txt"
   send_pieces
 }
 
@@ -110,10 +114,8 @@ work() {  # the detached job
 
 pack_policies() {  # the policies, feature tables and logs of RUN, into pieces
   local parent name; parent=$(dirname "$RUN"); name=$(basename "$RUN")
-  rm -f "$WORK"/run.tgz.part-* "$BACK"/run.tgz.part-*
   (cd "$parent" && tar czf - "$name"/seed*/policies "$name"/seed*/features "$name"/*.log "$name"/wall_s.txt \
-     "$name"/seed*/*.log) | split -b 15M - "$WORK/run.tgz.part-"
-  ls "$WORK"/run.tgz.part-* > "$WORK/pending.txt"
+     "$name"/seed*/*.log) | split_pieces
   send_pieces
 }
 
