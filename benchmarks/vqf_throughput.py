@@ -9,7 +9,10 @@ targets, K = 6, F = 96) with a randomly initialised GMVATR + AVG head as the fro
 cost of a step does not depend on what the features mean. Every run stops at its time limit, so
 the sidecar's gradient steps over its wall time is the rate. ``--concurrency`` starts that many
 runs at once as separate processes; ``--groups`` trains that many runs in one process as one batched
-group (:mod:`learn.dqn_group`), as ``scripts/pipeline.sh`` does (one group per variant). Writes
+group (:mod:`learn.dqn_group`), as ``scripts/pipeline.sh`` does (one group per variant); on CUDA each
+group is timed twice, its step replayed as a CUDA graph (the default) and launched kernel by kernel
+(``--no-cuda-graph``). ``--flags`` may also set ``--envs`` and ``--updates-per-iteration`` (the
+three-seed run's 1024 and 32). Writes
 ``OUT/vqf_throughput_<cpu, h100, ...>.json`` and ``.md`` after every concurrency level, with the
 time 10^5 gradient steps would take at that rate.
 """
@@ -54,13 +57,18 @@ def worker(args: argparse.Namespace) -> None:
     from learn.factory import build_model
 
     flags = args.flags.split()
+
+    def flag_value(name: str, default: int) -> int:
+        return int(flags[flags.index(name) + 1]) if name in flags else default
+
     seeds = range(args.seed, args.seed + args.group)
     # A short random warm-up and frequent log rows: the rate is read from the rows after learning starts.
     cfgs = [DQNConfig(gradient_steps=10**7, time_limit_s=args.seconds, plateau_patience=None, device=args.device,
-                      learning_starts=2048, log_every_steps=256 * 5,
-                      seed=seed, progress=False, double_dqn="--double" in flags,
-                      n_step=int(flags[flags.index("--n-step") + 1]) if "--n-step" in flags else 1,
-                      class_prob_input="--class-probs" in flags) for seed in seeds]
+                      learning_starts=2048, log_every_steps=flag_value("--envs", 256) * 5,
+                      env_count=flag_value("--envs", 256), updates_per_iteration=flag_value("--updates-per-iteration", 8),
+                      seed=seed, progress=False, double_dqn="--double" in flags, n_step=flag_value("--n-step", 1),
+                      class_prob_input="--class-probs" in flags, cuda_graph="--no-cuda-graph" not in flags)
+            for seed in seeds]
     members = []
     for seed in seeds:
         torch.manual_seed(seed)
@@ -86,13 +94,13 @@ def _rate(log: Path) -> float:
     return (int(last["gradient_steps"]) - int(first["gradient_steps"])) / (float(last["wall_s"]) - float(first["wall_s"]))
 
 
-def _level(args: argparse.Namespace, processes: int, group: int, folder: Path) -> dict:
+def _level(args: argparse.Namespace, processes: int, group: int, graph: bool, folder: Path) -> dict:
     # One math thread a process, as scripts/pipeline.sh runs them (more would oversubscribe the cores).
     env = {**os.environ, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1")}
     starts = [process * group for process in range(processes)]
     children = [subprocess.Popen([sys.executable, __file__, "--worker", str(folder), "--seed", str(start),
                                   "--group", str(group), "--seconds", str(args.seconds), "--device", args.device,
-                                  "--flags", args.flags], env=env)
+                                  "--flags", args.flags + ("" if graph else " --no-cuda-graph")], env=env)
                 for start in starts]
     if any(child.wait() != 0 for child in children):
         raise SystemExit(f"error: a process at {processes} x {group} runs failed")
@@ -100,6 +108,7 @@ def _level(args: argparse.Namespace, processes: int, group: int, folder: Path) -
     sidecars = [json.loads((folder / f"run{seed}.json").read_text()) for seed in seeds]
     rates = [_rate(folder / f"run{seed}.train-log.csv") for seed in seeds]
     return {"processes": processes, "runs_per_process": group, "concurrency": processes * group,
+            "cuda_graph": graph and group > 1 and args.device.startswith("cuda"),
             "gradient_steps_per_s_each": rates, "gradient_steps_per_s_total": float(sum(rates)),
             "minutes_for_1e5_steps_each": 1e5 / min(rates) / 60.0, "device": sidecars[0]["device"]}
 
@@ -122,12 +131,13 @@ def _write(out: Path, record: dict, suffix: str) -> None:
     atomic_write_json(out / f"vqf_throughput_{suffix}.json", record)
     lines = [f"## V-QF training throughput ({record['device_name']}, commit {record['commit'][:7]}, {record['date_utc']})", "",
              f"`{record['command']}`: each run {record['seconds']} s, flags `{record['flags'] or 'none'}`.", "",
-             "| processes | runs per process (a group) | gradient steps/s per run | all runs | "
+             "| processes | runs per process (a group) | CUDA graph | gradient steps/s per run | all runs | "
              "minutes for 10^5 steps per run |",
-             "| ---: | ---: | ---: | ---: | ---: |"]
+             "| ---: | ---: | :---: | ---: | ---: | ---: |"]
     for level in record["levels"]:
         each = level["gradient_steps_per_s_each"]
-        lines.append(f"| {level.get('processes', level['concurrency'])} | {level.get('runs_per_process', 1)} | "
+        graph = {True: "yes", False: "no"}.get(level.get("cuda_graph"), "n/a")
+        lines.append(f"| {level.get('processes', level['concurrency'])} | {level.get('runs_per_process', 1)} | {graph} | "
                      f"{min(each):.1f} to {max(each):.1f} | "
                      f"{level['gradient_steps_per_s_total']:.1f} | {level['minutes_for_1e5_steps_each']:.1f} |")
     atomic_write_text(out / f"vqf_throughput_{suffix}.md", "\n".join(lines) + "\n")
@@ -150,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
                                      formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     parser.add_argument("--device", default="cuda", help="torch device")
     parser.add_argument("--seconds", type=float, default=60.0, help="wall time of each run [s]")
-    parser.add_argument("--concurrency", type=int, nargs="+", default=[1, 3, 9],
+    parser.add_argument("--concurrency", type=int, nargs="*", default=[1, 3, 9],
                         help="runs at once, one process each")
     parser.add_argument("--groups", type=int, nargs="*", default=[],
                         help="runs at once in one process, as one batched group (learn.dqn_group)")
@@ -172,16 +182,19 @@ def main(argv: list[str] | None = None) -> int:
     record = {"command": "python benchmarks/vqf_throughput.py " + " ".join(shown),
               "seconds": args.seconds, "flags": args.flags, "device_name": device_name,
               **provenance_record(device=None, argv=[sys.argv[0], *shown]), "levels": []}
-    levels = [(count, 1) for count in args.concurrency] + [(1, group) for group in args.groups]
-    for processes, group in levels:
+    graph_modes = (True, False) if args.device.startswith("cuda") else (True,)
+    levels = [(count, 1, True) for count in args.concurrency] + [
+        (1, group, graph) for group in args.groups for graph in graph_modes]
+    for processes, group, graph in levels:
         started = time.perf_counter()
         with tempfile.TemporaryDirectory() as folder:
-            level = _level(args, processes, group, Path(folder))
+            level = _level(args, processes, group, graph, Path(folder))
         level["wall_s"] = round(time.perf_counter() - started, 1)
         record["levels"].append(level)
         record["device"] = level["device"]
         _write(out, record, suffix)
-        print(f"{processes} process(es) x {group} run(s): {level['gradient_steps_per_s_total']:.1f} gradient steps/s "
+        print(f"{processes} process(es) x {group} run(s){' (CUDA graph)' if level['cuda_graph'] else ''}: "
+              f"{level['gradient_steps_per_s_total']:.1f} gradient steps/s "
               f"in all, {level['minutes_for_1e5_steps_each']:.1f} min for 1e5 per run", flush=True)
     return 0
 

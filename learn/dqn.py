@@ -175,6 +175,9 @@ class DQNConfig:
     the best policy so far (None: run every step); the sidecar records the steps actually taken"""
     progress: bool = True
     """show a progress bar"""
+    cuda_graph: bool = True
+    """on CUDA, replay a group's gradient step as one captured CUDA graph (:mod:`learn.dqn_group`;
+    the same arithmetic without the launch cost of its few hundred small kernels)"""
 
     def __post_init__(self) -> None:
         if isinstance(self.reward, dict):

@@ -18,6 +18,13 @@ each gradient step once for all of them:
   ``clip_grad_norm_``); one Adam over the stacked tensors, which is R independent Adams (it is
   elementwise).
 
+On CUDA (``DQNConfig.cuda_graph``) the step is captured once as a CUDA graph and replayed: after
+:data:`GRAPH_WARMUP_STEPS` eager steps, one more step is recorded into a graph that reads the
+replay's uniform draws from a fixed tensor (drawn before each replay from the group generator, so
+the draws are those of the eager step) and writes the losses into fixed tensors. The graph holds
+the same kernels in the same order; what it removes is Python's and the driver's cost of launching
+them one by one, which is most of a step's time at these sizes.
+
 What is not shared: each run acts in its own environments with its own classifier and exploration
 generator, logs, evaluates on its own validation split, stops on its own plateau (and is saved
 then; the group trains on while any run is active) and writes its own checkpoint and sidecar,
@@ -44,7 +51,11 @@ from .replay import STORAGE_FIELDS, ReplayBuffer, Transitions, stored_transition
 from .runtime import resolve_device, seed_everything
 from .vqf import ViewQNetwork, visited_from_slots
 
-__all__ = ["GroupMember", "train_dqn_group"]
+__all__ = ["GRAPH_WARMUP_STEPS", "GroupMember", "train_dqn_group"]
+
+GRAPH_WARMUP_STEPS = 3
+"""eager gradient steps, on a side stream, before the step is captured: CUDA's lazy set-up (the
+cuBLAS workspace, the autograd engine's streams, Adam's state) must happen outside a capture"""
 
 
 class GroupMember(NamedTuple):
@@ -102,9 +113,13 @@ class _GroupReplay:
 
     def sample(self, batch_size: int, generator: torch.Generator) -> Transitions:
         """B transitions of every buffer, uniform with replacement: fields [R, B, ...]."""
+        uniform = torch.rand(len(self.buffers), batch_size, device=self.sizes.device, generator=generator)
+        return self.sample_at(uniform)
+
+    def sample_at(self, uniform: torch.Tensor) -> Transitions:
+        """The transitions at ``uniform`` [R, B] (draws in [0, 1)), row r from buffer r: fields [R, B, ...]."""
         if any(buffer.size == 0 for buffer in self.buffers):
             raise RuntimeError("cannot sample from an empty replay buffer")
-        uniform = torch.rand(len(self.buffers), batch_size, device=self.sizes.device, generator=generator)
         index = torch.minimum((uniform * self.sizes[:, None]).long(), self.sizes[:, None].long() - 1)
         return stored_transitions({field: tensor[self.rows, index] for field, tensor in self.storage.items()})
 
@@ -120,7 +135,9 @@ class _GroupLearner:
         # The feature statistics (buffers) of each run's network; its target network has the same.
         self.buffers = {f"network.{name}": torch.stack([dict(run.nets.q.named_buffers())[name] for run in runs])
                         for name, _ in runs[0].nets.q.named_buffers()}
-        self.optimizer = torch.optim.Adam(list(self.online.values()), lr=cfg.learning_rate)
+        # capturable: Adam keeps its step counts on the device, so that its step can be captured.
+        self.optimizer = torch.optim.Adam(list(self.online.values()), lr=cfg.learning_rate,
+                                          capturable=device.type == "cuda")
         self.replay = _GroupReplay([run.nets.replay for run in runs], device)
         self.features = torch.stack([run.train_features.features for run in runs])
         self.slot_angles = torch.stack([run.train_features.slot_angles_rad for run in runs])
@@ -130,6 +147,12 @@ class _GroupLearner:
         self.generator.manual_seed(cfg.seed)
         in_dims = (0, 0, 0, 0, 0, 0, 0, 0, 0 if cfg.class_prob_input else None)
         self._member_q = torch.func.vmap(self._one_member_q, in_dims=in_dims)
+        # The replay's draws of one step (the graph's input) and the CUDA graph, once captured.
+        self.uniform = torch.zeros(len(runs), cfg.batch_size, device=device)
+        self.graphed = cfg.cuda_graph and device.type == "cuda"
+        self.graph: torch.cuda.CUDAGraph | None = None
+        self.graph_outputs: tuple[torch.Tensor, torch.Tensor] | None = None
+        self.eager_steps = 0
 
     def _one_member_q(self, parameters: dict[str, torch.Tensor], buffers: dict[str, torch.Tensor],
                       features: torch.Tensor, slot_angles: torch.Tensor, target: torch.Tensor, rotation: torch.Tensor,
@@ -164,21 +187,61 @@ class _GroupLearner:
             lead = next(run for run in self.runs if not run.finished)
             updates = min(updates, cfg.gradient_steps - lead.gradient_steps)
         for _ in range(updates):
-            sample = self.replay.sample(cfg.batch_size, self.generator)
-            self.step(Transitions(*(field.flatten(0, 1) for field in sample)))
+            torch.rand(self.uniform.shape, generator=self.generator, device=self.uniform.device, out=self.uniform)
+            self._count(*self._sampled_step())
 
     def step(self, batch: Transitions) -> None:
         """One gradient step of every run on its rows of ``batch`` (fields [R * B, ...], run-major)."""
+        self._count(*self._update(batch))
+
+    def _sampled_step(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """One gradient step on the replay's transitions at :attr:`uniform`: eager, or the graph's replay
+        (captured here after the warm-up steps)."""
+        if not self.graphed:
+            return self._update(self._batch())
+        if self.graph is None and self.eager_steps >= GRAPH_WARMUP_STEPS:
+            self._capture()
+        if self.graph is not None:
+            self.graph.replay()
+            return self.graph_outputs
+        # Warm-up: eager steps on a side stream (what a capture must not be the first to do).
+        stream, main = torch.cuda.Stream(self.uniform.device), torch.cuda.current_stream(self.uniform.device)
+        stream.wait_stream(main)
+        with torch.cuda.stream(stream):
+            outputs = self._update(self._batch())
+        main.wait_stream(stream)
+        self.eager_steps += 1
+        return outputs
+
+    def _capture(self) -> None:
+        """Record one step into :attr:`graph` (a capture runs nothing: the caller replays it)."""
+        graph = torch.cuda.CUDAGraph()
+        with torch.cuda.graph(graph):
+            self.graph_outputs = self._update(self._batch())
+        self.graph = graph
+
+    def _batch(self) -> Transitions:
+        sample = self.replay.sample_at(self.uniform)
+        return Transitions(*(field.flatten(0, 1) for field in sample))
+
+    def _update(self, batch: Transitions) -> tuple[torch.Tensor, torch.Tensor]:
+        """The gradient step itself, tensors only (so it can be captured): each run's mean TD loss
+        and mean Q(s, a), [R] each."""
         cfg, count = self.cfg, len(self.runs)
         errors, q_taken = td_errors(self.q_values(self.online, batch), self.q_values(self.target, batch), batch,
                                     cfg, self.view_count)
         losses = errors.view(count, -1).mean(1)
+        # None, not zeros: the backward then writes the gradients (in a capture, into the graph's memory).
         self.optimizer.zero_grad(set_to_none=True)
         losses.sum().backward()
         if cfg.max_grad_norm > 0:
             self._clip_per_run(cfg.max_grad_norm)
         self.optimizer.step()
-        q_means = q_taken.view(count, -1).mean(1)
+        return losses.detach(), q_taken.view(count, -1).mean(1)
+
+    def _count(self, losses: torch.Tensor, q_means: torch.Tensor) -> None:
+        """Add a step's losses to the active runs' log windows (before the next step overwrites a
+        graph's outputs) and count it."""
         for row, run in enumerate(self.runs):
             if not run.finished:
                 run.window.add_update(losses[row], q_means[row])

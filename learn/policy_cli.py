@@ -79,6 +79,8 @@ DQN_FLAGS: tuple[ConfigFlag, ...] = (
                help="stop after this many val evaluations without progress, once exploration is over (0: never)"),
     ConfigFlag("--plateau-min-delta", "plateau_min_delta", type=argtypes.finite_float),
     ConfigFlag("--no-progress", "progress", help="no progress bar"),
+    ConfigFlag("--no-cuda-graph", "cuda_graph", help="on CUDA, launch a group's gradient step kernel by kernel "
+               "instead of replaying it as one captured CUDA graph"),
 )
 """train-policy's flags, each setting one :class:`learn.dqn.DQNConfig` field (its default and docstring);
 ``--seed`` is added on its own (one value per run of a group)."""

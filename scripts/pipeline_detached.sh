@@ -8,6 +8,7 @@
 #   BACK=out bash scripts/pipeline_detached.sh wait 560    # a later command: wait again, pack again
 #   BACK=out bash scripts/pipeline_detached.sh more        # the pieces of the last pack not yet sent
 #   BACK=out RESTORE_DIR=DIR bash scripts/pipeline_detached.sh policies   # a later lease (below)
+#   BACK=out bash scripts/pipeline_detached.sh resume 560   # RUN already holds classifiers and tables
 #
 # Each waits until the pipeline is done or WAIT_S seconds (default 560) have passed, then packs
 # RUN without feature tables and resume states into pieces of 15 MiB (run.tgz.part-*; with three
@@ -28,6 +29,12 @@
 # RUN/seedS/policies, RUN/seedS/features (the tables that `learn compare` reads) and the logs into
 # pieces as above (`more` sends the rest), so that the comparisons can run elsewhere.
 #
+# `resume` starts, detached like `start`, the STAGES (default "policies compare summary") of a RUN
+# that already holds the classifiers and their feature tables (carried in from an earlier lease:
+# no store is needed), from a copy of the code taken at the start (WORK/code), so that a later
+# command that refreshes the working tree does not change the code of a job in flight; then it and
+# each `wait` pack as above.
+#
 # Every setting of scripts/pipeline.sh passes through (its defaults apply). This run, time-boxed for
 # a short lease, took 9 min 34 s of one H100 after the dataset job (results/pipeline-h100/):
 #   SEEDS="0 1 2" POLICY_MODELS="gmvatr-avg gmvatr" MAX_EPOCHS=8 \
@@ -38,7 +45,7 @@
 # they learned; a capped run should add --constant-lr to TRAIN_ARGS (and as many epochs as fit, about
 # 24 s each with 15 trainings sharing the card).
 set -uo pipefail
-MODE=${1:?usage: BACK=DIR bash scripts/pipeline_detached.sh start|wait|more [WAIT_S]}
+MODE=${1:?usage: BACK=DIR bash scripts/pipeline_detached.sh start|resume|wait|more|policies [WAIT_S]}
 WAIT_S=${2:-560}
 BACK=${BACK:?set BACK to the folder that comes back}
 export DATA=${DATA:-/tmp/pipeline-store} RUN=${RUN:-/tmp/pipeline-run}
@@ -137,6 +144,16 @@ case $MODE in
     (cd "$WORK" && tar czf "$BACK/dataset.tgz" dataset-job.log dataset_*.json)
     setsid nohup bash "$0" work > "$WORK/work.log" 2>&1 < /dev/null &
     wait_and_pack ;;
+  resume)
+    mkdir -p "$WORK"; rm -f "$WORK/DONE"
+    rm -rf "$WORK/code" && mkdir -p "$WORK/code"
+    tar cf - --exclude=./.git --exclude=./.gpu --exclude=./runs . | tar xf - -C "$WORK/code"
+    (cd "$WORK/code" && setsid nohup bash scripts/pipeline_detached.sh work-resumed > "$WORK/work.log" 2>&1 < /dev/null &)
+    wait_and_pack ;;
+  work-resumed)
+    echo "work: resumed $(date -u +%T), stages ${STAGES:-policies compare summary}" > "$WORK/times.log"
+    STAGES=${STAGES:-policies compare summary} bash scripts/pipeline.sh
+    echo "work: done, rc $? $(date -u +%T)" >> "$WORK/times.log"; touch "$WORK/DONE" ;;
   wait) wait_and_pack ;;
   more) send_pieces; ls -l "$BACK" ;;
   policies)
@@ -146,5 +163,5 @@ case $MODE in
     echo "policies: rc $? after $(( $(date +%s) - T0 )) s"; tail -n 5 "$WORK/policies.log"
     cp "$WORK/policies.log" "$BACK/"; pack_policies; ls -l "$BACK" ;;
   work) work ;;
-  *) echo "error: unknown mode $MODE (start, wait, more, policies)" >&2; exit 2 ;;
+  *) echo "error: unknown mode $MODE (start, resume, wait, more, policies)" >&2; exit 2 ;;
 esac

@@ -20,12 +20,12 @@ from test_learn_dqn import SHORT_RUN
 from test_learn_env import SumStub, informative_table, random_table, tiny_classifier
 
 
-def _runs(cfg: DQNConfig, seeds: list[int], tables: list) -> list[_Run]:
+def _runs(cfg: DQNConfig, seeds: list[int], tables: list, device: str = "cpu") -> list[_Run]:
     runs = []
     for seed, table in zip(seeds, tables):
         torch.manual_seed(seed)
         runs.append(_Run(dataclasses.replace(cfg, seed=seed), table, random_table(6, seed=seed + 50),
-                         tiny_classifier(seed=seed), torch.device("cpu")))
+                         tiny_classifier(seed=seed), torch.device(device)))
     return runs
 
 
@@ -118,3 +118,35 @@ def test_group_refuses_runs_that_differ_in_more_than_the_seed(tmp_path):
         train_dqn_group([cfg, cfg], [member, member._replace(train_data=random_table(12), out_path=tmp_path / "b.pt")])
     with pytest.raises(ConfigError, match="same --out"):
         train_dqn_group([cfg, cfg], [member, member])
+
+
+@pytest.mark.gpu
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+def test_group_cuda_graph_replays_the_eager_steps():
+    """On CUDA the group's step, captured once and replayed, moves every run's weights as the same
+    steps launched kernel by kernel: 3 warm-up steps, the capture, then replays, with the runs acting
+    (and so writing the replay the graph reads) between iterations."""
+    cfg = DQNConfig(env_count=8, buffer_size=256, batch_size=16, learning_starts=0, hidden=16, avg_hidden=8,
+                    updates_per_iteration=4, max_grad_norm=0.05, double_dqn=True, class_prob_input=True, n_step=3,
+                    progress=False, device="cuda")
+    weights, q_means = [], []
+    for graphed in (False, True):
+        runs = _runs(dataclasses.replace(cfg, cuda_graph=graphed), [0, 1, 2],
+                     [random_table(10, seed=s) for s in (0, 1, 2)], device="cuda")
+        for _ in range(4):
+            for run in runs:
+                run.act()
+        learner = _GroupLearner(runs, dataclasses.replace(cfg, cuda_graph=graphed), torch.device("cuda"))
+        for _ in range(3):  # 12 steps: warm-up, capture and 8 replays when graphed
+            learner.learn()
+            for run in runs:
+                run.act()
+        assert (learner.graph is not None) == graphed
+        assert all(run.gradient_steps == 12 for run in runs)
+        weights.append([{n: p.detach().cpu().clone() for n, p in run.nets.q.named_parameters()} for run in runs])
+        q_means.append([float(run.window.sums["q"]) for run in runs])
+    for eager, graphed in zip(*weights):
+        for name, value in eager.items():
+            torch.testing.assert_close(graphed[name], value, rtol=1e-4, atol=1e-5, msg=name)
+    # the log windows saw every replay's outputs (not 12 copies of the last)
+    assert q_means[1] == pytest.approx(q_means[0], rel=1e-4, abs=1e-5)

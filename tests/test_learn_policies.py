@@ -295,7 +295,8 @@ def test_train_policy_help_is_the_config_fields_docstrings(capsys):
         build_parser().parse_args(["train-policy", "--help"])
     text = " ".join(capsys.readouterr().out.split())
     assert "--lr LR Adam step size (default: 0.0005)" in text
-    assert "--no-progress no progress bar --encode-batch-size" in text
+    assert "--no-progress no progress bar --no-cuda-graph on CUDA, launch" in text
+    assert "instead of replaying it as one captured CUDA graph --encode-batch-size" in text
 
 
 def test_train_policy_flags_set_their_fields():
@@ -305,8 +306,9 @@ def test_train_policy_flags_set_their_fields():
     from learn.policy_cli import DQN_FLAGS
 
     args = _train_policy_args("--steps", "2048", "--lr", "0.001", "--time-limit", "12.5", "--double",
-                              "--first-view-only", "--no-progress", "--eval-every", "512")
+                              "--first-view-only", "--no-progress", "--eval-every", "512", "--no-cuda-graph")
     cfg = DQNConfig(**config_kwargs(args, DQN_FLAGS))
+    assert cfg.cuda_graph is False and DQNConfig().cuda_graph is True
     assert (cfg.total_steps, cfg.learning_rate, cfg.time_limit_s, cfg.eval_every_steps) == (2048, 0.001, 12.5, 512)
     assert isinstance(cfg.total_steps, int)
     assert cfg.double_dqn is True and cfg.all_rotations is False and cfg.progress is False
