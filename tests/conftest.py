@@ -6,7 +6,10 @@ import pytest
 
 
 def _devices():
-    import warp as wp
+    try:
+        import warp as wp
+    except ImportError:  # a machine with PyTorch but not Warp runs the learning tests alone
+        return ["cpu"]
 
     wp.config.log_level = logging.WARNING
     devices = ["cpu"]
