@@ -17,7 +17,9 @@ for kind in gmvatr-avg gmvatr view-gcn sv imvp; do
   cp "$SRC/classifiers/$kind".{pt,json,train-log.csv} "$DEST/classifiers/"
   cp "$SRC/features/$kind.test-features.npz" "$DEST/features/"
 done
-for kind in gmvatr-avg gmvatr; do
+# V-QF of GMVATR + AVG and of GMVATR (the survey tables' rows), and View-GCN's own V-QF
+# (`planning evaluate --view-gcn-policy own-vqf`, the paper's View-GCN with a policy of its own)
+for kind in gmvatr-avg gmvatr view-gcn; do
   for f in "$SRC/policies/vqf-$kind".{pt,json,train-log.csv}; do
     if [ -f "$f" ]; then cp "$f" "$DEST/policies/"; else echo "warning: missing $f" >&2; fi
   done

@@ -7,7 +7,8 @@ wheel alike, never from the working directory) holds::
     classifiers/{kind}.pt + {kind}.json       learn checkpoints (learn.checkpoint), kind in
                                               gmvatr-avg, gmvatr, view-gcn, sv, imvp
     features/{kind}.test-features.npz         python -m learn export-features --split test
-    policies/vqf-{kind}.pt + vqf-{kind}.json  V-QF checkpoints (learn.checkpoint), kind in gmvatr-avg, gmvatr
+    policies/vqf-{kind}.pt + vqf-{kind}.json  V-QF checkpoints (learn.checkpoint), kind in gmvatr-avg, gmvatr,
+                                              view-gcn (its own V-QF, ``--view-gcn-policy own-vqf``)
 
 Only the files of the methods asked for are needed; replayed views need the feature tables, live
 views (rendered on demand) only the checkpoints. Every check fails with one line
