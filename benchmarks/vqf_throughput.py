@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shlex
 import subprocess
 import sys
 import tempfile
@@ -179,7 +180,7 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     device_name, suffix = _device_names(args.device)
     shown = _portable_args(argv if argv is not None else sys.argv[1:])
-    record = {"command": "python benchmarks/vqf_throughput.py " + " ".join(shown),
+    record = {"command": "python benchmarks/vqf_throughput.py " + shlex.join(shown),
               "seconds": args.seconds, "flags": args.flags, "device_name": device_name,
               **provenance_record(device=None, argv=[sys.argv[0], *shown]), "levels": []}
     graph_modes = (True, False) if args.device.startswith("cuda") else (True,)

@@ -174,8 +174,12 @@ def _add_headroom_parser(commands, formatter) -> None:
                                                "offset, a probe on the first view's features and the label oracle, "
                                                "over the episodes whose first view is wrong (learn.headroom).")
     headroom.add_argument("--checkpoint", required=True, help="classifier weights (.pt) or sidecar (.json)")
-    headroom.add_argument("--data", required=True, help="dataset store (Zarr directory)")
-    headroom.add_argument("--split", choices=list(SPLITS), default="val", help="split (model decisions: val only)")
+    source = headroom.add_mutually_exclusive_group(required=True)
+    source.add_argument("--data", help="dataset store (Zarr directory)")
+    source.add_argument("--features", help="the checkpoint's feature table of one split (.npz from export-features, "
+                                           "with encoder features), instead of --data and --split")
+    headroom.add_argument("--split", choices=list(SPLITS), default="val",
+                          help="split of --data (model decisions: val only)")
     headroom.add_argument("--json", required=True, help="output JSON, e.g. results/headroom.json")
     headroom.add_argument("--batch-size", type=argtypes.positive_int, default=64, help="targets per encoder batch")
     headroom.add_argument("--device", default=default_device(), help="torch device")
@@ -248,7 +252,7 @@ def _headroom(args: argparse.Namespace) -> None:
     from .headroom import format_headroom, headroom_report
 
     path = check_output_path(args.json, what="--json")
-    result = headroom_report(args.checkpoint, args.data, split=args.split, device=args.device,
+    result = headroom_report(args.checkpoint, args.data, features=args.features, split=args.split, device=args.device,
                              batch_size=args.batch_size, seed=args.seed, progress=not args.no_progress)
     result.update(provenance_record(device=str(args.device), argv=sys.argv))
     atomic_write_json(path, result)

@@ -1,6 +1,8 @@
 """How much the choice of the second view can matter: the "which side" headroom of a classifier.
 
-``python -m learn headroom --data DIR --checkpoint CK --split val --json PATH``
+``python -m learn headroom --data DIR --checkpoint CK --split val --json PATH``, or
+``python -m learn headroom --features CK.val-features.npz --checkpoint CK --json PATH`` from the
+classifier's feature table of the split (no store needed)
 
 For every target n of a split and every first view i (an episode), the classifier sees view i
 alone; where it is wrong, one more view j != i is added and the pair (i, j), in that capture
@@ -307,31 +309,55 @@ def headroom_from_predictions(correct1: np.ndarray, correct2: np.ndarray, correc
     return result
 
 
-def headroom_report(checkpoint: str | Path, data: str | Path, *, split: str = "val", device: str | None = None,
-                    batch_size: int = 64, seed: int = 0, progress: bool = False) -> dict[str, Any]:
-    """Encode a split with a trained classifier and compute ``headroom_from_predictions``."""
+def headroom_report(checkpoint: str | Path, data: str | Path | None = None, *, features: str | Path | None = None,
+                    split: str = "val", device: str | None = None, batch_size: int = 64, seed: int = 0,
+                    progress: bool = False) -> dict[str, Any]:
+    """``headroom_from_predictions`` of a classifier on one split, encoded from a dataset store
+    (``data`` and ``split``) or read from that classifier's feature table of the split (``features``,
+    ``python -m learn export-features``: its float16 encoder features, labels and aspects, so no store
+    is needed). Either way the head classifies every single view, every ordered pair in its capture
+    order and all K views."""
     from .checkpoint import load_checkpoint
-    from .data import ViewStackDataset, open_store
-    from .evaluate import classify_subsets, encode_dataset
+    from .evaluate import classify_subsets
     from .runtime import resolve_device
 
+    if (data is None) == (features is None):
+        raise ConfigError("headroom needs a dataset store (--data) or a feature table (--features), not both")
     torch_device = resolve_device(device)
     loaded = load_checkpoint(checkpoint, device=torch_device)
     model, config = loaded.model, loaded.model.config
-    dataset = ViewStackDataset(data, split, volume_bin_edges_m3=config.volume_bin_edges_m3, aspect_bin_count=config.aspect_bins)
-    k = dataset.info.view_count
+    if features is not None:
+        encoded, source = _table_inputs(features, loaded.sidecar.get("weights_sha256")), {"features": str(features)}
+    else:
+        encoded, source = _store_inputs(model, data, split, torch_device, batch_size, progress), {"data": str(data)}
+    features_nkf, angles, labels, aspect, class_names, split = encoded
+    k = features_nkf.shape[1]
     if k != config.view_count:
-        raise ConfigError(f"store {data} has {k} views, checkpoint expects {config.view_count}")
-    encoded = encode_dataset(model, dataset, device=torch_device, batch_size=batch_size, progress=progress)
-    labels = encoded.labels.numpy()
+        raise ConfigError(f"the split has {k} views, checkpoint expects {config.view_count}")
     singles = [(i,) for i in range(k)]
     pairs = [(i, j) for i in range(k) for j in range(k) if i != j]
-    probs = classify_subsets(model, encoded.features, encoded.angles_rad, singles + pairs + [tuple(range(k))], device=torch_device)
+    probs = classify_subsets(model, features_nkf, angles, singles + pairs + [tuple(range(k))], device=torch_device)
     predicted = probs.argmax(-1) == labels[:, None]
     correct1 = predicted[:, :k]
     correct2 = np.zeros((len(labels), k, k), dtype=bool)
     for column, (i, j) in enumerate(pairs):
         correct2[:, i, j] = predicted[:, k + column]
+    result = headroom_from_predictions(correct1, correct2, predicted[:, -1], features_nkf.numpy(), labels,
+                                       aspect_deg=aspect, class_names=class_names, seed=seed)
+    result.update(split=split, checkpoint=str(checkpoint), checkpoint_sha256=str(loaded.sidecar.get("weights_sha256")),
+                  model_kind=config.kind.value, **source)
+    return result
+
+
+def _store_inputs(model: Any, data: str | Path, split: str, device: Any, batch_size: int, progress: bool):
+    """(features [N, K, F], angles [N, K], labels [N], aspect [N, K] or None, class names, split) of a
+    split encoded from a store."""
+    from .data import ViewStackDataset, open_store
+    from .evaluate import encode_dataset
+
+    config = model.config
+    dataset = ViewStackDataset(data, split, volume_bin_edges_m3=config.volume_bin_edges_m3, aspect_bin_count=config.aspect_bins)
+    encoded = encode_dataset(model, dataset, device=device, batch_size=batch_size, progress=progress)
     group = open_store(data)
     indices = encoded.indices.numpy()
     aspect = None
@@ -339,11 +365,25 @@ def headroom_report(checkpoint: str | Path, data: str | Path, *, split: str = "v
         yaw = np.asarray(group["yaw_deg"][:], dtype=np.float64)[indices]
         thetas = np.asarray(group["thetas_deg"][:], dtype=np.float64)[indices]
         aspect = yaw[:, None] - thetas
-    result = headroom_from_predictions(correct1, correct2, predicted[:, -1], encoded.features.numpy(), labels,
-                                       aspect_deg=aspect, class_names=list(dataset.info.class_names), seed=seed)
-    result.update(split=split, checkpoint=str(checkpoint), checkpoint_sha256=str(loaded.sidecar.get("weights_sha256")),
-                  model_kind=config.kind.value, data=str(data))
-    return result
+    return (encoded.features, encoded.angles_rad, encoded.labels.numpy(), aspect, list(dataset.info.class_names), split)
+
+
+def _table_inputs(path: str | Path, weights_sha256: str | None):
+    """The same from a feature table exported with this checkpoint (refused otherwise)."""
+    import torch
+
+    from .export_features import load_feature_table
+
+    table = load_feature_table(path)
+    if "features" not in table:
+        raise ConfigError(f"feature table {path} has no encoder features; export it without --no-features")
+    if weights_sha256 is not None and table.get("checkpoint_sha256") != weights_sha256:
+        raise ConfigError(f"feature table {path} was exported with another checkpoint "
+                          f"({str(table.get('checkpoint_sha256'))[:12]}..., not {weights_sha256[:12]}...)")
+    features = torch.from_numpy(np.asarray(table["features"], dtype=np.float32))
+    angles = torch.from_numpy(np.asarray(table["angles_rad"], dtype=np.float32))
+    aspect = np.asarray(table["aspect_deg"], dtype=np.float64) if "aspect_deg" in table else None
+    return (features, angles, np.asarray(table["classes"]), aspect, list(table["class_names"]), str(table["split"]))
 
 
 def format_headroom(result: dict[str, Any]) -> str:

@@ -199,7 +199,8 @@ def markdown(runs: list[tuple[str, dict]], stats: dict[str, dict], title: str,
     for name, r in runs:
         lines.append(f"- {name}: device {r.get('device')}, commit `{str(r.get('commit'))[:7]}`"
                      f"{' (dirty)' if r.get('dirty') else ''}, {r.get('date_utc')}, checkpoint sha256 "
-                     f"`{str(r.get('checkpoint_sha256'))[:12]}`, data `{r.get('data')}`")
+                     f"`{str(r.get('checkpoint_sha256'))[:12]}`, "
+                     + (f"feature table `{r['features']}`" if r.get("features") else f"data `{r.get('data')}`"))
     for name, s in stats.items():
         lines.append(f"- {name} statistics: commit `{str(s.get('commit'))[:7]}`, {s.get('date_utc')}, "
                      f"store seed {s.get('config', {}).get('seed')}")

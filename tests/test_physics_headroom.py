@@ -186,6 +186,23 @@ def test_cli_end_to_end_on_a_toy_store(tmp_path, capsys):
         assert result["random"] <= result["best_fixed_offset"] <= result["oracle"]
         assert result["probe"] <= result["oracle"]
     assert result["commit"]
+    # The same report from the classifier's feature table of the split (its float16 features): no store.
+    table = tmp_path / "m.val-features.npz"
+    assert main(["export-features", "--checkpoint", str(tmp_path / "m.pt"), "--data", str(store), "--split", "val",
+                 "--out", str(table), "--device", "cpu", "--no-progress"]) == 0
+    from_table = tmp_path / "results" / "headroom-table.json"
+    assert main(["headroom", "--checkpoint", str(tmp_path / "m.pt"), "--features", str(table),
+                 "--json", str(from_table), "--device", "cpu", "--no-progress"]) == 0
+    again = json.loads(from_table.read_text())
+    assert again["split"] == "val" and again["target_count"] == 6 and again["features"] == str(table)
+    # float16 features may move a prediction near a tie, no more than one episode of the 36
+    assert abs(again["single_view_accuracy"] - result["single_view_accuracy"]) <= 1 / 36 + 1e-9
+    assert abs(again["first_view_wrong_episodes"] - result["first_view_wrong_episodes"]) <= 1
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as both:
+        main(["headroom", "--checkpoint", str(tmp_path / "m.pt"), "--features", str(table), "--data", str(store),
+              "--json", str(from_table)])
+    assert both.value.code == 2 and "not allowed with" in capsys.readouterr().err
 
 
 def test_headroom_table_shows_the_reports_numbers(tmp_path):
