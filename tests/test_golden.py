@@ -54,12 +54,12 @@ GOLDEN_RENDER_ARRAYS = "f59d2bc0e5fa11d75438dd953652374cd53272afceeff57f48430236
 GOLDEN_STORE_CONFIG = "472e215379d379c3e2e4f93c9fb65487fa4d37eb05968eec61cacc13522f907a"
 GOLDEN_RENDER = "ea77ad21089f2555222049b76657c44aa354b91e0d1f6ad7f80d51c2b5f9e60f"
 GOLDEN_TABLES = {
-    "evaluation.json:metrics": "7d52c53c696b98d3ff78248b64959ca863247d1f159d08857205fbe771af3bcb",
-    "evaluation.json:per_seed": "13afdab5c84aea17dd7502cd0eb1ddaf5d60a2645ea854334a889edff83ea377",
-    "table1.csv": "d2485fbaff9e78babf7abb14de2ee5f5b7b07a5ea5afb99f93a450493407c937",
-    "table1_sr.csv": "a326ee8730d3f34f264e0a19e849cc4502ac3346e936b93603245afdecb2b4c3",
-    "table2.csv": "bdfe2e1bdb8e7b6ec6a4b847a0ea7eb2dab6b84ebdb0a5915f7c5cc3796bbdda",
-    "table2_sr.csv": "99e0ef2fd4b49c55c5dbbaaf696a24da814757f00036318c25c1fd6a30211845",
+    "evaluation.json:metrics": "785f8349f7a1741c9c7463a11cf293718593f44623b81ee9296f0c2fe78da131",
+    "evaluation.json:per_seed": "97a6a610e6493818aa27779b51db1ab57eb928fae6b2eae5764ede5a7d9cff74",
+    "table1.csv": "cdc19aff18fe171068b11b30518c5f9007bb788d443c973575f378e457da0135",
+    "table1_sr.csv": "d90e3017f343d7d0beeffa33b27e73a626995697979e522515425952b53f91d2",
+    "table2.csv": "be562c264c6eb1cf29cf0dc97c7f21a2845b23ff81ff63a9170c0a0182839daf",
+    "table2_sr.csv": "85b5669f21bec518af5402c4e49ac37f66769e80141bdfb819b79bc07bb12c18",
 }
 
 
