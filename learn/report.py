@@ -6,6 +6,8 @@
 - ``{model}.test.json`` (``python -m learn evaluate``; ``sv-or.test.json`` is SV fused by max) and
   ``classifiers/{model}.json`` (the training sidecar: device, epochs, training time);
 - ``vqf-{model}.test.json`` (``python -m learn evaluate-policy --baselines``), where present;
+- ``survey/evaluation.json`` (``python -m planning evaluate`` on that seed's own assets, the
+  pipeline's ``survey`` stage), where present: the survey Table I over training seeds;
 
 and writes ``learning.md`` (Markdown, the paper's figures beside ours) and ``learning.json`` (every
 number, with the seeds, commits and devices they came from). Means and standard deviations are over
@@ -42,6 +44,12 @@ VIEW_COLUMNS: tuple[int, ...] = (1, 2, 3, 6)
 """Numbers of views reported (the issue's 1, 2, 3 and all 6)."""
 
 
+SURVEY_COLUMNS: tuple[tuple[str, str, int], ...] = (
+    ("accuracy", "Accuracy ↑", 3), ("time_h", "Time (h) ↓", 3), ("recall", "Recall ↑", 3),
+    ("coverage_rate_km2_per_h", "CR (km² h⁻¹) ↑", 3), ("classification_efficiency_per_h", "CE (h⁻¹) ↑", 3),
+    ("views_over_targets", "AV ↓", 2))
+"""(metric, header, decimals) of the survey Table I over training seeds, as ``planning``'s tables."""
+
 POLICY_ROWS: tuple[tuple[str, str], ...] = (
     ("v-qf", "V-QF"), ("rand1", "RAND1"), ("rand2", "RAND2"), ("exh", "EXH"), ("oracle", "oracle (upper bound)"))
 """(metrics key, row name) of the policy table."""
@@ -71,6 +79,44 @@ def _cell(stat: dict[str, Any] | None, digits: int = 3) -> str:
     if stat is None:
         return "—"
     return f"{stat['mean']:.{digits}f} ± {stat['sd']:.{digits}f}" if stat["n"] > 1 else f"{stat['mean']:.{digits}f}"
+
+
+def survey_table(seeds: list[tuple[int, Path]], table: int = 1, strategy: str = "asr") -> dict[str, Any] | None:
+    """The survey Table I (or II) over training seeds, from each seed's ``survey/evaluation.json``.
+
+    Each seed's evaluation is one survey experiment (survey seeds x surveys) on that seed's own
+    classifiers and policies; the rows are the table's methods it ran. Per metric: the seeds' means
+    (``values``), their mean and population SD over training seeds, and ``survey_sd``, the mean over
+    training seeds of each experiment's own SD over surveys. Methods that not every seed ran (the
+    Single Pass LM row needs a survey-view bank, made for the shipped seed only) keep their seeds'
+    count in ``seeds``. None when no seed folder has an evaluation.
+    """
+    records = [(seed, record) for seed, folder in seeds
+               if (record := _load(folder / "survey" / "evaluation.json")) is not None]
+    if not records:
+        return None
+    first = records[0][1]
+    same = ("preset", "views", "config", "seeds", "surveys_per_seed", "target_count")
+    for seed, record in records[1:]:
+        differing = [key for key in same if record.get(key) != first.get(key)]
+        if differing:
+            raise ConfigError(f"seed {seed}'s survey evaluation differs from seed {records[0][0]}'s in "
+                              f"{', '.join(differing)}: evaluate every seed with the same planning options")
+    rows: dict[str, Any] = {}
+    names = {method["key"]: method["name"] for method in first["methods"]}
+    for key in first["tables"][str(table)]:
+        ran = [(seed, record["metrics"][strategy][key]) for seed, record in records if key in record["metrics"][strategy]]
+        if not ran:
+            continue
+        row: dict[str, Any] = {"name": names[key], "seeds": [seed for seed, _ in ran]}
+        for metric, _, _ in SURVEY_COLUMNS:
+            row[metric] = {**_mean_sd([m[metric]["mean"] for _, m in ran]),
+                           "survey_sd": float(np.mean([m[metric]["sd"] for _, m in ran]))}
+        rows[key] = row
+    return {"table": table, "strategy": strategy, "preset": first["preset"], "views": first["views"],
+            "survey_seeds": first["seeds"], "surveys_per_seed": first["surveys_per_seed"],
+            "training_seeds": [seed for seed, _ in records],
+            "commits": sorted({r.get("commit") for _, r in records if r.get("commit")}), "rows": rows}
 
 
 def collect(run: str | Path) -> dict[str, Any]:
@@ -141,6 +187,7 @@ def collect(run: str | Path) -> dict[str, Any]:
                                                  for key, row in rows.items()},
                               "paper": PAPER_TABLE_II[kind], "training_devices": sorted(training_devices)}
     return {"run": str(run), "seeds": [s for s, _ in seeds], "classifiers": classifiers, "policies": policies,
+            "survey_table1": survey_table(seeds, 1), "survey_table2": survey_table(seeds, 2),
             "commits": sorted(c for c in provenance["commits"] if c), "devices": sorted(provenance["devices"]),
             "datasets": [json.loads(d) for d in sorted(provenance["datasets"])]}
 
@@ -196,6 +243,22 @@ def render_markdown(data: dict[str, Any], *, command: str) -> str:
                 lines += ["", f"V-QF training: {_cell(training['environment_steps'], 0)} environment steps in "
                               f"{_cell(training['wall_time_s'], 0)} s on {on}."]
             lines.append("")
+    for survey in (data.get("survey_table1"), data.get("survey_table2")):
+        if not survey:
+            continue
+        lines += [f"## Survey Table {'I' * survey['table']} over training seeds", "",
+                  f"`python -m planning evaluate` on each training seed's own classifiers and policies "
+                  f"(preset `{survey['preset']}`, {survey['views']} views, strategy {survey['strategy'].upper()}, "
+                  f"{len(survey['survey_seeds'])} survey seeds x {survey['surveys_per_seed']} surveys each): mean ± "
+                  "SD over training seeds of each seed's mean; in brackets the mean SD over surveys within a "
+                  "seed (AV: over targets). A gap between two rows smaller than the SD over training seeds is no "
+                  "gap. A row run for one seed only has no SD over seeds.", "",
+                  "| method | training seeds | " + " | ".join(h for _, h, _ in SURVEY_COLUMNS) + " |",
+                  "| --- | ---: | " + " | ".join("---:" for _ in SURVEY_COLUMNS) + " |"]
+        for row in survey["rows"].values():
+            cells = [f"{_cell(row[m], d)} ({row[m]['survey_sd']:.{d}f})" for m, _, d in SURVEY_COLUMNS]
+            lines.append(f"| {row['name']} | {', '.join(map(str, row['seeds']))} | " + " | ".join(cells) + " |")
+        lines.append("")
     return "\n".join(lines).rstrip() + "\n"
 
 

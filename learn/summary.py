@@ -6,14 +6,18 @@ pipeline (``scripts/pipeline.sh``) leaves them:
 
 - ``seedS/paired-{model}.json``: :func:`learn.paired.compare` (policies on the same test episodes);
 - ``seedS/policies/vqf-{model}.json``: the V-QF sidecar (its ``leakage`` record);
-- ``seedS/{stem}.test.json``: ``python -m learn evaluate`` of each classifier (Table I).
+- ``seedS/{stem}.test.json``: ``python -m learn evaluate`` of each classifier (Table I);
+- ``seedS/survey/evaluation.json``, where present: ``python -m planning evaluate`` on that seed's
+  own assets (the pipeline's ``survey`` stage).
 
 Keys: ``training_seeds``; ``vqf_minus_rand2``, ``vqf_minus_fixed_offset``, ``avg_minus_no_avg``
 (``{"mean", "ci95"}``: test accuracy differences at equal views, per-target differences averaged
 over the seeds, then a percentile bootstrap over targets, :func:`learn.paired.pooled_difference`);
 ``vqf_accuracy``, ``vqf_average_views``, ``single_view_accuracy``, ``six_view_accuracy`` (the
 classifier's, GMVATR + AVG by default), ``policy_train_vs_test_gap`` and ``table1`` (accuracy by
-number of views per classifier): ``{"mean", "sd", "values"}`` over training seeds (population SD).
+number of views per classifier): ``{"mean", "sd", "values"}`` over training seeds (population SD);
+``survey_table1`` and ``survey_table2``, the survey tables' rows over training seeds
+(:func:`learn.report.survey_table`).
 ``policies`` has every policy of the comparison, with what it knows beyond the views.
 """
 
@@ -30,7 +34,7 @@ import numpy as np
 from sonarsim.provenance import provenance_record
 
 from .errors import ConfigError
-from .report import CLASSIFIER_ROWS, _mean_sd
+from .report import CLASSIFIER_ROWS, _mean_sd, survey_table
 
 __all__ = ["SUMMARY_FORMAT", "seed_folders", "summarise", "write_summary"]
 
@@ -120,6 +124,10 @@ def summarise(runs: list[str | Path], *, model: str = "gmvatr-avg", no_avg_model
                            for name, m in paired[0]["metrics"].items() if all(name in p["metrics"] for p in paired)}
     summary["choices_on_val"] = [p["choices"] for p in paired]
     summary["table1"] = _table1(folders)
+    for table in (1, 2):
+        survey = survey_table(folders, table)
+        if survey is not None:
+            summary[f"survey_table{table}"] = survey
     summary["sources"] = [str(folder) for _, folder in folders]
     summary["commits"] = sorted({p.get("commit") for p in paired if p.get("commit")})
     summary.update(provenance_record(device=None, argv=sys.argv))

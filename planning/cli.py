@@ -131,7 +131,8 @@ def _add_evaluate(commands, formatter) -> None:
     evaluate.add_argument("--device", default="cpu",
                           help="torch device of the models (live: also the renderer's)")
     evaluate.add_argument("--methods", default=None,
-                          help="comma-separated row keys to run (see planning.evaluation.tables); unset: every row")
+                          help="comma-separated row keys to run (see planning.evaluation.tables), or 'available': "
+                               "every row whose files --assets holds; unset: every row")
     evaluate.add_argument("--view-gcn-policy", choices=["vqf", "own-vqf", "rand1"], default="vqf",
                           help="View-GCN's views: GMVATR + AVG V-QF's choices, its own V-QF "
                                "(policies/vqf-view-gcn.pt), or RAND1")
@@ -268,7 +269,20 @@ def _evaluate(args: argparse.Namespace, argv: list[str]) -> int:
                                  device=args.device, workers=args.workers or 1)
     strategies = (Strategy.ASR, Strategy.SR) if args.strategy == "both" else (Strategy(args.strategy),)
     methods = None
-    if args.methods is not None:
+    if args.methods == "available":
+        from .evaluation.experiment import available_method_keys
+        from .evaluation.tables import paper_methods
+
+        present, missing = available_method_keys(paper_methods(view_gcn_policy=args.view_gcn_policy), args.assets,
+                                                 live=args.views == "live")
+        if not present:
+            raise ConfigError(f"--methods available: {args.assets} holds the files of no row; "
+                              "ship an assets folder with `bash scripts/ship_assets.sh RUN/seedS DIR`")
+        if missing:
+            print(f"--methods available: left out {', '.join(missing)} (their files are not in {args.assets})",
+                  file=sys.stderr)
+        methods = tuple(present)
+    elif args.methods is not None:
         methods = tuple(key.strip() for key in args.methods.split(",") if key.strip())
     device = _torch_device(args.device)
     live = LiveOptions(args.live_image_size, args.live_rays_per_bin, args.live_along_track_rays)

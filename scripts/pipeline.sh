@@ -2,7 +2,8 @@
 # The learning claims end to end, on one GPU, for several training seeds:
 #   dataset -> every classifier x every seed (early stopped, on the train split's train-fit part)
 #   -> test evaluation -> feature tables (train-policy, val, test) -> V-QF variants x every seed
-#   (on train-policy, selected on val) -> paired comparisons on test -> RUN/summary.json.
+#   (on train-policy, selected on val) -> paired comparisons on test -> the survey tables on every
+#   seed's own assets -> RUN/summary.json.
 # Every step is one of the project's CLIs; this file only sequences them. Each unit of work is
 # skipped when its output exists, and classifier runs continue from their last epoch
 # (`learn train --resume`), so the script can be started again after any interruption and
@@ -27,7 +28,7 @@ DEVICE=${DEVICE:-cuda}
 SEEDS=${SEEDS:-0 1 2}
 MODELS=${MODELS:-gmvatr-avg gmvatr view-gcn sv imvp}
 POLICY_MODELS=${POLICY_MODELS:-gmvatr-avg gmvatr view-gcn}   # classifiers that get their own V-QF
-STAGES=${STAGES:-dataset classifiers evaluate features policies compare summary}
+STAGES=${STAGES:-dataset classifiers evaluate features policies compare survey summary}
 DATASET_ARGS=${DATASET_ARGS:-}          # extra `sonarsim dataset` flags (default: the default physics)
 MAX_EPOCHS=${MAX_EPOCHS:-150}           # upper bound; runs stop on a validation plateau first
 PATIENCE=${PATIENCE:-10}                # epochs without a val balanced-accuracy rise > MIN_DELTA
@@ -45,6 +46,8 @@ VQF_GROUP=${VQF_GROUP:-1}               # 0: one process per V-QF run instead of
 VQF_VARIANTS=${VQF_VARIANTS:-dqn:|double-n3:--double --n-step 3|double-n3-posterior:--double --n-step 3 --class-probs}
 VQF_VARIANT_SEEDS=${VQF_VARIANT_SEEDS:-$SEEDS}   # e.g. "0": seeds 1 and 2 train only the variant seed 0 chose
 RESAMPLES=${RESAMPLES:-10000}
+SURVEY_SEEDS=${SURVEY_SEEDS:-3}          # survey tables of each training seed: survey seeds x surveys
+SURVEYS=${SURVEYS:-100}
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}   # many runs share the host's cores
 export PYTHONUNBUFFERED=1
 
@@ -244,6 +247,26 @@ if has_stage compare; then
         --baselines --device "$DEVICE" --no-progress --json "$S/vqf-$model.test.json"
   done; done
   finish_stage compare
+fi
+
+# The survey Tables I and II on each training seed's own classifiers and policies (its files
+# copied into RUN/seedS/assets by scripts/ship_assets.sh, those of every classifier whose test table
+# the seed has), replayed test views, every row those files allow (`--methods available`): the
+# Single Pass LM row needs the seed's survey-view bank (RUN/seedS/features/sv.survey-views.npz,
+# `planning survey-views`).
+if has_stage survey; then
+  log "survey tables on each seed's own assets ($SURVEY_SEEDS survey seeds x $SURVEYS surveys)"
+  for seed in $SEEDS; do
+    S=$RUN/seed$seed
+    [ -f "$S/survey/evaluation.json" ] && continue
+    kinds=""; for model in $MODELS; do [ -f "$S/features/$model.test-features.npz" ] && kinds+="$model "; done
+    rm -rf "$S/assets"
+    KINDS="$kinds" PLOTS=0 bash scripts/ship_assets.sh "$S" "$S/assets" > "$S/assets.log" 2>&1 \
+      || { log "seed $seed: assets failed ($S/assets.log)"; mkdir -p "$RUN/failed"; touch "$RUN/failed/survey-s$seed"; continue; }
+    timed "survey-s$seed" "$S/survey.log" python -m planning evaluate --preset paper --seeds "$SURVEY_SEEDS" \
+      --surveys "$SURVEYS" --assets "$S/assets" --methods available --out "$S/survey" --no-plots --no-progress
+  done
+  finish_stage survey
 fi
 
 if has_stage summary; then

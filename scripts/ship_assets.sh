@@ -4,26 +4,31 @@
 #
 #   bash scripts/ship_assets.sh runs/full/seed0
 #   PLOTS=0 bash scripts/ship_assets.sh runs/full/seed0 /tmp/assets   # another folder, no curves drawn
+#   KINDS="gmvatr-avg gmvatr view-gcn" bash scripts/ship_assets.sh RUN/seed1 /tmp/a1   # some classifiers only
 set -euo pipefail
 SRC=${1:?usage: bash scripts/ship_assets.sh RUN/seedS [DEST]}
 DEST=${2:-$(cd "$(dirname "$0")/.." && pwd)/assets}
-for kind in gmvatr-avg gmvatr view-gcn sv imvp; do
+KINDS=${KINDS:-gmvatr-avg gmvatr view-gcn sv imvp}   # the shipped assets/ hold all five
+for kind in $KINDS; do
   for f in "$SRC/classifiers/$kind".{pt,json,train-log.csv} "$SRC/features/$kind.test-features.npz"; do
     [ -f "$f" ] || { echo "error: missing $f" >&2; exit 2; }
   done
 done
 mkdir -p "$DEST/classifiers" "$DEST/features" "$DEST/policies"
-for kind in gmvatr-avg gmvatr view-gcn sv imvp; do
+for kind in $KINDS; do
   cp "$SRC/classifiers/$kind".{pt,json,train-log.csv} "$DEST/classifiers/"
   cp "$SRC/features/$kind.test-features.npz" "$DEST/features/"
 done
 # V-QF of GMVATR + AVG and of GMVATR (the survey tables' rows), and View-GCN's own V-QF
 # (`planning evaluate --view-gcn-policy own-vqf`, the paper's View-GCN with a policy of its own)
 for kind in gmvatr-avg gmvatr view-gcn; do
+  [[ " $KINDS " == *" $kind "* ]] || continue
   for f in "$SRC/policies/vqf-$kind".{pt,json,train-log.csv}; do
     if [ -f "$f" ]; then cp "$f" "$DEST/policies/"; else echo "warning: missing $f" >&2; fi
   done
 done
+# The SV classifier's survey-view bank (`planning survey-views`), where the run has one
+if [ -f "$SRC/features/sv.survey-views.npz" ]; then cp "$SRC/features/sv.survey-views.npz" "$DEST/features/"; fi
 # The curves are drawn here from the CSV logs (the GPU machine may lack matplotlib).
 [ "${PLOTS:-1}" = 0 ] || python -m learn replot "$DEST"/classifiers/*.train-log.csv $(ls "$DEST"/policies/*.train-log.csv 2>/dev/null)
 # The SHA-256 of every file (sidecars included): planning refuses a file edited after this.

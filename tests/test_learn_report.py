@@ -55,3 +55,51 @@ def test_cli_writes_both_files(tmp_path):
     saved = json.loads((tmp_path / "out" / "learning.json").read_text())
     assert saved["classifiers"]["gmvatr"]["accuracy"]["6"]["sd"] == pytest.approx(0.0)
     assert (tmp_path / "out" / "learning.md").read_text().startswith("# Learning results")
+
+
+def _survey_record(accuracy: float, *, surveys: int = 100, with_single_pass: bool = True) -> dict:
+    """An evaluation.json of ``planning evaluate`` with two Table I rows (metric mean and SD over surveys)."""
+    from learn.report import SURVEY_COLUMNS
+
+    def row(value: float) -> dict:
+        return {metric: {"mean": value, "sd": 0.1} for metric, _, _ in SURVEY_COLUMNS}
+
+    metrics = {"gmvatr-avg+vqf": row(accuracy)}
+    if with_single_pass:
+        metrics["single-pass"] = row(0.5)
+    return {"preset": "paper", "views": "replay", "config": {"line_spacing_m": 100.0}, "seeds": [0, 1, 2],
+            "surveys_per_seed": surveys, "target_count": 16, "commit": "abc",
+            "tables": {"1": ["single-pass", "gmvatr-avg+vqf"], "2": ["gmvatr-avg+vqf"]},
+            "methods": [{"key": "single-pass", "name": "Single Pass LM"},
+                        {"key": "gmvatr-avg+vqf", "name": "GMVATR + AVG + V-QF (ours)"}],
+            "metrics": {"asr": metrics}}
+
+
+def test_survey_table_over_training_seeds(tmp_path):
+    """Each seed's survey evaluation is one value: mean and population SD over training seeds, the
+    surveys' own SD kept apart; a row that one seed ran has that seed only; different survey
+    settings are refused."""
+    from learn.errors import ConfigError
+    from learn.report import survey_table
+
+    seeds = []
+    for seed, accuracy in enumerate([0.80, 0.90]):
+        folder = tmp_path / f"seed{seed}"
+        (folder / "survey").mkdir(parents=True)
+        record = _survey_record(accuracy, with_single_pass=seed == 0)
+        (folder / "survey" / "evaluation.json").write_text(json.dumps(record))
+        seeds.append((seed, folder))
+    table = survey_table(seeds, 1)
+    ours = table["rows"]["gmvatr-avg+vqf"]
+    assert ours["seeds"] == [0, 1] and math.isclose(ours["accuracy"]["mean"], 0.85)
+    assert math.isclose(ours["accuracy"]["sd"], 0.05) and math.isclose(ours["accuracy"]["survey_sd"], 0.1)
+    assert table["rows"]["single-pass"]["seeds"] == [0] and table["rows"]["single-pass"]["accuracy"]["sd"] == 0.0
+    assert list(survey_table(seeds, 2)["rows"]) == ["gmvatr-avg+vqf"]
+    data = collect(_write_run(tmp_path, [0.7, 0.8]))
+    data["date_utc"] = "today"
+    text = render_markdown(data, command="python -m learn report")
+    assert "## Survey Table I over training seeds" in text
+    assert "| GMVATR + AVG + V-QF (ours) | 0, 1 | 0.850 ± 0.050 (0.100) |" in text
+    (tmp_path / "seed1" / "survey" / "evaluation.json").write_text(json.dumps(_survey_record(0.9, surveys=50)))
+    with pytest.raises(ConfigError, match="surveys_per_seed"):
+        survey_table(seeds, 1)

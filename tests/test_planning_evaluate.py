@@ -250,6 +250,29 @@ def test_missing_policy_names_the_file(tiny_assets, tmp_path, capsys):
                  "single-pass,gmvatr-avg+vqf", "--out", str(tmp_path / "out"), "--no-progress", "--no-plots"]) == 0
 
 
+def test_methods_available_runs_the_rows_whose_files_the_folder_holds(tiny_assets, tmp_path, capsys):
+    """``--methods available`` runs every row the folder has the files of, says which it left out,
+    and refuses a folder that holds no row's files."""
+    from planning.cli import main
+
+    assets = _copy(tiny_assets, tmp_path)
+    (assets / "policies" / "vqf-gmvatr.pt").unlink()
+    (assets / "features" / "imvp.test-features.npz").unlink()
+    out = tmp_path / "out"
+    assert main(["evaluate", "--assets", str(assets), "--seeds", "1", "--surveys", "1", "--methods", "available",
+                 "--out", str(out), "--no-progress", "--no-plots"]) == 0
+    left_out = capsys.readouterr().err
+    assert "left out" in left_out and "gmvatr+vqf" in left_out and "imvp" in left_out
+    ran = set(json.loads((out / "evaluation.json").read_text())["metrics"]["asr"])
+    assert {"gmvatr-avg+vqf", "gmvatr+rand1", "view-gcn", "sv-mean+exh"} <= ran
+    assert not {"gmvatr+vqf", "imvp"} & ran
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    line = _error_line(capsys, ["evaluate", "--assets", str(empty), "--seeds", "1", "--surveys", "1", "--methods",
+                                "available", "--out", str(tmp_path / "out2"), "--no-progress"])
+    assert "holds the files of no row" in line
+
+
 def test_mismatched_feature_table_names_both_files(tiny_assets, tmp_path, capsys):
     """A feature table exported from another checkpoint gives one line naming the table and the checkpoint."""
     assets = _copy(tiny_assets, tmp_path)

@@ -205,6 +205,27 @@ class TablesRun:
     """Seconds the evaluation took, loading included."""
 
 
+def available_method_keys(methods: Sequence[Method], assets_dir: str | os.PathLike, *,
+                          live: bool) -> tuple[list[str], list[str]]:
+    """(the rows whose files ``assets_dir`` holds, the rows it does not), each in table order: the
+    classifiers' and policies' weights with their sidecars, and for replayed views the classifiers'
+    test tables and, for the Single Pass LM row, the survey-view bank (``--methods available``)."""
+    from .survey_views import bank_path
+
+    layout = AssetLayout(Path(assets_dir))
+    present, missing = [], []
+    for method in methods:
+        weights = [layout.classifier(kind) for kind in method.classifier_kinds]
+        weights += [layout.policy(kind) for kind in method.policy_kinds]
+        files = [*weights, *(path.with_suffix(".json") for path in weights)]
+        if not live:
+            files += [layout.features(kind) for kind in method.classifier_kinds]
+            if method.policy == "single-pass":
+                files.append(bank_path(assets_dir))
+        (present if all(path.is_file() for path in files) else missing).append(method.key)
+    return present, missing
+
+
 def output_dir(out: str | os.PathLike, preset: str) -> Path:
     """Where a preset's files go: ``out`` for ``paper``, ``out/<preset>`` for any other."""
     out = Path(out)
