@@ -12,7 +12,7 @@ runs at once as separate processes; ``--groups`` trains that many runs in one pr
 group (:mod:`learn.dqn_group`), as ``scripts/pipeline.sh`` does (one group per variant); on CUDA each
 group is timed twice, its step replayed as a CUDA graph (the default) and launched kernel by kernel
 (``--no-cuda-graph``). ``--flags`` may also set ``--envs`` and ``--updates-per-iteration`` (the
-three-seed run's 1024 and 32). Writes
+three-seed run's 1024 and 32), any of train-policy's flags in fact. Writes
 ``OUT/vqf_throughput_<cpu, h100, ...>.json`` and ``.md`` after every concurrency level, with the
 time 10^5 gradient steps would take at that rate.
 """
@@ -52,23 +52,22 @@ def worker(args: argparse.Namespace) -> None:
     """One timed process of ``args.group`` runs (a subprocess of :func:`main`); the sidecars are the result."""
     import torch
 
+    from learn.cli_base import add_config_flags, config_kwargs
     from learn.config import EncoderConfig, ModelConfig
     from learn.dqn import DQNConfig, train_dqn
     from learn.dqn_group import GroupMember, train_dqn_group
     from learn.factory import build_model
+    from learn.policy_cli import DQN_FLAGS
 
-    flags = args.flags.split()
-
-    def flag_value(name: str, default: int) -> int:
-        return int(flags[flags.index(name) + 1]) if name in flags else default
-
+    # --flags are train-policy's own (learn.policy_cli.DQN_FLAGS), parsed as it parses them.
+    flag_parser = argparse.ArgumentParser(prog="--flags")
+    add_config_flags(flag_parser, DQNConfig, DQN_FLAGS)
+    chosen = config_kwargs(flag_parser.parse_args(shlex.split(args.flags)), DQN_FLAGS)
     seeds = range(args.seed, args.seed + args.group)
     # A short random warm-up and frequent log rows: the rate is read from the rows after learning starts.
-    cfgs = [DQNConfig(gradient_steps=10**7, time_limit_s=args.seconds, plateau_patience=None, device=args.device,
-                      learning_starts=2048, log_every_steps=flag_value("--envs", 256) * 5,
-                      env_count=flag_value("--envs", 256), updates_per_iteration=flag_value("--updates-per-iteration", 8),
-                      seed=seed, progress=False, double_dqn="--double" in flags, n_step=flag_value("--n-step", 1),
-                      class_prob_input="--class-probs" in flags, cuda_graph="--no-cuda-graph" not in flags)
+    cfgs = [DQNConfig(**{**chosen, "gradient_steps": 10**7, "time_limit_s": args.seconds, "plateau_patience": None,
+                         "device": args.device, "learning_starts": 2048, "log_every_steps": chosen["env_count"] * 5,
+                         "seed": seed, "progress": False})
             for seed in seeds]
     members = []
     for seed in seeds:

@@ -111,11 +111,6 @@ class _GroupReplay:
         for row, buffer in enumerate(self.buffers):
             self.sizes[row] = buffer.size
 
-    def sample(self, batch_size: int, generator: torch.Generator) -> Transitions:
-        """B transitions of every buffer, uniform with replacement: fields [R, B, ...]."""
-        uniform = torch.rand(len(self.buffers), batch_size, device=self.sizes.device, generator=generator)
-        return self.sample_at(uniform)
-
     def sample_at(self, uniform: torch.Tensor) -> Transitions:
         """The transitions at ``uniform`` [R, B] (draws in [0, 1)), row r from buffer r: fields [R, B, ...]."""
         if any(buffer.size == 0 for buffer in self.buffers):

@@ -251,9 +251,9 @@ fi
 
 # The survey Tables I and II on each training seed's own classifiers and policies (its files
 # copied into RUN/seedS/assets by scripts/ship_assets.sh, those of every classifier whose test table
-# the seed has), replayed test views, every row those files allow (`--methods available`): the
-# Single Pass LM row needs the seed's survey-view bank (RUN/seedS/features/sv.survey-views.npz,
-# `planning survey-views`).
+# the seed has), replayed test views, every row those files allow (`--methods available`). The
+# Single Pass LM row classifies the survey-line crops where the seed has a survey-view bank
+# (RUN/seedS/features/sv.survey-views.npz, `planning survey-views`), else the closest OID leg's view.
 if has_stage survey; then
   log "survey tables on each seed's own assets ($SURVEY_SEEDS survey seeds x $SURVEYS surveys)"
   for seed in $SEEDS; do

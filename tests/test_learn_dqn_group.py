@@ -81,7 +81,7 @@ def test_group_sync_and_replay_share_the_stack():
     runs[1].act()
     runs[1].act()
     learner.replay.refresh()
-    sample = learner.replay.sample(32, torch.Generator().manual_seed(0))
+    sample = learner.replay.sample_at(torch.rand(2, 32, generator=torch.Generator().manual_seed(0)))
     assert sample.target.shape == (2, 32)
     for row, run in enumerate(runs):
         stored = set(run.nets.replay._target[:run.nets.replay.size].tolist())

@@ -55,7 +55,9 @@ from ..metrics import mean_sd, summarize
 from ..survey import simulate_survey
 from ..survey_model import Strategy, SurveyResult
 from .assets import (
+    AssetError,
     AssetLayout,
+    check_files_exist,
     classifier_summary,
     default_assets_dir,
     display_path,
@@ -208,21 +210,18 @@ class TablesRun:
 def available_method_keys(methods: Sequence[Method], assets_dir: str | os.PathLike, *,
                           live: bool) -> tuple[list[str], list[str]]:
     """(the rows whose files ``assets_dir`` holds, the rows it does not), each in table order: the
-    classifiers' and policies' weights with their sidecars, and for replayed views the classifiers'
-    test tables and, for the Single Pass LM row, the survey-view bank (``--methods available``)."""
-    from .survey_views import bank_path
-
+    files :func:`planning.evaluation.assets.check_files_exist` asks of each row, as a run of that row
+    alone would (``--methods available``)."""
     layout = AssetLayout(Path(assets_dir))
     present, missing = [], []
     for method in methods:
-        weights = [layout.classifier(kind) for kind in method.classifier_kinds]
-        weights += [layout.policy(kind) for kind in method.policy_kinds]
-        files = [*weights, *(path.with_suffix(".json") for path in weights)]
-        if not live:
-            files += [layout.features(kind) for kind in method.classifier_kinds]
-            if method.policy == "single-pass":
-                files.append(bank_path(assets_dir))
-        (present if all(path.is_file() for path in files) else missing).append(method.key)
+        try:
+            check_files_exist(layout, classifier_kinds=method.classifier_kinds,
+                              table_kinds=() if live else method.classifier_kinds, policy_kinds=method.policy_kinds)
+        except AssetError:
+            missing.append(method.key)
+        else:
+            present.append(method.key)
     return present, missing
 
 
