@@ -188,9 +188,11 @@ class SurveyFlight:
         # Each contact's ring and first (closest) leg, fixed by the contact pose for both
         # strategies, so that SR and ASR fly the same ring legs.
         self.rings: dict[int, tuple[tuple[OIDLeg, ...], int]] = {}
+        self.contact_heading_rad: dict[int, float] = {}
         for contact in contacts:
             if contact is None:
                 continue
+            self.contact_heading_rad[contact.target_index] = float(contact.pose[2])
             legs = oid_legs_for(tuple(targets[contact.target_index]), config)
             first = get_closest_oid_leg(
                 contact.pose,
@@ -201,37 +203,52 @@ class SurveyFlight:
             self.rings[contact.target_index] = (legs, first)
 
     # Reacquisition of one target (shared by both strategies)
+    def choose_slots(self, index: int) -> list[int]:
+        """The slots the policy picks for contacted target ``index``, in capture order.
+
+        The policy sees only the slots captured so far and the target's context, never the route,
+        so the slots can be chosen before (or without) flying them: a live evaluation asks every
+        target's policy ahead of the flights to render the views they need in batches.
+
+        Raises:
+            PolicyError: the policy returned an invalid slot.
+        """
+        config = self.config
+        legs, first = self.rings[index]
+        view_count = config.view_count
+        context = ViewContext(
+            target_index=index,
+            view_count=view_count,
+            slot_headings_rad=tuple(legs[slot_ring_index(slot, first, view_count)].heading_rad
+                                    for slot in range(view_count)),
+            target_xy_m=(float(self.targets[index, 0]), float(self.targets[index, 1])),
+            survey_heading_rad=float(self.contact_heading_rad[index]),
+            first_ring_index=first,
+        )
+        captured: list[int] = []
+        self.policy.reset(index, target_generator(self.policy_seed, index))
+        while len(captured) < view_count:
+            slot = self.policy.next_view(list(captured), context)
+            if slot is None:
+                break
+            captured.append(_checked_slot(slot, captured, view_count, self.policy))
+        return captured
+
     def reacquire(self, contact: Contact, pose: Pose) -> tuple[Pose, bool]:
-        """Asks the policy for slots and flies them from ``pose``.
+        """Asks the policy for slots (:meth:`choose_slots`) and flies them from ``pose``.
 
         Returns:
             The pose after the last leg (``pose`` if none was flown), and whether any was.
         """
         config, index = self.config, contact.target_index
         legs, first = self.rings[index]
-        view_count = config.view_count
-        slot_legs = [legs[slot_ring_index(slot, first, view_count)] for slot in range(view_count)]
-        context = ViewContext(
-            target_index=index,
-            view_count=view_count,
-            slot_headings_rad=tuple(leg.heading_rad for leg in slot_legs),
-            target_xy_m=(float(self.targets[index, 0]), float(self.targets[index, 1])),
-            survey_heading_rad=float(contact.pose[2]),
-            first_ring_index=first,
-        )
-        captured: list[int] = []
+        captured = self.choose_slots(index)
         self.slots[index] = captured
-        self.policy.reset(index, target_generator(self.policy_seed, index))
-        while len(captured) < view_count:
-            slot = self.policy.next_view(list(captured), context)
-            if slot is None:
-                break
-            slot = _checked_slot(slot, captured, view_count, self.policy)
-            leg = slot_legs[slot]
+        for slot in captured:
+            leg = legs[slot_ring_index(slot, first, config.view_count)]
             transit = shortest_path(pose, leg.entry, config.reacquisition_turn_radius_m)
             self.add(PieceKind.TRANSIT, transit, index, slot)
             self.add(PieceKind.OID_PASS, leg.path(), index, slot)
-            captured.append(slot)
             pose = leg.exit
         return pose, bool(captured)
 

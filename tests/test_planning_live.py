@@ -6,6 +6,7 @@ so that a survey of three targets renders in about a second.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -45,8 +46,8 @@ def test_live_survey_produces_tables(tiny_assets, tmp_path):
     assert record["views"] == "live" and record["target_count"] == 3
     live = record["assets"]["live"]
     assert live["sonar"]["image_size"] == 32 and live["sonar"]["rays_per_bin"] == 1
-    # EXH flies every leg of every target, so the whole rings were rendered, one launch per target.
-    assert live["views_rendered"] == 3 * 6 and live["render_launches"] == 3
+    # EXH flies every leg of every target, so the whole rings were rendered, all in the first step's launch.
+    assert live["views_rendered"] == 3 * 6 and live["render_launches"] == 1
     assert any("LIVE_STREAM" in note for note in record["notes"])
     for metrics in record["metrics"]["asr"].values():
         assert 0.0 <= metrics["accuracy"]["mean"] <= 1.0
@@ -76,3 +77,79 @@ def test_live_views_are_on_demand_and_reproducible(tiny_assets):
         features.append((targets.classes.tolist(), first))
     assert features[0][0] == features[1][0]
     np.testing.assert_array_equal(features[0][1], features[1][1])
+
+
+BATCH_ROWS = ("single-pass", "imvp", "gmvatr-avg+vqf", "gmvatr+rand2", "sv-or+rand", "gmvatr+vqf")
+"""Rows of the batching tests: every decision kind (V-QF on two classifiers, IMVP, RAND2 through
+V-QF's counts, RAND1, the single pass's survey crop), no EXH, so views are rendered on demand."""
+VOLATILE_LIVE_KEYS = ("render_launches", "render_s", "encode_s", "batching")
+"""What a live run records about how it rendered (not what): the only keys the two paths may differ in."""
+
+
+def _run_live(assets, out, *, batch_scenes, methods=BATCH_ROWS, seeds=(0, 1), surveys=3, sr=True):
+    """A small live evaluation through the library; returns (run, its files' bytes, its JSON record)."""
+    from planning import SurveyConfig
+    from planning.evaluation.experiment import LiveOptions, TablesConfig, run_tables, write_outputs
+
+    survey = dataclasses.replace(SurveyConfig.paper(), target_count=3)
+    config = TablesConfig(survey=survey, seeds=seeds, surveys=surveys, views="live", method_keys=methods,
+                          strategies=("asr", "sr") if sr else ("asr",), assets_dir=assets, progress=False,
+                          live=LiveOptions(image_size=32, rays_per_bin=1, along_track_rays=1,
+                                           batch_scenes=batch_scenes))
+    run = run_tables(config)
+    written = write_outputs(run, out, argv=["test"], plots=False)
+    files = {path.name: path.read_bytes() for path in written if path.suffix in (".md", ".csv")
+             and path.name != "REPRODUCTION.md"}
+    return run, files, json.loads((out / "evaluation_live.json").read_text())
+
+
+def _stable(record: dict) -> dict:
+    """The record without the wall time, the date and the render statistics of VOLATILE_LIVE_KEYS."""
+    record = json.loads(json.dumps(record))
+    for key in ("wall_time_s", "date", "date_utc", "started_utc"):
+        record.pop(key, None)
+    for key in VOLATILE_LIVE_KEYS:
+        record["assets"]["live"].pop(key)
+    return record
+
+
+def test_batched_live_tables_match_the_unbatched_run(tiny_assets, tmp_path):
+    """2 seeds x 3 surveys x 6 rows, SR and ASR: with the views due at each decision step of all
+    surveys and rows rendered in one launch, the tables (md, csv) are byte-identical and the
+    evaluation JSON equal, up to the render statistics, to the run that renders each view when a
+    policy first asks for it, one survey at a time; the same views are rendered, in far fewer launches."""
+    _, batched_files, batched = _run_live(tiny_assets, tmp_path / "batched", batch_scenes=1024)
+    _, unbatched_files, unbatched = _run_live(tiny_assets, tmp_path / "unbatched", batch_scenes=None)
+    assert sorted(batched_files) == ["table1_live.csv", "table1_live.md", "table1_sr_live.csv", "table1_sr_live.md",
+                                     "table2_live.csv", "table2_live.md", "table2_sr_live.csv", "table2_sr_live.md"]
+    assert batched_files == unbatched_files
+    assert _stable(batched) == _stable(unbatched)
+    live, reference = batched["assets"]["live"], unbatched["assets"]["live"]
+    assert live["views_rendered"] == reference["views_rendered"] > 6 * 3
+    steps = live["batching"]["decision_steps"]
+    assert live["render_launches"] == steps <= 7 < reference["render_launches"]
+
+
+def test_batched_live_renders_one_launch_per_decision_step(tiny_assets, tmp_path, monkeypatch):
+    """Render launches are counted at the renderer: one per decision step of the whole group (not
+    one per survey or target), each holding views of several surveys; with the group capped at one
+    survey (batch_scenes = N) there is one group, and so one set of steps, per survey."""
+    from sonarsim import SideScanRenderer
+
+    calls = []
+    render = SideScanRenderer.render
+
+    def counting(self, scenes, **kwargs):
+        calls.append(len(scenes))
+        return render(self, scenes, **kwargs)
+
+    monkeypatch.setattr(SideScanRenderer, "render", counting)
+    run, _, record = _run_live(tiny_assets, tmp_path / "group", batch_scenes=1024, sr=False)
+    live = record["assets"]["live"]
+    assert len(calls) == live["render_launches"] == live["batching"]["decision_steps"] >= 2
+    assert all(count == 6 * 3 for count in calls)  # every launch over the scenes of all six surveys
+    calls.clear()
+    _, _, record = _run_live(tiny_assets, tmp_path / "single", batch_scenes=3, sr=False)
+    live = record["assets"]["live"]
+    assert len(calls) == live["render_launches"] == live["batching"]["decision_steps"] >= 6
+    assert all(count == 3 for count in calls)

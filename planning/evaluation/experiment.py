@@ -63,6 +63,7 @@ from .assets import (
     load_assets,
     policy_summary,
 )
+from .live import LiveOptions
 from .survey_record import COMPARISON_NOTES, write_json
 from .tables import (
     PAPER_TABLE_1,
@@ -108,22 +109,6 @@ PROTOCOL_NOTES: tuple[str, ...] = (
     "is (its RAND rows' 1.719 is the SD of a count uniform in 1..6; per-survey means of 16 such counts would "
     "vary by about 0.43); views_per_target holds the per-survey SD.",
 )
-
-
-@dataclass(frozen=True)
-class LiveOptions:
-    """Live views: overrides of the sonar the checkpoints were trained with (for cheap CPU runs)."""
-
-    image_size: int | None = None
-    """Pixels per side of a rendered view (None: the training data's)."""
-    rays_per_bin: int | None = None
-    """Fan rays per range bin (None: the training data's)."""
-    along_track_rays: int | None = None
-    """Along-track rays per ping (None: the training data's)."""
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready fields."""
-        return dataclasses.asdict(self)
 
 
 @dataclass(frozen=True)
@@ -362,38 +347,48 @@ class SurveyEvaluator:
         generators = {seed: np.random.default_rng(seed).spawn(config.surveys) for seed in dict.fromkeys(s for s, _ in pairs)}
         first = (config.seeds[0], 0)
         surveys, example = [], None
-        for seed, survey_index in pairs:
-            generator = generators[seed][survey_index]
-            layout = random_layout(survey_config, generator)
-            targets = bank.draw_targets(generator, survey_config.target_count)
-            policy_seed = generator.bit_generator.seed_seq
-            results: dict[tuple[str, Strategy], SurveyResult] = {}
-            for key in self.policies:
-                policy = make_view_policy(key, bank, targets)
-                for strategy in strategies:
-                    results[key, strategy] = simulate_survey(strategy, layout, policy, survey_config, plan=self.plan,
-                                                             policy_seed=policy_seed)
-            # One batched classifier call per classifier and survey; the rows then hit the cache.
-            for kind in self.classifier_kinds:
-                items = [item for method in methods if method.classifier == kind for strategy in strategies
-                         for item in survey_items(results[method.policy, strategy], targets, bank.view_count)[1]]
-                bank.warm(kind, items)
-            rows = {str(s): {} for s in strategies}
-            views = {str(s): {} for s in strategies}
-            for key in self.policies:
-                for method in self.by_policy[key]:
+        batch = self.live and config.live.batch_scenes is not None
+        group_size = max(1, config.live.batch_scenes // survey_config.target_count) if batch else 1
+        for start in range(0, len(pairs), group_size):
+            group = pairs[start:start + group_size]
+            drawn = []  # per survey: layout, targets, policy seed (its generator draws them in this order)
+            for seed, survey_index in group:
+                generator = generators[seed][survey_index]
+                layout = random_layout(survey_config, generator)
+                drawn.append((layout, bank.draw_targets(generator, survey_config.target_count),
+                              generator.bit_generator.seed_seq))
+            if batch:  # every view the group's rows will fly, rendered step by step across surveys and rows
+                from .live import render_due_views
+
+                render_due_views(bank, drawn, self.policies, survey_config, self.plan)
+            for (seed, survey_index), (layout, targets, policy_seed) in zip(group, drawn):
+                results: dict[tuple[str, Strategy], SurveyResult] = {}
+                for key in self.policies:
+                    policy = make_view_policy(key, bank, targets)
                     for strategy in strategies:
-                        result = results[key, strategy]
-                        y_true, y_pred = classify_survey(bank, targets, method, result)
-                        rows[str(strategy)][method.key] = survey_metrics(result, survey_config, y_true=y_true,
-                                                                         y_pred=y_pred)
-                        views[str(strategy)][method.key] = result.view_counts.tolist()
-                    if on_row is not None:
-                        on_row()
-            if (seed, survey_index) == first:
-                example = _example(seed, survey_index, layout, targets, results, methods, bank)
-            bank.end_survey()
-            surveys.append({"seed": seed, "survey": survey_index, "rows": rows, "views": views})
+                        results[key, strategy] = simulate_survey(strategy, layout, policy, survey_config,
+                                                                 plan=self.plan, policy_seed=policy_seed)
+                # One batched classifier call per classifier and survey; the rows then hit the cache.
+                for kind in self.classifier_kinds:
+                    items = [item for method in methods if method.classifier == kind for strategy in strategies
+                             for item in survey_items(results[method.policy, strategy], targets, bank.view_count)[1]]
+                    bank.warm(kind, items)
+                rows = {str(s): {} for s in strategies}
+                views = {str(s): {} for s in strategies}
+                for key in self.policies:
+                    for method in self.by_policy[key]:
+                        for strategy in strategies:
+                            result = results[key, strategy]
+                            y_true, y_pred = classify_survey(bank, targets, method, result)
+                            rows[str(strategy)][method.key] = survey_metrics(result, survey_config, y_true=y_true,
+                                                                             y_pred=y_pred)
+                            views[str(strategy)][method.key] = result.view_counts.tolist()
+                        if on_row is not None:
+                            on_row()
+                if (seed, survey_index) == first:
+                    example = _example(seed, survey_index, layout, targets, results, methods, bank)
+                bank.end_survey()
+                surveys.append({"seed": seed, "survey": survey_index, "rows": rows, "views": views})
         return {"surveys": surveys, "example": example}
 
     def provenance(self) -> dict[str, Any]:

@@ -31,9 +31,12 @@ On a CPU keep runs small (``--seeds 1 --surveys 2``, or a cheap sonar with ``--l
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Hashable, Sequence
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
@@ -54,10 +57,45 @@ LIVE_NOTES: tuple[str, ...] = (
     "from the dataset's streams, so neither targets nor terrains were seen in training.",
     "Live views: a view is rendered (sonarsim.SideScanRenderer, the training data's sonar unless overridden) when "
     "a policy first asks for its leg, at the leg's heading; with an EXH row in the run, a target's whole ring "
-    "is rendered at its first request in one launch (identical pixels).",
+    "is rendered at its first request (identical pixels). The views due at one decision step in all surveys "
+    "and rows are rendered in one launch (a view depends only on its scene, heading and seeds).",
     "Live views: features from each classifier's own encoder; order-free classifiers run their model "
     "(no subset_probs look-up); everything else as for replayed views.",
 )
+
+
+@dataclass(frozen=True)
+class LiveOptions:
+    """Live views: overrides of the sonar the checkpoints were trained with (for cheap CPU runs)."""
+
+    image_size: int | None = None
+    """Pixels per side of a rendered view (None: the training data's)."""
+    rays_per_bin: int | None = None
+    """Fan rays per range bin (None: the training data's)."""
+    along_track_rays: int | None = None
+    """Along-track rays per ping (None: the training data's)."""
+    batch_scenes: int | None = 1024
+    """Scenes resident on the device at once (a memory cap): surveys are taken in groups of
+    ``batch_scenes // N`` and at each decision step the views due in all of a group's surveys and
+    rows are rendered in one launch (``planning.evaluation.live.render_due_views``). None: one
+    survey at a time, each view rendered when a policy first asks for it (the same tables)."""
+    views_per_launch: int = 4096
+    """Most views one render launch holds (a memory cap on its output buffers)."""
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready fields."""
+        return dataclasses.asdict(self)
+
+    def __post_init__(self) -> None:
+        if self.batch_scenes is not None and (isinstance(self.batch_scenes, bool) or self.batch_scenes < 1):
+            raise ConfigError(f"live batch_scenes must be >= 1 or None (got {self.batch_scenes!r})")
+        if isinstance(self.views_per_launch, bool) or self.views_per_launch < 1:
+            raise ConfigError(f"live views_per_launch must be >= 1 (got {self.views_per_launch!r})")
+
+
+class ViewsPending(Exception):
+    """Raised by a collecting :class:`LiveBank` when a decision needs views not rendered yet; the
+    views are noted as due (:func:`render_due_views` renders them and asks again)."""
 
 
 def _dataset_config(assets: Assets):
@@ -119,6 +157,7 @@ class LiveBank(ViewBank):
         self._class_cumulative = np.cumsum(weights)
         self._last_class = int(np.flatnonzero(weights > 0)[-1])
         self.survey_config = survey
+        self.options = options
         self.prefetch_ring = prefetch_ring
         warp_device = "cuda:0" if str(device) == "cuda" else str(device)
         self.renderer = SideScanRenderer(self.sonar, device=warp_device)
@@ -128,8 +167,13 @@ class LiveBank(ViewBank):
         self._features: dict[tuple[str, Hashable, int], np.ndarray] = {}
         self._sv: dict[tuple[Hashable, int], np.ndarray] = {}
         self._obs: dict[tuple[Hashable, int], tuple[int, int]] = {}
+        self.collecting = False
+        """While True, :meth:`ensure_views` notes missing views as due and raises ViewsPending."""
+        self._due: dict[Hashable, list[int]] = {}
+        self._group: tuple | None = None  # (SceneBatch, {survey serial: its first scene}) of render_due_views
         self.views_rendered = 0
         self.launches = 0
+        self.decision_steps = 0
         self.render_s = 0.0
         self.encode_s = 0.0
 
@@ -178,42 +222,92 @@ class LiveBank(ViewBank):
             levels.append(draw_view_noise_levels(np.random.default_rng(child), self.dataset.scene, 1)[0])
         return np.asarray(levels, np.float32)
 
-    def _ensure(self, key: Hashable, ring: Sequence[int]) -> None:
-        """Renders and encodes the views of ``ring`` not seen yet (the whole ring if prefetching)."""
+    def ensure_views(self, key: Hashable, ring: Sequence[int]) -> None:
+        """Makes sure the views ``ring`` of target ``key`` are rendered and encoded (the whole ring
+        if prefetching): at once, or, while :attr:`collecting`, by noting them as due and raising
+        :class:`ViewsPending`."""
         anchor = next(iter(self.classifiers))
         wanted = range(self.view_count) if self.prefetch_ring else ring
         missing = [r for r in dict.fromkeys(wanted) if (anchor, key, r) not in self._features]
         if not missing:
             return
-        serial, index = key
-        survey = self._surveys[serial]
+        if self.collecting:
+            due = self._due.setdefault(key, [])
+            due.extend(r for r in missing if r not in due)
+            raise ViewsPending(key)
+        self._render({key: missing})
+
+    def render_due(self) -> int:
+        """Renders and encodes every view noted as due; returns how many."""
+        due, self._due = self._due, {}
+        if due:
+            self._render(due)
+        return sum(len(rings) for rings in due.values())
+
+    def begin_group(self, serials: Sequence[int]) -> None:
+        """Builds the scenes of these surveys on the device in one batch, for :meth:`render_due`."""
+        specs, first = [], {}
+        for serial in serials:
+            first[serial] = len(specs)
+            specs.extend(self._surveys[serial]["specs"])
         started = time.perf_counter()
+        self._group = (self.renderer.build_scenes(specs), first)
+        self.render_s += time.perf_counter() - started
+
+    def end_group(self) -> None:
+        """Frees the group's scenes (the features stay cached)."""
+        self._group = None
+
+    def _scenes(self, keys: Sequence[Hashable]):
+        """The resident scenes holding targets ``keys`` and each one's index among them."""
+        if self._group is not None and all(serial in self._group[1] for serial, _ in keys):
+            scenes, first = self._group
+            return scenes, [first[serial] + index for serial, index in keys]
+        serials = {serial for serial, _ in keys}
+        if len(serials) != 1:
+            raise ValueError("views of several surveys are rendered from a group's scenes (begin_group)")
+        survey = self._surveys[keys[0][0]]
         if survey["scenes"] is None:
             survey["scenes"] = self.renderer.build_scenes(survey["specs"])
+        return survey["scenes"], [index for _, index in keys]
+
+    def _render(self, requests: dict[Hashable, list[int]]) -> None:
+        """Renders ``requests`` (target key -> ring indices), at most ``views_per_launch`` views a
+        launch, and encodes them with every classifier."""
+        views = [(key, r) for key, rings in requests.items() for r in rings]
+        step = self.options.views_per_launch
+        for start in range(0, len(views), step):
+            self._render_chunk(views[start:start + step])
+
+    def _render_chunk(self, views: list[tuple[Hashable, int]]) -> None:
+        started = time.perf_counter()
+        scenes, scene_index = self._scenes([key for key, _ in views])
         heading0 = self.survey_config.oid_heading0_rad
-        headings = [math.fmod(heading0 + 2.0 * math.pi * r / self.view_count, 2.0 * math.pi) for r in missing]
-        seeds = [self._speckle_seed(survey["root"], index, r) for r in missing]
-        rendered = self.renderer.render(survey["scenes"], scene_index=[index] * len(missing), heading_rad=headings,
-                                        seeds=seeds, noise_level=self._noise_levels(survey["root"], index, missing))
+        headings = [math.fmod(heading0 + 2.0 * math.pi * r / self.view_count, 2.0 * math.pi) for _, r in views]
+        roots = [self._surveys[serial]["root"] for (serial, _), _ in views]
+        seeds = [self._speckle_seed(root, index, r) for root, ((_, index), r) in zip(roots, views)]
+        levels = [self._noise_levels(root, index, [r]) for root, ((_, index), r) in zip(roots, views)]
+        rendered = self.renderer.render(scenes, scene_index=scene_index, heading_rad=headings, seeds=seeds,
+                                        noise_level=None if levels[0] is None else np.concatenate(levels))
         # Stored as the dataset stores views (float16 by default), so the encoders see the same values.
         images = np.array(rendered.image.numpy(), dtype=self.dataset.dtype, copy=True).astype(np.float32)
-        self.views_rendered += len(missing)
+        self.views_rendered += len(views)
         self.launches += 1
         self.render_s += time.perf_counter() - started
         started = time.perf_counter()
         for kind, classifier in self.classifiers.items():
             features = classifier.encode(images)
-            for r, row in zip(missing, features):
+            for (key, r), row in zip(views, features):
                 self._features[kind, key, r] = row
             with torch.no_grad():
                 tensor = torch.as_tensor(features, dtype=torch.float32, device=classifier.device)
                 if kind == "sv":
                     probs = torch.softmax(classifier.model.view_logits(tensor), dim=-1).cpu().numpy()
-                    for r, row in zip(missing, probs):
+                    for (key, r), row in zip(views, probs):
                         self._sv[key, r] = row
                 elif kind == "imvp":
                     shape, volume = classifier.model.observations(tensor)
-                    for r, s, v in zip(missing, shape.cpu().tolist(), volume.cpu().tolist()):
+                    for (key, r), s, v in zip(views, shape.cpu().tolist(), volume.cpu().tolist()):
                         self._obs[key, r] = (int(s), int(v))
         self.encode_s += time.perf_counter() - started
 
@@ -221,7 +315,7 @@ class LiveBank(ViewBank):
     def ring_features(self, kind: str, key: Hashable, ring: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
         if kind not in self.classifiers:
             raise ConfigError(f"the {kind} classifier was not loaded")
-        self._ensure(key, ring)
+        self.ensure_views(key, ring)
         features = np.stack([self._features[kind, key, r] for r in ring]).astype(np.float32)
         first = ring[0]
         angles = np.array([2.0 * math.pi * ((r - first) % self.view_count) / self.view_count for r in ring])
@@ -230,7 +324,7 @@ class LiveBank(ViewBank):
     def sv_view_probs(self, key: Hashable, ring: Sequence[int]) -> np.ndarray:
         if "sv" not in self.classifiers:
             raise ConfigError("the sv classifier was not loaded")
-        self._ensure(key, ring)
+        self.ensure_views(key, ring)
         return np.stack([self._sv[key, r] for r in ring])
 
     def imvp_observations(self, key: Hashable, ring: Sequence[int]) -> list:
@@ -238,7 +332,7 @@ class LiveBank(ViewBank):
 
         if "imvp" not in self.classifiers:
             raise ConfigError("the imvp classifier was not loaded")
-        self._ensure(key, ring)
+        self.ensure_views(key, ring)
         return [Observation(int(r), *self._obs[key, r]) for r in ring]
 
     def _compute_probs(self, kind: str, items: Sequence[Item]) -> np.ndarray:
@@ -260,9 +354,78 @@ class LiveBank(ViewBank):
             "prefetch_ring": self.prefetch_ring,
             "views_rendered": self.views_rendered,
             "render_launches": self.launches,
+            "batching": {"batch_scenes": self.options.batch_scenes, "views_per_launch": self.options.views_per_launch,
+                         "decision_steps": self.decision_steps},
             "render_s": round(self.render_s, 3),
             "encode_s": round(self.encode_s, 3),
             "seed_streams": "target i: SeedSequence(survey entropy, spawn_key=(*survey key, LIVE_STREAM, i)); "
                             "view r: spawn_key=(..., LIVE_STREAM, i, r); LIVE_STREAM = 0x4C495645; "
                             "view r's noise level, where drawn: spawn_key=(..., LIVE_STREAM, i, r, 1)",
         }
+
+
+def render_due_views(bank: LiveBank, surveys: Sequence[tuple[Any, SurveyTargets, Any]], policy_keys: Sequence[str],
+                     survey: SurveyConfig, plan) -> int:
+    """Renders every view that the rows of a group of surveys will fly, one launch per decision step.
+
+    Each contacted target of each survey and row is a chain of decisions: the row's policy picks
+    slot 0, then, from the views captured so far, the next slot or STOP (``SurveyFlight.choose_slots``;
+    the policy never sees the route, so the choices are those of the flight). A step asks every
+    chain to go as far as its rendered views allow: a chain that needs a view not rendered yet
+    stops there and the view is noted as due (:attr:`LiveBank.collecting`); then every due view of
+    every survey and row is rendered in one launch (at most ``LiveOptions.views_per_launch`` views a
+    launch) over the group's scenes, encoded, and the waiting chains are asked again, from their
+    start (decisions already made are cached, and a policy's draws come from the target's own
+    generator, so asking again draws the same). A finished chain also asks for the views its row's
+    classifier will see. Afterwards the flights and classifications of these surveys render
+    nothing: they find every view cached.
+
+    Args:
+        bank: the live bank whose surveys these are (``draw_targets`` made their targets).
+        surveys: per survey, (layout float [N, 2] [m], its targets, its policy seed sequence).
+        policy_keys: the rows' policies (``planning.evaluation.tables.POLICY_KEYS``).
+        survey: the survey configuration.
+        plan: its lawnmower (``planning.lawnmower.plan_lawnmower``).
+
+    Returns:
+        The decision steps that rendered views.
+    """
+    from ..policies import make_view_policy
+    from ..survey import SurveyFlight, detect_contacts, validate_layout
+
+    view_count = bank.view_count
+    chains = []
+    for layout, targets, policy_seed in surveys:
+        positions = validate_layout(layout, survey)
+        contacts = detect_contacts(plan, positions, survey)
+        for key in policy_keys:
+            if key == "single-pass" and bank.survey_views is not None:
+                continue  # classified from the survey line's own crop, no OID view
+            flight = SurveyFlight(positions, contacts, make_view_policy(key, bank, targets), survey, policy_seed)
+            chains.extend((flight, targets.keys[index], index) for index in flight.rings)
+    bank.begin_group(list(dict.fromkeys(targets.keys[0][0] for _, targets, _ in surveys)))
+    steps = 0
+    try:
+        while chains:
+            waiting = []
+            bank.collecting = True
+            try:
+                for chain in chains:
+                    flight, key, index = chain
+                    try:
+                        slots = flight.choose_slots(index) or [0]  # no leg flown: slot 0 stands for the survey view
+                        first = flight.rings[index][1]
+                        bank.ensure_views(key, [(first + slot) % view_count for slot in slots])
+                    except ViewsPending:
+                        waiting.append(chain)
+            finally:
+                bank.collecting = False
+            if waiting:
+                bank.render_due()
+                steps += 1
+            chains = waiting
+    finally:
+        bank.end_group()
+        bank._due.clear()
+    bank.decision_steps += steps
+    return steps
