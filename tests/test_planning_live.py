@@ -95,7 +95,7 @@ def _run_live(assets, out, *, batch_scenes, methods=BATCH_ROWS, seeds=(0, 1), su
     config = TablesConfig(survey=survey, seeds=seeds, surveys=surveys, views="live", method_keys=methods,
                           strategies=("asr", "sr") if sr else ("asr",), assets_dir=assets, progress=False,
                           live=LiveOptions(image_size=32, rays_per_bin=1, along_track_rays=1,
-                                           batch_scenes=batch_scenes))
+                                           batch_scenes=batch_scenes, encode_batch=32))
     run = run_tables(config)
     written = write_outputs(run, out, argv=["test"], plots=False)
     files = {path.name: path.read_bytes() for path in written if path.suffix in (".md", ".csv")
@@ -153,3 +153,36 @@ def test_batched_live_renders_one_launch_per_decision_step(tiny_assets, tmp_path
     live = record["assets"]["live"]
     assert len(calls) == live["render_launches"] == live["batching"]["decision_steps"] >= 6
     assert all(count == 3 for count in calls)
+
+
+def test_live_features_do_not_depend_on_what_was_rendered_beside_them(tiny_assets):
+    """A view's features are the same bits whether it was rendered and encoded alone (one survey,
+    on demand) or in one step beside the views of other targets and surveys: encoder batches are
+    padded to one size, and each view's pixels depend only on its scene, heading and seeds."""
+    from planning import SurveyConfig
+    from planning.evaluation.assets import load_assets
+    from planning.evaluation.live import LiveBank, LiveOptions, ViewsPending
+
+    assets = load_assets(tiny_assets, classifier_kinds=["gmvatr-avg", "sv"])
+    options = LiveOptions(image_size=32, rays_per_bin=1, along_track_rays=1, encode_batch=32)
+    alone = LiveBank(assets, SurveyConfig.paper(), options)
+    targets = alone.draw_targets(np.random.default_rng(5), 3)
+    reference, _ = alone.ring_features("gmvatr-avg", targets.keys[1], (4,))
+    assert alone.launches == 1 and alone.views_rendered == 1
+    together = LiveBank(assets, SurveyConfig.paper(), options)
+    other = together.draw_targets(np.random.default_rng(9), 3)
+    mine = together.draw_targets(np.random.default_rng(5), 3)
+    together.begin_group([other.keys[0][0], mine.keys[0][0]])
+    together.collecting = True
+    rings = [(key, range(6)) for key in other.keys] + [(mine.keys[1], (0, 4)), (mine.keys[2], (5,))]
+    for key, ring in rings:
+        with pytest.raises(ViewsPending):
+            together.ensure_views(key, ring)
+    together.collecting = False
+    assert together.render_due() == 3 * 6 + 2 + 1
+    together.end_group()
+    assert together.launches == 1
+    features, _ = together.ring_features("gmvatr-avg", mine.keys[1], (4,))
+    assert together.launches == 1  # nothing rendered again
+    np.testing.assert_array_equal(features, reference)
+    np.testing.assert_array_equal(together.sv_view_probs(mine.keys[1], (4,)), alone.sv_view_probs(targets.keys[1], (4,)))

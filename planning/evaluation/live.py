@@ -81,6 +81,9 @@ class LiveOptions:
     survey at a time, each view rendered when a policy first asks for it (the same tables)."""
     views_per_launch: int = 4096
     """Most views one render launch holds (a memory cap on its output buffers)."""
+    encode_batch: int = 256
+    """Views per encoder batch: every batch is zero-padded to this size, so that a view's features
+    do not depend on how views were grouped (they do depend on this size, at float rounding)."""
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready fields."""
@@ -91,6 +94,8 @@ class LiveOptions:
             raise ConfigError(f"live batch_scenes must be >= 1 or None (got {self.batch_scenes!r})")
         if isinstance(self.views_per_launch, bool) or self.views_per_launch < 1:
             raise ConfigError(f"live views_per_launch must be >= 1 (got {self.views_per_launch!r})")
+        if isinstance(self.encode_batch, bool) or self.encode_batch < 1:
+            raise ConfigError(f"live encode_batch must be >= 1 (got {self.encode_batch!r})")
 
 
 class ViewsPending(Exception):
@@ -295,21 +300,33 @@ class LiveBank(ViewBank):
         self.launches += 1
         self.render_s += time.perf_counter() - started
         started = time.perf_counter()
+        block = self.options.encode_batch
+        for start in range(0, len(views), block):
+            self._encode(views[start:start + block], images[start:start + block])
+        self.encode_s += time.perf_counter() - started
+
+    @torch.no_grad()
+    def _encode(self, views: list[tuple[Hashable, int]], images: np.ndarray) -> None:
+        """Every classifier's features (and SV's probabilities, IMVP's observations) of at most
+        ``encode_batch`` views, computed as one zero-padded batch of exactly ``encode_batch``: a
+        view's values then do not depend on which views share its batch (a batch's size changes
+        the float sums of convolutions and matrix products, its other members do not)."""
+        block = self.options.encode_batch
+        padded = np.zeros((block, *images.shape[1:]), np.float32)
+        padded[:len(views)] = images
         for kind, classifier in self.classifiers.items():
-            features = classifier.encode(images)
+            features = classifier.encode(padded)
             for (key, r), row in zip(views, features):
                 self._features[kind, key, r] = row
-            with torch.no_grad():
-                tensor = torch.as_tensor(features, dtype=torch.float32, device=classifier.device)
-                if kind == "sv":
-                    probs = torch.softmax(classifier.model.view_logits(tensor), dim=-1).cpu().numpy()
-                    for (key, r), row in zip(views, probs):
-                        self._sv[key, r] = row
-                elif kind == "imvp":
-                    shape, volume = classifier.model.observations(tensor)
-                    for (key, r), s, v in zip(views, shape.cpu().tolist(), volume.cpu().tolist()):
-                        self._obs[key, r] = (int(s), int(v))
-        self.encode_s += time.perf_counter() - started
+            tensor = torch.as_tensor(features, dtype=torch.float32, device=classifier.device)
+            if kind == "sv":
+                probs = torch.softmax(classifier.model.view_logits(tensor), dim=-1).cpu().numpy()
+                for (key, r), row in zip(views, probs):
+                    self._sv[key, r] = row
+            elif kind == "imvp":
+                shape, volume = classifier.model.observations(tensor)
+                for (key, r), s, v in zip(views, shape.cpu().tolist(), volume.cpu().tolist()):
+                    self._obs[key, r] = (int(s), int(v))
 
     # -- the bank's views -----------------------------------------------------------------------
     def ring_features(self, kind: str, key: Hashable, ring: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
@@ -352,6 +369,7 @@ class LiveBank(ViewBank):
             "image_dtype": self.dataset.dtype,
             "renderer_device": self.warp_device,
             "prefetch_ring": self.prefetch_ring,
+            "encode_batch": self.options.encode_batch,
             "views_rendered": self.views_rendered,
             "render_launches": self.launches,
             "batching": {"batch_scenes": self.options.batch_scenes, "views_per_launch": self.options.views_per_launch,
