@@ -9,8 +9,9 @@ Runs the paper preset's rows (all 15 unless ``--methods``) over seeds x surveys 
 decision step the views due in all surveys and rows of a group (``--batch-scenes`` scenes resident
 at once) are rendered in one launch (``planning.evaluation.live.render_due_views``). Writes
 ``OUT/live_<cpu, h100, ...>.json`` atomically with ``wall_s`` (the whole evaluation, loading
-included), ``views_rendered``, ``views_per_s`` (views over ``wall_s``), the render and encode
-seconds, the launches and decision steps, ``device_name``, ``commit`` and the provenance record.
+included), ``views_rendered``, ``views_per_s`` (views over ``wall_s``), the seconds spent
+rendering and encoding OID views and rendering and classifying the Single Pass row's survey crops
+(one swath render per contact: ``sonarsim.swath_views``), the launches and decision steps, ``device_name``, ``commit`` and the provenance record.
 ``--compare-unbatched`` also runs the same evaluation rendering each view when first asked for,
 one survey at a time (``LiveOptions(batch_scenes=None)``), and records its wall time and whether
 the two runs' tables (every strategy, Markdown and CSV) are byte-identical; keep it to a few
@@ -123,6 +124,7 @@ def main(argv: list[str] | None = None) -> int:
         "views_per_s": round(live["views_rendered"] / wall_s, 1),
         "render_s": live["render_s"],
         "encode_s": live["encode_s"],
+        "survey_crops_s": live["survey_crops_s"],
         "render_launches": live["render_launches"],
         "decision_steps": live["batching"]["decision_steps"],
         "batch_scenes": args.batch_scenes,

@@ -14,13 +14,19 @@ scenes, and a view exists only once a policy asks for the leg that images it:
    training data (the classifier sidecar's dataset config; optionally cheapened for CPU runs)
    with speckle seed ``SeedSequence(entropy, spawn_key=(*survey_key, LIVE_STREAM, i, r))`` and,
    where that data drew each view's noise level (``SceneRanges.view_noise_level``), a noise level
-   drawn from ``SeedSequence(entropy, spawn_key=(*survey_key, LIVE_STREAM, i, r, NOISE_TAG))``. A
-   survey's scenes are built on the device once, at its first request. When a row flies every
-   leg (EXH), the first request for a target renders its whole ring in one launch (the same
-   pixels as one by one: a view depends only on its scene, heading and seed); otherwise each
-   requested view is rendered alone. Views are stored as the dataset stores them (float16 by
-   default) and encoded at once by every classifier's encoder (``FrozenClassifier.encode``); the
-   images are then dropped, the features kept per (target, leg) for the rest of the run.
+   drawn from ``SeedSequence(entropy, spawn_key=(*survey_key, LIVE_STREAM, i, r, NOISE_TAG))``.
+   Surveys are taken in groups (``LiveOptions.batch_scenes`` scenes resident at once), and
+   :func:`render_due_views` asks every row's policy of every target of the group ahead of the
+   flights: at each decision step the views due in all surveys and rows are rendered in one launch
+   (a view depends only on its scene, heading and seeds, not on what shares its launch), and the
+   flights then find every view cached. With ``batch_scenes=None`` each survey's views are
+   rendered one request at a time instead (the same tables). When a row flies every leg (EXH),
+   the first request for a target renders its whole ring. Views are stored as the dataset
+   stores them (float16 by default) and encoded by every classifier's encoder
+   (``FrozenClassifier.encode``) in zero-padded batches of ``LiveOptions.encode_batch`` views, so
+   that a view's features do not depend on the views beside it; the images are then dropped, the
+   features kept per (target, leg) for the rest of the run. V-QF's decisions stay one forward
+   per decision, as the replayed runs' are: batching them changes the Q-values' float sums.
 3. *Decisions and classification* are those of replayed views (``planning.evaluation.classified``), on these
    features: V-QF and IMVP on the fly, classifiers on the captured views in capture order;
    order-free classifiers run their model instead of a ``subset_probs`` look-up.
@@ -376,6 +382,7 @@ class LiveBank(ViewBank):
                          "decision_steps": self.decision_steps},
             "render_s": round(self.render_s, 3),
             "encode_s": round(self.encode_s, 3),
+            "survey_crops_s": round(getattr(self.survey_views, "render_s", 0.0), 3),
             "seed_streams": "target i: SeedSequence(survey entropy, spawn_key=(*survey key, LIVE_STREAM, i)); "
                             "view r: spawn_key=(..., LIVE_STREAM, i, r); LIVE_STREAM = 0x4C495645; "
                             "view r's noise level, where drawn: spawn_key=(..., LIVE_STREAM, i, r, 1)",

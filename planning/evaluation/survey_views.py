@@ -144,13 +144,19 @@ class LiveSurveyViews:
         self.bank, self.plan = bank, plan
         self.swath = swath_config_for(bank.dataset, survey)
         self.rendered = 0
+        self.render_s = 0.0
+        """Seconds spent rendering and classifying crops (for the live run's record)."""
         self._predicted: dict = {}  # key -> class: SR and ASR rows of a survey share the contact's crop
 
     def predict(self, keys: Sequence, records: Sequence) -> np.ndarray:
+        import time
+
         missing = [(key, record) for key, record in zip(keys, records) if key not in self._predicted]
         if missing:
+            started = time.perf_counter()
             found = self._classify([k for k, _ in missing], [r for _, r in missing])
             self._predicted.update(zip([k for k, _ in missing], found.tolist()))
+            self.render_s += time.perf_counter() - started
         return np.asarray([self._predicted[key] for key in keys], np.int64)
 
     def _classify(self, keys: Sequence, records: Sequence) -> np.ndarray:
