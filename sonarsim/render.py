@@ -94,6 +94,8 @@ class PreparedScenes:
     """float32 [scene]: horizontal reach of each target from its centre [m]."""
     host_s: float
     """Seconds this took."""
+    views: object = None
+    """``render_stream.PreparedViews`` of the job's views, made ahead with the meshes (None: at render)."""
 
 
 @dataclass
@@ -404,7 +406,7 @@ class SideScanRenderer:
     def _launch_split(self, launch, view_count: int) -> None:
         launch_split(launch, view_count, self.cpu_threads if self.device.is_cpu else 1)
 
-    def render(self, scenes: SceneBatch, *, scene_index, heading_rad, seeds, noise_level=None) -> RenderedViews:
+    def render(self, scenes: SceneBatch, *, scene_index, heading_rad, seeds, noise_level=None, views=None) -> RenderedViews:
         """Render views of resident scenes in one launch.
 
         Args:
@@ -414,21 +416,52 @@ class SideScanRenderer:
             seeds: int [view]: speckle and noise seed of each view.
             noise_level: float [view]: mean additive noise intensity of each view (the full
                 physics only); None: the config's ``noise_level`` for every view.
+            views: the physical model's per-view host work made ahead (``render_stream.prepare_views``
+                of these seeds), or None to make it here.
 
         Returns:
             RenderedViews whose arrays are [view, image_size, image_size] on the device.
         """
+        inputs = self.upload_views(scenes, scene_index=scene_index, heading_rad=heading_rad, seeds=seeds,
+                                   noise_level=noise_level, views=views)
+        return self.launch(scenes, inputs)
+
+    def upload_views(self, scenes: SceneBatch, *, scene_index, heading_rad, seeds, noise_level=None, views=None) -> "ViewInputs":
+        """``render``'s first half: the views' arguments checked, their pass geometry and fan extents
+        computed on the host and copied to the device (on the current stream). Arguments as ``render``'s."""
+        from .render_stream import ViewInputs, prepare_views
+
         scene_index, heading_rad, seeds, noise_level = self._check_views(scenes, scene_index, heading_rad, seeds, noise_level)
-        view_count = len(scene_index)
         cfg = self.config
-        physical = cfg.is_physical
-        if physical:
-            geometry, ping_motion, _ = pass_geometry.view_geometry(cfg, seeds)
+        d = self.device
+        extra = {}
+        if cfg.is_physical:
+            if views is None or not np.array_equal(views.seeds, seeds):
+                views = prepare_views(cfg, seeds)
             fan_first, fan_count = pass_geometry.fan_extent(
-                cfg, geometry, scenes.terrain_low_m[scene_index], scenes.terrain_high_m[scene_index],
+                cfg, views.geometry, scenes.terrain_low_m[scene_index], scenes.terrain_high_m[scene_index],
                 scenes.target_top_m[scene_index], scenes.target_radius_m[scene_index])
+            extra = {"geometry": wp.array(views.geometry, dtype=float, device=d),
+                     "ping_motion": wp.array(views.ping_motion, dtype=float, device=d),
+                     "floor": wp.array(views.floor, dtype=float, device=d)}
         else:
             fan_first, fan_count = self.fan_extent(scenes, scene_index)
+        return ViewInputs(
+            view_count=len(scene_index),
+            fan_count_host=fan_count,
+            scene=wp.array(scene_index, dtype=int, device=d),
+            heading=wp.array(heading_rad.astype(np.float32), dtype=float, device=d),
+            fan_first=wp.array(fan_first, dtype=int, device=d),
+            fan_count=wp.array(fan_count, dtype=int, device=d),
+            seed=wp.array((seeds % (2**31)).astype(np.uint32), dtype=wp.uint32, device=d),
+            noise=wp.array(noise_level, dtype=float, device=d),  # read by the full physics only
+            **extra,
+        )
+
+    def launch(self, scenes: SceneBatch, inputs: "ViewInputs") -> RenderedViews:
+        """``render``'s second half: the launches over uploaded views (no host work, no host copy)."""
+        view_count = inputs.view_count
+        cfg = self.config
         d = self.device
         self._buffers(view_count)
         energy = self._energy[:view_count]
@@ -439,16 +472,11 @@ class SideScanRenderer:
             a.zero_()
         image = self._image[:view_count]
         labels = self._labels[:view_count]
-
-        view_scene = wp.array(scene_index, dtype=int, device=d)
-        view_heading = wp.array(heading_rad.astype(np.float32), dtype=float, device=d)
-        view_fan_first = wp.array(fan_first, dtype=int, device=d)
-        view_fan_count = wp.array(fan_count, dtype=int, device=d)
-        view_seed = wp.array((seeds % (2**31)).astype(np.uint32), dtype=wp.uint32, device=d)
-        view_noise = wp.array(noise_level, dtype=float, device=d)  # read by the full physics only
-        if physical:
-            return self._render_physical(scenes, view_scene, view_heading, view_fan_first, view_fan_count, view_seed,
-                                         view_noise, geometry, ping_motion, fan_count, view_count)
+        fan_count = inputs.fan_count_host
+        if cfg.is_physical:
+            return self._render_physical(scenes, inputs)
+        view_scene, view_heading, view_fan_first, view_fan_count = inputs.scene, inputs.heading, inputs.fan_first, inputs.fan_count
+        view_seed, view_noise = inputs.seed, inputs.noise
 
         def launch(a: int, b: int) -> None:
             """Cast and finalise views [a, b): every per-view array is sliced alike."""
@@ -483,16 +511,16 @@ class SideScanRenderer:
         rays = int(fan_count.sum()) * cfg.image_size * cfg.along_track_rays
         return RenderedViews(image=image, labels=labels, ray_count=rays)
 
-    def _render_physical(self, scenes, view_scene, view_heading, view_fan_first, view_fan_count, view_seed, view_noise,
-                         geometry, ping_motion, fan_count, view_count) -> RenderedViews:
-        """``render`` for the physical model (``_kernels_physical``): per-view pass geometry and noise floor."""
+    def _render_physical(self, scenes, inputs) -> RenderedViews:
+        """``launch`` for the physical model (``_kernels_physical``): per-view pass geometry and noise floor."""
         cfg = self.config
         d = self.device
+        view_count, fan_count = inputs.view_count, inputs.fan_count_host
+        view_scene, view_heading, view_fan_first, view_fan_count = inputs.scene, inputs.heading, inputs.fan_first, inputs.fan_count
+        view_seed, view_noise = inputs.seed, inputs.noise
+        view_geometry, view_ping_motion, floor = inputs.geometry, inputs.ping_motion, inputs.floor
         params = self.params  # max_slant_range_m unused: each view casts to its own far edge
         terrain = scenes.heightfield if scenes.heightfield is not None else _heightfield.disabled()
-        view_geometry = wp.array(geometry, dtype=float, device=d)
-        view_ping_motion = wp.array(ping_motion, dtype=float, device=d)
-        floor = wp.array(pass_geometry.noise_floor_per_bin(cfg, geometry), dtype=float, device=d)
         spill = pass_geometry.pulse_spill(cfg)
         cell_pings, cell_bins = pass_geometry.speckle_cell(cfg)
         energy, energy_fixed = self._energy[:view_count], self._energy_fixed[:view_count]
@@ -531,69 +559,20 @@ class SideScanRenderer:
         rays = int(fan_count.sum()) * cfg.image_size * cfg.along_track_rays
         return RenderedViews(image=image, labels=labels, ray_count=rays)
 
-    def render_many(self, jobs):
-        """Render a stream of batches, overlapping the host work of the next batch (target meshes)
-        with the device's rendering of the current one.
-
-        On CUDA each batch's images and labels are copied into pinned host buffers asynchronously,
-        queued right after its launch, so the device goes on to the next batch without waiting for
-        the host; batch i is handed over while the device renders batch i + 1.
+    def render_many(self, jobs, *, pipelined: bool = True):
+        """Render a stream of batches, the host work of later batches (target meshes, pass
+        geometry, uploads) overlapping the device's rendering of the current one
+        (``render_stream.render_stream``; ``pipelined=False``: one batch after another, the same bytes).
 
         Args:
             jobs: iterable of (specs, scene_index, heading_rad, seeds) or (specs, scene_index,
                 heading_rad, seeds, noise_level), as for ``build_scenes`` and ``render``; specs may
-                be ``PreparedScenes`` made ahead (``prepare_scenes``).
+                be ``PreparedScenes`` made ahead (``prepare_scenes``, ``render_stream.prepare_job``).
 
         Yields:
             (image, labels) numpy arrays [view, rows, cols] per job, in order; they view buffers
             the renderer reuses, so they are valid until the next job is asked for.
         """
-        if self.device.is_cpu:  # a CPU launch returns when done: nothing to overlap it with
-            pending = None
-            for specs, scene_index, heading_rad, seeds, *noise in jobs:
-                prepared = specs if isinstance(specs, PreparedScenes) else self.prepare_scenes(specs)
-                if pending is not None:
-                    yield pending.numpy()
-                scenes = self.build_scenes(prepared)
-                pending = self.render(scenes, scene_index=scene_index, heading_rad=heading_rad, seeds=seeds,
-                                      noise_level=noise[0] if noise else None)
-            if pending is not None:
-                yield pending.numpy()
-            return
-        pending = None
-        for slot, (specs, scene_index, heading_rad, seeds, *noise) in enumerate(jobs):
-            # Runs while the device renders the last job (or was done ahead, in another process).
-            prepared = specs if isinstance(specs, PreparedScenes) else self.prepare_scenes(specs)
-            scenes = self.build_scenes(prepared)
-            views = self.render(scenes, scene_index=scene_index, heading_rad=heading_rad, seeds=seeds,
-                                noise_level=noise[0] if noise else None)
-            copied = self._copy_to_host(views, slot % 2)
-            if pending is not None:
-                yield self._host_arrays(pending)
-            pending = copied
-        if pending is not None:
-            yield self._host_arrays(pending)
+        from .render_stream import render_serial, render_stream
 
-    def _copy_to_host(self, views: RenderedViews, slot: int):
-        """Queue the copy of a render's outputs into pinned host buffer ``slot`` (two slots: one
-        being filled by the device while the host reads the other); returns what ``_host_arrays``
-        needs to wait for it."""
-        count = views.image.shape[0]
-        image, labels = self._pinned.get(slot, (None, None))
-        if image is None or image.shape[0] < count:
-            shape = (count, *views.image.shape[1:])
-            image = wp.empty(shape, dtype=float, device="cpu", pinned=True)
-            labels = wp.empty(shape, dtype=wp.uint8, device="cpu", pinned=True)
-            self._pinned[slot] = (image, labels)
-        wp.copy(image[:count], views.image)
-        wp.copy(labels[:count], views.labels)
-        event = wp.get_stream(self.device).record_event()  # done once both copies are
-        return image, labels, count, event
-
-    def _host_arrays(self, copied):
-        """Wait for a queued copy; the host arrays [view, rows, cols] it filled."""
-        image, labels, count, event = copied
-        began = time.perf_counter()
-        wp.synchronize_event(event)
-        self.host_copy_wait_s += time.perf_counter() - began
-        return image.numpy()[:count], labels.numpy()[:count]
+        return render_stream(self, jobs) if pipelined else render_serial(self, jobs)

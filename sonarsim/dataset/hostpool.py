@@ -1,5 +1,6 @@
 """The host's share of a dataset job, spread over processes: drawing targets, their metadata, and
-the target meshes of each launch.
+each launch's host work (target meshes, the views' pass geometry: ``render_stream.prepare_job``),
+a launch split in pieces over the workers so that even the first one is ready soon.
 
 These are Python (scene sampling, rock meshes), so threads would share one core; a pool of worker
 processes runs them on all of the machine's cores while the main process feeds the device. Every
@@ -33,10 +34,25 @@ def _draw_chunk(config: DatasetConfig, first: int, stop: int) -> tuple[list[Targ
     return draws, {name: values for name, values in rows.items() if name not in _GLOBAL_ARRAYS}
 
 
+MIN_PIECE_SCENES = 16
+"""A launch's scenes are prepared in pieces of at least this many (fewer cost more in transfers)."""
+
+
 def _prepare(specs):
     from ..render import SideScanRenderer
 
     return SideScanRenderer.prepare_scenes(specs)
+
+
+def _prepare_views(sonar, seeds):
+    from ..render_stream import prepare_views
+
+    return prepare_views(sonar, seeds)
+
+
+def _pieces(count: int, pieces: int) -> list[tuple[int, int]]:
+    bounds = np.linspace(0, count, pieces + 1).round().astype(int)
+    return [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
 
 
 def _warm_up() -> None:
@@ -87,21 +103,45 @@ class HostPool:
             metadata[name] = values if name in _GLOBAL_ARRAYS else np.concatenate([rows[name] for _, rows in parts])
         return draws, metadata
 
-    def prepared(self, batches: Sequence[Sequence], ahead: int | None = None) -> Iterator:
-        """Prepared target meshes (``SideScanRenderer.prepare_scenes``) of each batch of scene
-        specs, in order, ``ahead`` batches in flight; the specs themselves without a pool (the
-        renderer then prepares them while the device works)."""
+    def prepared_jobs(self, sonar, jobs, ahead: int | None = None) -> Iterator:
+        """Render jobs (as ``SideScanRenderer.render_many`` takes them) with their host work done
+        (``render_stream.prepare_job``), in order: each job's scenes and views split in pieces over
+        the workers, ``ahead`` jobs in flight. Without a pool, the jobs as given (the renderer's
+        own thread then does that work while the device renders).
+
+        Args:
+            sonar: the renderer's ``SonarConfig`` (the physical model's views need it).
+            jobs: iterable of (specs, scene_index, heading_rad, seeds[, noise_level]).
+        """
         if self._pool is None:
-            yield from batches
+            yield from jobs
             return
-        ahead = ahead or 2 * self.processes
+        from ..render_stream import merge_scenes, merge_views
+
+        ahead = ahead or 2
         pending: deque = deque()
-        for batch in batches:
-            pending.append(self._pool.submit(_prepare, list(batch)))
+
+        def submit(job):
+            specs, scene_index, heading_rad, seeds, *noise = job
+            pieces = max(1, min(self.processes, len(specs) // MIN_PIECE_SCENES))
+            scenes = [self._pool.submit(_prepare, list(specs[a:b])) for a, b in _pieces(len(specs), pieces)]
+            views = ([self._pool.submit(_prepare_views, sonar, np.asarray(seeds)[a:b]) for a, b in _pieces(len(seeds), pieces)]
+                     if sonar.is_physical else [])
+            return scenes, views, (scene_index, heading_rad, seeds, *noise)
+
+        def collect(item):
+            scenes, views, rest = item
+            prepared = merge_scenes([f.result() for f in scenes])
+            if views:
+                prepared.views = merge_views([f.result() for f in views])
+            return (prepared, *rest)
+
+        for job in jobs:
+            pending.append(submit(job))
             if len(pending) >= ahead:
-                yield pending.popleft().result()
+                yield collect(pending.popleft())
         while pending:
-            yield pending.popleft().result()
+            yield collect(pending.popleft())
 
     def close(self) -> None:
         if self._pool is not None:

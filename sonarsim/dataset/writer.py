@@ -197,14 +197,12 @@ class TargetRenderer:
         return {"first": first, "left": stop - first, "images": images, "labels": labels}
 
     def _jobs(self, batches: list[list[int]], draw: Callable[[int], TargetDraw]):
-        """The renderer's jobs, one per batch; their target meshes made ahead by the host pool."""
+        """The renderer's jobs, one per batch; their host work made ahead by the host pool."""
         from .hostpool import HostPool
 
         host = self.host or HostPool(0)
-        draws = [[draw(n) for n in batch] for batch in batches]
-        specs = host.prepared([[d.scene for d in batch] for batch in draws])
-        for prepared, batch in zip(specs, draws):
-            yield (prepared, *_render_job(self.config, batch)[1:])
+        draws = ([draw(n) for n in batch] for batch in batches)
+        yield from host.prepared_jobs(self.config.sonar, (_render_job(self.config, batch) for batch in draws))
 
     def run(self, indices: Sequence[int], draw: Callable[[int], TargetDraw], on_done: Callable[[int], None] | None = None) -> int:
         """Render and write whole units; ``on_done(targets)`` as each unit's checksum file lands.
