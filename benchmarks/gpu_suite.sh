@@ -1,50 +1,68 @@
 #!/usr/bin/env bash
-# The GPU figures of benchmarks/RESULTS.md in one call, each step's files in OUT as soon as it ends
-# (a machine taken back mid-call still returns what was done):
+# Every job of docs/performance.md's table on one GPU (all but the whole study), each job's JSON in
+# OUT as soon as it ends, named <job>_<gpu>.json (throughput_h100.json, dataset_h100.json,
+# swath_h100.json, live_h100.json). Safe to rerun: a job whose JSON is in OUT is skipped. Each
+# job runs under its own timeout; the whole suite takes a few minutes on an H100.
 #
-#   bash benchmarks/gpu_suite.sh OUT            # dataset jobs, host staging, throughput, V-QF, GPU tests (~6 min on an H100)
-#   bash benchmarks/gpu_suite.sh OUT swath      # and the whole-survey swath benchmark
-#   DEVICE=cpu TARGETS=8 THROUGHPUT_VIEWS=12 THROUGHPUT_BATCH=12 VQF_SECONDS=10 bash benchmarks/gpu_suite.sh /tmp/s   # a CPU smoke run
+#   bash benchmarks/gpu_suite.sh OUT
+#   DEVICE=cpu TARGETS=8 THROUGHPUT_VIEWS=12 THROUGHPUT_BATCH=12 bash benchmarks/gpu_suite.sh /tmp/s   # a CPU smoke run
 #
-# OUT/suite.log says when each step began and ended and its exit status; OUT/<step>.log is the
-# step's output. Copy the JSON files into benchmarks/results and run benchmarks/make_results.py.
+# Needs only warp, zarr and torch beside the project (no trimesh, no gymnasium). OUT/suite.log says
+# when each job began and ended and its exit status; OUT/<job>.log is its output. Copy the JSON
+# files into benchmarks/results and run benchmarks/make_results.py and benchmarks/performance_plot.py.
 # On a copied tree without .git, set GIT_COMMIT so that the JSON files name the commit.
 set -uo pipefail
-OUT=${1:?usage: gpu_suite.sh OUT [swath]}
-EXTRA=${2:-}
+OUT=${1:?usage: gpu_suite.sh OUT}
 DEVICE=${DEVICE:-cuda}
-TARGETS=${TARGETS:-8000}                 # the dataset jobs' targets (6 views each)
+TARGETS=${TARGETS:-8000}                 # the dataset job's targets (6 views each)
 THROUGHPUT_VIEWS=${THROUGHPUT_VIEWS:-12288}
 THROUGHPUT_BATCH=${THROUGHPUT_BATCH:-4096}
-export TEST_TIMEOUT_S=${TEST_TIMEOUT_S:-240}
-GPU_TESTS=${GPU_TESTS:-1}               # 0: leave the CUDA tests out (run them elsewhere)
 mkdir -p "$OUT"
 log() { echo "[$(date -u +%H:%M:%S)] $*" | tee -a "$OUT/suite.log"; }
-step() {  # NAME COMMAND...: run it, its output in OUT/NAME.log
-  local name=$1; shift
+
+# The device's short name (h100, h200, ...; cpu), as the benchmarks name their files.
+GPU=$(python - "$DEVICE" <<'EOF'
+import logging, sys
+import warp as wp
+wp.config.log_level = logging.WARNING
+from sonarsim.provenance import device_short_name
+device = "cuda:0" if sys.argv[1] == "cuda" else "cpu"
+print(device_short_name(device, wp.get_device(device).name if device != "cpu" else "cpu"))
+EOF
+) || { log "error: cannot name the device (is Warp installed, is there a GPU?)"; exit 2; }
+
+job() {  # NAME TIMEOUT_S RESULT COMMAND...: run unless RESULT exists; output in OUT/NAME.log
+  local name=$1 limit=$2 result=$3; shift 3
+  if [ -s "$result" ]; then
+    log "skip $name: $result is there"
+    return
+  fi
   log "begin $name"
-  "$@" > "$OUT/$name.log" 2>&1
+  timeout "$limit" "$@" > "$OUT/$name.log" 2>&1
   log "end $name: rc $?"
 }
 
-log "commit ${GIT_COMMIT:-$(git rev-parse HEAD 2>/dev/null || echo unknown)}"
+log "commit ${GIT_COMMIT:-$(git rev-parse HEAD 2>/dev/null || echo unknown)}, device $GPU"
 nvidia-smi -L >> "$OUT/suite.log" 2>&1 || true
-# The default preset (physical): heightfield terrain query on CUDA.
-step dataset-physical python benchmarks/dataset_job.py --targets "$TARGETS" --views 6 --device "$DEVICE" --out-dir "$OUT"
-# The writer's host staging, per target against per run of a shard's targets, the pool busy.
-step staging python benchmarks/staging.py --out-dir "$OUT"
-step dataset-calibrated python benchmarks/dataset_job.py --targets "$TARGETS" --views 6 --device "$DEVICE" \
-  --difficulty calibrated --out-dir "$OUT"
-step throughput-physical python benchmarks/throughput.py --device "$DEVICE" --views "$THROUGHPUT_VIEWS" \
-  --batch "$THROUGHPUT_BATCH" --sweeps query --difficulty physical --json "$OUT/throughput-physical.json"
-# V-QF gradient steps per second: one run alone, six processes sharing the device, and a group of
-# nine runs in one process (the pipeline's V-QF stage: one group per variant).
-step vqf python benchmarks/vqf_throughput.py --device "$DEVICE" --seconds "${VQF_SECONDS:-40}" --concurrency 1 6 --groups 9 \
-  --flags "--double --n-step 3 --class-probs" --out "$OUT"
-if [ "$EXTRA" = swath ]; then
-  step swath python benchmarks/swath.py --device "$DEVICE" --out "$OUT/swath"
+
+# Render end to end and render only, the issue's headline settings, with the copy bandwidth and the
+# terrain query's bare rate (the ceilings).
+job throughput 180 "$OUT/throughput_$GPU.json" python benchmarks/throughput.py --device "$DEVICE" \
+  --views "$THROUGHPUT_VIEWS" --batch "$THROUGHPUT_BATCH" --difficulty physical --sweeps --json "$OUT/throughput_$GPU.json"
+
+# The default store (8,000 targets x 6 views), then verify; writes OUT/dataset_<gpu>.json.
+job dataset 240 "$OUT/dataset_$GPU.json" python benchmarks/dataset_job.py --targets "$TARGETS" --views 6 \
+  --device "$DEVICE" --out-dir "$OUT"
+
+# The paper's whole lawnmower survey (writes swath_gpu.json: copied to swath_<gpu>.json).
+SWATH_KIND=$([ "$DEVICE" = cpu ] && echo cpu || echo gpu)
+job swath 150 "$OUT/swath_$GPU.json" bash -c \
+  "python benchmarks/swath.py --device $DEVICE --out $OUT/swath && cp $OUT/swath/swath_$SWATH_KIND.json $OUT/swath_$GPU.json"
+
+# The live closed loop (benchmarks/live.py, where it exists).
+if [ -f benchmarks/live.py ]; then
+  job live 150 "$OUT/live_$GPU.json" python benchmarks/live.py --device "$DEVICE" --out "$OUT"
+else
+  log "skip live: benchmarks/live.py does not exist"
 fi
-if [ "$GPU_TESTS" != 0 ]; then
-  step gpu-tests bash scripts/gpu_tests.sh
-  tail -3 "$OUT/gpu-tests.log" | tee -a "$OUT/suite.log"
-fi
+log "done"

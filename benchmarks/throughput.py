@@ -6,9 +6,13 @@
 Measures, at the default settings (16 rays per pixel), over N views rendered in launches of B
 views (B / K scenes of K = 6 views each, as a dataset job does):
   - ``views_per_s``: end to end (scene meshes built, views rendered, images and labels copied to
-    the host) and ``render_views_per_s`` (scenes resident, render launches only);
-  - ``rays_per_s``, ``rays_per_view``; ``raycast_rays_per_s``: the same rays through the same two
-    ``mesh_query_ray`` calls with no backscatter, binning or noise (the raw ray-cast rate);
+    the host), through ``render_many``'s pipeline as a dataset job runs it: on CUDA the host work
+    (target meshes, pass geometry) in a pool of worker processes forked before Warp starts, split
+    in pieces (``--host-processes``); and ``render_views_per_s`` (scenes resident, launches only);
+  - ``rays_per_s``, ``rays_per_view``; ``raycast_rays_per_s``: the same fans through the renderer's
+    own terrain query (the merged BVH, or the heightfield walk and the targets' BVH) with no
+    backscatter, binning or noise (the bare query rate: the render's ceiling);
+  - ``copy_bytes_per_s`` (CUDA): device-to-host copy bandwidth into pinned memory (the copies' ceiling);
   - ``bvh_build_s`` (scene building, meshes and BVHs), ``compile_s`` (first compile of the kernels
     into an empty cache);
   - peak device memory per view in a batch (CUDA).
@@ -55,6 +59,8 @@ def parse_args(argv=None):
     p.add_argument("--difficulty", default="easy", help="scene ranges and sonar model (sonarsim dataset --difficulty; "
                    "physical: the physical model)")
     p.add_argument("--json", type=Path, default=None, help="write the results here")
+    p.add_argument("--host-processes", type=int, default=None,
+                   help="worker processes for the end-to-end run's host work (default: one per core, at most 16, on CUDA; 0 on the CPU)")
     args = p.parse_args(argv)
     if args.views < 1 or args.batch < 1:
         p.error("--views and --batch must be >= 1")
@@ -75,11 +81,12 @@ def device_name(wp, device: str) -> str:
 def raycast_kernel():
     import warp as wp
 
-    from sonarsim import _kernels
+    from sonarsim import _heightfield, _kernels
 
     @wp.kernel(enable_backward=False)
     def cast_only(
         scene_mesh: wp.uint64,
+        terrain: _heightfield.Heightfield,
         p: _kernels.SonarParams,
         view_scene: wp.array(dtype=int),
         view_heading_rad: wp.array(dtype=float),
@@ -92,11 +99,25 @@ def raycast_kernel():
             return
         ping = ping_ray / p.along_rays
         ray = _kernels.fan_ray(p, view_heading_rad[v], view_fan_first[v], ping, ping_ray - ping * p.along_rays, k)
-        hit = wp.mesh_query_ray(scene_mesh, ray.origin, ray.direction, p.max_slant_range_m, wp.mesh_get_group_root(scene_mesh, view_scene[v]))
+        # the renderer's own terrain query: the merged BVH, or the heightfield walk and the targets' BVH
+        hit = _heightfield.scene_query(scene_mesh, terrain, view_scene[v], ray.origin, ray.direction, p.max_slant_range_m)
         if hit.result and hit.t < 0.0:  # never true, but the compiler cannot know: keeps the query
             out_flag[0] = 1
 
     return cast_only
+
+
+def copy_bandwidth(wp, device: str, megabytes: int = 256, repeats: int = 5) -> float:
+    """Device-to-host copy bandwidth into pinned memory [bytes/s] (the ceiling of the views' copies)."""
+    src = wp.zeros(megabytes * 2**20 // 4, dtype=float, device=device)
+    dst = wp.empty(src.shape, dtype=float, device="cpu", pinned=True)
+    wp.copy(dst, src)
+    wp.synchronize_device(device)
+    start = time.perf_counter()
+    for _ in range(repeats):
+        wp.copy(dst, src)
+    wp.synchronize_device(device)
+    return repeats * src.size * 4 / (time.perf_counter() - start)
 
 
 # --------------------------------------------------------------------------------------------
@@ -118,8 +139,9 @@ def view_arrays(scene_count: int):
 
 
 class Bench:
-    def __init__(self, wp, device: str, difficulty: str = "easy"):
+    def __init__(self, wp, device: str, difficulty: str = "easy", host=None):
         self.wp = wp
+        self.host = host  # a dataset.hostpool.HostPool for the end-to-end runs' host work, or None
         self.device = device
         self.difficulty = difficulty  # scene ranges and sonar model (scene.difficulty_sonar_config)
         self.cast_only = raycast_kernel()
@@ -151,8 +173,11 @@ class Bench:
         cfg = renderer.config
         fan_first, fan_count = renderer.fan_extent(scenes, np.asarray(scene_index))
         flag = wp.zeros(1, dtype=int, device=d)
+        from sonarsim import _heightfield
+
+        terrain = scenes.heightfield if scenes.heightfield is not None else _heightfield.disabled()
         inputs = [
-            scenes.mesh.id, renderer.params,
+            scenes.mesh.id, terrain, renderer.params,
             wp.array(np.asarray(scene_index, dtype=np.int32), dtype=int, device=d),
             wp.array(np.mod(heading, 2 * math.pi).astype(np.float32), dtype=float, device=d),
             wp.array(fan_first, dtype=int, device=d), wp.array(fan_count, dtype=int, device=d), flag,
@@ -160,7 +185,7 @@ class Bench:
         views = len(scene_index)
 
         def launch(a, b):
-            sliced = inputs[:2] + [x[a:b] for x in inputs[2:6]] + [flag]
+            sliced = inputs[:3] + [x[a:b] for x in inputs[3:7]] + [flag]
             dim = (b - a, cfg.image_size * cfg.along_track_rays, int(fan_count[a:b].max()))
             wp.launch(self.cast_only, dim=dim, inputs=sliced, device=d)
 
@@ -197,10 +222,11 @@ class Bench:
         if end_to_end:
             # Warm-up on one launch, then the whole stream, as a dataset job runs it: host work
             # for the next launch overlaps the device's rendering of this one.
-            for _ in renderer.render_many(jobs[:1]):
+            stream = (lambda js: self.host.prepared_jobs(renderer.config, js)) if self.host else iter
+            for _ in renderer.render_many(stream(jobs[:1])):
                 pass
             start = time.perf_counter()
-            for _ in renderer.render_many(jobs):
+            for _ in renderer.render_many(stream(jobs)):
                 pass
             end_to_end_s = time.perf_counter() - start
         # Where building goes: a profiling renderer synchronises after each phase.
@@ -383,6 +409,8 @@ def _run_header(wp, device: str, args) -> dict:
                    "difficulty": args.difficulty},
     }
     result["compile_s"] = compile_seconds(wp, device)
+    if device.startswith("cuda"):
+        result["copy_bytes_per_s"] = copy_bandwidth(wp, device)
     from sonarsim.scene import difficulty_sonar_config
 
     cfg = difficulty_sonar_config(args.difficulty)
@@ -452,8 +480,11 @@ def run_sweeps(bench, args, sweeps: dict, sweep_views: int, repeats: int, save) 
 
 def main(argv=None) -> int:
     args = parse_args(argv)
-    import warp as wp
+    from sonarsim.dataset.hostpool import HostPool
 
+    processes = args.host_processes if args.host_processes is not None else (min(os.cpu_count() or 1, 16) if args.device == "cuda" else 0)
+    host = HostPool(processes)  # forked before Warp starts a thread or a device
+    import warp as wp
 
     wp.config.log_level = logging.WARNING
     cache = tempfile.mkdtemp(prefix="warp-cache-")
@@ -462,16 +493,18 @@ def main(argv=None) -> int:
     device = "cuda:0" if args.device == "cuda" else "cpu"
     if device.startswith("cuda") and not wp.is_cuda_available():
         print("error: --device cuda but no CUDA device is available", file=sys.stderr)
+        host.close()
         return 2
-    bench = Bench(wp, device, args.difficulty)
+    bench = Bench(wp, device, args.difficulty, host)
     repeats = 3 if device.startswith("cuda") else 1
     result = _run_header(wp, device, args)
+    result["config"]["host_processes"] = processes
     print(f"{result['device_name']}: compile {result['compile_s']:.1f} s", flush=True)
     headline = bench.point(args.views, args.batch, args.seed, repeats, True)
     result.update(headline)
     print(f"headline ({headline['views']} views in launches of {headline['batch_views']}): "
           f"{headline['views_per_s']:.0f} views/s end to end, {headline['render_views_per_s']:.0f} views/s render only, "
-          f"{headline['rays_per_s'] / 1e6:.2f} M rays/s ({headline['render_over_raycast']:.0%} of the BVH's bare ray cast), "
+          f"{headline['rays_per_s'] / 1e6:.2f} M rays/s ({headline['render_over_raycast']:.0%} of the terrain query's bare cast), "
           f"{headline['rays_per_view']:.0f} rays/view", flush=True)
     sweep_views = args.sweep_views or min(args.views, 4096)
     sweeps = {}
@@ -493,6 +526,7 @@ def main(argv=None) -> int:
     save()
     if args.json:
         print(f"wrote {args.json}")
+    host.close()
     return 0
 
 if __name__ == "__main__":

@@ -23,8 +23,8 @@ from .config import SonarConfig
 from .device import parse_device, terrain_query_for
 from .errors import ConfigError
 from .materials import lobe_scale
+from .render_stream import PreparedScenes, ViewInputs, prepare_scenes, prepare_views, render_serial, render_stream
 from .scene import SceneSpec
-from .targets import target_mesh
 from .terrain import terrain_faces, terrain_grid_size, terrain_heights_summary, terrain_points
 
 
@@ -73,29 +73,6 @@ def sonar_params(config: SonarConfig) -> _kernels.SonarParams:
     p.speckle_looks = config.speckle_looks if config.physics == "full" else 0
     p.deterministic = int(config.deterministic)
     return p
-
-
-@dataclass
-class PreparedScenes:
-    """Host-side half of a scene batch: target meshes at rest on z = 0, grouped by scene."""
-
-    specs: list[SceneSpec]
-    target_points: np.ndarray
-    """float32 [P, 3] [m]."""
-    target_faces: np.ndarray
-    """int32 [3 F], indices into target_points."""
-    target_groups: np.ndarray
-    """int32 [F]: the scene of each face."""
-    vertex_scene: np.ndarray
-    """int [P]: the scene of each vertex."""
-    target_top_m: np.ndarray
-    """float32 [scene]: highest target point above its resting height [m]."""
-    target_radius_m: np.ndarray
-    """float32 [scene]: horizontal reach of each target from its centre [m]."""
-    host_s: float
-    """Seconds this took."""
-    views: object = None
-    """``render_stream.PreparedViews`` of the job's views, made ahead with the meshes (None: at render)."""
 
 
 @dataclass
@@ -224,36 +201,8 @@ class SideScanRenderer:
         """Seconds ``render_many`` has waited for device-to-host copies (CUDA; for profiles)."""
 
     # -- scenes ---------------------------------------------------------------------------
-    @staticmethod
-    def prepare_scenes(specs: list[SceneSpec]) -> "PreparedScenes":
-        """Host half of building: target meshes in their resting pose on z = 0 (no device work,
-        so it can overlap a render still running on the device, or run in another process)."""
-        if not specs:
-            raise ConfigError("build_scenes needs at least one scene")
-        start = time.perf_counter()
-        points, faces, groups = [], [], []
-        count = len(specs)
-        top = np.empty(count, dtype=np.float32)
-        radius = np.empty(count, dtype=np.float32)
-        offset = 0
-        for s, spec in enumerate(specs):
-            p, f = target_mesh(spec.target, ground_height_m=0.0)
-            points.append(p)
-            faces.append(f + offset)
-            groups.append(np.full(len(f), s, dtype=np.int32))
-            offset += len(p)
-            top[s] = p[:, 2].max()
-            radius[s] = np.hypot(p[:, 0], p[:, 1]).max()
-        return PreparedScenes(
-            specs=list(specs),
-            target_points=np.concatenate(points),
-            target_faces=np.concatenate(faces).ravel(),
-            target_groups=np.concatenate(groups),
-            vertex_scene=np.repeat(np.arange(count), [len(p) for p in points]),
-            target_top_m=top,
-            target_radius_m=radius,
-            host_s=time.perf_counter() - start,
-        )
+    prepare_scenes = staticmethod(prepare_scenes)
+    """Host half of building (``render_stream.prepare_scenes``)."""
 
     def build_scenes(self, specs) -> SceneBatch:
         """Build one mesh holding every scene's terrain and target on the device.
@@ -261,7 +210,7 @@ class SideScanRenderer:
         Args:
             specs: scene specs, or the result of ``prepare_scenes``.
         """
-        prepared = specs if isinstance(specs, PreparedScenes) else self.prepare_scenes(specs)
+        prepared = specs if isinstance(specs, PreparedScenes) else prepare_scenes(specs)
         specs = prepared.specs
         cfg = self.config
         device = self.device
@@ -426,11 +375,9 @@ class SideScanRenderer:
                                    noise_level=noise_level, views=views)
         return self.launch(scenes, inputs)
 
-    def upload_views(self, scenes: SceneBatch, *, scene_index, heading_rad, seeds, noise_level=None, views=None) -> "ViewInputs":
+    def upload_views(self, scenes: SceneBatch, *, scene_index, heading_rad, seeds, noise_level=None, views=None) -> ViewInputs:
         """``render``'s first half: the views' arguments checked, their pass geometry and fan extents
         computed on the host and copied to the device (on the current stream). Arguments as ``render``'s."""
-        from .render_stream import ViewInputs, prepare_views
-
         scene_index, heading_rad, seeds, noise_level = self._check_views(scenes, scene_index, heading_rad, seeds, noise_level)
         cfg = self.config
         d = self.device
@@ -458,7 +405,7 @@ class SideScanRenderer:
             **extra,
         )
 
-    def launch(self, scenes: SceneBatch, inputs: "ViewInputs") -> RenderedViews:
+    def launch(self, scenes: SceneBatch, inputs: ViewInputs) -> RenderedViews:
         """``render``'s second half: the launches over uploaded views (no host work, no host copy)."""
         view_count = inputs.view_count
         cfg = self.config
@@ -573,6 +520,4 @@ class SideScanRenderer:
             (image, labels) numpy arrays [view, rows, cols] per job, in order; they view buffers
             the renderer reuses, so they are valid until the next job is asked for.
         """
-        from .render_stream import render_serial, render_stream
-
         return render_stream(self, jobs) if pipelined else render_serial(self, jobs)

@@ -36,8 +36,65 @@ import warp as wp
 
 from . import pass_geometry
 from .config import SonarConfig
+from .errors import ConfigError
+from .scene import SceneSpec
+from .targets import target_mesh
 
 _END = object()
+
+
+@dataclass
+class PreparedScenes:
+    """Host-side half of a scene batch: target meshes at rest on z = 0, grouped by scene."""
+
+    specs: list[SceneSpec]
+    target_points: np.ndarray
+    """float32 [P, 3] [m]."""
+    target_faces: np.ndarray
+    """int32 [3 F], indices into target_points."""
+    target_groups: np.ndarray
+    """int32 [F]: the scene of each face."""
+    vertex_scene: np.ndarray
+    """int [P]: the scene of each vertex."""
+    target_top_m: np.ndarray
+    """float32 [scene]: highest target point above its resting height [m]."""
+    target_radius_m: np.ndarray
+    """float32 [scene]: horizontal reach of each target from its centre [m]."""
+    host_s: float
+    """Seconds this took."""
+    views: object = None
+    """``render_stream.PreparedViews`` of the job's views, made ahead with the meshes (None: at render)."""
+
+
+def prepare_scenes(specs: list[SceneSpec]) -> PreparedScenes:
+    """Host half of building: target meshes in their resting pose on z = 0 (no device work,
+    so it can overlap a render still running on the device, or run in another process)."""
+    if not specs:
+        raise ConfigError("build_scenes needs at least one scene")
+    start = time.perf_counter()
+    points, faces, groups = [], [], []
+    count = len(specs)
+    top = np.empty(count, dtype=np.float32)
+    radius = np.empty(count, dtype=np.float32)
+    offset = 0
+    for s, spec in enumerate(specs):
+        p, f = target_mesh(spec.target, ground_height_m=0.0)
+        points.append(p)
+        faces.append(f + offset)
+        groups.append(np.full(len(f), s, dtype=np.int32))
+        offset += len(p)
+        top[s] = p[:, 2].max()
+        radius[s] = np.hypot(p[:, 0], p[:, 1]).max()
+    return PreparedScenes(
+        specs=list(specs),
+        target_points=np.concatenate(points),
+        target_faces=np.concatenate(faces).ravel(),
+        target_groups=np.concatenate(groups),
+        vertex_scene=np.repeat(np.arange(count), [len(p) for p in points]),
+        target_top_m=top,
+        target_radius_m=radius,
+        host_s=time.perf_counter() - start,
+    )
 
 
 @dataclass
@@ -94,8 +151,6 @@ def merge_views(parts: list[PreparedViews]) -> PreparedViews:
 def merge_scenes(parts: list):
     """One ``PreparedScenes`` of consecutive pieces' scenes, equal array for array to
     ``prepare_scenes`` of all their specs (faces, groups and vertex scenes offset)."""
-    from .render import PreparedScenes
-
     points_before = np.cumsum([0] + [len(p.target_points) for p in parts])
     scenes_before = np.cumsum([0] + [len(p.specs) for p in parts])
 
@@ -118,10 +173,8 @@ def merge_scenes(parts: list):
 def prepare_job(config: SonarConfig, job) -> tuple:
     """A render job's host work done: (PreparedScenes with its ``views``, scene_index, heading_rad,
     seeds, noise_level or None). Work already done (a ``PreparedScenes``, its views) is kept."""
-    from .render import PreparedScenes, SideScanRenderer
-
     specs, scene_index, heading_rad, seeds, *noise = job
-    prepared = specs if isinstance(specs, PreparedScenes) else SideScanRenderer.prepare_scenes(specs)
+    prepared = specs if isinstance(specs, PreparedScenes) else prepare_scenes(specs)
     if config.is_physical and (prepared.views is None or not np.array_equal(prepared.views.seeds, np.asarray(seeds, dtype=np.int64))):
         prepared = replace(prepared, views=prepare_views(config, seeds))
     return prepared, scene_index, heading_rad, seeds, noise[0] if noise else None
@@ -240,5 +293,5 @@ def _host_arrays(renderer, copied):
     return image.numpy()[:count], labels.numpy()[:count]
 
 
-__all__ = ["PreparedViews", "ViewInputs", "merge_scenes", "merge_views", "prepare_job", "prepare_views", "render_serial",
+__all__ = ["PreparedScenes", "PreparedViews", "ViewInputs", "merge_scenes", "merge_views", "prepare_job", "prepare_scenes", "prepare_views", "render_serial",
            "render_stream"]

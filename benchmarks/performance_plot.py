@@ -1,0 +1,105 @@
+"""Where each job's time goes, from the JSON files the benchmarks write (``gpu_suite.sh``'s OUT).
+
+    python benchmarks/performance_plot.py --results OUT --gpu h100 --out docs/images/performance_h100.png
+
+Reads ``throughput_<gpu>.json`` (``benchmarks/throughput.py``), ``dataset_<gpu>.json``
+(``dataset_job.py``), ``swath_<gpu>.json`` (``swath.py``) and ``live_<gpu>.json`` where present, and
+draws one horizontal bar per job, split into the parts each JSON records (seconds): for the render
+benchmark, the launches (its render-only rate) and the rest of the end-to-end time (host work and
+copies the pipeline did not hide); for the dataset job, setup, store creation, the renderer, staging,
+waiting for the write pool, the rest, and verify; for the swath, the rendering and the host work
+after it. A missing file leaves its bar out.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def parse_args(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--results", type=Path, default=Path("benchmarks/results"), help="folder of the JSON files")
+    p.add_argument("--gpu", default="h100", help="the files' device name (throughput_<gpu>.json, ...)")
+    p.add_argument("--out", type=Path, required=True, help="the PNG to write")
+    return p.parse_args(argv)
+
+
+def _load(path: Path) -> dict | None:
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def job_parts(results: Path, gpu: str) -> dict[str, list[tuple[str, float]]]:
+    """{job label: [(part, seconds), ...]} from the JSON files that exist."""
+    jobs = {}
+    t = _load(results / f"throughput_{gpu}.json")
+    if t and t.get("end_to_end_s"):
+        launches = t["views"] / t["render_views_per_s"]
+        jobs[f"render end to end ({t['views']} views)"] = [("launches", launches),
+                                                             ("not overlapped", max(t["end_to_end_s"] - launches, 0.0))]
+    d = _load(results / f"dataset_{gpu}.json")
+    if d:
+        p = d.get("profile", {})
+        named = [("setup", p.get("setup_s", 0.0)), ("store creation", p.get("create_s", 0.0)), ("renderer", p.get("render_s", 0.0)),
+                 ("staging", p.get("stage_s", 0.0)), ("waiting for writes", p.get("wait_s", 0.0))]
+        rest = max(d["wall_s"] - sum(s for _, s in named), 0.0)
+        jobs[f"dataset job ({d['views']} views)"] = [*named, ("other", rest)]
+        if d.get("verify_s") is not None:
+            jobs["verify"] = [("verify", d["verify_s"])]
+    s = _load(results / f"swath_{gpu}.json")
+    if s and s.get("survey_wall_s"):
+        render = s.get("survey_render_s", 0.0)
+        jobs[f"swath ({s['pings']} pings)"] = [("rendering", render), ("host work", max(s["survey_wall_s"] - render, 0.0))]
+    live = _load(results / f"live_{gpu}.json")
+    if live and live.get("wall_s"):
+        jobs["live closed loop"] = [("whole loop", live["wall_s"])]
+    return jobs
+
+
+def plot(jobs: dict, title: str, out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from sonarsim.atomic import atomic_write_bytes
+
+    fig, ax = plt.subplots(figsize=(8, 0.6 * len(jobs) + 1.4))
+    colours = {}
+    cycle = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for row, (label, parts) in enumerate(jobs.items()):
+        left = 0.0
+        for name, seconds in parts:
+            colour = colours.setdefault(name, cycle[len(colours) % len(cycle)])
+            ax.barh(row, seconds, left=left, color=colour, label=name if name not in ax.get_legend_handles_labels()[1] else None)
+            left += seconds
+    ax.set_yticks(range(len(jobs)), list(jobs))
+    ax.invert_yaxis()
+    ax.set_xlabel("wall time [s]")
+    ax.set_title(title)
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    import io
+
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=110)
+    plt.close(fig)
+    atomic_write_bytes(out, buffer.getvalue())
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    jobs = job_parts(args.results, args.gpu)
+    if not jobs:
+        print(f"error: no throughput_/dataset_/swath_/live_{args.gpu}.json in {args.results}: run benchmarks/gpu_suite.sh "
+              f"first, or pass --results and --gpu", file=sys.stderr)
+        return 2
+    plot(jobs, f"Where the time goes ({args.gpu})", args.out)
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
