@@ -66,9 +66,9 @@ def plot(jobs: dict, title: str, out: Path) -> None:
 
     from sonarsim.atomic import atomic_write_bytes
 
-    fig, ax = plt.subplots(figsize=(8, 0.6 * len(jobs) + 1.4))
+    fig, ax = plt.subplots(figsize=(10, 0.6 * len(jobs) + 1.6))
     colours = {}
-    cycle = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    cycle = plt.get_cmap("tab20").colors
     for row, (label, parts) in enumerate(jobs.items()):
         left = 0.0
         for name, seconds in parts:
@@ -79,7 +79,7 @@ def plot(jobs: dict, title: str, out: Path) -> None:
     ax.invert_yaxis()
     ax.set_xlabel("wall time [s]")
     ax.set_title(title)
-    ax.legend(fontsize=7, loc="lower right")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
     import io
 

@@ -33,6 +33,7 @@ from __future__ import annotations
 import os
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -49,6 +50,9 @@ from .swath_schema import (FORMAT, FORMAT_VERSION, GEO_FIELDS, GRID_MAPPING, NAV
 from .targets import CLASS_NAMES
 
 STORE_DTYPES = ("float16", "float32")
+SLAB_BLOCKS = 16
+"""Blocks of a line gathered on the host and written in one assignment per array, by a thread, while the
+next ones render (host memory: two slabs)."""
 STAGING_NAME_BYTES = 0
 """What staging adds to the store's name: nothing (``sonarsim.atomic.staging_folder`` stages it under
 its own name, inside a folder whose name keeps at most 96 characters of it)."""
@@ -231,22 +235,42 @@ def _write_line(group, renderer, spec: SurveySpec, config: SwathConfig, index: i
         _write_array(g, name, values, dims, attrs)
     _write_grid_mapping(g, frame)
     rays, render_s = 0, 0.0
+    slab_pings = SLAB_BLOCKS * config.block_pings
+    image = np.empty((min(slab_pings, count), 2, bins), np.float32)
+    label = np.empty((min(slab_pings, count), 2, bins), np.uint8)
+    first = 0  # the slab's first ping
     t0 = time.perf_counter()
-    for block in renderer.render_line(index):
-        render_s += time.perf_counter() - t0
-        a, b = block.first_ping, block.first_ping + len(block.image)
-        for s, side in enumerate(SIDES):
-            with np.errstate(over="ignore", invalid="ignore"):  # an overflow is refused below, by value
-                stored = block.image[:, s].astype(dtype)
-            bad = unstorable_value(block.image[:, s], stored)
-            if bad is not None:  # never a waterfall of inf reported as written
-                raise DatasetError(f"line {index} {side} ping {a + bad[0][0]}: intensity {bad[1]:g} {bad[2]}; "
-                                   "use --dtype float32 or a noise level a sonar can have")
-            arrays[side][a:b] = stored
-            labels[side][a:b] = block.labels[:, s]
-        rays += block.ray_count
-        t0 = time.perf_counter()
+    with ThreadPoolExecutor(1, thread_name_prefix="swath-writer") as writer:
+        pending = None
+        for block in renderer.render_line(index):
+            render_s += time.perf_counter() - t0
+            a, b = block.first_ping - first, block.first_ping - first + len(block.image)
+            image[a:b], label[a:b] = block.image, block.labels
+            rays += block.ray_count
+            if block.first_ping + len(block.image) in (first + len(image), count):  # the slab is full, or the line done
+                if pending is not None:
+                    pending.result()  # one slab in flight: host memory stays two slabs
+                pending = writer.submit(_write_slab, arrays, labels, index, first, image[:b], label[:b], dtype)
+                first += b
+                image, label = np.empty_like(image), np.empty_like(label)
+            t0 = time.perf_counter()
+        if pending is not None:
+            pending.result()
     return count, rays, render_s
+
+
+def _write_slab(arrays: dict, labels: dict, index: int, first: int, image: np.ndarray, label: np.ndarray, dtype: str) -> None:
+    """Write pings ``[first, first + len(image))`` of a line, each side's waterfall and labels in one
+    assignment (whole chunks; zarr encodes them together), after the check that ``dtype`` holds them."""
+    for s, side in enumerate(SIDES):
+        with np.errstate(over="ignore", invalid="ignore"):  # an overflow is refused below, by value
+            stored = image[:, s].astype(dtype)
+        bad = unstorable_value(image[:, s], stored)
+        if bad is not None:  # never a waterfall of inf reported as written
+            raise DatasetError(f"line {index} {side} ping {first + bad[0][0]}: intensity {bad[1]:g} {bad[2]}; "
+                               "use --dtype float32 or a noise level a sonar can have")
+        arrays[side][first:first + len(image)] = stored
+        labels[side][first:first + len(image)] = label[:, s]
 
 
 # -- reading --------------------------------------------------------------------------------------
