@@ -351,3 +351,24 @@ def test_job_stopped_by_an_unstorable_value_leaves_a_resumable_store(reference, 
     summary = generate_dataset(CONFIG, out, device="cpu")
     assert summary.rendered_targets == 4 and summary.reused_targets == 4
     assert_same_store(reference, out)
+
+
+@pytest.mark.parametrize("dtype", ["float16", "float32", "<f2", ">f4"])
+def test_image_checks_from_the_bits_agree_with_numpy(dtype):
+    """``image_value_problem`` (exponent and sign bits) names the same problem as ``np.isfinite``
+    and ``< 0`` on every edge value: zeros of both signs, subnormals, the largest finite, inf, NaN."""
+    from sonarsim.dataset.integrity import image_value_problem
+
+    info = np.finfo(np.dtype(dtype))
+    edges = [0.0, -0.0, float(info.smallest_subnormal), -float(info.smallest_subnormal), float(info.tiny), 1.0,
+             float(info.max), -float(info.max), np.inf, -np.inf, np.nan, -1.5]
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        picked = rng.choice(len(edges), size=rng.integers(1, 6))
+        images = np.abs(rng.normal(size=(2, 3, 4))).astype(dtype)
+        flat = images.reshape(-1)
+        flat[rng.choice(flat.size, size=len(picked), replace=False)] = [edges[i] for i in picked]
+        values = images.astype(np.float64)
+        expected = ("holds non-finite values" if not np.all(np.isfinite(values)) else
+                    "holds negative intensities" if np.any(values < 0) else None)
+        assert image_value_problem(images) == expected, [edges[i] for i in picked]

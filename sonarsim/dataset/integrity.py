@@ -256,17 +256,38 @@ def check_unit(root: Path, layout: StoreLayout, config: DatasetConfig, unit: int
     return problems
 
 
+_FLOAT_BITS = {2: (np.uint16, 0x7C00, 0x8000), 4: (np.uint32, 0x7F800000, 0x80000000)}
+"""Per float size: the unsigned type of its bits, the exponent mask (all ones: inf or NaN), the sign bit."""
+
+
+def image_value_problem(images: np.ndarray) -> str | None:
+    """'holds non-finite values', 'holds negative intensities' (below zero; -0.0 is not), or None.
+
+    Read from the bits (exponent all ones; sign set on a non-zero value): the same answers as
+    ``np.isfinite`` and ``< 0``, several times faster on float16, which numpy compares in float32.
+    """
+    bits = _FLOAT_BITS.get(images.dtype.itemsize) if images.dtype.kind == "f" else None
+    if bits is None:  # another dtype: numpy's own tests
+        return "holds non-finite values" if not np.all(np.isfinite(images)) else (
+            "holds negative intensities" if np.any(images < 0) else None)
+    kind, exponent, sign = bits
+    raw = np.ascontiguousarray(images, dtype=images.dtype.newbyteorder("=")).view(kind)
+    if np.any((raw & kind(exponent)) == kind(exponent)):
+        return "holds non-finite values"
+    if np.any(raw > kind(sign)):  # finite here: sign bit set and not -0.0
+        return "holds negative intensities"
+    return None
+
+
 def _check_values(n: int, values: dict, where: dict, binding: StoreBinding) -> list[TargetProblem]:
     problems = []
     if "checksum" in values and 0 in values["checksum"]:
         problems.append(TargetProblem(n, where["checksum"], "holds no completion record"))
         values.pop("checksum")
     if "images" in values:
-        im = values["images"]
-        if not np.all(np.isfinite(im)):
-            problems.append(TargetProblem(n, where["images"], "holds non-finite values"))
-        elif np.any(im < 0):
-            problems.append(TargetProblem(n, where["images"], "holds negative intensities"))
+        why = image_value_problem(values["images"])
+        if why is not None:
+            problems.append(TargetProblem(n, where["images"], why))
     if "labels" in values and np.any(values["labels"] >= len(LABEL_NAMES)):
         problems.append(TargetProblem(n, where["labels"], f"holds labels outside 0..{len(LABEL_NAMES) - 1}"))
     if "checksum" not in values:
