@@ -17,6 +17,9 @@ DEVICE=${DEVICE:-cuda}
 TARGETS=${TARGETS:-8000}                 # the dataset job's targets (6 views each)
 THROUGHPUT_VIEWS=${THROUGHPUT_VIEWS:-12288}
 THROUGHPUT_BATCH=${THROUGHPUT_BATCH:-4096}
+DATASET_BATCH=${DATASET_BATCH:-}         # targets per launch of the dataset job (empty: the job's default)
+SWATH_ARGS=${SWATH_ARGS:-$([ "$DEVICE" = cpu ] && echo --segment-only)}  # the CPU renders a 100 m segment only
+export PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}"  # this tree's packages, installed or not
 mkdir -p "$OUT"
 log() { echo "[$(date -u +%H:%M:%S)] $*" | tee -a "$OUT/suite.log"; }
 
@@ -52,12 +55,12 @@ job throughput 180 "$OUT/throughput_$GPU.json" python benchmarks/throughput.py -
 
 # The default store (8,000 targets x 6 views), then verify; writes OUT/dataset_<gpu>.json.
 job dataset 240 "$OUT/dataset_$GPU.json" python benchmarks/dataset_job.py --targets "$TARGETS" --views 6 \
-  --device "$DEVICE" --out-dir "$OUT"
+  --device "$DEVICE" --out-dir "$OUT" ${DATASET_BATCH:+--batch "$DATASET_BATCH"}
 
 # The paper's whole lawnmower survey (writes swath_gpu.json: copied to swath_<gpu>.json).
 SWATH_KIND=$([ "$DEVICE" = cpu ] && echo cpu || echo gpu)
 job swath 150 "$OUT/swath_$GPU.json" bash -c \
-  "python benchmarks/swath.py --device $DEVICE --out $OUT/swath && cp $OUT/swath/swath_$SWATH_KIND.json $OUT/swath_$GPU.json"
+  "python benchmarks/swath.py --device $DEVICE --out $OUT/swath $SWATH_ARGS && cp $OUT/swath/swath_$SWATH_KIND.json $OUT/swath_$GPU.json"
 
 # The live closed loop (benchmarks/live.py, where it exists).
 if [ -f benchmarks/live.py ]; then
