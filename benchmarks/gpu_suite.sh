@@ -46,7 +46,7 @@ job() {  # NAME TIMEOUT_S RESULT COMMAND...: run unless RESULT exists; output in
 }
 
 log "commit ${GIT_COMMIT:-$(git rev-parse HEAD 2>/dev/null || echo unknown)}, device $GPU"
-nvidia-smi -L >> "$OUT/suite.log" 2>&1 || true
+command -v nvidia-smi > /dev/null && nvidia-smi -L >> "$OUT/suite.log" 2>&1
 
 # Render end to end and render only, the headline settings, with the copy bandwidth and the
 # terrain query's bare rate (the ceilings).
