@@ -4,8 +4,10 @@ OID views: every target is the centre of its own scene (one per target, on the s
 around its position), seen from each of ``trajectory.oid_headings_deg`` with the physical model
 (``SonarConfig.physical``) and the scenario's sensor. A neighbour closer than the patch does not
 appear in another target's views (a scene holds one target). Survey lines: one ``SurveySpec``
-with every target on one world seabed (``swath``); the survey renderer's model has no specular
-lobe and no ripples (its relief is the fBm), so the glints and ripples are the OID views'.
+with every target on one world seabed (``swath``), rendered with the swath's physics version
+'physical-2': each target's material gives its Lambert mu and its specular lobe (the glint, with
+Rician statistics); the survey seabed has no ripples (its relief is the fBm), so the ripples are the
+OID views'.
 """
 
 from __future__ import annotations
@@ -172,9 +174,10 @@ def survey(scenario: Scenario, **changes):
     lines = _lines(scenario)
     seabed = MATERIALS[seabed_material(scenario)]
     targets = tuple(SurveyTarget(target_spec(scenario, i), float(t.position_xy_m[0]), float(t.position_xy_m[1]),
-                                 MATERIALS[t.material].lambert) for i, t in enumerate(scenario.targets))
+                                 MATERIALS[t.material].lambert, MATERIALS[t.material].specular,
+                                 MATERIALS[t.material].rms_slope) for i, t in enumerate(scenario.targets))
     traj = scenario.trajectory
-    config = SwathConfig(altitude_m=traj.survey_altitude_m, speed_mps=traj.speed_mps,
+    config = SwathConfig(altitude_m=traj.survey_altitude_m, speed_mps=traj.speed_mps, physics_version="physical-2",
                          motion=VehicleMotion() if traj.vehicle_motion else VehicleMotion.still())
     config = scenario.sensor.swath_config(config, scenario.water).replace(**changes)
     config = _with_origin(config, scenario)

@@ -43,6 +43,10 @@ EPOCH = datetime.datetime(2026, 1, 1, tzinfo=datetime.timezone.utc)
 FLAT_TILE_SPACING_M = 10.0
 """Grid spacing of a flat seabed's terrain tiles [m] (``swath_render``): a plane needs no finer cells."""
 
+SWATH_PHYSICS_VERSIONS = ("legacy", "physical-2")
+"""Survey-line physics (``SwathConfig.physics_version``): 'legacy', Lambert's law alone; 'physical-2',
+the physical model's lobe (acoustic convention), facet weights and Rician glints."""
+
 SURVEY_STREAM = 0x53574154
 """Tag ("SWAT") of the survey seed streams: nothing else draws from them."""
 _SONAR = SonarConfig()  # the OID views' physics defaults, shared by the swath
@@ -141,6 +145,12 @@ class SwathConfig:
     frequency_khz: float = FREQUENCY_KHZ
     """Centre frequency of the sonar [kHz], recorded in the XTF headers (a sensor preset sets it with
     the absorption it implies; the swath's scattering itself takes no frequency)."""
+    physics_version: str = "legacy"
+    """'legacy' (Lambert's law alone, as survey lines were first rendered) or 'physical-2' (the
+    physical model's scattering, ``SWATH_PHYSICS_VERSIONS``): each target's Kirchhoff specular
+    lobe in the acoustic convention (``SurveyTarget.specular``, ``materials.py``), every ray
+    weighted by the area it stands for, and coherent glints with Rician statistics, unclipped.
+    Scenario survey lines use 'physical-2'."""
 
     def __post_init__(self) -> None:
         for name in ("range_m", "altitude_m", "speed_mps", "bin_size_m", "frequency_khz", "beam_width_horizontal_deg",
@@ -152,6 +162,9 @@ class SwathConfig:
                 raise ConfigError(f"{name} must be an integer >= 1 (got {value!r})")
         if self.physics not in ("full", "ideal"):
             raise ConfigError(f"physics must be full or ideal (got {self.physics!r})")
+        if self.physics_version not in SWATH_PHYSICS_VERSIONS:
+            raise ConfigError(f"physics_version must be one of {', '.join(SWATH_PHYSICS_VERSIONS)} "
+                              f"(got {self.physics_version!r})")
         if self.altitude_m >= self.range_m:
             raise ConfigError(f"altitude_m {self.altitude_m:g} must be below range_m {self.range_m:g}: "
                               "the sonar would record no seabed")
@@ -256,6 +269,15 @@ class SurveyTarget:
     """Position of its centre, north [m]."""
     mu: float = 1.0
     """Backscatter strength (Lambert's mu)."""
+    specular: float = 0.0
+    """Normal-incidence power reflection coefficient R^2 of its specular lobe, in image units
+    (``materials.Material.specular``); 0: no lobe. Rendered by physics version 'physical-2' only."""
+    rms_slope: float = 0.1
+    """RMS slope of its surface's micro-facets, the lobe's width [rad]."""
+
+    def __post_init__(self) -> None:
+        _non_negative("target specular", self.specular)
+        _positive("target rms_slope", self.rms_slope)
 
 
 @dataclass(frozen=True)
@@ -427,7 +449,7 @@ def target_to_dict(t: SurveyTarget) -> dict:
     spec = t.target
     return {"class_name": spec.class_name, "dims_m": list(spec.dims_m), "yaw_rad": spec.yaw_rad,
             "tilt_rad": spec.tilt_rad, "burial_m": spec.burial_m, "shape_seed": spec.shape_seed,
-            "x_m": t.x_m, "y_m": t.y_m, "mu": t.mu}
+            "x_m": t.x_m, "y_m": t.y_m, "mu": t.mu, "specular": t.specular, "rms_slope": t.rms_slope}
 
 
 def target_from_dict(d: dict) -> SurveyTarget:
@@ -435,7 +457,8 @@ def target_from_dict(d: dict) -> SurveyTarget:
         spec = TargetSpec(class_name=d["class_name"], dims_m=tuple(float(v) for v in d["dims_m"]),
                           yaw_rad=float(d.get("yaw_rad", 0.0)), tilt_rad=float(d.get("tilt_rad", 0.0)),
                           burial_m=float(d.get("burial_m", 0.0)), shape_seed=int(d.get("shape_seed", 0)))
-        return SurveyTarget(spec, float(d["x_m"]), float(d["y_m"]), float(d.get("mu", 1.0)))
+        return SurveyTarget(spec, float(d["x_m"]), float(d["y_m"]), float(d.get("mu", 1.0)),
+                            float(d.get("specular", 0.0)), float(d.get("rms_slope", 0.1)))
     except ConfigError as exc:  # a value out of range: the spec's own message
         raise ConfigError(f"a target of the plan: {exc}") from None
     except (KeyError, TypeError, ValueError) as exc:

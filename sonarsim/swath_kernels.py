@@ -7,11 +7,18 @@ TVG, and the same finalisation (``_kernels.finalize_views``: labels, speckle, ad
 differs is the geometry: every ping of a survey line casts a fan to both sides, port and
 starboard, from slant range 0 to the sonar's range, from the vehicle's own pose (position,
 heading, roll, pitch), and the seabed is a tile of a world-anchored grid.
+
+``SwathConfig.physics_version`` 'physical-2' adds the physical model's specular lobe
+(``_kernels_physical.specular_per_area`` with the acoustic lobe scale, ``materials.py``) to the
+targets that have one, weights every ray by the area it stands for (``_kernels_physical.facet_weight``)
+and keeps the specular energy apart from the diffuse, so that the finalisation
+(``_kernels_physical.finalize_views_physical``) gives glints their Rician statistics; 'legacy' is
+Lambert's law alone, as the survey lines were first rendered.
 """
 
 import warp as wp
 
-from . import _kernels
+from . import _kernels, _kernels_physical
 
 # Nothing here is differentiated: skip the adjoint code (faster compiles).
 wp.set_module_options({"enable_backward": False})
@@ -38,6 +45,9 @@ class SwathParams:
     reference_range_m: float
     full: int
     deterministic: int
+    # Physics version 'physical-2' (1) or 'legacy' (0): the lobe, facet weights, coherent glints
+    coherent: int
+    lobe_scale: float
 
 
 @wp.func
@@ -151,12 +161,17 @@ def cast_swath(
     # Materials
     face_target: wp.array(dtype=int),
     target_mu: wp.array(dtype=float),
+    target_specular: wp.array(dtype=float),
+    target_two_slope2: wp.array(dtype=float),
     seabed_mu: float,
     texture_seed: wp.uint32,
     texture: wp.array2d(dtype=float),
-    # Outputs, [ping * 2 + side, 1, bin] (side 0 port, 1 starboard)
+    # Outputs, [ping * 2 + side, 1, bin] (side 0 port, 1 starboard); with ``coherent`` the
+    # specular returns go to out_specular*
     out_energy: wp.array3d(dtype=float),
     out_energy_fixed: wp.array3d(dtype=wp.int64),
+    out_specular: wp.array3d(dtype=float),
+    out_specular_fixed: wp.array3d(dtype=wp.int64),
     out_hits: wp.array3d(dtype=int),
     out_lost: wp.array3d(dtype=int),
 ):
@@ -194,12 +209,28 @@ def cast_swath(
         return
     cos_inc = wp.abs(wp.dot(hit.normal, direction))
     mu = float(0.0)
+    glint = float(0.0)
     if on_target:
-        mu = target_mu[face_target[hit.face - terrain_face_count]]
+        target = face_target[hit.face - terrain_face_count]
+        mu = target_mu[target]
+        if s.coherent != 0 and cos_inc > 1.0e-3:
+            glint = _kernels_physical.specular_per_area(target_specular[target], target_two_slope2[target],
+                                                        s.lobe_scale, cos_inc)
     else:
         point = origin + direction * t
         mu = seabed_mu * _kernels.seabed_reflectivity(p, point, texture_seed, texture)
     intensity = mu * cos_inc * cos_inc  # Lambert's law for backscatter
+    if s.coherent != 0:
+        # per unit area: each ray stands for the area of the facet it hits (1 on the flat seabed)
+        weight = float(0.0)
+        if cos_inc > 1.0e-3:
+            ray = _kernels_physical.PassRay()
+            ray.altitude_m = h
+            ray.aim_slant_m = aim_slant
+            ray.sin_depression = sin_dep
+            weight = _kernels_physical.facet_weight(p, ray, t, cos_inc)
+        intensity = wp.min(intensity * weight, _kernels_physical.MAX_RAY_INTENSITY)
+        glint = wp.min(glint * weight, _kernels_physical.MAX_RAY_INTENSITY)
 
     if s.full != 0:
         # Roll (starboard down positive) turns the starboard transducer's axis down and the
@@ -207,12 +238,18 @@ def cast_swath(
         axis_depression = s.beam_tilt_rad - side_sign * ping_roll_rad[ping]
         beam = _kernels.gaussian_beam(wp.asin(sin_dep) - axis_depression, s.beam_width_v_rad)
         beam = beam * _kernels.gaussian_beam(psi, s.beam_width_h_rad)
-        intensity = intensity * beam * beam * two_way_gain(s, t)
+        gain = two_way_gain(s, t)
+        intensity = intensity * beam * beam * gain  # (this order keeps version 'legacy' bit for bit)
+        glint = glint * beam * beam * gain
 
     if s.deterministic != 0:
         wp.atomic_add(out_energy_fixed, v, 0, b, wp.int64(intensity * _kernels.FIXED_POINT_SCALE + 0.5))
+        if glint > 0.0:
+            wp.atomic_add(out_specular_fixed, v, 0, b, wp.int64(glint * _kernels.FIXED_POINT_SCALE + 0.5))
     else:
         wp.atomic_add(out_energy, v, 0, b, intensity)
+        if glint > 0.0:
+            wp.atomic_add(out_specular, v, 0, b, glint)
     if on_target:
         wp.atomic_add(out_hits, v, 0, b, _kernels.COUNT_SHIFT)
     else:

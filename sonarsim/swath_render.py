@@ -18,7 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from . import _kernels, swath_kernels
+from . import _kernels, _kernels_physical, swath_kernels
+from .materials import lobe_scale
 from .render import default_device, launch_split, sonar_params
 from .swath import FLAT_TILE_SPACING_M, SurveySpec, SwathConfig, line_navigation, ping_seeds
 from .targets import target_mesh
@@ -48,6 +49,8 @@ class _HostTarget:
     radius_m: float
     top_m: float
     mu: float
+    specular: float
+    rms_slope: float
 
 
 class SwathRenderer:
@@ -132,6 +135,8 @@ class SwathRenderer:
         s.reference_range_m = cfg.reference_range_m
         s.full = int(cfg.physics == "full")
         s.deterministic = int(cfg.deterministic)
+        s.coherent = int(cfg.physics_version != "legacy")
+        s.lobe_scale = lobe_scale(cfg.physics_version) if s.coherent else 1.0
         return s
 
     def seabed_heights(self, xy_m: np.ndarray) -> np.ndarray:
@@ -157,7 +162,8 @@ class SwathRenderer:
             points, faces = target_mesh(t.target, ground_height_m=float(z))
             radius = float(np.hypot(points[:, 0], points[:, 1]).max())
             points = points + np.array([t.x_m, t.y_m, 0.0], np.float32)
-            out.append(_HostTarget(points, faces, t.x_m, t.y_m, radius, float(points[:, 2].max() - z), t.mu))
+            out.append(_HostTarget(points, faces, t.x_m, t.y_m, radius, float(points[:, 2].max() - z), t.mu,
+                                   t.specular, t.rms_slope))
         return out
 
     def _allocate(self) -> None:
@@ -165,6 +171,11 @@ class SwathRenderer:
         shape = (cfg.block_pings * 2, 1, cfg.bin_count)
         self._energy = wp.zeros(shape, dtype=float, device=d)
         self._energy_fixed = wp.zeros(shape, dtype=wp.int64, device=d)
+        # physics 'physical-2': the coherent (specular) part apart; 'legacy' never writes it (one bin)
+        coherent_shape = shape if self.swath_params.coherent else (shape[0], 1, 1)
+        self._specular = wp.zeros(coherent_shape, dtype=float, device=d)
+        self._specular_fixed = wp.zeros(coherent_shape, dtype=wp.int64, device=d)
+        self._noise_floor = wp.zeros((shape[0], coherent_shape[2]), dtype=float, device=d)
         self._hits = wp.zeros(shape, dtype=int, device=d)
         self._lost = wp.zeros(shape, dtype=int, device=d)
         self._image = wp.zeros(shape, dtype=float, device=d)
@@ -212,6 +223,8 @@ class SwathRenderer:
         face_target = (np.concatenate([np.full(len(h.faces), i, np.int32) for i, h in enumerate(inside)])
                        if inside else np.zeros(1, np.int32))
         mu = np.array([h.mu for h in inside] or [1.0], np.float32)
+        specular = np.array([h.specular for h in inside] or [0.0], np.float32)
+        two_slope2 = np.array([2.0 * h.rms_slope**2 for h in inside] or [1.0], np.float32)
 
         points = wp.empty(vertex_count + len(target_points), dtype=wp.vec3, device=d)
         indices = wp.empty(3 * face_count + target_faces.size, dtype=int, device=d)
@@ -229,7 +242,8 @@ class SwathRenderer:
             wp.copy(indices, wp.array(target_faces.ravel().astype(np.int32), dtype=int, device=d),
                     dest_offset=3 * face_count)
         mesh = wp.Mesh(points=points, indices=indices)
-        return mesh, face_count, wp.array(face_target, dtype=int, device=d), wp.array(mu, dtype=float, device=d)
+        materials = [wp.array(values, dtype=float, device=d) for values in (mu, specular, two_slope2)]
+        return mesh, face_count, wp.array(face_target, dtype=int, device=d), materials
 
     # -- lines ----------------------------------------------------------------------------------
     def render_line(self, line_index: int, *, first_ping: int = 0, ping_count: int | None = None,
@@ -258,13 +272,14 @@ class SwathRenderer:
         cfg, d, s = self.config, self.device, self.swath_params
         n = b - a
         bounds = self.tile_bounds(nav.x_m[a:b], nav.y_m[a:b], nav.heading_rad[a:b], nav.pitch_rad[a:b])
-        mesh, terrain_faces, face_target, target_mu = self._tile_mesh(bounds)
+        mesh, terrain_faces, face_target, target_materials = self._tile_mesh(bounds)
         position = np.stack([nav.x_m[a:b], nav.y_m[a:b], nav.altitude_m[a:b]], axis=1).astype(np.float32)
         arrays = [wp.array(position, dtype=wp.vec3, device=d)] + [
             wp.array(getattr(nav, name)[a:b].astype(np.float32), dtype=float, device=d)
             for name in ("heading_rad", "roll_rad", "pitch_rad")]
         views = 2 * n
-        outputs = [self._energy[:views], self._energy_fixed[:views], self._hits[:views], self._lost[:views]]
+        outputs = [self._energy[:views], self._energy_fixed[:views], self._specular[:views],
+                   self._specular_fixed[:views], self._hits[:views], self._lost[:views]]
         for out in outputs:
             out.zero_()
         rays_per_ping = s.fan_count * s.along_rays
@@ -272,14 +287,22 @@ class SwathRenderer:
         def cast(i0: int, i1: int) -> None:
             wp.launch(swath_kernels.cast_swath, dim=(i1 - i0, len(self.sides), rays_per_ping),
                       inputs=[mesh.id, terrain_faces, self.params, s, *(x[i0:i1] for x in arrays), face_target,
-                              target_mu, float(self.spec.mu_seabed), wp.uint32(self.texture_seed), self.texture],
+                              *target_materials, float(self.spec.mu_seabed), wp.uint32(self.texture_seed),
+                              self.texture],
                       outputs=[o[2 * i0:2 * i1] for o in outputs], device=d)
 
         launch_split(cast, n, self.cpu_threads if d.is_cpu else 1)
         seeds = wp.array(ping_seeds(self.spec, line_index, a, n), dtype=wp.uint32, device=d)
         image, labels = self._image[:views], self._labels[:views]
-        wp.launch(_kernels.finalize_views, dim=(views, 1, cfg.bin_count),
-                  inputs=[self.params, seeds, self._noise[:views], *outputs], outputs=[image, labels], device=d)
+        if s.coherent:  # the physical model's finalisation: Rician glints over exponential speckle, no clipping
+            wp.launch(_kernels_physical.finalize_views_physical, dim=(views, 1, cfg.bin_count),
+                      inputs=[self.params, _kernels_physical.NO_SATURATION, 0.0, 1, 1, 1, seeds, self._noise[:views],
+                              self._noise_floor[:views], *outputs], outputs=[image, labels], device=d)
+        else:
+            energy, energy_fixed, _, _, hits, lost = outputs
+            wp.launch(_kernels.finalize_views, dim=(views, 1, cfg.bin_count),
+                      inputs=[self.params, seeds, self._noise[:views], energy, energy_fixed, hits, lost],
+                      outputs=[image, labels], device=d)
         # copies: on the CPU .numpy() is a view of the block buffers, which the next block reuses
         labels_host = labels.numpy().reshape(n, 2, cfg.bin_count).copy()
         # Bins wholly nearer than the seabed below the vehicle are the water column (the nadir
