@@ -136,9 +136,13 @@ def channel_weight(values: np.ndarray) -> int:
 
 def _file_header(name: str, bins: int, bytes_per_sample: int, sample_format: int, config, *, nav_units: int,
                  epsg: int) -> bytes:
+    # the survey physics in the note: 'legacy' keeps the first note, byte for byte
+    version = getattr(config, "physics_version", "legacy")
+    note = "simulated survey line (sonarsim swath)" if version == "legacy" else \
+        f"simulated survey line (sonarsim swath, physics {version})"
     head = FILE_HEADER.pack(
         FileFormat=0x7B, SystemType=1, RecordingProgramName=b"sonarsim", RecordingProgramVersion=b"0.1",
-        SonarName=b"sonarsim-sss", SonarType=0, NoteString=b"simulated survey line (sonarsim swath)",
+        SonarName=b"sonarsim-sss", SonarType=0, NoteString=note.encode("ascii"),
         ThisFileName=name.encode("ascii", "replace")[:64], NavUnits=nav_units, NumberOfSonarChannels=2,
         ProjectionType=f"EPSG:{epsg}".encode("ascii"), SpheriodType=b"WGS84")
     common = dict(CorrectionFlags=1, UniPolar=1, BytesPerSample=bytes_per_sample, Reserved=bins,

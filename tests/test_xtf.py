@@ -187,3 +187,17 @@ def test_xtf_records_the_sensors_frequency(short_line, tmp_path):
     header, packets = pyxtf.xtf_read(str(path))
     assert [header.ChanInfo[k].Frequency for k in range(2)] == [455.0, 455.0]
     assert {chan.Frequency for ping in packets[pyxtf.XTFHeaderType.sonar] for chan in ping.ping_chan_headers} == {455}
+
+
+def test_xtf_note_names_the_survey_physics(short_line, tmp_path):
+    """The file header's NoteString names the survey physics of a 'physical-2' line (the glint), as
+    pyxtf reads it; a 'legacy' line keeps the first note, byte for byte."""
+    config, line, epsg = short_line
+    notes = {}
+    for version in ("legacy", "physical-2"):
+        path = write_xtf(tmp_path / f"{version}.xtf", line.port, line.starboard, line.nav,
+                         config.replace(physics_version=version), epsg=epsg)
+        header, _ = pyxtf.xtf_read(str(path))
+        notes[version] = bytes(header.NoteString).rstrip(b"\0").decode("ascii")
+    assert notes["legacy"] == "simulated survey line (sonarsim swath)"
+    assert notes["physical-2"] == "simulated survey line (sonarsim swath, physics physical-2)"
