@@ -147,6 +147,43 @@ def fan_direction(sin_dep: float, cos_dep: float, psi: float, side_sign: float, 
     return wp.normalize(wp.vec3(x1 * ch - body[1] * sh, x1 * sh + body[1] * ch, z1))
 
 
+@wp.func
+def beam_and_gain(s: SwathParams, sin_dep: float, psi: float, side_sign: float, roll_rad: float, t: float) -> wp.vec2:
+    """(one-way beam pattern, ``two_way_gain``) of a ray. Roll (starboard down positive) turns the
+    starboard transducer's axis down and the port one's up; the vertical pattern is about that
+    axis, the horizontal about psi = 0."""
+    axis_depression = s.beam_tilt_rad - side_sign * roll_rad
+    beam = _kernels.gaussian_beam(wp.asin(sin_dep) - axis_depression, s.beam_width_v_rad)
+    beam = beam * _kernels.gaussian_beam(psi, s.beam_width_h_rad)
+    return wp.vec2(beam, two_way_gain(s, t))
+
+
+@wp.func
+def lambert_and_glint(p: _kernels.SonarParams, s: SwathParams, mu: float, target: int,
+                      target_specular: wp.array(dtype=float), target_two_slope2: wp.array(dtype=float),
+                      cos_inc: float, h: float, aim_slant: float, sin_dep: float, t: float) -> wp.vec2:
+    """(diffuse, specular) intensity of one ray before the beam and gain: Lambert mu cos^2 and, in
+    version 'physical-2', the lobe of ``target`` (-1: the seabed, none) in the acoustic convention
+    (``_kernels_physical.specular_per_area``), each weighted by the area the ray stands for on the
+    surface it hits (``_kernels_physical.facet_weight``, 1 on the flat seabed) and capped."""
+    intensity = mu * cos_inc * cos_inc  # Lambert's law for backscatter
+    if s.coherent == 0:
+        return wp.vec2(intensity, 0.0)
+    glint = float(0.0)
+    weight = float(0.0)
+    if cos_inc > 1.0e-3:
+        if target >= 0:
+            glint = _kernels_physical.specular_per_area(target_specular[target], target_two_slope2[target],
+                                                        s.lobe_scale, cos_inc)
+        ray = _kernels_physical.PassRay()
+        ray.altitude_m = h
+        ray.aim_slant_m = aim_slant
+        ray.sin_depression = sin_dep
+        weight = _kernels_physical.facet_weight(p, ray, t, cos_inc)
+    return wp.vec2(wp.min(intensity * weight, _kernels_physical.MAX_RAY_INTENSITY),
+                   wp.min(glint * weight, _kernels_physical.MAX_RAY_INTENSITY))
+
+
 @wp.kernel
 def cast_swath(
     mesh: wp.uint64,
@@ -166,8 +203,7 @@ def cast_swath(
     seabed_mu: float,
     texture_seed: wp.uint32,
     texture: wp.array2d(dtype=float),
-    # Outputs, [ping * 2 + side, 1, bin] (side 0 port, 1 starboard); with ``coherent`` the
-    # specular returns go to out_specular*
+    # Outputs, [ping * 2 + side, 1, bin] (side 0 port, 1 starboard); out_specular*: the lobe's
     out_energy: wp.array3d(dtype=float),
     out_energy_fixed: wp.array3d(dtype=wp.int64),
     out_specular: wp.array3d(dtype=float),
@@ -209,47 +245,22 @@ def cast_swath(
         return
     cos_inc = wp.abs(wp.dot(hit.normal, direction))
     mu = float(0.0)
-    glint = float(0.0)
+    target = int(-1)  # the seabed
     if on_target:
         target = face_target[hit.face - terrain_face_count]
         mu = target_mu[target]
-        if s.coherent != 0 and cos_inc > 1.0e-3:
-            glint = _kernels_physical.specular_per_area(target_specular[target], target_two_slope2[target],
-                                                        s.lobe_scale, cos_inc)
     else:
-        point = origin + direction * t
-        mu = seabed_mu * _kernels.seabed_reflectivity(p, point, texture_seed, texture)
-    intensity = mu * cos_inc * cos_inc  # Lambert's law for backscatter
-    if s.coherent != 0:
-        # per unit area: each ray stands for the area of the facet it hits (1 on the flat seabed)
-        weight = float(0.0)
-        if cos_inc > 1.0e-3:
-            ray = _kernels_physical.PassRay()
-            ray.altitude_m = h
-            ray.aim_slant_m = aim_slant
-            ray.sin_depression = sin_dep
-            weight = _kernels_physical.facet_weight(p, ray, t, cos_inc)
-        intensity = wp.min(intensity * weight, _kernels_physical.MAX_RAY_INTENSITY)
-        glint = wp.min(glint * weight, _kernels_physical.MAX_RAY_INTENSITY)
-
+        mu = seabed_mu * _kernels.seabed_reflectivity(p, origin + direction * t, texture_seed, texture)
+    returns = lambert_and_glint(p, s, mu, target, target_specular, target_two_slope2, cos_inc, h, aim_slant, sin_dep, t)
     if s.full != 0:
-        # Roll (starboard down positive) turns the starboard transducer's axis down and the
-        # port one's up; the vertical pattern is about that axis, the horizontal about psi = 0.
-        axis_depression = s.beam_tilt_rad - side_sign * ping_roll_rad[ping]
-        beam = _kernels.gaussian_beam(wp.asin(sin_dep) - axis_depression, s.beam_width_v_rad)
-        beam = beam * _kernels.gaussian_beam(psi, s.beam_width_h_rad)
-        gain = two_way_gain(s, t)
-        intensity = intensity * beam * beam * gain  # (this order keeps version 'legacy' bit for bit)
-        glint = glint * beam * beam * gain
-
-    if s.deterministic != 0:
-        wp.atomic_add(out_energy_fixed, v, 0, b, wp.int64(intensity * _kernels.FIXED_POINT_SCALE + 0.5))
-        if glint > 0.0:
-            wp.atomic_add(out_specular_fixed, v, 0, b, wp.int64(glint * _kernels.FIXED_POINT_SCALE + 0.5))
-    else:
-        wp.atomic_add(out_energy, v, 0, b, intensity)
-        if glint > 0.0:
-            wp.atomic_add(out_specular, v, 0, b, glint)
+        beam_gain = beam_and_gain(s, sin_dep, psi, side_sign, ping_roll_rad[ping], t)
+        beam = beam_gain[0]  # (this order of products keeps version 'legacy' bit for bit)
+        returns = wp.vec2(returns[0] * beam * beam * beam_gain[1], returns[1] * beam * beam * beam_gain[1])
+    intensity = returns[0]
+    glint = returns[1]
+    _kernels_physical.add_return(p, out_energy, out_energy_fixed, v, 0, b, intensity)
+    if glint > 0.0:
+        _kernels_physical.add_return(p, out_specular, out_specular_fixed, v, 0, b, glint)
     if on_target:
         wp.atomic_add(out_hits, v, 0, b, _kernels.COUNT_SHIFT)
     else:
