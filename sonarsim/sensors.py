@@ -179,27 +179,40 @@ SENSOR_PRESETS: dict[str, SensorSpec] = {
                  *_ASSUMED_SONAR_EQUATION)),
     "klein-3900-445": SensorSpec(
         "klein-3900-445", 445.0, 0.21, 40.0, 10.0, 150.0, bin_size_m=0.1,
-        source="Klein Marine Systems, Klein 3900 dual-frequency side scan sonar, product data sheet "
-               "(445 kHz channel: horizontal beam, vertical beam, maximum range)",
-        assumed=("beam_tilt_deg", *_ASSUMED_SONAR_EQUATION)),
+        source="Klein Marine Systems, Klein 3900 dual-frequency side scan sonar (445 and 900 kHz: "
+               "https://pubs.usgs.gov/ds/739/Data_acquisition_SideScan_Cat.html); the beam widths and the "
+               "range are assumptions, not confirmed by a source read",
+        assumed=("beam_width_horizontal_deg", "beam_width_vertical_deg", "beam_tilt_deg", "range_m",
+                 *_ASSUMED_SONAR_EQUATION)),
     "klein-3900-900": SensorSpec(
         "klein-3900-900", 900.0, 0.08, 40.0, 10.0, 50.0, bin_size_m=0.05,
-        source="Klein Marine Systems, Klein 3900 dual-frequency side scan sonar, product data sheet "
-               "(900 kHz channel: horizontal beam, vertical beam, maximum range)",
-        assumed=("beam_tilt_deg", *_ASSUMED_SONAR_EQUATION)),
+        source="Klein Marine Systems, Klein 3900 dual-frequency side scan sonar (445 and 900 kHz: "
+               "https://pubs.usgs.gov/ds/739/Data_acquisition_SideScan_Cat.html); the beam widths and the "
+               "range are assumptions, not confirmed by a source read",
+        assumed=("beam_width_horizontal_deg", "beam_width_vertical_deg", "beam_tilt_deg", "range_m",
+                 *_ASSUMED_SONAR_EQUATION)),
     "humminbird-si-455": SensorSpec(
         "humminbird-si-455", 455.0, 1.0, 86.0, 45.0, 73.0, bin_size_m=0.1, pulse_length_s=100e-6, source_level_db=200.0,
-        source="Humminbird (Johnson Outdoors), Side Imaging units (e.g. 998c SI, 1198c SI), product specifications "
-               "(455 kHz side imaging channel: frequency, 86 deg side beam)",
-        assumed=("beam_width_horizontal_deg", "beam_tilt_deg", "range_m", *_ASSUMED_SONAR_EQUATION)),
+        source="Humminbird (Johnson Outdoors) Side Imaging, 455 kHz channel (the frequency: a Helix unit's side "
+               "scan at 455 kHz, https://github.com/CameronBodine/PINGMapper/discussions/108; Humminbird states cone "
+               "angles at a dB down point such as -10 dB, the 958c/998c SI manual's glossary, "
+               "https://manualsdump.com/en/manuals/humminbird-409000-1-409010-1-408710-1-958c-998c_si-858c-898c_si/"
+               "237897/154); the 86 deg side beam is an assumption, not confirmed by a source read (if it is a "
+               "-10 dB angle, the -3 dB width this field means is narrower)",
+        assumed=("beam_width_horizontal_deg", "beam_width_vertical_deg", "beam_tilt_deg", "range_m",
+                 *_ASSUMED_SONAR_EQUATION)),
     "humminbird-si-800": SensorSpec(
         "humminbird-si-800", 800.0, 0.6, 55.0, 35.0, 38.0, bin_size_m=0.05, pulse_length_s=100e-6, source_level_db=200.0,
-        source="Humminbird (Johnson Outdoors), Side Imaging units (e.g. 998c SI, 1198c SI), product specifications "
-               "(800 kHz side imaging channel: frequency, 55 deg side beam)",
-        assumed=("beam_width_horizontal_deg", "beam_tilt_deg", "range_m", *_ASSUMED_SONAR_EQUATION)),
+        source="Humminbird (Johnson Outdoors) Side Imaging, 800 kHz channel (the frequency: users of the units, "
+               "http://forums.sideimagingsoft.com/index.php?topic=2452.5;wap2, who also note that Humminbird quotes "
+               "beam angles at -10 dB, not -3 dB); the 55 deg side beam is an assumption, not confirmed by a source read",
+        assumed=("beam_width_horizontal_deg", "beam_width_vertical_deg", "beam_tilt_deg", "range_m",
+                 *_ASSUMED_SONAR_EQUATION)),
 }
 """Named sensors (``sonarsim sensors`` lists them). The Klein 3900 is the dual-frequency survey sonar
-(one preset per channel), the Humminbird Side Imaging units the recreational 455 / 800 kHz ones."""
+(one preset per channel), the Humminbird Side Imaging units the recreational 455 / 800 kHz ones. Each
+``source`` cites the page that confirms what it names; every number no page confirmed is listed in
+``assumed``."""
 DEFAULT_SENSOR = "oid-900"
 
 

@@ -65,6 +65,21 @@ def test_presets_name_their_source_and_the_fields_it_does_not_state():
     assert {SENSOR_PRESETS[n].frequency_khz for n in ("humminbird-si-455", "humminbird-si-800")} == {455.0, 800.0}
 
 
+def test_product_presets_cite_the_page_that_confirms_them_and_mark_the_rest_assumed():
+    """A preset named after a product cites the public page its confirmed numbers were checked
+    against (a URL in ``source``), and every field that page did not confirm is listed as assumed:
+    of the data-sheet fields only the frequency was confirmed, so the beam widths, tilt and range
+    are assumed, and the source text says so."""
+    sheet_fields = {"beam_width_horizontal_deg", "beam_width_vertical_deg", "beam_tilt_deg", "range_m"}
+    for name, spec in SENSOR_PRESETS.items():
+        if spec.source.startswith("none"):
+            continue
+        assert "https://" in spec.source or "http://" in spec.source, name
+        assert "frequency_khz" not in spec.assumed, name
+        assert sheet_fields <= set(spec.assumed), name
+        assert "assumption" in spec.source, name
+
+
 def test_default_preset_feeds_the_default_sonar_unchanged():
     """oid-900 replaces SonarConfig.physical()'s sensor fields with their own values (absorption aside,
     which follows the water), so a scenario naming it sees today's sonar."""
