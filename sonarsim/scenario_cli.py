@@ -96,8 +96,10 @@ def swath_from_scenario(args):
 
 def dataset_base_from_scenario(path: str, sonar, scene):
     """(SonarConfig, SceneRanges) of ``dataset --scenario FILE``: the preset's, with the scenario's
-    sensor (beam, sonar equation, absorption) and, under the 'types' seabed model, its seabed type.
-    What the dataset still draws: targets (class, size, pose, material) and the seabed's parameters."""
+    sensor (beam, sonar equation, absorption) and, under the 'types' seabed model, its seabed type, or
+    its heightmap (``heightmap_ranges``: every scene on the file's seabed, around a drawn centre).
+    What the dataset still draws: targets (class, size, pose, material), where they lie on a
+    heightmap, and a seabed type's parameters."""
     import dataclasses
 
     from .terrain import SEABED_TYPES
@@ -110,5 +112,31 @@ def dataset_base_from_scenario(path: str, sonar, scene):
                               "physical or --seabed-model types)")
         scene = dataclasses.replace(scene, seabed_type=scenario.seabed.type)
     elif scenario.seabed.type == "heightmap":
-        raise ConfigError(f"scenario {path}: $.seabed.type: a dataset cannot vary a heightmap seabed; use a seabed type")
+        scene = dataclasses.replace(scene, **heightmap_ranges(path, scenario, sonar))
     return sonar, scene
+
+
+def heightmap_ranges(path: str, scenario, sonar) -> dict:
+    """SceneRanges fields of a scenario's heightmap seabed: its file, placement, the box inside the
+    map where every scene (the terrain grid around its target, ``render``) lies on it, and the
+    file's SHA-256; a map smaller than one scene, or a seabed material other than sand, is refused."""
+    import math
+
+    from .heightmap import load_heightmap
+    from .scene import heightmap_sha256
+    from .terrain import terrain_grid_size
+
+    seabed = scenario.seabed
+    if seabed.material not in ("", "sand"):
+        raise ConfigError(f"scenario {path}: $.seabed.material: a dataset on a heightmap draws its materials as on "
+                          f"sand; drop {seabed.material!r} or use a seabed type")
+    cells = terrain_grid_size(sonar.patch_size_m, sonar.terrain_resolution_m) - 1
+    half_m = 0.5 * cells * sonar.terrain_resolution_m + sonar.terrain_resolution_m
+    x0, y0, x1, y1 = load_heightmap(seabed.file, seabed.origin_xy_m, seabed.height_offset_m).extent_m
+    box = (x0 + half_m, y0 + half_m, x1 - half_m, y1 - half_m)
+    if box[0] > box[2] or box[1] > box[3]:
+        raise ConfigError(f"scenario {path}: $.seabed.file: the heightmap ({x1 - x0:g} x {y1 - y0:g} m) is smaller "
+                          f"than one scene ({math.ceil(2 * half_m * 100) / 100:g} m a side): use a larger map")
+    return {"heightmap_file": str(Path(seabed.file).resolve()), "heightmap_origin_xy_m": seabed.origin_xy_m,
+            "heightmap_offset_m": float(seabed.height_offset_m), "heightmap_box_m": box,
+            "heightmap_sha256": heightmap_sha256(seabed.file)}

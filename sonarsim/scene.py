@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 from dataclasses import dataclass
 
 import numpy as np
@@ -14,7 +15,8 @@ from .errors import ConfigError
 from .materials import CLASS_MATERIALS, MATERIALS
 from .poses import sample_target_with_pose
 from .targets import BURIAL_FRACTION_RANGE, CLASS_SHAPES, POSE_MODELS, TargetSpec, spread_range, target_to_dict
-from .terrain import SEABED_MODELS, SEABED_TYPES, TerrainSpec, sample_seabed, sample_terrain, terrain_to_dict
+from .terrain import (HEIGHTMAP_KIND, SEABED_MODELS, SEABED_TYPES, TerrainSpec, sample_seabed, sample_terrain,
+                      terrain_to_dict)
 
 MATERIAL_MODELS = ("legacy", "physical")
 """'legacy': one Lambert strength per target class group (``config.Materials``); 'physical': each
@@ -70,8 +72,23 @@ class SceneRanges:
     seabed_type: str = ""
     """Under the 'types' seabed model: every scene's seabed of this type (``terrain.SEABED_TYPES``),
     its parameters still drawn; '' (default): the type drawn by the types' shares."""
+    heightmap_file: str = ""
+    """A user's bathymetry (``dataset --scenario`` with a heightmap seabed): every scene's seabed is
+    this file's (``heightmap.load_heightmap``) around a target centre drawn uniformly in
+    ``heightmap_box_m``, in place of a drawn relief; '' (default): none."""
+    heightmap_origin_xy_m: tuple[float, float] | None = None
+    """World (x, y) of the map's element [0, 0] [m]; None: the file's."""
+    heightmap_offset_m: float = 0.0
+    """Added to every height of the map [m]."""
+    heightmap_box_m: tuple[float, float, float, float] | None = None
+    """(x_min, y_min, x_max, y_max) where the target centres are drawn [m]: the map less a scene's
+    half-width, so that every scene lies on it."""
+    heightmap_sha256: str = ""
+    """SHA-256 of the file's bytes when the store was made: a changed file is refused."""
 
     def __post_init__(self) -> None:
+        if self.heightmap_file:
+            _check_heightmap_ranges(self)
         if self.seabed_type and (self.seabed_model != "types" or self.seabed_type not in SEABED_TYPES):
             raise ConfigError(f"seabed_type must be one of {', '.join(SEABED_TYPES)} under the 'types' seabed model "
                               f"(got {self.seabed_type!r} with seabed_model {self.seabed_model!r})")
@@ -124,7 +141,10 @@ class SceneRanges:
                 "view_noise_level": None if self.view_noise_level is None else list(self.view_noise_level),
                 "pose_model": self.pose_model, "seabed_model": self.seabed_model, "material_model": self.material_model,
                 # only where set, so that a store made before the field existed keeps its identity
-                **({"seabed_type": self.seabed_type} if self.seabed_type else {})}
+                **({"seabed_type": self.seabed_type} if self.seabed_type else {}),
+                **({"heightmap_file": self.heightmap_file, "heightmap_origin_xy_m": self.heightmap_origin_xy_m,
+                    "heightmap_offset_m": self.heightmap_offset_m, "heightmap_box_m": self.heightmap_box_m,
+                    "heightmap_sha256": self.heightmap_sha256} if self.heightmap_file else {})}
 
     @classmethod
     def from_dict(cls, data: dict) -> "SceneRanges":
@@ -138,6 +158,28 @@ class SceneRanges:
                 return f"{name} preset"
         defaults = SceneRanges().to_dict()
         return ", ".join(f"{k} {v}" for k, v in self.to_dict().items() if v != defaults.get(k))
+
+
+def heightmap_sha256(path: str) -> str:
+    """SHA-256 (hex) of a heightmap file's bytes: the identity of a store's seabed."""
+    import hashlib
+
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def _check_heightmap_ranges(ranges: SceneRanges) -> None:
+    """Heightmap fields as tuples, a non-empty box, and the file the store was made with."""
+    if ranges.heightmap_origin_xy_m is not None:
+        object.__setattr__(ranges, "heightmap_origin_xy_m", tuple(float(v) for v in ranges.heightmap_origin_xy_m))
+    box = tuple(float(v) for v in ranges.heightmap_box_m or ())
+    if len(box) != 4 or not (box[0] <= box[2] and box[1] <= box[3]):
+        raise ConfigError(f"heightmap_box_m must be X_MIN Y_MIN X_MAX Y_MAX with MIN <= MAX (got {ranges.heightmap_box_m!r})")
+    object.__setattr__(ranges, "heightmap_box_m", box)
+    if not Path(ranges.heightmap_file).is_file():
+        raise ConfigError(f"heightmap_file {ranges.heightmap_file}: no such file")
+    if ranges.heightmap_sha256 and heightmap_sha256(ranges.heightmap_file) != ranges.heightmap_sha256:
+        raise ConfigError(f"heightmap_file {ranges.heightmap_file} has changed since the store was made (its SHA-256 "
+                          f"is not {ranges.heightmap_sha256[:12]}...): restore the file, or make a new store")
 
 
 DIFFICULTY_PRESETS: dict[str, SceneRanges] = {
@@ -243,7 +285,13 @@ def sample_scene(
     target = sample_target_with_pose(rng, class_name, ranges.pose_model, dims_m=dims_m, yaw_rad=yaw_rad,
                                      size_spread=ranges.size_spread, tilt_scale=ranges.tilt_scale,
                                      burial_fraction=ranges.burial_fraction)
-    if ranges.seabed_model == "types":
+    if ranges.heightmap_file:  # the user's bathymetry, around a drawn centre
+        x0, y0, x1, y1 = ranges.heightmap_box_m
+        centre = (float(rng.uniform(x0, x1)), float(rng.uniform(y0, y1)))
+        terrain = TerrainSpec(kind=HEIGHTMAP_KIND, amplitude_m=0.0, heightmap_file=ranges.heightmap_file,
+                              heightmap_origin_xy_m=ranges.heightmap_origin_xy_m, heightmap_centre_xy_m=centre,
+                              heightmap_offset_m=ranges.heightmap_offset_m)
+    elif ranges.seabed_model == "types":
         terrain = sample_seabed(rng, terrain_kind, amplitude_scale=ranges.terrain_amplitude_scale, seabed_type=ranges.seabed_type)
     else:
         terrain = sample_terrain(rng, terrain_kind, amplitude_scale=ranges.terrain_amplitude_scale)

@@ -172,6 +172,89 @@ def test_dataset_takes_the_scenarios_sensor_and_seabed_type():
         assert scene.terrain.seabed_type == "rippled_sand" and scene.terrain.ripple_height_m > 0
 
 
+ON_A_MAP = """
+name = "on-a-map"
+seed = 2
+[seabed]
+type = "heightmap"
+file = "map.npz"
+[[targets]]
+class = "cylinder"
+dims_m = [1.0, 0.3]
+position_xy_m = [0.0, 0.0]
+material = "steel"
+[trajectory]
+oid_headings_deg = [0.0]
+pass_motion = "none"
+"""
+
+
+def _map_scenario(tmp_path, size_m=(20.0, 12.0)) -> Path:
+    """A scenario on a sloped, waved heightmap of ``size_m`` (x, y) [m] at 0.25 m from (-4, -4)."""
+    from sonarsim.atomic import atomic_write_bytes
+    import io
+
+    x = np.arange(0.0, size_m[0] + 1e-9, 0.25)
+    y = np.arange(0.0, size_m[1] + 1e-9, 0.25)
+    gx, gy = np.meshgrid(x, y)
+    height = (0.05 * gx + 0.2 * np.sin(2 * np.pi * gy / 5.0)).astype(np.float32)
+    buffer = io.BytesIO()
+    np.savez(buffer, height_m=height, resolution_m=np.float32(0.25), origin_xy_m=np.array([-4.0, -4.0], np.float32))
+    atomic_write_bytes(tmp_path / "map.npz", buffer.getvalue())
+    scenario = tmp_path / "on_a_map.toml"
+    scenario.write_text(ON_A_MAP)
+    return scenario
+
+
+def test_dataset_on_a_heightmap_draws_its_scenes_on_the_files_seabed(tmp_path):
+    """``dataset --scenario`` with a heightmap seabed (refused before): every drawn scene is the file's
+    seabed around a centre drawn inside the map, less a scene's half-width, different from draw to
+    draw; the target rests on the map's height at that centre; the store renders and verifies; and a
+    store's ranges refuse the file once it has changed."""
+    from sonarsim.cli import build_parser, dataset_config_from_args, main
+    from sonarsim.errors import ConfigError
+    from sonarsim.render import SideScanRenderer
+    from sonarsim.scene import SceneRanges, sample_scene
+
+    scenario = _map_scenario(tmp_path)
+    args = build_parser().parse_args(["dataset", "--out", "unused", "--scenario", str(scenario)])
+    config = dataset_config_from_args(args)
+    ranges = config.scene
+    assert Path(ranges.heightmap_file) == (tmp_path / "map.npz").resolve()
+    x0, y0, x1, y1 = ranges.heightmap_box_m
+    assert -4.0 + 2.4 < x0 < x1 < 16.0 - 2.4 and -4.0 + 2.4 < y0 < y1 < 8.0 - 2.4
+    scenes = [sample_scene(np.random.default_rng(seed), "cone", ranges=ranges) for seed in range(6)]
+    centres = np.array([s.terrain.heightmap_centre_xy_m for s in scenes])
+    assert all(s.terrain.kind == "heightmap" for s in scenes)
+    assert ((centres >= [x0, y0]) & (centres <= [x1, y1])).all()
+    assert len({tuple(c) for c in centres}) == len(scenes)
+    batch = SideScanRenderer(config.sonar, device="cpu").build_scenes(scenes)
+    expected = [s.terrain.heightmap().sample(*c) for s, c in zip(scenes, centres)]
+    assert batch.ground_height_m == pytest.approx(np.array(expected, np.float32).ravel(), abs=1e-3)
+    assert np.ptp(batch.ground_height_m) > 0.05  # the slope and waves of the file, not a flat seabed
+
+    store = tmp_path / "store.zarr"
+    assert main(["dataset", "--scenario", str(scenario), "--out", str(store), "--targets", "2", "--views", "1",
+                 "--device", "cpu", "--no-progress"]) == 0
+    assert main(["verify", str(store), "--samples", "2", "--device", "cpu", "--no-progress"]) == 0
+
+    (tmp_path / "map.npz").write_bytes((tmp_path / "map.npz").read_bytes() + b"changed")
+    with pytest.raises(ConfigError, match="has changed since the store was made"):
+        SceneRanges.from_dict(json.loads(json.dumps(ranges.to_dict())))
+
+
+def test_dataset_refuses_a_heightmap_smaller_than_one_scene(tmp_path, capsys):
+    """A map too small to hold one scene (the terrain grid around a target) is one error line, exit 2."""
+    from sonarsim.cli import main
+
+    scenario = _map_scenario(tmp_path, size_m=(3.0, 3.0))
+    assert main(["dataset", "--scenario", str(scenario), "--out", str(tmp_path / "s.zarr"), "--targets", "1",
+                 "--device", "cpu", "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and "smaller than one scene" in err[0]
+    assert not (tmp_path / "s.zarr").exists()
+
+
 SMALL = """
 name = "small"
 seed = 4
