@@ -2,8 +2,9 @@
 
 OID views: every target is the centre of its own scene (one per target, on the scenario's seabed
 around its position), seen from each of ``trajectory.oid_headings_deg`` with the physical model
-(``SonarConfig.physical``) and the scenario's sensor. A neighbour closer than the patch does not
-appear in another target's views (a scene holds one target). Survey lines: one ``SurveySpec``
+(``SonarConfig.physical``) and the scenario's sensor. A scene holds one target on the terrain grid
+of its patch: a neighbour off the grid can only matter by shadowing the patch, and one within a few
+metres of it, or on it, does not appear in another target's views. Survey lines: one ``SurveySpec``
 with every target on one world seabed (``swath``), rendered with the swath's physics version
 'physical-2': each target's material gives its Lambert mu and its specular lobe (the glint, with
 Rician statistics); the survey seabed has no ripples (its relief is the fBm), so the ripples are the

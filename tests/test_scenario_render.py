@@ -172,6 +172,73 @@ def test_dataset_takes_the_scenarios_sensor_and_seabed_type():
         assert scene.terrain.seabed_type == "rippled_sand" and scene.terrain.ripple_height_m > 0
 
 
+def _rays_meet_disk(sonar_xy, sonar_z, points_xy, points_z, centre_xy, radius_m):
+    """Highest height [m] at which rays from the sonar positions [S, 2] (height sonar_z) to seabed
+    points [P, 2] (heights [P]) pass over a disk (centre, radius): for each ray the height where it
+    leaves the disk towards the seabed point (its lowest over the disk); -inf where it misses it."""
+    s = sonar_xy[:, None, :]
+    d = points_xy[None, :, :] - s  # [S, P, 2]
+    f = s - centre_xy
+    a = (d * d).sum(-1)
+    b = 2 * (f * d).sum(-1)
+    c = (f * f).sum(-1) - radius_m**2
+    disc = b * b - 4 * a * c
+    hit = disc >= 0
+    t_out = np.where(hit, (-b + np.sqrt(np.maximum(disc, 0))) / (2 * a), -1.0)
+    t_in = np.where(hit, (-b - np.sqrt(np.maximum(disc, 0))) / (2 * a), 2.0)
+    hit &= (t_out >= 0) & (t_in <= 1)
+    t = np.clip(t_out, 0, 1)
+    height = sonar_z + t * (points_z[None, :] - sonar_z)
+    return np.where(hit, height, -np.inf)
+
+
+def test_each_oid_view_of_the_two_target_scenario_is_clear_of_the_other_target():
+    """OID scenes hold one target each (the renderer's scene is one target on the terrain grid of its
+    patch). For the issue's scenario that loses nothing. The other target lies off the grid, so no
+    ray aimed at the patch lands on it; it could only shadow the patch, and no ray of any view (from
+    each ping over the patch, on either side of the target, to every point of the grid) crosses its
+    footprint at the file's headings (0, 60, ..., 300 deg). At 90 and 270 deg, where the sonar
+    flies just beyond the other target, rays do cross its footprint, and pass above its top."""
+    from sonarsim.scenario_render import sonar_config
+    from sonarsim.terrain import terrain_grid_size
+
+    scenario = Scenario.from_toml(TWO_TARGETS)
+    cfg = sonar_config(scenario)
+    half_grid_m = 0.5 * (terrain_grid_size(cfg.patch_size_m, cfg.terrain_resolution_m) - 1) * cfg.terrain_resolution_m
+    ripple_m = scenario.seabed.ripple_height_m
+    grid = np.linspace(-half_grid_m, half_grid_m, 25)
+    pings = np.linspace(-cfg.patch_size_m / 2, cfg.patch_size_m / 2, 13)
+
+    def crossings(headings_deg):
+        """(rays crossing the other target's footprint, lowest height over its top [m]) over views."""
+        count, lowest = 0, np.inf
+        for i, target in enumerate(scenario.targets):
+            centre = np.array(target.position_xy_m, float)
+            points = centre + np.stack(np.meshgrid(grid, grid), -1).reshape(-1, 2)
+            points_z = np.full(len(points), ripple_m / 2)  # the grid's highest seabed
+            for other in scenario.targets[:i] + scenario.targets[i + 1:]:
+                other_xy = np.array(other.position_xy_m, float)
+                block = other.class_name == "block"
+                radius_m = 0.5 * math.hypot(*other.dims_m[:2]) if block else 0.5 * max(other.dims_m)
+                top_m = (other.dims_m[2] if block else other.dims_m[1]) + ripple_m / 2
+                assert np.linalg.norm(other_xy - centre) - radius_m > math.sqrt(2) * half_grid_m  # off the grid
+                for heading_deg in headings_deg:
+                    h = math.radians(heading_deg)
+                    track, port = np.array([math.cos(h), math.sin(h)]), np.array([-math.sin(h), math.cos(h)])
+                    for side in (1.0, -1.0):
+                        sonar = centre - side * cfg.closest_range_m * port + pings[:, None] * track
+                        passing = _rays_meet_disk(sonar, cfg.altitude_m, points, points_z, other_xy, radius_m)
+                        crossing = passing[np.isfinite(passing)]
+                        count += crossing.size
+                        if crossing.size:
+                            lowest = min(lowest, float(crossing.min() - top_m))
+        return count, lowest
+
+    assert crossings(scenario.trajectory.oid_headings_deg)[0] == 0
+    count, lowest_over_top_m = crossings((90.0, 270.0))
+    assert count > 0 and lowest_over_top_m > 0.0
+
+
 ON_A_MAP = """
 name = "on-a-map"
 seed = 2
