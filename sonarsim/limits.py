@@ -39,6 +39,9 @@ store each compute it, and the motion model holds temporaries: this counts one c
 SWATH_DEVICE_BYTES_PER_CELL = 4 + 8 + 4 + 4 + 4 + 1
 """Renderer buffers per (ping, side, bin) cell of a block: energy (float32 and int64 fixed point),
 hits, lost, image, labels."""
+SWATH_COHERENT_BYTES_PER_CELL = 4 + 8 + 4
+"""More per cell for survey physics 'physical-2': the specular energy (float32 and int64 fixed point)
+and the noise floor of the physical finalisation."""
 SWATH_HOST_BYTES_PER_CELL = 4 + 1
 """Host copies per cell of a block: the image (float32) and the labels (uint8)."""
 SWATH_TILE_BYTES_PER_VERTEX = 12 + 24
@@ -203,7 +206,10 @@ def swath_estimate(config, *, line_lengths_m, target_count: int, device_kind: st
     spacing = config.terrain_resolution_m if tile_spacing_m is None else tile_spacing_m
     margin_m = config.range_m * math.sin(min(math.radians(config.beam_width_horizontal_deg) / 2, math.pi / 4))
     tile_vertices = ((block - 1) * spacing_m + 2 * margin_m) / spacing * (2 * (config.range_m + margin_m)) / spacing
-    on_device = cells * SWATH_DEVICE_BYTES_PER_CELL + tile_vertices * SWATH_TILE_BYTES_PER_VERTEX
+    per_cell = SWATH_DEVICE_BYTES_PER_CELL
+    if getattr(config, "physics_version", "legacy") != "legacy":
+        per_cell += SWATH_COHERENT_BYTES_PER_CELL
+    on_device = cells * per_cell + tile_vertices * SWATH_TILE_BYTES_PER_VERTEX
     memory = (max(pings, default=0.0) * SWATH_NAV_BYTES_PER_PING + float(target_count) * SWATH_BYTES_PER_TARGET
               + block * 2 * bins * SWATH_HOST_BYTES_PER_CELL + (on_device if device_kind == "cpu" else 0.0))
     rays = sum(pings) * 2.0 * fan_bins * config.rays_per_bin * config.along_track_rays

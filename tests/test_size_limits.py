@@ -365,6 +365,11 @@ def test_estimates_pass_the_paper_jobs_and_scale():
     many = swath_estimate(SwathConfig(), line_lengths_m=lines, target_count=16_016, device_kind="cpu", cpu_cores=2)
     assert two.duration_s == pytest.approx(2 * one.duration_s)
     assert many.memory_bytes - one.memory_bytes == pytest.approx(16_000 * 1000)
+    # survey physics 'physical-2' holds the specular energy and a noise floor per block cell too
+    glint = swath_estimate(SwathConfig(physics_version="physical-2"), line_lengths_m=lines, target_count=16,
+                           device_kind="cpu", cpu_cores=2)
+    cells = SwathConfig().block_pings * 2 * SwathConfig().bin_count
+    assert glint.memory_bytes - one.memory_bytes == pytest.approx(cells * (4 + 8 + 4))
     for widths, blocks in (((16, 32, 64, 96), (2, 2, 2, 2)), ((8, 8), (1, 3)), ((32,), (2,))):
         model = CompactResNet(widths, blocks)
         conv_weights = sum(p.numel() for p in model.parameters() if p.dim() == 4)
