@@ -172,6 +172,156 @@ def test_dataset_takes_the_scenarios_sensor_and_seabed_type():
         assert scene.terrain.seabed_type == "rippled_sand" and scene.terrain.ripple_height_m > 0
 
 
+def _rays_meet_disk(sonar_xy, sonar_z, points_xy, points_z, centre_xy, radius_m):
+    """Highest height [m] at which rays from the sonar positions [S, 2] (height sonar_z) to seabed
+    points [P, 2] (heights [P]) pass over a disk (centre, radius): for each ray the height where it
+    leaves the disk towards the seabed point (its lowest over the disk); -inf where it misses it."""
+    s = sonar_xy[:, None, :]
+    d = points_xy[None, :, :] - s  # [S, P, 2]
+    f = s - centre_xy
+    a = (d * d).sum(-1)
+    b = 2 * (f * d).sum(-1)
+    c = (f * f).sum(-1) - radius_m**2
+    disc = b * b - 4 * a * c
+    hit = disc >= 0
+    t_out = np.where(hit, (-b + np.sqrt(np.maximum(disc, 0))) / (2 * a), -1.0)
+    t_in = np.where(hit, (-b - np.sqrt(np.maximum(disc, 0))) / (2 * a), 2.0)
+    hit &= (t_out >= 0) & (t_in <= 1)
+    t = np.clip(t_out, 0, 1)
+    height = sonar_z + t * (points_z[None, :] - sonar_z)
+    return np.where(hit, height, -np.inf)
+
+
+def test_each_oid_view_of_the_two_target_scenario_is_clear_of_the_other_target():
+    """OID scenes hold one target each (the renderer's scene is one target on the terrain grid of its
+    patch). For the issue's scenario that loses nothing. The other target lies off the grid, so no
+    ray aimed at the patch lands on it; it could only shadow the patch, and no ray of any view (from
+    each ping over the patch, on either side of the target, to every point of the grid) crosses its
+    footprint at the file's headings (0, 60, ..., 300 deg). At 90 and 270 deg, where the sonar
+    flies just beyond the other target, rays do cross its footprint, and pass above its top."""
+    from sonarsim.scenario_render import sonar_config
+    from sonarsim.terrain import terrain_grid_size
+
+    scenario = Scenario.from_toml(TWO_TARGETS)
+    cfg = sonar_config(scenario)
+    half_grid_m = 0.5 * (terrain_grid_size(cfg.patch_size_m, cfg.terrain_resolution_m) - 1) * cfg.terrain_resolution_m
+    ripple_m = scenario.seabed.ripple_height_m
+    grid = np.linspace(-half_grid_m, half_grid_m, 25)
+    pings = np.linspace(-cfg.patch_size_m / 2, cfg.patch_size_m / 2, 13)
+
+    def crossings(headings_deg):
+        """(rays crossing the other target's footprint, lowest height over its top [m]) over views."""
+        count, lowest = 0, np.inf
+        for i, target in enumerate(scenario.targets):
+            centre = np.array(target.position_xy_m, float)
+            points = centre + np.stack(np.meshgrid(grid, grid), -1).reshape(-1, 2)
+            points_z = np.full(len(points), ripple_m / 2)  # the grid's highest seabed
+            for other in scenario.targets[:i] + scenario.targets[i + 1:]:
+                other_xy = np.array(other.position_xy_m, float)
+                block = other.class_name == "block"
+                radius_m = 0.5 * math.hypot(*other.dims_m[:2]) if block else 0.5 * max(other.dims_m)
+                top_m = (other.dims_m[2] if block else other.dims_m[1]) + ripple_m / 2
+                assert np.linalg.norm(other_xy - centre) - radius_m > math.sqrt(2) * half_grid_m  # off the grid
+                for heading_deg in headings_deg:
+                    h = math.radians(heading_deg)
+                    track, port = np.array([math.cos(h), math.sin(h)]), np.array([-math.sin(h), math.cos(h)])
+                    for side in (1.0, -1.0):
+                        sonar = centre - side * cfg.closest_range_m * port + pings[:, None] * track
+                        passing = _rays_meet_disk(sonar, cfg.altitude_m, points, points_z, other_xy, radius_m)
+                        crossing = passing[np.isfinite(passing)]
+                        count += crossing.size
+                        if crossing.size:
+                            lowest = min(lowest, float(crossing.min() - top_m))
+        return count, lowest
+
+    assert crossings(scenario.trajectory.oid_headings_deg)[0] == 0
+    count, lowest_over_top_m = crossings((90.0, 270.0))
+    assert count > 0 and lowest_over_top_m > 0.0
+
+
+ON_A_MAP = """
+name = "on-a-map"
+seed = 2
+[seabed]
+type = "heightmap"
+file = "map.npz"
+[[targets]]
+class = "cylinder"
+dims_m = [1.0, 0.3]
+position_xy_m = [0.0, 0.0]
+material = "steel"
+[trajectory]
+oid_headings_deg = [0.0]
+pass_motion = "none"
+"""
+
+
+def _map_scenario(tmp_path, size_m=(20.0, 12.0)) -> Path:
+    """A scenario on a sloped, waved heightmap of ``size_m`` (x, y) [m] at 0.25 m from (-4, -4)."""
+    from sonarsim.atomic import atomic_write_bytes
+    import io
+
+    x = np.arange(0.0, size_m[0] + 1e-9, 0.25)
+    y = np.arange(0.0, size_m[1] + 1e-9, 0.25)
+    gx, gy = np.meshgrid(x, y)
+    height = (0.05 * gx + 0.2 * np.sin(2 * np.pi * gy / 5.0)).astype(np.float32)
+    buffer = io.BytesIO()
+    np.savez(buffer, height_m=height, resolution_m=np.float32(0.25), origin_xy_m=np.array([-4.0, -4.0], np.float32))
+    atomic_write_bytes(tmp_path / "map.npz", buffer.getvalue())
+    scenario = tmp_path / "on_a_map.toml"
+    scenario.write_text(ON_A_MAP)
+    return scenario
+
+
+def test_dataset_on_a_heightmap_draws_its_scenes_on_the_files_seabed(tmp_path):
+    """``dataset --scenario`` with a heightmap seabed (refused before): every drawn scene is the file's
+    seabed around a centre drawn inside the map, less a scene's half-width, different from draw to
+    draw; the target rests on the map's height at that centre; the store renders and verifies; and a
+    store's ranges refuse the file once it has changed."""
+    from sonarsim.cli import build_parser, dataset_config_from_args, main
+    from sonarsim.errors import ConfigError
+    from sonarsim.render import SideScanRenderer
+    from sonarsim.scene import SceneRanges, sample_scene
+
+    scenario = _map_scenario(tmp_path)
+    args = build_parser().parse_args(["dataset", "--out", "unused", "--scenario", str(scenario)])
+    config = dataset_config_from_args(args)
+    ranges = config.scene
+    assert Path(ranges.heightmap_file) == (tmp_path / "map.npz").resolve()
+    x0, y0, x1, y1 = ranges.heightmap_box_m
+    assert -4.0 + 2.4 < x0 < x1 < 16.0 - 2.4 and -4.0 + 2.4 < y0 < y1 < 8.0 - 2.4
+    scenes = [sample_scene(np.random.default_rng(seed), "cone", ranges=ranges) for seed in range(6)]
+    centres = np.array([s.terrain.heightmap_centre_xy_m for s in scenes])
+    assert all(s.terrain.kind == "heightmap" for s in scenes)
+    assert ((centres >= [x0, y0]) & (centres <= [x1, y1])).all()
+    assert len({tuple(c) for c in centres}) == len(scenes)
+    batch = SideScanRenderer(config.sonar, device="cpu").build_scenes(scenes)
+    expected = [s.terrain.heightmap().sample(*c) for s, c in zip(scenes, centres)]
+    assert batch.ground_height_m == pytest.approx(np.array(expected, np.float32).ravel(), abs=1e-3)
+    assert np.ptp(batch.ground_height_m) > 0.05  # the slope and waves of the file, not a flat seabed
+
+    store = tmp_path / "store.zarr"
+    assert main(["dataset", "--scenario", str(scenario), "--out", str(store), "--targets", "2", "--views", "1",
+                 "--device", "cpu", "--no-progress"]) == 0
+    assert main(["verify", str(store), "--samples", "2", "--device", "cpu", "--no-progress"]) == 0
+
+    (tmp_path / "map.npz").write_bytes((tmp_path / "map.npz").read_bytes() + b"changed")
+    with pytest.raises(ConfigError, match="has changed since the store was made"):
+        SceneRanges.from_dict(json.loads(json.dumps(ranges.to_dict())))
+
+
+def test_dataset_refuses_a_heightmap_smaller_than_one_scene(tmp_path, capsys):
+    """A map too small to hold one scene (the terrain grid around a target) is one error line, exit 2."""
+    from sonarsim.cli import main
+
+    scenario = _map_scenario(tmp_path, size_m=(3.0, 3.0))
+    assert main(["dataset", "--scenario", str(scenario), "--out", str(tmp_path / "s.zarr"), "--targets", "1",
+                 "--device", "cpu", "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and "smaller than one scene" in err[0]
+    assert not (tmp_path / "s.zarr").exists()
+
+
 SMALL = """
 name = "small"
 seed = 4
