@@ -45,6 +45,7 @@ millisecond per view set).
 from __future__ import annotations
 
 import json
+import lzma
 import sys
 import zipfile
 import zlib
@@ -193,7 +194,7 @@ def load_feature_table(path: str | Path) -> dict[str, Any]:
     try:
         with np.load(path, allow_pickle=False) as archive:
             table = {key: archive[key] for key in archive.files}
-    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as exc:
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error, lzma.LZMAError) as exc:
         raise DatasetError(f"feature table {path} is truncated or corrupted ({type(exc).__name__}); "
                            "export it again with `python -m learn export-features`") from None
     if str(table.get("format", "")) != FEATURES_FORMAT:

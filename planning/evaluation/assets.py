@@ -42,10 +42,13 @@ torch, torch_geometric and pgmpy are imported by :func:`load_assets`, not by thi
 from __future__ import annotations
 
 import os
+import zipfile
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from ..errors import PlanningError
 
@@ -79,6 +82,50 @@ def write_manifest(root: str | os.PathLike) -> Path:
              for folder in ("classifiers", "features", "policies") for path in sorted((root / folder).glob("*"))
              if path.is_file()}
     return atomic_write_json(root / MANIFEST_NAME, {"format": MANIFEST_FORMAT, "files": files})
+
+
+def compact_npz(path: str | os.PathLike) -> int:
+    """Rewrite an ``.npz`` with LZMA instead of deflate, arrays unchanged (``scripts/ship_assets.sh``
+    calls it on every feature table before :func:`write_manifest`).
+
+    The archive keeps ``numpy.savez``'s layout (one ``NAME.npy`` member per array, in the same
+    order) and ``numpy.load`` reads it as before; only the compression of the members changes, which
+    makes the shipped feature tables smaller without moving a single value. The file is replaced
+    atomically, and only after the rewritten archive has been read back array for array.
+
+    Args:
+        path: the ``.npz`` to rewrite in place.
+
+    Returns:
+        Bytes saved (0 when the file was already LZMA-compressed and is left as it was).
+
+    Raises:
+        AssetError: the rewritten archive does not read back to the same arrays.
+    """
+    from sonarsim.atomic import atomic_write
+
+    path = Path(path)
+    with zipfile.ZipFile(path) as archive:
+        if all(info.compress_type == zipfile.ZIP_LZMA for info in archive.infolist()):
+            return 0
+    with np.load(path, allow_pickle=False) as archive:
+        arrays = {name: archive[name] for name in archive.files}
+    before = path.stat().st_size
+
+    def write(tmp: str) -> None:
+        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_LZMA) as out:
+            for name, array in arrays.items():
+                with out.open(f"{name}.npy", "w", force_zip64=True) as member:
+                    np.lib.format.write_array(member, array, allow_pickle=False)
+        with np.load(tmp, allow_pickle=False) as again:
+            same = list(again.files) == list(arrays) and all(
+                again[name].dtype == array.dtype and np.array_equal(again[name], array, equal_nan=array.dtype.kind == "f")
+                for name, array in arrays.items())
+        if not same:
+            raise AssetError(f"{display_path(path)}: the LZMA copy does not read back to the same arrays; left as it was")
+
+    atomic_write(path, write, suffix=".npz")
+    return before - path.stat().st_size
 
 
 def read_manifest(root: Path) -> dict[str, dict] | None:
