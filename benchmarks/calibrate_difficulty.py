@@ -1,6 +1,6 @@
 """Quick difficulty check of a dataset store: is one view ambiguous and are six views informative?
 
-    python benchmarks/calibrate_difficulty.py --data DIR --json benchmarks/results/difficulty_cpu.json
+    python benchmarks/calibrate_difficulty.py --data DIR --json results/performance/difficulty_cpu.json
 
 A small classifier that trains on a CPU in seconds, not the paper's networks: per-view features
 (log intensity block-averaged to 24 x 24, plus the fractions of highlight and shadow pixels and the

@@ -19,7 +19,7 @@ again after verify, with
     ``config``; ``profile``: seconds per stage.
 and ``warmup_s``: a two-target job into a throwaway store first (not in ``wall_s``), so that a fresh
 machine's kernel compilation, paid once per kernel version, is not inside the timed job (as the other
-benchmarks warm up). It prints the profile. With ``--out-dir benchmarks/results`` it regenerates benchmarks/RESULTS.md.
+benchmarks warm up). It prints the profile. Into its default ``--out-dir results/performance`` it also regenerates results/performance/README.md.
 The store goes to a temporary folder (``--store`` to choose; removed unless ``--keep``).
 """
 
@@ -36,6 +36,8 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+RESULTS = HERE.parent / "results" / "performance"
+"""Where the benchmarks' results live (results/performance/README.md is made from them)."""
 
 
 def parse_args(argv=None):
@@ -50,7 +52,7 @@ def parse_args(argv=None):
     p.add_argument("--device", choices=("cpu", "cuda"), default="cuda", help="Warp device")
     p.add_argument("--batch", type=int, default=None, help="targets per launch (None: the job's default)")
     p.add_argument("--shard-targets", type=int, default=None, help="targets per shard file (None: the default)")
-    p.add_argument("--out-dir", type=Path, default=HERE / "results", help="folder of the results JSON")
+    p.add_argument("--out-dir", type=Path, default=RESULTS, help="folder of the results JSON")
     p.add_argument("--store", type=Path, default=None, help="store directory (must not exist; default: a temporary one)")
     p.add_argument("--keep", action="store_true", help="keep the store")
     return p.parse_args(argv)
@@ -172,7 +174,7 @@ def main(argv=None) -> int:
     finally:
         if temp is not None and not args.keep:
             shutil.rmtree(temp, ignore_errors=True)
-    if args.out_dir.resolve() == (HERE / "results").resolve():
+    if args.out_dir.resolve() == RESULTS.resolve():
         runpy.run_path(str(HERE / "make_results.py"), run_name="make_results")["main"]([])
     return 0 if report.ok else 1
 

@@ -1,8 +1,8 @@
 """The dataset's difficulty check on the real classifiers: is one view ambiguous, are six informative?
 
-    python benchmarks/difficulty_check.py            # reads results/learning.json and results/evaluation.json
-    python benchmarks/difficulty_check.py --learning results/difficulty-mild/learning.json \
-        --evaluation results/difficulty-mild/evaluation.json --out benchmarks/results/difficulty_gpu_mild
+    python benchmarks/difficulty_check.py            # reads results/reproduction/learning.json and results/reproduction/evaluation.json
+    python benchmarks/difficulty_check.py --learning RUN/learning.json \
+        --evaluation RUN/evaluation.json --out results/performance/difficulty_gpu_RUN
 
 The dataset issue asks for single-view test accuracy near the paper's (0.6 to 0.8) and at least 0.9
 with all six views. This reads what ``python -m learn report`` and ``python -m planning evaluate``
@@ -15,7 +15,7 @@ given; a target classified after one view used one view, any other at least two,
 views AV at least a fraction 2 - AV of the targets stopped after one view. Their accuracy is then
 at least (acc - (AV - 1)) / (2 - AV), and over all targets the classifier's single-view accuracy on
 the first view is at least acc - (AV - 1): the accuracy that the targets with more views could have
-added at most. Writes ``benchmarks/results/difficulty_gpu.md`` and ``.json``.
+added at most. Writes ``results/performance/difficulty_gpu.md`` and ``.json``.
 """
 
 from __future__ import annotations
@@ -106,9 +106,9 @@ def calibration_verdict(rows: list[dict]) -> str:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--learning", type=Path, default=ROOT / "results" / "learning.json", help="learn report's JSON")
-    p.add_argument("--evaluation", type=Path, default=ROOT / "results" / "evaluation.json", help="planning evaluate's JSON")
-    p.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "difficulty_gpu", help="output stem (.md, .json)")
+    p.add_argument("--learning", type=Path, default=ROOT / "results" / "reproduction" / "learning.json", help="learn report's JSON")
+    p.add_argument("--evaluation", type=Path, default=ROOT / "results" / "reproduction" / "evaluation.json", help="planning evaluate's JSON")
+    p.add_argument("--out", type=Path, default=ROOT / "results" / "performance" / "difficulty_gpu", help="output stem (.md, .json)")
     args = p.parse_args(argv)
     learning, evaluation = load_json(args.learning), load_json(args.evaluation)
 

@@ -49,7 +49,7 @@ BASE_FLAGS = ["--difficulty", "easy"]
 CANDIDATES = {
     # name: flags of `python -m sonarsim dataset`, after BASE_FLAGS. The single knobs show what makes single views
     # easy; light < mild < all < strong is a ladder of every knob at once, to land inside the band.
-    # (Full retraining on mild: GMVATR + AVG 0.71 with one view but 0.85 with six; results/difficulty-mild/.)
+    # (Full retraining on mild: GMVATR + AVG 0.71 with one view but 0.85 with six; results/difficulty-mild/ at commit 09f5cb4.)
     "base": "",
     "sizes": "--size-spread 1.6",
     "pose": "--tilt-scale 3 --burial 0 0.7",

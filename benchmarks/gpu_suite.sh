@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The GPU figures of benchmarks/RESULTS.md in one call, each step's files in OUT as soon as it ends
+# The GPU figures of results/performance/README.md in one call, each step's files in OUT as soon as it ends
 # (a machine taken back mid-call still returns what was done):
 #
 #   bash benchmarks/gpu_suite.sh OUT            # dataset jobs, host staging, throughput, V-QF, GPU tests (~6 min on an H100)

@@ -5,7 +5,7 @@
 One target is one forward pass over its K views (encoder on the K images as one batch, then the
 head on the view graph), batch size 1, eval mode, no autograd, float32. The images are drawn from a
 seeded gamma distribution (the timing of these fixed-shape networks does not depend on content);
-the first 5 targets warm up and are not timed. Writes benchmarks/results/inference_cpu.md and .json.
+the first 5 targets warm up and are not timed. Writes results/performance/inference_cpu.md and .json.
 """
 
 from __future__ import annotations
@@ -47,7 +47,7 @@ def main(argv=None) -> int:
     parser.add_argument("--assets", type=Path, default=assets_dir(), help="shipped classifiers (default: the installed assets)")
     parser.add_argument("--targets", type=int, default=50, help="timed targets per model")
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="torch intra-op thread counts")
-    parser.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "results" / "inference_cpu")
+    parser.add_argument("--out", type=Path, default=Path(__file__).resolve().parents[1] / "results" / "performance" / "inference_cpu")
     args = parser.parse_args(argv)
     if args.targets < 1 or min(args.threads) < 1:
         parser.error("--targets and --threads must be >= 1")

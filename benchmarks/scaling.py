@@ -1,7 +1,7 @@
 """Scaling of dataset generation over Ray workers, and the check that every store is the same.
 
     python benchmarks/scaling.py --targets 8000 --workers 1 2 4 --device cuda --out /tmp/scaling
-    python benchmarks/scaling.py --targets 48 --workers 1 2 --device cpu --out /tmp/scaling --md benchmarks/results/scaling_cpu.md
+    python benchmarks/scaling.py --targets 48 --workers 1 2 --device cpu --out /tmp/scaling --md results/performance/scaling_cpu.md
     python benchmarks/scaling.py --targets 8000 --workers 1 2 4 --device cuda --gpus-per-worker 0.25 --live-surveys 20 --out /tmp/scaling
 
 With ``--live-surveys N`` it also runs the closed-loop survey evaluation (``planning evaluate

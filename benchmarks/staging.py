@@ -39,7 +39,8 @@ from sonarsim.dataset.layout import StoreLayout
 from sonarsim.dataset.writer import unit_folders, unit_runs, write_unit
 from sonarsim.provenance import cpu_model, provenance_record
 
-HERE = Path(__file__).resolve().parent
+RESULTS = Path(__file__).resolve().parents[1] / "results" / "performance"
+"""Where the benchmarks' results live."""
 STRATEGIES = ("per-target", "per-run")
 IMAGE_SHAPE = (120, 120)
 
@@ -53,7 +54,7 @@ def parse_args(argv=None):
     p.add_argument("--batches", type=int, default=16, help="batches staged per timing")
     p.add_argument("--repeats", type=int, default=9, help="timings per case (the median is reported)")
     p.add_argument("--seed", type=int, default=0, help="seed of the synthetic batch and units")
-    p.add_argument("--out-dir", type=Path, default=HERE / "results", help="folder of the results")
+    p.add_argument("--out-dir", type=Path, default=RESULTS, help="folder of the results")
     args = p.parse_args(argv)
     for name in ("batch_targets", "shard_targets", "views", "batches", "repeats"):
         if getattr(args, name) < 1:

@@ -1,7 +1,7 @@
 """Throughput of the batched side scan renderer, with sweeps and an Embree peer on the same rays.
 
-    python benchmarks/throughput.py --device cuda --views 48000 --batch 4096 --json benchmarks/results/cuda.json
-    python benchmarks/throughput.py --device cpu --views 24 --batch 12 --sweeps batch --embree --json benchmarks/results/cpu.json
+    python benchmarks/throughput.py --device cuda --views 48000 --batch 4096 --json results/performance/cuda.json
+    python benchmarks/throughput.py --device cpu --views 24 --batch 12 --sweeps batch --embree --json results/performance/cpu.json
 
 Measures, at the default settings (16 rays per pixel), over N views rendered in launches of B
 views (B / K scenes of K = 6 views each, as a dataset job does):

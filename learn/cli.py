@@ -118,7 +118,7 @@ def build_parser() -> argparse.ArgumentParser:
                                              "classifier accuracy by number of views and policies, mean +- SD over "
                                              "seeds, beside the paper.")
     report.add_argument("--run", required=True, help="run folder holding seed0/, seed1/, ...")
-    report.add_argument("--out", type=argtypes.path_text, default="results", help="folder for learning.md and learning.json")
+    report.add_argument("--out", type=argtypes.path_text, default="results/reproduction", help="folder for learning.md and learning.json")
 
     replot = commands.add_parser("replot", help="draw training curves again from their CSV logs",
                                  formatter_class=formatter,
@@ -193,7 +193,7 @@ def _add_headroom_parser(commands, formatter) -> None:
                                            "with encoder features), instead of --data and --split")
     headroom.add_argument("--split", choices=list(SPLITS), default="val",
                           help="split of --data (model decisions: val only)")
-    headroom.add_argument("--json", type=argtypes.path_text, required=True, help="output JSON, e.g. results/headroom.json")
+    headroom.add_argument("--json", type=argtypes.path_text, required=True, help="output JSON, e.g. results/headroom/headroom.json")
     headroom.add_argument("--batch-size", type=argtypes.positive_int, default=64, help="targets per encoder batch")
     headroom.add_argument("--device", default=default_device(), help="torch device")
     headroom.add_argument("--seed", type=argtypes.seed, default=0, help="seed of the probe's cross-validation folds")
@@ -245,11 +245,11 @@ def _add_diagnose_parser(commands, formatter) -> None:
     diagnose.add_argument("--split", choices=list(SPLITS), default="val", help="split (model decisions: val only)")
     diagnose.add_argument("--draws", type=argtypes.positive_int, default=4,
                           help="speckle-and-motion draws per heading (>= 2; draw 0 is the store's own)")
-    diagnose.add_argument("--out", default="results/diagnostic.json", help="output JSON")
+    diagnose.add_argument("--out", default="results/diagnostic/diagnostic.json", help="output JSON")
     diagnose.add_argument("--view-count", type=argtypes.positive_float, default=None,
                           help="the policy's average views per episode for the ceiling (default: vqf_average_views "
                                "of --summary)")
-    diagnose.add_argument("--summary", default="results/summary.json", help="summary JSON read for --view-count")
+    diagnose.add_argument("--summary", default="results/reproduction/summary.json", help="summary JSON read for --view-count")
     diagnose.add_argument("--work", default=None, help="folder of the per-batch feature files that a restarted run "
                                                        "reuses (default: OUT with .parts for .json)")
     diagnose.add_argument("--max-targets", type=argtypes.positive_int, default=None,

@@ -6,7 +6,7 @@ status 2; other exceptions are bugs and keep their traceback.
 
 - ``compare --policy P --features-val F --features-test F [--features-fit F] [--no-avg-features-test F]
   --json OUT``: every policy on the same test episodes, choices on val (:func:`learn.paired.compare`).
-- ``summary --runs DIR... --out results/summary.json`` (:mod:`learn.summary`).
+- ``summary --runs DIR... --out results/reproduction/summary.json`` (:mod:`learn.summary`).
 - ``select-policy --candidates A.pt B.pt ... --out vqf-KIND.pt``: of V-QF runs that differ only in
   their options (Double DQN, n-step, posterior input), keep the one with the highest validation
   return (ties: the first listed), copied with its sidecar, which then names the candidates and
@@ -51,11 +51,11 @@ def add_compare_commands(subparsers: Any) -> None:
     compare.add_argument("--device", default=default_device(), help="torch device")
 
     summary = subparsers.add_parser(
-        "summary", help="results/summary.json from the pipeline's seed folders", formatter_class=formatter,
+        "summary", help="results/reproduction/summary.json from the pipeline's seed folders", formatter_class=formatter,
         description="Pool the paired comparisons and evaluations of every training seed into one JSON "
                     "(layout: learn.summary).")
     summary.add_argument("--runs", nargs="+", required=True, help="run folders holding seedS/ (or seedS/ folders)")
-    summary.add_argument("--out", type=argtypes.path_text, default="results/summary.json", help="output JSON")
+    summary.add_argument("--out", type=argtypes.path_text, default="results/reproduction/summary.json", help="output JSON")
     summary.add_argument("--model", default="gmvatr-avg", help="classifier whose V-QF the summary is about")
     summary.add_argument("--resamples", type=argtypes.positive_int, default=10_000, help="bootstrap resamples")
     summary.add_argument("--seed", type=argtypes.seed, default=0, help="seed of the bootstrap")

@@ -1,4 +1,4 @@
-"""``python -m learn diagnose``: the diagnostic before any policy (``results/diagnostic.json``).
+"""``python -m learn diagnose``: the diagnostic before any policy (``results/diagnostic/diagnostic.json``).
 
 Every target of a split is rendered again, each of its K headings with ``draws`` independent
 speckle-and-motion draws, the scene (terrain, target, pose, materials) fixed
@@ -202,7 +202,7 @@ def diagnose(checkpoint: str | Path, data: str | Path, *, split: str = "val", dr
             ``target_index``), or None.
 
     Returns:
-        The keys of ``results/diagnostic.json`` but the provenance record.
+        The keys of ``results/diagnostic/diagnostic.json`` but the provenance record.
     """
     from .checkpoint import load_checkpoint
     from .data import view_angles_rad

@@ -1,6 +1,6 @@
 """The learning results of a training run as tables: classifiers by number of views, and policies.
 
-``python -m learn report --run RUN --out results/`` reads what ``scripts/train_classifiers.sh`` and
+``python -m learn report --run RUN --out results/reproduction/`` reads what ``scripts/train_classifiers.sh`` and
 ``scripts/train_policies.sh`` wrote under ``RUN/seedS/`` (for every seed S found):
 
 - ``{model}.test.json`` (``python -m learn evaluate``; ``sv-or.test.json`` is SV fused by max) and

@@ -1,6 +1,6 @@
-"""``results/summary.json``: the learning claims of a run, machine-readable.
+"""``results/reproduction/summary.json``: the learning claims of a run, machine-readable.
 
-``python -m learn summary --runs DIR... --out results/summary.json`` reads training-seed folders
+``python -m learn summary --runs DIR... --out results/reproduction/summary.json`` reads training-seed folders
 (each DIR is a run folder holding ``seedS/`` folders, or one ``seedS/`` folder itself) as the
 pipeline (``scripts/pipeline.sh``) leaves them:
 

@@ -7,9 +7,9 @@ Example (the paper's exhaustive baseline, 3 seeds x 100 surveys, a few seconds):
 
 Every row of the paper's Tables I and II from the shipped checkpoints (``planning.evaluation.experiment``)::
 
-    python -m planning evaluate --preset paper --seeds 3 --surveys 100 --out results/
-    python -m planning evaluate --preset authors-code --out results/   # into results/authors-code/
-    python -m planning evaluate --views live --seeds 1 --surveys 2 --out results/   # rendered live
+    python -m planning evaluate --preset paper --seeds 3 --surveys 100 --out results/reproduction/
+    python -m planning evaluate --preset authors-code --out results/reproduction/   # into results/reproduction/authors-code/
+    python -m planning evaluate --views live --seeds 1 --surveys 2 --out live/   # rendered live
 
 Bad input prints one line ``error: ...`` to stderr and exits 2, without a traceback.
 """
@@ -122,7 +122,7 @@ def _add_evaluate(commands, formatter) -> None:
     evaluate.add_argument("--seeds", type=int, default=3, help="number of seeds: --seed, --seed + 1, ...")
     evaluate.add_argument("--surveys", type=int, default=100, help="surveys per seed")
     evaluate.add_argument("--seed", type=argtypes.seed, default=0, help="first seed")
-    evaluate.add_argument("--out", type=argtypes.path_text, default="results", help="results folder (made if missing)")
+    evaluate.add_argument("--out", type=argtypes.path_text, default="results/reproduction", help="results folder (made if missing)")
     evaluate.add_argument("--assets", default=str(default_assets_dir()),
                           help="folder of classifiers/, features/ and policies/")
     evaluate.add_argument("--strategy", choices=["asr", "sr", "both"], default="asr",

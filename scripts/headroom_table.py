@@ -1,8 +1,8 @@
 """One Markdown table of several "which side" headroom reports (``python -m learn headroom --json``).
 
-    python scripts/headroom_table.py --run physical=results/headroom-cpu/physical.json \
-        --run easy=results/headroom-cpu/easy.json --stats physical=results/headroom-cpu/physical.stats.json \
-        --title "..." --out results/headroom-cpu/README.md
+    python scripts/headroom_table.py --run physical=results/headroom/physical.json \
+        --run easy=results/headroom/easy.json --stats physical=results/headroom/physical.stats.json \
+        --title "..." --out results/headroom/README.md
 
 Every number comes from the JSON files named (headroom reports and, optionally, the store
 statistics of ``benchmarks/physics_stats.py``); the table says which commit, device and date made

@@ -3,7 +3,7 @@
 # evaluation reads), then print the folder's size against the 15 MB budget.
 #
 #   bash scripts/ship_assets.sh runs/full/seed0
-#   PLOTS=0 bash scripts/ship_assets.sh runs/full/seed0 /tmp/assets   # another folder, no curves drawn
+#   bash scripts/ship_assets.sh runs/full/seed0 /tmp/assets        # another folder
 #   KINDS="gmvatr-avg gmvatr view-gcn" bash scripts/ship_assets.sh RUN/seed1 /tmp/a1   # some classifiers only
 set -euo pipefail
 SRC=${1:?usage: bash scripts/ship_assets.sh RUN/seedS [DEST]}
@@ -29,8 +29,10 @@ for kind in gmvatr-avg gmvatr view-gcn; do
 done
 # The SV classifier's survey-view bank (`planning survey-views`), where the run has one
 if [ -f "$SRC/features/sv.survey-views.npz" ]; then cp "$SRC/features/sv.survey-views.npz" "$DEST/features/"; fi
-# The curves are drawn here from the CSV logs (the GPU machine may lack matplotlib).
-[ "${PLOTS:-1}" = 0 ] || python -m learn replot "$DEST"/classifiers/*.train-log.csv $(ls "$DEST"/policies/*.train-log.csv 2>/dev/null)
+# The feature tables' members LZMA-compressed (the same arrays, a smaller repository); no training
+# curves are shipped: `python -m learn replot assets/*/*.train-log.csv` draws them from the logs.
+python -c 'import sys; from planning.evaluation.assets import compact_npz; [compact_npz(p) for p in sys.argv[1:]]' \
+  "$DEST"/features/*.test-features.npz
 # The SHA-256 of every file (sidecars included): planning refuses a file edited after this.
 python -c 'import sys; from planning.evaluation.assets import write_manifest; write_manifest(sys.argv[1])' "$DEST"
 bytes=$(du -sb "$DEST" | cut -f1)

@@ -90,7 +90,7 @@ def resolve_device(name: str | None) -> str:
 
 def terrain_query_for(physics_version: str) -> str:
     """How rays find the terrain by default: the grid walk for the physical model (on the CPU about
-    twice as fast as the BVH; on an H200 2.7 times, benchmarks/RESULTS.md), the BVH for the legacy
+    twice as fast as the BVH; on an H200 2.7 times, results/performance/README.md), the BVH for the legacy
     model, whose stores keep their bytes (``SideScanRenderer(terrain_query=...)``)."""
     return "bvh" if physics_version == "legacy" else "heightfield"
 

@@ -3,7 +3,7 @@ in a second with the estimate, not after hours or a MemoryError.
 
 The estimates are deliberately optimistic (the job surely needs at least this much), so a refusal
 is never wrong; a job that passes may still need more. Rates are the measured ones recorded in
-``benchmarks/RESULTS.md`` (120 x 120 views at 16 rays per pixel). Imports neither Warp nor torch.
+``results/performance/README.md`` (120 x 120 views at 16 rays per pixel). Imports neither Warp nor torch.
 """
 
 from __future__ import annotations

@@ -142,14 +142,14 @@ class SceneRanges:
 
 DIFFICULTY_PRESETS: dict[str, SceneRanges] = {
     # The first ranges (SceneRanges()'s defaults, on which assets/ was trained): one view already
-    # tells the class at 0.89 to 0.95 (benchmarks/results/difficulty_gpu.md).
+    # tells the class at 0.89 to 0.95 (results/performance/difficulty_gpu.md).
     "easy": SceneRanges(),
     # Chosen by training SV and GMVATR + AVG on candidate stores (benchmarks/difficulty_sweep.py,
     # candidate light-snr-10): the ranges widened a little, and every view's noise level drawn
     # log-uniformly over 3.4 decades, so that about 30% of the passes bury the highlight in
     # noise while most of a target's six are clear. At full size the graph classifiers score 0.74
     # to 0.76 with one view and 0.96 with six, SV 0.84 and 0.96 (results/difficulty-calibrated/;
-    # the 4,000-target sweep: benchmarks/results/difficulty_sweep_gpu.md).
+    # the 4,000-target sweep: results/performance/difficulty_sweep_gpu.md).
     "calibrated": SceneRanges(size_spread=1.15, tilt_scale=1.5, burial_fraction=(0.0, 0.48), terrain_amplitude_scale=1.5,
                               mu_jitter=(0.45, 1.6), view_noise_level=(0.004, 10.0)),
     # The physical model's scenes: 3-D resting poses, seabed types with ripples and stones, a
@@ -164,7 +164,7 @@ DIFFICULTY_PHYSICS = {"easy": "legacy", "calibrated": "legacy", "physical": "phy
 DEFAULT_DIFFICULTY = "physical"
 """The preset of ``DatasetConfig``'s and ``sonarsim dataset``'s default ranges (and, through
 ``difficulty_sonar_config``, sonar model). Chosen on the validation split of a full 8,000 x 6 store
-with GMVATR + AVG trained on one H200 under physics version 'physical' (results/physics-gpu): one view
+with GMVATR + AVG trained on one H200 under physics version 'physical' (results/headroom/store-8000): one view
 0.867, six views 0.993, the shadow/seabed contrast at least 6 dB in every view, no per-view noise
 lottery. ``calibrated`` reached 0.76 and 0.87 to 0.90 only through that lottery
 (results/difficulty-calibrated). Version 'physical-2' (``SonarConfig.physical()`` now) is measured by

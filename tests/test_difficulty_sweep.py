@@ -62,7 +62,7 @@ def test_collect_names_what_is_missing(tmp_path):
         difficulty_sweep.main(["--out", str(tmp_path), "--only", "noisy", "--collect"])
 
 
-#: The ranges of the candidate the GPU sweep judged in the band (benchmarks/results/difficulty_sweep_gpu.md,
+#: The ranges of the candidate the GPU sweep judged in the band (results/performance/difficulty_sweep_gpu.md,
 #: row light-snr-10: --size-spread 1.15 --tilt-scale 1.5 --burial 0 0.48 --terrain-amplitude-scale 1.5
 #: --mu-jitter 0.45 1.6 --view-noise 0.004 10 on the easy ranges).
 JUDGED_LIGHT_SNR_10 = dict(size_spread=1.15, tilt_scale=1.5, burial_fraction=(0.0, 0.48), terrain_amplitude_scale=1.5,

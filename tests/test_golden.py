@@ -52,7 +52,7 @@ GOLDEN_RENDER_ARRAYS = "f59d2bc0e5fa11d75438dd953652374cd53272afceeff57f48430236
 # models, all at their legacy values here); Table I's Single Pass LM row is classified from the
 # survey line's own crop (assets/features/sv.survey-views.npz) instead of an OID view; the tables
 # then changed with the models: assets/ was trained again on the physical default
-# (results/three-seeds-h100/), so every table row moved.
+# (results/reproduction/), so every table row moved.
 GOLDEN_STORE_CONFIG = "472e215379d379c3e2e4f93c9fb65487fa4d37eb05968eec61cacc13522f907a"
 GOLDEN_RENDER = "ea77ad21089f2555222049b76657c44aa354b91e0d1f6ad7f80d51c2b5f9e60f"
 GOLDEN_TABLES = {

@@ -74,11 +74,11 @@ def test_small_evaluation_on_the_shipped_assets(shipped_run):
 
 
 def test_committed_tables_were_made_from_the_shipped_files():
-    """results/evaluation.json names every shipped file with its current hash."""
-    record = json.loads((REPO_ROOT / "results" / "evaluation.json").read_text())
+    """results/reproduction/evaluation.json names every shipped file with its current hash."""
+    record = json.loads((REPO_ROOT / "results" / "reproduction" / "evaluation.json").read_text())
     layout = AssetLayout(ASSETS)
     assert record["surveys_per_seed"] == 100 and len(record["seeds"]) == 3
     for name, info in record["assets"]["files"].items():
         path = layout.root / name
-        assert path.is_file(), f"results/evaluation.json names {name}, which assets/ lacks"
+        assert path.is_file(), f"results/reproduction/evaluation.json names {name}, which assets/ lacks"
         assert file_sha256(path) == info["sha256"], f"{name} changed since results/ was made"

@@ -331,3 +331,67 @@ def test_no_module_over_600_lines():
 def test_no_function_over_80_lines():
     """Every function outside tests/ stays at or under 80 lines."""
     assert [line for path in _code_files() for line in _long_functions(path)] == []
+
+
+#: The tracked tree's budget (the lean-repository issue): code, docs, results and the shipped assets.
+MAX_TRACKED_BYTES = 16 * 2**20
+#: Folders whose files must not be byte copies of another tracked file: results record what a
+#: command wrote once, assets are shipped once; a figure shown in the docs lives in docs/images/.
+NO_COPIES_UNDER = ("results/", "assets/")
+
+
+def _tracked_files() -> list[str] | None:
+    """Paths of the tracked files present in the work tree, or None outside a git checkout."""
+    try:
+        done = subprocess.run(["git", "ls-files", "-z"], cwd=REPO_ROOT, capture_output=True, timeout=60)
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    if done.returncode != 0:
+        return None
+    return [name for name in done.stdout.decode().split("\0") if name and (REPO_ROOT / name).is_file()]
+
+
+def _byte_copies(root: Path, names: list[str]) -> list[tuple[str, str]]:
+    """Pairs of files with the same bytes where at least one lies under :data:`NO_COPIES_UNDER`."""
+    import hashlib
+
+    first: dict[tuple[int, str], str] = {}
+    pairs = []
+    for name in sorted(names):
+        path = root / name
+        key = (path.stat().st_size, hashlib.sha256(path.read_bytes()).hexdigest())
+        if key in first and (name.startswith(NO_COPIES_UNDER) or first[key].startswith(NO_COPIES_UNDER)):
+            pairs.append((first[key], name))
+        first.setdefault(key, name)
+    return pairs
+
+
+def test_byte_copy_scan_finds_a_copy(tmp_path):
+    """The scan below reports a results file that repeats a shipped asset, and nothing else."""
+    for name, data in {"assets/a.json": b"{}", "results/r/a.json": b"{}", "results/r/b.json": b"[]",
+                       "docs/x.md": b"x", "learn/y.md": b"x"}.items():
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / name).write_bytes(data)
+    names = [p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*") if p.is_file()]
+    assert _byte_copies(tmp_path, names) == [("assets/a.json", "results/r/a.json")]
+
+
+def test_no_byte_copies_under_results_and_assets():
+    """No file under results/ or assets/ has the same bytes as another tracked file (a sidecar shipped
+    in assets/ is not copied into results/, a docs figure is not kept twice)."""
+    names = _tracked_files()
+    if names is None:
+        names = [p.relative_to(REPO_ROOT).as_posix() for folder in NO_COPIES_UNDER
+                 for p in (REPO_ROOT / folder).rglob("*") if p.is_file() and "__pycache__" not in p.parts]
+    assert _byte_copies(REPO_ROOT, names) == []
+
+
+def test_tracked_tree_is_at_most_16_mib():
+    """The files git tracks (``git ls-files``) add up to at most 16 MiB."""
+    names = _tracked_files()
+    if names is None:
+        pytest.skip("not a git checkout")
+    sizes = sorted(((REPO_ROOT / name).stat().st_size, name) for name in names)
+    total = sum(size for size, _ in sizes)
+    assert total <= MAX_TRACKED_BYTES, (f"tracked files hold {total / 2**20:.2f} MiB, over 16 MiB; largest: "
+                                        + ", ".join(f"{name} ({size / 2**20:.2f} MiB)" for size, name in sizes[-5:]))

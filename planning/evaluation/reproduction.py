@@ -150,7 +150,7 @@ def _policy_fact(record: dict[str, Any], key: str, method: dict[str, Any], metri
             return ("one view in both; ours is the contact's crop of the survey line's swath (HFB 10 m, at the "
                     "target's across-track range, the swath's resolution; planning.survey_views), as the paper's; "
                     "near nadir and at steep grazing the crops are least like the 3 m / 12 m OID views the "
-                    "classifier was trained on (benchmarks/results/survey_views_cpu.md)")
+                    "classifier was trained on (results/performance/survey_views_cpu.md)")
         return ("one view in both; ours is the closest OID leg's view at HFB 3 m and 12 m range standing for the "
                 "survey-line image, which the dataset does not hold, so this row is an upper bound for a single pass")
     if policy == "exh":

@@ -15,7 +15,7 @@ the 50 m edge), the survey's height from bottom (10 m) and the swath's resolutio
   aspect); a contact reads its target's row at the bin of its across-track distance. Made by::
 
       python -m planning survey-views --out assets/features/sv.survey-views.npz \\
-          --report benchmarks/results/survey_views_cpu.md [--rows 200] [--device cuda]
+          --report results/performance/survey_views_cpu.md [--rows 200] [--device cuda]
 
   which also writes the accuracy by range bin beside the OID views' (:func:`accuracy_report`).
 

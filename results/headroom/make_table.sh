@@ -1,11 +1,11 @@
 #!/usr/bin/env bash
 # Regenerates README.md here from the JSON reports beside it (the project installed, the README's
-# first command): bash results/headroom-three-seeds/make_table.sh, from the repository root. The
+# first command): bash results/headroom/make_table.sh, from the repository root. The
 # reports: python -m learn headroom --checkpoint RUN/seedS/classifiers/gmvatr-avg.pt \
 #   --features RUN/seedS/features/gmvatr-avg.val-features.npz --json $R/gmvatr-avg.seedS.val.json --device cpu
-# with RUN the three-seed run of results/three-seeds-h100/ (its classifiers and validation tables).
+# with RUN the three-seed run of results/reproduction/ (its classifiers and validation tables).
 set -euo pipefail
-R=results/headroom-three-seeds
+R=results/headroom
 python scripts/headroom_table.py \
  --run "seed 0=$R/gmvatr-avg.seed0.val.json" \
  --run "seed 1=$R/gmvatr-avg.seed1.val.json" \

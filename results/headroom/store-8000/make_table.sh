@@ -1,11 +1,13 @@
 #!/usr/bin/env bash
 # Regenerates README.md here from the JSON reports beside it, with the project installed (the
-# README's first command): bash results/physics-gpu/make_table.sh, from the repository root.
-# The reports come from `bash scripts/physics_pipeline.sh OUT` on one GPU (pipeline.log says when,
-# on which device and commit); the CPU-scale run beside it is results/headroom-cpu.
+# README's first command): bash results/headroom/store-8000/make_table.sh, from the repository root.
+# The reports come from `bash scripts/physics_pipeline.sh OUT` on one GPU (each report's provenance
+# says when, on which device and commit); the CPU-scale run beside it is read from the repository's
+# history (results/headroom-cpu/ at commit 09f5cb4).
 set -euo pipefail
-R=results/physics-gpu
-C=results/headroom-cpu
+R=results/headroom/store-8000
+C=$(mktemp -d); trap 'rm -rf "$C"' EXIT
+for f in physical-e40full.headroom.json physical.stats.json; do git show "09f5cb4:results/headroom-cpu/$f" > "$C/$f"; done
 python scripts/headroom_table.py \
  --run "physical, 8,000 x 6, GPU, 39 of 40 epochs=$R/headroom.json" \
  --run "physical, 2,000 x 6, CPU, 40 epochs=$C/physical-e40full.headroom.json" \
