@@ -1,6 +1,6 @@
 """Signal-to-noise statistics of a dataset store: is difficulty a noise lottery, are shadows seen?
 
-    python benchmarks/physics_stats.py --data /tmp/store --json results/physical/stats.json --max-targets 2000
+    python benchmarks/physics_stats.py --data /tmp/store --json RUN/stats.json --max-targets 2000
 
 For every view of (a seeded sample of) the store's targets:
   - the target highlight's signal-to-noise ratio, 10 log10(highlight / noise floor) [dB], with the

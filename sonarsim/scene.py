@@ -148,7 +148,7 @@ DIFFICULTY_PRESETS: dict[str, SceneRanges] = {
     # candidate light-snr-10): the ranges widened a little, and every view's noise level drawn
     # log-uniformly over 3.4 decades, so that about 30% of the passes bury the highlight in
     # noise while most of a target's six are clear. At full size the graph classifiers score 0.74
-    # to 0.76 with one view and 0.96 with six, SV 0.84 and 0.96 (results/difficulty-calibrated/;
+    # to 0.76 with one view and 0.96 with six, SV 0.84 and 0.96 (results/difficulty-calibrated/ at commit 09f5cb4;
     # the 4,000-target sweep: results/performance/difficulty_sweep_gpu.md).
     "calibrated": SceneRanges(size_spread=1.15, tilt_scale=1.5, burial_fraction=(0.0, 0.48), terrain_amplitude_scale=1.5,
                               mu_jitter=(0.45, 1.6), view_noise_level=(0.004, 10.0)),
@@ -167,7 +167,7 @@ DEFAULT_DIFFICULTY = "physical"
 with GMVATR + AVG trained on one H200 under physics version 'physical' (results/headroom/store-8000): one view
 0.867, six views 0.993, the shadow/seabed contrast at least 6 dB in every view, no per-view noise
 lottery. ``calibrated`` reached 0.76 and 0.87 to 0.90 only through that lottery
-(results/difficulty-calibrated). Version 'physical-2' (``SonarConfig.physical()`` now) is measured by
+(results/difficulty-calibrated/ at commit 09f5cb4). Version 'physical-2' (``SonarConfig.physical()`` now) is measured by
 ``scripts/physics_study.sh`` (docs/physics.md)."""
 
 
