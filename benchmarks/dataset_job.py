@@ -1,6 +1,6 @@
 """The whole dataset job, timed: ``generate_dataset`` into a fresh store, then ``verify`` of it.
 
-    python benchmarks/dataset_job.py --targets 8000 --views 6 --device cuda --out-dir benchmarks/results
+    python benchmarks/dataset_job.py --targets 8000 --views 6 --device cuda --out-dir results/performance
     python benchmarks/dataset_job.py --targets 40 --views 6 --device cpu --out-dir /tmp/bench   # a small CPU run
     python benchmarks/dataset_job.py --targets 8000 --views 6 --device cuda --difficulty physical   # another preset
 

@@ -7,7 +7,7 @@
 #   DEVICE=cpu TARGETS=8 THROUGHPUT_VIEWS=12 THROUGHPUT_BATCH=12 VQF_SECONDS=10 bash benchmarks/gpu_suite.sh /tmp/s   # a CPU smoke run
 #
 # OUT/suite.log says when each step began and ended and its exit status; OUT/<step>.log is the
-# step's output. Copy the JSON files into benchmarks/results and run benchmarks/make_results.py.
+# step's output. Copy the JSON files into results/performance and run benchmarks/make_results.py.
 # On a copied tree without .git, set GIT_COMMIT so that the JSON files name the commit.
 set -uo pipefail
 OUT=${1:?usage: gpu_suite.sh OUT [swath]}

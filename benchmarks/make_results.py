@@ -2,7 +2,7 @@
 
     python benchmarks/make_results.py            # reads results/performance/*.json
 
-Nothing in RESULTS.md is typed by hand: every number comes from a results file, with the device,
+Nothing in that README is typed by hand: every number comes from a results file, with the device,
 commit and date that produced it.
 """
 

@@ -1,7 +1,7 @@
 """Survey-geometry side scan throughput: the paper's whole lawnmower, and a 100 m segment of a line.
 
-    python benchmarks/swath.py --device cuda --out benchmarks/results      # swath_gpu.json
-    python benchmarks/swath.py --device cpu --out benchmarks/results --segment-only   # swath_cpu.json
+    python benchmarks/swath.py --device cuda --out results/performance      # swath_gpu.json
+    python benchmarks/swath.py --device cpu --out results/performance --segment-only   # swath_cpu.json
 
 Measures, at the renderer's defaults (50 m range, 10 m height from bottom, 2 m/s, 5 cm bins,
 2 rays per bin, vehicle motion, 16 random targets):
@@ -16,7 +16,7 @@ Measures, at the renderer's defaults (50 m range, 10 m height from bottom, 2 m/s
   ``versions``), the config.
 
 Results go to ``OUT/swath_<gpu|cpu>.json``, written as each part finishes, and a Markdown section
-``OUT/swath_<gpu|cpu>.md`` that ``benchmarks/make_results.py`` includes in RESULTS.md.
+``OUT/swath_<gpu|cpu>.md`` that ``benchmarks/make_results.py`` includes in results/performance/README.md.
 """
 
 from __future__ import annotations
@@ -33,7 +33,8 @@ from pathlib import Path
 def parse_args(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--device", choices=("cpu", "cuda"), default="cuda", help="Warp device")
-    p.add_argument("--out", type=Path, default=Path("benchmarks/results"), help="folder of swath_<gpu|cpu>.json")
+    p.add_argument("--out", type=Path, default=Path(__file__).resolve().parents[1] / "results" / "performance",
+                   help="folder of swath_<gpu|cpu>.json")
     p.add_argument("--segment-only", action="store_true", help="skip the whole survey (CPU)")
     p.add_argument("--seed", type=int, default=0, help="survey seed")
     p.add_argument("--store-dir", type=Path, default=None, help="where the survey store is written (default: a temporary folder, removed)")
@@ -49,7 +50,7 @@ def _peak_memory(device) -> int:
 
 
 def markdown(record: dict) -> str:
-    """The RESULTS.md section of one run."""
+    """The results/performance/README.md section of one run."""
     def cell(value, digits=1):
         return "-" if value is None else f"{value:,.{digits}f}"
 

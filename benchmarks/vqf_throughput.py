@@ -1,6 +1,6 @@
 """V-QF gradient steps per second on one device, alone and with several runs sharing it.
 
-    python benchmarks/vqf_throughput.py --device cuda --seconds 60 --concurrency 1 3 9 --groups 9 --out benchmarks/results
+    python benchmarks/vqf_throughput.py --device cuda --seconds 60 --concurrency 1 3 9 --groups 9 --out results/performance
 
 Each run is :func:`learn.dqn.train_dqn` at the pipeline's settings (256 environments, 8 gradient
 steps per iteration, batch 1024; ``--flags`` adds a variant's options, e.g. ``--double --n-step 3``)
@@ -166,7 +166,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--groups", type=int, nargs="*", default=[],
                         help="runs at once in one process, as one batched group (learn.dqn_group)")
     parser.add_argument("--flags", default="", help="variant options, e.g. '--double --n-step 3'")
-    parser.add_argument("--out", default="benchmarks/results", help="folder for the JSON and Markdown")
+    parser.add_argument("--out", default=str(Path(__file__).resolve().parents[1] / "results" / "performance"),
+                        help="folder for the JSON and Markdown")
     parser.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     parser.add_argument("--seed", type=int, default=0, help=argparse.SUPPRESS)
     parser.add_argument("--group", type=int, default=1, help=argparse.SUPPRESS)
