@@ -9,7 +9,7 @@
 #
 # Needs only warp, zarr and torch beside the project (no trimesh, no gymnasium). OUT/suite.log says
 # when each job began and ended and its exit status; OUT/<job>.log is its output. Copy the JSON
-# files into benchmarks/results and run benchmarks/make_results.py and benchmarks/performance_plot.py.
+# files into results/performance and run benchmarks/make_results.py and benchmarks/performance_plot.py.
 # On a copied tree without .git, set GIT_COMMIT so that the JSON files name the commit.
 set -uo pipefail
 OUT=${1:?usage: gpu_suite.sh OUT}

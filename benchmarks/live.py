@@ -1,6 +1,6 @@
 """The closed loop live: ``planning evaluate --views live`` end to end, timed.
 
-    python benchmarks/live.py --device cuda --seeds 3 --surveys 100 --out benchmarks/results
+    python benchmarks/live.py --device cuda --seeds 3 --surveys 100 --out results/performance
     python benchmarks/live.py --device cpu --seeds 1 --surveys 1 --target-count 2 \\
         --live-rays-per-bin 1 --live-along-track-rays 1 --out /tmp/live     # a CPU smoke run
 
@@ -95,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--live-along-track-rays", type=int, default=None, help="unset: the training data's")
     parser.add_argument("--compare-unbatched", action="store_true",
                         help="also run unbatched and record whether the tables are byte-identical")
-    parser.add_argument("--out", default="benchmarks/results", help="folder for live_<gpu>.json")
+    parser.add_argument("--out", default="results/performance", help="folder for live_<gpu>.json")
     args = parser.parse_args(argv)
     if args.seeds < 1 or args.surveys < 1:
         print("error: --seeds and --surveys must be >= 1", file=sys.stderr)

@@ -21,7 +21,7 @@ from pathlib import Path
 
 def parse_args(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--results", type=Path, default=Path("benchmarks/results"), help="folder of the JSON files")
+    p.add_argument("--results", type=Path, default=Path("results/performance"), help="folder of the JSON files")
     p.add_argument("--gpu", default="h100", help="the files' device name (throughput_<gpu>.json, ...)")
     p.add_argument("--out", type=Path, required=True, help="the PNG to write")
     return p.parse_args(argv)
