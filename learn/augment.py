@@ -190,11 +190,11 @@ class SonarRandAugment(nn.Module):
         mean = x.mean(dim=(-2, -1), keepdim=True).clamp_min(1e-6)
         gamma = torch.exp(chosen("gamma") * signed(0.4))
         x = mean * (x / mean).pow(gamma)
-        drew_speckle = chosen("speckle")
-        if bool(drew_speckle.any()):
-            looks = torch.full_like(x, 4.0 / magnitude**2)
-            speckle = torch.distributions.Gamma(looks, looks).sample()  # mean 1, variance 1/L
-            x = x * torch.where(drew_speckle > 0, speckle, torch.ones_like(x))
+        # Every operation is computed for the whole batch and masked, even where no image drew it: a
+        # test of whether any did would make the host wait for the device at every step.
+        looks = torch.full_like(x, 4.0 / magnitude**2)
+        speckle = torch.distributions.Gamma(looks, looks).sample()  # mean 1, variance 1/L
+        x = x * torch.where(chosen("speckle") > 0, speckle, torch.ones_like(x))
         level = mean  # noise_reference 'mean': as configs written before the field were trained
         if cfg.noise_reference == "median":  # the seabed's level: glints do not raise the noise
             level = x.flatten(-2).median(dim=-1).values[..., None, None].clamp_min(1e-6)
@@ -216,9 +216,7 @@ class SonarRandAugment(nn.Module):
 
     @staticmethod
     def _blur(x: torch.Tensor, sigma_px: torch.Tensor) -> torch.Tensor:
-        """Per-image separable Gaussian blur; sigma 0 leaves an image unchanged."""
-        if not bool((sigma_px > 0).any()):
-            return x
+        """Per-image separable Gaussian blur; sigma 0 leaves an image unchanged (a unit kernel)."""
         radius = 3
         offsets = torch.arange(-radius, radius + 1, device=x.device, dtype=x.dtype)
         safe_sigma = sigma_px.clamp_min(1e-3)[:, None]
@@ -236,9 +234,8 @@ class SonarRandAugment(nn.Module):
     @staticmethod
     def _warp(x: torch.Tensor, translate: torch.Tensor, stretch: torch.Tensor, magnitude: float,
               along_track_axis: int) -> torch.Tensor:
-        """Per-image translation and along-track stretch in one resampling."""
-        if not bool(((translate > 0) | (stretch > 0)).any()):
-            return x
+        """Per-image translation and along-track stretch in one resampling (the identity map where
+        neither was drawn)."""
         count, device = x.shape[0], x.device
         shift = (torch.rand(count, 2, device=device) * 2 - 1) * 0.16 * magnitude * translate[:, None]
         scale = 1.0 + (torch.rand(count, device=device) * 2 - 1) * 0.10 * magnitude * stretch

@@ -270,7 +270,13 @@ class TrainConfig:
     """train each subgraph with its views in a random capture order, so the AVG's slot inputs
     i, j see every order a survey can produce"""
     mixed_precision: bool = True
-    """fp16 autocast with a gradient scaler, on CUDA only (authors: fp16)"""
+    """autocast to ``autocast_dtype``, on CUDA only (authors: fp16)"""
+    autocast_dtype: str = "float16"
+    """dtype of the autocast regions with ``mixed_precision``: float16 (with a gradient scaler, as
+    the authors) or bfloat16 (no scaler: float32's exponent range)"""
+    channels_last: bool = False
+    """keep the encoder's weights and input images in channels-last memory layout (tensor-core
+    convolutions on CUDA prefer it)"""
     seed: int = 0
     """seed of random, numpy and torch"""
     device: str = "cpu"
@@ -340,6 +346,8 @@ class TrainConfig:
             raise ConfigError(f"--workers must be >= 0 (got {self.workers})")
         if self.save_dtype not in ("float16", "float32"):
             raise ConfigError(f"--save-dtype must be float16 or float32 (got {self.save_dtype})")
+        if self.autocast_dtype not in ("float16", "bfloat16"):
+            raise ConfigError(f"autocast_dtype must be float16 or bfloat16 (got {self.autocast_dtype!r})")
         if self.cpt_split not in ("train", "val"):
             raise ConfigError(f"cpt_split must be train or val (got {self.cpt_split})")
         if self.max_targets is not None and self.max_targets < 1:

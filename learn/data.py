@@ -351,6 +351,12 @@ class ViewStackDataset(Dataset):
         state["_images"] = None  # worker processes reopen the store
         return state
 
+    def all_images(self) -> np.ndarray:
+        """Every target's raw views: [n, K, H, W] in the store's dtype (the preloaded array, or one read)."""
+        if self._preloaded is not None:
+            return self._preloaded
+        return read_rows(open_store(self.path)["images"], self.indices, self.path)
+
     def view_images(self, item: int) -> np.ndarray:
         """Raw views of the item-th target of the split: [K, H, W] in the store's dtype."""
         if self._preloaded is not None:

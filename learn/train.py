@@ -9,8 +9,12 @@ view) and encoded once; then, by model kind:
 - ``sv``: cross entropy of every view on its own;
 - ``imvp``: cross entropy of the shape head (class) plus that of the volume head (volume bin).
 
-AdamW at the authors' learning rate and batch size, optional cosine decay, fp16 autocast with a
-gradient scaler on CUDA. After each epoch the validation split's balanced accuracy (mean over view
+AdamW at the authors' learning rate and batch size, optional cosine decay, autocast on CUDA (fp16
+with a gradient scaler, as the authors, or bf16 without one; ``autocast_dtype``). With ``preload``
+the training split sits in device memory (:class:`learn.resident.ResidentSplit`); the data order
+is :func:`learn.resident.epoch_batches` either way, and a step waits for the device only at the
+epoch's end. The parts of a run (:func:`prepare_run`, :func:`train_step`, :class:`RunProgress`)
+are the ones :mod:`learn.train_group` interleaves for several runs in one process. After each epoch the validation split's balanced accuracy (mean over view
 counts of the accuracy over all subsets) selects the best weights; the test split is evaluated
 once, at the end, with those weights rounded to the saved precision. For IMVP the Bayes net's CPTs
 are then fitted from the predictions on ``cpt_split``.
@@ -35,6 +39,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 from torch.utils.data import DataLoader
+from torch.utils.data.sampler import Sampler
 
 from sonarsim.atomic import atomic_write_text, written_together
 from sonarsim.provenance import provenance_record
@@ -50,10 +55,12 @@ from .factory import build_model
 from .models import MultiViewClassifier
 from .plots import plot_training_curve, png_if_drawable
 from .runtime import resolve_device, seed_everything
+from .resident import ResidentSplit, epoch_batches
 from .resume import load_training_state, resume_path, save_training_state
 from .stopping import PlateauStopper
 
-__all__ = ["balanced_class_weights", "batch_loss", "train"]
+__all__ = ["RunProgress", "RunSetup", "SharedSplits", "balanced_class_weights", "batch_loss", "epoch_stacks",
+           "load_splits", "prepare_run", "train", "train_step"]
 
 
 def batch_loss(model: MultiViewClassifier, stack: ViewStack, features: torch.Tensor,
@@ -118,6 +125,19 @@ def _to_device(stack: ViewStack, device: torch.device) -> ViewStack:
     return ViewStack(*(t.to(device, non_blocking=non_blocking) for t in stack))
 
 
+class _FixedBatches(Sampler):
+    """A DataLoader batch sampler over precomputed batches (the lazy path of :func:`epoch_stacks`)."""
+
+    def __init__(self, batches: list[torch.Tensor]) -> None:
+        self.batches = batches
+
+    def __iter__(self):
+        return (batch.tolist() for batch in self.batches)
+
+    def __len__(self) -> int:
+        return len(self.batches)
+
+
 def _validation_accuracy(model: MultiViewClassifier, dataset: ViewStackDataset, plan: SubsetPlan,
                          device: torch.device, batch_size: int) -> float:
     encoded = encode_dataset(model, dataset, device=device, batch_size=batch_size)
@@ -176,8 +196,19 @@ def _restore(cfg: TrainConfig, out_path: Path, modules: dict[str, Any],
     return restored
 
 
-class _Setup(NamedTuple):
-    """What one classifier run trains with (:func:`_prepare`)."""
+class SharedSplits(NamedTuple):
+    """The splits a run reads, loaded once (:func:`load_splits`) and shared by runs of the same data."""
+
+    info: Any
+    """the store's :class:`learn.data.StoreInfo`"""
+    train_set: ViewStackDataset
+    val_set: ViewStackDataset
+    resident: ResidentSplit | None
+    """the training split in device memory (``cfg.preload``), or None to read it per batch"""
+
+
+class RunSetup(NamedTuple):
+    """What one classifier run trains with (:func:`prepare_run`)."""
 
     cfg: TrainConfig
     """the run, with the store's view and class counts in its model config"""
@@ -189,7 +220,9 @@ class _Setup(NamedTuple):
     plan: SubsetPlan
     augment: SonarRandAugment
     optimizer: torch.optim.Optimizer
-    loader: DataLoader
+    resident: ResidentSplit | None
+    """the training split in device memory, or None (batches read from ``train_set``)"""
+    steps_per_epoch: int
     scheduler: Any
     scaler: Any
     train_set: ViewStackDataset
@@ -205,15 +238,40 @@ def _split_set(cfg: TrainConfig, split: str, preload: bool, *, training: bool = 
                             subset_targets=cfg.train_targets if training else None, subset_seed=cfg.train_subset_seed)
 
 
-def _prepare(cfg: TrainConfig) -> _Setup:
-    """Seed, read the store, build the model, optimiser, schedule and loader."""
+def load_splits(cfg: TrainConfig) -> SharedSplits:
+    """Read the store's train (cut to ``cfg.train_targets``) and val splits, the training split to
+    ``cfg.device`` when ``cfg.preload``.
+
+    Aspect bins are K per view with yaw and 0 without, whatever the model kind, so one load serves
+    runs of every kind with the same data fields (:func:`learn.train_group.train_group` checks them).
+    """
+    info = read_store_info(cfg.data_path)
+    cfg = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, aspect_bins=info.view_count))
+    train_set = _split_set(cfg, cfg.train_split, cfg.preload, training=True)
+    val_set = _split_set(cfg, "val", cfg.preload)
+    resident = ResidentSplit(train_set, resolve_device(cfg.device)) if cfg.preload else None
+    return SharedSplits(info, train_set, val_set, resident)
+
+
+def _autocast_dtype(cfg: TrainConfig) -> torch.dtype:
+    return torch.bfloat16 if cfg.autocast_dtype == "bfloat16" else torch.float16
+
+
+def prepare_run(cfg: TrainConfig, splits: SharedSplits | None = None) -> RunSetup:
+    """Seed, read the store (or take ``splits``), build the model, optimiser and schedule.
+
+    Args:
+        cfg: the run.
+        splits: the store's splits loaded for the same data fields (:func:`load_splits`), or None
+            to load them here. The global random state after this call is the run's own.
+    """
     device = resolve_device(cfg.device)
     generator = seed_everything(cfg.seed)
     use_amp = cfg.mixed_precision and device.type == "cuda"
     if device.type == "cuda":
         torch.backends.cudnn.benchmark = True
 
-    info = read_store_info(cfg.data_path)
+    info = read_store_info(cfg.data_path) if splits is None else splits.info
     if cfg.model.kind == ModelKind.IMVP and not info.has_volume:
         raise DatasetError(f"dataset store {cfg.data_path} has no volume_m3 array, which IMVP needs")
     # Without yaw the aspect of a view is unknown: IMVP's Bayes net then has no aspect variable.
@@ -221,29 +279,73 @@ def _prepare(cfg: TrainConfig) -> _Setup:
     model_cfg = dataclasses.replace(cfg.model, view_count=info.view_count, class_count=len(info.class_names),
                                     aspect_bins=aspect_bins)
     cfg = dataclasses.replace(cfg, model=model_cfg)
-    train_set, val_set = _split_set(cfg, cfg.train_split, cfg.preload, training=True), _split_set(cfg, "val", cfg.preload)
+    if splits is None:
+        splits = load_splits(cfg)
+    train_set, val_set, resident = splits.train_set, splits.val_set, splits.resident
 
     model = build_model(model_cfg)
     if cfg.encoder_weights:
         load_encoder_weights(model.encoder, cfg.encoder_weights)
     model.to(device)
+    if cfg.channels_last:
+        model.to(memory_format=torch.channels_last)
     plan = SubsetPlan(model_cfg.view_count)
     augment = SonarRandAugment(cfg.augment)
     optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    loader = DataLoader(train_set, batch_size=cfg.batch_size, shuffle=True, num_workers=cfg.workers,
-                        pin_memory=device.type == "cuda", generator=generator,
-                        persistent_workers=cfg.workers > 0)
-    total_steps = cfg.epochs * len(loader)
+    steps_per_epoch = math.ceil(len(train_set) / cfg.batch_size)
+    total_steps = cfg.epochs * steps_per_epoch
     scheduler = torch.optim.lr_scheduler.LambdaLR(
         optimizer, (lambda step: 0.5 * (1.0 + math.cos(math.pi * min(step, total_steps) / total_steps)))
         if cfg.cosine_schedule else (lambda step: 1.0))
-    scaler = torch.amp.GradScaler(device.type, enabled=use_amp)
+    # a gradient scaler for fp16 only: bf16 has float32's exponent range
+    scaler = torch.amp.GradScaler(device.type, enabled=use_amp and _autocast_dtype(cfg) == torch.float16)
     class_weight = balanced_class_weights(train_set.labels, model_cfg.class_count) if cfg.class_balanced_loss else None
-    return _Setup(cfg, info, device, generator, use_amp, model, plan, augment, optimizer, loader, scheduler, scaler,
-                  train_set, val_set, class_weight)
+    return RunSetup(cfg, info, device, generator, use_amp, model, plan, augment, optimizer, resident, steps_per_epoch,
+                    scheduler, scaler, train_set, val_set, class_weight)
 
 
-def _train_epoch(run: _Setup, epoch: int) -> float:
+def epoch_stacks(run: RunSetup):
+    """One epoch's batches on the run's device, in the order of :func:`learn.resident.epoch_batches`.
+
+    The order is drawn from the run's generator when this generator starts.
+    """
+    batches = epoch_batches(len(run.train_set), run.cfg.batch_size, run.generator)
+    if run.resident is not None:
+        for positions in batches:
+            yield run.resident.batch(positions)
+        return
+    # the worker base seed comes from a generator of its own, so the run's order is the resident path's
+    loader = DataLoader(run.train_set, batch_sampler=_FixedBatches(batches), num_workers=run.cfg.workers,
+                        pin_memory=run.device.type == "cuda", generator=torch.Generator().manual_seed(run.cfg.seed))
+    for stack in loader:
+        yield _to_device(stack, run.device)
+
+
+def train_step(run: RunSetup, stack: ViewStack) -> torch.Tensor:
+    """One optimiser step on one batch (on the run's device); returns the batch's summed loss per
+    target, float64 [] on the device, without waiting for it."""
+    cfg, model, device = run.cfg, run.model, run.device
+    target_count, view_count = stack.images.shape[:2]
+    with torch.no_grad():
+        images = run.augment(stack.images.flatten(0, 1))
+    if cfg.channels_last:
+        images = images.contiguous(memory_format=torch.channels_last)
+    with torch.autocast(device_type=device.type, dtype=_autocast_dtype(cfg), enabled=run.use_amp):
+        features = model.encode(images).view(target_count, view_count, -1)
+    loss = batch_loss(model, stack, features.float(), run.plan, shuffle_order=cfg.shuffle_capture_order,
+                      generator=run.generator, class_weight=run.class_weight)
+    run.optimizer.zero_grad(set_to_none=True)
+    run.scaler.scale(loss).backward()
+    if cfg.grad_clip_norm > 0:
+        run.scaler.unscale_(run.optimizer)
+        torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip_norm)
+    run.scaler.step(run.optimizer)
+    run.scaler.update()
+    run.scheduler.step()
+    return loss.detach().double() * target_count
+
+
+def _train_epoch(run: RunSetup, epoch: int) -> float:
     """One pass over the training split; returns the mean loss per target.
 
     Raises:
@@ -251,31 +353,85 @@ def _train_epoch(run: _Setup, epoch: int) -> float:
     """
     from tqdm import tqdm
 
-    cfg, model, device, generator = run.cfg, run.model, run.device, run.generator
-    model.train()
-    loss_sum, loss_count = 0.0, 0
-    bar = tqdm(run.loader, desc=f"epoch {epoch}/{cfg.epochs}", disable=not cfg.progress, leave=False)
-    for stack in bar:
-        stack = _to_device(stack, device)
-        target_count, view_count = stack.images.shape[:2]
-        with torch.no_grad():
-            images = run.augment(stack.images.flatten(0, 1))
-        with torch.autocast(device_type=device.type, dtype=torch.float16, enabled=run.use_amp):
-            features = model.encode(images).view(target_count, view_count, -1)
-        loss = batch_loss(model, stack, features.float(), run.plan, shuffle_order=cfg.shuffle_capture_order,
-                          generator=generator, class_weight=run.class_weight)
-        run.optimizer.zero_grad(set_to_none=True)
-        run.scaler.scale(loss).backward()
-        if cfg.grad_clip_norm > 0:
-            run.scaler.unscale_(run.optimizer)
-            torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip_norm)
-        run.scaler.step(run.optimizer)
-        run.scaler.update()
-        run.scheduler.step()
-        loss_sum += finite_loss(float(loss.detach()), f"epoch {epoch}") * target_count
-        loss_count += target_count
-        bar.set_postfix(loss=f"{loss_sum / loss_count:.4f}")
-    return loss_sum / max(loss_count, 1)
+    run.model.train()
+    loss_sum = torch.zeros((), dtype=torch.float64, device=run.device)
+    for stack in tqdm(epoch_stacks(run), total=run.steps_per_epoch, desc=f"epoch {epoch}/{run.cfg.epochs}",
+                      disable=not run.cfg.progress, leave=False):
+        loss_sum += train_step(run, stack)
+    return finite_loss(float(loss_sum), f"epoch {epoch}") / len(run.train_set)
+
+
+class RunProgress:
+    """The epochs of one run so far: log rows, best epoch and weights, early stopping, resumption.
+
+    Built after :func:`prepare_run`; restores an interrupted run (``cfg.resume``) and then, per
+    epoch, :meth:`end_epoch` validates, logs and decides whether the run goes on.
+    """
+
+    def __init__(self, run: RunSetup) -> None:
+        from tqdm import tqdm
+
+        cfg, model, model_cfg = run.cfg, run.model, run.cfg.model
+        self.run = run
+        self.out_path = Path(cfg.out_path)
+        self.out_path.parent.mkdir(parents=True, exist_ok=True)
+        self.log_path = self.out_path.with_name(self.out_path.stem + ".train-log.csv")
+        tqdm.write(f"training {model_cfg.kind.value} on {device_description(run.device)}: "
+                   f"{len(run.train_set)} train / {len(run.val_set)} val targets, {run.info.view_count} views, "
+                   f"encoder {model_cfg.encoder.arch.value} ({count_parameters(model.encoder):,} parameters), "
+                   f"{cfg.epochs} epochs of {run.steps_per_epoch} steps")
+        self.rows: list[dict[str, Any]] = []
+        self.best_epoch, self.best_state, self.stop_reason = 0, None, "budget"
+        self.stopper = PlateauStopper(cfg.patience_epochs, cfg.min_delta, cfg.min_epochs)
+        self.modules = {"model": model, "optimizer": run.optimizer, "scheduler": run.scheduler, "scaler": run.scaler}
+        restored = _restore(cfg, self.out_path, self.modules, run.generator)
+        if restored is not None:
+            self.rows, self.best_epoch, self.best_state, stopper = (restored["extra"][k] for k in _RESUMED)
+            self.stopper = PlateauStopper.from_state(stopper)
+        self.epoch, self.started = (0, time.time()) if restored is None else (restored["epoch"], restored["started"])
+        """the last epoch run, and the run's start [s since the epoch], moved back by a resumed run's time"""
+        self.epoch_start = time.time()
+        self.done = self.epoch >= cfg.epochs
+
+    def end_epoch(self, train_loss: float) -> bool:
+        """Validate and log the epoch just trained (``self.epoch + 1``); True when the run has ended."""
+        from tqdm import tqdm
+
+        run, cfg = self.run, self.run.cfg
+        self.epoch += 1
+        epoch = self.epoch
+        val_accuracy = _validation_accuracy(run.model, run.val_set, run.plan, run.device, cfg.eval_batch_size)
+        self.rows.append({"epoch": epoch, "train_loss": round(train_loss, 6), "val_accuracy": round(val_accuracy, 6),
+                          "lr": run.optimizer.param_groups[0]["lr"], "seconds": round(time.time() - self.epoch_start, 2)})
+        improved = self.stopper.update(val_accuracy)
+        if improved:
+            self.best_epoch = epoch
+            self.best_state = copy.deepcopy({k: v.detach().cpu() for k, v in run.model.state_dict().items()})
+        tqdm.write(f"{cfg.model.kind.value} seed {cfg.seed} epoch {epoch:3d}: train loss {train_loss:.4f}, "
+                   f"val balanced accuracy {val_accuracy:.4f}" + (" (best)" if improved else ""))
+        _write_log(self.rows, self.log_path)
+        self.done = epoch >= cfg.epochs
+        if self.stopper.plateaued and epoch < cfg.epochs:
+            self.stop_reason, self.done = "plateau", True
+            tqdm.write(f"validation plateau: no rise > {cfg.min_delta:g} for {cfg.patience_epochs} epochs "
+                       f"after epoch {epoch} (best {self.best_epoch})")
+        elif cfg.time_limit_s is not None and time.time() - self.started > cfg.time_limit_s and epoch < cfg.epochs:
+            self.stop_reason, self.done = "time_limit", True
+            tqdm.write(f"time limit of {cfg.time_limit_s:g} s reached after epoch {epoch} of {cfg.epochs}")
+        elif cfg.resume:  # the last epoch's state too: finish() removes it once the checkpoint is written
+            save_training_state(resume_path(self.out_path), config=config_to_dict(cfg), epoch=epoch,
+                                generator=run.generator, elapsed_s=time.time() - self.started, modules=self.modules,
+                                extra=dict(zip(_RESUMED, (self.rows, self.best_epoch, self.best_state,
+                                                          self.stopper.state()))))
+        self.epoch_start = time.time()
+        return self.done
+
+    def finish(self) -> Path:
+        """Load the best weights and write the checkpoint, sidecar and curve (:func:`_finish`)."""
+        self.run.model.load_state_dict(self.best_state)
+        history = {"epochs_run": len(self.rows), "best_epoch": self.best_epoch, "stop_reason": self.stop_reason,
+                   "started": self.started}
+        return _finish(self.run, self.rows, history, self.out_path)
 
 
 def train(cfg: TrainConfig) -> Path:
@@ -287,59 +443,14 @@ def train(cfg: TrainConfig) -> Path:
     Returns:
         The checkpoint weights path.
     """
-    from tqdm import tqdm
-
-    run = _prepare(cfg)
-    cfg, model, model_cfg, generator = run.cfg, run.model, run.cfg.model, run.generator
-    out_path = Path(cfg.out_path)
-    out_path.parent.mkdir(parents=True, exist_ok=True)
-    log_path = out_path.with_name(out_path.stem + ".train-log.csv")
-    tqdm.write(f"training {model_cfg.kind.value} on {device_description(run.device)}: "
-               f"{len(run.train_set)} train / {len(run.val_set)} val targets, {run.info.view_count} views, "
-               f"encoder {model_cfg.encoder.arch.value} ({count_parameters(model.encoder):,} parameters), "
-               f"{cfg.epochs} epochs of {len(run.loader)} steps")
-
-    rows: list[dict[str, Any]] = []
-    best_epoch, best_state, stop_reason = 0, None, "budget"
-    stopper = PlateauStopper(cfg.patience_epochs, cfg.min_delta, cfg.min_epochs)
-    modules = {"model": model, "optimizer": run.optimizer, "scheduler": run.scheduler, "scaler": run.scaler}
-    restored = _restore(cfg, out_path, modules, generator)
-    if restored is not None:
-        rows, best_epoch, best_state, stopper = (restored["extra"][k] for k in _RESUMED)
-        stopper = PlateauStopper.from_state(stopper)
-    first_epoch, started = (1, time.time()) if restored is None else (restored["epoch"] + 1, restored["started"])
-    for epoch in range(first_epoch, cfg.epochs + 1):
-        epoch_start = time.time()
-        train_loss = _train_epoch(run, epoch)
-        val_accuracy = _validation_accuracy(model, run.val_set, run.plan, run.device, cfg.eval_batch_size)
-        rows.append({"epoch": epoch, "train_loss": round(train_loss, 6), "val_accuracy": round(val_accuracy, 6),
-                     "lr": run.optimizer.param_groups[0]["lr"], "seconds": round(time.time() - epoch_start, 2)})
-        improved = stopper.update(val_accuracy)
-        if improved:
-            best_epoch = epoch
-            best_state = copy.deepcopy({k: v.detach().cpu() for k, v in model.state_dict().items()})
-        tqdm.write(f"epoch {epoch:3d}: train loss {train_loss:.4f}, val balanced accuracy {val_accuracy:.4f}"
-                   + (" (best)" if improved else ""))
-        _write_log(rows, log_path)
-        if stopper.plateaued and epoch < cfg.epochs:
-            stop_reason = "plateau"
-            tqdm.write(f"validation plateau: no rise > {cfg.min_delta:g} for {cfg.patience_epochs} epochs "
-                       f"after epoch {epoch} (best {best_epoch})")
-            break
-        if cfg.time_limit_s is not None and time.time() - started > cfg.time_limit_s and epoch < cfg.epochs:
-            stop_reason = "time_limit"
-            tqdm.write(f"time limit of {cfg.time_limit_s:g} s reached after epoch {epoch} of {cfg.epochs}")
-            break
-        if cfg.resume:
-            save_training_state(resume_path(out_path), config=config_to_dict(cfg), epoch=epoch, generator=generator,
-                                elapsed_s=time.time() - started, modules=modules,
-                                extra=dict(zip(_RESUMED, (rows, best_epoch, best_state, stopper.state()))))
-    model.load_state_dict(best_state)
-    history = {"epochs_run": len(rows), "best_epoch": best_epoch, "stop_reason": stop_reason, "started": started}
-    return _finish(run, rows, history, out_path)
+    run = prepare_run(cfg)
+    progress = RunProgress(run)
+    while not progress.done:
+        progress.end_epoch(_train_epoch(run, progress.epoch + 1))
+    return progress.finish()
 
 
-def _finish(run: _Setup, rows: list[dict[str, Any]], history: dict[str, Any], out_path: Path) -> Path:
+def _finish(run: RunSetup, rows: list[dict[str, Any]], history: dict[str, Any], out_path: Path) -> Path:
     """Curve, IMVP's Bayes net, the final val and test accuracies, then checkpoint and sidecar."""
     cfg, model, model_cfg, device = run.cfg, run.model, run.cfg.model, run.device
     curve_path = out_path.with_name(out_path.stem + ".train-curve.png")
@@ -353,7 +464,7 @@ def _finish(run: _Setup, rows: list[dict[str, Any]], history: dict[str, Any], ou
     return out_path
 
 
-def _final_provenance(run: _Setup, history: dict[str, Any], out_path: Path, curve_path: Path) -> dict[str, Any]:
+def _final_provenance(run: RunSetup, history: dict[str, Any], out_path: Path, curve_path: Path) -> dict[str, Any]:
     """IMVP's Bayes net, the final val and test accuracies, and the sidecar's provenance."""
     from tqdm import tqdm
 
