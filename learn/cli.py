@@ -51,6 +51,24 @@ TRAIN_CONVERGENCE_FLAGS: tuple[ConfigFlag, ...] = (
 :class:`learn.config.TrainConfig` field (its default and docstring)."""
 
 
+def _model_list(text: str) -> tuple[str, ...]:
+    kinds = [k.value for k in ModelKind]
+    values = tuple(v.strip() for v in text.split(","))
+    for value in values:
+        if value not in kinds:
+            raise argparse.ArgumentTypeError(f"unknown model {value!r} (choose from {', '.join(kinds)})")
+    if len(set(values)) != len(values):
+        raise argparse.ArgumentTypeError(f"a model is named twice in {text!r}")
+    return values
+
+
+def _seed_list(text: str) -> tuple[int, ...]:
+    values = tuple(argtypes.seed(v.strip()) for v in text.split(","))
+    if len(set(values)) != len(values):
+        raise argparse.ArgumentTypeError(f"a seed is named twice in {text!r}")
+    return values
+
+
 def _int_tuple(text: str) -> tuple[int, ...]:
     try:
         values = tuple(int(v) for v in text.split(","))
@@ -67,10 +85,11 @@ def build_parser() -> argparse.ArgumentParser:
                      formatter_class=formatter)
     parser.add_argument("--version", action="version", version=f"sonarsim {__version__} (learn)")
     commands = parser.add_subparsers(dest="command", required=True,
-                                     metavar="{train,evaluate,export-features,headroom,diagnose,train-policy,evaluate-policy,"
+                                     metavar="{train,train-group,evaluate,export-features,headroom,diagnose,train-policy,evaluate-policy,"
                                              "ablate,report,replot,compare,summary,select-policy}")
 
     _add_train_parser(commands, formatter)
+    _add_train_group_parser(commands, formatter)
 
     evaluate = commands.add_parser("evaluate", help="accuracy and recall by number of views", formatter_class=formatter,
                                    description="Evaluate a checkpoint on every view subset of a split; prints a "
@@ -130,16 +149,40 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _add_train_parser(commands, formatter) -> None:
     """The `train` subcommand (learn.train)."""
-    defaults = TrainConfig(data_path="", out_path="")
-    encoder_defaults = EncoderConfig()
-    model_defaults = ModelConfig()
-    augment_defaults = AugmentConfig()
     train = commands.add_parser("train", help="train one classifier", formatter_class=formatter,
                                 description="Train one classifier; writes NAME.pt, NAME.json (provenance), "
                                             "NAME.train-log.csv and NAME.train-curve.png.")
     train.add_argument("--model", required=True, choices=[k.value for k in ModelKind], help="classifier to train")
     train.add_argument("--data", required=True, help="dataset store (Zarr directory)")
     train.add_argument("--out", type=argtypes.path_text, required=True, help="checkpoint weights file to write, e.g. assets/gmvatr-avg.pt")
+    train.add_argument("--seed", type=argtypes.seed, default=TrainConfig.seed, help="seed of random, numpy and torch")
+    _add_training_flags(train)
+
+
+def _add_train_group_parser(commands, formatter) -> None:
+    """The `train-group` subcommand (learn.train_group)."""
+    group = commands.add_parser(
+        "train-group", help="train every (model, seed) in one process", formatter_class=formatter,
+        description="Train several classifiers in one process, their steps in turn on one device, the store read "
+                    "once (learn.train_group); writes OUT_DIR/seedS/classifiers/MODEL.pt and the sidecars "
+                    "`learn train` writes. A finished run (its .json exists) is skipped; with --resume an "
+                    "unfinished one continues from its last epoch.")
+    group.add_argument("--models", type=_model_list, required=True, metavar="MODEL,...",
+                       help=f"classifiers to train, comma separated ({', '.join(k.value for k in ModelKind)})")
+    group.add_argument("--seeds", type=_seed_list, required=True, metavar="SEED,...",
+                       help="training seeds, comma separated; every model trains once per seed")
+    group.add_argument("--data", required=True, help="dataset store (Zarr directory)")
+    group.add_argument("--out-dir", type=argtypes.path_text, required=True,
+                       help="folder of the runs: OUT_DIR/seedS/classifiers/MODEL.pt")
+    _add_training_flags(group)
+
+
+def _add_training_flags(train: argparse.ArgumentParser) -> None:
+    """The flags of one run that `train` and `train-group` share (a TrainConfig's fields)."""
+    defaults = TrainConfig(data_path="", out_path="")
+    encoder_defaults = EncoderConfig()
+    model_defaults = ModelConfig()
+    augment_defaults = AugmentConfig()
     train.add_argument("--epochs", type=argtypes.positive_int, default=defaults.epochs, help="passes over the training split")
     train.add_argument("--time-limit", type=argtypes.finite_float, default=None, metavar="SECONDS",
                        help="stop after the epoch that ends past this wall time, keeping the best epoch so far")
@@ -148,7 +191,6 @@ def _add_train_parser(commands, formatter) -> None:
     train.add_argument("--weight-decay", type=argtypes.finite_float, default=defaults.weight_decay, help="AdamW weight decay")
     train.add_argument("--constant-lr", action="store_true", help="no cosine decay of the learning rate")
     train.add_argument("--device", default=default_device(), help="torch device")
-    train.add_argument("--seed", type=argtypes.seed, default=defaults.seed, help="seed of random, numpy and torch")
     train.add_argument("--encoder", choices=[a.value for a in EncoderArch], default=encoder_defaults.arch.value,
                        help="view encoder backbone")
     train.add_argument("--encoder-widths", type=_int_tuple, default=encoder_defaults.stage_widths,
@@ -170,6 +212,10 @@ def _add_train_parser(commands, formatter) -> None:
     train.add_argument("--workers", type=argtypes.non_negative_int, default=defaults.workers, help="DataLoader worker processes")
     train.add_argument("--no-preload", action="store_true", help="read images per target instead of preloading")
     train.add_argument("--no-mixed-precision", action="store_true", help="train in float32 on CUDA too")
+    train.add_argument("--amp", action="store_true",
+                       help="mixed precision in bfloat16 (no gradient scaler) instead of float16; CUDA only")
+    train.add_argument("--channels-last", action="store_true",
+                       help="channels-last memory layout for the encoder (faster convolutions on CUDA tensor cores)")
     train.add_argument("--save-dtype", choices=["float16", "float32"], default=defaults.save_dtype,
                        help="precision of the saved weights")
     train.add_argument("--cpt-split", choices=["train", "val"], default=defaults.cpt_split,
@@ -308,46 +354,73 @@ def _diagnose(args: argparse.Namespace) -> None:
     print(f"wrote {path} and {arrays}")
 
 
-def _train(args: argparse.Namespace) -> None:
-    from .train import train
-
-    if not args.out.endswith(".pt"):
-        raise ConfigError(f"--out must name a .pt weights file (got {args.out})")
+def _check_training_args(args: argparse.Namespace) -> None:
+    """Refusals of the shared training flags that need the store (size, memory) or each other."""
     from sonarsim.limits import check_worker_processes
-
-    from .checkpoint import CHECKPOINT_COMPANIONS
-
-    check_output_path(args.out, what="--out", companions=CHECKPOINT_COMPANIONS + (".resume.pt",))
 
     from .data import read_store_info
     from .limits import check_model_memory, check_training_size
 
+    if args.amp and args.no_mixed_precision:
+        raise ConfigError("--amp (bfloat16 mixed precision) contradicts --no-mixed-precision; give one of them")
     check_worker_processes(args.workers, "--workers")
     info = read_store_info(args.data)
     if args.time_limit is None:  # a time limit bounds the run itself
         check_training_size(epochs=args.epochs, target_count=min(info.target_count, args.max_targets or info.target_count),
                             view_count=info.view_count)
-    encoder = EncoderConfig(arch=EncoderArch(args.encoder), stage_widths=args.encoder_widths,
-                            stage_blocks=args.encoder_blocks, input_transform=args.input_transform)
     try:
-        check_model_memory(encoder, batch_views=args.batch_size * info.view_count, image_shape=info.image_shape,
-                           device=args.device, augment_ops=args.augment_ops)
+        check_model_memory(_encoder_config(args), batch_views=args.batch_size * info.view_count,
+                           image_shape=info.image_shape, device=args.device, augment_ops=args.augment_ops)
     except ConfigError as error:
         raise ConfigError(str(error).replace("encoder stage_widths", "--encoder-widths")
                           .replace("x stage_blocks", "x --encoder-blocks").replace("augment num_ops", "--augment-ops")
                           .replace("batch_views", "--batch-size x views")) from None
-    model = ModelConfig(kind=ModelKind(args.model), encoder=encoder, knn_k=args.knn_k, fusion=Fusion(args.fusion),
-                        dropout=args.dropout)
+
+
+def _encoder_config(args: argparse.Namespace) -> EncoderConfig:
+    return EncoderConfig(arch=EncoderArch(args.encoder), stage_widths=args.encoder_widths,
+                         stage_blocks=args.encoder_blocks, input_transform=args.input_transform)
+
+
+def _training_config(args: argparse.Namespace, *, kind: str, seed: int, out: str) -> TrainConfig:
+    """One run's config from the shared training flags."""
+    model = ModelConfig(kind=ModelKind(kind), encoder=_encoder_config(args), knn_k=args.knn_k,
+                        fusion=Fusion(args.fusion), dropout=args.dropout)
     augment = AugmentConfig(enabled=args.augment_ops > 0, num_ops=args.augment_ops, magnitude=args.augment_magnitude)
-    cfg = TrainConfig(
-        data_path=args.data, out_path=args.out, model=model, augment=augment, epochs=args.epochs,
+    return TrainConfig(
+        data_path=args.data, out_path=out, model=model, augment=augment, epochs=args.epochs,
         batch_size=args.batch_size, lr=args.lr, weight_decay=args.weight_decay, cosine_schedule=not args.constant_lr,
-        mixed_precision=not args.no_mixed_precision, seed=args.seed, device=args.device, workers=args.workers,
+        mixed_precision=not args.no_mixed_precision, autocast_dtype="bfloat16" if args.amp else "float16",
+        channels_last=args.channels_last, seed=seed, device=args.device, workers=args.workers,
         preload=not args.no_preload, save_dtype=args.save_dtype, encoder_weights=args.weights,
         cpt_split=args.cpt_split, max_targets=args.max_targets, time_limit_s=args.time_limit,
         progress=not args.no_progress, **config_kwargs(args, TRAIN_CONVERGENCE_FLAGS))
-    path = train(cfg)
+
+
+def _train(args: argparse.Namespace) -> None:
+    from .checkpoint import CHECKPOINT_COMPANIONS
+    from .train import train
+
+    if not args.out.endswith(".pt"):
+        raise ConfigError(f"--out must name a .pt weights file (got {args.out})")
+    check_output_path(args.out, what="--out", companions=CHECKPOINT_COMPANIONS + (".resume.pt",))
+    _check_training_args(args)
+    path = train(_training_config(args, kind=args.model, seed=args.seed, out=args.out))
     print(f"wrote {path} and {path.with_suffix('.json').name}")
+
+
+def _train_group(args: argparse.Namespace) -> None:
+    from .checkpoint import CHECKPOINT_COMPANIONS
+    from .train_group import train_group
+
+    outs = {(model, seed): str(Path(args.out_dir) / f"seed{seed}" / "classifiers" / f"{model}.pt")
+            for seed in args.seeds for model in args.models}
+    for out in outs.values():
+        check_output_path(out, what="--out-dir", companions=CHECKPOINT_COMPANIONS + (".resume.pt",))
+    _check_training_args(args)
+    configs = [_training_config(args, kind=model, seed=seed, out=out) for (model, seed), out in outs.items()]
+    for path in train_group(configs):
+        print(f"wrote {path} and {path.with_suffix('.json').name}")
 
 
 def _evaluate(args: argparse.Namespace) -> None:
@@ -411,7 +484,7 @@ def _replot(args: argparse.Namespace) -> None:
         print(f"wrote {replot_training_curve(log)}")
 
 
-_COMMANDS = {"train": _train, "evaluate": _evaluate, "export-features": _export, "headroom": _headroom,
+_COMMANDS = {"train": _train, "train-group": _train_group, "evaluate": _evaluate, "export-features": _export, "headroom": _headroom,
              "diagnose": _diagnose, "ablate": _ablate, "report": _report, "replot": _replot}
 
 
