@@ -122,12 +122,11 @@ def main() -> None:
         result = _run_mode(mode, args, work, env)
         record["modes"].append(result)
         print(f"{mode}: {result['steps']} steps in {result['wall_s']} s = {result['steps_per_s']} steps/s", flush=True)
-        atomic_write_json(out, record)
-    base = next((m for m in record["modes"] if m["mode"] == "separate"), None)
-    if base is not None:
-        record["speedup_over_separate"] = {m["mode"]: round(m["steps_per_s"] / base["steps_per_s"], 3)
-                                           for m in record["modes"]}
-        atomic_write_json(out, record)
+        base = next((m for m in record["modes"] if m["mode"] == "separate"), None)
+        if base is not None:
+            record["speedup_over_separate"] = {m["mode"]: round(m["steps_per_s"] / base["steps_per_s"], 3)
+                                               for m in record["modes"]}
+        atomic_write_json(out, record)  # after every mode: a lost machine keeps the modes done
     print(f"wrote {out}")
     shutil.rmtree(work, ignore_errors=True)
 

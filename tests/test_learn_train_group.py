@@ -172,3 +172,23 @@ def test_cli_group_writes_each_runs_outputs(toy_store, tmp_path, capsys):
     capsys.readouterr()
     assert main(argv) == 0
     assert capsys.readouterr().out.count("skipped") == 4
+
+
+@pytest.mark.gpu
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+@pytest.mark.parametrize("overrides", [
+    pytest.param({}, id="fp16"),
+    pytest.param({"autocast_dtype": "bfloat16"}, id="bf16"),
+    pytest.param({"autocast_dtype": "bfloat16", "channels_last": True}, id="bf16-channels-last"),
+    pytest.param({"mixed_precision": False}, id="fp32"),
+])
+def test_group_on_cuda_in_each_precision(toy_store, tmp_path, overrides):
+    """On CUDA (split resident in device memory) a 2-model group trains in each precision and writes
+    finite accuracies; the sidecar records whether mixed precision ran."""
+    configs = [_config(toy_store, tmp_path / f"{kind}.pt", kind, 0, device="cuda", **overrides)
+               for kind in ("gmvatr-avg", "sv")]
+    for path in train_group(configs):
+        sidecar = json.loads(path.with_suffix(".json").read_text())
+        assert 0.0 <= sidecar["val_accuracy"] <= 1.0
+        assert sidecar["mixed_precision"] == overrides.get("mixed_precision", True)
+        assert sidecar["training_config"]["autocast_dtype"] == overrides.get("autocast_dtype", "float16")
