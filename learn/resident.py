@@ -1,6 +1,6 @@
-"""A training split held in device memory, and the seeded order of its batches.
+"""A split held in device memory, and the seeded order of a training split's batches.
 
-Training reads the same split every epoch. :class:`ResidentSplit` copies it to the training device
+Training reads the same train and val splits every epoch. :class:`ResidentSplit` copies it to the training device
 once (images in the store's dtype, converted to float32 per batch, which is exact for float16), so
 a step indexes device memory instead of collating per-target host arrays and copying them over.
 One resident split serves every run of a group (:mod:`learn.train_group`).

@@ -50,7 +50,7 @@ from .config import GRAPH_KINDS, ModelKind, TrainConfig, config_to_dict
 from .data import ViewStack, ViewStackDataset, open_store, read_store_info, split_indices
 from .encoder import count_parameters, load_encoder_weights
 from .errors import DatasetError
-from .evaluate import balanced_accuracy, classify_subsets, encode_dataset
+from .evaluate import EncodedSplit, balanced_accuracy, classify_subsets, encode_dataset
 from .factory import build_model
 from .models import MultiViewClassifier
 from .plots import plot_training_curve, png_if_drawable
@@ -138,9 +138,27 @@ class _FixedBatches(Sampler):
         return len(self.batches)
 
 
+def _encode_split(model: MultiViewClassifier, dataset: ViewStackDataset, resident: ResidentSplit | None,
+                  device: torch.device, batch_size: int) -> EncodedSplit:
+    """:func:`learn.evaluate.encode_dataset`'s result, read from device memory when the split is resident
+    (the same batches, so the same features)."""
+    if resident is None:
+        return encode_dataset(model, dataset, device=device, batch_size=batch_size)
+    was_training = model.training
+    model.eval()
+    features = []
+    with torch.no_grad():
+        for positions in torch.arange(len(resident)).split(batch_size):
+            stack = resident.batch(positions)
+            target_count, view_count = stack.images.shape[:2]
+            features.append(model.encode(stack.images.flatten(0, 1)).float().view(target_count, view_count, -1))
+    model.train(was_training)
+    return EncodedSplit(torch.cat(features).cpu(), resident.angles_rad.cpu(), resident.label.cpu(), resident.index.cpu())
+
+
 def _validation_accuracy(model: MultiViewClassifier, dataset: ViewStackDataset, plan: SubsetPlan,
-                         device: torch.device, batch_size: int) -> float:
-    encoded = encode_dataset(model, dataset, device=device, batch_size=batch_size)
+                         device: torch.device, batch_size: int, resident: ResidentSplit | None = None) -> float:
+    encoded = _encode_split(model, dataset, resident, device, batch_size)
     probs = classify_subsets(model, encoded.features, encoded.angles_rad, plan.subsets, device=device)
     return balanced_accuracy(probs, encoded.labels.numpy(), plan.subsets)
 
@@ -205,6 +223,8 @@ class SharedSplits(NamedTuple):
     val_set: ViewStackDataset
     resident: ResidentSplit | None
     """the training split in device memory (``cfg.preload``), or None to read it per batch"""
+    resident_val: ResidentSplit | None
+    """the validation split in device memory (``cfg.preload``), or None"""
 
 
 class RunSetup(NamedTuple):
@@ -222,6 +242,8 @@ class RunSetup(NamedTuple):
     optimizer: torch.optim.Optimizer
     resident: ResidentSplit | None
     """the training split in device memory, or None (batches read from ``train_set``)"""
+    resident_val: ResidentSplit | None
+    """the validation split in device memory, or None"""
     steps_per_epoch: int
     scheduler: Any
     scaler: Any
@@ -249,8 +271,10 @@ def load_splits(cfg: TrainConfig) -> SharedSplits:
     cfg = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, aspect_bins=info.view_count))
     train_set = _split_set(cfg, cfg.train_split, cfg.preload, training=True)
     val_set = _split_set(cfg, "val", cfg.preload)
-    resident = ResidentSplit(train_set, resolve_device(cfg.device)) if cfg.preload else None
-    return SharedSplits(info, train_set, val_set, resident)
+    device = resolve_device(cfg.device)
+    resident = ResidentSplit(train_set, device) if cfg.preload else None
+    resident_val = ResidentSplit(val_set, device) if cfg.preload else None
+    return SharedSplits(info, train_set, val_set, resident, resident_val)
 
 
 def _autocast_dtype(cfg: TrainConfig) -> torch.dtype:
@@ -300,7 +324,8 @@ def prepare_run(cfg: TrainConfig, splits: SharedSplits | None = None) -> RunSetu
     # a gradient scaler for fp16 only: bf16 has float32's exponent range
     scaler = torch.amp.GradScaler(device.type, enabled=use_amp and _autocast_dtype(cfg) == torch.float16)
     class_weight = balanced_class_weights(train_set.labels, model_cfg.class_count) if cfg.class_balanced_loss else None
-    return RunSetup(cfg, info, device, generator, use_amp, model, plan, augment, optimizer, resident, steps_per_epoch,
+    return RunSetup(cfg, info, device, generator, use_amp, model, plan, augment, optimizer, resident,
+                    splits.resident_val, steps_per_epoch,
                     scheduler, scaler, train_set, val_set, class_weight)
 
 
@@ -400,7 +425,8 @@ class RunProgress:
         run, cfg = self.run, self.run.cfg
         self.epoch += 1
         epoch = self.epoch
-        val_accuracy = _validation_accuracy(run.model, run.val_set, run.plan, run.device, cfg.eval_batch_size)
+        val_accuracy = _validation_accuracy(run.model, run.val_set, run.plan, run.device, cfg.eval_batch_size,
+                                            run.resident_val)
         self.rows.append({"epoch": epoch, "train_loss": round(train_loss, 6), "val_accuracy": round(val_accuracy, 6),
                           "lr": run.optimizer.param_groups[0]["lr"], "seconds": round(time.time() - self.epoch_start, 2)})
         improved = self.stopper.update(val_accuracy)
@@ -472,9 +498,9 @@ def _final_provenance(run: RunSetup, history: dict[str, Any], out_path: Path, cu
     if model_cfg.kind == ModelKind.IMVP:
         cpt_set = run.train_set if cfg.cpt_split == "train" else run.val_set
         _fit_imvp_bayes_net(model, cpt_set, device, cfg.eval_batch_size)
-    val_accuracy_fp32 = _validation_accuracy(model, run.val_set, run.plan, device, cfg.eval_batch_size)
+    val_accuracy_fp32 = _validation_accuracy(model, run.val_set, run.plan, device, cfg.eval_batch_size, run.resident_val)
     round_to_saved_precision(model, cfg.save_dtype)
-    val_accuracy = _validation_accuracy(model, run.val_set, run.plan, device, cfg.eval_batch_size)
+    val_accuracy = _validation_accuracy(model, run.val_set, run.plan, device, cfg.eval_batch_size, run.resident_val)
     test_count = len(split_indices(open_store(cfg.data_path), "test"))  # the split array only
     test_count = min(test_count, cfg.max_targets or test_count)
     test_accuracy = None  # cfg.evaluate_test off: the test split is not read (pre-registered studies)

@@ -2,8 +2,8 @@
 
 Every (model, seed) of a group is a run of :func:`learn.train.train` with its own
 :class:`learn.config.TrainConfig`: its own model, optimiser, schedule, data-order generator, early
-stopping, log, resume file and outputs. What the runs share is read once: the store's splits, the
-training split held in device memory (:class:`learn.resident.ResidentSplit`).
+stopping, log, resume file and outputs. What the runs share is read once: the store's train and val
+splits, held in device memory (:class:`learn.resident.ResidentSplit`).
 
 The runs take their steps in turn on one device stream (round robin): run 1's step, run 2's step,
 ..., each step :func:`learn.train.train_step`, the one step of a single run. A step never waits for

@@ -192,3 +192,23 @@ def test_group_on_cuda_in_each_precision(toy_store, tmp_path, overrides):
         assert 0.0 <= sidecar["val_accuracy"] <= 1.0
         assert sidecar["mixed_precision"] == overrides.get("mixed_precision", True)
         assert sidecar["training_config"]["autocast_dtype"] == overrides.get("autocast_dtype", "float16")
+
+
+def test_resident_split_gives_the_loaders_batches_and_features(toy_store):
+    """The device-resident split yields the DataLoader's targets for the same positions, and the
+    validation features encoded from it equal encode_dataset's bit for bit."""
+    from learn.evaluate import encode_dataset
+    from learn.train import _encode_split, load_splits, prepare_run
+
+    cfg = _config(toy_store, "unused.pt", "gmvatr-avg", 0)
+    splits = load_splits(cfg)
+    run = prepare_run(cfg, splits)
+    positions = torch.tensor([3, 0, 5])
+    resident = splits.resident.batch(positions)
+    for field, value in resident._asdict().items():
+        loaded = torch.stack([getattr(splits.train_set[int(p)], field) for p in positions])
+        assert torch.equal(value, loaded), field
+    ours = _encode_split(run.model, splits.val_set, splits.resident_val, run.device, 4)
+    theirs = encode_dataset(run.model, splits.val_set, device=run.device, batch_size=4)
+    for a, b in zip(ours, theirs):
+        assert torch.equal(a, b)
