@@ -261,7 +261,7 @@ def _split_set(cfg: TrainConfig, split: str, preload: bool, *, training: bool = 
 
 
 def load_splits(cfg: TrainConfig) -> SharedSplits:
-    """Read the store's train (cut to ``cfg.train_targets``) and val splits, the training split to
+    """Read the store's train (cut to ``cfg.train_targets``) and val splits, both copied to
     ``cfg.device`` when ``cfg.preload``.
 
     Aspect bins are K per view with yaw and 0 without, whatever the model kind, so one load serves
