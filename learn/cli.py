@@ -1,5 +1,6 @@
 """Command line: ``python -m learn train|evaluate|export-features|headroom|diagnose|ablate|report|replot``, with the
-policy subcommands of :mod:`learn.policy_cli` and the comparisons of :mod:`learn.compare_cli`.
+policy subcommands of :mod:`learn.policy_cli`, the comparisons of :mod:`learn.compare_cli` and the study's steps of
+:mod:`learn.study_cli`.
 
 Each subcommand builds a config and calls one library function. User mistakes print one line,
 ``error: ...``, to stderr and exit with status 2; other exceptions are bugs and keep their
@@ -25,6 +26,7 @@ from .data import SPLITS
 from .errors import ConfigError
 from .policy_cli import POLICY_COMMANDS, add_policy_commands, run_policy_command
 from .runtime import default_device
+from .study_cli import STUDY_COMMANDS, add_study_commands, run_study_command
 
 __all__ = ["build_parser", "main"]
 
@@ -68,7 +70,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"sonarsim {__version__} (learn)")
     commands = parser.add_subparsers(dest="command", required=True,
                                      metavar="{train,evaluate,export-features,headroom,diagnose,train-policy,evaluate-policy,"
-                                             "ablate,report,replot,compare,summary,select-policy}")
+                                             "ablate,report,replot,compare,summary,select-policy,"
+                                             "policy-features,preregister}")
 
     _add_train_parser(commands, formatter)
 
@@ -106,6 +109,7 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_policy_commands(commands)
     add_compare_commands(commands)
+    add_study_commands(commands)
 
     _add_headroom_parser(commands, formatter)
     _add_ablate_parser(commands, formatter)
@@ -432,4 +436,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         return run_policy_command(args)
     if args.command in COMPARE_COMMANDS:
         return run_compare_command(args)
+    if args.command in STUDY_COMMANDS:
+        return run_study_command(args)
     return run_command(_COMMANDS[args.command], args)

@@ -59,6 +59,9 @@ def add_compare_commands(subparsers: Any) -> None:
     summary.add_argument("--model", default="gmvatr-avg", help="classifier whose V-QF the summary is about")
     summary.add_argument("--resamples", type=argtypes.positive_int, default=10_000, help="bootstrap resamples")
     summary.add_argument("--seed", type=argtypes.seed, default=0, help="seed of the bootstrap")
+    summary.add_argument("--arm", action="append", default=None, metavar="NAME=DIR",
+                         help="an arm of the study and its run folder (repeat: one per arm, the default arm's "
+                              "--runs included); adds 'arms' with each arm's keys")
 
     select = subparsers.add_parser(
         "select-policy", help="keep the V-QF variant with the best validation return", formatter_class=formatter,
@@ -105,8 +108,19 @@ def _compare(args: argparse.Namespace) -> None:
 def _summary(args: argparse.Namespace) -> None:
     from .summary import write_summary
 
+    from .errors import ConfigError
+
     check_resamples(args.resamples)
-    path = write_summary(args.runs, args.out, model=args.model, resamples=args.resamples, seed=args.seed)
+    arms: dict[str, list[str]] = {}
+    for text in args.arm or []:
+        name, _, folder = text.partition("=")
+        if not name or not folder:
+            raise ConfigError(f"--arm {text!r}: expected NAME=DIR, e.g. --arm authors=runs/study/authors")
+        if name in arms:
+            raise ConfigError(f"--arm {name} given twice")
+        arms[name] = [folder]
+    path = write_summary(args.runs, args.out, arms=arms or None, model=args.model, resamples=args.resamples,
+                         seed=args.seed)
     print(f"wrote {path}")
 
 

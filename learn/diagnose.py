@@ -73,16 +73,6 @@ def _identity(sha256: str, config, draws: int, batch: np.ndarray) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
-@torch.no_grad()
-def _encode(model, images: np.ndarray, device: torch.device, chunk: int = 512) -> np.ndarray:
-    """float32 [V, F] encoder features of views [V, H, W] (linear intensity)."""
-    out = []
-    for start in range(0, len(images), chunk):
-        block = torch.from_numpy(images[start:start + chunk]).to(device).unsqueeze(1)
-        out.append(model.encode(block).float().cpu().numpy())
-    return np.concatenate(out)
-
-
 def _store_arithmetic(group) -> set[str]:
     """What made the store's bytes ('cpu', 'cuda heightfield', ...: ``sonarsim.device.run_arithmetic``)."""
     from sonarsim.device import run_arithmetic
@@ -111,6 +101,8 @@ def _render_and_encode(model, config, group, indices, *, draws: int, device: tor
     from sonarsim.device import run_arithmetic
     from sonarsim.render import SideScanRenderer
 
+    from .export_features import encode_views
+
     k = config.view_count
     kind = "cuda" if device.type == "cuda" else "cpu"
     per_batch = batch_targets or max(1, VIEWS_PER_LAUNCH[kind] // (k * draws))
@@ -136,7 +128,7 @@ def _render_and_encode(model, config, group, indices, *, draws: int, device: tor
                                    f"when it was stored (the simulator changed since commit {made}): the classifier "
                                    "would be diagnosed on another world; run at the store's commit")
             same = int(sum(same))
-            features = _encode(model, images.reshape(-1, *images.shape[-2:]), device)
+            features = encode_views(model, images.reshape(-1, *images.shape[-2:]), device)
             features = features.reshape(len(batch), draws, k, -1).transpose(0, 2, 1, 3)  # [B, K, D, F]
             atomic_write(path, lambda tmp, f=features, s=same, i=identity: np.savez(
                 tmp, features=f, draw0_identical=s, identity=i), suffix=".npz")

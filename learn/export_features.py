@@ -65,10 +65,30 @@ from .errors import ConfigError, DatasetError
 from .evaluate import classify_subsets, encode_dataset
 from .runtime import resolve_device
 
-__all__ = ["FEATURES_FORMAT", "export_features", "load_feature_table"]
+__all__ = ["FEATURES_FORMAT", "encode_views", "export_features", "load_feature_table"]
 
 FEATURES_FORMAT = "learn.features/1"
 """Format tag of the exported table."""
+
+
+@torch.no_grad()
+def encode_views(model, images: np.ndarray, device: torch.device, chunk: int = 512) -> np.ndarray:
+    """Encoder features of single views (eval mode, no augmentation), as the tables hold them.
+
+    Args:
+        model: a classifier (its ``encode``, which applies its input transform).
+        images: float32 [V, H, W] views in linear intensity (as the store holds them).
+        device: where to run the encoder.
+        chunk: views per encoder call.
+
+    Returns:
+        float32 [V, F].
+    """
+    out = []
+    for start in range(0, len(images), chunk):
+        block = torch.from_numpy(np.ascontiguousarray(images[start:start + chunk])).to(device).unsqueeze(1)
+        out.append(model.encode(block).float().cpu().numpy())
+    return np.concatenate(out)
 
 
 def export_features(

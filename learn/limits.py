@@ -13,7 +13,8 @@ from sonarsim.limits import CPU_VIEWS_PER_S, GPU_VIEWS_PER_S, MAX_DAYS, JobEstim
 from .config import EncoderArch, EncoderConfig
 from .errors import ConfigError
 
-__all__ = ["check_bootstrap", "check_diagnostic_job", "check_model_memory", "check_policy_job", "check_policy_steps", "check_training_size",
+__all__ = ["check_bootstrap", "check_diagnostic_job", "check_model_memory", "check_policy_job", "check_policy_steps",
+           "check_policy_store_job", "check_training_size",
            "encoder_parameter_count"]
 
 TRAIN_VIEWS_PER_S = 20_000.0
@@ -72,6 +73,31 @@ def check_diagnostic_job(*, target_count: int, view_count: int, draws: int, devi
     rate = GPU_VIEWS_PER_S if device_kind == "cuda" else CPU_VIEWS_PER_S
     return _refuse_if_too_long(views / rate, f"--draws {draws} over {target_count} targets x {view_count} headings",
                                "use fewer draws or --max-targets")
+
+
+def check_policy_store_job(*, target_count: int, view_count: int, tables: int, device_kind: str) -> float:
+    """Refuse a policy store (``learn policy-features``) that renders more views than a week allows,
+    or whose feature tables cannot fit this machine's memory; returns the optimistic time [s].
+
+    Args:
+        target_count: targets of the policy store.
+        view_count: headings K per target.
+        tables: classifiers encoding every view (one table each).
+        device_kind: ``cpu`` or ``cuda`` (the renderer's rate, ``sonarsim.limits``).
+    """
+    views = float(target_count) * view_count
+    memory = views * tables * POLICY_STORE_BYTES_PER_VIEW
+    if memory > available_memory_bytes():
+        raise ConfigError(f"{target_count} policy-store targets x {view_count} views x {tables} tables need at least "
+                          f"{JobEstimate(memory, 0.0, 0.0).describe().split(', ')[0]}; use fewer targets")
+    rate = GPU_VIEWS_PER_S if device_kind == "cuda" else CPU_VIEWS_PER_S
+    return _refuse_if_too_long(views / rate, f"{target_count} policy-store targets x {view_count} views",
+                               "use fewer targets")
+
+
+POLICY_STORE_BYTES_PER_VIEW = 64
+"""Bytes a policy store's table keeps per view at least (float16 features of a 32-wide encoder):
+the estimate is a lower bound."""
 
 
 def check_policy_steps(steps: int, what: str | None = None) -> float:

@@ -19,6 +19,9 @@ number of views per classifier): ``{"mean", "sd", "values"}`` over training seed
 ``survey_table1`` and ``survey_table2``, the survey tables' rows over training seeds
 (:func:`learn.report.survey_table`).
 ``policies`` has every policy of the comparison, with what it knows beyond the views.
+``arms`` (where the study has several arms, e.g. resting poses and the authors' poses,
+``scripts/study.sh``): arm name -> the keys of ``ARM_KEYS`` of that arm's own run folders; the
+top-level keys are the default arm's.
 """
 
 from __future__ import annotations
@@ -36,7 +39,7 @@ from sonarsim.provenance import provenance_record
 from .errors import ConfigError
 from .report import CLASSIFIER_ROWS, _mean_sd, survey_table
 
-__all__ = ["SUMMARY_FORMAT", "seed_folders", "summarise", "write_summary"]
+__all__ = ["ARM_KEYS", "SUMMARY_FORMAT", "seed_folders", "summarise", "write_summary"]
 
 SUMMARY_FORMAT = "learn.summary/1"
 """Format tag of ``summary.json``."""
@@ -46,6 +49,10 @@ _DIFFERENCES = {"vqf_minus_rand2": ("v-qf", "rand2"), "vqf_minus_fixed_offset": 
                 "vqf_minus_fixed_order_equal_views": ("v-qf", "fixed-order"),
                 "pose_aware_minus_vqf": ("pose-aware", "v-qf"), "oracle_minus_vqf": ("oracle", "v-qf")}
 """Summary key -> (A, B) of a pooled A - B difference."""
+ARM_KEYS = ("training_seeds", "episodes", *_DIFFERENCES, "avg_minus_no_avg", "vqf_accuracy", "vqf_average_views",
+            "single_view_accuracy", "six_view_accuracy", "policy_train_vs_test_gap", "policies", "table1",
+            "survey_table1", "survey_table2", "sources")
+"""The keys each arm of ``arms`` repeats (those its folders allow)."""
 
 
 def seed_folders(runs: list[str | Path]) -> list[tuple[int, Path]]:
@@ -134,9 +141,24 @@ def summarise(runs: list[str | Path], *, model: str = "gmvatr-avg", no_avg_model
     return summary
 
 
-def write_summary(runs: list[str | Path], out: str | Path, **options: Any) -> Path:
-    """Write :func:`summarise`'s record to ``out`` atomically; returns the path."""
+def write_summary(runs: list[str | Path], out: str | Path, *, arms: dict[str, list[str | Path]] | None = None,
+                  **options: Any) -> Path:
+    """Write :func:`summarise`'s record to ``out`` atomically; returns the path.
+
+    Args:
+        runs: the default arm's run folders (the top-level keys).
+        out: the JSON file.
+        arms: arm name -> that arm's run folders; each adds ``arms[name]`` with the keys of
+            ``ARM_KEYS`` (None: no ``arms``).
+        **options: :func:`summarise`'s options.
+    """
     from sonarsim.atomic import atomic_write_json, check_output_path
 
     path = check_output_path(out, what="--out")
-    return atomic_write_json(path, summarise(runs, **options))
+    summary = summarise(runs, **options)
+    if arms:
+        summary["arms"] = {}
+        for name, folders in arms.items():
+            record = summarise(folders, **options)
+            summary["arms"][name] = {key: record[key] for key in ARM_KEYS if key in record}
+    return atomic_write_json(path, summary)

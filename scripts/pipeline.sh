@@ -34,6 +34,8 @@ MAX_EPOCHS=${MAX_EPOCHS:-150}           # upper bound; runs stop on a validation
 PATIENCE=${PATIENCE:-10}                # epochs without a val balanced-accuracy rise > MIN_DELTA
 MIN_DELTA=${MIN_DELTA:-0.002}
 MIN_EPOCHS=${MIN_EPOCHS:-0}             # no plateau stop before this epoch (small stores start flat)
+TRAIN_SPLIT=${TRAIN_SPLIT:-train-fit}   # train-fit (the train split less the policy's holdout) or train
+                                        # (scripts/study.sh: the policy has a store of its own)
 TRAIN_ARGS=${TRAIN_ARGS:---encoder-blocks 1,1,1,1}   # as the difficulty runs (benchmarks/results)
 CLASSIFIER_JOBS=${CLASSIFIER_JOBS:-15}  # trainings at once on the one device
 GRADIENT_STEPS=${GRADIENT_STEPS:-100000}
@@ -46,6 +48,8 @@ VQF_GROUP=${VQF_GROUP:-1}               # 0: one process per V-QF run instead of
 VQF_VARIANTS=${VQF_VARIANTS:-dqn:|double-n3:--double --n-step 3|double-n3-posterior:--double --n-step 3 --class-probs}
 VQF_VARIANT_SEEDS=${VQF_VARIANT_SEEDS:-$SEEDS}   # e.g. "0": seeds 1 and 2 train only the variant seed 0 chose
 RESAMPLES=${RESAMPLES:-10000}
+FEATURE_SPLITS=${FEATURE_SPLITS:-test train-policy val}   # splits the features stage exports (scripts/study.sh
+                                         # exports test apart, after its pre-registration check)
 SURVEY_SEEDS=${SURVEY_SEEDS:-3}          # survey tables of each training seed: survey seeds x surveys
 SURVEYS=${SURVEYS:-100}
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}   # many runs share the host's cores
@@ -103,7 +107,7 @@ if has_stage classifiers; then
     out=$RUN/seed$seed/classifiers/$model.pt
     [ -f "${out%.pt}.json" ] && continue
     limited "$CLASSIFIER_JOBS" timed "train-$model-s$seed" "$RUN/seed$seed/$model.train.log" \
-      python -m learn train --model "$model" --data "$DATA" --out "$out" --train-split train-fit \
+      python -m learn train --model "$model" --data "$DATA" --out "$out" --train-split "$TRAIN_SPLIT" \
         --epochs "$MAX_EPOCHS" --patience "$PATIENCE" --min-delta "$MIN_DELTA" --min-epochs "$MIN_EPOCHS" --resume \
         --device "$DEVICE" --seed "$seed" --no-progress $TRAIN_ARGS
   done; done
@@ -139,10 +143,12 @@ if has_stage features; then
   log "feature tables: test for every classifier; train-policy and val for [$POLICY_MODELS]"
   for seed in $SEEDS; do
     for model in $MODELS; do
+      [[ " $FEATURE_SPLITS " == *" test "* ]] || continue
       extra=""; [[ " $POLICY_MODELS " == *" $model "* ]] || extra="--no-features"
       [ -f "$RUN/seed$seed/features/$model.test-features.npz" ] || limited 8 export_table "$seed" "$model" test "$extra"
     done
     for model in $POLICY_MODELS; do for split in train-policy val; do
+      [[ " $FEATURE_SPLITS " == *" $split "* ]] || continue
       [ -f "$RUN/seed$seed/features/$model.$split-features.npz" ] || \
         limited 8 export_table "$seed" "$model" "$split" --no-subset-probs
     done; done

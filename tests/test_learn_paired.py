@@ -233,6 +233,36 @@ def test_compare_and_summary_end_to_end(seed_runs, capsys):
     assert math.isfinite(summary["vqf_average_views"]["mean"])
 
 
+def test_summary_arms_repeat_the_keys_of_each_arm(seed_runs, tmp_path):
+    """``summary --arm NAME=DIR``: ``arms`` holds, per arm, the keys the top level has, computed from
+    that arm's folders alone (here the default arm pools seeds 0 and 1, the other arm is seed 1)."""
+    from learn.summary import ARM_KEYS
+
+    for seed in (0, 1):
+        folder = seed_runs / f"seed{seed}"
+        features = folder / "features"
+        if not (folder / "paired-gmvatr-avg.json").is_file():
+            assert main(["compare", "--policy", str(folder / "policies" / "vqf-gmvatr-avg.pt"),
+                         "--features-val", str(features / "gmvatr-avg.val-features.npz"),
+                         "--features-test", str(features / "gmvatr-avg.test-features.npz"),
+                         "--json", str(folder / "paired-gmvatr-avg.json"), "--resamples", "200",
+                         "--device", "cpu", "--seed", str(seed)]) == 0
+    out = tmp_path / "summary.json"
+    assert main(["summary", "--runs", str(seed_runs), "--arm", f"resting={seed_runs}", "--arm",
+                 f"authors={seed_runs / 'seed1'}", "--out", str(out), "--resamples", "200"]) == 0
+    summary = json.loads(out.read_text())
+    assert set(summary["arms"]) == {"resting", "authors"}
+    resting, authors = summary["arms"]["resting"], summary["arms"]["authors"]
+    for key in ("training_seeds", "vqf_minus_rand2", "vqf_minus_fixed_offset", "vqf_accuracy", "vqf_average_views",
+                "single_view_accuracy", "six_view_accuracy", "policy_train_vs_test_gap"):
+        assert key in ARM_KEYS and resting[key] == summary[key] and key in authors
+    assert authors["training_seeds"] == [1]
+    paired = json.loads((seed_runs / "seed1" / "paired-gmvatr-avg.json").read_text())
+    assert authors["vqf_minus_rand2"]["mean"] == pytest.approx(paired["comparisons"]["vqf_minus_rand2"]["mean"])
+    assert authors["single_view_accuracy"]["values"] == pytest.approx([0.66])
+    assert main(["summary", "--runs", str(seed_runs), "--arm", "authors", "--out", str(out)]) == 2
+
+
 def test_summary_user_errors_exit_2_with_one_line(tmp_path, capsys):
     """No seed folders, or a seed folder without its comparison: one error line, status 2, no file."""
     (tmp_path / "seed0").mkdir()

@@ -1,0 +1,198 @@
+#!/usr/bin/env bash
+# The whole study as one resumable command on one GPU (docs/reproduction.md):
+#   preregister -> store -> classifiers -> diagnostic -> policy-features -> vqf -> evaluation ->
+#   compare -> summary -> tables
+# for two arms, resting poses (the default arm) and the authors' poses, each with its own
+# classifier store and policy store. Every step is one of the project's CLIs; scripts/pipeline.sh
+# runs the stages it has (its skip rules), this file sequences them per arm.
+#
+#   BUDGET=full bash scripts/study.sh runs/study        # one GPU, about 20 min (settings below)
+#   BUDGET=tiny DEVICE=cpu bash scripts/study.sh /tmp/s  # every stage at smoke size on a CPU
+#
+# Each stage writes its results under OUT as it ends and leaves OUT/.done/STAGE; a rerun skips the
+# stages done (rerun = resume; pipeline.sh and the CLIs resume inside a stage). OUT/pipeline_<gpu>.json
+# holds wall_s, stage_s (one entry per stage), device_name, commit and the provenance record, updated
+# after every stage. The pre-registration (PREREGISTRATION, default results/preregistration.json
+# for BUDGET=full, OUT/preregistration.json for tiny) is written from OUT/settings.json when it
+# is missing (STAGES=preregister writes it alone, to be committed before the GPU run); the stages
+# that read the test split (vqf: the leakage gap; evaluation; compare) refuse to run when the
+# run's settings differ from it.
+set -euo pipefail
+ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+cd "$ROOT"
+export PYTHONPATH="$ROOT${PYTHONPATH:+:$PYTHONPATH}"
+OUT=${1:?usage: BUDGET=full|tiny bash scripts/study.sh OUT}
+BUDGET=${BUDGET:-full}
+DEVICE=${DEVICE:-cuda}
+ARMS=${ARMS:-resting authors}           # the first is the default arm (summary's top-level keys)
+STAGES=${STAGES:-preregister store classifiers diagnostic policy-features vqf evaluation compare summary tables}
+export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1} PYTHONUNBUFFERED=1
+
+# Settings. Why these fit 25 min on one H100 (measured rates, docs/reproduction.md): stores render
+# 8,000 x 6 in about 10 s each; the classifiers (15 + 3) train in one group process each arm where
+# `learn train-group` exists (about 5 min for 15), each capped by CLASSIFIER_TIME_LIMIT; the policy
+# store renders 50,000 x 6 once per arm (about 46 s at 6,551 views/s) and every checkpoint encodes
+# it; V-QF: 9 runs (6 resting: 2 variants x 3 seeds; 3 authors) of 50,000 gradient steps, about
+# 5 min at 1,482 steps/s in all, each capped by VQF_TIME_LIMIT.
+case "$BUDGET" in
+  full)
+    TARGETS=8000 POLICY_TARGETS=50000 SEEDS="0 1 2"
+    RESTING_MODELS="gmvatr-avg gmvatr view-gcn sv imvp" AUTHORS_MODELS="gmvatr-avg"
+    POLICY_MODELS="gmvatr-avg"
+    RESTING_VARIANTS="double-n3:--double --n-step 3|double-n3-posterior:--double --n-step 3 --class-probs"
+    AUTHORS_VARIANTS="double-n3-posterior:--double --n-step 3 --class-probs"
+    DATASET_ARGS="--difficulty physical"
+    MAX_EPOCHS=150 PATIENCE=10 MIN_DELTA=0.002 MIN_EPOCHS=5 CLASSIFIER_TIME_LIMIT=420
+    TRAIN_ARGS="--encoder-blocks 1,1,1,1 --input-transform db"
+    GRADIENT_STEPS=50000 VQF_TIME_LIMIT=330 VQF_ARGS=""
+    DIAG_DRAWS=4 DIAG_VIEW_COUNT=1.27 DIAG_MAX_TARGETS=0 RESAMPLES=10000 SURVEY_SEEDS=3 SURVEYS=100
+    PREREGISTRATION=${PREREGISTRATION:-results/preregistration.json} ;;
+  tiny)
+    TARGETS=30 POLICY_TARGETS=24 SEEDS="0"
+    RESTING_MODELS="gmvatr-avg gmvatr" AUTHORS_MODELS="gmvatr-avg"
+    POLICY_MODELS="gmvatr-avg"
+    RESTING_VARIANTS="dqn:" AUTHORS_VARIANTS="dqn:"
+    DATASET_ARGS="--difficulty physical --rays-per-bin 1 --along-track-rays 1"
+    MAX_EPOCHS=1 PATIENCE=10 MIN_DELTA=0.002 MIN_EPOCHS=0 CLASSIFIER_TIME_LIMIT=300
+    TRAIN_ARGS="--encoder-blocks 1,1,1,1 --input-transform db"
+    GRADIENT_STEPS=200 VQF_TIME_LIMIT=300
+    VQF_ARGS="--envs 32 --batch-size 64 --learning-starts 256 --eval-every 2048 --exploration-steps 1000"
+    DIAG_DRAWS=2 DIAG_VIEW_COUNT=1.27 DIAG_MAX_TARGETS=3 RESAMPLES=200 SURVEY_SEEDS=1 SURVEYS=2
+    PREREGISTRATION=${PREREGISTRATION:-$OUT/preregistration.json} ;;
+  *) echo "error: BUDGET must be full or tiny (got '$BUDGET')" >&2; exit 2 ;;
+esac
+arm_models() { [ "$1" = authors ] && echo "$AUTHORS_MODELS" || echo "$RESTING_MODELS"; }
+arm_variants() { [ "$1" = authors ] && echo "$AUTHORS_VARIANTS" || echo "$RESTING_VARIANTS"; }
+arm_dataset_args() { [ "$1" = authors ] && echo "$DATASET_ARGS --pose-model authors" || echo "$DATASET_ARGS"; }
+
+mkdir -p "$OUT/.done"
+exec 9> "$OUT/.lock"
+flock -n 9 || { echo "error: another study.sh is running on $OUT (wait for it, or end it first)" >&2; exit 2; }
+log() { echo "[$(date -u +%H:%M:%S)] $*" | tee -a "$OUT/study.log"; }
+has_stage() { [[ " $STAGES " == *" $1 "* ]]; }
+
+# The settings of every stage, as JSON (what the pre-registration fixes).
+python - "$OUT/settings.json" <<EOF
+import json, sys
+from sonarsim.atomic import atomic_write_json
+arm = lambda models, variants, extra: {
+    "store": {"targets": $TARGETS, "views": 6, "seed": 0, "dataset_args": extra},
+    "classifiers": {"models": models.split(), "seeds": "$SEEDS".split(), "train_split": "train",
+                    "max_epochs": $MAX_EPOCHS, "patience_epochs": $PATIENCE, "min_delta": $MIN_DELTA,
+                    "min_epochs": $MIN_EPOCHS, "time_limit_s": $CLASSIFIER_TIME_LIMIT, "train_args": "$TRAIN_ARGS",
+                    "model_selection": "val balanced accuracy (early stopping)"},
+    "policy_store": {"targets": $POLICY_TARGETS, "first_target": $TARGETS, "seed": 0,
+                     "what": "target indices after the classifiers' store's, same seed and config"},
+    "vqf": {"models": "$POLICY_MODELS".split(), "seeds": "$SEEDS".split(), "variants": variants.split("|"),
+            "gradient_steps": $GRADIENT_STEPS, "time_limit_s": $VQF_TIME_LIMIT, "extra_args": "$VQF_ARGS",
+            "selection": "best val mean return among the variants (learn select-policy)"},
+}
+settings = {
+    "budget": "$BUDGET", "device": "$DEVICE", "arms": "$ARMS".split(), "default_arm": "$ARMS".split()[0],
+    "arm": {"resting": arm("$RESTING_MODELS", "$RESTING_VARIANTS", "$DATASET_ARGS"),
+            "authors": arm("$AUTHORS_MODELS", "$AUTHORS_VARIANTS", "$DATASET_ARGS --pose-model authors")},
+    "diagnostic": {"arm": "$ARMS".split()[0], "model": "gmvatr-avg", "seed": 0, "split": "val", "draws": $DIAG_DRAWS,
+                   "view_count": $DIAG_VIEW_COUNT, "max_targets": $DIAG_MAX_TARGETS or None},
+    "evaluation": {"split": "test", "views": [1, 2, 3, 4, 5, 6],
+                   "comparisons": "V-QF against RAND1, RAND2 masked and unmasked at V-QF's view count, EXH, "
+                                  "the confidence stop with the best fixed offset (chosen on val), oracle",
+                   "stopping": "V-QF's STOP action; baselines' thresholds and orders chosen on val",
+                   "bootstrap_resamples": $RESAMPLES, "bootstrap": "paired, percentile, over targets, pooled over seeds"},
+    "tables": {"preset": "paper", "survey_seeds": $SURVEY_SEEDS, "surveys": $SURVEYS, "methods": "available",
+               "arm": "$ARMS".split()[0]},
+}
+atomic_write_json(sys.argv[1], settings)
+EOF
+GPU=$(python -c 'import re, torch; print(re.sub(r"[^a-z0-9]+", "", torch.cuda.get_device_name(0).lower().replace("nvidia", "").split()[0]) if torch.cuda.is_available() and "'"$DEVICE"'" != "cpu" else "cpu")')
+RECORD=$OUT/pipeline_$GPU.json
+record() { python scripts/study_record.py --record "$RECORD" --stage "$1" --seconds "$2" --device "$DEVICE"; }
+require_preregistration() {
+  python -m learn preregister --settings "$OUT/settings.json" --out "$PREREGISTRATION" --check | tee -a "$OUT/study.log"
+}
+# stage NAME: run stage_NAME unless done; its seconds into RECORD, OUT/.done/NAME last.
+stage() {
+  local name=$1 t0
+  has_stage "$name" || return 0
+  if [ -f "$OUT/.done/$name" ]; then log "stage $name: done before, skipped"; return 0; fi
+  log "stage $name"
+  t0=$(date +%s%N)
+  "stage_${name//-/_}"
+  record "$name" "$(( ($(date +%s%N) - t0) / 1000000 ))e-3"
+  touch "$OUT/.done/$name"
+  log "stage $name done"
+}
+# pipe ARM STAGES [VAR=VALUE ...]: scripts/pipeline.sh's stages on the arm's folder with its settings.
+pipe() {
+  local arm=$1 stages=$2; shift 2
+  env RUN="$OUT/$arm" DATA="$OUT/$arm/store" TARGETS="$TARGETS" DEVICE="$DEVICE" SEEDS="$SEEDS" \
+    MODELS="$(arm_models "$arm")" POLICY_MODELS="$POLICY_MODELS" DATASET_ARGS="$(arm_dataset_args "$arm")" \
+    MAX_EPOCHS="$MAX_EPOCHS" PATIENCE="$PATIENCE" MIN_DELTA="$MIN_DELTA" MIN_EPOCHS="$MIN_EPOCHS" \
+    TRAIN_ARGS="$TRAIN_ARGS --no-test-eval --time-limit $CLASSIFIER_TIME_LIMIT" GRADIENT_STEPS="$GRADIENT_STEPS" \
+    VQF_ARGS="$VQF_ARGS" VQF_TIME_LIMIT="$VQF_TIME_LIMIT" VQF_VARIANTS="$(arm_variants "$arm")" \
+    RESAMPLES="$RESAMPLES" SURVEY_SEEDS="$SURVEY_SEEDS" SURVEYS="$SURVEYS" STAGES="$stages" "$@" \
+    bash scripts/pipeline.sh
+}
+
+stage_preregister() {
+  if [ -f "$PREREGISTRATION" ]; then require_preregistration
+  else python -m learn preregister --settings "$OUT/settings.json" --out "$PREREGISTRATION" | tee -a "$OUT/study.log"; fi
+}
+stage_store() { for arm in $ARMS; do pipe "$arm" dataset; done; }
+# The classifiers of one arm: one `learn train-group` process where it exists, else pipeline.sh's
+# per-process `learn train` loop (same outputs: seedS/classifiers/MODEL.pt and its sidecar).
+train_classifiers() {
+  local arm=$1 models
+  models=$(arm_models "$arm")
+  if python -m learn train-group --help > /dev/null 2>&1; then
+    python -m learn train-group --models "${models// /,}" --seeds "${SEEDS// /,}" --data "$OUT/$arm/store" \
+      --out-dir "$OUT/$arm" --train-split train --epochs "$MAX_EPOCHS" --patience "$PATIENCE" --min-delta "$MIN_DELTA" \
+      --min-epochs "$MIN_EPOCHS" --resume --device "$DEVICE" --no-progress $TRAIN_ARGS --no-test-eval \
+      --time-limit "$CLASSIFIER_TIME_LIMIT" > "$OUT/$arm/train-group.log" 2>&1
+  else
+    pipe "$arm" classifiers TRAIN_SPLIT=train
+  fi
+}
+stage_classifiers() { for arm in $ARMS; do train_classifiers "$arm"; done; }
+stage_diagnostic() {
+  local arm=${ARMS%% *} limit=()
+  [ "$DIAG_MAX_TARGETS" = 0 ] || limit=(--max-targets "$DIAG_MAX_TARGETS")
+  python -m learn diagnose --checkpoint "$OUT/$arm/seed0/classifiers/gmvatr-avg.pt" --data "$OUT/$arm/store" \
+    --split val --draws "$DIAG_DRAWS" --view-count "$DIAG_VIEW_COUNT" --resamples "$(( RESAMPLES < 2000 ? RESAMPLES : 2000 ))" \
+    "${limit[@]}" \
+    --device "$DEVICE" --no-progress --out "$OUT/diagnostic.json" > "$OUT/diagnostic.log" 2>&1
+}
+# One render of each arm's policy store, encoded by every (policy model, seed) classifier; the
+# tables land where pipeline.sh's features stage looks for train-policy tables (it then skips them).
+stage_policy_features() {
+  local arm seed model checkpoints outs
+  for arm in $ARMS; do
+    checkpoints=() outs=()
+    for seed in $SEEDS; do for model in $POLICY_MODELS; do
+      checkpoints+=("$OUT/$arm/seed$seed/classifiers/$model.pt")
+      outs+=("$OUT/$arm/seed$seed/features/$model.train-policy-features.npz")
+    done; done
+    python -m learn policy-features --checkpoint "${checkpoints[@]}" --data "$OUT/$arm/store" --targets "$POLICY_TARGETS" \
+      --seed-offset "$TARGETS" --out "${outs[@]}" --work "$OUT/$arm/policy-store.parts" --device "$DEVICE" --no-progress \
+      > "$OUT/$arm/policy-features.log" 2>&1
+    pipe "$arm" features FEATURE_SPLITS="train-policy val"
+  done
+}
+# V-QF reads the test tables for its leakage record (policy_train_vs_test_gap) only: after the check.
+stage_vqf() {
+  require_preregistration
+  for arm in $ARMS; do pipe "$arm" features FEATURE_SPLITS=test; pipe "$arm" policies VQF_VARIANT_SEEDS="$SEEDS"; done
+}
+stage_evaluation() { require_preregistration; for arm in $ARMS; do pipe "$arm" evaluate; done; }
+stage_compare() { require_preregistration; for arm in $ARMS; do pipe "$arm" compare; done; }
+stage_summary() {
+  local arm arms=()
+  for arm in $ARMS; do arms+=(--arm "$arm=$OUT/$arm"); done
+  python -m learn summary --runs "$OUT/${ARMS%% *}" "${arms[@]}" --out "$OUT/summary.json" --resamples "$RESAMPLES" \
+    | tee -a "$OUT/study.log"
+}
+# Tables I and II on each training seed's own assets of the default arm (pipeline.sh's survey stage).
+stage_tables() { pipe "${ARMS%% *}" survey; }
+
+log "study: budget $BUDGET, device $DEVICE, arms [$ARMS], stages [$STAGES], commit $(git rev-parse --short HEAD 2>/dev/null || echo unknown)"
+for name in $STAGES; do stage "$name"; done
+log "study done: $OUT/summary.json, $RECORD (copy summary.json to results/summary.json)"
