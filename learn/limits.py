@@ -88,10 +88,10 @@ def check_policy_store_job(*, target_count: int, view_count: int, tables: int, d
     views = float(target_count) * view_count
     memory = views * tables * POLICY_STORE_BYTES_PER_VIEW
     if memory > available_memory_bytes():
-        raise ConfigError(f"{target_count} policy-store targets x {view_count} views x {tables} tables need at least "
+        raise ConfigError(f"target_count {target_count} of the policy store x {view_count} views x {tables} tables need at least "
                           f"{JobEstimate(memory, 0.0, 0.0).describe().split(', ')[0]}; use fewer targets")
     rate = GPU_VIEWS_PER_S if device_kind == "cuda" else CPU_VIEWS_PER_S
-    return _refuse_if_too_long(views / rate, f"{target_count} policy-store targets x {view_count} views",
+    return _refuse_if_too_long(views / rate, f"target_count {target_count} of the policy store x {view_count} views",
                                "use fewer targets")
 
 

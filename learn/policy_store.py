@@ -150,6 +150,9 @@ def policy_features(checkpoints: Sequence[str | Path], data: str | Path, outs: S
         raise ConfigError(f"give one output per checkpoint (got {len(checkpoints)} checkpoints, {len(outs)} outputs)")
     if not (isinstance(target_count, int) and target_count >= 2):
         raise ConfigError(f"target_count must be an integer >= 2 (got {target_count!r})")
+    kind = "cuda" if str(device or "").startswith("cuda") else "cpu"
+    # views >= targets (K >= 1): a policy store no machine renders or holds is refused before anything is read
+    check_policy_store_job(target_count=target_count, view_count=1, tables=len(checkpoints), device_kind=kind)
     store = _store_config(data)
     first = store.target_count if first_target is None else int(first_target)
     if first < 0:

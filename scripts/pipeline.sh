@@ -102,7 +102,7 @@ if has_stage dataset; then
 fi
 
 if has_stage classifiers; then
-  log "classifiers: [$MODELS] x seeds [$SEEDS] on train-fit, <= $MAX_EPOCHS epochs, patience $PATIENCE"
+  log "classifiers: [$MODELS] x seeds [$SEEDS] on $TRAIN_SPLIT, <= $MAX_EPOCHS epochs, patience $PATIENCE"
   for seed in $SEEDS; do for model in $MODELS; do
     out=$RUN/seed$seed/classifiers/$model.pt
     [ -f "${out%.pt}.json" ] && continue

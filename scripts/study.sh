@@ -28,23 +28,21 @@ ARMS=${ARMS:-resting authors}           # the first is the default arm (summary'
 STAGES=${STAGES:-preregister store classifiers diagnostic policy-features vqf evaluation compare summary tables}
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1} PYTHONUNBUFFERED=1
 
-# Settings. Why these fit 25 min on one H100 (measured rates, docs/reproduction.md): stores render
-# 8,000 x 6 in about 10 s each; the classifiers (15 + 3) train in one group process each arm where
-# `learn train-group` exists (about 5 min for 15), each capped by CLASSIFIER_TIME_LIMIT; the policy
-# store renders 50,000 x 6 once per arm (about 46 s at 6,551 views/s) and every checkpoint encodes
-# it; V-QF: 9 runs (6 resting: 2 variants x 3 seeds; 3 authors) of 50,000 gradient steps, about
-# 5 min at 1,482 steps/s in all, each capped by VQF_TIME_LIMIT.
+# Settings; why they fit 25 min on one H100 is in docs/reproduction.md (the budget table). The arms
+# run side by side in every stage that trains or renders (classifiers, policy store, V-QF), and
+# every training is capped by a time limit that keeps its best model so far.
 case "$BUDGET" in
   full)
     TARGETS=8000 POLICY_TARGETS=50000 SEEDS="0 1 2"
     RESTING_MODELS="gmvatr-avg gmvatr view-gcn sv imvp" AUTHORS_MODELS="gmvatr-avg"
     POLICY_MODELS="gmvatr-avg"
-    RESTING_VARIANTS="double-n3:--double --n-step 3|double-n3-posterior:--double --n-step 3 --class-probs"
+    RESTING_VARIANTS="double-n3-posterior:--double --n-step 3 --class-probs"
     AUTHORS_VARIANTS="double-n3-posterior:--double --n-step 3 --class-probs"
     DATASET_ARGS="--difficulty physical"
-    MAX_EPOCHS=150 PATIENCE=10 MIN_DELTA=0.002 MIN_EPOCHS=5 CLASSIFIER_TIME_LIMIT=420
+    MAX_EPOCHS=60 PATIENCE=10 MIN_DELTA=0.002 MIN_EPOCHS=5 CLASSIFIER_TIME_LIMIT=300
     TRAIN_ARGS="--encoder-blocks 1,1,1,1 --input-transform db"
-    GRADIENT_STEPS=50000 VQF_TIME_LIMIT=330 VQF_ARGS=""
+    GRADIENT_STEPS=40000 VQF_TIME_LIMIT=300
+    VQF_ARGS="--envs 1024 --updates-per-iteration 32 --exploration-steps 240000 --plateau-patience 0"
     DIAG_DRAWS=4 DIAG_VIEW_COUNT=1.27 DIAG_MAX_TARGETS=0 RESAMPLES=10000 SURVEY_SEEDS=3 SURVEYS=100
     PREREGISTRATION=${PREREGISTRATION:-results/preregistration.json} ;;
   tiny)
@@ -70,6 +68,13 @@ exec 9> "$OUT/.lock"
 flock -n 9 || { echo "error: another study.sh is running on $OUT (wait for it, or end it first)" >&2; exit 2; }
 log() { echo "[$(date -u +%H:%M:%S)] $*" | tee -a "$OUT/study.log"; }
 has_stage() { [[ " $STAGES " == *" $1 "* ]]; }
+# each_arm FUNC: FUNC ARM for every arm at once; fails when any arm fails.
+each_arm() {
+  local arm pids=() status=0
+  for arm in $ARMS; do "$1" "$arm" & pids+=($!); done
+  for pid in "${pids[@]}"; do wait "$pid" || status=1; done
+  return $status
+}
 
 # The settings of every stage, as JSON (what the pre-registration fixes).
 python - "$OUT/settings.json" <<EOF
@@ -152,7 +157,7 @@ train_classifiers() {
     pipe "$arm" classifiers TRAIN_SPLIT=train
   fi
 }
-stage_classifiers() { for arm in $ARMS; do train_classifiers "$arm"; done; }
+stage_classifiers() { each_arm train_classifiers; }
 stage_diagnostic() {
   local arm=${ARMS%% *} limit=()
   [ "$DIAG_MAX_TARGETS" = 0 ] || limit=(--max-targets "$DIAG_MAX_TARGETS")
@@ -163,27 +168,25 @@ stage_diagnostic() {
 }
 # One render of each arm's policy store, encoded by every (policy model, seed) classifier; the
 # tables land where pipeline.sh's features stage looks for train-policy tables (it then skips them).
-stage_policy_features() {
-  local arm seed model checkpoints outs
-  for arm in $ARMS; do
-    checkpoints=() outs=()
-    for seed in $SEEDS; do for model in $POLICY_MODELS; do
-      checkpoints+=("$OUT/$arm/seed$seed/classifiers/$model.pt")
-      outs+=("$OUT/$arm/seed$seed/features/$model.train-policy-features.npz")
-    done; done
-    python -m learn policy-features --checkpoint "${checkpoints[@]}" --data "$OUT/$arm/store" --targets "$POLICY_TARGETS" \
-      --seed-offset "$TARGETS" --out "${outs[@]}" --work "$OUT/$arm/policy-store.parts" --device "$DEVICE" --no-progress \
-      > "$OUT/$arm/policy-features.log" 2>&1
-    pipe "$arm" features FEATURE_SPLITS="train-policy val"
-  done
+policy_features() {
+  local arm=$1 seed model checkpoints=() outs=()
+  for seed in $SEEDS; do for model in $POLICY_MODELS; do
+    checkpoints+=("$OUT/$arm/seed$seed/classifiers/$model.pt")
+    outs+=("$OUT/$arm/seed$seed/features/$model.train-policy-features.npz")
+  done; done
+  python -m learn policy-features --checkpoint "${checkpoints[@]}" --data "$OUT/$arm/store" --targets "$POLICY_TARGETS" \
+    --seed-offset "$TARGETS" --out "${outs[@]}" --work "$OUT/$arm/policy-store.parts" --device "$DEVICE" --no-progress \
+    > "$OUT/$arm/policy-features.log" 2>&1
+  pipe "$arm" features FEATURE_SPLITS="train-policy val"
 }
+stage_policy_features() { each_arm policy_features; }
 # V-QF reads the test tables for its leakage record (policy_train_vs_test_gap) only: after the check.
-stage_vqf() {
-  require_preregistration
-  for arm in $ARMS; do pipe "$arm" features FEATURE_SPLITS=test; pipe "$arm" policies VQF_VARIANT_SEEDS="$SEEDS"; done
-}
-stage_evaluation() { require_preregistration; for arm in $ARMS; do pipe "$arm" evaluate; done; }
-stage_compare() { require_preregistration; for arm in $ARMS; do pipe "$arm" compare; done; }
+vqf() { pipe "$1" features FEATURE_SPLITS=test && pipe "$1" policies VQF_VARIANT_SEEDS="$SEEDS"; }
+stage_vqf() { require_preregistration; each_arm vqf; }
+evaluation() { pipe "$1" evaluate; }
+stage_evaluation() { require_preregistration; each_arm evaluation; }
+compare() { pipe "$1" compare; }
+stage_compare() { require_preregistration; each_arm compare; }
 stage_summary() {
   local arm arms=()
   for arm in $ARMS; do arms+=(--arm "$arm=$OUT/$arm"); done

@@ -99,6 +99,8 @@ CASES = [
     pytest.param("planning", f"evaluate --workers {BIG} --out {{o}}/ev", "--workers", "memory", id="evaluate-workers"),
     pytest.param("learn", f"diagnose --checkpoint {{d}}/none.pt --data {{d}}/toy.zarr --draws {BIG} --out {{o}}/d.json "
                  "--view-count 1.3 --device cpu", "--draws", "memory", id="diagnose-draws"),
+    pytest.param("learn", f"policy-features --checkpoint {{d}}/none.pt --data {{d}}/toy.zarr --targets {BIG} "
+                 "--out {o}/p.npz --device cpu", "--targets", "memory", id="policy-features-targets"),
     pytest.param("learn", f"diagnose --checkpoint {{d}}/none.pt --data {{d}}/toy.zarr --resamples {BIG} "
                  "--out {o}/d.json --view-count 1.3 --device cpu", "--resamples", "memory", id="diagnose-resamples"),
 ]
@@ -171,6 +173,8 @@ EXEMPT = {
     ("diagnose", "--batch-targets"): "targets per render launch, capped at the split's targets",
     ("diagnose", "--max-targets"): "only ever lowers the targets read",
     ("diagnose", "--view-count"): "views per episode in the ceiling's formula, a number, not a size",
+    ("policy-features", "--seed-offset"): "the first target index: it moves the range drawn, not its size",
+    ("policy-features", "--chunk-targets"): "targets per render launch, capped at --targets",
 }
 """Size-like flags that need no estimate, each with its reason (seeds are bounded by their type)."""
 
