@@ -41,8 +41,9 @@ __all__ = ["POLICY_STORE_SPLIT", "TARGETS_PER_CHUNK", "check_disjoint_seeds", "p
 
 POLICY_STORE_SPLIT = "policy-store"
 """The ``split`` entry of a policy store's feature table."""
-TARGETS_PER_CHUNK = {"cuda": 2048, "cpu": 16}
-"""Targets rendered per launch, and per resumable chunk, by device kind."""
+TARGETS_PER_CHUNK = {"cuda": 256, "cpu": 16}
+"""Targets per launch and resumable chunk, by device kind (the dataset job's launch size,
+``sonarsim.dataset.config.DEFAULT_BATCH_TARGETS``)."""
 
 
 def seed_ranges(store_config, first_target: int, target_count: int) -> dict[str, Any]:
@@ -138,6 +139,7 @@ def policy_features(checkpoints: Sequence[str | Path], data: str | Path, outs: S
     from tqdm import tqdm
 
     from sonarsim.dataset.redraw import render_redraws
+    from sonarsim.dataset.seeds import draw_target
     from sonarsim.render import SideScanRenderer
 
     from .checkpoint import load_checkpoint
@@ -188,33 +190,53 @@ def policy_features(checkpoints: Sequence[str | Path], data: str | Path, outs: S
         renderer = SideScanRenderer(config.sonar, device=warp_device)
         bar = tqdm(total=sum(len(c) for c, _, _ in todo) * config.view_count, desc="render+encode views", unit="view",
                    disable=not progress)
-        rendered = render_redraws(renderer, config, [c for c, _, _ in todo], 1)
-        for (chunk, path, identity), images in zip(todo, rendered):
+        drawn: list[list] = []  # each chunk's targets, drawn once: rendered, and their metadata kept
+
+        def stored():
+            for chunk, _, _ in todo:
+                drawn.append([draw_target(config, int(n)) for n in chunk])
+                yield drawn[-1]
+
+        rendered = render_redraws(renderer, config, [c for c, _, _ in todo], 1, stored=stored())
+        for number, ((chunk, path, identity), images) in enumerate(zip(todo, rendered)):
+            draws = drawn[number]  # drawn when its job was built, before its images came back
             flat = images.reshape(-1, *images.shape[-2:])  # [B K, H, W]
             features = np.stack([encode_views(item.model, flat, torch_device).reshape(len(chunk), config.view_count, -1)
                                  for item in loaded])  # [M, B, K, F]
-            atomic_write(path, lambda tmp, f=features, i=identity: np.savez(
-                tmp, features=f.astype(np.float16), identity=i), suffix=".npz")
+            meta = _metadata(draws)
+            atomic_write(path, lambda tmp, f=features, i=identity, m=meta: np.savez(
+                tmp, features=f.astype(np.float16), identity=i, **m), suffix=".npz")
             bar.update(flat.shape[0])
         bar.close()
-    features = []
+    features, meta = [], []
     for path in parts:
         with np.load(path, allow_pickle=False) as part:
             features.append(part["features"])
+            meta.append({key: part[key] for key in _METADATA})
     joined = np.concatenate(features, axis=1)  # [M, N, K, F]
-    return _write_tables(loaded, checkpoints, outs, config, indices, joined, ranges, str(torch_device), FEATURES_FORMAT,
+    metadata = {key: np.concatenate([m[key] for m in meta]) for key in _METADATA}
+    return _write_tables(loaded, outs, indices, joined, metadata, ranges, str(torch_device), FEATURES_FORMAT,
                          view_angles_rad)
 
 
-def _write_tables(loaded, checkpoints, outs, config, indices, features, ranges, device, features_format,
+_METADATA = ("classes", "thetas_deg", "yaw_deg", "volume_m3")
+"""Per-target arrays each chunk file keeps beside its features (as the store's metadata holds them)."""
+
+
+def _metadata(draws) -> dict[str, np.ndarray]:
+    """The ``_METADATA`` arrays of some targets' draws, in the store's dtypes (``sonarsim.dataset.seeds``)."""
+    return {"classes": np.array([d.class_index for d in draws], dtype=np.int64),
+            "thetas_deg": np.stack([d.thetas_deg for d in draws]).astype(np.float32),
+            "yaw_deg": np.array([np.degrees(d.scene.target.yaw_rad) for d in draws], dtype=np.float32),
+            "volume_m3": np.array([d.scene.target.volume_m3 for d in draws], dtype=np.float32)}
+
+
+def _write_tables(loaded, outs, indices, features, metadata, ranges, device, features_format,
                   view_angles_rad) -> list[Path]:
     """Each classifier's table in the ``learn export-features`` layout (no ``subset_probs``)."""
-    from sonarsim.dataset.seeds import draw_target
     from sonarsim.targets import CLASS_NAMES
 
-    draws = [draw_target(config, int(n)) for n in indices]
-    thetas_deg = np.stack([d.thetas_deg for d in draws]).astype(np.float32)
-    yaw_deg = np.array([np.degrees(d.scene.target.yaw_rad) for d in draws], dtype=np.float32)
+    thetas_deg, yaw_deg = metadata["thetas_deg"], metadata["yaw_deg"]
     common = {
         "format": np.array(features_format),
         "provenance_json": np.array(json.dumps(provenance_record(device=device, argv=sys.argv))),
@@ -222,9 +244,9 @@ def _write_tables(loaded, checkpoints, outs, config, indices, features, ranges, 
         "seed_ranges_json": np.array(json.dumps(ranges)),
         "class_names": np.array(list(CLASS_NAMES)),
         "target_index": indices.astype(np.int64),
-        "classes": np.array([d.class_index for d in draws], dtype=np.int64),
+        "classes": metadata["classes"],
         "angles_rad": view_angles_rad(thetas_deg).astype(np.float32),
-        "volume_m3": np.array([d.scene.target.volume_m3 for d in draws], dtype=np.float32),
+        "volume_m3": metadata["volume_m3"],
         # as ViewStackDataset computes it from the store's float32 yaw and thetas
         "aspect_deg": np.mod(yaw_deg.astype(np.float64)[:, None] - thetas_deg.astype(np.float64), 360.0).astype(np.float32),
     }

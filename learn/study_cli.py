@@ -50,7 +50,7 @@ def add_study_commands(subparsers: Any) -> None:
     store.add_argument("--out", nargs="+", type=argtypes.path_text, required=True, help="one table (.npz) per --checkpoint")
     store.add_argument("--work", default=None, help="folder of the per-chunk files (default: the first --out with .parts)")
     store.add_argument("--chunk-targets", type=argtypes.positive_int, default=None,
-                       help="targets per render launch and resumable chunk (default: 2048 on CUDA, 16 on the CPU)")
+                       help="targets per render launch and resumable chunk (default: 256 on CUDA, 16 on the CPU)")
     store.add_argument("--device", default=default_device(), help="torch device; rendering runs on it too")
     store.add_argument("--no-progress", action="store_true", help="no progress bar")
 

@@ -28,6 +28,7 @@ DEVICE=${DEVICE:-cuda}
 SEEDS=${SEEDS:-0 1 2}
 MODELS=${MODELS:-gmvatr-avg gmvatr view-gcn sv imvp}
 POLICY_MODELS=${POLICY_MODELS:-gmvatr-avg gmvatr view-gcn}   # classifiers that get their own V-QF
+TEST_FEATURE_MODELS=${TEST_FEATURE_MODELS:-}   # more classifiers whose test table keeps its features (survey rows)
 STAGES=${STAGES:-dataset classifiers evaluate features policies compare survey summary}
 DATASET_ARGS=${DATASET_ARGS:-}          # extra `sonarsim dataset` flags (default: the default physics)
 MAX_EPOCHS=${MAX_EPOCHS:-150}           # upper bound; runs stop on a validation plateau first
@@ -144,7 +145,7 @@ if has_stage features; then
   for seed in $SEEDS; do
     for model in $MODELS; do
       [[ " $FEATURE_SPLITS " == *" test "* ]] || continue
-      extra=""; [[ " $POLICY_MODELS " == *" $model "* ]] || extra="--no-features"
+      extra=""; [[ " $POLICY_MODELS ${TEST_FEATURE_MODELS:-} " == *" $model "* ]] || extra="--no-features"
       [ -f "$RUN/seed$seed/features/$model.test-features.npz" ] || limited 8 export_table "$seed" "$model" test "$extra"
     done
     for model in $POLICY_MODELS; do for split in train-policy val; do

@@ -130,7 +130,8 @@ stage() {
 pipe() {
   local arm=$1 stages=$2; shift 2
   env RUN="$OUT/$arm" DATA="$OUT/$arm/store" TARGETS="$TARGETS" DEVICE="$DEVICE" SEEDS="$SEEDS" \
-    MODELS="$(arm_models "$arm")" POLICY_MODELS="$POLICY_MODELS" DATASET_ARGS="$(arm_dataset_args "$arm")" \
+    MODELS="$(arm_models "$arm")" POLICY_MODELS="$POLICY_MODELS" TEST_FEATURE_MODELS="$(arm_models "$arm")" \
+    DATASET_ARGS="$(arm_dataset_args "$arm")" \
     MAX_EPOCHS="$MAX_EPOCHS" PATIENCE="$PATIENCE" MIN_DELTA="$MIN_DELTA" MIN_EPOCHS="$MIN_EPOCHS" \
     TRAIN_ARGS="$TRAIN_ARGS --no-test-eval --time-limit $CLASSIFIER_TIME_LIMIT" GRADIENT_STEPS="$GRADIENT_STEPS" \
     VQF_ARGS="$VQF_ARGS" VQF_TIME_LIMIT="$VQF_TIME_LIMIT" VQF_VARIANTS="$(arm_variants "$arm")" \

@@ -89,13 +89,13 @@ def test_policy_store_resumes_by_chunks(stores, monkeypatch):
     argv = ["policy-features", "--checkpoint", str(stores / "classifier.pt"), "--data", str(stores / "small"),
             "--targets", "3", "--out", str(out), "--chunk-targets", "2", "--device", "cpu", "--no-progress"]
     assert main(argv) == 0
-    first = np.load(out)["features"].copy()
+    first = dict(np.load(out))
     rendered = []
     real = sonarsim.dataset.redraw.render_redraws
 
-    def counting(renderer, config, batches, draws):
+    def counting(renderer, config, batches, draws, stored=None):
         rendered.extend(list(map(list, batches)))
-        return real(renderer, config, batches, draws)
+        return real(renderer, config, batches, draws, stored=stored)
 
     monkeypatch.setattr(sonarsim.dataset.redraw, "render_redraws", counting)
     assert main(argv) == 0
@@ -103,7 +103,9 @@ def test_policy_store_resumes_by_chunks(stores, monkeypatch):
     (out.with_suffix(".parts") / "chunk-00000014-1.npz").unlink()
     assert main(argv) == 0
     assert rendered == [[14]]
-    np.testing.assert_array_equal(np.load(out)["features"], first)
+    again = np.load(out)
+    for key in ("features", "classes", "angles_rad", "aspect_deg", "volume_m3", "target_index"):
+        np.testing.assert_array_equal(again[key], first[key], err_msg=key)
 
 
 def test_policy_store_overlapping_the_classifiers_store_is_refused(stores, capsys):

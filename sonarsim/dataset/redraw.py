@@ -51,11 +51,13 @@ def redraw_target(config: DatasetConfig, index: int, draw: int) -> TargetDraw:
     return dataclasses.replace(stored, speckle_seeds=seeds)
 
 
-def redraw_job(config: DatasetConfig, indices: Sequence[int], draw_count: int) -> tuple:
+def redraw_job(config: DatasetConfig, indices: Sequence[int], draw_count: int,
+               stored: Sequence[TargetDraw] | None = None) -> tuple:
     """The renderer's job for ``draw_count`` draws of every view of some targets.
 
     Each scene is built once and viewed ``draw_count * K`` times; views are ordered target-major,
     then draw, then heading.
+    ``stored``: the targets' ``draw_target`` results where the caller has drawn them (None: drawn here).
 
     Returns:
         (specs, scene_index, heading_rad, seeds, noise_level), as ``SideScanRenderer.render_many``
@@ -63,7 +65,8 @@ def redraw_job(config: DatasetConfig, indices: Sequence[int], draw_count: int) -
     """
     if not (isinstance(draw_count, int) and draw_count >= 1):
         raise ConfigError(f"draw_count must be an integer >= 1 (got {draw_count!r})")
-    stored = [draw_target(config, int(n)) for n in indices]
+    if stored is None:
+        stored = [draw_target(config, int(n)) for n in indices]
     k = config.view_count
     seeds = np.array([[[redraw_seed(config.seed, int(n), v, d) for v in range(k)] for d in range(draw_count)]
                       for n in indices], dtype=np.int64)
@@ -81,7 +84,8 @@ def redraw_job(config: DatasetConfig, indices: Sequence[int], draw_count: int) -
     )
 
 
-def render_redraws(renderer, config: DatasetConfig, batches: Sequence[Sequence[int]], draw_count: int):
+def render_redraws(renderer, config: DatasetConfig, batches: Sequence[Sequence[int]], draw_count: int,
+                   stored=None):
     """Render ``draw_count`` draws of every view of batches of targets, one launch per batch.
 
     Args:
@@ -89,12 +93,16 @@ def render_redraws(renderer, config: DatasetConfig, batches: Sequence[Sequence[i
         config: the store's config.
         batches: lists of target indices.
         draw_count: draws per view (draw 0 is the store's).
+        stored: optional iterable, one list of the batch's ``draw_target`` results per batch (drawn
+            once by a caller that also keeps their metadata), consumed as the batches are rendered;
+            None: drawn here.
 
     Yields:
         float32 [B, draw_count, K, H, W] per batch, linear intensity, rounded to the store's
         ``dtype`` (what a classifier reading the store sees), in order.
     """
-    jobs = (redraw_job(config, batch, draw_count) for batch in batches)
+    stored = stored if stored is not None else (None for _ in batches)
+    jobs = (redraw_job(config, batch, draw_count, drawn) for batch, drawn in zip(batches, stored))
     for batch, (image, _labels) in zip(batches, renderer.render_many(jobs)):
         shape = (len(batch), draw_count, config.view_count, *config.image_shape)
         yield np.asarray(image, dtype=config.dtype).astype(np.float32).reshape(shape)
