@@ -53,6 +53,7 @@ FEATURE_SPLITS=${FEATURE_SPLITS:-test train-policy val}   # splits the features 
                                          # exports test apart, after its pre-registration check)
 SURVEY_SEEDS=${SURVEY_SEEDS:-3}          # survey tables of each training seed: survey seeds x surveys
 SURVEYS=${SURVEYS:-100}
+SURVEY_ARGS=${SURVEY_ARGS:-}             # extra `planning evaluate` flags (e.g. --target-count on a tiny store)
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}   # many runs share the host's cores
 export PYTHONUNBUFFERED=1
 
@@ -271,7 +272,7 @@ if has_stage survey; then
     KINDS="$kinds" PLOTS=0 bash scripts/ship_assets.sh "$S" "$S/assets" > "$S/assets.log" 2>&1 \
       || { log "seed $seed: assets failed ($S/assets.log)"; mkdir -p "$RUN/failed"; touch "$RUN/failed/survey-s$seed"; continue; }
     timed "survey-s$seed" "$S/survey.log" python -m planning evaluate --preset paper --seeds "$SURVEY_SEEDS" \
-      --surveys "$SURVEYS" --assets "$S/assets" --methods available --out "$S/survey" --no-plots --no-progress
+      --surveys "$SURVEYS" --assets "$S/assets" --methods available --out "$S/survey" --no-plots --no-progress $SURVEY_ARGS
   done
   finish_stage survey
 fi

@@ -43,7 +43,7 @@ case "$BUDGET" in
     TRAIN_ARGS="--encoder-blocks 1,1,1,1 --input-transform db"
     GRADIENT_STEPS=40000 VQF_TIME_LIMIT=300
     VQF_ARGS="--envs 1024 --updates-per-iteration 32 --exploration-steps 240000 --plateau-patience 0"
-    DIAG_DRAWS=4 DIAG_VIEW_COUNT=1.27 DIAG_MAX_TARGETS=0 RESAMPLES=10000 SURVEY_SEEDS=3 SURVEYS=100
+    DIAG_DRAWS=4 DIAG_VIEW_COUNT=1.27 DIAG_MAX_TARGETS=0 RESAMPLES=10000 SURVEY_SEEDS=3 SURVEYS=100 SURVEY_ARGS=""
     PREREGISTRATION=${PREREGISTRATION:-results/preregistration.json} ;;
   tiny)
     TARGETS=30 POLICY_TARGETS=24 SEEDS="0"
@@ -56,6 +56,7 @@ case "$BUDGET" in
     GRADIENT_STEPS=200 VQF_TIME_LIMIT=300
     VQF_ARGS="--envs 32 --batch-size 64 --learning-starts 256 --eval-every 2048 --exploration-steps 1000"
     DIAG_DRAWS=2 DIAG_VIEW_COUNT=1.27 DIAG_MAX_TARGETS=3 RESAMPLES=200 SURVEY_SEEDS=1 SURVEYS=2
+    SURVEY_ARGS="--target-count 4"   # the tiny test split holds 6 targets
     PREREGISTRATION=${PREREGISTRATION:-$OUT/preregistration.json} ;;
   *) echo "error: BUDGET must be full or tiny (got '$BUDGET')" >&2; exit 2 ;;
 esac
@@ -104,6 +105,7 @@ settings = {
                    "stopping": "V-QF's STOP action; baselines' thresholds and orders chosen on val",
                    "bootstrap_resamples": $RESAMPLES, "bootstrap": "paired, percentile, over targets, pooled over seeds"},
     "tables": {"preset": "paper", "survey_seeds": $SURVEY_SEEDS, "surveys": $SURVEYS, "methods": "available",
+               "extra_args": "$SURVEY_ARGS",
                "arm": "$ARMS".split()[0]},
 }
 atomic_write_json(sys.argv[1], settings)
@@ -135,7 +137,7 @@ pipe() {
     MAX_EPOCHS="$MAX_EPOCHS" PATIENCE="$PATIENCE" MIN_DELTA="$MIN_DELTA" MIN_EPOCHS="$MIN_EPOCHS" \
     TRAIN_ARGS="$TRAIN_ARGS --no-test-eval --time-limit $CLASSIFIER_TIME_LIMIT" GRADIENT_STEPS="$GRADIENT_STEPS" \
     VQF_ARGS="$VQF_ARGS" VQF_TIME_LIMIT="$VQF_TIME_LIMIT" VQF_VARIANTS="$(arm_variants "$arm")" \
-    RESAMPLES="$RESAMPLES" SURVEY_SEEDS="$SURVEY_SEEDS" SURVEYS="$SURVEYS" STAGES="$stages" "$@" \
+    RESAMPLES="$RESAMPLES" SURVEY_SEEDS="$SURVEY_SEEDS" SURVEYS="$SURVEYS" SURVEY_ARGS="$SURVEY_ARGS" STAGES="$stages" "$@" \
     bash scripts/pipeline.sh
 }
 
