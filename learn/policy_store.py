@@ -136,15 +136,8 @@ def policy_features(checkpoints: Sequence[str | Path], data: str | Path, outs: S
         ConfigError: overlapping seed ranges, mismatched lists or sizes, a classifier trained on
             another store config.
     """
-    from tqdm import tqdm
-
-    from sonarsim.dataset.redraw import render_redraws
-    from sonarsim.dataset.seeds import draw_target
-    from sonarsim.render import SideScanRenderer
-
-    from .checkpoint import load_checkpoint
     from .data import view_angles_rad
-    from .export_features import FEATURES_FORMAT, encode_views
+    from .export_features import FEATURES_FORMAT
     from .limits import check_policy_store_job
     from .runtime import resolve_device
 
@@ -165,16 +158,7 @@ def policy_features(checkpoints: Sequence[str | Path], data: str | Path, outs: S
     kind = "cuda" if torch_device.type == "cuda" else "cpu"
     check_policy_store_job(target_count=target_count, view_count=store.view_count, tables=len(checkpoints),
                            device_kind=kind)
-    loaded = [load_checkpoint(c, device=torch_device) for c in checkpoints]
-    from sonarsim.dataset.config import DatasetConfig
-
-    for path, item in zip(checkpoints, loaded):
-        trained_on = (item.sidecar.get("dataset") or {}).get("config")
-        if trained_on is not None and DatasetConfig.from_dict(trained_on) != store:
-            raise ConfigError(f"classifier {path} was trained on another store config than {data}'s")
-        if item.model.config.view_count != store.view_count:
-            raise ConfigError(f"classifier {path} expects {item.model.config.view_count} views, the store has {store.view_count}")
-        item.model.eval()
+    loaded = _load_classifiers(checkpoints, store, data, torch_device)
     config = dataclasses.replace(store, target_count=first + target_count)
     per_chunk = chunk_targets or TARGETS_PER_CHUNK[kind]
     indices = np.arange(first, first + target_count)
@@ -186,28 +170,7 @@ def policy_features(checkpoints: Sequence[str | Path], data: str | Path, outs: S
     ids = [_identity(shas, config, c) for c in chunks]
     todo = [(c, p, i) for c, p, i in zip(chunks, parts, ids) if not _finished(p, i)]
     if todo:
-        warp_device = f"cuda:{torch_device.index or 0}" if kind == "cuda" else "cpu"
-        renderer = SideScanRenderer(config.sonar, device=warp_device)
-        bar = tqdm(total=sum(len(c) for c, _, _ in todo) * config.view_count, desc="render+encode views", unit="view",
-                   disable=not progress)
-        drawn: list[list] = []  # each chunk's targets, drawn once: rendered, and their metadata kept
-
-        def stored():
-            for chunk, _, _ in todo:
-                drawn.append([draw_target(config, int(n)) for n in chunk])
-                yield drawn[-1]
-
-        rendered = render_redraws(renderer, config, [c for c, _, _ in todo], 1, stored=stored())
-        for number, ((chunk, path, identity), images) in enumerate(zip(todo, rendered)):
-            draws = drawn[number]  # drawn when its job was built, before its images came back
-            flat = images.reshape(-1, *images.shape[-2:])  # [B K, H, W]
-            features = np.stack([encode_views(item.model, flat, torch_device).reshape(len(chunk), config.view_count, -1)
-                                 for item in loaded])  # [M, B, K, F]
-            meta = _metadata(draws)
-            atomic_write(path, lambda tmp, f=features, i=identity, m=meta: np.savez(
-                tmp, features=f.astype(np.float16), identity=i, **m), suffix=".npz")
-            bar.update(flat.shape[0])
-        bar.close()
+        _render_chunks(loaded, config, todo, torch_device, progress)
     features, meta = [], []
     for path in parts:
         with np.load(path, allow_pickle=False) as part:
@@ -217,6 +180,57 @@ def policy_features(checkpoints: Sequence[str | Path], data: str | Path, outs: S
     metadata = {key: np.concatenate([m[key] for m in meta]) for key in _METADATA}
     return _write_tables(loaded, outs, indices, joined, metadata, ranges, str(torch_device), FEATURES_FORMAT,
                          view_angles_rad)
+
+
+def _load_classifiers(checkpoints, store, data, torch_device) -> list:
+    """The frozen classifiers (eval mode), each checked against the store's config and view count."""
+    from sonarsim.dataset.config import DatasetConfig
+
+    from .checkpoint import load_checkpoint
+
+    loaded = [load_checkpoint(c, device=torch_device) for c in checkpoints]
+    for path, item in zip(checkpoints, loaded):
+        trained_on = (item.sidecar.get("dataset") or {}).get("config")
+        if trained_on is not None and DatasetConfig.from_dict(trained_on) != store:
+            raise ConfigError(f"classifier {path} was trained on another store config than {data}'s")
+        if item.model.config.view_count != store.view_count:
+            raise ConfigError(f"classifier {path} expects {item.model.config.view_count} views, the store has {store.view_count}")
+        item.model.eval()
+    return loaded
+
+
+def _render_chunks(loaded, config, todo, torch_device, progress: bool) -> None:
+    """Render, encode and write each chunk of ``todo`` ((targets, path, identity) triples), one launch each."""
+    from tqdm import tqdm
+
+    from sonarsim.dataset.redraw import render_redraws
+    from sonarsim.dataset.seeds import draw_target
+    from sonarsim.render import SideScanRenderer
+
+    from .export_features import encode_views
+
+    warp_device = f"cuda:{torch_device.index or 0}" if torch_device.type == "cuda" else "cpu"
+    renderer = SideScanRenderer(config.sonar, device=warp_device)
+    bar = tqdm(total=sum(len(c) for c, _, _ in todo) * config.view_count, desc="render+encode views", unit="view",
+               disable=not progress)
+    drawn: list[list] = []  # each chunk's targets, drawn once: rendered, and their metadata kept
+
+    def stored():
+        for chunk, _, _ in todo:
+            drawn.append([draw_target(config, int(n)) for n in chunk])
+            yield drawn[-1]
+
+    rendered = render_redraws(renderer, config, [c for c, _, _ in todo], 1, stored=stored())
+    for number, ((chunk, path, identity), images) in enumerate(zip(todo, rendered)):
+        draws = drawn[number]  # drawn when its job was built, before its images came back
+        flat = images.reshape(-1, *images.shape[-2:])  # [B K, H, W]
+        features = np.stack([encode_views(item.model, flat, torch_device).reshape(len(chunk), config.view_count, -1)
+                             for item in loaded])  # [M, B, K, F]
+        meta = _metadata(draws)
+        atomic_write(path, lambda tmp, f=features, i=identity, m=meta: np.savez(
+            tmp, features=f.astype(np.float16), identity=i, **m), suffix=".npz")
+        bar.update(flat.shape[0])
+    bar.close()
 
 
 _METADATA = ("classes", "thetas_deg", "yaw_deg", "volume_m3")
