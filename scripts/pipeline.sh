@@ -27,12 +27,15 @@ DEVICE=${DEVICE:-cuda}
 SEEDS=${SEEDS:-0 1 2}
 MODELS=${MODELS:-gmvatr-avg gmvatr view-gcn sv imvp}
 POLICY_MODELS=${POLICY_MODELS:-gmvatr-avg gmvatr view-gcn}   # classifiers that get their own V-QF
+TEST_FEATURE_MODELS=${TEST_FEATURE_MODELS:-}   # more classifiers whose test table keeps its features (survey rows)
 STAGES=${STAGES:-dataset classifiers evaluate features policies compare survey summary}
 DATASET_ARGS=${DATASET_ARGS:-}          # extra `sonarsim dataset` flags (default: the default physics)
 MAX_EPOCHS=${MAX_EPOCHS:-150}           # upper bound; runs stop on a validation plateau first
 PATIENCE=${PATIENCE:-10}                # epochs without a val balanced-accuracy rise > MIN_DELTA
 MIN_DELTA=${MIN_DELTA:-0.002}
 MIN_EPOCHS=${MIN_EPOCHS:-0}             # no plateau stop before this epoch (small stores start flat)
+TRAIN_SPLIT=${TRAIN_SPLIT:-train-fit}   # train-fit (the train split less the policy's holdout) or train
+                                        # (scripts/study.sh: the policy has a store of its own)
 TRAIN_ARGS=${TRAIN_ARGS:---encoder-blocks 1,1,1,1}   # as the difficulty runs (results/performance)
 CLASSIFIER_JOBS=${CLASSIFIER_JOBS:-15}  # trainings at once on the one device
 GRADIENT_STEPS=${GRADIENT_STEPS:-100000}
@@ -45,8 +48,11 @@ VQF_GROUP=${VQF_GROUP:-1}               # 0: one process per V-QF run instead of
 VQF_VARIANTS=${VQF_VARIANTS:-dqn:|double-n3:--double --n-step 3|double-n3-posterior:--double --n-step 3 --class-probs}
 VQF_VARIANT_SEEDS=${VQF_VARIANT_SEEDS:-$SEEDS}   # e.g. "0": seeds 1 and 2 train only the variant seed 0 chose
 RESAMPLES=${RESAMPLES:-10000}
+FEATURE_SPLITS=${FEATURE_SPLITS:-test train-policy val}   # splits the features stage exports (scripts/study.sh
+                                         # exports test apart, after its pre-registration check)
 SURVEY_SEEDS=${SURVEY_SEEDS:-3}          # survey tables of each training seed: survey seeds x surveys
 SURVEYS=${SURVEYS:-100}
+SURVEY_ARGS=${SURVEY_ARGS:-}             # extra `planning evaluate` flags (e.g. --target-count on a tiny store)
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}   # many runs share the host's cores
 export PYTHONUNBUFFERED=1
 
@@ -85,12 +91,12 @@ if has_stage dataset; then
 fi
 
 if has_stage classifiers; then
-  log "classifiers: [$MODELS] x seeds [$SEEDS] on train-fit, <= $MAX_EPOCHS epochs, patience $PATIENCE"
+  log "classifiers: [$MODELS] x seeds [$SEEDS] on $TRAIN_SPLIT, <= $MAX_EPOCHS epochs, patience $PATIENCE"
   for seed in $SEEDS; do for model in $MODELS; do
     out=$RUN/seed$seed/classifiers/$model.pt
     [ -f "${out%.pt}.json" ] && continue
     limited "$CLASSIFIER_JOBS" timed "train-$model-s$seed" "$RUN/seed$seed/$model.train.log" \
-      python -m learn train --model "$model" --data "$DATA" --out "$out" --train-split train-fit \
+      python -m learn train --model "$model" --data "$DATA" --out "$out" --train-split "$TRAIN_SPLIT" \
         --epochs "$MAX_EPOCHS" --patience "$PATIENCE" --min-delta "$MIN_DELTA" --min-epochs "$MIN_EPOCHS" --resume \
         --device "$DEVICE" --seed "$seed" --no-progress $TRAIN_ARGS
   done; done
@@ -126,10 +132,12 @@ if has_stage features; then
   log "feature tables: test for every classifier; train-policy and val for [$POLICY_MODELS]"
   for seed in $SEEDS; do
     for model in $MODELS; do
-      extra=""; [[ " $POLICY_MODELS " == *" $model "* ]] || extra="--no-features"
+      [[ " $FEATURE_SPLITS " == *" test "* ]] || continue
+      extra=""; [[ " $POLICY_MODELS ${TEST_FEATURE_MODELS:-} " == *" $model "* ]] || extra="--no-features"
       [ -f "$RUN/seed$seed/features/$model.test-features.npz" ] || limited 8 export_table "$seed" "$model" test "$extra"
     done
     for model in $POLICY_MODELS; do for split in train-policy val; do
+      [[ " $FEATURE_SPLITS " == *" $split "* ]] || continue
       [ -f "$RUN/seed$seed/features/$model.$split-features.npz" ] || \
         limited 8 export_table "$seed" "$model" "$split" --no-subset-probs
     done; done
@@ -251,7 +259,7 @@ if has_stage survey; then
     KINDS="$kinds" PLOTS=0 bash scripts/ship_assets.sh "$S" "$S/assets" > "$S/assets.log" 2>&1 \
       || { log "seed $seed: assets failed ($S/assets.log)"; mkdir -p "$RUN/failed"; touch "$RUN/failed/survey-s$seed"; continue; }
     timed "survey-s$seed" "$S/survey.log" python -m planning evaluate --preset paper --seeds "$SURVEY_SEEDS" \
-      --surveys "$SURVEYS" --assets "$S/assets" --methods available --out "$S/survey" --no-plots --no-progress
+      --surveys "$SURVEYS" --assets "$S/assets" --methods available --out "$S/survey" --no-plots --no-progress $SURVEY_ARGS
   done
   finish_stage survey
 fi
