@@ -146,16 +146,21 @@ stage_preregister() {
   else python -m learn preregister --settings "$OUT/settings.json" --out "$PREREGISTRATION" | tee -a "$OUT/study.log"; fi
 }
 stage_store() { for arm in $ARMS; do pipe "$arm" dataset; done; }
-# The classifiers of one arm: one `learn train-group` process where it exists, else pipeline.sh's
-# per-process `learn train` loop (same outputs: seedS/classifiers/MODEL.pt and its sidecar).
+# The classifiers of one arm: one `learn train-group` process per model (its seeds in turn in that
+# process; the models' processes side by side, so the host's launches of several processes keep the
+# device busy) where train-group exists, else pipeline.sh's per-process `learn train` loop (same
+# outputs: seedS/classifiers/MODEL.pt and its sidecar).
 train_classifiers() {
-  local arm=$1 models
-  models=$(arm_models "$arm")
+  local arm=$1 model pids=() status=0
   if python -m learn train-group --help > /dev/null 2>&1; then
-    python -m learn train-group --models "${models// /,}" --seeds "${SEEDS// /,}" --data "$OUT/$arm/store" \
-      --out-dir "$OUT/$arm" --train-split train --epochs "$MAX_EPOCHS" --patience "$PATIENCE" --min-delta "$MIN_DELTA" \
-      --min-epochs "$MIN_EPOCHS" --resume --device "$DEVICE" --no-progress $TRAIN_ARGS --no-test-eval \
-      --time-limit "$CLASSIFIER_TIME_LIMIT" > "$OUT/$arm/train-group.log" 2>&1
+    for model in $(arm_models "$arm"); do
+      python -m learn train-group --models "$model" --seeds "${SEEDS// /,}" --data "$OUT/$arm/store" \
+        --out-dir "$OUT/$arm" --train-split train --epochs "$MAX_EPOCHS" --patience "$PATIENCE" --min-delta "$MIN_DELTA" \
+        --min-epochs "$MIN_EPOCHS" --resume --device "$DEVICE" --no-progress $TRAIN_ARGS --no-test-eval \
+        --time-limit "$CLASSIFIER_TIME_LIMIT" > "$OUT/$arm/train-group-$model.log" 2>&1 & pids+=($!)
+    done
+    for pid in "${pids[@]}"; do wait "$pid" || status=1; done
+    return $status
   else
     pipe "$arm" classifiers TRAIN_SPLIT=train
   fi
