@@ -25,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from sonarsim.atomic import atomic_write_text
-from sonarsim.provenance import provenance_record
+from sonarsim.core.atomic import atomic_write_text
+from sonarsim.core.provenance import provenance_record
 
 
 def view_features(images: np.ndarray, labels: np.ndarray, block: int = 5) -> np.ndarray:

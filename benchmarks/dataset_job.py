@@ -39,7 +39,7 @@ HERE = Path(__file__).resolve().parent
 
 
 def parse_args(argv=None):
-    from sonarsim.scene import DEFAULT_DIFFICULTY, DIFFICULTY_PRESETS
+    from sonarsim.world.scene import DEFAULT_DIFFICULTY, DIFFICULTY_PRESETS
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--targets", type=int, default=8000, help="targets N")
@@ -59,7 +59,7 @@ def parse_args(argv=None):
 def device_name(device: str) -> str:
     import warp as wp
 
-    from sonarsim.provenance import cpu_model
+    from sonarsim.core.provenance import cpu_model
 
     if device.startswith("cuda"):
         return wp.get_device(device).name
@@ -67,7 +67,7 @@ def device_name(device: str) -> str:
 
 
 def job_record(args, summary, wall_s: float, device: str) -> dict:
-    from sonarsim.provenance import provenance_record
+    from sonarsim.core.provenance import provenance_record
 
     views = args.targets * args.views
     profile = summary.profile
@@ -105,7 +105,7 @@ def warm_up(config, device: str) -> float:
 
 
 def save(record: dict, path: Path) -> None:
-    from sonarsim.atomic import atomic_write_json
+    from sonarsim.core.atomic import atomic_write_json
 
     atomic_write_json(path, record)
 
@@ -131,11 +131,11 @@ def main(argv=None) -> int:
     import warp as wp
 
     wp.config.log_level = logging.WARNING
-    from sonarsim.atomic import check_output_path
+    from sonarsim.core.atomic import check_output_path
     from sonarsim.dataset import DatasetConfig, generate_dataset
-    from sonarsim.errors import ProjectError
-    from sonarsim.scene import DEFAULT_DIFFICULTY, DIFFICULTY_PRESETS, difficulty_sonar_config
-    from sonarsim.verify import verify_dataset
+    from sonarsim.core.errors import ProjectError
+    from sonarsim.world.scene import DEFAULT_DIFFICULTY, DIFFICULTY_PRESETS, difficulty_sonar_config
+    from sonarsim.dataset.verify import verify_dataset
 
     device = "cuda:0" if args.device == "cuda" else "cpu"
     temp = None
@@ -154,7 +154,7 @@ def main(argv=None) -> int:
         record = job_record(args, summary, wall_s, device)
         record["warmup_s"] = round(warmup_s, 3)
         preset = "" if args.difficulty == DEFAULT_DIFFICULTY else f"_{args.difficulty}"
-        from sonarsim.provenance import device_short_name
+        from sonarsim.core.provenance import device_short_name
 
         out = args.out_dir / f"dataset_{device_short_name(device, record['device_name'])}{preset}.json"
         save(record, out)

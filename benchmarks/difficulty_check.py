@@ -25,8 +25,8 @@ import json
 import sys
 from pathlib import Path
 
-from sonarsim.atomic import atomic_write_text, written_together
-from sonarsim.provenance import provenance_record
+from sonarsim.core.atomic import atomic_write_text, written_together
+from sonarsim.core.provenance import provenance_record
 
 ROOT = Path(__file__).resolve().parent.parent
 SINGLE_VIEW_BAND = (0.6, 0.8)

@@ -21,9 +21,9 @@ import numpy as np
 import torch
 
 from learn.checkpoint import load_checkpoint
-from sonarsim.atomic import atomic_write_json, atomic_write_text, written_together
-from sonarsim.provenance import provenance_record
-from sonarsim.shipped import assets_dir
+from sonarsim.core.atomic import atomic_write_json, atomic_write_text, written_together
+from sonarsim.core.provenance import provenance_record
+from sonarsim.core.shipped import assets_dir
 
 KINDS = ("gmvatr-avg", "gmvatr", "view-gcn", "sv", "imvp")
 WARMUP = 5

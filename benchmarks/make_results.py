@@ -12,7 +12,7 @@ import argparse
 import json
 from pathlib import Path
 
-from sonarsim.atomic import atomic_write, atomic_write_text
+from sonarsim.core.atomic import atomic_write, atomic_write_text
 
 HERE = Path(__file__).resolve().parent
 

@@ -13,7 +13,7 @@ For every view of (a seeded sample of) the store's targets:
     and by the highlight's range blur; all shadow pixels where the core has fewer than
     ``MIN_PIXELS``). Views with fewer than ``MIN_PIXELS`` shadow pixels count as failing.
 The noise floor of a view is recomputed from the store's sonar config and the view's speckle seed
-(the pass's motion stream, ``sonarsim.pass_geometry``); stores of the legacy model use the view's
+(the pass's motion stream, ``sonarsim.physics.pass_geometry``); stores of the legacy model use the view's
 additive noise level (``noise_level``, or the config's). Reports the 5, 50 and 95 % quantiles and
 their spread (wanted: highlight SNR spread <= 10 dB), and the share of views with contrast >= 6 dB
 (wanted: >= 95 %). The highlight SNR's spread is also split into its between-target part (the spread
@@ -41,7 +41,7 @@ def view_noise_floor(config, seeds: np.ndarray, noise_level: np.ndarray | None) 
     """Mean noise intensity of every view's range bins, float64 [view, bins]."""
     sonar = config.sonar
     if sonar.is_physical:
-        from sonarsim.pass_geometry import noise_floor_per_bin, view_geometry
+        from sonarsim.physics.pass_geometry import noise_floor_per_bin, view_geometry
 
         geometry, _, _ = view_geometry(sonar, seeds)
         floor = noise_floor_per_bin(sonar, geometry).astype(np.float64)
@@ -120,7 +120,7 @@ def store_statistics(path: Path, *, max_targets: int | None, seed: int) -> dict:
     snr_by_target = snr.reshape(len(chosen), views)
     target_class = table[::views, 0]
     by_class = {}
-    from sonarsim.targets import CLASS_NAMES
+    from sonarsim.world.targets import CLASS_NAMES
 
     for c, name in enumerate(CLASS_NAMES):
         mask = table[:, 0] == c
@@ -157,9 +157,9 @@ def main(argv=None) -> int:
     p.add_argument("--max-targets", type=int, default=None, help="a seeded sample of this many targets (default: all)")
     p.add_argument("--seed", type=int, default=0, help="seed of the sample")
     args = p.parse_args(argv)
-    from sonarsim.atomic import atomic_write_json, check_output_path
-    from sonarsim.errors import ProjectError
-    from sonarsim.provenance import provenance_record
+    from sonarsim.core.atomic import atomic_write_json, check_output_path
+    from sonarsim.core.errors import ProjectError
+    from sonarsim.core.provenance import provenance_record
 
     try:
         out = check_output_path(args.json, what="--json")

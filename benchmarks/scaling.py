@@ -26,8 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from sonarsim.atomic import atomic_write_text, written_together
-from sonarsim.provenance import provenance_record
+from sonarsim.core.atomic import atomic_write_text, written_together
+from sonarsim.core.provenance import provenance_record
 
 
 def run_store(out: Path, targets: int, workers: int, device: str, seed: int, gpus_per_worker: float) -> dict:

@@ -33,11 +33,11 @@ from pathlib import Path
 
 import numpy as np
 
-from sonarsim.atomic import atomic_write_json, atomic_write_text, written_together
+from sonarsim.core.atomic import atomic_write_json, atomic_write_text, written_together
 from sonarsim.dataset.integrity import thread_count
 from sonarsim.dataset.layout import StoreLayout
 from sonarsim.dataset.writer import unit_folders, unit_runs, write_unit
-from sonarsim.provenance import cpu_model, provenance_record
+from sonarsim.core.provenance import cpu_model, provenance_record
 
 HERE = Path(__file__).resolve().parent
 STRATEGIES = ("per-target", "per-run")

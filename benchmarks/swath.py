@@ -81,11 +81,11 @@ def main(argv=None) -> int:
     wp.config.log_level = logging.WARNING
     from planning.config import SurveyConfig
     from planning.evaluation.survey_plan import lawnmower_plan_json, swath_config_for
-    from sonarsim.atomic import atomic_write_json, atomic_write_text, written_together
-    from sonarsim.provenance import provenance_record
-    from sonarsim.swath import spec_from_dict
-    from sonarsim.swath_render import SwathRenderer
-    from sonarsim.swath_store import render_survey
+    from sonarsim.core.atomic import atomic_write_json, atomic_write_text, written_together
+    from sonarsim.core.provenance import provenance_record
+    from sonarsim.survey.spec import spec_from_dict
+    from sonarsim.survey.render import SwathRenderer
+    from sonarsim.survey.store import render_survey
 
     device = wp.get_device("cuda:0" if args.device == "cuda" else "cpu")
     kind = "gpu" if device.is_cuda else "cpu"

@@ -34,8 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
-from sonarsim.atomic import atomic_write_text
-from sonarsim.provenance import provenance_record
+from sonarsim.core.atomic import atomic_write_text
+from sonarsim.core.provenance import provenance_record
 
 VIEWS_PER_SCENE = 6
 
@@ -62,7 +62,7 @@ def parse_args(argv=None):
 
 
 def device_name(wp, device: str) -> str:
-    from sonarsim.provenance import cpu_model
+    from sonarsim.core.provenance import cpu_model
 
     if device == "cpu":
         return f"{cpu_model()} ({os.cpu_count()} cores, views split over {os.cpu_count()} threads)"
@@ -75,7 +75,7 @@ def device_name(wp, device: str) -> str:
 def raycast_kernel():
     import warp as wp
 
-    from sonarsim import _kernels
+    from sonarsim.physics import _kernels
 
     @wp.kernel(enable_backward=False)
     def cast_only(
@@ -103,7 +103,7 @@ def raycast_kernel():
 
 def make_specs(count: int, seed: int, difficulty: str = "easy"):
     from sonarsim import CLASS_NAMES, sample_scene
-    from sonarsim.scene import DIFFICULTY_PRESETS
+    from sonarsim.world.scene import DIFFICULTY_PRESETS
 
     rng = np.random.default_rng(seed)
     classes = rng.choice(len(CLASS_NAMES), size=count, p=[0.125, 0.125, 0.125, 0.125, 0.5])
@@ -129,7 +129,7 @@ class Bench:
 
     def renderer(self, **config):
         from sonarsim import SideScanRenderer
-        from sonarsim.scene import difficulty_sonar_config
+        from sonarsim.world.scene import difficulty_sonar_config
 
         bvh = config.pop("bvh_constructor", None)
         query = config.pop("terrain_query", None)
@@ -250,7 +250,7 @@ class Bench:
 
 def compile_seconds(wp, device: str) -> float:
     """Compile the simulator's kernels into an empty cache (the cost a first run pays)."""
-    import sonarsim._kernels as kernels
+    import sonarsim.physics._kernels as kernels
 
     start = time.perf_counter()
     wp.load_module(kernels, device=device)
@@ -260,7 +260,7 @@ def compile_seconds(wp, device: str) -> float:
 def determinism_sweep(bench: Bench, views: int, seed: int, repeats: int) -> list[dict]:
     """Float atomics, int64 fixed point (ours), and Warp's RUN_TO_RUN mode over float atomics."""
     wp = bench.wp
-    import sonarsim._kernels as kernels
+    import sonarsim.physics._kernels as kernels
 
     rows = []
     for name, deterministic, warp_mode in (
@@ -383,7 +383,7 @@ def _run_header(wp, device: str, args) -> dict:
                    "difficulty": args.difficulty},
     }
     result["compile_s"] = compile_seconds(wp, device)
-    from sonarsim.scene import difficulty_sonar_config
+    from sonarsim.world.scene import difficulty_sonar_config
 
     cfg = difficulty_sonar_config(args.difficulty)
     result["settings"] = {"rays_per_pixel": cfg.rays_per_pixel, "image_size": cfg.image_size,

@@ -117,7 +117,7 @@ def _device_names(device: str) -> tuple[str, str]:
     """The device's name and the file suffix: ('NVIDIA H100 80GB HBM3', 'h100'), or the CPU's model and 'cpu'."""
     import torch
 
-    from sonarsim.provenance import cpu_model, device_short_name
+    from sonarsim.core.provenance import cpu_model, device_short_name
 
     if not device.startswith("cuda"):
         return f"{cpu_model()} ({os.cpu_count()} cores)", "cpu"
@@ -126,7 +126,7 @@ def _device_names(device: str) -> tuple[str, str]:
 
 
 def _write(out: Path, record: dict, suffix: str) -> None:
-    from sonarsim.atomic import atomic_write_json, atomic_write_text, written_together
+    from sonarsim.core.atomic import atomic_write_json, atomic_write_text, written_together
 
     lines = [f"## V-QF training throughput ({record['device_name']}, commit {record['commit'][:7]}, {record['date_utc']})", "",
              f"`{record['command']}`: each run {record['seconds']} s, flags `{record['flags'] or 'none'}`.", "",
@@ -174,7 +174,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.worker:
         worker(args)
         return 0
-    from sonarsim.provenance import provenance_record
+    from sonarsim.core.provenance import provenance_record
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

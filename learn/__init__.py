@@ -21,9 +21,9 @@ The entry points that share their module's name live in those modules:
 
 from __future__ import annotations
 
-from sonarsim.interrupt import install_if_program as _install_if_program
+from sonarsim.core.interrupt import install_if_program as _install_if_program
 
-_install_if_program(__name__)  # Ctrl-C handled before any heavy import (sonarsim.interrupt)
+_install_if_program(__name__)  # Ctrl-C handled before any heavy import (sonarsim.core.interrupt)
 
 import importlib
 from typing import Any

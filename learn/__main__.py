@@ -1,6 +1,6 @@
-"""``python -m learn``: see :mod:`learn.cli` (Ctrl-C at any moment: :mod:`sonarsim.interrupt`)."""
+"""``python -m learn``: see :mod:`learn.cli` (Ctrl-C at any moment: :mod:`sonarsim.core.interrupt`)."""
 
-from sonarsim.interrupt import run_main
+from sonarsim.core.interrupt import run_main
 
 
 def _main() -> int:

@@ -30,7 +30,7 @@ from .runtime import resolve_device
 __all__ = ["CONDITIONS", "LABEL_HIGHLIGHT", "LABEL_SEABED", "LABEL_SHADOW", "ablation_report", "replace_with_seabed"]
 
 LABEL_SEABED, LABEL_HIGHLIGHT, LABEL_SHADOW = 0, 1, 2
-"""The store's per-pixel labels (``sonarsim.view.LABEL_NAMES``; 3 is no data)."""
+"""The store's per-pixel labels (``sonarsim.oid.view.LABEL_NAMES``; 3 is no data)."""
 CONDITIONS = {"as_is": None, "shadow_replaced": LABEL_SHADOW, "highlight_replaced": LABEL_HIGHLIGHT}
 """Ablation conditions and the label each replaces (None: none)."""
 

@@ -28,8 +28,8 @@ from typing import Any, NamedTuple
 
 import torch
 
-from sonarsim.atomic import atomic_write_files
-from sonarsim.provenance import git_commit
+from sonarsim.core.atomic import atomic_write_files
+from sonarsim.core.provenance import git_commit
 
 from .config import ModelConfig, config_to_dict
 from .errors import CheckpointError, ConfigError
@@ -193,7 +193,7 @@ def load_sidecar_json(path: str | Path, *, what: str, kind: str) -> tuple[Path, 
     Returns:
         (sidecar path, parsed JSON); the caller checks its format.
     """
-    from sonarsim.atomic import finish_interrupted
+    from sonarsim.core.atomic import finish_interrupted
 
     path = Path(path)
     finish_interrupted(path.parent)  # a save killed between its renames: make the rest, the pair is the new one

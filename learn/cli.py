@@ -14,9 +14,10 @@ import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
-from sonarsim import __version__, argtypes
-from sonarsim.atomic import check_output_path
-from sonarsim.errors import run_command
+from sonarsim import __version__
+from sonarsim.core import argtypes
+from sonarsim.core.atomic import check_output_path
+from sonarsim.core.errors import run_command
 
 from .cli_base import ConfigFlag, OneLineErrorParser, add_config_flags, config_kwargs
 from .compare_cli import COMPARE_COMMANDS, add_compare_commands, run_compare_command
@@ -218,8 +219,8 @@ def _add_ablate_parser(commands, formatter) -> None:
 
 
 def _ablate(args: argparse.Namespace) -> None:
-    from sonarsim.atomic import atomic_write_json
-    from sonarsim.provenance import provenance_record
+    from sonarsim.core.atomic import atomic_write_json
+    from sonarsim.core.provenance import provenance_record
 
     from .ablate import ablation_report, format_ablation
 
@@ -264,8 +265,8 @@ def _add_diagnose_parser(commands, formatter) -> None:
 
 
 def _diagnose(args: argparse.Namespace) -> None:
-    from sonarsim.atomic import atomic_write_json
-    from sonarsim.provenance import provenance_record
+    from sonarsim.core.atomic import atomic_write_json
+    from sonarsim.core.provenance import provenance_record
 
     from .checkpoint import device_description
     from .diagnose import default_view_count, diagnose, format_diagnostic
@@ -313,7 +314,7 @@ def _train(args: argparse.Namespace) -> None:
 
     if not args.out.endswith(".pt"):
         raise ConfigError(f"--out must name a .pt weights file (got {args.out})")
-    from sonarsim.limits import check_worker_processes
+    from sonarsim.core.limits import check_worker_processes
 
     from .checkpoint import CHECKPOINT_COMPANIONS
 
@@ -379,8 +380,8 @@ def _export(args: argparse.Namespace) -> None:
 
 
 def _headroom(args: argparse.Namespace) -> None:
-    from sonarsim.atomic import atomic_write_json
-    from sonarsim.provenance import provenance_record
+    from sonarsim.core.atomic import atomic_write_json
+    from sonarsim.core.provenance import provenance_record
 
     from .headroom import format_headroom, headroom_report
 
@@ -416,9 +417,9 @@ _COMMANDS = {"train": _train, "evaluate": _evaluate, "export-features": _export,
 
 
 def console_main() -> None:
-    """The console script: :func:`main` under :func:`sonarsim.interrupt.run_main` (Ctrl-C at any
+    """The console script: :func:`main` under :func:`sonarsim.core.interrupt.run_main` (Ctrl-C at any
     moment: one line, exit 130)."""
-    from sonarsim.interrupt import run_main
+    from sonarsim.core.interrupt import run_main
 
     run_main(main)
 

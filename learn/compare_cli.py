@@ -18,8 +18,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from sonarsim import argtypes
-from sonarsim.errors import run_command
+from sonarsim.core import argtypes
+from sonarsim.core.errors import run_command
 
 __all__ = ["COMPARE_COMMANDS", "add_compare_commands", "run_compare_command"]
 
@@ -80,7 +80,7 @@ def check_resamples(resamples: int) -> None:
 
 
 def _compare(args: argparse.Namespace) -> None:
-    from sonarsim.atomic import atomic_write_json, check_output_path
+    from sonarsim.core.atomic import atomic_write_json, check_output_path
 
     from .paired import compare
     from .runtime import resolve_device, seed_everything

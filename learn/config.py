@@ -98,7 +98,7 @@ class EncoderConfig:
     input_floor_db: float = -46.0
     """'db' only: the noise-equivalent level added before the logarithm [dB re one image unit]:
     the sonar equation's noise floor at the default physical geometry's patch centre
-    (``sonarsim.sonar_equation.noise_floor``), which keeps shadows finite at the level the sonar
+    (``sonarsim.physics.sonar_equation.noise_floor``), which keeps shadows finite at the level the sonar
     can resolve"""
 
     def __post_init__(self) -> None:

@@ -110,7 +110,7 @@ def open_store(path: str | Path) -> Any:
     """
     from sonarsim.dataset.layout import unfinished_creation
     from sonarsim.dataset.zarr_v3 import open_v3_group
-    from sonarsim.errors import DatasetError as StoreError
+    from sonarsim.core.errors import DatasetError as StoreError
 
     path = Path(path)
     if not path.exists():
@@ -141,7 +141,7 @@ def _check_whole(path: Path, group: Any, attrs: dict) -> None:
     other tools) is checked for its images only."""
     from sonarsim.dataset.integrity import describe_indices, incomplete_targets
     from sonarsim.dataset.layout import StoreLayout, check_format
-    from sonarsim.errors import DatasetError as StoreError
+    from sonarsim.core.errors import DatasetError as StoreError
 
     ours = "format" in attrs
     try:

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from sonarsim.atomic import atomic_write
+from sonarsim.core.atomic import atomic_write
 
 from .errors import ConfigError, DatasetError
 
@@ -48,7 +48,7 @@ def default_view_count(summary: str | Path) -> float:
 def _store(data: str | Path, split: str, max_targets: int | None):
     """(DatasetConfig, group, indices) of a split of a store written by ``sonarsim dataset``."""
     from sonarsim.dataset.config import DatasetConfig
-    from sonarsim.errors import ConfigError as StoreConfigError
+    from sonarsim.core.errors import ConfigError as StoreConfigError
 
     from .data import open_store, split_indices
 
@@ -84,8 +84,8 @@ def _encode(model, images: np.ndarray, device: torch.device, chunk: int = 512) -
 
 
 def _store_arithmetic(group) -> set[str]:
-    """What made the store's bytes ('cpu', 'cuda heightfield', ...: ``sonarsim.device.run_arithmetic``)."""
-    from sonarsim.device import run_arithmetic
+    """What made the store's bytes ('cpu', 'cuda heightfield', ...: ``sonarsim.core.device.run_arithmetic``)."""
+    from sonarsim.core.device import run_arithmetic
 
     return {run_arithmetic(r) for r in group.attrs.get("runs", []) if r.get("rendered_targets", 1)}
 
@@ -108,8 +108,8 @@ def _render_and_encode(model, config, group, indices, *, draws: int, device: tor
     from tqdm import tqdm
 
     from sonarsim.dataset.redraw import render_redraws
-    from sonarsim.device import run_arithmetic
-    from sonarsim.render import SideScanRenderer
+    from sonarsim.core.device import run_arithmetic
+    from sonarsim.oid.render import SideScanRenderer
 
     k = config.view_count
     kind = "cuda" if device.type == "cuda" else "cpu"

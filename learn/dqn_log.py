@@ -15,7 +15,7 @@ from typing import Any, NamedTuple
 
 import torch
 
-from sonarsim.atomic import atomic_write_text, written_together
+from sonarsim.core.atomic import atomic_write_text, written_together
 
 __all__ = ["LOG_COLUMNS", "LogWindow", "TrainedPolicy", "save_run", "write_log"]
 
@@ -101,7 +101,7 @@ def write_log(rows: list[dict[str, Any]], path: Path) -> None:
 def save_run(run: Any, out_path: Path, stop_reason: str, provenance: dict[str, Any] | None) -> TrainedPolicy:
     """Load a finished run's best weights (a ``learn.dqn._Run``) and write its checkpoint, sidecar, log
     and curve; returns its :class:`TrainedPolicy`."""
-    from sonarsim.provenance import provenance_record
+    from sonarsim.core.provenance import provenance_record
 
     from .checkpoint import device_description, save_policy_checkpoint
     from .plots import plot_learning_curves, png_if_drawable
@@ -136,7 +136,7 @@ def save_run(run: Any, out_path: Path, stop_reason: str, provenance: dict[str, A
     }
     title = (f"V-QF {out_path.stem}: {run.steps_done:,} steps, {run.gradient_steps:,} updates, {wall_s:.0f} s, "
              f"{device_description(run.device)}")
-    # weights, sidecar, log and curve appear together (sonarsim.atomic.written_together)
+    # weights, sidecar, log and curve appear together (sonarsim.core.atomic.written_together)
     with written_together(out_path, out_path.with_suffix(".train-log.csv"),
                           png_if_drawable(out_path.with_suffix(".train-curve.png"))) as (weights, log, curve):
         save_policy_checkpoint(q_network, weights, provenance=sidecar)

@@ -7,7 +7,7 @@ bug and keeps its traceback.
 
 from __future__ import annotations
 
-from sonarsim.errors import ProjectError
+from sonarsim.core.errors import ProjectError
 
 __all__ = ["CheckpointError", "ConfigError", "DatasetError", "LearnError"]
 

@@ -23,8 +23,8 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader
 
-from sonarsim.atomic import atomic_write_text, written_together
-from sonarsim.provenance import provenance_record
+from sonarsim.core.atomic import atomic_write_text, written_together
+from sonarsim.core.provenance import provenance_record
 
 from .augment import SubsetPlan, enumerate_subsets
 from .checkpoint import device_description, load_checkpoint

@@ -12,7 +12,7 @@ format              str              ``learn.features/1``
 model_kind          str              ``gmvatr-avg``, ``gmvatr``, ``view-gcn``, ``sv`` or ``imvp``
 checkpoint_sha256   str              SHA-256 of the checkpoint's weights file
 sidecar_json        str              the checkpoint's sidecar (provenance), as JSON text
-provenance_json     str              the export's own provenance record (``sonarsim.provenance``), as JSON text
+provenance_json     str              the export's own provenance record (``sonarsim.core.provenance``), as JSON text
 split               str              split exported
 class_names         str [C]          class names in label order
 target_index        int64 [N]        index of each target in the store
@@ -54,8 +54,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from sonarsim.atomic import atomic_write
-from sonarsim.provenance import provenance_record
+from sonarsim.core.atomic import atomic_write
+from sonarsim.core.provenance import provenance_record
 
 from .augment import enumerate_subsets, subset_mask
 from .checkpoint import load_checkpoint

@@ -1,5 +1,5 @@
 """Up-front size checks of training jobs: refuse, with the estimate, a run that cannot end within a
-week (``sonarsim.limits.MAX_DAYS``) even at an optimistic rate.
+week (``sonarsim.core.limits.MAX_DAYS``) even at an optimistic rate.
 
 The rates are above any measured here: the shipped classifiers trained at about 960 views per
 second each while 15 runs shared one H100 (``assets/README.md``), and V-QF ran 3.5 M environment
@@ -8,7 +8,7 @@ steps in 280 s on one H200 (12,500 steps/s).
 
 from __future__ import annotations
 
-from sonarsim.limits import CPU_VIEWS_PER_S, GPU_VIEWS_PER_S, MAX_DAYS, JobEstimate, available_memory_bytes
+from sonarsim.core.limits import CPU_VIEWS_PER_S, GPU_VIEWS_PER_S, MAX_DAYS, JobEstimate, available_memory_bytes
 
 from .config import EncoderArch, EncoderConfig
 from .errors import ConfigError
@@ -62,7 +62,7 @@ def check_diagnostic_job(*, target_count: int, view_count: int, draws: int, devi
         target_count: targets of the split (or ``--max-targets``).
         view_count: headings K per target.
         draws: speckle-and-motion draws per heading.
-        device_kind: ``cpu`` or ``cuda`` (the renderer's rate, ``sonarsim.limits``).
+        device_kind: ``cpu`` or ``cuda`` (the renderer's rate, ``sonarsim.core.limits``).
     """
     views = float(target_count) * view_count * draws
     memory = views * (view_count + 1) * DIAGNOSTIC_BYTES_PER_OUTCOME  # single views and ordered pairs

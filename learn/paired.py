@@ -213,7 +213,7 @@ def compare(policy_path: str | Path, val_features: str | Path, test_features: st
     Returns:
         The JSON-ready comparison record (format :data:`PAIRED_FORMAT`).
     """
-    from sonarsim.provenance import provenance_record
+    from sonarsim.core.provenance import provenance_record
 
     from .checkpoint import device_description, load_policy_checkpoint
     from .export_features import load_feature_table

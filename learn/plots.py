@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from sonarsim.atomic import atomic_write
+from sonarsim.core.atomic import atomic_write
 
 __all__ = ["plot_confusions", "plot_learning_curves", "plot_training_curve"]
 

@@ -26,9 +26,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from sonarsim import argtypes
-from sonarsim.atomic import atomic_write_text, check_output_path
-from sonarsim.errors import run_command
+from sonarsim.core import argtypes
+from sonarsim.core.atomic import atomic_write_text, check_output_path
+from sonarsim.core.errors import run_command
 
 from .cli_base import ConfigFlag, OneLineErrorParser, add_config_flags, config_kwargs
 from .errors import ConfigError
@@ -345,7 +345,7 @@ def _evaluation_features(args: argparse.Namespace, classifier_sidecar: dict[str,
 def _evaluate_policy(args: argparse.Namespace) -> None:
     import numpy as np
 
-    from sonarsim.provenance import provenance_record
+    from sonarsim.core.provenance import provenance_record
 
     from .checkpoint import device_description
     from .checkpoint import load_policy_checkpoint

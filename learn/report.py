@@ -24,8 +24,8 @@ from typing import Any
 
 import numpy as np
 
-from sonarsim.atomic import atomic_write_files, finish_interrupted
-from sonarsim.provenance import provenance_record
+from sonarsim.core.atomic import atomic_write_files, finish_interrupted
+from sonarsim.core.provenance import provenance_record
 
 from .errors import ConfigError
 from .paper import PAPER_TABLE_II

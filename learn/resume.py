@@ -48,7 +48,7 @@ def _comparable(config: dict[str, Any]) -> dict[str, Any]:
 def save_training_state(path: Path, *, config: dict[str, Any], epoch: int, elapsed_s: float,
                         modules: dict[str, Any], extra: dict[str, Any], generator: torch.Generator) -> None:
     """Write the state after ``epoch`` (objects with ``state_dict`` in ``modules``; plain values in ``extra``)."""
-    from sonarsim.atomic import atomic_write_bytes
+    from sonarsim.core.atomic import atomic_write_bytes
 
     state = {
         "format": RESUME_FORMAT, "config": _comparable(config), "epoch": epoch, "elapsed_s": elapsed_s,

@@ -7,8 +7,8 @@ import random
 import numpy as np
 import torch
 
-from sonarsim.device import parse_device
-from sonarsim.errors import ConfigError as SonarSimConfigError
+from sonarsim.core.device import parse_device
+from sonarsim.core.errors import ConfigError as SonarSimConfigError
 
 from .errors import ConfigError
 
@@ -16,7 +16,7 @@ __all__ = ["default_device", "resolve_device", "seed_everything"]
 
 
 def default_device() -> str:
-    """``cuda`` when a CUDA device is present, else ``cpu`` (``--device``'s default, sonarsim.device)."""
+    """``cuda`` when a CUDA device is present, else ``cpu`` (``--device``'s default, sonarsim.core.device)."""
     return parse_device(None, cuda_available=torch.cuda.is_available)
 
 
@@ -24,13 +24,13 @@ def resolve_device(name: str | None) -> torch.device:
     """A torch device from a ``--device`` value, refusing CUDA when none is present.
 
     Args:
-        name: ``cpu``, ``cuda`` or ``cuda:N`` (``sonarsim.device.parse_device``); None picks
+        name: ``cpu``, ``cuda`` or ``cuda:N`` (``sonarsim.core.device.parse_device``); None picks
             :func:`default_device`.
 
     Returns:
         The device.
     """
-    try:  # the one rule of every command (sonarsim.device), raised as learn's own error
+    try:  # the one rule of every command (sonarsim.core.device), raised as learn's own error
         name = parse_device(name, cuda_available=torch.cuda.is_available)
     except SonarSimConfigError as exc:
         raise ConfigError(str(exc)) from None

@@ -26,7 +26,7 @@ def select_policy(candidates: list[str | Path], out: str | Path) -> dict[str, An
     Returns:
         The selected candidate's new sidecar.
     """
-    from sonarsim.atomic import atomic_write_files, check_output_path
+    from sonarsim.core.atomic import atomic_write_files, check_output_path
 
     from .checkpoint import CHECKPOINT_COMPANIONS, load_policy_checkpoint
 

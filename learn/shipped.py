@@ -2,7 +2,7 @@
 
 ``gymnasium.make("learn/ViewSelection-v0")`` without arguments plays the test split of the shipped
 GMVATR + AVG classifier: its feature table ``features/gmvatr-avg.test-features.npz`` and its
-checkpoint ``classifiers/gmvatr-avg.pt`` from the shipped assets (:func:`sonarsim.shipped.assets_dir`,
+checkpoint ``classifiers/gmvatr-avg.pt`` from the shipped assets (:func:`sonarsim.core.shipped.assets_dir`,
 found through ``importlib.resources``, so an installed wheel works as the checkout does).
 ``gymnasium.make(..., data=..., classifier=...)`` overrides both.
 """
@@ -29,7 +29,7 @@ def shipped_environment_inputs(kind: str = DEFAULT_CLASSIFIER_KIND, *, device: s
         DatasetError: a file is missing, or the table was exported from another checkpoint.
         CheckpointError: the checkpoint is corrupted or does not match its sidecar.
     """
-    from sonarsim.shipped import assets_dir
+    from sonarsim.core.shipped import assets_dir
 
     from .checkpoint import read_sidecar
     from .features import FeatureSet

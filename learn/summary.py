@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from sonarsim.provenance import provenance_record
+from sonarsim.core.provenance import provenance_record
 
 from .errors import ConfigError
 from .report import CLASSIFIER_ROWS, _mean_sd, survey_table
@@ -136,7 +136,7 @@ def summarise(runs: list[str | Path], *, model: str = "gmvatr-avg", no_avg_model
 
 def write_summary(runs: list[str | Path], out: str | Path, **options: Any) -> Path:
     """Write :func:`summarise`'s record to ``out`` atomically; returns the path."""
-    from sonarsim.atomic import atomic_write_json, check_output_path
+    from sonarsim.core.atomic import atomic_write_json, check_output_path
 
     path = check_output_path(out, what="--out")
     return atomic_write_json(path, summarise(runs, **options))

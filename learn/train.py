@@ -36,8 +36,8 @@ import torch
 import torch.nn.functional as F
 from torch.utils.data import DataLoader
 
-from sonarsim.atomic import atomic_write_text, written_together
-from sonarsim.provenance import provenance_record
+from sonarsim.core.atomic import atomic_write_text, written_together
+from sonarsim.core.provenance import provenance_record
 
 from .augment import SonarRandAugment, SubsetPlan
 from .checkpoint import device_description, finite_loss, round_to_saved_precision, save_checkpoint
@@ -343,7 +343,7 @@ def _finish(run: _Setup, rows: list[dict[str, Any]], history: dict[str, Any], ou
     """Curve, IMVP's Bayes net, the final val and test accuracies, then checkpoint and sidecar."""
     cfg, model, model_cfg, device = run.cfg, run.model, run.cfg.model, run.device
     curve_path = out_path.with_name(out_path.stem + ".train-curve.png")
-    # the weights, their sidecar and the curve appear together (sonarsim.atomic.written_together)
+    # the weights, their sidecar and the curve appear together (sonarsim.core.atomic.written_together)
     with written_together(out_path, png_if_drawable(curve_path)) as (staged_path, staged_curve):
         if staged_curve:
             plot_training_curve(rows, history["best_epoch"], f"{model_cfg.kind.value}, seed {cfg.seed}", staged_curve)

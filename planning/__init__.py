@@ -13,56 +13,29 @@ which sits on top of it. matplotlib only when plotting. Import everything from h
     result = evaluate(SurveyConfig.paper(), Exhaustive(), seeds=[0, 1, 2], surveys=100)
 """
 
-from sonarsim.interrupt import install_if_program as _install_if_program
+from sonarsim.core.interrupt import install_if_program as _install_if_program
 
-_install_if_program(__name__)  # Ctrl-C handled before any heavy import (sonarsim.interrupt)
+_install_if_program(__name__)  # Ctrl-C handled before any heavy import (sonarsim.core.interrupt)
 
-from .survey import detect_contacts, simulate_asr, simulate_sr, simulate_survey, target_generator, validate_layout
-from .survey_model import Contact, PathPiece, PieceKind, Strategy, SurveyResult, TargetRecord, TimeBreakdown
-from .config import PRESETS, LegMetric, LinePlacement, Side, SurveyConfig, describe_presets
-from .dubins import (
-    WORDS,
-    DubinsPath,
-    Pose,
-    feasible_paths,
-    shortest_length_m,
-    shortest_path,
-    straight_path,
-    word_path,
+from planning.survey import (
+    detect_contacts, simulate_asr, simulate_sr, simulate_survey, target_generator, validate_layout,
 )
-from .errors import ConfigError, LayoutError, PlanningError, PolicyError
-from .evaluate import EvaluationResult, evaluate, lawnmower_summary, random_layout, survey_metrics
-from .lawnmower import (
-    LawnmowerPlan,
-    SurveyLeg,
-    Swath,
-    coverage_fraction,
-    line_positions_m,
-    plan_lawnmower,
+from planning.survey_model import Contact, PathPiece, PieceKind, Strategy, SurveyResult, TargetRecord, TimeBreakdown
+from planning.config import PRESETS, LegMetric, LinePlacement, Side, SurveyConfig, describe_presets
+from planning.dubins import (
+    WORDS, DubinsPath, Pose, feasible_paths, shortest_length_m, shortest_path, straight_path, word_path,
 )
-from .metrics import (
-    accuracy,
-    average_views,
-    classification_efficiency,
-    coverage_rate_km2_per_h,
-    mean_sd,
-    per_target_time_h,
-    recall,
-    summarize,
-    total_time_h,
-    true_positive_false_negative,
+from planning.errors import ConfigError, LayoutError, PlanningError, PolicyError
+from planning.evaluate import EvaluationResult, evaluate, lawnmower_summary, random_layout, survey_metrics
+from planning.lawnmower import LawnmowerPlan, SurveyLeg, Swath, coverage_fraction, line_positions_m, plan_lawnmower
+from planning.metrics import (
+    accuracy, average_views, classification_efficiency, coverage_rate_km2_per_h, mean_sd, per_target_time_h, recall,
+    summarize, total_time_h, true_positive_false_negative,
 )
-from .oid_legs import OIDLeg, get_closest_oid_leg, oid_legs, oid_legs_for, slot_ring_index, target_side
-from .plot import plot_surveys
-from .policies import (
-    POLICY_NAMES,
-    Exhaustive,
-    FirstK,
-    RandomK,
-    SinglePass,
-    ViewContext,
-    ViewPolicy,
-    make_policy,
+from planning.oid_legs import OIDLeg, get_closest_oid_leg, oid_legs, oid_legs_for, slot_ring_index, target_side
+from planning.plot import plot_surveys
+from planning.policies import (
+    POLICY_NAMES, Exhaustive, FirstK, RandomK, SinglePass, ViewContext, ViewPolicy, make_policy,
 )
 
 __all__ = [

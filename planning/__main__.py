@@ -1,10 +1,10 @@
-"""``python -m planning``: see ``planning.cli`` (Ctrl-C at any moment: :mod:`sonarsim.interrupt`)."""
+"""``python -m planning``: see ``planning.cli`` (Ctrl-C at any moment: :mod:`sonarsim.core.interrupt`)."""
 
-from sonarsim.interrupt import run_main
+from sonarsim.core.interrupt import run_main
 
 
 def _main() -> int:
-    from .cli import main
+    from planning.cli import main
 
     return main()
 

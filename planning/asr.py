@@ -9,9 +9,9 @@ strategies share (contacts, first legs, policies, time) are in :mod:`planning.su
 
 from __future__ import annotations
 
-from .dubins import shortest_path
-from .lawnmower import LawnmowerPlan
-from .survey_model import Contact, PieceKind
+from planning.dubins import shortest_path
+from planning.lawnmower import LawnmowerPlan
+from planning.survey_model import Contact, PieceKind
 
 __all__ = ["fly_adaptive"]
 

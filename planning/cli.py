@@ -25,17 +25,18 @@ from pathlib import Path
 
 import numpy as np
 
-from sonarsim import __version__, argtypes
-from sonarsim.atomic import check_output_path, written_together
-from sonarsim.errors import run_command
+from sonarsim import __version__
+from sonarsim.core import argtypes
+from sonarsim.core.atomic import check_output_path, written_together
+from sonarsim.core.errors import run_command
 
-from .config import PRESETS, SurveyConfig, describe_presets
-from .errors import ConfigError, LayoutError
-from .evaluate import evaluate
-from .evaluation.survey_record import result_record, write_json
-from .limits import check_live_rendering, check_survey_size
-from .policies import POLICY_NAMES, make_policy
-from .survey_model import Strategy
+from planning.config import PRESETS, SurveyConfig, describe_presets
+from planning.errors import ConfigError, LayoutError
+from planning.evaluate import evaluate
+from planning.evaluation.survey_record import result_record, write_json
+from planning.limits import check_live_rendering, check_survey_size
+from planning.policies import POLICY_NAMES, make_policy
+from planning.survey_model import Strategy
 
 
 class _Parser(argparse.ArgumentParser):
@@ -97,8 +98,8 @@ def build_parser() -> argparse.ArgumentParser:
     commands.add_parser(
         "presets", help="print every field of every preset side by side", formatter_class=formatter
     )
-    from .evaluation.survey_plan import add_swath_plan_parser
-    from .evaluation.survey_views import add_survey_views_parser
+    from planning.evaluation.survey_plan import add_swath_plan_parser
+    from planning.evaluation.survey_views import add_survey_views_parser
 
     add_swath_plan_parser(commands, formatter)
     add_survey_views_parser(commands, formatter)
@@ -107,7 +108,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _add_evaluate(commands, formatter) -> None:
     """The ``evaluate`` subcommand: the paper's Tables I and II from the shipped assets."""
-    from .evaluation.assets import default_assets_dir
+    from planning.evaluation.assets import default_assets_dir
 
     evaluate = commands.add_parser(
         "evaluate",
@@ -160,15 +161,15 @@ def _add_evaluate(commands, formatter) -> None:
 
 
 def console_main() -> None:
-    """The console script: :func:`main` under :func:`sonarsim.interrupt.run_main` (Ctrl-C at any
+    """The console script: :func:`main` under :func:`sonarsim.core.interrupt.run_main` (Ctrl-C at any
     moment: one line, exit 130)."""
-    from sonarsim.interrupt import run_main
+    from sonarsim.core.interrupt import run_main
 
     run_main(main)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``python -m planning``; returns the exit status (``sonarsim.errors.run_command``:
+    """Entry point of ``python -m planning``; returns the exit status (``sonarsim.core.errors.run_command``:
     one ``error:`` line and 2 for a user mistake or a failed environment, 130 on Ctrl-C)."""
     args = build_parser().parse_args(argv)
     args.command_line = list(sys.argv[1:] if argv is None else argv)
@@ -184,11 +185,11 @@ def _run(args: argparse.Namespace) -> int:
         if args.command == "evaluate":
             return _evaluate(args, command_line)
         if args.command == "swath-plan":
-            from .evaluation.survey_plan import swath_plan_command
+            from planning.evaluation.survey_plan import swath_plan_command
 
             return swath_plan_command(args)
         if args.command == "survey-views":
-            from .evaluation.survey_views import survey_views_command
+            from planning.evaluation.survey_views import survey_views_command
 
             return survey_views_command(args)
         return _survey(args, command_line)
@@ -235,7 +236,7 @@ def _survey(args: argparse.Namespace, argv: list[str]) -> int:
     with written_together(args.out, args.plot) as (json_path, plot_path):  # both or neither
         write_json(json_path, record)
         if plot_path:
-            from . import plot
+            from planning import plot
 
             examples = [evaluation.examples[Strategy.SR], evaluation.examples[Strategy.ASR]]
             plot.plot_surveys(examples, config, plot_path)
@@ -255,7 +256,7 @@ def _evaluate(args: argparse.Namespace, argv: list[str]) -> int:
     # Heavy modules (torch, torch_geometric, warp) load here, so that `survey` stays light.
     import warnings
 
-    from .evaluation.experiment import LiveOptions, TablesConfig, output_dir, run_tables, write_outputs
+    from planning.evaluation.experiment import LiveOptions, TablesConfig, output_dir, run_tables, write_outputs
 
     warnings.filterwarnings("ignore", message=r".*torch\.jit\.script.*deprecated", category=FutureWarning)
     if args.views == "live":  # as sonarsim's CLI: no Warp banner in the middle of the progress bar
@@ -270,7 +271,7 @@ def _evaluate(args: argparse.Namespace, argv: list[str]) -> int:
         raise ConfigError(f"--surveys must be >= 1 (got {args.surveys})")
     check_output_path(Path(args.out) / "REPRODUCTION.md", what="--out")
     if args.ray in (None, "local"):  # a cluster elsewhere holds its own workers
-        from sonarsim.limits import check_worker_processes
+        from sonarsim.core.limits import check_worker_processes
 
         check_worker_processes(args.workers, "--workers")
     presets = list(PRESETS) if args.preset == "all" else [args.preset]
@@ -286,8 +287,8 @@ def _evaluate(args: argparse.Namespace, argv: list[str]) -> int:
     strategies = (Strategy.ASR, Strategy.SR) if args.strategy == "both" else (Strategy(args.strategy),)
     methods = None
     if args.methods == "available":
-        from .evaluation.experiment import available_method_keys
-        from .evaluation.tables import paper_methods
+        from planning.evaluation.experiment import available_method_keys
+        from planning.evaluation.tables import paper_methods
 
         present, missing = available_method_keys(paper_methods(view_gcn_policy=args.view_gcn_policy), args.assets,
                                                  live=args.views == "live")

@@ -5,7 +5,7 @@ with a single line that names the value and the fix; ``planning.cli.main`` print
 ``error: ...`` and exits 2. A ``PolicyError`` is a bug in a view policy and keeps its traceback.
 """
 
-from sonarsim.errors import ProjectError
+from sonarsim.core.errors import ProjectError
 
 
 class PlanningError(ProjectError):

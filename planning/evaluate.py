@@ -17,23 +17,16 @@ from dataclasses import dataclass, field
 import numpy as np
 from tqdm import tqdm
 
-from .survey import simulate_survey, validate_layout
-from .survey_model import Strategy, SurveyResult
-from .config import SurveyConfig
-from .errors import ConfigError
-from .lawnmower import LawnmowerPlan, coverage_fraction, plan_lawnmower
-from .metrics import (
-    accuracy,
-    average_views,
-    classification_efficiency,
-    coverage_rate_km2_per_h,
-    mean_sd,
-    per_target_time_h,
-    recall,
-    summarize,
-    total_time_h,
+from planning.survey import simulate_survey, validate_layout
+from planning.survey_model import Strategy, SurveyResult
+from planning.config import SurveyConfig
+from planning.errors import ConfigError
+from planning.lawnmower import LawnmowerPlan, coverage_fraction, plan_lawnmower
+from planning.metrics import (
+    accuracy, average_views, classification_efficiency, coverage_rate_km2_per_h, mean_sd, per_target_time_h, recall,
+    summarize, total_time_h,
 )
-from .policies import ViewPolicy
+from planning.policies import ViewPolicy
 
 Classifier = Callable[[SurveyResult], tuple[Sequence[int], Sequence[int]]]
 """Applied after a survey: returns ``(y_true, y_pred)`` per target (y_pred -1 if not found)."""

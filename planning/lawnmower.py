@@ -20,8 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import LinePlacement, SurveyConfig
-from .dubins import DubinsPath, Pose, shortest_path, straight_path
+from planning.config import LinePlacement, SurveyConfig
+from planning.dubins import DubinsPath, Pose, shortest_path, straight_path
 
 _SOUTH_RAD = -math.pi / 2.0
 _NORTH_RAD = math.pi / 2.0

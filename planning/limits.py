@@ -1,5 +1,5 @@
 """Up-front size check of a survey job: refuse, in well under a second and with the estimate, one
-that this machine cannot hold or finish within a week (as ``sonarsim.limits`` does for datasets).
+that this machine cannot hold or finish within a week (as ``sonarsim.core.limits`` does for datasets).
 
 Measured on the project's 2-core CPU (``planning survey``, paper preset): about 28 kB of memory
 per target of a survey and 6 to 10 ms per target and survey; the estimates take a third of that
@@ -8,11 +8,12 @@ time, so that a refusal is never wrong.
 
 from __future__ import annotations
 
-from sonarsim.limits import CPU_VIEWS_PER_S, GPU_VIEWS_PER_S, MAX_DAYS, REFERENCE_RAYS_PER_PIXEL, JobEstimate, \
-    available_memory_bytes
+from sonarsim.core.limits import (
+    CPU_VIEWS_PER_S, GPU_VIEWS_PER_S, MAX_DAYS, REFERENCE_RAYS_PER_PIXEL, JobEstimate, available_memory_bytes,
+)
 
-from .config import SurveyConfig
-from .errors import ConfigError
+from planning.config import SurveyConfig
+from planning.errors import ConfigError
 
 __all__ = ["check_live_rendering", "check_survey_size", "survey_estimate"]
 
@@ -35,7 +36,7 @@ def survey_estimate(config: SurveyConfig, *, seeds: int, surveys: int) -> JobEst
 
 
 def check_survey_size(config: SurveyConfig, *, seeds: int, surveys: int) -> JobEstimate:
-    """Refuse a survey job over this machine's memory or over :data:`sonarsim.limits.MAX_DAYS`.
+    """Refuse a survey job over this machine's memory or over :data:`sonarsim.core.limits.MAX_DAYS`.
 
     Raises:
         ConfigError: one line with the sizes, the estimate and the fix.
@@ -53,7 +54,7 @@ def check_survey_size(config: SurveyConfig, *, seeds: int, surveys: int) -> JobE
 
 
 def check_live_rendering(*, views: int, image_size: int, rays_per_pixel: int, device: str, workers: int) -> float:
-    """Refuse a live evaluation whose rendering alone would take over :data:`sonarsim.limits.MAX_DAYS`
+    """Refuse a live evaluation whose rendering alone would take over :data:`sonarsim.core.limits.MAX_DAYS`
     at the measured rate (``views`` rendered at most once each: seeds x surveys x N x K).
 
     Returns:

@@ -14,8 +14,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .config import LegMetric, Side, SurveyConfig
-from .dubins import DubinsPath, Pose, shortest_length_m, straight_path
+from planning.config import LegMetric, Side, SurveyConfig
+from planning.dubins import DubinsPath, Pose, shortest_length_m, straight_path
 
 
 @dataclass(frozen=True)

@@ -10,10 +10,10 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 
-from sonarsim.atomic import atomic_write
-from .survey_model import PieceKind, SurveyResult
-from .config import SurveyConfig
-from .oid_legs import oid_legs_for
+from sonarsim.core.atomic import atomic_write
+from planning.survey_model import PieceKind, SurveyResult
+from planning.config import SurveyConfig
+from planning.oid_legs import oid_legs_for
 
 _STYLE = {
     PieceKind.SURVEY_LINE: {"color": "0.45", "linewidth": 0.8, "label": "lawnmower"},

@@ -29,7 +29,7 @@ from learn.view_policies import (
     ViewPolicy,
 )
 
-from .errors import ConfigError, PolicyError
+from planning.errors import ConfigError, PolicyError
 
 __all__ = ["POLICY_NAMES", "Exhaustive", "FirstK", "IMVPPolicy", "MatchedRandomK", "RandomK", "SinglePass",
            "VQFPolicy", "ViewContext", "ViewPolicy", "make_policy", "make_view_policy", "rand2_policy"]

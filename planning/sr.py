@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import math
 
-from .lawnmower import LawnmowerPlan
-from .survey_model import Contact, PieceKind
+from planning.lawnmower import LawnmowerPlan
+from planning.survey_model import Contact, PieceKind
 
 __all__ = ["fly_traditional"]
 

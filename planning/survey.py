@@ -33,15 +33,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from .asr import fly_adaptive
-from .config import SurveyConfig
-from .dubins import DubinsPath, Pose, shortest_path
-from .errors import LayoutError, PolicyError
-from .lawnmower import LawnmowerPlan, plan_lawnmower
-from .oid_legs import OIDLeg, get_closest_oid_leg, oid_legs_for, slot_ring_index, target_side
-from .policies import ViewContext, ViewPolicy
-from .sr import fly_traditional
-from .survey_model import Contact, PathPiece, PieceKind, Strategy, SurveyResult, TargetRecord, TimeBreakdown
+from planning.asr import fly_adaptive
+from planning.config import SurveyConfig
+from planning.dubins import DubinsPath, Pose, shortest_path
+from planning.errors import LayoutError, PolicyError
+from planning.lawnmower import LawnmowerPlan, plan_lawnmower
+from planning.oid_legs import OIDLeg, get_closest_oid_leg, oid_legs_for, slot_ring_index, target_side
+from planning.policies import ViewContext, ViewPolicy
+from planning.sr import fly_traditional
+from planning.survey_model import Contact, PathPiece, PieceKind, Strategy, SurveyResult, TargetRecord, TimeBreakdown
 
 __all__ = ["SurveyFlight", "detect_contacts", "simulate_asr", "simulate_sr", "simulate_survey", "target_generator",
            "validate_layout"]

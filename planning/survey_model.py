@@ -9,8 +9,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import Side
-from .dubins import DubinsPath, Pose
+from planning.config import Side
+from planning.dubins import DubinsPath, Pose
 
 __all__ = ["Contact", "PathPiece", "PieceKind", "Strategy", "SurveyResult", "TargetRecord", "TimeBreakdown"]
 

@@ -6,7 +6,7 @@
 
 Every number comes from the JSON files named (headroom reports and, optionally, the store
 statistics of ``benchmarks/physics_stats.py``); the table says which commit, device and date made
-each. The output is written to a temporary file and renamed (``sonarsim.atomic``).
+each. The output is written to a temporary file and renamed (``sonarsim.core.atomic``).
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from learn.headroom import aspect_modulation
-from sonarsim.atomic import atomic_write_text, check_output_path
+from sonarsim.core.atomic import atomic_write_text, check_output_path
 
 
 def named_path(text: str) -> tuple[str, Path]:

@@ -16,8 +16,8 @@ import json
 import sys
 from pathlib import Path
 
-from sonarsim.atomic import atomic_write_json
-from sonarsim.provenance import provenance_record
+from sonarsim.core.atomic import atomic_write_json
+from sonarsim.core.provenance import provenance_record
 
 TRANSFORMS = ("db", "log1p")
 

@@ -23,8 +23,8 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from learn.data import open_store, split_indices
-from sonarsim.atomic import atomic_write_json
-from sonarsim.provenance import provenance_record
+from sonarsim.core.atomic import atomic_write_json
+from sonarsim.core.provenance import provenance_record
 
 
 def parse_args(argv=None) -> tuple[argparse.Namespace, list[str]]:

@@ -7,20 +7,20 @@ Public API (the one import path users need)::
     from sonarsim import Scenario, SENSOR_PRESETS, render_oid_views                     # scenario files
 
 Owns: scene building, the Warp kernels, views, dataset stores and their verification, and the
-project's shared plumbing that imports neither Warp nor torch (``sonarsim.errors`` the error root,
-``sonarsim.atomic`` atomic file output and outputs published together, ``sonarsim.interrupt`` Ctrl-C
-in the CLIs, ``sonarsim.provenance`` the provenance record). Must not
+project's shared plumbing that imports neither Warp nor torch (``sonarsim.core.errors`` the error root,
+``sonarsim.core.atomic`` atomic file output and outputs published together, ``sonarsim.core.interrupt`` Ctrl-C
+in the CLIs, ``sonarsim.core.provenance`` the provenance record). Must not
 import ``learn`` or ``planning``.
 
-Symbols are imported on first use, so ``import sonarsim.atomic`` or ``sonarsim.provenance`` does
+Symbols are imported on first use, so ``import sonarsim.core.atomic`` or ``sonarsim.core.provenance`` does
 not load Warp; ``from sonarsim import SideScanRenderer`` does.
 """
 
 from __future__ import annotations
 
-from .interrupt import install_if_program as _install_if_program
+from sonarsim.core.interrupt import install_if_program as _install_if_program
 
-_install_if_program(__name__)  # Ctrl-C handled before any heavy import (sonarsim.interrupt)
+_install_if_program(__name__)  # Ctrl-C handled before any heavy import (sonarsim.core.interrupt)
 
 import importlib
 from typing import Any
@@ -28,49 +28,49 @@ from typing import Any
 __version__ = "0.1.0"
 
 _HOME = {
-    "CLASS_NAMES": "targets",
-    "CLASS_SHAPES": "targets",
-    "LABEL_NAMES": "view",
-    "ConfigError": "errors",
+    "CLASS_NAMES": "world.targets",
+    "CLASS_SHAPES": "world.targets",
+    "LABEL_NAMES": "oid.view",
+    "ConfigError": "core.errors",
     "DatasetConfig": "dataset.config",
-    "DatasetError": "errors",
-    "GeoFrame": "geodesy",
-    "Materials": "config",
-    "RenderedViews": "render",
-    "SENSOR_PRESETS": "sensors",
-    "Scenario": "scenario",
-    "ScenarioError": "scenario",
-    "SceneBatch": "render",
-    "SceneRanges": "scene",
-    "SceneSpec": "scene",
-    "SideScanRenderer": "render",
-    "SonarConfig": "config",
-    "SonarSimError": "errors",
-    "SensorSpec": "sensors",
-    "SonarView": "view",
-    "SurveyLine": "swath",
-    "SurveySpec": "swath",
-    "SurveyTarget": "swath",
-    "SurveyViewRequest": "swath_views",
-    "SwathConfig": "swath",
-    "SwathRenderer": "swath_render",
-    "VehicleMotion": "swath",
-    "Water": "sensors",
-    "absorption_db_per_m": "absorption",
-    "TargetSpec": "targets",
-    "TerrainSpec": "terrain",
-    "default_device": "render",
-    "draw_view_noise_levels": "scene",
+    "DatasetError": "core.errors",
+    "GeoFrame": "world.geodesy",
+    "Materials": "physics.config",
+    "RenderedViews": "oid.render",
+    "SENSOR_PRESETS": "physics.sensors",
+    "Scenario": "world.scenario",
+    "ScenarioError": "world.scenario",
+    "SceneBatch": "oid.render",
+    "SceneRanges": "world.scene",
+    "SceneSpec": "world.scene",
+    "SideScanRenderer": "oid.render",
+    "SonarConfig": "physics.config",
+    "SonarSimError": "core.errors",
+    "SensorSpec": "physics.sensors",
+    "SonarView": "oid.view",
+    "SurveyLine": "survey.spec",
+    "SurveySpec": "survey.spec",
+    "SurveyTarget": "survey.spec",
+    "SurveyViewRequest": "survey.views",
+    "SwathConfig": "survey.spec",
+    "SwathRenderer": "survey.render",
+    "VehicleMotion": "survey.spec",
+    "Water": "physics.sensors",
+    "absorption_db_per_m": "physics.absorption",
+    "TargetSpec": "world.targets",
+    "TerrainSpec": "world.terrain",
+    "default_device": "oid.render",
+    "draw_view_noise_levels": "world.scene",
     "generate_dataset": "dataset.generate",
-    "render_survey": "swath_store",
-    "render_survey_view": "swath_views",
-    "render_oid_views": "scenario_render",
-    "render_views": "view",
-    "sample_scene": "scene",
-    "sample_target": "targets",
-    "sample_terrain": "terrain",
-    "verify_dataset": "verify",
-    "write_xtf": "xtf",
+    "render_survey": "survey.store",
+    "render_survey_view": "survey.views",
+    "render_oid_views": "oid.scenario_render",
+    "render_views": "oid.view",
+    "sample_scene": "world.scene",
+    "sample_target": "world.targets",
+    "sample_terrain": "world.terrain",
+    "verify_dataset": "dataset.verify",
+    "write_xtf": "survey.xtf",
 }
 
 __all__ = sorted(_HOME) + ["__version__"]

@@ -1,10 +1,10 @@
-"""``python -m sonarsim``: see :mod:`sonarsim.cli` (Ctrl-C at any moment: :mod:`sonarsim.interrupt`)."""
+"""``python -m sonarsim``: see :mod:`sonarsim.cli` (Ctrl-C at any moment: :mod:`sonarsim.core.interrupt`)."""
 
-from sonarsim.interrupt import run_main
+from sonarsim.core.interrupt import run_main
 
 
 def _main() -> int:
-    from .cli import main
+    from sonarsim.cli import main
 
     return main()
 

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from planning.evaluation.assets import MANIFEST_NAME, AssetError, classifier_summary, load_assets, write_manifest
-from sonarsim.shipped import assets_dir
+from sonarsim.core.shipped import assets_dir
 
 
 @pytest.fixture

@@ -1,4 +1,4 @@
-"""Every output goes through ``sonarsim.atomic``: a write that fails midway (a full disk) leaves the
+"""Every output goes through ``sonarsim.core.atomic``: a write that fails midway (a full disk) leaves the
 old file intact, no temporary file behind, and one ``error:`` line with exit status 2."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sonarsim.shipped import assets_dir
+from sonarsim.core.shipped import assets_dir
 
 ROOT = Path(__file__).resolve().parent.parent
 SV = str(assets_dir() / "classifiers" / "sv.pt")
@@ -94,7 +94,7 @@ def test_planning_evaluate_on_a_full_disk_leaves_the_results_folder_as_it_was(tm
     assert main(argv) == 0
     before = _digest(tmp_path)
     assert {"table1.md", "table1.csv", "evaluation.json", "REPRODUCTION.md"} <= set(before)
-    import sonarsim.atomic as atomic
+    import sonarsim.core.atomic as atomic
 
     calls = []
     real = Path.write_text
@@ -110,11 +110,11 @@ def test_planning_evaluate_on_a_full_disk_leaves_the_results_folder_as_it_was(tm
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(before)
 
 
-# Direct writes that are not outputs, or that write a temporary file inside sonarsim.atomic.
+# Direct writes that are not outputs, or that write a temporary file inside sonarsim.core.atomic.
 ALLOWED = {
-    "sonarsim/atomic.py": "the one atomic writer",
+    "sonarsim/core/atomic.py": "the one atomic writer",
     "benchmarks/difficulty_sweep.py": "a subprocess's live log (stdout=log.open('w')), appended as it runs",
-    "sonarsim/xtf.py": "writes the temporary file that atomic_write hands it (a nested writer, then the rename)",
+    "sonarsim/survey/xtf.py": "writes the temporary file that atomic_write hands it (a nested writer, then the rename)",
 }
 DIRECT_WRITE = re.compile(r"open\([^)]*['\"][wa]b?['\"]|\.write_text\(|\.write_bytes\(|np\.savez|\.savefig\(|"
                           r"torch\.save\(|\.to_csv\(|os\.replace\(|\.rename\(")
@@ -124,7 +124,7 @@ THROUGH_ATOMIC = re.compile(r"atomic_write\(|lambda tmp:|torch\.save\(.*, buffer
 
 def test_no_output_is_written_in_place():
     """No module of sonarsim (but its dataset store), learn, planning or benchmarks writes an output
-    file directly: every write goes through sonarsim.atomic (a temporary file, then a rename)."""
+    file directly: every write goes through sonarsim.core.atomic (a temporary file, then a rename)."""
     offenders = []
     for folder in ("sonarsim", "learn", "planning", "benchmarks"):
         for path in sorted((ROOT / folder).rglob("*.py")):
@@ -145,9 +145,9 @@ def test_a_checkpoint_and_its_sidecar_change_together(tmp_path, monkeypatch):
     files are intact (never new weights beside an old sidecar), and nothing else is left."""
     import os
 
-    import sonarsim.atomic as atomic
+    import sonarsim.core.atomic as atomic
     from learn.checkpoint import load_checkpoint, save_checkpoint
-    from sonarsim.errors import OutputError
+    from sonarsim.core.errors import OutputError
 
     model = load_checkpoint(SV).model
     out = tmp_path / "m.pt"

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sonarsim.shipped import assets_dir
+from sonarsim.core.shipped import assets_dir
 
 ASSETS = assets_dir()
 SV = str(ASSETS / "classifiers" / "sv.pt")
@@ -156,8 +156,8 @@ def test_size_limits_answer_in_under_a_second():
     """The size checks themselves (no imports, no work) answer in well under a second, with the estimate."""
     from planning.config import SurveyConfig
     from planning.limits import check_survey_size
-    from sonarsim.errors import ProjectError
-    from sonarsim.limits import check_dataset_job
+    from sonarsim.core.errors import ProjectError
+    from sonarsim.core.limits import check_dataset_job
 
     started = time.perf_counter()
     with pytest.raises(ProjectError, match=r"memory .* PB"):
@@ -176,7 +176,7 @@ def test_size_limits_pass_real_jobs():
     estimates scale linearly (twice the targets, twice the disk and time)."""
     from planning.config import SurveyConfig
     from planning.limits import check_survey_size
-    from sonarsim.limits import check_dataset_job, dataset_estimate
+    from sonarsim.core.limits import check_dataset_job, dataset_estimate
 
     check_dataset_job(target_count=8000, view_count=6, image_size=120, image_bytes=2, rays_per_pixel=16,
                       device_kind="cuda", workers=1, out=".")
@@ -237,7 +237,7 @@ def test_survey_plot_into_a_read_only_folder_writes_nothing(tmp_path, monkeypatc
     the check asks, so the test also holds where it runs as root)."""
     import os
 
-    import sonarsim.atomic as atomic
+    import sonarsim.core.atomic as atomic
     from planning.cli import main
 
     read_only = tmp_path / "read-only"

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from sonarsim import __version__
-from sonarsim.device import _cuda_driver_loadable
+from sonarsim.core.device import _cuda_driver_loadable
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
@@ -68,7 +68,7 @@ def test_device_defaults_follow_one_rule():
     """Every ``--device`` of the three CLIs defaults to the one rule (cuda where available, else
     cpu): None, or the value that rule gives on this machine; planning's numpy-only ``survey`` is
     the one exception (its only choice is cpu)."""
-    from sonarsim.device import parse_device
+    from sonarsim.core.device import parse_device
 
     import torch
 

@@ -10,7 +10,7 @@ import pytest
 
 from sonarsim import SonarConfig
 from sonarsim.dataset import DatasetConfig, StoreLayout, generate_dataset, store_size
-from sonarsim.verify import verify_dataset
+from sonarsim.dataset.verify import verify_dataset
 
 CHEAP = SonarConfig(rays_per_bin=1, along_track_rays=1)
 CONFIG = DatasetConfig(target_count=7, view_count=2, seed=4, sonar=CHEAP)

@@ -1,12 +1,12 @@
-"""One ``--device`` rule (sonarsim.device.parse_device) for Warp and torch commands alike."""
+"""One ``--device`` rule (sonarsim.core.device.parse_device) for Warp and torch commands alike."""
 
 import subprocess
 import sys
 
 import pytest
 
-from sonarsim.device import parse_device
-from sonarsim.errors import ConfigError
+from sonarsim.core.device import parse_device
+from sonarsim.core.errors import ConfigError
 
 
 def _never() -> bool:
@@ -47,7 +47,7 @@ def test_warp_and_torch_resolvers_refuse_alike(name):
     """Both packages' resolvers apply the one rule: the same message, each package's own error."""
     import learn.errors
     from learn.runtime import resolve_device as torch_resolve
-    from sonarsim.device import resolve_device as warp_resolve
+    from sonarsim.core.device import resolve_device as warp_resolve
 
     with pytest.raises(ConfigError) as warp_error:
         warp_resolve(name)
@@ -61,7 +61,7 @@ def test_resolvers_return_their_packages_devices():
     import torch
 
     from learn.runtime import default_device, resolve_device as torch_resolve
-    from sonarsim.device import resolve_device as warp_resolve
+    from sonarsim.core.device import resolve_device as warp_resolve
 
     assert warp_resolve("cpu") == "cpu" and torch_resolve("cpu") == torch.device("cpu")
     assert default_device() == ("cuda" if torch.cuda.is_available() else "cpu")
@@ -69,6 +69,6 @@ def test_resolvers_return_their_packages_devices():
 
 
 def test_the_rule_imports_neither_warp_nor_torch():
-    code = "import sys, sonarsim.device; print(sorted({'warp', 'torch'} & set(sys.modules)))"
+    code = "import sys, sonarsim.core.device; print(sorted({'warp', 'torch'} & set(sys.modules)))"
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert done.stdout.strip() == "[]"

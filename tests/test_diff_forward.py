@@ -5,13 +5,13 @@ import math
 import numpy as np
 import pytest
 
-from sonarsim.config import SonarConfig
+from sonarsim.physics.config import SonarConfig
 from sonarsim.diff import DiffConfig, DiffRenderer, DiffScene, flat_heights, scene_params
-from sonarsim.motion import PassMotion
-from sonarsim.scene import SceneSpec
-from sonarsim.targets import TargetSpec
-from sonarsim.terrain import TerrainSpec
-from sonarsim.view import render_views
+from sonarsim.physics.motion import PassMotion
+from sonarsim.world.scene import SceneSpec
+from sonarsim.world.targets import TargetSpec
+from sonarsim.world.terrain import TerrainSpec
+from sonarsim.oid.view import render_views
 
 SIZE = 40
 BLOCK_M = (0.6, 0.4, 0.3)
@@ -82,7 +82,7 @@ def test_speckle_field_multiplies_each_pixel_and_bad_settings_are_refused(device
     """A fixed speckle field multiplies the image pixel by pixel (the splat applies it per bin);
     ground-range columns, a speckle field of the wrong shape and an unknown target are refused
     with a ConfigError naming the field."""
-    from sonarsim.errors import ConfigError
+    from sonarsim.core.errors import ConfigError
 
     config = SonarConfig.physical(image_size=12, motion=PassMotion())
     renderer = DiffRenderer(config, [0.0], device=device)

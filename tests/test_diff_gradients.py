@@ -14,7 +14,7 @@ import math
 import numpy as np
 import pytest
 
-from sonarsim.config import SonarConfig
+from sonarsim.physics.config import SonarConfig
 from sonarsim.diff import DiffConfig, DiffRenderer, DiffScene, scene_params
 
 TOLERANCE = 0.01

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from sonarsim.cli import build_parser, dataset_config_from_args
-from sonarsim.scene import DIFFICULTY_PRESETS
+from sonarsim.world.scene import DIFFICULTY_PRESETS
 from test_learn_data import make_toy_store, one_torch_thread  # noqa: F401  (autouse fixture)
 
 _PATH = Path(__file__).resolve().parent.parent / "benchmarks" / "difficulty_sweep.py"

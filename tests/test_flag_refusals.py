@@ -8,7 +8,7 @@ import argparse
 
 import pytest
 
-from sonarsim import argtypes
+from sonarsim.core import argtypes
 
 TINY_DATASET = ["--targets", "1", "--views", "1", "--rays-per-bin", "1", "--along-track-rays", "1", "--device", "cpu"]
 POLICY_DATA = ["--policy", "p.pt", "--features", "f.npz"]
@@ -94,8 +94,8 @@ def test_empty_paths_are_refused(text):
 def test_pose_angles_beyond_one_turn_are_refused(field, value):
     """A target's pose angles (from a plan file, or any caller) are within one turn: 1e300, or
     degrees where radians belong, is refused naming the field."""
-    from sonarsim.errors import ConfigError
-    from sonarsim.targets import TargetSpec
+    from sonarsim.core.errors import ConfigError
+    from sonarsim.world.targets import TargetSpec
 
     with pytest.raises(ConfigError, match=f"{field} must be within one turn"):
         TargetSpec("cylinder", (1.0, 0.3), **{field: value})

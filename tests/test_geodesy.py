@@ -1,12 +1,12 @@
-"""Survey frame on the Earth (sonarsim.geodesy): the local frame, latitude/longitude and UTM."""
+"""Survey frame on the Earth (sonarsim.world.geodesy): the local frame, latitude/longitude and UTM."""
 
 import math
 
 import numpy as np
 import pytest
 
-from sonarsim.errors import ConfigError
-from sonarsim.geodesy import DEFAULT_ORIGIN_LAT_DEG, DEFAULT_ORIGIN_LON_DEG, GeoFrame, utm_epsg, utm_zone
+from sonarsim.core.errors import ConfigError
+from sonarsim.world.geodesy import DEFAULT_ORIGIN_LAT_DEG, DEFAULT_ORIGIN_LON_DEG, GeoFrame, utm_epsg, utm_zone
 
 pyproj = pytest.importorskip("pyproj")
 GEOD = pyproj.Geod(ellps="WGS84")  # Karney's geodesics (GeographicLib): an independent reference

@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 import warp as wp
 
-from sonarsim import _heightfield
-from sonarsim.config import SonarConfig
-from sonarsim.errors import ConfigError
-from sonarsim.render import SideScanRenderer
-from sonarsim.scene import DIFFICULTY_PRESETS, SceneSpec, sample_scene
-from sonarsim.targets import TargetSpec
-from sonarsim.terrain import TerrainSpec
+from sonarsim.physics import _heightfield
+from sonarsim.physics.config import SonarConfig
+from sonarsim.core.errors import ConfigError
+from sonarsim.oid.render import SideScanRenderer
+from sonarsim.world.scene import DIFFICULTY_PRESETS, SceneSpec, sample_scene
+from sonarsim.world.targets import TargetSpec
+from sonarsim.world.terrain import TerrainSpec
 
 
 @wp.kernel(enable_backward=False)
@@ -125,8 +125,8 @@ def test_a_store_records_its_terrain_query_and_verify_honours_it(tmp_path):
     import zarr
 
     from sonarsim.dataset import DatasetConfig, generate_dataset
-    from sonarsim.device import run_arithmetic
-    from sonarsim.verify import verify_dataset
+    from sonarsim.core.device import run_arithmetic
+    from sonarsim.dataset.verify import verify_dataset
 
     config = DatasetConfig(target_count=2, view_count=2, seed=4,
                            sonar=SonarConfig.physical(image_size=32, rays_per_bin=1, along_track_rays=1),

@@ -1,4 +1,4 @@
-"""The Humminbird reader (``sonarsim.humminbird``) and ``python -m sonarsim import`` into a survey store:
+"""The Humminbird reader (``sonarsim.real.humminbird``) and ``python -m sonarsim import`` into a survey store:
 on small synthetic recordings written here in the format (always), and against pingverter's reading
 of the real recording that ``scripts/fetch_real_data.sh`` fetches (skipped when it is not cached)."""
 
@@ -13,10 +13,11 @@ import numpy as np
 import pytest
 
 from sonarsim.cli import main
-from sonarsim.humminbird import (EARTH_RADIUS_M, LATITUDE_FACTOR, lonlat_from_humminbird, pixel_size_m,
-                                 read_recording, sound_speed_mps)
-from sonarsim.swath import EPOCH
-from sonarsim.swath_store import open_survey, read_line
+from sonarsim.real.humminbird import (
+    EARTH_RADIUS_M, LATITUDE_FACTOR, lonlat_from_humminbird, pixel_size_m, read_recording, sound_speed_mps,
+)
+from sonarsim.survey.spec import EPOCH
+from sonarsim.survey.store import open_survey, read_line
 
 REAL_DAT = Path(os.environ.get("SONARSIM_REAL_CACHE", Path.home() / ".cache/sonarsim/real")) / "test.DAT"
 START_UNIX_S = 1382657324

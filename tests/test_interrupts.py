@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from sonarsim.shipped import assets_dir
+from sonarsim.core.shipped import assets_dir
 
 ROOT = Path(__file__).resolve().parent.parent
 ASSETS = assets_dir()
@@ -76,10 +76,10 @@ def test_the_console_script_exits_130_too(tmp_path):
 
 SWALLOWER = textwrap.dedent("""
     import time
-    from sonarsim.interrupt import begin_work, run_main
+    from sonarsim.core.interrupt import begin_work, run_main
 
     def main():
-        begin_work()  # as sonarsim.errors.run_command does once the CLI is imported and parsed
+        begin_work()  # as sonarsim.core.errors.run_command does once the CLI is imported and parsed
         print("ready", flush=True)
         try:  # as trimesh does around its optional imports: the interrupt is swallowed
             time.sleep(1.5)

@@ -20,7 +20,7 @@ SMALL_STORE_TARGETS = 12
 @pytest.fixture(scope="module")
 def small_store(tmp_path_factory, cpu_kernels) -> Path:
     """A real store (cheap rays) of 12 targets x 6 views, rendered on the CPU."""
-    from sonarsim.config import SonarConfig
+    from sonarsim.physics.config import SonarConfig
     from sonarsim.dataset import DatasetConfig, generate_dataset
 
     path = tmp_path_factory.mktemp("diagnose") / "store"
@@ -45,7 +45,7 @@ def test_redraws_keep_the_scene_and_redraw_only_the_speckle_and_motion(small_sto
     differ between draws and draw 0's are the store's; draw 0 renders the store's views byte for
     byte and a later draw renders different views of the same scene."""
     from sonarsim.dataset import draw_target, metadata_arrays, redraw_target, render_redraws
-    from sonarsim.render import SideScanRenderer
+    from sonarsim.oid.render import SideScanRenderer
 
     group, config = _store_config(small_store)
     stored_seeds = np.asarray(group["speckle_seed"][:])
@@ -77,7 +77,7 @@ def test_redraws_keep_the_scene_and_redraw_only_the_speckle_and_motion(small_sto
 def test_a_negative_draw_is_refused():
     """A draw index below 0 is a ConfigError naming the draw."""
     from sonarsim.dataset import redraw_seed
-    from sonarsim.errors import ConfigError as StoreConfigError
+    from sonarsim.core.errors import ConfigError as StoreConfigError
 
     with pytest.raises(StoreConfigError, match="draw"):
         redraw_seed(0, 1, 2, -1)

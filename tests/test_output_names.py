@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from sonarsim.atomic import TEMP_PREFIX, atomic_write, atomic_write_bytes, check_name_lengths, check_output_path
-from sonarsim.errors import OutputError
+from sonarsim.core.atomic import TEMP_PREFIX, atomic_write, atomic_write_bytes, check_name_lengths, check_output_path
+from sonarsim.core.errors import OutputError
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -99,7 +99,7 @@ def test_render_writes_a_long_name(tmp_path, length):
 
 def test_dataset_store_with_a_255_byte_name(tmp_path):
     """``sonarsim dataset --out`` a 255-byte folder name: exit 0, and the store verifies."""
-    from sonarsim.verify import verify_dataset
+    from sonarsim.dataset.verify import verify_dataset
 
     name = long_name(255, ".zarr")
     done = run_module("sonarsim", "dataset", "--out", name, "--targets", "1", "--views", "1", "--rays-per-bin", "1",

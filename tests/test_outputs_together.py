@@ -33,8 +33,8 @@ def _entries(folder: Path) -> list[str]:
     return sorted(p.relative_to(folder).as_posix() for p in folder.rglob("*"))
 
 
-@pytest.mark.parametrize("writer", ["sonarsim.swath_store.write_png", "sonarsim.xtf.write_xtf",
-                                    "sonarsim.mosaic.write_mosaic_png"], ids=["png", "xtf", "mosaic"])
+@pytest.mark.parametrize("writer", ["sonarsim.survey.store.write_png", "sonarsim.survey.xtf.write_xtf",
+                                    "sonarsim.survey.mosaic.write_mosaic_png"], ids=["png", "xtf", "mosaic"])
 def test_swath_on_a_full_disk_leaves_no_output_and_the_rerun_works(writer, tmp_path, monkeypatch, capsys):
     """The disk fills while ``--png``, ``--xtf`` or ``--mosaic`` is written after the store: exit 2
     with one line, and none of the outputs, no empty ``xtf/`` or ``ev/`` folder and no staging are
@@ -106,10 +106,10 @@ OUTPUT_WRITERS = {
 }
 GUARDS = {"written_together", "staging_folder"}
 SEVERAL_ALLOWED = {
-    "sonarsim/view.py:save": "one output: a PNG or an .npz, one branch each",
+    "sonarsim/oid/view.py:save": "one output: a PNG or an .npz, one branch each",
     "planning/evaluation/experiment.py:_stage_outputs": "writes into the staging folder its caller publishes",
     "learn/report.py:replot_training_curve": "one output: a classifier's curve or a policy's, one branch each",
-    "sonarsim/scenario_render.py:save_oid_views": "one output: a PNG contact sheet or an .npz, one branch each",
+    "sonarsim/oid/scenario_render.py:save_oid_views": "one output: a PNG contact sheet or an .npz, one branch each",
 }
 
 
@@ -171,7 +171,7 @@ def test_learn_train_on_a_full_disk_keeps_the_old_checkpoint_and_curve(tmp_path,
 
     from learn.config import AugmentConfig, ModelConfig, TrainConfig
     from learn.train import train
-    from sonarsim.errors import OutputError
+    from sonarsim.core.errors import OutputError
     from test_learn_data import make_toy_store
     from test_learn_models import TINY_ENCODER
 

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from sonarsim.shipped import assets_dir
+from sonarsim.core.shipped import assets_dir
 
 ROOT = Path(__file__).resolve().parent.parent
 SV = assets_dir() / "classifiers" / "sv.pt"
@@ -145,7 +145,7 @@ def test_a_planted_journal_moves_nothing_but_staged_outputs(tmp_path):
     import json
 
     from learn.checkpoint import load_checkpoint, save_checkpoint
-    from sonarsim.errors import OutputError
+    from sonarsim.core.errors import OutputError
 
     save_checkpoint(load_checkpoint(SV).model, tmp_path / "m" / "m.pt", provenance={"run": "old"})
     (tmp_path / "other").mkdir()

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from sonarsim import SonarConfig, render_views, sample_scene
-from sonarsim.scene import DIFFICULTY_PRESETS
-from sonarsim.targets import CLASS_NAMES
+from sonarsim.world.scene import DIFFICULTY_PRESETS
+from sonarsim.world.targets import CLASS_NAMES
 
 # Recorded on the CPU with the code as it was before the physical model existed (commit 628fd54).
 LEGACY_SHA256 = {

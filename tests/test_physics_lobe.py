@@ -8,15 +8,15 @@ import numpy as np
 import pytest
 import warp as wp
 
-from sonarsim import _kernels_physical
-from sonarsim.config import SonarConfig
-from sonarsim.materials import ACOUSTIC_LOBE_SCALE, IMAGE_REFERENCE_DB, MATERIALS, lobe_scale
-from sonarsim.motion import PassMotion
-from sonarsim.render import sonar_params
-from sonarsim.scene import SceneSpec
-from sonarsim.targets import TargetSpec
-from sonarsim.terrain import TerrainSpec
-from sonarsim.view import render_views
+from sonarsim.physics import _kernels_physical
+from sonarsim.physics.config import SonarConfig
+from sonarsim.physics.materials import ACOUSTIC_LOBE_SCALE, IMAGE_REFERENCE_DB, MATERIALS, lobe_scale
+from sonarsim.physics.motion import PassMotion
+from sonarsim.oid.render import sonar_params
+from sonarsim.world.scene import SceneSpec
+from sonarsim.world.targets import TargetSpec
+from sonarsim.world.terrain import TerrainSpec
+from sonarsim.oid.view import render_views
 
 LABEL_SEABED, LABEL_HIGHLIGHT = 0, 1
 
@@ -193,7 +193,7 @@ def test_a_pixel_beyond_float16_is_refused_not_stored_as_inf():
     """The store keeps intensity unclipped, so a float16 store refuses a pixel above 65504 (one
     line naming the dtype and the fix) instead of writing inf; float32 holds it."""
     from sonarsim.dataset.writer import check_fits_dtype
-    from sonarsim.errors import DatasetError
+    from sonarsim.core.errors import DatasetError
 
     image = np.array([[1.0, 7.0e4]], dtype=np.float32)
     with pytest.raises(DatasetError, match="more than dtype float16 holds .*float32"):

@@ -9,15 +9,15 @@ import numpy as np
 import pytest
 
 from sonarsim import render_views, sample_scene
-from sonarsim.config import SonarConfig
-from sonarsim.motion import MOTION_FIELDS, PassMotion, draw_pass_motion, pass_motion
-from sonarsim.pass_geometry import view_geometry
-from sonarsim.scene import DIFFICULTY_PRESETS, SceneRanges, SceneSpec, difficulty_sonar_config
-from sonarsim.sonar_equation import noise_equivalent_sigma_db, noise_floor
-from sonarsim.targets import TargetSpec
-from sonarsim.terrain import TerrainSpec
-from sonarsim import pass_geometry
-from sonarsim._kernels_physical import PING_COLUMNS, VIEW_COLUMNS
+from sonarsim.physics.config import SonarConfig
+from sonarsim.physics.motion import MOTION_FIELDS, PassMotion, draw_pass_motion, pass_motion
+from sonarsim.physics.pass_geometry import view_geometry
+from sonarsim.world.scene import DIFFICULTY_PRESETS, SceneRanges, SceneSpec, difficulty_sonar_config
+from sonarsim.physics.sonar_equation import noise_equivalent_sigma_db, noise_floor
+from sonarsim.world.targets import TargetSpec
+from sonarsim.world.terrain import TerrainSpec
+from sonarsim.physics import pass_geometry
+from sonarsim.physics._kernels_physical import PING_COLUMNS, VIEW_COLUMNS
 
 MU = 0.5
 LABEL_SHADOW = 2

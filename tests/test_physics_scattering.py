@@ -7,13 +7,13 @@ import numpy as np
 import pytest
 import warp as wp
 
-from sonarsim.config import SonarConfig
-from sonarsim.motion import PassMotion
-from sonarsim.render import SceneBatch, SideScanRenderer
-from sonarsim.scene import SceneSpec
-from sonarsim.targets import TargetSpec
-from sonarsim.terrain import TerrainSpec
-from sonarsim.view import image_axes, render_views
+from sonarsim.physics.config import SonarConfig
+from sonarsim.physics.motion import PassMotion
+from sonarsim.oid.render import SceneBatch, SideScanRenderer
+from sonarsim.world.scene import SceneSpec
+from sonarsim.world.targets import TargetSpec
+from sonarsim.world.terrain import TerrainSpec
+from sonarsim.oid.view import image_axes, render_views
 
 MU = 0.5
 LABEL_SEABED, LABEL_HIGHLIGHT = 0, 1
@@ -98,7 +98,7 @@ def highlight_energy(class_name, dims, yaw_deg, device, **scene):
 def test_smooth_cylinder_glints_broadside_rock_does_not(device):
     """A steel cylinder's highlight is >= 10 dB stronger broadside than at 45 deg; a rock's (diffuse)
     changes by less than 3 dB."""
-    from sonarsim.materials import MATERIALS
+    from sonarsim.physics.materials import MATERIALS
 
     steel = MATERIALS["steel"]
     metal = dict(mu_target=steel.lambert, specular=steel.specular, rms_slope=steel.rms_slope)

@@ -6,10 +6,12 @@ import math
 import numpy as np
 import pytest
 
-from sonarsim.poses import AUTHORS_LARGEST_DIMENSION_M, NOSE_DOWN_BURIAL_FRACTION, posed_height_m, sample_target_with_pose
-from sonarsim.scene import DIFFICULTY_PRESETS, SceneRanges, sample_scene
-from sonarsim.targets import target_mesh
-from sonarsim.terrain import RIPPLE_HEIGHT_RANGE_M, RIPPLE_WAVELENGTH_RANGE_M, SEABED_TYPES, sample_seabed
+from sonarsim.world.poses import (
+    AUTHORS_LARGEST_DIMENSION_M, NOSE_DOWN_BURIAL_FRACTION, posed_height_m, sample_target_with_pose,
+)
+from sonarsim.world.scene import DIFFICULTY_PRESETS, SceneRanges, sample_scene
+from sonarsim.world.targets import target_mesh
+from sonarsim.world.terrain import RIPPLE_HEIGHT_RANGE_M, RIPPLE_WAVELENGTH_RANGE_M, SEABED_TYPES, sample_seabed
 
 
 def resting(class_name, seed, **ranges):
@@ -109,8 +111,8 @@ def test_physical_materials_per_class():
 
 def test_physical_scene_metadata_names_material_and_seabed():
     """The metadata helper gives indices into MATERIALS and SEABED_TYPES, -1 under the legacy models."""
-    from sonarsim.materials import MATERIALS
-    from sonarsim.scene import physical_scene_metadata
+    from sonarsim.physics.materials import MATERIALS
+    from sonarsim.world.scene import physical_scene_metadata
 
     scene = sample_scene(np.random.default_rng(3), "cylinder", ranges=DIFFICULTY_PRESETS["physical"])
     meta = physical_scene_metadata(scene)

@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from learn.checkpoint import git_commit as learn_commit
-from sonarsim.provenance import git_commit as sonarsim_commit
-from sonarsim.provenance import provenance_record
+from sonarsim.core.provenance import git_commit as sonarsim_commit
+from sonarsim.core.provenance import provenance_record
 
 
 def test_git_commit_env_overrides_checkout(monkeypatch):

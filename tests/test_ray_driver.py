@@ -1,4 +1,4 @@
-"""Ray stays out of a command's output and does not outlive its driver (sonarsim._ray, which both
+"""Ray stays out of a command's output and does not outlive its driver (sonarsim.dataset._ray, which both
 ``sonarsim dataset`` and ``planning evaluate`` connect through). Ray itself is replaced by a stand-in
 that records its shutdown, so these run in a fraction of a second."""
 
@@ -39,7 +39,7 @@ def test_native_and_python_stdout_go_to_stderr(tmp_path):
     stdout carries only what the command prints afterwards."""
     done = _run("""
         import os
-        from sonarsim._ray import stdout_to_stderr
+        from sonarsim.dataset._ray import stdout_to_stderr
         with stdout_to_stderr():
             os.write(1, b"native warning\\n")
             print("python warning")
@@ -56,7 +56,7 @@ def test_sigterm_shuts_the_local_cluster_down_first(tmp_path):
     marker = tmp_path / "marker"
     done = _run("""
         import os, signal, time
-        from sonarsim._ray import shutdown_with_driver
+        from sonarsim.dataset._ray import shutdown_with_driver
         shutdown_with_driver(ray)
         os.kill(os.getpid(), signal.SIGTERM)
         time.sleep(30)
@@ -71,7 +71,7 @@ def test_normal_exit_shuts_the_local_cluster_down(tmp_path):
     """A driver that ends normally (or on an exception) shuts its cluster down at exit."""
     marker = tmp_path / "marker"
     done = _run("""
-        from sonarsim._ray import shutdown_with_driver
+        from sonarsim.dataset._ray import shutdown_with_driver
         shutdown_with_driver(ray)
         raise SystemExit(3)
     """, marker)

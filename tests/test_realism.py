@@ -1,4 +1,4 @@
-"""The realism statistics (``sonarsim.realism``) on images whose answer is known, and the report
+"""The realism statistics (``sonarsim.real.realism``) on images whose answer is known, and the report
 command (``python -m sonarsim realism``) on two small imported stores."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from sonarsim import realism
+from sonarsim.real import realism
 from sonarsim.cli import main
 
 BIN_M = 0.02

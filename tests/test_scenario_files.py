@@ -9,11 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sonarsim.materials import MATERIALS
-from sonarsim.scenario import Scenario, ScenarioError, scenario_schema
-from sonarsim.sensors import SENSOR_PRESETS
-from sonarsim.targets import CLASS_NAMES
-from sonarsim.terrain import SEABED_TYPES
+from sonarsim.physics.materials import MATERIALS
+from sonarsim.world.scenario import Scenario, ScenarioError, scenario_schema
+from sonarsim.physics.sensors import SENSOR_PRESETS
+from sonarsim.world.targets import CLASS_NAMES
+from sonarsim.world.terrain import SEABED_TYPES
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = REPO_ROOT / "examples"
@@ -137,7 +137,7 @@ def test_mesh_target_takes_its_bounding_box_and_volume():
     volume is trimesh's own for the file, and the torus's 2 pi^2 R r^2 less the 12 x 32 faceting's 5 %."""
     import trimesh
 
-    from sonarsim.scenario_render import target_spec
+    from sonarsim.oid.scenario_render import target_spec
 
     scenario = Scenario.from_toml(EXAMPLES / "mesh" / "tyre.toml")
     assert scenario.targets[0].dims_m == pytest.approx((0.65, 0.65, 0.2), abs=1e-3)
@@ -150,8 +150,8 @@ def test_mesh_target_takes_its_bounding_box_and_volume():
 def test_heightmap_samples_bilinearly_and_refuses_points_outside(tmp_path):
     """A plane z = a x + b y + c read from a file is reproduced exactly between grid points; a point
     outside the grid is an error naming the map's extent."""
-    from sonarsim.errors import ConfigError
-    from sonarsim.heightmap import load_heightmap
+    from sonarsim.core.errors import ConfigError
+    from sonarsim.world.heightmap import load_heightmap
 
     x, y = np.arange(0.0, 5.01, 0.5), np.arange(-2.0, 2.01, 0.5)
     gx, gy = np.meshgrid(x, y)
@@ -170,8 +170,8 @@ def test_geotiff_heightmap_is_placed_by_its_tiepoint_and_scale(tmp_path, raster_
     ModelPixelScaleTag, pixel-is-area or -point) reads back as that plane at world points; a height
     offset adds to it; a no-data pixel is refused."""
     tifffile = pytest.importorskip("tifffile")
-    from sonarsim.errors import ConfigError
-    from sonarsim.heightmap import load_heightmap
+    from sonarsim.core.errors import ConfigError
+    from sonarsim.world.heightmap import load_heightmap
 
     def plane(x, y):
         return 0.02 * x - 0.01 * y - 3.0

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sonarsim.scenario import Scenario
+from sonarsim.world.scenario import Scenario
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 TWO_TARGETS = REPO_ROOT / "examples" / "two_targets.toml"
@@ -28,7 +28,7 @@ def _two_targets(**trajectory) -> Scenario:
 def oid_views():
     """The two-target scenario's OID views at four headings: along the cylinder's axis (0, 180 deg:
     broadside) and across it (90, 270 deg: end-on)."""
-    from sonarsim.scenario_render import render_oid_views, sonar_config
+    from sonarsim.oid.scenario_render import render_oid_views, sonar_config
 
     scenario = _two_targets(oid_headings_deg=(0.0, 90.0, 180.0, 270.0))
     image, labels, meta = render_oid_views(scenario, device="cpu")
@@ -76,8 +76,8 @@ def test_survey_line_puts_each_highlight_where_the_file_put_the_target():
     """On a survey line past both targets (no vehicle motion), each target's highlight centroid lies
     within a few pings and bins of its position in the file: ping = distance along the line / ping
     spacing, bin = slant range / bin size, on the port side (the targets lie left of the heading)."""
-    from sonarsim.scenario_render import survey
-    from sonarsim.swath_render import SwathRenderer
+    from sonarsim.oid.scenario_render import survey
+    from sonarsim.survey.render import SwathRenderer
 
     scenario = _two_targets(lines=(((-10.0, -15.0), (25.0, -15.0)),))
     spec, config = survey(scenario)
@@ -118,7 +118,7 @@ def test_explicit_dims_and_yaw_keep_the_block_on_the_face_given(tmp_path):
 
 def test_explicit_pose_material_and_seabed_survive_the_preset(tmp_path):
     """--pitch, --roll, --burial, --material and --seabed land in the scene exactly as given."""
-    from sonarsim.materials import MATERIALS
+    from sonarsim.physics.materials import MATERIALS
 
     meta = _render_meta(tmp_path, "--target", "cylinder", "--yaw", "30", "--pitch", "5", "--roll", "3", "--burial", "0.04",
                         "--material", "steel", "--seabed", "mud", "--seed", "2")
@@ -143,8 +143,8 @@ def test_material_flag_needs_the_physical_preset(tmp_path, capsys):
 def test_heightmap_sets_the_seabed_under_each_target():
     """The bathymetry example's targets sit on the map's crest (0 m) and trough (-1.2 m): the scene
     built for each has that ground height under its centre."""
-    from sonarsim.render import SideScanRenderer
-    from sonarsim.scenario_render import scene_specs, sonar_config
+    from sonarsim.oid.render import SideScanRenderer
+    from sonarsim.oid.scenario_render import scene_specs, sonar_config
 
     scenario = Scenario.from_toml(REPO_ROOT / "examples" / "bathymetry" / "sand_wave.toml")
     batch = SideScanRenderer(sonar_config(scenario), device="cpu").build_scenes(scene_specs(scenario))
@@ -157,8 +157,8 @@ def test_dataset_takes_the_scenarios_sensor_and_seabed_type():
     """``dataset --scenario`` keeps the preset's draws but with the scenario's sensor fields and seabed
     type: every drawn scene lies on rippled sand."""
     from sonarsim.cli import build_parser, dataset_config_from_args
-    from sonarsim.scene import sample_scene
-    from sonarsim.sensors import SENSOR_PRESETS
+    from sonarsim.world.scene import sample_scene
+    from sonarsim.physics.sensors import SENSOR_PRESETS
 
     args = build_parser().parse_args(["dataset", "--out", "unused", "--scenario", str(TWO_TARGETS)])
     config = dataset_config_from_args(args)
@@ -213,7 +213,7 @@ def test_render_scenario_writes_one_npz_stack_and_a_png_sheet(tmp_path):
 
 def test_plan_file_gives_the_survey_lines(tmp_path):
     """A trajectory's plan file supplies the survey lines, flown in order; the region covers lines and targets."""
-    from sonarsim.scenario_render import survey
+    from sonarsim.oid.scenario_render import survey
 
     (tmp_path / "plan.json").write_text(json.dumps({"lines": [{"start_xy_m": [0, -20], "end_xy_m": [60, -20]},
                                                               {"start_xy_m": [60, 20], "end_xy_m": [0, 20]}]}))
@@ -231,7 +231,7 @@ def test_swath_scenario_writes_the_survey_store(tmp_path):
     """``swath --scenario`` renders the scenario's line into a survey store with the sensor's range and
     bins, and the target's highlight on the port side; flags that describe the survey are refused."""
     from sonarsim.cli import main
-    from sonarsim.swath_store import open_survey, read_line
+    from sonarsim.survey.store import open_survey, read_line
 
     scenario = tmp_path / "small.toml"
     scenario.write_text(SMALL + "survey_altitude_m = 6.0\nlines = [{start_xy_m = [-5.0, -6.0], end_xy_m = [12.0, -6.0]}]\n"

@@ -6,11 +6,11 @@ import math
 
 import pytest
 
-from sonarsim.absorption import absorption_db_per_m, francois_garrison_db_per_km
-from sonarsim.config import SonarConfig
-from sonarsim.errors import ConfigError
-from sonarsim.sensors import SENSOR_PRESETS, SensorSpec, Water, sensor_preset
-from sonarsim.swath import SwathConfig
+from sonarsim.physics.absorption import absorption_db_per_m, francois_garrison_db_per_km
+from sonarsim.physics.config import SonarConfig
+from sonarsim.core.errors import ConfigError
+from sonarsim.physics.sensors import SENSOR_PRESETS, SensorSpec, Water, sensor_preset
+from sonarsim.survey.spec import SwathConfig
 
 GRID = [(f, t, s, d) for f in (10.0, 30.0, 100.0, 200.0, 455.0, 900.0, 1000.0) for t in (0.0, 5.0, 10.0, 15.0, 20.0, 25.0)
         for s in (30.0, 35.0) for d in (0.0, 100.0, 1000.0)]

@@ -8,8 +8,8 @@ import pytest
 
 from sonarsim import CLASS_NAMES, SceneRanges, SonarConfig, sample_scene
 from sonarsim.dataset import DatasetConfig, check_identity, draw_target
-from sonarsim.errors import ConfigError, DatasetError
-from sonarsim.targets import BURIAL_FRACTION_RANGE, CLASS_SHAPES, spread_range, target_height_m
+from sonarsim.core.errors import ConfigError, DatasetError
+from sonarsim.world.targets import BURIAL_FRACTION_RANGE, CLASS_SHAPES, spread_range, target_height_m
 
 
 def _scenes(class_name, ranges, count=200, seed=0):
@@ -155,7 +155,7 @@ def test_identity_of_a_store_from_before_the_ranges(tmp_path):
 
 def test_command_line_presets_and_knobs():
     from sonarsim.cli import build_parser, dataset_config_from_args
-    from sonarsim.scene import DIFFICULTY_PRESETS
+    from sonarsim.world.scene import DIFFICULTY_PRESETS
 
     def config(*flags):
         return dataset_config_from_args(build_parser().parse_args(["dataset", "--out", "x", *flags]))
@@ -176,7 +176,7 @@ def test_command_line_presets_and_knobs():
 def test_the_default_config_is_one_preset_whole():
     """DatasetConfig()'s ranges and sonar model are the default preset's both, so that changing
     ``DEFAULT_DIFFICULTY`` cannot pair one preset's scenes with another's sonar model."""
-    from sonarsim.scene import DEFAULT_DIFFICULTY, DIFFICULTY_PRESETS, difficulty_sonar_config
+    from sonarsim.world.scene import DEFAULT_DIFFICULTY, DIFFICULTY_PRESETS, difficulty_sonar_config
 
     config = DatasetConfig()
     assert config.scene == DIFFICULTY_PRESETS[DEFAULT_DIFFICULTY]

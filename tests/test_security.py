@@ -227,7 +227,7 @@ def good_store(tmp_path_factory, cpu_kernels) -> Path:
 def _dataset_config():
     from sonarsim import SonarConfig
     from sonarsim.dataset import DatasetConfig
-    from sonarsim.scene import DIFFICULTY_PRESETS
+    from sonarsim.world.scene import DIFFICULTY_PRESETS
 
     return DatasetConfig(target_count=4, view_count=2, seed=6, sonar=SonarConfig(rays_per_bin=1, along_track_rays=1),
                          scene=DIFFICULTY_PRESETS["calibrated"])
@@ -352,7 +352,7 @@ def test_learn_evaluate_refuses_a_symlinked_images_folder(toy_checkpoint, tmp_pa
 def test_store_may_be_reached_through_a_linked_root(good_store, tmp_path):
     """The root itself may be a link (where a user keeps a store is the user's choice): a linked
     store verifies like the store."""
-    from sonarsim.verify import verify_dataset
+    from sonarsim.dataset.verify import verify_dataset
 
     link = tmp_path / "linked.zarr"
     link.symlink_to(good_store, target_is_directory=True)
@@ -363,9 +363,9 @@ def test_survey_store_with_a_link_is_refused(tmp_path):
     """A survey store (``sonarsim swath``'s) whose line group is a link out of the store: opening
     it is refused in one line naming the link."""
     from sonarsim.dataset.zarr_v3 import open_v3_group
-    from sonarsim.errors import DatasetError
-    from sonarsim.swath_schema import FORMAT_VERSION
-    from sonarsim.swath_store import FORMAT, open_survey
+    from sonarsim.core.errors import DatasetError
+    from sonarsim.survey.schema import FORMAT_VERSION
+    from sonarsim.survey.store import FORMAT, open_survey
 
     store = tmp_path / "survey.zarr"
     group = open_v3_group(store, mode="w")
@@ -384,7 +384,7 @@ def test_special_files_in_a_store_are_refused(tmp_path):
     """A FIFO where a chunk file should be (reading it would hang): refused by the walk, which
     opens nothing, in one line naming it."""
     from sonarsim.dataset.zarr_v3 import check_store_files
-    from sonarsim.errors import DatasetError
+    from sonarsim.core.errors import DatasetError
 
     (tmp_path / "ds" / "images" / "c").mkdir(parents=True)
     (tmp_path / "ds" / "zarr.json").write_text("{}")

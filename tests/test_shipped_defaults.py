@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def test_assets_dir_is_the_shipped_folder():
     """In a checkout, the assets are the repository's assets/ folder (installed or not)."""
-    from sonarsim.shipped import assets_dir
+    from sonarsim.core.shipped import assets_dir
 
     assert assets_dir().resolve() == (ROOT / "assets").resolve()
     assert (assets_dir() / "classifiers" / "gmvatr-avg.pt").is_file()
@@ -28,7 +28,7 @@ def test_make_without_arguments_plays_the_shipped_test_split():
 
     import learn  # noqa: F401  (registers the environment)
     from learn.export_features import load_feature_table
-    from sonarsim.shipped import assets_dir
+    from sonarsim.core.shipped import assets_dir
 
     table = load_feature_table(assets_dir() / "features" / "gmvatr-avg.test-features.npz")
     env = gymnasium.make("learn/ViewSelection-v0")

@@ -2,7 +2,7 @@
 naming the flag and the estimate, exit status 2, well under two seconds, nothing written and no work
 started; and every size-like flag of every CLI is either bounded by a case here or exempt with a reason.
 
-The estimates live in ``sonarsim.limits``, ``learn.limits`` and ``planning.limits``; docs/limits.md
+The estimates live in ``sonarsim.core.limits``, ``learn.limits`` and ``planning.limits``; docs/limits.md
 tabulates them and the cases below."""
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from sonarsim.shipped import assets_dir
+from sonarsim.core.shipped import assets_dir
 
 ASSETS = assets_dir()
 GMVATR = str(ASSETS / "classifiers" / "gmvatr.pt")
@@ -212,7 +212,7 @@ def _parsers():
 def _size_like_flags() -> set[tuple[str, str]]:
     """(subcommand, flag) of every option parsed as a number (int, float or a project number type),
     seeds excepted (bounded by their type)."""
-    from sonarsim.argtypes import path_text, seed
+    from sonarsim.core.argtypes import path_text, seed
 
     flags = set()
     for name, parser in _parsers():
@@ -245,28 +245,28 @@ def _refuse_the_work(monkeypatch) -> None:
     import planning.cli
     import planning.evaluation.experiment
     import planning.evaluation.survey_plan
-    import sonarsim._ray
+    import sonarsim.dataset._ray
     import sonarsim.dataset
-    import sonarsim.swath
-    import sonarsim.swath_store
+    import sonarsim.survey.spec
+    import sonarsim.survey.store
 
     def started(*args, **kwargs):
         raise AssertionError("the job started: its size was not refused first")
 
-    for module, name in ((sonarsim.swath_store, "render_survey"), (sonarsim.dataset, "generate_dataset"),
-                         (sonarsim._ray, "import_ray"), (learn.train, "train"),
+    for module, name in ((sonarsim.survey.store, "render_survey"), (sonarsim.dataset, "generate_dataset"),
+                         (sonarsim.dataset._ray, "import_ray"), (learn.train, "train"),
                          (learn.dqn, "train_dqn"), (learn.dqn_group, "train_dqn_group"), (learn.paired, "compare"), (learn.summary, "write_summary"),
                          (planning.cli, "evaluate"), (planning.evaluation.experiment, "run_tables"),
                          (planning.evaluation.survey_plan, "write_lawnmower_plan")):
         monkeypatch.setattr(module, name, started)
-    draw = sonarsim.swath.draw_survey_targets
+    draw = sonarsim.survey.spec.draw_survey_targets
 
     def draw_few(rng, count, *args, **kwargs):
         if count > 10**6:
             started()
         return draw(rng, count, *args, **kwargs)
 
-    monkeypatch.setattr(sonarsim.swath, "draw_survey_targets", draw_few)
+    monkeypatch.setattr(sonarsim.survey.spec, "draw_survey_targets", draw_few)
 
 
 @pytest.mark.parametrize("cli, argv, flag, words", CASES)
@@ -302,13 +302,13 @@ def test_size_is_refused_up_front(cli, argv, flag, words, inputs, tmp_path, monk
 def test_a_bad_ray_address_fails_in_seconds(tmp_path, monkeypatch, capsys):
     """``dataset --ray bogus:1`` and an address where nothing listens are refused in seconds with one
     line, before Ray is imported (before the fix: ray.init retried for 300 s and more)."""
-    import sonarsim._ray
+    import sonarsim.dataset._ray
     from sonarsim.cli import main
 
     def reached_ray():
         raise AssertionError("Ray was imported: the address was not checked first")
 
-    monkeypatch.setattr(sonarsim._ray, "import_ray", reached_ray)
+    monkeypatch.setattr(sonarsim.dataset._ray, "import_ray", reached_ray)
     for address, words in (("bogus:1", "no Ray cluster answers at bogus:1"), ("127.0.0.1:1", "Connection refused"),
                            ("nonsense", "HOST:PORT")):
         started = time.perf_counter()
@@ -350,8 +350,8 @@ def test_estimates_pass_the_paper_jobs_and_scale():
     from planning.config import SurveyConfig
     from planning.evaluation.survey_plan import check_plan_size
     from planning.limits import check_survey_size
-    from sonarsim.limits import check_swath_job, swath_estimate
-    from sonarsim.swath import SwathConfig
+    from sonarsim.core.limits import check_swath_job, swath_estimate
+    from sonarsim.survey.spec import SwathConfig
 
     lines = [1200.0] * 12
     check_swath_job(SwathConfig(), line_lengths_m=lines, target_count=16, device_kind="cpu")
@@ -375,8 +375,8 @@ def test_estimates_pass_the_paper_jobs_and_scale():
 def test_the_region_is_checked_before_targets_are_drawn():
     """A plan whose region is empty or inverted is refused by name, and a small region still takes
     its random targets inside it (before the fix: numpy's ``high - low < 0`` ValueError)."""
-    from sonarsim.errors import ConfigError
-    from sonarsim.swath import spec_from_dict
+    from sonarsim.core.errors import ConfigError
+    from sonarsim.survey.spec import spec_from_dict
 
     line = [{"start_xy_m": [0.5, 1.0], "end_xy_m": [2.5, 1.0]}]
     for region in ([200, 200, 0, 0], [0, 0, 0, 0]):
@@ -393,9 +393,9 @@ def test_a_block_too_large_for_the_gpu_is_refused():
     """On a GPU the block buffers and the tile must fit its free memory too: one million pings per
     block (50 GB of buffers) pass the host check with 5 B per cell of host copies on a large host,
     but not a GPU with 40 GB free; the default block fits it."""
-    from sonarsim.errors import ConfigError
-    from sonarsim.limits import check_swath_job
-    from sonarsim.swath import SwathConfig
+    from sonarsim.core.errors import ConfigError
+    from sonarsim.core.limits import check_swath_job
+    from sonarsim.survey.spec import SwathConfig
 
     lines = [1.0e6]
     huge = SwathConfig(block_pings=1_000_000)

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 from sonarsim import CLASS_NAMES, DatasetError, SceneRanges, SonarConfig, sample_scene
-from sonarsim.scene import DIFFICULTY_PRESETS
+from sonarsim.world.scene import DIFFICULTY_PRESETS
 from sonarsim.dataset import (
     DatasetConfig,
     StoreLayout,

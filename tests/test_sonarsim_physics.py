@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from sonarsim import SceneSpec, SonarConfig, TargetSpec, TerrainSpec, render_views, sample_scene
-from sonarsim.view import image_axes
+from sonarsim.oid.view import image_axes
 
 MU_SEABED = 0.5
 LABEL_SEABED, LABEL_HIGHLIGHT, LABEL_SHADOW, LABEL_NO_DATA = 0, 1, 2, 3

@@ -16,7 +16,7 @@ from sonarsim import SonarConfig
 from sonarsim.dataset import DatasetConfig, generate_dataset, store_key, target_record
 from sonarsim.dataset.integrity import split_unit_file
 from sonarsim.dataset.layout import StoreLayout
-from sonarsim.verify import verify_dataset
+from sonarsim.dataset.verify import verify_dataset
 
 SMALL = DatasetConfig(target_count=6, view_count=2, seed=2, sonar=SonarConfig(rays_per_bin=1, along_track_rays=1))
 

@@ -25,8 +25,8 @@ import pytest
 
 from sonarsim import DatasetError, SonarConfig
 from sonarsim.dataset import DatasetConfig, StoreLayout, generate_dataset
-from sonarsim.errors import ConfigError
-from sonarsim.scene import DIFFICULTY_PRESETS
+from sonarsim.core.errors import ConfigError
+from sonarsim.world.scene import DIFFICULTY_PRESETS
 from test_sonarsim_dataset import assert_same_store, error_lines, run_cli
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -82,7 +82,7 @@ def test_rerun_names_the_swap_and_repairs_it(swapped, reference):
 def test_shard_from_another_store_is_refused(reference, tmp_path):
     """A shard copied from a store of another config (seed), in the same place and of the same
     shape: its records name no target of this store, so verify fails it and a rerun repairs it."""
-    from sonarsim.verify import verify_dataset
+    from sonarsim.dataset.verify import verify_dataset
 
     other = tmp_path / "other"
     generate_dataset(DatasetConfig(target_count=4, view_count=2, seed=5, sonar=CHEAP, scene=CONFIG.scene), other,
@@ -122,7 +122,7 @@ def test_older_format_is_refused_everywhere(reference, tmp_path):
     one line saying to make it again; nothing is changed."""
     from learn.data import open_store
     from learn.errors import DatasetError as LearnDatasetError
-    from sonarsim.verify import verify_dataset
+    from sonarsim.dataset.verify import verify_dataset
 
     out = tmp_path / "ds"
     shutil.copytree(reference, out)
@@ -196,8 +196,8 @@ def test_brightest_legitimate_values_are_kept(tmp_path, cpu_kernels):
     import zarr
 
     from sonarsim.dataset.writer import unit_folders, write_unit
-    from sonarsim.scene import difficulty_sonar_config
-    from sonarsim.storable import FLOAT16_MAX
+    from sonarsim.world.scene import difficulty_sonar_config
+    from sonarsim.core.storable import FLOAT16_MAX
 
     layout = StoreLayout(4)
     images = np.full((4, 1, 8, 8), 65000.0, np.float32)
@@ -302,9 +302,9 @@ def test_half_made_store_is_one_line_for_every_reader(tmp_path):
 def test_swath_waterfall_that_overflows_float16_is_refused(tmp_path):
     """The other float16 writer: a survey swath with an impossible noise level is refused with one
     line (no store in place) in float16, and written in float32."""
-    from sonarsim.swath import SurveyLine, SurveySpec, SwathConfig, VehicleMotion
-    from sonarsim.swath_store import render_survey
-    from sonarsim.terrain import TerrainSpec
+    from sonarsim.survey.spec import SurveyLine, SurveySpec, SwathConfig, VehicleMotion
+    from sonarsim.survey.store import render_survey
+    from sonarsim.world.terrain import TerrainSpec
 
     config = SwathConfig(motion=VehicleMotion.still(), noise_level=1e30)
     spec = SurveySpec(lines=(SurveyLine((50.0, 50.0), (50.0, 50.5)),), terrain=TerrainSpec(kind="flat", amplitude_m=0.0),

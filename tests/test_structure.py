@@ -44,7 +44,7 @@ PLANNING_PROPER = (
     "planning.survey_model",
 )
 #: torch- and Warp-free shared plumbing, and the harness package itself (its modules load torch when used).
-LIGHT_BASE = ("sonarsim", "sonarsim.errors", "sonarsim.atomic", "sonarsim.provenance", "planning.evaluation")
+LIGHT_BASE = ("sonarsim", "sonarsim.core.errors", "sonarsim.core.atomic", "sonarsim.core.provenance", "planning.evaluation")
 MAX_MODULE_LINES = 600
 MAX_FUNCTION_LINES = 80
 
@@ -235,12 +235,12 @@ def _long_functions(path: Path) -> list[str]:
 def test_the_graph_sees_known_edges():
     """The parser finds imports of every form: relative, lazy-package symbols, deferred, external."""
     assert "planning.dubins" in _imports("planning.lawnmower")[0]
-    assert "sonarsim.errors" in _imports("sonarsim.cli")[0]
+    assert "sonarsim.core.errors" in _imports("sonarsim.cli")[0]
     assert "learn.avg" in _imports("learn.gmvatr")[0]
-    assert "warp" in _loaded("sonarsim.render")[1]
+    assert "warp" in _loaded("sonarsim.oid.render")[1]
     assert "torch" in _loaded("learn.avg")[1]
     # `from sonarsim import SideScanRenderer` reaches the renderer through the lazy map
-    assert _targets("x", ast.parse("from sonarsim import SideScanRenderer").body[0]) == ["sonarsim.render"]
+    assert _targets("x", ast.parse("from sonarsim import SideScanRenderer").body[0]) == ["sonarsim.oid.render"]
 
 
 def _top_level_names(name: str) -> set[str]:

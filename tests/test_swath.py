@@ -1,14 +1,14 @@
-"""Survey-geometry side scan (sonarsim.swath*): physics of the swath, targets, tiles, determinism."""
+"""Survey-geometry side scan (sonarsim.survey.spec*): physics of the swath, targets, tiles, determinism."""
 
 import math
 
 import numpy as np
 import pytest
 
-from sonarsim.swath import SurveyLine, SurveySpec, SurveyTarget, SwathConfig, VehicleMotion, line_navigation
-from sonarsim.swath_render import SwathRenderer
-from sonarsim.targets import TargetSpec, target_mesh
-from sonarsim.terrain import TerrainSpec
+from sonarsim.survey.spec import SurveyLine, SurveySpec, SurveyTarget, SwathConfig, VehicleMotion, line_navigation
+from sonarsim.survey.render import SwathRenderer
+from sonarsim.world.targets import TargetSpec, target_mesh
+from sonarsim.world.terrain import TerrainSpec
 
 FLAT = TerrainSpec(kind="flat", amplitude_m=0.0)
 CLEAN = dict(motion=VehicleMotion.still(), speckle_looks=0, noise_level=0.0, texture_contrast=0.0)

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from sonarsim.cli import main
-from sonarsim.mosaic import survey_mosaic
-from sonarsim.swath_store import open_survey, read_line, read_targets
+from sonarsim.survey.mosaic import survey_mosaic
+from sonarsim.survey.store import open_survey, read_line, read_targets
 
 BLOCK = {"class_name": "block", "dims_m": [1.2, 1.0, 0.6], "yaw_rad": 0.0, "x_m": 38.0, "y_m": 24.0}
 

@@ -1,4 +1,4 @@
-"""Waterfall figure with axes (sonarsim.swath_figure, ``swath --png-axes``): metres on the axes,
+"""Waterfall figure with axes (sonarsim.survey.figure, ``swath --png-axes``): metres on the axes,
 a colour bar in dB, echoes drawn where they are."""
 
 import json
@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from sonarsim.cli import main
-from sonarsim.swath_figure import waterfall_figure
-from sonarsim.swath_store import StoredLine
+from sonarsim.survey.figure import waterfall_figure
+from sonarsim.survey.store import StoredLine
 
 
 def _line(pings=300, bins=400, bin_size_m=0.05):

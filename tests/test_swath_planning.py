@@ -16,8 +16,8 @@ from planning.config import SurveyConfig
 from planning.lawnmower import plan_lawnmower
 from planning.evaluation.survey_plan import lawnmower_plan_json
 from planning.evaluation.survey_views import RANGE_BIN_EDGES_M, contact_geometry, crop_across_m, range_bin
-from sonarsim.swath import SwathConfig, VehicleMotion, spec_from_dict
-from sonarsim.swath_views import SurveyViewRequest, render_survey_view
+from sonarsim.survey.spec import SwathConfig, VehicleMotion, spec_from_dict
+from sonarsim.survey.views import SurveyViewRequest, render_survey_view
 
 
 @pytest.fixture(scope="module")
@@ -121,7 +121,7 @@ def test_swath_plan_command_feeds_sonarsim_swath(tmp_path, capsys):
     height from bottom and speed; a bad count is one line and no file."""
     from planning.cli import main as planning_main
     from sonarsim.cli import build_parser
-    from sonarsim.swath_cli import survey_from_args
+    from sonarsim.cli.swath import survey_from_args
 
     path = tmp_path / "plan.json"
     assert planning_main(["swath-plan", "--preset", "authors-code", "--target-count", "3", "--out", str(path)]) == 0

@@ -7,11 +7,11 @@ import json
 import numpy as np
 import pytest
 
-from sonarsim.errors import DatasetError
-from sonarsim.swath import EPOCH, SurveyLine, SurveySpec, SurveyTarget, SwathConfig
-from sonarsim.swath_schema import GEO_FIELDS, NAV_FIELDS
-from sonarsim.swath_store import line_count, open_survey, read_line, read_targets, render_survey
-from sonarsim.targets import CLASS_NAMES, TargetSpec
+from sonarsim.core.errors import DatasetError
+from sonarsim.survey.spec import EPOCH, SurveyLine, SurveySpec, SurveyTarget, SwathConfig
+from sonarsim.survey.schema import GEO_FIELDS, NAV_FIELDS
+from sonarsim.survey.store import line_count, open_survey, read_line, read_targets, render_survey
+from sonarsim.world.targets import CLASS_NAMES, TargetSpec
 
 xr = pytest.importorskip("xarray")
 ORIGIN = (-33.85, 151.25)  # south of the equator, so the zone and hemisphere are not the defaults

@@ -8,7 +8,7 @@ import pytest
 
 from sonarsim import SceneRanges, SideScanRenderer, SonarConfig, draw_view_noise_levels, verify_dataset
 from sonarsim.dataset import DatasetConfig, check_identity, draw_target, generate_dataset, render_draws
-from sonarsim.errors import ConfigError, DatasetError
+from sonarsim.core.errors import ConfigError, DatasetError
 
 CHEAP_SONAR = SonarConfig(rays_per_bin=1, along_track_rays=1)
 NOISY = SceneRanges(view_noise_level=(0.01, 1.0))

@@ -1,4 +1,4 @@
-"""XTF export (sonarsim.xtf): a short rendered line read back by readers we did not write
+"""XTF export (sonarsim.survey.xtf): a short rendered line read back by readers we did not write
 (pyxtf and its helpers; pingverter), intensities and positions compared with the store."""
 
 import math
@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from sonarsim.swath import SurveyLine, SurveySpec, SwathConfig
-from sonarsim.swath_store import open_survey, read_line, render_survey
-from sonarsim.xtf import channel_weight, compass_heading_deg, write_xtf
+from sonarsim.survey.spec import SurveyLine, SurveySpec, SwathConfig
+from sonarsim.survey.store import open_survey, read_line, render_survey
+from sonarsim.survey.xtf import channel_weight, compass_heading_deg, write_xtf
 
 pyxtf = pytest.importorskip("pyxtf")
 
@@ -178,7 +178,7 @@ def test_pingverter_xtf2pingmapper_reads_intensities_and_positions(short_line, t
 def test_xtf_records_the_sensors_frequency(short_line, tmp_path):
     """The XTF's channel information and every ping's channel headers carry the sonar's frequency
     (a 455 kHz side imaging preset's, not the fixed 900 kHz of before), as pyxtf reads them."""
-    from sonarsim.sensors import SENSOR_PRESETS
+    from sonarsim.physics.sensors import SENSOR_PRESETS
 
     config, line, epsg = short_line
     config = SENSOR_PRESETS["humminbird-si-455"].swath_config(config)

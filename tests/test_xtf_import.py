@@ -1,4 +1,4 @@
-"""XTF import (``sonarsim.xtf_import``, ``python -m sonarsim import FILE.xtf``): a line rendered,
+"""XTF import (``sonarsim.real.xtf_import``, ``python -m sonarsim import FILE.xtf``): a line rendered,
 written by our XTF writer and imported back equals the store it came from; a synthetic XTF packed
 here (starboard channel listed first, 2-byte samples with a Weight, one ping with fewer samples,
 UTM positions) is read by channel type, weight and CRS."""
@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from sonarsim.cli import main
-from sonarsim.geodesy import GeoFrame
-from sonarsim.swath import EPOCH, SurveyLine, SurveySpec, SwathConfig
-from sonarsim.swath_store import open_survey, read_line, render_survey
-from sonarsim.xtf import CHAN_INFO, FILE_HEADER, MAX_CHANNELS_IN_HEADER, PING_CHAN_HEADER, PING_HEADER, write_xtf
+from sonarsim.world.geodesy import GeoFrame
+from sonarsim.survey.spec import EPOCH, SurveyLine, SurveySpec, SwathConfig
+from sonarsim.survey.store import open_survey, read_line, render_survey
+from sonarsim.survey.xtf import CHAN_INFO, FILE_HEADER, MAX_CHANNELS_IN_HEADER, PING_CHAN_HEADER, PING_HEADER, write_xtf
 
 pytest.importorskip("pyxtf")
 
@@ -45,7 +45,7 @@ def test_round_trip_through_our_writer(rendered, tmp_path, sample_format, nav_un
         if sample_format == "float32":
             np.testing.assert_array_equal(theirs, ours)
         else:  # 2-byte samples: within half a quantisation step of the file's Weight
-            from sonarsim.xtf import channel_weight
+            from sonarsim.survey.xtf import channel_weight
 
             step = 2.0 ** -channel_weight(ours)
             assert np.abs(theirs - ours).max() <= 0.5 * step + 1e-6

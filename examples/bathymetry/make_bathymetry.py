@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sonarsim.atomic import atomic_write_bytes
+from sonarsim.core.atomic import atomic_write_bytes
 
 resolution_m = 0.5
 x = np.arange(-30.0, 80.0 + resolution_m, resolution_m)

@@ -16,7 +16,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from ..errors import ConfigError
+from planning.errors import ConfigError
 
 ACTOR_RESTARTS = 2
 """Times a worker that died is started again (its shard is then run again)."""
@@ -68,8 +68,8 @@ def evaluate_on_ray(config, pairs: Sequence[tuple[int, int]], evaluator_class: t
             flies surveys and its ``provenance()`` describes them.
         on_surveys: receives the number of surveys done after each shard (progress).
     """
-    from sonarsim._ray import connect, shutdown_quietly
-    from sonarsim.errors import SonarSimError
+    from sonarsim.dataset._ray import connect, shutdown_quietly
+    from sonarsim.core.errors import SonarSimError
 
     try:
         ray, owned = connect(config.ray_address, config.workers)

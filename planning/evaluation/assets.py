@@ -1,7 +1,7 @@
 """The trained files a survey evaluation needs, and the checks made before any survey runs.
 
 An assets folder (``--assets DIR``; by default the shipped ``assets/``, found through
-``importlib.resources`` by :func:`sonarsim.shipped.assets_dir` in a checkout and in an installed
+``importlib.resources`` by :func:`sonarsim.core.shipped.assets_dir` in a checkout and in an installed
 wheel alike, never from the working directory) holds::
 
     classifiers/{kind}.pt + {kind}.json       learn checkpoints (learn.checkpoint), kind in
@@ -47,7 +47,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..errors import PlanningError
+from planning.errors import PlanningError
 
 CLASSIFIER_KINDS: tuple[str, ...] = ("gmvatr-avg", "gmvatr", "view-gcn", "sv", "imvp")
 """Classifiers of the paper's Tables I and II, by ``learn.config.ModelKind`` value."""
@@ -72,7 +72,7 @@ def write_manifest(root: str | os.PathLike) -> Path:
     """Record the SHA-256 and size of every file under ``classifiers/``, ``features/`` and
     ``policies/`` in ``MANIFEST.json`` (``scripts/ship_assets.sh`` calls it after copying them)."""
     from learn.checkpoint import file_sha256
-    from sonarsim.atomic import atomic_write_json
+    from sonarsim.core.atomic import atomic_write_json
 
     root = Path(root)
     files = {path.relative_to(root).as_posix(): {"sha256": file_sha256(path), "bytes": path.stat().st_size}
@@ -121,8 +121,8 @@ def check_manifest(layout: AssetLayout, manifest: dict[str, dict], paths: Iterab
 
 
 def default_assets_dir() -> Path:
-    """The shipped ``assets/`` folder (:func:`sonarsim.shipped.assets_dir`)."""
-    from sonarsim.shipped import assets_dir
+    """The shipped ``assets/`` folder (:func:`sonarsim.core.shipped.assets_dir`)."""
+    from sonarsim.core.shipped import assets_dir
 
     return assets_dir()
 

@@ -41,9 +41,9 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from ..errors import ConfigError
-from ..survey_model import SurveyResult
-from .tables import Method
+from planning.errors import ConfigError
+from planning.survey_model import SurveyResult
+from planning.evaluation.tables import Method
 
 ORDER_FREE_KINDS = frozenset({"gmvatr", "view-gcn"})
 """Graph classifiers whose output does not depend on the capture order (``subset_probs`` exact)."""

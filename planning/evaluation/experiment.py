@@ -41,38 +41,24 @@ from typing import Any
 
 import numpy as np
 
-from sonarsim.atomic import atomic_write_text
-from sonarsim.errors import OutputError
-from sonarsim.provenance import provenance_record
+from sonarsim.core.atomic import atomic_write_text
+from sonarsim.core.errors import OutputError
+from sonarsim.core.provenance import provenance_record
 
-from ..config import SurveyConfig
-from ..errors import ConfigError
-from ..evaluate import lawnmower_summary, random_layout, survey_metrics
-from ..lawnmower import plan_lawnmower
-from ..metrics import mean_sd, summarize
-from ..survey import simulate_survey
-from ..survey_model import Strategy, SurveyResult
-from .assets import (
-    MANIFEST_GUARDS,
-    AssetError,
-    AssetLayout,
-    check_files_exist,
-    classifier_summary,
-    default_assets_dir,
-    display_path,
-    load_assets,
-    policy_summary,
+from planning.config import SurveyConfig
+from planning.errors import ConfigError
+from planning.evaluate import lawnmower_summary, random_layout, survey_metrics
+from planning.lawnmower import plan_lawnmower
+from planning.metrics import mean_sd, summarize
+from planning.survey import simulate_survey
+from planning.survey_model import Strategy, SurveyResult
+from planning.evaluation.assets import (
+    MANIFEST_GUARDS, AssetError, AssetLayout, check_files_exist, classifier_summary, default_assets_dir,
+    display_path, load_assets, policy_summary,
 )
-from .survey_record import COMPARISON_NOTES, write_json
-from .tables import (
-    PAPER_TABLE_1,
-    PAPER_TABLE_2,
-    RESULT_FORMAT,
-    TABLE_ORDER,
-    Method,
-    format_csv,
-    format_table,
-    paper_methods,
+from planning.evaluation.survey_record import COMPARISON_NOTES, write_json
+from planning.evaluation.tables import (
+    PAPER_TABLE_1, PAPER_TABLE_2, RESULT_FORMAT, TABLE_ORDER, Method, format_csv, format_table, paper_methods,
     select_methods,
 )
 VIEWS_MODES = ("replay", "live")
@@ -282,7 +268,7 @@ def _run_tables(config: TablesConfig) -> TablesRun:
             evaluator = SurveyEvaluator(config)
             done = {**evaluator.run(pairs, on_row=lambda: bar.update(1)), "provenance": evaluator.provenance()}
         else:
-            from ._ray import evaluate_on_ray
+            from planning.evaluation._ray import evaluate_on_ray
 
             done = evaluate_on_ray(config, pairs, SurveyEvaluator, on_surveys=lambda count: bar.update(count * len(methods)))
     # Every survey's rows in (seed, survey) order, whichever process evaluated them.
@@ -315,7 +301,7 @@ class SurveyEvaluator:
     """
 
     def __init__(self, config: TablesConfig):
-        from .classified import ReplayBank
+        from planning.evaluation.classified import ReplayBank
 
         self.config = config
         self.methods = methods = config.methods()
@@ -326,7 +312,7 @@ class SurveyEvaluator:
                                   table_kinds=() if self.live else self.classifier_kinds, policy_kinds=policy_kinds,
                                   device=config.device)
         if self.live:
-            from .live import LiveBank
+            from planning.evaluation.live import LiveBank
 
             self.bank = LiveBank(self.assets, config.survey, config.live, device=config.device,
                                  prefetch_ring=any(method.policy == "exh" for method in methods))
@@ -336,7 +322,7 @@ class SurveyEvaluator:
             raise ConfigError(f"the classifiers see K = {self.bank.view_count} views per target, the survey flies "
                               f"K = {config.survey.view_count}: pass --view-count {self.bank.view_count}")
         self.plan = plan_lawnmower(config.survey)
-        from .survey_views import attach_survey_views
+        from planning.evaluation.survey_views import attach_survey_views
 
         self.single_pass_views = attach_survey_views(self)
         self.policies = _policy_order(methods)
@@ -354,8 +340,8 @@ class SurveyEvaluator:
             strategy -> method -> views per target}``; ``example``: the evaluation's first survey
             if it is among the pairs, else None.
         """
-        from .classified import classify_survey, survey_items
-        from ..policies import make_view_policy
+        from planning.evaluation.classified import classify_survey, survey_items
+        from planning.policies import make_view_policy
 
         config, bank, methods = self.config, self.bank, self.methods
         survey_config, strategies = config.survey, config.strategies
@@ -403,7 +389,7 @@ class SurveyEvaluator:
 
 def _example(seed, survey_index, layout, targets, results, methods, bank) -> dict[str, Any]:
     """The first survey, kept for the trajectory plot and the JSON."""
-    from .classified import classify_survey, ring_of
+    from planning.evaluation.classified import classify_survey, ring_of
 
     views, predictions = {}, {}
     for method in methods:
@@ -451,7 +437,7 @@ def result_record(run: TablesRun, *, argv: Sequence[str] | None = None) -> dict[
     config = run.config
     notes = list(PROTOCOL_NOTES)
     if config.views == "live":
-        from .live import LIVE_NOTES
+        from planning.evaluation.live import LIVE_NOTES
 
         notes += list(LIVE_NOTES)
     return {
@@ -512,7 +498,7 @@ def write_outputs(run: TablesRun, out: str | os.PathLike, *, argv: Sequence[str]
     ``out`` is usually a folder that also holds other files (the tracked ``results/``: READMEs, other
     presets' and live runs' files), so one rename of one folder cannot publish a run. Instead every
     file is first written into a locked staging folder inside ``out`` (same file system), then they
-    are renamed into place under a journal written first (:func:`sonarsim.atomic.publish`). A
+    are renamed into place under a journal written first (:func:`sonarsim.core.atomic.publish`). A
     failure before the journal (a full disk) leaves ``out`` as it was; a kill during the renames is
     finished by the next run or reader (:func:`finish_results`), so ``out`` never holds Table I of
     one run beside Table II of another. Staging folders of killed runs are removed by the next run.
@@ -526,9 +512,9 @@ def write_outputs(run: TablesRun, out: str | os.PathLike, *, argv: Sequence[str]
     Returns:
         The files written.
     """
-    from sonarsim.atomic import make_folders, publish, remove_made_folders, staging_folder
+    from sonarsim.core.atomic import make_folders, publish, remove_made_folders, staging_folder
 
-    from .reproduction import render_reproduction
+    from planning.evaluation.reproduction import render_reproduction
 
     out = Path(out)
     folder = output_dir(out, run.config.preset)
@@ -553,7 +539,7 @@ def write_outputs(run: TablesRun, out: str | os.PathLike, *, argv: Sequence[str]
 def finish_results(out: str | os.PathLike) -> None:
     """Finishes a ``planning evaluate`` publish into ``out`` that a kill cut short (every reader of a
     results folder calls it first): afterwards the folder holds one run's files, never two runs'."""
-    from sonarsim.atomic import finish_interrupted
+    from sonarsim.core.atomic import finish_interrupted
 
     finish_interrupted(out)
 
@@ -578,7 +564,7 @@ def _stage_outputs(run: TablesRun, folder: Path, *, argv: Sequence[str] | None,
     record_path = write_json(folder / f"evaluation{suffix}.json", record)
     written.append(record_path)
     if plots:
-        from .figures import plot_accuracy_vs_time, plot_trajectories
+        from planning.evaluation.figures import plot_accuracy_vs_time, plot_trajectories
 
         first = config.strategies[0]
         written.append(plot_accuracy_vs_time(run.summary[str(first)], run.methods,

@@ -12,10 +12,10 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from sonarsim.atomic import atomic_write
-from ..config import SurveyConfig
-from ..survey_model import Strategy
-from .tables import Method
+from sonarsim.core.atomic import atomic_write
+from planning.config import SurveyConfig
+from planning.survey_model import Strategy
+from planning.evaluation.tables import Method
 
 
 def _save(figure, path: str | os.PathLike, dpi: int) -> Path:
@@ -99,7 +99,7 @@ def plot_trajectories(
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from ..plot import _draw
+    from planning.plot import _draw
 
     policies = list(dict.fromkeys(method.policy for method in methods))
     columns = min(4, len(policies))

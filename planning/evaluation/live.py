@@ -38,10 +38,10 @@ from collections.abc import Hashable, Sequence
 import numpy as np
 import torch
 
-from ..config import SurveyConfig
-from ..errors import ConfigError
-from .assets import Assets
-from .classified import Item, SurveyTargets, ViewBank, model_probs
+from planning.config import SurveyConfig
+from planning.errors import ConfigError
+from planning.evaluation.assets import Assets
+from planning.evaluation.classified import Item, SurveyTargets, ViewBank, model_probs
 
 LIVE_STREAM = 0x4C495645
 """Tag ("LIVE") that separates live scenes' seed streams from every other use of a survey's seed."""
@@ -63,7 +63,7 @@ LIVE_NOTES: tuple[str, ...] = (
 def _dataset_config(assets: Assets):
     """The sonarsim dataset config the classifiers were trained on, and where it came from."""
     from sonarsim.dataset import DatasetConfig
-    from sonarsim.errors import ConfigError as SonarConfigError
+    from sonarsim.core.errors import ConfigError as SonarConfigError
 
     for kind, sidecar in assets.classifier_sidecars.items():
         config = (sidecar.get("dataset") or {}).get("config")
@@ -91,7 +91,7 @@ class LiveBank(ViewBank):
     def __init__(self, assets: Assets, survey: SurveyConfig, options, *, device: str = "cpu",
                  prefetch_ring: bool = False) -> None:
         from sonarsim import CLASS_NAMES, SideScanRenderer
-        from sonarsim.errors import ConfigError as SonarConfigError
+        from sonarsim.core.errors import ConfigError as SonarConfigError
 
         dataset, source = _dataset_config(assets)
         changes = {name: value for name, value in (("image_size", options.image_size),

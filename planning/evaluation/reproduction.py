@@ -23,10 +23,10 @@ import os
 from pathlib import Path
 from typing import Any
 
-from sonarsim.atomic import atomic_write_text
+from sonarsim.core.atomic import atomic_write_text
 
-from ..config import PRESETS
-from .tables import COLUMNS, PAPER_TABLE_1, PAPER_TABLE_2, RESULT_FORMAT, TABLE_ORDER
+from planning.config import PRESETS
+from planning.evaluation.tables import COLUMNS, PAPER_TABLE_1, PAPER_TABLE_2, RESULT_FORMAT, TABLE_ORDER
 
 _METRIC_NAMES = {
     "accuracy": "accuracy", "time_h": "time", "recall": "recall", "coverage_rate_km2_per_h": "CR",
@@ -47,7 +47,7 @@ def find_records(out: str | os.PathLike, *,
     ``replace``: records that stand for (or add) the file at their path, e.g. a run's record before
     it is renamed into place.
     """
-    from sonarsim.atomic import finish_interrupted
+    from sonarsim.core.atomic import finish_interrupted
 
     out = Path(out)
     replace = replace or {}

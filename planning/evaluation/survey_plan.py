@@ -2,7 +2,7 @@
 
 ``sonarsim`` imports nothing of ``planning``, so the survey's lines reach the renderer as plain
 data: :func:`lawnmower_plan_json` turns a :class:`~planning.lawnmower.LawnmowerPlan` into the plan
-file format of ``sonarsim.swath.spec_from_dict`` (region, lines in flight order, targets or a target
+file format of ``sonarsim.survey.spec.spec_from_dict`` (region, lines in flight order, targets or a target
 count, seed). Render the paper's whole survey with::
 
     python -m planning swath-plan --out plan.json                 # 12 lines of 1.2 km, 16 targets
@@ -18,8 +18,8 @@ import os
 from pathlib import Path
 from typing import Any
 
-from ..config import SurveyConfig
-from ..lawnmower import LawnmowerPlan, plan_lawnmower
+from planning.config import SurveyConfig
+from planning.lawnmower import LawnmowerPlan, plan_lawnmower
 
 
 def lawnmower_lines(plan: LawnmowerPlan) -> list[dict[str, list[float]]]:
@@ -35,7 +35,7 @@ def lawnmower_lines(plan: LawnmowerPlan) -> list[dict[str, list[float]]]:
 
 def lawnmower_plan_json(config: SurveyConfig, *, seed: int = 0, target_count: int | None = None,
                         targets: list[dict] | None = None) -> dict[str, Any]:
-    """A survey plan (``sonarsim.swath.spec_from_dict``'s format) of a survey configuration's lawnmower.
+    """A survey plan (``sonarsim.survey.spec.spec_from_dict``'s format) of a survey configuration's lawnmower.
 
     Args:
         config: region, line spacing and placement (``plan_lawnmower``); the swath's range, height
@@ -43,7 +43,7 @@ def lawnmower_plan_json(config: SurveyConfig, *, seed: int = 0, target_count: in
             :func:`swath_config_for` gives them from ``config``).
         seed: the survey seed (seabed, targets, motion, speckle).
         target_count: random targets drawn from the seed (default: ``config.target_count``).
-        targets: explicit targets (``sonarsim.swath.target_to_dict`` entries) instead.
+        targets: explicit targets (``sonarsim.survey.spec.target_to_dict`` entries) instead.
     """
     plan = plan_lawnmower(config)
     out: dict[str, Any] = {
@@ -62,15 +62,15 @@ def lawnmower_plan_json(config: SurveyConfig, *, seed: int = 0, target_count: in
 
 def write_lawnmower_plan(path: str | os.PathLike, config: SurveyConfig, **kwargs) -> Path:
     """Writes :func:`lawnmower_plan_json` to ``path`` (atomically)."""
-    from sonarsim.atomic import atomic_write_json
+    from sonarsim.core.atomic import atomic_write_json
 
     return atomic_write_json(path, lawnmower_plan_json(config, **kwargs))
 
 
 def swath_config_for(config: SurveyConfig, **changes):
-    """The ``sonarsim.swath.SwathConfig`` of a survey configuration: its sensor range, survey height
+    """The ``sonarsim.survey.spec.SwathConfig`` of a survey configuration: its sensor range, survey height
     from bottom and speed, the renderer's defaults for the rest."""
-    from sonarsim.swath import SwathConfig
+    from sonarsim.survey.spec import SwathConfig
 
     return SwathConfig(range_m=config.sensor_range_m, altitude_m=config.survey_altitude_m,
                        speed_mps=config.speed_mps, **changes)
@@ -81,10 +81,10 @@ def render_lawnmower(config: SurveyConfig, out: str | os.PathLike, *, seed: int 
     """Renders the whole lawnmower of ``config`` into a survey store at ``out``.
 
     Returns:
-        ``sonarsim.swath_store.SurveySummary``.
+        ``sonarsim.survey.store.SurveySummary``.
     """
-    from sonarsim.swath import spec_from_dict
-    from sonarsim.swath_store import render_survey
+    from sonarsim.survey.spec import spec_from_dict
+    from sonarsim.survey.store import render_survey
 
     spec = spec_from_dict(lawnmower_plan_json(config, seed=seed, target_count=target_count))
     return render_survey(spec, swath_config_for(config, **swath_changes), out, device=device, progress=progress)
@@ -92,12 +92,12 @@ def render_lawnmower(config: SurveyConfig, out: str | os.PathLike, *, seed: int 
 
 def check_plan_size(config: SurveyConfig, *, target_count: int | None = None) -> None:
     """Refuse a plan that ``sonarsim swath --plan`` could not render on this machine, even on a GPU
-    (``sonarsim.limits.check_swath_job``): the plan says nothing of the device, so the fastest counts.
+    (``sonarsim.core.limits.check_swath_job``): the plan says nothing of the device, so the fastest counts.
 
     Raises:
-        sonarsim.errors.ConfigError: one line naming the target count and the estimate.
+        sonarsim.core.errors.ConfigError: one line naming the target count and the estimate.
     """
-    from sonarsim.limits import check_swath_job
+    from sonarsim.core.limits import check_swath_job
 
     lengths = [float(leg.length_m) for leg in plan_lawnmower(config).legs]
     count = config.target_count if target_count is None else target_count
@@ -106,9 +106,9 @@ def check_plan_size(config: SurveyConfig, *, target_count: int | None = None) ->
 
 def add_swath_plan_parser(commands, formatter) -> None:
     """The ``swath-plan`` subcommand of ``python -m planning``."""
-    from sonarsim import argtypes
+    from sonarsim.core import argtypes
 
-    from ..config import PRESETS
+    from planning.config import PRESETS
 
     p = commands.add_parser(
         "swath-plan", formatter_class=formatter,
@@ -123,10 +123,10 @@ def add_swath_plan_parser(commands, formatter) -> None:
 
 def swath_plan_command(args) -> int:
     """``python -m planning swath-plan``: one line naming the file written."""
-    from sonarsim.atomic import check_output_path
-    from sonarsim.errors import ProjectError
+    from sonarsim.core.atomic import check_output_path
+    from sonarsim.core.errors import ProjectError
 
-    from ..errors import ConfigError
+    from planning.errors import ConfigError
 
     if args.target_count is not None and args.target_count < 0:
         raise ConfigError(f"--target-count must be >= 0 (got {args.target_count})")

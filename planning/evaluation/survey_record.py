@@ -27,13 +27,13 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 
-from sonarsim.atomic import atomic_write_text
-from sonarsim.provenance import provenance_record
+from sonarsim.core.atomic import atomic_write_text
+from sonarsim.core.provenance import provenance_record
 
-from ..errors import ConfigError
-from ..evaluate import EvaluationResult, lawnmower_summary
-from ..survey_model import Strategy
-from .tables import PAPER_TABLE_1
+from planning.errors import ConfigError
+from planning.evaluate import EvaluationResult, lawnmower_summary
+from planning.survey_model import Strategy
+from planning.evaluation.tables import PAPER_TABLE_1
 
 __all__ = ["COMPARISON_NOTES", "PAPER_TABLE_I", "result_record", "write_json"]
 

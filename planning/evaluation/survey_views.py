@@ -3,7 +3,7 @@
 The single pass classifies the one image the lawnmower took of a contact: its survey line's swath
 where the line passed the target, at the real across-track distance (anywhere from near nadir to
 the 50 m edge), the survey's height from bottom (10 m) and the swath's resolution
-(``sonarsim.swath_views``). Two sources of those crops, as for the OID views:
+(``sonarsim.survey.views``). Two sources of those crops, as for the OID views:
 
 - **live** (``--views live``): :class:`LiveSurveyViews` renders the crop of each contact of each
   survey for the live scene, at the line's heading and the target's signed across-track distance
@@ -34,8 +34,8 @@ from typing import Any
 
 import numpy as np
 
-from ..config import SurveyConfig
-from ..errors import ConfigError
+from planning.config import SurveyConfig
+from planning.errors import ConfigError
 
 BANK_FORMAT = "planning.survey-views/1"
 RANGE_BIN_EDGES_M = tuple(float(v) for v in np.arange(0.0, 50.0 + 1e-9, 5.0))
@@ -74,7 +74,7 @@ def crop_across_m(across_m: float, range_m: float, patch_size_m: float) -> float
 def swath_config_for(dataset, survey: SurveyConfig):
     """The survey sonar: the training data's physics (``dataset.sonar``) at the survey's range,
     height from bottom and speed."""
-    from sonarsim.swath import SwathConfig
+    from sonarsim.survey.spec import SwathConfig
 
     return SwathConfig.from_sonar(dataset.sonar, range_m=survey.sensor_range_m, altitude_m=survey.survey_altitude_m,
                                   speed_mps=survey.speed_mps)
@@ -83,7 +83,7 @@ def swath_config_for(dataset, survey: SurveyConfig):
 def _crop_images(requests, swath, sonar, dtype: str, device: str) -> np.ndarray:
     """Crops as the classifiers see views: the dataset's patch and image size, stored as the dataset
     stores views (float16 by default), float32 [n, H, W]."""
-    from sonarsim.swath_views import render_survey_views
+    from sonarsim.survey.views import render_survey_views
 
     views = render_survey_views(requests, swath, patch_size_m=sonar.patch_size_m, image_size=sonar.image_size,
                                 device=device)
@@ -108,7 +108,7 @@ class ReplaySurveyViews:
     def __init__(self, path: Path, assets, plan, *, table_rows: np.ndarray):
         with np.load(path, allow_pickle=False) as data:
             bank = {key: data[key] for key in data.files}
-        from .assets import AssetError, display_path
+        from planning.evaluation.assets import AssetError, display_path
 
         shown = display_path(path)
         if str(bank.get("format")) != BANK_FORMAT:
@@ -155,9 +155,9 @@ class LiveSurveyViews:
 
     def _classify(self, keys: Sequence, records: Sequence) -> np.ndarray:
         from sonarsim import draw_view_noise_levels
-        from sonarsim.swath_views import SurveyViewRequest
+        from sonarsim.survey.views import SurveyViewRequest
 
-        from .live import LIVE_STREAM
+        from planning.evaluation.live import LIVE_STREAM
 
         bank = self.bank
         requests = []
@@ -212,10 +212,10 @@ def build_survey_view_bank(assets, survey: SurveyConfig, *, rows: int | None = N
     import json
 
     from sonarsim.dataset import draw_target
-    from sonarsim.provenance import provenance_record
-    from sonarsim.swath_views import SurveyViewRequest
+    from sonarsim.core.provenance import provenance_record
+    from sonarsim.survey.views import SurveyViewRequest
 
-    from .live import _dataset_config
+    from planning.evaluation.live import _dataset_config
 
     # the code that renders the bank, whatever is committed meanwhile
     provenance = provenance_record(device=str(device), argv=sys.argv)
@@ -292,10 +292,10 @@ def accuracy_report(bank: dict[str, Any]) -> str:
 # -- command line ------------------------------------------------------------------------------
 def add_survey_views_parser(commands, formatter) -> None:
     """The ``survey-views`` subcommand of ``python -m planning``."""
-    from .assets import default_assets_dir
-    from sonarsim.argtypes import path_text
+    from planning.evaluation.assets import default_assets_dir
+    from sonarsim.core.argtypes import path_text
 
-    from ..config import PRESETS
+    from planning.config import PRESETS
 
     p = commands.add_parser(
         "survey-views", formatter_class=formatter,
@@ -318,11 +318,11 @@ def survey_views_command(args) -> int:
     """``python -m planning survey-views``: builds and writes the bank (and the report)."""
     import io
 
-    from sonarsim.atomic import atomic_write_files, check_output_path
-    from sonarsim.device import resolve_device
-    from sonarsim.errors import ProjectError
+    from sonarsim.core.atomic import atomic_write_files, check_output_path
+    from sonarsim.core.device import resolve_device
+    from sonarsim.core.errors import ProjectError
 
-    from .assets import load_assets
+    from planning.evaluation.assets import load_assets
 
     if args.rows is not None and args.rows < 1:
         raise ConfigError(f"--rows must be >= 1 (got {args.rows})")

@@ -48,7 +48,7 @@ for seed in ${SEEDS:-0 1 2}; do
   # The small files kept here, one folder a seed; paired-gmvatr-avg.json last, as the mark of a finished seed.
   cp "$W/vqf-gmvatr-avg.json" "$K/"
   # The classifier's test evaluation without its per-episode predictions (2.7 MB; they stay in WORK).
-  python -c "import json, sys; from sonarsim.atomic import atomic_write_json; d = json.load(open(sys.argv[1])); \
+  python -c "import json, sys; from sonarsim.core.atomic import atomic_write_json; d = json.load(open(sys.argv[1])); \
 d.pop('predictions'); atomic_write_json(sys.argv[2], d)" "$W/gmvatr-avg.test.json" "$K/gmvatr-avg.test.json"
   for name in dqn double-n3 double-n3-posterior; do
     cp "$W/vqf.$name.json" "$W/vqf.$name.train-log.csv" "$K/"
@@ -56,7 +56,7 @@ d.pop('predictions'); atomic_write_json(sys.argv[2], d)" "$W/gmvatr-avg.test.jso
   selected=$(python -c "import json, sys; print(json.load(open(sys.argv[1]))['selection']['selected'])" "$W/vqf-gmvatr-avg.json")
   cp "$W/${selected%.pt}.train-curve.png" "$K/"
   # The policy's leakage check (learn.leakage), as the V-QF sidecar records it.
-  python -c "import json, sys; from sonarsim.atomic import atomic_write_json; \
+  python -c "import json, sys; from sonarsim.core.atomic import atomic_write_json; \
 atomic_write_json(sys.argv[2], json.load(open(sys.argv[1]))['leakage'])" "$W/vqf-gmvatr-avg.json" "$K/leakage.json"
   cp "$W/paired.json" "$K/paired-gmvatr-avg.json"
   fi

@@ -23,7 +23,7 @@ Layout of the group at DIR (N targets, K views, H x W = 120 x 120 pixels):
 - ``attrs``: ``format`` (``sonarsim-dataset/2``; older formats are refused: make them again),
   ``store_key`` (hex of ``integrity.store_key``), ``layout``, ``class_names``, ``label_names``,
   ``config`` (everything that defines the bytes), ``seed``, ``version``, ``commit``,
-  ``complete``, and ``runs`` (how it was made: ``sonarsim.provenance.provenance_record``'s keys,
+  ``complete``, and ``runs`` (how it was made: ``sonarsim.core.provenance.provenance_record``'s keys,
   batch, workers, wall time, views/s), kept apart from ``config``.
 
 Randomness (``seeds``): every draw derives from (seed, target index, view index) only, and the

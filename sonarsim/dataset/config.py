@@ -10,12 +10,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..config import Materials, SonarConfig
-from ..errors import ConfigError
-from ..scene import DEFAULT_DIFFICULTY, DIFFICULTY_PRESETS, SceneRanges, difficulty_sonar_config
-from ..storable import float16_refusal
-from ..targets import CLASS_NAMES
-from ..terrain import TERRAIN_KINDS
+from sonarsim.physics.config import Materials, SonarConfig
+from sonarsim.core.errors import ConfigError
+from sonarsim.world.scene import DEFAULT_DIFFICULTY, DIFFICULTY_PRESETS, SceneRanges, difficulty_sonar_config
+from sonarsim.core.storable import float16_refusal
+from sonarsim.world.targets import CLASS_NAMES
+from sonarsim.world.terrain import TERRAIN_KINDS
 
 FORMAT = "sonarsim-dataset/2"
 """Layout and randomness scheme of the store; a store of another format is never resumed or read.

@@ -21,40 +21,23 @@ from pathlib import Path
 
 import numpy as np
 
-from ..device import run_arithmetic, terrain_query_for
-from ..errors import ConfigError, DatasetError
-from ..provenance import git_commit, provenance_record
-from ..targets import CLASS_NAMES
-from .config import DEFAULT_BATCH_TARGETS, FORMAT, SPLIT_NAMES, DatasetConfig
-from .hostpool import HostPool, default_processes
-from .identity import _json, check_arrays, check_identity
-from .integrity import (
-    StoreBinding,
-    check_targets,
-    check_unit,
-    describe_problems,
-    read_records,
-    read_target,
-    store_key,
-    target_record,
+from sonarsim.core.device import run_arithmetic, terrain_query_for
+from sonarsim.core.errors import ConfigError, DatasetError
+from sonarsim.core.provenance import git_commit, provenance_record
+from sonarsim.world.targets import CLASS_NAMES
+from sonarsim.dataset.config import DEFAULT_BATCH_TARGETS, FORMAT, SPLIT_NAMES, DatasetConfig
+from sonarsim.dataset.hostpool import HostPool, default_processes
+from sonarsim.dataset.identity import _json, check_arrays, check_identity
+from sonarsim.dataset.integrity import (
+    StoreBinding, check_targets, check_unit, describe_problems, read_records, read_target, store_key, target_record,
 )
-from .layout import (
-    STAGING_DIR,
-    StoreLayout,
-    array_specs,
-    create_arrays,
-    inspect_out_dir,
-    open_store,
-    publish_staged,
-    read_attrs,
-    remove_staging,
-    remove_temp_files,
-    store_size,
-    write_attrs,
+from sonarsim.dataset.layout import (
+    STAGING_DIR, StoreLayout, array_specs, create_arrays, inspect_out_dir, open_store, publish_staged, read_attrs,
+    remove_staging, remove_temp_files, store_size, write_attrs,
 )
-from .lock import StoreLock
-from .writer import TargetRenderer, render_draws
-from .zarr_v3 import open_v3_group
+from sonarsim.dataset.lock import StoreLock
+from sonarsim.dataset.writer import TargetRenderer, render_draws
+from sonarsim.dataset.zarr_v3 import open_v3_group
 
 
 @dataclass
@@ -138,7 +121,7 @@ def _check_options(batch_targets, workers, gpus_per_worker, host_processes) -> N
 def _resolve_local_device(device: str | None) -> str:
     import warp as wp
 
-    from ..render import default_device
+    from sonarsim.oid.render import default_device
 
     try:
         return str(wp.get_device(device or default_device()))
@@ -246,7 +229,7 @@ def generate_dataset(
     use_ray = ray_address is not None or (workers or 1) > 1
     try:
         if use_ray:
-            from .._ray import RayRunner
+            from sonarsim.dataset._ray import RayRunner
 
             runner = RayRunner(workers=workers, address=ray_address, device=device, gpus_per_worker=gpus_per_worker,
                                log=log or _stderr)
@@ -448,9 +431,9 @@ def _create_store(path: Path, config: DatasetConfig, metadata: dict[str, np.ndar
     """Create the group, every array and the metadata in ``path`` (the staging folder)."""
     import warp as wp
 
-    from .. import __version__
-    from ..targets import CLASS_SHAPES
-    from ..view import LABEL_NAMES
+    from sonarsim import __version__
+    from sonarsim.world.targets import CLASS_SHAPES
+    from sonarsim.oid.view import LABEL_NAMES
 
     group = open_v3_group(path, mode="w-")
     attrs = {
@@ -539,7 +522,7 @@ def _check_canary(job: _Job, attrs: dict, draws: list, done: np.ndarray, runs: l
     if job.runner is None:
         renderer = job.local_renderer().renderer
     else:
-        from ..render import SideScanRenderer
+        from sonarsim.oid.render import SideScanRenderer
 
         renderer = SideScanRenderer(config.sonar, device="cuda:0" if job.device_kind == "cuda" else "cpu")
     images, labels = render_draws(renderer, config, [draws[n]])

@@ -18,8 +18,8 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-from .config import DatasetConfig
-from .seeds import TargetDraw, draw_target, metadata_arrays
+from sonarsim.dataset.config import DatasetConfig
+from sonarsim.dataset.seeds import TargetDraw, draw_target, metadata_arrays
 
 MIN_TARGETS = 256
 """Jobs of fewer targets run this work in the main process (starting a pool costs more)."""
@@ -34,7 +34,7 @@ def _draw_chunk(config: DatasetConfig, first: int, stop: int) -> tuple[list[Targ
 
 
 def _prepare(specs):
-    from ..render import SideScanRenderer
+    from sonarsim.oid.render import SideScanRenderer
 
     return SideScanRenderer.prepare_scenes(specs)
 
@@ -42,9 +42,9 @@ def _prepare(specs):
 def _warm_up() -> None:
     """Import and build once, before forking, what every worker would otherwise do itself (trimesh,
     the unit meshes of every class)."""
-    from ..render import SideScanRenderer
-    from ..scene import sample_scene
-    from ..targets import CLASS_NAMES
+    from sonarsim.oid.render import SideScanRenderer
+    from sonarsim.world.scene import sample_scene
+    from sonarsim.world.targets import CLASS_NAMES
 
     SideScanRenderer.prepare_scenes([sample_scene(np.random.default_rng(0), name) for name in CLASS_NAMES])
 

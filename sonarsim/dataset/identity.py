@@ -14,10 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import __version__
-from ..errors import ConfigError, DatasetError
-from .config import DatasetConfig
-from .layout import StoreLayout, array_specs, expected_array_metadata
+from sonarsim import __version__
+from sonarsim.core.errors import ConfigError, DatasetError
+from sonarsim.dataset.config import DatasetConfig
+from sonarsim.dataset.layout import StoreLayout, array_specs, expected_array_metadata
 
 
 def _json(value):
@@ -52,7 +52,7 @@ _FLAGS = {
 
 def _preset_name(scene) -> str | None:
     """The ``--difficulty`` preset whose ranges are exactly ``scene`` (a JSON dict), or None."""
-    from ..scene import DIFFICULTY_PRESETS
+    from sonarsim.world.scene import DIFFICULTY_PRESETS
 
     for name, preset in DIFFICULTY_PRESETS.items():
         if _json(preset.to_dict()) == scene:
@@ -118,7 +118,7 @@ def _brief(value) -> str:
 def array_differences(path: Path, expected: dict[str, dict]) -> list[str]:
     """One line per array whose ``zarr.json`` is missing, unreadable or differs from ``expected``,
     and per member of the group that the store should not have."""
-    from .zarr_v3 import read_json
+    from sonarsim.dataset.zarr_v3 import read_json
 
     problems = []
     for name, want in expected.items():

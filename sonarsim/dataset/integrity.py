@@ -26,9 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..view import LABEL_NAMES
-from .config import FORMAT, DatasetConfig
-from .layout import TARGET_ARRAYS, ZSTD_LEVEL, StoreLayout
+from sonarsim.oid.view import LABEL_NAMES
+from sonarsim.dataset.config import FORMAT, DatasetConfig
+from sonarsim.dataset.layout import TARGET_ARRAYS, ZSTD_LEVEL, StoreLayout
 
 EMPTY = 2**64 - 1
 """Offset and length of an absent chunk in a shard index."""

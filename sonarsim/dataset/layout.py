@@ -19,9 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import atomic_write_json, check_name_lengths
-from ..errors import ConfigError, DatasetError
-from .config import FORMAT, DatasetConfig
+from sonarsim.core.atomic import atomic_write_json, check_name_lengths
+from sonarsim.core.errors import ConfigError, DatasetError
+from sonarsim.dataset.config import FORMAT, DatasetConfig
 
 DEFAULT_SHARD_TARGETS = 32
 """Targets per shard file of a new store: 8,000 targets make 250 shards per array."""
@@ -172,7 +172,7 @@ def create_arrays(group, specs: dict[str, dict]) -> dict:
 
 def expected_array_metadata(specs: dict[str, dict]) -> dict[str, dict]:
     """The ``zarr.json`` of every array as zarr writes it for ``specs`` (made in memory)."""
-    from .zarr_v3 import memory_group
+    from sonarsim.dataset.zarr_v3 import memory_group
 
     group, store = memory_group()
     create_arrays(group, specs)
@@ -181,7 +181,7 @@ def expected_array_metadata(specs: dict[str, dict]) -> dict[str, dict]:
 
 def read_attrs(path: Path) -> dict:
     """The root group's attributes, read from its zarr.json (DatasetError if unreadable)."""
-    from .zarr_v3 import read_json
+    from sonarsim.dataset.zarr_v3 import read_json
 
     meta = read_json(path / "zarr.json", f"{path} is not a readable dataset store")
     attrs = meta.get("attributes", {})
@@ -190,7 +190,7 @@ def read_attrs(path: Path) -> dict:
 
 def write_attrs(path: Path, attrs: dict) -> None:
     """Replace the root group's attributes (the whole zarr.json written atomically)."""
-    from .zarr_v3 import read_json
+    from sonarsim.dataset.zarr_v3 import read_json
 
     meta = read_json(path / "zarr.json", f"{path} is not a readable dataset store")
     meta["attributes"] = attrs
@@ -270,7 +270,7 @@ def open_store(path: str | os.PathLike, *, mode: str = "r"):
     Raises:
         DatasetError: not a store, not Zarr v3, or of another format.
     """
-    from .zarr_v3 import open_v3_group
+    from sonarsim.dataset.zarr_v3 import open_v3_group
 
     path = Path(path)
     if unfinished_creation(path):

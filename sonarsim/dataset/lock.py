@@ -13,7 +13,7 @@ import os
 import platform
 from pathlib import Path
 
-from ..errors import DatasetError
+from sonarsim.core.errors import DatasetError
 
 
 def _alive_here(run: dict) -> bool:
@@ -31,7 +31,7 @@ def _alive_here(run: dict) -> bool:
 
 def _holder(path: Path) -> str:
     """Who holds the lock, from the newest running run record (best effort)."""
-    from .layout import read_attrs
+    from sonarsim.dataset.layout import read_attrs
 
     try:
         runs = read_attrs(path).get("runs", [])

@@ -4,7 +4,7 @@ A store's per-target randomness (``seeds``) falls into two independent streams: 
 ``default_rng([seed, 0, n])`` (class, target, pose, materials, terrain, first heading) and one
 speckle seed per view, the first word of ``SeedSequence([seed, 1, n, k])``, from which the renderer
 draws the view's speckle, additive noise and its pass motion (altitude and range errors, roll,
-pitch, crab, heave; ``sonarsim.motion``). The per-view noise levels, where the ranges draw them,
+pitch, crab, heave; ``sonarsim.physics.motion``). The per-view noise levels, where the ranges draw them,
 have a stream of their own (``[seed, 3, n]``) and are part of the fixed conditions here.
 
 Draw ``d`` of view k of target n keeps the scene, the headings and the noise levels and replaces
@@ -20,9 +20,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..errors import ConfigError
-from .config import DatasetConfig
-from .seeds import TargetDraw, draw_target, speckle_seed
+from sonarsim.core.errors import ConfigError
+from sonarsim.dataset.config import DatasetConfig
+from sonarsim.dataset.seeds import TargetDraw, draw_target, speckle_seed
 
 __all__ = ["redraw_job", "redraw_seed", "redraw_target", "render_redraws"]
 

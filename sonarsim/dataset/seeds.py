@@ -15,10 +15,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ConfigError
-from ..scene import SceneSpec, draw_view_noise_levels, sample_scene
-from ..targets import CLASS_NAMES
-from .config import SPLIT_PERCENT, DatasetConfig
+from sonarsim.core.errors import ConfigError
+from sonarsim.world.scene import SceneSpec, draw_view_noise_levels, sample_scene
+from sonarsim.world.targets import CLASS_NAMES
+from sonarsim.dataset.config import SPLIT_PERCENT, DatasetConfig
 
 _STREAM_TARGET = 0
 _STREAM_VIEW = 1
@@ -100,7 +100,7 @@ def split_codes(config: DatasetConfig) -> np.ndarray:
 
 def metadata_arrays(config: DatasetConfig, draws: Sequence[TargetDraw]) -> dict[str, np.ndarray]:
     """The per-target arrays of the store (everything but images, labels and checksums)."""
-    from ..view import image_axes
+    from sonarsim.oid.view import image_axes
 
     count = len(draws)
     dims = np.full((count, 3), np.nan, dtype=np.float32)

@@ -22,13 +22,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import atomic_write_bytes
-from ..errors import DatasetError
-from ..storable import unstorable_value
-from .config import DatasetConfig
-from .integrity import encode_chunk, store_key, target_record, thread_count, unit_file_bytes
-from .layout import StoreLayout, fsync_dir
-from .seeds import TargetDraw, draw_target
+from sonarsim.core.atomic import atomic_write_bytes
+from sonarsim.core.errors import DatasetError
+from sonarsim.core.storable import unstorable_value
+from sonarsim.dataset.config import DatasetConfig
+from sonarsim.dataset.integrity import encode_chunk, store_key, target_record, thread_count, unit_file_bytes
+from sonarsim.dataset.layout import StoreLayout, fsync_dir
+from sonarsim.dataset.seeds import TargetDraw, draw_target
 
 
 def _render_job(config: DatasetConfig, draws: Sequence[TargetDraw]) -> tuple:
@@ -168,7 +168,7 @@ class TargetRenderer:
             host: a ``HostPool`` that builds the target meshes of the coming launches in worker
                 processes (None: the renderer builds them while the device works).
         """
-        from ..render import SideScanRenderer
+        from sonarsim.oid.render import SideScanRenderer
 
         self.config = config
         self.root = Path(path)
@@ -198,7 +198,7 @@ class TargetRenderer:
 
     def _jobs(self, batches: list[list[int]], draw: Callable[[int], TargetDraw]):
         """The renderer's jobs, one per batch; their target meshes made ahead by the host pool."""
-        from .hostpool import HostPool
+        from sonarsim.dataset.hostpool import HostPool
 
         host = self.host or HostPool(0)
         draws = [[draw(n) for n in batch] for batch in batches]

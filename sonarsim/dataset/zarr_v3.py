@@ -22,7 +22,7 @@ import json
 import os
 from pathlib import Path
 
-from ..errors import DatasetError
+from sonarsim.core.errors import DatasetError
 
 SAFE_CODECS = frozenset({"bytes", "zstd", "crc32c", "sharding_indexed", "transpose", "gzip", "blosc"})
 """Codecs a store may name: byte order, compression, checksums and sharding, none of which

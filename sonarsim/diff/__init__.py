@@ -14,6 +14,6 @@ beam pattern), so that one formula serves both paths, and the ordinary renderer 
 render observed views). The ordinary renderer imports nothing from here.
 """
 
-from .forward import DiffConfig, DiffRenderer, DiffScene, SceneParams, flat_heights, scene_params
+from sonarsim.diff.forward import DiffConfig, DiffRenderer, DiffScene, SceneParams, flat_heights, scene_params
 
 __all__ = ["DiffConfig", "DiffRenderer", "DiffScene", "SceneParams", "flat_heights", "scene_params"]

@@ -17,9 +17,9 @@ atomics, whose adjoints are exact (the gradient tests check it against finite di
 
 import warp as wp
 
-from .._kernels import gaussian_beam
-from .._kernels_physical import backscatter_per_area
-from ..materials import ACOUSTIC_LOBE_SCALE as _ACOUSTIC_LOBE_SCALE
+from sonarsim.physics._kernels import gaussian_beam
+from sonarsim.physics._kernels_physical import backscatter_per_area
+from sonarsim.physics.materials import ACOUSTIC_LOBE_SCALE as _ACOUSTIC_LOBE_SCALE
 
 ACOUSTIC_LOBE_SCALE = wp.constant(_ACOUSTIC_LOBE_SCALE)
 

@@ -21,12 +21,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..config import SonarConfig
-from ..errors import ConfigError
-from ..motion import PassMotion
-from .fitting import Adam, gamma_speckle, log_misfit
-from ..terrain import terrain_grid_size
-from .forward import DiffConfig, DiffRenderer, DiffScene, flat_heights, scene_params
+from sonarsim.physics.config import SonarConfig
+from sonarsim.core.errors import ConfigError
+from sonarsim.physics.motion import PassMotion
+from sonarsim.diff.fitting import Adam, gamma_speckle, log_misfit
+from sonarsim.world.terrain import terrain_grid_size
+from sonarsim.diff.forward import DiffConfig, DiffRenderer, DiffScene, flat_heights, scene_params
 
 OBSERVERS = ("model", "renderer")
 """Who renders the observed views (``BathymetryConfig.observer``)."""
@@ -134,7 +134,7 @@ def renderer_truth(config: BathymetryConfig, device: str):
     """The ordinary renderer's procedural seabed for the 'renderer' observer: its TerrainSpec,
     scaled to ``relief_rms_m`` over its grid, and its heights sampled (bilinearly) on the
     estimate's grid, float32 [n, n] [m]."""
-    from ..terrain import TerrainSpec, terrain_points
+    from sonarsim.world.terrain import TerrainSpec, terrain_points
 
     sonar = config.sonar()
     spacing = sonar.terrain_resolution_m
@@ -167,9 +167,9 @@ def observe(config: BathymetryConfig, view_count: int, device: str) -> tuple[np.
         observed = renderer.image(scene_params(DiffScene(truth, config.grid_spacing_m, target="none"), device,
                                                requires_grad=False))
     else:
-        from ..scene import SceneSpec
-        from ..targets import TargetSpec
-        from ..view import render_views
+        from sonarsim.world.scene import SceneSpec
+        from sonarsim.world.targets import TargetSpec
+        from sonarsim.oid.view import render_views
 
         terrain, truth = renderer_truth(config, device)
         hidden = TargetSpec("block", (0.1, 0.1, 0.1), burial_m=1.0)  # a scene needs a target: this one is buried

@@ -11,13 +11,13 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..argtypes import HelpFormatter, non_negative_int, positive_float, positive_int, seed
-from ..errors import ConfigError, run_command
+from sonarsim.core.argtypes import HelpFormatter, non_negative_int, positive_float, positive_int, seed
+from sonarsim.core.errors import ConfigError, run_command
 
 
 def _parser() -> argparse.ArgumentParser:
-    from .bathymetry import OBSERVERS, VIEW_SETS, BathymetryConfig
-    from .pose import PoseConfig
+    from sonarsim.diff.bathymetry import OBSERVERS, VIEW_SETS, BathymetryConfig
+    from sonarsim.diff.pose import PoseConfig
 
     parser = argparse.ArgumentParser(prog="python -m sonarsim.diff", formatter_class=HelpFormatter,
                                      description="Uses of the differentiable side scan model (docs/differentiable.md).")
@@ -49,9 +49,9 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _run(args) -> int:
-    from ..atomic import check_output_path
-    from ..device import resolve_device
-    from . import runs
+    from sonarsim.core.atomic import check_output_path
+    from sonarsim.core.device import resolve_device
+    from sonarsim.diff import runs
 
     out = Path(args.out)
     if out.exists() and not out.is_dir():
@@ -59,7 +59,7 @@ def _run(args) -> int:
     check_output_path(out / "results.json", what="--out")
     device = resolve_device(args.device)
     if args.command == "bathymetry":
-        from .bathymetry import BathymetryConfig
+        from sonarsim.diff.bathymetry import BathymetryConfig
 
         config = _config(BathymetryConfig, view_counts=tuple(dict.fromkeys(args.views)), image_size=args.image_size,
                          grid_spacing_m=args.grid_spacing_m, relief_rms_m=args.relief_rms_m,
@@ -71,7 +71,7 @@ def _run(args) -> int:
             print(f"{e['view_count']} views: height RMSE {e['rmse_m']:.4f} m, correlation {e['correlation']:.3f}, "
                   f"{e['wall_s']:.1f} s")
     else:
-        from .pose import PoseConfig
+        from sonarsim.diff.pose import PoseConfig
 
         config = _config(PoseConfig, target_count=args.targets, image_size=args.image_size, iterations=args.iterations,
                          speckle_looks=args.speckle_looks, seed=args.seed, observer=args.observer,

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import atomic_write_json
+from sonarsim.core.atomic import atomic_write_json
 
 LOG_FLOOR = 0.01
 """Intensity added before the logarithm of the misfit [image units]: below it (a shadow, the noise

@@ -33,10 +33,10 @@ from dataclasses import dataclass, field
 import numpy as np
 import warp as wp
 
-from ..config import SonarConfig
-from ..errors import ConfigError
-from ..terrain import terrain_grid_size
-from . import _kernels
+from sonarsim.physics.config import SonarConfig
+from sonarsim.core.errors import ConfigError
+from sonarsim.world.terrain import terrain_grid_size
+from sonarsim.diff import _kernels
 
 TARGET_KINDS = {"none": _kernels.TARGET_NONE, "box": _kernels.TARGET_BOX, "cylinder": _kernels.TARGET_CYLINDER}
 """Targets the model draws as a 2.5-D surface: a box (block) or a lying cylinder, or none."""

@@ -19,13 +19,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..config import SonarConfig
-from ..errors import ConfigError
-from ..materials import MATERIALS
-from ..motion import PassMotion
-from ..targets import CLASS_SHAPES
-from .fitting import Adam, gamma_speckle, log_misfit, percentile_summary
-from .forward import DiffConfig, DiffRenderer, DiffScene, flat_heights, scene_params
+from sonarsim.physics.config import SonarConfig
+from sonarsim.core.errors import ConfigError
+from sonarsim.physics.materials import MATERIALS
+from sonarsim.physics.motion import PassMotion
+from sonarsim.world.targets import CLASS_SHAPES
+from sonarsim.diff.fitting import Adam, gamma_speckle, log_misfit, percentile_summary
+from sonarsim.diff.forward import DiffConfig, DiffRenderer, DiffScene, flat_heights, scene_params
 
 OID_HEADINGS_DEG = (0.0, 60.0, 120.0, 180.0, 240.0, 300.0)
 KINDS = (("box", "block"), ("cylinder", "cylinder"))
@@ -140,10 +140,10 @@ def _scene(config: PoseConfig, draw: dict, pose: dict) -> DiffScene:
 
 def _renderer_views(config: PoseConfig, draw: dict, device: str) -> np.ndarray:
     """The ordinary renderer's six OID views of the true target, float32 [6, ping, bin]."""
-    from ..scene import SceneSpec
-    from ..targets import TargetSpec
-    from ..terrain import TerrainSpec
-    from ..view import render_views
+    from sonarsim.world.scene import SceneSpec
+    from sonarsim.world.targets import TargetSpec
+    from sonarsim.world.terrain import TerrainSpec
+    from sonarsim.oid.view import render_views
 
     class_name = dict(KINDS)[draw["target"]]
     truth = draw["truth"]

@@ -14,10 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import atomic_write_bytes, atomic_write_json, written_together
-from ..provenance import provenance_record
-from . import bathymetry, pose
-from .fitting import load_partial, save_partial
+from sonarsim.core.atomic import atomic_write_bytes, atomic_write_json, written_together
+from sonarsim.core.provenance import provenance_record
+from sonarsim.diff import bathymetry, pose
+from sonarsim.diff.fitting import load_partial, save_partial
 
 
 OBSERVER_NOTES = {
