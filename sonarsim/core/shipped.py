@@ -26,5 +26,5 @@ def assets_dir() -> Path:
     try:
         root = resources.files(ASSETS_PACKAGE)
     except ModuleNotFoundError:
-        return Path(__file__).resolve().parent.parent / "assets"
+        return Path(__file__).resolve().parents[2] / "assets"
     return Path(str(root))
