@@ -39,13 +39,13 @@ HERE = Path(__file__).resolve().parent
 
 
 def parse_args(argv=None):
-    from sonarsim.world.scene import DEFAULT_DIFFICULTY, DIFFICULTY_PRESETS
+    from sonarsim.world.scene import DEFAULT_DIFFICULTY, DIFFICULTIES
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--targets", type=int, default=8000, help="targets N")
     p.add_argument("--views", type=int, default=6, help="views K per target")
     p.add_argument("--seed", type=int, default=0, help="dataset seed")
-    p.add_argument("--difficulty", choices=sorted(DIFFICULTY_PRESETS), default=DEFAULT_DIFFICULTY,
+    p.add_argument("--difficulty", choices=sorted(DIFFICULTIES), default=DEFAULT_DIFFICULTY,
                    help="scene ranges and sonar model (sonarsim dataset's presets)")
     p.add_argument("--device", choices=("cpu", "cuda"), default="cuda", help="Warp device")
     p.add_argument("--batch", type=int, default=None, help="targets per launch (None: the job's default)")
@@ -134,7 +134,7 @@ def main(argv=None) -> int:
     from sonarsim.core.atomic import check_output_path
     from sonarsim.dataset import DatasetConfig, generate_dataset
     from sonarsim.core.errors import ProjectError
-    from sonarsim.world.scene import DEFAULT_DIFFICULTY, DIFFICULTY_PRESETS, difficulty_sonar_config
+    from sonarsim.world.scene import DEFAULT_DIFFICULTY, DIFFICULTIES
     from sonarsim.dataset.verify import verify_dataset
 
     device = "cuda:0" if args.device == "cuda" else "cpu"
@@ -145,7 +145,7 @@ def main(argv=None) -> int:
         store = temp / "store"
     try:
         config = DatasetConfig(target_count=args.targets, view_count=args.views, seed=args.seed,
-                               sonar=difficulty_sonar_config(args.difficulty), scene=DIFFICULTY_PRESETS[args.difficulty])
+                               sonar=DIFFICULTIES[args.difficulty].sonar_config(), scene=DIFFICULTIES[args.difficulty].scene)
         check_output_path(args.out_dir / "dataset_cpu.json", what="--out-dir")
         warmup_s = warm_up(config, device)
         began = time.perf_counter()

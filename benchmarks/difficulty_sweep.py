@@ -76,7 +76,7 @@ CANDIDATES = {
     "snr-10": "--view-noise 0.002 10",
     "light-snr-3": "--size-spread 1.15 --tilt-scale 1.5 --burial 0 0.48 --terrain-amplitude-scale 1.5 --mu-jitter 0.45 1.6 --view-noise 0.004 3",
     "light-snr-10": "--size-spread 1.15 --tilt-scale 1.5 --burial 0 0.48 --terrain-amplitude-scale 1.5 --mu-jitter 0.45 1.6 --view-noise 0.004 10",
-    # light-snr-10 became the calibrated preset (sonarsim.world.scene.DIFFICULTY_PRESETS).
+    # light-snr-10 became the calibrated preset (sonarsim.world.scene.DIFFICULTIES).
     "calibrated": "--difficulty calibrated",
 }
 

@@ -103,11 +103,11 @@ def raycast_kernel():
 
 def make_specs(count: int, seed: int, difficulty: str = "easy"):
     from sonarsim import CLASS_NAMES, sample_scene
-    from sonarsim.world.scene import DIFFICULTY_PRESETS
+    from sonarsim.world.scene import DIFFICULTIES
 
     rng = np.random.default_rng(seed)
     classes = rng.choice(len(CLASS_NAMES), size=count, p=[0.125, 0.125, 0.125, 0.125, 0.5])
-    return [sample_scene(rng, CLASS_NAMES[c], ranges=DIFFICULTY_PRESETS[difficulty]) for c in classes]
+    return [sample_scene(rng, CLASS_NAMES[c], ranges=DIFFICULTIES[difficulty].scene) for c in classes]
 
 
 def view_arrays(scene_count: int):
@@ -121,7 +121,7 @@ class Bench:
     def __init__(self, wp, device: str, difficulty: str = "easy"):
         self.wp = wp
         self.device = device
-        self.difficulty = difficulty  # scene ranges and sonar model (scene.difficulty_sonar_config)
+        self.difficulty = difficulty  # scene ranges and sonar model (scene.DIFFICULTIES)
         self.cast_only = raycast_kernel()
 
     def sync(self):
@@ -129,11 +129,11 @@ class Bench:
 
     def renderer(self, **config):
         from sonarsim import SideScanRenderer
-        from sonarsim.world.scene import difficulty_sonar_config
+        from sonarsim.world.scene import DIFFICULTIES
 
         bvh = config.pop("bvh_constructor", None)
         query = config.pop("terrain_query", None)
-        return SideScanRenderer(difficulty_sonar_config(self.difficulty, **config), device=self.device, bvh_constructor=bvh,
+        return SideScanRenderer(DIFFICULTIES[self.difficulty].sonar_config(**config), device=self.device, bvh_constructor=bvh,
                                 terrain_query=query)
 
     def time_render(self, renderer, scenes, scene_index, heading, seeds, repeats: int) -> tuple[float, int]:
@@ -383,9 +383,9 @@ def _run_header(wp, device: str, args) -> dict:
                    "difficulty": args.difficulty},
     }
     result["compile_s"] = compile_seconds(wp, device)
-    from sonarsim.world.scene import difficulty_sonar_config
+    from sonarsim.world.scene import DIFFICULTIES
 
-    cfg = difficulty_sonar_config(args.difficulty)
+    cfg = DIFFICULTIES[args.difficulty].sonar_config()
     result["settings"] = {"rays_per_pixel": cfg.rays_per_pixel, "image_size": cfg.image_size,
                           "terrain_resolution_m": cfg.terrain_resolution_m, "physics": cfg.physics,
                           "physics_version": cfg.physics_version, "deterministic": cfg.deterministic}

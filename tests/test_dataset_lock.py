@@ -9,10 +9,10 @@ import time
 from sonarsim import SonarConfig
 from sonarsim.dataset import DatasetConfig, StoreLock, generate_dataset
 from sonarsim.dataset.layout import read_attrs
-from sonarsim.world.scene import DIFFICULTY_PRESETS
+from sonarsim.world.scene import DIFFICULTIES
 
 CONFIG = DatasetConfig(target_count=120, view_count=2, seed=8, sonar=SonarConfig(rays_per_bin=1, along_track_rays=1),
-                       scene=DIFFICULTY_PRESETS["calibrated"])  # the legacy model's preset
+                       scene=DIFFICULTIES["calibrated"].scene)  # the legacy model's preset
 FLAGS = ["--targets", "120", "--views", "2", "--seed", "8", "--difficulty", "calibrated", "--rays-per-bin", "1", "--along-track-rays", "1",
          "--device", "cpu", "--no-progress", "--shard-targets", "4"]
 

@@ -11,11 +11,11 @@ import pytest
 
 from sonarsim import DatasetError, SonarConfig
 from sonarsim.dataset import DatasetConfig, generate_dataset
-from sonarsim.world.scene import DIFFICULTY_PRESETS
+from sonarsim.world.scene import DIFFICULTIES
 from sonarsim.dataset.verify import verify_dataset
 
 CONFIG = DatasetConfig(target_count=4, view_count=2, seed=6, sonar=SonarConfig(rays_per_bin=1, along_track_rays=1),
-                       scene=DIFFICULTY_PRESETS["calibrated"])  # the legacy model's preset
+                       scene=DIFFICULTIES["calibrated"].scene)  # the legacy model's preset
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from sonarsim.cli import build_parser, dataset_config_from_args
-from sonarsim.world.scene import DIFFICULTY_PRESETS
+from sonarsim.world.scene import DIFFICULTIES
 from test_learn_data import make_toy_store, one_torch_thread  # noqa: F401  (autouse fixture)
 
 _PATH = Path(__file__).resolve().parent.parent / "benchmarks" / "difficulty_sweep.py"
@@ -83,7 +83,7 @@ def test_the_calibrated_preset_is_the_sweep_candidate_that_was_judged():
     from sonarsim import SceneRanges
 
     judged = SceneRanges(**JUDGED_LIGHT_SNR_10)
-    assert _scene_of() == DIFFICULTY_PRESETS["physical"] != judged  # the default is the physical preset now
+    assert _scene_of() == DIFFICULTIES["physical"].scene != judged  # the default is the physical preset now
     assert _scene_of("--difficulty", "calibrated") == judged
     assert _scene_of(*difficulty_sweep.candidate_flags("light-snr-10")) == judged
 

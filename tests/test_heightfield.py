@@ -10,7 +10,7 @@ from sonarsim.physics import _heightfield
 from sonarsim.physics.config import SonarConfig
 from sonarsim.core.errors import ConfigError
 from sonarsim.oid.render import SideScanRenderer
-from sonarsim.world.scene import DIFFICULTY_PRESETS, SceneSpec, sample_scene
+from sonarsim.world.scene import DIFFICULTIES, SceneSpec, sample_scene
 from sonarsim.world.targets import TargetSpec
 from sonarsim.world.terrain import TerrainSpec
 
@@ -57,7 +57,7 @@ def test_heightfield_meets_what_the_bvh_meets(device):
     """Rough seabeds of every type with their targets: the same hit or miss for every ray, the same
     face for all but edge-grazing rays, and the same distance and incidence within float rounding."""
     rng = np.random.default_rng(5)
-    specs = [sample_scene(rng, name, ranges=DIFFICULTY_PRESETS["physical"]) for name in ("cylinder", "cone", "block", "rock")]
+    specs = [sample_scene(rng, name, ranges=DIFFICULTIES["physical"].scene) for name in ("cylinder", "cone", "block", "rock")]
     cfg = SonarConfig.physical()
     scenes = SideScanRenderer(cfg, device=device, terrain_query="heightfield").build_scenes(specs)
     n = 40000
@@ -97,7 +97,7 @@ def test_flat_seabed_hit_is_analytic_even_along_a_grid_axis(azimuth_deg):
 def test_physical_views_agree_between_the_queries(device):
     """A physical render through either query: the same labels and, up to rounding, the same images."""
     rng = np.random.default_rng(2)
-    specs = [sample_scene(rng, name, ranges=DIFFICULTY_PRESETS["physical"]) for name in ("cylinder", "rock")]
+    specs = [sample_scene(rng, name, ranges=DIFFICULTIES["physical"].scene) for name in ("cylinder", "rock")]
     cfg = SonarConfig.physical(image_size=48)
     views = {}
     for query in ("bvh", "heightfield"):
@@ -130,7 +130,7 @@ def test_a_store_records_its_terrain_query_and_verify_honours_it(tmp_path):
 
     config = DatasetConfig(target_count=2, view_count=2, seed=4,
                            sonar=SonarConfig.physical(image_size=32, rays_per_bin=1, along_track_rays=1),
-                           scene=DIFFICULTY_PRESETS["physical"])
+                           scene=DIFFICULTIES["physical"].scene)
     store = tmp_path / "ds"
     generate_dataset(config, store, device="cpu")
     group = zarr.open_group(str(store), mode="r+")

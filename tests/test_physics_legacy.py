@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from sonarsim import SonarConfig, render_views, sample_scene
-from sonarsim.world.scene import DIFFICULTY_PRESETS
+from sonarsim.world.scene import DIFFICULTIES
 from sonarsim.world.targets import CLASS_NAMES
 
 # Recorded on the CPU with the code as it was before the physical model existed (commit 628fd54).
@@ -21,7 +21,7 @@ LEGACY_SHA256 = {
 def test_legacy_settings_render_the_recorded_bytes(physics, range_mode):
     """Every class under the calibrated ranges, two headings each: images and labels hash as recorded."""
     rng = np.random.default_rng(1234)
-    scenes = [sample_scene(rng, c, ranges=DIFFICULTY_PRESETS["calibrated"]) for c in CLASS_NAMES]
+    scenes = [sample_scene(rng, c, ranges=DIFFICULTIES["calibrated"].scene) for c in CLASS_NAMES]
     views = [(s, 37.0 + 60.0 * k, 1000 + 10 * s + k) for s in range(len(scenes)) for k in range(2)]
     out = render_views(scenes, views, config=SonarConfig(physics=physics, range_mode=range_mode), device="cpu")
     digest = hashlib.sha256()
@@ -52,7 +52,7 @@ def test_physical_version_1_renders_the_recorded_bytes():
     """Version 'physical' (radar-form lobe, incoherent glints, clipping) still renders bit for bit, so
     that its stores verify: every class under the physical ranges, two headings each, 60 x 60."""
     rng = np.random.default_rng(7)
-    scenes = [sample_scene(rng, c, ranges=DIFFICULTY_PRESETS["physical"]) for c in CLASS_NAMES]
+    scenes = [sample_scene(rng, c, ranges=DIFFICULTIES["physical"].scene) for c in CLASS_NAMES]
     views = [(s, 37.0 + 60.0 * k, 1000 + 10 * s + k) for s in range(len(scenes)) for k in range(2)]
     config = SonarConfig.physical(physics_version="physical", image_size=60)
     digest = hashlib.sha256()

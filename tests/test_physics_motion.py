@@ -12,7 +12,7 @@ from sonarsim import render_views, sample_scene
 from sonarsim.physics.config import SonarConfig
 from sonarsim.physics.motion import MOTION_FIELDS, PassMotion, draw_pass_motion, pass_motion
 from sonarsim.physics.pass_geometry import view_geometry
-from sonarsim.world.scene import DIFFICULTY_PRESETS, SceneRanges, SceneSpec, difficulty_sonar_config
+from sonarsim.world.scene import DIFFICULTIES, SceneRanges, SceneSpec
 from sonarsim.physics.sonar_equation import noise_equivalent_sigma_db, noise_floor
 from sonarsim.world.targets import TargetSpec
 from sonarsim.world.terrain import TerrainSpec
@@ -133,7 +133,7 @@ def test_shadow_length_with_motion_off(device, height_m):
 def test_configs_round_trip_and_old_dicts_mean_legacy():
     """A physical SonarConfig and SceneRanges survive JSON; dicts without the new fields (old stores)
     read back as the legacy model."""
-    sonar = difficulty_sonar_config("physical")
+    sonar = DIFFICULTIES["physical"].sonar_config()
     again = SonarConfig(**{**json.loads(json.dumps(sonar.to_dict())), "materials": sonar.materials})
     assert again == sonar and again.physics_version == "physical-2" and again.motion.enabled
     old = SonarConfig().to_dict()
@@ -143,7 +143,7 @@ def test_configs_round_trip_and_old_dicts_mean_legacy():
         old.pop(key)
     legacy = SonarConfig(**{**old, "materials": SonarConfig().materials})
     assert legacy == SonarConfig() and legacy.physics_version == "legacy" and not legacy.motion.enabled
-    ranges = DIFFICULTY_PRESETS["physical"]
+    ranges = DIFFICULTIES["physical"].scene
     assert SceneRanges.from_dict(json.loads(json.dumps(ranges.to_dict()))) == ranges
     old_ranges = SceneRanges().to_dict()
     for key in ("pose_model", "seabed_model", "material_model"):
@@ -153,8 +153,8 @@ def test_configs_round_trip_and_old_dicts_mean_legacy():
 
 def test_physical_preset_scenes_are_reproducible():
     """The physical preset draws the same scene from the same generator state."""
-    a = sample_scene(np.random.default_rng(9), "cylinder", ranges=DIFFICULTY_PRESETS["physical"])
-    b = sample_scene(np.random.default_rng(9), "cylinder", ranges=DIFFICULTY_PRESETS["physical"])
+    a = sample_scene(np.random.default_rng(9), "cylinder", ranges=DIFFICULTIES["physical"].scene)
+    b = sample_scene(np.random.default_rng(9), "cylinder", ranges=DIFFICULTIES["physical"].scene)
     assert a == b and a.target_material in ("steel", "plastic") and a.terrain.seabed_type
 
 
@@ -163,7 +163,7 @@ def test_a_view_does_not_depend_on_its_launch(device):
     (image and labels), as the dataset's resume and verify need."""
     cfg = SonarConfig.physical(image_size=32, along_track_rays=2)
     rng = np.random.default_rng(4)
-    scenes = [sample_scene(rng, name, ranges=DIFFICULTY_PRESETS["physical"]) for name in ("cone", "rock", "cylinder")]
+    scenes = [sample_scene(rng, name, ranges=DIFFICULTIES["physical"].scene) for name in ("cone", "rock", "cylinder")]
     alone = render_views([scenes[0]], [(0, 30.0, 5)], config=cfg, device=device)[0]
     batch = render_views(scenes, [(1, 200.0, 9), (0, 30.0, 5), (2, 75.0, 2)], config=cfg, device=device)[1]
     assert np.array_equal(alone.image, batch.image) and np.array_equal(alone.labels, batch.labels)

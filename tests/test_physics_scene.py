@@ -9,7 +9,7 @@ import pytest
 from sonarsim.world.poses import (
     AUTHORS_LARGEST_DIMENSION_M, NOSE_DOWN_BURIAL_FRACTION, posed_height_m, sample_target_with_pose,
 )
-from sonarsim.world.scene import DIFFICULTY_PRESETS, SceneRanges, sample_scene
+from sonarsim.world.scene import DIFFICULTIES, SceneRanges, sample_scene
 from sonarsim.world.targets import target_mesh
 from sonarsim.world.terrain import RIPPLE_HEIGHT_RANGE_M, RIPPLE_WAVELENGTH_RANGE_M, SEABED_TYPES, sample_seabed
 
@@ -100,7 +100,7 @@ def test_seabed_types_and_ripples():
 
 def test_physical_materials_per_class():
     """Under the physical preset rocks are diffuse (no lobe) and man-made targets have a specular lobe."""
-    ranges = DIFFICULTY_PRESETS["physical"]
+    ranges = DIFFICULTIES["physical"].scene
     rng = np.random.default_rng(1)
     for class_name in ("cylinder", "cone", "block", "pyramid", "rock"):
         scene = sample_scene(rng, class_name, ranges=ranges)
@@ -114,7 +114,7 @@ def test_physical_scene_metadata_names_material_and_seabed():
     from sonarsim.physics.materials import MATERIALS
     from sonarsim.world.scene import physical_scene_metadata
 
-    scene = sample_scene(np.random.default_rng(3), "cylinder", ranges=DIFFICULTY_PRESETS["physical"])
+    scene = sample_scene(np.random.default_rng(3), "cylinder", ranges=DIFFICULTIES["physical"].scene)
     meta = physical_scene_metadata(scene)
     assert list(MATERIALS)[int(meta["target_material"])] == scene.target_material
     assert list(SEABED_TYPES)[int(meta["seabed_type"])] == scene.terrain.seabed_type

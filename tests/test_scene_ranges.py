@@ -155,18 +155,18 @@ def test_identity_of_a_store_from_before_the_ranges(tmp_path):
 
 def test_command_line_presets_and_knobs():
     from sonarsim.cli import build_parser, dataset_config_from_args
-    from sonarsim.world.scene import DIFFICULTY_PRESETS
+    from sonarsim.world.scene import DIFFICULTIES
 
     def config(*flags):
         return dataset_config_from_args(build_parser().parse_args(["dataset", "--out", "x", *flags]))
 
-    assert config().scene == DIFFICULTY_PRESETS["physical"] == DatasetConfig().scene
+    assert config().scene == DIFFICULTIES["physical"].scene == DatasetConfig().scene
     assert config().sonar == SonarConfig.physical()
     assert config("--difficulty", "easy").scene == SceneRanges()
     # a knob replaces the preset's value and keeps the rest
     tilted = config("--difficulty", "calibrated", "--tilt-scale", "2").scene
     assert tilted.tilt_scale == 2.0 and tilted.view_noise_level == (0.004, 10.0) and tilted.size_spread == 1.15
-    assert config("--tilt-scale", "2").scene == dataclasses.replace(DIFFICULTY_PRESETS["physical"], tilt_scale=2.0)
+    assert config("--tilt-scale", "2").scene == dataclasses.replace(DIFFICULTIES["physical"].scene, tilt_scale=2.0)
     assert config("--difficulty", "easy", "--noise-level", "0.01").sonar.noise_level == 0.01
     assert config("--difficulty", "calibrated").sonar.noise_level == 0.002
     with pytest.raises(ConfigError, match="--noise-level sets one level for every view"):
@@ -176,9 +176,43 @@ def test_command_line_presets_and_knobs():
 def test_the_default_config_is_one_preset_whole():
     """DatasetConfig()'s ranges and sonar model are the default preset's both, so that changing
     ``DEFAULT_DIFFICULTY`` cannot pair one preset's scenes with another's sonar model."""
-    from sonarsim.world.scene import DEFAULT_DIFFICULTY, DIFFICULTY_PRESETS, difficulty_sonar_config
+    from sonarsim.world.scene import DEFAULT_DIFFICULTY, DIFFICULTIES
 
     config = DatasetConfig()
-    assert config.scene == DIFFICULTY_PRESETS[DEFAULT_DIFFICULTY]
-    assert config.sonar == difficulty_sonar_config(DEFAULT_DIFFICULTY)
-    assert difficulty_sonar_config("physical") != difficulty_sonar_config("calibrated")  # the check can fail
+    assert config.scene == DIFFICULTIES[DEFAULT_DIFFICULTY].scene
+    assert config.sonar == DIFFICULTIES[DEFAULT_DIFFICULTY].sonar_config()
+    assert DIFFICULTIES["physical"].sonar_config() != DIFFICULTIES["calibrated"].sonar_config()  # the check can fail
+
+
+def test_each_difficulty_is_one_frozen_preset_of_ranges_and_sonar():
+    """Each difficulty is one frozen object holding its scene ranges and its sonar model: the physical
+    preset renders with ``SonarConfig.physical()``, the legacy ones with ``SonarConfig()``; sonar
+    changes replace fields of the preset's model; the default dataset config is the default preset's;
+    an unknown name is refused with the config field's name (``difficulty``), not a flag's."""
+    from sonarsim.world.scene import DEFAULT_DIFFICULTY, DIFFICULTIES, DifficultyPreset, difficulty_preset
+
+    assert sorted(DIFFICULTIES) == ["calibrated", "easy", "physical"]
+    for name, preset in DIFFICULTIES.items():
+        assert isinstance(preset, DifficultyPreset) and preset.name == name and difficulty_preset(name) is preset
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            preset.scene = SceneRanges()
+    assert DIFFICULTIES["physical"].sonar == SonarConfig.physical()
+    assert DIFFICULTIES["easy"].sonar == DIFFICULTIES["calibrated"].sonar == SonarConfig()
+    assert DIFFICULTIES["easy"].scene == SceneRanges()
+    assert DIFFICULTIES["physical"].sonar_config(rays_per_bin=2, range_mode="ground") == \
+        SonarConfig.physical(rays_per_bin=2, range_mode="ground")
+    assert DIFFICULTIES["easy"].sonar_config(noise_level=0.01) == SonarConfig(noise_level=0.01)
+    default = DatasetConfig()
+    assert (default.scene, default.sonar) == (DIFFICULTIES[DEFAULT_DIFFICULTY].scene, DIFFICULTIES[DEFAULT_DIFFICULTY].sonar)
+    with pytest.raises(ConfigError, match=r"^difficulty must be one of calibrated, easy, physical \(got 'hard'\)$"):
+        difficulty_preset("hard")
+
+
+@pytest.mark.parametrize("command", ["render", "gallery"])
+def test_view_commands_default_to_the_default_difficulty(command):
+    """``render`` and ``gallery`` take the same default preset as ``dataset`` (the physical one)."""
+    from sonarsim.cli import build_parser
+    from sonarsim.world.scene import DEFAULT_DIFFICULTY
+
+    extra = ["--out", "x.npz"] if command == "render" else []
+    assert build_parser().parse_args([command, *extra]).difficulty == DEFAULT_DIFFICULTY

@@ -227,10 +227,10 @@ def good_store(tmp_path_factory, cpu_kernels) -> Path:
 def _dataset_config():
     from sonarsim import SonarConfig
     from sonarsim.dataset import DatasetConfig
-    from sonarsim.world.scene import DIFFICULTY_PRESETS
+    from sonarsim.world.scene import DIFFICULTIES
 
     return DatasetConfig(target_count=4, view_count=2, seed=6, sonar=SonarConfig(rays_per_bin=1, along_track_rays=1),
-                         scene=DIFFICULTY_PRESETS["calibrated"])
+                         scene=DIFFICULTIES["calibrated"].scene)
 
 
 DATASET_FLAGS = ["--targets", "4", "--views", "2", "--seed", "6", "--difficulty", "calibrated", "--rays-per-bin", "1",

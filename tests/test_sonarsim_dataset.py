@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 from sonarsim import CLASS_NAMES, DatasetError, SceneRanges, SonarConfig, sample_scene
-from sonarsim.world.scene import DIFFICULTY_PRESETS
+from sonarsim.world.scene import DIFFICULTIES
 from sonarsim.dataset import (
     DatasetConfig,
     StoreLayout,
@@ -37,7 +37,7 @@ from sonarsim.dataset import (
 
 CHEAP_SONAR = SonarConfig(rays_per_bin=1, along_track_rays=1)
 CHEAP_FLAGS = ["--difficulty", "calibrated", "--rays-per-bin", "1", "--along-track-rays", "1"]
-CALIBRATED = DIFFICULTY_PRESETS["calibrated"]
+CALIBRATED = DIFFICULTIES["calibrated"].scene
 LOOKS = SonarConfig().speckle_looks
 SMALL = DatasetConfig(target_count=8, view_count=3, seed=3, sonar=CHEAP_SONAR, scene=CALIBRATED)
 SHARDS = 4

@@ -26,12 +26,12 @@ import pytest
 from sonarsim import DatasetError, SonarConfig
 from sonarsim.dataset import DatasetConfig, StoreLayout, generate_dataset
 from sonarsim.core.errors import ConfigError
-from sonarsim.world.scene import DIFFICULTY_PRESETS
+from sonarsim.world.scene import DIFFICULTIES
 from test_sonarsim_dataset import assert_same_store, error_lines, run_cli
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 CHEAP = SonarConfig(rays_per_bin=1, along_track_rays=1)
-CONFIG = DatasetConfig(target_count=8, view_count=2, seed=4, sonar=CHEAP, scene=DIFFICULTY_PRESETS["calibrated"])
+CONFIG = DatasetConfig(target_count=8, view_count=2, seed=4, sonar=CHEAP, scene=DIFFICULTIES["calibrated"].scene)
 FLAGS = ["--targets", "8", "--views", "2", "--seed", "4", "--difficulty", "calibrated", "--rays-per-bin", "1",
          "--along-track-rays", "1", "--device", "cpu", "--no-progress", "--shard-targets", "4"]
 TARGET_FILES = ("images/c/{}/0/0/0", "labels/c/{}/0/0/0", "checksum/c/{}/0")
@@ -156,7 +156,7 @@ def test_overflowing_noise_level_is_refused_before_a_store_exists(tmp_path):
 @pytest.mark.parametrize("changes, words", [
     pytest.param({"sonar": CHEAP.replace(noise_level=1e30)}, "noise level (--noise-level) 1e+30", id="noise-level"),
     pytest.param({"sonar": CHEAP.replace(noise_level=2000.0)}, "noise level (--noise-level) 2000", id="noise-level-tail"),
-    pytest.param({"sonar": CHEAP, "scene": dataclasses.replace(DIFFICULTY_PRESETS["calibrated"], view_noise_level=(0.01, 1e6))},
+    pytest.param({"sonar": CHEAP, "scene": dataclasses.replace(DIFFICULTIES["calibrated"].scene, view_noise_level=(0.01, 1e6))},
                  "per-view noise level (--view-noise MAX) 1e+06", id="view-noise"),
     pytest.param({"sonar": SonarConfig.physical(saturation=1e6, physics_version="physical")}, "sonar.saturation 1e+06",
                  id="saturation"),  # version "physical" clips at the saturation; "physical-2" keeps linear values
@@ -196,7 +196,7 @@ def test_brightest_legitimate_values_are_kept(tmp_path, cpu_kernels):
     import zarr
 
     from sonarsim.dataset.writer import unit_folders, write_unit
-    from sonarsim.world.scene import difficulty_sonar_config
+    from sonarsim.world.scene import DIFFICULTIES
     from sonarsim.core.storable import FLOAT16_MAX
 
     layout = StoreLayout(4)
@@ -204,9 +204,9 @@ def test_brightest_legitimate_values_are_kept(tmp_path, cpu_kernels):
     unit_folders(tmp_path / "u", layout, [0])
     write_unit(tmp_path / "u", layout, 0, images, np.zeros(images.shape, np.uint8), "float16", bytes(16))
 
-    sonar = difficulty_sonar_config("physical", rays_per_bin=1, along_track_rays=1)
+    sonar = DIFFICULTIES["physical"].sonar_config(rays_per_bin=1, along_track_rays=1)
     assert sonar.saturation < FLOAT16_MAX
-    config = DatasetConfig(target_count=3, view_count=2, seed=2, sonar=sonar, scene=DIFFICULTY_PRESETS["physical"],
+    config = DatasetConfig(target_count=3, view_count=2, seed=2, sonar=sonar, scene=DIFFICULTIES["physical"].scene,
                            class_weights=(1, 0, 0, 0, 0))  # cylinders: the brightest broadside glints
     summary = generate_dataset(config, tmp_path / "ds", device="cpu")
     stored = zarr.open_group(str(tmp_path / "ds"), mode="r")["images"][...]

@@ -40,27 +40,25 @@ def _add_sonar_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--device", default=None, help="cpu, cuda or cuda:N (default: cuda where available, else cpu)")
 
 
-def _physics_version(args) -> dict:
-    """``physics_version`` of ``--physics-version``, which only the physical preset's sonar takes."""
+def _physics_version(args, preset) -> dict:
+    """``physics_version`` of ``--physics-version``, which only a preset with the physical sonar takes."""
     if args.physics_version is None:
         return {}
-    difficulty = getattr(args, "difficulty", "easy")
-    if difficulty != "physical":
-        raise ConfigError(f"--physics-version needs --difficulty physical (got --difficulty {difficulty})")
+    if not preset.sonar.is_physical:
+        raise ConfigError(f"--physics-version needs --difficulty physical (got --difficulty {preset.name})")
     return {"physics_version": args.physics_version}
 
 
-def _sonar_config(args):
-    from sonarsim.world.scene import difficulty_sonar_config
-
-    return difficulty_sonar_config(getattr(args, "difficulty", "easy"), physics=args.physics, range_mode=args.range_mode,
-                                   **_physics_version(args))
+def _sonar_config(args, preset, **changes):
+    """The ``--difficulty`` preset's sonar model with the sonar flags (and ``changes``) applied."""
+    return preset.sonar_config(physics=args.physics, range_mode=args.range_mode, **changes,
+                               **_physics_version(args, preset))
 
 
 def _add_scene_preset(p: argparse.ArgumentParser, default: str) -> None:
-    from sonarsim.world.scene import DIFFICULTY_PRESETS
+    from sonarsim.world.scene import DIFFICULTIES
 
-    p.add_argument("--difficulty", choices=sorted(DIFFICULTY_PRESETS), default=default,
+    p.add_argument("--difficulty", choices=sorted(DIFFICULTIES), default=default,
                    help="scene ranges and sonar model: physical is the physical model (specular targets, resting "
                         "poses, seabed types, pass motion, sonar-equation noise)")
 
@@ -107,7 +105,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--palette", choices=("gray", "gold"), default="gold", help="colours")
     g.add_argument("--scale", type=int, default=1, choices=(1, 2, 3, 4), help="pixels per image pixel")
     _add_sonar_options(g)
-    _add_scene_preset(g, "physical")
+    _add_scene_preset(g, DEFAULT_DIFFICULTY)
 
     from sonarsim.cli.scenario import add_sensors_parser
 
@@ -128,7 +126,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _add_dataset_parser(sub, fmt) -> None:
     from sonarsim.dataset import DEFAULT_CLASS_WEIGHTS, IMAGE_DTYPES, MAX_VIEW_COUNT
-    from sonarsim.world.scene import DEFAULT_DIFFICULTY, DIFFICULTY_PRESETS
+    from sonarsim.world.scene import DEFAULT_DIFFICULTY, DIFFICULTIES
 
     d = sub.add_parser(
         "dataset",
@@ -160,7 +158,7 @@ def _add_dataset_parser(sub, fmt) -> None:
     ranges = d.add_argument_group(
         "randomisation ranges (the difficulty knobs; part of the store's identity)",
         "A preset sets every knob; a knob given on the command line replaces the preset's value.")
-    ranges.add_argument("--difficulty", choices=sorted(DIFFICULTY_PRESETS), default=DEFAULT_DIFFICULTY,
+    ranges.add_argument("--difficulty", choices=sorted(DIFFICULTIES), default=DEFAULT_DIFFICULTY,
                         help="calibrated: per-view noise levels, so that one view is ambiguous and six are not (graph "
                              "classifiers about 0.75 accurate with one view, 0.96 with six); easy: the first ranges, "
                              "on which assets/ was trained; physical: the physical model (specular targets, resting "
@@ -169,7 +167,7 @@ def _add_dataset_parser(sub, fmt) -> None:
         def show(value):
             return "off" if value is None else " ".join(f"{v:g}" for v in value) if pair else f"{value:g}"
 
-        presets = ", ".join(f"{name} {show(getattr(r, field))}" for name, r in sorted(DIFFICULTY_PRESETS.items()))
+        presets = ", ".join(f"{name} {show(getattr(p.scene, field))}" for name, p in sorted(DIFFICULTIES.items()))
         # dest: the SceneRanges field; SUPPRESS leaves it out of args unless given
         ranges.add_argument(flag, type=finite_float, nargs=2 if pair else None, default=argparse.SUPPRESS, dest=field,
                             metavar=("MIN", "MAX") if pair else "X", help=f"{help} (presets: {presets})")
@@ -191,7 +189,7 @@ def _add_dataset_parser(sub, fmt) -> None:
                                         "sand, rippled sand, mud, gravel with stones)"),
                                        ("--material-model", "material_model", MATERIAL_MODELS, "target materials: legacy or "
                                         "physical (steel, plastic, concrete, rock; diffuse and specular)")):
-        presets = ", ".join(f"{name} {getattr(r, field)}" for name, r in sorted(DIFFICULTY_PRESETS.items()))
+        presets = ", ".join(f"{name} {getattr(p.scene, field)}" for name, p in sorted(DIFFICULTIES.items()))
         ranges.add_argument(flag, choices=choices, default=argparse.SUPPRESS, dest=field, help=f"{what} (presets: {presets})")
     d.add_argument("--batch", type=positive_int, default=None, metavar="B", help="targets per launch and per Ray task (None: 256 on cuda, 16 on cpu)")
     d.add_argument("--workers", type=positive_int, default=None, metavar="W",
@@ -222,7 +220,7 @@ def _add_verify_parser(sub, fmt) -> None:
 def cmd_render(args) -> int:
     import dataclasses
 
-    from sonarsim.world.scene import DIFFICULTY_PRESETS, sample_scene, with_explicit
+    from sonarsim.world.scene import difficulty_preset, sample_scene, with_explicit
     from sonarsim.oid.view import check_output_path, render_views
 
     if args.scenario is not None:
@@ -231,10 +229,11 @@ def cmd_render(args) -> int:
         return render_scenario(args)
     out = Path(args.out) if args.out is not None else Path(f"{args.target}_theta{args.theta:g}.png")
     check_output_path(out)
-    config = _sonar_config(args)
+    preset = difficulty_preset(args.difficulty)
+    config = _sonar_config(args, preset)
     rng = np.random.default_rng(args.seed)
     yaw_rad = None if args.yaw is None else math.radians(args.yaw)
-    ranges = DIFFICULTY_PRESETS[args.difficulty]
+    ranges = preset.scene
     if args.seabed is not None:
         from sonarsim.core.errors import ConfigError
 
@@ -269,10 +268,11 @@ def cmd_gallery(args) -> int:
 
         raise ConfigError(f"gallery output must be a .png (got {out})")
     device = resolve_device(args.device)
-    from sonarsim.world.scene import DIFFICULTY_PRESETS
+    from sonarsim.world.scene import difficulty_preset
 
-    render_gallery(out, config=_sonar_config(args), seed=args.seed, device=device, palette=args.palette, scale=args.scale,
-                   ranges=DIFFICULTY_PRESETS[args.difficulty])
+    preset = difficulty_preset(args.difficulty)
+    render_gallery(out, config=_sonar_config(args, preset), seed=args.seed, device=device, palette=args.palette,
+                   scale=args.scale, ranges=preset.scene)
     print(out)
     return 0
 
@@ -284,22 +284,21 @@ def dataset_config_from_args(args):
 
     from sonarsim.dataset import DatasetConfig
     from sonarsim.core.errors import ConfigError
-    from sonarsim.world.scene import DIFFICULTY_PRESETS, SceneRanges, difficulty_sonar_config
+    from sonarsim.world.scene import SceneRanges, difficulty_preset
 
     total = sum(args.class_weights)  # each is finite (argparse); their sum may still overflow
     if min(args.class_weights) < 0 or not 0 < total < math.inf:
         raise ConfigError(f"--class-weights must be >= 0 with a finite sum > 0 (got {' '.join(map(str, args.class_weights))}); "
                           "they are relative, e.g. 1 1 1 1 4")
     given = {f.name: getattr(args, f.name) for f in dataclasses.fields(SceneRanges) if hasattr(args, f.name)}
-    scene = dataclasses.replace(DIFFICULTY_PRESETS[args.difficulty], **given)
+    preset = difficulty_preset(args.difficulty)
+    scene = dataclasses.replace(preset.scene, **given)
     if args.noise_level is not None and scene.view_noise_level is not None:
         raise ConfigError("--noise-level sets one level for every view, but these ranges draw each view's (--view-noise); "
                           "use --difficulty easy with --noise-level, or --view-noise MIN MAX")
     noise = {} if args.noise_level is None else {"noise_level": args.noise_level}
     # the preset's sonar model (legacy, or SonarConfig.physical() for the physical preset)
-    sonar = difficulty_sonar_config(args.difficulty, physics=args.physics, range_mode=args.range_mode,
-                                    rays_per_bin=args.rays_per_bin, along_track_rays=args.along_track_rays, **noise,
-                                    **_physics_version(args))
+    sonar = _sonar_config(args, preset, rays_per_bin=args.rays_per_bin, along_track_rays=args.along_track_rays, **noise)
     if getattr(args, "scenario", None):
         from sonarsim.cli.scenario import dataset_base_from_scenario
 

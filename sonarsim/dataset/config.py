@@ -12,7 +12,7 @@ import numpy as np
 
 from sonarsim.physics.config import Materials, SonarConfig
 from sonarsim.core.errors import ConfigError
-from sonarsim.world.scene import DEFAULT_DIFFICULTY, DIFFICULTY_PRESETS, SceneRanges, difficulty_sonar_config
+from sonarsim.world.scene import DEFAULT_DIFFICULTY, DIFFICULTIES, SceneRanges
 from sonarsim.core.storable import float16_refusal
 from sonarsim.world.targets import CLASS_NAMES
 from sonarsim.world.terrain import TERRAIN_KINDS
@@ -47,13 +47,13 @@ class DatasetConfig:
     """Storage type of ``images``: 'float16' (half the size) or 'float32'."""
     terrain: str = "perlin"
     """Seabed relief of every scene: 'perlin' or 'flat'."""
-    sonar: SonarConfig = field(default_factory=lambda: difficulty_sonar_config(DEFAULT_DIFFICULTY))
+    sonar: SonarConfig = field(default_factory=lambda: DIFFICULTIES[DEFAULT_DIFFICULTY].sonar_config())
     """Sonar, pass and image settings; default: the default preset's sonar model (legacy for the
     calibrated preset, ``SonarConfig.physical()`` for the physical one), so that the default config
     is one preset whole."""
-    scene: SceneRanges = field(default_factory=lambda: DIFFICULTY_PRESETS[DEFAULT_DIFFICULTY])
+    scene: SceneRanges = field(default_factory=lambda: DIFFICULTIES[DEFAULT_DIFFICULTY].scene)
     """Randomisation ranges of the scenes and views (the difficulty knobs); default: the default
-    preset's (``scene.DEFAULT_DIFFICULTY`` in ``scene.DIFFICULTY_PRESETS``)."""
+    preset's (``scene.DEFAULT_DIFFICULTY`` in ``scene.DIFFICULTIES``)."""
 
     def __post_init__(self) -> None:
         def is_int(value) -> bool:

@@ -52,10 +52,10 @@ _FLAGS = {
 
 def _preset_name(scene) -> str | None:
     """The ``--difficulty`` preset whose ranges are exactly ``scene`` (a JSON dict), or None."""
-    from sonarsim.world.scene import DIFFICULTY_PRESETS
+    from sonarsim.world.scene import DIFFICULTIES
 
-    for name, preset in DIFFICULTY_PRESETS.items():
-        if _json(preset.to_dict()) == scene:
+    for name, preset in DIFFICULTIES.items():
+        if _json(preset.scene.to_dict()) == scene:
             return name
     return None
 

@@ -137,52 +137,73 @@ class SceneRanges:
     def describe(self) -> str:
         """One line for logs: the preset these ranges are, or the settings that differ from the
         easy preset (``SceneRanges()``)."""
-        for name, preset in DIFFICULTY_PRESETS.items():
-            if self == preset:
+        for name, preset in DIFFICULTIES.items():
+            if self == preset.scene:
                 return f"{name} preset"
         defaults = SceneRanges().to_dict()
         return ", ".join(f"{k} {v}" for k, v in self.to_dict().items() if v != defaults.get(k))
 
 
-DIFFICULTY_PRESETS: dict[str, SceneRanges] = {
-    # The first ranges (SceneRanges()'s defaults, on which assets/ was trained): one view already
-    # tells the class at 0.89 to 0.95 (benchmarks/results/difficulty_gpu.md).
-    "easy": SceneRanges(),
+@dataclass(frozen=True)
+class DifficultyPreset:
+    """One difficulty: the ranges its scenes are drawn from and the sonar model they are rendered with.
+
+    Example::
+
+        preset = DIFFICULTIES["physical"]
+        config = DatasetConfig(sonar=preset.sonar_config(rays_per_bin=4), scene=preset.scene)
+    """
+
+    name: str
+    """The preset's name (``difficulty``), a key of ``DIFFICULTIES``."""
+    scene: SceneRanges
+    """The randomisation ranges of its scenes (sizes, poses, burial, seabed, materials)."""
+    sonar: SonarConfig
+    """Its sonar model at the model's defaults: ``SonarConfig()`` (legacy) or ``SonarConfig.physical()``."""
+
+    def sonar_config(self, **changes) -> SonarConfig:
+        """The preset's sonar model with ``changes`` (``SonarConfig`` fields) replaced."""
+        return dataclasses.replace(self.sonar, **changes) if changes else self.sonar
+
+
+DIFFICULTIES: dict[str, DifficultyPreset] = {
+    # The first ranges (SceneRanges()'s defaults, on which assets/ was first trained), legacy sonar
+    # (benchmarks/results/difficulty_gpu.md).
+    "easy": DifficultyPreset("easy", SceneRanges(), SonarConfig()),
     # Chosen by training SV and GMVATR + AVG on candidate stores (benchmarks/difficulty_sweep.py,
     # candidate light-snr-10): the ranges widened a little, and every view's noise level drawn
-    # log-uniformly over 3.4 decades, so that about 30% of the passes bury the highlight in
-    # noise while most of a target's six are clear. At full size the graph classifiers score 0.74
-    # to 0.76 with one view and 0.96 with six, SV 0.84 and 0.96 (results/difficulty-calibrated/;
-    # the 4,000-target sweep: benchmarks/results/difficulty_sweep_gpu.md).
-    "calibrated": SceneRanges(size_spread=1.15, tilt_scale=1.5, burial_fraction=(0.0, 0.48), terrain_amplitude_scale=1.5,
-                              mu_jitter=(0.45, 1.6), view_noise_level=(0.004, 10.0)),
+    # log-uniformly over 3.4 decades, so that a share of the passes bury the highlight in noise while
+    # most of a target's six are clear (results/difficulty-calibrated/; the 4,000-target sweep:
+    # benchmarks/results/difficulty_sweep_gpu.md). Legacy sonar.
+    "calibrated": DifficultyPreset(
+        "calibrated",
+        SceneRanges(size_spread=1.15, tilt_scale=1.5, burial_fraction=(0.0, 0.48), terrain_amplitude_scale=1.5,
+                    mu_jitter=(0.45, 1.6), view_noise_level=(0.004, 10.0)),
+        SonarConfig()),
     # The physical model's scenes: 3-D resting poses, seabed types with ripples and stones, a
-    # material per target; no per-view noise lottery (the sonar equation sets the noise). Rendered
-    # with ``difficulty_sonar_config('physical')`` (SonarConfig.physical()).
-    "physical": SceneRanges(size_spread=1.15, burial_fraction=(0.0, 0.3), mu_jitter=(0.7, 1.4),
-                            pose_model="resting", seabed_model="types", material_model="physical"),
+    # material per target; no per-view noise lottery (the sonar equation sets the noise), rendered
+    # with SonarConfig.physical().
+    "physical": DifficultyPreset(
+        "physical",
+        SceneRanges(size_spread=1.15, burial_fraction=(0.0, 0.3), mu_jitter=(0.7, 1.4),
+                    pose_model="resting", seabed_model="types", material_model="physical"),
+        SonarConfig.physical()),
 }
-"""Named randomisation ranges (``sonarsim dataset --difficulty NAME``)."""
-DIFFICULTY_PHYSICS = {"easy": "legacy", "calibrated": "legacy", "physical": "physical"}
-"""The sonar model each preset is rendered with (``difficulty_sonar_config``)."""
+"""The named difficulties (``difficulty``; ``sonarsim dataset --difficulty NAME``)."""
 DEFAULT_DIFFICULTY = "physical"
-"""The preset of ``DatasetConfig``'s and ``sonarsim dataset``'s default ranges (and, through
-``difficulty_sonar_config``, sonar model). Chosen on the validation split of a full 8,000 x 6 store
-with GMVATR + AVG trained on one H200 under physics version 'physical' (results/physics-gpu): one view
-0.867, six views 0.993, the shadow/seabed contrast at least 6 dB in every view, no per-view noise
-lottery. ``calibrated`` reached 0.76 and 0.87 to 0.90 only through that lottery
-(results/difficulty-calibrated). Version 'physical-2' (``SonarConfig.physical()`` now) is measured by
-``scripts/physics_study.sh`` (docs/physics.md)."""
+"""The difficulty of ``DatasetConfig``'s and ``sonarsim dataset``'s defaults: scene ranges and sonar
+model. Chosen on the validation split of a full 8,000 x 6 store with GMVATR + AVG (results/physics-gpu):
+the shadow/seabed contrast an operator sees, and no per-view noise lottery, which was all that made
+``calibrated`` hard (results/difficulty-calibrated). Version 'physical-2' (``SonarConfig.physical()``
+now) is measured by ``scripts/physics_study.sh`` (docs/physics.md)."""
 
 
-def difficulty_sonar_config(name: str, **changes) -> SonarConfig:
-    """The sonar config a difficulty preset is rendered with: ``SonarConfig.physical()`` for the
-    physical preset, ``SonarConfig()`` (legacy) for the others; ``changes`` replace fields."""
-    if name not in DIFFICULTY_PRESETS:
-        raise ConfigError(f"--difficulty must be one of {', '.join(sorted(DIFFICULTY_PRESETS))} (got {name!r})")
-    if DIFFICULTY_PHYSICS.get(name, "legacy") == "physical":
-        return SonarConfig.physical(**changes)
-    return SonarConfig(**changes)
+def difficulty_preset(name: str) -> DifficultyPreset:
+    """The preset named ``name``; a ``ConfigError`` naming ``difficulty`` for any other name."""
+    preset = DIFFICULTIES.get(name)
+    if preset is None:
+        raise ConfigError(f"difficulty must be one of {', '.join(sorted(DIFFICULTIES))} (got {name!r})")
+    return preset
 
 
 @dataclass(frozen=True)
