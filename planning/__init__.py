@@ -25,7 +25,7 @@ from planning.config import PRESETS, LegMetric, LinePlacement, Side, SurveyConfi
 from planning.dubins import (
     WORDS, DubinsPath, Pose, feasible_paths, shortest_length_m, shortest_path, straight_path, word_path,
 )
-from planning.errors import ConfigError, LayoutError, PlanningError, PolicyError
+from planning.errors import LayoutError, PlanningError, PolicyError
 from planning.evaluate import EvaluationResult, evaluate, lawnmower_summary, random_layout, survey_metrics
 from planning.lawnmower import LawnmowerPlan, SurveyLeg, Swath, coverage_fraction, line_positions_m, plan_lawnmower
 from planning.metrics import (
@@ -41,7 +41,7 @@ from planning.policies import (
 __all__ = [
     # config and errors
     "SurveyConfig", "PRESETS", "describe_presets", "LinePlacement", "Side", "LegMetric",
-    "PlanningError", "ConfigError", "LayoutError", "PolicyError",
+    "PlanningError", "LayoutError", "PolicyError",
     # geometry
     "Pose", "WORDS", "DubinsPath", "shortest_path", "shortest_length_m", "word_path",
     "feasible_paths", "straight_path",

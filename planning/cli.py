@@ -31,7 +31,8 @@ from sonarsim.core.atomic import check_output_path, written_together
 from sonarsim.core.errors import run_command
 
 from planning.config import PRESETS, SurveyConfig, describe_presets
-from planning.errors import ConfigError, LayoutError
+from planning.errors import LayoutError
+from sonarsim.core.errors import ConfigError
 from planning.evaluate import evaluate
 from planning.evaluation.survey_record import result_record, write_json
 from planning.limits import check_live_rendering, check_survey_size

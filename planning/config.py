@@ -44,7 +44,7 @@ import math
 from dataclasses import dataclass
 from typing import Any, Callable
 
-from planning.errors import ConfigError
+from sonarsim.core.errors import ConfigError
 
 
 class LinePlacement(enum.StrEnum):

@@ -20,7 +20,7 @@ from tqdm import tqdm
 from planning.survey import simulate_survey, validate_layout
 from planning.survey_model import Strategy, SurveyResult
 from planning.config import SurveyConfig
-from planning.errors import ConfigError
+from sonarsim.core.errors import ConfigError
 from planning.lawnmower import LawnmowerPlan, coverage_fraction, plan_lawnmower
 from planning.metrics import (
     accuracy, average_views, classification_efficiency, coverage_rate_km2_per_h, mean_sd, per_target_time_h, recall,

@@ -13,7 +13,7 @@ from sonarsim.core.limits import (
 )
 
 from planning.config import SurveyConfig
-from planning.errors import ConfigError
+from sonarsim.core.errors import ConfigError
 
 __all__ = ["check_live_rendering", "check_survey_size", "survey_estimate"]
 

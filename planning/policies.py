@@ -29,7 +29,9 @@ from learn.view_policies import (
     ViewPolicy,
 )
 
-from planning.errors import ConfigError, PolicyError
+from planning.errors import PolicyError
+
+from sonarsim.core.errors import ConfigError
 
 __all__ = ["POLICY_NAMES", "Exhaustive", "FirstK", "IMVPPolicy", "MatchedRandomK", "RandomK", "SinglePass",
            "VQFPolicy", "ViewContext", "ViewPolicy", "make_policy", "make_view_policy", "rand2_policy"]

@@ -4,7 +4,9 @@ import dataclasses
 
 import pytest
 
-from planning import PRESETS, ConfigError, FirstK, LinePlacement, RandomK, SurveyConfig, describe_presets, make_policy
+from sonarsim import ConfigError
+
+from planning import PRESETS, FirstK, LinePlacement, RandomK, SurveyConfig, describe_presets, make_policy
 
 
 def test_presets_hold_the_documented_values():

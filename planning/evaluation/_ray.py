@@ -16,7 +16,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from planning.errors import ConfigError
+from sonarsim.core.errors import ConfigError
 
 ACTOR_RESTARTS = 2
 """Times a worker that died is started again (its shard is then run again)."""

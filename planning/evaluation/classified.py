@@ -41,7 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from planning.errors import ConfigError
+from sonarsim.core.errors import ConfigError
 from planning.survey_model import SurveyResult
 from planning.evaluation.tables import Method
 

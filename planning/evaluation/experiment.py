@@ -46,7 +46,7 @@ from sonarsim.core.errors import OutputError
 from sonarsim.core.provenance import provenance_record
 
 from planning.config import SurveyConfig
-from planning.errors import ConfigError
+from sonarsim.core.errors import ConfigError
 from planning.evaluate import lawnmower_summary, random_layout, survey_metrics
 from planning.lawnmower import plan_lawnmower
 from planning.metrics import mean_sd, summarize

@@ -39,7 +39,7 @@ import numpy as np
 import torch
 
 from planning.config import SurveyConfig
-from planning.errors import ConfigError
+from sonarsim.core.errors import ConfigError
 from planning.evaluation.assets import Assets
 from planning.evaluation.classified import Item, SurveyTargets, ViewBank, model_probs
 
@@ -63,14 +63,13 @@ LIVE_NOTES: tuple[str, ...] = (
 def _dataset_config(assets: Assets):
     """The sonarsim dataset config the classifiers were trained on, and where it came from."""
     from sonarsim.dataset import DatasetConfig
-    from sonarsim.core.errors import ConfigError as SonarConfigError
 
     for kind, sidecar in assets.classifier_sidecars.items():
         config = (sidecar.get("dataset") or {}).get("config")
         if isinstance(config, dict):
             try:
                 return DatasetConfig.from_dict(config), f"the dataset config in the {kind} checkpoint's sidecar"
-            except (SonarConfigError, TypeError, ValueError):
+            except (ConfigError, TypeError, ValueError):
                 continue
     return DatasetConfig(), "sonarsim's defaults (the checkpoints record no sonarsim dataset config)"
 
@@ -91,7 +90,6 @@ class LiveBank(ViewBank):
     def __init__(self, assets: Assets, survey: SurveyConfig, options, *, device: str = "cpu",
                  prefetch_ring: bool = False) -> None:
         from sonarsim import CLASS_NAMES, SideScanRenderer
-        from sonarsim.core.errors import ConfigError as SonarConfigError
 
         dataset, source = _dataset_config(assets)
         changes = {name: value for name, value in (("image_size", options.image_size),
@@ -100,7 +98,7 @@ class LiveBank(ViewBank):
                    if value is not None}
         try:
             self.sonar = dataset.sonar.replace(**changes)
-        except SonarConfigError as error:
+        except ConfigError as error:
             raise ConfigError(f"live sonar: {error}") from None
         self.dataset = dataset
         self.sonar_source = source + (f", with {changes}" if changes else "")

@@ -126,7 +126,7 @@ def swath_plan_command(args) -> int:
     from sonarsim.core.atomic import check_output_path
     from sonarsim.core.errors import ProjectError
 
-    from planning.errors import ConfigError
+    from sonarsim.core.errors import ConfigError
 
     if args.target_count is not None and args.target_count < 0:
         raise ConfigError(f"--target-count must be >= 0 (got {args.target_count})")

@@ -30,7 +30,7 @@ from pathlib import Path
 from sonarsim.core.atomic import atomic_write_text
 from sonarsim.core.provenance import provenance_record
 
-from planning.errors import ConfigError
+from sonarsim.core.errors import ConfigError
 from planning.evaluate import EvaluationResult, lawnmower_summary
 from planning.survey_model import Strategy
 from planning.evaluation.tables import PAPER_TABLE_1

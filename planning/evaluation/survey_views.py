@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from planning.config import SurveyConfig
-from planning.errors import ConfigError
+from sonarsim.core.errors import ConfigError
 
 BANK_FORMAT = "planning.survey-views/1"
 RANGE_BIN_EDGES_M = tuple(float(v) for v in np.arange(0.0, 50.0 + 1e-9, 5.0))

@@ -48,7 +48,7 @@ from dataclasses import dataclass
 
 from learn.paper import PAPER_TABLE_II
 
-from planning.errors import ConfigError
+from sonarsim.core.errors import ConfigError
 
 RESULT_FORMAT = "planning.tables/1"
 """Format tag of the tables' ``evaluation.json``."""
