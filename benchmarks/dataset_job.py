@@ -96,7 +96,7 @@ def warm_up(config, device: str) -> float:
     """Seconds of a two-target job of ``config`` into a throwaway store: it compiles (or loads) the kernels."""
     from dataclasses import replace
 
-    from sonarsim.dataset import generate_dataset
+    from sonarsim import generate_dataset
 
     began = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="sonarsim-dataset-warm-up-") as folder:
@@ -132,7 +132,7 @@ def main(argv=None) -> int:
 
     wp.config.log_level = logging.WARNING
     from sonarsim.core.atomic import check_output_path
-    from sonarsim.dataset import DatasetConfig, generate_dataset
+    from sonarsim import DatasetConfig, generate_dataset
     from sonarsim.core.errors import ProjectError
     from sonarsim.world.scene import DEFAULT_DIFFICULTY, DIFFICULTIES
     from sonarsim.dataset.verify import verify_dataset

@@ -99,7 +99,7 @@ def read_store(name: str, store: Path) -> dict:
     from sonarsim.dataset.zarr_v3 import open_v3_group
 
     from sonarsim.cli import build_parser, dataset_config_from_args
-    from sonarsim.dataset import DatasetConfig
+    from sonarsim import DatasetConfig
 
     root = open_v3_group(store, mode="r")
     recorded = DatasetConfig.from_dict(dict(root.attrs["config"]))

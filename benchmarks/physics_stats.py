@@ -94,7 +94,7 @@ def spread_decomposition(snr: np.ndarray) -> dict:
 def store_statistics(path: Path, *, max_targets: int | None, seed: int) -> dict:
     from sonarsim.dataset.zarr_v3 import open_v3_group
 
-    from sonarsim.dataset import DatasetConfig
+    from sonarsim import DatasetConfig
 
     group = open_v3_group(path, mode="r")
     config = DatasetConfig.from_dict(dict(group.attrs["config"]))

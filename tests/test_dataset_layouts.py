@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from sonarsim import SonarConfig
-from sonarsim.dataset import DatasetConfig, StoreLayout, generate_dataset, store_size
+from sonarsim import DatasetConfig, generate_dataset
+from sonarsim.dataset import StoreLayout, store_size
 from sonarsim.dataset.verify import verify_dataset
 
 CHEAP = SonarConfig(rays_per_bin=1, along_track_rays=1)

@@ -7,7 +7,8 @@ import sys
 import time
 
 from sonarsim import SonarConfig
-from sonarsim.dataset import DatasetConfig, StoreLock, generate_dataset
+from sonarsim import DatasetConfig, generate_dataset
+from sonarsim.dataset import StoreLock
 from sonarsim.dataset.layout import read_attrs
 from sonarsim.world.scene import DIFFICULTIES
 

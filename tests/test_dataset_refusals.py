@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from sonarsim import DatasetError, SonarConfig
-from sonarsim.dataset import DatasetConfig, generate_dataset
+from sonarsim import DatasetConfig, generate_dataset
 from sonarsim.world.scene import DIFFICULTIES
 from sonarsim.dataset.verify import verify_dataset
 

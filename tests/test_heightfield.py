@@ -124,7 +124,7 @@ def test_a_store_records_its_terrain_query_and_verify_honours_it(tmp_path):
     runs say the BVH made it (as before the walk existed) is compared with a tolerance, and passes."""
     import zarr
 
-    from sonarsim.dataset import DatasetConfig, generate_dataset
+    from sonarsim import DatasetConfig, generate_dataset
     from sonarsim.core.device import run_arithmetic
     from sonarsim.dataset.verify import verify_dataset
 

@@ -21,7 +21,7 @@ SMALL_STORE_TARGETS = 12
 def small_store(tmp_path_factory, cpu_kernels) -> Path:
     """A real store (cheap rays) of 12 targets x 6 views, rendered on the CPU."""
     from sonarsim.physics.config import SonarConfig
-    from sonarsim.dataset import DatasetConfig, generate_dataset
+    from sonarsim import DatasetConfig, generate_dataset
 
     path = tmp_path_factory.mktemp("diagnose") / "store"
     config = DatasetConfig(target_count=SMALL_STORE_TARGETS, seed=5, sonar=DatasetConfig().sonar.replace(
@@ -34,7 +34,7 @@ def small_store(tmp_path_factory, cpu_kernels) -> Path:
 def _store_config(path: Path):
     import zarr
 
-    from sonarsim.dataset import DatasetConfig
+    from sonarsim import DatasetConfig
 
     group = zarr.open_group(str(path), mode="r")
     return group, DatasetConfig.from_dict(dict(group.attrs["config"]))
@@ -314,7 +314,7 @@ def test_diagnose_renders_in_batches_on_cuda(tmp_path):
     draw 0 byte for byte and writes its keys."""
     device = "cuda:0"
     from learn.cli import main
-    from sonarsim.dataset import DatasetConfig, generate_dataset
+    from sonarsim import DatasetConfig, generate_dataset
 
     store = tmp_path / "store"
     config = DatasetConfig(target_count=SMALL_STORE_TARGETS, seed=6, sonar=DatasetConfig().sonar.replace(

@@ -120,7 +120,7 @@ def test_sonarsim_store_with_a_missing_record_is_refused(tmp_path, cpu_kernels):
     is refused too: a target without its record was never finished."""
     from learn.data import open_store
     from sonarsim import SonarConfig
-    from sonarsim.dataset import DatasetConfig, generate_dataset
+    from sonarsim import DatasetConfig, generate_dataset
 
     config = DatasetConfig(target_count=4, view_count=1, seed=1, sonar=SonarConfig(rays_per_bin=1, along_track_rays=1))
     path = tmp_path / "ds"

@@ -109,7 +109,7 @@ def test_training_sidecar_carries_the_schema(monkeypatch, tmp_path):
 def test_dataset_run_record_carries_the_schema(monkeypatch, tmp_path):
     """A dataset store's run record holds the schema's keys beside the job's own."""
     from sonarsim import SonarConfig
-    from sonarsim.dataset import DatasetConfig, generate_dataset
+    from sonarsim import DatasetConfig, generate_dataset
     from sonarsim.dataset.layout import read_attrs
 
     monkeypatch.setenv("GIT_COMMIT", FAKE_COMMIT)

@@ -76,11 +76,11 @@ def test_survey_line_puts_each_highlight_where_the_file_put_the_target():
     """On a survey line past both targets (no vehicle motion), each target's highlight centroid lies
     within a few pings and bins of its position in the file: ping = distance along the line / ping
     spacing, bin = slant range / bin size, on the port side (the targets lie left of the heading)."""
-    from sonarsim.oid.scenario_render import survey
+    from sonarsim.survey.scenario import scenario_survey
     from sonarsim.survey.render import SwathRenderer
 
     scenario = _two_targets(lines=(((-10.0, -15.0), (25.0, -15.0)),))
-    spec, config = survey(scenario)
+    spec, config = scenario_survey(scenario)
     renderer = SwathRenderer(config, spec, device="cpu")
     labels = np.concatenate([block.labels[:, 0, :] for block in renderer.render_line(0)], axis=0)  # port
     start_x, line_y = spec.lines[0].start_xy_m
@@ -213,13 +213,13 @@ def test_render_scenario_writes_one_npz_stack_and_a_png_sheet(tmp_path):
 
 def test_plan_file_gives_the_survey_lines(tmp_path):
     """A trajectory's plan file supplies the survey lines, flown in order; the region covers lines and targets."""
-    from sonarsim.oid.scenario_render import survey
+    from sonarsim.survey.scenario import scenario_survey
 
     (tmp_path / "plan.json").write_text(json.dumps({"lines": [{"start_xy_m": [0, -20], "end_xy_m": [60, -20]},
                                                               {"start_xy_m": [60, 20], "end_xy_m": [0, 20]}]}))
     scenario = tmp_path / "small.toml"
     scenario.write_text(SMALL + 'plan = "plan.json"\n')
-    spec, config = survey(Scenario.from_toml(scenario))
+    spec, config = scenario_survey(Scenario.from_toml(scenario))
     assert [(line.start_xy_m, line.end_xy_m) for line in spec.lines] == [((0.0, -20.0), (60.0, -20.0)), ((60.0, 20.0), (0.0, 20.0))]
     assert spec.targets[0].x_m == 3.0 and spec.targets[0].y_m == 4.0
     x0, y0, x1, y1 = spec.region_m

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from sonarsim import CLASS_NAMES, SceneRanges, SonarConfig, sample_scene
-from sonarsim.dataset import DatasetConfig, check_identity, draw_target
+from sonarsim import DatasetConfig
+from sonarsim.dataset import check_identity, draw_target
 from sonarsim.core.errors import ConfigError, DatasetError
 from sonarsim.world.targets import BURIAL_FRACTION_RANGE, CLASS_SHAPES, spread_range, target_height_m
 

@@ -217,7 +217,7 @@ def test_every_store_is_opened_through_the_helper():
 @pytest.fixture(scope="module")
 def good_store(tmp_path_factory, cpu_kernels) -> Path:
     """A tiny dataset store (4 targets x 2 views, 2 targets per shard file)."""
-    from sonarsim.dataset import generate_dataset
+    from sonarsim import generate_dataset
 
     path = tmp_path_factory.mktemp("links") / "ds"
     generate_dataset(_dataset_config(), path, device="cpu", shard_targets=2)
@@ -226,7 +226,7 @@ def good_store(tmp_path_factory, cpu_kernels) -> Path:
 
 def _dataset_config():
     from sonarsim import SonarConfig
-    from sonarsim.dataset import DatasetConfig
+    from sonarsim import DatasetConfig
     from sonarsim.world.scene import DIFFICULTIES
 
     return DatasetConfig(target_count=4, view_count=2, seed=6, sonar=SonarConfig(rays_per_bin=1, along_track_rays=1),

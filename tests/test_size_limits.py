@@ -246,14 +246,14 @@ def _refuse_the_work(monkeypatch) -> None:
     import planning.evaluation.experiment
     import planning.evaluation.survey_plan
     import sonarsim.dataset._ray
-    import sonarsim.dataset
+    import sonarsim.dataset.generate
     import sonarsim.survey.spec
     import sonarsim.survey.store
 
     def started(*args, **kwargs):
         raise AssertionError("the job started: its size was not refused first")
 
-    for module, name in ((sonarsim.survey.store, "render_survey"), (sonarsim.dataset, "generate_dataset"),
+    for module, name in ((sonarsim.survey.store, "render_survey"), (sonarsim.dataset.generate, "generate_dataset"),
                          (sonarsim.dataset._ray, "import_ray"), (learn.train, "train"),
                          (learn.dqn, "train_dqn"), (learn.dqn_group, "train_dqn_group"), (learn.paired, "compare"), (learn.summary, "write_summary"),
                          (planning.cli, "evaluate"), (planning.evaluation.experiment, "run_tables"),

@@ -22,11 +22,10 @@ import pytest
 
 from sonarsim import CLASS_NAMES, DatasetError, SceneRanges, SonarConfig, sample_scene
 from sonarsim.world.scene import DIFFICULTIES
+from sonarsim import DatasetConfig, generate_dataset
 from sonarsim.dataset import (
-    DatasetConfig,
     StoreLayout,
     draw_target,
-    generate_dataset,
     read_records,
     speckle_seed,
     split_codes,

@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from sonarsim import SonarConfig
-from sonarsim.dataset import DatasetConfig, generate_dataset, store_key, target_record
+from sonarsim import DatasetConfig, generate_dataset
+from sonarsim.dataset import store_key, target_record
 from sonarsim.dataset.integrity import split_unit_file
 from sonarsim.dataset.layout import StoreLayout
 from sonarsim.dataset.verify import verify_dataset

@@ -24,7 +24,8 @@ import numpy as np
 import pytest
 
 from sonarsim import DatasetError, SonarConfig
-from sonarsim.dataset import DatasetConfig, StoreLayout, generate_dataset
+from sonarsim import DatasetConfig, generate_dataset
+from sonarsim.dataset import StoreLayout
 from sonarsim.core.errors import ConfigError
 from sonarsim.world.scene import DIFFICULTIES
 from test_sonarsim_dataset import assert_same_store, error_lines, run_cli

@@ -331,3 +331,177 @@ def test_no_module_over_600_lines():
 def test_no_function_over_80_lines():
     """Every function outside tests/ stays at or under 80 lines."""
     assert [line for path in _code_files() for line in _long_functions(path)] == []
+
+
+# ----- sonarsim and planning: layers, cycles with every import, the declared API -----------------
+
+#: sonarsim's layers, lowest first: a module may import its own layer and those below it, never one
+#: above (docs/architecture.md). The package root is the lazy public facade: at load it imports
+#: ``sonarsim.core`` alone, and each name it hands out counts as an import of the name's home.
+SONARSIM_LAYERS = (
+    ("core", ("sonarsim", "sonarsim.core")),
+    ("physics", ("sonarsim.physics",)),
+    ("world", ("sonarsim.world",)),
+    ("oid", ("sonarsim.oid",)),
+    ("dataset", ("sonarsim.dataset",)),
+    ("survey", ("sonarsim.survey",)),
+    ("real", ("sonarsim.real",)),
+    ("diff", ("sonarsim.diff",)),
+    ("cli", ("sonarsim.cli", "sonarsim.__main__")),
+)
+#: planning's layers, lowest first: planning proper, the evaluation harness on top of it, the CLI.
+PLANNING_LAYERS = (
+    ("proper", ("planning",)),
+    ("evaluation", ("planning.evaluation",)),
+    ("cli", ("planning.cli", "planning.__main__")),
+)
+SIM_PACKAGES = ("sonarsim", "planning")
+#: The packages that declare a public API (``__all__``); ``planning.evaluation``'s modules are its API.
+API_PACKAGES = ("sonarsim", "sonarsim.dataset", "planning")
+
+
+def _layer_of(name: str, layers) -> int:
+    """Index of the layer holding module ``name`` (its longest matching prefix)."""
+    best, best_len = None, -1
+    for index, (_, prefixes) in enumerate(layers):
+        for prefix in prefixes:
+            if (name == prefix or name.startswith(prefix + ".")) and len(prefix) > best_len:
+                best, best_len = index, len(prefix)
+    assert best is not None, f"{name} is in no layer"
+    return best
+
+
+def _our_imports_in(tree: ast.AST, importer: str) -> frozenset[str]:
+    """Our modules that the import statements of ``tree`` (the source of ``importer``) load, every
+    statement counted: at module level, deferred into a function, or under ``if TYPE_CHECKING:``."""
+    ours = set()
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.Import, ast.ImportFrom)):
+            for target in _targets(importer, node):
+                if target.split(".")[0] in PACKAGES:
+                    while target not in _modules():
+                        target = target.rsplit(".", 1)[0]
+                    if target != importer:
+                        ours.add(target)
+    return frozenset(ours)
+
+
+@lru_cache(maxsize=None)
+def _imports_every_kind(name: str) -> frozenset[str]:
+    """Our modules that ``name`` imports by any statement (see ``_our_imports_in``)."""
+    return _our_imports_in(ast.parse(_modules()[name].read_text()), name)
+
+
+def test_every_module_of_sonarsim_and_planning_sits_in_one_declared_layer():
+    """The layer tables cover every module (a new folder must be given its place), and each layer
+    folder's ``__init__`` says in its docstring what lives there."""
+    for package, layers in (("sonarsim", SONARSIM_LAYERS), ("planning", PLANNING_LAYERS)):
+        for name in _modules():
+            if name.split(".")[0] == package:
+                _layer_of(name, layers)
+        for _, prefixes in layers:
+            for prefix in prefixes:
+                if prefix in _modules() and _is_package(prefix):
+                    doc = ast.get_docstring(ast.parse(_modules()[prefix].read_text()))
+                    assert doc and len(doc.split()) >= 12, f"{prefix}/__init__.py needs its one-paragraph docstring"
+
+
+@pytest.mark.parametrize(("package", "layers"), [pytest.param("sonarsim", SONARSIM_LAYERS, id="sonarsim"),
+                                                 pytest.param("planning", PLANNING_LAYERS, id="planning")])
+def test_no_upward_import_between_layers(package, layers):
+    """No module imports a layer above its own, by any import (deferred and type-only ones too)."""
+    wrong = []
+    for name in _modules():
+        if name.split(".")[0] != package:
+            continue
+        for target in _imports_every_kind(name):
+            if target.split(".")[0] == package and _layer_of(target, layers) > _layer_of(name, layers):
+                wrong.append(f"{name} ({layers[_layer_of(name, layers)][0]}) -> {target} "
+                             f"({layers[_layer_of(target, layers)][0]})")
+    assert wrong == []
+
+
+def test_upward_import_check_sees_deferred_and_type_only_imports():
+    """The layer and cycle checks read imports inside functions and under TYPE_CHECKING, which the
+    load-time graph leaves out: they are not blind to the imports a module defers."""
+    code = ("from typing import TYPE_CHECKING\n"
+            "if TYPE_CHECKING:\n    from sonarsim.cli import build_parser\n"
+            "def f():\n    from sonarsim.survey import store\n")
+    found = _our_imports_in(ast.parse(code), "sonarsim.core.errors")
+    assert found == {"sonarsim.cli", "sonarsim.survey.store"}
+    # a real deferred import: the CLI loads the swath subcommand inside build_parser
+    assert "sonarsim.cli.swath" in _imports_every_kind("sonarsim.cli")
+
+
+def test_no_import_cycle_in_sonarsim_or_planning_counting_every_import():
+    """No two modules of sonarsim and planning depend on each other through any chain of imports,
+    deferred and type-only ones included."""
+    names = [n for n in _modules() if n.split(".")[0] in SIM_PACKAGES]
+    graph = {n: sorted(t for t in _imports_every_kind(n) if t.split(".")[0] in SIM_PACKAGES) for n in names}
+    index, low, stack, on_stack, found = {}, {}, [], set(), []
+
+    def visit(node: str) -> None:
+        index[node] = low[node] = len(index)
+        stack.append(node)
+        on_stack.add(node)
+        for succ in graph[node]:
+            if succ not in index:
+                visit(succ)
+                low[node] = min(low[node], low[succ])
+            elif succ in on_stack:
+                low[node] = min(low[node], index[succ])
+        if low[node] == index[node]:
+            component = []
+            while (member := stack.pop()) != node:
+                on_stack.discard(member)
+                component.append(member)
+            on_stack.discard(node)
+            if component:
+                found.append(sorted([node, *component]))
+
+    for name in sorted(graph):
+        if name not in index:
+            visit(name)
+    assert found == []
+
+
+@pytest.mark.parametrize("package", API_PACKAGES)
+def test_declared_api_is_importable_with_one_path_per_name(package):
+    """Every name a package's ``__all__`` declares imports from it; a name is declared by one
+    package only (one import path per name); no declared name is a private module's."""
+    module = importlib.import_module(package)
+    declared = list(module.__all__)
+    assert len(declared) == len(set(declared))
+    missing = [name for name in declared if not hasattr(module, name)]
+    assert missing == []
+    for name in declared:
+        home = getattr(getattr(module, name), "__module__", None) or ""
+        assert not any(part.startswith("_") and part != "__init__" for part in home.split(".")[1:]), (name, home)
+
+
+def test_one_import_path_per_public_name():
+    """No name is declared by two of the packages' ``__all__`` (sonarsim, sonarsim.dataset,
+    planning): the one ConfigError is ``sonarsim.ConfigError``."""
+    seen: dict[str, str] = {}
+    twice = []
+    for package in API_PACKAGES:
+        for name in importlib.import_module(package).__all__:
+            if name in seen and name != "__version__":
+                twice.append(f"{name}: {seen[name]} and {package}")
+            seen.setdefault(name, package)
+    assert twice == []
+    import planning
+
+    assert not hasattr(planning, "ConfigError") or planning.ConfigError is importlib.import_module("sonarsim").ConfigError
+
+
+def test_sonarsim_and_planning_use_absolute_imports():
+    """Modules of sonarsim and planning import our modules by their full path (no relative import),
+    so a module reads the same wherever it sits and a moved module's imports mean what they say."""
+    relative = []
+    for name, path in _modules().items():
+        if name.split(".")[0] in SIM_PACKAGES:
+            tree = ast.parse(path.read_text())
+            relative += [f"{name}:{node.lineno}" for node in ast.walk(tree)
+                         if isinstance(node, ast.ImportFrom) and node.level > 0]
+    assert relative == []

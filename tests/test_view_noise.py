@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from sonarsim import SceneRanges, SideScanRenderer, SonarConfig, draw_view_noise_levels, verify_dataset
-from sonarsim.dataset import DatasetConfig, check_identity, draw_target, generate_dataset, render_draws
+from sonarsim import DatasetConfig, generate_dataset
+from sonarsim.dataset import check_identity, draw_target, render_draws
 from sonarsim.core.errors import ConfigError, DatasetError
 
 CHEAP_SONAR = SonarConfig(rays_per_bin=1, along_track_rays=1)

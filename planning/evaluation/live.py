@@ -62,7 +62,7 @@ LIVE_NOTES: tuple[str, ...] = (
 
 def _dataset_config(assets: Assets):
     """The sonarsim dataset config the classifiers were trained on, and where it came from."""
-    from sonarsim.dataset import DatasetConfig
+    from sonarsim import DatasetConfig
 
     for kind, sidecar in assets.classifier_sidecars.items():
         config = (sidecar.get("dataset") or {}).get("config")

@@ -282,7 +282,7 @@ def dataset_config_from_args(args):
     the ``--difficulty`` preset's ranges, with each knob given on the command line in its place."""
     import dataclasses
 
-    from sonarsim.dataset import DatasetConfig
+    from sonarsim.dataset.config import DatasetConfig
     from sonarsim.core.errors import ConfigError
     from sonarsim.world.scene import SceneRanges, difficulty_preset
 
@@ -316,7 +316,7 @@ def dataset_config_from_args(args):
 
 
 def cmd_dataset(args) -> int:
-    from sonarsim.dataset import generate_dataset
+    from sonarsim.dataset.generate import generate_dataset
 
     config = dataset_config_from_args(args)
     use_ray = args.ray is not None or (args.workers or 1) > 1

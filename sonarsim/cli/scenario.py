@@ -76,7 +76,7 @@ def render_scenario(args) -> int:
 
 def swath_from_scenario(args):
     """(SurveySpec, SwathConfig) of ``swath --scenario FILE``; flags that describe the survey are refused."""
-    from sonarsim.oid.scenario_render import survey
+    from sonarsim.survey.scenario import scenario_survey
 
     given = [f"--{name.replace('_', '-')}" for name in ("line", "plan", "region", "targets", "seed", "range_m", "altitude_m",
                                                        "speed_mps") if getattr(args, name, None) is not None]
@@ -91,7 +91,7 @@ def swath_from_scenario(args):
         from sonarsim.survey.spec import VehicleMotion
 
         changes["motion"] = VehicleMotion.still()
-    return survey(scenario, **changes)
+    return scenario_survey(scenario, **changes)
 
 
 def dataset_base_from_scenario(path: str, sonar, scene):

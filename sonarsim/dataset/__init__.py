@@ -59,7 +59,6 @@ _EXPORTS = {
     "MAX_VIEW_COUNT": "config",
     "SPLIT_NAMES": "config",
     "SPLIT_PERCENT": "config",
-    "DatasetConfig": "config",
     "TargetDraw": "seeds",
     "draw_target": "seeds",
     "metadata_arrays": "seeds",
@@ -90,7 +89,6 @@ _EXPORTS = {
     "render_draws": "writer",
     "render_shard": "writer",
     "DatasetSummary": "generate",
-    "generate_dataset": "generate",
 }
 
 __all__ = sorted(_EXPORTS)
