@@ -40,6 +40,12 @@ from planning.policies import POLICY_NAMES, make_policy
 from planning.survey_model import Strategy
 
 
+#: The flag that sets each config field an error may name: the library speaks in fields (the
+#: evaluation's ``TablesConfig``, ``make_policy``'s ``k``), ``run_command`` writes them as these flags.
+FIELD_FLAGS = {"surveys": "--surveys", "seeds": "--seeds", "views": "--views", "workers": "--workers",
+               "gpus_per_worker": "--gpus-per-worker", "k": "--k"}
+
+
 class _Parser(argparse.ArgumentParser):
     """Reports usage errors as one line, like every other user mistake."""
 
@@ -174,7 +180,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     one ``error:`` line and 2 for a user mistake or a failed environment, 130 on Ctrl-C)."""
     args = build_parser().parse_args(argv)
     args.command_line = list(sys.argv[1:] if argv is None else argv)
-    return run_command(_run, args)
+    return run_command(_run, args, flags=FIELD_FLAGS)
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -194,6 +200,8 @@ def _run(args: argparse.Namespace) -> int:
 
             return survey_views_command(args)
         return _survey(args, command_line)
+    except ConfigError:
+        raise  # already one line, naming its fields (run_command writes them as flags)
     except ValueError as error:  # numpy-level refusals of planning proper are user mistakes here
         raise ConfigError(str(error)) from None
 

@@ -60,13 +60,13 @@ def make_policy(name: str, k: int | None = None) -> ViewPolicy:
     if name not in factories:
         raise ConfigError(f"unknown policy {name!r}: choose one of {', '.join(POLICY_NAMES)}")
     if k is not None and name in ("single-pass", "exhaustive"):
-        raise ConfigError(f"--k applies to first-k and random-k only (got k = {k} for {name})")
+        raise ConfigError(f"k applies to first-k and random-k only (got {k} for {name})", fields=("k",))
     return factories[name]()
 
 
 def _required_k(k: int | None) -> int:
     if k is None:
-        raise ConfigError("policy first-k needs k: pass --k N with 1 <= N <= K")
+        raise ConfigError("policy first-k needs k (views per target, 1 to K)", fields=("k",))
     return k
 
 

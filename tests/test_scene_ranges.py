@@ -98,25 +98,46 @@ def test_tilt_burial_relief_and_mu():
 @pytest.mark.parametrize(
     "kwargs, words",
     [
-        ({"size_spread": 0.0}, "--size-spread must be > 0"),
+        ({"size_spread": 0.0}, "size_spread must be > 0"),
         ({"size_spread": 5.0}, "use less than 1.857"),
         ({"size_spread": 1.9}, "use less than 1.857"),  # the rock's height is the tightest range
-        ({"burial_fraction": (0.1, 0.2, 0.3)}, "--burial takes MIN MAX"),
-        ({"burial_fraction": 0.3}, "--burial takes MIN MAX"),
-        ({"mu_jitter": ("a", "b")}, "--mu-jitter takes MIN MAX"),
-        ({"terrain_amplitude_scale": 20.0}, "--terrain-amplitude-scale must be at most 10"),
-        ({"tilt_scale": -1.0}, "--tilt-scale must be"),
+        ({"burial_fraction": (0.1, 0.2, 0.3)}, "burial_fraction takes MIN MAX"),
+        ({"burial_fraction": 0.3}, "burial_fraction takes MIN MAX"),
+        ({"mu_jitter": ("a", "b")}, "mu_jitter takes MIN MAX"),
+        ({"terrain_amplitude_scale": 20.0}, "terrain_amplitude_scale must be at most 10"),
+        ({"tilt_scale": -1.0}, "tilt_scale must be"),
         ({"tilt_scale": 4.0}, "at most 45"),
-        ({"burial_fraction": (0.3, 0.1)}, "--burial"),
-        ({"burial_fraction": (0.0, 1.0)}, "--burial"),
-        ({"mu_jitter": (0.0, 1.0)}, "--mu-jitter"),
-        ({"terrain_amplitude_scale": float("nan")}, "--terrain-amplitude-scale"),
+        ({"burial_fraction": (0.3, 0.1)}, "burial_fraction"),
+        ({"burial_fraction": (0.0, 1.0)}, "burial_fraction"),
+        ({"mu_jitter": (0.0, 1.0)}, "mu_jitter"),
+        ({"terrain_amplitude_scale": float("nan")}, "terrain_amplitude_scale"),
     ],
 )
 def test_bad_ranges_are_one_line_errors(kwargs, words):
+    """A bad range is one line that names the config field (the library knows no flags)."""
     with pytest.raises(ConfigError) as info:
         SceneRanges(**kwargs)
     assert words in str(info.value) and "\n" not in str(info.value)
+    assert "--" not in str(info.value) and set(info.value.fields) <= set(kwargs)
+
+
+@pytest.mark.parametrize(
+    "argv, field, flag_words",
+    [
+        pytest.param(["--size-spread", "0"], "size_spread", "error: --size-spread must be > 0 (got 0)", id="size-spread"),
+        pytest.param(["--burial", "0.5", "0.2"], "burial_fraction", "error: --burial takes MIN MAX", id="burial"),
+        pytest.param(["--targets", "0"], "target_count", "error: --targets must be an integer >= 1 (got 0)", id="targets"),
+    ],
+)
+def test_the_cli_writes_the_field_as_its_flag(argv, field, flag_words, tmp_path, capsys):
+    """The library's message names the field; ``sonarsim dataset`` prints it with the flag that sets
+    the field (``FIELD_FLAGS``), one line, exit 2."""
+    from sonarsim.cli import FIELD_FLAGS, main
+
+    assert FIELD_FLAGS[field] == argv[0]
+    status = main(["dataset", "--out", str(tmp_path / "store"), "--device", "cpu", "--no-progress", *argv])
+    err = capsys.readouterr().err
+    assert status == 2 and err.startswith(flag_words) and err.count("\n") == 1 and field not in err
 
 
 def test_the_config_records_the_ranges_and_reads_old_configs():

@@ -87,6 +87,6 @@ def test_configs_from_before_the_knob_read_as_without_it():
 
 @pytest.mark.parametrize("value", [(0.0, 1.0), (2.0, 1.0), (0.1, float("inf")), (0.1,), "ab"])
 def test_bad_ranges_are_one_line_errors(value):
-    with pytest.raises(ConfigError, match="--view-noise takes MIN MAX") as info:
+    with pytest.raises(ConfigError, match="view_noise_level takes MIN MAX") as info:
         SceneRanges(view_noise_level=value)
     assert "\n" not in str(info.value)

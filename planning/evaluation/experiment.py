@@ -150,20 +150,20 @@ class TablesConfig:
 
     def __post_init__(self) -> None:
         if isinstance(self.surveys, bool) or not isinstance(self.surveys, int) or self.surveys < 1:
-            raise ConfigError(f"--surveys must be >= 1 (got {self.surveys!r})")
+            raise ConfigError(f"surveys must be >= 1 (got {self.surveys!r})", fields=("surveys",))
         if not self.seeds:
-            raise ConfigError("--seeds must be >= 1")
+            raise ConfigError("seeds must hold at least one seed", fields=("seeds",))
         if len(set(self.seeds)) != len(self.seeds):
             raise ConfigError(f"seeds must be distinct (got {list(self.seeds)})")
         if self.views not in VIEWS_MODES:
-            raise ConfigError(f"--views must be replay or live (got {self.views!r})")
+            raise ConfigError(f"views must be replay or live (got {self.views!r})", fields=("views",))
         if not self.strategies:
             raise ConfigError("run at least one strategy")
         if self.workers is not None and (isinstance(self.workers, bool) or not isinstance(self.workers, int)
                                          or self.workers < 1):
-            raise ConfigError(f"--workers must be >= 1 (got {self.workers!r})")
+            raise ConfigError(f"workers must be >= 1 (got {self.workers!r})", fields=("workers",))
         if not (isinstance(self.gpus_per_worker, (int, float)) and 0 < self.gpus_per_worker <= 1):
-            raise ConfigError(f"--gpus-per-worker must be in (0, 1] (got {self.gpus_per_worker!r})")
+            raise ConfigError(f"gpus_per_worker must be in (0, 1] (got {self.gpus_per_worker!r})", fields=("gpus_per_worker",))
         object.__setattr__(self, "strategies", tuple(Strategy(s) for s in self.strategies))
         object.__setattr__(self, "assets_dir", Path(self.assets_dir))
 

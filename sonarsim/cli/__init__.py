@@ -22,6 +22,20 @@ from sonarsim.core.errors import ConfigError, run_command
 
 
 TARGETS = ("cylinder", "cone", "block", "pyramid", "rock")
+#: The flag that sets each config field (or library argument) an error may name: the library speaks
+#: in fields, and ``run_command`` writes them as these flags (``sonarsim.core.errors.flag_message``).
+FIELD_FLAGS = {
+    # DatasetConfig, its layout and generate_dataset's arguments
+    "target_count": "--targets", "view_count": "--views", "seed": "--seed", "class_weights": "--class-weights",
+    "dtype": "--dtype", "terrain": "--terrain", "shard_targets": "--shard-targets", "batch_targets": "--batch",
+    "workers": "--workers", "gpus_per_worker": "--gpus-per-worker", "difficulty": "--difficulty",
+    # SceneRanges
+    "size_spread": "--size-spread", "tilt_scale": "--tilt-scale", "terrain_amplitude_scale": "--terrain-amplitude-scale",
+    "burial_fraction": "--burial", "mu_jitter": "--mu-jitter", "view_noise_level": "--view-noise",
+    "pose_model": "--pose-model", "seabed_model": "--seabed-model", "material_model": "--material-model",
+    # verify_dataset, the survey mosaic
+    "samples": "--samples", "resolution_m": "--mosaic-resolution-m",
+}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -383,4 +397,4 @@ def main(argv: list[str] | None = None) -> int:
     handlers = {"render": cmd_render, "gallery": cmd_gallery, "dataset": cmd_dataset, "verify": cmd_verify,
                 "swath": cmd_swath, "sensors": cmd_sensors, "import": cmd_import,
                 "realism": cmd_realism}
-    return run_command(handlers[args.command], args)
+    return run_command(handlers[args.command], args, flags=FIELD_FLAGS)

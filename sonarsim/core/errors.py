@@ -6,9 +6,22 @@ Every user-facing error of the project (``sonarsim``, ``learn``, ``planning``) d
 its traceback.
 """
 
+import re
+from collections.abc import Mapping
+
 
 class ProjectError(Exception):
-    """Root of every user-facing error: a one-line message that names the value and the fix."""
+    """Root of every user-facing error: a one-line message that names the value and the fix.
+
+    Library code names config fields, never command-line flags: ``fields`` lists the fields the
+    message names (``ConfigError("target_count must be >= 1 (got 0)", fields=("target_count",))``),
+    and a CLI's :func:`run_command` writes each as the flag that sets it (``--targets``).
+    """
+
+    def __init__(self, *args, fields: tuple[str, ...] = ()) -> None:
+        super().__init__(*args)
+        self.fields = tuple(fields)
+        """The config fields the message names, as they are spelled in it."""
 
 
 class SonarSimError(ProjectError):
@@ -33,9 +46,20 @@ def os_error_line(exc: OSError) -> str:
     return f"{exc.strerror or exc}{where}"
 
 
-def run_command(handler, args) -> int:
+def flag_message(exc: BaseException, flags: Mapping[str, str]) -> str:
+    """``exc``'s message with each config field it names (``exc.fields``) written as the flag that
+    ``flags`` (field -> flag, the CLI's table) maps it to; a field without a flag stays as it is."""
+    message = str(exc)
+    for name in getattr(exc, "fields", ()):
+        flag = flags.get(name)
+        if flag:
+            message = re.sub(rf"(?<![\w.-]){re.escape(name)}(?![\w])", flag, message)
+    return message
+
+
+def run_command(handler, args, *, flags: Mapping[str, str] | None = None) -> int:
     """Run one CLI command: ``handler(args)``'s exit status (an int; any other result counts as 0), or, for a user
-    mistake (:class:`ProjectError`) or an environment failure (``OSError``: a full disk, a vanished
+    mistake (:class:`ProjectError`, its config fields written as the flags of ``flags``) or an environment failure (``OSError``: a full disk, a vanished
     folder), one ``error:`` line on stderr and status 2; status 130 on Ctrl-C; status 0 and no word
     when the reader of stdout closed the pipe. Any other exception is a bug and keeps its traceback."""
     import os
@@ -54,7 +78,7 @@ def run_command(handler, args) -> int:
         os.dup2(devnull, sys.stdout.fileno())
         return 0
     except ProjectError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {flag_message(exc, flags or {})}", file=sys.stderr)
         return 2
     except OSError as exc:
         print(f"error: {os_error_line(exc)}", file=sys.stderr)

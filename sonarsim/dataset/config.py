@@ -60,11 +60,12 @@ class DatasetConfig:
             return isinstance(value, (int, np.integer)) and not isinstance(value, bool)
 
         if not (is_int(self.target_count) and self.target_count >= 1):
-            raise ConfigError(f"--targets must be an integer >= 1 (got {self.target_count!r})")
+            raise ConfigError(f"target_count must be an integer >= 1 (got {self.target_count!r})", fields=("target_count",))
         if not (is_int(self.view_count) and 1 <= self.view_count <= MAX_VIEW_COUNT):
-            raise ConfigError(f"--views must be an integer in 1..{MAX_VIEW_COUNT} (got {self.view_count!r})")
+            raise ConfigError(f"view_count must be an integer in 1..{MAX_VIEW_COUNT} (got {self.view_count!r})",
+                              fields=("view_count",))
         if not (is_int(self.seed) and 0 <= self.seed < 2**32):
-            raise ConfigError(f"--seed must be an integer in [0, 2^32) (got {self.seed!r})")
+            raise ConfigError(f"seed must be an integer in [0, 2^32) (got {self.seed!r})", fields=("seed",))
         weights = tuple(float(w) for w in self.class_weights)
         if (
             len(weights) != len(CLASS_NAMES)
@@ -72,8 +73,8 @@ class DatasetConfig:
             or sum(weights) <= 0
         ):
             raise ConfigError(
-                f"--class-weights takes {len(CLASS_NAMES)} numbers >= 0 ({' '.join(CLASS_NAMES)}) "
-                f"with a positive sum (got {' '.join(str(w) for w in self.class_weights)})"
+                f"class_weights takes {len(CLASS_NAMES)} numbers >= 0 ({' '.join(CLASS_NAMES)}) "
+                f"with a positive sum (got {' '.join(str(w) for w in self.class_weights)})", fields=("class_weights",)
             )
         total = sum(weights)
         # Normalise once: weights that already sum to 1 (as stored) are kept as they are, so a
@@ -85,17 +86,17 @@ class DatasetConfig:
         object.__setattr__(self, "view_count", int(self.view_count))
         object.__setattr__(self, "seed", int(self.seed))
         if self.dtype not in IMAGE_DTYPES:
-            raise ConfigError(f"--dtype must be one of {', '.join(IMAGE_DTYPES)} (got {self.dtype!r})")
+            raise ConfigError(f"dtype must be one of {', '.join(IMAGE_DTYPES)} (got {self.dtype!r})", fields=("dtype",))
         if self.terrain not in TERRAIN_KINDS:
-            raise ConfigError(f"--terrain must be one of {', '.join(TERRAIN_KINDS)} (got {self.terrain!r})")
+            raise ConfigError(f"terrain must be one of {', '.join(TERRAIN_KINDS)} (got {self.terrain!r})", fields=("terrain",))
         if not isinstance(self.sonar, SonarConfig):
             raise ConfigError(f"sonar must be a SonarConfig (got {type(self.sonar).__name__})")
         if not isinstance(self.scene, SceneRanges):
             raise ConfigError(f"scene must be a SceneRanges (got {type(self.scene).__name__})")
         why = float16_refusal(self.sonar, self.scene.view_noise_level) if self.dtype == "float16" else None
         if why:
-            raise ConfigError(f"--dtype float16 cannot hold these images: {why}; use --dtype float32 or a "
-                              "setting a sonar can have")
+            raise ConfigError(f"dtype float16 cannot hold these images: {why}; use dtype float32 or a "
+                              "setting a sonar can have", fields=("dtype",))
 
     def to_dict(self) -> dict:
         """Plain-JSON view (the store's ``attrs["config"]``)."""

@@ -109,11 +109,11 @@ def _make_dir(path: Path) -> bool:
 
 
 def _check_options(batch_targets, workers, gpus_per_worker, host_processes) -> None:
-    for flag, value in (("--batch", batch_targets), ("--workers", workers)):
+    for name, value in (("batch_targets", batch_targets), ("workers", workers)):
         if value is not None and not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
-            raise ConfigError(f"{flag} must be an integer >= 1 (got {value!r})")
+            raise ConfigError(f"{name} must be an integer >= 1 (got {value!r})", fields=(name,))
     if not (isinstance(gpus_per_worker, (int, float)) and 0 < gpus_per_worker <= 1):
-        raise ConfigError(f"--gpus-per-worker must be in (0, 1] (got {gpus_per_worker!r})")
+        raise ConfigError(f"gpus_per_worker must be in (0, 1] (got {gpus_per_worker!r})", fields=("gpus_per_worker",))
     if host_processes is not None and not (isinstance(host_processes, int) and host_processes >= 0):
         raise ConfigError(f"host_processes must be an integer >= 0 (got {host_processes!r})")
 

@@ -76,7 +76,8 @@ class StoreLayout:
     def __post_init__(self) -> None:
         s = self.shard_targets
         if not (isinstance(s, int) and not isinstance(s, bool) and 0 <= s <= MAX_SHARD_TARGETS):
-            raise ConfigError(f"--shard-targets must be an integer in 0..{MAX_SHARD_TARGETS} (got {s!r})")
+            raise ConfigError(f"shard_targets must be an integer in 0..{MAX_SHARD_TARGETS} (got {s!r})",
+                              fields=("shard_targets",))
 
     @property
     def sharded(self) -> bool:

@@ -133,7 +133,7 @@ def verify_dataset(
     if not path.is_dir():
         raise DatasetError(f"{path} is not a directory")
     if not (isinstance(samples, int) and samples >= 0):
-        raise ConfigError(f"--samples must be an integer >= 0 (got {samples!r})")
+        raise ConfigError(f"samples must be an integer >= 0 (got {samples!r})", fields=("samples",))
     report = VerifyReport(str(path))
     _run_checks(report, path, samples=samples, seed=seed, device=device, progress=progress)
     report.elapsed_s = time.perf_counter() - started

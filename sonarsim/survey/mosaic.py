@@ -47,12 +47,12 @@ def mosaic_shape(region_m, resolution_m: float) -> tuple[int, int]:
     """(rows, cols) of a mosaic of ``region_m`` (x0, y0, x1, y1) [m] at ``resolution_m`` [m]: checked
     before a survey is rendered, so that a mosaic too large is refused before the work."""
     if not (math.isfinite(resolution_m) and resolution_m > 0):
-        raise ConfigError(f"--mosaic-resolution-m must be > 0 (got {resolution_m})")
+        raise ConfigError(f"resolution_m must be > 0 (got {resolution_m})", fields=("resolution_m",))
     x0, y0, x1, y1 = region_m
     cols, rows = int(math.ceil((x1 - x0) / resolution_m)), int(math.ceil((y1 - y0) / resolution_m))
     if float(rows) * cols > MAX_MOSAIC_CELLS:
         raise ConfigError(f"a {rows} x {cols} mosaic is too large (over {MAX_MOSAIC_CELLS:,} cells): "
-                          "raise --mosaic-resolution-m")
+                          "raise resolution_m", fields=("resolution_m",))
     return rows, cols
 
 

@@ -163,7 +163,7 @@ def render_survey(
     from sonarsim.survey.render import SwathRenderer
 
     if dtype not in STORE_DTYPES:
-        raise ConfigError(f"--dtype must be one of {', '.join(STORE_DTYPES)} (got {dtype!r})")
+        raise ConfigError(f"dtype must be one of {', '.join(STORE_DTYPES)} (got {dtype!r})", fields=("dtype",))
     out = check_store_path(out)
     started = time.perf_counter()
     renderer = renderer or SwathRenderer(config, spec, device=device)

@@ -81,8 +81,9 @@ class SceneRanges:
                               f"(got {self.seabed_type!r} with seabed_model {self.seabed_model!r})")
         for name, choices in (("pose_model", POSE_MODELS), ("seabed_model", SEABED_MODELS), ("material_model", MATERIAL_MODELS)):
             if getattr(self, name) not in choices:
-                raise ConfigError(f"--{name.replace('_', '-')} must be one of {', '.join(choices)} (got {getattr(self, name)!r})")
-        for name, flag in (("burial_fraction", "--burial"), ("mu_jitter", "--mu-jitter"), ("view_noise_level", "--view-noise")):
+                raise ConfigError(f"{name} must be one of {', '.join(choices)} (got {getattr(self, name)!r})",
+                                  fields=(name,))
+        for name in ("burial_fraction", "mu_jitter", "view_noise_level"):
             value = getattr(self, name)
             if value is None and name == "view_noise_level":  # off: one noise level for every view
                 continue
@@ -91,35 +92,38 @@ class SceneRanges:
             except (TypeError, ValueError):
                 pair = ()
             if len(pair) != 2 or not all(math.isfinite(v) for v in pair):
-                raise ConfigError(f"{flag} takes MIN MAX, two finite numbers (got {value!r})")
+                raise ConfigError(f"{name} takes MIN MAX, two finite numbers (got {value!r})", fields=(name,))
             object.__setattr__(self, name, pair)
         for name in ("size_spread", "tilt_scale", "terrain_amplitude_scale"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
-                raise ConfigError(f"--{name.replace('_', '-')} must be a finite number >= 0 (got {value!r})")
+                raise ConfigError(f"{name} must be a finite number >= 0 (got {value!r})", fields=(name,))
             object.__setattr__(self, name, float(value))
         if self.size_spread <= 0:
-            raise ConfigError(f"--size-spread must be > 0 (got {self.size_spread:g})")
+            raise ConfigError(f"size_spread must be > 0 (got {self.size_spread:g})", fields=("size_spread",))
         # Widening [lo, hi] by s about its centre keeps lo > 0 while s < (hi + lo) / (hi - lo).
         limit = min((hi + lo) / (hi - lo) for shape in CLASS_SHAPES.values() for lo, hi in shape.dim_ranges_m)
         if self.size_spread >= limit:
-            raise ConfigError(f"--size-spread {self.size_spread:g} takes some class's size to 0 m or below; "
-                              f"use less than {math.floor(limit * 1000) / 1000:g}")
+            raise ConfigError(f"size_spread {self.size_spread:g} takes some class's size to 0 m or below; "
+                              f"use less than {math.floor(limit * 1000) / 1000:g}", fields=("size_spread",))
         widest = max(shape.tilt_range_deg for shape in CLASS_SHAPES.values()) * self.tilt_scale
         if widest > MAX_TILT_DEG:
-            raise ConfigError(f"--tilt-scale {self.tilt_scale:g} gives tilts up to {widest:g} deg; at most {MAX_TILT_DEG:g}")
+            raise ConfigError(f"tilt_scale {self.tilt_scale:g} gives tilts up to {widest:g} deg; at most {MAX_TILT_DEG:g}",
+                              fields=("tilt_scale",))
         if self.terrain_amplitude_scale > MAX_TERRAIN_AMPLITUDE_SCALE:
-            raise ConfigError(f"--terrain-amplitude-scale must be at most {MAX_TERRAIN_AMPLITUDE_SCALE:g} "
-                              f"(got {self.terrain_amplitude_scale:g})")
+            raise ConfigError(f"terrain_amplitude_scale must be at most {MAX_TERRAIN_AMPLITUDE_SCALE:g} "
+                              f"(got {self.terrain_amplitude_scale:g})", fields=("terrain_amplitude_scale",))
         lo, hi = self.burial_fraction
         if not 0 <= lo <= hi < 1:
-            raise ConfigError(f"--burial takes MIN MAX with 0 <= MIN <= MAX < 1 (got {lo:g} {hi:g})")
+            raise ConfigError(f"burial_fraction takes MIN MAX with 0 <= MIN <= MAX < 1 (got {lo:g} {hi:g})",
+                              fields=("burial_fraction",))
         lo, hi = self.mu_jitter
         if not 0 < lo <= hi:
-            raise ConfigError(f"--mu-jitter takes MIN MAX with 0 < MIN <= MAX (got {lo:g} {hi:g})")
+            raise ConfigError(f"mu_jitter takes MIN MAX with 0 < MIN <= MAX (got {lo:g} {hi:g})", fields=("mu_jitter",))
         if self.view_noise_level is not None and not 0 < self.view_noise_level[0] <= self.view_noise_level[1]:
             lo, hi = self.view_noise_level
-            raise ConfigError(f"--view-noise takes MIN MAX with 0 < MIN <= MAX (got {lo:g} {hi:g})")
+            raise ConfigError(f"view_noise_level takes MIN MAX with 0 < MIN <= MAX (got {lo:g} {hi:g})",
+                              fields=("view_noise_level",))
 
     def to_dict(self) -> dict:
         return {"size_spread": self.size_spread, "tilt_scale": self.tilt_scale,
@@ -371,7 +375,8 @@ def with_explicit(spec: SceneSpec, ranges: SceneRanges, *, pitch_rad=None, roll_
     spec = dataclasses.replace(spec, target=target)
     if material is not None:
         if ranges.material_model != "physical":
-            raise ConfigError("a target material needs the physical material model (--difficulty physical)")
+            raise ConfigError("a target material needs the physical material model (difficulty physical)",
+                              fields=("difficulty",))
         if material not in MATERIALS:
             raise ConfigError(f"unknown material {material!r}; choose one of {', '.join(MATERIALS)}")
         m = MATERIALS[material]
