@@ -28,11 +28,10 @@ import numpy as np
 from sonarsim import __version__
 from sonarsim.core import argtypes
 from sonarsim.core.atomic import check_output_path, written_together
-from sonarsim.core.errors import run_command
+from sonarsim.core.errors import ConfigError, ProjectError, run_command
 
 from planning.config import PRESETS, SurveyConfig, describe_presets
 from planning.errors import LayoutError
-from sonarsim.core.errors import ConfigError
 from planning.evaluate import evaluate
 from planning.evaluation.survey_record import result_record, write_json
 from planning.limits import check_live_rendering, check_survey_size
@@ -105,11 +104,8 @@ def build_parser() -> argparse.ArgumentParser:
     commands.add_parser(
         "presets", help="print every field of every preset side by side", formatter_class=formatter
     )
-    from planning.evaluation.survey_plan import add_swath_plan_parser
-    from planning.evaluation.survey_views import add_survey_views_parser
-
-    add_swath_plan_parser(commands, formatter)
-    add_survey_views_parser(commands, formatter)
+    _add_swath_plan(commands, formatter)
+    _add_survey_views(commands, formatter)
     return parser
 
 
@@ -167,6 +163,93 @@ def _add_evaluate(commands, formatter) -> None:
     evaluate.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
 
+def _add_swath_plan(commands, formatter) -> None:
+    """The ``swath-plan`` subcommand of ``python -m planning``."""
+    p = commands.add_parser(
+        "swath-plan", formatter_class=formatter,
+        help="write a preset's lawnmower as a survey plan for python -m sonarsim swath --plan",
+        description="Write the lawnmower of a preset (lines in flight order, region, targets, seed, and the "
+                    "survey's range, height from bottom and speed) as a JSON plan for python -m sonarsim swath.")
+    p.add_argument("--preset", choices=list(PRESETS), default="paper", help="survey parameters")
+    p.add_argument("--seed", type=argtypes.seed, default=0, help="survey seed (seabed, targets, motion, speckle)")
+    p.add_argument("--target-count", type=int, default=None, help="random targets; unset: the preset's N")
+    p.add_argument("--out", type=argtypes.path_text, required=True, metavar="FILE.json", help="the plan file")
+
+
+def _swath_plan(args: argparse.Namespace) -> int:
+    """``python -m planning swath-plan``: one line naming the file written."""
+    from planning.evaluation.survey_plan import check_plan_size, write_lawnmower_plan
+
+    if args.target_count is not None and args.target_count < 0:
+        raise ConfigError(f"--target-count must be >= 0 (got {args.target_count})")
+    try:
+        check_output_path(args.out, what="--out")
+        config = SurveyConfig.from_preset(args.preset)
+        try:
+            check_plan_size(config, target_count=args.target_count)
+        except ProjectError as error:
+            raise ConfigError(str(error).replace("target_count", "--target-count")) from None
+        path = write_lawnmower_plan(args.out, config, seed=args.seed, target_count=args.target_count)
+    except ProjectError as error:
+        raise ConfigError(str(error)) from None
+    print(path)
+    return 0
+
+
+def _add_survey_views(commands, formatter) -> None:
+    """The ``survey-views`` subcommand of ``python -m planning``."""
+    from planning.evaluation.assets import default_assets_dir
+
+    p = commands.add_parser(
+        "survey-views", formatter_class=formatter,
+        help="make the survey-geometry view bank of the Single Pass LM row, and its accuracy by range",
+        description="Render every test-split target's survey-geometry crop in each across-track range bin "
+                    "(0-5 m, ..., 45-50 m) and store the SV classifier's probabilities (the bank replayed "
+                    "evaluations read for the Single Pass LM row); --report writes the accuracy by range bin "
+                    "beside the OID views'.")
+    p.add_argument("--assets", default=str(default_assets_dir()), help="assets folder (sv checkpoint and feature table)")
+    p.add_argument("--preset", choices=list(PRESETS), default="paper", help="survey geometry (range, HFB, speed)")
+    p.add_argument("--out", type=argtypes.path_text, default=None, metavar="FILE.npz", help="the bank; unset: ASSETS/features/sv.survey-views.npz")
+    p.add_argument("--report", type=argtypes.path_text, default=None, metavar="FILE.md", help="also write the accuracy by range bin here")
+    p.add_argument("--rows", type=int, default=None, help="only the first N test targets (a small CPU bank)")
+    p.add_argument("--device", default=None,
+                   help="cpu, cuda or cuda:N (renderer and classifier); default: cuda where available, else cpu")
+    p.add_argument("--no-progress", action="store_true", help="no progress lines")
+
+
+def _survey_views(args: argparse.Namespace) -> int:
+    """``python -m planning survey-views``: builds and writes the bank (and the report)."""
+    import io
+
+    from sonarsim.core.atomic import atomic_write_files
+    from sonarsim.core.device import resolve_device
+
+    from planning.evaluation.assets import load_assets
+    from planning.evaluation.survey_views import accuracy_report, bank_path, build_survey_view_bank
+
+    if args.rows is not None and args.rows < 1:
+        raise ConfigError(f"--rows must be >= 1 (got {args.rows})")
+    out = Path(args.out) if args.out else bank_path(args.assets)
+    try:
+        check_output_path(out, what="--out")
+        if args.report:
+            check_output_path(args.report, what="--report")
+        device = resolve_device(args.device)  # the one --device rule; cpu or cuda:N
+        assets = load_assets(args.assets, classifier_kinds=["sv"], table_kinds=["sv"],
+                             device="cuda" if device.startswith("cuda") else "cpu")
+        bank = build_survey_view_bank(assets, SurveyConfig.from_preset(args.preset), rows=args.rows, device=device,
+                                      progress=not args.no_progress)
+        buffer = io.BytesIO()
+        np.savez_compressed(buffer, **bank)
+        files = {out: buffer.getvalue()}
+        if args.report:
+            files[Path(args.report)] = accuracy_report(bank).encode()
+        print("\n".join(str(path) for path in atomic_write_files(files)))  # the bank and its report together
+    except ProjectError as error:
+        raise ConfigError(str(error)) from None
+    return 0
+
+
 def console_main() -> None:
     """The console script: :func:`main` under :func:`sonarsim.core.interrupt.run_main` (Ctrl-C at any
     moment: one line, exit 130)."""
@@ -192,13 +275,9 @@ def _run(args: argparse.Namespace) -> int:
         if args.command == "evaluate":
             return _evaluate(args, command_line)
         if args.command == "swath-plan":
-            from planning.evaluation.survey_plan import swath_plan_command
-
-            return swath_plan_command(args)
+            return _swath_plan(args)
         if args.command == "survey-views":
-            from planning.evaluation.survey_views import survey_views_command
-
-            return survey_views_command(args)
+            return _survey_views(args)
         return _survey(args, command_line)
     except ConfigError:
         raise  # already one line, naming its fields (run_command writes them as flags)

@@ -132,7 +132,7 @@ def build_parser() -> argparse.ArgumentParser:
     from sonarsim.cli.imports import add_import_parser
 
     add_import_parser(sub, fmt)
-    from sonarsim.real.realism_report import add_realism_parser
+    from sonarsim.cli.realism import add_realism_parser
 
     add_realism_parser(sub, fmt)
     return parser
@@ -389,7 +389,7 @@ def console_main() -> None:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from sonarsim.cli.imports import cmd_import
-    from sonarsim.real.realism_report import cmd_realism
+    from sonarsim.cli.realism import cmd_realism
     from sonarsim.cli.swath import cmd_swath
 
     from sonarsim.cli.scenario import cmd_sensors

@@ -1,4 +1,4 @@
-"""``python -m sonarsim realism --real STORE --sim STORE --out DIR``: the realism report.
+"""The realism report (``python -m sonarsim realism --real STORE --sim STORE --out DIR``).
 
 The statistics of ``sonarsim.real.realism`` on line 0 of a recording's store (``sonarsim import``) and of
 a simulated one (``sonarsim swath``), written to DIR as ``realism.json`` (every number),
@@ -20,20 +20,6 @@ FIGURES = ("waterfalls", "grazing", "first_return", "intensity", "correlation")
 OUTPUTS = ("realism.json", "realism.md", *(f"{name}.png" for name in FIGURES))
 PATCH_ALONG_M = 40.0
 """Along-track length of the waterfall patches [m]."""
-
-
-def add_realism_parser(sub, fmt) -> None:
-    from sonarsim.core.argtypes import path_text
-
-    p = sub.add_parser("realism", formatter_class=fmt,
-                       help="compare a recording's survey store with a simulated one (statistics, plots)",
-                       description="The same statistics on line 0 of a real and of a simulated survey store: "
-                                   "mean intensity against grazing angle, first return against altitude, the "
-                                   "intensity distribution of homogeneous seabed, autocorrelation lengths, shadow "
-                                   "contrast; JSON, Markdown and PNG plots into --out.")
-    p.add_argument("--real", required=True, type=path_text, metavar="STORE", help="store of the recording")
-    p.add_argument("--sim", required=True, type=path_text, metavar="STORE", help="store of the simulated line")
-    p.add_argument("--out", required=True, type=path_text, metavar="DIR", help="report folder (files replaced)")
 
 
 def _store_stats(path: str) -> tuple[dict, object, dict]:
@@ -193,30 +179,37 @@ def markdown(stats: dict, infos: dict) -> str:
     return "\n".join(lines)
 
 
-def cmd_realism(args) -> int:
-    from sonarsim.core.atomic import atomic_write_bytes, atomic_write_text, check_output_path, written_together
+def write_realism_report(real_store: str | Path, sim_store: str | Path, out_dir: str | Path, *,
+                         argv: list[str] | None = None) -> list[Path]:
+    """Write the realism report of line 0 of ``real_store`` (a recording) and ``sim_store`` (a
+    simulation) into ``out_dir``: the files of ``OUTPUTS``, published together. Returns their paths.
 
-    out = Path(args.out)
-    paths = [check_output_path(out / name, what="--out") for name in OUTPUTS]  # before any work
+    Args:
+        real_store, sim_store: survey stores (``sonarsim import``, ``sonarsim swath``).
+        out_dir: the report's folder; its files are replaced.
+        argv: the command line recorded in the report's provenance (default: ``sys.argv``).
+    """
+    from sonarsim.core.atomic import atomic_write_bytes, atomic_write_text, check_output_path, written_together
+    from sonarsim.core.provenance import provenance_record
+
+    out = Path(out_dir)
+    paths = [check_output_path(out / name, what="out_dir") for name in OUTPUTS]  # before any work
     stats, lines, infos = {}, {}, {}
-    for name in ("real", "sim"):
-        stats[name], lines[name], infos[name] = _store_stats(getattr(args, name))
+    for name, store in (("real", real_store), ("sim", sim_store)):
+        stats[name], lines[name], infos[name] = _store_stats(str(store))
     figures = {"waterfalls": waterfalls_png(lines, stats), "grazing": grazing_png(stats),
                "first_return": first_return_png(stats), "intensity": intensity_png(stats),
                "correlation": correlation_png(stats)}
     public = {n: {**s, "sides": {side: {k: v for k, v in d.items() if not k.startswith("_")}
                                  for side, d in s["sides"].items()}} for n, s in stats.items()}
-    from sonarsim.core.provenance import provenance_record
-
     report = {"real": public["real"], "sim": public["sim"], "inputs": infos,
-              "provenance": provenance_record(device="cpu", argv=sys.argv)}
+              "provenance": provenance_record(device="cpu", argv=sys.argv if argv is None else argv)}
     with written_together(*paths) as staged:  # the report's files appear together or not at all
         atomic_write_text(staged[0], json.dumps(report, indent=1, default=_jsonable) + "\n")
         atomic_write_text(staged[1], markdown(stats, infos))
         for path, name in zip(staged[2:], FIGURES):
             atomic_write_bytes(path, figures[name])
-    print("\n".join(str(p) for p in paths))
-    return 0
+    return paths
 
 
 def _jsonable(value):
