@@ -42,7 +42,8 @@ from planning.survey_model import Strategy
 #: The flag that sets each config field an error may name: the library speaks in fields (the
 #: evaluation's ``TablesConfig``, ``make_policy``'s ``k``), ``run_command`` writes them as these flags.
 FIELD_FLAGS = {"surveys": "--surveys", "seeds": "--seeds", "views": "--views", "workers": "--workers",
-               "gpus_per_worker": "--gpus-per-worker", "k": "--k"}
+               "gpus_per_worker": "--gpus-per-worker", "k": "--k", "target_count": "--target-count",
+               "view_count": "--view-count"}
 
 
 class _Parser(argparse.ArgumentParser):

@@ -166,13 +166,14 @@ def test_identity_of_a_store_from_before_the_ranges(tmp_path):
     del old["scene"]
     attrs = {"version": __version__, "config": old}
     check_identity(tmp_path, attrs, DatasetConfig(target_count=4, scene=SceneRanges()))
-    with pytest.raises(DatasetError, match="--size-spread 1, not 1.5.*add --difficulty easy"):
+    with pytest.raises(DatasetError, match="scene.size_spread 1, not 1.5.*add difficulty easy") as knob:
         check_identity(tmp_path, attrs, DatasetConfig(target_count=4, scene=SceneRanges(size_spread=1.5)))
+    assert knob.value.fields == ("scene.size_spread", "difficulty") and "--" not in str(knob.value).replace("--out", "")
     # two whole presets: the refusal names the presets, not the first knob in which they differ
-    with pytest.raises(DatasetError, match="made with --difficulty easy, not --difficulty physical; "
-                                           "add --difficulty easy to finish it") as refused:
+    with pytest.raises(DatasetError, match="made with difficulty easy, not difficulty physical; "
+                                           "add difficulty easy to finish it") as refused:
         check_identity(tmp_path, attrs, DatasetConfig(target_count=4))
-    assert "--size-spread" not in str(refused.value)
+    assert "size_spread" not in str(refused.value) and refused.value.fields == ("difficulty",)
 
 
 def test_command_line_presets_and_knobs():

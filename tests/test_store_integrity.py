@@ -164,7 +164,7 @@ def test_overflowing_noise_level_is_refused_before_a_store_exists(tmp_path):
 ])
 def test_config_that_overflows_float16_is_refused(changes, words):
     """Every setting whose images float16 cannot hold is refused by the config; float32 accepts it."""
-    with pytest.raises(ConfigError, match="--dtype float16 cannot hold these images") as info:
+    with pytest.raises(ConfigError, match="dtype float16 cannot hold these images") as info:
         DatasetConfig(**changes)
     assert words in str(info.value)
     DatasetConfig(dtype="float32", **changes)

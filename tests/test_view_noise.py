@@ -72,9 +72,9 @@ def test_store_records_the_levels_and_verifies(tmp_path):
     assert root.attrs["config"]["scene"]["view_noise_level"] == [0.01, 1.0]
     report = verify_dataset(tmp_path / "ds", samples=1, device="cpu", progress=False)
     assert report.ok, [c.details for c in report.checks if not c.ok]
-    with pytest.raises(DatasetError, match="--view-noise 0.01 1, not 0.01 2"):
+    with pytest.raises(DatasetError, match="scene.view_noise_level 0.01 1, not 0.01 2"):
         check_identity(tmp_path, dict(root.attrs), dataclasses.replace(config, scene=SceneRanges(view_noise_level=(0.01, 2.0))))
-    with pytest.raises(DatasetError, match=r"--view-noise 0.01 1, not \(not given\)"):
+    with pytest.raises(DatasetError, match=r"scene.view_noise_level 0.01 1, not \(not given\)"):
         check_identity(tmp_path, dict(root.attrs), dataclasses.replace(config, scene=SceneRanges()))
 
 

@@ -308,7 +308,8 @@ class ReplayBank(ViewBank):
         """N distinct test targets for one survey (with replacement across surveys)."""
         if count > self.row_count:
             raise ConfigError(f"the feature tables hold {self.row_count} test targets, fewer than the "
-                              f"{count} a survey needs: pass --target-count {self.row_count} or fewer")
+                              f"{count} a survey needs: set target_count to {self.row_count} or fewer",
+                              fields=("target_count",))
         rows = rng.choice(self.row_count, size=count, replace=False)
         return SurveyTargets(tuple(int(row) for row in rows), self.classes[rows])
 

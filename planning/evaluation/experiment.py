@@ -320,7 +320,8 @@ class SurveyEvaluator:
             self.bank = ReplayBank(self.assets, device=config.device)
         if self.bank.view_count != config.survey.view_count:
             raise ConfigError(f"the classifiers see K = {self.bank.view_count} views per target, the survey flies "
-                              f"K = {config.survey.view_count}: pass --view-count {self.bank.view_count}")
+                              f"K = {config.survey.view_count}: set view_count to {self.bank.view_count}",
+                              fields=("view_count",))
         self.plan = plan_lawnmower(config.survey)
         from planning.evaluation.survey_views import attach_survey_views
 

@@ -36,6 +36,12 @@ FIELD_FLAGS = {
     # verify_dataset, the survey mosaic
     "samples": "--samples", "resolution_m": "--mosaic-resolution-m",
 }
+#: A store's config keys, as ``check_identity`` names the first one that differs (``sonar.rays_per_bin``).
+FIELD_FLAGS.update({f"sonar.{name}": f"--{name.replace('_', '-')}" for name in (
+    "physics", "physics_version", "range_mode", "rays_per_bin", "along_track_rays", "noise_level")})
+FIELD_FLAGS.update({f"scene.{name}": FIELD_FLAGS[name] for name in (
+    "size_spread", "tilt_scale", "burial_fraction", "terrain_amplitude_scale", "mu_jitter", "view_noise_level",
+    "pose_model", "seabed_model", "material_model")})
 
 
 class _Parser(argparse.ArgumentParser):

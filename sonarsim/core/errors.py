@@ -53,7 +53,8 @@ def flag_message(exc: BaseException, flags: Mapping[str, str]) -> str:
     for name in getattr(exc, "fields", ()):
         flag = flags.get(name)
         if flag:
-            message = re.sub(rf"(?<![\w.-]){re.escape(name)}(?![\w])", flag, message)
+            # a whole word, never part of a path or of a longer name
+            message = re.sub(rf"(?<![\w./-]){re.escape(name)}(?![\w/])", flag, message)
     return message
 
 

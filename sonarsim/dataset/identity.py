@@ -25,33 +25,8 @@ def _json(value):
     return json.loads(json.dumps(value))
 
 
-_FLAGS = {
-    "target_count": "--targets",
-    "view_count": "--views",
-    "seed": "--seed",
-    "class_weights": "--class-weights",
-    "dtype": "--dtype",
-    "terrain": "--terrain",
-    "sonar.physics": "--physics",
-    "sonar.physics_version": "--physics-version",
-    "sonar.range_mode": "--range-mode",
-    "sonar.rays_per_bin": "--rays-per-bin",
-    "sonar.along_track_rays": "--along-track-rays",
-    "sonar.noise_level": "--noise-level",
-    "scene.size_spread": "--size-spread",
-    "scene.tilt_scale": "--tilt-scale",
-    "scene.burial_fraction": "--burial",
-    "scene.terrain_amplitude_scale": "--terrain-amplitude-scale",
-    "scene.mu_jitter": "--mu-jitter",
-    "scene.view_noise_level": "--view-noise",
-    "scene.pose_model": "--pose-model",
-    "scene.seabed_model": "--seabed-model",
-    "scene.material_model": "--material-model",
-}
-
-
 def _preset_name(scene) -> str | None:
-    """The ``--difficulty`` preset whose ranges are exactly ``scene`` (a JSON dict), or None."""
+    """The difficulty preset whose ranges are exactly ``scene`` (a JSON dict), or None."""
     from sonarsim.world.scene import DIFFICULTIES
 
     for name, preset in DIFFICULTIES.items():
@@ -80,7 +55,9 @@ def _describe(value) -> str:
 
 
 def check_identity(path: Path, attrs: dict, config: DatasetConfig) -> None:
-    """Raise DatasetError naming the first setting in which the store differs from ``config``."""
+    """Raise DatasetError naming the first setting in which the store differs from ``config``: its
+    dotted config key (``sonar.rays_per_bin``), or the difficulty preset when both are whole
+    presets; the error's ``fields`` list them, for a CLI to write as its flags."""
     fix = f"use another --out or delete {path}"
     if attrs.get("version") != __version__:
         raise DatasetError(f"{path} was made by sonarsim {attrs.get('version')}, not {__version__}; {fix}")
@@ -97,13 +74,14 @@ def check_identity(path: Path, attrs: dict, config: DatasetConfig) -> None:
         asked_for = _preset_name(wanted.get("scene"))
         if made_with and asked_for and made_with != asked_for:
             # both sides are whole presets: name the preset, not the first knob in which they differ
-            raise DatasetError(f"{path} was made with --difficulty {made_with}, not --difficulty {asked_for}; "
-                               f"add --difficulty {made_with} to finish it, or use another --out or delete {path}")
+            raise DatasetError(f"{path} was made with difficulty {made_with}, not difficulty {asked_for}; "
+                               f"add difficulty {made_with} to finish it, or use another --out or delete {path}",
+                               fields=("difficulty",))
+        fields = (key,)
         if key.startswith("scene.") and made_with:
-            fix = f"add --difficulty {made_with} to finish it (it has those ranges), or use another --out or delete {path}"
-        if key in _FLAGS:
-            raise DatasetError(f"{path} was made with {_FLAGS[key]} {_describe(old)}, not {_describe(new)}; {fix}")
-        raise DatasetError(f"{path} was made with {key} = {_describe(old)}, not {_describe(new)}; {fix}")
+            fix = f"add difficulty {made_with} to finish it (it has those ranges), or use another --out or delete {path}"
+            fields = (key, "difficulty")
+        raise DatasetError(f"{path} was made with {key} {_describe(old)}, not {_describe(new)}; {fix}", fields=fields)
 
 
 _COMPARED_KEYS = ("zarr_format", "node_type", "shape", "data_type", "chunk_grid", "chunk_key_encoding", "fill_value",
