@@ -84,7 +84,7 @@ def test_help_and_presets():
         pytest.param(["--preset", "fast"], "invalid choice", id="bad-preset"),
         pytest.param(["--speed-mps", "-2"], "speed_mps must be > 0 (got -2.0)", id="negative-speed"),
         pytest.param(["--view-count", "0"], "view_count must be an integer >= 1", id="k-zero"),
-        pytest.param(["--policy", "first-k"], "needs k", id="first-k-without-k"),
+        pytest.param(["--policy", "first-k"], "first-k needs --k", id="first-k-without-k"),
         pytest.param(["--policy", "first-k", "--k", "7"], "exceeds", id="k-above-view-count"),
         pytest.param(["--surveys", "0"], "--surveys must be >= 1", id="no-surveys"),
         pytest.param(["--seeds", "abc"], "invalid int value", id="seeds-not-int"),

@@ -1,7 +1,11 @@
 """Command line: ``python -m sonarsim render | gallery | sensors | dataset | verify | swath | import | realism``.
 
 Each subcommand builds a config and calls a library function. User mistakes print one line,
-``error: ...``, on stderr and exit with status 2; bugs keep their traceback.
+``error: ...``, on stderr and exit with status 2; bugs keep their traceback. This folder is the only
+place that knows flags: the parser and the commands live here, the subcommands of survey lines
+(``swath``), sensors (``scenario``), recordings (``imports``) and the realism report (``realism``)
+beside it; they may import every layer of ``sonarsim``, and the library's errors name config fields
+that ``FIELD_FLAGS`` turns into flags.
 """
 
 from __future__ import annotations
