@@ -100,8 +100,8 @@ def main() -> None:
         parser.error(f"--modes: unknown mode(s) {', '.join(unknown)} (choose from {', '.join(MODES)})")
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    from sonarsim.atomic import atomic_write_json
-    from sonarsim.provenance import provenance_record
+    from sonarsim.core.atomic import atomic_write_json
+    from sonarsim.core.provenance import provenance_record
     from vqf_throughput import _device_names
 
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(__file__).resolve().parents[1]),

@@ -41,13 +41,13 @@ RESULTS = HERE.parent / "results" / "performance"
 
 
 def parse_args(argv=None):
-    from sonarsim.scene import DEFAULT_DIFFICULTY, DIFFICULTY_PRESETS
+    from sonarsim.world.scene import DEFAULT_DIFFICULTY, DIFFICULTIES
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--targets", type=int, default=8000, help="targets N")
     p.add_argument("--views", type=int, default=6, help="views K per target")
     p.add_argument("--seed", type=int, default=0, help="dataset seed")
-    p.add_argument("--difficulty", choices=sorted(DIFFICULTY_PRESETS), default=DEFAULT_DIFFICULTY,
+    p.add_argument("--difficulty", choices=sorted(DIFFICULTIES), default=DEFAULT_DIFFICULTY,
                    help="scene ranges and sonar model (sonarsim dataset's presets)")
     p.add_argument("--device", choices=("cpu", "cuda"), default="cuda", help="Warp device")
     p.add_argument("--batch", type=int, default=None, help="targets per launch (None: the job's default)")
@@ -61,7 +61,7 @@ def parse_args(argv=None):
 def device_name(device: str) -> str:
     import warp as wp
 
-    from sonarsim.provenance import cpu_model
+    from sonarsim.core.provenance import cpu_model
 
     if device.startswith("cuda"):
         return wp.get_device(device).name
@@ -69,7 +69,7 @@ def device_name(device: str) -> str:
 
 
 def job_record(args, summary, wall_s: float, device: str) -> dict:
-    from sonarsim.provenance import provenance_record
+    from sonarsim.core.provenance import provenance_record
 
     views = args.targets * args.views
     profile = summary.profile
@@ -98,7 +98,7 @@ def warm_up(config, device: str) -> float:
     """Seconds of a two-target job of ``config`` into a throwaway store: it compiles (or loads) the kernels."""
     from dataclasses import replace
 
-    from sonarsim.dataset import generate_dataset
+    from sonarsim import generate_dataset
 
     began = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="sonarsim-dataset-warm-up-") as folder:
@@ -107,7 +107,7 @@ def warm_up(config, device: str) -> float:
 
 
 def save(record: dict, path: Path) -> None:
-    from sonarsim.atomic import atomic_write_json
+    from sonarsim.core.atomic import atomic_write_json
 
     atomic_write_json(path, record)
 
@@ -133,11 +133,11 @@ def main(argv=None) -> int:
     import warp as wp
 
     wp.config.log_level = logging.WARNING
-    from sonarsim.atomic import check_output_path
-    from sonarsim.dataset import DatasetConfig, generate_dataset
-    from sonarsim.errors import ProjectError
-    from sonarsim.scene import DEFAULT_DIFFICULTY, DIFFICULTY_PRESETS, difficulty_sonar_config
-    from sonarsim.verify import verify_dataset
+    from sonarsim.core.atomic import check_output_path
+    from sonarsim import DatasetConfig, generate_dataset
+    from sonarsim.core.errors import ProjectError
+    from sonarsim.world.scene import DEFAULT_DIFFICULTY, DIFFICULTIES
+    from sonarsim.dataset.verify import verify_dataset
 
     device = "cuda:0" if args.device == "cuda" else "cpu"
     temp = None
@@ -147,7 +147,7 @@ def main(argv=None) -> int:
         store = temp / "store"
     try:
         config = DatasetConfig(target_count=args.targets, view_count=args.views, seed=args.seed,
-                               sonar=difficulty_sonar_config(args.difficulty), scene=DIFFICULTY_PRESETS[args.difficulty])
+                               sonar=DIFFICULTIES[args.difficulty].sonar_config(), scene=DIFFICULTIES[args.difficulty].scene)
         check_output_path(args.out_dir / "dataset_cpu.json", what="--out-dir")
         warmup_s = warm_up(config, device)
         began = time.perf_counter()
@@ -156,7 +156,7 @@ def main(argv=None) -> int:
         record = job_record(args, summary, wall_s, device)
         record["warmup_s"] = round(warmup_s, 3)
         preset = "" if args.difficulty == DEFAULT_DIFFICULTY else f"_{args.difficulty}"
-        from sonarsim.provenance import device_short_name
+        from sonarsim.core.provenance import device_short_name
 
         out = args.out_dir / f"dataset_{device_short_name(device, record['device_name'])}{preset}.json"
         save(record, out)

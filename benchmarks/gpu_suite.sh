@@ -28,7 +28,7 @@ GPU=$(python - "$DEVICE" <<'EOF'
 import logging, sys
 import warp as wp
 wp.config.log_level = logging.WARNING
-from sonarsim.provenance import device_short_name
+from sonarsim.core.provenance import device_short_name
 device = "cuda:0" if sys.argv[1] == "cuda" else "cpu"
 print(device_short_name(device, wp.get_device(device).name if device != "cpu" else "cpu"))
 EOF

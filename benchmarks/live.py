@@ -11,7 +11,7 @@ at once) are rendered in one launch (``planning.evaluation.live.render_due_views
 ``OUT/live_<cpu, h100, ...>.json`` atomically with ``wall_s`` (the whole evaluation, loading
 included), ``views_rendered``, ``views_per_s`` (views over ``wall_s``), the seconds spent
 rendering and encoding OID views and rendering and classifying the Single Pass row's survey crops
-(one swath render per contact: ``sonarsim.swath_views``), the launches and decision steps, ``device_name``, ``commit`` and the provenance record.
+(one swath render per contact: ``sonarsim.survey.views``), the launches and decision steps, ``device_name``, ``commit`` and the provenance record.
 ``--compare-unbatched`` also runs the same evaluation rendering each view when first asked for,
 one survey at a time (``LiveOptions(batch_scenes=None)``), and records its wall time and whether
 the two runs' tables (every strategy, Markdown and CSV) are byte-identical; keep it to a few
@@ -33,7 +33,7 @@ def _device_names(device: str) -> tuple[str, str]:
     """The device's name and the file suffix: ('NVIDIA H100 80GB HBM3', 'h100'), or the CPU's model and 'cpu'."""
     import torch
 
-    from sonarsim.provenance import cpu_model, device_short_name
+    from sonarsim.core.provenance import cpu_model, device_short_name
 
     if not device.startswith("cuda"):
         return f"{cpu_model()} ({os.cpu_count()} cores)", "cpu"
@@ -104,8 +104,8 @@ def main(argv: list[str] | None = None) -> int:
 
     import warp as wp
 
-    from sonarsim.atomic import atomic_write_json
-    from sonarsim.provenance import provenance_record
+    from sonarsim.core.atomic import atomic_write_json
+    from sonarsim.core.provenance import provenance_record
 
     wp.config.log_level = logging.WARNING  # as planning's CLI: no Warp banner in the output
     device_name, suffix = _device_names(args.device)

@@ -12,7 +12,7 @@ import argparse
 import json
 from pathlib import Path
 
-from sonarsim.atomic import atomic_write, atomic_write_text
+from sonarsim.core.atomic import atomic_write, atomic_write_text
 
 RESULTS = Path(__file__).resolve().parents[1] / "results" / "performance"
 """The one home of the benchmarks' results: their JSON files, this README and its plot."""

@@ -64,7 +64,7 @@ def plot(jobs: dict, title: str, out: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from sonarsim.atomic import atomic_write_bytes
+    from sonarsim.core.atomic import atomic_write_bytes
 
     fig, ax = plt.subplots(figsize=(10, 0.6 * len(jobs) + 1.6))
     colours = {}

@@ -38,8 +38,8 @@ from pathlib import Path
 
 import numpy as np
 
-from sonarsim.atomic import atomic_write_text
-from sonarsim.provenance import provenance_record
+from sonarsim.core.atomic import atomic_write_text
+from sonarsim.core.provenance import provenance_record
 
 VIEWS_PER_SCENE = 6
 
@@ -68,7 +68,7 @@ def parse_args(argv=None):
 
 
 def device_name(wp, device: str) -> str:
-    from sonarsim.provenance import cpu_model
+    from sonarsim.core.provenance import cpu_model
 
     if device == "cpu":
         return f"{cpu_model()} ({os.cpu_count()} cores, views split over {os.cpu_count()} threads)"
@@ -81,7 +81,7 @@ def device_name(wp, device: str) -> str:
 def raycast_kernel():
     import warp as wp
 
-    from sonarsim import _heightfield, _kernels
+    from sonarsim.physics import _heightfield, _kernels
 
     @wp.kernel(enable_backward=False)
     def cast_only(
@@ -124,11 +124,11 @@ def copy_bandwidth(wp, device: str, megabytes: int = 256, repeats: int = 5) -> f
 
 def make_specs(count: int, seed: int, difficulty: str = "easy"):
     from sonarsim import CLASS_NAMES, sample_scene
-    from sonarsim.scene import DIFFICULTY_PRESETS
+    from sonarsim.world.scene import DIFFICULTIES
 
     rng = np.random.default_rng(seed)
     classes = rng.choice(len(CLASS_NAMES), size=count, p=[0.125, 0.125, 0.125, 0.125, 0.5])
-    return [sample_scene(rng, CLASS_NAMES[c], ranges=DIFFICULTY_PRESETS[difficulty]) for c in classes]
+    return [sample_scene(rng, CLASS_NAMES[c], ranges=DIFFICULTIES[difficulty].scene) for c in classes]
 
 
 def view_arrays(scene_count: int):
@@ -143,7 +143,7 @@ class Bench:
         self.wp = wp
         self.host = host  # a dataset.hostpool.HostPool for the end-to-end runs' host work, or None
         self.device = device
-        self.difficulty = difficulty  # scene ranges and sonar model (scene.difficulty_sonar_config)
+        self.difficulty = difficulty  # scene ranges and sonar model (scene.DIFFICULTIES)
         self.cast_only = raycast_kernel()
 
     def sync(self):
@@ -151,11 +151,11 @@ class Bench:
 
     def renderer(self, **config):
         from sonarsim import SideScanRenderer
-        from sonarsim.scene import difficulty_sonar_config
+        from sonarsim.world.scene import DIFFICULTIES
 
         bvh = config.pop("bvh_constructor", None)
         query = config.pop("terrain_query", None)
-        return SideScanRenderer(difficulty_sonar_config(self.difficulty, **config), device=self.device, bvh_constructor=bvh,
+        return SideScanRenderer(DIFFICULTIES[self.difficulty].sonar_config(**config), device=self.device, bvh_constructor=bvh,
                                 terrain_query=query)
 
     def time_render(self, renderer, scenes, scene_index, heading, seeds, repeats: int) -> tuple[float, int]:
@@ -173,7 +173,7 @@ class Bench:
         cfg = renderer.config
         fan_first, fan_count = renderer.fan_extent(scenes, np.asarray(scene_index))
         flag = wp.zeros(1, dtype=int, device=d)
-        from sonarsim import _heightfield
+        from sonarsim.physics import _heightfield
 
         terrain = scenes.heightfield if scenes.heightfield is not None else _heightfield.disabled()
         inputs = [
@@ -276,7 +276,7 @@ class Bench:
 
 def compile_seconds(wp, device: str) -> float:
     """Compile the simulator's kernels into an empty cache (the cost a first run pays)."""
-    import sonarsim._kernels as kernels
+    import sonarsim.physics._kernels as kernels
 
     start = time.perf_counter()
     wp.load_module(kernels, device=device)
@@ -286,7 +286,7 @@ def compile_seconds(wp, device: str) -> float:
 def determinism_sweep(bench: Bench, views: int, seed: int, repeats: int) -> list[dict]:
     """Float atomics, int64 fixed point (ours), and Warp's RUN_TO_RUN mode over float atomics."""
     wp = bench.wp
-    import sonarsim._kernels as kernels
+    import sonarsim.physics._kernels as kernels
 
     rows = []
     for name, deterministic, warp_mode in (
@@ -411,9 +411,9 @@ def _run_header(wp, device: str, args) -> dict:
     result["compile_s"] = compile_seconds(wp, device)
     if device.startswith("cuda"):
         result["copy_bytes_per_s"] = copy_bandwidth(wp, device)
-    from sonarsim.scene import difficulty_sonar_config
+    from sonarsim.world.scene import DIFFICULTIES
 
-    cfg = difficulty_sonar_config(args.difficulty)
+    cfg = DIFFICULTIES[args.difficulty].sonar_config()
     result["settings"] = {"rays_per_pixel": cfg.rays_per_pixel, "image_size": cfg.image_size,
                           "terrain_resolution_m": cfg.terrain_resolution_m, "physics": cfg.physics,
                           "physics_version": cfg.physics_version, "deterministic": cfg.deterministic}

@@ -15,9 +15,10 @@ import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
-from sonarsim import __version__, argtypes
-from sonarsim.atomic import check_output_path
-from sonarsim.errors import run_command
+from sonarsim import __version__
+from sonarsim.core import argtypes
+from sonarsim.core.atomic import check_output_path
+from sonarsim.core.errors import run_command
 
 from .cli_base import ConfigFlag, OneLineErrorParser, add_config_flags, config_kwargs
 from .compare_cli import COMPARE_COMMANDS, add_compare_commands, run_compare_command
@@ -268,8 +269,8 @@ def _add_ablate_parser(commands, formatter) -> None:
 
 
 def _ablate(args: argparse.Namespace) -> None:
-    from sonarsim.atomic import atomic_write_json
-    from sonarsim.provenance import provenance_record
+    from sonarsim.core.atomic import atomic_write_json
+    from sonarsim.core.provenance import provenance_record
 
     from .ablate import ablation_report, format_ablation
 
@@ -314,8 +315,8 @@ def _add_diagnose_parser(commands, formatter) -> None:
 
 
 def _diagnose(args: argparse.Namespace) -> None:
-    from sonarsim.atomic import atomic_write_json
-    from sonarsim.provenance import provenance_record
+    from sonarsim.core.atomic import atomic_write_json
+    from sonarsim.core.provenance import provenance_record
 
     from .checkpoint import device_description
     from .diagnose import default_view_count, diagnose, format_diagnostic
@@ -360,7 +361,7 @@ def _diagnose(args: argparse.Namespace) -> None:
 
 def _check_training_args(args: argparse.Namespace) -> None:
     """Refusals of the shared training flags that need the store (size, memory) or each other."""
-    from sonarsim.limits import check_worker_processes
+    from sonarsim.core.limits import check_worker_processes
 
     from .data import read_store_info
     from .limits import check_model_memory, check_training_size
@@ -456,8 +457,8 @@ def _export(args: argparse.Namespace) -> None:
 
 
 def _headroom(args: argparse.Namespace) -> None:
-    from sonarsim.atomic import atomic_write_json
-    from sonarsim.provenance import provenance_record
+    from sonarsim.core.atomic import atomic_write_json
+    from sonarsim.core.provenance import provenance_record
 
     from .headroom import format_headroom, headroom_report
 
@@ -493,9 +494,9 @@ _COMMANDS = {"train": _train, "train-group": _train_group, "evaluate": _evaluate
 
 
 def console_main() -> None:
-    """The console script: :func:`main` under :func:`sonarsim.interrupt.run_main` (Ctrl-C at any
+    """The console script: :func:`main` under :func:`sonarsim.core.interrupt.run_main` (Ctrl-C at any
     moment: one line, exit 130)."""
-    from sonarsim.interrupt import run_main
+    from sonarsim.core.interrupt import run_main
 
     run_main(main)
 

@@ -31,8 +31,8 @@ from typing import Any
 
 import numpy as np
 
-from sonarsim.atomic import atomic_write
-from sonarsim.provenance import provenance_record
+from sonarsim.core.atomic import atomic_write
+from sonarsim.core.provenance import provenance_record
 
 from .errors import ConfigError, DatasetError
 
@@ -85,7 +85,7 @@ def check_disjoint_seeds(ranges: dict[str, Any]) -> None:
 
 def _store_config(data: str | Path):
     from sonarsim.dataset.config import DatasetConfig
-    from sonarsim.errors import ConfigError as StoreConfigError
+    from sonarsim.core.errors import ConfigError as StoreConfigError
 
     from .data import open_store
 
@@ -205,7 +205,7 @@ def _render_chunks(loaded, config, todo, torch_device, progress: bool) -> None:
 
     from sonarsim.dataset.redraw import render_redraws
     from sonarsim.dataset.seeds import draw_target
-    from sonarsim.render import SideScanRenderer
+    from sonarsim.oid.render import SideScanRenderer
 
     from .export_features import encode_views
 
@@ -248,7 +248,7 @@ def _metadata(draws) -> dict[str, np.ndarray]:
 def _write_tables(loaded, outs, indices, features, metadata, ranges, device, features_format,
                   view_angles_rad) -> list[Path]:
     """Each classifier's table in the ``learn export-features`` layout (no ``subset_probs``)."""
-    from sonarsim.targets import CLASS_NAMES
+    from sonarsim.world.targets import CLASS_NAMES
 
     thetas_deg, yaw_deg = metadata["thetas_deg"], metadata["yaw_deg"]
     common = {

@@ -15,8 +15,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from sonarsim.atomic import atomic_write_json
-from sonarsim.provenance import provenance_record
+from sonarsim.core.atomic import atomic_write_json
+from sonarsim.core.provenance import provenance_record
 
 from .errors import ConfigError
 

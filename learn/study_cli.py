@@ -18,8 +18,8 @@ import json
 from pathlib import Path
 from typing import Any
 
-from sonarsim import argtypes
-from sonarsim.errors import run_command
+from sonarsim.core import argtypes
+from sonarsim.core.errors import run_command
 
 from .errors import ConfigError
 
@@ -64,7 +64,7 @@ def add_study_commands(subparsers: Any) -> None:
 
 
 def _policy_features(args: argparse.Namespace) -> None:
-    from sonarsim.atomic import check_output_path
+    from sonarsim.core.atomic import check_output_path
 
     from .policy_store import policy_features
 
@@ -84,7 +84,7 @@ def _policy_features(args: argparse.Namespace) -> None:
 
 
 def _preregister(args: argparse.Namespace) -> None:
-    from sonarsim.atomic import check_output_path
+    from sonarsim.core.atomic import check_output_path
 
     from .preregistration import check_preregistration, write_preregistration
 

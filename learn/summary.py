@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from sonarsim.provenance import provenance_record
+from sonarsim.core.provenance import provenance_record
 
 from .errors import ConfigError
 from .report import CLASSIFIER_ROWS, _mean_sd, survey_table
@@ -152,7 +152,7 @@ def write_summary(runs: list[str | Path], out: str | Path, *, arms: dict[str, li
             ``ARM_KEYS`` (None: no ``arms``).
         **options: :func:`summarise`'s options.
     """
-    from sonarsim.atomic import atomic_write_json, check_output_path
+    from sonarsim.core.atomic import atomic_write_json, check_output_path
 
     path = check_output_path(out, what="--out")
     summary = summarise(runs, **options)

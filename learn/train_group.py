@@ -47,7 +47,7 @@ and where (the model's volume bin edges too)."""
 
 def run_is_finished(cfg: TrainConfig) -> bool:
     """True when the run's sidecar (NAME.json beside NAME.pt) exists: its outputs are complete
-    (they are written together, :func:`sonarsim.atomic.written_together`)."""
+    (they are written together, :func:`sonarsim.core.atomic.written_together`)."""
     return Path(cfg.out_path).with_suffix(".json").exists()
 
 

@@ -61,8 +61,8 @@ def main() -> int:
     models, seeds = args.models.split(","), [int(s) for s in args.seeds.split(",")]
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    from sonarsim.atomic import atomic_write_json
-    from sonarsim.provenance import provenance_record
+    from sonarsim.core.atomic import atomic_write_json
+    from sonarsim.core.provenance import provenance_record
 
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     record = {"claim": "mixed precision changes validation accuracy by no more than the seed spread",

@@ -80,7 +80,7 @@ each_arm() {
 # The settings of every stage, as JSON (what the pre-registration fixes).
 python - "$OUT/settings.json" <<EOF
 import json, sys
-from sonarsim.atomic import atomic_write_json
+from sonarsim.core.atomic import atomic_write_json
 arm = lambda models, variants, extra: {
     "store": {"targets": $TARGETS, "views": 6, "seed": 0, "dataset_args": extra},
     "classifiers": {"models": models.split(), "seeds": "$SEEDS".split(), "train_split": "train",

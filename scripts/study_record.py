@@ -2,7 +2,7 @@
 
 Keys: ``wall_s`` (the sum of the stages' seconds: a resumed run keeps the seconds of the stages an
 earlier run finished), ``stage_s`` (stage -> seconds, in the order run), ``device_name``, ``commit``
-and the provenance record (``sonarsim.provenance``), written atomically.
+and the provenance record (``sonarsim.core.provenance``), written atomically.
 
     python scripts/study_record.py --record OUT/pipeline_h100.json --stage store --seconds 21.4 --device cuda
 """
@@ -14,8 +14,8 @@ import json
 import sys
 from pathlib import Path
 
-from sonarsim.atomic import atomic_write_json
-from sonarsim.provenance import provenance_record
+from sonarsim.core.atomic import atomic_write_json
+from sonarsim.core.provenance import provenance_record
 
 
 def device_name(device: str) -> str:

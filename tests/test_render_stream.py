@@ -1,4 +1,4 @@
-"""The render pipeline (sonarsim.render_stream): host work made ahead, in a thread or in worker
+"""The render pipeline (sonarsim.oid.render_stream): host work made ahead, in a thread or in worker
 processes and in pieces, changes no byte of any view."""
 
 from dataclasses import replace
@@ -7,21 +7,21 @@ import numpy as np
 import pytest
 
 from sonarsim import CLASS_NAMES, SideScanRenderer, sample_scene
-from sonarsim.render_stream import merge_scenes, merge_views, prepare_views
-from sonarsim.scene import DIFFICULTY_PRESETS, difficulty_sonar_config
+from sonarsim.oid.render_stream import merge_scenes, merge_views, prepare_views
+from sonarsim.world.scene import DIFFICULTIES
 
 VIEWS = 6
 
 
 def _specs(count: int, seed: int):
     rng = np.random.default_rng(seed)
-    return [sample_scene(rng, CLASS_NAMES[(seed + i) % len(CLASS_NAMES)], ranges=DIFFICULTY_PRESETS["physical"])
+    return [sample_scene(rng, CLASS_NAMES[(seed + i) % len(CLASS_NAMES)], ranges=DIFFICULTIES["physical"].scene)
             for i in range(count)]
 
 
 def _config(difficulty: str = "physical"):
     # a small image (fewer rays) keeps the CPU renders short; the pipeline does not care
-    return replace(difficulty_sonar_config(difficulty), image_size=24, patch_size_m=1.2)
+    return replace(DIFFICULTIES[difficulty].sonar_config(), image_size=24, patch_size_m=1.2)
 
 
 def _jobs(sizes, noise: bool = False):
@@ -101,7 +101,7 @@ def test_host_pool_pieces_change_nothing():
 
 def test_producer_error_reaches_the_caller():
     """A job whose host work fails raises in the caller (no hang, no silent end)."""
-    from sonarsim.errors import ConfigError
+    from sonarsim.core.errors import ConfigError
 
     renderer = SideScanRenderer(_config(), device="cpu", cpu_threads=1)
     bad = [([], np.zeros(1, dtype=int), np.zeros(1), np.zeros(1, dtype=int))]

@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 
 from sonarsim import CLASS_NAMES, SceneRanges, SonarConfig, sample_scene
-from sonarsim.dataset import DatasetConfig, check_identity, draw_target
-from sonarsim.errors import ConfigError, DatasetError
-from sonarsim.targets import BURIAL_FRACTION_RANGE, CLASS_SHAPES, spread_range, target_height_m
+from sonarsim import DatasetConfig
+from sonarsim.dataset import check_identity, draw_target
+from sonarsim.core.errors import ConfigError, DatasetError
+from sonarsim.world.targets import BURIAL_FRACTION_RANGE, CLASS_SHAPES, spread_range, target_height_m
 
 
 def _scenes(class_name, ranges, count=200, seed=0):
@@ -97,25 +98,46 @@ def test_tilt_burial_relief_and_mu():
 @pytest.mark.parametrize(
     "kwargs, words",
     [
-        ({"size_spread": 0.0}, "--size-spread must be > 0"),
+        ({"size_spread": 0.0}, "size_spread must be > 0"),
         ({"size_spread": 5.0}, "use less than 1.857"),
         ({"size_spread": 1.9}, "use less than 1.857"),  # the rock's height is the tightest range
-        ({"burial_fraction": (0.1, 0.2, 0.3)}, "--burial takes MIN MAX"),
-        ({"burial_fraction": 0.3}, "--burial takes MIN MAX"),
-        ({"mu_jitter": ("a", "b")}, "--mu-jitter takes MIN MAX"),
-        ({"terrain_amplitude_scale": 20.0}, "--terrain-amplitude-scale must be at most 10"),
-        ({"tilt_scale": -1.0}, "--tilt-scale must be"),
+        ({"burial_fraction": (0.1, 0.2, 0.3)}, "burial_fraction takes MIN MAX"),
+        ({"burial_fraction": 0.3}, "burial_fraction takes MIN MAX"),
+        ({"mu_jitter": ("a", "b")}, "mu_jitter takes MIN MAX"),
+        ({"terrain_amplitude_scale": 20.0}, "terrain_amplitude_scale must be at most 10"),
+        ({"tilt_scale": -1.0}, "tilt_scale must be"),
         ({"tilt_scale": 4.0}, "at most 45"),
-        ({"burial_fraction": (0.3, 0.1)}, "--burial"),
-        ({"burial_fraction": (0.0, 1.0)}, "--burial"),
-        ({"mu_jitter": (0.0, 1.0)}, "--mu-jitter"),
-        ({"terrain_amplitude_scale": float("nan")}, "--terrain-amplitude-scale"),
+        ({"burial_fraction": (0.3, 0.1)}, "burial_fraction"),
+        ({"burial_fraction": (0.0, 1.0)}, "burial_fraction"),
+        ({"mu_jitter": (0.0, 1.0)}, "mu_jitter"),
+        ({"terrain_amplitude_scale": float("nan")}, "terrain_amplitude_scale"),
     ],
 )
 def test_bad_ranges_are_one_line_errors(kwargs, words):
+    """A bad range is one line that names the config field (the library knows no flags)."""
     with pytest.raises(ConfigError) as info:
         SceneRanges(**kwargs)
     assert words in str(info.value) and "\n" not in str(info.value)
+    assert "--" not in str(info.value) and set(info.value.fields) <= set(kwargs)
+
+
+@pytest.mark.parametrize(
+    "argv, field, flag_words",
+    [
+        pytest.param(["--size-spread", "0"], "size_spread", "error: --size-spread must be > 0 (got 0)", id="size-spread"),
+        pytest.param(["--burial", "0.5", "0.2"], "burial_fraction", "error: --burial takes MIN MAX", id="burial"),
+        pytest.param(["--targets", "0"], "target_count", "error: --targets must be an integer >= 1 (got 0)", id="targets"),
+    ],
+)
+def test_the_cli_writes_the_field_as_its_flag(argv, field, flag_words, tmp_path, capsys):
+    """The library's message names the field; ``sonarsim dataset`` prints it with the flag that sets
+    the field (``FIELD_FLAGS``), one line, exit 2."""
+    from sonarsim.cli import FIELD_FLAGS, main
+
+    assert FIELD_FLAGS[field] == argv[0]
+    status = main(["dataset", "--out", str(tmp_path / "store"), "--device", "cpu", "--no-progress", *argv])
+    err = capsys.readouterr().err
+    assert status == 2 and err.startswith(flag_words) and err.count("\n") == 1 and field not in err
 
 
 def test_the_config_records_the_ranges_and_reads_old_configs():
@@ -144,29 +166,30 @@ def test_identity_of_a_store_from_before_the_ranges(tmp_path):
     del old["scene"]
     attrs = {"version": __version__, "config": old}
     check_identity(tmp_path, attrs, DatasetConfig(target_count=4, scene=SceneRanges()))
-    with pytest.raises(DatasetError, match="--size-spread 1, not 1.5.*add --difficulty easy"):
+    with pytest.raises(DatasetError, match="scene.size_spread 1, not 1.5.*add difficulty easy") as knob:
         check_identity(tmp_path, attrs, DatasetConfig(target_count=4, scene=SceneRanges(size_spread=1.5)))
+    assert knob.value.fields == ("scene.size_spread", "difficulty") and "--" not in str(knob.value).replace("--out", "")
     # two whole presets: the refusal names the presets, not the first knob in which they differ
-    with pytest.raises(DatasetError, match="made with --difficulty easy, not --difficulty physical; "
-                                           "add --difficulty easy to finish it") as refused:
+    with pytest.raises(DatasetError, match="made with difficulty easy, not difficulty physical; "
+                                           "add difficulty easy to finish it") as refused:
         check_identity(tmp_path, attrs, DatasetConfig(target_count=4))
-    assert "--size-spread" not in str(refused.value)
+    assert "size_spread" not in str(refused.value) and refused.value.fields == ("difficulty",)
 
 
 def test_command_line_presets_and_knobs():
     from sonarsim.cli import build_parser, dataset_config_from_args
-    from sonarsim.scene import DIFFICULTY_PRESETS
+    from sonarsim.world.scene import DIFFICULTIES
 
     def config(*flags):
         return dataset_config_from_args(build_parser().parse_args(["dataset", "--out", "x", *flags]))
 
-    assert config().scene == DIFFICULTY_PRESETS["physical"] == DatasetConfig().scene
+    assert config().scene == DIFFICULTIES["physical"].scene == DatasetConfig().scene
     assert config().sonar == SonarConfig.physical()
     assert config("--difficulty", "easy").scene == SceneRanges()
     # a knob replaces the preset's value and keeps the rest
     tilted = config("--difficulty", "calibrated", "--tilt-scale", "2").scene
     assert tilted.tilt_scale == 2.0 and tilted.view_noise_level == (0.004, 10.0) and tilted.size_spread == 1.15
-    assert config("--tilt-scale", "2").scene == dataclasses.replace(DIFFICULTY_PRESETS["physical"], tilt_scale=2.0)
+    assert config("--tilt-scale", "2").scene == dataclasses.replace(DIFFICULTIES["physical"].scene, tilt_scale=2.0)
     assert config("--difficulty", "easy", "--noise-level", "0.01").sonar.noise_level == 0.01
     assert config("--difficulty", "calibrated").sonar.noise_level == 0.002
     with pytest.raises(ConfigError, match="--noise-level sets one level for every view"):
@@ -176,9 +199,43 @@ def test_command_line_presets_and_knobs():
 def test_the_default_config_is_one_preset_whole():
     """DatasetConfig()'s ranges and sonar model are the default preset's both, so that changing
     ``DEFAULT_DIFFICULTY`` cannot pair one preset's scenes with another's sonar model."""
-    from sonarsim.scene import DEFAULT_DIFFICULTY, DIFFICULTY_PRESETS, difficulty_sonar_config
+    from sonarsim.world.scene import DEFAULT_DIFFICULTY, DIFFICULTIES
 
     config = DatasetConfig()
-    assert config.scene == DIFFICULTY_PRESETS[DEFAULT_DIFFICULTY]
-    assert config.sonar == difficulty_sonar_config(DEFAULT_DIFFICULTY)
-    assert difficulty_sonar_config("physical") != difficulty_sonar_config("calibrated")  # the check can fail
+    assert config.scene == DIFFICULTIES[DEFAULT_DIFFICULTY].scene
+    assert config.sonar == DIFFICULTIES[DEFAULT_DIFFICULTY].sonar_config()
+    assert DIFFICULTIES["physical"].sonar_config() != DIFFICULTIES["calibrated"].sonar_config()  # the check can fail
+
+
+def test_each_difficulty_is_one_frozen_preset_of_ranges_and_sonar():
+    """Each difficulty is one frozen object holding its scene ranges and its sonar model: the physical
+    preset renders with ``SonarConfig.physical()``, the legacy ones with ``SonarConfig()``; sonar
+    changes replace fields of the preset's model; the default dataset config is the default preset's;
+    an unknown name is refused with the config field's name (``difficulty``), not a flag's."""
+    from sonarsim.world.scene import DEFAULT_DIFFICULTY, DIFFICULTIES, DifficultyPreset, difficulty_preset
+
+    assert sorted(DIFFICULTIES) == ["calibrated", "easy", "physical"]
+    for name, preset in DIFFICULTIES.items():
+        assert isinstance(preset, DifficultyPreset) and preset.name == name and difficulty_preset(name) is preset
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            preset.scene = SceneRanges()
+    assert DIFFICULTIES["physical"].sonar == SonarConfig.physical()
+    assert DIFFICULTIES["easy"].sonar == DIFFICULTIES["calibrated"].sonar == SonarConfig()
+    assert DIFFICULTIES["easy"].scene == SceneRanges()
+    assert DIFFICULTIES["physical"].sonar_config(rays_per_bin=2, range_mode="ground") == \
+        SonarConfig.physical(rays_per_bin=2, range_mode="ground")
+    assert DIFFICULTIES["easy"].sonar_config(noise_level=0.01) == SonarConfig(noise_level=0.01)
+    default = DatasetConfig()
+    assert (default.scene, default.sonar) == (DIFFICULTIES[DEFAULT_DIFFICULTY].scene, DIFFICULTIES[DEFAULT_DIFFICULTY].sonar)
+    with pytest.raises(ConfigError, match=r"^difficulty must be one of calibrated, easy, physical \(got 'hard'\)$"):
+        difficulty_preset("hard")
+
+
+@pytest.mark.parametrize("command", ["render", "gallery"])
+def test_view_commands_default_to_the_default_difficulty(command):
+    """``render`` and ``gallery`` take the same default preset as ``dataset`` (the physical one)."""
+    from sonarsim.cli import build_parser
+    from sonarsim.world.scene import DEFAULT_DIFFICULTY
+
+    extra = ["--out", "x.npz"] if command == "render" else []
+    assert build_parser().parse_args([command, *extra]).difficulty == DEFAULT_DIFFICULTY

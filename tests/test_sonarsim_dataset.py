@@ -21,12 +21,11 @@ import numpy as np
 import pytest
 
 from sonarsim import CLASS_NAMES, DatasetError, SceneRanges, SonarConfig, sample_scene
-from sonarsim.scene import DIFFICULTY_PRESETS
+from sonarsim.world.scene import DIFFICULTIES
+from sonarsim import DatasetConfig, generate_dataset
 from sonarsim.dataset import (
-    DatasetConfig,
     StoreLayout,
     draw_target,
-    generate_dataset,
     read_records,
     speckle_seed,
     split_codes,
@@ -37,7 +36,7 @@ from sonarsim.dataset import (
 
 CHEAP_SONAR = SonarConfig(rays_per_bin=1, along_track_rays=1)
 CHEAP_FLAGS = ["--difficulty", "calibrated", "--rays-per-bin", "1", "--along-track-rays", "1"]
-CALIBRATED = DIFFICULTY_PRESETS["calibrated"]
+CALIBRATED = DIFFICULTIES["calibrated"].scene
 LOOKS = SonarConfig().speckle_looks
 SMALL = DatasetConfig(target_count=8, view_count=3, seed=3, sonar=CHEAP_SONAR, scene=CALIBRATED)
 SHARDS = 4
@@ -310,18 +309,18 @@ def test_resume_refuses_a_changed_simulator(reference, tmp_path):
 @pytest.mark.parametrize(
     "changes, words",
     [
-        pytest.param({"target_count": 9}, "--targets 8, not 9", id="targets"),
-        pytest.param({"view_count": 2}, "--views 3, not 2", id="views"),
-        pytest.param({"seed": 4}, "--seed 3, not 4", id="seed"),
-        pytest.param({"dtype": "float32"}, "--dtype float16, not float32", id="dtype"),
-        pytest.param({"class_weights": (1, 1, 1, 1, 1)}, "--class-weights 0.125 0.125 0.125 0.125 0.5, not 0.2", id="weights"),
-        pytest.param({"sonar": SonarConfig()}, "--rays-per-bin 1, not 4", id="rays"),
-        pytest.param({"sonar": CHEAP_SONAR.replace(speckle_looks=LOOKS + 1)}, f"sonar.speckle_looks = {LOOKS}, not {LOOKS + 1}",
+        pytest.param({"target_count": 9}, "target_count 8, not 9", id="targets"),
+        pytest.param({"view_count": 2}, "view_count 3, not 2", id="views"),
+        pytest.param({"seed": 4}, "seed 3, not 4", id="seed"),
+        pytest.param({"dtype": "float32"}, "dtype float16, not float32", id="dtype"),
+        pytest.param({"class_weights": (1, 1, 1, 1, 1)}, "class_weights 0.125 0.125 0.125 0.125 0.5, not 0.2", id="weights"),
+        pytest.param({"sonar": SonarConfig()}, "sonar.rays_per_bin 1, not 4", id="rays"),
+        pytest.param({"sonar": CHEAP_SONAR.replace(speckle_looks=LOOKS + 1)}, f"sonar.speckle_looks {LOOKS}, not {LOOKS + 1}",
                      id="sonar-field"),
-        pytest.param({"scene": dataclasses.replace(SMALL.scene, size_spread=1.2)}, "--size-spread 1.15, not 1.2", id="size-spread"),
-        pytest.param({"scene": dataclasses.replace(SMALL.scene, burial_fraction=(0.1, 0.6))}, "--burial 0 0.48, not 0.1 0.6",
+        pytest.param({"scene": dataclasses.replace(SMALL.scene, size_spread=1.2)}, "scene.size_spread 1.15, not 1.2", id="size-spread"),
+        pytest.param({"scene": dataclasses.replace(SMALL.scene, burial_fraction=(0.1, 0.6))}, "scene.burial_fraction 0 0.48, not 0.1 0.6",
                      id="burial"),
-        pytest.param({"scene": dataclasses.replace(SMALL.scene, view_noise_level=(0.01, 1.0))}, "--view-noise 0.004 10, not 0.01 1",
+        pytest.param({"scene": dataclasses.replace(SMALL.scene, view_noise_level=(0.01, 1.0))}, "scene.view_noise_level 0.004 10, not 0.01 1",
                      id="view-noise"),
     ],
 )

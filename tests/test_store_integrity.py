@@ -24,14 +24,15 @@ import numpy as np
 import pytest
 
 from sonarsim import DatasetError, SonarConfig
-from sonarsim.dataset import DatasetConfig, StoreLayout, generate_dataset
-from sonarsim.errors import ConfigError
-from sonarsim.scene import DIFFICULTY_PRESETS
+from sonarsim import DatasetConfig, generate_dataset
+from sonarsim.dataset import StoreLayout
+from sonarsim.core.errors import ConfigError
+from sonarsim.world.scene import DIFFICULTIES
 from test_sonarsim_dataset import assert_same_store, error_lines, run_cli
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 CHEAP = SonarConfig(rays_per_bin=1, along_track_rays=1)
-CONFIG = DatasetConfig(target_count=8, view_count=2, seed=4, sonar=CHEAP, scene=DIFFICULTY_PRESETS["calibrated"])
+CONFIG = DatasetConfig(target_count=8, view_count=2, seed=4, sonar=CHEAP, scene=DIFFICULTIES["calibrated"].scene)
 FLAGS = ["--targets", "8", "--views", "2", "--seed", "4", "--difficulty", "calibrated", "--rays-per-bin", "1",
          "--along-track-rays", "1", "--device", "cpu", "--no-progress", "--shard-targets", "4"]
 TARGET_FILES = ("images/c/{}/0/0/0", "labels/c/{}/0/0/0", "checksum/c/{}/0")
@@ -82,7 +83,7 @@ def test_rerun_names_the_swap_and_repairs_it(swapped, reference):
 def test_shard_from_another_store_is_refused(reference, tmp_path):
     """A shard copied from a store of another config (seed), in the same place and of the same
     shape: its records name no target of this store, so verify fails it and a rerun repairs it."""
-    from sonarsim.verify import verify_dataset
+    from sonarsim.dataset.verify import verify_dataset
 
     other = tmp_path / "other"
     generate_dataset(DatasetConfig(target_count=4, view_count=2, seed=5, sonar=CHEAP, scene=CONFIG.scene), other,
@@ -122,7 +123,7 @@ def test_older_format_is_refused_everywhere(reference, tmp_path):
     one line saying to make it again; nothing is changed."""
     from learn.data import open_store
     from learn.errors import DatasetError as LearnDatasetError
-    from sonarsim.verify import verify_dataset
+    from sonarsim.dataset.verify import verify_dataset
 
     out = tmp_path / "ds"
     shutil.copytree(reference, out)
@@ -156,14 +157,14 @@ def test_overflowing_noise_level_is_refused_before_a_store_exists(tmp_path):
 @pytest.mark.parametrize("changes, words", [
     pytest.param({"sonar": CHEAP.replace(noise_level=1e30)}, "noise level (--noise-level) 1e+30", id="noise-level"),
     pytest.param({"sonar": CHEAP.replace(noise_level=2000.0)}, "noise level (--noise-level) 2000", id="noise-level-tail"),
-    pytest.param({"sonar": CHEAP, "scene": dataclasses.replace(DIFFICULTY_PRESETS["calibrated"], view_noise_level=(0.01, 1e6))},
+    pytest.param({"sonar": CHEAP, "scene": dataclasses.replace(DIFFICULTIES["calibrated"].scene, view_noise_level=(0.01, 1e6))},
                  "per-view noise level (--view-noise MAX) 1e+06", id="view-noise"),
     pytest.param({"sonar": SonarConfig.physical(saturation=1e6, physics_version="physical")}, "sonar.saturation 1e+06",
                  id="saturation"),  # version "physical" clips at the saturation; "physical-2" keeps linear values
 ])
 def test_config_that_overflows_float16_is_refused(changes, words):
     """Every setting whose images float16 cannot hold is refused by the config; float32 accepts it."""
-    with pytest.raises(ConfigError, match="--dtype float16 cannot hold these images") as info:
+    with pytest.raises(ConfigError, match="dtype float16 cannot hold these images") as info:
         DatasetConfig(**changes)
     assert words in str(info.value)
     DatasetConfig(dtype="float32", **changes)
@@ -196,17 +197,17 @@ def test_brightest_legitimate_values_are_kept(tmp_path, cpu_kernels):
     import zarr
 
     from sonarsim.dataset.writer import unit_folders, write_unit
-    from sonarsim.scene import difficulty_sonar_config
-    from sonarsim.storable import FLOAT16_MAX
+    from sonarsim.world.scene import DIFFICULTIES
+    from sonarsim.core.storable import FLOAT16_MAX
 
     layout = StoreLayout(4)
     images = np.full((4, 1, 8, 8), 65000.0, np.float32)
     unit_folders(tmp_path / "u", layout, [0])
     write_unit(tmp_path / "u", layout, 0, images, np.zeros(images.shape, np.uint8), "float16", bytes(16))
 
-    sonar = difficulty_sonar_config("physical", rays_per_bin=1, along_track_rays=1)
+    sonar = DIFFICULTIES["physical"].sonar_config(rays_per_bin=1, along_track_rays=1)
     assert sonar.saturation < FLOAT16_MAX
-    config = DatasetConfig(target_count=3, view_count=2, seed=2, sonar=sonar, scene=DIFFICULTY_PRESETS["physical"],
+    config = DatasetConfig(target_count=3, view_count=2, seed=2, sonar=sonar, scene=DIFFICULTIES["physical"].scene,
                            class_weights=(1, 0, 0, 0, 0))  # cylinders: the brightest broadside glints
     summary = generate_dataset(config, tmp_path / "ds", device="cpu")
     stored = zarr.open_group(str(tmp_path / "ds"), mode="r")["images"][...]
@@ -302,9 +303,9 @@ def test_half_made_store_is_one_line_for_every_reader(tmp_path):
 def test_swath_waterfall_that_overflows_float16_is_refused(tmp_path):
     """The other float16 writer: a survey swath with an impossible noise level is refused with one
     line (no store in place) in float16, and written in float32."""
-    from sonarsim.swath import SurveyLine, SurveySpec, SwathConfig, VehicleMotion
-    from sonarsim.swath_store import render_survey
-    from sonarsim.terrain import TerrainSpec
+    from sonarsim.survey.spec import SurveyLine, SurveySpec, SwathConfig, VehicleMotion
+    from sonarsim.survey.store import render_survey
+    from sonarsim.world.terrain import TerrainSpec
 
     config = SwathConfig(motion=VehicleMotion.still(), noise_level=1e30)
     spec = SurveySpec(lines=(SurveyLine((50.0, 50.0), (50.0, 50.5)),), terrain=TerrainSpec(kind="flat", amplitude_m=0.0),

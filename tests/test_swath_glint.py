@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from sonarsim.materials import MATERIALS
-from sonarsim.swath import SurveyLine, SurveySpec, SurveyTarget, SwathConfig, VehicleMotion, line_navigation
-from sonarsim.swath_render import SwathRenderer
-from sonarsim.targets import TargetSpec
-from sonarsim.terrain import TerrainSpec
+from sonarsim.physics.materials import MATERIALS
+from sonarsim.survey.spec import SurveyLine, SurveySpec, SurveyTarget, SwathConfig, VehicleMotion, line_navigation
+from sonarsim.survey.render import SwathRenderer
+from sonarsim.world.targets import TargetSpec
+from sonarsim.world.terrain import TerrainSpec
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 FLAT = TerrainSpec(kind="flat", amplitude_m=0.0)
@@ -106,7 +106,7 @@ def test_glint_is_coherent_and_stored_unclipped(tmp_path):
     0.5: the coherent part dominates, Rician), while the seabed beside it speckles fully (about 1).
     The survey store (float32) holds the glint as rendered, well above any receiver scale, and
     records the physics version."""
-    from sonarsim.swath_store import open_survey, read_line, render_survey
+    from sonarsim.survey.store import open_survey, read_line, render_survey
 
     config = SwathConfig(physics_version="physical-2", **{**MEAN, "speckle_looks": 1})
     crops = [_port_crop(config, [_steel_cylinder(0)], seed=seed) for seed in range(8)]
@@ -135,8 +135,8 @@ def test_scenario_survey_line_shows_the_cylinders_glint():
     """The issue's scenario (examples/two_targets.toml): on its survey line the steel cylinder
     broadside to the track outshines the concrete block at 45 deg beside it (the glint), and its
     highlight lies at the ping and range the file put it."""
-    from sonarsim.scenario import Scenario
-    from sonarsim.scenario_render import survey
+    from sonarsim.world.scenario import Scenario
+    from sonarsim.oid.scenario_render import survey
 
     scenario = Scenario.from_toml(REPO_ROOT / "examples" / "two_targets.toml")
     spec, config = survey(scenario)

@@ -3,11 +3,11 @@ exactly the waterfalls and labels the renderer gives, block by block."""
 
 import numpy as np
 
-from sonarsim import swath_store
-from sonarsim.swath import SurveyLine, SurveySpec, SurveyTarget, SwathConfig
-from sonarsim.swath_render import SwathRenderer
-from sonarsim.swath_store import open_survey, read_line, render_survey
-from sonarsim.targets import TargetSpec
+from sonarsim.survey import store as swath_store
+from sonarsim.survey.spec import SurveyLine, SurveySpec, SurveyTarget, SwathConfig
+from sonarsim.survey.render import SwathRenderer
+from sonarsim.survey.store import open_survey, read_line, render_survey
+from sonarsim.world.targets import TargetSpec
 
 
 def test_slabs_hold_the_rendered_blocks(tmp_path, monkeypatch):

@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 from sonarsim import SceneRanges, SideScanRenderer, SonarConfig, draw_view_noise_levels, verify_dataset
-from sonarsim.dataset import DatasetConfig, check_identity, draw_target, generate_dataset, render_draws
-from sonarsim.errors import ConfigError, DatasetError
+from sonarsim import DatasetConfig, generate_dataset
+from sonarsim.dataset import check_identity, draw_target, render_draws
+from sonarsim.core.errors import ConfigError, DatasetError
 
 CHEAP_SONAR = SonarConfig(rays_per_bin=1, along_track_rays=1)
 NOISY = SceneRanges(view_noise_level=(0.01, 1.0))
@@ -71,9 +72,9 @@ def test_store_records_the_levels_and_verifies(tmp_path):
     assert root.attrs["config"]["scene"]["view_noise_level"] == [0.01, 1.0]
     report = verify_dataset(tmp_path / "ds", samples=1, device="cpu", progress=False)
     assert report.ok, [c.details for c in report.checks if not c.ok]
-    with pytest.raises(DatasetError, match="--view-noise 0.01 1, not 0.01 2"):
+    with pytest.raises(DatasetError, match="scene.view_noise_level 0.01 1, not 0.01 2"):
         check_identity(tmp_path, dict(root.attrs), dataclasses.replace(config, scene=SceneRanges(view_noise_level=(0.01, 2.0))))
-    with pytest.raises(DatasetError, match=r"--view-noise 0.01 1, not \(not given\)"):
+    with pytest.raises(DatasetError, match=r"scene.view_noise_level 0.01 1, not \(not given\)"):
         check_identity(tmp_path, dict(root.attrs), dataclasses.replace(config, scene=SceneRanges()))
 
 
@@ -86,6 +87,6 @@ def test_configs_from_before_the_knob_read_as_without_it():
 
 @pytest.mark.parametrize("value", [(0.0, 1.0), (2.0, 1.0), (0.1, float("inf")), (0.1,), "ab"])
 def test_bad_ranges_are_one_line_errors(value):
-    with pytest.raises(ConfigError, match="--view-noise takes MIN MAX") as info:
+    with pytest.raises(ConfigError, match="view_noise_level takes MIN MAX") as info:
         SceneRanges(view_noise_level=value)
     assert "\n" not in str(info.value)

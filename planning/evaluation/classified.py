@@ -41,9 +41,9 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from ..errors import ConfigError
-from ..survey_model import SurveyResult
-from .tables import Method
+from sonarsim.core.errors import ConfigError
+from planning.survey_model import SurveyResult
+from planning.evaluation.tables import Method
 
 ORDER_FREE_KINDS = frozenset({"gmvatr", "view-gcn"})
 """Graph classifiers whose output does not depend on the capture order (``subset_probs`` exact)."""
@@ -308,7 +308,8 @@ class ReplayBank(ViewBank):
         """N distinct test targets for one survey (with replacement across surveys)."""
         if count > self.row_count:
             raise ConfigError(f"the feature tables hold {self.row_count} test targets, fewer than the "
-                              f"{count} a survey needs: pass --target-count {self.row_count} or fewer")
+                              f"{count} a survey needs: set target_count to {self.row_count} or fewer",
+                              fields=("target_count",))
         rows = rng.choice(self.row_count, size=count, replace=False)
         return SurveyTargets(tuple(int(row) for row in rows), self.classes[rows])
 

@@ -41,39 +41,25 @@ from typing import Any
 
 import numpy as np
 
-from sonarsim.atomic import atomic_write_text
-from sonarsim.errors import OutputError
-from sonarsim.provenance import provenance_record
+from sonarsim.core.atomic import atomic_write_text
+from sonarsim.core.errors import OutputError
+from sonarsim.core.provenance import provenance_record
 
-from ..config import SurveyConfig
-from ..errors import ConfigError
-from ..evaluate import lawnmower_summary, random_layout, survey_metrics
-from ..lawnmower import plan_lawnmower
-from ..metrics import mean_sd, summarize
-from ..survey import simulate_survey
-from ..survey_model import Strategy, SurveyResult
-from .assets import (
-    MANIFEST_GUARDS,
-    AssetError,
-    AssetLayout,
-    check_files_exist,
-    classifier_summary,
-    default_assets_dir,
-    display_path,
-    load_assets,
-    policy_summary,
+from planning.config import SurveyConfig
+from sonarsim.core.errors import ConfigError
+from planning.evaluate import lawnmower_summary, random_layout, survey_metrics
+from planning.lawnmower import plan_lawnmower
+from planning.metrics import mean_sd, summarize
+from planning.survey import simulate_survey
+from planning.survey_model import Strategy, SurveyResult
+from planning.evaluation.assets import (
+    MANIFEST_GUARDS, AssetError, AssetLayout, check_files_exist, classifier_summary, default_assets_dir,
+    display_path, load_assets, policy_summary,
 )
-from .live import LiveOptions
-from .survey_record import COMPARISON_NOTES, write_json
-from .tables import (
-    PAPER_TABLE_1,
-    PAPER_TABLE_2,
-    RESULT_FORMAT,
-    TABLE_ORDER,
-    Method,
-    format_csv,
-    format_table,
-    paper_methods,
+from planning.evaluation.live import LiveOptions
+from planning.evaluation.survey_record import COMPARISON_NOTES, write_json
+from planning.evaluation.tables import (
+    PAPER_TABLE_1, PAPER_TABLE_2, RESULT_FORMAT, TABLE_ORDER, Method, format_csv, format_table, paper_methods,
     select_methods,
 )
 VIEWS_MODES = ("replay", "live")
@@ -149,20 +135,20 @@ class TablesConfig:
 
     def __post_init__(self) -> None:
         if isinstance(self.surveys, bool) or not isinstance(self.surveys, int) or self.surveys < 1:
-            raise ConfigError(f"--surveys must be >= 1 (got {self.surveys!r})")
+            raise ConfigError(f"surveys must be >= 1 (got {self.surveys!r})", fields=("surveys",))
         if not self.seeds:
-            raise ConfigError("--seeds must be >= 1")
+            raise ConfigError("seeds must hold at least one seed", fields=("seeds",))
         if len(set(self.seeds)) != len(self.seeds):
             raise ConfigError(f"seeds must be distinct (got {list(self.seeds)})")
         if self.views not in VIEWS_MODES:
-            raise ConfigError(f"--views must be replay or live (got {self.views!r})")
+            raise ConfigError(f"views must be replay or live (got {self.views!r})", fields=("views",))
         if not self.strategies:
             raise ConfigError("run at least one strategy")
         if self.workers is not None and (isinstance(self.workers, bool) or not isinstance(self.workers, int)
                                          or self.workers < 1):
-            raise ConfigError(f"--workers must be >= 1 (got {self.workers!r})")
+            raise ConfigError(f"workers must be >= 1 (got {self.workers!r})", fields=("workers",))
         if not (isinstance(self.gpus_per_worker, (int, float)) and 0 < self.gpus_per_worker <= 1):
-            raise ConfigError(f"--gpus-per-worker must be in (0, 1] (got {self.gpus_per_worker!r})")
+            raise ConfigError(f"gpus_per_worker must be in (0, 1] (got {self.gpus_per_worker!r})", fields=("gpus_per_worker",))
         object.__setattr__(self, "strategies", tuple(Strategy(s) for s in self.strategies))
         object.__setattr__(self, "assets_dir", Path(self.assets_dir))
 
@@ -267,7 +253,7 @@ def _run_tables(config: TablesConfig) -> TablesRun:
             evaluator = SurveyEvaluator(config)
             done = {**evaluator.run(pairs, on_row=lambda: bar.update(1)), "provenance": evaluator.provenance()}
         else:
-            from ._ray import evaluate_on_ray
+            from planning.evaluation._ray import evaluate_on_ray
 
             done = evaluate_on_ray(config, pairs, SurveyEvaluator, on_surveys=lambda count: bar.update(count * len(methods)))
     # Every survey's rows in (seed, survey) order, whichever process evaluated them.
@@ -300,7 +286,7 @@ class SurveyEvaluator:
     """
 
     def __init__(self, config: TablesConfig):
-        from .classified import ReplayBank
+        from planning.evaluation.classified import ReplayBank
 
         self.config = config
         self.methods = methods = config.methods()
@@ -311,7 +297,7 @@ class SurveyEvaluator:
                                   table_kinds=() if self.live else self.classifier_kinds, policy_kinds=policy_kinds,
                                   device=config.device)
         if self.live:
-            from .live import LiveBank
+            from planning.evaluation.live import LiveBank
 
             self.bank = LiveBank(self.assets, config.survey, config.live, device=config.device,
                                  prefetch_ring=any(method.policy == "exh" for method in methods))
@@ -319,9 +305,10 @@ class SurveyEvaluator:
             self.bank = ReplayBank(self.assets, device=config.device)
         if self.bank.view_count != config.survey.view_count:
             raise ConfigError(f"the classifiers see K = {self.bank.view_count} views per target, the survey flies "
-                              f"K = {config.survey.view_count}: pass --view-count {self.bank.view_count}")
+                              f"K = {config.survey.view_count}: set view_count to {self.bank.view_count}",
+                              fields=("view_count",))
         self.plan = plan_lawnmower(config.survey)
-        from .survey_views import attach_survey_views
+        from planning.evaluation.survey_views import attach_survey_views
 
         self.single_pass_views = attach_survey_views(self)
         self.policies = _policy_order(methods)
@@ -339,8 +326,8 @@ class SurveyEvaluator:
             strategy -> method -> views per target}``; ``example``: the evaluation's first survey
             if it is among the pairs, else None.
         """
-        from .classified import classify_survey, survey_items
-        from ..policies import make_view_policy
+        from planning.evaluation.classified import classify_survey, survey_items
+        from planning.policies import make_view_policy
 
         config, bank, methods = self.config, self.bank, self.methods
         survey_config, strategies = config.survey, config.strategies
@@ -358,7 +345,7 @@ class SurveyEvaluator:
                 drawn.append((layout, bank.draw_targets(generator, survey_config.target_count),
                               generator.bit_generator.seed_seq))
             if batch:  # every view the group's rows will fly, rendered step by step across surveys and rows
-                from .live import render_due_views
+                from planning.evaluation.live import render_due_views
 
                 render_due_views(bank, drawn, self.policies, survey_config, self.plan)
             for (seed, survey_index), (layout, targets, policy_seed) in zip(group, drawn):
@@ -398,7 +385,7 @@ class SurveyEvaluator:
 
 def _example(seed, survey_index, layout, targets, results, methods, bank) -> dict[str, Any]:
     """The first survey, kept for the trajectory plot and the JSON."""
-    from .classified import classify_survey, ring_of
+    from planning.evaluation.classified import classify_survey, ring_of
 
     views, predictions = {}, {}
     for method in methods:
@@ -446,7 +433,7 @@ def result_record(run: TablesRun, *, argv: Sequence[str] | None = None) -> dict[
     config = run.config
     notes = list(PROTOCOL_NOTES)
     if config.views == "live":
-        from .live import LIVE_NOTES
+        from planning.evaluation.live import LIVE_NOTES
 
         notes += list(LIVE_NOTES)
     return {
@@ -507,7 +494,7 @@ def write_outputs(run: TablesRun, out: str | os.PathLike, *, argv: Sequence[str]
     ``out`` is usually a folder that also holds other files (the tracked ``results/``: READMEs, other
     presets' and live runs' files), so one rename of one folder cannot publish a run. Instead every
     file is first written into a locked staging folder inside ``out`` (same file system), then they
-    are renamed into place under a journal written first (:func:`sonarsim.atomic.publish`). A
+    are renamed into place under a journal written first (:func:`sonarsim.core.atomic.publish`). A
     failure before the journal (a full disk) leaves ``out`` as it was; a kill during the renames is
     finished by the next run or reader (:func:`finish_results`), so ``out`` never holds Table I of
     one run beside Table II of another. Staging folders of killed runs are removed by the next run.
@@ -521,9 +508,9 @@ def write_outputs(run: TablesRun, out: str | os.PathLike, *, argv: Sequence[str]
     Returns:
         The files written.
     """
-    from sonarsim.atomic import make_folders, publish, remove_made_folders, staging_folder
+    from sonarsim.core.atomic import make_folders, publish, remove_made_folders, staging_folder
 
-    from .reproduction import render_reproduction
+    from planning.evaluation.reproduction import render_reproduction
 
     out = Path(out)
     folder = output_dir(out, run.config.preset)
@@ -548,7 +535,7 @@ def write_outputs(run: TablesRun, out: str | os.PathLike, *, argv: Sequence[str]
 def finish_results(out: str | os.PathLike) -> None:
     """Finishes a ``planning evaluate`` publish into ``out`` that a kill cut short (every reader of a
     results folder calls it first): afterwards the folder holds one run's files, never two runs'."""
-    from sonarsim.atomic import finish_interrupted
+    from sonarsim.core.atomic import finish_interrupted
 
     finish_interrupted(out)
 
@@ -573,7 +560,7 @@ def _stage_outputs(run: TablesRun, folder: Path, *, argv: Sequence[str] | None,
     record_path = write_json(folder / f"evaluation{suffix}.json", record)
     written.append(record_path)
     if plots:
-        from .figures import plot_accuracy_vs_time, plot_trajectories
+        from planning.evaluation.figures import plot_accuracy_vs_time, plot_trajectories
 
         first = config.strategies[0]
         written.append(plot_accuracy_vs_time(run.summary[str(first)], run.methods,

@@ -47,10 +47,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from ..config import SurveyConfig
-from ..errors import ConfigError
-from .assets import Assets
-from .classified import Item, SurveyTargets, ViewBank, model_probs
+from planning.config import SurveyConfig
+from sonarsim.core.errors import ConfigError
+from planning.evaluation.assets import Assets
+from planning.evaluation.classified import Item, SurveyTargets, ViewBank, model_probs
 
 LIVE_STREAM = 0x4C495645
 """Tag ("LIVE") that separates live scenes' seed streams from every other use of a survey's seed."""
@@ -111,15 +111,14 @@ class ViewsPending(Exception):
 
 def _dataset_config(assets: Assets):
     """The sonarsim dataset config the classifiers were trained on, and where it came from."""
-    from sonarsim.dataset import DatasetConfig
-    from sonarsim.errors import ConfigError as SonarConfigError
+    from sonarsim import DatasetConfig
 
     for kind, sidecar in assets.classifier_sidecars.items():
         config = (sidecar.get("dataset") or {}).get("config")
         if isinstance(config, dict):
             try:
                 return DatasetConfig.from_dict(config), f"the dataset config in the {kind} checkpoint's sidecar"
-            except (SonarConfigError, TypeError, ValueError):
+            except (ConfigError, TypeError, ValueError):
                 continue
     return DatasetConfig(), "sonarsim's defaults (the checkpoints record no sonarsim dataset config)"
 
@@ -140,7 +139,6 @@ class LiveBank(ViewBank):
     def __init__(self, assets: Assets, survey: SurveyConfig, options, *, device: str = "cpu",
                  prefetch_ring: bool = False) -> None:
         from sonarsim import CLASS_NAMES, SideScanRenderer
-        from sonarsim.errors import ConfigError as SonarConfigError
 
         dataset, source = _dataset_config(assets)
         changes = {name: value for name, value in (("image_size", options.image_size),
@@ -149,7 +147,7 @@ class LiveBank(ViewBank):
                    if value is not None}
         try:
             self.sonar = dataset.sonar.replace(**changes)
-        except SonarConfigError as error:
+        except ConfigError as error:
             raise ConfigError(f"live sonar: {error}") from None
         self.dataset = dataset
         self.sonar_source = source + (f", with {changes}" if changes else "")
@@ -415,8 +413,8 @@ def render_due_views(bank: LiveBank, surveys: Sequence[tuple[Any, SurveyTargets,
     Returns:
         The decision steps that rendered views.
     """
-    from ..policies import make_view_policy
-    from ..survey import SurveyFlight, detect_contacts, validate_layout
+    from planning.policies import make_view_policy
+    from planning.survey import SurveyFlight, detect_contacts, validate_layout
 
     view_count = bank.view_count
     chains = []

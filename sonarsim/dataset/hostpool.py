@@ -19,8 +19,8 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-from .config import DatasetConfig
-from .seeds import TargetDraw, draw_target, metadata_arrays
+from sonarsim.dataset.config import DatasetConfig
+from sonarsim.dataset.seeds import TargetDraw, draw_target, metadata_arrays
 
 MIN_TARGETS = 256
 """Jobs of fewer targets run this work in the main process (starting a pool costs more)."""
@@ -39,13 +39,13 @@ MIN_PIECE_SCENES = 16
 
 
 def _prepare(specs):
-    from ..render import SideScanRenderer
+    from sonarsim.oid.render import SideScanRenderer
 
     return SideScanRenderer.prepare_scenes(specs)
 
 
 def _prepare_views(sonar, seeds):
-    from ..render_stream import prepare_views
+    from sonarsim.oid.render_stream import prepare_views
 
     return prepare_views(sonar, seeds)
 
@@ -58,9 +58,9 @@ def _pieces(count: int, pieces: int) -> list[tuple[int, int]]:
 def _warm_up() -> None:
     """Import and build once, before forking, what every worker would otherwise do itself (trimesh,
     the unit meshes of every class)."""
-    from ..render import SideScanRenderer
-    from ..scene import sample_scene
-    from ..targets import CLASS_NAMES
+    from sonarsim.oid.render import SideScanRenderer
+    from sonarsim.world.scene import sample_scene
+    from sonarsim.world.targets import CLASS_NAMES
 
     SideScanRenderer.prepare_scenes([sample_scene(np.random.default_rng(0), name) for name in CLASS_NAMES])
 
@@ -116,7 +116,7 @@ class HostPool:
         if self._pool is None:
             yield from jobs
             return
-        from ..render_stream import merge_scenes, merge_views
+        from sonarsim.oid.render_stream import merge_scenes, merge_views
 
         ahead = ahead or 2
         pending: deque = deque()

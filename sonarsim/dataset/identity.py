@@ -14,10 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import __version__
-from ..errors import ConfigError, DatasetError
-from .config import DatasetConfig
-from .layout import StoreLayout, array_specs, expected_array_metadata
+from sonarsim import __version__
+from sonarsim.core.errors import ConfigError, DatasetError
+from sonarsim.dataset.config import DatasetConfig
+from sonarsim.dataset.layout import StoreLayout, array_specs, expected_array_metadata
 
 
 def _json(value):
@@ -25,37 +25,12 @@ def _json(value):
     return json.loads(json.dumps(value))
 
 
-_FLAGS = {
-    "target_count": "--targets",
-    "view_count": "--views",
-    "seed": "--seed",
-    "class_weights": "--class-weights",
-    "dtype": "--dtype",
-    "terrain": "--terrain",
-    "sonar.physics": "--physics",
-    "sonar.physics_version": "--physics-version",
-    "sonar.range_mode": "--range-mode",
-    "sonar.rays_per_bin": "--rays-per-bin",
-    "sonar.along_track_rays": "--along-track-rays",
-    "sonar.noise_level": "--noise-level",
-    "scene.size_spread": "--size-spread",
-    "scene.tilt_scale": "--tilt-scale",
-    "scene.burial_fraction": "--burial",
-    "scene.terrain_amplitude_scale": "--terrain-amplitude-scale",
-    "scene.mu_jitter": "--mu-jitter",
-    "scene.view_noise_level": "--view-noise",
-    "scene.pose_model": "--pose-model",
-    "scene.seabed_model": "--seabed-model",
-    "scene.material_model": "--material-model",
-}
-
-
 def _preset_name(scene) -> str | None:
-    """The ``--difficulty`` preset whose ranges are exactly ``scene`` (a JSON dict), or None."""
-    from ..scene import DIFFICULTY_PRESETS
+    """The difficulty preset whose ranges are exactly ``scene`` (a JSON dict), or None."""
+    from sonarsim.world.scene import DIFFICULTIES
 
-    for name, preset in DIFFICULTY_PRESETS.items():
-        if _json(preset.to_dict()) == scene:
+    for name, preset in DIFFICULTIES.items():
+        if _json(preset.scene.to_dict()) == scene:
             return name
     return None
 
@@ -80,7 +55,9 @@ def _describe(value) -> str:
 
 
 def check_identity(path: Path, attrs: dict, config: DatasetConfig) -> None:
-    """Raise DatasetError naming the first setting in which the store differs from ``config``."""
+    """Raise DatasetError naming the first setting in which the store differs from ``config``: its
+    dotted config key (``sonar.rays_per_bin``), or the difficulty preset when both are whole
+    presets; the error's ``fields`` list them, for a CLI to write as its flags."""
     fix = f"use another --out or delete {path}"
     if attrs.get("version") != __version__:
         raise DatasetError(f"{path} was made by sonarsim {attrs.get('version')}, not {__version__}; {fix}")
@@ -97,13 +74,14 @@ def check_identity(path: Path, attrs: dict, config: DatasetConfig) -> None:
         asked_for = _preset_name(wanted.get("scene"))
         if made_with and asked_for and made_with != asked_for:
             # both sides are whole presets: name the preset, not the first knob in which they differ
-            raise DatasetError(f"{path} was made with --difficulty {made_with}, not --difficulty {asked_for}; "
-                               f"add --difficulty {made_with} to finish it, or use another --out or delete {path}")
+            raise DatasetError(f"{path} was made with difficulty {made_with}, not difficulty {asked_for}; "
+                               f"add difficulty {made_with} to finish it, or use another --out or delete {path}",
+                               fields=("difficulty",))
+        fields = (key,)
         if key.startswith("scene.") and made_with:
-            fix = f"add --difficulty {made_with} to finish it (it has those ranges), or use another --out or delete {path}"
-        if key in _FLAGS:
-            raise DatasetError(f"{path} was made with {_FLAGS[key]} {_describe(old)}, not {_describe(new)}; {fix}")
-        raise DatasetError(f"{path} was made with {key} = {_describe(old)}, not {_describe(new)}; {fix}")
+            fix = f"add difficulty {made_with} to finish it (it has those ranges), or use another --out or delete {path}"
+            fields = (key, "difficulty")
+        raise DatasetError(f"{path} was made with {key} {_describe(old)}, not {_describe(new)}; {fix}", fields=fields)
 
 
 _COMPARED_KEYS = ("zarr_format", "node_type", "shape", "data_type", "chunk_grid", "chunk_key_encoding", "fill_value",
@@ -118,7 +96,7 @@ def _brief(value) -> str:
 def array_differences(path: Path, expected: dict[str, dict]) -> list[str]:
     """One line per array whose ``zarr.json`` is missing, unreadable or differs from ``expected``,
     and per member of the group that the store should not have."""
-    from .zarr_v3 import read_json
+    from sonarsim.dataset.zarr_v3 import read_json
 
     problems = []
     for name, want in expected.items():

@@ -19,9 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import atomic_write_json, check_name_lengths
-from ..errors import ConfigError, DatasetError
-from .config import FORMAT, DatasetConfig
+from sonarsim.core.atomic import atomic_write_json, check_name_lengths
+from sonarsim.core.errors import ConfigError, DatasetError
+from sonarsim.dataset.config import FORMAT, DatasetConfig
 
 DEFAULT_SHARD_TARGETS = 32
 """Targets per shard file of a new store: 8,000 targets make 250 shards per array."""
@@ -76,7 +76,8 @@ class StoreLayout:
     def __post_init__(self) -> None:
         s = self.shard_targets
         if not (isinstance(s, int) and not isinstance(s, bool) and 0 <= s <= MAX_SHARD_TARGETS):
-            raise ConfigError(f"--shard-targets must be an integer in 0..{MAX_SHARD_TARGETS} (got {s!r})")
+            raise ConfigError(f"shard_targets must be an integer in 0..{MAX_SHARD_TARGETS} (got {s!r})",
+                              fields=("shard_targets",))
 
     @property
     def sharded(self) -> bool:
@@ -172,7 +173,7 @@ def create_arrays(group, specs: dict[str, dict]) -> dict:
 
 def expected_array_metadata(specs: dict[str, dict]) -> dict[str, dict]:
     """The ``zarr.json`` of every array as zarr writes it for ``specs`` (made in memory)."""
-    from .zarr_v3 import memory_group
+    from sonarsim.dataset.zarr_v3 import memory_group
 
     group, store = memory_group()
     create_arrays(group, specs)
@@ -181,7 +182,7 @@ def expected_array_metadata(specs: dict[str, dict]) -> dict[str, dict]:
 
 def read_attrs(path: Path) -> dict:
     """The root group's attributes, read from its zarr.json (DatasetError if unreadable)."""
-    from .zarr_v3 import read_json
+    from sonarsim.dataset.zarr_v3 import read_json
 
     meta = read_json(path / "zarr.json", f"{path} is not a readable dataset store")
     attrs = meta.get("attributes", {})
@@ -190,7 +191,7 @@ def read_attrs(path: Path) -> dict:
 
 def write_attrs(path: Path, attrs: dict) -> None:
     """Replace the root group's attributes (the whole zarr.json written atomically)."""
-    from .zarr_v3 import read_json
+    from sonarsim.dataset.zarr_v3 import read_json
 
     meta = read_json(path / "zarr.json", f"{path} is not a readable dataset store")
     meta["attributes"] = attrs
@@ -270,7 +271,7 @@ def open_store(path: str | os.PathLike, *, mode: str = "r"):
     Raises:
         DatasetError: not a store, not Zarr v3, or of another format.
     """
-    from .zarr_v3 import open_v3_group
+    from sonarsim.dataset.zarr_v3 import open_v3_group
 
     path = Path(path)
     if unfinished_creation(path):
