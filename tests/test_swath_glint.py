@@ -136,7 +136,7 @@ def test_scenario_survey_line_shows_the_cylinders_glint():
     broadside to the track outshines the concrete block at 45 deg beside it (the glint), and its
     highlight lies at the ping and range the file put it."""
     from sonarsim.world.scenario import Scenario
-    from sonarsim.oid.scenario_render import survey
+    from sonarsim.survey.scenario import scenario_survey as survey
 
     scenario = Scenario.from_toml(REPO_ROOT / "examples" / "two_targets.toml")
     spec, config = survey(scenario)
