@@ -7,7 +7,7 @@ Trains the same runs (``--models`` x ``--seeds``, 5 x 3 by default, as ``scripts
 
 - ``separate``: one ``python -m learn train`` process per run, all at once (the pipeline's
   ``CLASSIFIER_JOBS``), each with one math thread;
-- ``group``: one ``python -m learn train-group`` process (:mod:`learn.train_group`);
+- ``group``: one ``python -m learn train-group`` process (:mod:`learn.classifiers.train_group`);
 - ``group-bf16``, ``group-channels-last``, ``group-bf16-channels-last``: the group with ``--amp``
   and/or ``--channels-last``.
 

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from learn.checkpoint import load_checkpoint
+from learn.classifiers.checkpoint import load_checkpoint
 from sonarsim.core.atomic import atomic_write_json, atomic_write_text, written_together
 from sonarsim.core.provenance import provenance_record
 from sonarsim.core.shipped import assets_dir

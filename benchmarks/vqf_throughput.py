@@ -2,14 +2,14 @@
 
     python benchmarks/vqf_throughput.py --device cuda --seconds 60 --concurrency 1 3 9 --groups 9 --out results/performance
 
-Each run is :func:`learn.dqn.train_dqn` at the pipeline's settings (256 environments, 8 gradient
+Each run is :func:`learn.rl.dqn.train_dqn` at the pipeline's settings (256 environments, 8 gradient
 steps per iteration, batch 1024; ``--flags`` adds a variant's options, e.g. ``--double --n-step 3``)
 on seeded random features of the default size (1,400 policy-training targets, 800 validation
 targets, K = 6, F = 96) with a randomly initialised GMVATR + AVG head as the frozen classifier: the
 cost of a step does not depend on what the features mean. Every run stops at its time limit, so
 the sidecar's gradient steps over its wall time is the rate. ``--concurrency`` starts that many
 runs at once as separate processes; ``--groups`` trains that many runs in one process as one batched
-group (:mod:`learn.dqn_group`), as ``scripts/pipeline.sh`` does (one group per variant); on CUDA each
+group (:mod:`learn.rl.dqn_group`), as ``scripts/pipeline.sh`` does (one group per variant); on CUDA each
 group is timed twice, its step replayed as a CUDA graph (the default) and launched kernel by kernel
 (``--no-cuda-graph``). ``--flags`` may also set ``--envs`` and ``--updates-per-iteration`` (the
 three-seed run's 1024 and 32), any of train-policy's flags in fact. Writes
@@ -36,7 +36,7 @@ FEATURE_DIM = 96
 
 
 def _tables(seed: int):
-    from learn.features import FeatureSet
+    from learn.classifiers.features import FeatureSet
 
     rng = np.random.default_rng(seed)
 
@@ -52,14 +52,14 @@ def worker(args: argparse.Namespace) -> None:
     """One timed process of ``args.group`` runs (a subprocess of :func:`main`); the sidecars are the result."""
     import torch
 
-    from learn.cli_base import add_config_flags, config_kwargs
-    from learn.config import EncoderConfig, ModelConfig
-    from learn.dqn import DQNConfig, train_dqn
-    from learn.dqn_group import GroupMember, train_dqn_group
-    from learn.factory import build_model
-    from learn.policy_cli import DQN_FLAGS
+    from learn.cli.base import add_config_flags, config_kwargs
+    from learn.core.config import EncoderConfig, ModelConfig
+    from learn.rl.dqn import DQNConfig, train_dqn
+    from learn.rl.dqn_group import GroupMember, train_dqn_group
+    from learn.classifiers.factory import build_model
+    from learn.cli.policy import DQN_FLAGS
 
-    # --flags are train-policy's own (learn.policy_cli.DQN_FLAGS), parsed as it parses them.
+    # --flags are train-policy's own (learn.cli.policy.DQN_FLAGS), parsed as it parses them.
     flag_parser = argparse.ArgumentParser(prog="--flags")
     add_config_flags(flag_parser, DQNConfig, DQN_FLAGS)
     chosen = config_kwargs(flag_parser.parse_args(shlex.split(args.flags)), DQN_FLAGS)
@@ -164,7 +164,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--concurrency", type=int, nargs="*", default=[1, 3, 9],
                         help="runs at once, one process each")
     parser.add_argument("--groups", type=int, nargs="*", default=[],
-                        help="runs at once in one process, as one batched group (learn.dqn_group)")
+                        help="runs at once in one process, as one batched group (learn.rl.dqn_group)")
     parser.add_argument("--flags", default="", help="variant options, e.g. '--double --n-step 3'")
     parser.add_argument("--out", default=str(Path(__file__).resolve().parents[1] / "results" / "performance"),
                         help="folder for the JSON and Markdown")

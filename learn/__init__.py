@@ -14,9 +14,9 @@ Every classifier has the frozen-classifier interface (:class:`MultiViewClassifie
 ``classify_features(features [V, F], angles_rad [V], batch [V]) -> logits [G, C]``.
 
 Symbols are imported on first use, so ``import learn`` stays light (no torch_geometric, no pgmpy); it
-registers the Gymnasium environment ``learn/ViewSelection-v0`` (``learn.env``, loaded on make).
+registers the Gymnasium environment ``learn/ViewSelection-v0`` (``learn.rl.env``, loaded on make).
 The entry points that share their module's name live in those modules:
-``learn.train.train(cfg)`` and ``learn.export_features.export_features(...)``.
+``learn.classifiers.train.train(cfg)`` and ``learn.classifiers.export_features.export_features(...)``.
 """
 
 from __future__ import annotations
@@ -68,42 +68,42 @@ __all__ = [
 ]
 
 _HOME = {
-    "AngularViewGraph": "avg",
-    "register_environments": "registration",
-    "AugmentConfig": "config",
-    "CheckpointError": "errors",
-    "ConfigError": "errors",
-    "DQNConfig": "dqn",
-    "DatasetError": "errors",
-    "EncoderConfig": "config",
-    "FeatureSet": "features",
-    "FrozenClassifier": "frozen",
-    "GMVATR": "gmvatr",
-    "IMVPBayesNet": "imvp",
-    "IMVPClassifier": "imvp",
-    "LearnError": "errors",
-    "ModelConfig": "config",
-    "ModelKind": "config",
-    "MultiViewClassifier": "models",
-    "QNetworkConfig": "vqf",
-    "SingleViewClassifier": "baselines",
-    "SonarRandAugment": "augment",
-    "SubsetPlan": "augment",
-    "TrainConfig": "config",
-    "ViewEncoder": "encoder",
-    "ViewGCN": "baselines",
-    "ViewQNetwork": "vqf",
-    "ViewReward": "rollouts",
-    "ViewStackDataset": "data",
-    "build_model": "factory",
-    "evaluate_checkpoint": "evaluate",
-    "greedy_action": "vqf",
-    "load_checkpoint": "checkpoint",
-    "load_feature_table": "export_features",
-    "load_policy_checkpoint": "checkpoint",
-    "save_checkpoint": "checkpoint",
-    "save_policy_checkpoint": "checkpoint",
-    "train_dqn": "dqn",
+    "AngularViewGraph": "classifiers.avg",
+    "register_environments": "rl.registration",
+    "AugmentConfig": "core.config",
+    "CheckpointError": "core.errors",
+    "ConfigError": "core.errors",
+    "DQNConfig": "rl.dqn",
+    "DatasetError": "core.errors",
+    "EncoderConfig": "core.config",
+    "FeatureSet": "classifiers.features",
+    "FrozenClassifier": "classifiers.frozen",
+    "GMVATR": "classifiers.gmvatr",
+    "IMVPBayesNet": "classifiers.imvp",
+    "IMVPClassifier": "classifiers.imvp",
+    "LearnError": "core.errors",
+    "ModelConfig": "core.config",
+    "ModelKind": "core.config",
+    "MultiViewClassifier": "classifiers.interface",
+    "QNetworkConfig": "rl.vqf",
+    "SingleViewClassifier": "classifiers.baselines",
+    "SonarRandAugment": "dataset.augment",
+    "SubsetPlan": "dataset.augment",
+    "TrainConfig": "core.config",
+    "ViewEncoder": "classifiers.encoder",
+    "ViewGCN": "classifiers.baselines",
+    "ViewQNetwork": "rl.vqf",
+    "ViewReward": "rl.rollouts",
+    "ViewStackDataset": "dataset.store",
+    "build_model": "classifiers.factory",
+    "evaluate_checkpoint": "classifiers.evaluate",
+    "greedy_action": "rl.vqf",
+    "load_checkpoint": "classifiers.checkpoint",
+    "load_feature_table": "classifiers.export_features",
+    "load_policy_checkpoint": "classifiers.checkpoint",
+    "save_checkpoint": "classifiers.checkpoint",
+    "save_policy_checkpoint": "classifiers.checkpoint",
+    "train_dqn": "rl.dqn",
 }
 
 
@@ -119,4 +119,4 @@ def __dir__() -> list[str]:
     return sorted(set(globals()) | set(__all__))
 
 
-importlib.import_module(".registration", __name__).register_environments()
+importlib.import_module(".rl.registration", __name__).register_environments()

@@ -1,10 +1,10 @@
-"""``python -m learn``: see :mod:`learn.cli` (Ctrl-C at any moment: :mod:`sonarsim.core.interrupt`)."""
+"""``python -m learn``: see :mod:`learn.cli.main` (Ctrl-C at any moment: :mod:`sonarsim.core.interrupt`)."""
 
 from sonarsim.core.interrupt import run_main
 
 
 def _main() -> int:
-    from .cli import main
+    from learn.cli.main import main
 
     return main()
 

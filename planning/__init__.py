@@ -4,8 +4,8 @@ Owns, as planning proper: Dubins paths (``dubins``), the lawnmower (``lawnmower`
 (``oid_legs``), presets (``config``), errors, one simulated survey (``survey``, its result types in
 ``survey_model``, the routes of the paper's Algorithm 1 in ``asr`` and of the traditional baseline in
 ``sr``), the survey metrics and their protocol over seeds x surveys (``metrics``, ``evaluate``), the
-view-policy adapter to ``learn.view_policies`` (``policies``) and survey plots (``plot``). Planning
-proper imports numpy and ``learn.view_policies`` only: no torch, no Warp, and nothing of
+view-policy adapter to ``learn.rl.view_policies`` (``policies``) and survey plots (``plot``). Planning
+proper imports numpy and ``learn.rl.view_policies`` only: no torch, no Warp, and nothing of
 ``planning.evaluation``, the end-to-end harness of Tables I and II (assets, view banks, reports),
 which sits on top of it. matplotlib only when plotting. Import everything from here::
 

@@ -425,8 +425,8 @@ def _evaluate(args: argparse.Namespace, argv: list[str]) -> int:
 
 def _torch_device(name: str) -> str:
     """``--device`` checked against what torch has (one-line error for a missing CUDA device)."""
-    from learn.errors import LearnError
-    from learn.runtime import resolve_device
+    from learn.core.errors import LearnError
+    from learn.core.runtime import resolve_device
 
     try:
         return str(resolve_device(name))

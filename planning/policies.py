@@ -1,14 +1,14 @@
 """The surveys' view policies: the one adapter from ``planning`` to the policies of ``learn``.
 
 The protocol (:class:`ViewContext`, :class:`ViewPolicy`) and every simple policy (single pass,
-EXH, FIRST-k, RAND1, RAND2) are :mod:`learn.view_policies`, which the policy evaluation uses too.
+EXH, FIRST-k, RAND1, RAND2) are :mod:`learn.rl.view_policies`, which the policy evaluation uses too.
 The learned ones fly by asking a view bank (``planning.evaluation.classified.ViewBank``: the views, V-QF's
-greedy action from :func:`learn.vqf.greedy_action`, IMVP's next view) for each decision:
+greedy action from :func:`learn.rl.vqf.greedy_action`, IMVP's next view) for each decision:
 :class:`VQFPolicy`, :class:`IMVPPolicy`, and RAND2 with V-QF's counts (:func:`rand2_policy`).
 :func:`make_policy` builds a policy from the survey CLI's names, :func:`make_view_policy` from a
 table row's key (``planning.evaluation.tables.POLICY_KEYS``).
 
-It imports :mod:`learn.view_policies` only (numpy) and reaches the bank by duck typing: planning
+It imports :mod:`learn.rl.view_policies` only (numpy) and reaches the bank by duck typing: planning
 proper loads no torch and nothing of the evaluation harness.
 """
 
@@ -19,7 +19,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from learn.view_policies import (
+from learn.rl.view_policies import (
     Exhaustive,
     FirstK,
     MatchedRandomK,
@@ -103,7 +103,7 @@ class VQFPolicy:
 
 def rand2_policy(bank: Any, targets: Any, kind: str = "gmvatr-avg") -> MatchedRandomK:
     """RAND2: as many views as V-QF (on classifier ``kind``) takes for this target from this first
-    leg, the other slots at random (:class:`learn.view_policies.MatchedRandomK`)."""
+    leg, the other slots at random (:class:`learn.rl.view_policies.MatchedRandomK`)."""
 
     def vqf_count(target_index: int, context: ViewContext) -> int:
         return len(bank.vqf_slots(kind, targets.keys[target_index], _first_ring(context, "rand2")))

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from learn.headroom import aspect_modulation
+from learn.analysis.headroom import aspect_modulation
 from sonarsim.core.atomic import atomic_write_text, check_output_path
 
 
@@ -68,7 +68,7 @@ def class_accuracy(report: dict) -> dict[str, float]:
 
 
 def modulation_lines(runs: list[tuple[str, dict]], classes: list[str]) -> list[str]:
-    """How single-view accuracy turns with the aspect (``learn.headroom.aspect_modulation``)."""
+    """How single-view accuracy turns with the aspect (``learn.analysis.headroom.aspect_modulation``)."""
     rows = [(name, aspect_modulation(r["single_view_by_aspect"], r["view_count"]))
             for name, r in runs if r.get("single_view_by_aspect")]
     if not rows:

@@ -146,7 +146,7 @@ if has_stage features; then
 fi
 
 # train_group VARIANT SEED:MODEL...: one V-QF group (`learn train-policy` with one classifier, table
-# set, --out and --seed per member, trained at once: learn/dqn_group.py) of the variant (NAME:flags)
+# set, --out and --seed per member, trained at once: learn/rl/dqn_group.py) of the variant (NAME:flags)
 # for every member whose run has no sidecar and whose seed has no selected policy, in the background.
 train_group() {
   local variant=$1; shift

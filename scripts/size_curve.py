@@ -22,7 +22,7 @@ import threading
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from learn.data import open_store, split_indices
+from learn.dataset.store import open_store, split_indices
 from sonarsim.core.atomic import atomic_write_json
 from sonarsim.core.provenance import provenance_record
 

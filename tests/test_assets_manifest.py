@@ -30,7 +30,7 @@ def copied(tmp_path) -> Path:
 
 def test_shipped_manifest_covers_every_shipped_file():
     """The shipped manifest lists every file under classifiers/, features/ and policies/ with its hash."""
-    from learn.checkpoint import file_sha256
+    from learn.classifiers.checkpoint import file_sha256
 
     root = assets_dir()
     files = json.loads((root / MANIFEST_NAME).read_text())["files"]

@@ -51,8 +51,8 @@ def _one_error_line(capsys) -> str:
 def test_export_features_on_a_full_disk_keeps_the_old_table(store, tmp_path, monkeypatch, capsys):
     """``learn export-features --out F.npz`` over an existing table, the disk filling mid-write:
     F.npz is byte-identical to before (still a readable table), and no temporary file is left."""
-    from learn.cli import main
-    from learn.export_features import load_feature_table
+    from learn.cli.main import main
+    from learn.classifiers.export_features import load_feature_table
 
     out = tmp_path / "f.npz"
     argv = ["export-features", "--checkpoint", SV, "--data", str(store), "--split", "all", "--out", str(out),
@@ -71,7 +71,7 @@ def test_evaluate_json_on_a_full_disk_keeps_the_old_file(store, tmp_path, monkey
     old JSON is intact and parses; no temporary file is left."""
     import json
 
-    from learn.cli import main
+    from learn.cli.main import main
 
     out = tmp_path / "e.json"
     out.write_text(json.dumps({"old": True}) + "\n")
@@ -146,7 +146,7 @@ def test_a_checkpoint_and_its_sidecar_change_together(tmp_path, monkeypatch):
     import os
 
     import sonarsim.core.atomic as atomic
-    from learn.checkpoint import load_checkpoint, save_checkpoint
+    from learn.classifiers.checkpoint import load_checkpoint, save_checkpoint
     from sonarsim.core.errors import OutputError
 
     model = load_checkpoint(SV).model

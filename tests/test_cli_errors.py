@@ -53,7 +53,7 @@ def _sonarsim(argv):
 
 
 def _learn(argv):
-    from learn.cli import main
+    from learn.cli.main import main
 
     return main(argv)
 
@@ -193,8 +193,8 @@ def test_non_finite_weights_are_never_saved(tmp_path):
     """A diverged model (NaN weights) is refused by the checkpoint writer: nothing is written."""
     import torch
 
-    from learn.checkpoint import load_checkpoint, save_checkpoint
-    from learn.errors import CheckpointError
+    from learn.classifiers.checkpoint import load_checkpoint, save_checkpoint
+    from learn.core.errors import CheckpointError
 
     model = load_checkpoint(SV).model
     with torch.no_grad():
@@ -209,8 +209,8 @@ def test_a_diverged_policy_is_never_saved(tmp_path):
     """The V-QF writer refuses a Q-network holding infinities: nothing is written."""
     import torch
 
-    from learn.checkpoint import load_policy_checkpoint, save_policy_checkpoint
-    from learn.errors import CheckpointError
+    from learn.rl.policy_checkpoint import load_policy_checkpoint, save_policy_checkpoint
+    from learn.core.errors import CheckpointError
 
     network = load_policy_checkpoint(POLICY).network
     with torch.no_grad():
@@ -222,8 +222,8 @@ def test_a_diverged_policy_is_never_saved(tmp_path):
 
 def test_a_diverged_loss_stops_training():
     """A NaN or infinite loss stops training with one line naming where; a finite one passes."""
-    from learn.checkpoint import finite_loss
-    from learn.errors import CheckpointError
+    from learn.classifiers.checkpoint import finite_loss
+    from learn.core.errors import CheckpointError
 
     assert finite_loss(0.25, "epoch 1") == 0.25
     for value in (float("nan"), float("inf")):

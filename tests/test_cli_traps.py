@@ -24,7 +24,7 @@ def _env() -> dict[str, str]:
 
 
 def _parsers() -> dict[str, argparse.ArgumentParser]:
-    from learn.cli import build_parser as learn_parser
+    from learn.cli.main import build_parser as learn_parser
     from planning.cli import build_parser as planning_parser
     from sonarsim.cli import build_parser as sonarsim_parser
 

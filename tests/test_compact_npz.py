@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from learn.export_features import FEATURES_FORMAT, load_feature_table
+from learn.classifiers.export_features import FEATURES_FORMAT, load_feature_table
 from planning.evaluation.assets import compact_npz
-from learn.errors import DatasetError
+from learn.core.errors import DatasetError
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 

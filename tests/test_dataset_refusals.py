@@ -147,8 +147,8 @@ def pickle_codec_store(good: Path, path: Path) -> Path:
 def test_untrusted_stores_refused_by_verify_and_learn(good, tmp_path, kind, words):
     """Zarr v2, or a codec outside the safe list: verify reports the store check failed, learn's
     loader raises its DatasetError, both in one line naming the store, and nothing is decoded."""
-    from learn.data import open_store
-    from learn.errors import DatasetError as LearnDatasetError
+    from learn.dataset.store import open_store
+    from learn.core.errors import DatasetError as LearnDatasetError
 
     path = v2_store(tmp_path / "v2") if kind == "v2" else pickle_codec_store(good, tmp_path / "pickle")
     report = verify_dataset(path, samples=0)

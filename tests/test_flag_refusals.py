@@ -18,7 +18,7 @@ def _main(cli: str):
     if cli == "sonarsim":
         from sonarsim.cli import main
     elif cli == "learn":
-        from learn.cli import main
+        from learn.cli.main import main
     else:
         from planning.cli import main
     return main

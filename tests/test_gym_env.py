@@ -1,4 +1,4 @@
-"""The view-selection environment as the Gymnasium ecosystem expects it (``learn.env``): a registered
+"""The view-selection environment as the Gymnasium ecosystem expects it (``learn.rl.env``): a registered
 time limit, integer actions only, an action mask in ``info``, ``rgb_array`` rendering of the views
 taken, ``gymnasium.make_vec`` and the package's ``gymnasium.envs`` entry point."""
 
@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from learn.env import ENV_ID, MAX_EPISODE_STEPS, OPEN_RGB, TAKEN_RGB, ViewSelectionEnv, slot_centre_px
-from learn.errors import ConfigError
+from learn.rl.env import ENV_ID, MAX_EPISODE_STEPS, OPEN_RGB, TAKEN_RGB, ViewSelectionEnv, slot_centre_px
+from sonarsim.core.errors import ConfigError
 from test_learn_data import one_torch_thread  # noqa: F401  (autouse fixture)
 from test_learn_env import K, STOP, SlotStub, random_table, slot_table
 
@@ -171,7 +171,7 @@ def test_entry_point_registers_without_importing_learn():
             "assert eps, 'no gymnasium.envs entry point: pip install -e .'; "
             "eps[0].load()(); "
             f"assert gymnasium.spec('{ENV_ID}').max_episode_steps == {MAX_EPISODE_STEPS}; "
-            "assert 'learn.env' not in sys.modules; "
+            "assert 'learn.rl.env' not in sys.modules; "
             f"env = gymnasium.make('learn:{ENV_ID}'); env.reset(seed=0); print(type(env.unwrapped).__name__)")
     result = _fresh_python(code)
     assert result.returncode == 0, result.stderr

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from learn.augment import AUGMENT_OPS, SonarRandAugment, SubsetPlan, enumerate_subsets, subset_mask, subset_weights
-from learn.config import AugmentConfig
+from learn.dataset.augment import AUGMENT_OPS, SonarRandAugment, SubsetPlan, enumerate_subsets, subset_mask, subset_weights
+from learn.core.config import AugmentConfig
 from test_learn_data import one_torch_thread  # noqa: F401  (autouse fixture)
 
 
@@ -116,7 +116,7 @@ def test_noise_stays_below_the_seabed_so_shadows_stay_dark(monkeypatch, referenc
 
 def test_old_augment_configs_keep_the_mean_reference():
     """New configs scale the noise to the median; a dict written before the field reads as 'mean'."""
-    from learn.config import config_to_dict
+    from learn.core.config import config_to_dict
 
     assert AugmentConfig().noise_reference == "median"
     old = {k: v for k, v in config_to_dict(AugmentConfig()).items() if k != "noise_reference"}

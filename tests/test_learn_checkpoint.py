@@ -8,11 +8,11 @@ import pytest
 import torch
 from torchvision.models import resnet50
 
-from learn.checkpoint import load_checkpoint, round_to_saved_precision, save_checkpoint, sidecar_path
-from learn.config import EncoderConfig, ModelConfig
-from learn.encoder import ViewEncoder, load_encoder_weights
-from learn.errors import CheckpointError
-from learn.factory import build_model
+from learn.classifiers.checkpoint import load_checkpoint, round_to_saved_precision, save_checkpoint, sidecar_path
+from learn.core.config import EncoderConfig, ModelConfig
+from learn.classifiers.encoder import ViewEncoder, load_encoder_weights
+from learn.core.errors import CheckpointError
+from learn.classifiers.factory import build_model
 from test_learn_data import one_torch_thread  # noqa: F401  (autouse fixture)
 from test_learn_models import TINY_ENCODER, random_view_sets, tiny_model
 
@@ -108,7 +108,7 @@ def test_weights_of_another_architecture_are_rejected(tmp_path):
     payload = torch.load(path, weights_only=True)
     payload["model_config"]["encoder"]["stage_widths"] = list(TINY_ENCODER.stage_widths)
     torch.save(payload, path)
-    from learn.checkpoint import file_sha256
+    from learn.classifiers.checkpoint import file_sha256
 
     sidecar = json.loads(sidecar_path(path).read_text())
     sidecar["model_config"] = payload["model_config"]
@@ -123,7 +123,7 @@ def test_not_a_checkpoint_is_rejected(tmp_path):
     """A file that is not a torch checkpoint gives a clear error, not a traceback."""
     path = save_checkpoint(tiny_model("sv"), tmp_path / "sv.pt", provenance={}, dtype="float32")
     path.write_bytes(b"not a checkpoint")
-    from learn.checkpoint import file_sha256
+    from learn.classifiers.checkpoint import file_sha256
 
     sidecar = json.loads(sidecar_path(path).read_text())
     sidecar["weights_sha256"] = file_sha256(path)

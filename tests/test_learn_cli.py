@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 import torch
 
-from learn.cli import main
-from learn.export_features import load_feature_table
-from learn.frozen import FrozenClassifier
+from learn.cli.main import main
+from learn.classifiers.export_features import load_feature_table
+from learn.classifiers.frozen import FrozenClassifier
 from test_learn_data import make_toy_store, one_torch_thread  # noqa: F401  (autouse fixture)
 
 TINY_FLAGS = ["--encoder-widths", "4,8,8,8", "--encoder-blocks", "1,1,1,1", "--device", "cpu", "--no-progress"]
@@ -170,7 +170,7 @@ def test_module_entry_point_exit_code_and_stderr(tmp_path):
 ])
 def test_parse_view_counts(text, expected):
     """--views accepts ranges, single counts and lists."""
-    from learn.evaluate import parse_view_counts
+    from learn.classifiers.evaluate import parse_view_counts
 
     assert parse_view_counts(text, 6) == expected
 

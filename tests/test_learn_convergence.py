@@ -10,15 +10,15 @@ import numpy as np
 import pytest
 import torch
 
-from learn.data import ViewStackDataset, open_store, split_indices
-from learn.dqn import DQNConfig, bootstrap_values, epsilon_at, train_dqn
-from learn.errors import ConfigError
-from learn.holdout import policy_holdout_mask
-from learn.leakage import GAP_TOLERANCE, gap_standard_error, leakage_record, single_view_accuracy
-from learn.features import FeatureSet
-from learn.nstep import NStepAccumulator, nstep_targets
-from learn.rollouts import VectorStep
-from learn.stopping import PlateauStopper
+from learn.dataset.store import ViewStackDataset, open_store, split_indices
+from learn.rl.dqn import DQNConfig, bootstrap_values, epsilon_at, train_dqn
+from sonarsim.core.errors import ConfigError
+from learn.dataset.holdout import policy_holdout_mask
+from learn.rl.leakage import GAP_TOLERANCE, gap_standard_error, leakage_record, single_view_accuracy
+from learn.classifiers.features import FeatureSet
+from learn.rl.nstep import NStepAccumulator, nstep_targets
+from learn.rl.rollouts import VectorStep
+from learn.core.stopping import PlateauStopper
 from test_learn_data import make_toy_store, one_torch_thread  # noqa: F401  (autouse fixture)
 from test_learn_dqn import SHORT_RUN
 from test_learn_env import K, SumStub, informative_table, ring_angles
@@ -226,8 +226,8 @@ def test_classifier_stops_on_a_plateau_and_trains_on_train_fit(tmp_path):
     """Patience 1 with an unreachable min_delta: a 6-epoch run stops after epoch 2, keeps epoch 1
     or 2 as its best, says why in the sidecar, and learned from train-fit only; with min_epochs 4
     the same run stops after epoch 4."""
-    from learn.config import ModelConfig, TrainConfig
-    from learn.train import train
+    from learn.core.config import ModelConfig, TrainConfig
+    from learn.classifiers.train import train
     from test_learn_env import TINY_ENCODER
 
     store = make_toy_store(tmp_path / "toy.zarr", target_count=30, size=32)
@@ -248,9 +248,9 @@ def test_classifier_stops_on_a_plateau_and_trains_on_train_fit(tmp_path):
 def test_interrupted_classifier_training_resumes_to_the_same_weights(tmp_path, monkeypatch):
     """A 3-epoch run interrupted after epoch 1 and started again ends with the same weights as one
     never interrupted; the resume file is gone afterwards, and other settings are refused."""
-    import learn.train as train_module
-    from learn.config import AugmentConfig, ModelConfig, TrainConfig
-    from learn.resume import resume_path
+    import learn.classifiers.train as train_module
+    from learn.core.config import AugmentConfig, ModelConfig, TrainConfig
+    from learn.classifiers.resume import resume_path
     from test_learn_env import TINY_ENCODER
 
     store = make_toy_store(tmp_path / "toy.zarr", target_count=24, size=32)
@@ -288,9 +288,9 @@ def test_interrupted_classifier_training_resumes_to_the_same_weights(tmp_path, m
 def test_dueling_head_mean_q_is_the_state_value(tmp_path):
     """With the dueling head, the mean Q over the K + 1 actions equals the value head's output for
     every state (the centring that makes V and A identifiable); a saved dueling policy loads as one."""
-    from learn.checkpoint import load_policy_checkpoint, save_policy_checkpoint
-    from learn.features import DeviceFeatures
-    from learn.vqf import state_q_values
+    from learn.rl.policy_checkpoint import load_policy_checkpoint, save_policy_checkpoint
+    from learn.classifiers.features import DeviceFeatures
+    from learn.rl.vqf import state_q_values
     from test_learn_dqn import random_network
     from test_learn_env import random_table
 

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 import torch
 
-from learn.data import ViewStackDataset, aspect_bins_of, read_store_info, view_angles_rad, volume_bins_of
-from learn.errors import DatasetError
+from learn.dataset.store import ViewStackDataset, aspect_bins_of, read_store_info, view_angles_rad, volume_bins_of
+from learn.core.errors import DatasetError
 
 CLASS_NAMES = ["cylinder", "cone", "block", "pyramid", "rock"]
 

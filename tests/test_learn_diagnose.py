@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 import torch
 
-from learn.choosers import LabelFreeInputs, cross_validate, make_scorer, target_folds
-from learn.diagnostic import diagnostic_statistics, episodes_of, heading_oracle_outcome, variance_shares, vqf_ceiling
-from learn.errors import ConfigError
+from learn.analysis.choosers import LabelFreeInputs, cross_validate, make_scorer, target_folds
+from learn.analysis.diagnostic import diagnostic_statistics, episodes_of, heading_oracle_outcome, variance_shares, vqf_ceiling
+from sonarsim.core.errors import ConfigError
 
 SMALL_STORE_TARGETS = 12
 
@@ -217,7 +217,7 @@ def test_a_label_free_chooser_reads_a_planted_cue():
 def test_diagnose_writes_every_key(small_store, tmp_path, capsys, monkeypatch):
     """The command on a tiny store and a one-epoch toy classifier writes all keys, draw 0 equal to
     the store; started again it renders nothing; it refuses a bad --draws with one error line."""
-    from learn.cli import main
+    from learn.cli.main import main
 
     ckpt = tmp_path / "m.pt"
     flags = ["--encoder-widths", "4,8,8,8", "--encoder-blocks", "1,1,1,1", "--device", "cpu", "--no-progress"]
@@ -269,7 +269,7 @@ def test_diagnose_refuses_a_simulator_that_no_longer_renders_the_store(small_sto
     """On the kind of device that made the store, a draw 0 that differs from the stored view (here:
     the speckle seeds changed) is refused with one error line before any result is written."""
     import sonarsim.dataset.redraw as redraw
-    from learn.cli import main
+    from learn.cli.main import main
 
     ckpt = tmp_path / "m.pt"
     assert main(["train", "--model", "gmvatr-avg", "--data", str(small_store), "--out", str(ckpt), "--epochs", "1",
@@ -313,7 +313,7 @@ def test_diagnose_renders_in_batches_on_cuda(tmp_path):
     command with --device cuda renders every draw in batches of two targets, reproduces the store's
     draw 0 byte for byte and writes its keys."""
     device = "cuda:0"
-    from learn.cli import main
+    from learn.cli.main import main
     from sonarsim import DatasetConfig, generate_dataset
 
     store = tmp_path / "store"

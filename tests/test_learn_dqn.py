@@ -1,4 +1,4 @@
-"""Tests of the V-QF DQN (``learn.dqn``) and its replay buffer (CPU, tiny problems; one CUDA test)."""
+"""Tests of the V-QF DQN (``learn.rl.dqn``) and its replay buffer (CPU, tiny problems; one CUDA test)."""
 
 from __future__ import annotations
 
@@ -10,13 +10,14 @@ import numpy as np
 import pytest
 import torch
 
-from learn.checkpoint import load_policy_checkpoint, save_policy_checkpoint
-from learn.dqn import DQNConfig, linear_schedule, random_valid_actions, train_dqn
-from learn.features import DeviceFeatures, all_episodes
-from learn.rollouts import VectorViewSelectionEnv, run_episodes
-from learn.vqf import QNetworkConfig, ViewQNetwork, greedy_actions, masked_q_values, state_q_values, visited_from_slots
-from learn.errors import CheckpointError, ConfigError
-from learn.replay import ReplayBuffer
+from learn.rl.policy_checkpoint import load_policy_checkpoint, save_policy_checkpoint
+from learn.rl.dqn import DQNConfig, linear_schedule, random_valid_actions, train_dqn
+from learn.classifiers.features import DeviceFeatures, all_episodes
+from learn.rl.rollouts import VectorViewSelectionEnv, run_episodes
+from learn.rl.vqf import QNetworkConfig, ViewQNetwork, greedy_actions, masked_q_values, state_q_values, visited_from_slots
+from learn.core.errors import CheckpointError
+from sonarsim.core.errors import ConfigError
+from learn.rl.replay import ReplayBuffer
 from test_learn_data import one_torch_thread  # noqa: F401  (autouse fixture)
 from test_learn_env import K, STOP, SumStub, informative_table, random_table, tiny_classifier
 
@@ -106,7 +107,7 @@ def test_padded_q_network_is_gcnconv_message_passing(options):
     """The Q-network's batched K x K convolution gives GCNConv's message passing over the AVG's
     edges (torch_geometric, normalize=True, no added self loops), mean and max pooled: the same
     Q-values and the same gradients, for view sets of every size and order."""
-    from learn.avg import wrap_angle_rad
+    from learn.classifiers.avg import wrap_angle_rad
 
     torch.manual_seed(3)
     config = QNetworkConfig(feature_dim=8, view_count=K, class_count=5, hidden=16, **options)

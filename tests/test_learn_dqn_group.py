@@ -1,4 +1,4 @@
-"""Tests of the batched V-QF group (``learn.dqn_group``): its gradient step is each run's own step,
+"""Tests of the batched V-QF group (``learn.rl.dqn_group``): its gradient step is each run's own step,
 and a group trains, stops and saves each run as a single run would (CPU, tiny problems)."""
 
 from __future__ import annotations
@@ -11,10 +11,10 @@ import pytest
 import torch
 from torch import nn
 
-from learn.dqn import DQNConfig, _Run, _td_loss
-from learn.dqn_group import GroupMember, _GroupLearner, train_dqn_group
-from learn.errors import ConfigError
-from learn.replay import Transitions
+from learn.rl.dqn import DQNConfig, _Run, _td_loss
+from learn.rl.dqn_group import GroupMember, _GroupLearner, train_dqn_group
+from sonarsim.core.errors import ConfigError
+from learn.rl.replay import Transitions
 from test_learn_data import one_torch_thread  # noqa: F401  (autouse fixture)
 from test_learn_dqn import SHORT_RUN
 from test_learn_env import SumStub, informative_table, random_table, tiny_classifier

@@ -1,4 +1,4 @@
-"""Tests of the view-selection environments (``learn.env``), plus the tiny problems and classifier
+"""Tests of the view-selection environments (``learn.rl.env``), plus the tiny problems and classifier
 stubs that the DQN and policy tests import.
 
 The stubs implement ``classify_features(features [V, F], angles_rad [V], batch [V], graph_count)``:
@@ -24,13 +24,13 @@ import pytest
 import torch
 from gymnasium.utils.env_checker import check_env
 
-from learn.config import EncoderConfig, ModelConfig
-from learn.env import ENV_ID, ViewSelectionEnv
-from learn.features import DeviceFeatures, FeatureSet, all_episodes, sample_episodes
-from learn.rollouts import VectorViewSelectionEnv, ViewReward, episode_metrics, run_episodes, sequence_actions
-from learn.frozen import FrozenClassifier
-from learn.vqf import visited_from_slots
-from learn.factory import build_model
+from learn.core.config import EncoderConfig, ModelConfig
+from learn.rl.env import ENV_ID, ViewSelectionEnv
+from learn.classifiers.features import DeviceFeatures, FeatureSet, all_episodes, sample_episodes
+from learn.rl.rollouts import VectorViewSelectionEnv, ViewReward, episode_metrics, run_episodes, sequence_actions
+from learn.classifiers.frozen import FrozenClassifier
+from learn.rl.vqf import visited_from_slots
+from learn.classifiers.factory import build_model
 from test_learn_data import one_torch_thread  # noqa: F401  (autouse fixture)
 
 K = 6
@@ -124,9 +124,9 @@ def test_check_env_passes_for_stub_and_frozen_classifier():
 
 def test_import_learn_registers_the_environment_without_loading_it():
     """``import learn`` registers the environment (``gymnasium.make`` then works as the Gymnasium API
-    expects) without importing learn.env or torch_geometric; make loads it."""
+    expects) without importing learn.rl.env or torch_geometric; make loads it."""
     code = ("import gymnasium, learn, sys; assert 'learn/ViewSelection-v0' in gymnasium.registry; "
-            "assert 'learn.env' not in sys.modules and 'torch_geometric' not in sys.modules")
+            "assert 'learn.rl.env' not in sys.modules and 'torch_geometric' not in sys.modules")
     subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, timeout=120)
 
 
@@ -278,7 +278,8 @@ def test_device_features_gather_in_capture_order():
 
 def test_bad_inputs_raise_one_line_errors():
     """Malformed tables and episodes raise one-line errors."""
-    from learn.errors import ConfigError, DatasetError
+    from sonarsim.core.errors import ConfigError
+    from learn.core.errors import DatasetError
 
     with pytest.raises(DatasetError, match="angles_rad"):
         FeatureSet(np.zeros((2, K, 3)), np.zeros((2, K - 1)), np.zeros(2))

@@ -7,7 +7,7 @@ import itertools
 import numpy as np
 import pytest
 
-from learn.imvp import IMVPBayesNet, Observation
+from learn.classifiers.imvp import IMVPBayesNet, Observation
 from test_learn_data import one_torch_thread  # noqa: F401  (autouse fixture)
 
 
@@ -112,7 +112,7 @@ def test_numpy_counting_equals_pgmpy_estimator():
     """Without pgmpy the CPTs come from plain Dirichlet counting, identical to pgmpy's estimator."""
     import numpy as np
 
-    from learn.imvp import IMVPBayesNet
+    from learn.classifiers.imvp import IMVPBayesNet
 
     rng = np.random.default_rng(0)
     records = 400

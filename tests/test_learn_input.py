@@ -14,12 +14,12 @@ import numpy as np
 import pytest
 import torch
 
-from learn.ablate import CONDITIONS, LABEL_HIGHLIGHT, LABEL_SEABED, LABEL_SHADOW, _ablated_batch, replace_with_seabed
-from learn.checkpoint import load_checkpoint, save_checkpoint
-from learn.config import EncoderConfig, ModelConfig, config_to_dict
-from learn.data import ViewStackDataset, open_store, split_indices
-from learn.encoder import SonarInputNorm
-from learn.factory import build_model
+from learn.analysis.ablate import CONDITIONS, LABEL_HIGHLIGHT, LABEL_SEABED, LABEL_SHADOW, _ablated_batch, replace_with_seabed
+from learn.classifiers.checkpoint import load_checkpoint, save_checkpoint
+from learn.core.config import EncoderConfig, ModelConfig, config_to_dict
+from learn.dataset.store import ViewStackDataset, open_store, split_indices
+from learn.classifiers.encoder import SonarInputNorm
+from learn.classifiers.factory import build_model
 from test_learn_data import one_torch_thread  # noqa: F401  (autouse fixture)
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -166,7 +166,7 @@ def test_ablated_batches_hold_no_shadow_or_highlight_values(rendered_store):
 def test_ablate_command_writes_the_report(rendered_store, tmp_path):
     """`learn ablate` on a tiny model: every condition's accuracies in [0, 1], costs as their
     differences, the split's replaced pixel counts, the checkpoint's input transform and provenance."""
-    from learn.cli import main
+    from learn.cli.main import main
 
     model = build_model(ModelConfig(kind="gmvatr-avg", view_count=2, aspect_bins=1,
                                     encoder=EncoderConfig(stage_widths=(4, 8, 8, 8), stage_blocks=(1, 1, 1, 1))))
@@ -197,7 +197,7 @@ def test_ablate_command_writes_the_report(rendered_store, tmp_path):
 def test_train_subsets_are_seeded_and_nested(rendered_store):
     """--train-targets N keeps N targets of the split, the same for the same seed, each smaller
     subset inside the larger; too many is refused naming the field."""
-    from learn.errors import DatasetError
+    from learn.core.errors import DatasetError
 
     full = ViewStackDataset(rendered_store, "train").indices
     three = ViewStackDataset(rendered_store, "train", subset_targets=3, subset_seed=1).indices
@@ -212,7 +212,7 @@ def test_ablate_refuses_a_store_without_pixel_labels(tmp_path, capsys):
     """A store without the per-pixel labels array: one `error:` line naming it, exit 2."""
     import shutil
 
-    from learn.cli import main
+    from learn.cli.main import main
     from test_learn_data import make_toy_store
 
     store = make_toy_store(tmp_path / "toy.zarr", view_count=2)

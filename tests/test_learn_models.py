@@ -9,10 +9,10 @@ import pytest
 import torch
 from torch_geometric.nn import GCNConv
 
-from learn.avg import AngularViewGraph, fully_connected_edges, graph_positions, wrap_angle_rad
-from learn.baselines import knn_ring_edges
-from learn.config import EncoderConfig, ModelConfig, ModelKind
-from learn.factory import build_model
+from learn.classifiers.avg import AngularViewGraph, fully_connected_edges, graph_positions, wrap_angle_rad
+from learn.classifiers.baselines import knn_ring_edges
+from learn.core.config import EncoderConfig, ModelConfig, ModelKind
+from learn.classifiers.factory import build_model
 from test_learn_data import one_torch_thread  # noqa: F401  (autouse fixture)
 
 KINDS = [kind.value for kind in ModelKind]
@@ -32,7 +32,7 @@ def tiny_model(kind: str, seed: int = 0, device: str = "cpu"):
 
 def _fill_random_cpts(model, seed: int) -> None:
     """Give an IMVP model random (fitted-looking) CPTs so its Bayes path is exercised."""
-    from learn.imvp import IMVPBayesNet
+    from learn.classifiers.imvp import IMVPBayesNet
 
     rng = np.random.default_rng(seed)
     cfg = model.config
@@ -294,7 +294,7 @@ def test_sv_fusion_rules():
 
 def test_imvp_bayes_path_matches_numpy_net():
     """IMVP's batched torch posterior equals the numpy Bayes net on each graph."""
-    from learn.imvp import Observation
+    from learn.classifiers.imvp import Observation
 
     model = tiny_model("imvp", seed=3)
     features, angles, batch, slots = random_view_sets(6, model.feature_dim, seed=8)

@@ -1,5 +1,5 @@
-"""Tests of the paired comparisons (``learn.paired``), the reference policies
-(``learn.reference_policies``) and the summary (``learn.summary``)."""
+"""Tests of the paired comparisons (``learn.analysis.paired``), the reference policies
+(``learn.rl.reference_policies``) and the summary (``learn.analysis.summary``)."""
 
 from __future__ import annotations
 
@@ -9,17 +9,18 @@ import math
 import numpy as np
 import pytest
 
-from learn.checkpoint import save_checkpoint, save_policy_checkpoint
-from learn.cli import main
-from learn.features import FeatureSet, all_episodes
-from learn.paired import (
+from learn.classifiers.checkpoint import save_checkpoint
+from learn.rl.policy_checkpoint import save_policy_checkpoint
+from learn.cli.main import main
+from learn.classifiers.features import FeatureSet, all_episodes
+from learn.analysis.paired import (
     bootstrap_mean_ci,
     paired_difference,
     per_target_balanced_accuracy,
     per_target_means,
     pooled_difference,
 )
-from learn.reference_policies import (
+from learn.rl.reference_policies import (
     ConfidenceStopPolicy,
     PoseAwarePolicy,
     UnmaskedRandomPolicy,
@@ -150,7 +151,7 @@ def test_pose_aware_chooser_uses_the_aspect_and_beats_one_fixed_order():
 
     class TwoViews:
         def select_views(self, targets, rotations, rng=None):
-            from learn.view_policies import ViewSequences
+            from learn.rl.view_policies import ViewSequences
             return ViewSequences(np.zeros((len(targets), K), np.int64), np.full(len(targets), 2))
 
     targets, rotations = all_episodes(test, all_rotations=False)
@@ -236,7 +237,7 @@ def test_compare_and_summary_end_to_end(seed_runs, capsys):
 def test_summary_arms_repeat_the_keys_of_each_arm(seed_runs, tmp_path):
     """``summary --arm NAME=DIR``: ``arms`` holds, per arm, the keys the top level has, computed from
     that arm's folders alone (here the default arm pools seeds 0 and 1, the other arm is seed 1)."""
-    from learn.summary import ARM_KEYS
+    from learn.analysis.summary import ARM_KEYS
 
     for seed in (0, 1):
         folder = seed_runs / f"seed{seed}"
@@ -276,7 +277,7 @@ def test_summary_user_errors_exit_2_with_one_line(tmp_path, capsys):
 def test_select_policy_keeps_the_best_validation_return(tmp_path, capsys):
     """Of three candidates, the one with the highest val return is copied (weights, sidecar and
     training log), loads and verifies under its new name, and its sidecar lists every candidate."""
-    from learn.checkpoint import load_policy_checkpoint
+    from learn.rl.policy_checkpoint import load_policy_checkpoint
 
     for name, value in (("a", 1.0), ("b", 3.0), ("c", 3.0)):
         save_policy_checkpoint(random_network(seed=len(name) + ord(name)), tmp_path / f"vqf.{name}.pt", provenance={

@@ -1,4 +1,4 @@
-"""Tests of the view policies (``learn.policies``) and their CLI (``learn.policy_cli``)."""
+"""Tests of the view policies (``learn.rl.policies``) and their CLI (``learn.cli.policy``)."""
 
 from __future__ import annotations
 
@@ -8,11 +8,11 @@ import math
 import numpy as np
 import pytest
 
-from learn.checkpoint import save_checkpoint
-from learn.features import FeatureSet, all_episodes
-from learn.export_features import FEATURES_FORMAT
-from learn.frozen import FrozenClassifier
-from learn.policies import (
+from learn.classifiers.checkpoint import save_checkpoint
+from learn.classifiers.features import FeatureSet, all_episodes
+from learn.classifiers.export_features import FEATURES_FORMAT
+from learn.classifiers.frozen import FrozenClassifier
+from learn.rl.policies import (
     ExhaustivePolicy,
     MatchedRandomPolicy,
     OraclePolicy,
@@ -21,7 +21,7 @@ from learn.policies import (
     evaluate_policies,
     ordered_sequences,
 )
-from learn.policy_cli import main
+from learn.cli.policy import main
 from test_learn_data import one_torch_thread  # noqa: F401  (autouse fixture)
 from test_learn_dqn import random_network
 from test_learn_env import K, SlotStub, random_table, slot_table, tiny_classifier
@@ -269,7 +269,7 @@ def test_cli_refuses_features_of_another_classifier(cli_files, capsys, tmp_path)
 
 
 def _train_policy_args(*extra: str):
-    from learn.policy_cli import build_parser
+    from learn.cli.policy import build_parser
 
     return build_parser().parse_args(["train-policy", "--classifier", "c.pt", "--data", "d", "--out", "o.pt",
                                       *extra])
@@ -277,9 +277,9 @@ def _train_policy_args(*extra: str):
 
 def test_train_policy_flags_take_dqn_config_defaults():
     """Without flags, train-policy's config is DQNConfig's defaults (the one place they are typed)."""
-    from learn.cli_base import config_kwargs
-    from learn.dqn import DQNConfig
-    from learn.policy_cli import DQN_FLAGS
+    from learn.cli.base import config_kwargs
+    from learn.rl.dqn import DQNConfig
+    from learn.cli.policy import DQN_FLAGS
 
     args = _train_policy_args()
     assert DQNConfig(**config_kwargs(args, DQN_FLAGS)) == DQNConfig()
@@ -289,7 +289,7 @@ def test_train_policy_flags_take_dqn_config_defaults():
 
 def test_train_policy_help_is_the_config_fields_docstrings(capsys):
     """--help shows each field's docstring and default; switches show no misleading default."""
-    from learn.policy_cli import build_parser
+    from learn.cli.policy import build_parser
 
     with pytest.raises(SystemExit):
         build_parser().parse_args(["train-policy", "--help"])
@@ -301,9 +301,9 @@ def test_train_policy_help_is_the_config_fields_docstrings(capsys):
 
 def test_train_policy_flags_set_their_fields():
     """Each flag sets its own field, values parsed with the field's type; switches flip the default."""
-    from learn.cli_base import config_kwargs
-    from learn.dqn import DQNConfig
-    from learn.policy_cli import DQN_FLAGS
+    from learn.cli.base import config_kwargs
+    from learn.rl.dqn import DQNConfig
+    from learn.cli.policy import DQN_FLAGS
 
     args = _train_policy_args("--steps", "2048", "--lr", "0.001", "--time-limit", "12.5", "--double",
                               "--first-view-only", "--no-progress", "--eval-every", "512", "--no-cuda-graph")
@@ -318,9 +318,9 @@ def test_train_policy_flags_set_their_fields():
 def test_train_policy_convergence_flags_set_their_fields():
     """The budget, schedule, n-step, dueling and plateau flags set their DQNConfig fields; 0 turns
     the plateau stop and the fixed exploration schedule off (None), as the dataclass spells it."""
-    from learn.cli_base import config_kwargs
-    from learn.dqn import DQNConfig
-    from learn.policy_cli import DQN_FLAGS
+    from learn.cli.base import config_kwargs
+    from learn.rl.dqn import DQNConfig
+    from learn.cli.policy import DQN_FLAGS
 
     args = _train_policy_args("--gradient-steps", "100", "--n-step", "3", "--dueling", "--plateau-patience", "0",
                               "--exploration-steps", "0", "--plateau-min-delta", "0.5")
@@ -335,7 +335,7 @@ def test_train_policy_convergence_flags_set_their_fields():
 
 def _fly(policy, rng, view_count=K):
     """The slots a policy flies for one target, driven as the survey planner drives it."""
-    from learn.view_policies import ViewContext
+    from learn.rl.view_policies import ViewContext
 
     context = ViewContext(0, view_count, tuple(2 * math.pi * s / view_count for s in range(view_count)), (0.0, 0.0),
                           0.0, first_ring_index=0)
@@ -350,7 +350,7 @@ def _fly(policy, rng, view_count=K):
 def test_rand2_flies_what_random_k_flies_with_the_matched_count(count):
     """RAND2 (MatchedRandomK) is RandomK with the count taken from the matched policy: the same
     slots from the same generator, starting at slot 0, none repeated."""
-    from learn.view_policies import MatchedRandomK, RandomK
+    from learn.rl.view_policies import MatchedRandomK, RandomK
 
     for seed in range(5):
         matched = _fly(MatchedRandomK(lambda target, context: count), np.random.default_rng(seed))
@@ -360,7 +360,7 @@ def test_rand2_flies_what_random_k_flies_with_the_matched_count(count):
 
 def test_rand1_counts_are_uniform_over_1_to_k():
     """RAND1 (RandomK without k) draws its view count uniformly in 1..K, per target generator."""
-    from learn.view_policies import RandomK
+    from learn.rl.view_policies import RandomK
 
     counts = np.bincount([len(_fly(RandomK(None), np.random.default_rng([3, n]))) for n in range(3000)],
                          minlength=K + 1)

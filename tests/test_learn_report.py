@@ -1,4 +1,4 @@
-"""Tests of learn.report: the run tables' means and SDs over seeds, and a clear error on a bad run."""
+"""Tests of learn.analysis.report: the run tables' means and SDs over seeds, and a clear error on a bad run."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import math
 
 import pytest
 
-from learn.cli import main
-from learn.report import collect, render_markdown
+from learn.cli.main import main
+from learn.analysis.report import collect, render_markdown
 
 
 def _evaluation(accuracy_by_views: dict[int, float]) -> dict:
@@ -59,7 +59,7 @@ def test_cli_writes_both_files(tmp_path):
 
 def _survey_record(accuracy: float, *, surveys: int = 100, with_single_pass: bool = True) -> dict:
     """An evaluation.json of ``planning evaluate`` with two Table I rows (metric mean and SD over surveys)."""
-    from learn.report import SURVEY_COLUMNS
+    from learn.analysis.report import SURVEY_COLUMNS
 
     def row(value: float) -> dict:
         return {metric: {"mean": value, "sd": 0.1} for metric, _, _ in SURVEY_COLUMNS}
@@ -79,8 +79,8 @@ def test_survey_table_over_training_seeds(tmp_path):
     """Each seed's survey evaluation is one value: mean and population SD over training seeds, the
     surveys' own SD kept apart; a row that one seed ran has that seed only; different survey
     settings are refused."""
-    from learn.errors import ConfigError
-    from learn.report import survey_table
+    from sonarsim.core.errors import ConfigError
+    from learn.analysis.report import survey_table
 
     seeds = []
     for seed, accuracy in enumerate([0.80, 0.90]):

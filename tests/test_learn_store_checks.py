@@ -3,7 +3,7 @@
 Zarr reads a missing chunk (or a whole missing shard) as the fill value, NaN, so a store with a
 deleted images shard used to be evaluated as if complete; a shard whose index was damaged gave a
 ``ValueError`` traceback from inside zarr. Every reader of ``learn`` opens a store through
-``learn.data.open_store``, which checks every shard's index (and a sonarsim store's completion
+``learn.dataset.store.open_store``, which checks every shard's index (and a sonarsim store's completion
 records) first; the source scan below keeps it that way.
 """
 
@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from learn.cli import main
-from learn.errors import DatasetError
+from learn.cli.main import main
+from learn.core.errors import DatasetError
 from test_learn_data import make_toy_store, one_torch_thread  # noqa: F401  (autouse fixture)
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -90,7 +90,7 @@ def test_evaluate_of_the_whole_store_still_works(trained, tmp_path, capsys):
 
 def _readers():
     """Every public way learn reads a store, each as a function of the store's path."""
-    from learn.data import ViewStackDataset, open_store, read_store_info
+    from learn.dataset.store import ViewStackDataset, open_store, read_store_info
 
     return {
         "open_store": open_store,
@@ -118,7 +118,7 @@ def test_every_reader_refuses_a_missing_chunk(tmp_path, reader, sharded):
 def test_sonarsim_store_with_a_missing_record_is_refused(tmp_path, cpu_kernels):
     """A sonarsim store whose checksum shard (the completion records) is gone, its images intact,
     is refused too: a target without its record was never finished."""
-    from learn.data import open_store
+    from learn.dataset.store import open_store
     from sonarsim import SonarConfig
     from sonarsim import DatasetConfig, generate_dataset
 
@@ -134,7 +134,7 @@ def test_sonarsim_store_with_a_missing_record_is_refused(tmp_path, cpu_kernels):
 def test_chunk_damaged_after_the_check_is_one_line(tmp_path):
     """A chunk whose bytes no longer decode (its index intact) reads as one DatasetError naming the
     target, not a codec traceback, when the view is read."""
-    from learn.data import ViewStackDataset
+    from learn.dataset.store import ViewStackDataset
     from sonarsim.dataset.integrity import split_unit_file
     from sonarsim.dataset.layout import StoreLayout
 
@@ -166,7 +166,7 @@ def _zarr_opens(path: Path) -> list[str]:
 
 def test_every_learn_and_planning_read_goes_through_open_store():
     """No module of learn or planning opens a Zarr store itself: every open goes through
-    ``sonarsim.dataset.zarr_v3`` (learn.data's lazy reopen of the images in a DataLoader worker too,
+    ``sonarsim.dataset.zarr_v3`` (learn.dataset.store's lazy reopen of the images in a DataLoader worker too,
     after open_store checked the store in the constructor)."""
     opens = [hit for package in ("learn", "planning") for path in sorted((REPO_ROOT / package).rglob("*.py"))
              for hit in _zarr_opens(path)]

@@ -10,12 +10,12 @@ import pytest
 import torch
 from torch.utils.data import DataLoader
 
-from learn.augment import SubsetPlan
-from learn.checkpoint import load_checkpoint
-from learn.config import AugmentConfig, ModelConfig, TrainConfig
-from learn.data import ViewStackDataset
-from learn.errors import ConfigError
-from learn.train import batch_loss, train
+from learn.dataset.augment import SubsetPlan
+from learn.classifiers.checkpoint import load_checkpoint
+from learn.core.config import AugmentConfig, ModelConfig, TrainConfig
+from learn.dataset.store import ViewStackDataset
+from sonarsim.core.errors import ConfigError
+from learn.classifiers.train import batch_loss, train
 from test_learn_data import make_toy_store, one_torch_thread  # noqa: F401  (autouse fixture)
 from test_learn_models import KINDS, TINY_ENCODER, tiny_model
 
@@ -108,7 +108,7 @@ def test_balanced_class_weights_equalise_the_classes():
     with every class present the mean weight over the labels is 1."""
     import numpy as np
 
-    from learn.train import balanced_class_weights
+    from learn.classifiers.train import balanced_class_weights
     labels = np.array([0] * 6 + [1] * 3 + [3] * 1)
     weights = balanced_class_weights(labels, 4).numpy()
     assert weights.tolist() == pytest.approx([10 / 24, 10 / 12, 0.0, 10 / 4])

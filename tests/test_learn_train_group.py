@@ -10,14 +10,14 @@ import json
 import pytest
 import torch
 
-import learn.train_group as train_group_module
-from learn.checkpoint import load_checkpoint
-from learn.cli import main
-from learn.config import AugmentConfig, ModelConfig, TrainConfig
-from learn.errors import ConfigError
-from learn.resume import resume_path
-from learn.train import train
-from learn.train_group import train_group
+import learn.classifiers.train_group as train_group_module
+from learn.classifiers.checkpoint import load_checkpoint
+from learn.cli.main import main
+from learn.core.config import AugmentConfig, ModelConfig, TrainConfig
+from sonarsim.core.errors import ConfigError
+from learn.classifiers.resume import resume_path
+from learn.classifiers.train import train
+from learn.classifiers.train_group import train_group
 from test_learn_data import make_toy_store, one_torch_thread  # noqa: F401  (autouse fixture)
 from test_learn_models import TINY_ENCODER
 
@@ -197,8 +197,8 @@ def test_group_on_cuda_in_each_precision(toy_store, tmp_path, overrides):
 def test_resident_split_gives_the_loaders_batches_and_features(toy_store):
     """The device-resident split yields the DataLoader's targets for the same positions, and the
     validation features encoded from it equal encode_dataset's bit for bit."""
-    from learn.evaluate import encode_dataset
-    from learn.train import _encode_split, load_splits, prepare_run
+    from learn.classifiers.evaluate import encode_dataset
+    from learn.classifiers.train import _encode_split, load_splits, prepare_run
 
     cfg = _config(toy_store, "unused.pt", "gmvatr-avg", 0)
     splits = load_splits(cfg)

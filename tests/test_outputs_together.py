@@ -108,7 +108,7 @@ GUARDS = {"written_together", "staging_folder"}
 SEVERAL_ALLOWED = {
     "sonarsim/oid/view.py:save": "one output: a PNG or an .npz, one branch each",
     "planning/evaluation/experiment.py:_stage_outputs": "writes into the staging folder its caller publishes",
-    "learn/report.py:replot_training_curve": "one output: a classifier's curve or a policy's, one branch each",
+    "learn/analysis/report.py:replot_training_curve": "one output: a classifier's curve or a policy's, one branch each",
     "sonarsim/oid/scenario_render.py:save_oid_views": "one output: a PNG contact sheet or an .npz, one branch each",
 }
 
@@ -169,8 +169,8 @@ def test_learn_train_on_a_full_disk_keeps_the_old_checkpoint_and_curve(tmp_path,
     and no staging is left (before the fix: the new curve beside the old checkpoint)."""
     import hashlib
 
-    from learn.config import AugmentConfig, ModelConfig, TrainConfig
-    from learn.train import train
+    from learn.core.config import AugmentConfig, ModelConfig, TrainConfig
+    from learn.classifiers.train import train
     from sonarsim.core.errors import OutputError
     from test_learn_data import make_toy_store
     from test_learn_models import TINY_ENCODER
@@ -185,7 +185,7 @@ def test_learn_train_on_a_full_disk_keeps_the_old_checkpoint_and_curve(tmp_path,
     train(config(3))
     names = ("gmvatr.pt", "gmvatr.json", "gmvatr.train-curve.png")
     before = {name: hashlib.sha256((out.parent / name).read_bytes()).hexdigest() for name in names}
-    monkeypatch.setattr("learn.train.save_checkpoint", _full_disk)
+    monkeypatch.setattr("learn.classifiers.train.save_checkpoint", _full_disk)
     with pytest.raises(OutputError, match="No space left"):
         train(config(4))
     assert {name: hashlib.sha256((out.parent / name).read_bytes()).hexdigest() for name in names} == before

@@ -51,11 +51,11 @@ def _files(folder: Path) -> list[str]:
 
 
 SAVE_CLASSIFIER = """
-    from learn.checkpoint import load_checkpoint, save_checkpoint
+    from learn.classifiers.checkpoint import load_checkpoint, save_checkpoint
     save_checkpoint(load_checkpoint(sys.argv[3]).model, folder / "m.pt", provenance={"run": "new"})
 """
 SAVE_POLICY = """
-    from learn.checkpoint import load_policy_checkpoint, save_policy_checkpoint
+    from learn.rl.policy_checkpoint import load_policy_checkpoint, save_policy_checkpoint
     save_policy_checkpoint(load_policy_checkpoint(sys.argv[3]).network, folder / "m.pt", provenance={"run": "new"})
 """
 
@@ -67,7 +67,8 @@ def test_a_checkpoint_killed_between_its_renames_loads_as_one_pair(kind, kill_at
     are renamed into place: the next load gives a verified pair, the new one once its weights were
     in place (before the fix: new weights beside the old sidecar, refused, both checkpoints lost),
     and no staged file or journal is left."""
-    from learn.checkpoint import load_checkpoint, load_policy_checkpoint, save_checkpoint, save_policy_checkpoint
+    from learn.classifiers.checkpoint import load_checkpoint, save_checkpoint
+    from learn.rl.policy_checkpoint import load_policy_checkpoint, save_policy_checkpoint
 
     source, load, save, code = ((SV, load_checkpoint, save_checkpoint, SAVE_CLASSIFIER) if kind == "classifier" else
                                 (VQF, load_policy_checkpoint, save_policy_checkpoint, SAVE_POLICY))
@@ -144,7 +145,7 @@ def test_a_planted_journal_moves_nothing_but_staged_outputs(tmp_path):
     load refuses it with one line naming the journal, and no file moves or disappears."""
     import json
 
-    from learn.checkpoint import load_checkpoint, save_checkpoint
+    from learn.classifiers.checkpoint import load_checkpoint, save_checkpoint
     from sonarsim.core.errors import OutputError
 
     save_checkpoint(load_checkpoint(SV).model, tmp_path / "m" / "m.pt", provenance={"run": "old"})

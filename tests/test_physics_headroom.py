@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from learn.headroom import ASPECT_BINS, headroom_from_predictions
+from learn.analysis.headroom import ASPECT_BINS, headroom_from_predictions
 from test_learn_data import make_toy_store, one_torch_thread  # noqa: F401  (autouse fixture)
 
 
@@ -126,7 +126,7 @@ def test_lookup_choices_take_each_keys_best_offset_and_fall_back_for_unseen_keys
     key 2 (offset 2): its fold never saw key 2, so it takes the other folds' best offset overall
     (offset 0, the most common in every fold's complement). With one key for all, every episode
     takes offset 0."""
-    from learn.headroom import lookup_choices
+    from learn.analysis.headroom import lookup_choices
     groups = np.repeat(np.arange(10), 2)
     keys = np.repeat([0] * 6 + [1] * 3 + [2], 2)
     correct = np.zeros((20, 3), dtype=bool)
@@ -153,7 +153,7 @@ def test_aspect_table_counts_every_view():
 
 def test_cli_refuses_an_unwritable_json_before_work(tmp_path, capsys):
     """A --json under a file (not a folder) exits 2 with one error line, before the checkpoint is read."""
-    from learn.cli import main
+    from learn.cli.main import main
 
     blocker = tmp_path / "file"
     blocker.write_text("x")
@@ -167,7 +167,7 @@ def test_cli_end_to_end_on_a_toy_store(tmp_path, capsys):
     """A two-epoch toy classifier: the JSON holds the required keys, consistent with each other."""
     import json
 
-    from learn.cli import main
+    from learn.cli.main import main
 
     store = make_toy_store(tmp_path / "toy.zarr", target_count=30)
     flags = ["--encoder-widths", "4,8,8,8", "--encoder-blocks", "1,1,1,1", "--device", "cpu", "--no-progress"]
@@ -241,7 +241,7 @@ def test_headroom_table_shows_the_reports_numbers(tmp_path):
     class_row = next(line for line in class_part.splitlines() if line.startswith("| toy | "))
     assert f"{correct1[classes == 2].mean():.3f}" == class_row.split("|")[4].strip()
     modulation_row = next(line for line in modulation_part.splitlines() if line.startswith("| toy | "))
-    from learn.headroom import aspect_modulation
+    from learn.analysis.headroom import aspect_modulation
 
     m = aspect_modulation(report["single_view_by_aspect"], 6)
     assert modulation_row.split("|")[1 + 3].strip() == f"{m['c']['range']:.2f} / {m['c']['second_harmonic']:.3f}"
@@ -253,7 +253,7 @@ def test_aspect_modulation_of_a_single_good_bin():
     """Accuracy 1 in bin 0 only (12 bins, 6 views 2 bins apart): first views in the other even bins
     have bin 0 among their five others (gain 1 - 1/5), the rest do not (gain 0), so the mean gain
     is 5 x 0.8 / 12 = 1/3; a flat table gains nothing."""
-    from learn.headroom import aspect_modulation
+    from learn.analysis.headroom import aspect_modulation
 
     table = {"by_class": {"spike": {"accuracy": [1.0] + [0.0] * 11, "count": [10] * 12},
                           "flat": {"accuracy": [0.6] * 12, "count": [10] * 12}}}
@@ -268,7 +268,7 @@ def test_aspect_modulation_of_a_single_good_bin():
 
 def test_aspect_modulation_null_gain_shrinks_with_the_counts():
     """The noise-alone gain falls like 1 / sqrt(count): 100 times the views a bin, about a tenth."""
-    from learn.headroom import aspect_modulation
+    from learn.analysis.headroom import aspect_modulation
 
     def null(count):
         table = {"by_class": {"c": {"accuracy": [0.5] * 12, "count": [count] * 12}}}
@@ -283,7 +283,7 @@ def test_aspect_modulation_of_a_mirror_symmetric_target():
     first 0; of the five other views (60 deg apart) the mirror repeats the first view's accuracy,
     and the best minus the mean matches a direct computation. A class with an empty bin, or views
     that do not divide the bins, gets None."""
-    from learn.headroom import aspect_modulation
+    from learn.analysis.headroom import aspect_modulation
 
     centres = np.deg2rad(np.arange(12) * 30.0 + 15.0)
     accuracy = 0.5 + 0.2 * np.cos(2 * centres)
@@ -304,7 +304,7 @@ def test_half_turn_headings_find_a_broadside_glint_more_often():
     other broadside is among the others once (gain 0.9 - 0.42), from 2, 4, 8 and 10 both are
     (0.9 - 0.54), so the mean gain is (2 x 0.48 + 4 x 0.36) / 12 = 0.2. Headings 30 deg apart reach
     one broadside bin from every first bin but the broadside ones themselves: 10 x 0.48 / 12 = 0.4."""
-    from learn.headroom import aspect_modulation
+    from learn.analysis.headroom import aspect_modulation
 
     accuracy = [0.9 if b in (0, 6) else 0.3 for b in range(12)]
     result = aspect_modulation({"by_class": {"c": {"accuracy": accuracy, "count": [5] * 12}}}, 6)["c"]
@@ -317,7 +317,7 @@ def test_choice_gain_matches_episodes_counted_one_by_one():
     """An asymmetric table with unequal counts: the gain equals a plain loop over first views i
     (each of the K alike), first-view bins b (by count) and the other views j at b + (j - i) steps,
     for headings over a whole turn (2 bins a step) and over half a turn (1 bin a step)."""
-    from learn.headroom import aspect_modulation
+    from learn.analysis.headroom import aspect_modulation
 
     rng = np.random.default_rng(3)
     accuracy, count = rng.random(12), rng.integers(1, 20, 12)
@@ -367,7 +367,7 @@ def test_the_reports_best_label_free_chooser_is_at_least_each_chooser_it_lists(s
     """``best_label_free`` is the best of the label-free choosers listed, named, and called a lower
     bound; on features whose cue is not linear (the right offset follows |feature 0| > 1) the kNN
     reads it and the best label-free chooser is at least as good as the kNN."""
-    from learn.headroom import LABEL_FREE_CHOOSERS
+    from learn.analysis.headroom import LABEL_FREE_CHOOSERS
 
     rng = np.random.default_rng(seed)
     n, k = 240, 6

@@ -77,8 +77,8 @@ def test_from_preset_overrides_and_strings():
 )
 def test_bad_policies_raise_one_line(build):
     """K < 1 or a missing / unknown policy raises a one-line ConfigError (planning's, or learn's from the
-    policies themselves, which live in ``learn.view_policies``)."""
-    from learn.errors import ConfigError as PolicyConfigError
+    policies themselves, which live in ``learn.rl.view_policies``)."""
+    from sonarsim.core.errors import ConfigError as PolicyConfigError
 
     with pytest.raises((ConfigError, PolicyConfigError)) as error:
         build()

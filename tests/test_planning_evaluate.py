@@ -20,11 +20,11 @@ import numpy as np
 import pytest
 import torch
 
-from learn.checkpoint import read_sidecar, save_checkpoint
-from learn.data import read_store_info
-from learn.checkpoint import save_policy_checkpoint
-from learn.vqf import QNetworkConfig, ViewQNetwork
-from learn.export_features import export_features, load_feature_table
+from learn.classifiers.checkpoint import read_sidecar, save_checkpoint
+from learn.dataset.store import read_store_info
+from learn.rl.policy_checkpoint import save_policy_checkpoint
+from learn.rl.vqf import QNetworkConfig, ViewQNetwork
+from learn.classifiers.export_features import export_features, load_feature_table
 from test_learn_data import make_toy_store, one_torch_thread  # noqa: F401  (autouse fixture)
 from test_learn_models import tiny_model
 
@@ -331,8 +331,8 @@ def test_authors_code_preset_sits_beside_paper(tiny_assets, tmp_path):
 
 def test_imvp_and_capture_order_agree_with_learn(tiny_assets):
     """IMVP flies what its greedy planner chooses, and GMVATR + AVG classifies the legs flown in
-    capture order. (V-QF's choice is one function, ``learn.vqf.greedy_action``, for both.)"""
-    from learn.frozen import FrozenClassifier
+    capture order. (V-QF's choice is one function, ``learn.rl.vqf.greedy_action``, for both.)"""
+    from learn.classifiers.frozen import FrozenClassifier
     from planning.evaluation.assets import load_assets
     from planning.evaluation.classified import ReplayBank
 
@@ -390,7 +390,7 @@ def test_survey_captures_match_the_ring(tiny_assets):
 
 def test_planning_cli_stays_light():
     """Importing the planning CLI (what ``python -m planning survey`` loads) imports neither torch nor warp."""
-    code = "import sys, planning.cli; print(any(m in sys.modules for m in ('torch', 'warp', 'learn.models')))"
+    code = "import sys, planning.cli; print(any(m in sys.modules for m in ('torch', 'warp', 'learn.classifiers.interface')))"
     done = subprocess.run([sys.executable, "-c", code], cwd=REPO_ROOT, capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == "False"

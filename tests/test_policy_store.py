@@ -1,5 +1,5 @@
-"""The policy's own store (``learn policy-features``, ``learn.policy_store``) and the pre-registration
-(``learn preregister``, ``learn.preregistration``)."""
+"""The policy's own store (``learn policy-features``, ``learn.rl.policy_store``) and the pre-registration
+(``learn preregister``, ``learn.analysis.preregistration``)."""
 
 from __future__ import annotations
 
@@ -8,11 +8,11 @@ import json
 import numpy as np
 import pytest
 
-from learn.checkpoint import save_checkpoint
-from learn.cli import main
-from learn.errors import ConfigError
-from learn.policy_store import check_disjoint_seeds, seed_ranges
-from learn.preregistration import check_preregistration, differences, write_preregistration
+from learn.classifiers.checkpoint import save_checkpoint
+from learn.cli.main import main
+from sonarsim.core.errors import ConfigError
+from learn.rl.policy_store import check_disjoint_seeds, seed_ranges
+from learn.analysis.preregistration import check_preregistration, differences, write_preregistration
 from test_learn_data import one_torch_thread  # noqa: F401  (autouse fixture)
 from test_learn_env import tiny_classifier
 
@@ -59,7 +59,7 @@ def test_policy_store_is_the_next_targets_of_the_classifiers_store(stores, capsy
     """The table holds targets 12..14 of the store's seed, exactly those a 15-target store holds
     (classes, headings, aspects, volumes equal; features those export-features gives them), records
     both seed ranges, and is read by the policy's feature loader."""
-    from learn.features import FeatureSet
+    from learn.classifiers.features import FeatureSet
 
     out = stores / "policy.npz"
     assert main(["policy-features", "--checkpoint", str(stores / "classifier.pt"), "--data", str(stores / "small"),

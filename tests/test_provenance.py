@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from learn.checkpoint import git_commit as learn_commit
+from learn.classifiers.checkpoint import git_commit as learn_commit
 from sonarsim.core.provenance import git_commit as sonarsim_commit
 from sonarsim.core.provenance import provenance_record
 
@@ -94,8 +94,8 @@ def test_training_sidecar_carries_the_schema(monkeypatch, tmp_path):
     from test_learn_data import make_toy_store
     from test_learn_models import TINY_ENCODER
 
-    from learn.config import AugmentConfig, ModelConfig, TrainConfig
-    from learn.train import train
+    from learn.core.config import AugmentConfig, ModelConfig, TrainConfig
+    from learn.classifiers.train import train
 
     monkeypatch.setenv("GIT_COMMIT", FAKE_COMMIT)
     store = make_toy_store(tmp_path / "toy.zarr", target_count=10)

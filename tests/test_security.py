@@ -61,7 +61,7 @@ def test_hostile_resume_file_is_refused_and_never_run(tmp_path):
 
     store = make_toy_store(tmp_path / "toy.zarr", target_count=10)
     marker = tmp_path / "ran.marker"
-    torch.save({"format": "learn.train-resume/2", "payload": _WritesMarker(marker)}, tmp_path / "sv.resume.pt")
+    torch.save({"format": "learn.classifiers.train-resume/2", "payload": _WritesMarker(marker)}, tmp_path / "sv.resume.pt")
     done = run_module("learn", "train", "--model", "sv", "--data", str(store), "--out", str(tmp_path / "sv.pt"),
                       "--epochs", "1", "--batch-size", "4", "--encoder-widths", "4,8,8,8", "--encoder-blocks",
                       "1,1,1,1", "--device", "cpu", "--no-progress", "--resume", cwd=tmp_path)
@@ -320,7 +320,7 @@ def toy_checkpoint(tmp_path_factory):
     sys.path.insert(0, str(REPO / "tests"))
     from test_learn_data import make_toy_store
 
-    from learn.cli import main
+    from learn.cli.main import main
 
     root = tmp_path_factory.mktemp("evaluate")
     store = make_toy_store(root / "toy.zarr", target_count=10)

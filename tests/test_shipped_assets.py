@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from learn.checkpoint import file_sha256
+from learn.classifiers.checkpoint import file_sha256
 from test_learn_data import one_torch_thread  # noqa: F401  (autouse fixture)
 
 from planning.evaluation.assets import CLASSIFIER_KINDS, POLICY_KINDS, AssetLayout, default_assets_dir, load_assets

@@ -27,7 +27,7 @@ def test_make_without_arguments_plays_the_shipped_test_split():
     import gymnasium
 
     import learn  # noqa: F401  (registers the environment)
-    from learn.export_features import load_feature_table
+    from learn.classifiers.export_features import load_feature_table
     from sonarsim.core.shipped import assets_dir
 
     table = load_feature_table(assets_dir() / "features" / "gmvatr-avg.test-features.npz")
@@ -44,7 +44,7 @@ def test_make_needs_both_overrides_or_neither():
     import gymnasium
 
     import learn  # noqa: F401
-    from learn.errors import ConfigError
+    from sonarsim.core.errors import ConfigError
 
     with pytest.raises(ConfigError, match="both data and classifier"):
         gymnasium.make("learn/ViewSelection-v0", data={"features": np.zeros((1, 6, 4))})

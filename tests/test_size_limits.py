@@ -2,7 +2,7 @@
 naming the flag and the estimate, exit status 2, well under two seconds, nothing written and no work
 started; and every size-like flag of every CLI is either bounded by a case here or exempt with a reason.
 
-The estimates live in ``sonarsim.core.limits``, ``learn.limits`` and ``planning.limits``; docs/limits.md
+The estimates live in ``sonarsim.core.limits``, ``learn.core.limits`` and ``planning.limits``; docs/limits.md
 tabulates them and the cases below."""
 
 from __future__ import annotations
@@ -186,7 +186,7 @@ def _sonarsim(argv):
 
 
 def _learn(argv):
-    from learn.cli import main
+    from learn.cli.main import main
 
     return main(argv)
 
@@ -202,8 +202,8 @@ CLIS = {"sonarsim": _sonarsim, "learn": _learn, "planning": _planning}
 
 def _parsers():
     """(subcommand parser name, parser) of every subcommand of every CLI."""
-    from learn.cli import build_parser as learn_parser
-    from learn.policy_cli import build_parser as policy_parser
+    from learn.cli.main import build_parser as learn_parser
+    from learn.cli.policy import build_parser as policy_parser
     from planning.cli import build_parser as planning_parser
     from sonarsim.cli import build_parser as sonarsim_parser
 
@@ -241,11 +241,11 @@ def inputs(tmp_path_factory) -> Path:
 
 def _refuse_the_work(monkeypatch) -> None:
     """Every job entry point fails the test if reached: a refusal must come before any work."""
-    import learn.dqn  # the modules whose attributes are patched
-    import learn.dqn_group
-    import learn.paired
-    import learn.summary
-    import learn.train
+    import learn.rl.dqn  # the modules whose attributes are patched
+    import learn.rl.dqn_group
+    import learn.analysis.paired
+    import learn.analysis.summary
+    import learn.classifiers.train
     import planning.cli
     import planning.evaluation.experiment
     import planning.evaluation.survey_plan
@@ -258,8 +258,8 @@ def _refuse_the_work(monkeypatch) -> None:
         raise AssertionError("the job started: its size was not refused first")
 
     for module, name in ((sonarsim.survey.store, "render_survey"), (sonarsim.dataset.generate, "generate_dataset"),
-                         (sonarsim.dataset._ray, "import_ray"), (learn.train, "train"),
-                         (learn.dqn, "train_dqn"), (learn.dqn_group, "train_dqn_group"), (learn.paired, "compare"), (learn.summary, "write_summary"),
+                         (sonarsim.dataset._ray, "import_ray"), (learn.classifiers.train, "train"),
+                         (learn.rl.dqn, "train_dqn"), (learn.rl.dqn_group, "train_dqn_group"), (learn.analysis.paired, "compare"), (learn.analysis.summary, "write_summary"),
                          (planning.cli, "evaluate"), (planning.evaluation.experiment, "run_tables"),
                          (planning.evaluation.survey_plan, "write_lawnmower_plan")):
         monkeypatch.setattr(module, name, started)
@@ -325,7 +325,7 @@ def test_a_bad_ray_address_fails_in_seconds(tmp_path, monkeypatch, capsys):
 
 
 def test_every_size_like_flag_is_bounded_or_exempt():
-    """Every numeric option of every CLI (sonarsim, learn, learn.policy_cli, planning) is bounded by
+    """Every numeric option of every CLI (sonarsim, learn, learn.cli.policy, planning) is bounded by
     a refusal case above or listed as exempt with its reason; no flag is both, and no exemption
     names a flag that no longer exists. A new size flag fails here until it is estimated."""
     flags = _size_like_flags()
@@ -347,10 +347,10 @@ def test_estimates_pass_the_paper_jobs_and_scale():
     """The paper's jobs pass (the whole lawnmower on a CPU, the shipped encoder, a default V-QF run,
     3 x 100 surveys of 16 targets x 6 views); the swath estimate's work grows linearly with the
     rays and its memory with the targets; the encoder's weight count is the built encoder's."""
-    from learn.config import EncoderConfig
-    from learn.dqn import DQNConfig
-    from learn.encoder import CompactResNet
-    from learn.limits import check_model_memory, check_policy_job, encoder_parameter_count
+    from learn.core.config import EncoderConfig
+    from learn.rl.dqn import DQNConfig
+    from learn.classifiers.encoder import CompactResNet
+    from learn.core.limits import check_model_memory, check_policy_job, encoder_parameter_count
     from planning.config import SurveyConfig
     from planning.evaluation.survey_plan import check_plan_size
     from planning.limits import check_survey_size

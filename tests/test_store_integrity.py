@@ -121,8 +121,8 @@ def test_record_binds_index_store_and_bytes():
 def test_older_format_is_refused_everywhere(reference, tmp_path):
     """A store of format 1 (records that bind no index): dataset, verify and learn refuse it, in
     one line saying to make it again; nothing is changed."""
-    from learn.data import open_store
-    from learn.errors import DatasetError as LearnDatasetError
+    from learn.dataset.store import open_store
+    from learn.core.errors import DatasetError as LearnDatasetError
     from sonarsim.dataset.verify import verify_dataset
 
     out = tmp_path / "ds"
@@ -287,8 +287,8 @@ def test_killed_creation_is_made_again(reference, tmp_path, mode, count, action)
 def test_half_made_store_is_one_line_for_every_reader(tmp_path):
     """A directory left by a killed creation (staging folder, some arrays moved, no zarr.json):
     verify and learn each answer in one line that says so, neither a traceback."""
-    from learn.data import open_store
-    from learn.errors import DatasetError as LearnDatasetError
+    from learn.dataset.store import open_store
+    from learn.core.errors import DatasetError as LearnDatasetError
 
     out = tmp_path / "ds"
     (out / ".creating" / "images").mkdir(parents=True)

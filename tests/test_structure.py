@@ -236,9 +236,9 @@ def test_the_graph_sees_known_edges():
     """The parser finds imports of every form: relative, lazy-package symbols, deferred, external."""
     assert "planning.dubins" in _imports("planning.lawnmower")[0]
     assert "sonarsim.core.errors" in _imports("sonarsim.cli")[0]
-    assert "learn.avg" in _imports("learn.gmvatr")[0]
+    assert "learn.classifiers.avg" in _imports("learn.classifiers.gmvatr")[0]
     assert "warp" in _loaded("sonarsim.oid.render")[1]
-    assert "torch" in _loaded("learn.avg")[1]
+    assert "torch" in _loaded("learn.classifiers.avg")[1]
     # `from sonarsim import SideScanRenderer` reaches the renderer through the lazy map
     assert _targets("x", ast.parse("from sonarsim import SideScanRenderer").body[0]) == ["sonarsim.oid.render"]
 

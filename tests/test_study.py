@@ -46,7 +46,7 @@ def test_tiny_study_runs_every_stage(study):
     survey tables; the timing record with one entry per stage."""
     import numpy as np
 
-    from learn.policy_store import check_disjoint_seeds, table_seed_ranges
+    from learn.rl.policy_store import check_disjoint_seeds, table_seed_ranges
 
     for arm in ("resting", "authors"):
         seed = study / arm / "seed0"

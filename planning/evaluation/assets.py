@@ -4,10 +4,10 @@ An assets folder (``--assets DIR``; by default the shipped ``assets/``, found th
 ``importlib.resources`` by :func:`sonarsim.core.shipped.assets_dir` in a checkout and in an installed
 wheel alike, never from the working directory) holds::
 
-    classifiers/{kind}.pt + {kind}.json       learn checkpoints (learn.checkpoint), kind in
+    classifiers/{kind}.pt + {kind}.json       learn checkpoints (learn.classifiers.checkpoint), kind in
                                               gmvatr-avg, gmvatr, view-gcn, sv, imvp
     features/{kind}.test-features.npz         python -m learn export-features --split test
-    policies/vqf-{kind}.pt + vqf-{kind}.json  V-QF checkpoints (learn.checkpoint), kind in gmvatr-avg, gmvatr,
+    policies/vqf-{kind}.pt + vqf-{kind}.json  V-QF checkpoints (learn.classifiers.checkpoint), kind in gmvatr-avg, gmvatr,
                                               view-gcn (its own V-QF, ``--view-gcn-policy own-vqf``)
 
 Only the files of the methods asked for are needed; replayed views need the feature tables, live
@@ -53,7 +53,7 @@ import numpy as np
 from planning.errors import PlanningError
 
 CLASSIFIER_KINDS: tuple[str, ...] = ("gmvatr-avg", "gmvatr", "view-gcn", "sv", "imvp")
-"""Classifiers of the paper's Tables I and II, by ``learn.config.ModelKind`` value."""
+"""Classifiers of the paper's Tables I and II, by ``learn.core.config.ModelKind`` value."""
 POLICY_KINDS: tuple[str, ...] = ("gmvatr-avg", "gmvatr")
 """Classifiers that have a V-QF policy (trained on their frozen features)."""
 
@@ -74,7 +74,7 @@ MANIFEST_GUARDS = ("integrity against accidents (files edited, replaced or trunc
 def write_manifest(root: str | os.PathLike) -> Path:
     """Record the SHA-256 and size of every file under ``classifiers/``, ``features/`` and
     ``policies/`` in ``MANIFEST.json`` (``scripts/ship_assets.sh`` calls it after copying them)."""
-    from learn.checkpoint import file_sha256
+    from learn.classifiers.checkpoint import file_sha256
     from sonarsim.core.atomic import atomic_write_json
 
     root = Path(root)
@@ -155,7 +155,7 @@ def check_manifest(layout: AssetLayout, manifest: dict[str, dict], paths: Iterab
     Raises:
         AssetError: a file is not listed, or was edited or replaced since the manifest was written.
     """
-    from learn.checkpoint import file_sha256
+    from learn.classifiers.checkpoint import file_sha256
 
     for path in paths:
         name = layout.relative(path)
@@ -217,13 +217,13 @@ class Assets:
     layout: AssetLayout
     """Where they came from."""
     classifiers: dict[str, Any] = field(default_factory=dict)
-    """kind -> ``learn.frozen.FrozenClassifier`` (eval mode, on the requested device)."""
+    """kind -> ``learn.classifiers.frozen.FrozenClassifier`` (eval mode, on the requested device)."""
     classifier_sidecars: dict[str, dict] = field(default_factory=dict)
     """kind -> the checkpoint's sidecar (provenance)."""
     tables: dict[str, dict] = field(default_factory=dict)
-    """kind -> feature table (``learn.export_features.load_feature_table``)."""
+    """kind -> feature table (``learn.classifiers.export_features.load_feature_table``)."""
     policies: dict[str, Any] = field(default_factory=dict)
-    """kind -> ``learn.vqf.ViewQNetwork`` (eval mode)."""
+    """kind -> ``learn.rl.vqf.ViewQNetwork`` (eval mode)."""
     policy_sidecars: dict[str, dict] = field(default_factory=dict)
     """kind -> the V-QF checkpoint's sidecar."""
     files: dict[str, dict] = field(default_factory=dict)
@@ -280,7 +280,7 @@ def check_files_exist(
 
 
 _TABLE_KEYS: dict[str, tuple[str, ...]] = {
-    # What each classifier's rows read from its table (learn.export_features's layout).
+    # What each classifier's rows read from its table (learn.classifiers.export_features's layout).
     "gmvatr-avg": ("features", "angles_rad", "classes", "target_index"),
     "gmvatr": ("features", "subset_probs", "angles_rad", "classes", "target_index"),
     "view-gcn": ("subset_probs", "classes", "target_index"),
@@ -342,9 +342,9 @@ def load_assets(
 
 def _load_classifiers(assets: Assets, kinds: list[str], device: str) -> None:
     """Load each classifier of ``kinds`` into ``assets``, checking it is of its kind."""
-    from learn.checkpoint import read_sidecar
-    from learn.errors import LearnError
-    from learn.frozen import FrozenClassifier
+    from learn.classifiers.checkpoint import read_sidecar
+    from learn.core.errors import LearnError
+    from learn.classifiers.frozen import FrozenClassifier
 
     layout = assets.layout
     for kind in kinds:
@@ -364,9 +364,9 @@ def _load_classifiers(assets: Assets, kinds: list[str], device: str) -> None:
 
 def _load_tables(assets: Assets, kinds: list[str]) -> None:
     """Load each test feature table of ``kinds``, checked against its classifier and each other."""
-    from learn.checkpoint import file_sha256
-    from learn.errors import LearnError
-    from learn.export_features import load_feature_table
+    from learn.classifiers.checkpoint import file_sha256
+    from learn.core.errors import LearnError
+    from learn.classifiers.export_features import load_feature_table
 
     layout = assets.layout
     reference: tuple[Path, Any] | None = None
@@ -403,8 +403,8 @@ def _load_tables(assets: Assets, kinds: list[str]) -> None:
 
 def _load_policies(assets: Assets, kinds: list[str], device: str) -> None:
     """Load each V-QF policy of ``kinds``, checked against the classifier it was trained on."""
-    from learn.checkpoint import load_policy_checkpoint
-    from learn.errors import LearnError
+    from learn.rl.policy_checkpoint import load_policy_checkpoint
+    from learn.core.errors import LearnError
 
     layout = assets.layout
     for kind in kinds:

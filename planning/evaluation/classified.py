@@ -6,12 +6,12 @@ The survey policies that ask a bank for decisions are ``planning.policies`` (V-Q
 and slot s is ring leg ``r = (c + s) mod K`` (``c`` the first leg's ring index,
 ``ViewContext.first_ring_index``). A stored target's view k was taken 360 k / K deg from its first
 stored view; the ring of legs is taken to be that same ring, so flying ring leg r captures stored
-view r. (As in ``learn.env``: an episode's rotation is c, and its slot s is physical view
+view r. (As in ``learn.rl.env``: an episode's rotation is c, and its slot s is physical view
 ``(c + s) mod K``.) Everything below names views by ring index, in capture order, and gives the
 models angles measured from the first captured view, ``(angle[r] - angle[c]) mod 2 pi``.
 
 **Where views come from.** A :class:`ViewBank` hands out each view as every classifier sees it:
-:class:`ReplayBank` reads the test split's exported feature tables (``learn.export_features``);
+:class:`ReplayBank` reads the test split's exported feature tables (``learn.classifiers.export_features``);
 ``planning.evaluation.live.LiveBank`` renders the view with the simulator when it is first asked for and
 encodes it with each classifier's encoder.
 
@@ -84,8 +84,8 @@ class ViewBank(abc.ABC):
     Args:
         view_count: K.
         class_count: C.
-        policies: classifier kind -> V-QF network (``learn.vqf.ViewQNetwork``).
-        imvp_net: IMVP's Bayes net (``learn.imvp.IMVPBayesNet``), or None without IMVP.
+        policies: classifier kind -> V-QF network (``learn.rl.vqf.ViewQNetwork``).
+        imvp_net: IMVP's Bayes net (``learn.classifiers.imvp.IMVPBayesNet``), or None without IMVP.
         device: torch device of the V-QF networks.
     """
 
@@ -96,7 +96,7 @@ class ViewBank(abc.ABC):
         self.imvp_net = imvp_net
         self.device = torch.device(device)
         self.classifiers: dict = {}
-        """kind -> ``learn.frozen.FrozenClassifier``, set by subclasses."""
+        """kind -> ``learn.classifiers.frozen.FrozenClassifier``, set by subclasses."""
         self.survey_views = None
         """The Single Pass LM row's survey-geometry views (``planning.survey_views``), or None: the
         closest OID leg's view stands in."""
@@ -120,7 +120,7 @@ class ViewBank(abc.ABC):
 
     @abc.abstractmethod
     def imvp_observations(self, key: Hashable, ring: Sequence[int]) -> list:
-        """IMVP's evidence, one ``learn.imvp.Observation(slot=r, shape, volume)`` per view."""
+        """IMVP's evidence, one ``learn.classifiers.imvp.Observation(slot=r, shape, volume)`` per view."""
 
     @abc.abstractmethod
     def _compute_probs(self, kind: str, items: Sequence[Item]) -> np.ndarray:
@@ -174,7 +174,7 @@ class ViewBank(abc.ABC):
 
     @torch.no_grad()
     def _vqf_action(self, kind: str, key: Hashable, first_ring: int, slots: tuple[int, ...]) -> int | None:
-        from learn.vqf import greedy_action
+        from learn.rl.vqf import greedy_action
 
         network = self.policies.get(kind)
         if network is None:
@@ -186,7 +186,7 @@ class ViewBank(abc.ABC):
         visited[0, list(slots)] = True
         probs = None
         if network.config.class_prob_input:
-            # The model itself, as in training (learn.env), not a float16 subset_probs row.
+            # The model itself, as in training (learn.rl.env), not a float16 subset_probs row.
             probs = torch.as_tensor(model_probs(self.classifiers[kind], [(features, angles_rad)]),
                                     dtype=torch.float32)
         device = self.device
@@ -221,7 +221,7 @@ class ViewBank(abc.ABC):
         """IMVP's next slot after ``slots``, or None once max_c p(c | views) >= 0.85 (or all K)."""
         cache_key = (key, first_ring, slots)
         if cache_key not in self._imvp:
-            from learn.imvp import STOP_THRESHOLD
+            from learn.classifiers.imvp import STOP_THRESHOLD
 
             net = self._require_imvp()
             view_count = self.view_count
@@ -272,7 +272,7 @@ class ReplayBank(ViewBank):
     """
 
     def __init__(self, assets, *, device: str = "cpu") -> None:
-        from learn.imvp import IMVPBayesNet
+        from learn.classifiers.imvp import IMVPBayesNet
 
         tables = assets.tables
         if not tables:
@@ -327,7 +327,7 @@ class ReplayBank(ViewBank):
         return self._sv[key, list(ring)]
 
     def imvp_observations(self, key: Hashable, ring: Sequence[int]) -> list:
-        from learn.imvp import Observation
+        from learn.classifiers.imvp import Observation
 
         if self._shape is None:
             raise ConfigError("the imvp feature table was not loaded")
@@ -354,7 +354,7 @@ def model_probs(classifier, view_sets: Sequence[tuple[np.ndarray, np.ndarray]]) 
     """A frozen classifier on many view sets in one batch: float32 [Q, C].
 
     Args:
-        classifier: ``learn.frozen.FrozenClassifier``.
+        classifier: ``learn.classifiers.frozen.FrozenClassifier``.
         view_sets: (features [n, F], angles_rad [n]) per set, rows in capture order.
     """
     if not view_sets:

@@ -83,7 +83,7 @@ PROTOCOL_NOTES: tuple[str, ...] = (
     "share their draws.",
     "RAND2: random slots, as many as GMVATR + AVG + V-QF takes for that target from that first leg, for "
     "both classifiers (the paper's RAND2 rows both have AV 1.18, GMVATR + AVG + V-QF's).",
-    "V-QF: masked greedy Q of learn.vqf's network (learn.vqf.greedy_action) on the captured views' frozen "
+    "V-QF: masked greedy Q of learn.rl.vqf's network (learn.rl.vqf.greedy_action) on the captured views' frozen "
     "features, angles from the first view; STOP or all K ends the reacquisition.",
     "IMVP: its Bayes net plans (next view by expected classification likelihood, STOP once the class "
     "posterior reaches 0.85) and its posterior classifies.",

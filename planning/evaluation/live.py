@@ -349,7 +349,7 @@ class LiveBank(ViewBank):
         return np.stack([self._sv[key, r] for r in ring])
 
     def imvp_observations(self, key: Hashable, ring: Sequence[int]) -> list:
-        from learn.imvp import Observation
+        from learn.classifiers.imvp import Observation
 
         if "imvp" not in self.classifiers:
             raise ConfigError("the imvp classifier was not loaded")

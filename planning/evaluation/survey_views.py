@@ -196,7 +196,7 @@ def attach_survey_views(evaluator) -> str:
     path = bank_path(config.assets_dir)
     if not path.is_file():
         return (f"closest OID leg's view (no survey-view bank at {path}; make one with python -m planning survey-views)")
-    from learn.checkpoint import file_sha256
+    from learn.classifiers.checkpoint import file_sha256
 
     assets = evaluator.assets
     table_rows = np.asarray(assets.tables["sv"]["target_index"], np.int64)

@@ -46,7 +46,7 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
-from learn.paper import PAPER_TABLE_II
+from learn.analysis.paper import PAPER_TABLE_II
 
 from sonarsim.core.errors import ConfigError
 
@@ -68,7 +68,7 @@ class Method:
     tables: tuple[int, ...]
     """The tables the row appears in (1, 2 or both)."""
     classifier: str
-    """Classifier kind that decides at STOP (``learn.config.ModelKind`` value)."""
+    """Classifier kind that decides at STOP (``learn.core.config.ModelKind`` value)."""
     fusion: str | None
     """SV only: ``or`` (max) or ``mean`` of the per-view probabilities."""
     policy: str
@@ -204,7 +204,7 @@ PAPER_TABLE_2: dict[str, dict[str, float]] = {
     for kind in ("gmvatr", "gmvatr-avg")
     for policy, row in PAPER_TABLE_II[kind].items()
 }
-"""The paper's Table II (means only): method key -> metric -> mean, from its one home, ``learn.paper``."""
+"""The paper's Table II (means only): method key -> metric -> mean, from its one home, ``learn.analysis.paper``."""
 
 
 @dataclass(frozen=True)

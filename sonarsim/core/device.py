@@ -1,6 +1,6 @@
 """The one ``--device`` rule of every command, and its Warp resolution.
 
-:func:`parse_device` is the rule itself and imports neither Warp nor torch: ``learn.runtime``
+:func:`parse_device` is the rule itself and imports neither Warp nor torch: ``learn.core.runtime``
 (torch) and :func:`resolve_device` (Warp) both call it, each with its own CUDA availability check,
 so both packages accept and refuse the same values with the same messages.
 """

@@ -1,0 +1,1 @@
+"""The analysis layer of learn (the layers: learn/__init__.py)."""

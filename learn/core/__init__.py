@@ -1,0 +1,1 @@
+"""The core layer of learn (the layers: learn/__init__.py)."""

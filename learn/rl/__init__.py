@@ -1,0 +1,1 @@
+"""The rl layer of learn (the layers: learn/__init__.py)."""
