@@ -1,22 +1,28 @@
 """learn: multi-view classifiers for side scan sonar and the V-QF view policy.
 
-Owns: view encoders, the angular view graph, GMVATR and the baselines (``models`` the base,
-``factory`` the constructor), IMVP, training and evaluation, checkpoints (``checkpoint``, classifiers
-and V-QF policies), the frozen-classifier wrapper (``frozen``), feature tables (``features``), the
-V-QF MDP (``env`` the Gymnasium environment, ``rollouts`` the batched one), the V-QF network and its
-greedy action (``vqf``), DQN training (``dqn``), the view policies (``view_policies``, numpy only,
-which ``planning`` drives; ``policies`` on feature tables), plots (``plots``) and the CLIs
-(``cli``, ``policy_cli``; no library module imports them). May import ``sonarsim``; must not import
-``planning``.
+The package is six layers, one folder each; a layer imports only the layers before it (and
+``sonarsim``; never ``planning``):
+
+- ``learn.core``: errors, the classifier configs, devices and seeding, size limits, the plateau
+  stopping rule, the plots;
+- ``learn.dataset``: reading the dataset store ``sonarsim dataset`` writes, augmentation, the policy
+  holdout;
+- ``learn.classifiers``: the view encoder, the angular view graph, GMVATR and the baselines, IMVP,
+  training, evaluation, checkpoints, the frozen classifier and the feature tables;
+- ``learn.rl``: the V-QF MDP (the Gymnasium environment and the batched rollouts), the V-QF network
+  and its checkpoints, DQN training, the view policies (``learn.rl.view_policies``, numpy only,
+  which ``planning`` drives);
+- ``learn.analysis``: the headroom, the diagnostic, paired comparisons, the ablation, reports;
+- ``learn/cli/``: the command lines (``python -m learn``, ``sonarsim-learn``); nothing imports them.
 
 Every classifier has the frozen-classifier interface (:class:`MultiViewClassifier`):
 ``encode(images [V, 1, H, W]) -> features [V, F]`` and
 ``classify_features(features [V, F], angles_rad [V], batch [V]) -> logits [G, C]``.
 
-Symbols are imported on first use, so ``import learn`` stays light (no torch_geometric, no pgmpy); it
-registers the Gymnasium environment ``learn/ViewSelection-v0`` (``learn.rl.env``, loaded on make).
-The entry points that share their module's name live in those modules:
-``learn.classifiers.train.train(cfg)`` and ``learn.classifiers.export_features.export_features(...)``.
+The names below are the public API, one import path each (``from learn import GMVATR``); they are
+imported on first use, so ``import learn`` stays light (no torch_geometric, no pgmpy). It registers
+the Gymnasium environment ``learn/ViewSelection-v0`` (``learn.rl.env``, loaded on make). An invalid
+configuration value raises the project's one :class:`sonarsim.core.errors.ConfigError`.
 """
 
 from __future__ import annotations
@@ -32,7 +38,6 @@ __all__ = [
     "AngularViewGraph",
     "AugmentConfig",
     "CheckpointError",
-    "ConfigError",
     "DQNConfig",
     "DatasetError",
     "EncoderConfig",
@@ -72,7 +77,6 @@ _HOME = {
     "register_environments": "rl.registration",
     "AugmentConfig": "core.config",
     "CheckpointError": "core.errors",
-    "ConfigError": "core.errors",
     "DQNConfig": "rl.dqn",
     "DatasetError": "core.errors",
     "EncoderConfig": "core.config",
@@ -100,9 +104,9 @@ _HOME = {
     "greedy_action": "rl.vqf",
     "load_checkpoint": "classifiers.checkpoint",
     "load_feature_table": "classifiers.export_features",
-    "load_policy_checkpoint": "classifiers.checkpoint",
+    "load_policy_checkpoint": "rl.policy_checkpoint",
     "save_checkpoint": "classifiers.checkpoint",
-    "save_policy_checkpoint": "classifiers.checkpoint",
+    "save_policy_checkpoint": "rl.policy_checkpoint",
     "train_dqn": "rl.dqn",
 }
 

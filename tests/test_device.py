@@ -44,14 +44,13 @@ def test_cuda_without_a_device_is_refused_with_the_fix(name):
 
 @pytest.mark.parametrize("name", ["gpu", "cuda:x", "cuda:-1"])
 def test_warp_and_torch_resolvers_refuse_alike(name):
-    """Both packages' resolvers apply the one rule: the same message, each package's own error."""
-    import learn.core.errors
+    """Both packages' resolvers apply the one rule: the same message, the project's one ConfigError."""
     from learn.core.runtime import resolve_device as torch_resolve
     from sonarsim.core.device import resolve_device as warp_resolve
 
     with pytest.raises(ConfigError) as warp_error:
         warp_resolve(name)
-    with pytest.raises(sonarsim.core.errors.ConfigError) as torch_error:
+    with pytest.raises(ConfigError) as torch_error:
         torch_resolve(name)
     assert str(warp_error.value) == str(torch_error.value)
 

@@ -77,9 +77,7 @@ def test_redraws_keep_the_scene_and_redraw_only_the_speckle_and_motion(small_sto
 def test_a_negative_draw_is_refused():
     """A draw index below 0 is a ConfigError naming the draw."""
     from sonarsim.dataset import redraw_seed
-    from sonarsim.core.errors import ConfigError as StoreConfigError
-
-    with pytest.raises(StoreConfigError, match="draw"):
+    with pytest.raises(ConfigError, match="draw"):
         redraw_seed(0, 1, 2, -1)
 
 

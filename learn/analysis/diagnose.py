@@ -49,14 +49,12 @@ def default_view_count(summary: str | Path) -> float:
 def _store(data: str | Path, split: str, max_targets: int | None):
     """(DatasetConfig, group, indices) of a split of a store written by ``sonarsim dataset``."""
     from sonarsim.dataset.config import DatasetConfig
-    from sonarsim.core.errors import ConfigError as StoreConfigError
-
     from learn.dataset.store import open_store, split_indices
 
     group = open_store(data)
     try:
         config = DatasetConfig.from_dict(dict(group.attrs.get("config") or {}))
-    except (StoreConfigError, TypeError) as exc:
+    except (ConfigError, TypeError) as exc:
         raise DatasetError(f"dataset store {data} has no sonarsim dataset config to render it again ({exc})") from None
     if not {"yaw_deg", "speckle_seed"} <= set(group.array_keys()):
         raise DatasetError(f"dataset store {data} lacks yaw_deg or speckle_seed: not a sonarsim dataset store")

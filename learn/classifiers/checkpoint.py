@@ -1,8 +1,8 @@
-"""Checkpoints with provenance: the classifiers' and the V-QF policies', in one format family.
+"""Classifier checkpoints with provenance, and the format family the V-QF policies' share.
 
 A checkpoint is two files (a V-QF policy's likewise, with ``network_config`` for ``model_config``,
-float32 weights and format ``learn.vqf/1``: :func:`save_policy_checkpoint`,
-:func:`load_policy_checkpoint`):
+float32 weights and format ``learn.vqf/1``: :mod:`learn.rl.policy_checkpoint`, which reuses the
+sidecar and verification helpers here):
 
 - ``NAME.pt``: ``torch.save`` of ``{"format", "model_config", "state_dict"}``; floating
   parameters and batch-norm statistics optionally in float16 (other buffers, such as the IMVP
@@ -36,23 +36,22 @@ from learn.core.errors import CheckpointError
 from sonarsim.core.errors import ConfigError
 from learn.classifiers.factory import build_model
 from learn.classifiers.interface import MultiViewClassifier
-from learn.rl.vqf import QNetworkConfig, ViewQNetwork
 
 __all__ = [
     "CHECKPOINT_COMPANIONS",
     "CHECKPOINT_FORMAT",
-    "POLICY_FORMAT",
     "LoadedCheckpoint",
-    "LoadedPolicy",
+    "check_sidecar_fields",
     "device_description",
     "file_sha256",
     "git_commit",
     "load_checkpoint",
-    "load_policy_checkpoint",
+    "load_sidecar_json",
+    "load_verified_payload",
     "read_sidecar",
+    "refuse_non_finite",
     "round_to_saved_precision",
     "save_checkpoint",
-    "save_policy_checkpoint",
     "sidecar_path",
 ]
 
@@ -298,74 +297,3 @@ def load_checkpoint(path: str | Path, *, device: torch.device | str = "cpu") -> 
     model.load_state_dict({k: v.to(target[k].dtype) for k, v in state.items()}, strict=True)
     model.to(device).eval()
     return LoadedCheckpoint(model, sidecar, weights)
-
-
-# ---------------------------------------------------------------------------------------------
-# V-QF policy checkpoints (learn.rl.vqf.ViewQNetwork)
-# ---------------------------------------------------------------------------------------------
-
-POLICY_FORMAT = "learn.vqf/1"
-"""Format tag of V-QF checkpoints (weights and sidecar)."""
-
-
-class LoadedPolicy(NamedTuple):
-    """A loaded, verified V-QF checkpoint."""
-
-    network: ViewQNetwork
-    """, eval mode, on the requested device"""
-    sidecar: dict[str, Any]
-    """provenance"""
-    path: Path
-    """the weights file"""
-
-
-def save_policy_checkpoint(network: ViewQNetwork, path: str | Path, *, provenance: dict[str, Any]) -> Path:
-    """Write ``path`` (float32 weights) and its sidecar ``NAME.json`` with the weights' sha256.
-
-    Args:
-        network: the Q-network.
-        path: weights file (.pt); parent folders are created.
-        provenance: JSON-ready facts for the sidecar.
-
-    Returns:
-        The weights path.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    network_config = dataclasses.asdict(network.config)
-    state = {k: v.detach().cpu().float().clone() for k, v in network.state_dict().items()}
-    refuse_non_finite(state, path)
-    buffer = io.BytesIO()  # through a buffer: the bytes (and hash) do not depend on the file name
-    torch.save({"format": POLICY_FORMAT, "network_config": network_config, "state_dict": state}, buffer)
-    weights = buffer.getvalue()
-    sidecar = {"format": POLICY_FORMAT, "weights_file": path.name, "weights_sha256": hashlib.sha256(weights).hexdigest(),
-               "weights_bytes": len(weights), **provenance, "network_config": network_config}
-    text = json.dumps(sidecar, indent=2, default=str) + "\n"
-    atomic_write_files({path: weights, sidecar_path(path): text.encode()})  # the pair changes together
-    return path
-
-
-def load_policy_checkpoint(path: str | Path, *, device: torch.device | str = "cpu") -> LoadedPolicy:
-    """Load and verify a V-QF checkpoint (weights ``NAME.pt`` or sidecar ``NAME.json``).
-
-    Raises:
-        CheckpointError: missing files, wrong format, a weights hash that does not match the
-            sidecar (corrupted or replaced), or weights that do not fit the network.
-    """
-    path = Path(path)
-    side, sidecar = load_sidecar_json(path, what="policy", kind="a V-QF checkpoint")
-    if not isinstance(sidecar, dict) or sidecar.get("format") != POLICY_FORMAT:
-        found = sidecar.get("format") if isinstance(sidecar, dict) else None
-        hint = " (that is a classifier checkpoint; pass a V-QF policy)" if found == "learn.checkpoint/1" else ""
-        raise CheckpointError(f"{side} is not a {POLICY_FORMAT} policy sidecar{hint}")
-    check_sidecar_fields(side, sidecar, {"weights_file": str, "weights_sha256": str, "network_config": dict})
-    weights = side.with_name(sidecar["weights_file"]) if path.suffix == ".json" else path
-    payload = load_verified_payload(weights, sidecar, what="policy", file_format=POLICY_FORMAT)
-    if payload.get("network_config") != sidecar.get("network_config"):
-        raise CheckpointError(f"policy {weights}: network config in the weights does not match its sidecar")
-    try:
-        network = ViewQNetwork(QNetworkConfig(**payload["network_config"]))
-        network.load_state_dict(payload["state_dict"], strict=True)
-    except (TypeError, RuntimeError, KeyError) as exc:
-        raise CheckpointError(f"policy {weights} does not fit a V-QF network ({type(exc).__name__})") from None
-    return LoadedPolicy(network.to(device).eval(), sidecar, weights)

@@ -8,8 +8,6 @@ import numpy as np
 import torch
 
 from sonarsim.core.device import parse_device
-from sonarsim.core.errors import ConfigError as SonarSimConfigError
-
 from sonarsim.core.errors import ConfigError
 
 __all__ = ["default_device", "resolve_device", "seed_everything"]
@@ -30,10 +28,7 @@ def resolve_device(name: str | None) -> torch.device:
     Returns:
         The device.
     """
-    try:  # the one rule of every command (sonarsim.core.device), raised as learn's own error
-        name = parse_device(name, cuda_available=torch.cuda.is_available)
-    except SonarSimConfigError as exc:
-        raise ConfigError(str(exc)) from None
+    name = parse_device(name, cuda_available=torch.cuda.is_available)  # the one rule of every command
     device = torch.device(name)
     if device.index is not None and device.index >= torch.cuda.device_count():
         raise ConfigError(f"--device {name}: only {torch.cuda.device_count()} CUDA device(s) present")
