@@ -86,14 +86,13 @@ def check_disjoint_seeds(ranges: dict[str, Any]) -> None:
 
 def _store_config(data: str | Path):
     from sonarsim.dataset.config import DatasetConfig
-    from sonarsim.core.errors import ConfigError as StoreConfigError
 
     from learn.dataset.store import open_store
 
     group = open_store(data)
     try:
         return DatasetConfig.from_dict(dict(group.attrs.get("config") or {}))
-    except (StoreConfigError, TypeError) as exc:
+    except (ConfigError, TypeError) as exc:
         raise DatasetError(f"dataset store {data} has no sonarsim dataset config to draw its policy store from ({exc})") from None
 
 
