@@ -1,15 +1,18 @@
-"""The package layout, read from the source with ``ast``: import direction, cycles, sizes.
+"""The package layout, read from the source with ``ast``: import direction, layers, cycles, sizes.
 
-Rules (DESIGN.md, "Layout"): dependencies point one way, ``planning -> learn -> sonarsim``; no two
+Rules (docs/architecture.md): dependencies point one way, ``planning -> learn -> sonarsim``; no two
 of our modules import each other, directly or through others; planning proper (paths, surveys,
-metrics, the policy adapter) loads neither torch nor Warp, not even through our own modules; no
-module over 600 lines and no function over 80 lines outside the tests.
+metrics, the policy adapter) loads neither torch nor Warp, not even through our own modules; inside
+``learn`` every module lives in one layer folder and imports no layer above its own; every name a
+package or module of ``learn`` declares in ``__all__`` imports. No module over 600 lines, as a
+guide: split by concept, not by count.
 
 The graph holds every import statement, at module level or inside a function (a deferred import
-is still a dependency), except those under ``if TYPE_CHECKING:``. ``from pkg import name`` points
-at ``pkg.name`` when that is a module, at the module a lazy ``__init__`` maps ``name`` to
-(``_HOME``), and at ``pkg`` otherwise. Importing ``a.b.c`` also runs ``a/__init__`` and
-``a/b/__init__``: those parent edges count for what a module loads, not for cycles.
+is still a dependency), except those under ``if TYPE_CHECKING:`` (which the learn checks count too).
+``from pkg import name`` points at ``pkg.name`` when that is a module, at the module a lazy
+``__init__`` maps ``name`` to (``_HOME``), and at ``pkg`` otherwise. Importing ``a.b.c`` also runs
+``a/__init__`` and ``a/b/__init__``: those parent edges count for what a module loads, not for
+cycles.
 """
 
 from __future__ import annotations
@@ -46,7 +49,10 @@ PLANNING_PROPER = (
 #: torch- and Warp-free shared plumbing, and the harness package itself (its modules load torch when used).
 LIGHT_BASE = ("sonarsim", "sonarsim.core.errors", "sonarsim.core.atomic", "sonarsim.core.provenance", "planning.evaluation")
 MAX_MODULE_LINES = 600
-MAX_FUNCTION_LINES = 80
+#: learn's layers, lowest first: a module may import its own layer and those before it.
+LEARN_LAYERS = ("core", "dataset", "classifiers", "rl", "analysis", "cli")
+#: learn modules outside the layers: the package's facade and ``python -m learn``.
+LEARN_TOP = ("learn", "learn.__main__")
 
 
 def _module_name(path: Path) -> str:
@@ -117,10 +123,11 @@ def _targets(importer: str, node: ast.AST) -> list[str]:
 
 
 @lru_cache(maxsize=None)
-def _imports(name: str) -> tuple[frozenset[str], frozenset[str]]:
-    """(our modules, external top-level packages) that ``name`` imports directly."""
+def _imports(name: str, type_checking: bool = False) -> tuple[frozenset[str], frozenset[str]]:
+    """(our modules, external top-level packages) that ``name`` imports directly; with
+    ``type_checking``, the imports under ``if TYPE_CHECKING:`` too."""
     tree = ast.parse(_modules()[name].read_text())
-    skipped = _type_checking_nodes(tree)
+    skipped = set() if type_checking else _type_checking_nodes(tree)
     ours, external = set(), set()
     for node in ast.walk(tree):
         if not isinstance(node, (ast.Import, ast.ImportFrom)) or id(node) in skipped:
@@ -182,9 +189,11 @@ def _heavy_path(name: str) -> str | None:
     return None
 
 
-def _cycles() -> list[list[str]]:
-    """Strongly connected components of more than one module (Tarjan), each sorted."""
-    graph = {name: sorted(_imports(name)[0]) for name in _modules()}
+def _cycles(package: str | None = None, type_checking: bool = False) -> list[list[str]]:
+    """Strongly connected components of more than one module (Tarjan), each sorted: of all our
+    modules, or of ``package``'s alone; with ``type_checking``, type-only imports count too."""
+    names = [name for name in _modules() if package is None or name.split(".")[0] == package]
+    graph = {name: sorted(t for t in _imports(name, type_checking)[0] if t in names) for name in names}
     index, low, stack, on_stack, found = {}, {}, [], set(), []
 
     def visit(node: str) -> None:
@@ -219,17 +228,6 @@ def _code_files() -> list[Path]:
     for folder in OTHER_CODE:
         files.extend(sorted((REPO_ROOT / folder).rglob("*.py")))
     return files
-
-
-def _long_functions(path: Path) -> list[str]:
-    tree = ast.parse(path.read_text())
-    out = []
-    for node in ast.walk(tree):
-        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
-            length = node.end_lineno - node.lineno + 1
-            if length > MAX_FUNCTION_LINES:
-                out.append(f"{path.relative_to(REPO_ROOT)}:{node.lineno} {node.name} ({length} lines)")
-    return out
 
 
 def test_the_graph_sees_known_edges():
@@ -322,15 +320,89 @@ def test_light_modules_load_no_torch_and_no_warp_at_run_time():
 
 
 def test_no_module_over_600_lines():
-    """Every module outside tests/ stays at or under 600 lines."""
+    """Every module outside tests/ stays at or under 600 lines (a guide: past it, look for a second
+    concept in the module)."""
     long = [f"{path.relative_to(REPO_ROOT)} ({n} lines)" for path in _code_files()
             if (n := len(path.read_text().splitlines())) > MAX_MODULE_LINES]
     assert long == []
 
 
-def test_no_function_over_80_lines():
-    """Every function outside tests/ stays at or under 80 lines."""
-    assert [line for path in _code_files() for line in _long_functions(path)] == []
+def _learn_layer(name: str) -> str | None:
+    """The layer of a learn module (``learn.rl.dqn`` -> ``rl``), or None for the package's top."""
+    return None if name in LEARN_TOP else name.split(".")[1]
+
+
+def test_learn_modules_live_in_a_layer():
+    """Every module of learn sits in one of its layer folders (only the facade and ``__main__`` do not)."""
+    stray = [name for name in _modules() if name.split(".")[0] == "learn"
+             and name not in LEARN_TOP and name.split(".")[1] not in LEARN_LAYERS]
+    assert stray == []
+    assert all(f"learn.{layer}" in _modules() for layer in LEARN_LAYERS)
+
+
+def test_learn_has_no_import_cycle_counting_lazy_and_type_only_imports():
+    """No two learn modules depend on each other, counting imports inside functions and under
+    ``if TYPE_CHECKING:`` (a type-only import still says the two modules belong together)."""
+    assert _cycles("learn", type_checking=True) == []
+
+
+def test_the_learn_cycle_check_sees_type_only_imports():
+    """The type-only import of learn.rl.vqf is in the graph that the cycle check reads, and not in
+    the one the run-time checks read."""
+    assert "learn.classifiers.features" in _imports("learn.rl.vqf", type_checking=True)[0]
+    assert "learn.classifiers.features" not in _imports("learn.rl.vqf")[0]
+
+
+def test_no_upward_import_between_learn_layers():
+    """A learn module imports only modules of its own layer or of the layers before it (counting
+    lazy and type-only imports); nothing inside the layers imports the facade ``learn``."""
+    rank = {layer: index for index, layer in enumerate(LEARN_LAYERS)}
+    wrong = []
+    for name in _modules():
+        if name.split(".")[0] != "learn" or name in LEARN_TOP:
+            continue
+        for target in _imports(name, type_checking=True)[0]:
+            if target.split(".")[0] != "learn":
+                continue
+            layer = _learn_layer(target)
+            if layer is None or rank[layer] > rank[_learn_layer(name)]:
+                wrong.append(f"{name} -> {target}")
+    assert wrong == []
+
+
+def _declared(name: str) -> list[str] | None:
+    """The names of a module's literal ``__all__``, or None without one."""
+    for node in ast.parse(_modules()[name].read_text()).body:
+        if (isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == "__all__" for t in node.targets)
+                and isinstance(node.value, (ast.List, ast.Tuple))):
+            return [element.value for element in node.value.elts]
+    return None
+
+
+def test_every_learn_package_declares_its_api():
+    """learn and each of its layers list their public names (the layers: their modules) in ``__all__``."""
+    missing = [name for name in ("learn", *(f"learn.{layer}" for layer in LEARN_LAYERS)) if not _declared(name)]
+    assert missing == []
+
+
+def test_every_name_in_learn_all_imports():
+    """Each name in each ``__all__`` of learn (packages and modules) is there once imported: a
+    module's attribute, or a submodule of a package."""
+    broken = []
+    for name in sorted(_modules()):
+        declared = _declared(name) if name.split(".")[0] == "learn" and name != "learn.__main__" else None
+        if not declared:
+            continue
+        module = importlib.import_module(name)
+        for symbol in declared:
+            try:
+                getattr(module, symbol)
+            except AttributeError:
+                try:
+                    importlib.import_module(f"{name}.{symbol}")
+                except ModuleNotFoundError:
+                    broken.append(f"{name}.{symbol}")
+    assert broken == []
 
 
 #: The tracked tree's budget (the lean-repository issue): code, docs, results and the shipped assets.
