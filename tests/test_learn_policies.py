@@ -257,7 +257,8 @@ def test_cli_user_errors_exit_2_with_one_line(argv, message, capsys, tmp_path, m
 
 
 def test_cli_refuses_features_of_another_classifier(cli_files, capsys, tmp_path):
-    """Feature tables exported from other weights than --classifier are refused with one line."""
+    """Feature tables exported from other weights than --classifier are refused with one line that
+    names the flag (the library names the argument, features_train; the CLI translates it)."""
     root = cli_files
     write_feature_table(tmp_path / "other.npz", random_table(8), "train", "f" * 64)
     status = main(["train-policy", "--classifier", str(root / "clf.pt"),
@@ -265,7 +266,8 @@ def test_cli_refuses_features_of_another_classifier(cli_files, capsys, tmp_path)
                    "--out", str(tmp_path / "v.pt"), "--device", "cpu"])
     assert status == 2
     error = capsys.readouterr().err.strip()
-    assert error.count("\n") == 0 and "same --checkpoint" in error
+    assert error.count("\n") == 0 and error.startswith("error: --features-train ") and "same classifier" in error
+    assert "features_train" not in error
 
 
 def _train_policy_args(*extra: str):

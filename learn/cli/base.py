@@ -12,12 +12,13 @@ import ast
 import dataclasses
 import inspect
 import sys
+import re
 import textwrap
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, NoReturn
 
-__all__ = ["ConfigFlag", "OneLineErrorParser", "add_config_flags", "config_kwargs", "field_docs"]
+__all__ = ["ConfigFlag", "OneLineErrorParser", "add_config_flags", "config_kwargs", "field_docs", "fields_as_flags"]
 
 
 class OneLineErrorParser(argparse.ArgumentParser):
@@ -98,3 +99,16 @@ def config_kwargs(args: argparse.Namespace, flags: Sequence[ConfigFlag]) -> dict
     """The fields the flags set, as keyword arguments of the config dataclass (a switch not given is
     left out: the dataclass's default applies)."""
     return {spec.field: getattr(args, spec.field) for spec in flags if hasattr(args, spec.field)}
+
+
+def fields_as_flags(message: str, flags: Sequence[ConfigFlag] | Mapping[str, str]) -> str:
+    """A library message with each config field (or argument) it names replaced by its flag.
+
+    Library errors name fields (``lr must be ...``); the CLI shows the flag that set them
+    (``--lr must be ...``). ``flags``: :class:`ConfigFlag` specs, or a mapping field -> flag.
+    """
+    names = {spec.field: spec.flag for spec in flags} if not isinstance(flags, Mapping) else dict(flags)
+    for field_name in sorted(names, key=len, reverse=True):
+        message = re.sub(rf"(?<![\w.-]){re.escape(field_name)}(?![\w-])", names[field_name], message)
+    return message
+

@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -30,9 +29,9 @@ from sonarsim.core import argtypes
 from sonarsim.core.atomic import atomic_write_text, check_output_path
 from sonarsim.core.errors import run_command
 
-from learn.cli.base import ConfigFlag, OneLineErrorParser, add_config_flags, config_kwargs
-from sonarsim.core.errors import ConfigError
 from learn.analysis.paper import PAPER_TABLE_II
+from learn.cli.base import ConfigFlag, OneLineErrorParser, add_config_flags, config_kwargs, fields_as_flags
+from sonarsim.core.errors import ConfigError
 
 __all__ = ["POLICY_COMMANDS", "add_policy_commands", "main", "run_policy_command"]
 
@@ -157,21 +156,9 @@ def run_policy_command(args: argparse.Namespace) -> int:
 # ---------------------------------------------------------------------------------------------
 
 
-def _load_classifier(path: str | Path, device: Any) -> tuple[Any, dict[str, Any], Path]:
-    """(FrozenClassifier, its sidecar, its weights path), verified."""
-    from learn.classifiers.checkpoint import load_checkpoint
-    from learn.classifiers.frozen import FrozenClassifier
-
-    loaded = load_checkpoint(path, device=device)
-    return FrozenClassifier(loaded.model, device), loaded.sidecar, loaded.path
-
-
-def _check_features_match(data: Any, classifier_sidecar: dict[str, Any], what: str) -> None:
-    recorded = data.info.get("checkpoint_sha256")
-    expected = classifier_sidecar.get("weights_sha256")
-    if recorded is not None and recorded != expected:
-        raise ConfigError(f"{what} was exported with classifier weights {str(recorded)[:12]}..., not this "
-                          f"classifier's {str(expected)[:12]}...; export it with the same --checkpoint")
+#: train-policy's and evaluate-policy's flags for the arguments of learn.rl.run_inputs
+RUN_INPUT_FLAGS = {"features_train": "--features-train", "features_val": "--features-val",
+                   "features_test": "--features-test", "classifier_path": "--classifier", "store": "--data"}
 
 
 def _group_lists(args: argparse.Namespace) -> list[dict[str, Any]]:
@@ -244,42 +231,26 @@ def _train_policy(args: argparse.Namespace) -> None:
 
 def _as_flags(message: str) -> str:
     """A DQNConfig message with each field named by its flag (DQN_FLAGS)."""
-    for flag in DQN_FLAGS:
-        message = message.replace(f"{flag.field} ", f"{flag.flag} ")
-    return message
+    return fields_as_flags(message, DQN_FLAGS)
 
 
 def _member(run: dict[str, Any], args: argparse.Namespace, cfg: Any, device: Any) -> Any:
-    """One run's classifier, tables and provenance (a :class:`learn.rl.dqn_group.GroupMember`)."""
-    from learn.rl.dqn_group import GroupMember
-    from learn.classifiers.features import FeatureSet
+    """One run's classifier, tables and provenance (:func:`learn.rl.run_inputs.load_run_inputs`),
+    its errors in flags; the train-versus-test gap printed when a test table was given."""
+    from learn.rl.run_inputs import load_run_inputs
 
-    out = Path(run["out"])
-    classifier, classifier_sidecar, classifier_path = _load_classifier(run["classifier"], device)
-    if run["features_train"] is not None:
-        train_data, val_data = FeatureSet.load(run["features_train"]), FeatureSet.load(run["features_val"])
-        for data, flag in ((train_data, "--features-train"), (val_data, "--features-val")):
-            _check_features_match(data, classifier_sidecar, f"{flag} {data.info.get('source')}")
-    else:
-        train_data, val_data = (FeatureSet.from_store(classifier_path, args.data, split, device=device,
-                                                      batch_size=args.encode_batch_size,
-                                                      progress=cfg.progress) for split in ("train", "val"))
-    provenance = {"classifier": {
-        "path": os.path.relpath(classifier_path.resolve(), out.resolve().parent),
-        "weights_sha256": classifier_sidecar.get("weights_sha256"),
-        "model_kind": classifier_sidecar.get("model_config", {}).get("kind"),
-        "commit": classifier_sidecar.get("commit"),
-    }}
-    if run["features_test"] is not None:
-        from learn.rl.leakage import leakage_record
-
-        test_data = FeatureSet.load(run["features_test"])
-        _check_features_match(test_data, classifier_sidecar, f"--features-test {run['features_test']}")
-        leakage = provenance["leakage"] = leakage_record(classifier, train_data, test_data, device=device)
-        print(f"{out.name} policy_train_vs_test_gap: {leakage['policy_train_vs_test_gap']:+.4f} "
+    try:
+        member = load_run_inputs(run["classifier"], run["out"], device=device, features_train=run["features_train"],
+                                 features_val=run["features_val"], features_test=run["features_test"],
+                                 store=args.data, encode_batch_size=args.encode_batch_size, progress=cfg.progress)
+    except ConfigError as error:
+        raise ConfigError(fields_as_flags(str(error), RUN_INPUT_FLAGS)) from None
+    leakage = member.provenance.get("leakage")
+    if leakage is not None:
+        print(f"{member.out_path.name} policy_train_vs_test_gap: {leakage['policy_train_vs_test_gap']:+.4f} "
               f"({'within' if leakage['within_tolerance'] else 'OUTSIDE'} +-{leakage['tolerance']}; "
               f"standard error {leakage['gap_standard_error']:.4f} over targets)")
-    return GroupMember(train_data, val_data, classifier, out, provenance)
+    return member
 
 
 # ---------------------------------------------------------------------------------------------
@@ -318,7 +289,9 @@ def _policy_classifier(args: argparse.Namespace, loaded: Any, device: Any) -> tu
     the one the policy was trained with."""
     sidecar = loaded.sidecar
     classifier_path = Path(args.classifier) if args.classifier else _recorded_classifier(loaded.path, sidecar)
-    classifier, classifier_sidecar, classifier_path = _load_classifier(classifier_path, device)
+    from learn.rl.run_inputs import load_classifier
+
+    classifier, classifier_sidecar, classifier_path = load_classifier(classifier_path, device)
     recorded_sha = (sidecar.get("classifier") or {}).get("weights_sha256")
     if recorded_sha and recorded_sha != classifier_sidecar.get("weights_sha256"):
         raise ConfigError(f"classifier {classifier_path} is not the one policy {loaded.path} was trained with "
@@ -330,13 +303,14 @@ def _evaluation_features(args: argparse.Namespace, classifier_sidecar: dict[str,
                          device: Any) -> Any:
     """The split's FeatureSet: ``--features`` (checked against the split and classifier) or encoded ``--data``."""
     from learn.classifiers.features import FeatureSet
+    from learn.rl.run_inputs import check_features_match
 
     if args.features is not None:
         data = FeatureSet.load(args.features)
         table_split = data.info.get("split")
         if table_split is not None and table_split != args.split:
             raise ConfigError(f"--features {args.features} holds split {table_split!r}, not --split {args.split}")
-        _check_features_match(data, classifier_sidecar, f"--features {args.features}")
+        check_features_match(data, classifier_sidecar, f"--features {args.features}")
         return data
     return FeatureSet.from_store(classifier_path, args.data, args.split, device=device,
                                  batch_size=args.encode_batch_size, progress=not args.no_progress)

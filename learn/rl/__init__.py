@@ -2,11 +2,13 @@
 
 The V-QF MDP (the Gymnasium environment :mod:`learn.rl.env` and its registration, the batched
 rollouts :mod:`learn.rl.rollouts`), the V-QF network and greedy action (:mod:`learn.rl.vqf`) and its
-checkpoints, experience replay and n-step returns, DQN training (:mod:`learn.rl.dqn`, a batched group
-of runs :mod:`learn.rl.dqn_group`, what a run records :mod:`learn.rl.dqn_log`), choosing a variant
-on validation, and the view policies (:mod:`learn.rl.view_policies`, numpy only, which ``planning``
-drives; :mod:`learn.rl.policies` and :mod:`learn.rl.reference_policies` on feature tables). May
-import :mod:`learn.core`, :mod:`learn.dataset`, :mod:`learn.classifiers` and ``sonarsim``.
+checkpoints, experience replay and n-step returns, DQN training (:mod:`learn.rl.dqn`, a batched
+group of runs :mod:`learn.rl.dqn_group`, what a run records :mod:`learn.rl.dqn_log`), what one run
+trains on (:mod:`learn.rl.run_inputs`) and the check that its data are not the classifier's own
+(:mod:`learn.rl.leakage`), choosing a variant on validation, and the view policies
+(:mod:`learn.rl.view_policies`, numpy only, which ``planning`` drives; :mod:`learn.rl.policies` and
+:mod:`learn.rl.reference_policies` on feature tables). May import :mod:`learn.core`,
+:mod:`learn.dataset`, :mod:`learn.classifiers` and ``sonarsim``.
 """
 
 __all__ = [
@@ -14,6 +16,7 @@ __all__ = [
     "dqn_group",
     "dqn_log",
     "env",
+    "leakage",
     "nstep",
     "policies",
     "policy_checkpoint",
@@ -21,6 +24,7 @@ __all__ = [
     "registration",
     "replay",
     "rollouts",
+    "run_inputs",
     "selection",
     "shipped",
     "view_policies",
