@@ -20,7 +20,7 @@ from sonarsim.core import argtypes
 from sonarsim.core.atomic import check_output_path
 from sonarsim.core.errors import run_command
 
-from learn.cli.base import ConfigFlag, OneLineErrorParser, add_config_flags, config_kwargs
+from learn.cli.base import ConfigFlag, OneLineErrorParser, add_config_flags, config_kwargs, fields_as_flags
 from learn.cli.compare import COMPARE_COMMANDS, add_compare_commands, run_compare_command
 from learn.core.config import INPUT_TRANSFORMS, AugmentConfig, EncoderArch, EncoderConfig, Fusion, ModelConfig, ModelKind, TrainConfig
 from learn.dataset.store import SPLITS
@@ -52,6 +52,11 @@ TRAIN_CONVERGENCE_FLAGS: tuple[ConfigFlag, ...] = (
 )
 """train's flags of early stopping, resumption and the policy holdout, each setting one
 :class:`learn.core.config.TrainConfig` field (its default and docstring)."""
+
+TRAIN_FIELD_FLAGS = {"epochs": "--epochs", "batch_size": "--batch-size", "lr": "--lr", "weight_decay": "--weight-decay",
+                     "workers": "--workers", "save_dtype": "--save-dtype", "max_targets": "--max-targets",
+                     "time_limit_s": "--time-limit"}
+"""train's other flags that set one TrainConfig field: the field each names in an error, and its flag."""
 
 
 def _model_list(text: str) -> tuple[str, ...]:
@@ -392,14 +397,18 @@ def _training_config(args: argparse.Namespace, *, kind: str, seed: int, out: str
     model = ModelConfig(kind=ModelKind(kind), encoder=_encoder_config(args), knn_k=args.knn_k,
                         fusion=Fusion(args.fusion), dropout=args.dropout)
     augment = AugmentConfig(enabled=args.augment_ops > 0, num_ops=args.augment_ops, magnitude=args.augment_magnitude)
-    return TrainConfig(
-        data_path=args.data, out_path=out, model=model, augment=augment, epochs=args.epochs,
-        batch_size=args.batch_size, lr=args.lr, weight_decay=args.weight_decay, cosine_schedule=not args.constant_lr,
-        mixed_precision=not args.no_mixed_precision, autocast_dtype="bfloat16" if args.amp else "float16",
-        channels_last=args.channels_last, seed=seed, device=args.device, workers=args.workers,
-        preload=not args.no_preload, save_dtype=args.save_dtype, encoder_weights=args.weights,
-        cpt_split=args.cpt_split, max_targets=args.max_targets, time_limit_s=args.time_limit,
-        progress=not args.no_progress, **config_kwargs(args, TRAIN_CONVERGENCE_FLAGS))
+    try:
+        return TrainConfig(
+            data_path=args.data, out_path=out, model=model, augment=augment, epochs=args.epochs,
+            batch_size=args.batch_size, lr=args.lr, weight_decay=args.weight_decay, cosine_schedule=not args.constant_lr,
+            mixed_precision=not args.no_mixed_precision, autocast_dtype="bfloat16" if args.amp else "float16",
+            channels_last=args.channels_last, seed=seed, device=args.device, workers=args.workers,
+            preload=not args.no_preload, save_dtype=args.save_dtype, encoder_weights=args.weights,
+            cpt_split=args.cpt_split, max_targets=args.max_targets, time_limit_s=args.time_limit,
+            progress=not args.no_progress, **config_kwargs(args, TRAIN_CONVERGENCE_FLAGS))
+    except ConfigError as error:
+        raise ConfigError(fields_as_flags(str(error), {**TRAIN_FIELD_FLAGS, **{
+            spec.field: spec.flag for spec in TRAIN_CONVERGENCE_FLAGS}})) from None
 
 
 def _train(args: argparse.Namespace) -> None:

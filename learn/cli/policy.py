@@ -202,7 +202,10 @@ def _train_policy(args: argparse.Namespace) -> None:
             raise ConfigError(f"--out must name a .pt weights file (got {run['out']})")
         check_output_path(out, what="--out", companions=CHECKPOINT_COMPANIONS)
     device = resolve_device(args.device)
-    cfgs = [DQNConfig(**config_kwargs(args, DQN_FLAGS), seed=run["seed"], device=str(device)) for run in runs]
+    try:
+        cfgs = [DQNConfig(**config_kwargs(args, DQN_FLAGS), seed=run["seed"], device=str(device)) for run in runs]
+    except ConfigError as error:
+        raise ConfigError(_as_flags(str(error))) from None
     cfg = cfgs[0]
     from learn.core.limits import check_policy_job, check_policy_steps
 

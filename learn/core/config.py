@@ -333,37 +333,37 @@ class TrainConfig:
         if isinstance(self.augment, dict):
             object.__setattr__(self, "augment", AugmentConfig.from_dict(self.augment))
         if self.epochs < 1:
-            raise ConfigError(f"--epochs must be >= 1 (got {self.epochs})")
+            raise ConfigError(f"epochs must be >= 1 (got {self.epochs})")
         if self.batch_size < 1:
-            raise ConfigError(f"--batch-size must be >= 1 (got {self.batch_size})")
+            raise ConfigError(f"batch_size must be >= 1 (got {self.batch_size})")
         if self.eval_batch_size < 1:
-            raise ConfigError(f"eval batch size must be >= 1 (got {self.eval_batch_size})")
+            raise ConfigError(f"eval_batch_size must be >= 1 (got {self.eval_batch_size})")
         if not math.isfinite(self.lr) or self.lr <= 0:
-            raise ConfigError(f"--lr must be a finite number > 0 (got {self.lr})")
+            raise ConfigError(f"lr must be a finite number > 0 (got {self.lr})")
         if self.weight_decay < 0:
-            raise ConfigError(f"--weight-decay must be >= 0 (got {self.weight_decay})")
+            raise ConfigError(f"weight_decay must be >= 0 (got {self.weight_decay})")
         if self.workers < 0:
-            raise ConfigError(f"--workers must be >= 0 (got {self.workers})")
+            raise ConfigError(f"workers must be >= 0 (got {self.workers})")
         if self.save_dtype not in ("float16", "float32"):
-            raise ConfigError(f"--save-dtype must be float16 or float32 (got {self.save_dtype})")
+            raise ConfigError(f"save_dtype must be float16 or float32 (got {self.save_dtype})")
         if self.autocast_dtype not in ("float16", "bfloat16"):
             raise ConfigError(f"autocast_dtype must be float16 or bfloat16 (got {self.autocast_dtype!r})")
         if self.cpt_split not in ("train", "val"):
             raise ConfigError(f"cpt_split must be train or val (got {self.cpt_split})")
         if self.max_targets is not None and self.max_targets < 1:
-            raise ConfigError(f"--max-targets must be >= 1 (got {self.max_targets})")
+            raise ConfigError(f"max_targets must be >= 1 (got {self.max_targets})")
         if self.train_targets is not None and self.train_targets < 1:
-            raise ConfigError(f"--train-targets must be >= 1 (got {self.train_targets})")
+            raise ConfigError(f"train_targets must be >= 1 (got {self.train_targets})")
         if self.time_limit_s is not None and not self.time_limit_s > 0:
-            raise ConfigError(f"--time-limit must be > 0 seconds (got {self.time_limit_s})")
+            raise ConfigError(f"time_limit_s must be > 0 seconds (got {self.time_limit_s})")
         if self.patience_epochs is not None and self.patience_epochs < 1:
-            raise ConfigError(f"--patience must be >= 1 epochs (got {self.patience_epochs})")
+            raise ConfigError(f"patience_epochs must be >= 1 (got {self.patience_epochs})")
         if not self.min_delta >= 0:
-            raise ConfigError(f"--min-delta must be >= 0 (got {self.min_delta})")
+            raise ConfigError(f"min_delta must be >= 0 (got {self.min_delta})")
         if self.min_epochs < 0:
-            raise ConfigError(f"--min-epochs must be >= 0 (got {self.min_epochs})")
+            raise ConfigError(f"min_epochs must be >= 0 (got {self.min_epochs})")
         if self.train_split not in ("train", "train-fit"):
-            raise ConfigError(f"--train-split must be train or train-fit (got {self.train_split!r})")
+            raise ConfigError(f"train_split must be train or train-fit (got {self.train_split!r})")
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> TrainConfig:

@@ -194,9 +194,9 @@ class DQNConfig:
             raise ConfigError(f"buffer_size ({self.buffer_size}) must hold n_step iterations "
                               f"(env_count x n_step = {self.env_count * self.n_step})")
         if self.time_limit_s is not None and not self.time_limit_s > 0:
-            raise ConfigError(f"time limit must be > 0 seconds (got {self.time_limit_s})")
+            raise ConfigError(f"time_limit_s must be > 0 seconds (got {self.time_limit_s})")
         if not math.isfinite(self.learning_rate) or self.learning_rate <= 0:
-            raise ConfigError(f"--lr must be a finite number > 0 (got {self.learning_rate})")
+            raise ConfigError(f"learning_rate must be a finite number > 0 (got {self.learning_rate})")
         if not 0.0 <= self.gamma <= 1.0:
             raise ConfigError(f"gamma must be in [0, 1] (got {self.gamma})")
         if not 0.0 < self.tau <= 1.0:
