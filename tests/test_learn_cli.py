@@ -186,3 +186,29 @@ def test_frozen_classifier_batch_matches_single_sets(trained):
     together = frozen.predict_proba_batch(features, angles, batch)
     np.testing.assert_allclose(together[0], frozen.predict_proba(features[:3], angles[:3]), atol=1e-6)
     np.testing.assert_allclose(together[1], frozen.predict_proba(features[3:], angles[3:]), atol=1e-6)
+
+
+def test_fields_as_flags_replaces_whole_field_names_only():
+    """The CLI's translation of a library message: each field it names becomes its flag, longer
+    names first, and a field inside a longer name (eval_batch_size) or a path stays as written."""
+    from learn.cli.base import ConfigFlag, fields_as_flags
+
+    message = "batch_size must be >= 1 (got 0); eval_batch_size 2; lr nan; /data/lr.npz"
+    flags = [ConfigFlag("--batch-size", "batch_size"), ConfigFlag("--lr", "lr")]
+    assert fields_as_flags(message, flags) == "--batch-size must be >= 1 (got 0); eval_batch_size 2; --lr nan; /data/lr.npz"
+    assert fields_as_flags("features_train t.npz was exported", {"features_train": "--features-train"}) == (
+        "--features-train t.npz was exported")
+
+
+def test_train_config_errors_reach_the_user_in_flags(capsys, tmp_path):
+    """TrainConfig names its fields (min_delta); `learn train` shows the flag that set it."""
+    from sonarsim.errors import ConfigError
+
+    from learn.core.config import TrainConfig
+
+    with pytest.raises(ConfigError, match=r"^min_delta must be >= 0"):
+        TrainConfig(data_path="d", out_path="o.pt", min_delta=-1.0)
+    store = make_toy_store(tmp_path / "toy.zarr", target_count=10)
+    assert main(["train", "--model", "sv", "--data", str(store), "--out", str(tmp_path / "o.pt"), "--min-delta", "-1",
+                 "--device", "cpu"]) == 2
+    assert capsys.readouterr().err.strip() == "error: --min-delta must be >= 0 (got -1.0)"

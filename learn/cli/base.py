@@ -109,6 +109,7 @@ def fields_as_flags(message: str, flags: Sequence[ConfigFlag] | Mapping[str, str
     """
     names = {spec.field: spec.flag for spec in flags} if not isinstance(flags, Mapping) else dict(flags)
     for field_name in sorted(names, key=len, reverse=True):
-        message = re.sub(rf"(?<![\w.-]){re.escape(field_name)}(?![\w-])", names[field_name], message)
+        # a whole word: not inside a longer name, a flag or a path (lr.npz, /data/lr)
+        message = re.sub(rf"(?<![\w./-]){re.escape(field_name)}(?![\w-]|\.\w)", names[field_name], message)
     return message
 
