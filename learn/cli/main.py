@@ -400,7 +400,8 @@ def _training_config(args: argparse.Namespace, *, kind: str, seed: int, out: str
     try:
         return TrainConfig(
             data_path=args.data, out_path=out, model=model, augment=augment, epochs=args.epochs,
-            batch_size=args.batch_size, lr=args.lr, weight_decay=args.weight_decay, cosine_schedule=not args.constant_lr,
+            batch_size=args.batch_size, lr=args.lr, weight_decay=args.weight_decay,
+            cosine_schedule=not args.constant_lr,
             mixed_precision=not args.no_mixed_precision, autocast_dtype="bfloat16" if args.amp else "float16",
             channels_last=args.channels_last, seed=seed, device=args.device, workers=args.workers,
             preload=not args.no_preload, save_dtype=args.save_dtype, encoder_weights=args.weights,
