@@ -114,7 +114,9 @@ def test_planning_evaluate_on_a_full_disk_leaves_the_results_folder_as_it_was(tm
 ALLOWED = {
     "sonarsim/core/atomic.py": "the one atomic writer",
     "benchmarks/difficulty_sweep.py": "a subprocess's live log (stdout=log.open('w')), appended as it runs",
+    "benchmarks/classifier_group.py": "the training subprocesses' live logs, written as they run",
     "sonarsim/survey/xtf.py": "writes the temporary file that atomic_write hands it (a nested writer, then the rename)",
+    "planning/evaluation/assets.py": "compact_npz writes the members of the temporary zip that atomic_write hands it",
 }
 DIRECT_WRITE = re.compile(r"open\([^)]*['\"][wa]b?['\"]|\.write_text\(|\.write_bytes\(|np\.savez|\.savefig\(|"
                           r"torch\.save\(|\.to_csv\(|os\.replace\(|\.rename\(")

@@ -15,6 +15,7 @@ import pytest
 from sonarsim.core.shipped import assets_dir
 
 ASSETS = assets_dir()
+REPO = Path(__file__).resolve().parents[1]
 SV = str(ASSETS / "classifiers" / "sv.pt")
 GMVATR = str(ASSETS / "classifiers" / "gmvatr.pt")
 GMVATR_TABLE = str(ASSETS / "features" / "gmvatr.test-features.npz")
@@ -33,7 +34,7 @@ def inputs(tmp_path_factory) -> Path:
     table = Path(GMVATR_TABLE).read_bytes()
     (root / "empty.npz").write_bytes(b"")
     (root / "truncated.npz").write_bytes(table[: len(table) // 3])
-    shutil.copy(ASSETS / "gallery.png", root / "picture.npz")
+    shutil.copy(REPO / "docs" / "images" / "gallery.png", root / "picture.npz")
     sidecar = json.loads(Path(SV).with_suffix(".json").read_text())
     for name, weights_file in (("traversal", "../../sv.pt"), ("wrong-type", 5)):
         (root / name).mkdir()

@@ -202,7 +202,7 @@ def test_fields_as_flags_replaces_whole_field_names_only():
 
 def test_train_config_errors_reach_the_user_in_flags(capsys, tmp_path):
     """TrainConfig names its fields (min_delta); `learn train` shows the flag that set it."""
-    from sonarsim.errors import ConfigError
+    from sonarsim.core.errors import ConfigError
 
     from learn.core.config import TrainConfig
 

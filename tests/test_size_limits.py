@@ -22,6 +22,7 @@ BIG = "1000000000000"
 TRAIN_POLICY = (f"train-policy --classifier {GMVATR} --features-train {GMVATR_TABLE} --features-val {GMVATR_TABLE} "
                 "--device cpu --out {o}/p.pt")
 TRAIN = "train --model sv --data {d}/toy.zarr --out {o}/m.pt --device cpu"
+TRAIN_GROUP = "train-group --models sv --seeds 0 --data {d}/toy.zarr --out-dir {o}/group --device cpu"
 LINE = "swath --out {o}/s.zarr --line 10 10 200 200 --device cpu"
 LONG_LINE = "swath --out {o}/s.zarr --line 0 10 1200 10 --device cpu"  # the paper's survey line
 
@@ -60,6 +61,14 @@ CASES = [
     pytest.param("learn", TRAIN + f" --batch-size {BIG}", "--batch-size", "memory", id="train-batch-size"),
     pytest.param("learn", TRAIN + f" --workers {BIG}", "--workers", "memory", id="train-workers"),
     pytest.param("learn", TRAIN + f" --epochs {BIG}", "--epochs", "7-day", id="train-epochs"),
+    pytest.param("learn", TRAIN_GROUP + " --encoder-widths 100000,100000,100000,100000", "--encoder-widths", "memory",
+                 id="train-group-encoder-widths"),
+    pytest.param("learn", TRAIN_GROUP + f" --encoder-blocks {BIG},2,2,2", "--encoder-blocks", "memory",
+                 id="train-group-encoder-blocks"),
+    pytest.param("learn", TRAIN_GROUP + f" --augment-ops {BIG}", "--augment-ops", "memory", id="train-group-augment-ops"),
+    pytest.param("learn", TRAIN_GROUP + f" --batch-size {BIG}", "--batch-size", "memory", id="train-group-batch-size"),
+    pytest.param("learn", TRAIN_GROUP + f" --workers {BIG}", "--workers", "memory", id="train-group-workers"),
+    pytest.param("learn", TRAIN_GROUP + f" --epochs {BIG}", "--epochs", "7-day", id="train-group-epochs"),
     pytest.param("learn", TRAIN_POLICY + f" --steps {BIG}000", "--steps", "7-day", id="train-policy-steps"),
     pytest.param("learn", TRAIN_POLICY + f" --gradient-steps {BIG}", "--gradient-steps", "7-day",
                  id="train-policy-gradient-steps"),
@@ -135,6 +144,20 @@ EXEMPT = {
     ("train", "--patience"): "epochs, bounded by --epochs",
     ("train", "--min-delta"): "an accuracy difference, not a size",
     ("train", "--min-epochs"): "epochs, bounded by --epochs",
+    ("train-group", "--time-limit"): "a bound on the run itself",
+    ("train-group", "--lr"): "a rate, not a size",
+    ("train-group", "--weight-decay"): "a coefficient, not a size",
+    ("train-group", "--knn-k"): "neighbours per view, capped at the graph's views minus one",
+    ("train-group", "--dropout"): "a probability, not a size",
+    ("train-group", "--augment-magnitude"): "checked in [0, 1]",
+    ("train-group", "--max-targets"): "only ever lowers the targets read",
+    ("train-group", "--patience"): "epochs, bounded by --epochs",
+    ("train-group", "--min-delta"): "an accuracy difference, not a size",
+    ("train-group", "--min-epochs"): "epochs, bounded by --epochs",
+    ("train-group", "--train-targets"): "only ever lowers the train targets read",
+    ("train-group", "--models"): "names of models, each listed once (a repeat is refused)",
+    ("train-group", "--seeds"): "seeds, not sizes; each listed once (a repeat is refused)",
+
     ("evaluate", "--batch-size"): "a batch never holds more than the split, which is read anyway",
     ("export-features", "--batch-size"): "a batch never holds more than the split, which is read anyway",
     ("headroom", "--batch-size"): "a batch never holds more than the split, which is read anyway",

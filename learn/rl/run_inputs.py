@@ -12,7 +12,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from sonarsim.errors import ConfigError
+from sonarsim.core.errors import ConfigError
 
 from learn.classifiers.checkpoint import load_checkpoint
 from learn.classifiers.features import FeatureSet
