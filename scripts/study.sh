@@ -39,9 +39,9 @@ case "$BUDGET" in
     RESTING_VARIANTS="double-n3-posterior:--double --n-step 3 --class-probs"
     AUTHORS_VARIANTS="double-n3-posterior:--double --n-step 3 --class-probs"
     DATASET_ARGS="--difficulty physical"
-    MAX_EPOCHS=60 PATIENCE=10 MIN_DELTA=0.002 MIN_EPOCHS=5 CLASSIFIER_TIME_LIMIT=210
+    MAX_EPOCHS=60 PATIENCE=10 MIN_DELTA=0.002 MIN_EPOCHS=5 CLASSIFIER_TIME_LIMIT=150
     TRAIN_ARGS="--encoder-blocks 1,1,1,1 --input-transform db"
-    GRADIENT_STEPS=40000 VQF_TIME_LIMIT=180
+    GRADIENT_STEPS=40000 VQF_TIME_LIMIT=120
     VQF_ARGS="--envs 1024 --updates-per-iteration 32 --exploration-steps 240000 --plateau-patience 0"
     DIAG_DRAWS=4 DIAG_VIEW_COUNT=1.27 DIAG_MAX_TARGETS=0 RESAMPLES=10000 SURVEY_SEEDS=3 SURVEYS=100 SURVEY_ARGS=""
     PREREGISTRATION=${PREREGISTRATION:-results/preregistration.json} ;;
