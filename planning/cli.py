@@ -43,7 +43,9 @@ from planning.survey_model import Strategy
 #: evaluation's ``TablesConfig``, ``make_policy``'s ``k``), ``run_command`` writes them as these flags.
 FIELD_FLAGS = {"surveys": "--surveys", "seeds": "--seeds", "views": "--views", "workers": "--workers",
                "gpus_per_worker": "--gpus-per-worker", "k": "--k", "target_count": "--target-count",
-               "view_count": "--view-count"}
+               "view_count": "--view-count", "device": "--device", "assets_path": "--assets",
+               "live_image_size": "--live-image-size", "live_rays_per_bin": "--live-rays-per-bin",
+               "live_along_track_rays": "--live-along-track-rays"}
 
 
 class _Parser(argparse.ArgumentParser):

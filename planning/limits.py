@@ -70,8 +70,9 @@ def check_live_rendering(*, views: int, image_size: int, rays_per_pixel: int, de
     duration_s = views / rate
     if duration_s > MAX_DAYS * 86400:
         estimate = JobEstimate(memory_bytes=0.0, disk_bytes=0.0, duration_s=duration_s)
-        raise ConfigError(f"--views live renders up to {views:,} views of --live-image-size {image_size} px at "
-                          f"{rays_per_pixel} rays per pixel (--live-rays-per-bin x --live-along-track-rays): "
+        raise ConfigError(f"the live survey renders up to {views:,} views of live_image_size {image_size} px at "
+                          f"{rays_per_pixel} rays per pixel (live_rays_per_bin x live_along_track_rays): "
                           f"{estimate.describe().split(', ')[-1]} on {max(workers, 1)} {device} worker(s), over the "
-                          f"{MAX_DAYS:g}-day limit: fewer seeds, surveys or rays, or more workers")
+                          f"{MAX_DAYS:g}-day limit: fewer seeds, surveys or rays, or more workers",
+                          fields=("live_image_size", "live_rays_per_bin", "live_along_track_rays"))
     return duration_s

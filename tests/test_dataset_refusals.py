@@ -97,7 +97,7 @@ def test_metadata_mismatch_refused_before_any_write(store, case, words):
     with pytest.raises(DatasetError) as info:
         generate_dataset(CONFIG, store, device="cpu")
     message = str(info.value)
-    assert words in message and "\n" not in message and "use another --out or delete" in message, message
+    assert words in message and "\n" not in message and "use another out_path or delete" in message, message
     assert snapshot(store) == before
     assert not verify_dataset(store, samples=0).ok
 

@@ -641,3 +641,46 @@ def test_sonarsim_and_planning_use_absolute_imports():
             relative += [f"{name}:{node.lineno}" for node in ast.walk(tree)
                          if isinstance(node, ast.ImportFrom) and node.level > 0]
     assert relative == []
+
+
+#: Modules that know flags: the command lines.
+CLI_MODULES = ("sonarsim.cli", "learn.cli", "planning.cli", "sonarsim.diff.cli")
+#: Flags a library ``raise`` may still name, as (module, text in the message): each is a whole command
+#: the user is told to type, never a flag of the command that failed.
+RAISED_FLAGS_KEPT = {
+    ("learn.analysis.preregistration", "--settings"): "the whole `python -m learn preregister` command to run",
+    ("learn.analysis.preregistration", "--out"): "the whole `python -m learn preregister` command to run",
+    ("planning.evaluation.survey_views", "--rows"): "the whole `python -m planning survey-views` command to run",
+    ("sonarsim.dataset._ray", "--head"): "the whole `ray start --head` command that starts a cluster",
+    ("learn.classifiers.features", "--no-features"): "the whole `python -m learn export-features` command to rerun",
+    ("learn.analysis.headroom", "--no-features"): "the whole `python -m learn export-features` command to rerun",
+    ("learn.analysis.paired", "--no-subset-probs"): "the whole `python -m learn export-features` command to rerun",
+    ("planning.evaluation.assets", "--no-features"): "the whole `python -m learn export-features` command to rerun",
+    ("planning.evaluation.assets", "--no-subset-probs"): "the whole `python -m learn export-features` command to rerun",
+}
+
+
+def _raised_flags(tree: ast.AST):
+    """(line, flag) of each ``--flag`` in a string constant or f-string inside a ``raise``."""
+    import re
+
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Raise) and node.exc is not None:
+            for inner in ast.walk(node.exc):
+                if isinstance(inner, ast.Constant) and isinstance(inner.value, str):
+                    for flag in re.findall(r"(?<![\w-])--[a-z][a-z-]+", inner.value):
+                        yield inner.lineno, flag
+
+
+def test_library_errors_name_fields_not_flags():
+    """No module outside the command lines raises an error whose text names a ``--flag``: the library
+    names the config field, and the CLI writes it as its flag (``ProjectError.fields``, ``FIELD_FLAGS``,
+    ``learn.cli.base.fields_as_flags``)."""
+    found = []
+    for name, path in _modules().items():
+        if any(name == cli or name.startswith(cli + ".") or name.startswith(cli + "_") for cli in CLI_MODULES):
+            continue
+        for line, flag in _raised_flags(ast.parse(path.read_text())):
+            if (name, flag) not in RAISED_FLAGS_KEPT:
+                found.append(f"{name}:{line}: {flag}")
+    assert found == []

@@ -300,7 +300,7 @@ def headroom_report(checkpoint: str | Path, data: str | Path | None = None, *, f
     from learn.core.runtime import resolve_device
 
     if (data is None) == (features is None):
-        raise ConfigError("headroom needs a dataset store (--data) or a feature table (--features), not both")
+        raise ConfigError("headroom needs a dataset store (data_path) or a feature table (features_path), not both", fields=('data_path', 'features_path'))
     torch_device = resolve_device(device)
     loaded = load_checkpoint(checkpoint, device=torch_device)
     model, config = loaded.model, loaded.model.config
@@ -354,7 +354,7 @@ def _table_inputs(path: str | Path, weights_sha256: str | None):
 
     table = load_feature_table(path)
     if "features" not in table:
-        raise ConfigError(f"feature table {path} has no encoder features; export it without --no-features")
+        raise ConfigError(f"feature table {path} has no encoder features; export it with `python -m learn export-features` without --no-features")
     if weights_sha256 is not None and table.get("checkpoint_sha256") != weights_sha256:
         raise ConfigError(f"feature table {path} was exported with another checkpoint "
                           f"({str(table.get('checkpoint_sha256'))[:12]}..., not {weights_sha256[:12]}...)")

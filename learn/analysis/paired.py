@@ -129,7 +129,7 @@ def per_target_balanced_accuracy(table: dict[str, Any]) -> np.ndarray:
     is set for slot k) and ``classes``: Table I's balanced accuracy, target by target.
     """
     if "subset_probs" not in table:
-        raise ConfigError("the feature table has no subset_probs; export it without --no-subset-probs")
+        raise ConfigError("the feature table has no subset_probs; export it with `python -m learn export-features` without --no-subset-probs")
     probs, classes = np.asarray(table["subset_probs"], np.float32), np.asarray(table["classes"])
     masks = np.arange(1, probs.shape[1])
     sizes = np.array([bin(int(m)).count("1") for m in masks])
@@ -266,7 +266,7 @@ def _recorded_classifier(policy_path: Path, sidecar: dict[str, Any]) -> Path:
     recorded = (sidecar.get("classifier") or {}).get("path")
     candidate = policy_path.parent / str(recorded)
     if not recorded or not candidate.is_file():
-        raise ConfigError(f"policy {policy_path} names no classifier found beside it; pass --classifier PATH")
+        raise ConfigError(f"policy {policy_path} names no classifier found beside it; pass classifier_path PATH", fields=('classifier_path',))
     return candidate
 
 

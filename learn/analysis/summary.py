@@ -60,7 +60,7 @@ def seed_folders(runs: list[str | Path]) -> list[tuple[int, Path]]:
     found: dict[int, Path] = {}
     for run in map(Path, runs):
         if not run.is_dir():
-            raise ConfigError(f"--runs {run} is not a folder")
+            raise ConfigError(f"runs {run} is not a folder", fields=('runs',))
         candidates = [run] if re.fullmatch(r"seed\d+", run.name) else sorted(run.glob("seed*"))
         for folder in candidates:
             match = re.fullmatch(r"seed(\d+)", folder.name)

@@ -169,7 +169,7 @@ def refuse_non_finite(state: dict[str, torch.Tensor], path: Path) -> None:
     for name, tensor in state.items():
         if tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
             raise CheckpointError(f"training diverged: {name} holds NaN or infinity, so {path} was not written; "
-                                  "lower --lr")
+                                  "lower lr", fields=('lr',))
 
 
 def finite_loss(value: float, where: str) -> float:
@@ -179,7 +179,7 @@ def finite_loss(value: float, where: str) -> float:
         CheckpointError: the loss is NaN or infinite (``where``: e.g. ``epoch 3``).
     """
     if not math.isfinite(value):
-        raise CheckpointError(f"training diverged: the loss is {value} at {where}; lower --lr")
+        raise CheckpointError(f"training diverged: the loss is {value} at {where}; lower lr", fields=('lr',))
     return value
 
 

@@ -205,9 +205,9 @@ def parse_view_counts(text: str | None, view_count: int) -> list[int]:
             else:
                 counts.add(int(part))
     except ValueError:
-        raise ConfigError(f"--views must look like 1..{view_count}, 3 or 1,2,6 (got {text!r})") from None
+        raise ConfigError(f"views must look like 1..{view_count}, 3 or 1,2,6 (got {text!r})", fields=('views',)) from None
     if not counts or min(counts) < 1 or max(counts) > view_count:
-        raise ConfigError(f"--views must lie in 1..{view_count} (got {text!r})")
+        raise ConfigError(f"views must lie in 1..{view_count} (got {text!r})", fields=('views',))
     return sorted(counts)
 
 
@@ -247,7 +247,7 @@ def _load_for_evaluation(checkpoint, data, split: str, fusion: str | None, torch
     model, config = loaded.model, loaded.model.config
     if fusion is not None:
         if config.kind != ModelKind.SV:
-            raise ConfigError(f"--fusion applies to sv models only (checkpoint is {config.kind.value})")
+            raise ConfigError(f"fusion applies to sv models only (checkpoint is {config.kind.value})", fields=('fusion',))
         model.fusion = Fusion(fusion)
     dataset = ViewStackDataset(data, split, volume_bin_edges_m3=config.volume_bin_edges_m3,
                                aspect_bin_count=config.aspect_bins)
@@ -288,7 +288,7 @@ def evaluate_checkpoint(
         The result dict that was written to JSON.
     """
     if split not in SPLITS:
-        raise ConfigError(f"--split must be one of {', '.join(SPLITS)} (got {split!r})")
+        raise ConfigError(f"split must be one of {', '.join(SPLITS)} (got {split!r})", fields=('split',))
     torch_device = resolve_device(device)
     loaded, dataset = _load_for_evaluation(checkpoint, data, split, fusion, torch_device)
     model, config, info = loaded.model, loaded.model.config, dataset.info

@@ -94,7 +94,7 @@ class FeatureSet:
         """
         if "features" not in table:
             where = f" {source}" if source else ""
-            raise DatasetError(f"feature table{where} has no per-view features; export it without --no-features")
+            raise DatasetError(f"feature table{where} has no per-view features; export it with `python -m learn export-features` without --no-features")
         info = {key: table[key] for key in ("split", "model_kind", "checkpoint_sha256") if key in table}
         if source is not None:
             info["source"] = source

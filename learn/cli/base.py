@@ -18,7 +18,15 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, NoReturn
 
-__all__ = ["ConfigFlag", "OneLineErrorParser", "add_config_flags", "config_kwargs", "field_docs", "fields_as_flags"]
+__all__ = ["LIBRARY_FLAGS", "ConfigFlag", "OneLineErrorParser", "add_config_flags", "config_kwargs", "field_docs", "fields_as_flags"]
+
+#: The flag of each library field or argument an error of a ``learn`` command may name
+#: (``ProjectError.fields``): ``run_command(..., flags=LIBRARY_FLAGS)`` writes them as these flags.
+LIBRARY_FLAGS = {
+    "out_path": "--out", "device": "--device", "data_path": "--data", "features_path": "--features",
+    "classifier_path": "--classifier", "runs": "--runs", "lr": "--lr", "views": "--views", "split": "--split",
+    "fusion": "--fusion", "draws": "--draws", "max_targets": "--max-targets",
+}
 
 
 class OneLineErrorParser(argparse.ArgumentParser):

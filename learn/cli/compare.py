@@ -19,6 +19,7 @@ import argparse
 from typing import Any
 
 from sonarsim.core import argtypes
+from learn.cli.base import LIBRARY_FLAGS
 from sonarsim.core.errors import run_command
 
 __all__ = ["COMPARE_COMMANDS", "add_compare_commands", "run_compare_command"]
@@ -135,4 +136,4 @@ def _select(args: argparse.Namespace) -> None:
 
 def run_compare_command(args: argparse.Namespace) -> int:
     """Run a parsed ``compare``, ``summary`` or ``select-policy``; returns the exit status (2: user mistake)."""
-    return run_command({"compare": _compare, "summary": _summary, "select-policy": _select}[args.command], args)
+    return run_command({"compare": _compare, "summary": _summary, "select-policy": _select}[args.command], args, flags=LIBRARY_FLAGS)

@@ -20,7 +20,7 @@ from sonarsim.core import argtypes
 from sonarsim.core.atomic import check_output_path
 from sonarsim.core.errors import run_command
 
-from learn.cli.base import ConfigFlag, OneLineErrorParser, add_config_flags, config_kwargs, fields_as_flags
+from learn.cli.base import LIBRARY_FLAGS, ConfigFlag, OneLineErrorParser, add_config_flags, config_kwargs, fields_as_flags
 from learn.cli.compare import COMPARE_COMMANDS, add_compare_commands, run_compare_command
 from learn.core.config import INPUT_TRANSFORMS, AugmentConfig, EncoderArch, EncoderConfig, Fusion, ModelConfig, ModelKind, TrainConfig
 from learn.dataset.store import SPLITS
@@ -522,4 +522,4 @@ def main(argv: Sequence[str] | None = None) -> int:
         return run_compare_command(args)
     if args.command in STUDY_COMMANDS:
         return run_study_command(args)
-    return run_command(_COMMANDS[args.command], args)
+    return run_command(_COMMANDS[args.command], args, flags=LIBRARY_FLAGS)

@@ -30,7 +30,7 @@ from sonarsim.core.atomic import atomic_write_text, check_output_path
 from sonarsim.core.errors import run_command
 
 from learn.analysis.paper import PAPER_TABLE_II
-from learn.cli.base import ConfigFlag, OneLineErrorParser, add_config_flags, config_kwargs, fields_as_flags
+from learn.cli.base import LIBRARY_FLAGS, ConfigFlag, OneLineErrorParser, add_config_flags, config_kwargs, fields_as_flags
 from sonarsim.core.errors import ConfigError
 
 __all__ = ["POLICY_COMMANDS", "add_policy_commands", "main", "run_policy_command"]
@@ -148,7 +148,7 @@ def run_policy_command(args: argparse.Namespace) -> int:
     # torch_geometric scripts a few helpers at import; torch warns about that on every run.
     warnings.filterwarnings("ignore", message=r".*torch\.jit\.script.*deprecated", category=FutureWarning)
     commands = {"train-policy": _train_policy, "evaluate-policy": _evaluate_policy}
-    return run_command(commands[args.command], args)
+    return run_command(commands[args.command], args, flags=LIBRARY_FLAGS)
 
 
 # ---------------------------------------------------------------------------------------------

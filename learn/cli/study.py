@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from sonarsim.core import argtypes
+from learn.cli.base import LIBRARY_FLAGS
 from sonarsim.core.errors import run_command
 
 from sonarsim.core.errors import ConfigError
@@ -103,4 +104,4 @@ def _preregister(args: argparse.Namespace) -> None:
 def run_study_command(args: argparse.Namespace) -> int:
     """Run a parsed ``policy-features`` or ``preregister``; returns the exit status (2: user mistake)."""
     commands = {"policy-features": _policy_features, "preregister": _preregister}
-    return run_command(commands[args.command], args)
+    return run_command(commands[args.command], args, flags=LIBRARY_FLAGS)

@@ -68,8 +68,8 @@ def check_diagnostic_job(*, target_count: int, view_count: int, draws: int, devi
     views = float(target_count) * view_count * draws
     memory = views * (view_count + 1) * DIAGNOSTIC_BYTES_PER_OUTCOME  # single views and ordered pairs
     if memory > available_memory_bytes():
-        raise ConfigError(f"--draws {draws} over {target_count} targets x {view_count} headings needs at least "
-                          f"{JobEstimate(memory, 0.0, 0.0).describe().split(', ')[0]}; use fewer draws or --max-targets")
+        raise ConfigError(f"draws {draws} over {target_count} targets x {view_count} headings needs at least "
+                          f"{JobEstimate(memory, 0.0, 0.0).describe().split(', ')[0]}; lower draws or set max_targets", fields=('draws', 'max_targets'))
     rate = GPU_VIEWS_PER_S if device_kind == "cuda" else CPU_VIEWS_PER_S
     return _refuse_if_too_long(views / rate, f"--draws {draws} over {target_count} targets x {view_count} headings",
                                "use fewer draws or --max-targets")

@@ -115,8 +115,8 @@ def open_store(path: str | Path) -> Any:
 
     path = Path(path)
     if not path.exists():
-        raise DatasetError(f"dataset store {path} does not exist; pass --data DIR of a "
-                           "store written by `python -m sonarsim dataset`")
+        raise DatasetError(f"dataset store {path} does not exist; pass data_path DIR of a "
+                           "store written by `python -m sonarsim dataset`", fields=('data_path',))
     if unfinished_creation(path):
         raise DatasetError(f"dataset store {path}: its creation did not finish (the job was stopped while it made "
                            "the store); run the same `python -m sonarsim dataset` command again")

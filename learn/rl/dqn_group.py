@@ -288,7 +288,7 @@ def train_dqn_group(cfgs: Sequence[DQNConfig], members: Sequence[GroupMember]) -
                               f"(got {tuple(member.train_data.features.shape)} for {member.out_path})")
     paths = [Path(member.out_path) for member in members]
     if len(set(paths)) != len(paths):
-        raise ConfigError("two runs of the group write the same --out")
+        raise ConfigError("two runs of the group write the same out_path", fields=('out_path',))
     device = resolve_device(cfgs[0].device)
     runs = []
     for index, (cfg, member) in enumerate(zip(cfgs, members)):

@@ -33,7 +33,7 @@ def select_policy(candidates: list[str | Path], out: str | Path) -> dict[str, An
 
     out = check_output_path(out, what="--out", companions=CHECKPOINT_COMPANIONS)
     if out.suffix != ".pt":
-        raise ConfigError(f"--out must name a .pt weights file (got {out})")
+        raise ConfigError(f"out_path must name a .pt weights file (got {out})", fields=('out_path',))
     loaded = [load_policy_checkpoint(path) for path in candidates]
     if len({str(p.sidecar.get("classifier", {}).get("weights_sha256")) for p in loaded}) != 1:
         raise ConfigError("the candidates were trained on different classifiers; select among one classifier's runs")
@@ -41,7 +41,7 @@ def select_policy(candidates: list[str | Path], out: str | Path) -> dict[str, An
     best = int(np.argmax(returns))  # the first of equal maxima
     chosen = loaded[best]
     if out.parent.resolve() != chosen.path.parent.resolve():
-        raise ConfigError(f"--out {out} must sit beside the candidates (their classifier paths are relative)")
+        raise ConfigError(f"out_path {out} must sit beside the candidates (their classifier paths are relative)", fields=('out_path',))
     sidecar = dict(chosen.sidecar)
     sidecar["weights_file"] = out.name
     sidecar["selection"] = {"rule": "highest val mean return (greedy), ties: first listed", "selected": chosen.path.name,

@@ -81,14 +81,14 @@ def evaluate_on_ray(config, pairs: Sequence[tuple[int, int]], evaluator_class: t
         resources = ray.cluster_resources()
         gpus, cpus = resources.get("GPU", 0), resources.get("CPU", 0)
         if cuda and not gpus:
-            raise ConfigError("--device cuda: the Ray cluster has no GPU; use --device cpu")
+            raise ConfigError("device cuda: the Ray cluster has no GPU; use device cpu", fields=('device',))
         # Every worker must be placed at once, or its shards would wait forever.
         fit = int(gpus / config.gpus_per_worker + 1e-9) if cuda else int(cpus)
         count = config.workers or max(1, fit)  # unset: as many as the cluster holds
         if count > fit:
             what = f"{gpus:g} GPU{'s' if gpus != 1 else ''} at {config.gpus_per_worker:g} per worker" if cuda else f"{cpus:g} CPUs"
-            raise ConfigError(f"--workers {count}: the Ray cluster's {what} hold {fit} workers; "
-                              f"ask for at most {fit}{' or lower --gpus-per-worker' if cuda else ''}")
+            raise ConfigError(f"workers {count}: the Ray cluster's {what} hold {fit} of them; "
+                              f"ask for at most {fit}{' or lower gpus_per_worker' if cuda else ''}", fields=('workers', 'gpus_per_worker'))
         # Inside an actor Ray shows only its own GPU, as cuda:0; paths must mean the same to every worker.
         worker_config = dataclasses.replace(config, progress=False, workers=1, ray_address=None,
                                             device="cuda" if cuda else config.device,

@@ -321,7 +321,7 @@ def load_assets(
         if kind not in CLASSIFIER_KINDS:
             raise AssetError(f"unknown classifier kind {kind!r}: choose from {', '.join(CLASSIFIER_KINDS)}")
     if not layout.root.is_dir():
-        raise AssetError(f"assets folder {display_path(layout.root)} does not exist: pass --assets DIR")
+        raise AssetError(f"assets folder {display_path(layout.root)} does not exist: pass assets_path DIR", fields=('assets_path',))
     # A policy's features and a table's rows come from the classifier of the same kind, so both
     # need that classifier's checkpoint to be checked against.
     classifier_kinds = list(dict.fromkeys([*classifier_kinds, *table_kinds, *policy_kinds]))
@@ -388,8 +388,8 @@ def _load_tables(assets: Assets, kinds: list[str]) -> None:
             raise AssetError(f"{display_path(path)} holds {table.get('model_kind')} features, expected {kind}")
         absent = [key for key in _TABLE_KEYS[kind] if key not in table]
         if absent:
-            raise AssetError(f"{display_path(path)} lacks {', '.join(absent)}: export it without --no-features "
-                             "or --no-subset-probs")
+            raise AssetError(f"{display_path(path)} lacks {', '.join(absent)}: export it with `python -m learn export-features` without "
+                             "--no-features or --no-subset-probs")
         if reference is None:
             reference = (path, table["target_index"])
         elif table["target_index"].shape != reference[1].shape or (table["target_index"] != reference[1]).any():

@@ -39,6 +39,8 @@ FIELD_FLAGS = {
     "pose_model": "--pose-model", "seabed_model": "--seabed-model", "material_model": "--material-model",
     # verify_dataset, the survey mosaic
     "samples": "--samples", "resolution_m": "--mosaic-resolution-m",
+    # every command's output and device; generate_dataset's Ray cluster
+    "out_path": "--out", "device": "--device", "ray_address": "--ray",
 }
 #: A store's config keys, as ``check_identity`` names the first one that differs (``sonar.rays_per_bin``).
 FIELD_FLAGS.update({f"sonar.{name}": f"--{name.replace('_', '-')}" for name in (

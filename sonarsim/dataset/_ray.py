@@ -32,7 +32,7 @@ def import_ray():
     try:
         import ray
     except ImportError:
-        raise DatasetError(f"--workers > 1 and --ray need Ray, which is not installed; install it with {INSTALL_HINT}") from None
+        raise DatasetError(f"workers > 1 and ray_address need Ray, which is not installed; install it with {INSTALL_HINT}", fields=('workers', 'ray_address')) from None
     return ray
 
 
@@ -196,9 +196,9 @@ class RayRunner:
             elif device == "cpu" or device.startswith("cuda"):
                 kind = "cpu" if device == "cpu" else "cuda"
             else:
-                raise DatasetError(f"--device must be cpu, cuda or cuda:N (got {device!r})")
+                raise DatasetError(f"device must be cpu, cuda or cuda:N (got {device!r})", fields=('device',))
             if kind == "cuda" and not gpus:
-                raise DatasetError("--device cuda: the Ray cluster has no GPU; use --device cpu")
+                raise DatasetError("device cuda: the Ray cluster has no GPU; use device cpu", fields=('device',))
             fit = int(gpus / gpus_per_worker + 1e-9)  # CUDA tasks the cluster's GPUs hold at once
             if workers is None:
                 workers = 1 if local else max(1, fit if kind == "cuda" else int(ray.cluster_resources().get("CPU", 1)))

@@ -105,7 +105,7 @@ def _make_dir(path: Path) -> bool:
     except FileExistsError:  # a folder, or another job's just now: the lock decides
         return False
     except OSError as exc:
-        raise DatasetError(f"cannot create --out {path}: {exc.strerror}") from None
+        raise DatasetError(f"cannot create out_path {path}: {exc.strerror}", fields=('out_path',)) from None
 
 
 def _check_options(batch_targets, workers, gpus_per_worker, host_processes) -> None:
@@ -126,7 +126,7 @@ def _resolve_local_device(device: str | None) -> str:
     try:
         return str(wp.get_device(device or default_device()))
     except (RuntimeError, ValueError) as exc:
-        raise ConfigError(f"--device {device}: {exc}") from None
+        raise ConfigError(f"device {device}: {exc}", fields=('device',)) from None
 
 
 def _describe_layout(layout: StoreLayout) -> str:
@@ -311,12 +311,12 @@ def _existing_attrs(job: _Job, requested: StoreLayout | None) -> dict:
     try:
         attrs = dict(open_store(path).attrs)
     except DatasetError as exc:
-        raise DatasetError(f"{exc}; use another --out or delete {path}") from None
+        raise DatasetError(f"{exc}; use another out_path or delete {path}", fields=('out_path',)) from None
     check_identity(path, attrs, job.config)
     layout = StoreLayout.from_attrs(attrs.get("layout"))
     if requested is not None and requested != layout:
         raise DatasetError(f"{path} has {_describe_layout(layout)}, not {_describe_layout(requested)}; leave out "
-                           f"--shard-targets to finish it, or use another --out")
+                           f"shard_targets to finish it, or use another out_path", fields=('shard_targets', 'out_path'))
     job.layout = layout
     return attrs
 
@@ -482,7 +482,8 @@ def _check_metadata(path: Path, metadata: dict[str, np.ndarray]) -> list[tuple[s
         made = str(group.attrs.get("commit", "unknown"))[:12]
         raise DatasetError(
             f"{path} holds other scenes than this code draws for its arguments ({', '.join(differing[:4])} differ): "
-            f"the scene sampler changed since commit {made} made it; use another --out or delete {path}"
+            f"the scene sampler changed since commit {made} made it; use another out_path or delete {path}",
+            fields=("out_path",),
         )
     return unreadable
 
@@ -530,7 +531,8 @@ def _check_canary(job: _Job, attrs: dict, draws: list, done: np.ndarray, runs: l
         made = str(attrs.get("commit", "unknown"))[:12]
         raise DatasetError(
             f"{job.path}: target {n} renders differently now than when it was stored (the renderer changed since "
-            f"commit {made}); use another --out or delete {job.path}"
+            f"commit {made}); use another out_path or delete {job.path}",
+            fields=("out_path",),
         )
 
 

@@ -58,9 +58,10 @@ def check_identity(path: Path, attrs: dict, config: DatasetConfig) -> None:
     """Raise DatasetError naming the first setting in which the store differs from ``config``: its
     dotted config key (``sonar.rays_per_bin``), or the difficulty preset when both are whole
     presets; the error's ``fields`` list them, for a CLI to write as its flags."""
-    fix = f"use another --out or delete {path}"
+    fix = f"use another out_path or delete {path}"
     if attrs.get("version") != __version__:
-        raise DatasetError(f"{path} was made by sonarsim {attrs.get('version')}, not {__version__}; {fix}")
+        raise DatasetError(f"{path} was made by sonarsim {attrs.get('version')}, not {__version__}; {fix}",
+                           fields=("out_path",))
     stored = attrs.get("config")
     try:  # a store from before a setting existed compares as if it had the setting's default
         stored = _json(DatasetConfig.from_dict(stored).to_dict())
@@ -75,12 +76,12 @@ def check_identity(path: Path, attrs: dict, config: DatasetConfig) -> None:
         if made_with and asked_for and made_with != asked_for:
             # both sides are whole presets: name the preset, not the first knob in which they differ
             raise DatasetError(f"{path} was made with difficulty {made_with}, not difficulty {asked_for}; "
-                               f"add difficulty {made_with} to finish it, or use another --out or delete {path}",
-                               fields=("difficulty",))
-        fields = (key,)
+                               f"add difficulty {made_with} to finish it, or use another out_path or delete {path}",
+                               fields=("difficulty", "out_path"))
+        fields = (key, "out_path")
         if key.startswith("scene.") and made_with:
-            fix = f"add difficulty {made_with} to finish it (it has those ranges), or use another --out or delete {path}"
-            fields = (key, "difficulty")
+            fix = f"add difficulty {made_with} to finish it (it has those ranges), or use another out_path or delete {path}"
+            fields = (key, "difficulty", "out_path")
         raise DatasetError(f"{path} was made with {key} {_describe(old)}, not {_describe(new)}; {fix}", fields=fields)
 
 
@@ -122,7 +123,7 @@ def check_arrays(path: Path, config: DatasetConfig, metadata: dict[str, np.ndarr
     problems = array_differences(path, expected_array_metadata(array_specs(config, metadata, layout)))
     if problems:
         more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
-        raise DatasetError(f"{path}: {problems[0]}{more}; the store does not match its config: use another --out or delete {path}")
+        raise DatasetError(f"{path}: {problems[0]}{more}; the store does not match its config: use another out_path or delete {path}", fields=('out_path',))
 
 
 __all__ = ["array_differences", "check_arrays", "check_identity"]

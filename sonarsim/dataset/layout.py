@@ -245,23 +245,23 @@ def inspect_out_dir(path: Path) -> str:
     """
     if path.exists() or path.is_symlink():
         if not path.is_dir():
-            raise DatasetError(f"--out {path} is not a directory")
+            raise DatasetError(f"out_path {path} is not a directory", fields=('out_path',))
         if not os.access(path, os.W_OK | os.X_OK):
-            raise DatasetError(f"--out {path} is not writable")
+            raise DatasetError(f"out_path {path} is not writable", fields=('out_path',))
         if (path / "zarr.json").is_file():
             return "store"
         if unfinished_creation(path):
             return "unfinished"
         if any(path.iterdir()):
-            raise DatasetError(f"--out {path} is not empty and is not a dataset store; use another --out or delete it")
+            raise DatasetError(f"out_path {path} is not empty and is not a dataset store; use another out_path or delete it", fields=('out_path',))
         return "empty"
     check_name_lengths(path, what="--out")
     parent = path.parent
     if not parent.is_dir():
         what = "is not a folder" if parent.exists() else "does not exist"
-        raise DatasetError(f"cannot create --out {path}: {parent} {what}")
+        raise DatasetError(f"cannot create out_path {path}: {parent} {what}", fields=('out_path',))
     if not os.access(parent, os.W_OK | os.X_OK):
-        raise DatasetError(f"cannot create --out {path}: folder {parent} is not writable")
+        raise DatasetError(f"cannot create out_path {path}: folder {parent} is not writable", fields=('out_path',))
     return "create"
 
 
@@ -293,7 +293,7 @@ def check_format(path: Path, attrs: dict) -> None:
     if isinstance(found, str) and found.startswith("sonarsim-dataset/"):
         raise DatasetError(f"{path} is a dataset store of format {found}, which this sonarsim does not read (it reads "
                            f"{FORMAT}, whose checksums bind each target's index); make it again with `python -m "
-                           "sonarsim dataset` into a new --out")
+                           "sonarsim dataset` into a new out_path", fields=('out_path',))
     raise DatasetError(f"{path} is not a sonarsim dataset store of format {FORMAT} (found {found!r})")
 
 

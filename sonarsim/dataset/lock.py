@@ -69,7 +69,7 @@ class StoreLock:
             if self.try_acquire():
                 return self
         except OSError as exc:
-            raise DatasetError(f"cannot lock --out {self.path}: {exc.strerror}") from None
+            raise DatasetError(f"cannot lock out_path {self.path}: {exc.strerror}", fields=('out_path',)) from None
         raise DatasetError(
             f"{self.path} is in use by another dataset job ({_holder(self.path)}); wait for it to end or stop it, "
             "then run the command again"

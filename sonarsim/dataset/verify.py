@@ -270,7 +270,7 @@ def _recompute(group, config, draws, good, *, samples, seed, device, kinds) -> C
     try:
         device = str(wp.get_device(device or default_device()))
     except (RuntimeError, ValueError) as exc:
-        raise ConfigError(f"--device {device}: {exc}") from None
+        raise ConfigError(f"device {device}: {exc}", fields=('device',)) from None
     renderer = SideScanRenderer(config.sonar, device=device)
     kind = run_arithmetic({"device_kind": "cuda" if device.startswith("cuda") else "cpu", "terrain_query": renderer.terrain_query})
     rng = np.random.default_rng(seed)

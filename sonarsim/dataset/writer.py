@@ -107,7 +107,7 @@ def write_unit(root: Path, layout: StoreLayout, unit: int, images: np.ndarray, l
         (target, view, ping, column), value, why = bad
         raise DatasetError(f"target {first + target} view {view}: intensity {value:g} at ping {ping}, bin {column} {why}; "
                            f"nothing of its shard was written. Such values do not belong in a store: lower the noise "
-                           f"level, or make a --dtype float32 store (another --out)")
+                           f"level, or make a dtype float32 store (another out_path)", fields=('dtype', 'out_path'))
     records = [target_record(key, first + i, im, lb) for i, (im, lb) in enumerate(zip(images, labels))]
     hashed = time.perf_counter()
     files = {

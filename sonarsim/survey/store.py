@@ -270,7 +270,7 @@ def _write_slab(arrays: dict, labels: dict, index: int, first: int, image: np.nd
         bad = unstorable_value(image[:, s], stored)
         if bad is not None:  # never a waterfall of inf reported as written
             raise DatasetError(f"line {index} {side} ping {first + bad[0][0]}: intensity {bad[1]:g} {bad[2]}; "
-                               "use --dtype float32 or a noise level a sonar can have")
+                               "use dtype float32 or a noise level a sonar can have", fields=('dtype',))
         arrays[side][first:first + len(image)] = stored
         labels[side][first:first + len(image)] = label[:, s]
 
