@@ -228,8 +228,13 @@ def test_a_diverged_loss_stops_training():
 
     assert finite_loss(0.25, "epoch 1") == 0.25
     for value in (float("nan"), float("inf")):
-        with pytest.raises(CheckpointError, match="diverged: the loss is .* at epoch 2; lower --lr"):
+        with pytest.raises(CheckpointError, match="diverged: the loss is .* at epoch 2; lower lr") as caught:
             finite_loss(value, "epoch 2")
+        # the library names the field; learn's commands write it as the flag
+        from learn.cli.base import LIBRARY_FLAGS
+        from sonarsim.core.errors import flag_message
+
+        assert flag_message(caught.value, LIBRARY_FLAGS).endswith("at epoch 2; lower --lr")
 
 
 def test_survey_plot_into_a_read_only_folder_writes_nothing(tmp_path, monkeypatch, capsys):
