@@ -28,18 +28,25 @@ def test_default_follows_the_availability_callback():
 
 
 @pytest.mark.parametrize("name", ["gpu", "cuda:x", "cuda:-1", "cuda:", "cuda:01", "CUDA", " cpu", "cuda:1.0", "mps", ""])
-def test_other_values_are_refused_in_one_line_naming_the_flag(name):
+def test_other_values_are_refused_in_one_line_naming_the_field(name):
     with pytest.raises(ConfigError) as info:
         parse_device(name, cuda_available=lambda: True)
     message = str(info.value)
-    assert message.startswith("--device must be cpu, cuda or cuda:N") and repr(name) in message
+    assert message.startswith("device must be cpu, cuda or cuda:N") and repr(name) in message
+    assert info.value.fields == ("device",)
     assert "\n" not in message
 
 
 @pytest.mark.parametrize("name", ["cuda", "cuda:1"])
 def test_cuda_without_a_device_is_refused_with_the_fix(name):
-    with pytest.raises(ConfigError, match=rf"^--device {name}: no CUDA device on this machine; use --device cpu$"):
+    with pytest.raises(ConfigError, match=rf"^device {name}: no CUDA devices on this machine; use device cpu$") as caught:
         parse_device(name, cuda_available=lambda: False)
+    # the library names the field; a command writes it as its flag
+    from sonarsim.core.errors import flag_message
+
+    assert caught.value.fields == ("device",)
+    assert flag_message(caught.value, {"device": "--device"}) == (
+        f"--device {name}: no CUDA devices on this machine; use --device cpu")
 
 
 @pytest.mark.parametrize("name", ["gpu", "cuda:x", "cuda:-1"])

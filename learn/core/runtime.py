@@ -31,7 +31,7 @@ def resolve_device(name: str | None) -> torch.device:
     name = parse_device(name, cuda_available=torch.cuda.is_available)  # the one rule of every command
     device = torch.device(name)
     if device.index is not None and device.index >= torch.cuda.device_count():
-        raise ConfigError(f"device {name}: only {torch.cuda.device_count()} CUDA device(s) present", fields=('device',))
+        raise ConfigError(f"device {name}: only {torch.cuda.device_count()} CUDA GPU(s) present", fields=('device',))
     return device
 
 

@@ -28,14 +28,14 @@ def parse_device(name: str | None, *, cuda_available: Callable[[], bool]) -> str
 
     Raises:
         ConfigError: any other value, or a CUDA device on a machine without one (one line naming
-            ``--device`` and the fix).
+            the ``device`` field, which a command writes as ``--device``, and the fix).
     """
     if name is None:
         return "cuda" if cuda_available() else "cpu"
     if name not in ("cpu", "cuda") and not _CUDA_INDEX.fullmatch(name):
         raise ConfigError(f"device must be cpu, cuda or cuda:N (got {name!r})", fields=('device',))
     if name != "cpu" and not cuda_available():
-        raise ConfigError(f"device {name}: no CUDA device on this machine; use device cpu", fields=('device',))
+        raise ConfigError(f"device {name}: no CUDA devices on this machine; use device cpu", fields=('device',))
     return name
 
 
