@@ -116,7 +116,7 @@ def test_group_refuses_runs_that_differ_in_more_than_the_seed(tmp_path):
         train_dqn_group([cfg, dataclasses.replace(cfg, double_dqn=True)], [member, member._replace(out_path=tmp_path / "b.pt")])
     with pytest.raises(ConfigError, match="one shape"):
         train_dqn_group([cfg, cfg], [member, member._replace(train_data=random_table(12), out_path=tmp_path / "b.pt")])
-    with pytest.raises(ConfigError, match="same --out"):
+    with pytest.raises(ConfigError, match="same out_path"):
         train_dqn_group([cfg, cfg], [member, member])
 
 
