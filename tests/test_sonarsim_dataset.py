@@ -333,7 +333,8 @@ def test_mismatched_arguments_refused(reference, changes, words):
     with pytest.raises(DatasetError) as info:
         generate_dataset(dataclasses.replace(SMALL, **changes), reference, device="cpu")
     message = str(info.value)
-    assert words in message and "use another --out or delete" in message and "\n" not in message
+    assert words in message and "use another out_path or delete" in message and "\n" not in message
+    assert "out_path" in info.value.fields  # the CLI writes it as --out
     assert store_bytes(reference) == before and (reference / "zarr.json").read_bytes() == root
 
 
