@@ -40,7 +40,7 @@ def _jobs(sizes, noise: bool = False):
 
 
 def _copies(stream):
-    """The yielded arrays copied (they view buffers the renderer reuses)."""
+    """The yielded arrays copied."""
     return [(image.copy(), labels.copy()) for image, labels in stream]
 
 
@@ -79,6 +79,18 @@ def test_pipelined_equals_serial(device, difficulty, noise):
         assert sl.tobytes() == pl.tobytes()
     assert all(image.max() > 0 for image, _ in serial)  # something was rendered
     assert not np.array_equal(serial[0][0][:VIEWS], serial[2][0][:VIEWS])  # the jobs differ
+
+
+def test_yielded_arrays_are_the_callers(device):
+    """The arrays ``render_many`` yields stay what they were when the caller holds them past later
+    batches (the dataset writer hands them to its write pool): on CUDA the pipeline's pinned slots
+    are filled again two batches later, so it must hand out copies."""
+    renderer = SideScanRenderer(_config(), device=device, cpu_threads=2)
+    jobs = _jobs((2, 1, 3, 2))
+    serial = _copies(renderer.render_many(jobs, pipelined=False))
+    held = list(renderer.render_many(jobs))  # not copied by the caller
+    for (si, sl), (hi, hl) in zip(serial, held):
+        assert si.tobytes() == hi.tobytes() and sl.tobytes() == hl.tobytes()
 
 
 def test_host_pool_pieces_change_nothing():

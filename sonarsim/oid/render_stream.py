@@ -231,7 +231,7 @@ def render_serial(renderer, jobs):
         views = renderer.render(scenes, scene_index=scene_index, heading_rad=heading_rad, seeds=seeds,
                                 noise_level=noise, views=prepared.views)
         image, labels = views.numpy()
-        yield image, labels
+        yield image.copy(), labels.copy()  # the renderer's output buffers are filled again next batch
 
 
 def render_stream(renderer, jobs):
@@ -243,7 +243,8 @@ def render_stream(renderer, jobs):
                 scenes = renderer.build_scenes(prepared)
                 views = renderer.render(scenes, scene_index=scene_index, heading_rad=heading_rad, seeds=seeds,
                                         noise_level=noise, views=prepared.views)
-                yield views.numpy()
+                image, labels = views.numpy()
+                yield image.copy(), labels.copy()  # the output buffers are filled again next batch
             return
         build = wp.Stream(device)
         render_on = wp.get_stream(device)
@@ -285,12 +286,14 @@ def _copy_to_host(renderer, views, slot: int):
 
 
 def _host_arrays(renderer, copied):
-    """Wait for a queued copy; the host arrays [view, rows, cols] it filled."""
+    """Wait for a queued copy; copies of the host arrays [view, rows, cols] it filled (the pinned
+    slot is filled again two batches later, while a caller such as the dataset writer may still be
+    writing what it was handed)."""
     image, labels, count, event = copied
     began = time.perf_counter()
     wp.synchronize_event(event)
     renderer.host_copy_wait_s += time.perf_counter() - began
-    return image.numpy()[:count], labels.numpy()[:count]
+    return image.numpy()[:count].copy(), labels.numpy()[:count].copy()
 
 
 __all__ = ["PreparedScenes", "PreparedViews", "ViewInputs", "merge_scenes", "merge_views", "prepare_job", "prepare_scenes", "prepare_views", "render_serial",
