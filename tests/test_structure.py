@@ -641,3 +641,41 @@ def test_sonarsim_and_planning_use_absolute_imports():
             relative += [f"{name}:{node.lineno}" for node in ast.walk(tree)
                          if isinstance(node, ast.ImportFrom) and node.level > 0]
     assert relative == []
+
+
+HEAVY_OPTIONAL = ("torch_geometric", "pgmpy", "ray")
+"""Heavy dependencies that each package imports in one module only, so a missing one fails in one place."""
+
+
+def _modules_importing(package: str, dependency: str) -> list[str]:
+    """The modules of ``package`` with any import statement of ``dependency`` (at module level,
+    deferred into a function, or under ``if TYPE_CHECKING:``)."""
+    found = []
+    for name, path in _modules().items():
+        if name.split(".")[0] != package:
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                roots = [alias.name.split(".")[0] for alias in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0:
+                roots = [(node.module or "").split(".")[0]]
+            else:
+                continue
+            if dependency in roots:
+                found.append(name)
+                break
+    return sorted(found)
+
+
+@pytest.mark.parametrize("dependency", HEAVY_OPTIONAL)
+@pytest.mark.parametrize("package", PACKAGES)
+def test_each_heavy_optional_dependency_is_imported_in_one_module_per_package(package, dependency):
+    """torch_geometric, pgmpy and ray: at most one module of each package imports each."""
+    assert len(_modules_importing(package, dependency)) <= 1, _modules_importing(package, dependency)
+
+
+def test_heavy_import_scan_sees_deferred_and_module_level_imports():
+    """The scan finds the known homes: a module-level import and imports inside functions."""
+    assert _modules_importing("learn", "torch_geometric") == ["learn.classifiers._pyg"]
+    assert _modules_importing("learn", "pgmpy") == ["learn.classifiers.imvp"]
+    assert _modules_importing("sonarsim", "ray") == ["sonarsim.dataset._ray"]

@@ -16,9 +16,8 @@ from __future__ import annotations
 
 import torch
 from torch import nn
-from torch_geometric.nn import global_max_pool, global_mean_pool
-from torch_geometric.utils import to_dense_batch
 
+from learn.classifiers._pyg import global_max_pool, global_mean_pool, to_dense_batch
 from learn.classifiers.avg import graph_positions, wrap_angle_rad
 from learn.core.config import Fusion, ModelConfig
 from learn.classifiers.gmvatr import GCNStack

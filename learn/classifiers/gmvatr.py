@@ -18,8 +18,8 @@ from __future__ import annotations
 
 import torch
 from torch import nn
-from torch_geometric.nn import GCNConv, global_max_pool, global_mean_pool
 
+from learn.classifiers._pyg import GCNConv, global_max_pool, global_mean_pool
 from learn.classifiers.avg import AngularViewGraph, fully_connected_edges
 from learn.core.config import ModelConfig, ModelKind, Pooling
 from learn.classifiers.interface import MultiViewClassifier

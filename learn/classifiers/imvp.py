@@ -21,7 +21,7 @@ The CPTs are fitted with pgmpy's Bayesian (Dirichlet) estimator on a one-view te
 the classifier's predictions on the training split. Inference for surveys uses the closed form
 (:class:`IMVPBayesNet`, numpy, and :meth:`IMVPClassifier._classify`, torch); :meth:`IMVPBayesNet.to_pgmpy`
 builds the unrolled pgmpy network, whose variable elimination is the reference in the tests.
-pgmpy is imported only by the functions that need it.
+pgmpy is imported in one place, :func:`_pgmpy`, by the functions that need it.
 """
 
 from __future__ import annotations
@@ -38,6 +38,7 @@ from torch import nn
 
 from learn.classifiers.avg import graph_positions
 from learn.core.config import ModelConfig
+from learn.core.errors import LearnError
 from learn.classifiers.interface import MultiViewClassifier
 
 __all__ = ["GreedyResult", "IMVPBayesNet", "IMVPClassifier", "Observation", "STOP_THRESHOLD"]
@@ -177,7 +178,8 @@ class IMVPBayesNet:
 
     def to_pgmpy(self) -> Any:
         """The unrolled network over all K slots as a pgmpy ``DiscreteBayesianNetwork``."""
-        DiscreteBayesianNetwork, TabularCPD = _pgmpy_model_classes()
+        pgmpy = _pgmpy()
+        DiscreteBayesianNetwork, TabularCPD = pgmpy.DiscreteBayesianNetwork, pgmpy.TabularCPD
         classes, volumes, aspects = self.class_count, self.volume_bin_count, self.aspect_bin_count
         edges = [("CLASS", "VOLUME")]
         for k in range(self.view_count):
@@ -204,9 +206,7 @@ class IMVPBayesNet:
 
     def pgmpy_posterior(self, observations: Sequence[Observation], network: Any | None = None) -> np.ndarray:
         """P(CLASS | observations) by pgmpy variable elimination (reference, slow), [C]."""
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", FutureWarning)
-            from pgmpy.inference import VariableElimination
+        VariableElimination = _pgmpy().VariableElimination
         network = self.to_pgmpy() if network is None else network
         evidence = {}
         for obs in observations:
@@ -252,13 +252,11 @@ class IMVPBayesNet:
         try:
             import pandas as pd
 
-            DiscreteBayesianNetwork, _ = _pgmpy_model_classes()
-        except ImportError:
+            pgmpy = _pgmpy()
+        except (ImportError, LearnError):
             # Without pgmpy (e.g. on a GPU machine without it) the same estimator in numpy.
             return cls.fit_counts(columns, cards, view_count=view_count, prior_count=prior_count)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", FutureWarning)
-            from pgmpy.parameter_estimator import DiscreteBayesianEstimator
+        DiscreteBayesianNetwork, DiscreteBayesianEstimator = pgmpy.DiscreteBayesianNetwork, pgmpy.DiscreteBayesianEstimator
         frame = pd.DataFrame({name: np.asarray(v, dtype=np.int64).reshape(-1) for name, v in columns.items()})
         template = DiscreteBayesianNetwork([("CLASS", "VOLUME"), ("CLASS", "SHAPE"), ("ASPECT", "SHAPE"),
                                             ("VOLUME", "VOLOBS"), ("ASPECT", "VOLOBS")])
@@ -313,12 +311,32 @@ def _fit_counts(cls, columns: dict, cards: dict, *, view_count: int, prior_count
 IMVPBayesNet.fit_counts = classmethod(_fit_counts)
 
 
-def _pgmpy_model_classes() -> tuple[type, type]:
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", FutureWarning)
-        from pgmpy.factors.discrete import TabularCPD
-        from pgmpy.models import DiscreteBayesianNetwork
-    return DiscreteBayesianNetwork, TabularCPD
+class _PgmpyClasses(NamedTuple):
+    """The pgmpy classes that IMVP uses."""
+
+    DiscreteBayesianNetwork: type
+    TabularCPD: type
+    VariableElimination: type
+    DiscreteBayesianEstimator: type
+
+
+def _pgmpy() -> _PgmpyClasses:
+    """pgmpy's classes: the one place in ``learn`` that imports pgmpy.
+
+    Raises:
+        LearnError: pgmpy is missing or cannot be imported (how to install it in the message).
+    """
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FutureWarning)
+            from pgmpy.factors.discrete import TabularCPD
+            from pgmpy.inference import VariableElimination
+            from pgmpy.models import DiscreteBayesianNetwork
+            from pgmpy.parameter_estimator import DiscreteBayesianEstimator
+    except ImportError as error:
+        raise LearnError(f"IMVP's Bayes net needs pgmpy, which could not be imported ({error}); "
+                         'install it with pip install "pgmpy>=0.1.25"') from None
+    return _PgmpyClasses(DiscreteBayesianNetwork, TabularCPD, VariableElimination, DiscreteBayesianEstimator)
 
 
 class IMVPClassifier(MultiViewClassifier):
@@ -385,7 +403,8 @@ class IMVPClassifier(MultiViewClassifier):
 
     def _classify(self, features: torch.Tensor, angles_rad: torch.Tensor, batch: torch.Tensor,
                   graph_count: int) -> torch.Tensor:
-        from torch_geometric.nn import global_add_pool, global_mean_pool
+        # Deferred so that importing IMVP's constants and Bayes net loads no torch_geometric.
+        from learn.classifiers._pyg import global_add_pool, global_mean_pool
 
         if not bool(self.bayes_fitted):
             probs = torch.softmax(self.view_heads(features)[0], dim=-1)

@@ -91,7 +91,7 @@ class ViewQNetwork(nn.Module):
         self.avg = AngularViewGraph(config.avg_hidden)
         # Imported here, not at the top, so that building the CLI (DQNConfig's defaults) does not
         # import torch_geometric.
-        from torch_geometric.nn import GCNConv
+        from learn.classifiers._pyg import GCNConv
 
         # The AVG already has self loops, whose weight it learns.
         self.conv = GCNConv(feature_dim + 2, config.hidden, add_self_loops=False, normalize=True)
