@@ -674,6 +674,12 @@ def test_each_heavy_optional_dependency_is_imported_in_one_module_per_package(pa
     assert len(_modules_importing(package, dependency)) <= 1, _modules_importing(package, dependency)
 
 
+@pytest.mark.parametrize("package", ("learn", "planning"))
+def test_warp_is_imported_in_at_most_one_module_of_learn_and_planning(package):
+    """Warp is the simulator's; above it, learn and planning each import it in one place at most."""
+    assert len(_modules_importing(package, "warp")) <= 1, _modules_importing(package, "warp")
+
+
 def test_heavy_import_scan_sees_deferred_and_module_level_imports():
     """The scan finds the known homes: a module-level import and imports inside functions."""
     assert _modules_importing("learn", "torch_geometric") == ["learn.classifiers._pyg"]
