@@ -27,16 +27,23 @@ import numpy as np
 
 from sonarsim import __version__
 from sonarsim.core import argtypes
-from sonarsim.core.atomic import check_output_path, written_together
+from sonarsim.core.atomic import atomic_write_files, check_output_path, written_together
 from sonarsim.core.errors import ConfigError, ProjectError, run_command
+from sonarsim.core.interrupt import run_main
+from sonarsim.core.limits import check_worker_processes
 
+from planning import plot
 from planning.config import PRESETS, SurveyConfig, describe_presets
 from planning.errors import LayoutError
 from planning.evaluate import evaluate
+from planning.evaluation.survey_plan import check_plan_size, write_lawnmower_plan
 from planning.evaluation.survey_record import result_record, write_json
+from planning.evaluation.survey_views import accuracy_report, bank_path, build_survey_view_bank
+from planning.evaluation.tables import paper_methods
 from planning.limits import check_live_rendering, check_survey_size
 from planning.policies import POLICY_NAMES, make_policy
 from planning.survey_model import Strategy
+from learn.core.errors import LearnError
 
 
 #: The flag that sets each config field an error may name: the library speaks in fields (the
@@ -179,8 +186,6 @@ def _add_swath_plan(commands, formatter) -> None:
 
 def _swath_plan(args: argparse.Namespace) -> int:
     """``python -m planning swath-plan``: one line naming the file written."""
-    from planning.evaluation.survey_plan import check_plan_size, write_lawnmower_plan
-
     if args.target_count is not None and args.target_count < 0:
         raise ConfigError(f"--target-count must be >= 0 (got {args.target_count})")
     try:
@@ -222,11 +227,9 @@ def _survey_views(args: argparse.Namespace) -> int:
     """``python -m planning survey-views``: builds and writes the bank (and the report)."""
     import io
 
-    from sonarsim.core.atomic import atomic_write_files
     from sonarsim.core.device import resolve_device
 
     from planning.evaluation.assets import load_assets
-    from planning.evaluation.survey_views import accuracy_report, bank_path, build_survey_view_bank
 
     if args.rows is not None and args.rows < 1:
         raise ConfigError(f"--rows must be >= 1 (got {args.rows})")
@@ -254,8 +257,6 @@ def _survey_views(args: argparse.Namespace) -> int:
 def console_main() -> None:
     """The console script: :func:`main` under :func:`sonarsim.core.interrupt.run_main` (Ctrl-C at any
     moment: one line, exit 130)."""
-    from sonarsim.core.interrupt import run_main
-
     run_main(main)
 
 
@@ -325,8 +326,6 @@ def _survey(args: argparse.Namespace, argv: list[str]) -> int:
     with written_together(args.out, args.plot) as (json_path, plot_path):  # both or neither
         write_json(json_path, record)
         if plot_path:
-            from planning import plot
-
             examples = [evaluation.examples[Strategy.SR], evaluation.examples[Strategy.ASR]]
             plot.plot_surveys(examples, config, plot_path)
     out = Path(args.out)
@@ -360,7 +359,6 @@ def _evaluate(args: argparse.Namespace, argv: list[str]) -> int:
         raise ConfigError(f"--surveys must be >= 1 (got {args.surveys})")
     check_output_path(Path(args.out) / "REPRODUCTION.md", what="--out")
     if args.ray in (None, "local"):  # a cluster elsewhere holds its own workers
-        from sonarsim.core.limits import check_worker_processes
 
         check_worker_processes(args.workers, "--workers")
     presets = list(PRESETS) if args.preset == "all" else [args.preset]
@@ -377,7 +375,6 @@ def _evaluate(args: argparse.Namespace, argv: list[str]) -> int:
     methods = None
     if args.methods == "available":
         from planning.evaluation.experiment import available_method_keys
-        from planning.evaluation.tables import paper_methods
 
         present, missing = available_method_keys(paper_methods(view_gcn_policy=args.view_gcn_policy), args.assets,
                                                  live=args.views == "live")
@@ -425,7 +422,6 @@ def _evaluate(args: argparse.Namespace, argv: list[str]) -> int:
 
 def _torch_device(name: str) -> str:
     """``--device`` checked against what torch has (one-line error for a missing CUDA device)."""
-    from learn.core.errors import LearnError
     from learn.core.runtime import resolve_device
 
     try:

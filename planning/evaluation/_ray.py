@@ -16,7 +16,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from sonarsim.core.errors import ConfigError
+from sonarsim.core.errors import ConfigError, SonarSimError
 
 ACTOR_RESTARTS = 2
 """Times a worker that died is started again (its shard is then run again)."""
@@ -69,7 +69,6 @@ def evaluate_on_ray(config, pairs: Sequence[tuple[int, int]], evaluator_class: t
         on_surveys: receives the number of surveys done after each shard (progress).
     """
     from sonarsim.dataset._ray import connect, shutdown_quietly
-    from sonarsim.core.errors import SonarSimError
 
     try:
         ray, owned = connect(config.ray_address, config.workers)

@@ -51,6 +51,9 @@ from typing import Any
 import numpy as np
 
 from planning.errors import PlanningError
+from learn.core.errors import LearnError
+from sonarsim.core.atomic import atomic_write, atomic_write_json
+from sonarsim.core.shipped import assets_dir
 
 CLASSIFIER_KINDS: tuple[str, ...] = ("gmvatr-avg", "gmvatr", "view-gcn", "sv", "imvp")
 """Classifiers of the paper's Tables I and II, by ``learn.core.config.ModelKind`` value."""
@@ -75,7 +78,6 @@ def write_manifest(root: str | os.PathLike) -> Path:
     """Record the SHA-256 and size of every file under ``classifiers/``, ``features/`` and
     ``policies/`` in ``MANIFEST.json`` (``scripts/ship_assets.sh`` calls it after copying them)."""
     from learn.classifiers.checkpoint import file_sha256
-    from sonarsim.core.atomic import atomic_write_json
 
     root = Path(root)
     files = {path.relative_to(root).as_posix(): {"sha256": file_sha256(path), "bytes": path.stat().st_size}
@@ -102,8 +104,6 @@ def compact_npz(path: str | os.PathLike) -> int:
     Raises:
         AssetError: the rewritten archive does not read back to the same arrays.
     """
-    from sonarsim.core.atomic import atomic_write
-
     path = Path(path)
     with zipfile.ZipFile(path) as archive:
         if all(info.compress_type == zipfile.ZIP_LZMA for info in archive.infolist()):
@@ -169,8 +169,6 @@ def check_manifest(layout: AssetLayout, manifest: dict[str, dict], paths: Iterab
 
 def default_assets_dir() -> Path:
     """The shipped ``assets/`` folder (:func:`sonarsim.core.shipped.assets_dir`)."""
-    from sonarsim.core.shipped import assets_dir
-
     return assets_dir()
 
 
@@ -343,7 +341,6 @@ def load_assets(
 def _load_classifiers(assets: Assets, kinds: list[str], device: str) -> None:
     """Load each classifier of ``kinds`` into ``assets``, checking it is of its kind."""
     from learn.classifiers.checkpoint import read_sidecar
-    from learn.core.errors import LearnError
     from learn.classifiers.frozen import FrozenClassifier
 
     layout = assets.layout
@@ -365,7 +362,6 @@ def _load_classifiers(assets: Assets, kinds: list[str], device: str) -> None:
 def _load_tables(assets: Assets, kinds: list[str]) -> None:
     """Load each test feature table of ``kinds``, checked against its classifier and each other."""
     from learn.classifiers.checkpoint import file_sha256
-    from learn.core.errors import LearnError
     from learn.classifiers.export_features import load_feature_table
 
     layout = assets.layout
@@ -404,7 +400,6 @@ def _load_tables(assets: Assets, kinds: list[str]) -> None:
 def _load_policies(assets: Assets, kinds: list[str], device: str) -> None:
     """Load each V-QF policy of ``kinds``, checked against the classifier it was trained on."""
     from learn.rl.policy_checkpoint import load_policy_checkpoint
-    from learn.core.errors import LearnError
 
     layout = assets.layout
     for kind in kinds:

@@ -44,6 +44,7 @@ import torch
 from sonarsim.core.errors import ConfigError
 from planning.survey_model import SurveyResult
 from planning.evaluation.tables import Method
+from learn.rl.vqf import greedy_action
 
 ORDER_FREE_KINDS = frozenset({"gmvatr", "view-gcn"})
 """Graph classifiers whose output does not depend on the capture order (``subset_probs`` exact)."""
@@ -174,8 +175,6 @@ class ViewBank(abc.ABC):
 
     @torch.no_grad()
     def _vqf_action(self, kind: str, key: Hashable, first_ring: int, slots: tuple[int, ...]) -> int | None:
-        from learn.rl.vqf import greedy_action
-
         network = self.policies.get(kind)
         if network is None:
             raise ConfigError(f"no V-QF policy for {kind} was loaded")

@@ -41,13 +41,21 @@ from typing import Any
 
 import numpy as np
 
-from sonarsim.core.atomic import atomic_write_text
+from sonarsim.core.atomic import (
+    atomic_write_text,
+    finish_interrupted,
+    make_folders,
+    publish,
+    remove_made_folders,
+    staging_folder,
+)
 from sonarsim.core.errors import OutputError
 from sonarsim.core.provenance import provenance_record
 
 from planning.config import SurveyConfig
 from sonarsim.core.errors import ConfigError
 from planning.evaluate import lawnmower_summary, random_layout, survey_metrics
+from planning.evaluation._ray import evaluate_on_ray
 from planning.lawnmower import plan_lawnmower
 from planning.metrics import mean_sd, summarize
 from planning.survey import simulate_survey
@@ -56,12 +64,18 @@ from planning.evaluation.assets import (
     MANIFEST_GUARDS, AssetError, AssetLayout, check_files_exist, classifier_summary, default_assets_dir,
     display_path, load_assets, policy_summary,
 )
-from planning.evaluation.live import LiveOptions
+from planning.evaluation.classified import ReplayBank, classify_survey, ring_of, survey_items
+from planning.evaluation.figures import plot_accuracy_vs_time, plot_trajectories
+from planning.evaluation.live import LIVE_NOTES, LiveBank, LiveOptions, render_due_views
+from planning.evaluation.reproduction import render_reproduction
 from planning.evaluation.survey_record import COMPARISON_NOTES, write_json
+from planning.evaluation.survey_views import attach_survey_views
 from planning.evaluation.tables import (
     PAPER_TABLE_1, PAPER_TABLE_2, RESULT_FORMAT, TABLE_ORDER, Method, format_csv, format_table, paper_methods,
     select_methods,
 )
+from planning.policies import make_view_policy
+
 VIEWS_MODES = ("replay", "live")
 """Where views come from: the test split's feature tables, or the simulator on demand."""
 
@@ -253,8 +267,6 @@ def _run_tables(config: TablesConfig) -> TablesRun:
             evaluator = SurveyEvaluator(config)
             done = {**evaluator.run(pairs, on_row=lambda: bar.update(1)), "provenance": evaluator.provenance()}
         else:
-            from planning.evaluation._ray import evaluate_on_ray
-
             done = evaluate_on_ray(config, pairs, SurveyEvaluator, on_surveys=lambda count: bar.update(count * len(methods)))
     # Every survey's rows in (seed, survey) order, whichever process evaluated them.
     rows = {s: {m.key: [] for m in methods} for s in strategies}
@@ -286,8 +298,6 @@ class SurveyEvaluator:
     """
 
     def __init__(self, config: TablesConfig):
-        from planning.evaluation.classified import ReplayBank
-
         self.config = config
         self.methods = methods = config.methods()
         self.classifier_kinds = list(dict.fromkeys(kind for method in methods for kind in method.classifier_kinds))
@@ -297,8 +307,6 @@ class SurveyEvaluator:
                                   table_kinds=() if self.live else self.classifier_kinds, policy_kinds=policy_kinds,
                                   device=config.device)
         if self.live:
-            from planning.evaluation.live import LiveBank
-
             self.bank = LiveBank(self.assets, config.survey, config.live, device=config.device,
                                  prefetch_ring=any(method.policy == "exh" for method in methods))
         else:
@@ -308,7 +316,6 @@ class SurveyEvaluator:
                               f"K = {config.survey.view_count}: set view_count to {self.bank.view_count}",
                               fields=("view_count",))
         self.plan = plan_lawnmower(config.survey)
-        from planning.evaluation.survey_views import attach_survey_views
 
         self.single_pass_views = attach_survey_views(self)
         self.policies = _policy_order(methods)
@@ -326,9 +333,6 @@ class SurveyEvaluator:
             strategy -> method -> views per target}``; ``example``: the evaluation's first survey
             if it is among the pairs, else None.
         """
-        from planning.evaluation.classified import classify_survey, survey_items
-        from planning.policies import make_view_policy
-
         config, bank, methods = self.config, self.bank, self.methods
         survey_config, strategies = config.survey, config.strategies
         generators = {seed: np.random.default_rng(seed).spawn(config.surveys) for seed in dict.fromkeys(s for s, _ in pairs)}
@@ -345,7 +349,6 @@ class SurveyEvaluator:
                 drawn.append((layout, bank.draw_targets(generator, survey_config.target_count),
                               generator.bit_generator.seed_seq))
             if batch:  # every view the group's rows will fly, rendered step by step across surveys and rows
-                from planning.evaluation.live import render_due_views
 
                 render_due_views(bank, drawn, self.policies, survey_config, self.plan)
             for (seed, survey_index), (layout, targets, policy_seed) in zip(group, drawn):
@@ -385,8 +388,6 @@ class SurveyEvaluator:
 
 def _example(seed, survey_index, layout, targets, results, methods, bank) -> dict[str, Any]:
     """The first survey, kept for the trajectory plot and the JSON."""
-    from planning.evaluation.classified import classify_survey, ring_of
-
     views, predictions = {}, {}
     for method in methods:
         strategy = next(s for (key, s) in results if key == method.policy)
@@ -433,8 +434,6 @@ def result_record(run: TablesRun, *, argv: Sequence[str] | None = None) -> dict[
     config = run.config
     notes = list(PROTOCOL_NOTES)
     if config.views == "live":
-        from planning.evaluation.live import LIVE_NOTES
-
         notes += list(LIVE_NOTES)
     return {
         "format": RESULT_FORMAT,
@@ -508,10 +507,6 @@ def write_outputs(run: TablesRun, out: str | os.PathLike, *, argv: Sequence[str]
     Returns:
         The files written.
     """
-    from sonarsim.core.atomic import make_folders, publish, remove_made_folders, staging_folder
-
-    from planning.evaluation.reproduction import render_reproduction
-
     out = Path(out)
     folder = output_dir(out, run.config.preset)
     made = make_folders(folder)
@@ -535,8 +530,6 @@ def write_outputs(run: TablesRun, out: str | os.PathLike, *, argv: Sequence[str]
 def finish_results(out: str | os.PathLike) -> None:
     """Finishes a ``planning evaluate`` publish into ``out`` that a kill cut short (every reader of a
     results folder calls it first): afterwards the folder holds one run's files, never two runs'."""
-    from sonarsim.core.atomic import finish_interrupted
-
     finish_interrupted(out)
 
 
@@ -560,8 +553,6 @@ def _stage_outputs(run: TablesRun, folder: Path, *, argv: Sequence[str] | None,
     record_path = write_json(folder / f"evaluation{suffix}.json", record)
     written.append(record_path)
     if plots:
-        from planning.evaluation.figures import plot_accuracy_vs_time, plot_trajectories
-
         first = config.strategies[0]
         written.append(plot_accuracy_vs_time(run.summary[str(first)], run.methods,
                                              folder / f"accuracy_vs_time{suffix}.png",

@@ -16,6 +16,7 @@ from sonarsim.core.atomic import atomic_write
 from planning.config import SurveyConfig
 from planning.survey_model import Strategy
 from planning.evaluation.tables import Method
+from planning.plot import _draw
 
 
 def _save(figure, path: str | os.PathLike, dpi: int) -> Path:
@@ -98,8 +99,6 @@ def plot_trajectories(
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
-
-    from planning.plot import _draw
 
     policies = list(dict.fromkeys(method.policy for method in methods))
     columns = min(4, len(policies))

@@ -51,6 +51,8 @@ from planning.config import SurveyConfig
 from sonarsim.core.errors import ConfigError
 from planning.evaluation.assets import Assets
 from planning.evaluation.classified import Item, SurveyTargets, ViewBank, model_probs
+from planning.policies import make_view_policy
+from planning.survey import SurveyFlight, detect_contacts, validate_layout
 
 LIVE_STREAM = 0x4C495645
 """Tag ("LIVE") that separates live scenes' seed streams from every other use of a survey's seed."""
@@ -413,9 +415,6 @@ def render_due_views(bank: LiveBank, surveys: Sequence[tuple[Any, SurveyTargets,
     Returns:
         The decision steps that rendered views.
     """
-    from planning.policies import make_view_policy
-    from planning.survey import SurveyFlight, detect_contacts, validate_layout
-
     view_count = bank.view_count
     chains = []
     for layout, targets, policy_seed in surveys:

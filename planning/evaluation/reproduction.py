@@ -23,7 +23,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from sonarsim.core.atomic import atomic_write_text
+from sonarsim.core.atomic import atomic_write_text, finish_interrupted
 
 from planning.config import PRESETS
 from planning.evaluation.tables import COLUMNS, PAPER_TABLE_1, PAPER_TABLE_2, RESULT_FORMAT, TABLE_ORDER
@@ -47,8 +47,6 @@ def find_records(out: str | os.PathLike, *,
     ``replace``: records that stand for (or add) the file at their path, e.g. a run's record before
     it is renamed into place.
     """
-    from sonarsim.core.atomic import finish_interrupted
-
     out = Path(out)
     replace = replace or {}
     found = []

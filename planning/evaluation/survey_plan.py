@@ -20,6 +20,8 @@ from typing import Any
 
 from planning.config import SurveyConfig
 from planning.lawnmower import LawnmowerPlan, plan_lawnmower
+from sonarsim.core.atomic import atomic_write_json
+from sonarsim.core.limits import check_swath_job
 
 
 def lawnmower_lines(plan: LawnmowerPlan) -> list[dict[str, list[float]]]:
@@ -62,8 +64,6 @@ def lawnmower_plan_json(config: SurveyConfig, *, seed: int = 0, target_count: in
 
 def write_lawnmower_plan(path: str | os.PathLike, config: SurveyConfig, **kwargs) -> Path:
     """Writes :func:`lawnmower_plan_json` to ``path`` (atomically)."""
-    from sonarsim.core.atomic import atomic_write_json
-
     return atomic_write_json(path, lawnmower_plan_json(config, **kwargs))
 
 
@@ -97,8 +97,6 @@ def check_plan_size(config: SurveyConfig, *, target_count: int | None = None) ->
     Raises:
         sonarsim.core.errors.ConfigError: one line naming the target count and the estimate.
     """
-    from sonarsim.core.limits import check_swath_job
-
     lengths = [float(leg.length_m) for leg in plan_lawnmower(config).legs]
     count = config.target_count if target_count is None else target_count
     check_swath_job(swath_config_for(config), line_lengths_m=lengths, target_count=count, device_kind="cuda")

@@ -23,6 +23,8 @@ from sonarsim.core.argtypes import angle_deg, finite_float, non_negative_int, pa
 from sonarsim.physics.config import PHYSICAL_VERSIONS
 from sonarsim.core.device import quiet_warp, resolve_device
 from sonarsim.core.errors import ConfigError, run_command
+from sonarsim.core.interrupt import run_main
+from sonarsim.physics.materials import MATERIALS
 
 
 TARGETS = ("cylinder", "cone", "block", "pyramid", "rock")
@@ -111,7 +113,6 @@ def build_parser() -> argparse.ArgumentParser:
                         "under a 3-D pose model, so that the dimensions stand as given)")
     r.add_argument("--roll", type=angle_deg, default=None, help="target roll about its body x axis [deg] (default: as --pitch)")
     r.add_argument("--burial", type=finite_float, default=None, metavar="M", help="depth the target sinks into the seabed [m] (default: drawn)")
-    from sonarsim.physics.materials import MATERIALS
     from sonarsim.world.terrain import SEABED_TYPES
 
     r.add_argument("--material", choices=tuple(MATERIALS), default=None,
@@ -259,8 +260,6 @@ def cmd_render(args) -> int:
     yaw_rad = None if args.yaw is None else math.radians(args.yaw)
     ranges = preset.scene
     if args.seabed is not None:
-        from sonarsim.core.errors import ConfigError
-
         if ranges.seabed_model != "types":
             raise ConfigError(f"--seabed needs seabed types (--difficulty physical); {args.difficulty} has the legacy seabed")
         ranges = dataclasses.replace(ranges, seabed_type=args.seabed)
@@ -288,8 +287,6 @@ def cmd_gallery(args) -> int:
     out = Path(args.out)
     check_output_path(out)
     if out.suffix.lower() != ".png":
-        from sonarsim.core.errors import ConfigError
-
         raise ConfigError(f"gallery output must be a .png (got {out})")
     device = resolve_device(args.device)
     from sonarsim.world.scene import difficulty_preset
@@ -307,7 +304,6 @@ def dataset_config_from_args(args):
     import dataclasses
 
     from sonarsim.dataset.config import DatasetConfig
-    from sonarsim.core.errors import ConfigError
     from sonarsim.world.scene import SceneRanges, difficulty_preset
 
     total = sum(args.class_weights)  # each is finite (argparse); their sum may still overflow
@@ -391,8 +387,6 @@ def cmd_verify(args) -> int:
 def console_main() -> None:
     """The ``sonarsim`` console script: :func:`main` under :func:`sonarsim.core.interrupt.run_main`
     (Ctrl-C at any moment: one line, exit 130)."""
-    from sonarsim.core.interrupt import run_main
-
     run_main(main)
 
 

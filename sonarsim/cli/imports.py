@@ -10,10 +10,11 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from sonarsim.core.argtypes import finite_float, path_text
+from sonarsim.core.errors import ConfigError
+
 
 def add_import_parser(sub, fmt) -> None:
-    from sonarsim.core.argtypes import finite_float, path_text
-
     p = sub.add_parser("import", formatter_class=fmt,
                        help="read a real recording (Humminbird .DAT, XTF) into a survey store",
                        description="Read a Humminbird side imaging recording (NAME.DAT beside its folder NAME/ of "
@@ -28,7 +29,6 @@ def add_import_parser(sub, fmt) -> None:
 
 def cmd_import(args) -> int:
     from sonarsim.core.atomic import check_output_path, written_together
-    from sonarsim.core.errors import ConfigError
     from sonarsim.core.provenance import provenance_record
     from sonarsim.survey.store import check_store_path, open_survey, read_line, waterfall_display, write_png
 

@@ -7,7 +7,9 @@ import json
 import sys
 from pathlib import Path
 
+from sonarsim.core.device import resolve_device
 from sonarsim.core.errors import ConfigError
+from sonarsim.physics.sensors import SENSOR_PRESETS, Water
 
 RENDER_SCENE_FLAGS = ("dims", "yaw", "pitch", "roll", "burial", "material", "seabed")
 """``render`` flags that describe a scene (None unless given): a scenario describes its own."""
@@ -26,8 +28,6 @@ def add_sensors_parser(sub, fmt) -> None:
 
 
 def cmd_sensors(args) -> int:
-    from sonarsim.physics.sensors import SENSOR_PRESETS, Water
-
     water = Water(temperature_c=args.temperature_c, salinity_psu=args.salinity_psu, depth_m=args.depth_m)
     described = {name: spec.describe(water) for name, spec in SENSOR_PRESETS.items()}
     if args.json:
@@ -55,7 +55,6 @@ def load_scenario(path: str):
 def render_scenario(args) -> int:
     """``render --scenario FILE``: every target's OID views into one .npz stack or a .png sheet."""
     from sonarsim.core.atomic import check_output_path
-    from sonarsim.core.device import resolve_device
     from sonarsim.oid.scenario_render import render_oid_views, save_oid_views
 
     given = [f"--{name}" for name in RENDER_SCENE_FLAGS if getattr(args, name, None) is not None]

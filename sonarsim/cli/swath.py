@@ -11,12 +11,16 @@ import json
 import sys
 from pathlib import Path
 
+from sonarsim.cli.scenario import swath_from_scenario
+from sonarsim.core.argtypes import finite_float, path_text, positive_float, seed
+from sonarsim.core.device import resolve_device
+from sonarsim.core.errors import ConfigError
+from sonarsim.survey.figure import VERTICAL_AXES, write_waterfall_figure
+
 
 def add_swath_parser(sub, fmt) -> None:
-    from sonarsim.core.argtypes import finite_float, path_text, positive_float, seed
     from sonarsim.survey.spec import SwathConfig
     from sonarsim.world.geodesy import DEFAULT_ORIGIN_LAT_DEG, DEFAULT_ORIGIN_LON_DEG
-    from sonarsim.survey.figure import VERTICAL_AXES
     from sonarsim.survey.xtf import NAV_UNITS, SAMPLE_FORMATS
 
     d = SwathConfig()
@@ -71,8 +75,6 @@ def add_swath_parser(sub, fmt) -> None:
 
 
 def _read_plan(path: str) -> dict:
-    from sonarsim.core.errors import ConfigError
-
     try:
         return json.loads(Path(path).read_text(encoding="utf-8"))
     except FileNotFoundError:
@@ -105,13 +107,10 @@ def survey_from_args(args, device_kind: str = "cuda", device_free_bytes: float |
 
     The job's size (``sonarsim.core.limits.check_swath_job`` on ``device_kind``, ``cpu`` or ``cuda``, with
     a GPU's ``device_free_bytes`` where known) is checked before any target is drawn."""
-    from sonarsim.core.errors import ConfigError
     from sonarsim.core.limits import check_swath_job
     from sonarsim.survey.spec import FLAT_TILE_SPACING_M, SwathConfig, VehicleMotion, plan_target_count, spec_from_dict
 
     if getattr(args, "scenario", None):
-        from sonarsim.cli.scenario import swath_from_scenario
-
         return swath_from_scenario(args)
     if bool(args.line) == bool(args.plan):
         raise ConfigError("give the lines with --line X0 Y0 X1 Y1 (repeatable) or --plan FILE.json, one of the two")
@@ -157,7 +156,6 @@ def survey_from_args(args, device_kind: str = "cuda", device_free_bytes: float |
 
 def _check_outputs(args, spec) -> None:
     from sonarsim.core.atomic import check_output_path
-    from sonarsim.core.errors import ConfigError
     from sonarsim.survey.store import check_store_path
 
     check_store_path(args.out)
@@ -186,7 +184,6 @@ def cmd_swath(args) -> int:
     import dataclasses
 
     from sonarsim.core.atomic import written_together
-    from sonarsim.core.device import resolve_device
     from sonarsim.core.provenance import provenance_record
     from sonarsim.survey.store import open_survey, read_line, render_survey, waterfall_display, write_png
 
@@ -206,8 +203,6 @@ def cmd_swath(args) -> int:
         lines.append(dataclasses.replace(summary, path=Path(args.out)).format())
         group = open_survey(summary.path)
         if png and args.png_axes:
-            from sonarsim.survey.figure import write_waterfall_figure
-
             write_waterfall_figure(png, read_line(group, args.png_line), config.bin_size_m, vertical=args.png_axes)
         elif png:
             write_png(png, waterfall_display(read_line(group, args.png_line)))

@@ -9,6 +9,8 @@ its traceback.
 import re
 from collections.abc import Mapping
 
+from sonarsim.core.interrupt import begin_work, interrupted, interrupted_exit
+
 
 class ProjectError(Exception):
     """Root of every user-facing error: a one-line message that names the value and the fix.
@@ -65,8 +67,6 @@ def run_command(handler, args, *, flags: Mapping[str, str] | None = None) -> int
     when the reader of stdout closed the pipe. Any other exception is a bug and keeps its traceback."""
     import os
     import sys
-
-    from sonarsim.core.interrupt import begin_work, interrupted, interrupted_exit
 
     try:
         begin_work()  # a Ctrl-C during the imports and the parsing is answered here

@@ -21,10 +21,11 @@ from pathlib import Path
 
 import numpy as np
 
+from sonarsim import __version__
 from sonarsim.core.device import run_arithmetic, terrain_query_for
 from sonarsim.core.errors import ConfigError, DatasetError
 from sonarsim.core.provenance import git_commit, provenance_record
-from sonarsim.world.targets import CLASS_NAMES
+from sonarsim.world.targets import CLASS_NAMES, CLASS_SHAPES
 from sonarsim.dataset.config import DEFAULT_BATCH_TARGETS, FORMAT, SPLIT_NAMES, DatasetConfig
 from sonarsim.dataset.hostpool import HostPool, default_processes
 from sonarsim.dataset.identity import _json, check_arrays, check_identity
@@ -38,6 +39,8 @@ from sonarsim.dataset.layout import (
 from sonarsim.dataset.lock import StoreLock
 from sonarsim.dataset.writer import TargetRenderer, render_draws
 from sonarsim.dataset.zarr_v3 import open_v3_group
+from sonarsim.oid.render import SideScanRenderer, default_device
+from sonarsim.oid.view import LABEL_NAMES
 
 
 @dataclass
@@ -120,8 +123,6 @@ def _check_options(batch_targets, workers, gpus_per_worker, host_processes) -> N
 
 def _resolve_local_device(device: str | None) -> str:
     import warp as wp
-
-    from sonarsim.oid.render import default_device
 
     try:
         return str(wp.get_device(device or default_device()))
@@ -431,10 +432,6 @@ def _create_store(path: Path, config: DatasetConfig, metadata: dict[str, np.ndar
     """Create the group, every array and the metadata in ``path`` (the staging folder)."""
     import warp as wp
 
-    from sonarsim import __version__
-    from sonarsim.world.targets import CLASS_SHAPES
-    from sonarsim.oid.view import LABEL_NAMES
-
     group = open_v3_group(path, mode="w-")
     attrs = {
         "format": FORMAT,
@@ -522,8 +519,6 @@ def _check_canary(job: _Job, attrs: dict, draws: list, done: np.ndarray, runs: l
     if job.runner is None:
         renderer = job.local_renderer().renderer
     else:
-        from sonarsim.oid.render import SideScanRenderer
-
         renderer = SideScanRenderer(config.sonar, device="cuda:0" if job.device_kind == "cuda" else "cpu")
     images, labels = render_draws(renderer, config, [draws[n]])
     if not np.array_equal(record, target_record(store_key(config), n, images[0], labels[0])):

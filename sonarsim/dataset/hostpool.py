@@ -21,6 +21,8 @@ import numpy as np
 
 from sonarsim.dataset.config import DatasetConfig
 from sonarsim.dataset.seeds import TargetDraw, draw_target, metadata_arrays
+from sonarsim.world.scene import sample_scene
+from sonarsim.world.targets import CLASS_NAMES
 
 MIN_TARGETS = 256
 """Jobs of fewer targets run this work in the main process (starting a pool costs more)."""
@@ -59,8 +61,6 @@ def _warm_up() -> None:
     """Import and build once, before forking, what every worker would otherwise do itself (trimesh,
     the unit meshes of every class)."""
     from sonarsim.oid.render import SideScanRenderer
-    from sonarsim.world.scene import sample_scene
-    from sonarsim.world.targets import CLASS_NAMES
 
     SideScanRenderer.prepare_scenes([sample_scene(np.random.default_rng(0), name) for name in CLASS_NAMES])
 

@@ -18,6 +18,8 @@ from sonarsim import __version__
 from sonarsim.core.errors import ConfigError, DatasetError
 from sonarsim.dataset.config import DatasetConfig
 from sonarsim.dataset.layout import StoreLayout, array_specs, expected_array_metadata
+from sonarsim.dataset.zarr_v3 import read_json
+from sonarsim.world.scene import DIFFICULTIES
 
 
 def _json(value):
@@ -27,8 +29,6 @@ def _json(value):
 
 def _preset_name(scene) -> str | None:
     """The difficulty preset whose ranges are exactly ``scene`` (a JSON dict), or None."""
-    from sonarsim.world.scene import DIFFICULTIES
-
     for name, preset in DIFFICULTIES.items():
         if _json(preset.scene.to_dict()) == scene:
             return name
@@ -96,8 +96,6 @@ def _brief(value) -> str:
 def array_differences(path: Path, expected: dict[str, dict]) -> list[str]:
     """One line per array whose ``zarr.json`` is missing, unreadable or differs from ``expected``,
     and per member of the group that the store should not have."""
-    from sonarsim.dataset.zarr_v3 import read_json
-
     problems = []
     for name, want in expected.items():
         try:

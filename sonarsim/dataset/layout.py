@@ -22,6 +22,7 @@ import numpy as np
 from sonarsim.core.atomic import atomic_write_json, check_name_lengths
 from sonarsim.core.errors import ConfigError, DatasetError
 from sonarsim.dataset.config import FORMAT, DatasetConfig
+from sonarsim.dataset.zarr_v3 import memory_group, open_v3_group, read_json
 
 DEFAULT_SHARD_TARGETS = 32
 """Targets per shard file of a new store: 8,000 targets make 250 shards per array."""
@@ -173,8 +174,6 @@ def create_arrays(group, specs: dict[str, dict]) -> dict:
 
 def expected_array_metadata(specs: dict[str, dict]) -> dict[str, dict]:
     """The ``zarr.json`` of every array as zarr writes it for ``specs`` (made in memory)."""
-    from sonarsim.dataset.zarr_v3 import memory_group
-
     group, store = memory_group()
     create_arrays(group, specs)
     return {name: json.loads(store._store_dict[f"{name}/zarr.json"].to_bytes()) for name in specs}
@@ -182,8 +181,6 @@ def expected_array_metadata(specs: dict[str, dict]) -> dict[str, dict]:
 
 def read_attrs(path: Path) -> dict:
     """The root group's attributes, read from its zarr.json (DatasetError if unreadable)."""
-    from sonarsim.dataset.zarr_v3 import read_json
-
     meta = read_json(path / "zarr.json", f"{path} is not a readable dataset store")
     attrs = meta.get("attributes", {})
     return attrs if isinstance(attrs, dict) else {}
@@ -191,8 +188,6 @@ def read_attrs(path: Path) -> dict:
 
 def write_attrs(path: Path, attrs: dict) -> None:
     """Replace the root group's attributes (the whole zarr.json written atomically)."""
-    from sonarsim.dataset.zarr_v3 import read_json
-
     meta = read_json(path / "zarr.json", f"{path} is not a readable dataset store")
     meta["attributes"] = attrs
     atomic_write_json(path / "zarr.json", meta)
@@ -271,8 +266,6 @@ def open_store(path: str | os.PathLike, *, mode: str = "r"):
     Raises:
         DatasetError: not a store, not Zarr v3, or of another format.
     """
-    from sonarsim.dataset.zarr_v3 import open_v3_group
-
     path = Path(path)
     if unfinished_creation(path):
         raise DatasetError(f"{path} is a dataset store whose creation did not finish (the job was stopped while it "

@@ -31,6 +31,7 @@ from sonarsim.dataset.seeds import split_counts
 from sonarsim.dataset.writer import render_draws
 from sonarsim.core.device import run_arithmetic
 from sonarsim.core.errors import ConfigError, DatasetError
+from sonarsim.oid.render import SideScanRenderer, default_device
 
 MAX_LISTED = 20
 """Problems listed per check; the rest are counted."""
@@ -264,8 +265,6 @@ def _check_targets(report: VerifyReport, path: Path, layout: StoreLayout, config
 
 def _recompute(group, config, draws, good, *, samples, seed, device, kinds) -> Check:
     import warp as wp
-
-    from sonarsim.oid.render import SideScanRenderer, default_device
 
     try:
         device = str(wp.get_device(device or default_device()))

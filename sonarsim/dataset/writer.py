@@ -29,6 +29,7 @@ from sonarsim.dataset.config import DatasetConfig
 from sonarsim.dataset.integrity import encode_chunk, store_key, target_record, thread_count, unit_file_bytes
 from sonarsim.dataset.layout import StoreLayout, fsync_dir
 from sonarsim.dataset.seeds import TargetDraw, draw_target
+from sonarsim.oid.render import SideScanRenderer
 
 
 def _render_job(config: DatasetConfig, draws: Sequence[TargetDraw]) -> tuple:
@@ -168,8 +169,6 @@ class TargetRenderer:
             host: a ``HostPool`` that builds the target meshes of the coming launches in worker
                 processes (None: the renderer builds them while the device works).
         """
-        from sonarsim.oid.render import SideScanRenderer
-
         self.config = config
         self.root = Path(path)
         self.layout = layout

@@ -25,7 +25,7 @@ from sonarsim.physics.config import SonarConfig
 from sonarsim.core.errors import ConfigError
 from sonarsim.physics.motion import PassMotion
 from sonarsim.diff.fitting import Adam, gamma_speckle, log_misfit
-from sonarsim.world.terrain import terrain_grid_size
+from sonarsim.world.terrain import TerrainSpec, terrain_grid_size, terrain_points
 from sonarsim.diff.forward import DiffConfig, DiffRenderer, DiffScene, flat_heights, scene_params
 
 OBSERVERS = ("model", "renderer")
@@ -134,8 +134,6 @@ def renderer_truth(config: BathymetryConfig, device: str):
     """The ordinary renderer's procedural seabed for the 'renderer' observer: its TerrainSpec,
     scaled to ``relief_rms_m`` over its grid, and its heights sampled (bilinearly) on the
     estimate's grid, float32 [n, n] [m]."""
-    from sonarsim.world.terrain import TerrainSpec, terrain_points
-
     sonar = config.sonar()
     spacing = sonar.terrain_resolution_m
     size = terrain_grid_size(sonar.patch_size_m, spacing)

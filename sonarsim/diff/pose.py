@@ -23,9 +23,11 @@ from sonarsim.physics.config import SonarConfig
 from sonarsim.core.errors import ConfigError
 from sonarsim.physics.materials import MATERIALS
 from sonarsim.physics.motion import PassMotion
-from sonarsim.world.targets import CLASS_SHAPES
+from sonarsim.world.targets import CLASS_SHAPES, TargetSpec
 from sonarsim.diff.fitting import Adam, gamma_speckle, log_misfit, percentile_summary
 from sonarsim.diff.forward import DiffConfig, DiffRenderer, DiffScene, flat_heights, scene_params
+from sonarsim.world.scene import SceneSpec
+from sonarsim.world.terrain import TerrainSpec
 
 OID_HEADINGS_DEG = (0.0, 60.0, 120.0, 180.0, 240.0, 300.0)
 KINDS = (("box", "block"), ("cylinder", "cylinder"))
@@ -140,9 +142,6 @@ def _scene(config: PoseConfig, draw: dict, pose: dict) -> DiffScene:
 
 def _renderer_views(config: PoseConfig, draw: dict, device: str) -> np.ndarray:
     """The ordinary renderer's six OID views of the true target, float32 [6, ping, bin]."""
-    from sonarsim.world.scene import SceneSpec
-    from sonarsim.world.targets import TargetSpec
-    from sonarsim.world.terrain import TerrainSpec
     from sonarsim.oid.view import render_views
 
     class_name = dict(KINDS)[draw["target"]]

@@ -22,6 +22,7 @@ import numpy as np
 
 from sonarsim.physics.config import SonarConfig
 from sonarsim.core.errors import ConfigError
+from sonarsim.oid.palette import to_display
 from sonarsim.physics.materials import MATERIALS
 from sonarsim.physics.motion import PassMotion
 from sonarsim.world.scenario import Scenario
@@ -129,8 +130,6 @@ def save_oid_views(path, image: np.ndarray, labels: np.ndarray, meta: dict, *, p
     path = Path(path)
     if path.suffix.lower() == ".png":
         import cv2
-
-        from sonarsim.oid.palette import to_display
 
         rows = [np.concatenate([to_display(v, palette=palette) for v in target], axis=1) for target in image]
         sheet = np.concatenate(rows, axis=0)

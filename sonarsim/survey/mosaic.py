@@ -17,7 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from sonarsim.core.errors import ConfigError
-from sonarsim.survey.store import SIDES, line_count, read_line, read_targets
+from sonarsim.oid.palette import display_level, gold_lut
+from sonarsim.survey.store import SIDES, line_count, read_line, read_targets, write_png
 
 MARK_COLOURS = {0: (255, 80, 80), 1: (80, 200, 255), 2: (120, 255, 120), 3: (255, 160, 40), 4: (230, 230, 230)}
 """RGB of each class's target mark (cylinder, cone, block, pyramid, rock)."""
@@ -95,8 +96,6 @@ def mosaic_display(mosaic: Mosaic, targets: dict | None = None, *, mark_radius_p
     circled in its class's colour."""
     import cv2
 
-    from sonarsim.oid.palette import display_level, gold_lut
-
     image = mosaic.image
     have = np.isfinite(image)
     level = np.zeros(image.shape, np.float64)
@@ -113,7 +112,5 @@ def mosaic_display(mosaic: Mosaic, targets: dict | None = None, *, mark_radius_p
 
 def write_mosaic_png(group, path: str | os.PathLike, *, resolution_m: float = 1.0) -> Path:
     """The survey's mosaic with its targets marked, as a PNG (atomically)."""
-    from sonarsim.survey.store import write_png
-
     mosaic = survey_mosaic(group, resolution_m=resolution_m)
     return write_png(path, mosaic_display(mosaic, read_targets(group)))

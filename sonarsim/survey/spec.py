@@ -27,10 +27,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sonarsim.physics.config import SonarConfig
+from sonarsim.physics.config import Materials, SonarConfig
 from sonarsim.core.errors import ConfigError
 from sonarsim.world.geodesy import DEFAULT_ORIGIN_LAT_DEG, DEFAULT_ORIGIN_LON_DEG, GeoFrame, check_origin
-from sonarsim.world.targets import TargetSpec
+from sonarsim.world.targets import CLASS_NAMES, CLASS_SHAPES, TargetSpec, sample_target
 from sonarsim.world.terrain import TerrainSpec, terrain_to_dict
 
 SOUND_SPEED_MPS = 1500.0
@@ -429,9 +429,6 @@ def draw_survey_targets(rng: np.random.Generator, count: int, region_m, *, margi
     """``count`` random targets, uniform over the region (``margin_m`` inside its edges): class
     uniform over the five, size and pose as the OID data draw them (``targets.sample_target``), mu
     the class material's nominal strength."""
-    from sonarsim.physics.config import Materials
-    from sonarsim.world.targets import CLASS_NAMES, CLASS_SHAPES, sample_target
-
     materials = materials or Materials()
     x0, y0, x1, y1 = region_m
     margin_x_m, margin_y_m = min(margin_m, (x1 - x0) / 4), min(margin_m, (y1 - y0) / 4)  # a small region: its middle

@@ -40,10 +40,11 @@ from pathlib import Path
 import numpy as np
 
 from sonarsim import __version__
-from sonarsim.core.atomic import check_name_lengths, written_together
+from sonarsim.core.atomic import atomic_write_bytes, check_name_lengths, written_together
 from sonarsim.dataset.zarr_v3 import open_v3_group
 from sonarsim.core.errors import ConfigError, DatasetError, OutputError
 from sonarsim.core.storable import unstorable_value
+from sonarsim.oid.palette import to_display
 from sonarsim.survey.spec import SurveySpec, SwathConfig, line_navigation, spec_to_dict
 from sonarsim.survey.schema import (
     FORMAT, FORMAT_VERSION, GEO_FIELDS, GRID_MAPPING, NAV_FIELDS, PING_DIM, RANGE_DIM, SIDES, image_attrs,
@@ -346,8 +347,6 @@ def waterfall_display(line: StoredLine, *, max_rows: int = 2000, max_cols: int =
     """uint8 [rows, cols] gray image of a line's waterfall: port on the left (far range at the left
     edge), starboard on the right, first ping at the bottom; block-averaged to at most
     ``max_rows`` x ``max_cols`` pixels."""
-    from sonarsim.oid.palette import to_display
-
     full = np.concatenate([line.port[:, ::-1], line.starboard], axis=1)
     rows, cols = full.shape
     fr, fc = max(1, -(-rows // max_rows)), max(1, -(-cols // max_cols))
@@ -357,8 +356,6 @@ def waterfall_display(line: StoredLine, *, max_rows: int = 2000, max_cols: int =
 def write_png(path: str | os.PathLike, image: np.ndarray) -> Path:
     """An 8-bit image (gray [rows, cols] or RGB [rows, cols, 3]) as PNG, atomically."""
     import cv2
-
-    from sonarsim.core.atomic import atomic_write_bytes
 
     data = image[..., ::-1] if image.ndim == 3 else image
     ok, encoded = cv2.imencode(".png", np.ascontiguousarray(data), [cv2.IMWRITE_PNG_COMPRESSION, 9])

@@ -13,7 +13,7 @@ import numpy as np
 from sonarsim.physics.config import Materials, SonarConfig
 from sonarsim.core.errors import ConfigError
 from sonarsim.physics.materials import CLASS_MATERIALS, MATERIALS
-from sonarsim.world.poses import sample_target_with_pose
+from sonarsim.world.poses import posed_height_m, sample_target_with_pose
 from sonarsim.world.targets import (
     BURIAL_FRACTION_RANGE, CLASS_SHAPES, POSE_MODELS, TargetSpec, spread_range, target_to_dict,
 )
@@ -404,8 +404,6 @@ def with_explicit(spec: SceneSpec, ranges: SceneRanges, *, pitch_rad=None, roll_
         pitch_rad, roll_rad: pose [rad]; burial_m: burial [m]; material: a name of ``materials.MATERIALS``
             (the physical material model only). None: keep the drawn value.
     """
-    from sonarsim.world.poses import posed_height_m
-
     target = spec.target
     if pitch_rad is not None or roll_rad is not None:
         drawn_height = posed_height_m(target.class_name, target.dims_m, target.roll_rad, target.tilt_rad, target.shape_seed)

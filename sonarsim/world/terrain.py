@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from sonarsim.physics import _kernels
+from sonarsim.physics import _kernels, _kernels_physical
 from sonarsim.core.errors import ConfigError
 
 TERRAIN_KINDS = ("perlin", "flat")
@@ -245,8 +245,6 @@ def _heightmap_points(specs, grid_size: int, spacing_m: float, device) -> wp.arr
 
 def _seabed_points(specs, seeds, amplitude, wavelength, persistence, octaves, grid_size, spacing_m, points, device):
     """Heights of seabeds with ripples or stones (``_kernels_physical.terrain_heights_seabed``)."""
-    from sonarsim.physics import _kernels_physical
-
     flat = [s.kind == "flat" for s in specs]
     ripple = np.array([(0.0 if f else s.ripple_height_m, s.ripple_wavelength_m, s.ripple_direction_rad, s.ripple_defects)
                        for s, f in zip(specs, flat)], dtype=np.float32)
