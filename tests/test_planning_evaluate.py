@@ -198,7 +198,7 @@ def test_more_workers_than_the_cluster_holds_is_refused(tiny_assets, tmp_path, c
                      str(tmp_path / "sized"), "--no-progress", "--no-plots", "--ray", "auto"]) == 0
     finally:
         ray.shutdown()
-    assert "--workers 2" in line and "hold 1 workers" in line
+    assert "--workers 2" in line and "hold 1 of them" in line
     assert json.loads((tmp_path / "sized" / "evaluation.json").read_text())["workers"] == 1
 
 

@@ -168,12 +168,12 @@ def test_identity_of_a_store_from_before_the_ranges(tmp_path):
     check_identity(tmp_path, attrs, DatasetConfig(target_count=4, scene=SceneRanges()))
     with pytest.raises(DatasetError, match="scene.size_spread 1, not 1.5.*add difficulty easy") as knob:
         check_identity(tmp_path, attrs, DatasetConfig(target_count=4, scene=SceneRanges(size_spread=1.5)))
-    assert knob.value.fields == ("scene.size_spread", "difficulty") and "--" not in str(knob.value).replace("--out", "")
+    assert knob.value.fields == ("scene.size_spread", "difficulty", "out_path") and "--" not in str(knob.value)
     # two whole presets: the refusal names the presets, not the first knob in which they differ
     with pytest.raises(DatasetError, match="made with difficulty easy, not difficulty physical; "
                                            "add difficulty easy to finish it") as refused:
         check_identity(tmp_path, attrs, DatasetConfig(target_count=4))
-    assert "size_spread" not in str(refused.value) and refused.value.fields == ("difficulty",)
+    assert "size_spread" not in str(refused.value) and refused.value.fields == ("difficulty", "out_path")
 
 
 def test_command_line_presets_and_knobs():
