@@ -193,7 +193,12 @@ def _cycles(package: str | None = None, type_checking: bool = False) -> list[lis
     """Strongly connected components of more than one module (Tarjan), each sorted: of all our
     modules, or of ``package``'s alone; with ``type_checking``, type-only imports count too."""
     names = [name for name in _modules() if package is None or name.split(".")[0] == package]
-    graph = {name: sorted(t for t in _imports(name, type_checking)[0] if t in names) for name in names}
+    return _strong_components({name: sorted(t for t in _imports(name, type_checking)[0] if t in names)
+                               for name in names})
+
+
+def _strong_components(graph: dict[str, list[str]]) -> list[list[str]]:
+    """Strongly connected components of more than one node of ``graph`` (Tarjan), each sorted."""
     index, low, stack, on_stack, found = {}, {}, [], set(), []
 
     def visit(node: str) -> None:
@@ -574,31 +579,7 @@ def test_no_import_cycle_in_sonarsim_or_planning_counting_every_import():
     deferred and type-only ones included."""
     names = [n for n in _modules() if n.split(".")[0] in SIM_PACKAGES]
     graph = {n: sorted(t for t in _imports_every_kind(n) if t.split(".")[0] in SIM_PACKAGES) for n in names}
-    index, low, stack, on_stack, found = {}, {}, [], set(), []
-
-    def visit(node: str) -> None:
-        index[node] = low[node] = len(index)
-        stack.append(node)
-        on_stack.add(node)
-        for succ in graph[node]:
-            if succ not in index:
-                visit(succ)
-                low[node] = min(low[node], low[succ])
-            elif succ in on_stack:
-                low[node] = min(low[node], index[succ])
-        if low[node] == index[node]:
-            component = []
-            while (member := stack.pop()) != node:
-                on_stack.discard(member)
-                component.append(member)
-            on_stack.discard(node)
-            if component:
-                found.append(sorted([node, *component]))
-
-    for name in sorted(graph):
-        if name not in index:
-            visit(name)
-    assert found == []
+    assert _strong_components(graph) == []
 
 
 @pytest.mark.parametrize("package", API_PACKAGES)
