@@ -27,6 +27,7 @@ DEVICE=${DEVICE:-cuda}
 SEEDS=${SEEDS:-0 1 2}
 MODELS=${MODELS:-gmvatr-avg gmvatr view-gcn sv imvp}
 POLICY_MODELS=${POLICY_MODELS:-gmvatr-avg gmvatr view-gcn}   # classifiers that get their own V-QF
+BASELINE_SEEDS=${BASELINE_SEEDS:-$SEEDS}   # the seeds that train the classifiers outside POLICY_MODELS
 TEST_FEATURE_MODELS=${TEST_FEATURE_MODELS:-}   # more classifiers whose test table keeps its features (survey rows)
 STAGES=${STAGES:-dataset classifiers evaluate features policies compare survey summary}
 DATASET_ARGS=${DATASET_ARGS:-}          # extra `sonarsim dataset` flags (default: the default physics)
@@ -82,6 +83,14 @@ finish_stage() {
 rm -rf "$RUN/failed"
 for seed in $SEEDS; do mkdir -p "$RUN/seed$seed/classifiers" "$RUN/seed$seed/features" "$RUN/seed$seed/policies"; done
 has_stage() { [[ " $STAGES " == *" $1 "* ]]; }
+# seed_models SEED: the classifiers of MODELS that SEED trains (POLICY_MODELS always, the others on BASELINE_SEEDS)
+seed_models() {
+  local model models=""
+  for model in $MODELS; do
+    [[ " $POLICY_MODELS " == *" $model "* || " $BASELINE_SEEDS " == *" $1 "* ]] && models+="$model "
+  done
+  echo "$models"
+}
 
 if has_stage dataset; then
   log "dataset: $TARGETS targets x 6 views on $DEVICE (finishes a store begun with the same arguments)"
@@ -92,7 +101,7 @@ fi
 
 if has_stage classifiers; then
   log "classifiers: [$MODELS] x seeds [$SEEDS] on $TRAIN_SPLIT, <= $MAX_EPOCHS epochs, patience $PATIENCE"
-  for seed in $SEEDS; do for model in $MODELS; do
+  for seed in $SEEDS; do for model in $(seed_models "$seed"); do
     out=$RUN/seed$seed/classifiers/$model.pt
     [ -f "${out%.pt}.json" ] && continue
     limited "$CLASSIFIER_JOBS" timed "train-$model-s$seed" "$RUN/seed$seed/$model.train.log" \
@@ -107,12 +116,12 @@ if has_stage evaluate; then
   log "evaluation of every classifier on the test split"
   for seed in $SEEDS; do
     S=$RUN/seed$seed
-    for model in $MODELS; do
+    for model in $(seed_models "$seed"); do
       [ -f "$S/$model.test.json" ] || limited 8 timed "eval-$model-s$seed" "$S/$model.test.log" \
         python -m learn evaluate --checkpoint "$S/classifiers/$model.pt" --data "$DATA" --split test \
           --device "$DEVICE" --no-progress --json "$S/$model.test.json"
     done
-    if [[ " $MODELS " == *" sv "* ]] && [ ! -f "$S/sv-or.test.json" ]; then
+    if [[ " $(seed_models "$seed") " == *" sv "* ]] && [ ! -f "$S/sv-or.test.json" ]; then
       limited 8 timed "eval-sv-or-s$seed" "$S/sv-or.test.log" python -m learn evaluate \
         --checkpoint "$S/classifiers/sv.pt" --data "$DATA" --split test --fusion or --device "$DEVICE" \
         --no-progress --json "$S/sv-or.test.json"
@@ -131,7 +140,7 @@ export_table() {
 if has_stage features; then
   log "feature tables: test for every classifier; train-policy and val for [$POLICY_MODELS]"
   for seed in $SEEDS; do
-    for model in $MODELS; do
+    for model in $(seed_models "$seed"); do
       [[ " $FEATURE_SPLITS " == *" test "* ]] || continue
       extra=""; [[ " $POLICY_MODELS ${TEST_FEATURE_MODELS:-} " == *" $model "* ]] || extra="--no-features"
       [ -f "$RUN/seed$seed/features/$model.test-features.npz" ] || limited 8 export_table "$seed" "$model" test "$extra"

@@ -33,20 +33,20 @@ export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1} PYTHONUNBUFFERED=1
 # every training is capped by a time limit that keeps its best model so far.
 case "$BUDGET" in
   full)
-    TARGETS=8000 POLICY_TARGETS=50000 SEEDS="0 1 2"
+    TARGETS=8000 POLICY_TARGETS=50000 SEEDS="0 1 2" BASELINE_SEEDS="0"
     RESTING_MODELS="gmvatr-avg gmvatr view-gcn sv imvp" AUTHORS_MODELS="gmvatr-avg"
     POLICY_MODELS="gmvatr-avg"
     RESTING_VARIANTS="double-n3-posterior:--double --n-step 3 --class-probs"
     AUTHORS_VARIANTS="double-n3-posterior:--double --n-step 3 --class-probs"
     DATASET_ARGS="--difficulty physical"
-    MAX_EPOCHS=60 PATIENCE=10 MIN_DELTA=0.002 MIN_EPOCHS=5 CLASSIFIER_TIME_LIMIT=150
+    MAX_EPOCHS=40 PATIENCE=8 MIN_DELTA=0.002 MIN_EPOCHS=5 CLASSIFIER_TIME_LIMIT=330
     TRAIN_ARGS="--encoder-blocks 1,1,1,1 --input-transform db"
     GRADIENT_STEPS=40000 VQF_TIME_LIMIT=120
     VQF_ARGS="--envs 1024 --updates-per-iteration 32 --exploration-steps 240000 --plateau-patience 0"
     DIAG_DRAWS=4 DIAG_VIEW_COUNT=1.27 DIAG_MAX_TARGETS=0 RESAMPLES=10000 SURVEY_SEEDS=3 SURVEYS=100 SURVEY_ARGS=""
     PREREGISTRATION=${PREREGISTRATION:-results/preregistration.json} ;;
   tiny)
-    TARGETS=30 POLICY_TARGETS=24 SEEDS="0"
+    TARGETS=30 POLICY_TARGETS=24 SEEDS="${TINY_SEEDS:-0}" BASELINE_SEEDS="0"
     RESTING_MODELS="gmvatr-avg gmvatr" AUTHORS_MODELS="gmvatr-avg"
     POLICY_MODELS="gmvatr-avg"
     RESTING_VARIANTS="dqn:" AUTHORS_VARIANTS="dqn:"
@@ -61,6 +61,8 @@ case "$BUDGET" in
   *) echo "error: BUDGET must be full or tiny (got '$BUDGET')" >&2; exit 2 ;;
 esac
 arm_models() { [ "$1" = authors ] && echo "$AUTHORS_MODELS" || echo "$RESTING_MODELS"; }
+# model_seeds MODEL: the training seeds of a classifier (SEEDS for the policy's, BASELINE_SEEDS for the others)
+model_seeds() { [[ " $POLICY_MODELS " == *" $1 "* ]] && echo "$SEEDS" || echo "$BASELINE_SEEDS"; }
 arm_variants() { [ "$1" = authors ] && echo "$AUTHORS_VARIANTS" || echo "$RESTING_VARIANTS"; }
 arm_dataset_args() { [ "$1" = authors ] && echo "$DATASET_ARGS --pose-model authors" || echo "$DATASET_ARGS"; }
 
@@ -83,7 +85,10 @@ import json, sys
 from sonarsim.core.atomic import atomic_write_json
 arm = lambda models, variants, extra: {
     "store": {"targets": $TARGETS, "views": 6, "seed": 0, "dataset_args": extra},
-    "classifiers": {"models": models.split(), "seeds": "$SEEDS".split(), "train_split": "train",
+    "classifiers": {"models": models.split(), "seeds": "$SEEDS".split(), "baseline_seeds": "$BASELINE_SEEDS".split(),
+                    "baselines": "the models outside the policy's train on baseline_seeds only",
+                    "schedule": "cosine, its epoch budget cut after epoch 2 to what time_limit_s holds",
+                    "train_split": "train",
                     "max_epochs": $MAX_EPOCHS, "patience_epochs": $PATIENCE, "min_delta": $MIN_DELTA,
                     "min_epochs": $MIN_EPOCHS, "time_limit_s": $CLASSIFIER_TIME_LIMIT, "train_args": "$TRAIN_ARGS",
                     "model_selection": "val balanced accuracy (early stopping)"},
@@ -131,7 +136,7 @@ stage() {
 # pipe ARM STAGES [VAR=VALUE ...]: scripts/pipeline.sh's stages on the arm's folder with its settings.
 pipe() {
   local arm=$1 stages=$2; shift 2
-  env RUN="$OUT/$arm" DATA="$OUT/$arm/store" TARGETS="$TARGETS" DEVICE="$DEVICE" SEEDS="$SEEDS" \
+  env RUN="$OUT/$arm" DATA="$OUT/$arm/store" TARGETS="$TARGETS" DEVICE="$DEVICE" SEEDS="$SEEDS" BASELINE_SEEDS="$BASELINE_SEEDS" \
     MODELS="$(arm_models "$arm")" POLICY_MODELS="$POLICY_MODELS" TEST_FEATURE_MODELS="$(arm_models "$arm")" \
     DATASET_ARGS="$(arm_dataset_args "$arm")" \
     MAX_EPOCHS="$MAX_EPOCHS" PATIENCE="$PATIENCE" MIN_DELTA="$MIN_DELTA" MIN_EPOCHS="$MIN_EPOCHS" \
@@ -151,10 +156,11 @@ stage_store() { for arm in $ARMS; do pipe "$arm" dataset; done; }
 # device busy) where train-group exists, else pipeline.sh's per-process `learn train` loop (same
 # outputs: seedS/classifiers/MODEL.pt and its sidecar).
 train_classifiers() {
-  local arm=$1 model pids=() status=0
+  local arm=$1 model seeds pids=() status=0
   if python -m learn train-group --help > /dev/null 2>&1; then
     for model in $(arm_models "$arm"); do
-      python -m learn train-group --models "$model" --seeds "${SEEDS// /,}" --data "$OUT/$arm/store" \
+      seeds=$(model_seeds "$model")
+      python -m learn train-group --models "$model" --seeds "${seeds// /,}" --data "$OUT/$arm/store" \
         --out-dir "$OUT/$arm" --train-split train --epochs "$MAX_EPOCHS" --patience "$PATIENCE" --min-delta "$MIN_DELTA" \
         --min-epochs "$MIN_EPOCHS" --resume --device "$DEVICE" --no-progress $TRAIN_ARGS --no-test-eval \
         --time-limit "$CLASSIFIER_TIME_LIMIT" > "$OUT/$arm/train-group-$model.log" 2>&1 & pids+=($!)

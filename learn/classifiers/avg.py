@@ -56,7 +56,8 @@ def graph_positions(batch: torch.Tensor, graph_count: int) -> tuple[torch.Tensor
         ptr: int64 [G], row of each graph's first node.
         positions: int64 [V], each node's position within its graph (0 = first).
     """
-    counts = torch.bincount(batch, minlength=graph_count)
+    # index_add_ rather than bincount: bincount reads max(batch) on the host, a device sync per call
+    counts = torch.zeros(graph_count, dtype=torch.long, device=batch.device).index_add_(0, batch, torch.ones_like(batch))
     ptr = torch.cumsum(counts, 0) - counts
     positions = torch.arange(batch.shape[0], device=batch.device) - ptr[batch]
     return counts, ptr, positions
@@ -79,7 +80,8 @@ def fully_connected_edges(batch: torch.Tensor, graph_count: int) -> tuple[torch.
     nodes = torch.arange(node_count, device=batch.device)
     source = torch.repeat_interleave(nodes, per_node)
     edge_count = source.shape[0]
-    block_start = torch.repeat_interleave(torch.cumsum(per_node, 0) - per_node, per_node)
+    # output_size known: this repeat needs no second device sync (the first one sized the edges)
+    block_start = torch.repeat_interleave(torch.cumsum(per_node, 0) - per_node, per_node, output_size=edge_count)
     target = ptr[batch[source]] + (torch.arange(edge_count, device=batch.device) - block_start)
     return torch.stack([source, target]), positions
 

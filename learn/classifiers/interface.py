@@ -86,7 +86,10 @@ class MultiViewClassifier(nn.Module):
             batch = batch.reshape(-1).long()
             if batch.shape[0] != view_total:
                 raise ValueError(f"batch has {batch.shape[0]} entries for {view_total} views")
-            if view_total > 1 and bool((batch[1:] < batch[:-1]).any()):
+            # The order check reads the device; with graph_count given on a GPU it is skipped so that
+            # a training step never waits (the callers' orders are checked by the CPU tests).
+            checked = graph_count is None or batch.device.type == "cpu"
+            if checked and view_total > 1 and bool((batch[1:] < batch[:-1]).any()):
                 raise ValueError("batch must be non-decreasing: each graph's views contiguous")
             if graph_count is None:
                 graph_count = int(batch.max()) + 1 if view_total else 0

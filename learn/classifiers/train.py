@@ -120,6 +120,20 @@ def balanced_class_weights(labels: np.ndarray, class_count: int) -> torch.Tensor
     return torch.tensor(weights, dtype=torch.float32)
 
 
+class CosineDecay:
+    """Learning-rate factor 0.5 (1 + cos(pi min(step, total) / total)) of optimiser step ``step``.
+
+    An object rather than a lambda so that the scheduler's state (a resume file) keeps
+    ``total_steps``, which :meth:`RunProgress.end_epoch` may cut to fit a time limit.
+    """
+
+    def __init__(self, total_steps: int) -> None:
+        self.total_steps = int(total_steps)
+
+    def __call__(self, step: int) -> float:
+        return 0.5 * (1.0 + math.cos(math.pi * min(step, self.total_steps) / self.total_steps))
+
+
 def _to_device(stack: ViewStack, device: torch.device) -> ViewStack:
     non_blocking = device.type == "cuda"
     return ViewStack(*(t.to(device, non_blocking=non_blocking) for t in stack))
@@ -195,7 +209,7 @@ def _write_log(rows: list[dict[str, Any]], path: Path) -> None:
     atomic_write_text(path, text.getvalue())
 
 
-_RESUMED = ("rows", "best_epoch", "best_state", "stopper")
+_RESUMED = ("rows", "best_epoch", "best_state", "stopper", "epoch_budget")
 """What the training loop keeps in a resume file beside the modules' states."""
 
 
@@ -317,10 +331,8 @@ def prepare_run(cfg: TrainConfig, splits: SharedSplits | None = None) -> RunSetu
     augment = SonarRandAugment(cfg.augment)
     optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     steps_per_epoch = math.ceil(len(train_set) / cfg.batch_size)
-    total_steps = cfg.epochs * steps_per_epoch
     scheduler = torch.optim.lr_scheduler.LambdaLR(
-        optimizer, (lambda step: 0.5 * (1.0 + math.cos(math.pi * min(step, total_steps) / total_steps)))
-        if cfg.cosine_schedule else (lambda step: 1.0))
+        optimizer, CosineDecay(cfg.epochs * steps_per_epoch) if cfg.cosine_schedule else (lambda step: 1.0))
     # a gradient scaler for fp16 only: bf16 has float32's exponent range
     scaler = torch.amp.GradScaler(device.type, enabled=use_amp and _autocast_dtype(cfg) == torch.float16)
     class_weight = balanced_class_weights(train_set.labels, model_cfg.class_count) if cfg.class_balanced_loss else None
@@ -410,13 +422,37 @@ class RunProgress:
         self.stopper = PlateauStopper(cfg.patience_epochs, cfg.min_delta, cfg.min_epochs)
         self.modules = {"model": model, "optimizer": run.optimizer, "scheduler": run.scheduler, "scaler": run.scaler}
         restored = _restore(cfg, self.out_path, self.modules, run.generator)
+        self.epoch_budget = cfg.epochs
+        """the epochs this run may take: ``cfg.epochs``, or fewer once fitted to the time limit"""
         if restored is not None:
-            self.rows, self.best_epoch, self.best_state, stopper = (restored["extra"][k] for k in _RESUMED)
+            extra = {"epoch_budget": cfg.epochs, **restored["extra"]}
+            self.rows, self.best_epoch, self.best_state, stopper, self.epoch_budget = (extra[k] for k in _RESUMED)
             self.stopper = PlateauStopper.from_state(stopper)
         self.epoch, self.started = (0, time.time()) if restored is None else (restored["epoch"], restored["started"])
         """the last epoch run, and the run's start [s since the epoch], moved back by a resumed run's time"""
         self.epoch_start = time.time()
-        self.done = self.epoch >= cfg.epochs
+        self.done = self.epoch >= self.epoch_budget
+
+    _FIT_AFTER_EPOCHS = 2
+    """epochs timed before the budget is fitted to the time limit (the first includes warm-up)"""
+
+    def _fit_budget(self) -> None:
+        """Cut the epoch budget to what the time limit holds at the rate so far, and the cosine
+        decay to that budget (``cfg.fit_schedule_to_time_limit``); once, after epoch 2."""
+        from tqdm import tqdm
+
+        run, cfg = self.run, self.run.cfg
+        schedule = run.scheduler.lr_lambdas[0]
+        if (self.epoch != self._FIT_AFTER_EPOCHS or cfg.time_limit_s is None or not cfg.fit_schedule_to_time_limit
+                or not isinstance(schedule, CosineDecay)):
+            return
+        seconds_per_epoch = (time.time() - self.started) / self.epoch
+        fitted = max(self.epoch + 1, int(cfg.time_limit_s / seconds_per_epoch))
+        if fitted < self.epoch_budget:
+            self.epoch_budget = fitted
+            schedule.total_steps = fitted * run.steps_per_epoch
+            tqdm.write(f"{cfg.model.kind.value} seed {cfg.seed}: {seconds_per_epoch:.1f} s an epoch, so the time "
+                       f"limit of {cfg.time_limit_s:g} s holds {fitted} epochs: the learning rate now decays over those")
 
     def end_epoch(self, train_loss: float) -> bool:
         """Validate and log the epoch just trained (``self.epoch + 1``); True when the run has ended."""
@@ -436,19 +472,22 @@ class RunProgress:
         tqdm.write(f"{cfg.model.kind.value} seed {cfg.seed} epoch {epoch:3d}: train loss {train_loss:.4f}, "
                    f"val balanced accuracy {val_accuracy:.4f}" + (" (best)" if improved else ""))
         _write_log(self.rows, self.log_path)
-        self.done = epoch >= cfg.epochs
-        if self.stopper.plateaued and epoch < cfg.epochs:
+        self._fit_budget()
+        self.done = epoch >= self.epoch_budget
+        if self.done and epoch < cfg.epochs:
+            self.stop_reason = "time_limit"
+        if self.stopper.plateaued and epoch < self.epoch_budget:
             self.stop_reason, self.done = "plateau", True
             tqdm.write(f"validation plateau: no rise > {cfg.min_delta:g} for {cfg.patience_epochs} epochs "
                        f"after epoch {epoch} (best {self.best_epoch})")
-        elif cfg.time_limit_s is not None and time.time() - self.started > cfg.time_limit_s and epoch < cfg.epochs:
+        elif cfg.time_limit_s is not None and time.time() - self.started > cfg.time_limit_s and not self.done:
             self.stop_reason, self.done = "time_limit", True
             tqdm.write(f"time limit of {cfg.time_limit_s:g} s reached after epoch {epoch} of {cfg.epochs}")
         elif cfg.resume:  # the last epoch's state too: finish() removes it once the checkpoint is written
             save_training_state(resume_path(self.out_path), config=config_to_dict(cfg), epoch=epoch,
                                 generator=run.generator, elapsed_s=time.time() - self.started, modules=self.modules,
                                 extra=dict(zip(_RESUMED, (self.rows, self.best_epoch, self.best_state,
-                                                          self.stopper.state()))))
+                                                          self.stopper.state(), self.epoch_budget))))
         self.epoch_start = time.time()
         return self.done
 
@@ -456,7 +495,7 @@ class RunProgress:
         """Load the best weights and write the checkpoint, sidecar and curve (:func:`_finish`)."""
         self.run.model.load_state_dict(self.best_state)
         history = {"epochs_run": len(self.rows), "best_epoch": self.best_epoch, "stop_reason": self.stop_reason,
-                   "started": self.started}
+                   "epoch_budget": self.epoch_budget, "started": self.started}
         return _finish(self.run, self.rows, history, self.out_path)
 
 
@@ -531,6 +570,7 @@ def _final_provenance(run: RunSetup, history: dict[str, Any], out_path: Path, cu
         "mixed_precision": run.use_amp,
         "epochs": cfg.epochs,
         "epochs_run": history["epochs_run"],
+        "epoch_budget": history["epoch_budget"],
         "best_epoch": history["best_epoch"],
         "stop_reason": history["stop_reason"],
         "early_stopping": {"patience_epochs": cfg.patience_epochs, "min_delta": cfg.min_delta,

@@ -298,6 +298,10 @@ class TrainConfig:
     time_limit_s: float | None = None
     """stop after the first epoch that ends past this wall time [s], keeping the best epoch so far
     (None: run every epoch); the sidecar records how many epochs ran"""
+    fit_schedule_to_time_limit: bool = True
+    """with ``time_limit_s`` and the cosine schedule: after epoch 2, cut the epoch budget to the
+    epochs the time limit holds at the rate so far, and decay the learning rate over that budget,
+    so that a run ended by its time limit has annealed instead of stopping at a high rate"""
     progress: bool = True
     """show a tqdm progress bar"""
     patience_epochs: int | None = None

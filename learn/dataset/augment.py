@@ -193,7 +193,8 @@ class SonarRandAugment(nn.Module):
         # Every operation is computed for the whole batch and masked, even where no image drew it: a
         # test of whether any did would make the host wait for the device at every step.
         looks = torch.full_like(x, 4.0 / magnitude**2)
-        speckle = torch.distributions.Gamma(looks, looks).sample()  # mean 1, variance 1/L
+        # validate_args off: checking looks > 0 would make the host wait for the device at every step
+        speckle = torch.distributions.Gamma(looks, looks, validate_args=False).sample()  # mean 1, variance 1/L
         x = x * torch.where(chosen("speckle") > 0, speckle, torch.ones_like(x))
         level = mean  # noise_reference 'mean': as configs written before the field were trained
         if cfg.noise_reference == "median":  # the seabed's level: glints do not raise the noise
