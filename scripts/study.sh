@@ -151,20 +151,20 @@ stage_preregister() {
   else python -m learn preregister --settings "$OUT/settings.json" --out "$PREREGISTRATION" | tee -a "$OUT/study.log"; fi
 }
 stage_store() { for arm in $ARMS; do pipe "$arm" dataset; done; }
-# The classifiers of one arm: one `learn train-group` process per model (its seeds in turn in that
-# process; the models' processes side by side, so the host's launches of several processes keep the
-# device busy) where train-group exists, else pipeline.sh's per-process `learn train` loop (same
-# outputs: seedS/classifiers/MODEL.pt and its sidecar).
+# The classifiers of one arm: one `learn train-group` process per (model, seed), all side by side, so
+# that every run gets an even share of the device (a group's runs take their steps in turn, so a
+# run in a group of three would get a third of the epochs of a run alone within the same time
+# limit) where train-group exists, else pipeline.sh's per-process `learn train` loop (same outputs:
+# seedS/classifiers/MODEL.pt and its sidecar).
 train_classifiers() {
-  local arm=$1 model seeds pids=() status=0
+  local arm=$1 model seed pids=() status=0
   if python -m learn train-group --help > /dev/null 2>&1; then
-    for model in $(arm_models "$arm"); do
-      seeds=$(model_seeds "$model")
-      python -m learn train-group --models "$model" --seeds "${seeds// /,}" --data "$OUT/$arm/store" \
+    for model in $(arm_models "$arm"); do for seed in $(model_seeds "$model"); do
+      python -m learn train-group --models "$model" --seeds "$seed" --data "$OUT/$arm/store" \
         --out-dir "$OUT/$arm" --train-split train --epochs "$MAX_EPOCHS" --patience "$PATIENCE" --min-delta "$MIN_DELTA" \
         --min-epochs "$MIN_EPOCHS" --resume --device "$DEVICE" --no-progress $TRAIN_ARGS --no-test-eval \
-        --time-limit "$CLASSIFIER_TIME_LIMIT" > "$OUT/$arm/train-group-$model.log" 2>&1 & pids+=($!)
-    done
+        --time-limit "$CLASSIFIER_TIME_LIMIT" > "$OUT/$arm/train-group-$model-s$seed.log" 2>&1 & pids+=($!)
+    done; done
     for pid in "${pids[@]}"; do wait "$pid" || status=1; done
     return $status
   else
