@@ -329,3 +329,41 @@ def test_diagnose_renders_in_batches_on_cuda(tmp_path):
     result = json.loads(out.read_text())
     assert result["draw0_matches_store"]["identical"] == 6 and result["draw_count"] == 3
     assert "cuda" in result["provenance"]["device"] and len(list((tmp_path / "diagnostic.parts").iterdir())) == 3
+
+
+def test_diagnose_accepts_a_few_pixels_of_one_target_changed_and_counts_them(small_store, tmp_path, monkeypatch):
+    """A draw 0 that differs from the store in a few pixels of one target (what the CUDA BVH's choice
+    between triangles sharing an edge does when a launch holds other targets) is accepted, and the
+    check counts it; the same change to half of a target's pixels is refused."""
+    import sonarsim.dataset.redraw as redraw
+    from learn.cli.main import main
+
+    ckpt = tmp_path / "m.pt"
+    assert main(["train", "--model", "gmvatr-avg", "--data", str(small_store), "--out", str(ckpt), "--epochs", "1",
+                 "--batch-size", "4", "--encoder-widths", "4,8,8,8", "--encoder-blocks", "1,1,1,1", "--device", "cpu",
+                 "--no-progress"]) == 0
+    original = redraw.render_redraws
+
+    def changed(pixels):
+        def render(*args, **kwargs):
+            for index, images in enumerate(original(*args, **kwargs)):
+                images = images.copy()
+                if index == 0:
+                    images[0, 0, 0].reshape(-1)[:pixels] += 1e-3  # target 0, draw 0, view 0
+                yield images
+        return render
+
+    args = ["diagnose", "--checkpoint", str(ckpt), "--data", str(small_store), "--split", "all", "--max-targets", "40",
+            "--draws", "2", "--view-count", "1.3", "--resamples", "100", "--device", "cpu", "--no-progress"]
+    monkeypatch.setattr(redraw, "render_redraws", changed(3))
+    out = tmp_path / "few.json"
+    assert main([*args, "--out", str(out), "--work", str(tmp_path / "few.parts")]) == 0
+    check = json.loads(out.read_text())["draw0_matches_store"]
+    from learn.dataset.store import open_store
+
+    pixels = int(np.prod(open_store(small_store)["images"].shape[2:]))
+    assert check["differing"] == 1 and check["identical"] == check["targets_checked"] - 1
+    assert check["max_pixel_share"] == pytest.approx(3 / (6 * pixels))
+    monkeypatch.setattr(redraw, "render_redraws", changed(3 * pixels))  # half of target 0's six views
+    assert main([*args, "--out", str(tmp_path / "half.json"), "--work", str(tmp_path / "half.parts")]) == 2
+    assert not (tmp_path / "half.json").exists()

@@ -72,11 +72,38 @@ def _identity(sha256: str, config, draws: int, batch: np.ndarray) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
+def _refuse_redraw(group, store_path, target: int | None, what: str) -> None:
+    made = str(group.attrs.get("commit", "unknown"))[:12]
+    where = f"target {target} of {store_path}" if target is not None else f"{store_path}"
+    raise DatasetError(f"{where} renders differently now than when it was stored ({what}; the simulator changed "
+                       f"since commit {made}): the classifier would be diagnosed on another world; run at the "
+                       "store's commit")
+
+
+def _comparable_run(group, config, device: torch.device) -> bool:
+    """Whether this device renders with the arithmetic that made the store (its draw 0 must then
+    reproduce the store but for BVH edge choices: ``DRAW0_PIXEL_SHARE``)."""
+    from sonarsim.core.device import run_arithmetic, terrain_query_for
+
+    kind = "cuda" if device.type == "cuda" else "cpu"
+    query = terrain_query_for(config.sonar.physics_version)
+    return _store_arithmetic(group) == {run_arithmetic({"device_kind": kind, "terrain_query": query})}
+
+
 def _store_arithmetic(group) -> set[str]:
     """What made the store's bytes ('cpu', 'cuda heightfield', ...: ``sonarsim.core.device.run_arithmetic``)."""
     from sonarsim.core.device import run_arithmetic
 
     return {run_arithmetic(r) for r in group.attrs.get("runs", []) if r.get("rendered_targets", 1)}
+
+
+DRAW0_PIXEL_SHARE = 0.01
+"""Most a target's draw 0 may differ from its stored views, as a share of its pixels, on the kind of
+device that made the store: on CUDA a launch's targets share one BVH build, so a ray that meets an
+edge two triangles share can take either of them when the launch holds other targets, and a few
+pixels of a few targets change (a changed simulator changes far more)."""
+DRAW0_TARGET_SHARE = 0.05
+"""Most targets whose draw 0 may differ at all, as a share of the targets checked (one always may)."""
 
 
 def _finished(path: Path, identity: str) -> bool:
@@ -93,11 +120,11 @@ def _finished(path: Path, identity: str) -> bool:
 def _render_and_encode(model, config, group, indices, *, draws: int, device: torch.device, work: Path,
                        sha256: str, batch_targets: int | None, progress: bool, store_path) -> tuple[np.ndarray, dict]:
     """float32 [N, K, D, F] features of every draw of every view, and the draw-0 check (refused where
-    the store was made on this kind of device and draw 0 does not reproduce it)."""
+    the store was made on this kind of device and draw 0 does not reproduce it but for BVH edge
+    choices: ``DRAW0_PIXEL_SHARE``, ``DRAW0_TARGET_SHARE``)."""
     from tqdm import tqdm
 
     from sonarsim.dataset.redraw import render_redraws
-    from sonarsim.core.device import run_arithmetic
     from sonarsim.oid.render import SideScanRenderer
 
     from learn.classifiers.export_features import encode_views
@@ -110,38 +137,43 @@ def _render_and_encode(model, config, group, indices, *, draws: int, device: tor
     parts = [work / f"batch-{int(b[0]):06d}-{len(b)}.npz" for b in batches]
     ids = [_identity(sha256, config, draws, b) for b in batches]
     done = [_finished(p, i) for p, i in zip(parts, ids)]
+    comparable = _comparable_run(group, config, device)
     todo = [b for b, ok in zip(batches, done) if not ok]
     if todo:
         warp_device = f"cuda:{device.index or 0}" if kind == "cuda" else "cpu"
         renderer = SideScanRenderer(config.sonar, device=warp_device)
         todo_parts = [(p, i) for p, i, ok in zip(parts, ids, done) if not ok]
         bar = tqdm(total=sum(len(b) for b in todo) * k * draws, desc="render+encode views", unit="view", disable=not progress)
-        comparable = _store_arithmetic(group) == {run_arithmetic({"device_kind": kind,
-                                                                  "terrain_query": renderer.terrain_query})}
         for batch, (path, identity), images in zip(todo, todo_parts, render_redraws(renderer, config, todo, draws)):
             stored = np.stack([np.asarray(group["images"][int(n)]) for n in batch]).astype(np.float32)
-            same = [np.array_equal(images[t, 0], stored[t]) for t in range(len(batch))]
-            if comparable and not all(same):
-                made = str(group.attrs.get("commit", "unknown"))[:12]
-                raise DatasetError(f"target {int(batch[same.index(False)])} of {store_path} renders differently now than "
-                                   f"when it was stored (the simulator changed since commit {made}): the classifier "
-                                   "would be diagnosed on another world; run at the store's commit")
-            same = int(sum(same))
+            pixel_share = [float(np.mean(images[t, 0] != stored[t])) for t in range(len(batch))]
+            if comparable and max(pixel_share) > DRAW0_PIXEL_SHARE:
+                _refuse_redraw(group, store_path, int(batch[int(np.argmax(pixel_share))]),
+                               f"{max(pixel_share):.1%} of its pixels differ")
+            same = sum(share == 0.0 for share in pixel_share)
             features = encode_views(model, images.reshape(-1, *images.shape[-2:]), device)
             features = features.reshape(len(batch), draws, k, -1).transpose(0, 2, 1, 3)  # [B, K, D, F]
-            atomic_write(path, lambda tmp, f=features, s=same, i=identity: np.savez(
-                tmp, features=f, draw0_identical=s, identity=i), suffix=".npz")
+            atomic_write(path, lambda tmp, f=features, s=same, m=max(pixel_share), i=identity: np.savez(
+                tmp, features=f, draw0_identical=s, draw0_max_pixel_share=m, identity=i), suffix=".npz")
             bar.update(images.shape[0] * draws * k)
         bar.close()
-    features, identical = [], 0
+    features, identical, max_share = [], 0, 0.0
     for path in parts:
         with np.load(path, allow_pickle=False) as part:
             features.append(part["features"])
             identical += int(part["draw0_identical"])
-    check = {"targets_checked": int(len(indices)), "identical": identical,
-             "what": "targets whose draw 0 reproduced the store's float images byte for byte; on the kind of device "
-                     "that made the store a difference is refused (a changed simulator), on another kind the last "
-                     "bits may differ"}
+            max_share = max(max_share, float(part["draw0_max_pixel_share"]) if "draw0_max_pixel_share" in part else 0.0)
+    differing = int(len(indices)) - identical
+    if comparable and differing > max(1.0, DRAW0_TARGET_SHARE * len(indices)):
+        _refuse_redraw(group, store_path, None, f"{differing} of {len(indices)} targets differ")
+    check = {"targets_checked": int(len(indices)), "identical": identical, "differing": differing,
+             "max_pixel_share": max_share,
+             "what": "targets whose draw 0 reproduced the store's float images byte for byte, and the largest share "
+                     "of one target's pixels that differed; on the kind of device that made the store, a target "
+                     f"with more than {DRAW0_PIXEL_SHARE:.0%} of its pixels changed or more than "
+                     f"{DRAW0_TARGET_SHARE:.0%} of the targets (and more than one) changed is refused (a changed simulator); fewer "
+                     "changes are the CUDA BVH's choice between triangles that share an edge, which depends on "
+                     "the other targets of a launch; on another kind of device the last bits may differ"}
     return np.concatenate(features), check
 
 
