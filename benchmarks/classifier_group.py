@@ -11,8 +11,8 @@ Trains the same runs (``--models`` x ``--seeds``, 5 x 3 by default, as ``scripts
 - ``group-bf16``, ``group-channels-last``, ``group-bf16-channels-last``: the group with ``--amp``
   and/or ``--channels-last``.
 
-A mode's rate is the runs' optimiser steps (epochs x steps per epoch, from the sidecars) over the
-mode's wall time, process start, store reads, per-epoch validation and the outputs included: what
+A mode's rate is the runs' optimiser steps (epochs x steps per epoch, from the sidecars), and the
+training targets they passed over (comparable across ``--batch-size`` flags), over the mode's wall time, process start, store reads, per-epoch validation and the outputs included: what
 the pipeline waits for. The store (``--data``) is rendered first when it does not exist
 (``--targets`` targets x 6 views, seed 0). Writes ``OUT/classifier_group_<cpu, h100, ...>.json``
 after every mode, with the config, commit, device and date.
@@ -73,8 +73,10 @@ def _run_mode(mode: str, args: argparse.Namespace, work: Path, env: dict) -> dic
     sidecars = [json.loads((out_dir / f"seed{seed}" / "classifiers" / f"{model}.json").read_text())
                 for model, seed in runs]
     steps = sum(_steps(s) for s in sidecars)
+    targets = sum(s["epochs_run"] * s["dataset"]["split_sizes"]["train"] for s in sidecars)
     return {"mode": mode, "runs": len(runs), "steps": steps, "wall_s": round(wall_s, 2),
             "steps_per_s": round(steps / wall_s, 2),
+            "train_targets_per_s": round(targets / wall_s, 1),  # comparable across batch sizes
             "val_accuracy": {f"{s['model_config']['kind']}-s{s['seed']}": s["val_accuracy"] for s in sidecars}}
 
 
