@@ -18,7 +18,8 @@ from sonarsim.core.interrupt import install_if_program as _install_if_program
 _install_if_program(__name__)  # Ctrl-C handled before any heavy import (sonarsim.core.interrupt)
 
 from planning.survey import (
-    detect_contacts, simulate_asr, simulate_sr, simulate_survey, target_generator, validate_layout,
+    SurveyGeometry, detect_contacts, simulate_asr, simulate_sr, simulate_survey, survey_geometry, target_generator,
+    validate_layout,
 )
 from planning.survey_model import Contact, PathPiece, PieceKind, Strategy, SurveyResult, TargetRecord, TimeBreakdown
 from planning.config import PRESETS, LegMetric, LinePlacement, Side, SurveyConfig, describe_presets
@@ -52,7 +53,7 @@ __all__ = [
     "POLICY_NAMES", "make_policy",
     # surveys
     "Strategy", "PieceKind", "PathPiece", "Contact", "TargetRecord", "TimeBreakdown",
-    "SurveyResult", "simulate_survey", "simulate_asr", "simulate_sr", "detect_contacts",
+    "SurveyResult", "simulate_survey", "simulate_asr", "simulate_sr", "detect_contacts", "SurveyGeometry", "survey_geometry",
     "validate_layout", "target_generator",
     # metrics and evaluation
     "accuracy", "recall", "true_positive_false_negative", "total_time_h", "per_target_time_h",

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from tqdm import tqdm
 
-from planning.survey import simulate_survey, validate_layout
+from planning.survey import simulate_survey, survey_geometry, validate_layout
 from planning.survey_model import Strategy, SurveyResult
 from planning.config import SurveyConfig
 from sonarsim.core.errors import ConfigError
@@ -198,9 +198,11 @@ def _fly_strategies(strategies, layout, policy, config, plan, generator, classif
     """Each strategy's survey of one layout, with the policy seeded from the survey's generator, and
     its metrics row: strategy -> (SurveyResult, row)."""
     policy_seed = generator.bit_generator.seed_seq
+    geometry = survey_geometry(layout, config, plan)  # the same contacts and rings for every strategy
     flown = {}
     for strategy in strategies:
-        result = simulate_survey(strategy, layout, policy, config, plan=plan, policy_seed=policy_seed)
+        result = simulate_survey(strategy, layout, policy, config, plan=plan, policy_seed=policy_seed,
+                                 geometry=geometry)
         labels = classifier(result) if classifier is not None else (None, None)
         flown[strategy] = result, survey_metrics(result, config, y_true=labels[0], y_pred=labels[1])
     return flown

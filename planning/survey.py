@@ -31,6 +31,8 @@ once per excursion; SR: down once before the tour, which ends at depth).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from planning.asr import fly_adaptive
@@ -43,7 +45,7 @@ from planning.policies import ViewContext, ViewPolicy
 from planning.sr import fly_traditional
 from planning.survey_model import Contact, PathPiece, PieceKind, Strategy, SurveyResult, TargetRecord, TimeBreakdown
 
-__all__ = ["SurveyFlight", "detect_contacts", "simulate_asr", "simulate_sr", "simulate_survey", "target_generator",
+__all__ = ["SurveyFlight", "SurveyGeometry", "detect_contacts", "survey_geometry", "simulate_asr", "simulate_sr", "simulate_survey", "target_generator",
            "validate_layout"]
 
 
@@ -117,6 +119,7 @@ def simulate_survey(
     *,
     plan: LawnmowerPlan | None = None,
     policy_seed: int | np.random.SeedSequence = 0,
+    geometry: SurveyGeometry | None = None,
 ) -> SurveyResult:
     """Simulates one survey.
 
@@ -128,6 +131,8 @@ def simulate_survey(
         plan: the lawnmower of ``config`` (pass it to reuse it across surveys); planned if None.
         policy_seed: seeds the policy; target i gets its own generator derived from it and i,
             so its slots do not depend on the order in which targets are reacquired.
+        geometry: this layout's :func:`survey_geometry` (pass it to reuse it across the rows and
+            strategies of one survey); computed if None.
 
     Returns:
         Trajectory, per-target captured slots and the time breakdown.
@@ -139,8 +144,12 @@ def simulate_survey(
     strategy = Strategy(strategy)
     targets = validate_layout(targets_xy_m, config)
     plan = plan_lawnmower(config) if plan is None else plan
-    contacts = detect_contacts(plan, targets, config)
-    flight = SurveyFlight(targets, contacts, policy, config, policy_seed)
+    if geometry is None:
+        geometry = survey_geometry(targets, config, plan)
+    elif not np.array_equal(geometry.targets_xy_m, targets):
+        raise LayoutError("geometry was made for another layout than targets_xy_m: pass survey_geometry(targets_xy_m, ...)")
+    flight = SurveyFlight(geometry, policy, config, policy_seed)
+    contacts = list(geometry.contacts)
     fly = fly_adaptive if strategy is Strategy.ASR else fly_traditional
     fly(flight, plan, contacts)
     return flight.result(strategy, contacts)
@@ -173,34 +182,69 @@ def target_generator(
     return np.random.default_rng(child)
 
 
+@dataclass(frozen=True)
+class SurveyGeometry:
+    """What every row and both strategies of one survey share: the layout, its contacts, and each
+    contact's ring of OID legs with its first (closest) leg, fixed by the contact pose, so that SR
+    and ASR fly the same ring legs. It depends on the layout and the survey configuration alone,
+    not on the view policy: build it once per survey (:func:`survey_geometry`)."""
+
+    targets_xy_m: np.ndarray
+    """float64 [N, 2]: the validated target positions [m]."""
+    contacts: tuple[Contact | None, ...]
+    """Per target, its contact (``detect_contacts``) or None."""
+    rings: dict[int, tuple[tuple[OIDLeg, ...], int]]
+    """Contacted target index -> (its ring of OID legs, the ring index of the first leg flown)."""
+    contact_heading_rad: dict[int, float]
+    """Contacted target index -> the vehicle's heading at the contact [rad]."""
+
+
+def survey_geometry(targets_xy_m: np.ndarray, config: SurveyConfig, plan: LawnmowerPlan | None = None) -> SurveyGeometry:
+    """The contacts and rings of a layout (see :class:`SurveyGeometry`).
+
+    Args:
+        targets_xy_m: float [N, 2] target positions [m], inside the region.
+        config: survey parameters.
+        plan: the lawnmower of ``config``; planned if None.
+
+    Raises:
+        LayoutError: a malformed layout or a target outside the region.
+    """
+    targets = validate_layout(targets_xy_m, config)
+    plan = plan_lawnmower(config) if plan is None else plan
+    contacts = tuple(detect_contacts(plan, targets, config))
+    rings: dict[int, tuple[tuple[OIDLeg, ...], int]] = {}
+    headings: dict[int, float] = {}
+    for contact in contacts:
+        if contact is None:
+            continue
+        headings[contact.target_index] = float(contact.pose[2])
+        legs = oid_legs_for(tuple(targets[contact.target_index]), config)
+        first = get_closest_oid_leg(
+            contact.pose,
+            legs,
+            turn_radius_m=config.reacquisition_turn_radius_m,
+            metric=config.closest_leg_metric,
+        )
+        rings[contact.target_index] = (legs, first)
+    return SurveyGeometry(targets, contacts, rings, headings)
+
+
 class SurveyFlight:
     """Flies one survey, recording pieces, per-target slots and dives: the state that both strategies'
     routes (``planning.asr.fly_adaptive``, ``planning.sr.fly_traditional``) move through."""
 
-    def __init__(self, targets, contacts, policy, config, policy_seed):
-        self.targets = targets
+    def __init__(self, geometry: SurveyGeometry, policy, config, policy_seed):
+        self.targets = geometry.targets_xy_m
         self.policy = policy
         self.config = config
         self.policy_seed = policy_seed
         self.pieces: list[PathPiece] = []
         self.dive_count = 0
         self.slots: dict[int, list[int]] = {}
-        # Each contact's ring and first (closest) leg, fixed by the contact pose for both
-        # strategies, so that SR and ASR fly the same ring legs.
-        self.rings: dict[int, tuple[tuple[OIDLeg, ...], int]] = {}
-        self.contact_heading_rad: dict[int, float] = {}
-        for contact in contacts:
-            if contact is None:
-                continue
-            self.contact_heading_rad[contact.target_index] = float(contact.pose[2])
-            legs = oid_legs_for(tuple(targets[contact.target_index]), config)
-            first = get_closest_oid_leg(
-                contact.pose,
-                legs,
-                turn_radius_m=config.reacquisition_turn_radius_m,
-                metric=config.closest_leg_metric,
-            )
-            self.rings[contact.target_index] = (legs, first)
+        # Shared with the survey's other flights, read only.
+        self.rings = geometry.rings
+        self.contact_heading_rad = geometry.contact_heading_rad
 
     # Reacquisition of one target (shared by both strategies)
     def choose_slots(self, index: int) -> list[int]:

@@ -330,3 +330,28 @@ def test_make_policy_names():
     assert make_policy("first-k", 2).name == "first-2"
     assert make_policy("random-k").name == "random-k"
     assert make_policy("single-pass").name == "single-pass"
+
+
+@pytest.mark.parametrize("strategy", [Strategy.SR, Strategy.ASR], ids=["sr", "asr"])
+def test_shared_survey_geometry_gives_the_same_survey(strategy, monkeypatch):
+    """A survey flown with its layout's ``survey_geometry`` made once is the survey flown without it
+    (the same pieces, slots and times), and flying it then picks no closest leg again: the rings are
+    shared, not rebuilt per row and strategy. A geometry of another layout is refused."""
+    import planning.survey as survey_module
+    from planning import simulate_survey, survey_geometry
+
+    plan = plan_lawnmower(PAPER)
+    layout, other = _layouts(PAPER, 2, seed=3)
+    policy = RandomK(3)
+    expected = simulate_survey(strategy, layout, policy, PAPER, plan=plan, policy_seed=7)
+    geometry = survey_geometry(layout, PAPER, plan)
+    assert geometry.rings, "the layout has contacts"
+    calls = []
+    monkeypatch.setattr(survey_module, "get_closest_oid_leg", lambda *a, **k: calls.append(a) or 0)
+    shared = simulate_survey(strategy, layout, policy, PAPER, plan=plan, policy_seed=7, geometry=geometry)
+    assert calls == []
+    assert shared.pieces == expected.pieces
+    assert shared.targets == expected.targets
+    assert shared.breakdown == expected.breakdown
+    with pytest.raises(LayoutError, match="another layout"):
+        simulate_survey(strategy, other, policy, PAPER, plan=plan, policy_seed=7, geometry=geometry)

@@ -58,7 +58,7 @@ from planning.evaluate import lawnmower_summary, random_layout, survey_metrics
 from planning.evaluation._ray import evaluate_on_ray
 from planning.lawnmower import plan_lawnmower
 from planning.metrics import mean_sd, summarize
-from planning.survey import simulate_survey
+from planning.survey import simulate_survey, survey_geometry
 from planning.survey_model import Strategy, SurveyResult
 from planning.evaluation.assets import (
     MANIFEST_GUARDS, AssetError, AssetLayout, check_files_exist, classifier_summary, default_assets_dir,
@@ -348,16 +348,19 @@ class SurveyEvaluator:
                 layout = random_layout(survey_config, generator)
                 drawn.append((layout, bank.draw_targets(generator, survey_config.target_count),
                               generator.bit_generator.seed_seq))
+            # Contacts and rings depend on the layout alone: made once per survey for every row and strategy.
+            geometries = [survey_geometry(layout, survey_config, self.plan) for layout, _, _ in drawn]
             if batch:  # every view the group's rows will fly, rendered step by step across surveys and rows
-
-                render_due_views(bank, drawn, self.policies, survey_config, self.plan)
-            for (seed, survey_index), (layout, targets, policy_seed) in zip(group, drawn):
+                render_due_views(bank, [(geometry, targets, policy_seed) for geometry, (_, targets, policy_seed)
+                                        in zip(geometries, drawn)], self.policies, survey_config)
+            for (seed, survey_index), (layout, targets, policy_seed), geometry in zip(group, drawn, geometries):
                 results: dict[tuple[str, Strategy], SurveyResult] = {}
                 for key in self.policies:
                     policy = make_view_policy(key, bank, targets)
                     for strategy in strategies:
                         results[key, strategy] = simulate_survey(strategy, layout, policy, survey_config,
-                                                                 plan=self.plan, policy_seed=policy_seed)
+                                                                 plan=self.plan, policy_seed=policy_seed,
+                                                                 geometry=geometry)
                 # One batched classifier call per classifier and survey; the rows then hit the cache.
                 for kind in self.classifier_kinds:
                     items = [item for method in methods if method.classifier == kind for strategy in strategies

@@ -52,7 +52,7 @@ from sonarsim.core.errors import ConfigError
 from planning.evaluation.assets import Assets
 from planning.evaluation.classified import Item, SurveyTargets, ViewBank, model_probs
 from planning.policies import make_view_policy
-from planning.survey import SurveyFlight, detect_contacts, validate_layout
+from planning.survey import SurveyFlight, SurveyGeometry
 
 LIVE_STREAM = 0x4C495645
 """Tag ("LIVE") that separates live scenes' seed streams from every other use of a survey's seed."""
@@ -389,8 +389,8 @@ class LiveBank(ViewBank):
         }
 
 
-def render_due_views(bank: LiveBank, surveys: Sequence[tuple[Any, SurveyTargets, Any]], policy_keys: Sequence[str],
-                     survey: SurveyConfig, plan) -> int:
+def render_due_views(bank: LiveBank, surveys: Sequence[tuple[SurveyGeometry, SurveyTargets, Any]],
+                     policy_keys: Sequence[str], survey: SurveyConfig) -> int:
     """Renders every view that the rows of a group of surveys will fly, one launch per decision step.
 
     Each contacted target of each survey and row is a chain of decisions: the row's policy picks
@@ -407,23 +407,21 @@ def render_due_views(bank: LiveBank, surveys: Sequence[tuple[Any, SurveyTargets,
 
     Args:
         bank: the live bank whose surveys these are (``draw_targets`` made their targets).
-        surveys: per survey, (layout float [N, 2] [m], its targets, its policy seed sequence).
+        surveys: per survey, (its layout's ``planning.survey.survey_geometry``, its targets, its
+            policy seed sequence).
         policy_keys: the rows' policies (``planning.evaluation.tables.POLICY_KEYS``).
         survey: the survey configuration.
-        plan: its lawnmower (``planning.lawnmower.plan_lawnmower``).
 
     Returns:
         The decision steps that rendered views.
     """
     view_count = bank.view_count
     chains = []
-    for layout, targets, policy_seed in surveys:
-        positions = validate_layout(layout, survey)
-        contacts = detect_contacts(plan, positions, survey)
+    for geometry, targets, policy_seed in surveys:
         for key in policy_keys:
             if key == "single-pass" and bank.survey_views is not None:
                 continue  # classified from the survey line's own crop, no OID view
-            flight = SurveyFlight(positions, contacts, make_view_policy(key, bank, targets), survey, policy_seed)
+            flight = SurveyFlight(geometry, make_view_policy(key, bank, targets), survey, policy_seed)
             chains.extend((flight, targets.keys[index], index) for index in flight.rings)
     bank.begin_group(list(dict.fromkeys(targets.keys[0][0] for _, targets, _ in surveys)))
     steps = 0
