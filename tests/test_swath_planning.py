@@ -89,6 +89,31 @@ def test_survey_crop_is_centred_on_the_target_with_its_shadow_behind(across_m):
     assert view.rows_per_ping == pytest.approx(120 / (3.0 / config.ping_spacing_m))
 
 
+@pytest.mark.parametrize("window_m", [(10.0, 13.0), (-0.4, 1.2), (48.9, 52.0), (-5.0, 60.0)],
+                         ids=["inside", "past-the-near-edge", "past-the-far-edge", "past-both-edges"])
+def test_crop_from_the_bins_it_reads_equals_the_whole_width_resampled(window_m):
+    """``cut_crop`` resamples along-track only the bins its columns read: the crop is bit for bit
+    the one that interpolating the whole swath width first gives, also where the slant window runs
+    past the swath's first or last bin (the positions clamp there)."""
+    from sonarsim.survey.views import _interp_rows, cut_crop
+
+    rng = np.random.default_rng(5)
+    pings, bins, bin_size_m, n = 90, 400, 0.125, 120
+    side_image = rng.exponential(1.0, (pings, bins)).astype(np.float32)
+    side_labels = rng.integers(0, 4, (pings, bins)).astype(np.uint8)
+    along_m = np.arange(pings) * 0.1
+    crop, labels = cut_crop(side_image, side_labels, along_m, 4.5, window_m, bin_size_m, patch_size_m=3.0, image_size=n)
+
+    rows_m = 4.5 - 1.5 + (np.arange(n) + 0.5) * 3.0 / n  # the whole width, as cut_crop did before
+    ping_pos = (rows_m - along_m[0]) / 0.1
+    bin_pos = (window_m[0] + (np.arange(n) + 0.5) * (window_m[1] - window_m[0]) / n) / bin_size_m - 0.5
+    whole = _interp_rows(_interp_rows(side_image.astype(np.float64), ping_pos).T, bin_pos).T.astype(np.float32)
+    assert crop.tobytes() == whole.tobytes()
+    ping_idx = np.clip(np.rint(ping_pos).astype(int), 0, pings - 1)
+    bin_idx = np.clip(np.rint(bin_pos).astype(int), 0, bins - 1)
+    assert labels.tobytes() == side_labels[np.ix_(ping_idx, bin_idx)].tobytes()
+
+
 def test_single_pass_row_classifies_survey_crops_live_and_replayed(tiny_assets, tmp_path):
     """Live: the Single Pass LM row renders each contact's survey crop. Replayed: with a bank in the
     assets the row reads it (the provenance says which), and the bank's report has every range bin."""

@@ -90,8 +90,15 @@ def cut_crop(side_image: np.ndarray, side_labels: np.ndarray, along_m: np.ndarra
     ping_pos = (rows_m - along_m[0]) / spacing
     u0, u1 = slant_window_m
     bin_pos = (u0 + (np.arange(n) + 0.5) * (u1 - u0) / n) / bin_size_m - 0.5
-    rows = _interp_rows(side_image.astype(np.float64), ping_pos)  # [n, bins]
-    image = _interp_rows(rows.T, bin_pos).T
+    # Only the bins the columns read ([first, last], clamped as _interp_rows clamps) are interpolated
+    # along-track: the same values, without resampling the whole swath width. Shifting the positions
+    # by the integer ``first`` is exact, so the weights are those of the whole width's.
+    bins = side_image.shape[1]
+    clamped = np.clip(bin_pos, 0, bins - 1)
+    first = int(np.floor(clamped.min()))
+    last = min(int(np.floor(clamped.max())) + 1, bins - 1)
+    rows = _interp_rows(side_image[:, first:last + 1].astype(np.float64), ping_pos)  # [n, last - first + 1]
+    image = _interp_rows(rows.T, bin_pos - first).T
     ping_idx = np.clip(np.rint(ping_pos).astype(int), 0, len(along_m) - 1)
     bin_idx = np.clip(np.rint(bin_pos).astype(int), 0, side_labels.shape[1] - 1)
     return image.astype(np.float32), side_labels[np.ix_(ping_idx, bin_idx)]
