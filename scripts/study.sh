@@ -8,6 +8,9 @@
 #
 #   BUDGET=full bash scripts/study.sh runs/study        # one GPU, about 20 min (settings below)
 #   BUDGET=tiny DEVICE=cpu bash scripts/study.sh /tmp/s  # every stage at smoke size on a CPU
+#   CLASSIFIER_ARGS="--batch-size 256 --lr 6e-4" PREREGISTRATION=/tmp/p/prereg.json \
+#     STAGES="preregister store classifiers" bash scripts/study.sh /tmp/p  # a trial of other classifier
+#                                                  # flags (val only; its own registration file)
 #
 # Each stage writes its results under OUT as it ends and leaves OUT/.done/STAGE; a rerun skips the
 # stages done (rerun = resume; pipeline.sh and the CLIs resume inside a stage). OUT/pipeline_<gpu>.json
@@ -40,7 +43,7 @@ case "$BUDGET" in
     AUTHORS_VARIANTS="double-n3-posterior:--double --n-step 3 --class-probs"
     DATASET_ARGS="--difficulty physical"
     MAX_EPOCHS=40 PATIENCE=8 MIN_DELTA=0.002 MIN_EPOCHS=5 CLASSIFIER_TIME_LIMIT=270
-    TRAIN_ARGS="--encoder-blocks 1,1,1,1 --input-transform db"
+    TRAIN_ARGS="--encoder-blocks 1,1,1,1 --input-transform db${CLASSIFIER_ARGS:+ $CLASSIFIER_ARGS}"
     GRADIENT_STEPS=40000 VQF_TIME_LIMIT=120
     VQF_ARGS="--envs 1024 --updates-per-iteration 32 --exploration-steps 240000 --plateau-patience 0"
     DIAG_DRAWS=4 DIAG_VIEW_COUNT=1.27 DIAG_MAX_TARGETS=0 RESAMPLES=10000 SURVEY_SEEDS=1 SURVEYS=100 SURVEY_ARGS=""
@@ -52,7 +55,7 @@ case "$BUDGET" in
     RESTING_VARIANTS="dqn:" AUTHORS_VARIANTS="dqn:"
     DATASET_ARGS="--difficulty physical --rays-per-bin 1 --along-track-rays 1"
     MAX_EPOCHS=1 PATIENCE=10 MIN_DELTA=0.002 MIN_EPOCHS=0 CLASSIFIER_TIME_LIMIT=300
-    TRAIN_ARGS="--encoder-blocks 1,1,1,1 --input-transform db"
+    TRAIN_ARGS="--encoder-blocks 1,1,1,1 --input-transform db${CLASSIFIER_ARGS:+ $CLASSIFIER_ARGS}"
     GRADIENT_STEPS=200 VQF_TIME_LIMIT=300
     VQF_ARGS="--envs 32 --batch-size 64 --learning-starts 256 --eval-every 2048 --exploration-steps 1000"
     DIAG_DRAWS=2 DIAG_VIEW_COUNT=1.27 DIAG_MAX_TARGETS=3 RESAMPLES=200 SURVEY_SEEDS=1 SURVEYS=2
