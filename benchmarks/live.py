@@ -11,7 +11,8 @@ at once) are rendered in one launch (``planning.evaluation.live.render_due_views
 ``OUT/live_<cpu, h100, ...>.json`` atomically with ``wall_s`` (the whole evaluation, loading
 included), ``views_rendered``, ``views_per_s`` (views over ``wall_s``), the seconds spent
 rendering and encoding OID views and rendering and classifying the Single Pass row's survey crops
-(one swath render per contact: ``sonarsim.survey.views``), the launches and decision steps, ``device_name``, ``commit`` and the provenance record.
+(one swath render per contact: ``sonarsim.survey.views``), computing the class probabilities and
+the V-QF and IMVP decisions (``decision_s``, with their counts), the launches and decision steps, ``device_name``, ``commit`` and the provenance record.
 ``--compare-unbatched`` also runs the same evaluation rendering each view when first asked for,
 one survey at a time (``LiveOptions(batch_scenes=None)``), and records its wall time and whether
 the two runs' tables (every strategy, Markdown and CSV) are byte-identical; keep it to a few
@@ -125,6 +126,8 @@ def main(argv: list[str] | None = None) -> int:
         "render_s": live["render_s"],
         "encode_s": live["encode_s"],
         "survey_crops_s": live["survey_crops_s"],
+        "decision_s": live["decision_s"],  # computing class probabilities, V-QF and IMVP actions
+        "decisions": live["decisions"],
         "render_launches": live["render_launches"],
         "decision_steps": live["batching"]["decision_steps"],
         "batch_scenes": args.batch_scenes,

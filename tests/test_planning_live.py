@@ -82,7 +82,7 @@ def test_live_views_are_on_demand_and_reproducible(tiny_assets):
 BATCH_ROWS = ("single-pass", "imvp", "gmvatr-avg+vqf", "gmvatr+rand2", "sv-or+rand", "gmvatr+vqf")
 """Rows of the batching tests: every decision kind (V-QF on two classifiers, IMVP, RAND2 through
 V-QF's counts, RAND1, the single pass's survey crop), no EXH, so views are rendered on demand."""
-VOLATILE_LIVE_KEYS = ("render_launches", "render_s", "encode_s", "survey_crops_s", "batching")
+VOLATILE_LIVE_KEYS = ("render_launches", "render_s", "encode_s", "survey_crops_s", "decision_s", "batching")
 """What a live run records about how it rendered (not what): the only keys the two paths may differ in."""
 
 
@@ -126,6 +126,8 @@ def test_batched_live_tables_match_the_unbatched_run(tiny_assets, tmp_path):
     assert _stable(batched) == _stable(unbatched)
     live, reference = batched["assets"]["live"], unbatched["assets"]["live"]
     assert live["views_rendered"] == reference["views_rendered"] > 6 * 3
+    # the same predictions were computed (counts compared by _stable), and their times kept
+    assert live["decisions"]["class_probs"] > 0 and set(live["decision_s"]) == set(live["decisions"])
     steps = live["batching"]["decision_steps"]
     assert live["render_launches"] == steps <= 7 < reference["render_launches"]
 

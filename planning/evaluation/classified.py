@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import abc
 import math
+import time
 from collections.abc import Hashable, Sequence
 from dataclasses import dataclass
 
@@ -104,6 +105,11 @@ class ViewBank(abc.ABC):
         self._probs: dict[tuple, np.ndarray] = {}
         self._vqf: dict[tuple, int | None] = {}
         self._imvp: dict[tuple, int | None] = {}
+        self.decision_seconds = {"class_probs": 0.0, "vqf": 0.0, "imvp": 0.0}
+        """Wall seconds spent computing (not looking up) each kind of prediction; a live bank's views
+        rendered on first use fall inside them (the batched live loop renders them before)."""
+        self.decision_counts = {"class_probs": 0, "vqf": 0, "imvp": 0}
+        """How many of each were computed (a batch of class probabilities counts its view sets)."""
 
     # -- views (subclasses) ---------------------------------------------------------------------
     @abc.abstractmethod
@@ -138,8 +144,10 @@ class ViewBank(abc.ABC):
         keys = [(kind, key, tuple(ring)) for key, ring in items]
         missing = list(dict.fromkeys(k for k in keys if k not in self._probs))
         if missing:
+            started = time.perf_counter()
             computed = self._compute_probs(kind, [(k[1], k[2]) for k in missing])
             self._probs.update(zip(missing, computed))
+            self._count("class_probs", started, len(missing))
         if not keys:
             return np.zeros((0, self.class_count), np.float32)
         return np.stack([self._probs[k] for k in keys])
@@ -170,8 +178,14 @@ class ViewBank(abc.ABC):
         """V-QF's masked greedy action after ``slots`` (slot 0 first): the next slot, or None (STOP)."""
         cache_key = (kind, key, first_ring, slots)
         if cache_key not in self._vqf:
+            started = time.perf_counter()
             self._vqf[cache_key] = self._vqf_action(kind, key, first_ring, slots)
+            self._count("vqf", started)
         return self._vqf[cache_key]
+
+    def _count(self, kind: str, started: float, count: int = 1) -> None:
+        self.decision_seconds[kind] += time.perf_counter() - started
+        self.decision_counts[kind] += count
 
     @torch.no_grad()
     def _vqf_action(self, kind: str, key: Hashable, first_ring: int, slots: tuple[int, ...]) -> int | None:
@@ -222,6 +236,7 @@ class ViewBank(abc.ABC):
         if cache_key not in self._imvp:
             from learn.classifiers.imvp import STOP_THRESHOLD
 
+            started = time.perf_counter()
             net = self._require_imvp()
             view_count = self.view_count
             ring = [(first_ring + slot) % view_count for slot in slots]
@@ -231,6 +246,7 @@ class ViewBank(abc.ABC):
                 ring_next = net.next_view(observations)
                 action = None if ring_next is None else (ring_next - first_ring) % view_count
             self._imvp[cache_key] = action
+            self._count("imvp", started)
         return self._imvp[cache_key]
 
 

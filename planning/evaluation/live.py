@@ -383,6 +383,8 @@ class LiveBank(ViewBank):
             "render_s": round(self.render_s, 3),
             "encode_s": round(self.encode_s, 3),
             "survey_crops_s": round(getattr(self.survey_views, "render_s", 0.0), 3),
+            "decision_s": {kind: round(seconds, 3) for kind, seconds in self.decision_seconds.items()},
+            "decisions": dict(self.decision_counts),
             "seed_streams": "target i: SeedSequence(survey entropy, spawn_key=(*survey key, LIVE_STREAM, i)); "
                             "view r: spawn_key=(..., LIVE_STREAM, i, r); LIVE_STREAM = 0x4C495645; "
                             "view r's noise level, where drawn: spawn_key=(..., LIVE_STREAM, i, r, 1)",
