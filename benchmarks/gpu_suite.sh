@@ -56,6 +56,10 @@ job throughput 180 "$OUT/throughput_$GPU.json" python benchmarks/throughput.py -
 # The default store (8,000 targets x 6 views), then verify; writes OUT/dataset_<gpu>.json.
 job dataset 240 "$OUT/dataset_$GPU.json" python benchmarks/dataset_job.py --targets "$TARGETS" --views 6 \
   --device "$DEVICE" --out-dir "$OUT" ${DATASET_BATCH:+--batch "$DATASET_BATCH"}
+# The same job at the benchmark's launch size (THROUGHPUT_BATCH views a launch): what the job's
+# smaller default launch costs its renderer (OUT/launch-size/dataset_<gpu>.json).
+job dataset-launch-size 240 "$OUT/launch-size/dataset_$GPU.json" python benchmarks/dataset_job.py --targets "$TARGETS" \
+  --views 6 --device "$DEVICE" --out-dir "$OUT/launch-size" --batch $(( THROUGHPUT_BATCH / 6 ))
 
 # The paper's whole lawnmower survey (writes swath_gpu.json: copied to swath_<gpu>.json).
 SWATH_KIND=$([ "$DEVICE" = cpu ] && echo cpu || echo gpu)
@@ -64,7 +68,7 @@ job swath 150 "$OUT/swath_$GPU.json" bash -c \
 
 # The live closed loop (benchmarks/live.py, where it exists).
 if [ -f benchmarks/live.py ]; then
-  job live 150 "$OUT/live_$GPU.json" python benchmarks/live.py --device "$DEVICE" --out "$OUT"
+  job live 400 "$OUT/live_$GPU.json" python benchmarks/live.py --device "$DEVICE" --out "$OUT"
 else
   log "skip live: benchmarks/live.py does not exist"
 fi
