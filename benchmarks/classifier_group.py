@@ -12,8 +12,9 @@ Trains the same runs (``--models`` x ``--seeds``, 5 x 3 by default, as ``scripts
   and/or ``--channels-last``.
 
 A mode's rate is the runs' optimiser steps (epochs x steps per epoch, from the sidecars), and the
-training targets they passed over (comparable across ``--batch-size`` flags), over the mode's wall time, process start, store reads, per-epoch validation and the outputs included: what
-the pipeline waits for. The store (``--data``) is rendered first when it does not exist
+training targets they passed over (comparable across ``--batch-size`` flags), over the mode's wall
+time, process start, store reads, per-epoch validation and the outputs included: what the pipeline
+waits for. The store (``--data``) is rendered first when it does not exist
 (``--targets`` targets x 6 views, seed 0). Writes ``OUT/classifier_group_<cpu, h100, ...>.json``
 after every mode, with the config, commit, device and date.
 """

@@ -45,8 +45,8 @@ from planning.policies import ViewContext, ViewPolicy
 from planning.sr import fly_traditional
 from planning.survey_model import Contact, PathPiece, PieceKind, Strategy, SurveyResult, TargetRecord, TimeBreakdown
 
-__all__ = ["SurveyFlight", "SurveyGeometry", "detect_contacts", "survey_geometry", "simulate_asr", "simulate_sr", "simulate_survey", "target_generator",
-           "validate_layout"]
+__all__ = ["SurveyFlight", "SurveyGeometry", "detect_contacts", "simulate_asr", "simulate_sr", "simulate_survey",
+           "survey_geometry", "target_generator", "validate_layout"]
 
 
 def validate_layout(targets_xy_m: np.ndarray, config: SurveyConfig) -> np.ndarray:
@@ -142,11 +142,10 @@ def simulate_survey(
         PolicyError: the policy returned an invalid slot.
     """
     strategy = Strategy(strategy)
-    targets = validate_layout(targets_xy_m, config)
     plan = plan_lawnmower(config) if plan is None else plan
     if geometry is None:
-        geometry = survey_geometry(targets, config, plan)
-    elif not np.array_equal(geometry.targets_xy_m, targets):
+        geometry = survey_geometry(targets_xy_m, config, plan)  # validates the layout
+    elif not np.array_equal(geometry.targets_xy_m, validate_layout(targets_xy_m, config)):
         raise LayoutError("geometry was made for another layout than targets_xy_m: pass survey_geometry(targets_xy_m, ...)")
     flight = SurveyFlight(geometry, policy, config, policy_seed)
     contacts = list(geometry.contacts)
