@@ -6,9 +6,9 @@
 # classifier store and policy store. Every step is one of the project's CLIs; scripts/pipeline.sh
 # runs the stages it has (its skip rules), this file sequences them per arm.
 #
-#   BUDGET=full bash scripts/study.sh runs/study        # one GPU, about 20 min (settings below)
+#   BUDGET=full bash scripts/study.sh runs/study        # one GPU, about 30 min (settings below)
 #   BUDGET=tiny DEVICE=cpu bash scripts/study.sh /tmp/s  # every stage at smoke size on a CPU
-#   CLASSIFIER_ARGS="--batch-size 512 --lr 1e-3" PREREGISTRATION=/tmp/p/prereg.json \
+#   CLASSIFIER_ARGS="--batch-size 256 --lr 6e-4" PREREGISTRATION=/tmp/p/prereg.json \
 #     STAGES="preregister store classifiers" bash scripts/study.sh /tmp/p  # a trial of other classifier
 #                                                  # flags (val only; its own registration file)
 #
@@ -31,7 +31,7 @@ ARMS=${ARMS:-resting authors}           # the first is the default arm (summary'
 STAGES=${STAGES:-preregister store classifiers diagnostic policy-features vqf evaluation compare summary tables}
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1} PYTHONUNBUFFERED=1
 
-# Settings; why they fit 25 min on one H100 is in docs/reproduction.md (the budget table). The arms
+# Settings; what each stage takes on one GPU is in docs/reproduction.md (the budget table). The arms
 # run side by side in every stage that trains or renders (classifiers, policy store, V-QF), and
 # every training is capped by a time limit that keeps its best model so far.
 case "$BUDGET" in
@@ -42,8 +42,8 @@ case "$BUDGET" in
     RESTING_VARIANTS="double-n3-posterior:--double --n-step 3 --class-probs"
     AUTHORS_VARIANTS="double-n3-posterior:--double --n-step 3 --class-probs"
     DATASET_ARGS="--difficulty physical"
-    MAX_EPOCHS=80 PATIENCE=8 MIN_DELTA=0.002 MIN_EPOCHS=5 CLASSIFIER_TIME_LIMIT=270
-    TRAIN_ARGS="--encoder-blocks 1,1,1,1 --input-transform db --batch-size 256 --lr 6e-4${CLASSIFIER_ARGS:+ $CLASSIFIER_ARGS}"
+    MAX_EPOCHS=80 PATIENCE=8 MIN_DELTA=0.002 MIN_EPOCHS=5 CLASSIFIER_TIME_LIMIT=1020
+    TRAIN_ARGS="--encoder-blocks 1,1,1,1 --input-transform db${CLASSIFIER_ARGS:+ $CLASSIFIER_ARGS}"
     GRADIENT_STEPS=40000 VQF_TIME_LIMIT=120
     VQF_ARGS="--envs 1024 --updates-per-iteration 32 --exploration-steps 240000 --plateau-patience 0"
     DIAG_DRAWS=4 DIAG_VIEW_COUNT=1.27 DIAG_MAX_TARGETS=0 RESAMPLES=10000 SURVEY_SEEDS=1 SURVEYS=100 SURVEY_ARGS=""
