@@ -90,7 +90,7 @@ arm = lambda models, variants, extra: {
     "store": {"targets": $TARGETS, "views": 6, "seed": 0, "dataset_args": extra},
     "classifiers": {"models": models.split(), "seeds": "$SEEDS".split(), "baseline_seeds": "$BASELINE_SEEDS".split(),
                     "baselines": "the models outside the policy's train on baseline_seeds only",
-                    "schedule": "cosine, its epoch budget cut after epoch 2 to what time_limit_s holds",
+                    "schedule": "cosine; after epoch 2 its epoch budget becomes the epochs run plus what the rest of time_limit_s holds at epoch 2's rate",
                     "train_split": "train",
                     "max_epochs": $MAX_EPOCHS, "patience_epochs": $PATIENCE, "min_delta": $MIN_DELTA,
                     "min_epochs": $MIN_EPOCHS, "time_limit_s": $CLASSIFIER_TIME_LIMIT, "train_args": "$TRAIN_ARGS",

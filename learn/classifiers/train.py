@@ -437,8 +437,10 @@ class RunProgress:
     """epochs timed before the budget is fitted to the time limit (the first includes warm-up)"""
 
     def _fit_budget(self) -> None:
-        """Cut the epoch budget to what the time limit holds at the rate so far, and the cosine
-        decay to that budget (``cfg.fit_schedule_to_time_limit``); once, after epoch 2."""
+        """Cut the epoch budget to the epochs run plus what the rest of the time limit holds at the
+        last epoch's rate, and the cosine decay to that budget (``cfg.fit_schedule_to_time_limit``);
+        once, after epoch 2. The last epoch's rate, not the mean so far: the first epoch carries the
+        warm-up (kernel selection, the first batches' allocations)."""
         from tqdm import tqdm
 
         run, cfg = self.run, self.run.cfg
@@ -446,8 +448,9 @@ class RunProgress:
         if (self.epoch != self._FIT_AFTER_EPOCHS or cfg.time_limit_s is None or not cfg.fit_schedule_to_time_limit
                 or not isinstance(schedule, CosineDecay)):
             return
-        seconds_per_epoch = (time.time() - self.started) / self.epoch
-        fitted = max(self.epoch + 1, int(cfg.time_limit_s / seconds_per_epoch))
+        seconds_per_epoch = max(float(self.rows[-1]["seconds"]), 1e-3)
+        remaining_s = cfg.time_limit_s - (time.time() - self.started)
+        fitted = max(self.epoch + 1, self.epoch + int(remaining_s / seconds_per_epoch))
         if fitted < self.epoch_budget:
             self.epoch_budget = fitted
             schedule.total_steps = fitted * run.steps_per_epoch

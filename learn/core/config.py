@@ -300,7 +300,8 @@ class TrainConfig:
     (None: run every epoch); the sidecar records how many epochs ran"""
     fit_schedule_to_time_limit: bool = True
     """with ``time_limit_s`` and the cosine schedule: after epoch 2, cut the epoch budget to the
-    epochs the time limit holds at the rate so far, and decay the learning rate over that budget,
+    epochs run plus those the rest of the time limit holds at epoch 2's rate (epoch 1 carries the
+    warm-up), and decay the learning rate over that budget,
     so that a run ended by its time limit has annealed instead of stopping at a high rate"""
     progress: bool = True
     """show a tqdm progress bar"""
