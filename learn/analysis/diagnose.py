@@ -124,6 +124,8 @@ def _render_and_encode(model, config, group, indices, *, draws: int, device: tor
     choices: ``DRAW0_PIXEL_SHARE``, ``DRAW0_TARGET_SHARE``)."""
     from tqdm import tqdm
 
+    from learn.dataset.store import read_rows
+
     from sonarsim.dataset.redraw import render_redraws
     from sonarsim.oid.render import SideScanRenderer
 
@@ -145,7 +147,7 @@ def _render_and_encode(model, config, group, indices, *, draws: int, device: tor
         todo_parts = [(p, i) for p, i, ok in zip(parts, ids, done) if not ok]
         bar = tqdm(total=sum(len(b) for b in todo) * k * draws, desc="render+encode views", unit="view", disable=not progress)
         for batch, (path, identity), images in zip(todo, todo_parts, render_redraws(renderer, config, todo, draws)):
-            stored = np.stack([np.asarray(group["images"][int(n)]) for n in batch]).astype(np.float32)
+            stored = read_rows(group["images"], np.asarray(batch, dtype=np.int64), str(store_path)).astype(np.float32)
             pixel_share = [float(np.mean(images[t, 0] != stored[t])) for t in range(len(batch))]
             if comparable and max(pixel_share) > DRAW0_PIXEL_SHARE:
                 _refuse_redraw(group, store_path, int(batch[int(np.argmax(pixel_share))]),

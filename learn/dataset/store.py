@@ -343,13 +343,14 @@ class ViewStackDataset(Dataset):
         if preload:
             self._preloaded = read_rows(group["images"], indices, self.path)
         self._images = None  # opened lazily, also in each DataLoader worker
+        self._rows = None  # sonarsim.dataset.rows.TargetRows, or False where Zarr reads the images
 
     def __len__(self) -> int:
         return int(self.indices.shape[0])
 
     def __getstate__(self) -> dict[str, Any]:
         state = dict(self.__dict__)
-        state["_images"] = None  # worker processes reopen the store
+        state["_images"] = state["_rows"] = None  # worker processes reopen the store
         return state
 
     def all_images(self) -> np.ndarray:
@@ -362,12 +363,21 @@ class ViewStackDataset(Dataset):
         """Raw views of the item-th target of the split: [K, H, W] in the store's dtype."""
         if self._preloaded is not None:
             return self._preloaded[item]
+        index = int(self.indices[item])
+        if self._rows is None:
+            from sonarsim.dataset.rows import target_rows
+
+            self._rows = target_rows(self.path, "images", threads=1) or False
+        if self._rows:
+            try:
+                return self._rows.row(index)
+            except (OSError, ValueError) as exc:  # a file damaged after the check
+                raise _unreadable(self.path, [index], exc) from None
         if self._images is None:
             from sonarsim.dataset.zarr_v3 import open_v3_group
 
             # opened (and checked whole) by open_store in __init__; a DataLoader worker reopens it
             self._images = open_v3_group(self.path, mode="r")["images"]
-        index = int(self.indices[item])
         try:
             return np.asarray(self._images[index])
         except Exception as exc:  # a chunk damaged after the check: zarr raises codec errors
@@ -386,8 +396,18 @@ class ViewStackDataset(Dataset):
 
 
 def read_rows(array: Any, indices: np.ndarray, path: str = "") -> np.ndarray:
-    """Rows ``indices`` of a Zarr array (of the store at ``path``, named in errors), read in
-    contiguous runs (one request per run)."""
+    """Rows ``indices`` of a Zarr array (of the store at ``path``, named in errors): straight from
+    the store's files where its layout is sonarsim's (``sonarsim.dataset.rows``), else through Zarr
+    in contiguous runs (one request per run)."""
+    if path:
+        from sonarsim.dataset.rows import target_rows
+
+        rows = target_rows(path, array.basename)
+        if rows is not None and rows.shape == tuple(array.shape) and rows.dtype == array.dtype:
+            try:
+                return rows.read(indices)
+            except (OSError, ValueError) as exc:  # a file damaged after the check
+                raise _unreadable(path, np.asarray(indices).tolist(), exc) from None
     out = np.empty((indices.shape[0], *array.shape[1:]), dtype=array.dtype)
     start = 0
     while start < indices.shape[0]:
