@@ -27,6 +27,7 @@ __all__ = [
     "ViewQNetwork",
     "greedy_action",
     "greedy_actions",
+    "greedy_padded_actions",
     "greedy_state_actions",
     "masked_q_values",
     "state_q_values",
@@ -216,12 +217,24 @@ def greedy_action(network: ViewQNetwork, features: torch.Tensor, angles_rad: tor
     return masked_q_values(network(features, angles_rad, batch, graph_count, visited, class_probs), visited).argmax(1)
 
 
+def greedy_padded_actions(network: ViewQNetwork, features: torch.Tensor, angles_rad: torch.Tensor,
+                          captured: torch.Tensor, visited: torch.Tensor,
+                          class_probs: torch.Tensor | None = None) -> torch.Tensor:
+    """:func:`greedy_action` of G states given one row of K nodes each (as :meth:`ViewQNetwork.forward_padded`).
+
+    Returns:
+        int64 [G], actions in 0..K (K: STOP).
+    """
+    return masked_q_values(network.forward_padded(features, angles_rad, captured, visited, class_probs),
+                           visited).argmax(1)
+
+
 def greedy_state_actions(network: ViewQNetwork, data: DeviceFeatures, target: torch.Tensor, rotation: torch.Tensor,
                          slots: torch.Tensor, probs: torch.Tensor | None = None) -> torch.Tensor:
     """:func:`greedy_action` of B states given as (target, rotation, slots [B, K], probs [B, C]): int64 [B]."""
     features, angles, captured = data.gather_padded(target, rotation, slots)
     visited = visited_from_slots(slots, data.view_count)
-    return masked_q_values(network.forward_padded(features, angles, captured, visited, probs), visited).argmax(1)
+    return greedy_padded_actions(network, features, angles, captured, visited, probs)
 
 
 def greedy_actions(network: ViewQNetwork):

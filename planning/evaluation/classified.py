@@ -29,6 +29,15 @@ A target the survey never found gets no prediction (label -1) and counts as wron
 negative of its class. Results are cached per (classifier, target, views in capture order) for the
 whole run, and the V-QF's and IMVP's decisions per (target, first leg, slots captured), so the SR and
 ASR surveys of a layout and RAND2's look-ups of V-QF's counts cost nothing twice.
+
+**V-QF decisions in fixed-size batches.** Every forward of a V-QF network (and of the classifier
+whose probabilities it takes as input) holds exactly ``decision_batch`` states that all have the same
+number of captured views, real ones first, then blanks (zero features, zero angles). A forward's
+float sums depend on its shapes, not on what its other rows hold, so a decision's Q-values are the
+same bits whether it was computed alone (a flight asking for it) or beside other targets' decisions
+(:meth:`ViewBank.decide_due`, which the batched live loop uses); the tables do not depend on how
+decisions were grouped. While :attr:`ViewBank.collecting`, a decision not made yet is noted as due
+and :class:`DecisionsPending` raised, as a live bank does for views not rendered yet.
 """
 
 from __future__ import annotations
@@ -45,13 +54,26 @@ import torch
 from sonarsim.core.errors import ConfigError
 from planning.survey_model import SurveyResult
 from planning.evaluation.tables import Method
-from learn.rl.vqf import greedy_action
+from learn.rl.vqf import greedy_padded_actions
 
 ORDER_FREE_KINDS = frozenset({"gmvatr", "view-gcn"})
 """Graph classifiers whose output does not depend on the capture order (``subset_probs`` exact)."""
 
 Item = tuple[Hashable, tuple[int, ...]]
 """(target key, ring indices in capture order): one captured view set."""
+
+DECISION_BATCH = 64
+"""States per V-QF forward (``ViewBank.decision_batch``): every forward is padded to this size."""
+
+
+class Pending(Exception):
+    """Raised while a bank is :attr:`ViewBank.collecting` when a decision needs something not computed
+    yet (a V-QF decision, a live view); it is noted as due, and the caller resolves what is due
+    (:meth:`ViewBank.decide_due`, ``LiveBank.render_due``) and asks again."""
+
+
+class DecisionsPending(Pending):
+    """A V-QF decision was noted as due (:meth:`ViewBank.decide_due` makes it)."""
 
 
 @dataclass(frozen=True)
@@ -89,10 +111,16 @@ class ViewBank(abc.ABC):
         policies: classifier kind -> V-QF network (``learn.rl.vqf.ViewQNetwork``).
         imvp_net: IMVP's Bayes net (``learn.classifiers.imvp.IMVPBayesNet``), or None without IMVP.
         device: torch device of the V-QF networks.
+        decision_batch: states per V-QF forward (see the module docstring); the tables depend on it at
+            float rounding only.
     """
 
-    def __init__(self, *, view_count: int, class_count: int, policies: dict, imvp_net, device: str = "cpu"):
+    def __init__(self, *, view_count: int, class_count: int, policies: dict, imvp_net, device: str = "cpu",
+                 decision_batch: int = DECISION_BATCH):
+        if isinstance(decision_batch, bool) or not isinstance(decision_batch, int) or decision_batch < 1:
+            raise ConfigError(f"decision_batch must be an integer >= 1 (got {decision_batch!r})")
         self.view_count = view_count
+        self.decision_batch = decision_batch
         self.class_count = class_count
         self.policies = dict(policies)
         self.imvp_net = imvp_net
@@ -110,6 +138,11 @@ class ViewBank(abc.ABC):
         rendered on first use fall inside them (the batched live loop renders them before)."""
         self.decision_counts = {"class_probs": 0, "vqf": 0, "imvp": 0}
         """How many of each were computed (a batch of class probabilities counts its view sets)."""
+        self.vqf_forwards = 0
+        """V-QF forwards run (each holds up to ``decision_batch`` decisions)."""
+        self.collecting = False
+        """While True, a V-QF decision not made yet is noted as due and :class:`DecisionsPending` raised."""
+        self._due_vqf: dict[tuple, None] = {}
 
     # -- views (subclasses) ---------------------------------------------------------------------
     @abc.abstractmethod
@@ -132,6 +165,10 @@ class ViewBank(abc.ABC):
     @abc.abstractmethod
     def _compute_probs(self, kind: str, items: Sequence[Item]) -> np.ndarray:
         """Class probabilities float32 [Q, C] of view sets (graph classifiers), uncached."""
+
+    def ensure_views(self, key: Hashable, ring: Sequence[int]) -> None:
+        """Makes sure views ``ring`` of target ``key`` are at hand (replayed views always are; a live
+        bank renders them, or notes them as due while collecting)."""
 
     def end_survey(self) -> None:
         """Called after each survey. The classifier outputs are dropped, so that every survey's come
@@ -175,44 +212,87 @@ class ViewBank(abc.ABC):
 
     # -- V-QF -----------------------------------------------------------------------------------
     def vqf_next(self, kind: str, key: Hashable, first_ring: int, slots: tuple[int, ...]) -> int | None:
-        """V-QF's masked greedy action after ``slots`` (slot 0 first): the next slot, or None (STOP)."""
+        """V-QF's masked greedy action after ``slots`` (slot 0 first): the next slot, or None (STOP).
+
+        Raises:
+            DecisionsPending: while :attr:`collecting`, for a decision not made yet (noted as due, once
+                its views are at hand).
+        """
         cache_key = (kind, key, first_ring, slots)
         if cache_key not in self._vqf:
+            if self.collecting:
+                self.ensure_views(key, [(first_ring + slot) % self.view_count for slot in slots])
+                self._due_vqf[cache_key] = None
+                raise DecisionsPending(cache_key)
             started = time.perf_counter()
-            self._vqf[cache_key] = self._vqf_action(kind, key, first_ring, slots)
+            self._vqf[cache_key] = self._vqf_actions(kind, [(key, first_ring, slots)])[0]
             self._count("vqf", started)
         return self._vqf[cache_key]
+
+    def decide_due(self) -> int:
+        """Makes every V-QF decision noted as due, in batches of ``decision_batch``; returns how many."""
+        due, self._due_vqf = list(self._due_vqf), {}
+        if not due:
+            return 0
+        started = time.perf_counter()
+        by_kind: dict[str, list[tuple]] = {}
+        for kind, *state in due:
+            by_kind.setdefault(kind, []).append(tuple(state))
+        for kind, states in by_kind.items():
+            self._vqf.update(zip([(kind, *state) for state in states], self._vqf_actions(kind, states)))
+        self._count("vqf", started, len(due))
+        return len(due)
 
     def _count(self, kind: str, started: float, count: int = 1) -> None:
         self.decision_seconds[kind] += time.perf_counter() - started
         self.decision_counts[kind] += count
 
-    @torch.no_grad()
-    def _vqf_action(self, kind: str, key: Hashable, first_ring: int, slots: tuple[int, ...]) -> int | None:
+    def _vqf_actions(self, kind: str, states: Sequence[tuple[Hashable, int, tuple[int, ...]]]) -> list[int | None]:
+        """V-QF's actions of (target key, first ring index, slots) states: forwards of
+        ``decision_batch`` states, grouped by how many views each has captured (module docstring)."""
         network = self.policies.get(kind)
         if network is None:
             raise ConfigError(f"no V-QF policy for {kind} was loaded")
-        view_count = self.view_count
-        ring = tuple((first_ring + slot) % view_count for slot in slots)
-        features, angles_rad = self.ring_features(kind, key, ring)
-        visited = torch.zeros(1, view_count, dtype=torch.bool)
-        visited[0, list(slots)] = True
+        by_size: dict[int, list[int]] = {}
+        for position, (_, _, slots) in enumerate(states):
+            by_size.setdefault(len(slots), []).append(position)
+        actions: list[int | None] = [None] * len(states)
+        for positions in by_size.values():
+            for start in range(0, len(positions), self.decision_batch):
+                chunk = positions[start:start + self.decision_batch]
+                for position, action in zip(chunk, self._vqf_forward(network, kind, [states[p] for p in chunk])):
+                    actions[position] = action
+        return actions
+
+    @torch.no_grad()
+    def _vqf_forward(self, network, kind: str, states: Sequence[tuple[Hashable, int, tuple[int, ...]]]) -> list[int | None]:
+        """One padded forward: at most ``decision_batch`` states, each with the same number of captured views."""
+        view_count, batch = self.view_count, self.decision_batch
+        size = len(states[0][2])
+        view_sets = [self.ring_features(kind, key, [(first + slot) % view_count for slot in slots])
+                     for key, first, slots in states]
+        feature_dim = view_sets[0][0].shape[1]
+        features = np.zeros((batch, view_count, feature_dim), np.float32)
+        angles = np.zeros((batch, view_count), np.float32)
+        masks = np.zeros((2, batch, view_count), bool)  # captured columns, visited slots
+        masks[0, :, :size] = True
+        for row, ((row_features, row_angles), (_, _, slots)) in enumerate(zip(view_sets, states)):
+            features[row, :size] = row_features
+            angles[row, :size] = row_angles
+            masks[1, row, list(slots)] = True
         probs = None
         if network.config.class_prob_input:
-            # The model itself, as in training (learn.rl.env), not a float16 subset_probs row.
-            probs = torch.as_tensor(model_probs(self.classifiers[kind], [(features, angles_rad)]),
-                                    dtype=torch.float32)
+            # The model itself, as in training (learn.rl.env), not a float16 subset_probs row; blank
+            # sets of the same size fill the batch.
+            blank = (np.zeros((size, feature_dim), np.float32), np.zeros(size, np.float32))
+            probs = torch.as_tensor(model_probs(self.classifiers[kind], [*view_sets, *[blank] * (batch - len(states))]),
+                                    dtype=torch.float32, device=self.device)
         device = self.device
-        action = int(greedy_action(
-            network,
-            torch.as_tensor(features, dtype=torch.float32, device=device),
-            torch.as_tensor(angles_rad, dtype=torch.float32, device=device),
-            torch.zeros(len(ring), dtype=torch.long, device=device),
-            1,
-            visited.to(device),
-            None if probs is None else probs.to(device),
-        )[0])
-        return None if action == view_count else action
+        masks_t = torch.as_tensor(masks, device=device)
+        chosen = greedy_padded_actions(network, torch.as_tensor(features, device=device),
+                                       torch.as_tensor(angles, device=device), masks_t[0], masks_t[1], probs)
+        self.vqf_forwards += 1
+        return [None if action == view_count else action for action in chosen[:len(states)].tolist()]
 
     def vqf_slots(self, kind: str, key: Hashable, first_ring: int) -> tuple[int, ...]:
         """The slots V-QF would fly for a target from a first leg, in order (slot 0 first)."""

@@ -25,8 +25,10 @@ scenes, and a view exists only once a policy asks for the leg that images it:
    stores them (float16 by default) and encoded by every classifier's encoder
    (``FrozenClassifier.encode``) in zero-padded batches of ``LiveOptions.encode_batch`` views, so
    that a view's features do not depend on the views beside it; the images are then dropped, the
-   features kept per (target, leg) for the rest of the run. V-QF's decisions stay one forward
-   per decision, as the replayed runs' are: batching them changes the Q-values' float sums.
+   features kept per (target, leg) for the rest of the run. V-QF's decisions are made in forwards
+   of one fixed size (``ViewBank.decision_batch`` states, padded), in the replayed runs too, so that
+   :func:`render_due_views` can make the decisions due in all surveys and rows together and a
+   decision's Q-values stay the same bits as when made alone.
 3. *Decisions and classification* are those of replayed views (``planning.evaluation.classified``), on these
    features: V-QF and IMVP on the fly, classifiers on the captured views in capture order;
    order-free classifiers run their model instead of a ``subset_probs`` look-up.
@@ -50,7 +52,7 @@ import torch
 from planning.config import SurveyConfig
 from sonarsim.core.errors import ConfigError
 from planning.evaluation.assets import Assets
-from planning.evaluation.classified import Item, SurveyTargets, ViewBank, model_probs
+from planning.evaluation.classified import Item, Pending, SurveyTargets, ViewBank, model_probs
 from planning.policies import make_view_policy
 from planning.survey import SurveyFlight, SurveyGeometry
 
@@ -106,7 +108,7 @@ class LiveOptions:
             raise ConfigError(f"live encode_batch must be >= 1 (got {self.encode_batch!r})")
 
 
-class ViewsPending(Exception):
+class ViewsPending(Pending):
     """Raised by a collecting :class:`LiveBank` when a decision needs views not rendered yet; the
     views are noted as due (:func:`render_due_views` renders them and asks again)."""
 
@@ -379,7 +381,8 @@ class LiveBank(ViewBank):
             "views_rendered": self.views_rendered,
             "render_launches": self.launches,
             "batching": {"batch_scenes": self.options.batch_scenes, "views_per_launch": self.options.views_per_launch,
-                         "decision_steps": self.decision_steps},
+                         "decision_steps": self.decision_steps, "decision_batch": self.decision_batch,
+                         "vqf_forwards": self.vqf_forwards},
             "render_s": round(self.render_s, 3),
             "encode_s": round(self.encode_s, 3),
             "survey_crops_s": round(getattr(self.survey_views, "render_s", 0.0), 3),
@@ -397,15 +400,18 @@ def render_due_views(bank: LiveBank, surveys: Sequence[tuple[SurveyGeometry, Sur
 
     Each contacted target of each survey and row is a chain of decisions: the row's policy picks
     slot 0, then, from the views captured so far, the next slot or STOP (``SurveyFlight.choose_slots``;
-    the policy never sees the route, so the choices are those of the flight). A step asks every
-    chain to go as far as its rendered views allow: a chain that needs a view not rendered yet
-    stops there and the view is noted as due (:attr:`LiveBank.collecting`); then every due view of
-    every survey and row is rendered in one launch (at most ``LiveOptions.views_per_launch`` views a
-    launch) over the group's scenes, encoded, and the waiting chains are asked again, from their
-    start (decisions already made are cached, and a policy's draws come from the target's own
-    generator, so asking again draws the same). A finished chain also asks for the views its row's
-    classifier will see. Afterwards the flights and classifications of these surveys render
-    nothing: they find every view cached.
+    the policy never sees the route, so the choices are those of the flight). A round asks every
+    chain to go as far as it can: a chain that needs a view not rendered yet, or a V-QF decision
+    not made yet, stops there and the view or decision is noted as due (:attr:`LiveBank.collecting`).
+    Due decisions are made first, all chains' together (``ViewBank.decide_due``: forwards of
+    ``decision_batch`` states), and the chains asked again; once every waiting chain waits for views,
+    every due view of every survey and row is rendered in one launch (at most
+    ``LiveOptions.views_per_launch`` views a launch) over the group's scenes and encoded: a decision
+    step. Chains are asked again from their start (decisions already made are cached, and a
+    policy's draws come from the target's own generator, so asking again draws the same). A
+    finished chain also asks for the views its row's classifier will see. Afterwards the flights and
+    classifications of these surveys render nothing and make no V-QF forward: they find every view
+    and decision cached.
 
     Args:
         bank: the live bank whose surveys these are (``draw_targets`` made their targets).
@@ -438,16 +444,20 @@ def render_due_views(bank: LiveBank, surveys: Sequence[tuple[SurveyGeometry, Sur
                         slots = flight.choose_slots(index) or [0]  # no leg flown: slot 0 stands for the survey view
                         first = flight.rings[index][1]
                         bank.ensure_views(key, [(first + slot) % view_count for slot in slots])
-                    except ViewsPending:
+                    except Pending:
                         waiting.append(chain)
             finally:
                 bank.collecting = False
-            if waiting:
-                bank.render_due()
+            if bank.decide_due():
+                pass  # the waiting chains go on with these decisions before anything is rendered
+            elif bank.render_due():
                 steps += 1
+            elif waiting:
+                raise RuntimeError("render_due_views: chains wait, yet nothing is due")
             chains = waiting
     finally:
         bank.end_group()
         bank._due.clear()
+        bank._due_vqf.clear()
     bank.decision_steps += steps
     return steps
