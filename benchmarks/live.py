@@ -12,7 +12,13 @@ at once) are rendered in one launch (``planning.evaluation.live.render_due_views
 included), ``views_rendered``, ``views_per_s`` (views over ``wall_s``), the seconds spent
 rendering and encoding OID views and rendering and classifying the Single Pass row's survey crops
 (one swath render per contact: ``sonarsim.survey.views``), computing the class probabilities and
-the V-QF and IMVP decisions (``decision_s``, with their counts), the launches and decision steps, ``device_name``, ``commit`` and the provenance record.
+the V-QF and IMVP decisions (``decision_s``, with their counts, less any views rendered inside
+them; ``vqf_forwards``, the padded V-QF forwards that made them), the host work around them
+(``stage_s``: ``load`` of assets, models and renderer; ``targets``, the layouts and scenes drawn;
+``geometry``, contacts and OID rings; ``chain_walk``, asking every row's policy ahead of the
+flights; ``flights``, the SR/ASR routes; ``classify_and_metrics``; each less the timers above inside
+it), ``rest_s`` (the wall time none of these holds: table building, provenance), the launches and
+decision steps, ``device_name``, ``commit`` and the provenance record.
 ``--compare-unbatched`` also runs the same evaluation rendering each view when first asked for,
 one survey at a time (``LiveOptions(batch_scenes=None)``), and records its wall time and whether
 the two runs' tables (every strategy, Markdown and CSV) are byte-identical; keep it to a few
@@ -128,6 +134,10 @@ def main(argv: list[str] | None = None) -> int:
         "survey_crops_s": live["survey_crops_s"],
         "decision_s": live["decision_s"],  # computing class probabilities, V-QF and IMVP actions
         "decisions": live["decisions"],
+        "vqf_forwards": live["batching"]["vqf_forwards"],
+        "stage_s": live["stage_s"],
+        "rest_s": round(wall_s - sum(live["stage_s"].values()) - sum(live["decision_s"].values()) - live["render_s"]
+                        - live["encode_s"] - live["survey_crops_s"], 3),
         "render_launches": live["render_launches"],
         "decision_steps": live["batching"]["decision_steps"],
         "batch_scenes": args.batch_scenes,

@@ -82,7 +82,7 @@ def test_live_views_are_on_demand_and_reproducible(tiny_assets):
 BATCH_ROWS = ("single-pass", "imvp", "gmvatr-avg+vqf", "gmvatr+rand2", "sv-or+rand", "gmvatr+vqf")
 """Rows of the batching tests: every decision kind (V-QF on two classifiers, IMVP, RAND2 through
 V-QF's counts, RAND1, the single pass's survey crop), no EXH, so views are rendered on demand."""
-VOLATILE_LIVE_KEYS = ("render_launches", "render_s", "encode_s", "survey_crops_s", "decision_s", "batching")
+VOLATILE_LIVE_KEYS = ("render_launches", "render_s", "encode_s", "survey_crops_s", "decision_s", "stage_s", "batching")
 """What a live run records about how it rendered (not what): the only keys the two paths may differ in."""
 
 
@@ -130,6 +130,19 @@ def test_batched_live_tables_match_the_unbatched_run(tiny_assets, tmp_path):
     assert live["decisions"]["class_probs"] > 0 and set(live["decision_s"]) == set(live["decisions"])
     steps = live["batching"]["decision_steps"]
     assert live["render_launches"] == steps <= 7 < reference["render_launches"]
+    # V-QF: one padded forward per decision when flown one survey at a time, a few for all of them batched
+    assert reference["batching"]["vqf_forwards"] == reference["decisions"]["vqf"] > 0
+    assert live["batching"]["vqf_forwards"] * 3 < reference["batching"]["vqf_forwards"]
+    # the host stages, each less the view and decision timers inside it, fit in the wall time
+    for record in (batched, unbatched):
+        info = record["assets"]["live"]
+        stages = info["stage_s"]
+        assert set(stages) >= {"load", "targets", "geometry", "flights", "classify_and_metrics"}
+        assert min(stages.values()) >= 0.0
+        timed = (sum(stages.values()) + sum(info["decision_s"].values()) + info["render_s"] + info["encode_s"]
+                 + info["survey_crops_s"])
+        assert timed <= record["wall_time_s"] + 0.01
+    assert "chain_walk" in live["stage_s"] and "chain_walk" not in reference["stage_s"]
 
 
 def test_batched_live_renders_one_launch_per_decision_step(tiny_assets, tmp_path, monkeypatch):

@@ -43,6 +43,7 @@ and :class:`DecisionsPending` raised, as a live bank does for views not rendered
 from __future__ import annotations
 
 import abc
+import contextlib
 import math
 import time
 from collections.abc import Hashable, Sequence
@@ -134,8 +135,10 @@ class ViewBank(abc.ABC):
         self._vqf: dict[tuple, int | None] = {}
         self._imvp: dict[tuple, int | None] = {}
         self.decision_seconds = {"class_probs": 0.0, "vqf": 0.0, "imvp": 0.0}
-        """Wall seconds spent computing (not looking up) each kind of prediction; a live bank's views
-        rendered on first use fall inside them (the batched live loop renders them before)."""
+        """Wall seconds spent computing (not looking up) each kind of prediction, less the rendering
+        and encoding of live views made on first use inside them (:meth:`view_seconds`)."""
+        self.stage_seconds: dict[str, float] = {}
+        """Wall seconds of an evaluation's stages around the bank (:meth:`stage`)."""
         self.decision_counts = {"class_probs": 0, "vqf": 0, "imvp": 0}
         """How many of each were computed (a batch of class probabilities counts its view sets)."""
         self.vqf_forwards = 0
@@ -181,7 +184,7 @@ class ViewBank(abc.ABC):
         keys = [(kind, key, tuple(ring)) for key, ring in items]
         missing = list(dict.fromkeys(k for k in keys if k not in self._probs))
         if missing:
-            started = time.perf_counter()
+            started = self._clock()
             computed = self._compute_probs(kind, [(k[1], k[2]) for k in missing])
             self._probs.update(zip(missing, computed))
             self._count("class_probs", started, len(missing))
@@ -224,7 +227,7 @@ class ViewBank(abc.ABC):
                 self.ensure_views(key, [(first_ring + slot) % self.view_count for slot in slots])
                 self._due_vqf[cache_key] = None
                 raise DecisionsPending(cache_key)
-            started = time.perf_counter()
+            started = self._clock()
             self._vqf[cache_key] = self._vqf_actions(kind, [(key, first_ring, slots)])[0]
             self._count("vqf", started)
         return self._vqf[cache_key]
@@ -234,7 +237,7 @@ class ViewBank(abc.ABC):
         due, self._due_vqf = list(self._due_vqf), {}
         if not due:
             return 0
-        started = time.perf_counter()
+        started = self._clock()
         by_kind: dict[str, list[tuple]] = {}
         for kind, *state in due:
             by_kind.setdefault(kind, []).append(tuple(state))
@@ -243,9 +246,30 @@ class ViewBank(abc.ABC):
         self._count("vqf", started, len(due))
         return len(due)
 
-    def _count(self, kind: str, started: float, count: int = 1) -> None:
-        self.decision_seconds[kind] += time.perf_counter() - started
+    def _clock(self) -> tuple[float, float]:
+        """Now, and the seconds on the bank's view timers (what a decision's time must not include)."""
+        return time.perf_counter(), self.view_seconds()
+
+    def _count(self, kind: str, started: tuple[float, float], count: int = 1) -> None:
+        wall, views = started
+        self.decision_seconds[kind] += time.perf_counter() - wall - (self.view_seconds() - views)
         self.decision_counts[kind] += count
+
+    def view_seconds(self) -> float:
+        """Seconds spent making views (none for replayed ones; a live bank's rendering, encoding and
+        survey crops)."""
+        return 0.0
+
+    @contextlib.contextmanager
+    def stage(self, name: str):
+        """Adds the wall seconds of the ``with`` block to ``stage_seconds[name]``, less what the bank's
+        own timers (views, decisions) took inside it: an evaluation's host work around the bank."""
+        wall, inside = time.perf_counter(), self.view_seconds() + sum(self.decision_seconds.values())
+        try:
+            yield
+        finally:
+            own = self.view_seconds() + sum(self.decision_seconds.values()) - inside
+            self.stage_seconds[name] = self.stage_seconds.get(name, 0.0) + time.perf_counter() - wall - own
 
     def _vqf_actions(self, kind: str, states: Sequence[tuple[Hashable, int, tuple[int, ...]]]) -> list[int | None]:
         """V-QF's actions of (target key, first ring index, slots) states: forwards of
@@ -316,7 +340,7 @@ class ViewBank(abc.ABC):
         if cache_key not in self._imvp:
             from learn.classifiers.imvp import STOP_THRESHOLD
 
-            started = time.perf_counter()
+            started = self._clock()
             net = self._require_imvp()
             view_count = self.view_count
             ring = [(first_ring + slot) % view_count for slot in slots]
@@ -364,9 +388,10 @@ class ReplayBank(ViewBank):
     Args:
         assets: loaded assets with the tables of every classifier used.
         device: torch device of the models.
+        decision_batch: states per V-QF forward (:class:`ViewBank`).
     """
 
-    def __init__(self, assets, *, device: str = "cpu") -> None:
+    def __init__(self, assets, *, device: str = "cpu", decision_batch: int = DECISION_BATCH) -> None:
         from learn.classifiers.imvp import IMVPBayesNet
 
         tables = assets.tables
@@ -387,7 +412,7 @@ class ReplayBank(ViewBank):
                                       ("class_prior", "volume_given_class", "shape_cpt", "volume_obs_cpt")),
                                     view_count=view_count)
         super().__init__(view_count=view_count, class_count=class_count, policies=assets.policies,
-                         imvp_net=imvp_net, device=device)
+                         imvp_net=imvp_net, device=device, decision_batch=decision_batch)
         self.classifiers = assets.classifiers
         self.row_count = int(self.classes.shape[0])
         # float16 in the files; converted once, as the env and the export did before classifying.

@@ -298,6 +298,7 @@ class SurveyEvaluator:
     """
 
     def __init__(self, config: TablesConfig):
+        started = time.perf_counter()
         self.config = config
         self.methods = methods = config.methods()
         self.classifier_kinds = list(dict.fromkeys(kind for method in methods for kind in method.classifier_kinds))
@@ -320,6 +321,7 @@ class SurveyEvaluator:
         self.single_pass_views = attach_survey_views(self)
         self.policies = _policy_order(methods)
         self.by_policy = {key: [m for m in methods if m.policy == key] for key in self.policies}
+        self.bank.stage_seconds["load"] = time.perf_counter() - started  # assets, models, renderer
 
     def run(self, pairs: Sequence[tuple[int, int]], *, on_row: Callable[[], None] | None = None) -> dict[str, Any]:
         """The surveys ``pairs`` ((seed, survey index) each).
@@ -343,41 +345,47 @@ class SurveyEvaluator:
         for start in range(0, len(pairs), group_size):
             group = pairs[start:start + group_size]
             drawn = []  # per survey: layout, targets, policy seed (its generator draws them in this order)
-            for seed, survey_index in group:
-                generator = generators[seed][survey_index]
-                layout = random_layout(survey_config, generator)
-                drawn.append((layout, bank.draw_targets(generator, survey_config.target_count),
-                              generator.bit_generator.seed_seq))
+            with bank.stage("targets"):  # layouts and the targets' scenes
+                for seed, survey_index in group:
+                    generator = generators[seed][survey_index]
+                    layout = random_layout(survey_config, generator)
+                    drawn.append((layout, bank.draw_targets(generator, survey_config.target_count),
+                                  generator.bit_generator.seed_seq))
             # Contacts and rings depend on the layout alone: made once per survey for every row and strategy.
-            geometries = [survey_geometry(layout, survey_config, self.plan) for layout, _, _ in drawn]
+            with bank.stage("geometry"):
+                geometries = [survey_geometry(layout, survey_config, self.plan) for layout, _, _ in drawn]
             if batch:  # every view the group's rows will fly, rendered step by step across surveys and rows
-                render_due_views(bank, [(geometry, targets, policy_seed) for geometry, (_, targets, policy_seed)
-                                        in zip(geometries, drawn)], self.policies, survey_config)
+                with bank.stage("chain_walk"):
+                    render_due_views(bank, [(geometry, targets, policy_seed) for geometry, (_, targets, policy_seed)
+                                            in zip(geometries, drawn)], self.policies, survey_config)
             for (seed, survey_index), (layout, targets, policy_seed), geometry in zip(group, drawn, geometries):
                 results: dict[tuple[str, Strategy], SurveyResult] = {}
-                for key in self.policies:
-                    policy = make_view_policy(key, bank, targets)
-                    for strategy in strategies:
-                        results[key, strategy] = simulate_survey(strategy, layout, policy, survey_config,
-                                                                 plan=self.plan, policy_seed=policy_seed,
-                                                                 geometry=geometry)
-                # One batched classifier call per classifier and survey; the rows then hit the cache.
-                for kind in self.classifier_kinds:
-                    items = [item for method in methods if method.classifier == kind for strategy in strategies
-                             for item in survey_items(results[method.policy, strategy], targets, bank.view_count)[1]]
-                    bank.warm(kind, items)
-                rows = {str(s): {} for s in strategies}
-                views = {str(s): {} for s in strategies}
-                for key in self.policies:
-                    for method in self.by_policy[key]:
+                with bank.stage("flights"):
+                    for key in self.policies:
+                        policy = make_view_policy(key, bank, targets)
                         for strategy in strategies:
-                            result = results[key, strategy]
-                            y_true, y_pred = classify_survey(bank, targets, method, result)
-                            rows[str(strategy)][method.key] = survey_metrics(result, survey_config, y_true=y_true,
-                                                                             y_pred=y_pred)
-                            views[str(strategy)][method.key] = result.view_counts.tolist()
-                        if on_row is not None:
-                            on_row()
+                            results[key, strategy] = simulate_survey(strategy, layout, policy, survey_config,
+                                                                     plan=self.plan, policy_seed=policy_seed,
+                                                                     geometry=geometry)
+                with bank.stage("classify_and_metrics"):
+                    # One batched classifier call per classifier and survey; the rows then hit the cache.
+                    for kind in self.classifier_kinds:
+                        items = [item for method in methods if method.classifier == kind for strategy in strategies
+                                 for item in survey_items(results[method.policy, strategy], targets,
+                                                          bank.view_count)[1]]
+                        bank.warm(kind, items)
+                    rows = {str(s): {} for s in strategies}
+                    views = {str(s): {} for s in strategies}
+                    for key in self.policies:
+                        for method in self.by_policy[key]:
+                            for strategy in strategies:
+                                result = results[key, strategy]
+                                y_true, y_pred = classify_survey(bank, targets, method, result)
+                                rows[str(strategy)][method.key] = survey_metrics(result, survey_config, y_true=y_true,
+                                                                                 y_pred=y_pred)
+                                views[str(strategy)][method.key] = result.view_counts.tolist()
+                            if on_row is not None:
+                                on_row()
                 if (seed, survey_index) == first:
                     example = _example(seed, survey_index, layout, targets, results, methods, bank)
                 bank.end_survey()

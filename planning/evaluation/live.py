@@ -336,6 +336,9 @@ class LiveBank(ViewBank):
                 for (key, r), s, v in zip(views, shape.cpu().tolist(), volume.cpu().tolist()):
                     self._obs[key, r] = (int(s), int(v))
 
+    def view_seconds(self) -> float:
+        return self.render_s + self.encode_s + getattr(self.survey_views, "render_s", 0.0)
+
     # -- the bank's views -----------------------------------------------------------------------
     def ring_features(self, kind: str, key: Hashable, ring: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
         if kind not in self.classifiers:
@@ -387,6 +390,7 @@ class LiveBank(ViewBank):
             "encode_s": round(self.encode_s, 3),
             "survey_crops_s": round(getattr(self.survey_views, "render_s", 0.0), 3),
             "decision_s": {kind: round(seconds, 3) for kind, seconds in self.decision_seconds.items()},
+            "stage_s": {name: round(seconds, 3) for name, seconds in self.stage_seconds.items()},
             "decisions": dict(self.decision_counts),
             "seed_streams": "target i: SeedSequence(survey entropy, spawn_key=(*survey key, LIVE_STREAM, i)); "
                             "view r: spawn_key=(..., LIVE_STREAM, i, r); LIVE_STREAM = 0x4C495645; "

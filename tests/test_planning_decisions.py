@@ -1,0 +1,104 @@
+"""V-QF decisions of a view bank in fixed-size padded forwards (``planning.evaluation.classified``).
+
+A decision made alone (a flight asking for it) and the same decision made beside others
+(``ViewBank.decide_due``, the batched live loop's way) must be the same bits: every forward holds
+``decision_batch`` states of one view count. Tiny assets as in ``test_planning_evaluate``.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from test_learn_data import one_torch_thread  # noqa: F401  (autouse fixture)
+from test_planning_evaluate import tiny_assets  # noqa: F401  (module fixture)
+
+from learn.rl.vqf import QNetworkConfig, ViewQNetwork
+from planning.evaluation.classified import DecisionsPending, ReplayBank
+from sonarsim.core.errors import ConfigError
+
+KIND = "gmvatr-avg"
+
+
+def _states(row_count: int, view_count: int, count: int, seed: int = 0) -> list[tuple[int, int, tuple[int, ...]]]:
+    """(table row, first ring index, slots) states: slot 0 then distinct slots, 1..K views each."""
+    rng = np.random.default_rng(seed)
+    states = []
+    for index in range(count):
+        size = 1 + index % view_count
+        others = rng.permutation(np.arange(1, view_count))[:size - 1]
+        states.append((int(rng.integers(row_count)), int(rng.integers(view_count)), (0, *map(int, others))))
+    return list(dict.fromkeys(states))
+
+
+def _bank(assets, network: ViewQNetwork, decision_batch: int) -> tuple[ReplayBank, list]:
+    """A replay bank whose V-QF for KIND is a copy of ``network``, recording every forward's real rows
+    (features, angles, visited, probs -> Q-values, as bytes)."""
+    bank = ReplayBank(assets, decision_batch=decision_batch)
+    network = copy.deepcopy(network)
+    records = []
+    forward = network.forward_padded
+
+    def recording(features, angles_rad, captured, visited, class_probs=None):
+        q = forward(features, angles_rad, captured, visited, class_probs)
+        for row in range(q.shape[0]):
+            if bool(visited[row].any()):  # a real state (slot 0 is always captured); blanks have none
+                probs = b"" if class_probs is None else class_probs[row].numpy().tobytes()
+                records.append(((features[row].numpy().tobytes(), angles_rad[row].numpy().tobytes(),
+                                 visited[row].numpy().tobytes(), probs), q[row].numpy().tobytes()))
+        return q
+
+    network.forward_padded = recording
+    bank.policies = {KIND: network}
+    return bank, records
+
+
+@pytest.mark.parametrize("class_prob_input", [pytest.param(False, id="views-only"),
+                                              pytest.param(True, id="with-class-probs")])
+def test_decisions_made_together_are_the_bits_of_decisions_made_alone(tiny_assets, class_prob_input):
+    """Every state's V-QF inputs (features, angles, visited, the classifier's probabilities) and
+    Q-values are the same bytes whether it was decided alone (one padded forward each) or noted
+    as due while collecting and decided with the others (one forward per view count and
+    ``decision_batch`` states), and so are the actions; the batched path runs far fewer forwards."""
+    from planning.evaluation.assets import load_assets
+
+    assets = load_assets(tiny_assets, classifier_kinds=[KIND], table_kinds=[KIND], policy_kinds=[KIND])
+    torch.manual_seed(7)
+    reference = assets.policies[KIND]
+    network = ViewQNetwork(QNetworkConfig(reference.config.feature_dim, 6, 5, class_prob_input=class_prob_input))
+    with torch.no_grad():  # its feature statistics; the layers random
+        network.feature_mean.copy_(reference.feature_mean)
+        network.feature_scale.copy_(reference.feature_scale)
+    network.eval()
+    batch = 8
+    alone, alone_records = _bank(assets, network, batch)
+    states = _states(alone.row_count, alone.view_count, 120)
+    actions = [alone.vqf_next(KIND, *state) for state in states]
+    assert alone.vqf_forwards == len(states) == alone.decision_counts["vqf"]
+    together, together_records = _bank(assets, network, batch)
+    together.collecting = True
+    for state in states:
+        with pytest.raises(DecisionsPending):
+            together.vqf_next(KIND, *state)
+    together.collecting = False
+    assert together.decide_due() == len(states) and together.decide_due() == 0
+    sizes = np.bincount([len(slots) for _, _, slots in states])
+    assert together.vqf_forwards == sum(math.ceil(n / batch) for n in sizes) < len(states) / 4
+    assert [together.vqf_next(KIND, *state) for state in states] == actions
+    assert together.vqf_forwards == sum(math.ceil(n / batch) for n in sizes)  # cached: no forward more
+    assert len(alone_records) == len(together_records) == len(states)
+    assert dict(alone_records) == dict(together_records)
+    assert len(set(actions)) > 1  # the states ask for several different actions
+
+
+def test_decision_batch_must_be_positive(tiny_assets):
+    """A bank refuses a decision batch below one, naming the setting."""
+    from planning.evaluation.assets import load_assets
+
+    assets = load_assets(tiny_assets, classifier_kinds=[KIND], table_kinds=[KIND], policy_kinds=[KIND])
+    with pytest.raises(ConfigError, match="decision_batch"):
+        ReplayBank(assets, decision_batch=0)
