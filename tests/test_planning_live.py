@@ -187,7 +187,7 @@ def test_live_features_do_not_depend_on_what_was_rendered_beside_them(tiny_asset
     together = LiveBank(assets, SurveyConfig.paper(), options)
     other = together.draw_targets(np.random.default_rng(9), 3)
     mine = together.draw_targets(np.random.default_rng(5), 3)
-    together.begin_group([other.keys[0][0], mine.keys[0][0]])
+    together.begin_group([other, mine])
     together.collecting = True
     rings = [(key, range(6)) for key in other.keys] + [(mine.keys[1], (0, 4)), (mine.keys[2], (5,))]
     for key, ring in rings:

@@ -48,11 +48,15 @@ import math
 import time
 from collections.abc import Hashable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
 
 from sonarsim.core.errors import ConfigError
+from planning.config import SurveyConfig
+from planning.policies import make_view_policy
+from planning.survey import SurveyFlight, SurveyGeometry
 from planning.survey_model import SurveyResult
 from planning.evaluation.tables import Method
 from learn.rl.vqf import greedy_padded_actions
@@ -143,6 +147,8 @@ class ViewBank(abc.ABC):
         """How many of each were computed (a batch of class probabilities counts its view sets)."""
         self.vqf_forwards = 0
         """V-QF forwards run (each holds up to ``decision_batch`` decisions)."""
+        self.decision_steps = 0
+        """Rounds of :func:`decide_ahead` that rendered views (one launch each, live)."""
         self.collecting = False
         """While True, a V-QF decision not made yet is noted as due and :class:`DecisionsPending` raised."""
         self._due_vqf: dict[tuple, None] = {}
@@ -172,6 +178,17 @@ class ViewBank(abc.ABC):
     def ensure_views(self, key: Hashable, ring: Sequence[int]) -> None:
         """Makes sure views ``ring`` of target ``key`` are at hand (replayed views always are; a live
         bank renders them, or notes them as due while collecting)."""
+
+    def begin_group(self, surveys: Sequence[SurveyTargets]) -> None:
+        """Called before :func:`decide_ahead` walks these surveys (a live bank builds their scenes)."""
+
+    def render_due(self) -> int:
+        """Renders the views noted as due (a live bank; replayed views are never due); returns how many."""
+        return 0
+
+    def end_group(self) -> None:
+        """Called after :func:`decide_ahead`: forgets what was due."""
+        self._due_vqf.clear()
 
     def end_survey(self) -> None:
         """Called after each survey. The classifier outputs are dropped, so that every survey's come
@@ -483,3 +500,71 @@ def model_probs(classifier, view_sets: Sequence[tuple[np.ndarray, np.ndarray]]) 
     angles = np.concatenate([a for _, a in view_sets])
     batch = np.repeat(np.arange(len(view_sets)), [len(a) for _, a in view_sets])
     return classifier.predict_proba_batch(features, angles, batch, len(view_sets))
+
+
+def decide_ahead(bank: ViewBank, surveys: Sequence[tuple[SurveyGeometry, SurveyTargets, Any]],
+                 policy_keys: Sequence[str], survey: SurveyConfig) -> int:
+    """Makes every decision that the rows of a group of surveys will make, and (live) renders every
+    view they will fly, one launch per decision step.
+
+    Each contacted target of each survey and row is a chain of decisions: the row's policy picks
+    slot 0, then, from the views captured so far, the next slot or STOP (``SurveyFlight.choose_slots``;
+    the policy never sees the route, so the choices are those of the flight). A round asks every
+    chain to go as far as it can: a chain that needs a view not rendered yet, or a V-QF decision
+    not made yet, stops there and the view or decision is noted as due (:attr:`ViewBank.collecting`).
+    Due decisions are made first, all chains' together (``ViewBank.decide_due``: forwards of
+    ``decision_batch`` states), and the chains asked again; once every waiting chain waits for views,
+    every due view of every survey and row is rendered in one launch (at most
+    ``LiveOptions.views_per_launch`` views a launch) over the group's scenes and encoded: a decision
+    step (replayed views are always at hand: there are none). Chains are asked again from their start (decisions already made are cached, and a
+    policy's draws come from the target's own generator, so asking again draws the same). A
+    finished chain also asks for the views its row's classifier will see. Afterwards the flights and
+    classifications of these surveys render nothing and make no V-QF forward: they find every view
+    and decision cached.
+
+    Args:
+        bank: the bank whose surveys these are (``draw_targets`` made their targets).
+        surveys: per survey, (its layout's ``planning.survey.survey_geometry``, its targets, its
+            policy seed sequence).
+        policy_keys: the rows' policies (``planning.evaluation.tables.POLICY_KEYS``).
+        survey: the survey configuration.
+
+    Returns:
+        The decision steps that rendered views.
+    """
+    view_count = bank.view_count
+    chains = []
+    for geometry, targets, policy_seed in surveys:
+        for key in policy_keys:
+            if key == "single-pass" and bank.survey_views is not None:
+                continue  # classified from the survey line's own crop, no OID view
+            flight = SurveyFlight(geometry, make_view_policy(key, bank, targets), survey, policy_seed)
+            chains.extend((flight, targets.keys[index], index) for index in flight.rings)
+    bank.begin_group([targets for _, targets, _ in surveys])
+    steps = 0
+    try:
+        while chains:
+            waiting = []
+            bank.collecting = True
+            try:
+                for chain in chains:
+                    flight, key, index = chain
+                    try:
+                        slots = flight.choose_slots(index) or [0]  # no leg flown: slot 0 stands for the survey view
+                        first = flight.rings[index][1]
+                        bank.ensure_views(key, [(first + slot) % view_count for slot in slots])
+                    except Pending:
+                        waiting.append(chain)
+            finally:
+                bank.collecting = False
+            if bank.decide_due():
+                pass  # the waiting chains go on with these decisions before anything is rendered
+            elif bank.render_due():
+                steps += 1
+            elif waiting:
+                raise RuntimeError("decide_ahead: chains wait, yet nothing is due")
+            chains = waiting
+    finally:
+        bank.end_group()
+    bank.decision_steps += steps
+    return steps

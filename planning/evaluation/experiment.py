@@ -64,9 +64,9 @@ from planning.evaluation.assets import (
     MANIFEST_GUARDS, AssetError, AssetLayout, check_files_exist, classifier_summary, default_assets_dir,
     display_path, load_assets, policy_summary,
 )
-from planning.evaluation.classified import ReplayBank, classify_survey, ring_of, survey_items
+from planning.evaluation.classified import ReplayBank, classify_survey, decide_ahead, ring_of, survey_items
 from planning.evaluation.figures import plot_accuracy_vs_time, plot_trajectories
-from planning.evaluation.live import LIVE_NOTES, LiveBank, LiveOptions, render_due_views
+from planning.evaluation.live import LIVE_NOTES, LiveBank, LiveOptions
 from planning.evaluation.reproduction import render_reproduction
 from planning.evaluation.survey_record import COMPARISON_NOTES, write_json
 from planning.evaluation.survey_views import attach_survey_views
@@ -78,6 +78,8 @@ from planning.policies import make_view_policy
 
 VIEWS_MODES = ("replay", "live")
 """Where views come from: the test split's feature tables, or the simulator on demand."""
+REPLAY_GROUP_SURVEYS = 64
+"""Surveys of a replayed run whose decisions are made together (``decide_ahead``), ahead of their flights."""
 
 PROTOCOL_NOTES: tuple[str, ...] = (
     "Each survey: N targets placed uniformly in the region (the layout of `planning survey` with the "
@@ -340,8 +342,13 @@ class SurveyEvaluator:
         generators = {seed: np.random.default_rng(seed).spawn(config.surveys) for seed in dict.fromkeys(s for s, _ in pairs)}
         first = (config.seeds[0], 0)
         surveys, example = [], None
-        batch = self.live and config.live.batch_scenes is not None
-        group_size = max(1, config.live.batch_scenes // survey_config.target_count) if batch else 1
+        # Decisions (and live views) of a group of surveys are made ahead of the flights, all together:
+        # the same bits as made one by one (planning.evaluation.classified), in fewer forwards.
+        if not self.live:
+            batch, group_size = True, REPLAY_GROUP_SURVEYS
+        else:
+            batch = config.live.batch_scenes is not None
+            group_size = max(1, config.live.batch_scenes // survey_config.target_count) if batch else 1
         for start in range(0, len(pairs), group_size):
             group = pairs[start:start + group_size]
             drawn = []  # per survey: layout, targets, policy seed (its generator draws them in this order)
@@ -354,10 +361,10 @@ class SurveyEvaluator:
             # Contacts and rings depend on the layout alone: made once per survey for every row and strategy.
             with bank.stage("geometry"):
                 geometries = [survey_geometry(layout, survey_config, self.plan) for layout, _, _ in drawn]
-            if batch:  # every view the group's rows will fly, rendered step by step across surveys and rows
+            if batch:  # every decision the group's rows will make (and view they will fly), step by step
                 with bank.stage("chain_walk"):
-                    render_due_views(bank, [(geometry, targets, policy_seed) for geometry, (_, targets, policy_seed)
-                                            in zip(geometries, drawn)], self.policies, survey_config)
+                    decide_ahead(bank, [(geometry, targets, policy_seed) for geometry, (_, targets, policy_seed)
+                                        in zip(geometries, drawn)], self.policies, survey_config)
             for (seed, survey_index), (layout, targets, policy_seed), geometry in zip(group, drawn, geometries):
                 results: dict[tuple[str, Strategy], SurveyResult] = {}
                 with bank.stage("flights"):

@@ -16,7 +16,7 @@ scenes, and a view exists only once a policy asks for the leg that images it:
    where that data drew each view's noise level (``SceneRanges.view_noise_level``), a noise level
    drawn from ``SeedSequence(entropy, spawn_key=(*survey_key, LIVE_STREAM, i, r, NOISE_TAG))``.
    Surveys are taken in groups (``LiveOptions.batch_scenes`` scenes resident at once), and
-   :func:`render_due_views` asks every row's policy of every target of the group ahead of the
+   :func:`decide_ahead` asks every row's policy of every target of the group ahead of the
    flights: at each decision step the views due in all surveys and rows are rendered in one launch
    (a view depends only on its scene, heading and seeds, not on what shares its launch), and the
    flights then find every view cached. With ``batch_scenes=None`` each survey's views are
@@ -27,7 +27,7 @@ scenes, and a view exists only once a policy asks for the leg that images it:
    that a view's features do not depend on the views beside it; the images are then dropped, the
    features kept per (target, leg) for the rest of the run. V-QF's decisions are made in forwards
    of one fixed size (``ViewBank.decision_batch`` states, padded), in the replayed runs too, so that
-   :func:`render_due_views` can make the decisions due in all surveys and rows together and a
+   :func:`decide_ahead` can make the decisions due in all surveys and rows together and a
    decision's Q-values stay the same bits as when made alone.
 3. *Decisions and classification* are those of replayed views (``planning.evaluation.classified``), on these
    features: V-QF and IMVP on the fly, classifiers on the captured views in capture order;
@@ -53,8 +53,6 @@ from planning.config import SurveyConfig
 from sonarsim.core.errors import ConfigError
 from planning.evaluation.assets import Assets
 from planning.evaluation.classified import Item, Pending, SurveyTargets, ViewBank, model_probs
-from planning.policies import make_view_policy
-from planning.survey import SurveyFlight, SurveyGeometry
 
 LIVE_STREAM = 0x4C495645
 """Tag ("LIVE") that separates live scenes' seed streams from every other use of a survey's seed."""
@@ -87,7 +85,7 @@ class LiveOptions:
     batch_scenes: int | None = 1024
     """Scenes resident on the device at once (a memory cap): surveys are taken in groups of
     ``batch_scenes // N`` and at each decision step the views due in all of a group's surveys and
-    rows are rendered in one launch (``planning.evaluation.live.render_due_views``). None: one
+    rows are rendered in one launch (``planning.evaluation.classified.decide_ahead``). None: one
     survey at a time, each view rendered when a policy first asks for it (the same tables)."""
     views_per_launch: int = 4096
     """Most views one render launch holds (a memory cap on its output buffers)."""
@@ -110,7 +108,7 @@ class LiveOptions:
 
 class ViewsPending(Pending):
     """Raised by a collecting :class:`LiveBank` when a decision needs views not rendered yet; the
-    views are noted as due (:func:`render_due_views` renders them and asks again)."""
+    views are noted as due (:func:`decide_ahead` renders them and asks again)."""
 
 
 def _dataset_config(assets: Assets):
@@ -183,10 +181,9 @@ class LiveBank(ViewBank):
         self.collecting = False
         """While True, :meth:`ensure_views` notes missing views as due and raises ViewsPending."""
         self._due: dict[Hashable, list[int]] = {}
-        self._group: tuple | None = None  # (SceneBatch, {survey serial: its first scene}) of render_due_views
+        self._group: tuple | None = None  # (SceneBatch, {survey serial: its first scene}) of decide_ahead
         self.views_rendered = 0
         self.launches = 0
-        self.decision_steps = 0
         self.render_s = 0.0
         self.encode_s = 0.0
 
@@ -257,10 +254,10 @@ class LiveBank(ViewBank):
             self._render(due)
         return sum(len(rings) for rings in due.values())
 
-    def begin_group(self, serials: Sequence[int]) -> None:
-        """Builds the scenes of these surveys on the device in one batch, for :meth:`render_due`."""
+    def begin_group(self, surveys: Sequence[SurveyTargets]) -> None:
+        """Builds the scenes of these surveys' targets on the device in one batch, for :meth:`render_due`."""
         specs, first = [], {}
-        for serial in serials:
+        for serial in dict.fromkeys(targets.keys[0][0] for targets in surveys):
             first[serial] = len(specs)
             specs.extend(self._surveys[serial]["specs"])
         started = time.perf_counter()
@@ -268,8 +265,10 @@ class LiveBank(ViewBank):
         self.render_s += time.perf_counter() - started
 
     def end_group(self) -> None:
-        """Frees the group's scenes (the features stay cached)."""
+        """Frees the group's scenes (the features stay cached) and forgets what was due."""
+        super().end_group()
         self._group = None
+        self._due.clear()
 
     def _scenes(self, keys: Sequence[Hashable]):
         """The resident scenes holding targets ``keys`` and each one's index among them."""
@@ -397,71 +396,3 @@ class LiveBank(ViewBank):
                             "view r's noise level, where drawn: spawn_key=(..., LIVE_STREAM, i, r, 1)",
         }
 
-
-def render_due_views(bank: LiveBank, surveys: Sequence[tuple[SurveyGeometry, SurveyTargets, Any]],
-                     policy_keys: Sequence[str], survey: SurveyConfig) -> int:
-    """Renders every view that the rows of a group of surveys will fly, one launch per decision step.
-
-    Each contacted target of each survey and row is a chain of decisions: the row's policy picks
-    slot 0, then, from the views captured so far, the next slot or STOP (``SurveyFlight.choose_slots``;
-    the policy never sees the route, so the choices are those of the flight). A round asks every
-    chain to go as far as it can: a chain that needs a view not rendered yet, or a V-QF decision
-    not made yet, stops there and the view or decision is noted as due (:attr:`LiveBank.collecting`).
-    Due decisions are made first, all chains' together (``ViewBank.decide_due``: forwards of
-    ``decision_batch`` states), and the chains asked again; once every waiting chain waits for views,
-    every due view of every survey and row is rendered in one launch (at most
-    ``LiveOptions.views_per_launch`` views a launch) over the group's scenes and encoded: a decision
-    step. Chains are asked again from their start (decisions already made are cached, and a
-    policy's draws come from the target's own generator, so asking again draws the same). A
-    finished chain also asks for the views its row's classifier will see. Afterwards the flights and
-    classifications of these surveys render nothing and make no V-QF forward: they find every view
-    and decision cached.
-
-    Args:
-        bank: the live bank whose surveys these are (``draw_targets`` made their targets).
-        surveys: per survey, (its layout's ``planning.survey.survey_geometry``, its targets, its
-            policy seed sequence).
-        policy_keys: the rows' policies (``planning.evaluation.tables.POLICY_KEYS``).
-        survey: the survey configuration.
-
-    Returns:
-        The decision steps that rendered views.
-    """
-    view_count = bank.view_count
-    chains = []
-    for geometry, targets, policy_seed in surveys:
-        for key in policy_keys:
-            if key == "single-pass" and bank.survey_views is not None:
-                continue  # classified from the survey line's own crop, no OID view
-            flight = SurveyFlight(geometry, make_view_policy(key, bank, targets), survey, policy_seed)
-            chains.extend((flight, targets.keys[index], index) for index in flight.rings)
-    bank.begin_group(list(dict.fromkeys(targets.keys[0][0] for _, targets, _ in surveys)))
-    steps = 0
-    try:
-        while chains:
-            waiting = []
-            bank.collecting = True
-            try:
-                for chain in chains:
-                    flight, key, index = chain
-                    try:
-                        slots = flight.choose_slots(index) or [0]  # no leg flown: slot 0 stands for the survey view
-                        first = flight.rings[index][1]
-                        bank.ensure_views(key, [(first + slot) % view_count for slot in slots])
-                    except Pending:
-                        waiting.append(chain)
-            finally:
-                bank.collecting = False
-            if bank.decide_due():
-                pass  # the waiting chains go on with these decisions before anything is rendered
-            elif bank.render_due():
-                steps += 1
-            elif waiting:
-                raise RuntimeError("render_due_views: chains wait, yet nothing is due")
-            chains = waiting
-    finally:
-        bank.end_group()
-        bank._due.clear()
-        bank._due_vqf.clear()
-    bank.decision_steps += steps
-    return steps
