@@ -64,7 +64,8 @@ from planning.evaluation.assets import (
     MANIFEST_GUARDS, AssetError, AssetLayout, check_files_exist, classifier_summary, default_assets_dir,
     display_path, load_assets, policy_summary,
 )
-from planning.evaluation.classified import ReplayBank, classify_survey, decide_ahead, ring_of, survey_items
+from planning.evaluation.classified import (DECISION_BATCH, ReplayBank, classify_survey, decide_ahead, ring_of,
+                                           survey_items)
 from planning.evaluation.figures import plot_accuracy_vs_time, plot_trajectories
 from planning.evaluation.live import LIVE_NOTES, LiveBank, LiveOptions
 from planning.evaluation.reproduction import render_reproduction
@@ -99,8 +100,9 @@ PROTOCOL_NOTES: tuple[str, ...] = (
     "share their draws.",
     "RAND2: random slots, as many as GMVATR + AVG + V-QF takes for that target from that first leg, for "
     "both classifiers (the paper's RAND2 rows both have AV 1.18, GMVATR + AVG + V-QF's).",
-    "V-QF: masked greedy Q of learn.rl.vqf's network (learn.rl.vqf.greedy_action) on the captured views' frozen "
-    "features, angles from the first view; STOP or all K ends the reacquisition.",
+    "V-QF: masked greedy Q of learn.rl.vqf's network (learn.rl.vqf.greedy_padded_actions) on the captured views' "
+    f"frozen features, angles from the first view, in forwards padded to {DECISION_BATCH} states of one view count "
+    "(planning.evaluation.classified.DECISION_BATCH); STOP or all K ends the reacquisition.",
     "IMVP: its Bayes net plans (next view by expected classification likelihood, STOP once the class "
     "posterior reaches 0.85) and its posterior classifies.",
     "Classification: GMVATR + AVG runs on the features in capture order; GMVATR, View-GCN read the "

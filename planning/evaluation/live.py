@@ -16,7 +16,7 @@ scenes, and a view exists only once a policy asks for the leg that images it:
    where that data drew each view's noise level (``SceneRanges.view_noise_level``), a noise level
    drawn from ``SeedSequence(entropy, spawn_key=(*survey_key, LIVE_STREAM, i, r, NOISE_TAG))``.
    Surveys are taken in groups (``LiveOptions.batch_scenes`` scenes resident at once), and
-   :func:`decide_ahead` asks every row's policy of every target of the group ahead of the
+   ``planning.evaluation.classified.decide_ahead`` asks every row's policy of every target of the group ahead of the
    flights: at each decision step the views due in all surveys and rows are rendered in one launch
    (a view depends only on its scene, heading and seeds, not on what shares its launch), and the
    flights then find every view cached. With ``batch_scenes=None`` each survey's views are
@@ -27,8 +27,8 @@ scenes, and a view exists only once a policy asks for the leg that images it:
    that a view's features do not depend on the views beside it; the images are then dropped, the
    features kept per (target, leg) for the rest of the run. V-QF's decisions are made in forwards
    of one fixed size (``ViewBank.decision_batch`` states, padded), in the replayed runs too, so that
-   :func:`decide_ahead` can make the decisions due in all surveys and rows together and a
-   decision's Q-values stay the same bits as when made alone.
+   ``decide_ahead`` can make the decisions due in all surveys and rows together while a
+   decision's Q-values stay the bits it has when made alone.
 3. *Decisions and classification* are those of replayed views (``planning.evaluation.classified``), on these
    features: V-QF and IMVP on the fly, classifiers on the captured views in capture order;
    order-free classifiers run their model instead of a ``subset_probs`` look-up.
@@ -108,7 +108,7 @@ class LiveOptions:
 
 class ViewsPending(Pending):
     """Raised by a collecting :class:`LiveBank` when a decision needs views not rendered yet; the
-    views are noted as due (:func:`decide_ahead` renders them and asks again)."""
+    views are noted as due (``planning.evaluation.classified.decide_ahead`` renders them and asks again)."""
 
 
 def _dataset_config(assets: Assets):
