@@ -513,11 +513,12 @@ def decide_ahead(bank: ViewBank, surveys: Sequence[tuple[SurveyGeometry, SurveyT
     chain to go as far as it can: a chain that needs a view not rendered yet, or a V-QF decision
     not made yet, stops there and the view or decision is noted as due (:attr:`ViewBank.collecting`).
     Due decisions are made first, all chains' together (``ViewBank.decide_due``: forwards of
-    ``decision_batch`` states), and the chains asked again; once every waiting chain waits for views,
-    every due view of every survey and row is rendered in one launch (at most
-    ``LiveOptions.views_per_launch`` views a launch) over the group's scenes and encoded: a decision
-    step (replayed views are always at hand: there are none). Chains are asked again from their start (decisions already made are cached, and a
-    policy's draws come from the target's own generator, so asking again draws the same). A
+    ``decision_batch`` states), and the chains that waited for them asked again; chains waiting for
+    views wait for the next launch. Once every waiting chain waits for views, every due view of every
+    survey and row is rendered in one launch (at most ``LiveOptions.views_per_launch`` views a
+    launch) over the group's scenes and encoded: a decision step (replayed views are always at hand:
+    there are none). Chains are asked again from their start (decisions already made are cached,
+    and a policy's draws come from the target's own generator, so asking again draws the same). A
     finished chain also asks for the views its row's classifier will see. Afterwards the flights and
     classifications of these surveys render nothing and make no V-QF forward: they find every view
     and decision cached.
@@ -542,9 +543,10 @@ def decide_ahead(bank: ViewBank, surveys: Sequence[tuple[SurveyGeometry, SurveyT
             chains.extend((flight, targets.keys[index], index) for index in flight.rings)
     bank.begin_group([targets for _, targets, _ in surveys])
     steps = 0
+    parked = []  # chains waiting for views: asked again only after the next launch
     try:
-        while chains:
-            waiting = []
+        while chains or parked:
+            deciding = []
             bank.collecting = True
             try:
                 for chain in chains:
@@ -553,17 +555,22 @@ def decide_ahead(bank: ViewBank, surveys: Sequence[tuple[SurveyGeometry, SurveyT
                         slots = flight.choose_slots(index) or [0]  # no leg flown: slot 0 stands for the survey view
                         first = flight.rings[index][1]
                         bank.ensure_views(key, [(first + slot) % view_count for slot in slots])
+                    except DecisionsPending:
+                        deciding.append(chain)
                     except Pending:
-                        waiting.append(chain)
+                        parked.append(chain)
             finally:
                 bank.collecting = False
-            if bank.decide_due():
-                pass  # the waiting chains go on with these decisions before anything is rendered
+            if deciding:
+                bank.decide_due()  # these chains go on with their decisions before anything is rendered
+                chains = deciding
             elif bank.render_due():
                 steps += 1
-            elif waiting:
-                raise RuntimeError("decide_ahead: chains wait, yet nothing is due")
-            chains = waiting
+                chains, parked = parked, []
+            elif parked:
+                raise RuntimeError("decide_ahead: chains wait for views, yet none is due")
+            else:
+                chains = []
     finally:
         bank.end_group()
     bank.decision_steps += steps
