@@ -8,6 +8,7 @@ A decision made alone (a flight asking for it) and the same decision made beside
 from __future__ import annotations
 
 import copy
+import json
 import math
 
 import numpy as np
@@ -102,3 +103,37 @@ def test_decision_batch_must_be_positive(tiny_assets):
     assets = load_assets(tiny_assets, classifier_kinds=[KIND], table_kinds=[KIND], policy_kinds=[KIND])
     with pytest.raises(ConfigError, match="decision_batch"):
         ReplayBank(assets, decision_batch=0)
+
+
+def test_replayed_tables_do_not_depend_on_deciding_ahead(tiny_assets, monkeypatch):
+    """A replayed evaluation (1 seed x 4 surveys, ASR and SR, every row) gives the same summaries and
+    per-seed metrics, and the same first survey, whether its V-QF decisions were made ahead of the
+    flights, all of a group's together (``decide_ahead``), or one by one as the flights asked; the
+    ahead pass runs far fewer V-QF forwards."""
+    import dataclasses
+
+    from planning import SurveyConfig
+    from planning.evaluation import experiment
+    from planning.evaluation.experiment import TablesConfig, run_tables
+
+    forwards = []
+    make_bank = experiment.ReplayBank
+
+    def counting_bank(*args, **kwargs):
+        bank = make_bank(*args, **kwargs)
+        forwards.append(bank)
+        return bank
+
+    monkeypatch.setattr(experiment, "ReplayBank", counting_bank)
+    survey = dataclasses.replace(SurveyConfig.paper(), target_count=6)
+    config = TablesConfig(survey=survey, seeds=(0,), surveys=4, views="replay", strategies=("asr", "sr"),
+                          assets_dir=tiny_assets, progress=False)
+    ahead = run_tables(config)
+    monkeypatch.setattr(experiment, "decide_ahead", lambda *args, **kwargs: 0)
+    one_by_one = run_tables(config)
+    assert ahead.summary == one_by_one.summary and ahead.per_seed == one_by_one.per_seed
+    for part in ("views", "predictions", "classes", "layout_m"):  # the first survey, as the JSON keeps it
+        assert json.dumps(ahead.example[part]) == json.dumps(one_by_one.example[part])
+    ahead_bank, alone_bank = forwards
+    assert ahead_bank.decision_counts["vqf"] == alone_bank.decision_counts["vqf"] == alone_bank.vqf_forwards > 0
+    assert ahead_bank.vqf_forwards * 3 < alone_bank.vqf_forwards
