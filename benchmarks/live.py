@@ -7,7 +7,8 @@
 Runs the paper preset's rows (all 15 unless ``--methods``) over seeds x surveys with live views
 (``planning.evaluation.experiment.run_tables``, the shipped assets unless ``--assets``): at each
 decision step the views due in all surveys and rows of a group (``--batch-scenes`` scenes resident
-at once) are rendered in one launch (``planning.evaluation.live.render_due_views``). Writes
+at once) are rendered in one launch and the V-QF decisions due made in padded batches
+(``planning.evaluation.classified.decide_ahead``). Writes
 ``OUT/live_<cpu, h100, ...>.json`` atomically with ``wall_s`` (the whole evaluation, loading
 included), ``views_rendered``, ``views_per_s`` (views over ``wall_s``), the seconds spent
 rendering and encoding OID views and rendering and classifying the Single Pass row's survey crops
