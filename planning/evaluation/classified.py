@@ -306,7 +306,8 @@ class ViewBank(abc.ABC):
         return actions
 
     @torch.no_grad()
-    def _vqf_forward(self, network, kind: str, states: Sequence[tuple[Hashable, int, tuple[int, ...]]]) -> list[int | None]:
+    def _vqf_forward(self, network, kind: str,
+                     states: Sequence[tuple[Hashable, int, tuple[int, ...]]]) -> list[int | None]:
         """One padded forward: at most ``decision_batch`` states, each with the same number of captured views."""
         view_count, batch = self.view_count, self.decision_batch
         size = len(states[0][2])
@@ -326,8 +327,9 @@ class ViewBank(abc.ABC):
             # The model itself, as in training (learn.rl.env), not a float16 subset_probs row; blank
             # sets of the same size fill the batch.
             blank = (np.zeros((size, feature_dim), np.float32), np.zeros(size, np.float32))
-            probs = torch.as_tensor(model_probs(self.classifiers[kind], [*view_sets, *[blank] * (batch - len(states))]),
-                                    dtype=torch.float32, device=self.device)
+            padded_sets = [*view_sets, *[blank] * (batch - len(states))]
+            probs = torch.as_tensor(model_probs(self.classifiers[kind], padded_sets), dtype=torch.float32,
+                                    device=self.device)
         device = self.device
         masks_t = torch.as_tensor(masks, device=device)
         chosen = greedy_padded_actions(network, torch.as_tensor(features, device=device),
