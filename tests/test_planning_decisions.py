@@ -137,3 +137,35 @@ def test_replayed_tables_do_not_depend_on_deciding_ahead(tiny_assets, monkeypatc
     ahead_bank, alone_bank = forwards
     assert ahead_bank.decision_counts["vqf"] == alone_bank.decision_counts["vqf"] == alone_bank.vqf_forwards > 0
     assert ahead_bank.vqf_forwards * 3 < alone_bank.vqf_forwards
+
+
+def test_imvp_next_view_is_the_argmax_of_each_candidates_expected_likelihood():
+    """IMVP's next view (which computes the evidence's joint once per decision) is the lowest uncaptured
+    slot with the largest ``expected_classification_likelihood`` (which computes it per slot), over
+    random Bayes nets of 6 slots and random evidence; and None once every slot is captured."""
+    from learn.classifiers.imvp import IMVPBayesNet, Observation
+
+    rng = np.random.default_rng(4)
+    chosen = set()
+    for _ in range(40):
+        classes, volumes, aspects, shapes, outcomes = 5, 4, 6, 3, 4
+
+        def cpt(*shape):
+            table = rng.uniform(0.05, 1.0, size=shape)
+            return table / table.sum(axis=-1, keepdims=True)
+
+        net = IMVPBayesNet(class_prior=cpt(classes), volume_given_class=cpt(classes, volumes),
+                           shape_cpt=cpt(classes, aspects, shapes), volume_obs_cpt=cpt(volumes, aspects, outcomes),
+                           view_count=6)
+        slots = rng.permutation(6)[:rng.integers(1, 6)]
+        evidence = [Observation(int(s), int(rng.integers(shapes)), int(rng.integers(outcomes))) for s in slots]
+        candidates = [k for k in range(6) if k not in set(slots.tolist())]
+        scores = [net.expected_classification_likelihood(evidence, k) for k in candidates]
+        expected = candidates[int(np.argmax(scores))]
+        assert net.next_view(evidence) == expected
+        chosen.add(expected)
+    assert len(chosen) > 2  # the cases choose several different slots
+    everything = [Observation(k, 0, 0) for k in range(6)]
+    assert IMVPBayesNet(class_prior=np.ones(2) / 2, volume_given_class=np.ones((2, 2)) / 2,
+                        shape_cpt=np.ones((2, 6, 2)) / 2, volume_obs_cpt=np.ones((2, 6, 2)) / 2,
+                        view_count=6).next_view(everything) is None

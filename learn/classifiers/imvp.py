@@ -133,7 +133,10 @@ class IMVPBayesNet:
         ECL(k) = sum_{s, o} P(SHAPE_k = s, VOLOBS_k = o | e) * max_c P(c | e, s, o)
                = sum_{s, o} max_c P(c, s, o | e).
         """
-        joint = self._joint(observations)  # [C, Vb, A]
+        return self._expected_likelihood(self._joint(observations), slot)
+
+    def _expected_likelihood(self, joint: np.ndarray, slot: int) -> float:
+        """:meth:`expected_classification_likelihood` from the joint [C, Vb, A] of the evidence."""
         aspect = self._aspect_of_view(slot)
         shape_like = self.shape_cpt[:, aspect, :]  # [C, A, S]
         volume_like = self.volume_obs_cpt[:, aspect, :]  # [Vb, A, O]
@@ -147,7 +150,8 @@ class IMVPBayesNet:
         candidates = [k for k in range(self.view_count) if k not in captured]
         if not candidates:
             return None
-        scores = [self.expected_classification_likelihood(observations, k) for k in candidates]
+        joint = self._joint(observations)  # the same for every candidate: computed once
+        scores = [self._expected_likelihood(joint, k) for k in candidates]
         return candidates[int(np.argmax(scores))]
 
     def run_greedy(self, shape_obs: Sequence[int], volume_obs: Sequence[int], first_slot: int,
