@@ -64,9 +64,10 @@ from planning.evaluation.assets import (
     MANIFEST_GUARDS, AssetError, AssetLayout, check_files_exist, classifier_summary, default_assets_dir,
     display_path, load_assets, policy_summary,
 )
-from planning.evaluation.classified import ReplayBank, classify_survey, ring_of, survey_items
+from planning.evaluation.classified import (DECISION_BATCH, ReplayBank, classify_survey, decide_ahead, ring_of,
+                                           survey_items)
 from planning.evaluation.figures import plot_accuracy_vs_time, plot_trajectories
-from planning.evaluation.live import LIVE_NOTES, LiveBank, LiveOptions, render_due_views
+from planning.evaluation.live import LIVE_NOTES, LiveBank, LiveOptions
 from planning.evaluation.reproduction import render_reproduction
 from planning.evaluation.survey_record import COMPARISON_NOTES, write_json
 from planning.evaluation.survey_views import attach_survey_views
@@ -78,6 +79,8 @@ from planning.policies import make_view_policy
 
 VIEWS_MODES = ("replay", "live")
 """Where views come from: the test split's feature tables, or the simulator on demand."""
+REPLAY_GROUP_SURVEYS = 64
+"""Surveys of a replayed run whose decisions are made together (``decide_ahead``), ahead of their flights."""
 
 PROTOCOL_NOTES: tuple[str, ...] = (
     "Each survey: N targets placed uniformly in the region (the layout of `planning survey` with the "
@@ -97,8 +100,9 @@ PROTOCOL_NOTES: tuple[str, ...] = (
     "share their draws.",
     "RAND2: random slots, as many as GMVATR + AVG + V-QF takes for that target from that first leg, for "
     "both classifiers (the paper's RAND2 rows both have AV 1.18, GMVATR + AVG + V-QF's).",
-    "V-QF: masked greedy Q of learn.rl.vqf's network (learn.rl.vqf.greedy_action) on the captured views' frozen "
-    "features, angles from the first view; STOP or all K ends the reacquisition.",
+    "V-QF: masked greedy Q of learn.rl.vqf's network (learn.rl.vqf.greedy_padded_actions) on the captured views' "
+    f"frozen features, angles from the first view, in forwards padded to {DECISION_BATCH} states of one view count "
+    "(planning.evaluation.classified.DECISION_BATCH); STOP or all K ends the reacquisition.",
     "IMVP: its Bayes net plans (next view by expected classification likelihood, STOP once the class "
     "posterior reaches 0.85) and its posterior classifies.",
     "Classification: GMVATR + AVG runs on the features in capture order; GMVATR, View-GCN read the "
@@ -298,6 +302,7 @@ class SurveyEvaluator:
     """
 
     def __init__(self, config: TablesConfig):
+        started = time.perf_counter()
         self.config = config
         self.methods = methods = config.methods()
         self.classifier_kinds = list(dict.fromkeys(kind for method in methods for kind in method.classifier_kinds))
@@ -320,6 +325,7 @@ class SurveyEvaluator:
         self.single_pass_views = attach_survey_views(self)
         self.policies = _policy_order(methods)
         self.by_policy = {key: [m for m in methods if m.policy == key] for key in self.policies}
+        self.bank.stage_seconds["load"] = time.perf_counter() - started  # assets, models, renderer
 
     def run(self, pairs: Sequence[tuple[int, int]], *, on_row: Callable[[], None] | None = None) -> dict[str, Any]:
         """The surveys ``pairs`` ((seed, survey index) each).
@@ -338,46 +344,57 @@ class SurveyEvaluator:
         generators = {seed: np.random.default_rng(seed).spawn(config.surveys) for seed in dict.fromkeys(s for s, _ in pairs)}
         first = (config.seeds[0], 0)
         surveys, example = [], None
-        batch = self.live and config.live.batch_scenes is not None
-        group_size = max(1, config.live.batch_scenes // survey_config.target_count) if batch else 1
+        # Decisions (and live views) of a group of surveys are made ahead of the flights, all together:
+        # the same bits as made one by one (planning.evaluation.classified), in fewer forwards.
+        if not self.live:
+            batch, group_size = True, REPLAY_GROUP_SURVEYS
+        else:
+            batch = config.live.batch_scenes is not None
+            group_size = max(1, config.live.batch_scenes // survey_config.target_count) if batch else 1
         for start in range(0, len(pairs), group_size):
             group = pairs[start:start + group_size]
             drawn = []  # per survey: layout, targets, policy seed (its generator draws them in this order)
-            for seed, survey_index in group:
-                generator = generators[seed][survey_index]
-                layout = random_layout(survey_config, generator)
-                drawn.append((layout, bank.draw_targets(generator, survey_config.target_count),
-                              generator.bit_generator.seed_seq))
+            with bank.stage("targets"):  # layouts and the targets' scenes
+                for seed, survey_index in group:
+                    generator = generators[seed][survey_index]
+                    layout = random_layout(survey_config, generator)
+                    drawn.append((layout, bank.draw_targets(generator, survey_config.target_count),
+                                  generator.bit_generator.seed_seq))
             # Contacts and rings depend on the layout alone: made once per survey for every row and strategy.
-            geometries = [survey_geometry(layout, survey_config, self.plan) for layout, _, _ in drawn]
-            if batch:  # every view the group's rows will fly, rendered step by step across surveys and rows
-                render_due_views(bank, [(geometry, targets, policy_seed) for geometry, (_, targets, policy_seed)
+            with bank.stage("geometry"):
+                geometries = [survey_geometry(layout, survey_config, self.plan) for layout, _, _ in drawn]
+            if batch:  # every decision the group's rows will make (and view they will fly), step by step
+                with bank.stage("chain_walk"):
+                    decide_ahead(bank, [(geometry, targets, policy_seed) for geometry, (_, targets, policy_seed)
                                         in zip(geometries, drawn)], self.policies, survey_config)
             for (seed, survey_index), (layout, targets, policy_seed), geometry in zip(group, drawn, geometries):
                 results: dict[tuple[str, Strategy], SurveyResult] = {}
-                for key in self.policies:
-                    policy = make_view_policy(key, bank, targets)
-                    for strategy in strategies:
-                        results[key, strategy] = simulate_survey(strategy, layout, policy, survey_config,
-                                                                 plan=self.plan, policy_seed=policy_seed,
-                                                                 geometry=geometry)
-                # One batched classifier call per classifier and survey; the rows then hit the cache.
-                for kind in self.classifier_kinds:
-                    items = [item for method in methods if method.classifier == kind for strategy in strategies
-                             for item in survey_items(results[method.policy, strategy], targets, bank.view_count)[1]]
-                    bank.warm(kind, items)
-                rows = {str(s): {} for s in strategies}
-                views = {str(s): {} for s in strategies}
-                for key in self.policies:
-                    for method in self.by_policy[key]:
+                with bank.stage("flights"):
+                    for key in self.policies:
+                        policy = make_view_policy(key, bank, targets)
                         for strategy in strategies:
-                            result = results[key, strategy]
-                            y_true, y_pred = classify_survey(bank, targets, method, result)
-                            rows[str(strategy)][method.key] = survey_metrics(result, survey_config, y_true=y_true,
-                                                                             y_pred=y_pred)
-                            views[str(strategy)][method.key] = result.view_counts.tolist()
-                        if on_row is not None:
-                            on_row()
+                            results[key, strategy] = simulate_survey(strategy, layout, policy, survey_config,
+                                                                     plan=self.plan, policy_seed=policy_seed,
+                                                                     geometry=geometry)
+                with bank.stage("classify_and_metrics"):
+                    # One batched classifier call per classifier and survey; the rows then hit the cache.
+                    for kind in self.classifier_kinds:
+                        items = [item for method in methods if method.classifier == kind for strategy in strategies
+                                 for item in survey_items(results[method.policy, strategy], targets,
+                                                          bank.view_count)[1]]
+                        bank.warm(kind, items)
+                    rows = {str(s): {} for s in strategies}
+                    views = {str(s): {} for s in strategies}
+                    for key in self.policies:
+                        for method in self.by_policy[key]:
+                            for strategy in strategies:
+                                result = results[key, strategy]
+                                y_true, y_pred = classify_survey(bank, targets, method, result)
+                                rows[str(strategy)][method.key] = survey_metrics(result, survey_config, y_true=y_true,
+                                                                                 y_pred=y_pred)
+                                views[str(strategy)][method.key] = result.view_counts.tolist()
+                            if on_row is not None:
+                                on_row()
                 if (seed, survey_index) == first:
                     example = _example(seed, survey_index, layout, targets, results, methods, bank)
                 bank.end_survey()

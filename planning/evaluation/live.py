@@ -16,7 +16,7 @@ scenes, and a view exists only once a policy asks for the leg that images it:
    where that data drew each view's noise level (``SceneRanges.view_noise_level``), a noise level
    drawn from ``SeedSequence(entropy, spawn_key=(*survey_key, LIVE_STREAM, i, r, NOISE_TAG))``.
    Surveys are taken in groups (``LiveOptions.batch_scenes`` scenes resident at once), and
-   :func:`render_due_views` asks every row's policy of every target of the group ahead of the
+   ``planning.evaluation.classified.decide_ahead`` asks every row's policy of every target of the group ahead of the
    flights: at each decision step the views due in all surveys and rows are rendered in one launch
    (a view depends only on its scene, heading and seeds, not on what shares its launch), and the
    flights then find every view cached. With ``batch_scenes=None`` each survey's views are
@@ -25,8 +25,10 @@ scenes, and a view exists only once a policy asks for the leg that images it:
    stores them (float16 by default) and encoded by every classifier's encoder
    (``FrozenClassifier.encode``) in zero-padded batches of ``LiveOptions.encode_batch`` views, so
    that a view's features do not depend on the views beside it; the images are then dropped, the
-   features kept per (target, leg) for the rest of the run. V-QF's decisions stay one forward
-   per decision, as the replayed runs' are: batching them changes the Q-values' float sums.
+   features kept per (target, leg) for the rest of the run. V-QF's decisions are made in forwards
+   of one fixed size (``ViewBank.decision_batch`` states, padded), in the replayed runs too, so that
+   ``decide_ahead`` can make the decisions due in all surveys and rows together while a
+   decision's Q-values stay the bits it has when made alone.
 3. *Decisions and classification* are those of replayed views (``planning.evaluation.classified``), on these
    features: V-QF and IMVP on the fly, classifiers on the captured views in capture order;
    order-free classifiers run their model instead of a ``subset_probs`` look-up.
@@ -50,9 +52,7 @@ import torch
 from planning.config import SurveyConfig
 from sonarsim.core.errors import ConfigError
 from planning.evaluation.assets import Assets
-from planning.evaluation.classified import Item, SurveyTargets, ViewBank, model_probs
-from planning.policies import make_view_policy
-from planning.survey import SurveyFlight, SurveyGeometry
+from planning.evaluation.classified import Item, Pending, SurveyTargets, ViewBank, model_probs
 
 LIVE_STREAM = 0x4C495645
 """Tag ("LIVE") that separates live scenes' seed streams from every other use of a survey's seed."""
@@ -85,7 +85,7 @@ class LiveOptions:
     batch_scenes: int | None = 1024
     """Scenes resident on the device at once (a memory cap): surveys are taken in groups of
     ``batch_scenes // N`` and at each decision step the views due in all of a group's surveys and
-    rows are rendered in one launch (``planning.evaluation.live.render_due_views``). None: one
+    rows are rendered in one launch (``planning.evaluation.classified.decide_ahead``). None: one
     survey at a time, each view rendered when a policy first asks for it (the same tables)."""
     views_per_launch: int = 4096
     """Most views one render launch holds (a memory cap on its output buffers)."""
@@ -106,9 +106,9 @@ class LiveOptions:
             raise ConfigError(f"live encode_batch must be >= 1 (got {self.encode_batch!r})")
 
 
-class ViewsPending(Exception):
+class ViewsPending(Pending):
     """Raised by a collecting :class:`LiveBank` when a decision needs views not rendered yet; the
-    views are noted as due (:func:`render_due_views` renders them and asks again)."""
+    views are noted as due (``planning.evaluation.classified.decide_ahead`` renders them and asks again)."""
 
 
 def _dataset_config(assets: Assets):
@@ -181,10 +181,9 @@ class LiveBank(ViewBank):
         self.collecting = False
         """While True, :meth:`ensure_views` notes missing views as due and raises ViewsPending."""
         self._due: dict[Hashable, list[int]] = {}
-        self._group: tuple | None = None  # (SceneBatch, {survey serial: its first scene}) of render_due_views
+        self._group: tuple | None = None  # (SceneBatch, {survey serial: its first scene}) of decide_ahead
         self.views_rendered = 0
         self.launches = 0
-        self.decision_steps = 0
         self.render_s = 0.0
         self.encode_s = 0.0
 
@@ -255,10 +254,10 @@ class LiveBank(ViewBank):
             self._render(due)
         return sum(len(rings) for rings in due.values())
 
-    def begin_group(self, serials: Sequence[int]) -> None:
-        """Builds the scenes of these surveys on the device in one batch, for :meth:`render_due`."""
+    def begin_group(self, surveys: Sequence[SurveyTargets]) -> None:
+        """Builds the scenes of these surveys' targets on the device in one batch, for :meth:`render_due`."""
         specs, first = [], {}
-        for serial in serials:
+        for serial in dict.fromkeys(targets.keys[0][0] for targets in surveys):
             first[serial] = len(specs)
             specs.extend(self._surveys[serial]["specs"])
         started = time.perf_counter()
@@ -266,8 +265,10 @@ class LiveBank(ViewBank):
         self.render_s += time.perf_counter() - started
 
     def end_group(self) -> None:
-        """Frees the group's scenes (the features stay cached)."""
+        """Frees the group's scenes (the features stay cached) and forgets what was due."""
+        super().end_group()
         self._group = None
+        self._due.clear()
 
     def _scenes(self, keys: Sequence[Hashable]):
         """The resident scenes holding targets ``keys`` and each one's index among them."""
@@ -334,6 +335,9 @@ class LiveBank(ViewBank):
                 for (key, r), s, v in zip(views, shape.cpu().tolist(), volume.cpu().tolist()):
                     self._obs[key, r] = (int(s), int(v))
 
+    def view_seconds(self) -> float:
+        return self.render_s + self.encode_s + getattr(self.survey_views, "render_s", 0.0)
+
     # -- the bank's views -----------------------------------------------------------------------
     def ring_features(self, kind: str, key: Hashable, ring: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
         if kind not in self.classifiers:
@@ -379,75 +383,16 @@ class LiveBank(ViewBank):
             "views_rendered": self.views_rendered,
             "render_launches": self.launches,
             "batching": {"batch_scenes": self.options.batch_scenes, "views_per_launch": self.options.views_per_launch,
-                         "decision_steps": self.decision_steps},
+                         "decision_steps": self.decision_steps, "decision_batch": self.decision_batch,
+                         "vqf_forwards": self.vqf_forwards},
             "render_s": round(self.render_s, 3),
             "encode_s": round(self.encode_s, 3),
             "survey_crops_s": round(getattr(self.survey_views, "render_s", 0.0), 3),
             "decision_s": {kind: round(seconds, 3) for kind, seconds in self.decision_seconds.items()},
+            "stage_s": {name: round(seconds, 3) for name, seconds in self.stage_seconds.items()},
             "decisions": dict(self.decision_counts),
             "seed_streams": "target i: SeedSequence(survey entropy, spawn_key=(*survey key, LIVE_STREAM, i)); "
                             "view r: spawn_key=(..., LIVE_STREAM, i, r); LIVE_STREAM = 0x4C495645; "
                             "view r's noise level, where drawn: spawn_key=(..., LIVE_STREAM, i, r, 1)",
         }
 
-
-def render_due_views(bank: LiveBank, surveys: Sequence[tuple[SurveyGeometry, SurveyTargets, Any]],
-                     policy_keys: Sequence[str], survey: SurveyConfig) -> int:
-    """Renders every view that the rows of a group of surveys will fly, one launch per decision step.
-
-    Each contacted target of each survey and row is a chain of decisions: the row's policy picks
-    slot 0, then, from the views captured so far, the next slot or STOP (``SurveyFlight.choose_slots``;
-    the policy never sees the route, so the choices are those of the flight). A step asks every
-    chain to go as far as its rendered views allow: a chain that needs a view not rendered yet
-    stops there and the view is noted as due (:attr:`LiveBank.collecting`); then every due view of
-    every survey and row is rendered in one launch (at most ``LiveOptions.views_per_launch`` views a
-    launch) over the group's scenes, encoded, and the waiting chains are asked again, from their
-    start (decisions already made are cached, and a policy's draws come from the target's own
-    generator, so asking again draws the same). A finished chain also asks for the views its row's
-    classifier will see. Afterwards the flights and classifications of these surveys render
-    nothing: they find every view cached.
-
-    Args:
-        bank: the live bank whose surveys these are (``draw_targets`` made their targets).
-        surveys: per survey, (its layout's ``planning.survey.survey_geometry``, its targets, its
-            policy seed sequence).
-        policy_keys: the rows' policies (``planning.evaluation.tables.POLICY_KEYS``).
-        survey: the survey configuration.
-
-    Returns:
-        The decision steps that rendered views.
-    """
-    view_count = bank.view_count
-    chains = []
-    for geometry, targets, policy_seed in surveys:
-        for key in policy_keys:
-            if key == "single-pass" and bank.survey_views is not None:
-                continue  # classified from the survey line's own crop, no OID view
-            flight = SurveyFlight(geometry, make_view_policy(key, bank, targets), survey, policy_seed)
-            chains.extend((flight, targets.keys[index], index) for index in flight.rings)
-    bank.begin_group(list(dict.fromkeys(targets.keys[0][0] for _, targets, _ in surveys)))
-    steps = 0
-    try:
-        while chains:
-            waiting = []
-            bank.collecting = True
-            try:
-                for chain in chains:
-                    flight, key, index = chain
-                    try:
-                        slots = flight.choose_slots(index) or [0]  # no leg flown: slot 0 stands for the survey view
-                        first = flight.rings[index][1]
-                        bank.ensure_views(key, [(first + slot) % view_count for slot in slots])
-                    except ViewsPending:
-                        waiting.append(chain)
-            finally:
-                bank.collecting = False
-            if waiting:
-                bank.render_due()
-                steps += 1
-            chains = waiting
-    finally:
-        bank.end_group()
-        bank._due.clear()
-    bank.decision_steps += steps
-    return steps
