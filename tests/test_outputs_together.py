@@ -41,6 +41,8 @@ def test_swath_on_a_full_disk_leaves_no_output_and_the_rerun_works(writer, tmp_p
     left (before the fix: the finished store stayed and the rerun was refused, "--out already
     exists"); the same command then succeeds."""
     from sonarsim.cli import main
+    import sonarsim.survey.mosaic  # noqa: F401  (binds store.write_png at import: import it before the patch)
+    import sonarsim.survey.xtf  # noqa: F401
 
     module, name = writer.rsplit(".", 1)
     work = tmp_path / "work"
