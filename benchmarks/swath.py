@@ -2,13 +2,19 @@
 
     python benchmarks/swath.py --device cuda --out results/performance      # swath_gpu.json
     python benchmarks/swath.py --device cpu --out results/performance --segment-only   # swath_cpu.json
+    python benchmarks/swath.py --device cpu --out /tmp/swath --region-m 200 100 --rays-per-bin 1  # 2 lines of 100 m
 
 Measures, at the renderer's defaults (50 m range, 10 m height from bottom, 2 m/s, 5 cm bins,
 2 rays per bin, vehicle motion, 16 random targets):
 
 - ``survey_wall_s``: the paper's lawnmower (``planning.evaluation.survey_plan``: 12 lines of 1.2 km, both
   sides) rendered end to end into a new Zarr survey store (tiles, rays, finalisation, copies to the
-  host, compression and writes), after one warm-up ping has compiled the kernels;
+  host, compression and writes), after one warm-up ping has compiled the kernels; ``survey_split_s``
+  says where that time went: ``render`` (tiles, casts, finalisation, up to the device's completion),
+  ``copy`` (pixels and labels to the host), ``write_wait`` (the rendering thread waiting for the
+  writer pool, the last writes included) and ``other`` (the rest: the store's setup, navigation,
+  consolidated metadata, the rendering thread's own overhead); ``survey_write_busy_s`` is the
+  writer pool's work summed over its ``survey_write_threads`` threads, overlapped with the render;
 - ``line_wall_s``: a 100 m segment of one line (751 pings), rendered and copied to the host;
 - ``pings`` (of the survey, or of the segment with ``--segment-only``), ``rays``,
   ``peak_device_memory_bytes`` (CUDA: Warp's memory pool high-water mark; CPU: the process's peak
@@ -38,6 +44,11 @@ def parse_args(argv=None):
     p.add_argument("--segment-only", action="store_true", help="skip the whole survey (CPU)")
     p.add_argument("--seed", type=int, default=0, help="survey seed")
     p.add_argument("--store-dir", type=Path, default=None, help="where the survey store is written (default: a temporary folder, removed)")
+    p.add_argument("--region-m", type=float, nargs=2, default=None, metavar=("WIDTH", "HEIGHT"),
+                   help="a smaller lawnmower of the paper's geometry (default: the paper's 1200 x 1200 m); "
+                        "200 100 gives 2 lines of 100 m, which a CPU renders")
+    p.add_argument("--rays-per-bin", type=int, default=None, help="fan rays per range bin (default: the renderer's)")
+    p.add_argument("--write-threads", type=int, default=None, help="writer threads of the store (default: sonarsim.survey.store.WRITE_THREADS, at most the cores)")
     return p.parse_args(argv)
 
 
@@ -72,11 +83,24 @@ def markdown(record: dict) -> str:
         f"| {record['device_name']} | {cell(record.get('survey_wall_s'))} | "
         f"{record['pings'] if record.get('survey_wall_s') is not None else '-'} | {cell(record['line_wall_s'], 2)} | "
         f"{record['line_pings']} | {cell(memory / 2**20 if memory else None, 0)} MiB |", "",
+        *([f"Where the survey's time went (`survey_split_s`): "
+           + ", ".join(f"{name.replace('_', ' ')} {value:.2f} s" for name, value in record["survey_split_s"].items())
+           + f"; the writer pool worked {record['survey_write_busy_s']:.2f} s over {record['survey_write_threads']} "
+           "threads beside the render.", ""] if record.get("survey_split_s") else []),
         f"Peak memory: {what}. Commit `{record['commit']}`, {record['date_utc']} (`swath_{record['_kind']}.json`).", ""])
 
 
 def main(argv=None) -> int:
     args = parse_args(argv)
+    if args.region_m is not None and min(args.region_m) <= 0:
+        print("error: --region-m WIDTH HEIGHT must be positive [m]", file=sys.stderr)
+        return 2
+    for flag in ("rays_per_bin", "write_threads"):
+        if getattr(args, flag) is not None and getattr(args, flag) < 1:
+            print(f"error: --{flag.replace('_', '-')} must be >= 1", file=sys.stderr)
+            return 2
+    import dataclasses
+
     import warp as wp
 
     wp.config.log_level = logging.WARNING
@@ -92,11 +116,14 @@ def main(argv=None) -> int:
     kind = "gpu" if device.is_cuda else "cpu"
     out_file = args.out / f"swath_{kind}.json"
     survey = SurveyConfig.paper()
-    config = swath_config_for(survey)
+    if args.region_m is not None:
+        survey = dataclasses.replace(survey, region_width_m=args.region_m[0], region_height_m=args.region_m[1])
+    config = swath_config_for(survey, **({} if args.rays_per_bin is None else {"rays_per_bin": args.rays_per_bin}))
     spec = spec_from_dict(lawnmower_plan_json(survey, seed=args.seed))
+    provenance = provenance_record(device=str(device), argv=sys.argv)  # also the store's, made before the timer
     record = {
         "device_name": device.name if device.is_cuda else f"cpu ({device.name})",
-        **provenance_record(device=str(device), argv=sys.argv),
+        **provenance,
         "config": config.to_dict(),
         "survey": {"lines": len(spec.lines), "line_length_m": spec.lines[0].length_m, "targets": len(spec.targets)},
         "survey_wall_s": None, "line_wall_s": None, "pings": None, "rays": None, "peak_device_memory_bytes": None,
@@ -116,8 +143,9 @@ def main(argv=None) -> int:
 
     # A 100 m segment of the first line, from its middle.
     segment = 100.0
-    count = int(segment / config.ping_spacing_m) + 1
-    first = spec.lines[0].ping_count(config) // 2
+    line_pings = spec.lines[0].ping_count(config)
+    count = min(int(segment / config.ping_spacing_m) + 1, line_pings)  # a shorter line (--region-m): all of it
+    first = min(line_pings // 2, line_pings - count)
     started = time.perf_counter()
     rays = sum(block.ray_count for block in renderer.render_line(0, first_ping=first, ping_count=count))
     wp.synchronize_device(device)
@@ -130,15 +158,23 @@ def main(argv=None) -> int:
         with tempfile.TemporaryDirectory(dir=args.store_dir) as folder:
             started = time.perf_counter()
             summary = render_survey(spec, config, Path(folder) / "survey.zarr", device=device, renderer=renderer,
-                                    progress=True)
+                                    progress=True, write_threads=args.write_threads, provenance=provenance)
             wp.synchronize_device(device)
             wall_s = time.perf_counter() - started
+            split = {"render": summary.render_s - summary.copy_s, "copy": summary.copy_s,
+                     "write_wait": summary.write_wait_s}
+            split["other"] = wall_s - sum(split.values())
             record.update(survey_wall_s=round(wall_s, 3), pings=summary.pings,
                           rays=summary.rays, survey_render_s=round(summary.render_s, 3),
+                          survey_split_s={k: round(v, 3) for k, v in split.items()},
+                          survey_write_busy_s=round(summary.write_s, 3), survey_write_threads=summary.write_threads,
+                          survey_setup_s=round(summary.setup_s, 3), survey_finish_s=round(summary.finish_s, 3),
                           peak_device_memory_bytes=_peak_memory(device), pings_per_s=round(summary.pings / wall_s, 1),
                           survey_flight_h=round(sum(l.length_m for l in spec.lines) / config.speed_mps / 3600, 3))
         save()
-        print(f"survey: {summary.pings} pings ({len(spec.lines)} lines) in {record['survey_wall_s']:.1f} s")
+        print(f"survey: {summary.pings} pings ({len(spec.lines)} lines) in {record['survey_wall_s']:.1f} s: "
+              + ", ".join(f"{k} {v:.2f} s" for k, v in record["survey_split_s"].items())
+              + f"; writer pool busy {record['survey_write_busy_s']:.2f} s over {summary.write_threads} threads")
     print(out_file)
     return 0
 

@@ -98,3 +98,36 @@ def test_the_first_unstorable_ping_is_the_one_refused_and_no_store_is_left(tmp_p
     assert [p.name for p in tmp_path.iterdir() if not p.name.startswith(".")] == []
     render_survey(SPEC, CONFIG, out, device="cpu")  # the name is free again
     assert np.isfinite(read_line(open_survey(out), 1).starboard).all()
+
+
+@pytest.mark.parametrize("dtype", ["float16", "float32", "uint8"])
+def test_rows_writer_leaves_out_the_chunks_zarr_leaves_out(tmp_path, dtype):
+    """``_write_rows`` into an array of ``write_empty_chunks`` True stores the same chunk files as a
+    plain assignment into zarr's default array: chunks of zero bits (the partial last one included)
+    left out, a chunk of -0.0 (other bits) and a chunk with one non-zero value kept."""
+    from zarr.codecs import ZstdCodec
+
+    from sonarsim.dataset.zarr_v3 import open_v3_group
+
+    rows, bins = 4, 6
+    values = np.zeros((5 * rows + 2, bins), dtype)  # chunks: data, zeros, -0.0 (or zeros), one value, zeros, partial
+    values[:rows] = np.arange(rows * bins).reshape(rows, bins) + 1
+    if values.dtype.kind == "f":
+        values[2 * rows:3 * rows] = -0.0
+    values[3 * rows + 1, 2] = 7
+    group = open_v3_group(tmp_path / "a.zarr", mode="w")
+    common = dict(shape=values.shape, dtype=dtype, chunks=(rows, bins), compressors=ZstdCodec(level=1), fill_value=0)
+    plain = group.create_array(name="plain", **common)
+    ours = group.create_array(name="ours", config={"write_empty_chunks": True}, **common)
+    plain[...] = values
+    swath_store._write_rows(ours, 0, values[: 3 * rows], rows)  # two calls, as two slabs
+    swath_store._write_rows(ours, 3 * rows, values[3 * rows:], rows)
+    chunk_files = {}
+    for name in ("plain", "ours"):
+        folder = tmp_path / "a.zarr" / name / "c"
+        chunk_files[name] = {p.relative_to(folder).as_posix(): p.read_bytes() for p in folder.rglob("*") if p.is_file()}
+    kept = {"0/0", "3/0"} | ({"2/0"} if values.dtype.kind == "f" else set())
+    assert set(chunk_files["plain"]) == kept  # zarr's default leaves out the zero chunks
+    assert chunk_files["ours"] == chunk_files["plain"]
+    assert np.array_equal(np.asarray(ours[...]).view(f"u{values.dtype.itemsize}"),
+                          values.view(f"u{values.dtype.itemsize}"))

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import os
+import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 
@@ -39,6 +40,10 @@ class SwathBlock:
     """Vertices of the block's terrain tile."""
     ray_count: int
     """Rays cast for the block."""
+    render_s: float = 0.0
+    """Wall time of the block's tile, casts and finalisation, up to the device's completion [s]."""
+    copy_s: float = 0.0
+    """Wall time of the copies of its pixels and labels to the host (and the labels' nadir fix) [s]."""
 
 
 @dataclass
@@ -270,6 +275,7 @@ class SwathRenderer:
             yield self._render_block(line_index, nav, a, b)
 
     def _render_block(self, line_index: int, nav, a: int, b: int) -> SwathBlock:
+        started = time.perf_counter()
         cfg, d, s = self.config, self.device, self.swath_params
         n = b - a
         bounds = self.tile_bounds(nav.x_m[a:b], nav.y_m[a:b], nav.heading_rad[a:b], nav.pitch_rad[a:b])
@@ -304,16 +310,28 @@ class SwathRenderer:
             wp.launch(_kernels.finalize_views, dim=(views, 1, cfg.bin_count),
                       inputs=[self.params, seeds, self._noise[:views], energy, energy_fixed, hits, lost],
                       outputs=[image, labels], device=d)
-        # copies: on the CPU .numpy() is a view of the block buffers, which the next block reuses
-        labels_host = labels.numpy().reshape(n, 2, cfg.bin_count).copy()
+        wp.synchronize_device(d)
+        rendered = time.perf_counter()
+        labels_host = _host_copy(labels).reshape(n, 2, cfg.bin_count)
         # Bins wholly nearer than the seabed below the vehicle are the water column (the nadir
         # gap): no echo can come from there, so they hold no data rather than a shadow.
         water = (np.arange(1, cfg.bin_count + 1) * cfg.bin_size_m)[None, :] < nav.altitude_m[a:b, None] - self._top_m
         labels_host[water[:, None, :] & (labels_host == _kernels.LABEL_SHADOW)] = _kernels.LABEL_NO_DATA
+        image_host = _host_copy(image).reshape(n, 2, cfg.bin_count)
         return SwathBlock(
             first_ping=a,
-            image=image.numpy().reshape(n, 2, cfg.bin_count).copy(),
+            image=image_host,
             labels=labels_host,
             tile_vertices=bounds[2] * bounds[3],
             ray_count=n * len(self.sides) * rays_per_ping,
+            render_s=rendered - started,
+            copy_s=time.perf_counter() - rendered,
         )
+
+
+def _host_copy(array: wp.array) -> np.ndarray:
+    """A numpy array of its own holding ``array``'s values: from a CUDA array, the one device-to-host
+    copy ``.numpy()`` makes; from a CPU array (whose ``.numpy()`` is a view of the block buffers, which
+    the next block reuses), a copy."""
+    values = array.numpy()
+    return values if array.device.is_cuda else values.copy()

@@ -33,7 +33,8 @@ from __future__ import annotations
 import os
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
+from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -44,6 +45,7 @@ from sonarsim.core.atomic import atomic_write_bytes, check_name_lengths, written
 from sonarsim.dataset.zarr_v3 import open_v3_group
 from sonarsim.core.errors import ConfigError, DatasetError, OutputError
 from sonarsim.core.storable import unstorable_value
+from sonarsim.dataset.integrity import image_value_problem, thread_count
 from sonarsim.oid.palette import to_display
 from sonarsim.survey.spec import SurveySpec, SwathConfig, line_navigation, spec_to_dict
 from sonarsim.survey.schema import (
@@ -53,9 +55,16 @@ from sonarsim.survey.schema import (
 from sonarsim.world.targets import CLASS_NAMES
 
 STORE_DTYPES = ("float16", "float32")
-SLAB_BLOCKS = 16
-"""Blocks of a line gathered on the host and written in one assignment per array, by a thread, while the
-next ones render (host memory: two slabs)."""
+SLAB_BLOCKS = 4
+"""Blocks of a line that one task of the writer pool converts, checks and writes, with one assignment
+per array (whole chunks: a block is one chunk of each array, and zarr encodes a slab's together)."""
+WRITE_THREADS = 8
+"""Writer threads by default (fewer on a machine of fewer cores): they convert, check and hand chunks
+to zarr, whose own threads compress and write them."""
+SLABS_IN_FLIGHT_PER_THREAD = 2
+"""Tasks (slabs, and each line's arrays and navigation) handed to the writer pool and not yet done, per
+writer thread, before the rendering thread waits for the oldest (host memory: this many slabs per
+thread)."""
 STAGING_NAME_BYTES = 0
 """What staging adds to the store's name: nothing (``sonarsim.core.atomic.staging_folder`` stages it under
 its own name, inside a folder whose name keeps at most 96 characters of it)."""
@@ -84,7 +93,25 @@ class SurveySummary:
     pings: int
     wall_s: float
     render_s: float
+    """Seconds in the renderer (tiles, casts, finalisation and the copies to the host)."""
     rays: int
+    copy_s: float = 0.0
+    """Seconds of ``render_s`` copying pixels and labels to the host."""
+    write_wait_s: float = 0.0
+    """Seconds the rendering thread waited for the writer pool (slabs in flight at the limit, and
+    the last ones at the end)."""
+    write_s: float = 0.0
+    """Seconds of work of the writer pool, summed over its threads (conversion to the store's dtype,
+    value checks, compression and writes of waterfalls, labels and navigation), overlapped with the
+    render."""
+    write_threads: int = 1
+    """Threads of the writer pool."""
+    setup_s: float = 0.0
+    """Seconds before the first line: the renderer (where none was given), the store, its attributes
+    and the targets."""
+    finish_s: float = 0.0
+    """Seconds after the last line's render: the last writes, the completion flag, the consolidated
+    metadata."""
 
     def format(self) -> str:
         return (f"{self.path}: {self.lines} line(s), {self.pings} pings in {self.wall_s:.1f} s "
@@ -98,7 +125,7 @@ def _geodetic(frame, x_m, y_m) -> dict[str, np.ndarray]:
     return {"lat_deg": lat, "lon_deg": lon, "easting_m": easting, "northing_m": northing}
 
 
-def _targets_arrays(spec: SurveySpec, renderer) -> dict[str, np.ndarray]:
+def _targets_arrays(spec: SurveySpec, renderer, frame) -> dict[str, np.ndarray]:
     targets = spec.targets
     n = len(targets)
     dims = np.full((n, 3), np.nan)
@@ -118,7 +145,7 @@ def _targets_arrays(spec: SurveySpec, renderer) -> dict[str, np.ndarray]:
         "volume_m3": np.array([t.target.volume_m3 for t in targets], np.float64),
         "mu": np.array([t.mu for t in targets], np.float64),
         "dims_m": dims,
-        **_geodetic(spec.geo_frame(), x, y),
+        **_geodetic(frame, x, y),
     }
 
 
@@ -151,8 +178,13 @@ def render_survey(
     provenance: dict | None = None,
     progress: bool = False,
     renderer=None,
+    write_threads: int | None = None,
 ) -> SurveySummary:
     """Render every line of a survey into a new Zarr store at ``out`` (layout in the module docstring).
+
+    The rendering thread only renders: each slab of ``SLAB_BLOCKS`` blocks, and each line's
+    navigation, goes to a pool of writer threads (conversion, checks, compression and writes release
+    the GIL) while the next blocks and lines render. The stored bytes do not depend on the pool.
 
     Args:
         spec: the survey.
@@ -163,20 +195,26 @@ def render_survey(
         provenance: ``sonarsim.core.provenance.provenance_record(...)`` to store (default: made here).
         progress: one line per line rendered on stderr.
         renderer: a ``SwathRenderer`` of this spec and config to reuse.
+        write_threads: threads of the writer pool (default: ``WRITE_THREADS``, at most the machine's cores).
     """
     from sonarsim.core.provenance import provenance_record
     from sonarsim.survey.render import SwathRenderer
 
     if dtype not in STORE_DTYPES:
         raise ConfigError(f"dtype must be one of {', '.join(STORE_DTYPES)} (got {dtype!r})", fields=("dtype",))
+    if write_threads is not None and (isinstance(write_threads, bool) or not isinstance(write_threads, int)
+                                      or write_threads < 1):
+        raise ConfigError(f"write_threads must be an integer >= 1 (got {write_threads!r})", fields=("write_threads",))
     out = check_store_path(out)
     started = time.perf_counter()
     renderer = renderer or SwathRenderer(config, spec, device=device)
+    frame = spec.geo_frame()  # one frame: its coordinate transformers cost tens of ms to build
+    totals = {"pings": 0, "rays": 0, "render_s": 0.0, "copy_s": 0.0}
     # staged in a locked folder beside ``out`` (a dead run's is removed by the next), then renamed
-    with written_together(out) as (tmp,):
+    with written_together(out) as (tmp,), _WriterPool(write_threads or min(WRITE_THREADS, thread_count())) as writer:
         group = open_v3_group(tmp, mode="w")
         group.attrs.update({
-            **store_attrs(spec.geo_frame()),
+            **store_attrs(frame),
             "version": __version__, "config": config.to_dict(), "survey": spec_to_dict(spec),
             "resolved_terrain": {**spec_to_dict(spec)["terrain"], "seed": renderer.terrain.seed},
             "units": "intensity linear (Lambert mu cos^2 with beam, spreading and TVG); lengths m; angles rad; time s",
@@ -187,21 +225,81 @@ def render_survey(
             **(provenance or provenance_record(device=str(renderer.device), argv=sys.argv)),
         })
         targets = group.create_group("targets", attributes={"class_names": list(CLASS_NAMES)})
-        for name, (values, dims, attrs) in targets_arrays(_targets_arrays(spec, renderer), CLASS_NAMES).items():
-            _write_array(targets, name, values, dims, attrs)
-        _write_grid_mapping(targets, spec.geo_frame())
-        pings = rays = 0
-        render_s = 0.0
+        writer.submit(_write_arrays, targets, targets_arrays(_targets_arrays(spec, renderer, frame), CLASS_NAMES),
+                      frame)
+        setup_s = time.perf_counter() - started
+        lines = [_submit_line(group, spec, config, 0, dtype, frame, writer)] if spec.lines else []
         for index in range(len(spec.lines)):
             t0 = time.perf_counter()
-            line_pings, line_rays, line_render_s = _write_line(group, renderer, spec, config, index, dtype)
-            pings, rays, render_s = pings + line_pings, rays + line_rays, render_s + line_render_s
+            if index + 1 < len(spec.lines):  # the next line's arrays and navigation, written while this one renders
+                lines.append(_submit_line(group, spec, config, index + 1, dtype, frame, writer))
+            line_pings = _render_line(renderer, config, index, lines[index], dtype, writer, totals)
             if progress:
                 print(f"line {index + 1}/{len(spec.lines)}: {line_pings} pings in {time.perf_counter() - t0:.1f} s",
                       file=sys.stderr)
+        rendered = time.perf_counter()
+        writer.drain()
         group.attrs["complete"] = True
         _consolidate(tmp)
-    return SurveySummary(out, len(spec.lines), pings, time.perf_counter() - started, render_s, rays)
+    ended = time.perf_counter()
+    return SurveySummary(out, len(spec.lines), totals["pings"], ended - started, totals["render_s"], totals["rays"],
+                         copy_s=totals["copy_s"], write_wait_s=writer.wait_s, write_s=writer.busy_s,
+                         write_threads=writer.threads, setup_s=setup_s, finish_s=ended - rendered)
+
+
+class _WriterPool:
+    """The survey's writer threads: tasks run while the rendering thread goes on, at most
+    ``SLABS_IN_FLIGHT_PER_THREAD`` per thread in flight; a task's error is raised in the order the
+    tasks were submitted (so the first bad ping of a survey is the one reported), and leaving the
+    pool, normally or by an error, waits for the running tasks (none writes into a removed staging
+    folder) and cancels the queued ones. Tasks start in submission order, so a task may wait for
+    the result of one submitted before it."""
+
+    def __init__(self, threads: int):
+        self.threads = threads
+        self.pool = ThreadPoolExecutor(threads, thread_name_prefix="swath-writer")
+        self.pending: deque = deque()
+        self.wait_s = 0.0
+        """Seconds the submitting thread waited for tasks."""
+        self.task_s: list[float] = []
+        """Seconds of each finished task."""
+
+    @property
+    def busy_s(self) -> float:
+        """Seconds of the finished tasks, summed."""
+        return sum(self.task_s)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.pool.shutdown(wait=True, cancel_futures=True)
+
+    def submit(self, task, *args) -> Future:
+        """Run ``task(*args)`` on the pool (its future); first wait for the oldest tasks while too many
+        are in flight."""
+        future = self.pool.submit(self._timed, task, *args)
+        self.pending.append(future)
+        while self.pending and (len(self.pending) > SLABS_IN_FLIGHT_PER_THREAD * self.threads or self.pending[0].done()):
+            self._finish_oldest()
+        return future
+
+    def drain(self) -> None:
+        """Wait for every task."""
+        while self.pending:
+            self._finish_oldest()
+
+    def _finish_oldest(self) -> None:
+        began = time.perf_counter()
+        self.pending.popleft().result()
+        self.wait_s += time.perf_counter() - began
+
+    def _timed(self, task, *args):
+        began = time.perf_counter()
+        try:
+            return task(*args)
+        finally:
+            self.task_s.append(time.perf_counter() - began)  # list.append is atomic
 
 
 def _consolidate(path: Path) -> None:
@@ -216,64 +314,103 @@ def _consolidate(path: Path) -> None:
         zarr.consolidate_metadata(str(path))
 
 
-def _write_line(group, renderer, spec: SurveySpec, config: SwathConfig, index: int, dtype: str):
-    """Render line ``index`` block by block into ``line_{index:03d}``; returns (pings, rays, render s)."""
-    from zarr.codecs import ZstdCodec
-
+def _submit_line(group, spec: SurveySpec, config: SwathConfig, index: int, dtype: str, frame,
+                 writer: _WriterPool) -> tuple[int, Future]:
+    """Hand the writer the creation of line ``index``'s group and arrays, then its navigation
+    arrays; returns (pings, the future of ``_create_line``)."""
     line = spec.lines[index]
     nav = line_navigation(spec, config, index)
-    count, bins = len(nav), config.bin_count
-    g = group.create_group(f"line_{index:03d}", attributes={
-        "start_xy_m": list(line.start_xy_m), "end_xy_m": list(line.end_xy_m), "heading_rad": line.heading_rad,
-        "ping_count": count})
-    chunks = (config.block_pings, bins)
-    common = {"compressors": ZstdCodec(level=1), "fill_value": 0, "dimension_names": (PING_DIM, RANGE_DIM)}
-    arrays = {side: g.create_array(name=side, shape=(count, bins), dtype=dtype, chunks=chunks,
-                                   attributes=image_attrs(side, labels=False), **common) for side in SIDES}
-    labels = {side: g.create_array(name=f"labels_{side}", shape=(count, bins), dtype="uint8", chunks=chunks,
-                                   attributes=image_attrs(side, labels=True), **common) for side in SIDES}
-    frame = spec.geo_frame()
-    coords = line_arrays(nav.as_dict(), _geodetic(frame, nav.x_m, nav.y_m), bins, config.bin_size_m)
-    for name, (values, dims, attrs) in coords.items():
-        _write_array(g, name, values, dims, attrs)
-    _write_grid_mapping(g, frame)
-    rays, render_s = 0, 0.0
-    slab_pings = SLAB_BLOCKS * config.block_pings
-    image = np.empty((min(slab_pings, count), 2, bins), np.float32)
-    label = np.empty((min(slab_pings, count), 2, bins), np.uint8)
-    first = 0  # the slab's first ping
+    # the geodetic coordinates here: a pyproj transformer is rebuilt in every thread that uses it
+    coords = line_arrays(nav.as_dict(), _geodetic(frame, nav.x_m, nav.y_m), config.bin_count, config.bin_size_m)
+    attrs = {"start_xy_m": list(line.start_xy_m), "end_xy_m": list(line.end_xy_m), "heading_rad": line.heading_rad,
+             "ping_count": len(nav)}
+    created = writer.submit(_create_line, group, f"line_{index:03d}", attrs, (len(nav), config.bin_count),
+                            config.block_pings, dtype)
+    writer.submit(_write_line_arrays, created, coords, frame)
+    return len(nav), created
+
+
+def _create_line(group, name: str, attrs: dict, shape: tuple[int, int], chunk_pings: int, dtype: str):
+    """A line's group and its waterfall and label arrays, empty: (group, {side: waterfall}, {side: labels})."""
+    from zarr.codecs import ZstdCodec
+
+    g = group.create_group(name, attributes=attrs)
+    # write_empty_chunks: the slab writer leaves out the all-zero chunks itself (``_write_rows``)
+    common = {"shape": shape, "chunks": (chunk_pings, shape[1]), "compressors": ZstdCodec(level=1), "fill_value": 0,
+              "dimension_names": (PING_DIM, RANGE_DIM), "config": {"write_empty_chunks": True}}
+    arrays = {side: g.create_array(name=side, dtype=dtype, attributes=image_attrs(side, labels=False), **common)
+              for side in SIDES}
+    labels = {side: g.create_array(name=f"labels_{side}", dtype="uint8", attributes=image_attrs(side, labels=True),
+                                   **common) for side in SIDES}
+    return g, arrays, labels
+
+
+def _write_line_arrays(created: Future, coords: dict, frame) -> None:
+    _write_arrays(created.result()[0], coords, frame)
+
+
+def _render_line(renderer, config: SwathConfig, index: int, line: tuple[int, Future], dtype: str,
+                 writer: _WriterPool, totals: dict) -> int:
+    """Render line ``index`` block by block, its slabs written by ``writer`` into the arrays that
+    ``line`` (``_submit_line``'s) will hold; adds its pings, rays, render and copy seconds to
+    ``totals``; returns its pings."""
+    count, created = line
+    slab: list = []
     t0 = time.perf_counter()
-    with ThreadPoolExecutor(1, thread_name_prefix="swath-writer") as writer:
-        pending = None
-        for block in renderer.render_line(index):
-            render_s += time.perf_counter() - t0
-            a, b = block.first_ping - first, block.first_ping - first + len(block.image)
-            image[a:b], label[a:b] = block.image, block.labels
-            rays += block.ray_count
-            if block.first_ping + len(block.image) in (first + len(image), count):  # the slab is full, or the line done
-                if pending is not None:
-                    pending.result()  # one slab in flight: host memory stays two slabs
-                pending = writer.submit(_write_slab, arrays, labels, index, first, image[:b], label[:b], dtype)
-                first += b
-                image, label = np.empty_like(image), np.empty_like(label)
-            t0 = time.perf_counter()
-        if pending is not None:
-            pending.result()
-    return count, rays, render_s
+    for block in renderer.render_line(index):
+        totals["render_s"] += time.perf_counter() - t0
+        totals["copy_s"] += block.copy_s
+        totals["rays"] += block.ray_count
+        slab.append(block)
+        if len(slab) == SLAB_BLOCKS or block.first_ping + len(block.image) == count:
+            writer.submit(_write_slab, created, index, slab, dtype, config.block_pings)
+            slab = []
+        t0 = time.perf_counter()
+    totals["pings"] += count
+    return count
 
 
-def _write_slab(arrays: dict, labels: dict, index: int, first: int, image: np.ndarray, label: np.ndarray, dtype: str) -> None:
-    """Write pings ``[first, first + len(image))`` of a line, each side's waterfall and labels in one
-    assignment (whole chunks; zarr encodes them together), after the check that ``dtype`` holds them."""
+def _write_arrays(group, arrays: dict, frame) -> None:
+    """Whole arrays (``schema``'s ``name -> (values, dims, attrs)``) and the grid mapping into a group."""
+    for name, (values, dims, attrs) in arrays.items():
+        _write_array(group, name, values, dims, attrs)
+    _write_grid_mapping(group, frame)
+
+
+def _write_slab(created: Future, index: int, blocks: list, dtype: str, chunk_pings: int) -> None:
+    """Write consecutive blocks of a line (the first at a chunk's start) into its arrays (``created``,
+    ``_create_line``'s), each side's waterfall and labels in one assignment (whole chunks; zarr
+    encodes them together), after the check that ``dtype`` holds them."""
+    _, arrays, labels = created.result()
+    first = blocks[0].first_ping
+    image = np.concatenate([b.image for b in blocks]) if len(blocks) > 1 else blocks[0].image
+    label = np.concatenate([b.labels for b in blocks]) if len(blocks) > 1 else blocks[0].labels
     for s, side in enumerate(SIDES):
         with np.errstate(over="ignore", invalid="ignore"):  # an overflow is refused below, by value
             stored = image[:, s].astype(dtype)
-        bad = unstorable_value(image[:, s], stored)
+        # the bit test answers as unstorable_value does, without numpy's float16 comparisons
+        bad = unstorable_value(image[:, s], stored) if image_value_problem(stored) is not None else None
         if bad is not None:  # never a waterfall of inf reported as written
             raise DatasetError(f"line {index} {side} ping {first + bad[0][0]}: intensity {bad[1]:g} {bad[2]}; "
                                "use dtype float32 or a noise level a sonar can have", fields=('dtype',))
-        arrays[side][first:first + len(image)] = stored
-        labels[side][first:first + len(image)] = label[:, s]
+        _write_rows(arrays[side], first, stored, chunk_pings)
+        _write_rows(labels[side], first, label[:, s], chunk_pings)
+
+
+def _write_rows(array, first: int, values: np.ndarray, chunk_rows: int) -> None:
+    """``array[first:first + len(values)] = values`` for an array of ``write_empty_chunks`` True whose
+    chunks are ``chunk_rows`` rows (``first`` a chunk's first), leaving out the chunks whose bits are
+    all zero, which zarr's default (``write_empty_chunks`` False, fill value 0) does not store either.
+    Zarr's own test of that compares bit patterns on its one event-loop thread, slowly for float16;
+    this one runs on the writer's thread. The stored files are the same."""
+    starts = range(0, len(values), chunk_rows)
+    kept = [bool(np.any(values[a:a + chunk_rows].view(f"u{values.dtype.itemsize}"))) for a in starts]
+    if all(kept):
+        array[first:first + len(values)] = values
+        return
+    for a, keep in zip(starts, kept):
+        if keep:
+            array[first + a:first + a + chunk_rows] = values[a:a + chunk_rows]
 
 
 # -- reading --------------------------------------------------------------------------------------
