@@ -11,15 +11,19 @@ from sonarsim.world.targets import TargetSpec
 
 
 def test_slabs_hold_the_rendered_blocks(tmp_path, monkeypatch):
-    """Blocks of 8 pings in slabs of 3 blocks (so each line has full slabs and a partial last one):
-    every stored ping and bin, both sides, equals the renderer's own blocks."""
+    """Blocks of 8 pings in slabs of 3 blocks (so each line has full slabs and a partial last one), on
+    3 writer threads: every stored ping and bin, both sides, equals the renderer's own blocks."""
     monkeypatch.setattr(swath_store, "SLAB_BLOCKS", 3)
     config = SwathConfig(range_m=20.0, bin_size_m=0.1, block_pings=8)
     spec = SurveySpec(lines=(SurveyLine((30.0, 30.0), (32.1, 32.1)), SurveyLine((34.0, 40.0), (32.0, 40.0))),
                       targets=(SurveyTarget(TargetSpec("block", (1.2, 1.0, 0.6), yaw_rad=0.3), 36.5, 25.5),),
                       region_m=(0, 0, 60, 60), seed=4)
     out = tmp_path / "survey.zarr"
-    render_survey(spec, config, out, device="cpu", dtype="float32")
+    summary = render_survey(spec, config, out, device="cpu", dtype="float32", write_threads=3)
+    # the split: copies are part of the render; the rendering thread's render, waits and setup are
+    # disjoint parts of the wall time; the pool did work
+    assert 0 < summary.copy_s < summary.render_s and summary.write_s > 0 and summary.write_threads == 3
+    assert summary.setup_s + summary.render_s + summary.write_wait_s <= summary.wall_s
     group = open_survey(out)
     renderer = SwathRenderer(config, spec, device="cpu")
     highlight = 0
