@@ -14,7 +14,8 @@ Trains the same runs (``--models`` x ``--seeds``, 5 x 3 by default, as ``scripts
 A mode's rate is the runs' optimiser steps (epochs x steps per epoch, from the sidecars), and the
 training targets they passed over (comparable across ``--batch-size`` flags), over the mode's wall
 time, process start, store reads, per-epoch validation and the outputs included: what the pipeline
-waits for. The store (``--data``) is rendered first when it does not exist
+waits for; ``steady_train_targets_per_s`` is the rate of every run's last epoch (its training log's
+seconds, validation included), summed over the runs: the device's rate once warm. The store (``--data``) is rendered first when it does not exist
 (``--targets`` targets x 6 views, seed 0). Writes ``OUT/classifier_group_<cpu, h100, ...>.json``
 after every mode, with the config, commit, device and date.
 """
@@ -41,6 +42,14 @@ def _steps(sidecar: dict) -> int:
     train_targets = sidecar["dataset"]["split_sizes"]["train"]
     batch_size = sidecar["training_config"]["batch_size"]
     return sidecar["epochs_run"] * -(-train_targets // batch_size)
+
+
+def _last_epoch_s(log: Path) -> float:
+    """Seconds of a run's last epoch (training and its validation pass), from its training log."""
+    import csv
+
+    with open(log, newline="") as f:
+        return float(list(csv.DictReader(f))[-1]["seconds"])
 
 
 def _run_mode(mode: str, args: argparse.Namespace, work: Path, env: dict) -> dict:
@@ -75,9 +84,16 @@ def _run_mode(mode: str, args: argparse.Namespace, work: Path, env: dict) -> dic
                 for model, seed in runs]
     steps = sum(_steps(s) for s in sidecars)
     targets = sum(s["epochs_run"] * s["dataset"]["split_sizes"]["train"] for s in sidecars)
+    # the last epoch of every run (all running at once, past the warm-up and the store read): the
+    # steady rate the device trains at, without the start-up costs that wall_s includes
+    last_epoch_s = [_last_epoch_s(out_dir / f"seed{seed}" / "classifiers" / f"{model}.train-log.csv")
+                    for model, seed in runs]
+    steady = sum(s["dataset"]["split_sizes"]["train"] / t for s, t in zip(sidecars, last_epoch_s))
     return {"mode": mode, "runs": len(runs), "steps": steps, "wall_s": round(wall_s, 2),
             "steps_per_s": round(steps / wall_s, 2),
             "train_targets_per_s": round(targets / wall_s, 1),  # comparable across batch sizes
+            "last_epoch_s": [round(t, 2) for t in last_epoch_s],
+            "steady_train_targets_per_s": round(steady, 1),
             "val_accuracy": {f"{s['model_config']['kind']}-s{s['seed']}": s["val_accuracy"] for s in sidecars}}
 
 
