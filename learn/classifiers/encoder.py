@@ -1,8 +1,10 @@
-"""View encoders: torchvision ResNets that embed one single-channel sonar view.
+"""View encoders: ResNets that embed one single-channel sonar view.
 
 Two backbones (:class:`learn.core.config.EncoderArch`):
 
-- ``compact`` (default): a narrow ResNet assembled from torchvision's ``BasicBlock``. A 5x5
+- ``compact`` (default): a narrow ResNet of basic residual blocks (:class:`BasicBlock`, the layout
+  and parameter names of torchvision's, so checkpoints are interchangeable; defined here so that a
+  process that never builds a ResNet-50 does not pay torchvision's import). A 5x5
   stride-2 stem without max-pool (sonar highlights and shadows are a few pixels wide), then
   residual stages of ``stage_widths`` channels at strides 1, 2, 2, 2, global average pooling.
   With the default widths (16, 32, 64, 96) it has about 0.5 M parameters (about 1 MB in fp16).
@@ -21,8 +23,6 @@ from typing import Any
 
 import torch
 from torch import nn
-from torchvision.models import resnet50
-from torchvision.models.resnet import BasicBlock, conv1x1
 
 from learn.core.config import INPUT_TRANSFORMS, EncoderArch, EncoderConfig
 from learn.core.errors import CheckpointError
@@ -74,8 +74,45 @@ class SonarInputNorm(nn.Module):
         return (z - mean) / (std + self.eps)
 
 
+def conv1x1(in_width: int, out_width: int, stride: int = 1) -> nn.Conv2d:
+    """1x1 convolution without bias (a residual block's downsampling path)."""
+    return nn.Conv2d(in_width, out_width, kernel_size=1, stride=stride, bias=False)
+
+
+class BasicBlock(nn.Module):
+    """Two 3x3 convolutions with batch norm, added to the block's input (He et al. 2016).
+
+    Args:
+        in_width: input channels.
+        width: output channels.
+        stride: stride of the first convolution.
+        downsample: maps the input to the output's shape where they differ (else None).
+
+    Shapes:
+        x (V, in_width, H, W) -> (V, width, ceil(H / stride), ceil(W / stride))
+    """
+
+    def __init__(self, in_width: int, width: int, stride: int = 1, downsample: nn.Module | None = None) -> None:
+        super().__init__()
+        # parameter names and creation order as torchvision's BasicBlock: the same state dicts and,
+        # from one seed, the same initial weights
+        self.conv1 = nn.Conv2d(in_width, width, kernel_size=3, stride=stride, padding=1, bias=False)
+        self.bn1 = nn.BatchNorm2d(width)
+        self.relu = nn.ReLU(inplace=True)
+        self.conv2 = nn.Conv2d(width, width, kernel_size=3, stride=1, padding=1, bias=False)
+        self.bn2 = nn.BatchNorm2d(width)
+        self.downsample = downsample
+        self.stride = stride
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        out = self.relu(self.bn1(self.conv1(x)))
+        out = self.bn2(self.conv2(out))
+        out += x if self.downsample is None else self.downsample(x)
+        return self.relu(out)
+
+
 class CompactResNet(nn.Module):
-    """Narrow ResNet from torchvision ``BasicBlock``s for one-channel 120x120 views.
+    """Narrow ResNet of :class:`BasicBlock`s for one-channel 120x120 views.
 
     Args:
         stage_widths: channels of each residual stage.
@@ -129,6 +166,8 @@ class CompactResNet(nn.Module):
 
 
 def _resnet50_one_channel() -> tuple[nn.Module, int]:
+    from torchvision.models import resnet50
+
     backbone = resnet50(weights=None)
     backbone.conv1 = nn.Conv2d(1, 64, kernel_size=7, stride=2, padding=3, bias=False)
     nn.init.kaiming_normal_(backbone.conv1.weight, mode="fan_out", nonlinearity="relu")

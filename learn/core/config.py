@@ -49,10 +49,10 @@ GRAPH_KINDS = frozenset({ModelKind.GMVATR_AVG, ModelKind.GMVATR, ModelKind.VIEW_
 
 
 class EncoderArch(enum.StrEnum):
-    """View encoder backbones (torchvision ResNets)."""
+    """View encoder backbones (ResNets)."""
 
     COMPACT = "compact"
-    """Narrow ResNet built from torchvision's ``BasicBlock``: the default, small and CPU-fast."""
+    """Narrow ResNet of basic residual blocks (torchvision's layout): the default, small and CPU-fast."""
     RESNET50 = "resnet50"
     """torchvision ResNet-50 with a one-channel stem, as in the paper."""
 
