@@ -367,7 +367,7 @@ class ViewStackDataset(Dataset):
         if self._rows is None:
             from sonarsim.dataset.rows import target_rows
 
-            self._rows = target_rows(self.path, "images", threads=1) or False
+            self._rows = target_rows(self.path, "images") or False
         if self._rows:
             try:
                 return self._rows.row(index)

@@ -20,9 +20,9 @@ from pathlib import Path
 import numpy as np
 
 from sonarsim.dataset.integrity import decode_chunk, split_unit_file
-from sonarsim.dataset.layout import StoreLayout, read_attrs
+from sonarsim.dataset.layout import ZSTD_LEVEL, StoreLayout, read_attrs
 
-_ZSTD = {"name": "zstd", "configuration": {"level": 3, "checksum": False}}
+_ZSTD = {"name": "zstd", "configuration": {"level": ZSTD_LEVEL, "checksum": False}}
 _INDEX_CODECS = [{"name": "bytes", "configuration": {"endian": "little"}}, {"name": "crc32c"}]
 
 
@@ -93,8 +93,7 @@ class TargetRows:
                 out[position] = self._decode(chunks, unit, int(indices[position]))
 
         with ThreadPoolExecutor(self.threads) as pool:
-            for _ in pool.map(fill, groups):
-                pass
+            list(pool.map(fill, groups))  # raises the first group's error
         return out
 
 
