@@ -15,6 +15,7 @@ again after verify, with
   - ``write_views_per_s``: views per second that the write pool sustains when all its threads are
     busy (views / (summed thread seconds hashing, compressing, writing / threads));
   - ``verify_s``: ``verify`` of the store (every chunk read and checked, 3 targets rendered again);
+    ``verify_stage_s`` splits it by stage (``VerifyReport.stage_s``);
   - ``files``, ``bytes``: the store's file count and size; ``device_name``, the provenance keys (``commit``, ``dirty``, ``device``, ``date_utc``, ``argv``, ``versions``),
     ``config``; ``profile``: seconds per stage.
 and ``warmup_s``: a two-target job into a throwaway store first (not in ``wall_s``), so that a fresh
@@ -125,7 +126,8 @@ def print_profile(record: dict) -> None:
           f"compression {p.get('compress_s', 0):.2f} s, writes {p.get('write_s', 0):.2f} s")
     print(f"  store: {record['files']} files, {record['bytes'] / 1e6:.1f} MB ({record['config']['layout']})")
     if record["verify_s"] is not None:
-        print(f"  verify: {record['verify_s']:.2f} s, {'OK' if record['verify_ok'] else 'FAILED'}")
+        stages = ", ".join(f"{k} {v:.2f}" for k, v in record.get("verify_stage_s", {}).items())
+        print(f"  verify: {record['verify_s']:.2f} s ({stages}), {'OK' if record['verify_ok'] else 'FAILED'}")
 
 
 def main(argv=None) -> int:
@@ -162,7 +164,7 @@ def main(argv=None) -> int:
         save(record, out)
         began = time.perf_counter()
         report = verify_dataset(store, samples=3, device=device)
-        record.update(verify_s=round(time.perf_counter() - began, 3), verify_ok=report.ok)
+        record.update(verify_s=round(time.perf_counter() - began, 3), verify_stage_s=report.stage_s, verify_ok=report.ok)
         save(record, out)
         print_profile(record)
         if not report.ok:

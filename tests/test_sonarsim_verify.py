@@ -67,6 +67,15 @@ def test_good_store_passes_on_the_command_line(good_store, tmp_path):
     assert "FAIL" not in out
 
 
+def test_stage_times_cover_the_run_in_order(good_store):
+    """``stage_s`` names every stage in the order run, each non-negative, and together they are the
+    whole of ``elapsed_s`` but for the argument checks (a few ms)."""
+    report = verify_dataset(good_store, samples=1, device="cpu")
+    assert list(report.stage_s) == ["open", "draws", "layout", "metadata", "targets", "recompute"]
+    assert all(v >= 0 for v in report.stage_s.values())
+    assert report.elapsed_s - 0.05 <= sum(report.stage_s.values()) <= report.elapsed_s + 0.01
+
+
 def test_corrupted_chunk_is_found_and_named(store, tmp_path):
     """A garbled chunk inside a shard: exit 1, the report names the target, the shard and the slot."""
     garble_chunk(store, "labels/c/1/0/0/0", 1)  # target 5

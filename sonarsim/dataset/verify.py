@@ -63,6 +63,15 @@ class VerifyReport:
     notes: list[str] = field(default_factory=list)
     """Remarks that are not problems (other version, other device kind)."""
     elapsed_s: float = 0.0
+    stage_s: dict[str, float] = field(default_factory=dict)
+    """Seconds per stage, in order: 'open', 'draws' (the seed's draws and metadata, on every core),
+    'layout', 'metadata', 'targets' (every shard read and checked), 'recompute'."""
+
+    def timed(self, stage: str, started: float) -> float:
+        """Record the seconds since ``started`` as ``stage``'s; returns now."""
+        now = time.perf_counter()
+        self.stage_s[stage] = round(now - started, 3)
+        return now
 
     @property
     def problem_count(self) -> int:
@@ -142,6 +151,7 @@ def verify_dataset(
 
 
 def _run_checks(report: VerifyReport, path: Path, *, samples: int, seed: int, device, progress: bool) -> None:
+    mark = time.perf_counter()
     try:
         group = open_store(path)
         attrs = dict(group.attrs)
@@ -164,19 +174,24 @@ def _run_checks(report: VerifyReport, path: Path, *, samples: int, seed: int, de
     else:
         report.notes.append(f"a dataset job is writing this store now ({lock.holder()}); what it has not written yet "
                             "is reported as missing")
+    mark = report.timed("open", mark)
     with HostPool(default_processes(config.target_count)) as pool:  # the draws, on every core
         draws, metadata = pool.draws_and_metadata(config)
+    mark = report.timed("draws", mark)
     usable = _check_layout(report, path, config, metadata, layout)
+    mark = report.timed("layout", mark)
     if attrs.get("store_key") != store_key(config).hex():
         report.notes.append(f"attrs.store_key {attrs.get('store_key')!r} is not the key of the store's config "
                             f"({store_key(config).hex()}); the targets are checked against the config's")
     stored = _check_metadata(report, path, group, config, metadata, usable)
     if "split" in stored:
         _check_split(report, stored["split"], config.target_count)
+    mark = report.timed("metadata", mark)
     bad: set[int] = set()
     targets_usable = all(name in usable for name in TARGET_ARRAYS)
     if targets_usable:
         bad = _check_targets(report, path, layout, config, progress)
+    mark = report.timed("targets", mark)
     report.add(
         "complete",
         [] if attrs.get("complete") is True else ["attrs.complete is not true: generation has not finished; "
@@ -188,6 +203,7 @@ def _run_checks(report: VerifyReport, path: Path, *, samples: int, seed: int, de
     good = [n for n in range(config.target_count) if n not in bad] if targets_usable else []
     if samples and good:
         report.checks.append(_recompute(group, config, draws, good, samples=samples, seed=seed, device=device, kinds=kinds))
+        report.timed("recompute", mark)
 
 
 def _check_layout(report: VerifyReport, path: Path, config, metadata, layout: StoreLayout) -> set[str]:
