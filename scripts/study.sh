@@ -43,7 +43,10 @@ case "$BUDGET" in
     AUTHORS_VARIANTS="double-n3-posterior:--double --n-step 3 --class-probs"
     DATASET_ARGS="--difficulty physical"
     MAX_EPOCHS=80 PATIENCE=8 MIN_DELTA=0.002 MIN_EPOCHS=5 CLASSIFIER_TIME_LIMIT=1020
-    TRAIN_ARGS="--encoder-blocks 1,1,1,1 --input-transform db${CLASSIFIER_ARGS:+ $CLASSIFIER_ARGS}"
+    # channels-last: in NCHW, cuDNN's half-precision batch norm took 59% of a step's device time, 0.9 ms
+    # forward and 1.8 ms backward on each 44 MB activation of the 16-channel 60 x 60 layers
+    # (docs/reproduction.md, registration 7)
+    TRAIN_ARGS="--encoder-blocks 1,1,1,1 --input-transform db --channels-last${CLASSIFIER_ARGS:+ $CLASSIFIER_ARGS}"
     GRADIENT_STEPS=40000 VQF_TIME_LIMIT=120
     VQF_ARGS="--envs 1024 --updates-per-iteration 32 --exploration-steps 240000 --plateau-patience 0"
     DIAG_DRAWS=4 DIAG_VIEW_COUNT=1.27 DIAG_MAX_TARGETS=0 RESAMPLES=10000 SURVEY_SEEDS=1 SURVEYS=100 SURVEY_ARGS=""

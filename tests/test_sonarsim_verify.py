@@ -110,6 +110,38 @@ def test_silently_corrupted_chunk_is_found(store):
     assert problems(report) == ["target 1: images/c/0/0/0/0 (chunk 1 of the shard) does not match its checksum record (corrupted)"]
 
 
+def test_worker_processes_find_what_threads_find(store, monkeypatch):
+    """The targets checked by worker processes (as ``verify`` does for stores of 256 targets or more,
+    here forced for six) give the same problems, in the same order, as the thread pool: a garbled
+    chunk, a silently changed one and a deleted shard, across both shards."""
+    import zarr
+
+    import sonarsim.dataset.hostpool as hostpool
+    import sonarsim.dataset.verify as verify
+
+    garble_chunk(store, "labels/c/1/0/0/0", 1)  # target 5
+    images = zarr.open_group(str(store), mode="r+")["images"]
+    stack = images[2]
+    stack[1, 10, 10] += np.float16(1.0)
+    images[2] = stack  # target 2: decodes, no longer matches its record
+    (store / "checksum/c/1/0").unlink()  # targets 4 and 5: their records are gone
+    by_threads = problems(verify_dataset(store, samples=0))
+    assert len(by_threads) >= 3 and any("target 2" in p for p in by_threads)
+    executors = []
+    check = verify.check_targets
+
+    def spy(*args, executor=None, workers=1, **kwargs):
+        executors.append((executor, workers))
+        return check(*args, executor=executor, workers=workers, **kwargs)
+
+    monkeypatch.setattr(hostpool, "MIN_TARGETS", 1)
+    monkeypatch.setattr(verify, "check_targets", spy)
+    by_processes = problems(verify_dataset(store, samples=0))
+    (executor, workers), = executors
+    assert executor is not None and workers >= 2
+    assert by_processes == by_threads
+
+
 def test_deleted_chunks_are_found_and_named(store):
     """Zarr would read a deleted shard as its fill value; verify looks for the file and names the
     targets it held."""

@@ -349,7 +349,8 @@ def _warn_mixed_devices(job: _Job, runs: list, todo: list, reused: int) -> None:
 
 def _check_done(job: _Job, done: np.ndarray) -> list[int]:
     """Targets of earlier runs whose chunks fail their check (rendered again by this run)."""
-    problems = check_targets(job.path, job.layout, job.config, np.flatnonzero(done))
+    problems = check_targets(job.path, job.layout, job.config, np.flatnonzero(done), executor=job.host.executor,
+                             workers=job.host.processes)
     bad = sorted({p.index for p in problems})
     if bad:
         lines = describe_problems(problems)

@@ -87,6 +87,12 @@ class HostPool:
             # With fork, every worker starts on the first submission: do it now, before threads exist.
             self._pool.submit(_noop).result()
 
+    @property
+    def executor(self) -> ProcessPoolExecutor | None:
+        """The worker processes, for other work of the same job (``integrity.check_targets``), or
+        None without a pool."""
+        return self._pool
+
     def draws_and_metadata(self, config: DatasetConfig) -> tuple[list[TargetDraw], dict[str, np.ndarray]]:
         """Every target's draw and the store's metadata arrays, as ``metadata_arrays`` gives them."""
         count = config.target_count

@@ -20,7 +20,7 @@ import hashlib
 import json
 import os
 from collections.abc import Callable, Iterable
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Executor, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -354,6 +354,12 @@ def thread_count() -> int:
     return max(1, min(32, os.cpu_count() or 1))
 
 
+def _check_units(root: Path, layout: StoreLayout, config: DatasetConfig, units: list[int]) -> list[list[TargetProblem]]:
+    """``check_unit`` of each unit, the binding made once (a worker process's task)."""
+    binding = StoreBinding.of(config)
+    return [check_unit(root, layout, config, unit, binding) for unit in units]
+
+
 def check_targets(
     path: str | os.PathLike,
     layout: StoreLayout,
@@ -361,24 +367,46 @@ def check_targets(
     indices: Iterable[int],
     *,
     on_done: Callable[[int], None] | None = None,
+    executor: Executor | None = None,
+    workers: int = 1,
 ) -> list[TargetProblem]:
-    """Check the units holding ``indices``, on a thread pool; problems in target order.
+    """Check the units holding ``indices``; problems in target order.
 
     A missing chunk reads as the fill value in Zarr, so presence is checked on disk; a corrupt one
     fails to decode or no longer matches its BLAKE2b record; a moved one matches the record of
     another target (``TargetProblem.holds``).
+
+    Args:
+        executor: worker processes to spread the units over (``HostPool.executor``), in about four
+            tasks per worker; None: a thread pool. Decoding and hashing release the GIL only while
+            they run, and a target's checks around them hold it, so threads scale poorly past a
+            few cores (16 threads checked the default store no faster than 2 would); processes
+            scale with the cores.
+        workers: the executor's worker count (how many pieces the units are cut into).
     """
     root = Path(path)
     wanted = {int(n) for n in indices}
     units = layout.units(wanted, config.target_count)
-    binding = StoreBinding.of(config)
-    problems: list[TargetProblem] = []
-    with ThreadPoolExecutor(max_workers=thread_count(), thread_name_prefix="dataset-check") as pool:
-        for unit, found in zip(units, pool.map(lambda u: check_unit(root, layout, config, u, binding), units)):
-            problems.extend(p for p in found if p.index in wanted)
+
+    def done(unit_list: list[int], found: list[list[TargetProblem]]) -> None:
+        for unit, unit_problems in zip(unit_list, found):
+            problems.extend(p for p in unit_problems if p.index in wanted)
             if on_done:
                 first, stop = layout.unit_range(unit, config.target_count)
                 on_done(len(wanted.intersection(range(first, stop))))
+
+    problems: list[TargetProblem] = []
+    if executor is None:
+        binding = StoreBinding.of(config)
+        with ThreadPoolExecutor(max_workers=thread_count(), thread_name_prefix="dataset-check") as pool:
+            for unit, found in zip(units, pool.map(lambda u: check_unit(root, layout, config, u, binding), units)):
+                done([unit], [found])
+        return sorted(problems, key=lambda p: p.index)
+    size = max(1, -(-len(units) // (4 * max(1, workers))))
+    pieces = [list(units[i:i + size]) for i in range(0, len(units), size)]
+    for piece, found in zip(pieces, executor.map(_check_units, [root] * len(pieces), [layout] * len(pieces),
+                                                 [config] * len(pieces), pieces)):
+        done(piece, found)
     return sorted(problems, key=lambda p: p.index)
 
 

@@ -4,7 +4,8 @@
 what it found. Only a Zarr v3 store whose arrays name the expected codecs is read. Every array's
 ``zarr.json`` is compared with the one its config and layout give. Zarr returns the fill value for
 a missing chunk, so chunks are looked for on disk; the targets' files (shards, or one file per
-chunk in stores of the first layout) are read and checked on a thread pool, and a corrupt chunk,
+chunk in stores of the first layout) are read and checked by worker processes (threads for a
+small store), and a corrupt chunk,
 named by its target, fails to decode or no longer matches its per-target BLAKE2b record. Metadata is
 drawn again from the seed and compared exactly. A few targets are rendered again and compared
 byte for byte when this device kind is the one that made the store (else with a tolerance, as
@@ -175,23 +176,23 @@ def _run_checks(report: VerifyReport, path: Path, *, samples: int, seed: int, de
         report.notes.append(f"a dataset job is writing this store now ({lock.holder()}); what it has not written yet "
                             "is reported as missing")
     mark = report.timed("open", mark)
-    with HostPool(default_processes(config.target_count)) as pool:  # the draws, on every core
+    with HostPool(default_processes(config.target_count)) as pool:  # the draws and the targets, on every core
         draws, metadata = pool.draws_and_metadata(config)
-    mark = report.timed("draws", mark)
-    usable = _check_layout(report, path, config, metadata, layout)
-    mark = report.timed("layout", mark)
-    if attrs.get("store_key") != store_key(config).hex():
-        report.notes.append(f"attrs.store_key {attrs.get('store_key')!r} is not the key of the store's config "
-                            f"({store_key(config).hex()}); the targets are checked against the config's")
-    stored = _check_metadata(report, path, group, config, metadata, usable)
-    if "split" in stored:
-        _check_split(report, stored["split"], config.target_count)
-    mark = report.timed("metadata", mark)
-    bad: set[int] = set()
-    targets_usable = all(name in usable for name in TARGET_ARRAYS)
-    if targets_usable:
-        bad = _check_targets(report, path, layout, config, progress)
-    mark = report.timed("targets", mark)
+        mark = report.timed("draws", mark)
+        usable = _check_layout(report, path, config, metadata, layout)
+        mark = report.timed("layout", mark)
+        if attrs.get("store_key") != store_key(config).hex():
+            report.notes.append(f"attrs.store_key {attrs.get('store_key')!r} is not the key of the store's config "
+                                f"({store_key(config).hex()}); the targets are checked against the config's")
+        stored = _check_metadata(report, path, group, config, metadata, usable)
+        if "split" in stored:
+            _check_split(report, stored["split"], config.target_count)
+        mark = report.timed("metadata", mark)
+        bad: set[int] = set()
+        targets_usable = all(name in usable for name in TARGET_ARRAYS)
+        if targets_usable:
+            bad = _check_targets(report, path, layout, config, progress, pool)
+        mark = report.timed("targets", mark)
     report.add(
         "complete",
         [] if attrs.get("complete") is True else ["attrs.complete is not true: generation has not finished; "
@@ -261,14 +262,16 @@ def _check_split(report: VerifyReport, codes: np.ndarray, target_count: int) -> 
     report.add("split", problems, f"{text} ({'/'.join(str(p) for p in SPLIT_PERCENT)})")
 
 
-def _check_targets(report: VerifyReport, path: Path, layout: StoreLayout, config, progress: bool) -> set[int]:
-    """Every chunk present, decodable, finite and equal to its record (files read on a thread
-    pool); returns the targets with problems."""
+def _check_targets(report: VerifyReport, path: Path, layout: StoreLayout, config, progress: bool,
+                   pool: HostPool) -> set[int]:
+    """Every chunk present, decodable, finite and equal to its record (files read by the pool's
+    processes, or on a thread pool without them); returns the targets with problems."""
     from tqdm import tqdm
 
     n = config.target_count
     with tqdm(total=n, unit="target", desc="verify", disable=not progress, dynamic_ncols=True) as bar:
-        problems = check_targets(path, layout, config, range(n), on_done=bar.update)
+        problems = check_targets(path, layout, config, range(n), on_done=bar.update, executor=pool.executor,
+                                 workers=pool.processes)
     bad = {p.index for p in problems}
     report.add(
         "targets",
