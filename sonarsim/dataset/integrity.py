@@ -379,9 +379,9 @@ def check_targets(
     Args:
         executor: worker processes to spread the units over (``HostPool.executor``), in about four
             tasks per worker; None: a thread pool. Decoding and hashing release the GIL only while
-            they run, and a target's checks around them hold it, so threads scale poorly past a
-            few cores (16 threads checked the default store no faster than 2 would); processes
-            scale with the cores.
+            they run, and a target's checks around them hold it, so threads scale poorly (16
+            threads checked the default store about 1.8 times as fast as one); processes scale
+            with the cores.
         workers: the executor's worker count (how many pieces the units are cut into).
     """
     root = Path(path)
