@@ -1,10 +1,11 @@
-"""Does mixed precision change a classifier's result beyond the seed spread? (fp32 against fp16 and bf16)
+"""Does mixed precision (or channels-last) change a classifier's result beyond the seed spread? (fp32 against fp16, bf16, fp16 channels-last)
 
     python -m sonarsim dataset --out /tmp/amp_store --targets 1500 --views 6 --seed 0 --device cuda
     python scripts/amp_check.py --data /tmp/amp_store --out-dir /tmp/amp_check --json results/amp_check.json
 
 For each precision (float32: ``--no-mixed-precision``; float16: the default autocast with a
-gradient scaler; bfloat16: ``--amp``) one ``learn train-group`` trains ``--models`` x ``--seeds``
+gradient scaler; bfloat16: ``--amp``; float16-channels-last: float16 with the encoder in
+channels-last layout, as the study trains) one ``learn train-group`` trains ``--models`` x ``--seeds``
 with the same flags (``--flags``, default early stopping on the validation split), into
 OUT_DIR/<precision>/. Per model it compares the validation balanced accuracy of the best epoch
 (the sidecar's ``val_accuracy``) between precisions: the difference of the means over seeds
@@ -29,8 +30,9 @@ import sys
 import time
 from pathlib import Path
 
-PRECISIONS = {"float32": ["--no-mixed-precision"], "float16": [], "bfloat16": ["--amp"]}
-"""Each precision and the train-group flags that select it."""
+PRECISIONS = {"float32": ["--no-mixed-precision"], "float16": [], "bfloat16": ["--amp"],
+              "float16-channels-last": ["--channels-last"]}
+"""Each precision (and layout) and the train-group flags that select it."""
 
 
 def _summary(values: list[float]) -> dict:
@@ -45,7 +47,7 @@ def main() -> int:
     parser.add_argument("--json", default="results/amp_check.json", help="output JSON")
     parser.add_argument("--models", default="gmvatr-avg,sv", help="comma-separated models")
     parser.add_argument("--seeds", default="0,1,2", help="comma-separated seeds")
-    parser.add_argument("--precisions", default="float32,float16,bfloat16",
+    parser.add_argument("--precisions", default="float32,float16,bfloat16,float16-channels-last",
                         help=f"comma-separated, of {', '.join(PRECISIONS)}; float32 is the reference")
     parser.add_argument("--flags", default="--epochs 60 --patience 8 --min-delta 0.002 --encoder-blocks 1,1,1,1",
                         help="training flags of every run")
@@ -65,7 +67,7 @@ def main() -> int:
     from sonarsim.core.provenance import provenance_record
 
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-    record = {"claim": "mixed precision changes validation accuracy by no more than the seed spread",
+    record = {"claim": "mixed precision and channels-last change validation accuracy by no more than the seed spread",
               "data": args.data, "models": models, "seeds": seeds, "flags": args.flags, "precisions": {},
               **provenance_record(device=args.device, argv=sys.argv)}
     for precision in precisions:
