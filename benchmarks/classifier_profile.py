@@ -129,7 +129,7 @@ def main(argv=None) -> int:
 
     import learn.classifiers.train as train
     from learn.cli.main import main as learn_main
-    from sonarsim.core.atomic import atomic_write_json, atomic_write_text
+    from sonarsim.core.atomic import atomic_write_json, atomic_write_text, written_together
     from sonarsim.core.provenance import device_short_name, provenance_record
 
     window = StepWindow(train.train_step, skip=args.skip, steps=args.steps)
@@ -153,8 +153,9 @@ def main(argv=None) -> int:
     record = {"benchmark": "classifier_profile", "device_name": device_name,
               "config": {"data": args.data, "skip": args.skip, "steps": args.steps, "train_flags": train_flags},
               **summarise(window), **provenance_record(device=device, argv=sys.argv)}
-    atomic_write_json(out / f"classifier_profile_{short}.json", record)
-    atomic_write_text(out / f"classifier_profile_{short}.txt", tables(window))
+    with written_together(out / f"classifier_profile_{short}.json", out / f"classifier_profile_{short}.txt") as (js, txt):
+        atomic_write_json(js, record)
+        atomic_write_text(txt, tables(window))
     print(f"{args.steps} steps: {record['wall_ms_per_step']:.1f} ms a step of wall time, device "
           f"{record['device_ms_per_step']} ms, host {record['host_ms_per_step']:.1f} ms; "
           f"wrote {out / f'classifier_profile_{short}.json'}")
