@@ -55,14 +55,9 @@ class StepWindow:
 
         self.train_step, self.skip, self.steps = train_step, skip, steps
         self.cuda = torch.cuda.is_available()
+        self._wait = torch.cuda.synchronize if self.cuda else (lambda: None)
         self.count, self.wall_s, self.profile = 0, None, None
         self._started = 0.0
-
-    def _wait(self) -> None:
-        import torch
-
-        if self.cuda:
-            torch.cuda.synchronize()
 
     def __call__(self, run, stack):
         from torch.profiler import ProfilerActivity, profile
@@ -82,23 +77,18 @@ class StepWindow:
         return loss
 
 
-def summarise(window: StepWindow) -> dict:
-    """The JSON's figures from a finished window."""
+def summarise(window: StepWindow, events) -> dict:
+    """The JSON's figures from a finished window and its ``key_averages()``."""
     from torch.autograd import DeviceType
 
-    events = window.profile.key_averages()
     steps = window.steps
-
-    def device_us(event) -> float:
-        return float(event.self_device_time_total)
-
     # the kernels' own rows (a host op's row repeats the time of the kernels it launched)
-    device_total_us = sum(device_us(e) for e in events if e.device_type == DeviceType.CUDA)
-    host_total_us = sum(float(e.self_cpu_time_total) for e in events)
+    device_total_us = sum(e.self_device_time_total for e in events if e.device_type == DeviceType.CUDA)
+    host_total_us = sum(e.self_cpu_time_total for e in events)
     calls = {e.key: int(e.count) for e in events}
-    batch_norm_us = sum(device_us(e) for e in events if e.key.startswith("aten::") and "batch_norm" in e.key)
-    rank = (lambda e: device_us(e)) if window.cuda else (lambda e: float(e.self_cpu_time_total))
-    top = sorted(events, key=rank, reverse=True)[:TOP_ROWS]
+    batch_norm_us = sum(e.self_device_time_total for e in events if e.key.startswith("aten::") and "batch_norm" in e.key)
+    rank = "self_device_time_total" if window.cuda else "self_cpu_time_total"
+    top = sorted(events, key=lambda e: getattr(e, rank), reverse=True)[:TOP_ROWS]
     return {
         "steps": steps,
         "wall_ms_per_step": round(window.wall_s * 1e3 / steps, 3),
@@ -108,13 +98,12 @@ def summarise(window: StepWindow) -> dict:
                                           / steps, 1),
         "host_waits_per_step": round(calls.get("cudaStreamSynchronize", 0) / steps, 2),
         "batch_norm_device_share": round(batch_norm_us / device_total_us, 4) if device_total_us else None,
-        "top_ops": [{"name": e.key, "self_device_ms": round(device_us(e) / 1e3, 3),
+        "top_ops": [{"name": e.key, "self_device_ms": round(float(e.self_device_time_total) / 1e3, 3),
                      "self_host_ms": round(float(e.self_cpu_time_total) / 1e3, 3), "calls": int(e.count)} for e in top],
     }
 
 
-def tables(window: StepWindow) -> str:
-    events = window.profile.key_averages()
+def tables(window: StepWindow, events) -> str:
     parts = [f"{window.steps} steps: {window.wall_s:.3f} s wall, {window.wall_s / window.steps * 1e3:.1f} ms a step"]
     if window.cuda:
         parts.append(events.table(sort_by="self_cuda_time_total", row_limit=TOP_ROWS))
@@ -150,12 +139,13 @@ def main(argv=None) -> int:
     device_name = torch.cuda.get_device_name(0) if window.cuda else "cpu"
     short = device_short_name("cuda:0" if window.cuda else "cpu", device_name)
     out = Path(args.out)
+    events = window.profile.key_averages()  # aggregated once, for the JSON and the tables
     record = {"benchmark": "classifier_profile", "device_name": device_name,
               "config": {"data": args.data, "skip": args.skip, "steps": args.steps, "train_flags": train_flags},
-              **summarise(window), **provenance_record(device=device, argv=sys.argv)}
+              **summarise(window, events), **provenance_record(device=device, argv=sys.argv)}
     with written_together(out / f"classifier_profile_{short}.json", out / f"classifier_profile_{short}.txt") as (js, txt):
         atomic_write_json(js, record)
-        atomic_write_text(txt, tables(window))
+        atomic_write_text(txt, tables(window, events))
     print(f"{args.steps} steps: {record['wall_ms_per_step']:.1f} ms a step of wall time, device "
           f"{record['device_ms_per_step']} ms, host {record['host_ms_per_step']:.1f} ms; "
           f"wrote {out / f'classifier_profile_{short}.json'}")

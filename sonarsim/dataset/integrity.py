@@ -387,6 +387,7 @@ def check_targets(
     root = Path(path)
     wanted = {int(n) for n in indices}
     units = layout.units(wanted, config.target_count)
+    problems: list[TargetProblem] = []
 
     def done(unit_list: list[int], found: list[list[TargetProblem]]) -> None:
         for unit, unit_problems in zip(unit_list, found):
@@ -395,7 +396,6 @@ def check_targets(
                 first, stop = layout.unit_range(unit, config.target_count)
                 on_done(len(wanted.intersection(range(first, stop))))
 
-    problems: list[TargetProblem] = []
     if executor is None:
         binding = StoreBinding.of(config)
         with ThreadPoolExecutor(max_workers=thread_count(), thread_name_prefix="dataset-check") as pool:
