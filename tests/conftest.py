@@ -1,8 +1,17 @@
 """Shared fixtures: the Warp devices to test on (CPU always, CUDA when present)."""
 
 import logging
+import signal
 
 import pytest
+
+
+def pytest_configure(config):
+    """pytest-xdist's workers start with SIGINT ignored, and a child process inherits an ignored
+    signal: give a worker Python's own handler back, so the interrupt tests' subprocesses meet
+    Ctrl-C as a user's shell would deliver it."""
+    if hasattr(config, "workerinput") and signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def _devices():
