@@ -146,9 +146,10 @@ def _add_evaluate(commands, formatter) -> None:
     evaluate.add_argument("--device", default=None,
                           help="cpu, cuda or cuda:N: the models' device (live: also the renderer's); "
                                "default: cuda where available, else cpu")
-    evaluate.add_argument("--methods", default=None,
-                          help="comma-separated row keys to run (see planning.evaluation.tables), or 'available': "
-                               "every row whose files --assets holds; unset: every row")
+    evaluate.add_argument("--methods", default="available",
+                          help="comma-separated row keys to run (see planning.evaluation.tables); 'all': every row, "
+                               "a missing file an error; 'available' (default): every row whose files --assets "
+                               "holds, the others named")
     evaluate.add_argument("--view-gcn-policy", choices=["vqf", "own-vqf", "rand1"], default="vqf",
                           help="View-GCN's views: GMVATR + AVG V-QF's choices, its own V-QF "
                                "(policies/vqf-view-gcn.pt), or RAND1")
@@ -374,24 +375,24 @@ def _evaluate(args: argparse.Namespace, argv: list[str]) -> int:
                                  rays_per_pixel=(args.live_rays_per_bin or 4) * (args.live_along_track_rays or 4),
                                  device=device, workers=args.workers or 1)
     strategies = (Strategy.ASR, Strategy.SR) if args.strategy == "both" else (Strategy(args.strategy),)
-    methods = None
+    methods, left_out = None, None
     if args.methods == "available":
         from planning.evaluation.experiment import available_method_keys
 
         present, missing = available_method_keys(paper_methods(view_gcn_policy=args.view_gcn_policy), args.assets,
                                                  live=args.views == "live")
         if not present:
-            raise ConfigError(f"--methods available: {args.assets} holds the files of no row; "
+            raise ConfigError(f"{args.assets} holds the files of no row of Tables I and II; "
                               "ship an assets folder with `bash scripts/ship_assets.sh RUN/seedS DIR`")
-        if missing:
-            print(f"--methods available: left out {', '.join(missing)} (their files are not in {args.assets})",
-                  file=sys.stderr)
+        if missing:  # said once every option has been checked (the configs below), before the work
+            left_out = (f"left out {', '.join(missing)}: their files are not in {args.assets} "
+                        "(--methods all makes a missing file an error)")
         methods = tuple(present)
-    elif args.methods is not None:
+    elif args.methods != "all":
         methods = tuple(key.strip() for key in args.methods.split(",") if key.strip())
     live = LiveOptions(args.live_image_size, args.live_rays_per_bin, args.live_along_track_rays)
-    for preset in presets:
-        config = TablesConfig(
+    configs = [
+        TablesConfig(
             survey=SurveyConfig.from_preset(preset, target_count=args.target_count,
                                             view_count=args.view_count),
             preset=preset,
@@ -409,6 +410,11 @@ def _evaluate(args: argparse.Namespace, argv: list[str]) -> int:
             ray_address=args.ray,
             gpus_per_worker=args.gpus_per_worker,
         )
+        for preset in presets
+    ]
+    if left_out:
+        print(left_out, file=sys.stderr)
+    for preset, config in zip(presets, configs):
         run = run_tables(config)
         write_outputs(run, args.out, argv=argv, plots=not args.no_plots)
         summary = run.summary[str(strategies[0])]

@@ -14,6 +14,9 @@ for kind in $KINDS; do
     [ -f "$f" ] || { echo "error: missing $f" >&2; exit 2; }
   done
 done
+[ "$(cd "$SRC" && pwd -P)" != "$(mkdir -p "$DEST" && cd "$DEST" && pwd -P)" ] || { echo "error: $SRC is the destination" >&2; exit 2; }
+# The run's files replace the folder's: none of another run's (a policy of a classifier not shipped now) stays
+rm -rf "$DEST/classifiers" "$DEST/features" "$DEST/policies"
 mkdir -p "$DEST/classifiers" "$DEST/features" "$DEST/policies"
 for kind in $KINDS; do
   cp "$SRC/classifiers/$kind".{pt,json,train-log.csv} "$DEST/classifiers/"
@@ -29,9 +32,14 @@ for kind in gmvatr-avg gmvatr view-gcn; do
 done
 # The SV classifier's survey-view bank (`planning survey-views`), where the run has one
 if [ -f "$SRC/features/sv.survey-views.npz" ]; then cp "$SRC/features/sv.survey-views.npz" "$DEST/features/"; fi
-# The feature tables' members LZMA-compressed (the same arrays, a smaller repository); no training
-# curves are shipped: `python -m learn replot assets/*/*.train-log.csv` draws them from the logs.
-python -c 'import sys; from planning.evaluation.assets import compact_npz; [compact_npz(p) for p in sys.argv[1:]]' \
+# The feature tables' members LZMA-compressed (the same arrays, a smaller repository), less what no
+# survey row reads (the per-view features of a classifier whose rows read only its probabilities and
+# that has no V-QF here: planning.evaluation.assets.unread_table_arrays); no training curves are
+# shipped: `python -m learn replot assets/*/*.train-log.csv` draws them from the logs.
+python -c 'import sys; from pathlib import Path; from planning.evaluation.assets import compact_npz, unread_table_arrays
+for p in map(Path, sys.argv[1:]):
+    kind = p.name.split(".")[0]
+    compact_npz(p, drop=unread_table_arrays(kind, has_policy=(p.parent.parent / "policies" / f"vqf-{kind}.pt").is_file()))' \
   "$DEST"/features/*.test-features.npz
 # The SHA-256 of every file (sidecars included): planning refuses a file edited after this.
 python -c 'import sys; from planning.evaluation.assets import write_manifest; write_manifest(sys.argv[1])' "$DEST"

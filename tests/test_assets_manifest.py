@@ -16,11 +16,11 @@ from sonarsim.core.shipped import assets_dir
 
 @pytest.fixture
 def copied(tmp_path) -> Path:
-    """A copy of the shipped SV and GMVATR checkpoints, their tables and one policy, with a manifest."""
+    """A copy of the shipped SV and GMVATR + AVG checkpoints, their tables and one policy, with a manifest."""
     root = tmp_path / "assets"
-    for folder, names in (("classifiers", ("sv.pt", "sv.json", "gmvatr.pt", "gmvatr.json")),
+    for folder, names in (("classifiers", ("sv.pt", "sv.json", "gmvatr-avg.pt", "gmvatr-avg.json")),
                           ("features", ("sv.test-features.npz",)),
-                          ("policies", ("vqf-gmvatr.pt", "vqf-gmvatr.json"))):
+                          ("policies", ("vqf-gmvatr-avg.pt", "vqf-gmvatr-avg.json"))):
         (root / folder).mkdir(parents=True)
         for name in names:
             shutil.copy(assets_dir() / folder / name, root / folder / name)
@@ -43,7 +43,7 @@ def test_shipped_manifest_covers_every_shipped_file():
 
 def test_an_edited_sidecar_accuracy_is_refused(copied):
     """Raising a sidecar's test accuracy after shipping: loading refuses it, naming the file."""
-    load_assets(copied, classifier_kinds=["sv"], table_kinds=["sv"], policy_kinds=["gmvatr"])  # as shipped: fine
+    load_assets(copied, classifier_kinds=["sv"], table_kinds=["sv"], policy_kinds=["gmvatr-avg"])  # as shipped: fine
     sidecar_path = copied / "classifiers" / "sv.json"
     sidecar = json.loads(sidecar_path.read_text())
     sidecar["test_accuracy"] = 0.999
@@ -54,12 +54,12 @@ def test_an_edited_sidecar_accuracy_is_refused(copied):
 
 def test_an_edited_policy_sidecar_is_refused(copied):
     """The same for a V-QF sidecar's validation metrics."""
-    path = copied / "policies" / "vqf-gmvatr.json"
+    path = copied / "policies" / "vqf-gmvatr-avg.json"
     sidecar = json.loads(path.read_text())
     sidecar["val_metrics"]["accuracy"] = 1.0
     path.write_text(json.dumps(sidecar))
-    with pytest.raises(AssetError, match="vqf-gmvatr.json does not match"):
-        load_assets(copied, classifier_kinds=["gmvatr"], policy_kinds=["gmvatr"])
+    with pytest.raises(AssetError, match="vqf-gmvatr-avg.json does not match"):
+        load_assets(copied, classifier_kinds=["gmvatr-avg"], policy_kinds=["gmvatr-avg"])
 
 
 def test_without_a_manifest_no_sidecar_figure_is_quoted(copied):

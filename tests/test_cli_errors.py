@@ -17,9 +17,9 @@ from sonarsim.core.shipped import assets_dir
 ASSETS = assets_dir()
 REPO = Path(__file__).resolve().parents[1]
 SV = str(ASSETS / "classifiers" / "sv.pt")
-GMVATR = str(ASSETS / "classifiers" / "gmvatr.pt")
-GMVATR_TABLE = str(ASSETS / "features" / "gmvatr.test-features.npz")
-POLICY = str(ASSETS / "policies" / "vqf-gmvatr.pt")
+GMVATR = str(ASSETS / "classifiers" / "gmvatr-avg.pt")
+GMVATR_TABLE = str(ASSETS / "features" / "gmvatr-avg.test-features.npz")
+POLICY = str(ASSETS / "policies" / "vqf-gmvatr-avg.pt")
 
 
 @pytest.fixture(scope="module")

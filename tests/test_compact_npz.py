@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from learn.classifiers.export_features import FEATURES_FORMAT, load_feature_table
-from planning.evaluation.assets import compact_npz
+from planning.evaluation.assets import CLASSIFIER_KINDS, compact_npz, unread_table_arrays
 from learn.core.errors import DatasetError
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -45,6 +45,29 @@ def test_compact_npz_keeps_every_array_and_its_order(tmp_path):
     before = path.read_bytes()
     assert compact_npz(path) == 0 and path.read_bytes() == before
     assert load_feature_table(path)["class_names"] == list(arrays["class_names"])
+
+
+def test_compact_npz_drops_the_named_arrays_and_keeps_the_rest(tmp_path):
+    """``drop``: the named arrays are gone, every other one is unchanged and in its order; a table
+    already compact and without them is left alone."""
+    path = tmp_path / "t.npz"
+    arrays = _table(path)
+    assert compact_npz(path, drop=("features", "absent")) > 0
+    kept = [name for name in arrays if name != "features"]
+    with np.load(path, allow_pickle=False) as again:
+        assert list(again.files) == kept
+        for name in kept:
+            np.testing.assert_array_equal(again[name], arrays[name])
+    before = path.read_bytes()
+    assert compact_npz(path, drop=("features",)) == 0 and path.read_bytes() == before
+
+
+def test_only_features_no_row_reads_are_left_out():
+    """The per-view features go only where the rows read probabilities alone and no V-QF is shipped:
+    GMVATR with and without AVG classify from features; View-GCN keeps them for its own V-QF."""
+    dropped = {kind for kind in CLASSIFIER_KINDS if unread_table_arrays(kind, has_policy=False)}
+    assert dropped == {"view-gcn", "sv", "imvp"}
+    assert not any(unread_table_arrays(kind, has_policy=True) for kind in CLASSIFIER_KINDS)
 
 
 def test_a_corrupted_lzma_table_is_one_error(tmp_path):

@@ -52,16 +52,17 @@ GOLDEN_RENDER_ARRAYS = "f59d2bc0e5fa11d75438dd953652374cd53272afceeff57f48430236
 # models, all at their legacy values here); Table I's Single Pass LM row is classified from the
 # survey line's own crop (assets/features/sv.survey-views.npz) instead of an OID view; the tables
 # then changed with the models: assets/ was trained again on the physical default
-# (results/reproduction/), so every table row moved.
+# (results/reproduction/), so every table row moved; and again with the registered study's models
+# (physics physical-2, registration 7), which ship no GMVATR V-QF, so Table II lacks that row.
 GOLDEN_STORE_CONFIG = "472e215379d379c3e2e4f93c9fb65487fa4d37eb05968eec61cacc13522f907a"
 GOLDEN_RENDER = "ea77ad21089f2555222049b76657c44aa354b91e0d1f6ad7f80d51c2b5f9e60f"
 GOLDEN_TABLES = {
-    "evaluation.json:metrics": "785f8349f7a1741c9c7463a11cf293718593f44623b81ee9296f0c2fe78da131",
-    "evaluation.json:per_seed": "97a6a610e6493818aa27779b51db1ab57eb928fae6b2eae5764ede5a7d9cff74",
-    "table1.csv": "cdc19aff18fe171068b11b30518c5f9007bb788d443c973575f378e457da0135",
-    "table1_sr.csv": "d90e3017f343d7d0beeffa33b27e73a626995697979e522515425952b53f91d2",
-    "table2.csv": "be562c264c6eb1cf29cf0dc97c7f21a2845b23ff81ff63a9170c0a0182839daf",
-    "table2_sr.csv": "85b5669f21bec518af5402c4e49ac37f66769e80141bdfb819b79bc07bb12c18",
+    "evaluation.json:metrics": "71c94195b53c1e4d8d13fd39bfc4e3cfcb10c24bd2fd05369e49789448f56fa2",
+    "evaluation.json:per_seed": "46b09c98ee7384fe4f9e627ac995d4f0a6b7842676e12f0958314dcb94fdf005",
+    "table1.csv": "a408367ee88fcf6f538765b872bca35206e0daef27c5d155dddc17883c14167c",
+    "table1_sr.csv": "9b7e9b658006647a87172548799ceb20352c2aa19d755d48621a9f85fd4a0178",
+    "table2.csv": "f7f9fcd350d37ab86ba92da8cde8807793cb60eb13532ac0a9ab9b84b485f682",
+    "table2_sr.csv": "1e4db4fb0bf81f962d762504de6f65ba95eab324dfb8431a0cab91bf42ea2593",
 }
 
 

@@ -28,8 +28,8 @@ def _commands(tmp: Path) -> dict[str, list[str]]:
     """One job of each CLI that runs for well over the longest delay tried."""
     return {
         "sonarsim": ["-m", "sonarsim", *SWATH, "--out", str(tmp / "survey.zarr")],
-        "learn": ["-m", "learn", "evaluate-policy", "--policy", str(ASSETS / "policies" / "vqf-gmvatr.pt"),
-                  "--features", str(ASSETS / "features" / "gmvatr.test-features.npz"), "--baselines",
+        "learn": ["-m", "learn", "evaluate-policy", "--policy", str(ASSETS / "policies" / "vqf-gmvatr-avg.pt"),
+                  "--features", str(ASSETS / "features" / "gmvatr-avg.test-features.npz"), "--baselines",
                   "--json", str(tmp / "policy.json"), "--no-progress"],
         "planning": ["-m", "planning", "evaluate", "--seeds", "1", "--surveys", "1", "--methods",
                      "sv-or+exh,single-pass", "--no-plots", "--no-progress", "--out", str(tmp / "results")],
@@ -105,6 +105,69 @@ def test_a_swallowed_interrupt_is_raised_again():
     _, err = job.communicate(timeout=30)
     assert job.returncode == 130 and err.splitlines() == ["error: interrupted"], (job.returncode, err[-500:])
     assert time.monotonic() - sent < 10  # not the 20 s the job would run
+
+
+IMPORTER = textwrap.dedent("""
+    import sys, time
+    sys.path.insert(0, sys.argv[1])
+    from sonarsim.core.interrupt import install
+
+    install()
+    try:
+        import self_interrupting  # sends itself SIGINT halfway through its own import
+    except KeyboardInterrupt:
+        print("raised inside the import")
+        sys.exit(1)
+    print("imported", self_interrupting.done, flush=True)
+    try:
+        time.sleep(10)
+    except KeyboardInterrupt:
+        print("raised after the import")
+        sys.exit(0)
+    sys.exit(2)
+""")
+
+
+def test_an_interrupt_during_an_import_is_raised_after_it(tmp_path):
+    """A Ctrl-C that lands inside an import (a command's lazy ``import torch``, where a raise can
+    abort the process from the library's module initialisation) lets the import finish and is
+    raised as soon as it is over (within IMPORT_POLL_S), not a retry interval later."""
+    (tmp_path / "self_interrupting.py").write_text(
+        "import os, signal\nos.kill(os.getpid(), signal.SIGINT)\nx = sum(range(10**6))\ndone = True\n")
+    started = time.monotonic()
+    done = subprocess.run([sys.executable, "-c", IMPORTER, str(tmp_path)], cwd=ROOT, capture_output=True,
+                          text=True, timeout=30)
+    assert (done.returncode, done.stdout.splitlines()) == (0, ["imported True", "raised after the import"]), done
+    assert time.monotonic() - started < 8  # not the 10 s sleep
+
+
+HOLDER = textwrap.dedent("""
+    import os, signal, sys
+    from sonarsim.core.interrupt import held, install
+
+    install()
+    done = False
+    try:
+        with held():
+            os.kill(os.getpid(), signal.SIGINT)
+            sum(range(10**6))  # the handler runs here, inside the block
+            done = True
+    except KeyboardInterrupt:
+        print("raised as the block ended", done)
+        sys.exit(0)
+    sys.exit(1)
+""")
+
+
+def test_a_held_block_runs_whole_and_raises_at_its_end():
+    """``held()`` (the staging folder's creation and its cleanup's name): a Ctrl-C inside the block
+    lets every statement of it run and is raised as it ends; outside a CLI it changes nothing."""
+    from sonarsim.core.interrupt import held
+
+    done = subprocess.run([sys.executable, "-c", HOLDER], cwd=ROOT, capture_output=True, text=True, timeout=30)
+    assert (done.returncode, done.stdout.strip()) == (0, "raised as the block ended True"), done
+    with held():
+        pass  # nothing installed here: no record, no raise
 
 
 def test_in_process_main_keeps_pythons_handling():

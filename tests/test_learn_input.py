@@ -69,11 +69,13 @@ def test_db_transform_is_ten_log_ten_over_the_floor_standardised():
     np.testing.assert_allclose(norm(100.0 * bright).numpy(), norm(bright).numpy(), atol=5e-3)
 
 
-# Features of the shipped encoders on the views of ``_probe_views``, computed by the code before
-# ``input_transform`` existed (commit a70d233): the first four features of view 0 and the sum.
+# Features of the shipped encoders on the views of ``_probe_views``, recorded when the registered
+# study's checkpoints were shipped (commit cd4ccf7): the first four features of view 0 and the sum.
+# (The last round's log1p checkpoints, whose configs lack input_transform, are pinned by the config
+# test above: such a config reads as log1p.)
 SHIPPED_FEATURES = {
-    "sv": ([0.12498, 0.23526, 0.4932, 1.14865], 107.4573),
-    "gmvatr-avg": ([0.23938, 0.21139, 0.21313, 0.06261], 71.7528),
+    "sv": ([0.13398, 0.05968, 0.227, 1.01165], 157.32),
+    "gmvatr-avg": ([0.65915, 0.16617, 0.1672, 0.26108], 82.541),
 }
 
 
@@ -87,11 +89,11 @@ def _probe_views() -> torch.Tensor:
 
 
 @pytest.mark.parametrize("kind", list(SHIPPED_FEATURES))
-def test_shipped_checkpoints_keep_their_log1p_features(kind):
-    """The shipped checkpoints (trained with log1p; their configs lack input_transform) load as
-    log1p and give the features they gave before the field existed."""
+def test_shipped_checkpoints_see_db_and_keep_their_features(kind):
+    """The shipped checkpoints were trained on the dB input, record it, and give the features they
+    gave when they were shipped (a change of the encoder's code would move them)."""
     model = load_checkpoint(REPO_ROOT / "assets" / "classifiers" / f"{kind}.pt").model
-    assert model.config.encoder.input_transform == "log1p"
+    assert model.config.encoder.input_transform == "db"
     with torch.no_grad():
         features = model.encoder(_probe_views()).double()
     first, total = SHIPPED_FEATURES[kind]
@@ -113,7 +115,7 @@ def shadow_steps(images: np.ndarray, labels: np.ndarray, transform: str, min_sha
 
 def test_shadows_stand_out_in_the_db_input(rendered_store):
     """On rendered views, the standardised dB input puts every shadow at least 1 standard deviation
-    below the seabed (store labels: 0 seabed, 2 shadow); log1p, the shipped input, leaves it below 1."""
+    below the seabed (store labels: 0 seabed, 2 shadow); log1p, the last round's input, leaves it below 1."""
     images, labels = store_arrays(rendered_store)
     db = shadow_steps(images, labels, "db")
     assert len(db) >= 5 and min(db) >= 1.0

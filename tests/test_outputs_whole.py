@@ -17,7 +17,7 @@ from sonarsim.core.shipped import assets_dir
 
 ROOT = Path(__file__).resolve().parent.parent
 SV = assets_dir() / "classifiers" / "sv.pt"
-VQF = assets_dir() / "policies" / "vqf-gmvatr.pt"
+VQF = assets_dir() / "policies" / "vqf-gmvatr-avg.pt"
 
 KILLER = textwrap.dedent("""
     import os, signal, sys

@@ -231,7 +231,7 @@ def test_missing_checkpoint_names_the_file(tiny_assets, tmp_path, capsys):
     assets = _copy(tiny_assets, tmp_path)
     (assets / "classifiers" / "sv.pt").unlink()
     line = _error_line(capsys, ["evaluate", "--assets", str(assets), "--seeds", "1", "--surveys", "1",
-                                "--out", str(tmp_path / "out"), "--no-progress"])
+                                "--methods", "all", "--out", str(tmp_path / "out"), "--no-progress"])
     assert "missing" in line and line.split()[2].endswith("classifiers/sv.pt")
     assert "python -m learn train --model sv" in line
     assert not (tmp_path / "out").exists()
@@ -244,22 +244,23 @@ def test_missing_policy_names_the_file(tiny_assets, tmp_path, capsys):
     assets = _copy(tiny_assets, tmp_path)
     (assets / "policies" / "vqf-gmvatr.pt").unlink()
     line = _error_line(capsys, ["evaluate", "--assets", str(assets), "--seeds", "1", "--surveys", "1",
-                                "--out", str(tmp_path / "out"), "--no-progress"])
+                                "--methods", "all", "--out", str(tmp_path / "out"), "--no-progress"])
     assert "missing" in line and "policies/vqf-gmvatr.pt" in line
     assert main(["evaluate", "--assets", str(assets), "--seeds", "1", "--surveys", "1", "--methods",
                  "single-pass,gmvatr-avg+vqf", "--out", str(tmp_path / "out"), "--no-progress", "--no-plots"]) == 0
 
 
-def test_methods_available_runs_the_rows_whose_files_the_folder_holds(tiny_assets, tmp_path, capsys):
-    """``--methods available`` runs every row the folder has the files of, says which it left out,
-    and refuses a folder that holds no row's files."""
+@pytest.mark.parametrize("methods", [["--methods", "available"], []], ids=["named", "default"])
+def test_methods_available_runs_the_rows_whose_files_the_folder_holds(tiny_assets, tmp_path, capsys, methods):
+    """``--methods available`` (the default) runs every row the folder has the files of, says which
+    it left out, and refuses a folder that holds no row's files."""
     from planning.cli import main
 
     assets = _copy(tiny_assets, tmp_path)
     (assets / "policies" / "vqf-gmvatr.pt").unlink()
     (assets / "features" / "imvp.test-features.npz").unlink()
     out = tmp_path / "out"
-    assert main(["evaluate", "--assets", str(assets), "--seeds", "1", "--surveys", "1", "--methods", "available",
+    assert main(["evaluate", "--assets", str(assets), "--seeds", "1", "--surveys", "1", *methods,
                  "--out", str(out), "--no-progress", "--no-plots"]) == 0
     left_out = capsys.readouterr().err
     assert "left out" in left_out and "gmvatr+vqf" in left_out and "imvp" in left_out
@@ -268,8 +269,8 @@ def test_methods_available_runs_the_rows_whose_files_the_folder_holds(tiny_asset
     assert not {"gmvatr+vqf", "imvp"} & ran
     empty = tmp_path / "empty"
     empty.mkdir()
-    line = _error_line(capsys, ["evaluate", "--assets", str(empty), "--seeds", "1", "--surveys", "1", "--methods",
-                                "available", "--out", str(tmp_path / "out2"), "--no-progress"])
+    line = _error_line(capsys, ["evaluate", "--assets", str(empty), "--seeds", "1", "--surveys", "1", *methods,
+                                "--out", str(tmp_path / "out2"), "--no-progress"])
     assert "holds the files of no row" in line
 
 

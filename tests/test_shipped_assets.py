@@ -17,13 +17,16 @@ import pytest
 from learn.classifiers.checkpoint import file_sha256
 from test_learn_data import one_torch_thread  # noqa: F401  (autouse fixture)
 
-from planning.evaluation.assets import CLASSIFIER_KINDS, POLICY_KINDS, AssetLayout, default_assets_dir, load_assets
+from planning.evaluation.assets import CLASSIFIER_KINDS, AssetLayout, default_assets_dir, load_assets
 from planning.evaluation.tables import COLUMNS, TABLE_ORDER, paper_methods
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 ASSETS = default_assets_dir()
 BUDGET_BYTES = 15 * 1024 * 1024
 """All of assets/ together (the learning issue's budget)."""
+SHIPPED_POLICY_KINDS = ("gmvatr-avg",)
+"""The V-QF policies shipped: the registered study trains V-QF on GMVATR + AVG alone
+(docs/reproduction.md), so Table II's GMVATR + V-QF row has no policy here."""
 
 
 def test_assets_fit_the_budget():
@@ -36,13 +39,17 @@ def test_every_shipped_file_loads_and_matches_its_provenance():
     (load_assets' checks); all classifiers were trained on one store, whose whole test split the
     tables hold; the policies were trained on the shipped classifiers' features."""
     assets = load_assets(ASSETS, classifier_kinds=CLASSIFIER_KINDS, table_kinds=CLASSIFIER_KINDS,
-                         policy_kinds=POLICY_KINDS, device="cpu")
+                         policy_kinds=SHIPPED_POLICY_KINDS, device="cpu")
+    assert sorted(p.name for p in (ASSETS / "policies").glob("*.pt")) == [f"vqf-{k}.pt" for k in SHIPPED_POLICY_KINDS]
     datasets = {json.dumps({k: s["dataset"][k] for k in ("target_count", "seed", "commit")}, sort_keys=True)
                 for s in assets.classifier_sidecars.values()}
     assert len(datasets) == 1, datasets
     for kind, sidecar in assets.classifier_sidecars.items():
         assert assets.tables[kind]["classes"].shape[0] == sidecar["dataset"]["split_sizes"]["test"], kind
-        assert 0.0 <= sidecar["test_accuracy"] <= 1.0
+        if sidecar["training_config"]["evaluate_test"]:
+            assert 0.0 <= sidecar["test_accuracy"] <= 1.0
+        else:  # the registered study reads the test split once, after training (results/reproduction/)
+            assert sidecar["test_accuracy"] is None, kind
     for kind, sidecar in assets.policy_sidecars.items():
         assert sidecar["data"]["train"]["checkpoint_sha256"] == assets.classifier_sidecars[kind]["weights_sha256"]
 
@@ -54,19 +61,24 @@ def shipped_run(tmp_path_factory):
                            "--out", str(out), "--no-progress", "--no-plots"],
                           cwd=REPO_ROOT, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
-    return out
+    return out, done.stderr
 
 
 def test_small_evaluation_on_the_shipped_assets(shipped_run):
-    """1 seed x 3 surveys on assets/: both tables with every row and column, values in range."""
-    names = {method.key: method.name for method in paper_methods()}
+    """1 seed x 3 surveys on assets/: both tables with every column and every row whose policy is
+    shipped (the others named on stderr), values in range."""
+    shipped_run, stderr = shipped_run
+    methods = paper_methods()
+    names = {method.key: method.name for method in methods}
+    unshipped = {m.key for m in methods if not set(m.policy_kinds) <= set(SHIPPED_POLICY_KINDS)}
+    assert unshipped == {"gmvatr+vqf"} and "left out gmvatr+vqf" in stderr
     for table in (1, 2):
         lines = (shipped_run / f"table{table}.md").read_text().splitlines()
         header = next(line for line in lines if line.startswith("| Method"))
         assert all(column.label in header for column in COLUMNS)
         for key in TABLE_ORDER[table]:
-            assert any(line.startswith(f"| {names[key]} |") or line.startswith(f"| **{names[key]}")
-                       for line in lines), key
+            present = any(line.startswith(f"| {names[key]} |") or line.startswith(f"| **{names[key]}") for line in lines)
+            assert present == (key not in unshipped), key
     record = json.loads((shipped_run / "evaluation.json").read_text())
     for key, metrics in record["metrics"]["asr"].items():
         assert 0.0 <= metrics["accuracy"]["mean"] <= 1.0 and 0.0 <= metrics["recall"]["mean"] <= 1.0, key

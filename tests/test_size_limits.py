@@ -16,8 +16,8 @@ import pytest
 from sonarsim.core.shipped import assets_dir
 
 ASSETS = assets_dir()
-GMVATR = str(ASSETS / "classifiers" / "gmvatr.pt")
-GMVATR_TABLE = str(ASSETS / "features" / "gmvatr.test-features.npz")
+GMVATR = str(ASSETS / "classifiers" / "gmvatr-avg.pt")
+GMVATR_TABLE = str(ASSETS / "features" / "gmvatr-avg.test-features.npz")
 BIG = "1000000000000"
 TRAIN_POLICY = (f"train-policy --classifier {GMVATR} --features-train {GMVATR_TABLE} --features-val {GMVATR_TABLE} "
                 "--device cpu --out {o}/p.pt")

@@ -86,9 +86,16 @@ def write_manifest(root: str | os.PathLike) -> Path:
     return atomic_write_json(root / MANIFEST_NAME, {"format": MANIFEST_FORMAT, "files": files})
 
 
-def compact_npz(path: str | os.PathLike) -> int:
+def unread_table_arrays(kind: str, *, has_policy: bool) -> tuple[str, ...]:
+    """Arrays of a classifier's test table that no survey row reads (``ship_assets.sh`` leaves them
+    out): the per-view ``features`` of a classifier whose rows read its probabilities alone and that
+    has no V-QF policy shipped (which reads them)."""
+    return () if has_policy or "features" in _TABLE_KEYS.get(kind, ("features",)) else ("features",)
+
+
+def compact_npz(path: str | os.PathLike, *, drop: tuple[str, ...] = ()) -> int:
     """Rewrite an ``.npz`` with LZMA instead of deflate, arrays unchanged (``scripts/ship_assets.sh``
-    calls it on every feature table before :func:`write_manifest`).
+    calls it on every feature table before :func:`write_manifest`), less the arrays named in ``drop``.
 
     The archive keeps ``numpy.savez``'s layout (one ``NAME.npy`` member per array, in the same
     order) and ``numpy.load`` reads it as before; only the compression of the members changes, which
@@ -97,19 +104,24 @@ def compact_npz(path: str | os.PathLike) -> int:
 
     Args:
         path: the ``.npz`` to rewrite in place.
+        drop: arrays left out of the copy (absent ones are ignored): ``ship_assets.sh`` drops
+            :func:`unread_table_arrays`.
 
     Returns:
-        Bytes saved (0 when the file was already LZMA-compressed and is left as it was).
+        Bytes saved (0 when the file was already LZMA-compressed, held none of ``drop``, and is left
+        as it was).
 
     Raises:
         AssetError: the rewritten archive does not read back to the same arrays.
     """
     path = Path(path)
     with zipfile.ZipFile(path) as archive:
-        if all(info.compress_type == zipfile.ZIP_LZMA for info in archive.infolist()):
+        members = archive.infolist()
+        if (all(info.compress_type == zipfile.ZIP_LZMA for info in members)
+                and not {f"{name}.npy" for name in drop} & {info.filename for info in members}):
             return 0
     with np.load(path, allow_pickle=False) as archive:
-        arrays = {name: archive[name] for name in archive.files}
+        arrays = {name: archive[name] for name in archive.files if name not in drop}
     before = path.stat().st_size
 
     def write(tmp: str) -> None:

@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from sonarsim.core.errors import OutputError
+from sonarsim.core.interrupt import held
 
 __all__ = [
     "JOURNAL_FORMAT",
@@ -180,7 +181,8 @@ def atomic_write(path: str | os.PathLike, write: Callable[[str], None], *, suffi
     out = Path(path)
     tmp = None
     try:
-        tmp = _stage(out, suffix)
+        with held():  # a Ctrl-C never falls between making the file and naming it for removal
+            tmp = _stage(out, suffix)
         write(tmp)
         _seal(tmp)
         os.replace(tmp, out)
@@ -206,7 +208,8 @@ def atomic_write_files(files: dict[str | os.PathLike, bytes]) -> list[Path]:
     try:
         for path, data in files.items():
             out = Path(path)
-            staged.append((_stage(out), out))
+            with held():
+                staged.append((_stage(out), out))
             Path(staged[-1][0]).write_bytes(data)
             _seal(staged[-1][0])
         publish(staged)  # renamed under a journal: a kill between two renames is finished by the next reader
@@ -418,22 +421,25 @@ def staging_folder(destination: str | os.PathLike, *, journal_folder: str | os.P
     parent = destination.parent
     journals = Path(journal_folder) if journal_folder is not None else parent
     prefix = f".{destination.name[:_NAME_KEPT]}."
+    stage, fd = None, None
     try:
-        parent.mkdir(parents=True, exist_ok=True)
-        for folder in dict.fromkeys([journals, parent]):
-            finish_interrupted(folder)
-        remove_stale_staging(parent, prefix, legacy_prefixes=legacy_prefixes)
-        stage = Path(tempfile.mkdtemp(prefix=prefix, suffix=_STAGE_SUFFIX, dir=parent))
-        fd = os.open(stage, os.O_RDONLY | os.O_DIRECTORY)
-    except OSError as exc:
-        raise OutputError(f"cannot write {destination}: {exc.strerror or exc}") from None
-    try:
+        try:
+            parent.mkdir(parents=True, exist_ok=True)
+            for folder in dict.fromkeys([journals, parent]):
+                finish_interrupted(folder)
+            remove_stale_staging(parent, prefix, legacy_prefixes=legacy_prefixes)
+            with held():  # a Ctrl-C never falls between making the folder and naming it for removal
+                stage = Path(tempfile.mkdtemp(prefix=prefix, suffix=_STAGE_SUFFIX, dir=parent))
+                fd = os.open(stage, os.O_RDONLY | os.O_DIRECTORY)
+        except OSError as exc:
+            raise OutputError(f"cannot write {destination}: {exc.strerror or exc}") from None
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         yield stage
     finally:
-        if not _journal_lists(stage, journals):  # else its publish was cut short: the next run finishes it
+        if stage is not None and not _journal_lists(stage, journals):  # else its publish was cut short
             shutil.rmtree(stage, ignore_errors=True)
-        os.close(fd)
+        if fd is not None:
+            os.close(fd)
 
 
 def _journal_lists(stage: Path, folder: Path) -> bool:

@@ -8,7 +8,9 @@ swallows it, so the job runs on to exit 0.
 
 :func:`install` replaces the SIGINT handler with one that records the interrupt and raises
 ``KeyboardInterrupt``; while an interrupt is recorded and not yet answered, it is raised again every
-:data:`RETRY_S` seconds (through SIGALRM), so a swallowed raise only delays the exit. The CLIs answer
+:data:`RETRY_S` seconds (through SIGALRM), so a swallowed raise only delays the exit; it is never
+raised inside an import (a compiled library's module initialisation can abort on it), but within
+:data:`IMPORT_POLL_S` of the import's end. The CLIs answer
 it with :func:`interrupted_exit` (the one line, status 130), as does :func:`run_main` when a command
 ends with an interrupt recorded. A further Ctrl-C once answered ends the process at once, with 130.
 Each package installs it when it is the program being run (:func:`install_if_program`, the first
@@ -26,9 +28,10 @@ from __future__ import annotations
 import os
 import signal
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 
-__all__ = ["RETRY_S", "install", "install_if_program", "interrupted", "interrupted_exit", "run_main"]
+__all__ = ["RETRY_S", "held", "install", "install_if_program", "interrupted", "interrupted_exit", "run_main"]
 
 RETRY_S = 1.0
 """Seconds between raises of an interrupt that code below swallowed."""
@@ -50,15 +53,32 @@ class _Record:
     """the command returned; the process is exiting"""
     deferred = False
     """installed while the package is imported: an interrupt is recorded, not raised, until run_main"""
+    held = 0
+    """depth of :func:`held` blocks: an interrupt is recorded and raised when the outermost ends"""
 
 
 _RECORD = _Record()
 
 
-def _arm_retry() -> None:
+IMPORT_POLL_S = 0.05
+"""Seconds between looks, while an interrupt waits for an import to end."""
+
+
+def _arm_retry(seconds: float = RETRY_S) -> None:
     if hasattr(signal, "setitimer"):
         signal.signal(signal.SIGALRM, _on_alarm)
-        signal.setitimer(signal.ITIMER_REAL, RETRY_S)
+        signal.setitimer(signal.ITIMER_REAL, seconds)
+
+
+def _importing(frame) -> bool:
+    """Whether the interrupted code is inside an import (importlib's bootstrap on the stack): a
+    ``KeyboardInterrupt`` raised there can land in a compiled library's module initialisation (a
+    command's lazy ``import torch``) and abort the process instead of unwinding."""
+    while frame is not None:
+        if frame.f_code.co_filename.startswith("<frozen importlib"):
+            return True
+        frame = frame.f_back
+    return False
 
 
 def _on_sigint(signum, frame) -> None:
@@ -67,14 +87,20 @@ def _on_sigint(signum, frame) -> None:
     if _RECORD.answered or _RECORD.closing:
         os._exit(EXIT_STATUS)
     _RECORD.pending = True
-    if _RECORD.deferred:
-        return  # the package is still being imported: run_main answers it before the command starts
+    if _RECORD.deferred or _RECORD.held:
+        return  # the package is still being imported (run_main answers it), or a held block raises it
+    if _importing(frame):
+        _arm_retry(IMPORT_POLL_S)  # raised within IMPORT_POLL_S of the import's end
+        return
     _arm_retry()
     raise KeyboardInterrupt
 
 
 def _on_alarm(signum, frame) -> None:
     if _RECORD.pending and not _RECORD.answered:
+        if _importing(frame) or _RECORD.held:
+            _arm_retry(IMPORT_POLL_S)
+            return
         _arm_retry()
         raise KeyboardInterrupt
 
@@ -124,6 +150,21 @@ def begin_work() -> None:
         return
     _RECORD.deferred = False
     if _RECORD.pending and not _RECORD.answered:
+        _arm_retry()
+        raise KeyboardInterrupt
+
+
+@contextmanager
+def held() -> Iterator[None]:
+    """Hold a Ctrl-C for the block: it is recorded and raised as the block ends, so a few statements
+    that must run together (create a staging folder and take the name that removes it) are never
+    cut between them. Where nothing is installed (a test, a library user) it does nothing."""
+    _RECORD.held += 1
+    try:
+        yield
+    finally:
+        _RECORD.held -= 1
+    if _RECORD.installed and not _RECORD.held and not _RECORD.deferred and interrupted():
         _arm_retry()
         raise KeyboardInterrupt
 
