@@ -159,3 +159,15 @@ def test_swath_plan_command_feeds_sonarsim_swath(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.startswith("error:") and err.count("\n") == 1 and "--target-count" in err
     assert not (tmp_path / "bad.json").exists()
+
+
+def test_survey_sonar_takes_the_views_physics_version():
+    """The Single Pass crops' sonar (``SwathConfig.from_sonar``) renders in the physics version the
+    classifier's views were rendered in: 'physical-2' where the views were, 'legacy' for 'legacy'
+    and for the withdrawn 'physical' (which has no survey-line version)."""
+    from sonarsim.physics.config import SonarConfig
+    from sonarsim.survey.spec import SwathConfig
+
+    assert SwathConfig.from_sonar(SonarConfig.physical()).physics_version == "physical-2"
+    assert SwathConfig.from_sonar(SonarConfig()).physics_version == "legacy"
+    assert SwathConfig.from_sonar(SonarConfig(physics_version="physical")).physics_version == "legacy"

@@ -37,7 +37,9 @@ import numpy as np
 from planning.config import SurveyConfig
 from sonarsim.core.errors import ConfigError
 
-BANK_FORMAT = "planning.survey-views/1"
+BANK_FORMAT = "planning.survey-views/2"
+"""Format tag of the bank; 2: the crops rendered in the training data's physics version (version 1
+rendered every line in 'legacy' physics whatever the views')."""
 RANGE_BIN_EDGES_M = tuple(float(v) for v in np.arange(0.0, 50.0 + 1e-9, 5.0))
 """Across-track range bins of the bank [m]: [0, 5), [5, 10), ..., [45, 50]."""
 SURVEY_VIEW_TAG = 0x53565657
@@ -112,7 +114,8 @@ class ReplaySurveyViews:
 
         shown = display_path(path)
         if str(bank.get("format")) != BANK_FORMAT:
-            raise AssetError(f"{shown} is not a survey-view bank ({BANK_FORMAT})")
+            raise AssetError(f"{shown} is not a survey-view bank ({BANK_FORMAT}; got {str(bank.get('format'))!r}): "
+                             "make it again with python -m planning survey-views")
         expected = assets.classifier_sidecars["sv"]["weights_sha256"]
         if str(bank["checkpoint_sha256"]) != expected:
             raise AssetError(f"{shown} was made with another sv checkpoint than the shipped one: make it again with "

@@ -208,12 +208,16 @@ class SwathConfig:
     @classmethod
     def from_sonar(cls, sonar: SonarConfig, **changes) -> "SwathConfig":
         """The survey sonar with an OID sonar config's physics (beam, gain, texture, speckle, noise,
-        rays), e.g. the one a dataset was rendered with; geometry from ``changes`` or the defaults."""
+        rays, physics version), e.g. the one a dataset was rendered with; geometry from ``changes``
+        or the defaults."""
         physics = {name: getattr(sonar, name) for name in (
             "beam_width_horizontal_deg", "beam_tilt_deg", "beam_width_vertical_deg", "absorption_db_per_m",
             "tvg_exponent", "physics", "texture_contrast", "texture_wavelength_m", "speckle_looks", "noise_level",
             "deterministic")}
         physics["reference_range_m"] = sonar.closest_range_m
+        # The survey line's version of the views' physics: 'physical-2' has one (its lobe, facet
+        # weights and glints); 'legacy' and the withdrawn 'physical' render as 'legacy'.
+        physics["physics_version"] = "physical-2" if sonar.physics_version == "physical-2" else "legacy"
         return cls(**{**physics, **changes})
 
     def to_dict(self) -> dict:
