@@ -53,14 +53,16 @@ GOLDEN_RENDER_ARRAYS = "f59d2bc0e5fa11d75438dd953652374cd53272afceeff57f48430236
 # survey line's own crop (assets/features/sv.survey-views.npz) instead of an OID view; the tables
 # then changed with the models: assets/ was trained again on the physical default
 # (results/reproduction/), so every table row moved; and again with the registered study's models
-# (physics physical-2, registration 7), which ship no GMVATR V-QF, so Table II lacks that row.
+# (physics physical-2, registration 7), which ship no GMVATR V-QF, so Table II lacks that row;
+# and Table I's Single Pass LM row once more when its crops took the views' physics version
+# (bank format 2: 'physical-2' crops, where format 1 rendered them in 'legacy').
 GOLDEN_STORE_CONFIG = "472e215379d379c3e2e4f93c9fb65487fa4d37eb05968eec61cacc13522f907a"
 GOLDEN_RENDER = "ea77ad21089f2555222049b76657c44aa354b91e0d1f6ad7f80d51c2b5f9e60f"
 GOLDEN_TABLES = {
-    "evaluation.json:metrics": "71c94195b53c1e4d8d13fd39bfc4e3cfcb10c24bd2fd05369e49789448f56fa2",
-    "evaluation.json:per_seed": "46b09c98ee7384fe4f9e627ac995d4f0a6b7842676e12f0958314dcb94fdf005",
-    "table1.csv": "a408367ee88fcf6f538765b872bca35206e0daef27c5d155dddc17883c14167c",
-    "table1_sr.csv": "9b7e9b658006647a87172548799ceb20352c2aa19d755d48621a9f85fd4a0178",
+    "evaluation.json:metrics": "aec2be3bc26fdc745cbdf2848c2b42fc19d2cf3463a6510438c06fb18227a954",
+    "evaluation.json:per_seed": "6b2dd8b1e0117d1a66e24196a2cf4758457bedf2d9bdf4d8aaf49ff1a9fad7cb",
+    "table1.csv": "6188a5de2e97695987675680cf81e7c1911621d2ef49c89233cde1c4cc65b3c7",
+    "table1_sr.csv": "4fec3f67cd6024c660720ce01080d2b0ea0ea3374a9198e2513396adbf422988",
     "table2.csv": "f7f9fcd350d37ab86ba92da8cde8807793cb60eb13532ac0a9ab9b84b485f682",
     "table2_sr.csv": "1e4db4fb0bf81f962d762504de6f65ba95eab324dfb8431a0cab91bf42ea2593",
 }

@@ -19,9 +19,10 @@ ROOT = Path(__file__).resolve().parent.parent
 ASSETS = assets_dir()
 
 
-SWATH = ["swath", "--line", "50", "0", "50", "100", "--region", "0", "0", "100", "100", "--targets", "2",
+SWATH = ["swath", "--line", "50", "0", "50", "600", "--region", "0", "0", "100", "600", "--targets", "2",
          "--device", "cpu", "--no-progress"]
-"""A survey line of some seconds' work, with targets (trimesh builds their meshes)."""
+"""A survey line of several seconds' work, with targets (trimesh builds their meshes): 4,500 pings,
+about 7 s on a fast 2-core CPU (a 100 m line ended before the 2.5 s interrupt there)."""
 
 
 def _commands(tmp: Path) -> dict[str, list[str]]:
@@ -31,7 +32,7 @@ def _commands(tmp: Path) -> dict[str, list[str]]:
         "learn": ["-m", "learn", "evaluate-policy", "--policy", str(ASSETS / "policies" / "vqf-gmvatr-avg.pt"),
                   "--features", str(ASSETS / "features" / "gmvatr-avg.test-features.npz"), "--baselines",
                   "--json", str(tmp / "policy.json"), "--no-progress"],
-        "planning": ["-m", "planning", "evaluate", "--seeds", "1", "--surveys", "1", "--methods",
+        "planning": ["-m", "planning", "evaluate", "--seeds", "1", "--surveys", "1000", "--methods",
                      "sv-or+exh,single-pass", "--no-plots", "--no-progress", "--out", str(tmp / "results")],
     }
 
@@ -43,6 +44,9 @@ def _interrupt(argv: list[str], delay_s: float) -> tuple[int, list[str], float]:
     job = subprocess.Popen([sys.executable, *argv], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                            text=True, env=env)
     time.sleep(delay_s)
+    # The job must still be running when the signal goes: one that ended first says nothing about
+    # Ctrl-C (and one caught in the interpreter's shutdown dies of the signal, status -2).
+    assert job.poll() is None, f"{argv[:3]} ended within {delay_s} s: give the test a longer job"
     sent = time.monotonic()
     job.send_signal(signal.SIGINT)
     _, err = job.communicate(timeout=120)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,6 +19,8 @@ from planning.evaluation.survey_plan import lawnmower_plan_json
 from planning.evaluation.survey_views import RANGE_BIN_EDGES_M, contact_geometry, crop_across_m, range_bin
 from sonarsim.survey.spec import SwathConfig, VehicleMotion, spec_from_dict
 from sonarsim.survey.views import SurveyViewRequest, render_survey_view
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -171,3 +174,17 @@ def test_survey_sonar_takes_the_views_physics_version():
     assert SwathConfig.from_sonar(SonarConfig.physical()).physics_version == "physical-2"
     assert SwathConfig.from_sonar(SonarConfig()).physics_version == "legacy"
     assert SwathConfig.from_sonar(SonarConfig(physics_version="physical")).physics_version == "legacy"
+
+
+def test_a_format_1_survey_view_bank_is_refused(tmp_path):
+    """A bank of format 1 (crops rendered in 'legacy' whatever the views' physics) is refused with
+    the command that remakes it, before its checkpoint or rows are read."""
+    from planning.evaluation.assets import AssetError
+    from planning.evaluation.survey_views import BANK_FORMAT, ReplaySurveyViews
+
+    shipped = np.load(REPO_ROOT / "assets" / "features" / "sv.survey-views.npz", allow_pickle=False)
+    assert str(shipped["format"]) == BANK_FORMAT == "planning.survey-views/2"
+    old = tmp_path / "old.npz"
+    np.savez(old, **{**{key: shipped[key] for key in shipped.files}, "format": np.array("planning.survey-views/1")})
+    with pytest.raises(AssetError, match=r"survey-views/1.*python -m planning survey-views"):
+        ReplaySurveyViews(old, assets=None, plan=None, table_rows=np.arange(3))
