@@ -169,3 +169,28 @@ def test_a_checkpoint_and_its_sidecar_change_together(tmp_path, monkeypatch):
     monkeypatch.undo()
     assert _digest(tmp_path) == before and len(calls) == 2
     assert load_checkpoint(out).sidecar["run"] == "old"
+
+
+def test_settle_background_writes_waits_for_zarrs_tasks_in_flight(tmp_path):
+    """A write zarr still runs on its I/O loop (the caller stopped waiting, as a Ctrl-C does) has
+    landed once settle_background_writes returns, so the folder can be removed after it; with the
+    loop idle it returns at once."""
+    import asyncio
+    import time
+
+    import zarr.core.sync as zsync
+    from sonarsim.core.atomic import settle_background_writes
+
+    landed = tmp_path / "landed"
+
+    async def late_write():
+        await asyncio.sleep(0.5)
+        landed.write_text("x")
+
+    asyncio.run_coroutine_threadsafe(late_write(), zsync._get_loop())  # nobody waits for it
+    assert not landed.exists()
+    settle_background_writes(timeout_s=5.0)
+    assert landed.exists()
+    start = time.monotonic()
+    settle_background_writes(timeout_s=5.0)
+    assert time.monotonic() - start < 1.0

@@ -228,10 +228,13 @@ def hit():
             os._exit(9)
         os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C: KeyboardInterrupt in the main thread
 
-if mode == "zarr-write":  # after the count-th file zarr writes (zarr.json first)
+if mode in ("zarr-write", "zarr-write-late"):  # after the count-th file zarr writes (zarr.json first)
     from zarr.storage import LocalStore
     original = LocalStore.set
     async def counted(self, key, value, *args, **kwargs):
+        mine = calls[0] + 1
+        if mode == "zarr-write-late" and mine > count:
+            await asyncio.sleep(0.3)  # the writes beside the interrupted one land after it, in flight
         await original(self, key, value, *args, **kwargs)
         hit()
         await asyncio.sleep(0.2)  # let the signal reach the main thread here
@@ -260,6 +263,7 @@ sys.exit(main(sys.argv[4:]))
     pytest.param("zarr-write", 2, "kill", id="kill-at-second-write"),
     pytest.param("zarr-write", 1, "sigint", id="sigint-as-zarr.json-appears"),
     pytest.param("zarr-write", 3, "sigint", id="sigint-at-third-write"),
+    pytest.param("zarr-write-late", 3, "sigint", id="sigint-with-writes-in-flight"),
     pytest.param("zarr-write", 20, "kill", id="kill-among-the-arrays"),
     pytest.param("zarr-write", 40, "kill", id="kill-among-the-metadata-chunks"),
     pytest.param("rename", 3, "kill", id="kill-while-moving-into-place"),
@@ -274,6 +278,10 @@ def test_killed_creation_is_made_again(reference, tmp_path, mode, count, action)
                          cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert job.returncode == (9 if action == "kill" else 130), job.stderr
     assert "Traceback" not in job.stderr, job.stderr
+    if action == "sigint":  # one line, and the staging folder gone (zarr's writes in flight settled first)
+        lines = [line for line in job.stderr.splitlines() if line.strip() and "CUDA" not in line]
+        assert lines == ["error: interrupted"], job.stderr
+        assert not (out / ".creating").exists()
     if out.exists() and not (out / "zarr.json").exists():
         check = run_cli("verify", str(out), "--samples", "0", cwd=tmp_path)
         lines = [line for line in (check.stdout + check.stderr).splitlines() if line.strip() and "CUDA" not in line]

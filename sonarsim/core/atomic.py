@@ -20,6 +20,7 @@ import json
 import os
 import re
 import shutil
+import sys
 import tempfile
 import threading
 from collections.abc import Callable, Iterator, Sequence
@@ -44,6 +45,7 @@ __all__ = [
     "publish",
     "remove_made_folders",
     "remove_stale_staging",
+    "settle_background_writes",
     "staging_folder",
     "written_together",
 ]
@@ -397,6 +399,34 @@ def _roll_forward(journal: Path, record: dict) -> list[Path]:
     return done
 
 
+def settle_background_writes(timeout_s: float = 10.0) -> None:
+    """Wait, at most ``timeout_s``, for the reads and writes zarr still has in flight.
+
+    zarr runs its I/O as tasks on an event loop in a thread of its own, and the calling thread only
+    waits for them. A Ctrl-C raised in that wait stops the caller, not the tasks: removing the folder
+    they write into then fails them (asyncio prints their traceback at exit, or that they were
+    destroyed pending), or zarr's ``mkdir`` makes the folder again after it was removed. So whoever
+    removes a folder that zarr may be writing into calls this first, inside :func:`held` (a Ctrl-C
+    must not cut the wait short). Nothing happens where zarr was never imported (this module does
+    not import it) or its loop is idle.
+    """
+    sync = sys.modules.get("zarr.core.sync")
+    loop = getattr(sync, "loop", [None])[0] if sync is not None else None
+    if loop is None or loop.is_closed() or not loop.is_running():
+        return
+    import asyncio
+
+    async def others_done() -> None:
+        tasks = asyncio.all_tasks() - {asyncio.current_task()}
+        if tasks:
+            await asyncio.wait(tasks, timeout=timeout_s)
+
+    try:
+        asyncio.run_coroutine_threadsafe(others_done(), loop).result(timeout_s + 1.0)
+    except Exception:  # the loop closed meanwhile, or the tasks outlived the timeout: remove anyway
+        pass
+
+
 @contextlib.contextmanager
 def staging_folder(destination: str | os.PathLike, *, journal_folder: str | os.PathLike | None = None,
                    legacy_prefixes: Sequence[str] = ()) -> Iterator[Path]:
@@ -436,10 +466,12 @@ def staging_folder(destination: str | os.PathLike, *, journal_folder: str | os.P
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         yield stage
     finally:
-        if stage is not None and not _journal_lists(stage, journals):  # else its publish was cut short
-            shutil.rmtree(stage, ignore_errors=True)
-        if fd is not None:
-            os.close(fd)
+        with held():  # the folder is removed whole, after the writes still in flight into it
+            if stage is not None and not _journal_lists(stage, journals):  # else its publish was cut short
+                settle_background_writes()
+                shutil.rmtree(stage, ignore_errors=True)
+            if fd is not None:
+                os.close(fd)
 
 
 def _journal_lists(stage: Path, folder: Path) -> bool:
