@@ -85,12 +85,15 @@ def test_small_evaluation_on_the_shipped_assets(shipped_run):
         assert 1.0 <= metrics["views_over_targets"]["mean"] <= 6.0, key
 
 
-def test_committed_tables_were_made_from_the_shipped_files():
-    """results/reproduction/evaluation.json names every shipped file with its current hash."""
-    record = json.loads((REPO_ROOT / "results" / "reproduction" / "evaluation.json").read_text())
+@pytest.mark.parametrize("record_name", ["evaluation.json", "authors-code/evaluation.json", "evaluation_live.json"])
+def test_committed_tables_were_made_from_the_shipped_files(record_name):
+    """Each committed survey record under results/reproduction/ (replayed, the authors-code preset,
+    the closed loop) names the shipped files it read, each with its current hash."""
+    record = json.loads((REPO_ROOT / "results" / "reproduction" / record_name).read_text())
     layout = AssetLayout(ASSETS)
     assert record["surveys_per_seed"] == 100 and len(record["seeds"]) == 3
+    assert record["assets"]["files"]
     for name, info in record["assets"]["files"].items():
         path = layout.root / name
-        assert path.is_file(), f"results/reproduction/evaluation.json names {name}, which assets/ lacks"
-        assert file_sha256(path) == info["sha256"], f"{name} changed since results/ was made"
+        assert path.is_file(), f"results/reproduction/{record_name} names {name}, which assets/ lacks"
+        assert file_sha256(path) == info["sha256"], f"{name} changed since results/reproduction/{record_name} was made"
