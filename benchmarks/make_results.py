@@ -194,7 +194,7 @@ def main(argv=None) -> int:
     lines += sweep_section(runs)
     lines += embree_section(runs)
     lines += dataset_job_section(jobs)
-    extra = sorted(args.results.glob("*.md"))
+    extra = sorted(path for path in args.results.glob("*.md") if path.resolve() != args.out.resolve())  # not itself
     for path in extra:  # sections other scripts write (dataset timings, scaling), included verbatim
         lines += [path.read_text().rstrip(), ""]
     atomic_write_text(args.out, "\n".join(lines) + "\n")

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import gc
+import importlib.util
 import json
 import logging
 import math
@@ -480,6 +481,9 @@ def run_sweeps(bench, args, sweeps: dict, sweep_views: int, repeats: int, save) 
 
 def main(argv=None) -> int:
     args = parse_args(argv)
+    if args.embree and importlib.util.find_spec("embreex") is None:  # before minutes of Warp's sweeps
+        print("error: --embree needs embreex (trimesh's Embree backend): pip install -e \".[bench]\"", file=sys.stderr)
+        return 2
     from sonarsim.dataset.hostpool import HostPool
 
     processes = args.host_processes if args.host_processes is not None else (min(os.cpu_count() or 1, 16) if args.device == "cuda" else 0)
