@@ -73,9 +73,10 @@ def crop_across_m(across_m: float, range_m: float, patch_size_m: float) -> float
     return float(np.clip(across_m, -limit, limit))
 
 
-def swath_config_for(dataset, survey: SurveyConfig):
-    """The survey sonar: the training data's physics (``dataset.sonar``) at the survey's range,
-    height from bottom and speed."""
+def crop_swath_config(dataset, survey: SurveyConfig):
+    """The survey sonar of the Single Pass crops: the training data's physics (``dataset.sonar``,
+    its physics version included) at the survey's range, height from bottom and speed. (The
+    lawnmower's own swath, ``survey_plan.swath_config_for``, keeps the renderer's defaults.)"""
     from sonarsim.survey.spec import SwathConfig
 
     return SwathConfig.from_sonar(dataset.sonar, range_m=survey.sensor_range_m, altitude_m=survey.survey_altitude_m,
@@ -145,7 +146,7 @@ class LiveSurveyViews:
 
     def __init__(self, bank, survey: SurveyConfig, plan):
         self.bank, self.plan = bank, plan
-        self.swath = swath_config_for(bank.dataset, survey)
+        self.swath = crop_swath_config(bank.dataset, survey)
         self.rendered = 0
         self.render_s = 0.0
         """Seconds spent rendering and classifying crops (for the live run's record)."""
@@ -231,7 +232,7 @@ def build_survey_view_bank(assets, survey: SurveyConfig, *, rows: int | None = N
     dataset, source = _dataset_config(assets)
     table = assets.tables["sv"]
     target_index = np.asarray(table["target_index"], np.int64)[: rows or None]
-    swath = swath_config_for(dataset, survey)
+    swath = crop_swath_config(dataset, survey)
     edges = np.asarray(RANGE_BIN_EDGES_M)
     centres = 0.5 * (edges[:-1] + edges[1:])
     classifier = assets.classifiers["sv"]
