@@ -111,6 +111,31 @@ def test_a_swallowed_interrupt_is_raised_again():
     assert time.monotonic() - sent < 10  # not the 20 s the job would run
 
 
+ABANDONER = textwrap.dedent("""
+    import os, signal, time
+    from sonarsim.core.interrupt import begin_work, run_main
+
+    async def write():
+        pass
+
+    def main():
+        begin_work()
+        pending = [write()]  # made, never handed to a loop: as zarr's sync() when a Ctrl-C lands in it
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(5)
+        return 0
+
+    run_main(main)
+""")
+
+
+def test_a_coroutine_the_interrupt_abandoned_is_not_reported():
+    """A Ctrl-C between a library making a coroutine and awaiting it: status 130 and the one line,
+    not Python's 'coroutine ... was never awaited' warning when it is collected at exit."""
+    job = subprocess.run([sys.executable, "-c", ABANDONER], cwd=ROOT, capture_output=True, text=True, timeout=30)
+    assert job.returncode == 130 and job.stderr.splitlines() == ["error: interrupted"], (job.returncode, job.stderr)
+
+
 IMPORTER = textwrap.dedent("""
     import sys, time
     sys.path.insert(0, sys.argv[1])

@@ -28,6 +28,7 @@ from __future__ import annotations
 import os
 import signal
 import sys
+import warnings
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
@@ -181,6 +182,11 @@ def interrupted_exit() -> int:
     if not _RECORD.answered:
         _RECORD.answered = _RECORD.installed  # in-process callers (tests) may be interrupted again
         print("error: interrupted", file=sys.stderr, flush=True)
+        if _RECORD.answered:
+            # A Ctrl-C that lands in a library between making a coroutine and handing it to its event
+            # loop (zarr's sync) leaves it never awaited; Python warns of it when it is collected at
+            # exit. The interrupt abandoned it, and the one line above has said so.
+            warnings.filterwarnings("ignore", message=r"coroutine .* was never awaited", category=RuntimeWarning)
     return EXIT_STATUS
 
 
