@@ -8,7 +8,8 @@ draws one horizontal bar per job, split into the parts each JSON records (second
 benchmark, the launches (its render-only rate) and the rest of the end-to-end time (host work and
 copies the pipeline did not hide); for the dataset job, setup, store creation, the renderer, staging,
 waiting for the write pool, the rest, and verify; for the swath, the rendering and the host work
-after it. A missing file leaves its bar out.
+after it; for the live loop, its views, crops, decisions and the planner's host stages. A missing
+file leaves its bar out.
 """
 
 from __future__ import annotations
@@ -54,8 +55,22 @@ def job_parts(results: Path, gpu: str) -> dict[str, list[tuple[str, float]]]:
         jobs[f"swath ({s['pings']} pings)"] = [("rendering", render), ("host work", max(s["survey_wall_s"] - render, 0.0))]
     live = _load(results / f"live_{gpu}.json")
     if live and live.get("wall_s"):
-        jobs["live closed loop"] = [("whole loop", live["wall_s"])]
+        jobs["live closed loop"] = live_parts(live)
     return jobs
+
+
+def live_parts(live: dict) -> list[tuple[str, float]]:
+    """The live loop's parts from what its JSON times (``benchmarks/live.py``): OID views rendered,
+    encoded, the Single Pass crops, the classifiers' and policies' decisions, the planner's host
+    stages, and whatever is left of ``wall_s``. A JSON from before a part was timed leaves it in
+    the rest ("not split out")."""
+    named = [("OID views", live.get("render_s", 0.0)), ("encoding", live.get("encode_s", 0.0)),
+             ("Single Pass crops", live.get("survey_crops_s", 0.0)),
+             ("decisions", sum((live.get("decision_s") or {}).values())),
+             ("planner (host)", sum((live.get("stage_s") or {}).values()))]
+    named = [(name, float(seconds)) for name, seconds in named if seconds]
+    rest = max(live["wall_s"] - sum(seconds for _, seconds in named), 0.0)
+    return [*named, ("not split out", rest)] if rest > 0.01 * live["wall_s"] or not named else named
 
 
 def plot(jobs: dict, title: str, out: Path) -> None:
@@ -96,7 +111,9 @@ def main(argv=None) -> int:
         print(f"error: no throughput_/dataset_/swath_/live_{args.gpu}.json in {args.results}: run benchmarks/gpu_suite.sh "
               f"first, or pass --results and --gpu", file=sys.stderr)
         return 2
-    plot(jobs, f"Where the time goes ({args.gpu})", args.out)
+    commits = sorted({str(record.get("commit", "?"))[:7] for record in (
+        _load(args.results / f"{job}_{args.gpu}.json") for job in ("throughput", "dataset", "swath", "live")) if record})
+    plot(jobs, f"Where the time goes ({args.gpu}, commit {', '.join(commits)})", args.out)
     print(f"wrote {args.out}")
     return 0
 
