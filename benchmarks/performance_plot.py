@@ -32,15 +32,25 @@ def _load(path: Path) -> dict | None:
     return json.loads(path.read_text()) if path.is_file() else None
 
 
-def job_parts(results: Path, gpu: str) -> dict[str, list[tuple[str, float]]]:
-    """{job label: [(part, seconds), ...]} from the JSON files that exist."""
+JOBS = ("throughput", "dataset", "swath", "live")
+"""The benchmarks whose ``<job>_<gpu>.json`` the plot reads."""
+
+
+def load_records(results: Path, gpu: str) -> dict[str, dict]:
+    """{job: its JSON} for the files of :data:`JOBS` that exist."""
+    records = {job: _load(results / f"{job}_{gpu}.json") for job in JOBS}
+    return {job: record for job, record in records.items() if record}
+
+
+def job_parts(records: dict[str, dict]) -> dict[str, list[tuple[str, float]]]:
+    """{job label: [(part, seconds), ...]} from :func:`load_records`' JSON files."""
     jobs = {}
-    t = _load(results / f"throughput_{gpu}.json")
+    t = records.get("throughput")
     if t and t.get("end_to_end_s"):
         launches = t["views"] / t["render_views_per_s"]
         jobs[f"render end to end ({t['views']} views)"] = [("launches", launches),
                                                              ("not overlapped", max(t["end_to_end_s"] - launches, 0.0))]
-    d = _load(results / f"dataset_{gpu}.json")
+    d = records.get("dataset")
     if d:
         p = d.get("profile", {})
         named = [("setup", p.get("setup_s", 0.0)), ("store creation", p.get("create_s", 0.0)), ("renderer", p.get("render_s", 0.0)),
@@ -49,11 +59,11 @@ def job_parts(results: Path, gpu: str) -> dict[str, list[tuple[str, float]]]:
         jobs[f"dataset job ({d['views']} views)"] = [*named, ("other", rest)]
         if d.get("verify_s") is not None:
             jobs["verify"] = [("verify", d["verify_s"])]
-    s = _load(results / f"swath_{gpu}.json")
+    s = records.get("swath")
     if s and s.get("survey_wall_s"):
         render = s.get("survey_render_s", 0.0)
         jobs[f"swath ({s['pings']} pings)"] = [("rendering", render), ("host work", max(s["survey_wall_s"] - render, 0.0))]
-    live = _load(results / f"live_{gpu}.json")
+    live = records.get("live")
     if live and live.get("wall_s"):
         jobs["live closed loop"] = live_parts(live)
     return jobs
@@ -106,13 +116,13 @@ def plot(jobs: dict, title: str, out: Path) -> None:
 
 def main(argv=None) -> int:
     args = parse_args(argv)
-    jobs = job_parts(args.results, args.gpu)
+    records = load_records(args.results, args.gpu)
+    jobs = job_parts(records)
     if not jobs:
         print(f"error: no throughput_/dataset_/swath_/live_{args.gpu}.json in {args.results}: run benchmarks/gpu_suite.sh "
               f"first, or pass --results and --gpu", file=sys.stderr)
         return 2
-    commits = sorted({str(record.get("commit", "?"))[:7] for record in (
-        _load(args.results / f"{job}_{args.gpu}.json") for job in ("throughput", "dataset", "swath", "live")) if record})
+    commits = sorted({str(record.get("commit", "?"))[:7] for record in records.values()})
     plot(jobs, f"Where the time goes ({args.gpu}, commit {', '.join(commits)})", args.out)
     print(f"wrote {args.out}")
     return 0

@@ -43,6 +43,7 @@ __all__ = [
     "journal_path",
     "make_folders",
     "publish",
+    "remove_after_writes",
     "remove_made_folders",
     "remove_stale_staging",
     "settle_background_writes",
@@ -407,8 +408,8 @@ def settle_background_writes(timeout_s: float = 10.0) -> None:
     they write into then fails them (asyncio prints their traceback at exit, or that they were
     destroyed pending), or zarr's ``mkdir`` makes the folder again after it was removed. So whoever
     removes a folder that zarr may be writing into calls this first, inside :func:`held` (a Ctrl-C
-    must not cut the wait short). Nothing happens where zarr was never imported (this module does
-    not import it) or its loop is idle.
+    must not cut the wait short): :func:`remove_after_writes` does both. Nothing happens where zarr
+    was never imported (this module does not import it) or its loop is idle.
     """
     sync = sys.modules.get("zarr.core.sync")
     loop = getattr(sync, "loop", [None])[0] if sync is not None else None
@@ -425,6 +426,14 @@ def settle_background_writes(timeout_s: float = 10.0) -> None:
         asyncio.run_coroutine_threadsafe(others_done(), loop).result(timeout_s + 1.0)
     except Exception:  # the loop closed meanwhile, or the tasks outlived the timeout: remove anyway
         pass
+
+
+def remove_after_writes(folder: str | os.PathLike) -> None:
+    """Remove a folder being written (a staging folder) whole: after zarr's writes still in flight into it
+    (:func:`settle_background_writes`), and with a Ctrl-C held until it is gone."""
+    with held():
+        settle_background_writes()
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 @contextlib.contextmanager
@@ -466,10 +475,9 @@ def staging_folder(destination: str | os.PathLike, *, journal_folder: str | os.P
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         yield stage
     finally:
-        with held():  # the folder is removed whole, after the writes still in flight into it
+        with held():  # removed, and its lock released, whatever a Ctrl-C does meanwhile
             if stage is not None and not _journal_lists(stage, journals):  # else its publish was cut short
-                settle_background_writes()
-                shutil.rmtree(stage, ignore_errors=True)
+                remove_after_writes(stage)
             if fd is not None:
                 os.close(fd)
 

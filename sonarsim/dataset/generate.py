@@ -22,10 +22,9 @@ from pathlib import Path
 import numpy as np
 
 from sonarsim import __version__
-from sonarsim.core.atomic import settle_background_writes
+from sonarsim.core.atomic import remove_after_writes
 from sonarsim.core.device import run_arithmetic, terrain_query_for
 from sonarsim.core.errors import ConfigError, DatasetError
-from sonarsim.core.interrupt import held
 from sonarsim.core.provenance import git_commit, provenance_record
 from sonarsim.world.targets import CLASS_NAMES, CLASS_SHAPES
 from sonarsim.dataset.config import DEFAULT_BATCH_TARGETS, FORMAT, SPLIT_NAMES, DatasetConfig
@@ -424,9 +423,7 @@ def _new_store(path: Path, config: DatasetConfig, metadata: dict[str, np.ndarray
         try:
             _create_store(staging, config, metadata, commit, layout)
         except BaseException:
-            with held():  # as if never begun (a kill leaves it to the next run), zarr's writes settled first
-                settle_background_writes()
-                shutil.rmtree(staging, ignore_errors=True)
+            remove_after_writes(staging)  # as if never begun (a kill leaves it to the next run)
             raise
         publish_staged(staging, path)
     except OSError as exc:
