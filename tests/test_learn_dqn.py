@@ -19,7 +19,7 @@ from learn.core.errors import CheckpointError
 from sonarsim.core.errors import ConfigError
 from learn.rl.replay import ReplayBuffer
 from test_learn_data import one_torch_thread  # noqa: F401  (autouse fixture)
-from test_learn_env import K, STOP, SumStub, informative_table, random_table, tiny_classifier
+from test_learn_env import K, STOP, SumStub, aspect_table, informative_table, random_table, tiny_classifier
 
 #: A few thousand steps, sized so that a 2-core CPU learns the informative-view problem in seconds.
 SHORT_RUN = DQNConfig(total_steps=8000, env_count=32, buffer_size=20000, batch_size=128, updates_per_iteration=1,
@@ -214,6 +214,63 @@ def test_training_options_run(tmp_path, options):
     loaded = load_policy_checkpoint(tmp_path / "v.pt")
     assert loaded.network.config.class_prob_input == options.get("class_prob_input", False)
     assert loaded.sidecar["dqn_config"]["double_dqn"] == options.get("double_dqn", False)
+
+
+def test_aspect_input_reads_the_targets_orientation_in_the_first_contacts_frame():
+    """With ``aspect_input`` the Q-network's aspect estimate is the doubled-angle unit vector of the
+    target's yaw relative to the first contact's heading, whichever views are captured and in
+    whichever order: each view's estimate (its aspect, in its own heading's frame) rotated by its
+    angle from the first contact agrees with the others (resultant length near 1) and with the truth.
+    A rotation of the wrong sense would scatter them (the headings are 60 deg apart +- 15 deg)."""
+    from learn.analysis.choosers import apply_aspect_readout, aspect_error_deg, fit_aspect_readout
+
+    table = aspect_table(200, seed=3)
+    views = table.features.reshape(-1, table.feature_dim)
+    readout = fit_aspect_readout(views, table.aspect_deg.reshape(-1))
+    assert np.median(aspect_error_deg(apply_aspect_readout(readout, views), table.aspect_deg.reshape(-1))) < 2.0
+    network = random_network(aspect_input=True)
+    network.set_aspect_readout(readout)
+    data = DeviceFeatures(table)
+    generator = torch.Generator().manual_seed(1)
+    count = 400
+    target, rotation = torch.randint(200, (count,), generator=generator), torch.randint(K, (count,), generator=generator)
+    sizes = torch.randint(1, K + 1, (count,), generator=generator)
+    order = torch.stack([torch.cat([torch.zeros(1, dtype=torch.long), 1 + torch.randperm(K - 1, generator=generator)])
+                         for _ in range(count)])
+    slots = torch.where(torch.arange(K)[None, :] < sizes[:, None], order, torch.full_like(order, -1))
+    estimate = network.aspect_estimate(*data.gather_padded(target, rotation, slots)).numpy()
+    first_contact = table.aspect_deg[target.numpy(), rotation.numpy()]  # yaw - the first contact's heading
+    assert np.linalg.norm(estimate, axis=1).min() > 0.97
+    assert aspect_error_deg(estimate, first_contact).max() < 6.0
+    # the estimate changes the Q-values: it is an input, not a passenger
+    visited = visited_from_slots(slots, K)
+    with torch.no_grad():
+        q = network.forward_padded(*data.gather_padded(target, rotation, slots), visited)
+        network.aspect_readout[-1] += 5.0
+        assert not torch.allclose(q, network.forward_padded(*data.gather_padded(target, rotation, slots), visited))
+
+
+def test_aspect_input_trains_round_trips_and_needs_the_tables_aspects(tmp_path):
+    """A V-QF run with ``aspect_input`` fits its readout on the training table, keeps it in the
+    checkpoint (the loaded network gives the same Q-values) and is refused, in one line, on a
+    table without aspects."""
+    cfg = dataclasses.replace(SHORT_RUN, total_steps=640, learning_starts=64, log_every_steps=320,
+                              eval_every_steps=640, aspect_input=True, all_rotations=True)
+    train = aspect_table(12, seed=0)
+    result = train_dqn(cfg, train, aspect_table(6, seed=1), tiny_classifier(), out_path=tmp_path / "v.pt")
+    assert math.isfinite(result.log_rows[-2]["loss"])
+    readout = result.network.aspect_readout
+    assert readout.abs().sum() > 0
+    loaded = load_policy_checkpoint(tmp_path / "v.pt")
+    assert loaded.network.config.aspect_input and torch.equal(loaded.network.aspect_readout, readout.cpu())
+    data = DeviceFeatures(train)
+    target, rotation = torch.arange(12), torch.zeros(12, dtype=torch.long)
+    slots = torch.full((12, K), -1, dtype=torch.long)
+    slots[:, 0] = 0
+    torch.testing.assert_close(state_q_values(loaded.network.eval(), data, target, rotation, slots),
+                               state_q_values(result.network.eval().cpu(), data, target, rotation, slots))
+    with pytest.raises(ConfigError, match="aspect_deg"):
+        train_dqn(cfg, random_table(6, seed=0), random_table(3, seed=1), tiny_classifier(), out_path=tmp_path / "w.pt")
 
 
 def test_replay_buffer_ring_and_sample():

@@ -17,7 +17,7 @@ from sonarsim.core.errors import ConfigError
 from learn.rl.replay import Transitions
 from test_learn_data import one_torch_thread  # noqa: F401  (autouse fixture)
 from test_learn_dqn import SHORT_RUN
-from test_learn_env import SumStub, informative_table, random_table, tiny_classifier
+from test_learn_env import SumStub, aspect_table, informative_table, random_table, tiny_classifier
 
 
 def _runs(cfg: DQNConfig, seeds: list[int], tables: list, device: str = "cpu") -> list[_Run]:
@@ -29,14 +29,15 @@ def _runs(cfg: DQNConfig, seeds: list[int], tables: list, device: str = "cpu") -
     return runs
 
 
-@pytest.mark.parametrize("options", [{}, {"double_dqn": True, "class_prob_input": True, "n_step": 3}],
-                         ids=["dqn", "double-posterior"])
+@pytest.mark.parametrize("options", [{}, {"double_dqn": True, "class_prob_input": True, "n_step": 3},
+                                     {"aspect_input": True}], ids=["dqn", "double-posterior", "aspect"])
 def test_group_step_is_each_runs_own_step(options):
     """One group gradient step on a run-major batch moves every run's weights exactly as that run's
     own step (its mean TD loss, its gradient clipping, its Adam) on its rows of the batch."""
     cfg = DQNConfig(env_count=8, buffer_size=256, batch_size=16, learning_starts=0, hidden=16, avg_hidden=8,
                     max_grad_norm=0.05, progress=False, **options)  # a small norm: the clipping acts
-    runs = _runs(cfg, [0, 1, 2], [random_table(10, seed=s) for s in (0, 1, 2)])
+    tables = aspect_table if cfg.aspect_input else random_table
+    runs = _runs(cfg, [0, 1, 2], [tables(10, seed=s) for s in (0, 1, 2)])
     for _ in range(4):  # fill the replays
         for run in runs:
             run.act()

@@ -88,6 +88,23 @@ def random_table(target_count: int = 8, feature_dim: int = 8, *, class_count: in
     return FeatureSet(features, angles, rng.integers(0, class_count, target_count))
 
 
+def aspect_table(target_count: int = 8, feature_dim: int = 8, *, class_count: int = 5, seed: int = 0,
+                 noise: float = 0.05) -> FeatureSet:
+    """Targets of random yaw seen from jittered headings, with the store's conventions: aspect_deg =
+    yaw - heading_k, angles_rad = heading_k - heading_0. Features 0 and 1 are each view's
+    (cos 2a, sin 2a) plus noise, the rest positive noise."""
+    rng = np.random.default_rng(seed)
+    yaw_deg = rng.uniform(0.0, 360.0, target_count)
+    headings_deg = rng.uniform(0.0, 360.0, (target_count, 1)) + np.arange(K) * 360.0 / K + rng.uniform(-15, 15, (target_count, K))
+    aspect_deg = np.mod(yaw_deg[:, None] - headings_deg, 360.0)
+    angles = np.radians(np.mod(headings_deg - headings_deg[:, :1], 360.0))
+    features = np.abs(rng.normal(size=(target_count, K, feature_dim)))
+    features[:, :, 0] = np.cos(np.radians(2 * aspect_deg)) + rng.normal(0, noise, (target_count, K))
+    features[:, :, 1] = np.sin(np.radians(2 * aspect_deg)) + rng.normal(0, noise, (target_count, K))
+    return FeatureSet(features.astype(np.float32), angles.astype(np.float32), rng.integers(0, class_count, target_count),
+                      aspect_deg=aspect_deg.astype(np.float32))
+
+
 def tiny_classifier(kind: str = "gmvatr-avg", seed: int = 0):
     """A randomly initialised classifier (its head runs on 8-feature inputs), eval mode."""
     torch.manual_seed(seed)

@@ -26,9 +26,11 @@ from sonarsim.core.errors import ConfigError
 __all__ = [
     "LABEL_FREE_FIELDS",
     "LabelFreeInputs",
+    "apply_aspect_readout",
     "aspect_error_deg",
     "class_pose_choices",
     "cross_validate",
+    "fit_aspect_readout",
     "fit_logistic",
     "knn_scores",
     "logistic_scores",
@@ -258,10 +260,40 @@ def _ridge(x: np.ndarray, y: np.ndarray, l2: float) -> np.ndarray:
     return np.linalg.solve(xb.T @ xb + penalty, xb.T @ y)
 
 
+def fit_aspect_readout(features: np.ndarray, aspect_deg: np.ndarray, *, l2: float = 1.0,
+                       components: int = 64) -> np.ndarray:
+    """An affine map from a view's features to its aspect mod 180 deg, as (cos 2a, sin 2a).
+
+    A ridge regression onto (cos 2a, sin 2a) of the views' standardised leading principal
+    components, folded back into one affine map of the raw features, so that applying it
+    (:func:`apply_aspect_readout`, or the V-QF network's ``aspect_input``) needs no statistics.
+
+    Args:
+        features: float [V, F] encoder features of views.
+        aspect_deg: float [V] each view's true aspect (target yaw relative to the heading) [deg].
+
+    Returns:
+        float64 [F + 1, 2]: rows 0..F-1 the weights, row F the bias.
+    """
+    x = np.asarray(features, dtype=np.float64)
+    two_a = np.radians(2.0 * np.asarray(aspect_deg, dtype=np.float64))
+    y = np.stack([np.cos(two_a), np.sin(two_a)], axis=1)
+    mean, std, basis = _standard_basis(x, components)
+    w = _ridge(((x - mean) / std) @ basis, y, l2)
+    weights = (basis @ w[:-1]) / std[:, None]
+    return np.concatenate([weights, (w[-1] - mean @ weights)[None]], axis=0)
+
+
+def apply_aspect_readout(readout: np.ndarray, features: np.ndarray) -> np.ndarray:
+    """float [V, 2]: the unit (cos 2a, sin 2a) that a :func:`fit_aspect_readout` map gives ``features`` [V, F]."""
+    out = np.asarray(features, dtype=np.float64) @ readout[:-1] + readout[-1]
+    return out / np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-9)
+
+
 def out_of_fold_aspect(features: np.ndarray, aspect_deg: np.ndarray, groups: np.ndarray, *, folds: int = FOLDS,
                        seed: int = 0, l2: float = 1.0, components: int = 64) -> np.ndarray:
-    """Each view's aspect mod 180 deg estimated from its features by a ridge regression onto
-    (cos 2a, sin 2a) fitted on the other folds' targets (their true aspects).
+    """Each view's aspect mod 180 deg estimated from its features by :func:`fit_aspect_readout`
+    fitted on the other folds' targets (their true aspects).
 
     Args:
         features: float [V, F] encoder features of views.
@@ -273,18 +305,15 @@ def out_of_fold_aspect(features: np.ndarray, aspect_deg: np.ndarray, groups: np.
     """
     fold = target_folds(groups, folds, seed)
     x = np.asarray(features, dtype=np.float64)
-    two_a = np.radians(2.0 * np.asarray(aspect_deg, dtype=np.float64))
-    y = np.stack([np.cos(two_a), np.sin(two_a)], axis=1)
+    aspect = np.asarray(aspect_deg, dtype=np.float64)
     out = np.zeros((len(x), 2))
     for f in np.unique(fold):
         train, test = fold != f, fold == f
         if not train.any():
             continue
-        mean, std, basis = _standard_basis(x[train], components)
-        w = _ridge(((x[train] - mean) / std) @ basis, y[train], l2)
-        zt = ((x[test] - mean) / std) @ basis
-        out[test] = np.concatenate([zt, np.ones((len(zt), 1))], axis=1) @ w
-    return out / np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-9)
+        out[test] = apply_aspect_readout(fit_aspect_readout(x[train], aspect[train], l2=l2, components=components),
+                                         x[test])
+    return out
 
 
 def aspect_error_deg(estimate: np.ndarray, aspect_deg: np.ndarray) -> np.ndarray:

@@ -42,6 +42,8 @@ class FeatureSet:
         classes: int64 [N], true class.
         class_names: class names in label order (may be empty).
         info: JSON-ready provenance (source file, split, classifier sha256, ...).
+        aspect_deg: float32 [N, K], the target's yaw minus view k's heading [deg], where the table
+            has it (stores with poses); ``angles_rad`` is then ``radians(aspect[:, 0] - aspect)`` mod 2 pi.
     """
 
     features: np.ndarray
@@ -49,6 +51,7 @@ class FeatureSet:
     classes: np.ndarray
     class_names: tuple[str, ...] = ()
     info: Mapping[str, Any] = field(default_factory=dict)
+    aspect_deg: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         features = np.asarray(self.features, dtype=np.float32)
@@ -64,6 +67,11 @@ class FeatureSet:
             raise DatasetError("features contain NaN or infinite values")
         if classes.min() < 0:
             raise DatasetError(f"classes must be >= 0 (got {classes.min()})")
+        if self.aspect_deg is not None:
+            aspect = np.asarray(self.aspect_deg, dtype=np.float32)
+            if aspect.shape != features.shape[:2]:
+                raise DatasetError(f"aspect_deg must be [N, K] = {features.shape[:2]} (got {aspect.shape})")
+            object.__setattr__(self, "aspect_deg", aspect)
         object.__setattr__(self, "features", features)
         object.__setattr__(self, "angles_rad", angles)
         object.__setattr__(self, "classes", classes)
@@ -99,7 +107,7 @@ class FeatureSet:
         if source is not None:
             info["source"] = source
         return cls(table["features"], table["angles_rad"], table["classes"],
-                   tuple(table.get("class_names", ())), info)
+                   tuple(table.get("class_names", ())), info, table.get("aspect_deg"))
 
     @classmethod
     def load(cls, path: str | Path) -> FeatureSet:

@@ -70,6 +70,7 @@ DQN_FLAGS: tuple[ConfigFlag, ...] = (
     ConfigFlag("--end-epsilon", "end_epsilon", type=argtypes.finite_float),
     ConfigFlag("--hidden", "hidden", type=argtypes.positive_int),
     ConfigFlag("--class-probs", "class_prob_input"),
+    ConfigFlag("--aspect-input", "aspect_input"),
     ConfigFlag("--first-view-only", "all_rotations", help="only physical view 0 is ever the first contact "
                "(default: all K)"),
     ConfigFlag("--log-every", "log_every_steps"),

@@ -41,6 +41,9 @@ limit. The sidecar records the steps run, the schedule and the stopping reason.
 - *Classifier posterior in the state* (``class_prob_input``, option): the frozen classifier's class
   probabilities on the captured set join the graph-level inputs (the captured views' angles are
   node inputs in every case); the paper's state is the view graph alone.
+- *Aspect estimate in the state* (``aspect_input``, option): the target's orientation in the first
+  contact's frame, read from the captured views' features by a linear readout fitted on the
+  training table's true aspects, joins the graph-level inputs (:class:`learn.rl.vqf.ViewQNetwork`).
 
 Which options to use is decided on the validation split (the pipeline trains the variants and
 keeps the best validation return); the test split is never used for a choice.
@@ -158,6 +161,9 @@ class DQNConfig:
     """hidden width of the Q-network's own angular-view-graph edge MLP"""
     class_prob_input: bool = False
     """give the Q-network the frozen classifier's probabilities on the captured set (not in the paper)"""
+    aspect_input: bool = False
+    """give the Q-network the target's orientation estimated from the captured views' features by a
+    readout fitted on the training table's true aspects (not in the paper; :class:`learn.rl.vqf.ViewQNetwork`)"""
     all_rotations: bool = True
     """every physical view may be the first contact (K episodes per target); False: view 0 only"""
     reward: ViewReward = field(default_factory=ViewReward)
@@ -325,9 +331,19 @@ class _Networks(NamedTuple):
 
 def _networks(cfg: DQNConfig, train_data: FeatureSet, class_count: int, device: torch.device) -> _Networks:
     network_config = QNetworkConfig(train_data.feature_dim, train_data.view_count, class_count, cfg.hidden,
-                                    cfg.avg_hidden, cfg.class_prob_input, cfg.dueling)
+                                    cfg.avg_hidden, cfg.class_prob_input, cfg.dueling, cfg.aspect_input)
     q_network = ViewQNetwork(network_config)
     q_network.set_feature_statistics(train_data.features)
+    if cfg.aspect_input:
+        from learn.analysis.choosers import fit_aspect_readout
+
+        if train_data.aspect_deg is None:
+            raise ConfigError(f"aspect_input needs the training table's aspects (aspect_deg), which "
+                              f"{train_data.info.get('source', 'the training table')} lacks; export it from a store "
+                              "with poses (`learn policy-features` and `learn export-features` write them)",
+                              fields=("aspect_input",))
+        q_network.set_aspect_readout(fit_aspect_readout(train_data.features.reshape(-1, train_data.feature_dim),
+                                                        train_data.aspect_deg.reshape(-1)))
     q_network.to(device)
     target_network = copy.deepcopy(q_network)
     target_network.requires_grad_(False)

@@ -53,6 +53,9 @@ class QNetworkConfig:
     """classifier probabilities are a graph-level input"""
     dueling: bool = False
     """dueling head (Wang et al., 2016): Q = V + A - mean_a A instead of one linear output layer"""
+    aspect_input: bool = False
+    """the target's orientation mod 180 deg in the first contact's frame, estimated from the captured
+    views' features (:meth:`ViewQNetwork.set_aspect_readout`), is a graph-level input"""
 
 
 
@@ -71,10 +74,21 @@ class ViewQNetwork(nn.Module):
               W [x_j, \\cos\\theta_j, \\sin\\theta_j] + b\\Big)
 
     Mean and max pooling over the nodes, concatenated with the visited-by-slot mask (and the
-    classifier's probabilities when configured), go through two linear layers:
+    classifier's probabilities, and the aspect estimate, when configured), go through two linear layers:
     ``Q = W_2 ReLU(W_1 g + b_1) + b_2``, K + 1 outputs (slot 0..K-1, STOP). With ``dueling``
     (Wang et al., 2016, https://arxiv.org/abs/1511.06581) the second layer gives advantages A and a
     third linear layer the value V of the same hidden state: ``Q = V + A - mean_a A``.
+
+    With ``aspect_input``, a fixed affine readout of each captured view's raw features (fitted by
+    ridge regression on the training table's true aspects, :func:`learn.analysis.choosers.fit_aspect_readout`,
+    and kept as a buffer) estimates the target's aspect a_i mod 180 deg relative to that view's
+    heading as the unit vector (cos 2a_i, sin 2a_i). The target's yaw relative to the first
+    contact's heading is a_i + theta_i, so each estimate is rotated by 2 theta_i and the vectors are
+    averaged over the captured views (the circular mean of the doubled angle; its length says how
+    well the views agree). Those two numbers join the graph-level inputs. With K fixed slot angles
+    phi_s, the aspect slot s would see is psi - phi_s, and cos 2(psi - phi_s) is linear in
+    (cos 2 psi, sin 2 psi): one linear layer can turn the estimate into "which slot sees the target
+    broadside" (the cue a sonar operator reads the side from).
 
     Args:
         config: the shape.
@@ -96,11 +110,15 @@ class ViewQNetwork(nn.Module):
 
         # The AVG already has self loops, whose weight it learns.
         self.conv = GCNConv(feature_dim + 2, config.hidden, add_self_loops=False, normalize=True)
-        graph_inputs = 2 * config.hidden + view_count + (config.class_count if config.class_prob_input else 0)
+        graph_inputs = (2 * config.hidden + view_count + (config.class_count if config.class_prob_input else 0)
+                        + (2 if config.aspect_input else 0))
         self.fc1 = nn.Linear(graph_inputs, config.hidden)
         self.fc2 = nn.Linear(config.hidden, view_count + 1)
         # The dueling head's state value V(s); fc2 then gives the advantages A(s, a).
         self.value = nn.Linear(config.hidden, 1) if config.dueling else None
+        if config.aspect_input:
+            # [F + 1, 2]: (cos 2a, sin 2a) = features @ readout[:F] + readout[F]; set before training
+            self.register_buffer("aspect_readout", torch.zeros(feature_dim + 1, 2))
 
     @torch.no_grad()
     def set_feature_statistics(self, features: np.ndarray | torch.Tensor) -> None:
@@ -109,6 +127,27 @@ class ViewQNetwork(nn.Module):
                                  dtype=torch.float32).reshape(-1, self.config.feature_dim)
         self.feature_mean.copy_(values.mean(0))
         self.feature_scale.copy_(values.std(0).clamp(min=1e-3))
+
+    @torch.no_grad()
+    def set_aspect_readout(self, readout: np.ndarray | torch.Tensor) -> None:
+        """The affine map [F + 1, 2] from a view's raw features to its (cos 2a, sin 2a) (``aspect_input``)."""
+        if not self.config.aspect_input:
+            raise ValueError("this Q-network takes no aspect estimate (aspect_input is off)")
+        values = torch.as_tensor(np.asarray(readout) if not torch.is_tensor(readout) else readout, dtype=torch.float32)
+        if values.shape != self.aspect_readout.shape:
+            raise ValueError(f"aspect readout must be {tuple(self.aspect_readout.shape)} (got {tuple(values.shape)})")
+        self.aspect_readout.copy_(values)
+
+    def aspect_estimate(self, features: torch.Tensor, angles_rad: torch.Tensor, captured: torch.Tensor) -> torch.Tensor:
+        """float32 [G, 2]: the circular mean over the captured views of (cos 2 psi_i, sin 2 psi_i), psi_i
+        the target's yaw relative to the first contact's heading as view i estimates it (see the class)."""
+        raw = features @ self.aspect_readout[:-1] + self.aspect_readout[-1]  # [G, K, 2], in view i's frame
+        unit = raw / raw.norm(dim=2, keepdim=True).clamp(min=1e-6)
+        cos2, sin2 = torch.cos(2.0 * angles_rad), torch.sin(2.0 * angles_rad)
+        # rotate (cos 2a_i, sin 2a_i) by 2 theta_i: the doubled angle of a_i + theta_i
+        rotated = torch.stack([unit[..., 0] * cos2 - unit[..., 1] * sin2, unit[..., 1] * cos2 + unit[..., 0] * sin2], dim=2)
+        mask = captured[..., None].to(rotated.dtype)
+        return (rotated * mask).sum(1) / mask.sum(1).clamp(min=1)
 
     def forward(self, features: torch.Tensor, angles_rad: torch.Tensor, batch: torch.Tensor, graph_count: int,
                 visited: torch.Tensor, class_probs: torch.Tensor | None = None) -> torch.Tensor:
@@ -172,6 +211,8 @@ class ViewQNetwork(nn.Module):
             if class_probs is None:
                 raise ValueError("this Q-network takes the classifier's probabilities: pass class_probs")
             graph.append(class_probs.float())
+        if self.config.aspect_input:
+            graph.append(self.aspect_estimate(features, angles_rad, captured))
         hidden = torch.relu(self.fc1(torch.cat(graph, dim=1)))
         if self.value is None:
             return self.fc2(hidden)
