@@ -4,7 +4,8 @@
     python benchmarks/live.py --device cpu --seeds 1 --surveys 1 --target-count 2 \\
         --live-rays-per-bin 1 --live-along-track-rays 1 --out /tmp/live     # a CPU smoke run
 
-Runs the paper preset's rows (all 15 unless ``--methods``) over seeds x surveys with live views
+Runs the paper preset's rows (those whose files the assets folder holds unless ``--methods``, as
+``planning evaluate --methods available``; ``rows_left_out`` names the others) over seeds x surveys with live views
 (``planning.evaluation.experiment.run_tables``, the shipped assets unless ``--assets``): at each
 decision step the views due in all surveys and rows of a group (``--batch-scenes`` scenes resident
 at once) are rendered in one launch and the V-QF decisions due made in padded batches
@@ -66,7 +67,23 @@ def _tables_text(run) -> dict[str, str]:
     return text
 
 
-def _evaluate(args: argparse.Namespace, batch_scenes: int | None):
+def _rows(args: argparse.Namespace) -> tuple[tuple[str, ...], list[str]]:
+    """(the rows to run, the paper's rows left out): ``--methods``, or every row the assets allow."""
+    from planning.evaluation.assets import default_assets_dir
+    from planning.evaluation.experiment import available_method_keys
+    from planning.evaluation.tables import paper_methods
+    from sonarsim.core.errors import ConfigError
+
+    if args.methods:
+        return tuple(args.methods), []
+    assets = Path(args.assets) if args.assets else default_assets_dir()
+    present, missing = available_method_keys(paper_methods(), assets, live=True)
+    if not present:
+        raise ConfigError(f"{assets} holds the files of no row of Tables I and II")
+    return tuple(present), missing
+
+
+def _evaluate(args: argparse.Namespace, batch_scenes: int | None, rows: tuple[str, ...]):
     """One live evaluation at the benchmark's settings; returns (run, seconds)."""
     from planning import SurveyConfig
     from planning.evaluation.assets import default_assets_dir
@@ -76,8 +93,7 @@ def _evaluate(args: argparse.Namespace, batch_scenes: int | None):
     if args.target_count is not None:
         survey = dataclasses.replace(survey, target_count=args.target_count)
     config = TablesConfig(
-        survey=survey, seeds=tuple(range(args.seeds)), surveys=args.surveys, views="live",
-        method_keys=tuple(args.methods) if args.methods else None,
+        survey=survey, seeds=tuple(range(args.seeds)), surveys=args.surveys, views="live", method_keys=rows,
         assets_dir=Path(args.assets) if args.assets else default_assets_dir(), device=args.device, progress=False,
         live=LiveOptions(image_size=args.live_image_size, rays_per_bin=args.live_rays_per_bin,
                          along_track_rays=args.live_along_track_rays, batch_scenes=batch_scenes,
@@ -94,7 +110,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, default=3, help="seeds 0..N-1")
     parser.add_argument("--surveys", type=int, default=100, help="surveys per seed")
     parser.add_argument("--target-count", type=int, default=None, help="targets per survey (unset: the preset's)")
-    parser.add_argument("--methods", nargs="*", default=None, help="table rows (unset: all 15)")
+    parser.add_argument("--methods", nargs="*", default=None, help="table rows (unset: every row the assets allow)")
     parser.add_argument("--assets", default=None, help="assets folder (unset: the shipped assets)")
     parser.add_argument("--batch-scenes", type=int, default=1024, help="scenes resident on the device at once")
     parser.add_argument("--views-per-launch", type=int, default=4096, help="most views one render launch holds")
@@ -108,6 +124,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.seeds < 1 or args.surveys < 1:
         print("error: --seeds and --surveys must be >= 1", file=sys.stderr)
         return 2
+    from sonarsim.core.errors import run_command
+
+    return run_command(lambda parsed: _run(parsed, argv), args)
+
+
+def _run(args: argparse.Namespace, argv: list[str] | None = None) -> int:
     import logging
 
     import warp as wp
@@ -118,13 +140,15 @@ def main(argv: list[str] | None = None) -> int:
     wp.config.log_level = logging.WARNING  # as planning's CLI: no Warp banner in the output
     device_name, suffix = _device_names(args.device)
     shown = argv if argv is not None else sys.argv[1:]
-    run, wall_s = _evaluate(args, args.batch_scenes)
+    rows, left_out = _rows(args)
+    run, wall_s = _evaluate(args, args.batch_scenes, rows)
     live = run.provenance["live"]
     record = {
         "command": "python benchmarks/live.py " + shlex.join(shown),
         "device_name": device_name,
         **provenance_record(device=args.device, argv=[sys.argv[0], *shown]),
         "rows": len(run.methods),
+        "rows_left_out": left_out,
         "surveys": args.seeds * args.surveys,
         "target_count": run.config.survey.target_count,
         "wall_s": round(wall_s, 3),
@@ -146,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
         "sonar_summary": live["sonar_summary"],
     }
     if args.compare_unbatched:
-        reference, reference_s = _evaluate(args, None)
+        reference, reference_s = _evaluate(args, None, rows)
         record["unbatched_wall_s"] = round(reference_s, 3)
         record["unbatched_render_launches"] = reference.provenance["live"]["render_launches"]
         record["tables_identical"] = _tables_text(run) == _tables_text(reference)
