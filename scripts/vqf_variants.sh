@@ -56,7 +56,7 @@ log() { echo "[$(date -u +%H:%M:%S)] $*" | tee -a "$OUT/variants.log"; }
 # moved OUT_FILE COMMAND...: run COMMAND (its last argument OUT_FILE.tmp) unless OUT_FILE exists, then move it
 moved() { local out=$1; shift; [ -f "$out" ] && return 0; "$@" "$out.tmp.npz" && mv "$out.tmp.npz" "$out"; }
 
-log "variants: budget $BUDGET, device $DEVICE, commit $(git rev-parse --short HEAD 2>/dev/null || echo "${GIT_COMMIT:-unknown}")"
+log "variants: budget $BUDGET, device $DEVICE, commit ${GIT_COMMIT:-$(git rev-parse --short HEAD 2>/dev/null || echo unknown)}"
 # The classifiers' store (its val split chooses checkpoints and baselines) and the held-out store.
 python -m sonarsim dataset --out "$OUT/store" --targets "$TARGETS" --views 6 --seed 0 --device "$DEVICE" --no-progress \
   $DATASET_ARGS > "$OUT/store.log" 2>&1
