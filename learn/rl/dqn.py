@@ -335,15 +335,7 @@ def _networks(cfg: DQNConfig, train_data: FeatureSet, class_count: int, device: 
     q_network = ViewQNetwork(network_config)
     q_network.set_feature_statistics(train_data.features)
     if cfg.aspect_input:
-        from learn.analysis.choosers import fit_aspect_readout
-
-        if train_data.aspect_deg is None:
-            raise ConfigError(f"aspect_input needs the training table's aspects (aspect_deg), which "
-                              f"{train_data.info.get('source', 'the training table')} lacks; export it from a store "
-                              "with poses (`learn policy-features` and `learn export-features` write them)",
-                              fields=("aspect_input",))
-        q_network.set_aspect_readout(fit_aspect_readout(train_data.features.reshape(-1, train_data.feature_dim),
-                                                        train_data.aspect_deg.reshape(-1)))
+        q_network.fit_aspect_readout(train_data)
     q_network.to(device)
     target_network = copy.deepcopy(q_network)
     target_network.requires_grad_(False)

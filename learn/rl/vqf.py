@@ -20,7 +20,7 @@ from torch import nn
 from learn.classifiers.avg import AngularViewGraph, graph_positions
 
 if TYPE_CHECKING:
-    from learn.classifiers.features import DeviceFeatures
+    from learn.classifiers.features import DeviceFeatures, FeatureSet
 
 __all__ = [
     "QNetworkConfig",
@@ -137,6 +137,19 @@ class ViewQNetwork(nn.Module):
         if values.shape != self.aspect_readout.shape:
             raise ValueError(f"aspect readout must be {tuple(self.aspect_readout.shape)} (got {tuple(values.shape)})")
         self.aspect_readout.copy_(values)
+
+    def fit_aspect_readout(self, data: FeatureSet) -> None:
+        """Fit the aspect readout on a table's views and their true aspects (its ``aspect_deg``)."""
+        from learn.analysis.choosers import fit_aspect_readout
+        from sonarsim.core.errors import ConfigError
+
+        if data.aspect_deg is None:
+            raise ConfigError(f"aspect_input needs the training table's aspects (aspect_deg), which "
+                              f"{data.info.get('source', 'the training table')} lacks; export it from a store "
+                              "with poses (`learn policy-features` and `learn export-features` write them)",
+                              fields=("aspect_input",))
+        self.set_aspect_readout(fit_aspect_readout(data.features.reshape(-1, data.feature_dim),
+                                                   data.aspect_deg.reshape(-1)))
 
     def aspect_estimate(self, features: torch.Tensor, angles_rad: torch.Tensor, captured: torch.Tensor) -> torch.Tensor:
         """float32 [G, 2]: the circular mean over the captured views of (cos 2 psi_i, sin 2 psi_i), psi_i
