@@ -222,7 +222,8 @@ def test_aspect_input_reads_the_targets_orientation_in_the_first_contacts_frame(
     whichever order: each view's estimate (its aspect, in its own heading's frame) rotated by its
     angle from the first contact agrees with the others (resultant length near 1) and with the truth.
     A rotation of the wrong sense would scatter them (the headings are 60 deg apart +- 15 deg)."""
-    from learn.analysis.choosers import apply_aspect_readout, aspect_error_deg, fit_aspect_readout
+    from learn.analysis.choosers import aspect_error_deg
+    from learn.classifiers.aspect_readout import apply_aspect_readout, fit_aspect_readout
 
     table = aspect_table(200, seed=3)
     views = table.features.reshape(-1, table.feature_dim)

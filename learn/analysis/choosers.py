@@ -21,16 +21,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from learn.classifiers.aspect_readout import apply_aspect_readout, fit_aspect_readout, standard_basis
 from sonarsim.core.errors import ConfigError
 
 __all__ = [
     "LABEL_FREE_FIELDS",
     "LabelFreeInputs",
-    "apply_aspect_readout",
     "aspect_error_deg",
     "class_pose_choices",
     "cross_validate",
-    "fit_aspect_readout",
     "fit_logistic",
     "knn_scores",
     "logistic_scores",
@@ -73,22 +72,11 @@ def fit_logistic(x: np.ndarray, y: np.ndarray, *, l2: float, steps: int = 300, l
     return w
 
 
-def _standard_basis(x_train: np.ndarray, components: int):
-    """(mean, std, basis [F, <=components]) of the training rows: standardise, then project onto
-    their leading principal components (a few thousand episodes cannot fit hundreds of inputs)."""
-    mean, std = x_train.mean(axis=0), x_train.std(axis=0) + 1e-6
-    z = (x_train - mean) / std
-    # the right singular vectors of z, from the eigenvectors of its small Gram matrix z^T z
-    values, vectors = np.linalg.eigh(z.T @ z)
-    basis = vectors[:, np.argsort(values)[::-1][:components]]
-    return mean, std, basis
-
-
 def logistic_scores(x_train: np.ndarray, after_train: np.ndarray, x_test: np.ndarray, *, l2: float = 1e-2,
                     components: int = COMPONENTS) -> np.ndarray:
     """Per-offset success probability [E_test, O]: one logistic regression per offset on the
     training rows' leading principal components."""
-    mean, std, basis = _standard_basis(x_train, components)
+    mean, std, basis = standard_basis(x_train, components)
     w = fit_logistic(((x_train - mean) / std) @ basis, after_train.astype(np.float64), l2=l2)
     zt = ((x_test - mean) / std) @ basis
     return np.concatenate([zt, np.ones((len(zt), 1))], axis=1) @ w
@@ -98,7 +86,7 @@ def knn_scores(x_train: np.ndarray, after_train: np.ndarray, x_test: np.ndarray,
                components: int = COMPONENTS) -> np.ndarray:
     """Per-offset success rate [E_test, O] among the ``neighbours`` nearest training episodes
     (Euclidean, in the training rows' standardised leading principal components)."""
-    mean, std, basis = _standard_basis(x_train, components)
+    mean, std, basis = standard_basis(x_train, components)
     z, zt = ((x_train - mean) / std) @ basis, ((x_test - mean) / std) @ basis
     k = min(neighbours, len(z))
     scores = np.empty((len(zt), after_train.shape[1]))
@@ -251,43 +239,6 @@ def class_pose_choices(class_of_episode: np.ndarray, aspect_bin: np.ndarray, aft
                         "figure is biased low (a key's choice reverts to its class's best offset); more targets or draws are "
                         "needed to read it")
     return chosen, info
-
-
-def _ridge(x: np.ndarray, y: np.ndarray, l2: float) -> np.ndarray:
-    xb = np.concatenate([x, np.ones((len(x), 1))], axis=1)
-    penalty = l2 * np.eye(xb.shape[1])
-    penalty[-1, -1] = 0.0
-    return np.linalg.solve(xb.T @ xb + penalty, xb.T @ y)
-
-
-def fit_aspect_readout(features: np.ndarray, aspect_deg: np.ndarray, *, l2: float = 1.0,
-                       components: int = 64) -> np.ndarray:
-    """An affine map from a view's features to its aspect mod 180 deg, as (cos 2a, sin 2a).
-
-    A ridge regression onto (cos 2a, sin 2a) of the views' standardised leading principal
-    components, folded back into one affine map of the raw features, so that applying it
-    (:func:`apply_aspect_readout`, or the V-QF network's ``aspect_input``) needs no statistics.
-
-    Args:
-        features: float [V, F] encoder features of views.
-        aspect_deg: float [V] each view's true aspect (target yaw relative to the heading) [deg].
-
-    Returns:
-        float64 [F + 1, 2]: rows 0..F-1 the weights, row F the bias.
-    """
-    x = np.asarray(features, dtype=np.float64)
-    two_a = np.radians(2.0 * np.asarray(aspect_deg, dtype=np.float64))
-    y = np.stack([np.cos(two_a), np.sin(two_a)], axis=1)
-    mean, std, basis = _standard_basis(x, components)
-    w = _ridge(((x - mean) / std) @ basis, y, l2)
-    weights = (basis @ w[:-1]) / std[:, None]
-    return np.concatenate([weights, (w[-1] - mean @ weights)[None]], axis=0)
-
-
-def apply_aspect_readout(readout: np.ndarray, features: np.ndarray) -> np.ndarray:
-    """float [V, 2]: the unit (cos 2a, sin 2a) that a :func:`fit_aspect_readout` map gives ``features`` [V, F]."""
-    out = np.asarray(features, dtype=np.float64) @ readout[:-1] + readout[-1]
-    return out / np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-9)
 
 
 def out_of_fold_aspect(features: np.ndarray, aspect_deg: np.ndarray, groups: np.ndarray, *, folds: int = FOLDS,

@@ -10,6 +10,7 @@ encoder features, :mod:`learn.classifiers.features`, written by
 """
 
 __all__ = [
+    "aspect_readout",
     "avg",
     "baselines",
     "checkpoint",

@@ -80,7 +80,7 @@ class ViewQNetwork(nn.Module):
     third linear layer the value V of the same hidden state: ``Q = V + A - mean_a A``.
 
     With ``aspect_input``, a fixed affine readout of each captured view's raw features (fitted by
-    ridge regression on the training table's true aspects, :func:`learn.analysis.choosers.fit_aspect_readout`,
+    ridge regression on the training table's true aspects, :func:`learn.classifiers.aspect_readout.fit_aspect_readout`,
     and kept as a buffer) estimates the target's aspect a_i mod 180 deg relative to that view's
     heading as the unit vector (cos 2a_i, sin 2a_i). The target's yaw relative to the first
     contact's heading is a_i + theta_i, so each estimate is rotated by 2 theta_i and the vectors are
@@ -140,7 +140,7 @@ class ViewQNetwork(nn.Module):
 
     def fit_aspect_readout(self, data: FeatureSet) -> None:
         """Fit the aspect readout on a table's views and their true aspects (its ``aspect_deg``)."""
-        from learn.analysis.choosers import fit_aspect_readout
+        from learn.classifiers.aspect_readout import fit_aspect_readout
         from sonarsim.core.errors import ConfigError
 
         if data.aspect_deg is None:
