@@ -21,7 +21,7 @@
 #
 # Resumable: each step leaves its files (written under temporary names, then moved) and a rerun skips
 # them. OUT/vqf_variants.json is the summary (scripts/vqf_variants_summary.py); copy it to
-# results/physics/vqf_variants.json.
+# results/diagnostic/vqf_variants.json.
 set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$ROOT"

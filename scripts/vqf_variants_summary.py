@@ -1,4 +1,4 @@
-"""Pool the V-QF variants of ``scripts/vqf_variants.sh`` into one JSON (results/physics/vqf_variants.json).
+"""Pool the V-QF variants of ``scripts/vqf_variants.sh`` into one JSON (results/diagnostic/vqf_variants.json).
 
 For each variant: the paired differences on the held-out store, per-target differences averaged over
 the three training seeds then a percentile bootstrap over targets (as ``learn summary``), V-QF's
@@ -64,6 +64,7 @@ def variant_record(folder: Path, resamples: int) -> dict:
                              "time_limit_s": sidecar.get("dqn_config", {}).get("time_limit_s")}
                           for sidecar in sidecars]
     record["episodes"] = paired[0].get("episodes")
+    record["made_on"] = sorted({f"{item.get('device')} at {item.get('commit')}" for item in (*sidecars, *paired)})
     return record
 
 
