@@ -178,7 +178,7 @@ class Bench:
 
         terrain = scenes.heightfield if scenes.heightfield is not None else _heightfield.disabled()
         inputs = [
-            scenes.mesh.id, terrain, renderer.params,
+            scenes.scene_mesh_id, terrain, renderer.params,
             wp.array(np.asarray(scene_index, dtype=np.int32), dtype=int, device=d),
             wp.array(np.mod(heading, 2 * math.pi).astype(np.float32), dtype=float, device=d),
             wp.array(fan_first, dtype=int, device=d), wp.array(fan_count, dtype=int, device=d), flag,

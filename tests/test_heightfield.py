@@ -110,6 +110,29 @@ def test_physical_views_agree_between_the_queries(device):
     assert np.abs(a - b).sum() / np.abs(a).sum() < 1e-3
 
 
+def test_the_merged_bvh_is_built_only_when_asked_for(device):
+    """With the heightfield query the kernels never read the merged BVH: a render leaves it unbuilt
+    and gives the same bytes as a render after it was built; built on demand, it holds every
+    terrain face before the targets' (the count the batch records) and the triangles it states."""
+    rng = np.random.default_rng(4)
+    specs = [sample_scene(rng, name, ranges=DIFFICULTIES["physical"].scene) for name in ("cone", "block", "rock")]
+    renderer = SideScanRenderer(SonarConfig.physical(image_size=32), device=device, terrain_query="heightfield")
+    scenes = renderer.build_scenes(specs)
+    views = dict(scene_index=[0, 1, 2], heading_rad=[0.0, 1.0, 2.0], seeds=[1, 2, 3])
+    before = renderer.render(scenes, **views).numpy()
+    assert scenes.merged_mesh is None and scenes.scene_mesh_id == 0
+    mesh = scenes.mesh
+    groups = mesh.groups.numpy()
+    assert len(groups) == scenes.triangle_count
+    assert np.array_equal(np.unique(groups[:scenes.terrain_face_count]), np.arange(3))
+    assert np.array_equal(np.unique(groups[scenes.terrain_face_count:]), np.arange(3))
+    assert scenes.scene_mesh_id == mesh.id != 0
+    after = renderer.render(scenes, **views).numpy()
+    assert all(np.array_equal(x, y) for x, y in zip(before, after))
+    bvh = SideScanRenderer(SonarConfig.physical(image_size=32), device=device, terrain_query="bvh").build_scenes(specs)
+    assert bvh.merged_mesh is not None and bvh.triangle_count == scenes.triangle_count
+
+
 def test_defaults_and_refusals(device):
     assert SideScanRenderer(SonarConfig.physical(), device=device).terrain_query == "heightfield"
     assert SideScanRenderer(SonarConfig(), device=device).terrain_query == "bvh"  # legacy stores keep their bytes

@@ -35,7 +35,7 @@ def facet_batch(renderer: SideScanRenderer, corners: np.ndarray) -> SceneBatch:
     spec = SceneSpec(target=TargetSpec("block", (0.1, 0.1, 0.1)), terrain=TerrainSpec(kind="flat"), mu_target=1.0, mu_seabed=MU)
     z = corners[:, 2]
     one = lambda v: wp.array([v], dtype=float, device=d)  # noqa: E731
-    return SceneBatch(specs=[spec], mesh=mesh, terrain_face_count=2, mu_target=one(1.0), mu_seabed=one(MU),
+    return SceneBatch(specs=[spec], merged_mesh=mesh, terrain_face_count=2, mu_target=one(1.0), mu_seabed=one(MU),
                       texture_seed=wp.array([0], dtype=wp.uint32, device=d), terrain_low_m=np.array([z.min()], np.float32),
                       terrain_high_m=np.array([z.max()], np.float32), target_top_m=np.zeros(1, np.float32),
                       target_radius_m=np.zeros(1, np.float32), ground_height_m=np.zeros(1, np.float32), triangle_count=2,

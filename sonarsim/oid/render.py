@@ -13,7 +13,8 @@ import math
 import os
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import numpy as np
 import warp as wp
@@ -82,8 +83,9 @@ class SceneBatch:
     """Scenes resident on a device: grouped meshes and per-scene arrays."""
 
     specs: list[SceneSpec]
-    mesh: wp.Mesh
-    """Every scene's terrain and target in one mesh, one BVH group per scene."""
+    merged_mesh: wp.Mesh | None
+    """Every scene's terrain and target in one mesh, one BVH group per scene; None until :attr:`mesh`
+    first builds it where the heightfield query serves the kernels (they never read it then)."""
     terrain_face_count: int
     """Faces [0, terrain_face_count) are terrain, the rest targets."""
     mu_target: wp.array
@@ -112,9 +114,26 @@ class SceneBatch:
     """``_heightfield.Heightfield`` of the terrain grids, for the physical kernel (disabled: the BVH)."""
     target_mesh: wp.Mesh | None = None
     """The targets alone, one group per scene (only with the heightfield query)."""
+    build_merged_mesh: Callable[[], wp.Mesh] | None = field(default=None, repr=False)
+    """Builds :attr:`merged_mesh` on demand (where it was deferred)."""
 
     def __len__(self) -> int:
         return len(self.specs)
+
+    @property
+    def mesh(self) -> wp.Mesh:
+        """The merged mesh, built on first use where it was deferred (the BVH path of a comparison, a test)."""
+        if self.merged_mesh is None:
+            self.merged_mesh = self.build_merged_mesh()
+        return self.merged_mesh
+
+    @property
+    def scene_mesh_id(self) -> int:
+        """The merged mesh's id for the kernels; 0 while it is deferred: with the heightfield query on,
+        ``_heightfield.scene_query`` reads the heightfield and the targets' mesh, never this id."""
+        if self.merged_mesh is None and self.heightfield is not None and self.heightfield.enabled:
+            return 0
+        return self.mesh.id
 
 
 @dataclass
@@ -229,30 +248,37 @@ class SideScanRenderer:
         radius = prepared.target_radius_m
 
         points = terrain_points([s.terrain for s in specs], grid_size, spacing_m, device)
-        indices, groups = terrain_faces(count, grid_size, device)
         low, high, centre = terrain_heights_summary(points, count, grid_size, device)
         top += centre  # each target rests on the seabed height under its centre
         sync_s = time.perf_counter() - start
 
-        # One mesh: terrain vertices and faces first (made on the device), targets appended.
-        terrain_vertices = points.shape[0]
-        terrain_faces_n = groups.shape[0]
+        terrain_faces_n = count * 2 * (grid_size - 1) ** 2  # two triangles a grid cell (terrain_faces)
         target_p = prepared.target_points.copy()
         target_p[:, 2] += centre[prepared.vertex_scene]
-        target_f = prepared.target_faces + terrain_vertices
         target_g = prepared.target_groups
-        all_points = wp.empty(terrain_vertices + len(target_p), dtype=wp.vec3, device=device)
-        all_indices = wp.empty(indices.shape[0] + len(target_f), dtype=int, device=device)
-        all_groups = wp.empty(terrain_faces_n + len(target_g), dtype=int, device=device)
-        wp.copy(all_points, points)
-        wp.copy(all_points, wp.array(target_p, dtype=wp.vec3, device=device), dest_offset=terrain_vertices)
-        wp.copy(all_indices, indices)
-        wp.copy(all_indices, wp.array(target_f, dtype=int, device=device), dest_offset=indices.shape[0])
-        wp.copy(all_groups, groups)
-        wp.copy(all_groups, wp.array(target_g, dtype=int, device=device), dest_offset=terrain_faces_n)
-        mesh = wp.Mesh(points=all_points, indices=all_indices, groups=all_groups, bvh_constructor=self.bvh_constructor)
+
+        def merged_mesh() -> wp.Mesh:
+            """One mesh: terrain vertices and faces first (made on the device), targets appended."""
+            indices, groups = terrain_faces(count, grid_size, device)
+            terrain_vertices = points.shape[0]
+            target_f = prepared.target_faces + terrain_vertices
+            all_points = wp.empty(terrain_vertices + len(target_p), dtype=wp.vec3, device=device)
+            all_indices = wp.empty(indices.shape[0] + len(target_f), dtype=int, device=device)
+            all_groups = wp.empty(terrain_faces_n + len(target_g), dtype=int, device=device)
+            wp.copy(all_points, points)
+            wp.copy(all_points, wp.array(target_p, dtype=wp.vec3, device=device), dest_offset=terrain_vertices)
+            wp.copy(all_indices, indices)
+            wp.copy(all_indices, wp.array(target_f, dtype=int, device=device), dest_offset=indices.shape[0])
+            wp.copy(all_groups, groups)
+            wp.copy(all_groups, wp.array(target_g, dtype=int, device=device), dest_offset=terrain_faces_n)
+            return wp.Mesh(points=all_points, indices=all_indices, groups=all_groups, bvh_constructor=self.bvh_constructor)
+
+        by_heightfield = self.terrain_query == "heightfield"
+        # With the heightfield query the kernels never read the merged BVH: it is built only if asked for
+        # (on a CPU its SAH build took 3.3 s of a 1,024-scene batch, more than the batch's rendering).
+        mesh = None if by_heightfield else merged_mesh()
         heightfield, target_mesh = _heightfield.build_heightfield(
-            self.terrain_query == "heightfield", points, count, grid_size, spacing_m, low, high, int(terrain_faces_n),
+            by_heightfield, points, count, grid_size, spacing_m, low, high, int(terrain_faces_n),
             target_p, prepared.target_faces, target_g, prepared.vertex_scene, device)
         if self.profile:
             wp.synchronize_device(device)
@@ -261,7 +287,7 @@ class SideScanRenderer:
             raise ConfigError(f"a scene reaches {max(top.max(), high.max()):.2f} m, too close to the sonar altitude {cfg.altitude_m} m")
         return SceneBatch(
             specs=list(specs),
-            mesh=mesh,
+            merged_mesh=mesh,
             terrain_face_count=int(terrain_faces_n),
             mu_target=wp.array([s.mu_target for s in specs], dtype=float, device=device),
             mu_seabed=wp.array([s.mu_seabed for s in specs], dtype=float, device=device),
@@ -271,12 +297,13 @@ class SideScanRenderer:
             target_top_m=top,
             target_radius_m=radius,
             ground_height_m=centre,
-            triangle_count=int(all_groups.shape[0]),
+            triangle_count=int(terrain_faces_n + len(target_g)),
             build_timings={"host_s": host_s, "terrain_s": sync_s, "mesh_s": mesh_s},
             specular=wp.array([s.specular for s in specs], dtype=float, device=device),
             two_slope2=wp.array([2.0 * s.rms_slope**2 for s in specs], dtype=float, device=device),
             heightfield=heightfield,
             target_mesh=target_mesh,
+            build_merged_mesh=merged_mesh,
         )
 
     # -- views ----------------------------------------------------------------------------
@@ -433,7 +460,7 @@ class SideScanRenderer:
                 _kernels.cast_views,
                 dim=(b - a, cfg.image_size * cfg.along_track_rays, int(fan_count[a:b].max())),
                 inputs=[
-                    scenes.mesh.id,
+                    scenes.scene_mesh_id,
                     scenes.terrain_face_count,
                     self.params,
                     view_scene[a:b],
@@ -488,7 +515,7 @@ class SideScanRenderer:
             wp.launch(
                 _kernels_physical.cast_views_physical,
                 dim=(b - a, cfg.image_size * cfg.along_track_rays, int(fan_count[a:b].max())),
-                inputs=[scenes.mesh.id, terrain, scenes.terrain_face_count, params, lobe, coherent, view_scene[a:b], view_heading[a:b],
+                inputs=[scenes.scene_mesh_id, terrain, scenes.terrain_face_count, params, lobe, coherent, view_scene[a:b], view_heading[a:b],
                         view_fan_first[a:b], view_fan_count[a:b], view_geometry[a:b], view_ping_motion[a:b],
                         scenes.mu_target, scenes.specular, scenes.two_slope2, scenes.mu_seabed, scenes.texture_seed,
                         self.texture],
