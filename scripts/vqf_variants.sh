@@ -18,6 +18,7 @@
 #
 #   bash scripts/vqf_variants.sh OUT                 # one GPU, about 7 min
 #   BUDGET=tiny DEVICE=cpu bash scripts/vqf_variants.sh /tmp/v   # every step at smoke size
+#   ONLY="registered aspect" bash scripts/vqf_variants.sh OUT       # some of the variants
 #
 # Resumable: each step leaves its files (written under temporary names, then moved) and a rerun skips
 # them. OUT/vqf_variants.json is the summary (scripts/vqf_variants_summary.py); copy it to
@@ -51,6 +52,11 @@ VARIANTS=(
   "aspect|$(( 2 * TIME_LIMIT ))|--aspect-input"
   "wide-aspect|$(( 2 * TIME_LIMIT ))|--hidden 256 --aspect-input"
 )
+if [ -n "${ONLY:-}" ]; then
+  kept=(); for variant in "${VARIANTS[@]}"; do [[ " $ONLY " == *" ${variant%%|*} "* ]] && kept+=("$variant"); done
+  [ ${#kept[@]} -gt 0 ] || { echo "error: ONLY names none of the variants (registered longer wide aspect wide-aspect)" >&2; exit 2; }
+  VARIANTS=("${kept[@]}")
+fi
 mkdir -p "$OUT"
 log() { echo "[$(date -u +%H:%M:%S)] $*" | tee -a "$OUT/variants.log"; }
 # moved OUT_FILE COMMAND...: run COMMAND (its last argument OUT_FILE.tmp) unless OUT_FILE exists, then move it
