@@ -7,7 +7,9 @@
 #   bash benchmarks/gpu_suite.sh OUT
 #   DEVICE=cpu TARGETS=8 THROUGHPUT_VIEWS=12 THROUGHPUT_BATCH=12 bash benchmarks/gpu_suite.sh /tmp/s   # a CPU smoke run
 #
-# Needs only warp, zarr and torch beside the project (no trimesh, no gymnasium). OUT/suite.log says
+# Needs warp, zarr, torch and trimesh (the targets' meshes) beside the project, pyproj for the swath
+# (its georeferenced output) and gymnasium for the live job (`import learn` registers its
+# environment); a job whose module is missing fails alone, in its log. OUT/suite.log says
 # when each job began and ended and its exit status; OUT/<job>.log is its output. Copy the JSON
 # files into results/performance and run benchmarks/make_results.py and benchmarks/performance_plot.py.
 # On a copied tree without .git, set GIT_COMMIT so that the JSON files name the commit.
