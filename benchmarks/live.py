@@ -72,14 +72,11 @@ def _rows(args: argparse.Namespace) -> tuple[tuple[str, ...], list[str]]:
     from planning.evaluation.assets import default_assets_dir
     from planning.evaluation.experiment import available_method_keys
     from planning.evaluation.tables import paper_methods
-    from sonarsim.core.errors import ConfigError
 
     if args.methods:
         return tuple(args.methods), []
-    assets = Path(args.assets) if args.assets else default_assets_dir()
-    present, missing = available_method_keys(paper_methods(), assets, live=True)
-    if not present:
-        raise ConfigError(f"{assets} holds the files of no row of Tables I and II")
+    present, missing = available_method_keys(paper_methods(), Path(args.assets) if args.assets else default_assets_dir(),
+                                             live=True)
     return tuple(present), missing
 
 

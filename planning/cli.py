@@ -381,9 +381,6 @@ def _evaluate(args: argparse.Namespace, argv: list[str]) -> int:
 
         present, missing = available_method_keys(paper_methods(view_gcn_policy=args.view_gcn_policy), args.assets,
                                                  live=args.views == "live")
-        if not present:
-            raise ConfigError(f"{args.assets} holds the files of no row of Tables I and II; "
-                              "ship an assets folder with `bash scripts/ship_assets.sh RUN/seedS DIR`")
         if missing:  # said once every option has been checked (the configs below), before the work
             left_out = (f"left out {', '.join(missing)}: their files are not in {args.assets} "
                         "(--methods all makes a missing file an error)")

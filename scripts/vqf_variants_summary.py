@@ -22,13 +22,13 @@ sys.path.insert(0, str(ROOT))
 
 from learn.analysis.paired import pooled_difference  # noqa: E402
 from learn.analysis.report import _mean_sd  # noqa: E402
+from learn.analysis.summary import _DIFFERENCES  # noqa: E402
 from sonarsim.core.atomic import atomic_write_json  # noqa: E402
 from sonarsim.core.errors import ConfigError, run_command  # noqa: E402
 from sonarsim.core.provenance import provenance_record  # noqa: E402
 
-DIFFERENCES = {"vqf_minus_rand2": ("v-qf", "rand2"), "vqf_minus_rand2_unmasked": ("v-qf", "rand2-unmasked"),
-               "vqf_minus_fixed_offset": ("v-qf", "confidence-fixed-order"), "pose_aware_minus_vqf": ("pose-aware", "v-qf"),
-               "oracle_minus_vqf": ("oracle", "v-qf")}
+DIFFERENCES = {key: _DIFFERENCES[key] for key in ("vqf_minus_rand2", "vqf_minus_rand2_unmasked",
+                                                  "vqf_minus_fixed_offset", "pose_aware_minus_vqf", "oracle_minus_vqf")}
 """key -> (A, B) of a pooled A - B accuracy difference at equal views (the summary's names)."""
 
 

@@ -133,7 +133,7 @@ class ViewQNetwork(nn.Module):
         """The affine map [F + 1, 2] from a view's raw features to its (cos 2a, sin 2a) (``aspect_input``)."""
         if not self.config.aspect_input:
             raise ValueError("this Q-network takes no aspect estimate (aspect_input is off)")
-        values = torch.as_tensor(np.asarray(readout) if not torch.is_tensor(readout) else readout, dtype=torch.float32)
+        values = torch.as_tensor(readout, dtype=torch.float32)
         if values.shape != self.aspect_readout.shape:
             raise ValueError(f"aspect readout must be {tuple(self.aspect_readout.shape)} (got {tuple(values.shape)})")
         self.aspect_readout.copy_(values)

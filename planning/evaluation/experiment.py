@@ -199,7 +199,11 @@ def available_method_keys(methods: Sequence[Method], assets_dir: str | os.PathLi
                           live: bool) -> tuple[list[str], list[str]]:
     """(the rows whose files ``assets_dir`` holds, the rows it does not), each in table order: the
     files :func:`planning.evaluation.assets.check_files_exist` asks of each row, as a run of that row
-    alone would (``--methods available``)."""
+    alone would (``--methods available``).
+
+    Raises:
+        ConfigError: ``assets_dir`` holds the files of no row.
+    """
     layout = AssetLayout(Path(assets_dir))
     present, missing = [], []
     for method in methods:
@@ -210,6 +214,9 @@ def available_method_keys(methods: Sequence[Method], assets_dir: str | os.PathLi
             missing.append(method.key)
         else:
             present.append(method.key)
+    if not present:
+        raise ConfigError(f"{assets_dir} holds the files of no row of Tables I and II; "
+                          "ship an assets folder with `bash scripts/ship_assets.sh RUN/seedS DIR`")
     return present, missing
 
 

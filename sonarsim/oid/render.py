@@ -28,7 +28,8 @@ from sonarsim.oid.render_stream import (
     PreparedScenes, ViewInputs, prepare_scenes, prepare_views, render_serial, render_stream,
 )
 from sonarsim.world.scene import SceneSpec
-from sonarsim.world.terrain import terrain_faces, terrain_grid_size, terrain_heights_summary, terrain_points
+from sonarsim.world.terrain import (terrain_face_count, terrain_faces, terrain_grid_size, terrain_heights_summary,
+                                    terrain_points)
 
 
 def launch_split(launch, count: int, threads: int) -> None:
@@ -252,7 +253,7 @@ class SideScanRenderer:
         top += centre  # each target rests on the seabed height under its centre
         sync_s = time.perf_counter() - start
 
-        terrain_faces_n = count * 2 * (grid_size - 1) ** 2  # two triangles a grid cell (terrain_faces)
+        terrain_faces_n = terrain_face_count(count, grid_size)
         target_p = prepared.target_points.copy()
         target_p[:, 2] += centre[prepared.vertex_scene]
         target_g = prepared.target_groups

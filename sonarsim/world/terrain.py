@@ -269,6 +269,11 @@ def _seabed_points(specs, seeds, amplitude, wavelength, persistence, octaves, gr
     return points
 
 
+def terrain_face_count(scene_count: int, grid_size: int) -> int:
+    """Triangles of all scenes' grids: two a cell."""
+    return scene_count * 2 * (grid_size - 1) ** 2
+
+
 def terrain_faces(scene_count: int, grid_size: int, device) -> tuple[wp.array, wp.array]:
     """Triangle indices and per-face scene groups of all scenes' grids, made on the device.
 
@@ -276,7 +281,7 @@ def terrain_faces(scene_count: int, grid_size: int, device) -> tuple[wp.array, w
         indices: int32 [scene_count * 2 (grid_size - 1)^2 * 3]; groups: int32 [faces].
     """
     cells = grid_size - 1
-    faces = scene_count * cells * cells * 2
+    faces = terrain_face_count(scene_count, grid_size)
     indices = wp.empty(3 * faces, dtype=int, device=device)
     groups = wp.empty(faces, dtype=int, device=device)
     wp.launch(_kernels.terrain_faces, dim=(scene_count, cells, cells), inputs=[grid_size], outputs=[indices, groups], device=device)
