@@ -20,7 +20,9 @@ again after verify, with
     ``config``; ``profile``: seconds per stage.
 and ``warmup_s``: a two-target job into a throwaway store first (not in ``wall_s``), so that a fresh
 machine's kernel compilation, paid once per kernel version, is not inside the timed job (as the other
-benchmarks warm up). It prints the profile. Into its default ``--out-dir results/performance`` it also regenerates results/performance/README.md.
+benchmarks warm up), and ``host_pool_s``: the start of the host's worker processes
+(``host_processes`` of them), made once before Warp starts and used by the warm-up, the job and
+verify (not in ``wall_s`` nor ``verify_s``). It prints the profile. Into its default ``--out-dir results/performance`` it also regenerates results/performance/README.md.
 The store goes to a temporary folder (``--store`` to choose; removed unless ``--keep``).
 """
 
@@ -95,7 +97,7 @@ def job_record(args, summary, wall_s: float, device: str) -> dict:
     }
 
 
-def warm_up(config, device: str) -> float:
+def warm_up(config, device: str, host) -> float:
     """Seconds of a two-target job of ``config`` into a throwaway store: it compiles (or loads) the kernels."""
     from dataclasses import replace
 
@@ -103,7 +105,8 @@ def warm_up(config, device: str) -> float:
 
     began = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="sonarsim-dataset-warm-up-") as folder:
-        generate_dataset(replace(config, target_count=min(2, config.target_count)), Path(folder) / "store", device=device)
+        generate_dataset(replace(config, target_count=min(2, config.target_count)), Path(folder) / "store", device=device,
+                         host=host)
     return time.perf_counter() - began
 
 
@@ -132,6 +135,21 @@ def print_profile(record: dict) -> None:
 
 def main(argv=None) -> int:
     args = parse_args(argv)
+    from sonarsim.dataset.hostpool import HostPool, default_processes
+
+    # One pool for the warm-up, the job and verify, forked before Warp starts (as the dataset and
+    # verify commands fork theirs at their start); forking this process once it holds a CUDA context
+    # took longer than the draws it serves. Its start is timed apart (host_pool_s).
+    began = time.perf_counter()
+    host = HostPool(default_processes(args.targets))
+    host_pool_s = time.perf_counter() - began
+    try:
+        return _main(args, host, host_pool_s)
+    finally:
+        host.close()
+
+
+def _main(args, host, host_pool_s: float) -> int:
     import warp as wp
 
     wp.config.log_level = logging.WARNING
@@ -151,19 +169,20 @@ def main(argv=None) -> int:
         config = DatasetConfig(target_count=args.targets, view_count=args.views, seed=args.seed,
                                sonar=DIFFICULTIES[args.difficulty].sonar_config(), scene=DIFFICULTIES[args.difficulty].scene)
         check_output_path(args.out_dir / "dataset_cpu.json", what="--out-dir")
-        warmup_s = warm_up(config, device)
+        warmup_s = warm_up(config, device, host)
         began = time.perf_counter()
-        summary = generate_dataset(config, store, device=device, batch_targets=args.batch, shard_targets=args.shard_targets)
+        summary = generate_dataset(config, store, device=device, batch_targets=args.batch, shard_targets=args.shard_targets,
+                                   host=host)
         wall_s = time.perf_counter() - began
         record = job_record(args, summary, wall_s, device)
-        record["warmup_s"] = round(warmup_s, 3)
+        record.update(warmup_s=round(warmup_s, 3), host_pool_s=round(host_pool_s, 3), host_processes=host.processes)
         preset = "" if args.difficulty == DEFAULT_DIFFICULTY else f"_{args.difficulty}"
         from sonarsim.core.provenance import device_short_name
 
         out = args.out_dir / f"dataset_{device_short_name(device, record['device_name'])}{preset}.json"
         save(record, out)
         began = time.perf_counter()
-        report = verify_dataset(store, samples=3, device=device)
+        report = verify_dataset(store, samples=3, device=device, host=host)
         record.update(verify_s=round(time.perf_counter() - began, 3), verify_stage_s=report.stage_s, verify_ok=report.ok)
         save(record, out)
         print_profile(record)

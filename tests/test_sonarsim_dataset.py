@@ -211,6 +211,24 @@ def test_batch_size_does_not_change_bytes(reference, tmp_path, device):
     assert_same_store(five, tmp_path / "one")
 
 
+def test_a_callers_host_pool_changes_no_byte_and_stays_open(reference, tmp_path):
+    """A pool made by the caller (as benchmarks/dataset_job.py makes one for the warm-up, the job and
+    verify) writes the reference's bytes, verifies it, and is the caller's to close; with
+    host_processes as well it is refused."""
+    from sonarsim.core.errors import ConfigError
+    from sonarsim.dataset.hostpool import HostPool
+    from sonarsim.dataset.verify import verify_dataset
+
+    with HostPool(2) as pool:
+        generate_dataset(SMALL, tmp_path / "pooled", device="cpu", batch_targets=5, shard_targets=SHARDS, host=pool)
+        assert verify_dataset(tmp_path / "pooled", samples=1, device="cpu", host=pool).ok
+        assert pool.executor is not None and pool.executor.submit(int, "7").result() == 7  # still open
+        with pytest.raises(ConfigError, match="not both"):
+            generate_dataset(SMALL, tmp_path / "both", device="cpu", host=pool, host_processes=2)
+    assert_same_store(reference, tmp_path / "pooled")
+    assert not (tmp_path / "both").exists()
+
+
 def test_killed_mid_shard_and_resumed_equals_uninterrupted(tmp_path):
     """SIGKILL mid-run (one target per launch, killed as soon as two shards are on disk, so while the
     third is being rendered),

@@ -186,6 +186,7 @@ def generate_dataset(
     gpus_per_worker: float = 1.0,
     shard_targets: int | None = None,
     host_processes: int | None = None,
+    host: HostPool | None = None,
     progress: bool = False,
     log: Callable[[str], None] | None = None,
 ) -> DatasetSummary:
@@ -210,6 +211,9 @@ def generate_dataset(
             an existing store keeps its own layout.
         host_processes: worker processes for the host's share (drawing targets, target meshes);
             default one per core for jobs of 256 targets or more, none for smaller ones.
+        host: a ``HostPool`` made by the caller (forked before Warp started, and kept open after
+            the job: a benchmark or pipeline that runs several jobs makes it once); not with
+            ``host_processes``.
         progress: show a progress bar (views, views/s, ETA) on stderr.
         log: receives warnings (default: stderr).
 
@@ -225,8 +229,12 @@ def generate_dataset(
     _check_options(batch_targets, workers, gpus_per_worker, host_processes)
     requested = None if shard_targets is None else StoreLayout(shard_targets)
     inspect_out_dir(path)  # a bad --out is refused before anything starts
+    if host is not None and host_processes is not None:
+        raise ConfigError("give host_processes or a host pool, not both", fields=("host_processes",))
+    own_host = host is None  # else the caller's, left open
     # Forked first, before Warp, zarr or this run start threads.
-    host = HostPool(default_processes(config.target_count) if host_processes is None else host_processes)
+    if own_host:
+        host = HostPool(default_processes(config.target_count) if host_processes is None else host_processes)
     runner = None
     use_ray = ray_address is not None or (workers or 1) > 1
     try:
@@ -251,7 +259,8 @@ def generate_dataset(
                     path.rmdir()  # made by this run, nothing in it: as if never asked for
                 raise
     finally:
-        host.close()
+        if own_host:
+            host.close()
         if runner is not None:
             runner.close()
 

@@ -58,8 +58,8 @@ def _pieces(count: int, pieces: int) -> list[tuple[int, int]]:
 
 
 def _warm_up() -> None:
-    """Import and build once, before forking, what every worker would otherwise do itself (trimesh,
-    the unit meshes of every class)."""
+    """Import and build once, before forking, what every worker would otherwise do itself (the
+    renderer's modules, the unit meshes of every class)."""
     from sonarsim.oid.render import SideScanRenderer
 
     SideScanRenderer.prepare_scenes([sample_scene(np.random.default_rng(0), name) for name in CLASS_NAMES])

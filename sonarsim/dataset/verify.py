@@ -14,6 +14,8 @@ CPU and GPU floating point differ in the last bits).
 
 from __future__ import annotations
 
+import contextlib
+
 import os
 import time
 from dataclasses import dataclass, field
@@ -121,6 +123,7 @@ def verify_dataset(
     seed: int = 0,
     device: str | None = None,
     progress: bool = False,
+    host: HostPool | None = None,
 ) -> VerifyReport:
     """Check a store and report what is wrong with it.
 
@@ -130,6 +133,8 @@ def verify_dataset(
         seed: seed of the choice of those targets.
         device: Warp device for rendering them (default: CUDA where available).
         progress: progress bar over the targets on stderr.
+        host: worker processes made by the caller for the draws and the targets' checks (kept
+            open); default: a pool of one per core made here (none for stores below 256 targets).
 
     Returns:
         The report; ``report.ok`` is False when anything is wrong.
@@ -146,12 +151,13 @@ def verify_dataset(
     if not (isinstance(samples, int) and samples >= 0):
         raise ConfigError(f"samples must be an integer >= 0 (got {samples!r})", fields=("samples",))
     report = VerifyReport(str(path))
-    _run_checks(report, path, samples=samples, seed=seed, device=device, progress=progress)
+    _run_checks(report, path, samples=samples, seed=seed, device=device, progress=progress, host=host)
     report.elapsed_s = time.perf_counter() - started
     return report
 
 
-def _run_checks(report: VerifyReport, path: Path, *, samples: int, seed: int, device, progress: bool) -> None:
+def _run_checks(report: VerifyReport, path: Path, *, samples: int, seed: int, device, progress: bool,
+                host: HostPool | None) -> None:
     mark = time.perf_counter()
     try:
         group = open_store(path)
@@ -176,7 +182,8 @@ def _run_checks(report: VerifyReport, path: Path, *, samples: int, seed: int, de
         report.notes.append(f"a dataset job is writing this store now ({lock.holder()}); what it has not written yet "
                             "is reported as missing")
     mark = report.timed("open", mark)
-    with HostPool(default_processes(config.target_count)) as pool:  # the draws and the targets, on every core
+    # The draws and the targets, on every core.
+    with contextlib.nullcontext(host) if host is not None else HostPool(default_processes(config.target_count)) as pool:
         draws, metadata = pool.draws_and_metadata(config)
         mark = report.timed("draws", mark)
         usable = _check_layout(report, path, config, metadata, layout)

@@ -17,6 +17,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -264,13 +265,29 @@ def mesh_volume_m3(points: np.ndarray, faces: np.ndarray) -> float:
 
 
 # ---------------------------------------------------------------------------------------------
-# Unit templates (made once): points [P, 3] float64, faces [F, 3] int32, outward winding.
+# Unit templates: points [P, 3] float64, faces [F, 3] int32, outward winding. trimesh makes them
+# (``trimesh_template``); the package ships what it made (``TEMPLATES_FILE``, written by
+# scripts/make_target_templates.py, checked against trimesh by tests/test_target_templates.py), so
+# that drawing and rendering targets does not import trimesh and SciPy (2.5 s of a cold start on a
+# GPU host, in every process and worker).
 
 _SECTIONS = 32
+TEMPLATES_FILE = Path(__file__).with_name("target_templates.npz")
 
 
 @functools.lru_cache(maxsize=None)
 def _template(class_name: str) -> tuple[np.ndarray, np.ndarray]:
+    if class_name not in CLASS_SHAPES:  # pragma: no cover - guarded by check_dims
+        raise ConfigError(f"unknown target {class_name!r}")
+    with np.load(TEMPLATES_FILE, allow_pickle=False) as shipped:
+        points, faces = shipped[f"{class_name}_points"], shipped[f"{class_name}_faces"]
+    points.setflags(write=False)  # shared by every caller through the cache
+    faces.setflags(write=False)
+    return points, faces
+
+
+def trimesh_template(class_name: str) -> tuple[np.ndarray, np.ndarray]:
+    """The unit template of a class as trimesh makes it (what ``TEMPLATES_FILE`` holds)."""
     import trimesh
 
     if class_name == "cylinder":
@@ -292,6 +309,17 @@ def _template(class_name: str) -> tuple[np.ndarray, np.ndarray]:
         raise ConfigError(f"unknown target {class_name!r}")
     mesh.fix_normals()
     return np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int32)
+
+
+@functools.lru_cache(maxsize=1024)
+def _rock_unit_points(seed: int) -> np.ndarray:
+    """A rock of ``seed`` in a unit box centred on the origin (read-only; kept, since a draw asks for
+    the same rock's mesh more than once: its resting height, its volume, its scene)."""
+    points = _rock_points(_template("rock")[0], seed)
+    extent = points.max(axis=0) - points.min(axis=0)
+    points = (points - points.min(axis=0) - extent / 2) / extent
+    points.flags.writeable = False
+    return points
 
 
 def _rock_points(unit_sphere: np.ndarray, seed: int) -> np.ndarray:
@@ -332,9 +360,7 @@ def _body_mesh(spec: TargetSpec) -> tuple[np.ndarray, np.ndarray]:
     elif spec.class_name == "cone":
         scale = (d[0], d[0], d[1])
     elif spec.class_name == "rock":
-        points = _rock_points(points, spec.shape_seed)
-        extent = points.max(axis=0) - points.min(axis=0)
-        points = (points - points.min(axis=0) - extent / 2) / extent  # unit box, centred
+        points = _rock_unit_points(spec.shape_seed)
         scale = d
     else:
         scale = d
