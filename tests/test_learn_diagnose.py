@@ -3,6 +3,7 @@ correctness arrays whose answers are known, the label-free choosers' inputs, and
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -72,6 +73,28 @@ def test_redraws_keep_the_scene_and_redraw_only_the_speckle_and_motion(small_sto
     # the same scene: the mean intensity of a view moves little between draws next to its spread over headings
     mean = images.mean(axis=(-1, -2))  # [T, D, K]
     assert np.abs(mean - mean.mean(axis=1, keepdims=True)).mean() < np.abs(mean - mean.mean()).mean()
+
+
+def test_redraws_on_a_host_pool_change_no_byte(small_store):
+    """The redraws' host work on worker processes (``render_redraws(host=)``: the draws in pieces,
+    the meshes and pass geometry through ``prepared_jobs``) renders what the producer thread does."""
+    from sonarsim.dataset import draw_target, metadata_arrays, render_redraws
+    from sonarsim.dataset.hostpool import HostPool, MIN_PIECE_SCENES
+    from sonarsim.oid.render import SideScanRenderer
+
+    _, config = _store_config(small_store)
+    renderer = SideScanRenderer(config.sonar, device="cpu")
+    many = list(range(2 * MIN_PIECE_SCENES + 5))  # drawn in pieces (the indices of a larger store)
+    wide = dataclasses.replace(config, target_count=len(many))
+    with HostPool(2) as pool:
+        pieces, whole = pool.draws(wide, many), [draw_target(wide, n) for n in many]
+        assert [d.scene for d in pieces] == [d.scene for d in whole]
+        for name, values in metadata_arrays(wide, whole).items():
+            assert np.array_equal(metadata_arrays(wide, pieces)[name], values, equal_nan=True), name
+        pooled = [images.copy() for images in render_redraws(renderer, config, [[4, 1], [0]], 2, host=pool)]
+    alone = [images.copy() for images in render_redraws(renderer, config, [[4, 1], [0]], 2)]
+    assert len(pooled) == len(alone) == 2
+    assert all(a.tobytes() == b.tobytes() for a, b in zip(pooled, alone))
 
 
 def test_a_negative_draw_is_refused():

@@ -93,9 +93,9 @@ def test_policy_store_resumes_by_chunks(stores, monkeypatch):
     rendered = []
     real = sonarsim.dataset.redraw.render_redraws
 
-    def counting(renderer, config, batches, draws, stored=None):
+    def counting(renderer, config, batches, draws, stored=None, host=None):
         rendered.extend(list(map(list, batches)))
-        return real(renderer, config, batches, draws, stored=stored)
+        return real(renderer, config, batches, draws, stored=stored, host=host)
 
     monkeypatch.setattr(sonarsim.dataset.redraw, "render_redraws", counting)
     assert main(argv) == 0

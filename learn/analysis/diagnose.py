@@ -28,6 +28,7 @@ import torch
 from sonarsim.core.atomic import atomic_write
 
 from sonarsim.core.errors import ConfigError
+from sonarsim.dataset.hostpool import HostPool, default_processes
 from learn.core.errors import DatasetError
 
 __all__ = ["default_view_count", "diagnose", "format_diagnostic"]
@@ -118,7 +119,8 @@ def _finished(path: Path, identity: str) -> bool:
 
 
 def _render_and_encode(model, config, group, indices, *, draws: int, device: torch.device, work: Path,
-                       sha256: str, batch_targets: int | None, progress: bool, store_path) -> tuple[np.ndarray, dict]:
+                       sha256: str, batch_targets: int | None, progress: bool, store_path,
+                       host=None) -> tuple[np.ndarray, dict]:
     """float32 [N, K, D, F] features of every draw of every view, and the draw-0 check (refused where
     the store was made on this kind of device and draw 0 does not reproduce it but for BVH edge
     choices: ``DRAW0_PIXEL_SHARE``, ``DRAW0_TARGET_SHARE``)."""
@@ -146,7 +148,7 @@ def _render_and_encode(model, config, group, indices, *, draws: int, device: tor
         renderer = SideScanRenderer(config.sonar, device=warp_device)
         todo_parts = [(p, i) for p, i, ok in zip(parts, ids, done) if not ok]
         bar = tqdm(total=sum(len(b) for b in todo) * k * draws, desc="render+encode views", unit="view", disable=not progress)
-        for batch, (path, identity), images in zip(todo, todo_parts, render_redraws(renderer, config, todo, draws)):
+        for batch, (path, identity), images in zip(todo, todo_parts, render_redraws(renderer, config, todo, draws, host=host)):
             stored = read_rows(group["images"], np.asarray(batch, dtype=np.int64), str(store_path)).astype(np.float32)
             pixel_share = [float(np.mean(images[t, 0] != stored[t])) for t in range(len(batch))]
             if comparable and max(pixel_share) > DRAW0_PIXEL_SHARE:
@@ -238,18 +240,20 @@ def diagnose(checkpoint: str | Path, data: str | Path, *, split: str = "val", dr
         raise ConfigError(f"draws must be an integer >= 2 (got {draws!r}): the heading oracle needs held-out draws")
     torch_device = resolve_device(device)
     config, group, indices = _store(data, split, max_targets)  # the cheap refusals first
-    loaded = load_checkpoint(checkpoint, device=torch_device)
-    model = loaded.model
-    if config.view_count != model.config.view_count:
-        raise ConfigError(f"the store has {config.view_count} views, the checkpoint expects {model.config.view_count}")
-    if not 1.0 <= view_count <= config.view_count:  # before any rendering
-        raise ConfigError(f"view_count must lie in [1, {config.view_count}] (got {view_count}): the policy's average "
-                          "views per episode")
-    sha256 = str(loaded.sidecar.get("weights_sha256"))
-    started = time.perf_counter()
-    features, check = _render_and_encode(model, config, group, indices, draws=draws, device=torch_device,
-                                         work=Path(work), sha256=sha256, batch_targets=batch_targets, progress=progress,
-                                         store_path=data)
+    # The redraws' host work on worker processes, forked before the classifier reaches the device.
+    with HostPool(default_processes(len(indices))) as host:
+        loaded = load_checkpoint(checkpoint, device=torch_device)
+        model = loaded.model
+        if config.view_count != model.config.view_count:
+            raise ConfigError(f"the store has {config.view_count} views, the checkpoint expects {model.config.view_count}")
+        if not 1.0 <= view_count <= config.view_count:  # before any rendering
+            raise ConfigError(f"view_count must lie in [1, {config.view_count}] (got {view_count}): the policy's "
+                              "average views per episode")
+        sha256 = str(loaded.sidecar.get("weights_sha256"))
+        started = time.perf_counter()
+        features, check = _render_and_encode(model, config, group, indices, draws=draws, device=torch_device,
+                                             work=Path(work), sha256=sha256, batch_targets=batch_targets,
+                                             progress=progress, store_path=data, host=host)
     labels = np.asarray(group["classes"][:], dtype=np.int64)[indices]
     thetas = np.asarray(group["thetas_deg"][:], dtype=np.float64)[indices]
     aspect = np.mod(np.asarray(group["yaw_deg"][:], dtype=np.float64)[indices][:, None] - thetas, 360.0)

@@ -35,6 +35,7 @@ from sonarsim.core.atomic import atomic_write
 from sonarsim.core.provenance import provenance_record
 
 from sonarsim.core.errors import ConfigError
+from sonarsim.dataset.hostpool import HostPool, default_processes
 from learn.core.errors import DatasetError
 
 __all__ = ["POLICY_STORE_SPLIT", "TARGETS_PER_CHUNK", "check_disjoint_seeds", "policy_features", "seed_ranges",
@@ -136,10 +137,7 @@ def policy_features(checkpoints: Sequence[str | Path], data: str | Path, outs: S
         ConfigError: overlapping seed ranges, mismatched lists or sizes, a classifier trained on
             another store config.
     """
-    from learn.dataset.store import view_angles_rad
-    from learn.classifiers.export_features import FEATURES_FORMAT
     from learn.core.limits import check_policy_store_job
-    from learn.core.runtime import resolve_device
 
     if len(checkpoints) != len(outs) or not checkpoints:
         raise ConfigError(f"give one output per checkpoint (got {len(checkpoints)} checkpoints, {len(outs)} outputs)")
@@ -154,6 +152,20 @@ def policy_features(checkpoints: Sequence[str | Path], data: str | Path, outs: S
         raise ConfigError(f"first_target must be >= 0 (got {first})")
     ranges = seed_ranges(store, first, target_count)
     check_disjoint_seeds(ranges)  # before any rendering
+    # The host's share (draws, meshes, pass geometry) on worker processes, forked before the
+    # classifiers reach the device.
+    with HostPool(default_processes(target_count)) as host:
+        return _policy_features(checkpoints, data, outs, store, first, ranges, target_count, device, work,
+                                chunk_targets, progress, host)
+
+
+def _policy_features(checkpoints, data, outs, store, first, ranges, target_count, device, work, chunk_targets,
+                     progress, host) -> list[Path]:
+    from learn.dataset.store import view_angles_rad
+    from learn.classifiers.export_features import FEATURES_FORMAT
+    from learn.core.limits import check_policy_store_job
+    from learn.core.runtime import resolve_device
+
     torch_device = resolve_device(device)
     kind = "cuda" if torch_device.type == "cuda" else "cpu"
     check_policy_store_job(target_count=target_count, view_count=store.view_count, tables=len(checkpoints),
@@ -170,7 +182,7 @@ def policy_features(checkpoints: Sequence[str | Path], data: str | Path, outs: S
     ids = [_identity(shas, config, c) for c in chunks]
     todo = [(c, p, i) for c, p, i in zip(chunks, parts, ids) if not _finished(p, i)]
     if todo:
-        _render_chunks(loaded, config, todo, torch_device, progress)
+        _render_chunks(loaded, config, todo, torch_device, progress, host)
     features, meta = [], []
     for path in parts:
         with np.load(path, allow_pickle=False) as part:
@@ -199,12 +211,11 @@ def _load_classifiers(checkpoints, store, data, torch_device) -> list:
     return loaded
 
 
-def _render_chunks(loaded, config, todo, torch_device, progress: bool) -> None:
+def _render_chunks(loaded, config, todo, torch_device, progress: bool, host) -> None:
     """Render, encode and write each chunk of ``todo`` ((targets, path, identity) triples), one launch each."""
     from tqdm import tqdm
 
     from sonarsim.dataset.redraw import render_redraws
-    from sonarsim.dataset.seeds import draw_target
     from sonarsim.oid.render import SideScanRenderer
 
     from learn.classifiers.export_features import encode_views
@@ -217,10 +228,10 @@ def _render_chunks(loaded, config, todo, torch_device, progress: bool) -> None:
 
     def stored():
         for chunk, _, _ in todo:
-            drawn.append([draw_target(config, int(n)) for n in chunk])
+            drawn.append(host.draws(config, chunk))
             yield drawn[-1]
 
-    rendered = render_redraws(renderer, config, [c for c, _, _ in todo], 1, stored=stored())
+    rendered = render_redraws(renderer, config, [c for c, _, _ in todo], 1, stored=stored(), host=host)
     for number, ((chunk, path, identity), images) in enumerate(zip(todo, rendered)):
         draws = drawn[number]  # drawn when its job was built, before its images came back
         flat = images.reshape(-1, *images.shape[-2:])  # [B K, H, W]

@@ -36,6 +36,10 @@ def _draw_chunk(config: DatasetConfig, first: int, stop: int) -> tuple[list[Targ
     return draws, {name: values for name, values in rows.items() if name not in _GLOBAL_ARRAYS}
 
 
+def _draws_of(config: DatasetConfig, indices: list[int]) -> list[TargetDraw]:
+    return [draw_target(config, n) for n in indices]
+
+
 MIN_PIECE_SCENES = 16
 """A launch's scenes are prepared in pieces of at least this many (fewer cost more in transfers)."""
 
@@ -108,6 +112,15 @@ class HostPool:
         for name, values in whole.items():
             metadata[name] = values if name in _GLOBAL_ARRAYS else np.concatenate([rows[name] for _, rows in parts])
         return draws, metadata
+
+    def draws(self, config: DatasetConfig, indices: Sequence[int]) -> list[TargetDraw]:
+        """``draw_target`` of each index, in order (in pieces over the workers)."""
+        indices = [int(n) for n in indices]
+        if self._pool is None or len(indices) < 2 * MIN_PIECE_SCENES:
+            return _draws_of(config, indices)
+        pieces = _pieces(len(indices), min(self.processes, len(indices) // MIN_PIECE_SCENES))
+        parts = self._pool.map(_draws_of, [config] * len(pieces), [indices[a:b] for a, b in pieces])
+        return [d for part in parts for d in part]
 
     def prepared_jobs(self, sonar, jobs, ahead: int | None = None) -> Iterator:
         """Render jobs (as ``SideScanRenderer.render_many`` takes them) with their host work done

@@ -85,7 +85,7 @@ def redraw_job(config: DatasetConfig, indices: Sequence[int], draw_count: int,
 
 
 def render_redraws(renderer, config: DatasetConfig, batches: Sequence[Sequence[int]], draw_count: int,
-                   stored=None):
+                   stored=None, host=None):
     """Render ``draw_count`` draws of every view of batches of targets, one launch per batch.
 
     Args:
@@ -96,13 +96,20 @@ def render_redraws(renderer, config: DatasetConfig, batches: Sequence[Sequence[i
         stored: optional iterable, one list of the batch's ``draw_target`` results per batch (drawn
             once by a caller that also keeps their metadata), consumed as the batches are rendered;
             None: drawn here.
+        host: a ``dataset.hostpool.HostPool`` for the host work (the targets' draws where not
+            ``stored``, their meshes and the views' pass geometry, on its worker processes; None:
+            the renderer's one producer thread does it, which bounded a 300,000-view policy store
+            below 1,300 views/s on an H200).
 
     Yields:
         float32 [B, draw_count, K, H, W] per batch, linear intensity, rounded to the store's
         ``dtype`` (what a classifier reading the store sees), in order.
     """
-    stored = stored if stored is not None else (None for _ in batches)
+    if stored is None:
+        stored = (host.draws(config, batch) if host is not None else None for batch in batches)
     jobs = (redraw_job(config, batch, draw_count, drawn) for batch, drawn in zip(batches, stored))
+    if host is not None:
+        jobs = host.prepared_jobs(config.sonar, jobs)
     for batch, (image, _labels) in zip(batches, renderer.render_many(jobs)):
         shape = (len(batch), draw_count, config.view_count, *config.image_shape)
         yield np.asarray(image, dtype=config.dtype).astype(np.float32).reshape(shape)
