@@ -224,10 +224,10 @@ class Bench:
             # Warm-up on one launch, then the whole stream, as a dataset job runs it: host work
             # for the next launch overlaps the device's rendering of this one.
             stream = (lambda js: self.host.prepared_jobs(renderer.config, js)) if self.host else iter
-            for _ in renderer.render_many(stream(jobs[:1]), borrow=True):
+            for _ in renderer.render_many(stream(jobs[:1])):
                 pass
             start = time.perf_counter()
-            for _ in renderer.render_many(stream(jobs), borrow=True):  # as the dataset writer takes them
+            for _ in renderer.render_many(stream(jobs)):
                 pass
             end_to_end_s = time.perf_counter() - start
         # Where building goes: a profiling renderer synchronises after each phase.

@@ -93,22 +93,6 @@ def test_yielded_arrays_are_the_callers(device):
         assert si.tobytes() == hi.tobytes() and sl.tobytes() == hl.tobytes()
 
 
-def test_borrowed_arrays_are_the_renderers_until_the_next_batch(device):
-    """``borrow=True`` yields the renderer's own buffers (at most two of them, reused), with the
-    bytes of the serial path as long as each batch is taken before the next is asked for."""
-    renderer = SideScanRenderer(_config(), device=device, cpu_threads=2)
-    jobs = _jobs((2, 1, 3, 2))
-    serial = _copies(renderer.render_many(jobs, pipelined=False))
-    addresses = set()
-    taken = []
-    for image, labels in renderer.render_many(jobs, borrow=True):
-        addresses.add(image.__array_interface__["data"][0])
-        taken.append((image.copy(), labels.copy()))
-    assert len(addresses) <= 2  # no batch of its own: the renderer's slots
-    for (si, sl), (bi, bl) in zip(serial, taken, strict=True):
-        assert si.tobytes() == bi.tobytes() and sl.tobytes() == bl.tobytes()
-
-
 def test_host_pool_pieces_change_nothing():
     """Jobs prepared by worker processes in pieces (``HostPool.prepared_jobs``) render to the same
     bytes as the jobs as given."""

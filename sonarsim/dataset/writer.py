@@ -233,7 +233,7 @@ class TargetRenderer:
                 on_done(len(buf["images"]))
 
         with ThreadPoolExecutor(max_workers=self.write_threads, thread_name_prefix="dataset-writer") as pool:
-            rendered = iter(self.renderer.render_many(jobs, borrow=True))  # each batch staged before the next is asked for
+            rendered = iter(self.renderer.render_many(jobs))
             for batch in batches:
                 began = time.perf_counter()
                 image, labels = next(rendered)

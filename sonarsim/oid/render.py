@@ -536,7 +536,7 @@ class SideScanRenderer:
         rays = int(fan_count.sum()) * cfg.image_size * cfg.along_track_rays
         return RenderedViews(image=image, labels=labels, ray_count=rays)
 
-    def render_many(self, jobs, *, pipelined: bool = True, borrow: bool = False):
+    def render_many(self, jobs, *, pipelined: bool = True):
         """Render a stream of batches, the host work of later batches (target meshes, pass
         geometry, uploads) overlapping the device's rendering of the current one
         (``render_stream.render_stream``; ``pipelined=False``: one batch after another, the same bytes).
@@ -545,13 +545,9 @@ class SideScanRenderer:
             jobs: iterable of (specs, scene_index, heading_rad, seeds) or (specs, scene_index,
                 heading_rad, seeds, noise_level), as for ``build_scenes`` and ``render``; specs may
                 be ``PreparedScenes`` made ahead (``prepare_scenes``, ``render_stream.prepare_job``).
-            borrow: yield views of the renderer's own host buffers (the pinned slots on CUDA, the
-                output buffers on the CPU), valid only until the next batch is asked for: for a
-                caller that is done with each batch by then (the dataset writer copies it into its
-                shards' buffers), this spares a copy of every batch on the thread that feeds the
-                device. False: the caller's own arrays.
 
         Yields:
-            (image, labels) numpy arrays [view, rows, cols] per job, in order.
+            (image, labels) numpy arrays [view, rows, cols] per job, in order: the caller's own
+            (copies of the renderer's buffers, which later batches fill again).
         """
-        return render_stream(self, jobs, borrow) if pipelined else render_serial(self, jobs, borrow)
+        return render_stream(self, jobs) if pipelined else render_serial(self, jobs)

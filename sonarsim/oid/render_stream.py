@@ -223,7 +223,7 @@ def _producer(config: SonarConfig, jobs, depth: int = 2):
         thread.join()
 
 
-def render_serial(renderer, jobs, borrow: bool = False):
+def render_serial(renderer, jobs):
     """``render_many`` without overlap: each job prepared, built, rendered and copied in turn."""
     for job in jobs:
         prepared, scene_index, heading_rad, seeds, noise = prepare_job(renderer.config, job)
@@ -231,10 +231,10 @@ def render_serial(renderer, jobs, borrow: bool = False):
         views = renderer.render(scenes, scene_index=scene_index, heading_rad=heading_rad, seeds=seeds,
                                 noise_level=noise, views=prepared.views)
         image, labels = views.numpy()
-        yield (image, labels) if borrow else (image.copy(), labels.copy())  # filled again next batch
+        yield image.copy(), labels.copy()  # the renderer's output buffers are filled again next batch
 
 
-def render_stream(renderer, jobs, borrow: bool = False):
+def render_stream(renderer, jobs):
     """``SideScanRenderer.render_many``'s pipeline (see the module's docstring); yields (image, labels)."""
     device = renderer.device
     with _producer(renderer.config, jobs) as prepared_jobs:
@@ -244,7 +244,7 @@ def render_stream(renderer, jobs, borrow: bool = False):
                 views = renderer.render(scenes, scene_index=scene_index, heading_rad=heading_rad, seeds=seeds,
                                         noise_level=noise, views=prepared.views)
                 image, labels = views.numpy()
-                yield (image, labels) if borrow else (image.copy(), labels.copy())  # filled again next batch
+                yield image.copy(), labels.copy()  # the output buffers are filled again next batch
             return
         build = wp.Stream(device)
         render_on = wp.get_stream(device)
@@ -259,12 +259,12 @@ def render_stream(renderer, jobs, borrow: bool = False):
             current = (_copy_to_host(renderer, renderer.launch(scenes, inputs), slot % 2), scenes, inputs)
             del scenes, inputs
             if previous is not None:
-                out = _host_arrays(renderer, previous[0], borrow)
+                out = _host_arrays(renderer, previous[0])
                 previous = None  # its launches and copies are done: its memory may go
                 yield out
             previous = current
         if previous is not None:
-            out = _host_arrays(renderer, previous[0], borrow)
+            out = _host_arrays(renderer, previous[0])
             previous = None
             yield out
 
@@ -288,16 +288,15 @@ def _copy_to_host(renderer, views, slot: int):
     return image, labels, count, event
 
 
-def _host_arrays(renderer, copied, borrow: bool = False):
-    """Wait for a queued copy; the host arrays [view, rows, cols] it filled: copies, or with
-    ``borrow`` views of the pinned slot (filled again by the copy of the batch after next, which is
-    queued once the caller asks for the next batch)."""
+def _host_arrays(renderer, copied):
+    """Wait for a queued copy; copies of the host arrays [view, rows, cols] it filled (the pinned
+    slot is filled again two batches later, while a caller such as the dataset writer may still be
+    writing what it was handed)."""
     image, labels, count, event = copied
     began = time.perf_counter()
     wp.synchronize_event(event)
     renderer.host_copy_wait_s += time.perf_counter() - began
-    image, labels = image.numpy()[:count], labels.numpy()[:count]
-    return (image, labels) if borrow else (image.copy(), labels.copy())
+    return image.numpy()[:count].copy(), labels.numpy()[:count].copy()
 
 
 __all__ = ["PreparedScenes", "PreparedViews", "ViewInputs", "merge_scenes", "merge_views", "prepare_job", "prepare_scenes", "prepare_views", "render_serial",
