@@ -67,6 +67,18 @@ def test_good_store_passes_on_the_command_line(good_store, tmp_path):
     assert "FAIL" not in out
 
 
+def test_the_stated_target_count_sizes_the_command_line_pool(good_store, tmp_path):
+    """``stated_target_count`` reads the count from the root zarr.json alone (the CLI sizes its
+    worker pool with it before Warp starts), and says 0 where there is nothing to read."""
+    from sonarsim.dataset.verify import stated_target_count
+
+    assert stated_target_count(good_store) == SMALL.target_count
+    assert stated_target_count(tmp_path / "absent") == 0
+    (tmp_path / "broken").mkdir()
+    (tmp_path / "broken" / "zarr.json").write_text("{not json")
+    assert stated_target_count(tmp_path / "broken") == 0
+
+
 def test_stage_times_cover_the_run_in_order(good_store):
     """``stage_s`` names every stage in the order run, each non-negative, and together they are the
     whole of ``elapsed_s`` but for the argument checks (a few ms)."""

@@ -339,24 +339,29 @@ def dataset_config_from_args(args):
 
 def cmd_dataset(args) -> int:
     from sonarsim.dataset.generate import generate_dataset
+    from sonarsim.dataset.hostpool import HostPool, default_processes
 
     config = dataset_config_from_args(args)
     use_ray = args.ray is not None or (args.workers or 1) > 1
-    # With Ray the workers' devices count, not this machine's: the cluster checks --device.
-    quiet_warp()
-    device = args.device if use_ray else resolve_device(args.device)
-    _check_dataset_size(config, args, device)
-    summary = generate_dataset(
-        config,
-        args.out,
-        device=device,
-        batch_targets=args.batch,
-        workers=args.workers,
-        ray_address=args.ray,
-        gpus_per_worker=args.gpus_per_worker,
-        shard_targets=args.shard_targets,
-        progress=not args.no_progress and sys.stderr.isatty(),
-    )
+    # The host's worker processes, forked before Warp starts (resolving the device starts it):
+    # sixteen forks of a process that holds a CUDA context took longer than the draws they serve.
+    with HostPool(0 if use_ray else default_processes(config.target_count)) as host:
+        # With Ray the workers' devices count, not this machine's: the cluster checks --device.
+        quiet_warp()
+        device = args.device if use_ray else resolve_device(args.device)
+        _check_dataset_size(config, args, device)
+        summary = generate_dataset(
+            config,
+            args.out,
+            device=device,
+            batch_targets=args.batch,
+            workers=args.workers,
+            ray_address=args.ray,
+            gpus_per_worker=args.gpus_per_worker,
+            shard_targets=args.shard_targets,
+            host=None if use_ray else host,
+            progress=not args.no_progress and sys.stderr.isatty(),
+        )
     print(summary.format())
     return 0
 
@@ -376,12 +381,14 @@ def _check_dataset_size(config, args, device: str | None) -> None:
 
 
 def cmd_verify(args) -> int:
-    from sonarsim.dataset.verify import verify_dataset
+    from sonarsim.dataset.hostpool import HostPool, default_processes
+    from sonarsim.dataset.verify import stated_target_count, verify_dataset
 
-    device = resolve_device(args.device) if args.samples > 0 else None
-    report = verify_dataset(
-        args.dir, samples=args.samples, seed=args.seed, device=device, progress=not args.no_progress and sys.stderr.isatty()
-    )
+    # The worker processes for the draws and the shards' checks, forked before Warp starts.
+    with HostPool(default_processes(stated_target_count(args.dir))) as host:
+        device = resolve_device(args.device) if args.samples > 0 else None
+        report = verify_dataset(args.dir, samples=args.samples, seed=args.seed, device=device,
+                                progress=not args.no_progress and sys.stderr.isatty(), host=host)
     print(report.format())
     return 0 if report.ok else 1
 

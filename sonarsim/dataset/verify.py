@@ -15,6 +15,7 @@ CPU and GPU floating point differ in the last bits).
 from __future__ import annotations
 
 import contextlib
+import json
 
 import os
 import time
@@ -114,6 +115,17 @@ def _store_arithmetic(attrs: dict) -> set[str]:
     """What made the bytes of the runs that may have rendered targets ('cpu', 'cuda', 'cpu heightfield':
     ``device.run_arithmetic``)."""
     return {run_arithmetic(r) for r in attrs.get("runs", []) if r.get("rendered_targets", 1)}
+
+
+def stated_target_count(path: str | os.PathLike) -> int:
+    """The target count a store's root ``zarr.json`` states (0 where it cannot be read): enough to
+    size a worker pool before anything else is opened; verify checks the rest."""
+    try:
+        attrs = json.loads((Path(path) / "zarr.json").read_text(encoding="utf-8")).get("attributes", {})
+        count = attrs.get("config", {}).get("target_count", 0)
+    except (OSError, ValueError, AttributeError):
+        return 0
+    return count if isinstance(count, int) and not isinstance(count, bool) and count > 0 else 0
 
 
 def verify_dataset(
