@@ -229,6 +229,23 @@ def test_a_callers_host_pool_changes_no_byte_and_stays_open(reference, tmp_path)
     assert not (tmp_path / "both").exists()
 
 
+def test_whole_shards_in_a_launch_are_written_without_staging(reference, tmp_path, monkeypatch):
+    """Launches of whole shards (4 and 8 targets, shards of 4) hand each shard's slice of the batch
+    to the write pool as it is (no staging buffer is made) and write the reference's bytes."""
+    from sonarsim.dataset.writer import TargetRenderer
+
+    staged = []
+    original = TargetRenderer._unit_buffers
+    monkeypatch.setattr(TargetRenderer, "_unit_buffers", lambda self, unit, spare: staged.append(unit) or original(self, unit, spare))
+    for batch in (SHARDS, 2 * SHARDS):
+        generate_dataset(SMALL, tmp_path / f"b{batch}", device="cpu", batch_targets=batch, shard_targets=SHARDS)
+        assert_same_store(reference, tmp_path / f"b{batch}")
+    assert staged == []
+    generate_dataset(SMALL, tmp_path / "b3", device="cpu", batch_targets=3, shard_targets=SHARDS)
+    assert staged  # launches across shard boundaries still stage
+    assert_same_store(reference, tmp_path / "b3")
+
+
 def test_killed_mid_shard_and_resumed_equals_uninterrupted(tmp_path):
     """SIGKILL mid-run (one target per launch, killed as soon as two shards are on disk, so while the
     third is being rendered),

@@ -2,7 +2,8 @@
 
 The main thread renders batches of targets (the renderer overlaps the next batch's scene building
 and the device-to-host copy with the device's work) and copies each target's views, as rendered
-(float32), into the buffer of its unit; a full unit goes to a thread pool sized to the machine,
+(float32), into the buffer of its unit (a unit wholly inside one batch skips that copy: its slice of
+the batch is the unit's buffer); a full unit goes to a thread pool sized to the machine,
 which converts it to the store's dtype (numpy releases the GIL for the cast, so the float16
 conversion, the slowest host step when the main thread did it, runs on every core), hashes every
 target (the completion records, from the bytes in memory), compresses the chunks, and writes the
@@ -228,7 +229,8 @@ class TargetRenderer:
             for key, value in future.result().items():
                 self.profile[key] += value
             self.profile["wait_s"] += time.perf_counter() - began
-            spare.append((buf["images"], buf["labels"]))
+            if buf.get("staged", True):  # a slice of a rendered batch is not a buffer to reuse
+                spare.append((buf["images"], buf["labels"]))
             if on_done:
                 on_done(len(buf["images"]))
 
@@ -242,9 +244,17 @@ class TargetRenderer:
                 image = image.reshape(len(batch), k, *self.config.image_shape)
                 labels = labels.reshape(len(batch), k, *self.config.image_shape)
                 for pos, stop in unit_runs(batch, self.layout):
+                    unit = self.layout.unit_of(batch[pos])
+                    if unit not in buffers and (batch[pos], batch[stop - 1] + 1) == self.layout.unit_range(unit, self.config.target_count):
+                        # The whole unit is in this batch: its slice of the batch (the renderer's copy,
+                        # the caller's own) goes to the pool as it is, with no staging copy.
+                        whole = {"images": image[pos:stop], "labels": labels[pos:stop], "staged": False}
+                        future = pool.submit(write_unit, self.root, self.layout, unit, whole["images"], whole["labels"],
+                                             self.config.dtype, self.key)
+                        pending.append((future, whole))
+                        continue
                     # One copy per run of a unit's targets, not one per target: each copy hands the
                     # GIL to the busy write pool and waits to get it back (benchmarks/staging.py).
-                    unit = self.layout.unit_of(batch[pos])
                     buf = buffers.get(unit) or buffers.setdefault(unit, self._unit_buffers(unit, spare))
                     at = batch[pos] - buf["first"]
                     buf["images"][at : at + stop - pos] = image[pos:stop]
