@@ -61,7 +61,8 @@ def test_nadir_gap_matches_height_from_bottom_and_beam(altitude_m):
     for side in (0, 1):
         nonzero = np.flatnonzero(image[0, side] > 0)
         assert nonzero[0] == first
-        assert np.all(labels[0, side, : first - 1] == 3)
+        assert np.all(labels[:, side, : first - 1] == 3)  # every ping's water column, and nothing beyond it
+        assert not np.any(labels[:, side, first + 1:] == 3)
     full = SwathConfig(altitude_m=altitude_m, **CLEAN)
     image, _ = _render(full, spec)
     _, expected = _analytic_flat(full)
