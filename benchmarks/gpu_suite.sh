@@ -7,7 +7,8 @@
 #   bash benchmarks/gpu_suite.sh OUT
 #   DEVICE=cpu TARGETS=8 THROUGHPUT_VIEWS=12 THROUGHPUT_BATCH=12 bash benchmarks/gpu_suite.sh /tmp/s   # a CPU smoke run
 #
-# Needs warp, zarr, torch and trimesh (the targets' meshes) beside the project, pyproj for the swath
+# Needs warp, zarr and torch beside the project (trimesh no longer: the targets' unit meshes ship
+# with sonarsim, sonarsim/world/target_templates.npz), pyproj for the swath
 # (its georeferenced output) and gymnasium for the live job (`import learn` registers its
 # environment); a job whose module is missing fails alone, in its log. OUT/suite.log says
 # when each job began and ended and its exit status; OUT/<job>.log is its output. Copy the JSON
