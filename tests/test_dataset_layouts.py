@@ -136,8 +136,9 @@ def test_host_pool_changes_nothing(stores, tmp_path):
 
 
 def test_reused_staging_buffers_change_nothing(stores, tmp_path, monkeypatch):
-    """With one write thread and a unit per target, the writer stages later units in the buffers of
-    units already written; the store's arrays are still those of the module's stores."""
+    """With one write thread, one target a launch and two a unit (so every unit but the last, of one
+    target, is staged across launches), the writer stages later units in the buffers of units
+    already written; the store's arrays are still those of the module's stores."""
     from sonarsim.dataset import writer
 
     monkeypatch.setattr(writer, "thread_count", lambda: 1)
@@ -150,8 +151,8 @@ def test_reused_staging_buffers_change_nothing(stores, tmp_path, monkeypatch):
         return buf
 
     monkeypatch.setattr(writer.TargetRenderer, "_unit_buffers", spy)
-    generate_dataset(CONFIG, tmp_path / "reused", device="cpu", batch_targets=2, shard_targets=1)
-    assert len(seen) == CONFIG.target_count and len(set(seen)) < len(seen)  # some buffers were reused
+    generate_dataset(CONFIG, tmp_path / "reused", device="cpu", batch_targets=1, shard_targets=2)
+    assert len(seen) == CONFIG.target_count // 2 and len(set(seen)) < len(seen)  # some buffers were reused
     reused, sharded = arrays(tmp_path / "reused"), arrays(stores["sharded"])
     for name in ("images", "labels", "checksum"):
         assert reused[name] == sharded[name], name
