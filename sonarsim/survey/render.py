@@ -314,15 +314,9 @@ class SwathRenderer:
         rendered = time.perf_counter()
         labels_host = _host_copy(labels).reshape(n, 2, cfg.bin_count)
         # Bins wholly nearer than the seabed below the vehicle are the water column (the nadir
-        # gap): no echo can come from there, so they hold no data rather than a shadow. Ranges grow
-        # with the bin, so a ping's water column is its first water_bins bins: only the nearest bins
-        # are looked at (a mask over every bin took 4 ms of a 500-ping block on the rendering thread).
-        reach_m = np.arange(1, cfg.bin_count + 1) * cfg.bin_size_m  # each bin's far edge
-        water_bins = np.searchsorted(reach_m, nav.altitude_m[a:b] - self._top_m, side="left")  # bins < that height
-        near = int(water_bins.max(initial=0))
-        nearest = labels_host[:, :, :near]
-        water = np.arange(near)[None, :] < water_bins[:, None]
-        nearest[water[:, None, :] & (nearest == _kernels.LABEL_SHADOW)] = _kernels.LABEL_NO_DATA
+        # gap): no echo can come from there, so they hold no data rather than a shadow.
+        water = (np.arange(1, cfg.bin_count + 1) * cfg.bin_size_m)[None, :] < nav.altitude_m[a:b, None] - self._top_m
+        labels_host[water[:, None, :] & (labels_host == _kernels.LABEL_SHADOW)] = _kernels.LABEL_NO_DATA
         image_host = _host_copy(image).reshape(n, 2, cfg.bin_count)
         return SwathBlock(
             first_ping=a,
