@@ -269,7 +269,7 @@ def mesh_volume_m3(points: np.ndarray, faces: np.ndarray) -> float:
 # (``trimesh_template``); the package ships what it made (``TEMPLATES_FILE``, written by
 # scripts/make_target_templates.py, checked against trimesh by tests/test_target_templates.py), so
 # that drawing and rendering targets does not import trimesh and SciPy (2.5 s of a cold start on a
-# GPU host, in every process and worker).
+# GPU host, in every process that draws or renders).
 
 _SECTIONS = 32
 TEMPLATES_FILE = Path(__file__).with_name("target_templates.npz")
